@@ -1,0 +1,21 @@
+"""ScanQC registration library: arrays and files in, frozen results with diagnostics out.
+
+It never prints, never exits and never imports the front ends (app/, viser, fastapi, typer).
+Heavy dependencies (Open3D, small_gicp, trimesh) load on first use.
+"""
+
+from .config import AlignConfig, Convergence, IcpLevel
+from .errors import InputError, ParameterError, ScanQCError
+from .geometry import Mesh, PointCloud
+from .io import load, load_mesh, load_points, save_points
+from .pipeline import PreparedCloud, align, align_prepared, prepare
+from .result import RegistrationResult
+from .transforms import apply, invert, pose_error
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "AlignConfig", "Convergence", "IcpLevel", "InputError", "ParameterError", "ScanQCError", "Mesh", "PointCloud",
+    "load", "load_mesh", "load_points", "save_points", "PreparedCloud", "align", "align_prepared", "prepare",
+    "RegistrationResult", "apply", "invert", "pose_error", "__version__",
+]

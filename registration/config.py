@@ -1,0 +1,123 @@
+"""Typed, frozen, validated configuration. All lengths derive from ``voxel_size``."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+from .errors import ParameterError
+
+METHODS = ("point_to_plane", "point_to_point", "gicp")
+KERNELS = ("none", "huber", "tukey")
+
+
+def _positive(name: str, v, *, allow_none: bool = False, upper: float = math.inf) -> None:
+    if v is None and allow_none:
+        return
+    if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or not 0 < v <= upper:
+        raise ParameterError(f"{name} must be a finite number in (0, {upper:g}], got {v!r}")
+
+
+@dataclass(frozen=True)
+class IcpLevel:
+    """One level of coarse-to-fine ICP.
+
+    voxel : grid size the clouds are downsampled to at this level (file units)
+    max_correspondence_distance : pairs farther apart are ignored (default: 2 x voxel)
+    max_iterations : iteration cap for this level
+    """
+
+    voxel: float
+    max_correspondence_distance: float | None = None
+    max_iterations: int = 30
+
+    def __post_init__(self) -> None:
+        _positive("IcpLevel.voxel", self.voxel)
+        _positive("IcpLevel.max_correspondence_distance", self.max_correspondence_distance, allow_none=True)
+        if not isinstance(self.max_iterations, int) or not 1 <= self.max_iterations <= 10000:
+            raise ParameterError(f"IcpLevel.max_iterations must be an int in [1, 10000], got {self.max_iterations!r}")
+
+    @property
+    def distance(self) -> float:
+        return self.max_correspondence_distance or 2.0 * self.voxel
+
+
+@dataclass(frozen=True)
+class Convergence:
+    """When one ICP level stops. The first criterion met is reported as the reason.
+
+    relative_fitness / relative_rmse : relative change between iterations below these -> "relative_change"
+    translation : increment below ``translation x voxel`` and rotation below ``rotation_deg`` -> "transform_change"
+    """
+
+    relative_fitness: float = 1e-5
+    relative_rmse: float = 1e-5
+    translation: float = 1e-3
+    rotation_deg: float = 1e-3
+
+
+@dataclass(frozen=True)
+class AlignConfig:
+    """Everything that shapes a pairwise registration. Defaults need no tuning.
+
+    voxel_size : global-stage voxel; None = chosen from the measured point spacing
+    method : fine ICP objective
+    kernel : robust kernel of the fine ICP ("tukey" ignores gross outliers, "huber" down-weights)
+    hypotheses : at most this many independent seeded RANSAC runs; stop once
+        ``agreeing_hypotheses`` runs all agree on one pose
+    trim : keep only this fraction of the best correspondences (trimmed ICP for partial overlap)
+    levels : explicit coarse-to-fine ICP levels; None = derived from the voxel size
+    """
+
+    voxel_size: float | None = None
+    method: str = "point_to_plane"
+    kernel: str = "tukey"
+    trim: float | None = None
+    levels: tuple[IcpLevel, ...] | None = None
+    convergence: Convergence = field(default_factory=Convergence)
+    target_points: int = 2500
+    normal_radius_factor: float = 2.0
+    fpfh_radius_factor: float = 5.0
+    ransac_distance_factor: float = 1.5
+    ransac_max_iterations: int = 100_000
+    ransac_confidence: float = 0.99
+    hypotheses: int = 4
+    agreeing_hypotheses: int = 2
+    remove_outliers: bool = True
+    # trust thresholds (judged at the finest level)
+    min_fitness: float = 0.15
+    max_plane_rmse_ratio: float = 0.4
+    ambiguity_ratio: float = 0.9
+
+    def __post_init__(self) -> None:
+        _positive("voxel_size", self.voxel_size, allow_none=True)
+        if self.method not in METHODS:
+            raise ParameterError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.kernel not in KERNELS:
+            raise ParameterError(f"kernel must be one of {', '.join(KERNELS)}, got {self.kernel!r}")
+        if self.trim is not None:
+            _positive("trim", self.trim, upper=1.0)
+            if self.trim < 0.1:
+                raise ParameterError(f"trim must be in [0.1, 1] (the kept fraction), got {self.trim!r}")
+        if self.levels is not None:
+            levels = tuple(self.levels)
+            if not levels or not all(isinstance(lv, IcpLevel) for lv in levels):
+                raise ParameterError("levels must be a non-empty tuple of IcpLevel")
+            object.__setattr__(self, "levels", levels)
+        for name in ("normal_radius_factor", "fpfh_radius_factor", "ransac_distance_factor"):
+            _positive(name, getattr(self, name), upper=100.0)
+        if not isinstance(self.hypotheses, int) or not 1 <= self.hypotheses <= 64:
+            raise ParameterError(f"hypotheses must be an int in [1, 64], got {self.hypotheses!r}")
+        if not isinstance(self.agreeing_hypotheses, int) or not 1 <= self.agreeing_hypotheses <= self.hypotheses:
+            raise ParameterError(f"agreeing_hypotheses must be an int in [1, hypotheses], got {self.agreeing_hypotheses!r}")
+        if not isinstance(self.target_points, int) or not 200 <= self.target_points <= 200_000:
+            raise ParameterError(f"target_points must be an int in [200, 200000], got {self.target_points!r}")
+        if not isinstance(self.ransac_max_iterations, int) or self.ransac_max_iterations < 1:
+            raise ParameterError("ransac_max_iterations must be a positive int")
+        _positive("ransac_confidence", self.ransac_confidence, upper=1.0)
+        _positive("min_fitness", self.min_fitness, upper=1.0)
+        _positive("max_plane_rmse_ratio", self.max_plane_rmse_ratio, upper=1.0)
+        _positive("ambiguity_ratio", self.ambiguity_ratio, upper=1.0)
+
+    def to_dict(self) -> dict:
+        return asdict(self)

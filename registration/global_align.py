@@ -1,0 +1,118 @@
+"""Global alignment: FPFH correspondences + RANSAC (Open3D, seeded), several hypotheses, each
+verified by a short ICP; the best kept and the runner-up remembered to detect ambiguity."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._o3d import cloud as _pc
+from ._o3d import o3d
+from .config import AlignConfig, Convergence, IcpLevel
+from .features import to_o3d_feature
+from .icp import _level_own, kernel_weights
+from .preprocess import CloudLevel
+from .transforms import Transform, apply, pose_error
+
+
+@dataclass(frozen=True, eq=False)
+class Hypothesis:
+    T_target_source: Transform
+    seed: int
+    ransac_fitness: float
+    feature_inliers: int
+    score: float  # robust overlap score after the short ICP (0..1)
+    fitness: float
+    inlier_rmse: float
+
+
+@dataclass(frozen=True, eq=False)
+class GlobalResult:
+    T_target_source: Transform
+    hypotheses: tuple[Hypothesis, ...]  # best first
+    distinct: int  # number of distinct poses among the hypotheses
+    runner_up_ratio: float  # score of the best *different* pose / best score (0 if none)
+    time_s: float
+
+    @property
+    def best(self) -> Hypothesis:
+        return self.hypotheses[0]
+
+
+def _score(tree, P: NDArray, T: Transform, dist: float) -> float:
+    d, _ = tree.query(apply(T, P), k=1, distance_upper_bound=dist, workers=-1)
+    d = np.where(np.isfinite(d), d, dist)
+    return float(kernel_weights(d, "tukey", dist).mean())
+
+
+def ransac(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, distance: float, seed: int, cfg: AlignConfig):
+    """One seeded Open3D RANSAC run on mutual FPFH matches with edge-length and distance checkers."""
+    m = o3d()
+    R = m.pipelines.registration
+    m.utility.random.seed(int(seed) % (2**31))
+    return R.registration_ransac_based_on_feature_matching(
+        _pc(src.points, src.normals), _pc(tgt.points, tgt.normals), to_o3d_feature(F_src), to_o3d_feature(F_tgt),
+        True, distance, R.TransformationEstimationPointToPoint(False), 3,
+        [R.CorrespondenceCheckerBasedOnEdgeLength(0.9), R.CorrespondenceCheckerBasedOnDistance(distance)],
+        R.RANSACConvergenceCriteria(cfg.ransac_max_iterations, cfg.ransac_confidence),
+    )
+
+
+def global_align(
+    src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, cfg: AlignConfig, seed: int = 0,
+) -> GlobalResult:
+    """Best of ``cfg.hypotheses`` seeded RANSAC runs, each polished by a short point-to-plane ICP."""
+    t0 = time.perf_counter()
+    V = src.voxel
+    dist = cfg.ransac_distance_factor * V
+    level = IcpLevel(voxel=V, max_correspondence_distance=2.0 * V, max_iterations=15)
+    ext = float(np.linalg.norm(np.ptp(src.points, axis=0)))
+    hyps: list[Hypothesis] = []
+    for h in range(cfg.hypotheses):
+        s = seed * 7919 + h
+        r = ransac(src, tgt, F_src, F_tgt, distance=dist, seed=s, cfg=cfg)
+        T0 = np.asarray(r.transformation, dtype=np.float64)
+        T, rep = _level_own(src, tgt, T0, level, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())
+        hyps.append(
+            Hypothesis(T, s, float(r.fitness), len(r.correspondence_set), _score(tgt.tree, src.points, T, dist), rep.fitness, rep.inlier_rmse)
+        )
+        # Independent runs that land on the same best pose confirm it: stop early.
+        best = max(hyps, key=lambda x: x.score)
+        agree = sum(not _different(x.T_target_source, best.T_target_source, V, ext) for x in hyps)
+        if agree >= cfg.agreeing_hypotheses and agree == len(hyps):
+            break
+    hyps.sort(key=lambda x: (-x.score, x.seed))
+    distinct_poses = _distinct(hyps, V, ext)
+    if len(distinct_poses) > 1 and distinct_poses[1].score >= cfg.ambiguity_ratio * distinct_poses[0].score:
+        # A close runner-up may only be a short ICP that had not finished: polish the two
+        # contenders longer and compare again before calling the result ambiguous.
+        longer = IcpLevel(voxel=V, max_correspondence_distance=2.0 * V, max_iterations=60)
+        polished = []
+        for hy in distinct_poses[:2]:
+            T, rep = _level_own(src, tgt, hy.T_target_source, longer, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())
+            polished.append(Hypothesis(T, hy.seed, hy.ransac_fitness, hy.feature_inliers, _score(tgt.tree, src.points, T, dist), rep.fitness, rep.inlier_rmse))
+        polished.sort(key=lambda x: (-x.score, x.seed))
+        others = [h for h in hyps if h.seed not in {p.seed for p in polished}]
+        hyps = polished + others
+        distinct_poses = _distinct(hyps, V, ext)
+    best = hyps[0]
+    runner = distinct_poses[1].score / best.score if len(distinct_poses) > 1 and best.score > 0 else 0.0
+    return GlobalResult(best.T_target_source, tuple(hyps), len(distinct_poses), float(runner), time.perf_counter() - t0)
+
+
+def _distinct(hyps: list[Hypothesis], voxel: float, extent: float) -> list[Hypothesis]:
+    """Hypotheses (best first) that differ from every better one by more than 2 voxels of motion."""
+    out: list[Hypothesis] = []
+    for hy in hyps:
+        if all(_different(hy.T_target_source, d.T_target_source, voxel, extent) for d in out):
+            out.append(hy)
+    return out
+
+
+def _different(Ta: Transform, Tb: Transform, voxel: float, extent: float) -> bool:
+    rot, trans = pose_error(Ta, Tb)
+    # a rotation of theta moves the far side of the cloud by about theta * extent / 2
+    return np.radians(rot) * extent / 2 > 2 * voxel or trans > 2 * voxel

@@ -1,0 +1,269 @@
+"""Pairwise registration, one-shot (:func:`align`) or step by step (:func:`prepare` then
+:func:`align_prepared`, when the UI reuses preprocessing across runs).
+
+    preprocess -> global (FPFH + RANSAC, several hypotheses) -> coarse-to-fine ICP -> trust check
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .config import AlignConfig, IcpLevel
+from .errors import InputError
+from .features import fpfh
+from .geometry import Mesh, PointCloud
+from .global_align import GlobalResult, global_align
+from .icp import refine_levels
+from .preprocess import (
+    CloudLevel, auto_voxel, finite, guess_units, local_origin, make_level, measure_spacing,
+)
+from .result import RegistrationResult
+from .transforms import Transform, apply, as_transform, invert, translation
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[str, float, str], None]  # (stage, fraction 0..1 of the whole job, message)
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedCloud:
+    """A cloud ready for registration: finite points shifted to a local origin, its spacing,
+    and lazily built resolution levels (voxel -> CloudLevel) and FPFH features."""
+
+    name: str
+    points: NDArray[np.float64]  # (N, 3) local frame = file frame - origin
+    origin: NDArray[np.float64]  # (3,)
+    spacing: float
+    n_input: int
+    remove_outliers: bool = True
+    normal_radius_factor: float = 2.0
+    _levels: dict = field(default_factory=dict, repr=False)
+    _features: dict = field(default_factory=dict, repr=False)
+
+    def level(self, voxel: float, *, denoise: bool = False) -> CloudLevel:
+        """The cloud at ``voxel`` (cached). ``denoise`` (used for the global stage) also removes
+        statistical outliers when the config asks for it."""
+        key = (round(float(voxel), 12), bool(denoise and self.remove_outliers))
+        if key not in self._levels:
+            self._levels[key] = make_level(
+                self.points, voxel, normal_radius_factor=self.normal_radius_factor, spacing=self.spacing, denoise=key[1]
+            )
+        return self._levels[key]
+
+    def features(self, voxel: float, radius: float) -> NDArray[np.float64]:
+        key = (round(float(voxel), 12), round(float(radius), 12))
+        if key not in self._features:
+            lv = self.level(voxel, denoise=True)
+            self._features[key] = fpfh(lv.points, lv.normals, radius)
+        return self._features[key]
+
+
+def _as_cloud(x, *, spacing_hint: float | None, name: str) -> tuple[NDArray, str]:
+    if isinstance(x, Mesh):
+        s = spacing_hint or float(np.linalg.norm(np.ptp(x.vertices, axis=0))) / 400.0
+        return x.sample_points(s * 0.7).points, x.name or name
+    if isinstance(x, PointCloud):
+        return x.points, x.name or name
+    return np.asarray(x, dtype=np.float64), name
+
+
+def prepare(cloud, *, config: AlignConfig = AlignConfig(), name: str = "", spacing_hint: float | None = None) -> PreparedCloud:
+    """Validate and measure a cloud (PointCloud, Mesh or (N, 3) array) for registration."""
+    P, nm = _as_cloud(cloud, spacing_hint=spacing_hint, name=name)
+    n_in = len(P) if np.ndim(P) == 2 else 0
+    try:
+        P = finite(P)
+    except InputError as exc:
+        raise InputError(exc.reason, path=nm or None) from None
+    if len(P) < 30:
+        raise InputError(f"only {len(P)} finite points: too few to register", path=nm or None)
+    o = local_origin(P)
+    Pl = P - o
+    try:
+        s = measure_spacing(Pl)
+    except InputError as exc:
+        raise InputError(exc.reason, path=nm or None) from None
+    return PreparedCloud(nm, Pl, o, s, n_in, config.remove_outliers, config.normal_radius_factor)
+
+
+def choose_voxel(src: PreparedCloud, tgt: PreparedCloud, config: AlignConfig) -> float:
+    """Global-stage voxel: the coarser of the two clouds' automatic voxels (see auto_voxel)."""
+    if config.voxel_size is not None:
+        return float(config.voxel_size)
+    return max(
+        auto_voxel(src.points, target_points=config.target_points, spacing=src.spacing),
+        auto_voxel(tgt.points, target_points=config.target_points, spacing=tgt.spacing),
+    )
+
+
+def default_levels(voxel: float, finest: float) -> tuple[IcpLevel, ...]:
+    """Halve the voxel from the global one down to ``finest`` (about 1.5x the point spacing)."""
+    voxels = [voxel]
+    while voxels[-1] / 2 > finest * 1.01 and len(voxels) < 6:
+        voxels.append(voxels[-1] / 2)
+    if voxels[-1] > finest * 1.3 and len(voxels) < 6:
+        voxels.append(finest)
+    iters = [30] * (len(voxels) - 1) + [40]
+    return tuple(IcpLevel(voxel=v, max_iterations=i) for v, i in zip(voxels, iters))
+
+
+def align(
+    source, target, *, config: AlignConfig = AlignConfig(), seed: int = 0, T_init: Transform | None = None,
+    on_progress: Progress | None = None,
+) -> RegistrationResult:
+    """Register ``source`` onto ``target`` (PointCloud, Mesh or (N, 3) arrays, same units).
+
+    Returns a :class:`RegistrationResult` whose ``T_target_source`` maps source into target;
+    ``status`` is "failed" (with ``reason``) when the answer cannot be trusted. With ``T_init``
+    the global stage is skipped.
+    """
+    t0 = time.perf_counter()
+    tgt = prepare(target, config=config, name="target")
+    src = prepare(source, config=config, name="source", spacing_hint=tgt.spacing)
+    if isinstance(target, Mesh):  # resample the mesh at the scan's density
+        tgt = prepare(target, config=config, name="target", spacing_hint=src.spacing)
+    return align_prepared(src, tgt, config=config, seed=seed, T_init=T_init, on_progress=on_progress, _t0=t0)
+
+
+def align_prepared(
+    src: PreparedCloud, tgt: PreparedCloud, *, config: AlignConfig = AlignConfig(), seed: int = 0,
+    T_init: Transform | None = None, on_progress: Progress | None = None, _t0: float | None = None,
+) -> RegistrationResult:
+    """Registration on prepared clouds (reuses their cached levels and features)."""
+    t0 = _t0 if _t0 is not None else time.perf_counter()
+    say = on_progress or (lambda stage, frac, msg: None)
+    if T_init is not None:
+        T_init = as_transform(T_init, name="T_init")
+    V = choose_voxel(src, tgt, config)
+    # finest ICP level: 1.5x the spacing, but never finer than a quarter of the global voxel
+    # (ring-structured LiDAR has a tiny along-ring spacing and wide gaps between rings)
+    finest = min(V, max(1.5 * max(src.spacing, tgt.spacing), V / 4))
+    levels = config.levels or default_levels(V, finest)
+    say("preprocess", 0.05, f"voxel {V:.4g}, {len(levels)} ICP levels")
+    gres: GlobalResult | None = None
+    t_pre = time.perf_counter()
+    if T_init is None:
+        s0, t0l = src.level(V, denoise=True), tgt.level(V, denoise=True)
+        rf = config.fpfh_radius_factor * V
+        Fs, Ft = src.features(V, rf), tgt.features(V, rf)
+        say("global", 0.3, f"FPFH + RANSAC on {len(s0)} / {len(t0l)} points, {config.hypotheses} hypotheses")
+        t_pre = time.perf_counter()
+        gres = global_align(s0, t0l, Fs, Ft, cfg=config, seed=seed)
+        T_local = gres.T_target_source
+    else:
+        T_local = translation(-tgt.origin) @ T_init @ translation(src.origin)
+    t_glob = time.perf_counter()
+
+    n = len(levels)
+    src_lv, tgt_lv = [], []
+    for lv in levels:
+        src_lv.append(src.level(lv.voxel))
+        tgt_lv.append(tgt.level(lv.voxel))
+
+    def on_level(k, rep):
+        say("icp", 0.6 + 0.35 * (k + 1) / n, f"level {k + 1}/{n} voxel {rep.voxel:.4g}: {rep.iterations} it, {rep.reason}")
+
+    say("icp", 0.6, f"{config.method} ICP, {n} levels")
+    icp = refine_levels(
+        src_lv, tgt_lv, levels, T_init=T_local, method=config.method, kernel=config.kernel, trim=config.trim,
+        convergence=config.convergence, on_level=on_level,
+    )
+    t_icp = time.perf_counter()
+
+    T_local = icp.T_target_source
+    fine_s, fine_t = src_lv[-1], tgt_lv[-1]
+    tau = levels[-1].distance
+    d_s, _ = fine_t.tree.query(apply(T_local, fine_s.points), k=1, distance_upper_bound=tau, workers=-1)
+    d_t, _ = fine_s.tree.query(apply(invert(T_local), fine_t.points), k=1, distance_upper_bound=tau, workers=-1)
+    ins = np.isfinite(d_s)
+    fitness = float(ins.mean())
+    overlap = float(np.isfinite(d_t).mean())
+    rmse = float(np.sqrt(np.mean(d_s[ins] ** 2))) if ins.any() else float("inf")
+    plane_rmse = _plane_rmse(fine_s, fine_t, T_local, tau)
+    status, reason, checks = judge(fitness, overlap, rmse, plane_rmse, tau, gres, config)
+    T = translation(tgt.origin) @ T_local @ translation(-src.origin)
+    say("done", 1.0, f"{status}: {reason}")
+    t_end = time.perf_counter()
+    diagnostics = {
+        "checks": checks,
+        "source": _describe(src),
+        "target": _describe(tgt),
+        "levels": [{"voxel": lv.voxel, "max_correspondence_distance": lv.distance, "max_iterations": lv.max_iterations} for lv in levels],
+        "seed": seed,
+        "global_skipped": T_init is not None,
+    }
+    ratio = src.spacing / tgt.spacing
+    if ratio > 8 or ratio < 1 / 8:
+        diagnostics["warning"] = f"point spacings differ {ratio:.3g}x: are both files in the same units?"
+    timings = {
+        "preprocess_s": t_pre - t0, "global_s": t_glob - t_pre, "icp_s": t_icp - t_glob, "verify_s": t_end - t_icp,
+        "total_s": t_end - t0,
+    }
+    return RegistrationResult(
+        status, reason, T, fitness, rmse, overlap, tau, V, config.method, icp.levels, gres, timings, diagnostics
+    )
+
+
+def _describe(p: PreparedCloud) -> dict:
+    world = p.points + p.origin
+    return {"name": p.name, "n_points": p.n_input, "n_finite": len(p.points), "spacing": p.spacing, "units": guess_units(world)}
+
+
+def _plane_rmse(src, tgt, T_local: Transform, tau: float) -> float:
+    """RMS point-to-plane residual of the inlier pairs: near the scan noise when the surfaces
+    coincide, near tau/sqrt(3) when they merely cross inside the inlier band."""
+    Sx = apply(T_local, src.points)
+    d, j = tgt.tree.query(Sx, k=1, distance_upper_bound=tau, workers=-1)
+    ok = np.isfinite(d)
+    if not ok.any():
+        return float("inf")
+    r = np.einsum("ij,ij->i", Sx[ok] - tgt.points[j[ok]], tgt.normals[j[ok]])
+    return float(np.sqrt(np.mean(r * r)))
+
+
+def judge(
+    fitness: float, overlap: float, rmse: float, plane_rmse: float, tau: float, gres: GlobalResult | None,
+    cfg: AlignConfig,
+):
+    """Decide whether a registration can be trusted. Returns (status, reason, checks).
+
+    Three independent tests, all judged at the finest level with inlier distance ``tau``:
+    overlap (fitness), surface agreement (point-to-plane RMSE relative to tau: coinciding
+    surfaces give residuals at the noise level, surfaces that only cross give residuals spread
+    over the whole band) and, after a global stage, uniqueness (no different pose fits as well).
+    """
+    pr = plane_rmse / tau if np.isfinite(plane_rmse) else float("inf")
+    checks = {
+        "fitness": fitness, "min_fitness": cfg.min_fitness, "overlap": overlap,
+        "rmse_ratio": rmse / tau if np.isfinite(rmse) else float("inf"),
+        "plane_rmse": plane_rmse, "plane_rmse_ratio": pr, "max_plane_rmse_ratio": cfg.max_plane_rmse_ratio,
+    }
+    problems = []
+    if fitness < cfg.min_fitness:
+        problems.append(
+            f"low overlap: only {100 * fitness:.1f}% of source points lie within {tau:.3g} of the target "
+            f"(need {100 * cfg.min_fitness:.0f}%)"
+        )
+    if pr > cfg.max_plane_rmse_ratio:
+        problems.append(
+            f"surfaces do not coincide: point-to-plane RMSE {plane_rmse:.3g} is {pr:.2f} of the inlier distance "
+            f"(need under {cfg.max_plane_rmse_ratio:.2f}; {1 / np.sqrt(3):.2f} means random crossings)"
+        )
+    if gres is not None:
+        checks.update({"distinct_poses": gres.distinct, "runner_up_ratio": gres.runner_up_ratio, "ambiguity_ratio": cfg.ambiguity_ratio})
+        if gres.runner_up_ratio >= cfg.ambiguity_ratio:
+            problems.append(
+                f"ambiguous: a different pose scores {100 * gres.runner_up_ratio:.0f}% of the best one "
+                "(symmetric shape or too little overlap)"
+            )
+    if problems:
+        return "failed", "; ".join(problems), checks
+    return "ok", (
+        f"fitness {fitness:.3f}, point-to-plane RMSE {plane_rmse:.3g} ({pr:.2f} of inlier distance {tau:.3g})"
+    ), checks

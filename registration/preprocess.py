@@ -1,0 +1,171 @@
+"""Preprocessing: finite filtering, scale measurement, voxel downsampling, outlier removal,
+normal estimation with consistent orientation, and the automatic voxel size.
+
+Every length here derives from one scale, the voxel size (see :mod:`registration.config`).
+"""
+
+from __future__ import annotations
+
+import logging
+import numpy as np
+from numpy.typing import NDArray
+
+from ._o3d import cloud as _pc
+from ._o3d import o3d
+from .errors import InputError, ParameterError
+
+log = logging.getLogger(__name__)
+
+
+def finite(points: NDArray) -> NDArray[np.float64]:
+    """Rows of ``points`` that are finite; raises when none are."""
+    P = np.asarray(points, dtype=np.float64)
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise InputError(f"points must have shape (N, 3), got {P.shape}")
+    ok = np.all(np.isfinite(P), axis=1)
+    if not ok.any():
+        raise InputError("no finite points")
+    return P if ok.all() else P[ok]
+
+
+def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0) -> float:
+    """Median nearest-neighbour distance (the scan's point spacing), from a random subset."""
+    from scipy.spatial import cKDTree
+
+    P = np.asarray(points)
+    if len(P) < 2:
+        raise InputError("need at least 2 points to measure spacing")
+    idx = np.random.default_rng(seed).choice(len(P), size=min(sample, len(P)), replace=False)
+    d, _ = cKDTree(P).query(P[idx], k=2, workers=-1)
+    nn = d[:, 1]
+    nn = nn[nn > 0]
+    if len(nn) == 0:
+        raise InputError("all points coincide: the cloud has no extent")
+    return float(np.median(nn))
+
+
+def extent(points: NDArray) -> NDArray[np.float64]:
+    """Axis-aligned extent (dx, dy, dz) of the robust bounding box (0.1 %-99.9 % quantiles)."""
+    P = np.asarray(points)
+    lo, hi = np.quantile(P, [0.001, 0.999], axis=0) if len(P) > 1000 else (P.min(0), P.max(0))
+    return np.asarray(hi - lo, dtype=np.float64)
+
+
+def guess_units(points: NDArray) -> dict:
+    """Likely length unit from the extent: a hint to report, never applied silently."""
+    diag = float(np.linalg.norm(extent(points)))
+    if diag < 0.005:
+        unit, note = "unknown", "extent under 5 mm even in metres: check the units"
+    elif diag < 3.0:
+        unit, note = "m", "object-sized in metres (or a very small part in inches)"
+    elif diag < 40.0:
+        unit, note = "inch", "could be inches (a part) or metres (a room)"
+    elif diag < 3000.0:
+        unit, note = "mm", "part-sized in millimetres (or a scene in metres)"
+    else:
+        unit, note = "mm", "large extent: a scene in metres or a large part in millimetres"
+    return {"likely": unit, "diagonal": diag, "note": note}
+
+
+def local_origin(points: NDArray) -> NDArray[np.float64]:
+    """A rounded centre used to shift far-from-origin coordinates (e.g. survey grids) near zero."""
+    c = np.median(np.asarray(points)[:: max(1, len(points) // 10000)], axis=0)
+    return np.asarray(c, dtype=np.float64)
+
+
+def voxel_downsample(points: NDArray, voxel: float, normals: NDArray | None = None):
+    """Centroid per occupied voxel (Open3D). Returns (points, normals or None)."""
+    if not voxel > 0:
+        raise ParameterError(f"voxel size must be > 0, got {voxel}")
+    pc = _pc(points, normals).voxel_down_sample(float(voxel))
+    P = np.asarray(pc.points)
+    N = np.asarray(pc.normals) if normals is not None and pc.has_normals() else None
+    if N is not None:
+        N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+    return P, N
+
+
+def remove_outliers(points: NDArray, *, neighbors: int = 20, std_ratio: float = 2.5) -> NDArray[np.int64]:
+    """Indices of points kept by the statistical outlier filter (mean neighbour distance)."""
+    if len(points) <= neighbors:
+        return np.arange(len(points))
+    _, idx = _pc(points).remove_statistical_outlier(nb_neighbors=neighbors, std_ratio=std_ratio)
+    return np.asarray(idx, dtype=np.int64)
+
+
+def estimate_normals(
+    points: NDArray, radius: float, *, max_nn: int = 30, viewpoint: NDArray | None = None
+) -> NDArray[np.float64]:
+    """Unit normals from local PCA (Open3D), oriented consistently.
+
+    With a ``viewpoint`` (the sensor origin, when known) every normal faces it. Without one the
+    orientation is propagated over the neighbourhood graph and the whole cloud is then flipped so
+    that most normals point away from its centroid: a rule that moves with the cloud, so the
+    same scan gives the same features wherever it lies.
+    """
+    m = o3d()
+    pc = _pc(points)
+    pc.estimate_normals(m.geometry.KDTreeSearchParamHybrid(radius=float(radius), max_nn=max_nn))
+    if viewpoint is not None:
+        pc.orient_normals_towards_camera_location(np.asarray(viewpoint, dtype=np.float64))
+        return np.asarray(pc.normals)
+    N = np.asarray(pc.normals)
+    P = np.asarray(points)
+    out = np.sign(np.einsum("ij,ij->i", N, P - P.mean(0)))
+    N = N * np.where(out < 0, -1.0, 1.0)[:, None]
+    return np.ascontiguousarray(N)
+
+
+def auto_voxel(points: NDArray, *, target_points: int = 3000, spacing: float | None = None) -> float:
+    """Voxel size for the global stage: the one whose grid keeps about ``target_points`` points.
+
+    Starts from the measured spacing (a surface of n points at spacing s covers about n s^2, so a
+    voxel v keeps about n (s/v)^2), then corrects by measuring, so that density variations (near
+    and far returns of a LiDAR) do not fool it. Never finer than 2x the spacing.
+    """
+    P = np.asarray(points)
+    s = spacing if spacing is not None else measure_spacing(P)
+    if len(P) <= target_points:
+        return 2.0 * s
+    v = max(2.0 * s, s * np.sqrt(len(P) / target_points))
+    for _ in range(6):
+        n = len(_pc(P).voxel_down_sample(v).points)
+        ratio = n / target_points
+        if 0.8 < ratio < 1.25:
+            break
+        v *= ratio ** 0.5
+    return float(max(v, 2.0 * s))
+
+
+class CloudLevel:
+    """One resolution of a cloud in the local frame: points, a KD-tree, and oriented normals
+    (estimated on first use, with radius ``normal_radius``)."""
+
+    def __init__(self, voxel: float, points: NDArray, normal_radius: float, normals: NDArray | None = None) -> None:
+        from scipy.spatial import cKDTree
+
+        self.voxel = float(voxel)
+        self.points = np.ascontiguousarray(points, dtype=np.float64)
+        self.normal_radius = float(normal_radius)
+        self.tree = cKDTree(self.points)
+        self._normals = normals
+
+    @property
+    def normals(self) -> NDArray[np.float64]:
+        if self._normals is None:
+            self._normals = estimate_normals(self.points, self.normal_radius)
+        return self._normals
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+
+def make_level(points: NDArray, voxel: float, *, normal_radius_factor: float, spacing: float, denoise: bool = False) -> CloudLevel:
+    """Downsample ``points`` to ``voxel`` (kept as is when the voxel is under the spacing);
+    ``denoise`` also drops statistical outliers."""
+    P = points if voxel <= spacing else voxel_downsample(points, voxel)[0]
+    if denoise and len(P) > 100:
+        P = P[remove_outliers(P)]
+    if len(P) < 10:
+        raise InputError(f"only {len(P)} points left at voxel {voxel:.4g}: the cloud is too small or too sparse")
+    return CloudLevel(voxel, P, normal_radius_factor * max(voxel, spacing))

@@ -1,0 +1,90 @@
+"""Frozen results that carry their own diagnostics, and their JSON form."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .global_align import GlobalResult
+from .icp import LevelReport
+from .transforms import Transform
+
+
+@dataclass(frozen=True, eq=False)
+class RegistrationResult:
+    """Outcome of a pairwise registration.
+
+    T_target_source : (4, 4) float64, maps source points into the target frame (file units)
+    status : "ok" or "failed"; reason says why (also for "ok": what was checked)
+    fitness : share of source points with a target point within ``inlier_distance`` (finest level)
+    overlap : share of target points with a source point within ``inlier_distance``
+    inlier_rmse : RMS distance of those source inliers
+    """
+
+    status: str
+    reason: str
+    T_target_source: Transform
+    fitness: float
+    inlier_rmse: float
+    overlap: float
+    inlier_distance: float
+    voxel_size: float
+    method: str
+    icp_levels: tuple[LevelReport, ...]
+    global_stage: GlobalResult | None
+    timings: dict
+    diagnostics: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def iterations(self) -> tuple[int, ...]:
+        return tuple(lv.iterations for lv in self.icp_levels)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (the CLI's ``--json`` object)."""
+        g = self.global_stage
+        out = {
+            "status": self.status,
+            "reason": self.reason,
+            "T_target_source": np.asarray(self.T_target_source).tolist(),
+            "fitness": self.fitness,
+            "inlier_rmse": self.inlier_rmse,
+            "overlap": self.overlap,
+            "inlier_distance": self.inlier_distance,
+            "voxel_size": self.voxel_size,
+            "method": self.method,
+            "iterations": list(self.iterations),
+            "icp_levels": [asdict(lv) for lv in self.icp_levels],
+            "global": None
+            if g is None
+            else {
+                "hypotheses": [
+                    {
+                        "seed": h.seed, "score": h.score, "fitness": h.fitness, "inlier_rmse": h.inlier_rmse,
+                        "ransac_fitness": h.ransac_fitness, "feature_inliers": h.feature_inliers,
+                    }
+                    for h in g.hypotheses
+                ],
+                "distinct_poses": g.distinct,
+                "runner_up_ratio": g.runner_up_ratio,
+            },
+            "timings": dict(self.timings),
+            "diagnostics": _jsonable(self.diagnostics),
+        }
+        return out
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    return x

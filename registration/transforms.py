@@ -1,0 +1,134 @@
+"""Rigid-transform conventions, written once.
+
+A transform is a (4, 4) float64 matrix named by its frames: ``T_target_source`` maps a point
+expressed in the source frame into the target frame, ``p_t = R @ p_s + t``. Compose by frame
+names: ``T_a_c = T_a_b @ T_b_c``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Points = NDArray[np.float64]  # (N, 3) float64, in the frame named by the variable
+Transform = NDArray[np.float64]  # (4, 4) float64, T_to_from
+
+
+def as_transform(T: ArrayLike, *, name: str = "transform") -> Transform:
+    """Validate and return ``T`` as a (4, 4) float64 rigid transform."""
+    from .errors import ParameterError
+
+    M = np.asarray(T, dtype=np.float64)
+    if M.shape != (4, 4):
+        raise ParameterError(f"{name} must be 4x4, got shape {M.shape}")
+    if not np.all(np.isfinite(M)):
+        raise ParameterError(f"{name} contains NaN or infinite values")
+    R = M[:3, :3]
+    if not np.allclose(M[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
+        raise ParameterError(f"{name} last row must be [0, 0, 0, 1]")
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0:
+        raise ParameterError(f"{name} rotation block is not a proper rotation")
+    return M
+
+
+def make_transform(R: ArrayLike | None = None, t: ArrayLike | None = None) -> Transform:
+    """Build a 4x4 from a 3x3 rotation and a 3-vector translation."""
+    T = np.eye(4)
+    if R is not None:
+        T[:3, :3] = np.asarray(R, dtype=np.float64)
+    if t is not None:
+        T[:3, 3] = np.asarray(t, dtype=np.float64).reshape(3)
+    return T
+
+
+def apply(T: Transform, points: Points) -> Points:
+    """``p_target = apply(T_target_source, p_source)`` for (N, 3) points."""
+    P = np.asarray(points, dtype=np.float64)
+    return P @ T[:3, :3].T + T[:3, 3]
+
+
+def rotate(T: Transform, vectors: Points) -> Points:
+    """Rotate direction vectors (normals) by the rotation part of ``T``."""
+    return np.asarray(vectors, dtype=np.float64) @ T[:3, :3].T
+
+
+def invert(T: Transform) -> Transform:
+    """Exact inverse of a rigid transform."""
+    R = T[:3, :3]
+    out = np.eye(4)
+    out[:3, :3] = R.T
+    out[:3, 3] = -R.T @ T[:3, 3]
+    return out
+
+
+def translation(t: ArrayLike) -> Transform:
+    return make_transform(None, t)
+
+
+def project_to_rotation(M: ArrayLike) -> NDArray[np.float64]:
+    """Closest proper rotation to a 3x3 matrix (SVD)."""
+    U, _, Vt = np.linalg.svd(np.asarray(M, dtype=np.float64))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
+    return U @ D @ Vt
+
+
+def exp_se3(xi: ArrayLike) -> Transform:
+    """SE(3) increment from a 6-vector ``[wx, wy, wz, tx, ty, tz]`` (rotation vector, translation)."""
+    xi = np.asarray(xi, dtype=np.float64)
+    w, v = xi[:3], xi[3:]
+    theta = float(np.linalg.norm(w))
+    K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    if theta < 1e-12:
+        R = np.eye(3) + K
+    else:
+        R = np.eye(3) + np.sin(theta) / theta * K + (1 - np.cos(theta)) / theta**2 * K @ K
+    return make_transform(project_to_rotation(R), v)
+
+
+def rotation_angle_deg(R: ArrayLike) -> float:
+    """Angle of a rotation matrix, in degrees, in [0, 180]."""
+    c = (np.trace(np.asarray(R)[:3, :3]) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def pose_error(T_est: Transform, T_ref: Transform) -> tuple[float, float]:
+    """(rotation error in degrees, translation error in file units) of ``inv(T_ref) @ T_est``."""
+    D = invert(T_ref) @ T_est
+    return rotation_angle_deg(D[:3, :3]), float(np.linalg.norm(D[:3, 3]))
+
+
+def random_rotation(rng: np.random.Generator, *, max_angle_deg: float = 180.0) -> NDArray[np.float64]:
+    """A rotation with a uniformly random axis and an angle uniform in [0, max_angle_deg]."""
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    angle = np.radians(rng.uniform(0.0, max_angle_deg))
+    return exp_se3(np.concatenate([axis * angle, np.zeros(3)]))[:3, :3]
+
+
+def quat_xyzw_to_matrix(q: ArrayLike) -> NDArray[np.float64]:
+    """Rotation matrix of a unit quaternion written (qx, qy, qz, qw)."""
+    x, y, z, w = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def read_stanford_conf(path: str) -> dict[str, Transform]:
+    """Poses ``T_world_scan`` from a Stanford ``.conf`` file, keyed by scan file name.
+
+    The files write the quaternion (qx, qy, qz, qw) and the scans align with qw negated:
+    ``p_world = R(qx, qy, qz, -qw) p + t`` (verified on the bunny, see samples/README.md).
+    """
+    poses: dict[str, Transform] = {}
+    with open(path, encoding="utf-8") as fh:
+        for line in fh:
+            parts = line.split()
+            if len(parts) == 9 and parts[0] == "bmesh":
+                t = [float(v) for v in parts[2:5]]
+                qx, qy, qz, qw = (float(v) for v in parts[5:9])
+                poses[parts[1]] = make_transform(quat_xyzw_to_matrix([qx, qy, qz, -qw]), t)
+    return poses
