@@ -25,14 +25,19 @@ class IcpLevel:
     voxel : grid size the clouds are downsampled to at this level (file units)
     max_correspondence_distance : pairs farther apart are ignored (default: 2 x voxel)
     max_iterations : iteration cap for this level
+    max_source_points : the source is randomly thinned to this many points at this level
+        (seeded; ICP precision depends little on more); None = all
     """
 
     voxel: float
     max_correspondence_distance: float | None = None
     max_iterations: int = 30
+    max_source_points: int | None = 10000
 
     def __post_init__(self) -> None:
         _positive("IcpLevel.voxel", self.voxel)
+        if self.max_source_points is not None and (not isinstance(self.max_source_points, int) or self.max_source_points < 100):
+            raise ParameterError(f"IcpLevel.max_source_points must be an int >= 100 or None, got {self.max_source_points!r}")
         _positive("IcpLevel.max_correspondence_distance", self.max_correspondence_distance, allow_none=True)
         if not isinstance(self.max_iterations, int) or not 1 <= self.max_iterations <= 10000:
             raise ParameterError(f"IcpLevel.max_iterations must be an int in [1, 10000], got {self.max_iterations!r}")
@@ -52,8 +57,8 @@ class Convergence:
 
     relative_fitness: float = 1e-5
     relative_rmse: float = 1e-5
-    translation: float = 1e-3
-    rotation_deg: float = 1e-3
+    translation: float = 5e-3
+    rotation_deg: float = 5e-3
 
 
 @dataclass(frozen=True)

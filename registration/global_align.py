@@ -33,19 +33,30 @@ class Hypothesis:
 class GlobalResult:
     T_target_source: Transform
     hypotheses: tuple[Hypothesis, ...]  # best first
-    distinct: int  # number of distinct poses among the hypotheses
-    runner_up_ratio: float  # score of the best *different* pose / best score (0 if none)
+    distinct_poses: tuple[Hypothesis, ...]  # best first, each differing from every better one
+    runner_up_ratio: float  # coarse score of the best *different* pose / best score (0 if none)
     time_s: float
+
+    @property
+    def distinct(self) -> int:
+        return len(self.distinct_poses)
 
     @property
     def best(self) -> Hypothesis:
         return self.hypotheses[0]
 
 
-def _score(tree, P: NDArray, T: Transform, dist: float) -> float:
-    d, _ = tree.query(apply(T, P), k=1, distance_upper_bound=dist, workers=-1)
-    d = np.where(np.isfinite(d), d, dist)
-    return float(kernel_weights(d, "tukey", dist).mean())
+def score(src: CloudLevel, tgt: CloudLevel, T: Transform, dist: float) -> float:
+    """Robust agreement score in [0, 1]: Tukey weight of each source point's point-to-plane
+    residual (scale ``dist / 2``), zero beyond ``dist``. Surfaces that merely cross score low."""
+    Sx = apply(T, src.points)
+    d, j = tgt.tree.query(Sx, k=1, distance_upper_bound=dist, workers=-1)
+    ok = np.isfinite(d)
+    w = np.zeros(len(Sx))
+    if ok.any():
+        r = np.einsum("ij,ij->i", Sx[ok] - tgt.points[j[ok]], tgt.normals[j[ok]])
+        w[ok] = kernel_weights(r, "tukey", dist / 2)
+    return float(w.mean())
 
 
 def ransac(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, distance: float, seed: int, cfg: AlignConfig):
@@ -77,42 +88,32 @@ def global_align(
         T0 = np.asarray(r.transformation, dtype=np.float64)
         T, rep = _level_own(src, tgt, T0, level, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())
         hyps.append(
-            Hypothesis(T, s, float(r.fitness), len(r.correspondence_set), _score(tgt.tree, src.points, T, dist), rep.fitness, rep.inlier_rmse)
+            Hypothesis(T, s, float(r.fitness), len(r.correspondence_set), score(src, tgt, T, dist), rep.fitness, rep.inlier_rmse)
         )
         # Independent runs that land on the same best pose confirm it: stop early.
         best = max(hyps, key=lambda x: x.score)
-        agree = sum(not _different(x.T_target_source, best.T_target_source, V, ext) for x in hyps)
+        agree = sum(not different(x.T_target_source, best.T_target_source, V, ext) for x in hyps)
         if agree >= cfg.agreeing_hypotheses and agree == len(hyps):
             break
     hyps.sort(key=lambda x: (-x.score, x.seed))
     distinct_poses = _distinct(hyps, V, ext)
-    if len(distinct_poses) > 1 and distinct_poses[1].score >= cfg.ambiguity_ratio * distinct_poses[0].score:
-        # A close runner-up may only be a short ICP that had not finished: polish the two
-        # contenders longer and compare again before calling the result ambiguous.
-        longer = IcpLevel(voxel=V, max_correspondence_distance=2.0 * V, max_iterations=60)
-        polished = []
-        for hy in distinct_poses[:2]:
-            T, rep = _level_own(src, tgt, hy.T_target_source, longer, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())
-            polished.append(Hypothesis(T, hy.seed, hy.ransac_fitness, hy.feature_inliers, _score(tgt.tree, src.points, T, dist), rep.fitness, rep.inlier_rmse))
-        polished.sort(key=lambda x: (-x.score, x.seed))
-        others = [h for h in hyps if h.seed not in {p.seed for p in polished}]
-        hyps = polished + others
-        distinct_poses = _distinct(hyps, V, ext)
     best = hyps[0]
     runner = distinct_poses[1].score / best.score if len(distinct_poses) > 1 and best.score > 0 else 0.0
-    return GlobalResult(best.T_target_source, tuple(hyps), len(distinct_poses), float(runner), time.perf_counter() - t0)
+    return GlobalResult(
+        best.T_target_source, tuple(hyps), tuple(distinct_poses), float(runner), time.perf_counter() - t0
+    )
 
 
 def _distinct(hyps: list[Hypothesis], voxel: float, extent: float) -> list[Hypothesis]:
     """Hypotheses (best first) that differ from every better one by more than 2 voxels of motion."""
     out: list[Hypothesis] = []
     for hy in hyps:
-        if all(_different(hy.T_target_source, d.T_target_source, voxel, extent) for d in out):
+        if all(different(hy.T_target_source, d.T_target_source, voxel, extent) for d in out):
             out.append(hy)
     return out
 
 
-def _different(Ta: Transform, Tb: Transform, voxel: float, extent: float) -> bool:
+def different(Ta: Transform, Tb: Transform, voxel: float, extent: float) -> bool:
     rot, trans = pose_error(Ta, Tb)
     # a rotation of theta moves the far side of the cloud by about theta * extent / 2
-    return np.radians(rot) * extent / 2 > 2 * voxel or trans > 2 * voxel
+    return bool(np.radians(rot) * extent / 2 > 2 * voxel or trans > 2 * voxel)

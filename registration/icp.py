@@ -101,6 +101,9 @@ def _level_own(
     dist = level.distance
     scale = dist if kernel == "tukey" else 0.5 * level.voxel
     S = src.points
+    if level.max_source_points is not None and len(S) > level.max_source_points:
+        pick = np.random.default_rng(len(S)).choice(len(S), size=level.max_source_points, replace=False)
+        S = S[np.sort(pick)]
     prev: tuple[float, float] | None = None
     reason, it = "max_iterations", 0
     for it in range(1, level.max_iterations + 1):
@@ -132,8 +135,8 @@ def _level_own(
             reason = "relative_change"
             break
         prev = (fit, rmse)
-    fit, rmse, _, _ = _evaluate(tgt.tree, S, T, dist)
-    rep = LevelReport(level.voxel, dist, it, reason, fit, rmse, len(S), len(tgt), time.perf_counter() - t0)
+    fit, rmse, _, _ = _evaluate(tgt.tree, src.points, T, dist)
+    rep = LevelReport(level.voxel, dist, it, reason, fit, rmse, len(src), len(tgt), time.perf_counter() - t0)
     return T, rep
 
 

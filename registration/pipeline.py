@@ -18,7 +18,7 @@ from .config import AlignConfig, IcpLevel
 from .errors import InputError
 from .features import fpfh
 from .geometry import Mesh, PointCloud
-from .global_align import GlobalResult, global_align
+from .global_align import GlobalResult, different, global_align, score
 from .icp import refine_levels
 from .preprocess import (
     CloudLevel, auto_voxel, finite, guess_units, local_origin, make_level, measure_spacing,
@@ -47,13 +47,13 @@ class PreparedCloud:
     _features: dict = field(default_factory=dict, repr=False)
 
     def level(self, voxel: float, *, denoise: bool = False) -> CloudLevel:
-        """The cloud at ``voxel`` (cached). ``denoise`` (used for the global stage) also removes
-        statistical outliers when the config asks for it."""
+        """The cloud at ``voxel`` (cached). ``denoise=True`` is the global stage's version: statistical
+        outliers removed (when the config asks) and ball normals for FPFH."""
         key = (round(float(voxel), 12), bool(denoise and self.remove_outliers))
         if key not in self._levels:
-            self._levels[key] = make_level(
-                self.points, voxel, normal_radius_factor=self.normal_radius_factor, spacing=self.spacing, denoise=key[1]
-            )
+            # the global stage's FPFH wants ball normals (2 voxels); ICP levels use 20-NN normals
+            factor = self.normal_radius_factor if denoise else None
+            self._levels[key] = make_level(self.points, voxel, normal_radius_factor=factor, spacing=self.spacing, denoise=key[1])
         return self._levels[key]
 
     def features(self, voxel: float, radius: float) -> NDArray[np.float64]:
@@ -161,24 +161,36 @@ def align_prepared(
     t_glob = time.perf_counter()
 
     n = len(levels)
-    src_lv, tgt_lv = [], []
-    for lv in levels:
-        src_lv.append(src.level(lv.voxel))
-        tgt_lv.append(tgt.level(lv.voxel))
+    src_lv = [src.level(lv.voxel) for lv in levels]
+    tgt_lv = [tgt.level(lv.voxel) for lv in levels]
+    tau = levels[-1].distance
 
-    def on_level(k, rep):
-        say("icp", 0.6 + 0.35 * (k + 1) / n, f"level {k + 1}/{n} voxel {rep.voxel:.4g}: {rep.iterations} it, {rep.reason}")
+    def run_icp(T_start, label):
+        def on_level(k, rep):
+            say("icp", 0.6 + 0.35 * (k + 1) / n, f"{label}level {k + 1}/{n} voxel {rep.voxel:.4g}: {rep.iterations} it, {rep.reason}")
+
+        res = refine_levels(
+            src_lv, tgt_lv, levels, T_init=T_start, method=config.method, kernel=config.kernel, trim=config.trim,
+            convergence=config.convergence, on_level=on_level,
+        )
+        return res, score(src_lv[-1], tgt_lv[-1], res.T_target_source, tau)
 
     say("icp", 0.6, f"{config.method} ICP, {n} levels")
-    icp = refine_levels(
-        src_lv, tgt_lv, levels, T_init=T_local, method=config.method, kernel=config.kernel, trim=config.trim,
-        convergence=config.convergence, on_level=on_level,
-    )
+    icp, fine_score = run_icp(T_local, "")
+    ambiguity = None
+    if gres is not None and gres.distinct > 1 and gres.runner_up_ratio >= config.ambiguity_ratio:
+        # A close runner-up at the coarse level: refine it all the way too and compare at the
+        # finest level, where a nearby local minimum usually separates from the true pose.
+        icp2, score2 = run_icp(gres.distinct_poses[1].T_target_source, "runner-up ")
+        ext = float(np.linalg.norm(np.ptp(src_lv[-1].points, axis=0)))
+        if score2 > fine_score:
+            icp, icp2, fine_score, score2 = icp2, icp, score2, fine_score
+        same = not different(icp.T_target_source, icp2.T_target_source, levels[-1].voxel, ext)
+        ambiguity = 0.0 if same or fine_score <= 0 else score2 / fine_score
     t_icp = time.perf_counter()
 
     T_local = icp.T_target_source
     fine_s, fine_t = src_lv[-1], tgt_lv[-1]
-    tau = levels[-1].distance
     d_s, _ = fine_t.tree.query(apply(T_local, fine_s.points), k=1, distance_upper_bound=tau, workers=-1)
     d_t, _ = fine_s.tree.query(apply(invert(T_local), fine_t.points), k=1, distance_upper_bound=tau, workers=-1)
     ins = np.isfinite(d_s)
@@ -186,7 +198,7 @@ def align_prepared(
     overlap = float(np.isfinite(d_t).mean())
     rmse = float(np.sqrt(np.mean(d_s[ins] ** 2))) if ins.any() else float("inf")
     plane_rmse = _plane_rmse(fine_s, fine_t, T_local, tau)
-    status, reason, checks = judge(fitness, overlap, rmse, plane_rmse, tau, gres, config)
+    status, reason, checks = judge(fitness, overlap, rmse, plane_rmse, tau, gres, ambiguity, config)
     T = translation(tgt.origin) @ T_local @ translation(-src.origin)
     say("done", 1.0, f"{status}: {reason}")
     t_end = time.perf_counter()
@@ -229,14 +241,15 @@ def _plane_rmse(src, tgt, T_local: Transform, tau: float) -> float:
 
 def judge(
     fitness: float, overlap: float, rmse: float, plane_rmse: float, tau: float, gres: GlobalResult | None,
-    cfg: AlignConfig,
+    ambiguity: float | None, cfg: AlignConfig,
 ):
     """Decide whether a registration can be trusted. Returns (status, reason, checks).
 
     Three independent tests, all judged at the finest level with inlier distance ``tau``:
     overlap (fitness), surface agreement (point-to-plane RMSE relative to tau: coinciding
     surfaces give residuals at the noise level, surfaces that only cross give residuals spread
-    over the whole band) and, after a global stage, uniqueness (no different pose fits as well).
+    over the whole band) and, after a global stage, uniqueness: ``ambiguity`` is the fine-level
+    score of the best different pose over the chosen one's (None when no close contender).
     """
     pr = plane_rmse / tau if np.isfinite(plane_rmse) else float("inf")
     checks = {
@@ -256,10 +269,13 @@ def judge(
             f"(need under {cfg.max_plane_rmse_ratio:.2f}; {1 / np.sqrt(3):.2f} means random crossings)"
         )
     if gres is not None:
-        checks.update({"distinct_poses": gres.distinct, "runner_up_ratio": gres.runner_up_ratio, "ambiguity_ratio": cfg.ambiguity_ratio})
-        if gres.runner_up_ratio >= cfg.ambiguity_ratio:
+        checks.update({
+            "distinct_poses": gres.distinct, "coarse_runner_up_ratio": gres.runner_up_ratio,
+            "fine_runner_up_ratio": ambiguity, "ambiguity_ratio": cfg.ambiguity_ratio,
+        })
+        if ambiguity is not None and ambiguity >= cfg.ambiguity_ratio:
             problems.append(
-                f"ambiguous: a different pose scores {100 * gres.runner_up_ratio:.0f}% of the best one "
+                f"ambiguous: a different pose scores {100 * ambiguity:.0f}% of the best one after full refinement "
                 "(symmetric shape or too little overlap)"
             )
     if problems:

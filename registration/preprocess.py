@@ -94,9 +94,13 @@ def remove_outliers(points: NDArray, *, neighbors: int = 20, std_ratio: float = 
 
 
 def estimate_normals(
-    points: NDArray, radius: float, *, max_nn: int = 30, viewpoint: NDArray | None = None
+    points: NDArray, radius: float | None, *, max_nn: int = 30, viewpoint: NDArray | None = None
 ) -> NDArray[np.float64]:
     """Unit normals from local PCA (Open3D), oriented consistently.
+
+    With a ``radius`` the neighbourhood is the hybrid radius/``max_nn`` ball (what FPFH expects);
+    with ``radius=None`` it is the ``max_nn`` nearest neighbours, which stays a surface patch on
+    anisotropic scans (LiDAR rings, scan lines) where a small ball holds a single line of points.
 
     With a ``viewpoint`` (the sensor origin, when known) every normal faces it. Without one the
     orientation is propagated over the neighbourhood graph and the whole cloud is then flipped so
@@ -105,7 +109,10 @@ def estimate_normals(
     """
     m = o3d()
     pc = _pc(points)
-    pc.estimate_normals(m.geometry.KDTreeSearchParamHybrid(radius=float(radius), max_nn=max_nn))
+    if radius is None:
+        pc.estimate_normals(m.geometry.KDTreeSearchParamKNN(knn=max_nn))
+    else:
+        pc.estimate_normals(m.geometry.KDTreeSearchParamHybrid(radius=float(radius), max_nn=max_nn))
     if viewpoint is not None:
         pc.orient_normals_towards_camera_location(np.asarray(viewpoint, dtype=np.float64))
         return np.asarray(pc.normals)
@@ -116,20 +123,36 @@ def estimate_normals(
     return np.ascontiguousarray(N)
 
 
-def auto_voxel(points: NDArray, *, target_points: int = 3000, spacing: float | None = None) -> float:
+def occupied_voxels(points: NDArray, voxel: float) -> int:
+    """Number of occupied voxels, not counting isolated outliers: where the voxel of a typical
+    point (the point-weighted median occupancy) holds 6 or more points, voxels holding a single
+    point are left out."""
+    keys = np.floor((points - points.min(0)) / voxel).astype(np.int64)
+    span = keys.max(0) + 1
+    flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+    _, counts = np.unique(flat, return_counts=True)
+    c = np.sort(counts)
+    typical = c[np.searchsorted(np.cumsum(c), 0.5 * c.sum())]
+    if typical >= 6:
+        return int((counts >= 2).sum())
+    return len(counts)
+
+
+def auto_voxel(points: NDArray, *, target_points: int = 2500, spacing: float | None = None) -> float:
     """Voxel size for the global stage: the one whose grid keeps about ``target_points`` points.
 
     Starts from the measured spacing (a surface of n points at spacing s covers about n s^2, so a
-    voxel v keeps about n (s/v)^2), then corrects by measuring, so that density variations (near
-    and far returns of a LiDAR) do not fool it. Never finer than 2x the spacing.
+    voxel v keeps about n (s/v)^2), then corrects by counting occupied voxels, so that density
+    variations (near and far returns of a LiDAR) do not fool it, nor do isolated outliers (see
+    occupied_voxels). Never finer than 2x the spacing.
     """
     P = np.asarray(points)
     s = spacing if spacing is not None else measure_spacing(P)
     if len(P) <= target_points:
         return 2.0 * s
     v = max(2.0 * s, s * np.sqrt(len(P) / target_points))
-    for _ in range(6):
-        n = len(_pc(P).voxel_down_sample(v).points)
+    for _ in range(8):
+        n = max(occupied_voxels(P, v), 1)
         ratio = n / target_points
         if 0.8 < ratio < 1.25:
             break
@@ -141,31 +164,35 @@ class CloudLevel:
     """One resolution of a cloud in the local frame: points, a KD-tree, and oriented normals
     (estimated on first use, with radius ``normal_radius``)."""
 
-    def __init__(self, voxel: float, points: NDArray, normal_radius: float, normals: NDArray | None = None) -> None:
+    def __init__(self, voxel: float, points: NDArray, normal_radius: float | None, normals: NDArray | None = None) -> None:
         from scipy.spatial import cKDTree
 
         self.voxel = float(voxel)
         self.points = np.ascontiguousarray(points, dtype=np.float64)
-        self.normal_radius = float(normal_radius)
+        self.normal_radius = None if normal_radius is None else float(normal_radius)
         self.tree = cKDTree(self.points)
         self._normals = normals
 
     @property
     def normals(self) -> NDArray[np.float64]:
         if self._normals is None:
-            self._normals = estimate_normals(self.points, self.normal_radius)
+            self._normals = estimate_normals(self.points, self.normal_radius, max_nn=30 if self.normal_radius else 20)
         return self._normals
 
     def __len__(self) -> int:
         return len(self.points)
 
 
-def make_level(points: NDArray, voxel: float, *, normal_radius_factor: float, spacing: float, denoise: bool = False) -> CloudLevel:
+def make_level(
+    points: NDArray, voxel: float, *, normal_radius_factor: float | None, spacing: float, denoise: bool = False
+) -> CloudLevel:
     """Downsample ``points`` to ``voxel`` (kept as is when the voxel is under the spacing);
-    ``denoise`` also drops statistical outliers."""
+    ``denoise`` also drops statistical outliers. Normals use a ball of ``normal_radius_factor``
+    voxels, or the 20 nearest neighbours when it is None."""
     P = points if voxel <= spacing else voxel_downsample(points, voxel)[0]
     if denoise and len(P) > 100:
         P = P[remove_outliers(P)]
     if len(P) < 10:
         raise InputError(f"only {len(P)} points left at voxel {voxel:.4g}: the cloud is too small or too sparse")
-    return CloudLevel(voxel, P, normal_radius_factor * max(voxel, spacing))
+    radius = None if normal_radius_factor is None else normal_radius_factor * max(voxel, spacing)
+    return CloudLevel(voxel, P, radius)

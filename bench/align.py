@@ -1,0 +1,89 @@
+"""Side-by-side benchmark: ScanQC's `align` (no options) against Open3D's documented pipeline
+(given a well-chosen voxel per data set), on the real pairs with random initial poses.
+
+    python bench/align.py [--trials 3] [--families bunny,lidar,3dmatch,negative] [--json out.json]
+
+A case succeeds when the pose is within its tolerance (bunny 2 deg / 2 mm, 3DMatch 15 deg /
+30 cm, LiDAR 0.5 deg / 10 cm); for ScanQC it must also say `ok`. Negative cases (no true pose)
+succeed when ScanQC says `failed`; for the reference, which has no way to say so, they are
+listed but not scored. Prints counts, confident-wrong answers and the time ratio ours/reference.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.cases import bunny_cases, lidar_cases, negative_cases, threedmatch_cases  # noqa: E402
+from bench.reference import open3d_reference  # noqa: E402
+from registration import align  # noqa: E402
+from registration.transforms import pose_error  # noqa: E402
+
+FAMILIES = {"bunny": bunny_cases, "lidar": lidar_cases, "3dmatch": threedmatch_cases, "negative": negative_cases}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=3, help="random initial poses per case")
+    ap.add_argument("--families", default="bunny,lidar,3dmatch,negative")
+    ap.add_argument("--json", type=Path, help="write per-case rows here")
+    args = ap.parse_args()
+
+    rows = []
+    align(*[c for c in (lambda c: (c.source[:5000], c.target[:5000]))(bunny_cases(1, sources=("bun045",), variants=("clean",))[0])])  # warm-up imports
+    for fam in args.families.split(","):
+        cases = FAMILIES[fam](args.trials if fam != "negative" else max(1, args.trials))
+        for c in cases:
+            t0 = time.perf_counter()
+            r = align(c.source, c.target, seed=0)
+            t_ours = time.perf_counter() - t0
+            T_ref, fit_ref, t_ref = open3d_reference(c.source, c.target, c.ref_voxel)
+            if c.T_gt is None:
+                ours_ok, ref_ok = r.status == "failed", None
+                e_ours = e_ref = (float("nan"), float("nan"))
+            else:
+                e_ours, e_ref = pose_error(r.T_target_source, c.T_gt), pose_error(T_ref, c.T_gt)
+                within = lambda e: e[0] < c.rot_tol_deg and e[1] < c.trans_tol  # noqa: E731
+                ours_ok, ref_ok = r.status == "ok" and within(e_ours), within(e_ref)
+            row = {
+                "case": c.label, "family": c.family, "ours_status": r.status, "ours_success": ours_ok,
+                "ours_rot_deg": e_ours[0], "ours_trans": e_ours[1], "ours_s": t_ours,
+                "ref_success": ref_ok, "ref_rot_deg": e_ref[0], "ref_trans": e_ref[1], "ref_s": t_ref,
+                "confident_wrong": c.T_gt is not None and r.status == "ok" and not ours_ok or (c.T_gt is None and r.status == "ok"),
+                "reason": r.reason,
+            }
+            rows.append(row)
+            print(
+                f"{c.label:42s} ours {r.status:6s} {'OK ' if ours_ok else 'BAD'} {e_ours[0]:7.3f} deg {e_ours[1]:9.5f} "
+                f"{t_ours:6.2f}s | ref {'OK ' if ref_ok else ('-- ' if ref_ok is None else 'BAD')} {e_ref[0]:7.3f} deg "
+                f"{e_ref[1]:9.5f} {t_ref:6.2f}s",
+                flush=True,
+            )
+    print()
+    by = defaultdict(list)
+    for row in rows:
+        by[row["family"]].append(row)
+    tot_o = tot_r = 0.0
+    print(f"{'family':10s} {'cases':>5s} {'ours ok':>8s} {'ref ok':>7s} {'conf.wrong':>10s} {'ours s':>8s} {'ref s':>8s} {'ratio':>6s}")
+    for fam, rs in by.items():
+        so, sr = sum(r["ours_s"] for r in rs), sum(r["ref_s"] for r in rs)
+        tot_o, tot_r = tot_o + so, tot_r + sr
+        ref_ok = "-" if fam == "negative" else str(sum(bool(r["ref_success"]) for r in rs))
+        print(
+            f"{fam:10s} {len(rs):5d} {sum(r['ours_success'] for r in rs):8d} {ref_ok:>7s} "
+            f"{sum(r['confident_wrong'] for r in rs):10d} {so:8.2f} {sr:8.2f} {so / sr:6.2f}"
+        )
+    print(f"{'total':10s} {len(rows):5d} {'':8s} {'':7s} {'':10s} {tot_o:8.2f} {tot_r:8.2f} {tot_o / tot_r:6.2f}")
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
