@@ -4,7 +4,11 @@ It never prints, never exits and never imports the front ends (app/, viser, fast
 Heavy dependencies (Open3D, small_gicp, trimesh) load on first use.
 """
 
-from .config import AlignConfig, Convergence, IcpLevel
+import logging as _logging
+
+_logging.getLogger(__name__).addHandler(_logging.NullHandler())
+
+from .config import AlignConfig  # noqa: E402, Convergence, IcpLevel
 from .errors import InputError, ParameterError, ScanQCError
 from .geometry import Mesh, PointCloud
 from .io import load, load_mesh, load_points, save_points

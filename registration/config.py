@@ -32,7 +32,7 @@ class IcpLevel:
     voxel: float
     max_correspondence_distance: float | None = None
     max_iterations: int = 30
-    max_source_points: int | None = 10000
+    max_source_points: int | None = 5000
 
     def __post_init__(self) -> None:
         _positive("IcpLevel.voxel", self.voxel)
@@ -85,7 +85,7 @@ class AlignConfig:
     fpfh_radius_factor: float = 5.0
     ransac_distance_factor: float = 1.5
     ransac_max_iterations: int = 100_000
-    ransac_confidence: float = 0.99
+    ransac_confidence: float = 0.95
     hypotheses: int = 4
     agreeing_hypotheses: int = 2
     remove_outliers: bool = True

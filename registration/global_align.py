@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,6 +23,7 @@ from .transforms import Transform, apply, pose_error
 class Hypothesis:
     T_target_source: Transform
     seed: int
+    voxel: float  # voxel of the FPFH / RANSAC run that proposed it
     ransac_fitness: float
     feature_inliers: int
     score: float  # robust overlap score after the short ICP (0..1)
@@ -72,23 +74,34 @@ def ransac(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, 
     )
 
 
-def global_align(
-    src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, cfg: AlignConfig, seed: int = 0,
-) -> GlobalResult:
-    """Best of ``cfg.hypotheses`` seeded RANSAC runs, each polished by a short point-to-plane ICP."""
+FeatureSource = Callable[[float], tuple[CloudLevel, CloudLevel, NDArray, NDArray]]
+
+
+def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, seed: int = 0) -> GlobalResult:
+    """Best of up to ``cfg.hypotheses`` seeded RANSAC runs, each polished by a short point-to-plane
+    ICP at ``voxel`` and scored there.
+
+    ``features_at(v)`` gives (source level, target level, source FPFH, target FPFH) at voxel v.
+    Runs alternate between the voxel and 1.5x it, so that their failure modes are independent
+    (and the coarser runs are cheap); they stop as soon as ``cfg.agreeing_hypotheses`` runs all
+    agree on one pose.
+    """
     t0 = time.perf_counter()
-    V = src.voxel
+    V = float(voxel)
+    src, tgt, _, _ = features_at(V)
     dist = cfg.ransac_distance_factor * V
     level = IcpLevel(voxel=V, max_correspondence_distance=2.0 * V, max_iterations=15)
     ext = float(np.linalg.norm(np.ptp(src.points, axis=0)))
     hyps: list[Hypothesis] = []
     for h in range(cfg.hypotheses):
         s = seed * 7919 + h
-        r = ransac(src, tgt, F_src, F_tgt, distance=dist, seed=s, cfg=cfg)
+        v = V if h % 2 == 0 else 1.5 * V
+        s_lv, t_lv, F_src, F_tgt = features_at(v)
+        r = ransac(s_lv, t_lv, F_src, F_tgt, distance=cfg.ransac_distance_factor * v, seed=s, cfg=cfg)
         T0 = np.asarray(r.transformation, dtype=np.float64)
         T, rep = _level_own(src, tgt, T0, level, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())
         hyps.append(
-            Hypothesis(T, s, float(r.fitness), len(r.correspondence_set), score(src, tgt, T, dist), rep.fitness, rep.inlier_rmse)
+            Hypothesis(T, s, v, float(r.fitness), len(r.correspondence_set), score(src, tgt, T, dist), rep.fitness, rep.inlier_rmse)
         )
         # Independent runs that land on the same best pose confirm it: stop early.
         best = max(hyps, key=lambda x: x.score)

@@ -55,34 +55,69 @@ def _finite(cloud_pts, colors, normals, path: str) -> PointCloud:
     return PointCloud(pts[ok], pick(colors), normals, path, {"dropped_nonfinite": dropped, "n_read": len(pts)})
 
 
-# ----------------------------------------------------------------------------- PLY header
-def _ply_header(p: Path) -> dict[str, int]:
-    """Element counts declared in a PLY header; raises on a file that is not PLY."""
+# ----------------------------------------------------------------------------- PLY
+_PLY_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+    "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+
+
+def _ply_header(p: Path) -> dict:
+    """Parsed PLY header: format, header byte length, and elements [(name, count, [(prop, type | None)])]
+    (type None marks a list property). Raises on a file that is not PLY."""
     with open(p, "rb") as fh:
-        magic = fh.readline().strip()
-        if magic != b"ply":
+        if fh.readline().strip() != b"ply":
             raise InputError("not a PLY file (missing 'ply' magic line)", path=str(p))
-        counts: dict[str, int] = {}
-        for _ in range(10000):
+        fmt, elements = None, []
+        for _ in range(100000):
             line = fh.readline()
             if not line:
                 raise InputError("PLY header has no 'end_header'", path=str(p))
             words = line.decode("ascii", "replace").split()
-            if words[:1] == ["element"] and len(words) >= 3:
+            if not words:
+                continue
+            if words[0] == "format" and len(words) >= 2:
+                fmt = words[1]
+            elif words[0] == "element" and len(words) >= 3:
                 try:
-                    counts[words[1]] = int(words[2])
+                    elements.append((words[1], int(words[2]), []))
                 except ValueError:
-                    raise InputError(f"bad PLY element line: {line!r}", path=str(p)) from None
-            if words[:1] == ["end_header"]:
-                return counts
+                    raise InputError(f"bad PLY element line: {line.strip()!r}", path=str(p)) from None
+            elif words[0] == "property" and elements:
+                if words[1] == "list":
+                    elements[-1][2].append((words[-1], None))
+                elif len(words) >= 3 and words[1] in _PLY_TYPES:
+                    elements[-1][2].append((words[2], _PLY_TYPES[words[1]]))
+                else:
+                    raise InputError(f"unknown PLY property type: {line.strip()!r}", path=str(p))
+            elif words[0] == "end_header":
+                if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+                    raise InputError(f"unknown PLY format {fmt!r}", path=str(p))
+                return {"format": fmt, "header_bytes": fh.tell(), "elements": elements}
     raise InputError("PLY header too long", path=str(p))
 
 
 def ply_has_faces(path: str | os.PathLike) -> bool:
-    return _ply_header(_check_file(path)).get("face", 0) > 0
+    h = _ply_header(_check_file(path))
+    return any(name == "face" and n > 0 for name, n, _ in h["elements"])
 
 
-# ----------------------------------------------------------------------------- point readers
+def _ply_columns(names: list[str], data: dict) -> tuple:
+    def pick(*cands):
+        for group in cands:
+            if all(c in data for c in group):
+                return np.column_stack([np.asarray(data[c], dtype=np.float64) for c in group])
+        return None
+
+    xyz = pick(("x", "y", "z"))
+    normals = pick(("nx", "ny", "nz"), ("normal_x", "normal_y", "normal_z"))
+    colors = pick(("red", "green", "blue"), ("r", "g", "b"), ("diffuse_red", "diffuse_green", "diffuse_blue"))
+    if colors is not None:
+        colors = colors / 255.0 if np.nanmax(colors) > 1.0 else colors
+    return xyz, normals, colors
+
+
 def _read_o3d_cloud(p: Path) -> PointCloud:
     from ._o3d import o3d
 
@@ -95,14 +130,81 @@ def _read_o3d_cloud(p: Path) -> PointCloud:
     return _finite(pts, colors, normals, str(p))
 
 
-def _read_ply_points(p: Path) -> PointCloud:
-    counts = _ply_header(p)
-    if counts.get("vertex", 0) == 0:
-        raise InputError("PLY declares no vertices", path=str(p))
+def _read_pcd(p: Path) -> PointCloud:
+    """PCD (ascii, binary, binary_compressed) through Open3D, after checking that the data the
+    header declares is really there (Open3D pads a short file with zeros)."""
+    fields: dict[str, list[str]] = {}
+    with open(p, "rb") as fh:
+        for _ in range(64):
+            line = fh.readline()
+            if not line:
+                break
+            words = line.decode("ascii", "replace").split()
+            if words and not words[0].startswith("#"):
+                fields[words[0].upper()] = words[1:]
+            if words[:1] == ["DATA"]:
+                break
+        header_bytes = fh.tell()
+        kind = (fields.get("DATA") or [""])[0]
+        if not kind or "POINTS" not in fields:
+            raise InputError("not a PCD file (no POINTS / DATA header lines)", path=str(p))
+        try:
+            n = int(fields["POINTS"][0])
+            point_bytes = sum(int(s) * int(c) for s, c in zip(fields.get("SIZE", []), fields.get("COUNT", fields.get("SIZE", []))))
+        except (ValueError, IndexError):
+            raise InputError("bad PCD header (POINTS / SIZE / COUNT)", path=str(p)) from None
+        if kind == "ascii":
+            rows = sum(1 for ln in fh if ln.strip())
+            if rows < n:
+                raise InputError(f"truncated PCD: header declares {n} points, file holds {rows} rows", path=str(p))
+        elif kind == "binary" and p.stat().st_size < header_bytes + n * point_bytes:
+            raise InputError(f"truncated PCD: {n} points need {header_bytes + n * point_bytes} bytes", path=str(p))
     return _read_o3d_cloud(p)
 
 
-_NUM = re.compile(r"^[\s,;]*[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
+def _read_ply_points(p: Path) -> PointCloud:
+    """Vertices of a PLY (ascii or binary) with their normals and colors.
+
+    Read directly with numpy when the vertex element comes first and has only scalar
+    properties (the usual layout); the size is checked, so a truncated file is an error rather
+    than a cloud padded with zeros. Other layouts go through Open3D, with a count check."""
+    h = _ply_header(p)
+    els = h["elements"]
+    vert = next((e for e in els if e[0] == "vertex"), None)
+    if vert is None or vert[1] == 0:
+        raise InputError("PLY declares no vertices", path=str(p))
+    name, n, props = vert
+    if not any(pn == "x" for pn, _ in props):
+        raise InputError("PLY vertices have no x/y/z properties", path=str(p))
+    if els[0][0] == "vertex" and all(t is not None for _, t in props):
+        if h["format"] == "ascii":
+            try:
+                with open(p, "rb") as fh:
+                    fh.seek(h["header_bytes"])
+                    data = np.loadtxt(fh, dtype=np.float64, max_rows=n, ndmin=2)
+            except ValueError as exc:
+                raise InputError(f"bad ASCII PLY vertex data: {str(exc).splitlines()[0][:200]}", path=str(p)) from None
+            if data.shape[0] != n or data.shape[1] < len(props):
+                raise InputError(f"truncated PLY: header declares {n} vertices, file holds {data.shape[0]}", path=str(p))
+            cols = {pn: data[:, i] for i, (pn, _) in enumerate(props)}
+        else:
+            end = "<" if h["format"] == "binary_little_endian" else ">"
+            dt = np.dtype([(pn, end + t) for pn, t in props])
+            need = h["header_bytes"] + n * dt.itemsize
+            size = p.stat().st_size
+            if size < need:
+                raise InputError(f"truncated PLY: {n} vertices need {need} bytes, file has {size}", path=str(p))
+            arr = np.fromfile(p, dtype=dt, count=n, offset=h["header_bytes"])
+            cols = {pn: arr[pn] for pn, _ in props}
+        xyz, normals, colors = _ply_columns([pn for pn, _ in props], cols)
+        return _finite(xyz, colors, normals, str(p))
+    cloud = _read_o3d_cloud(p)
+    if cloud.meta["n_read"] != n:
+        raise InputError(f"truncated PLY: header declares {n} vertices, {cloud.meta['n_read']} read", path=str(p))
+    return cloud
+
+
+_NUM = re.compile(r"^[\s,;]*[-+]?((\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|nan|inf)", re.IGNORECASE)
 
 
 def _read_ascii(p: Path) -> PointCloud:
@@ -187,7 +289,7 @@ def _read_trimesh(p: Path) -> Mesh:
     import trimesh
 
     try:
-        m = trimesh.load(str(p), force="mesh", process=False)
+        m = trimesh.load(str(p), force="mesh", process=True, validate=False)
     except Exception as exc:  # trimesh raises many types on bad input
         raise InputError(f"cannot read mesh: {exc}", path=str(p)) from None
     if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
@@ -207,7 +309,7 @@ def _read_trimesh(p: Path) -> Mesh:
 
 _POINT_READERS = {
     ".ply": _read_ply_points,
-    ".pcd": _read_o3d_cloud,
+    ".pcd": _read_pcd,
     ".npy": _read_npy,
     **{ext: _read_ascii for ext in (".xyz", ".xyzn", ".xyzrgb", ".pts", ".csv", ".txt", ".asc")},
 }

@@ -149,12 +149,13 @@ def align_prepared(
     gres: GlobalResult | None = None
     t_pre = time.perf_counter()
     if T_init is None:
-        s0, t0l = src.level(V, denoise=True), tgt.level(V, denoise=True)
-        rf = config.fpfh_radius_factor * V
-        Fs, Ft = src.features(V, rf), tgt.features(V, rf)
-        say("global", 0.3, f"FPFH + RANSAC on {len(s0)} / {len(t0l)} points, {config.hypotheses} hypotheses")
-        t_pre = time.perf_counter()
-        gres = global_align(s0, t0l, Fs, Ft, cfg=config, seed=seed)
+        def features_at(v):
+            rf = config.fpfh_radius_factor * v
+            return src.level(v, denoise=True), tgt.level(v, denoise=True), src.features(v, rf), tgt.features(v, rf)
+
+        s0, t0l, _, _ = features_at(V)
+        say("global", 0.3, f"FPFH + RANSAC on {len(s0)} / {len(t0l)} points, up to {config.hypotheses} hypotheses")
+        gres = global_align(features_at, V, cfg=config, seed=seed)
         T_local = gres.T_target_source
     else:
         T_local = translation(-tgt.origin) @ T_init @ translation(src.origin)

@@ -85,12 +85,24 @@ def voxel_downsample(points: NDArray, voxel: float, normals: NDArray | None = No
     return P, N
 
 
-def remove_outliers(points: NDArray, *, neighbors: int = 20, std_ratio: float = 2.5) -> NDArray[np.int64]:
-    """Indices of points kept by the statistical outlier filter (mean neighbour distance)."""
-    if len(points) <= neighbors:
-        return np.arange(len(points))
-    _, idx = _pc(points).remove_statistical_outlier(nb_neighbors=neighbors, std_ratio=std_ratio)
-    return np.asarray(idx, dtype=np.int64)
+def remove_outliers(
+    points: NDArray, *, neighbors: int = 20, std_ratio: float = 2.5, radius: float | None = None, min_neighbors: int = 4
+) -> NDArray[np.int64]:
+    """Indices of the points kept by the outlier filters (Open3D).
+
+    With ``radius`` (on a voxel grid: 2 voxels), points with fewer than ``min_neighbors``
+    others within it go first: on a surface every grid point has several, an isolated stray
+    return has none. Then the statistical filter drops points whose mean distance to their
+    ``neighbors`` nearest is over ``std_ratio`` standard deviations above the mean.
+    """
+    keep = np.arange(len(points))
+    if radius is not None and len(points) > min_neighbors:
+        _, idx = _pc(points).remove_radius_outlier(nb_points=min_neighbors + 1, radius=float(radius))
+        keep = keep[np.asarray(idx, dtype=np.int64)]
+    if len(keep) > neighbors:
+        _, idx = _pc(np.asarray(points)[keep]).remove_statistical_outlier(nb_neighbors=neighbors, std_ratio=std_ratio)
+        keep = keep[np.asarray(idx, dtype=np.int64)]
+    return keep
 
 
 def estimate_normals(
@@ -191,7 +203,9 @@ def make_level(
     voxels, or the 20 nearest neighbours when it is None."""
     P = points if voxel <= spacing else voxel_downsample(points, voxel)[0]
     if denoise and len(P) > 100:
-        P = P[remove_outliers(P)]
+        kept = remove_outliers(P, radius=2.0 * max(voxel, spacing))
+        if len(kept) >= 0.3 * len(P):  # never let the filter eat the cloud
+            P = P[kept]
     if len(P) < 10:
         raise InputError(f"only {len(P)} points left at voxel {voxel:.4g}: the cloud is too small or too sparse")
     radius = None if normal_radius_factor is None else normal_radius_factor * max(voxel, spacing)

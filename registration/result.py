@@ -64,7 +64,7 @@ class RegistrationResult:
             else {
                 "hypotheses": [
                     {
-                        "seed": h.seed, "score": h.score, "fitness": h.fitness, "inlier_rmse": h.inlier_rmse,
+                        "seed": h.seed, "voxel": h.voxel, "score": h.score, "fitness": h.fitness, "inlier_rmse": h.inlier_rmse,
                         "ransac_fitness": h.ransac_fitness, "feature_inliers": h.feature_inliers,
                     }
                     for h in g.hypotheses

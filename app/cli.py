@@ -1,0 +1,184 @@
+"""`scanqc` command line. Contract (stable): ../shared/DESIGN.md and the README.
+
+Exit codes: 0 success; 1 the computation ran but failed (registration could not be trusted);
+2 bad input (unreadable file, unknown format, empty cloud, bad option), with a one-line reason on
+stderr and no traceback. With ``--json`` exactly one JSON object is printed on stdout.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+app = typer.Typer(
+    add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+    help="ScanQC: trustworthy 3D scan registration and inspection.",
+)
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class Method(str, Enum):
+    point_to_plane = "point_to_plane"
+    point_to_point = "point_to_point"
+    gicp = "gicp"
+
+
+class Kernel(str, Enum):
+    none = "none"
+    huber = "huber"
+    tukey = "tukey"
+
+
+def _version(value: bool) -> None:
+    if value:
+        from registration import __version__
+
+        typer.echo(f"scanqc {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version and exit."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Log details on stderr."),
+) -> None:
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, stream=sys.stderr,
+                        format="%(levelname)s %(name)s: %(message)s")
+
+
+def _fail_input(msg: str) -> None:
+    typer.echo(f"error: {msg}", err=True)
+    raise typer.Exit(EXIT_BAD_INPUT)
+
+
+def _read_matrix(path: Path):
+    import numpy as np
+
+    from registration.transforms import as_transform
+
+    try:
+        M = np.loadtxt(path, dtype=np.float64).reshape(4, 4) if path.suffix != ".json" else np.asarray(json.loads(path.read_text()))
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: cannot read a 4x4 matrix ({str(exc).splitlines()[0]})") from None
+    return as_transform(M, name=str(path))
+
+
+@app.command()
+def align(
+    source: Path = typer.Argument(..., help="Scan to move (PLY, PCD, XYZ/PTS/CSV, NPY, or a mesh: STL, OBJ, OFF, PLY, GLB)."),
+    target: Path = typer.Argument(..., help="Scan or mesh that stays fixed."),
+    voxel: Optional[float] = typer.Option(None, "--voxel", help="Global-stage voxel size in file units (default: from the point spacing)."),
+    method: Method = typer.Option(Method.point_to_plane, "--method", help="Fine ICP objective."),
+    kernel: Kernel = typer.Option(Kernel.tukey, "--kernel", help="Robust kernel of the fine ICP."),
+    trim: Optional[float] = typer.Option(None, "--trim", help="Trimmed ICP: keep this fraction (0.1-1) of the best pairs."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the random choices (same inputs + seed = same answer)."),
+    init: Optional[Path] = typer.Option(None, "--init", help="Known 4x4 T_target_source (text or JSON): skips the global stage."),
+    save_aligned: Optional[Path] = typer.Option(None, "--save-aligned", help="Write the source moved into the target frame (PLY/PCD/XYZ, or a mesh format for a mesh)."),
+    as_json: bool = typer.Option(False, "--json", help="Print exactly one JSON object on stdout."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+) -> None:
+    """Register SOURCE onto TARGET; prints T_target_source (p_target = R p_source + t)."""
+    from registration import AlignConfig, InputError, ParameterError, align as run_align, load
+
+    from ._stdout import stdout_to_stderr
+    from .progress import StderrProgress
+
+    try:
+        config = AlignConfig(voxel_size=voxel, method=method.value, kernel=kernel.value, trim=trim)
+        T_init = _read_matrix(init) if init is not None else None
+    except (ParameterError, ValueError) as exc:
+        _fail_input(str(exc))
+    bar = StderrProgress(enabled=not quiet)
+    try:
+        with stdout_to_stderr():
+            src, tgt = load(source), load(target)
+            result = run_align(src, tgt, config=config, seed=seed, T_init=T_init, on_progress=bar)
+            saved = _save_aligned(src, result, save_aligned) if save_aligned is not None else None
+    except (InputError, ParameterError) as exc:
+        bar.close()
+        _fail_input(str(exc))
+    except MemoryError:
+        bar.close()
+        _fail_input("not enough memory for these inputs")
+    bar.close()
+
+    out = result.to_dict()
+    out.update({"source": str(source), "target": str(target), "config": config.to_dict()})
+    from registration import __version__
+
+    out["version"] = __version__
+    if saved is not None:
+        out["aligned"] = saved
+    if as_json:
+        sys.stdout.write(json.dumps(out, allow_nan=False, default=_json_default) + "\n")
+    else:
+        _print_human(out)
+    raise typer.Exit(EXIT_OK if result.ok else EXIT_FAILED)
+
+
+def _json_default(x):
+    import numpy as np
+
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(type(x).__name__)
+
+
+def _save_aligned(src, result, path: Path) -> Optional[str]:
+    """Write the moved source; refuses when the registration failed (a wrong pose is worse than none)."""
+    from registration import Mesh, save_points
+    from registration.transforms import apply
+
+    if not result.ok:
+        typer.echo(f"not writing {path}: registration failed", err=True)
+        return None
+    T = result.T_target_source
+    if isinstance(src, Mesh):
+        import trimesh
+
+        trimesh.Trimesh(apply(T, src.vertices), src.faces, process=False).export(str(path))
+    else:
+        save_points(path, src.transformed(T))
+    return str(path)
+
+
+def _print_human(out: dict) -> None:
+    import numpy as np
+
+    status = out["status"].upper()
+    typer.echo(f"{status}: {out['reason']}")
+    typer.echo("T_target_source =")
+    for row in np.asarray(out["T_target_source"]):
+        typer.echo("  " + " ".join(f"{v: .9f}" for v in row))
+    typer.echo(
+        f"fitness {out['fitness']:.4f}  overlap {out['overlap']:.4f}  inlier RMSE {out['inlier_rmse']:.6g}  "
+        f"voxel {out['voxel_size']:.6g}  method {out['method']}"
+    )
+    lv = "  ".join(f"[{x['voxel']:.4g}: {x['iterations']} it, {x['reason']}]" for x in out["icp_levels"])
+    typer.echo(f"ICP levels: {lv}")
+    t = out["timings"]
+    typer.echo(
+        f"time: preprocess {t['preprocess_s']:.2f}s  global {t['global_s']:.2f}s  icp {t['icp_s']:.2f}s  total {t['total_s']:.2f}s"
+    )
+    if "aligned" in out:
+        typer.echo(f"aligned source written to {out['aligned']}")
+
+
+def main() -> None:
+    """Console-script entry point: typer's usage errors exit 2; nothing escapes as a traceback."""
+    try:
+        app()
+    except KeyboardInterrupt:
+        typer.echo("interrupted", err=True)
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()
