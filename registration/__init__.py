@@ -8,13 +8,13 @@ import logging as _logging
 
 _logging.getLogger(__name__).addHandler(_logging.NullHandler())
 
-from .config import AlignConfig  # noqa: E402, Convergence, IcpLevel
-from .errors import InputError, ParameterError, ScanQCError
-from .geometry import Mesh, PointCloud
-from .io import load, load_mesh, load_points, save_points
-from .pipeline import PreparedCloud, align, align_prepared, prepare
-from .result import RegistrationResult
-from .transforms import apply, invert, pose_error
+from .config import AlignConfig, Convergence, IcpLevel  # noqa: E402
+from .errors import InputError, ParameterError, ScanQCError  # noqa: E402
+from .geometry import Mesh, PointCloud  # noqa: E402
+from .io import load, load_mesh, load_points, save_points  # noqa: E402
+from .pipeline import PreparedCloud, align, align_prepared, prepare  # noqa: E402
+from .result import RegistrationResult  # noqa: E402
+from .transforms import apply, invert, pose_error  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -49,6 +49,16 @@ class IcpResult:
         return tuple(lv.iterations for lv in self.levels)
 
 
+def robust_scale(r: NDArray, kernel: str, dist: float) -> float:
+    """Kernel scale from the residuals themselves: sigma = 1.4826 MAD, then Tukey c = 4.685 sigma
+    and Huber k = 1.345 sigma (95 % efficiency under Gaussian noise), kept within
+    [0.25, 1] x dist (Tukey) or [0.05, 1] x dist (Huber) so it neither collapses nor exceeds the gate."""
+    sigma = 1.4826 * float(np.median(np.abs(r))) if len(r) else dist
+    if kernel == "tukey":
+        return float(np.clip(4.685 * sigma, 0.25 * dist, dist))
+    return float(np.clip(1.345 * sigma, 0.05 * dist, dist))
+
+
 def kernel_weights(r: NDArray, kernel: str, scale: float) -> NDArray:
     """IRLS weights of a robust kernel for residuals ``r`` (Huber: k = scale, Tukey: c = scale)."""
     a = np.abs(r)
@@ -99,7 +109,6 @@ def _level_own(
 ) -> tuple[Transform, LevelReport]:
     t0 = time.perf_counter()
     dist = level.distance
-    scale = dist if kernel == "tukey" else 0.5 * level.voxel
     S = src.points
     if level.max_source_points is not None and len(S) > level.max_source_points:
         pick = np.random.default_rng(len(S)).choice(len(S), size=level.max_source_points, replace=False)
@@ -120,10 +129,11 @@ def _level_own(
         fit, rmse = len(ok) / len(S), float(np.sqrt(np.mean(d[ok] ** 2)))
         if method == "point_to_plane":
             nrm = tgt.normals[j[ok]]
-            w = kernel_weights(np.einsum("ij,ij->i", s - q, nrm), kernel, scale)
+            r = np.einsum("ij,ij->i", s - q, nrm)
+            w = kernel_weights(r, kernel, robust_scale(r, kernel, dist))
             dT = _plane_step(s, q, nrm, w)
         else:
-            w = kernel_weights(d[ok], kernel, scale)
+            w = kernel_weights(d[ok], kernel, robust_scale(d[ok], kernel, dist))
             dT = _kabsch(s, q, w)
         T = dT @ T
         if rotation_angle_deg(dT[:3, :3]) < conv.rotation_deg and np.linalg.norm(dT[:3, 3]) < conv.translation * level.voxel:

@@ -1,0 +1,83 @@
+import numpy as np
+import pytest
+
+from registration import AlignConfig, InputError, ParameterError, prepare
+from registration.pipeline import choose_voxel
+from registration.preprocess import auto_voxel, estimate_normals, guess_units, measure_spacing, remove_outliers, voxel_downsample
+
+
+def test_spacing_of_a_grid_is_its_pitch():
+    g = np.stack(np.meshgrid(np.arange(60), np.arange(60), [0.0]), -1).reshape(-1, 3) * 0.25
+    assert measure_spacing(g) == pytest.approx(0.25, rel=1e-6)
+
+
+def test_auto_voxel_is_scale_equivariant(bunny):
+    """The same call works in metres and millimetres: the chosen voxel scales with the data."""
+    P = bunny("bun000").points
+    v_m = auto_voxel(P)
+    v_mm = auto_voxel(P * 1000.0)
+    assert v_mm == pytest.approx(1000 * v_m, rel=0.02)
+    assert 0.002 < v_m < 0.006  # a 0.15 m bunny: a few mm
+
+
+def test_auto_voxel_ignores_isolated_outliers(bunny, rng):
+    P = bunny("bun000").points
+    noisy = np.vstack([P, rng.uniform(P.min(0), P.max(0), size=(len(P) // 20, 3))])
+    assert auto_voxel(noisy) == pytest.approx(auto_voxel(P), rel=0.25)
+
+
+def test_outlier_filter_removes_strays_keeps_surface(bunny, rng):
+    P, _ = voxel_downsample(bunny("bun000").points, 0.003)
+    strays = rng.uniform(P.min(0), P.max(0), size=(200, 3))
+    keep = remove_outliers(np.vstack([P, strays]), radius=0.006)
+    kept_surface = np.sum(keep < len(P)) / len(P)
+    kept_strays = np.sum(keep >= len(P)) / len(strays)
+    assert kept_surface > 0.95 and kept_strays < 0.1
+
+
+def test_normals_are_unit_and_oriented_outwards(rng):
+    d = rng.normal(size=(3000, 3))
+    S = d / np.linalg.norm(d, axis=1, keepdims=True)  # unit sphere
+    N = estimate_normals(S, 0.3)
+    np.testing.assert_allclose(np.linalg.norm(N, axis=1), 1.0, atol=1e-9)
+    assert np.mean(np.einsum("ij,ij->i", N, S)) > 0.95
+    N2 = estimate_normals(S, None)  # k-NN neighbourhoods
+    assert np.mean(np.einsum("ij,ij->i", N2, S)) > 0.95
+
+
+def test_units_guess():
+    assert guess_units(np.array([[0, 0, 0], [0.15, 0.15, 0.1]]))["likely"] == "m"
+    assert guess_units(np.array([[0, 0, 0], [300.0, 200.0, 50.0]]))["likely"] == "mm"
+
+
+def test_far_from_origin_is_shifted_locally(bunny):
+    P = bunny("bun000").points + np.array([4.5e5, 5.2e6, 300.0])  # UTM-like coordinates
+    prep = prepare(P)
+    assert np.abs(prep.points).max() < 1.0
+    np.testing.assert_allclose(prep.points + prep.origin, P, atol=1e-9)
+
+
+@pytest.mark.parametrize("bad", [np.zeros((0, 3)), np.full((100, 3), np.nan), np.zeros((10, 3)), np.ones((500, 3))])
+def test_prepare_rejects_unusable_clouds(bad):
+    with pytest.raises(InputError):
+        prepare(bad, name="bad.xyz")
+
+
+def test_prepare_rejects_wrong_shape():
+    with pytest.raises(InputError, match=r"\(N, 3\)"):
+        prepare(np.zeros((100, 2)))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"voxel_size": -1.0}, {"voxel_size": float("nan")}, {"voxel_size": 0.0}, {"method": "ndt"}, {"kernel": "cauchy"},
+     {"trim": 0.01}, {"trim": 1.5}, {"hypotheses": 0}, {"target_points": 10}, {"min_fitness": 2.0}],
+)
+def test_absurd_parameters_are_refused(kwargs):
+    with pytest.raises(ParameterError):
+        AlignConfig(**kwargs)
+
+
+def test_explicit_voxel_wins(bunny):
+    s, t = prepare(bunny("bun045").points), prepare(bunny("bun000").points)
+    assert choose_voxel(s, t, AlignConfig(voxel_size=0.004)) == 0.004
