@@ -84,7 +84,7 @@ class AlignConfig:
     normal_radius_factor: float = 2.0
     fpfh_radius_factor: float = 5.0
     ransac_distance_factor: float = 1.5
-    ransac_max_iterations: int = 100_000
+    ransac_max_iterations: int = 25_000
     ransac_confidence: float = 0.95
     hypotheses: int = 4
     agreeing_hypotheses: int = 2

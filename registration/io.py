@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import os
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -230,7 +231,9 @@ def _read_ascii(p: Path) -> PointCloud:
     first = next((ln for ln in head[skip:] if ln.strip()), "")
     delim = "," if "," in first else (";" if ";" in first else None)
     try:
-        data = np.loadtxt(p, delimiter=delim, skiprows=skip, comments=("#", "//"), ndmin=2, dtype=np.float64)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "input contained no data": reported below
+            data = np.loadtxt(p, delimiter=delim, skiprows=skip, comments=("#", "//"), ndmin=2, dtype=np.float64)
     except (ValueError, IndexError) as exc:
         raise InputError(f"cannot parse as numeric text: {str(exc).splitlines()[0][:200]}", path=str(p)) from None
     if data.size == 0:
