@@ -28,20 +28,29 @@ def finite(points: NDArray) -> NDArray[np.float64]:
     return P if ok.all() else P[ok]
 
 
-def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0) -> float:
-    """Median nearest-neighbour distance (the scan's point spacing), from a random subset."""
+def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_tree: int = 300_000) -> float:
+    """Median nearest-neighbour distance (the scan's point spacing), from a random subset.
+
+    Beyond ``max_tree`` points the KD-tree is built on a uniform random subset of m points and the
+    result scaled by sqrt(m / N): on a surface the spacing goes as one over the square root of the
+    density, so the full cloud need not be indexed just to measure it."""
     from scipy.spatial import cKDTree
 
     P = np.asarray(points)
     if len(P) < 2:
         raise InputError("need at least 2 points to measure spacing")
-    idx = np.random.default_rng(seed).choice(len(P), size=min(sample, len(P)), replace=False)
+    rng = np.random.default_rng(seed)
+    scale = 1.0
+    if len(P) > max_tree:
+        P = P[rng.choice(len(P), size=max_tree, replace=False)]
+        scale = np.sqrt(max_tree / len(points))
+    idx = rng.choice(len(P), size=min(sample, len(P)), replace=False)
     d, _ = cKDTree(P).query(P[idx], k=2, workers=-1)
     nn = d[:, 1]
     nn = nn[nn > 0]
     if len(nn) == 0:
         raise InputError("all points coincide: the cloud has no extent")
-    return float(np.median(nn))
+    return float(np.median(nn) * scale)
 
 
 def extent(points: NDArray) -> NDArray[np.float64]:
@@ -163,8 +172,10 @@ def auto_voxel(points: NDArray, *, target_points: int = 2500, spacing: float | N
     if len(P) <= target_points:
         return 2.0 * s
     v = max(2.0 * s, s * np.sqrt(len(P) / target_points))
+    # counting occupied voxels of about target_points cells needs far fewer than millions of points
+    C = P if len(P) <= 100 * target_points else P[np.random.default_rng(0).choice(len(P), 100 * target_points, replace=False)]
     for _ in range(8):
-        n = max(occupied_voxels(P, v), 1)
+        n = max(occupied_voxels(C, v), 1)
         ratio = n / target_points
         if 0.8 < ratio < 1.25:
             break
