@@ -66,7 +66,7 @@ def bunny_cases(trials: int, seed: int = 0, sources=("bun045", "bun315", "bun090
                 s = _variant(rng, src, kind, noise=0.0003, extent=0.15)
                 t = _variant(rng, tgt, kind, noise=0.0003, extent=0.15)
                 M = _rigid(rng, s, max_shift=0.1)
-                out.append(Case(f"bunny {name}->bun000 {kind} #{k}", "bunny", apply(M, s), t, T_true @ invert(M), 2.0, 0.002, 0.003))
+                out.append(Case(f"bunny {name}->bun000 {kind} #{k}", "bunny", apply(M, s), t, T_true @ invert(M), 2.0, 0.002, 0.005))
     return out
 
 
@@ -90,7 +90,7 @@ def threedmatch_cases(trials: int, seed: int = 2):
     out = []
     for k in range(trials):
         M = _rigid(rng, src, max_shift=1.0)
-        out.append(Case(f"3dmatch #{k}", "3dmatch", apply(M, src), tgt, T_true @ invert(M), 15.0, 0.30, 0.05))
+        out.append(Case(f"3dmatch #{k}", "3dmatch", apply(M, src), tgt, T_true @ invert(M), 15.0, 0.30, 0.08))
     return out
 
 

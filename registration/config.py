@@ -80,7 +80,7 @@ class AlignConfig:
     trim: float | None = None
     levels: tuple[IcpLevel, ...] | None = None
     convergence: Convergence = field(default_factory=Convergence)
-    target_points: int = 2500
+    target_points: int = 1500
     normal_radius_factor: float = 2.0
     fpfh_radius_factor: float = 5.0
     ransac_distance_factor: float = 1.5

@@ -15,7 +15,7 @@ from ._o3d import o3d
 from .config import AlignConfig, Convergence, IcpLevel
 from .features import to_o3d_feature
 from .icp import _level_own, kernel_weights
-from .preprocess import CloudLevel
+from .preprocess import CloudLevel, nearest
 from .transforms import Transform, apply, pose_error
 
 
@@ -52,7 +52,7 @@ def score(src: CloudLevel, tgt: CloudLevel, T: Transform, dist: float) -> float:
     """Robust agreement score in [0, 1]: Tukey weight of each source point's point-to-plane
     residual (scale ``dist / 2``), zero beyond ``dist``. Surfaces that merely cross score low."""
     Sx = apply(T, src.points)
-    d, j = tgt.tree.query(Sx, k=1, distance_upper_bound=dist, workers=-1)
+    d, j = nearest(tgt.tree, Sx, dist)
     ok = np.isfinite(d)
     w = np.zeros(len(Sx))
     if ok.any():

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from .config import Convergence, IcpLevel
 from .errors import ParameterError
-from .preprocess import CloudLevel
+from .preprocess import CloudLevel, nearest
 from .transforms import Transform, apply, exp_se3, project_to_rotation, rotation_angle_deg
 
 REASONS = ("transform_change", "relative_change", "max_iterations", "too_few_correspondences")
@@ -96,7 +96,7 @@ def _plane_step(src: NDArray, tgt: NDArray, n: NDArray, w: NDArray) -> Transform
 
 
 def _evaluate(tree, P: NDArray, T: Transform, dist: float) -> tuple[float, float, NDArray, NDArray]:
-    d, j = tree.query(apply(T, P), k=1, distance_upper_bound=dist, workers=-1)
+    d, j = nearest(tree, apply(T, P), dist)
     ok = np.isfinite(d)
     fit = float(ok.mean()) if len(P) else 0.0
     rmse = float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else float("inf")
@@ -117,7 +117,7 @@ def _level_own(
     reason, it = "max_iterations", 0
     for it in range(1, level.max_iterations + 1):
         Sx = apply(T, S)
-        d, j = tgt.tree.query(Sx, k=1, distance_upper_bound=dist, workers=-1)
+        d, j = nearest(tgt.tree, Sx, dist)
         ok = np.flatnonzero(np.isfinite(d))
         if trim is not None and len(ok):
             keep = max(6, int(np.ceil(trim * len(ok))))

@@ -21,7 +21,7 @@ from .geometry import Mesh, PointCloud
 from .global_align import GlobalResult, different, global_align, score
 from .icp import refine_levels
 from .preprocess import (
-    CloudLevel, auto_voxel, finite, guess_units, local_origin, make_level, measure_spacing,
+    CloudLevel, auto_voxel, finite, guess_units, local_origin, make_level, measure_spacing, nearest,
 )
 from .result import RegistrationResult
 from .transforms import Transform, apply, as_transform, invert, translation
@@ -162,8 +162,10 @@ def align_prepared(
     t_glob = time.perf_counter()
 
     n = len(levels)
-    src_lv = [src.level(lv.voxel) for lv in levels]
-    tgt_lv = [tgt.level(lv.voxel) for lv in levels]
+    # the global stage's (denoised) clouds serve again for an ICP level at the same voxel
+    reuse = gres is not None
+    src_lv = [src.level(lv.voxel, denoise=reuse and lv.voxel == V) for lv in levels]
+    tgt_lv = [tgt.level(lv.voxel, denoise=reuse and lv.voxel == V) for lv in levels]
     tau = levels[-1].distance
 
     def run_icp(T_start, label):
@@ -192,8 +194,8 @@ def align_prepared(
 
     T_local = icp.T_target_source
     fine_s, fine_t = src_lv[-1], tgt_lv[-1]
-    d_s, _ = fine_t.tree.query(apply(T_local, fine_s.points), k=1, distance_upper_bound=tau, workers=-1)
-    d_t, _ = fine_s.tree.query(apply(invert(T_local), fine_t.points), k=1, distance_upper_bound=tau, workers=-1)
+    d_s, _ = nearest(fine_t.tree, apply(T_local, fine_s.points), tau)
+    d_t, _ = nearest(fine_s.tree, apply(invert(T_local), fine_t.points), tau)
     ins = np.isfinite(d_s)
     fitness = float(ins.mean())
     overlap = float(np.isfinite(d_t).mean())
@@ -232,7 +234,7 @@ def _plane_rmse(src, tgt, T_local: Transform, tau: float) -> float:
     """RMS point-to-plane residual of the inlier pairs: near the scan noise when the surfaces
     coincide, near tau/sqrt(3) when they merely cross inside the inlier band."""
     Sx = apply(T_local, src.points)
-    d, j = tgt.tree.query(Sx, k=1, distance_upper_bound=tau, workers=-1)
+    d, j = nearest(tgt.tree, Sx, tau)
     ok = np.isfinite(d)
     if not ok.any():
         return float("inf")

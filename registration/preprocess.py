@@ -45,7 +45,7 @@ def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_t
         P = P[rng.choice(len(P), size=max_tree, replace=False)]
         scale = np.sqrt(max_tree / len(points))
     idx = rng.choice(len(P), size=min(sample, len(P)), replace=False)
-    d, _ = cKDTree(P).query(P[idx], k=2, workers=-1)
+    d, _ = nearest(cKDTree(P), P[idx], k=2)
     nn = d[:, 1]
     nn = nn[nn > 0]
     if len(nn) == 0:
@@ -181,6 +181,13 @@ def auto_voxel(points: NDArray, *, target_points: int = 2500, spacing: float | N
             break
         v *= ratio ** 0.5
     return float(max(v, 2.0 * s))
+
+
+def nearest(tree, queries: NDArray, dist: float = np.inf, k: int = 1):
+    """k-nearest query on a scipy cKDTree: distances are inf (index n) beyond ``dist``. Threads
+    only pay off on large queries on these small machines (measured: one worker is faster up to
+    tens of thousands of points)."""
+    return tree.query(queries, k=k, distance_upper_bound=dist, workers=1 if len(queries) < 50_000 else -1)
 
 
 class CloudLevel:
