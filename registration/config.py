@@ -69,7 +69,7 @@ class AlignConfig:
     method : fine ICP objective
     kernel : robust kernel of the fine ICP ("tukey" ignores gross outliers, "huber" down-weights)
     hypotheses : at most this many independent seeded RANSAC runs; stop once
-        ``agreeing_hypotheses`` runs all agree on one pose
+        ``agreeing_hypotheses`` runs agree on the best pose
     trim : keep only this fraction of the best correspondences (trimmed ICP for partial overlap)
     levels : explicit coarse-to-fine ICP levels; None = derived from the voxel size
     """

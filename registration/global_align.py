@@ -83,8 +83,7 @@ def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, 
 
     ``features_at(v)`` gives (source level, target level, source FPFH, target FPFH) at voxel v.
     Runs alternate between the voxel and 1.5x it, so that their failure modes are independent
-    (and the coarser runs are cheap); they stop as soon as ``cfg.agreeing_hypotheses`` runs all
-    agree on one pose.
+    (and the coarser runs are cheap); they stop as soon as ``cfg.agreeing_hypotheses`` runs agree on the best pose.
     """
     t0 = time.perf_counter()
     V = float(voxel)
@@ -103,10 +102,11 @@ def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, 
         hyps.append(
             Hypothesis(T, s, v, float(r.fitness), len(r.correspondence_set), score(src, tgt, T, dist), rep.fitness, rep.inlier_rmse)
         )
-        # Independent runs that land on the same best pose confirm it: stop early.
+        # Independent runs that land on the same best pose confirm it: stop early. (Runs that
+        # found other poses stay in the list: the caller compares the best of them.)
         best = max(hyps, key=lambda x: x.score)
         agree = sum(not different(x.T_target_source, best.T_target_source, V, ext) for x in hyps)
-        if agree >= cfg.agreeing_hypotheses and agree == len(hyps):
+        if agree >= cfg.agreeing_hypotheses:
             break
     hyps.sort(key=lambda x: (-x.score, x.seed))
     distinct_poses = _distinct(hyps, V, ext)
