@@ -145,8 +145,8 @@ def _level_own(
             reason = "relative_change"
             break
         prev = (fit, rmse)
-    fit, rmse, _, _ = _evaluate(tgt.tree, src.points, T, dist)
-    rep = LevelReport(level.voxel, dist, it, reason, fit, rmse, len(src), len(tgt), time.perf_counter() - t0)
+    fit, rmse, _, _ = _evaluate(tgt.tree, S, T, dist)  # on the (thinned) source the level used
+    rep = LevelReport(level.voxel, dist, it, reason, fit, rmse, len(S), len(tgt), time.perf_counter() - t0)
     return T, rep
 
 
