@@ -70,28 +70,28 @@ def bunny_cases(trials: int, seed: int = 0, sources=("bun045", "bun315", "bun090
     return out
 
 
+def _moved_pair(label, family, src, tgt, T_true, trials, seed, *, max_shift, rot_tol, trans_tol, ref_voxel):
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(trials):
+        M = _rigid(rng, src, max_shift=max_shift)
+        out.append(Case(f"{label} #{k}", family, apply(M, src), tgt, T_true @ invert(M), rot_tol, trans_tol, ref_voxel))
+    return out
+
+
 def lidar_cases(trials: int, seed: int = 1):
     d = DATA / "registration_pairs" / "lidar_small_gicp"
     src, tgt = load_points(d / "source.ply").points, load_points(d / "target.ply").points
     T_true = np.loadtxt(d / "T_target_source.txt").reshape(4, 4)
-    rng = np.random.default_rng(seed)
-    out = []
-    for k in range(trials):
-        M = _rigid(rng, src, max_shift=5.0)
-        out.append(Case(f"lidar small_gicp #{k}", "lidar", apply(M, src), tgt, T_true @ invert(M), 0.5, 0.10, 1.0))
-    return out
+    return _moved_pair("lidar small_gicp", "lidar", src, tgt, T_true, trials, seed, max_shift=5.0, rot_tol=0.5,
+                       trans_tol=0.10, ref_voxel=1.0)
 
 
 def threedmatch_cases(trials: int, seed: int = 2):
     d = DATA / "registration_pairs" / "3dmatch_geotransformer"
-    src, tgt = np.load(d / "src.npy"), np.load(d / "ref.npy")
-    T_true = np.load(d / "gt.npy")
-    rng = np.random.default_rng(seed)
-    out = []
-    for k in range(trials):
-        M = _rigid(rng, src, max_shift=1.0)
-        out.append(Case(f"3dmatch #{k}", "3dmatch", apply(M, src), tgt, T_true @ invert(M), 15.0, 0.30, 0.08))
-    return out
+    src, tgt, T_true = np.load(d / "src.npy"), np.load(d / "ref.npy"), np.load(d / "gt.npy")
+    return _moved_pair("3dmatch", "3dmatch", src, tgt, T_true, trials, seed, max_shift=1.0, rot_tol=15.0,
+                       trans_tol=0.30, ref_voxel=0.08)
 
 
 def negative_cases(trials: int, seed: int = 3):
