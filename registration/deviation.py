@@ -1,0 +1,329 @@
+"""Signed deviation of points from a triangle surface, and its statistics.
+
+Distances are exact point-to-triangle distances from Open3D's RaycastingScene (a BVH in float32),
+on coordinates shifted to the mesh's centre and with long triangles split in their own plane
+(long thin CAD triangles otherwise lose tens of micrometres in float32 arithmetic): measured
+against a float64 brute force, the error stays under 5e-8 of the part's size (tests/test_deviation.py). The sign comes from the angle-weighted pseudo-normal of the
+closest feature (face, edge or vertex; Baerentzen & Aanaes 2005), which is exact for a closed,
+consistently wound mesh even where the closest point is an edge or a corner. On a closed mesh a
+ray-parity inside/outside test cross-checks it; points where the two disagree, whose closest
+point is on an open boundary, or whose offset is nearly tangent to the surface are flagged
+``sign_uncertain``.
+
+Convention: positive = outside the CAD surface (excess material, along the outward normal),
+negative = inside (missing material).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import InputError, ParameterError
+from .geometry import Mesh
+
+
+@dataclass(frozen=True)
+class MeshCheck:
+    """What the sign of a deviation can rely on."""
+
+    n_faces: int
+    watertight: bool
+    winding_consistent: bool
+    boundary_edges: int
+    nonmanifold_edges: int
+    degenerate_faces: int
+    inverted: bool  # closed mesh whose normals point inwards (signed volume < 0): signs are flipped for it
+    messages: tuple[str, ...] = ()
+
+    @property
+    def sign_reliable(self) -> bool:
+        return self.watertight and self.winding_consistent and self.nonmanifold_edges == 0
+
+
+def check_mesh(mesh: Mesh) -> MeshCheck:
+    """Closedness, manifoldness, winding and orientation of a triangle mesh."""
+    F = mesh.faces
+    V = mesh.vertices
+    areas = mesh.triangle_areas()
+    scale = float(np.linalg.norm(np.ptp(V, axis=0))) or 1.0
+    degenerate = int(np.sum(areas <= (1e-12 * scale) ** 2))
+    directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    undirected = np.sort(directed, axis=1)
+    _, inv, counts = np.unique(undirected, axis=0, return_inverse=True, return_counts=True)
+    boundary = int(np.sum(counts == 1))
+    nonmanifold = int(np.sum(counts > 2))
+    _, dcounts = np.unique(directed, axis=0, return_counts=True)
+    winding_ok = bool(np.all(dcounts == 1))  # two faces using an edge in the same direction: flipped face
+    watertight = boundary == 0 and nonmanifold == 0
+    vol = float(np.sum(np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])))) / 6.0
+    inverted = watertight and winding_ok and vol < 0
+    msgs = []
+    if boundary:
+        msgs.append(f"CAD mesh is not closed: {boundary} boundary edges (holes); signs near them are flagged uncertain")
+    if nonmanifold:
+        msgs.append(f"CAD mesh has {nonmanifold} non-manifold edges")
+    if not winding_ok:
+        msgs.append("CAD mesh winding is inconsistent (some faces are flipped): signs near them cannot be trusted")
+    if inverted:
+        msgs.append("CAD mesh normals point inwards (negative volume): deviation signs are flipped to follow the outward normal")
+    if degenerate:
+        msgs.append(f"CAD mesh has {degenerate} zero-area faces")
+    return MeshCheck(len(F), watertight, winding_ok, boundary, nonmanifold, degenerate, inverted, tuple(msgs))
+
+
+class Surface:
+    """A triangle mesh prepared for closest-point queries and signed distances."""
+
+    def __init__(self, mesh: Mesh) -> None:
+        from ._o3d import o3d
+
+        if len(mesh.faces) == 0:
+            raise InputError("CAD mesh has no triangles", path=mesh.name or None)
+        self.mesh = mesh
+        self.check = check_mesh(mesh)
+        V, F = mesh.vertices, mesh.faces
+        self.origin = (V.min(0) + V.max(0)) / 2.0
+        # Long thin CAD triangles make the BVH's float32 closest-point arithmetic lose tens of
+        # micrometres, enough to pick the wrong one of two near-equidistant triangles: split
+        # them (in their own plane: the surface is unchanged) to at most 1/20 of the diagonal.
+        max_edge = float(np.linalg.norm(np.ptp(V, axis=0))) / 20.0
+        edges = np.linalg.norm(V[F[:, [1, 2, 0]]] - V[F], axis=2)
+        self.face_of = np.arange(len(F))  # subdivided face -> face of the input mesh
+        if edges.max() > max_edge:
+            from trimesh.remesh import subdivide_to_size
+
+            V, F, self.face_of = subdivide_to_size(V, F, max_edge=max_edge, max_iter=20, return_index=True)
+            V, F = np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
+        Vl = V - self.origin
+        self._V, self._F = Vl, F
+        fn = np.cross(Vl[F[:, 1]] - Vl[F[:, 0]], Vl[F[:, 2]] - Vl[F[:, 0]])
+        fl = np.linalg.norm(fn, axis=1, keepdims=True)
+        self.face_normals = fn / np.where(fl > 0, fl, 1.0)
+        flip = -1.0 if self.check.inverted else 1.0
+        self._flip = flip
+        self._vertex_pn, self._edge_pn, self._edge_boundary, self._vertex_boundary = self._pseudo_normals()
+        m = o3d()
+        self._scene = m.t.geometry.RaycastingScene()
+        self._scene.add_triangles(m.core.Tensor(Vl.astype(np.float32)), m.core.Tensor(F.astype(np.uint32)))
+        self._o3d = m
+
+    def _pseudo_normals(self):
+        V, F, N = self._V, self._F, self.face_normals
+        nv = len(V)
+        # angle-weighted vertex pseudo-normals
+        vpn = np.zeros((nv, 3))
+        for k in range(3):
+            a, b, c = V[F[:, k]], V[F[:, (k + 1) % 3]], V[F[:, (k + 2) % 3]]
+            u, w = b - a, c - a
+            cosang = np.einsum("ij,ij->i", u, w) / np.maximum(np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1), 1e-300)
+            ang = np.arccos(np.clip(cosang, -1, 1))
+            np.add.at(vpn, F[:, k], N * ang[:, None])
+        vpn /= np.maximum(np.linalg.norm(vpn, axis=1, keepdims=True), 1e-300)
+        # edge pseudo-normals: sum of the (two) faces sharing the edge; edge k of a face joins vertex k and k+1
+        e = np.sort(np.stack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1).reshape(-1, 2), axis=1)
+        _, inv, counts = np.unique(e, axis=0, return_inverse=True, return_counts=True)
+        inv = inv.reshape(-1)
+        esum = np.zeros((counts.size, 3))
+        np.add.at(esum, inv, np.repeat(N, 3, axis=0))
+        epn = esum[inv].reshape(-1, 3, 3)
+        epn /= np.maximum(np.linalg.norm(epn, axis=2, keepdims=True), 1e-300)
+        eb = (counts[inv] == 1).reshape(-1, 3)
+        vb = np.zeros(nv, dtype=bool)
+        bnd = e[counts[inv] == 1]
+        vb[bnd.ravel()] = True
+        return vpn, epn, eb, vb
+
+    # ------------------------------------------------------------------ queries
+    def closest(self, points: NDArray) -> dict:
+        """Closest surface points of (N, 3) points in the mesh's (file) frame."""
+        P = np.asarray(points, dtype=np.float64) - self.origin
+        r = self._scene.compute_closest_points(self._o3d.core.Tensor(P.astype(np.float32)))
+        face = r["primitive_ids"].numpy().astype(np.int64)
+        q = r["points"].numpy().astype(np.float64)
+        uv = r["primitive_uvs"].numpy().astype(np.float64)  # point = (1 - u - v) v0 + u v1 + v v2
+        w = np.column_stack([1.0 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]])
+        return {"local": P, "q": q, "face": face, "w": w}
+
+    def signed_distance(self, points: NDArray, *, parity_check: bool = True) -> "DeviationField":
+        t0 = time.perf_counter()
+        c = self.closest(points)
+        P, q, face, w = c["local"], c["q"], c["face"], c["w"]  # w: barycentric weights of vertices 0, 1, 2
+        diff = P - q
+        dist = np.linalg.norm(diff, axis=1)
+        eps = 1e-5
+        small = w < eps
+        nzero = small.sum(1)
+        normal = self.face_normals[face].copy()
+        boundary = np.zeros(len(P), dtype=bool)
+        # on an edge: the weight of the opposite vertex i is ~0; the edge is local edge (i + 1) % 3
+        on_edge = nzero == 1
+        if on_edge.any():
+            i = np.argmax(small[on_edge], axis=1)
+            k = (i + 1) % 3
+            normal[on_edge] = self._edge_pn[face[on_edge], k]
+            boundary[on_edge] = self._edge_boundary[face[on_edge], k]
+        on_vertex = nzero >= 2
+        if on_vertex.any():
+            j = np.argmax(w[on_vertex], axis=1)
+            vid = self._F[face[on_vertex], j]
+            normal[on_vertex] = self._vertex_pn[vid]
+            boundary[on_vertex] = self._vertex_boundary[vid]
+        dot = np.einsum("ij,ij->i", diff, normal)
+        sign = np.where(dot >= 0, 1.0, -1.0) * self._flip
+        tiny = 1e-9 * max(float(np.linalg.norm(np.ptp(self._V, axis=0))), 1e-300)
+        tangent = (np.abs(dot) < 0.1 * dist) & (dist > tiny)
+        uncertain = boundary | tangent
+        disagree = np.zeros(len(P), dtype=bool)
+        if parity_check and self.check.watertight:
+            occ = self._scene.compute_occupancy(self._o3d.core.Tensor(P.astype(np.float32)), nsamples=3).numpy() > 0.5
+            inside_pn = sign < 0
+            disagree = (occ != inside_pn) & (dist > tiny)
+            uncertain |= disagree
+        if not self.check.winding_consistent:
+            uncertain |= ~self._consistent_face(face)
+        signed = np.where(dist > tiny, sign * dist, 0.0)
+        return DeviationField(
+            signed=signed, distance=dist, closest=q + self.origin, face=self.face_of[face], sign_uncertain=uncertain,
+            n_parity_disagree=int(disagree.sum()), time_s=time.perf_counter() - t0,
+        )
+
+    def _consistent_face(self, face: NDArray) -> NDArray:
+        """Faces none of whose edges is shared with a face of opposite orientation."""
+        if not hasattr(self, "_face_ok"):
+            F = self._F
+            directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+            _, inv, cnt = np.unique(directed, axis=0, return_inverse=True, return_counts=True)
+            bad_edge = (cnt[inv.reshape(-1)] > 1).reshape(3, -1).T
+            self._face_ok = ~bad_edge.any(axis=1)
+        return self._face_ok[face]
+
+
+@dataclass(frozen=True, eq=False)
+class DeviationField:
+    """Per-point results, in the order of the query points.
+
+    signed : (N,) signed distance (positive outside) in mesh units
+    distance : (N,) unsigned distance
+    closest : (N, 3) closest surface points
+    face : (N,) index of the closest triangle (of the input mesh)
+    sign_uncertain : (N,) bool, sign not trustworthy (open boundary, tangent offset, parity disagreement)
+    """
+
+    signed: NDArray[np.float64]
+    distance: NDArray[np.float64]
+    closest: NDArray[np.float64]
+    face: NDArray[np.int64]
+    sign_uncertain: NDArray[np.bool_]
+    n_parity_disagree: int = 0
+    time_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """Accepted band ``lower <= deviation <= upper`` (mesh units). ``Tolerance.symmetric(t)`` is +/- t."""
+
+    upper: float
+    lower: float
+
+    def __post_init__(self) -> None:
+        for name in ("upper", "lower"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise ParameterError(f"tolerance {name} must be a finite number, got {v!r}")
+        if not self.lower < self.upper:
+            raise ParameterError(f"tolerance lower ({self.lower}) must be below upper ({self.upper})")
+
+    @classmethod
+    def symmetric(cls, t: float) -> "Tolerance":
+        if not isinstance(t, (int, float)) or not np.isfinite(t) or t <= 0:
+            raise ParameterError(f"tolerance must be a positive number, got {t!r}")
+        return cls(float(t), -float(t))
+
+
+@dataclass(frozen=True)
+class DeviationStats:
+    n: int
+    mean: float
+    std: float
+    rms: float
+    min: float
+    max: float
+    p05: float
+    p50: float
+    p95: float
+    within_tolerance_pct: float
+    above_pct: float
+    below_pct: float
+    sign_uncertain_pct: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in ("n", "mean", "std", "rms", "min", "max", "p05", "p50", "p95",
+                                           "within_tolerance_pct", "above_pct", "below_pct", "sign_uncertain_pct")}
+        return {k: (int(v) if k == "n" else float(v)) for k, v in d.items()}
+
+
+def statistics(dev: NDArray, tol: Tolerance, *, uncertain: NDArray | None = None) -> DeviationStats:
+    d = np.asarray(dev, dtype=np.float64)
+    if d.size == 0:
+        raise InputError("no deviations to summarise (empty scan)")
+    above = d > tol.upper
+    below = d < tol.lower
+    p05, p50, p95 = np.percentile(d, [5, 50, 95])
+    unc = 0.0 if uncertain is None else 100.0 * float(np.mean(uncertain))
+    return DeviationStats(
+        int(d.size), float(d.mean()), float(d.std()), float(np.sqrt(np.mean(d * d))), float(d.min()), float(d.max()),
+        float(p05), float(p50), float(p95), 100.0 * float(np.mean(~above & ~below)), 100.0 * float(above.mean()),
+        100.0 * float(below.mean()), unc,
+    )
+
+
+@dataclass(frozen=True)
+class Region:
+    """A cluster of out-of-tolerance points."""
+
+    center: tuple[float, float, float]
+    size: tuple[float, float, float]  # bounding-box extent
+    n_points: int
+    max_deviation: float  # the deviation of largest magnitude, signed
+    mean_deviation: float
+    kind: str  # "excess" (above the band) or "missing" (below)
+
+    def to_dict(self) -> dict:
+        return {"center": list(self.center), "size": list(self.size), "n_points": self.n_points,
+                "max_deviation": self.max_deviation, "mean_deviation": self.mean_deviation, "kind": self.kind}
+
+
+def worst_regions(points: NDArray, dev: NDArray, tol: Tolerance, *, radius: float, min_points: int = 5,
+                  most: int = 10) -> list[Region]:
+    """Out-of-tolerance points grouped by proximity (``radius``) and by side of the band, largest
+    |deviation| first."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    out: list[Region] = []
+    for kind, mask in (("excess", dev > tol.upper), ("missing", dev < tol.lower)):
+        idx = np.flatnonzero(mask)
+        if len(idx) < min_points:
+            continue
+        if len(idx) > 200_000:  # keep the graph small: every other point still outlines the regions
+            idx = idx[:: int(np.ceil(len(idx) / 200_000))]
+        P = points[idx]
+        pairs = cKDTree(P).query_pairs(radius, output_type="ndarray")
+        g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(P), len(P)))
+        ncomp, lab = connected_components(g, directed=False)
+        for c in range(ncomp):
+            sel = lab == c
+            if sel.sum() < min_points:
+                continue
+            Q, D = P[sel], dev[idx[sel]]
+            k = int(np.argmax(np.abs(D)))
+            out.append(Region(tuple(Q.mean(0).tolist()), tuple(np.ptp(Q, axis=0).tolist()), int(sel.sum()),
+                              float(D[k]), float(D.mean()), kind))
+    out.sort(key=lambda r: -abs(r.max_deviation))
+    return out[:most]

@@ -1,0 +1,54 @@
+"""Length units: factors, and detection of a scan/CAD unit mismatch from their extents.
+Nothing is ever rescaled silently: callers pass units explicitly or get told."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import InputError, ParameterError
+
+TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "inch": 25.4, "in": 25.4, "ft": 304.8, "um": 0.001}
+
+
+def factor(from_unit: str, to_unit: str) -> float:
+    """Multiply lengths in ``from_unit`` by this to get ``to_unit``."""
+    for u in (from_unit, to_unit):
+        if u not in TO_MM:
+            raise ParameterError(f"unknown unit {u!r}; use one of {', '.join(sorted(TO_MM))}")
+    return TO_MM[from_unit] / TO_MM[to_unit]
+
+
+def diagonal(points) -> float:
+    P = np.asarray(points)
+    lo, hi = (np.quantile(P, [0.001, 0.999], axis=0) if len(P) > 1000 else (P.min(0), P.max(0)))
+    return float(np.linalg.norm(hi - lo))
+
+
+def check_scale(scan_points, cad_vertices, *, scan_name: str = "scan", cad_name: str = "CAD") -> dict:
+    """Compare the scan's extent with the CAD's. A scan sees all or part of the part, so its
+    diagonal is 0.15x-1.5x the CAD's; anything else is reported, with the unit pair that would
+    explain it (mm vs inch is 25.4x, mm vs m 1000x, inch vs m 39.37x). Raises InputError on a
+    mismatch: the user must say the units (``scan_units`` / ``cad_units``)."""
+    ds, dc = diagonal(scan_points), diagonal(cad_vertices)
+    if dc <= 0 or ds <= 0:
+        raise InputError("scan or CAD has no extent")
+    r = ds / dc
+    info = {"scan_diagonal": ds, "cad_diagonal": dc, "ratio": r}
+    if 0.15 <= r <= 1.5:
+        return info
+    best = None
+    for a in TO_MM:
+        for b in TO_MM:
+            if a == b or "in" in (a, b):
+                continue
+            k = TO_MM[b] / TO_MM[a]  # a length written in unit a is k times its number in unit b
+            if 0.15 <= r / k <= 1.5 and (best is None or abs(np.log(r / k / 0.6)) < abs(np.log(best[2] / 0.6))):
+                best = (a, b, r / k)
+    if best is not None:
+        hint = f"the scan looks like it is in {best[0]} and the CAD in {best[1]}"
+    else:
+        hint = "no unit pair explains it"
+    raise InputError(
+        f"units mismatch: {scan_name} spans {ds:.4g} but {cad_name} spans {dc:.4g} ({r:.3g}x); {hint}. "
+        "Say the units with --scan-units / --cad-units (mm, cm, m, inch, ft, um)."
+    )
