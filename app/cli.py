@@ -171,6 +171,99 @@ def _print_human(out: dict) -> None:
         typer.echo(f"aligned source written to {out['aligned']}")
 
 
+@app.command()
+def inspect(
+    scan: Path = typer.Argument(..., help="Scan of the part (points: PLY, PCD, XYZ/PTS/CSV, NPY; or a mesh, as its vertices)."),
+    cad: Path = typer.Argument(..., help="Nominal CAD: STL, OBJ, OFF, PLY, GLB or STEP."),
+    tolerance: Optional[float] = typer.Option(None, "--tolerance", help="Symmetric band +/- T (CAD units)."),
+    upper: Optional[float] = typer.Option(None, "--upper", help="Upper limit of an asymmetric band."),
+    lower: Optional[float] = typer.Option(None, "--lower", help="Lower limit of an asymmetric band (negative = inside)."),
+    pass_pct: float = typer.Option(99.5, "--pass-pct", help="Pass when at least this % of points is within tolerance."),
+    unsigned: bool = typer.Option(False, "--unsigned", help="Report unsigned distances."),
+    scan_units: Optional[str] = typer.Option(None, "--scan-units", help="mm, cm, m, inch, ft, um."),
+    cad_units: Optional[str] = typer.Option(None, "--cad-units", help="mm, cm, m, inch, ft, um (STEP declares its own)."),
+    init: Optional[Path] = typer.Option(None, "--init", help="Known 4x4 T_cad_scan (text or JSON): skips the global stage."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write deviations.csv, deviation.ply, summary.json, report.html, report.pdf here."),
+    color_range: Optional[float] = typer.Option(None, "--range", help="Colour range +/- R (default: twice the band)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the random choices."),
+    as_json: bool = typer.Option(False, "--json", help="Print exactly one JSON object on stdout."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+) -> None:
+    """Inspect SCAN against CAD: best fit, signed deviation per point, verdict and report."""
+    from registration import InputError, ParameterError, load, load_mesh
+    from registration.deviation import Tolerance
+    from registration.inspect import InspectConfig, inspect as run_inspect
+
+    from ._stdout import stdout_to_stderr
+    from .progress import StderrProgress
+
+    try:
+        if tolerance is not None and (upper is not None or lower is not None):
+            raise ParameterError("give either --tolerance or --upper/--lower, not both")
+        if tolerance is not None:
+            tol = Tolerance.symmetric(tolerance)
+        elif upper is not None:
+            tol = Tolerance(upper, lower if lower is not None else (0.0 if unsigned else -upper))
+        else:
+            raise ParameterError("a tolerance is required: --tolerance T, or --upper U [--lower L]")
+        config = InspectConfig(tol, pass_pct=pass_pct, signed=not unsigned, scan_units=scan_units, cad_units=cad_units)
+        T_init = _read_matrix(init) if init is not None else None
+        if color_range is not None and not color_range > 0:
+            raise ParameterError("--range must be positive")
+    except (ParameterError, ValueError) as exc:
+        _fail_input(str(exc))
+    bar = StderrProgress(enabled=not quiet)
+    try:
+        with stdout_to_stderr():
+            scan_geom = load(scan)
+            cad_mesh = load_mesh(cad)
+            if not hasattr(scan_geom, "points"):
+                from registration import PointCloud
+
+                scan_geom = PointCloud(scan_geom.vertices, None, None, str(scan))
+            result = run_inspect(scan_geom, cad_mesh, config=config, T_init=T_init, seed=seed, on_progress=bar)
+            if out is not None:
+                bar("report", 0.97, f"writing reports to {out}")
+                from .report import write_all
+
+                summ = write_all(result, out, scan_path=str(scan), cad_path=str(cad), cad_mesh=cad_mesh, color_range=color_range)
+            else:
+                from .report.writers import summary
+
+                summ = summary(result, scan_path=str(scan), cad_path=str(cad))
+    except (InputError, ParameterError) as exc:
+        bar.close()
+        _fail_input(str(exc))
+    except MemoryError:
+        bar.close()
+        _fail_input("not enough memory for these inputs")
+    bar.close()
+    if as_json:
+        sys.stdout.write(json.dumps(summ, allow_nan=False) + "\n")
+    else:
+        _print_inspection(summ)
+    raise typer.Exit(EXIT_OK if result.ok else EXIT_FAILED)
+
+
+def _print_inspection(s: dict) -> None:
+    head = s["verdict"].upper() if s["verdict"] else "FAILED"
+    typer.echo(f"{head}: {s['reason']}")
+    st = s["stats"]
+    if st:
+        typer.echo(
+            f"n {st['n']}  mean {st['mean']:+.4g}  std {st['std']:.4g}  RMS {st['rms']:.4g}  min {st['min']:+.4g}  "
+            f"max {st['max']:+.4g}  p05 {st['p05']:+.4g}  p50 {st['p50']:+.4g}  p95 {st['p95']:+.4g}"
+        )
+        typer.echo(f"within {st['within_tolerance_pct']:.2f}%  above {st['above_pct']:.2f}%  below {st['below_pct']:.2f}%")
+    for i, r in enumerate(s["regions"][:5]):
+        c = ", ".join(f"{v:.4g}" for v in r["center"])
+        typer.echo(f"region {i + 1}: {r['kind']} at ({c}), {r['n_points']} points, max {r['max_deviation']:+.4g}")
+    t = s["timings"]
+    typer.echo(f"time: align {t['align_s']:.2f}s  fit {t['fit_s']:.2f}s  deviation {t['deviation_s']:.2f}s  total {t['total_s']:.2f}s")
+    for k, v in (s.get("files") or {}).items():
+        typer.echo(f"{k}: {v}")
+
+
 def main() -> None:
     """Console-script entry point: typer's usage errors exit 2; nothing escapes as a traceback."""
     try:

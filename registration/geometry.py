@@ -56,12 +56,14 @@ class PointCloud:
 
 @dataclass(frozen=True, eq=False)
 class Mesh:
-    """vertices : (V, 3) float64; faces : (F, 3) int64 vertex indices; name : source label."""
+    """vertices : (V, 3) float64; faces : (F, 3) int64 vertex indices; name : source label;
+    units : the length unit when the file declares one (STEP), else None."""
 
     vertices: NDArray[np.float64]
     faces: NDArray[np.int64]
     name: str = ""
     vertex_colors: NDArray[np.float64] | None = None
+    units: str | None = None  # known only when the file declares it (STEP)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "vertices", _check_points(self.vertices, self.name, "vertices"))

@@ -21,7 +21,7 @@ from .geometry import Mesh, PointCloud
 log = logging.getLogger(__name__)
 
 POINT_FORMATS = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts", ".csv", ".txt", ".asc", ".npy")
-MESH_FORMATS = (".stl", ".obj", ".off", ".ply", ".glb", ".gltf")
+MESH_FORMATS = (".stl", ".obj", ".off", ".ply", ".glb", ".gltf", ".step", ".stp")
 
 
 def available_formats() -> dict[str, tuple[str, ...]]:
@@ -291,6 +291,12 @@ def _read_npy(p: Path) -> PointCloud:
 def _read_trimesh(p: Path) -> Mesh:
     import trimesh
 
+    step = p.suffix.lower() in (".step", ".stp")
+    if step:
+        try:
+            import cascadio  # noqa: F401  (trimesh's STEP loader)
+        except ImportError:
+            raise InputError("reading STEP needs the package 'cascadio' (pip install cascadio)", path=str(p)) from None
     try:
         m = trimesh.load(str(p), force="mesh", process=True, validate=False)
     except Exception as exc:  # trimesh raises many types on bad input
@@ -307,7 +313,10 @@ def _read_trimesh(p: Path) -> Mesh:
             colors = np.asarray(vc[:, :3], dtype=np.float64) / 255.0
     except Exception:  # visuals are optional
         colors = None
-    return Mesh(v, np.asarray(m.faces, dtype=np.int64), str(p), colors)
+    if step:  # cascadio tessellates in metres; weld the per-face patches so edges are shared
+        m.merge_vertices(digits_vertex=9)
+        v = np.asarray(m.vertices, dtype=np.float64)
+    return Mesh(v, np.asarray(m.faces, dtype=np.int64), str(p), colors, "m" if step else None)
 
 
 _POINT_READERS = {

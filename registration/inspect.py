@@ -1,0 +1,253 @@
+"""CAD-vs-scan inspection: units -> best fit (global + robust point-to-plane against the CAD's
+triangles) -> signed deviation of every scan point -> statistics, verdict, worst regions.
+
+    result = inspect(load_points("scan.ply"), load_mesh("part.stl"), config=InspectConfig(Tolerance.symmetric(0.1)))
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .config import AlignConfig
+from .deviation import DeviationStats, MeshCheck, Region, Surface, Tolerance, statistics, worst_regions
+from .errors import InputError, ParameterError
+from .geometry import Mesh, PointCloud
+from .icp import _plane_step, kernel_weights
+from .pipeline import Progress, align
+from .preprocess import finite, measure_spacing
+from .result import RegistrationResult
+from .transforms import Transform, apply, as_transform, make_transform, rotation_angle_deg
+from .units import check_scale, factor
+
+
+@dataclass(frozen=True)
+class InspectConfig:
+    """tolerance : accepted deviation band (CAD units after unit conversion)
+    pass_pct : the part passes when at least this share of points is within tolerance
+    signed : False reports unsigned distances (the band is then [0, upper])
+    scan_units / cad_units : say the units; when both are None a mismatch is detected and refused
+    fit_points : scan points used by the surface fit (seeded subset); deviations use all
+    """
+
+    tolerance: Tolerance
+    pass_pct: float = 99.5
+    signed: bool = True
+    scan_units: str | None = None
+    cad_units: str | None = None
+    align: AlignConfig = field(default_factory=AlignConfig)
+    fit_points: int = 60_000
+    fit_iterations: int = 60
+    min_fit_inliers: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.tolerance, Tolerance):
+            raise ParameterError("tolerance must be a Tolerance")
+        if not isinstance(self.pass_pct, (int, float)) or not 0 < self.pass_pct <= 100:
+            raise ParameterError(f"pass_pct must be in (0, 100], got {self.pass_pct!r}")
+        if not self.signed and self.tolerance.lower > 0:
+            raise ParameterError("unsigned deviations need a band starting at or below 0")
+        for u in (self.scan_units, self.cad_units):
+            if u is not None:
+                factor(u, "mm")  # validates the name
+        if not isinstance(self.fit_points, int) or self.fit_points < 100:
+            raise ParameterError("fit_points must be an int >= 100")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["tolerance"] = {"upper": self.tolerance.upper, "lower": self.tolerance.lower}
+        return d
+
+
+@dataclass(frozen=True)
+class SurfaceFit:
+    """Robust point-to-plane fit of the scan against the CAD triangles."""
+
+    iterations: int
+    reason: str
+    inlier_fraction: float  # share of fit points with non-zero weight at the end
+    rms: float  # RMS point-to-plane residual of those inliers
+    kernel_scale: float
+    n_points: int
+    time_s: float
+
+
+@dataclass(frozen=True, eq=False)
+class InspectionResult:
+    """status : "ok" or "failed" (the fit could not be trusted: no verdict then); verdict : "pass" / "fail".
+    deviations, sign_uncertain, points_cad : per scan point, in the input order, CAD frame and units."""
+
+    status: str
+    reason: str
+    verdict: str | None
+    T_cad_scan: Transform
+    stats: DeviationStats | None
+    tolerance: Tolerance
+    pass_pct: float
+    signed: bool
+    deviations: NDArray[np.float64]
+    sign_uncertain: NDArray[np.bool_]
+    points_cad: NDArray[np.float64]
+    regions: tuple[Region, ...]
+    alignment: RegistrationResult | None
+    fit: SurfaceFit | None
+    mesh_check: MeshCheck
+    units: dict
+    timings: dict
+    config: InspectConfig
+    scan_spacing: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def to_dict(self) -> dict:
+        a = self.alignment
+        return {
+            "status": self.status, "reason": self.reason, "verdict": self.verdict,
+            "T_cad_scan": np.asarray(self.T_cad_scan).tolist(),
+            "stats": None if self.stats is None else self.stats.to_dict(),
+            "tolerance": {"upper": self.tolerance.upper, "lower": self.tolerance.lower},
+            "pass_pct": self.pass_pct, "signed": self.signed,
+            "n_sign_uncertain": int(self.sign_uncertain.sum()),
+            "regions": [r.to_dict() for r in self.regions],
+            "alignment": None if a is None else {
+                "status": a.status, "reason": a.reason, "fitness": a.fitness, "inlier_rmse": a.inlier_rmse,
+                "overlap": a.overlap, "voxel_size": a.voxel_size, "method": a.method, "iterations": list(a.iterations),
+            },
+            "fit": None if self.fit is None else asdict(self.fit),
+            "mesh_check": {**asdict(self.mesh_check), "sign_reliable": self.mesh_check.sign_reliable},
+            "units": self.units, "timings": dict(self.timings), "scan_spacing": self.scan_spacing,
+        }
+
+
+def fit_to_surface(
+    points: NDArray, surface: Surface, T_init: Transform, *, gate: float, iterations: int = 60, max_points: int = 60_000,
+    seed: int = 0,
+) -> tuple[Transform, SurfaceFit]:
+    """Robust point-to-plane ICP of ``points`` against the mesh triangles themselves.
+
+    Each iteration finds every point's closest point on the surface (exact), and takes a
+    Gauss-Newton step on the Tukey-weighted plane residuals; the kernel scale is 4.685 x the
+    residuals' robust sigma (1.4826 MAD), so defects that stand out of the noise get no weight and
+    cannot pull the fit. Pairs beyond ``gate`` are ignored.
+    """
+    t0 = time.perf_counter()
+    P = np.asarray(points)
+    if len(P) > max_points:
+        P = P[np.sort(np.random.default_rng(seed).choice(len(P), max_points, replace=False))]
+    T = np.array(T_init, dtype=np.float64)
+    ext = float(np.linalg.norm(np.ptp(P, axis=0)))
+    reason, it, scale, inl, rms = "max_iterations", 0, gate, 0.0, float("nan")
+    for it in range(1, iterations + 1):
+        X = apply(T, P)
+        c = surface.closest(X)
+        q = c["q"] + surface.origin
+        n = surface.face_normals[c["face"]]
+        r = np.einsum("ij,ij->i", X - q, n)
+        d = np.linalg.norm(X - q, axis=1)
+        ok = d < gate
+        if ok.sum() < 6:
+            reason = "too_few_correspondences"
+            break
+        sigma = 1.4826 * float(np.median(np.abs(r[ok])))
+        scale = float(np.clip(4.685 * sigma, 1e-9 * ext, gate))
+        w = np.where(ok, kernel_weights(r, "tukey", scale), 0.0)
+        inl = float(np.mean(w > 0))
+        rms = float(np.sqrt(np.average(r * r, weights=w))) if w.sum() > 0 else float("inf")
+        o = surface.origin  # solve about the surface centre for conditioning
+        dT = _plane_step(X - o, q - o, n, w)
+        dT = make_transform(None, o) @ dT @ make_transform(None, -o)
+        T = dT @ T
+        if rotation_angle_deg(dT[:3, :3]) < 1e-4 and np.linalg.norm(dT[:3, 3]) < 1e-6 * ext:
+            reason = "transform_change"
+            break
+    return T, SurfaceFit(it, reason, inl, rms, scale, len(P), time.perf_counter() - t0)
+
+
+def inspect(
+    scan, cad: Mesh, *, config: InspectConfig, T_init: Transform | None = None, seed: int = 0,
+    on_progress: Progress | None = None,
+) -> InspectionResult:
+    """Inspect a scan (PointCloud or (N, 3) array) against a CAD mesh. See the module docstring."""
+    t0 = time.perf_counter()
+    say = on_progress or (lambda stage, frac, msg: None)
+    if not isinstance(cad, Mesh):
+        raise InputError("the CAD must be a triangle mesh (STL, OBJ, OFF, PLY with faces, GLB, STEP)")
+    name = scan.name if isinstance(scan, PointCloud) else "scan"
+    raw = scan.points if isinstance(scan, PointCloud) else np.asarray(scan, dtype=np.float64)
+    if raw.ndim != 2 or raw.shape[1] != 3 or len(raw) == 0:
+        raise InputError("the scan holds no points", path=name if name != "scan" else None)
+    if not np.all(np.isfinite(raw)):
+        raise InputError("the scan holds NaN or infinite coordinates (read it with registration.load to drop them)")
+    finite(raw)
+    # units
+    su, cu = config.scan_units, config.cad_units or cad.units
+    k = factor(su or cu or "mm", cu or su or "mm")
+    P = raw * k
+    units = {"scan_units": su, "cad_units": cu, "scale_applied": k}
+    if su is None:  # the scan's unit is not stated: refuse a scale that does not match the CAD's
+        units.update(check_scale(P, cad.vertices, scan_name=name, cad_name=cad.name or "CAD"))
+    say("prepare", 0.02, "checking the CAD mesh")
+    surface = Surface(cad)
+    spacing = measure_spacing(P) if len(P) > 1 else 0.0
+    # best fit
+    alignment = None
+    t_a = time.perf_counter()
+    if T_init is None:
+        say("align", 0.05, "global alignment to the CAD")
+
+        def sub(stage, frac, msg):
+            say("align", 0.05 + 0.45 * frac, msg)
+
+        alignment = align(P, cad, config=config.align, seed=seed, on_progress=sub)
+        T0 = alignment.T_target_source
+        gate = 3 * alignment.inlier_distance
+    else:
+        T0 = as_transform(T_init, name="T_init")
+        gate = 0.05 * float(np.linalg.norm(np.ptp(cad.vertices, axis=0)))
+    t_f = time.perf_counter()
+    failed_reason = None
+    fit = None
+    if alignment is not None and not alignment.ok:
+        failed_reason = f"alignment to the CAD failed: {alignment.reason}"
+        T = T0
+    else:
+        say("fit", 0.55, "robust fit against the CAD surface")
+        T, fit = fit_to_surface(P, surface, T0, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed)
+        if fit.inlier_fraction < config.min_fit_inliers:
+            failed_reason = (
+                f"only {100 * fit.inlier_fraction:.0f}% of the scan fits the CAD surface (need "
+                f"{100 * config.min_fit_inliers:.0f}%): wrong part, wrong units or no overlap"
+            )
+    t_d = time.perf_counter()
+    say("deviation", 0.75, f"signed distance of {len(P)} points to {len(cad.faces)} triangles")
+    X = apply(T, P)
+    field_ = surface.signed_distance(X)
+    dev = field_.signed if config.signed else field_.distance
+    t_s = time.perf_counter()
+    tol = config.tolerance
+    stats = statistics(dev, tol, uncertain=field_.sign_uncertain)
+    regions = tuple(worst_regions(X, dev, tol, radius=3 * max(spacing, 1e-12))) if failed_reason is None else ()
+    if failed_reason is None:
+        status, verdict = "ok", ("pass" if stats.within_tolerance_pct >= config.pass_pct else "fail")
+        reason = (
+            f"{stats.within_tolerance_pct:.2f}% of {stats.n} points within [{tol.lower:g}, {tol.upper:g}] "
+            f"(pass at {config.pass_pct:g}%)"
+        )
+        if surface.check.messages:
+            reason += "; " + "; ".join(surface.check.messages)
+    else:
+        status, verdict, reason = "failed", None, failed_reason
+    say("done", 1.0, f"{status}: {reason}")
+    t_end = time.perf_counter()
+    timings = {
+        "align_s": t_f - t_a, "fit_s": t_d - t_f, "deviation_s": t_s - t_d, "stats_s": t_end - t_s, "total_s": t_end - t0,
+    }
+    return InspectionResult(
+        status, reason, verdict, T, stats, tol, config.pass_pct, config.signed, dev, field_.sign_uncertain, X, regions,
+        alignment, fit, surface.check, units, timings, config, spacing,
+    )
