@@ -8,7 +8,8 @@ closest feature (face, edge or vertex; Baerentzen & Aanaes 2005), which is exact
 consistently wound mesh even where the closest point is an edge or a corner. On a closed mesh a
 ray-parity inside/outside test cross-checks it; points where the two disagree, whose closest
 point is on an open boundary, or whose offset is nearly tangent to the surface are flagged
-``sign_uncertain``.
+``sign_uncertain``. (Where the closest point is inside a face the face normal gives the sign
+exactly, so the parity test only runs for edge and vertex closest points.)
 
 Convention: positive = outside the CAD surface (excess material, along the outward normal),
 negative = inside (missing material).
@@ -52,11 +53,11 @@ def check_mesh(mesh: Mesh) -> MeshCheck:
     scale = float(np.linalg.norm(np.ptp(V, axis=0))) or 1.0
     degenerate = int(np.sum(areas <= (1e-12 * scale) ** 2))
     directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    undirected = np.sort(directed, axis=1)
-    _, inv, counts = np.unique(undirected, axis=0, return_inverse=True, return_counts=True)
+    nv = np.int64(len(V))
+    _, counts = np.unique(directed.min(1) * nv + directed.max(1), return_counts=True)
     boundary = int(np.sum(counts == 1))
     nonmanifold = int(np.sum(counts > 2))
-    _, dcounts = np.unique(directed, axis=0, return_counts=True)
+    _, dcounts = np.unique(directed[:, 0] * nv + directed[:, 1], return_counts=True)
     winding_ok = bool(np.all(dcounts == 1))  # two faces using an edge in the same direction: flipped face
     watertight = boundary == 0 and nonmanifold == 0
     vol = float(np.sum(np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])))) / 6.0
@@ -124,8 +125,9 @@ class Surface:
             np.add.at(vpn, F[:, k], N * ang[:, None])
         vpn /= np.maximum(np.linalg.norm(vpn, axis=1, keepdims=True), 1e-300)
         # edge pseudo-normals: sum of the (two) faces sharing the edge; edge k of a face joins vertex k and k+1
-        e = np.sort(np.stack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1).reshape(-1, 2), axis=1)
-        _, inv, counts = np.unique(e, axis=0, return_inverse=True, return_counts=True)
+        e = np.stack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1).reshape(-1, 2)
+        e = np.sort(e, axis=1)
+        _, inv, counts = np.unique(e[:, 0] * np.int64(nv) + e[:, 1], return_inverse=True, return_counts=True)
         inv = inv.reshape(-1)
         esum = np.zeros((counts.size, 3))
         np.add.at(esum, inv, np.repeat(N, 3, axis=0))
@@ -179,9 +181,13 @@ class Surface:
         uncertain = boundary | tangent
         disagree = np.zeros(len(P), dtype=bool)
         if parity_check and self.check.watertight:
-            occ = self._scene.compute_occupancy(self._o3d.core.Tensor(P.astype(np.float32)), nsamples=3).numpy() > 0.5
-            inside_pn = sign < 0
-            disagree = (occ != inside_pn) & (dist > tiny)
+            # a face-interior closest point's sign is the face normal's, exactly; where the closest
+            # feature is an edge or a vertex, cross-check with ray parity (3 rays, majority)
+            sub = np.flatnonzero((on_edge | on_vertex) & (dist > tiny))
+            if len(sub):
+                occ = self._scene.compute_occupancy(self._o3d.core.Tensor(P[sub].astype(np.float32)), nsamples=3).numpy() > 0.5
+                bad = occ != (sign[sub] < 0)  # sign already follows the outward normal
+                disagree[sub[bad]] = True
             uncertain |= disagree
         if not self.check.winding_consistent:
             uncertain |= ~self._consistent_face(face)
@@ -196,7 +202,7 @@ class Surface:
         if not hasattr(self, "_face_ok"):
             F = self._F
             directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-            _, inv, cnt = np.unique(directed, axis=0, return_inverse=True, return_counts=True)
+            _, inv, cnt = np.unique(directed[:, 0] * np.int64(len(self._V)) + directed[:, 1], return_inverse=True, return_counts=True)
             bad_edge = (cnt[inv.reshape(-1)] > 1).reshape(3, -1).T
             self._face_ok = ~bad_edge.any(axis=1)
         return self._face_ok[face]

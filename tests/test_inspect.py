@@ -1,0 +1,144 @@
+"""CAD-vs-scan inspection on synthetic scans of real CAD parts (known deviations) and on the real
+bunny scans against the zippered reconstruction."""
+
+import numpy as np
+import pytest
+
+from registration import InputError, Mesh, load_mesh, load_points
+from registration.deviation import Surface, Tolerance
+from registration.inspect import InspectConfig, inspect
+from registration.transforms import apply, invert, make_transform, random_rotation, read_stanford_conf
+
+from .conftest import BUNNY, SAMPLES
+from bench.synthetic import part_scan, raycast_scan
+
+TOL = 0.1  # mm
+
+
+@pytest.fixture(scope="module")
+def part():
+    cad = load_mesh(SAMPLES / "cad" / "featuretype.STL")  # inches
+    return Mesh(cad.vertices * 25.4, cad.faces, "featuretype (mm)")
+
+
+@pytest.fixture(scope="module")
+def scans(part):
+    """A clean and a defective scan of the part (mm), their exact deviations, in a random pose."""
+    rng = np.random.default_rng(7)
+    P0, _ = raycast_scan(part, directions=[(-1, -0.6, -1.2)], spacing=0.5)
+    centres = P0[rng.choice(len(P0), 5, replace=False)]
+    defects = [(centres[0], 6.0, 0.45), (centres[1], 5.0, -0.35), (centres[2], 6.0, 0.3), (centres[3], 4.0, -0.5),
+               (centres[4], 5.0, 0.25)]
+    surf = Surface(part)
+    out = {}
+    for label, df in (("clean", ()), ("defective", defects)):
+        P, _ = part_scan(part, rng, spacing=0.4, noise=0.02, defects=df)
+        M = make_transform(random_rotation(rng), rng.uniform(-50, 50, 3))
+        out[label] = (apply(M, P), surf.signed_distance(P).signed, M)
+    return out
+
+
+def _run(part, P, **kw):
+    return inspect(P, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm", **kw))
+
+
+@pytest.mark.parametrize("label", ["clean", "defective"])
+def test_deviations_match_the_exact_ones(part, scans, label):
+    P, truth, M = scans[label]
+    r = _run(part, P)
+    assert r.status == "ok", r.reason
+    err = np.abs(r.deviations - truth)  # same order as the input points
+    assert np.median(err) < 0.005 and np.percentile(err, 95) < 0.02
+    assert r.stats.n == len(P)
+    # points come back in the CAD frame, in input order
+    np.testing.assert_allclose(r.points_cad, apply(invert(M), P), atol=0.01)
+
+
+def test_defects_are_flagged_and_nominal_points_are_not(part, scans):
+    P, truth, _ = scans["defective"]
+    r = _run(part, P)
+    out_of_band = (r.deviations > TOL) | (r.deviations < -TOL)
+    on_defect = np.abs(truth) > 1.5 * TOL
+    nominal = np.abs(truth) < 0.5 * TOL
+    assert on_defect.sum() > 500
+    assert out_of_band[on_defect].mean() >= 0.95
+    assert out_of_band[nominal].mean() < 0.005
+    kinds = {reg.kind for reg in r.regions}
+    assert kinds == {"excess", "missing"} and len(r.regions) >= 4
+
+
+def test_verdicts(part, scans):
+    assert _run(part, scans["clean"][0]).verdict == "pass"
+    bad = _run(part, scans["defective"][0])
+    assert bad.verdict == "fail" and bad.stats.within_tolerance_pct < 99.5
+
+
+def test_asymmetric_band_and_unsigned_mode(part, scans):
+    P, truth, _ = scans["defective"]
+    r = inspect(P, part, config=InspectConfig(Tolerance(0.2, -0.05), scan_units="mm", cad_units="mm"))
+    assert r.stats.below_pct > r.stats.above_pct  # the tight lower limit catches the dents and the noise tail
+    u = inspect(P, part, config=InspectConfig(Tolerance(TOL, 0.0), signed=False, scan_units="mm", cad_units="mm"))
+    assert u.deviations.min() >= 0 and u.stats.below_pct == 0
+
+
+def test_known_initial_pose_skips_global_stage(part, scans):
+    P, truth, M = scans["clean"]
+    r = inspect(P, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm"), T_init=invert(M))
+    assert r.alignment is None and r.status == "ok"
+    assert np.median(np.abs(r.deviations - truth)) < 0.005
+
+
+def test_real_bunny_scans_against_the_zippered_nominal():
+    """Stats after our best fit match those under the bun.conf ground-truth poses (mean within 0.02 mm)."""
+    zipper = load_mesh(BUNNY / "bun_zipper_res2.ply")
+    poses = read_stanford_conf(str(BUNNY / "bun.conf"))
+    cfg = InspectConfig(Tolerance.symmetric(0.0005), scan_units="m", cad_units="m")
+    for name in ("bun000", "bun045"):
+        scan = load_points(BUNNY / f"{name}.ply")
+        ours = inspect(scan, zipper, config=cfg)
+        gt = inspect(scan, zipper, config=cfg, T_init=poses[f"{name}.ply"])
+        assert ours.status == "ok", ours.reason
+        assert abs(ours.stats.mean - gt.stats.mean) < 0.00002
+        assert abs(ours.stats.rms - gt.stats.rms) < 0.00002
+        assert not ours.mesh_check.watertight  # the zippered bunny has holes: said, not hidden
+        assert "not closed" in ours.reason
+
+
+def test_step_cad_against_a_scan_in_inches():
+    """featuretype.STEP (declares inches, tessellated in metres) against a scan of the STL (inches)."""
+    step = load_mesh(SAMPLES / "cad" / "featuretype.STEP")
+    assert step.units == "m"
+    stl = load_mesh(SAMPLES / "cad" / "featuretype.STL")
+    P, _ = raycast_scan(stl, directions=[(-1, -0.6, -1.2), (1, 0.3, -1)], spacing=0.03)
+    r = inspect(P, step, config=InspectConfig(Tolerance.symmetric(0.0001), scan_units="inch"))
+    assert r.status == "ok", r.reason
+    assert r.units["scale_applied"] == pytest.approx(0.0254)
+    assert abs(r.stats.p50) < 5e-6  # the two tessellations agree to a few micrometres
+
+
+# ----------------------------------------------------------------------------- bad input
+def test_mismatched_units_are_refused_with_a_hint(part, scans):
+    P = scans["clean"][0] / 25.4  # the scan written in inches, the CAD in mm, nobody said so
+    with pytest.raises(InputError, match="units mismatch.*inch.*mm"):
+        inspect(P, part, config=InspectConfig(Tolerance.symmetric(TOL)))
+
+
+def test_empty_and_nan_scans(part):
+    with pytest.raises(InputError, match="no points"):
+        inspect(np.zeros((0, 3)), part, config=InspectConfig(Tolerance.symmetric(TOL)))
+    with pytest.raises(InputError, match="NaN"):
+        inspect(np.full((100, 3), np.nan), part, config=InspectConfig(Tolerance.symmetric(TOL)))
+
+
+def test_scan_of_another_part_fails_without_verdict(part):
+    plate = load_mesh(SAMPLES / "cad" / "plate_holes.STL")  # mm, 366 mm across
+    P, _ = raycast_scan(plate, directions=[(0.3, 0.2, -1.0)], spacing=2.0)
+    r = inspect(P, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm"))
+    assert r.status == "failed" and r.verdict is None
+    assert r.reason
+
+
+def test_cad_with_holes_is_reported(scans, part):
+    holed = Mesh(part.vertices, part.faces[20:], "holed")
+    r = inspect(scans["clean"][0], holed, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm"))
+    assert not r.mesh_check.watertight and "not closed" in r.reason
