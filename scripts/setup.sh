@@ -4,12 +4,17 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# open3d needs libusb-1.0 at import time ("libusb-1.0.so.0: cannot open shared object file")
-if ! ldconfig -p 2>/dev/null | grep -q "libusb-1.0.so.0"; then
+# Debian packages: libusb-1.0-0 (open3d cannot be imported without it), poppler-utils (the tests
+# read and render the PDF report), cloudcompare (the deviation cross-check and bench/deviation.py)
+need=()
+ldconfig -p 2>/dev/null | grep -q "libusb-1.0.so.0" || need+=(libusb-1.0-0)
+command -v pdftotext >/dev/null || need+=(poppler-utils)
+command -v CloudCompare >/dev/null || need+=(cloudcompare)
+if [ ${#need[@]} -gt 0 ]; then
     SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
-    echo "setup: installing Debian package libusb-1.0-0" >&2
+    echo "setup: installing Debian packages: ${need[*]}" >&2
     $SUDO apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq libusb-1.0-0 >/dev/null
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}" >/dev/null
 fi
 
 PY=${PYTHON:-python3}

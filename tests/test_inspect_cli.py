@@ -1,0 +1,148 @@
+"""`scanqc inspect` end to end: the JSON contract, every output file, the reports' content, and
+a cross-check of the deviations against CloudCompare's cloud-to-mesh distance."""
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from registration import Mesh, load, load_mesh
+
+from .conftest import BUNNY, SAMPLES
+from .test_cli import scanqc
+
+STATS = {"n", "mean", "std", "rms", "min", "max", "p05", "p50", "p95", "within_tolerance_pct"}
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """One real inspection of a bunny scan against the decimated zippered mesh, with all outputs."""
+    out = tmp_path_factory.mktemp("inspect")
+    p = scanqc("inspect", BUNNY / "bun045.ply", BUNNY / "bun_zipper_res2.ply", "--tolerance", "0.0005",
+               "--scan-units", "m", "--cad-units", "m", "--out", out, "--json", "-q")
+    return p, out
+
+
+def test_json_contract_and_exit_code(run):
+    p, out = run
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert p.stdout.count("\n") == 1
+    assert d["status"] == "ok" and d["verdict"] in ("pass", "fail")
+    assert np.asarray(d["T_cad_scan"]).shape == (4, 4)
+    assert STATS <= set(d["stats"])
+    assert "deviation_s" in d["timings"]
+    assert set(d["files"]) == {"csv", "ply", "summary", "html", "pdf"}
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stats"] == d["stats"] and summary["verdict"] == d["verdict"]
+    assert summary["config"]["tolerance"] == {"upper": 0.0005, "lower": -0.0005}
+
+
+def test_csv_is_in_input_order_in_the_cad_frame(run):
+    p, out = run
+    d = json.loads(p.stdout)
+    lines = (out / "deviations.csv").read_text().splitlines()
+    assert lines[0] == "x,y,z,deviation"
+    data = np.loadtxt(out / "deviations.csv", delimiter=",", skiprows=1)
+    src = load(BUNNY / "bun045.ply").points
+    assert len(data) == len(src)
+    T = np.asarray(d["T_cad_scan"])
+    np.testing.assert_allclose(data[:, :3], src @ T[:3, :3].T + T[:3, 3], atol=1e-8)
+    assert np.mean(data[:, 3]) == pytest.approx(d["stats"]["mean"], abs=1e-9)
+
+
+def test_ply_holds_colors_and_the_deviation_scalar(run):
+    _, out = run
+    cloud = load(out / "deviation.ply")
+    assert cloud.colors is not None and len(cloud) == 40097
+    head = (out / "deviation.ply").read_bytes()[:600].decode("ascii", "replace")
+    assert "property double deviation" in head and "property uchar sign_uncertain" in head
+
+
+def test_html_is_self_contained_with_figures_and_tables(run):
+    _, out = run
+    html = (out / "report.html").read_text()
+    assert len(re.findall(r'<img [^>]*src="data:image/png;base64,', html)) == 2
+    assert not re.search(r'(src|href)="(https?:)?//', html), "no external links"
+    for needle in ("Verdict", "T_cad_scan", "Statistics", "Worst regions", "within %", "Sign-off", "bun_zipper_res2"):
+        assert needle in html
+    assert "not closed" in html  # the CAD's holes are reported
+
+
+def test_pdf_has_its_pages_text_and_renders(run, tmp_path):
+    """Poppler (Debian poppler-utils, installed by scripts/setup.sh) reads the text and renders the pages."""
+    _, out = run
+    pdf = (out / "report.pdf").read_bytes()
+    assert pdf.startswith(b"%PDF") and len(re.findall(rb"/Type\s*/Page[^s]", pdf)) == 3
+    text = subprocess.run(["pdftotext", "-layout", str(out / "report.pdf"), "-"], capture_output=True, text=True, check=True).stdout
+    for needle in ("Inspection report", "Alignment", "T_cad_scan", "Statistics", "Deviation map", "Histogram",
+                   "Worst regions", "Inspector", "within %"):
+        assert needle in text, needle
+    subprocess.run(["pdftoppm", "-r", "30", "-png", str(out / "report.pdf"), str(tmp_path / "pg")], check=True)
+    pages = sorted(tmp_path.glob("pg*.png"))
+    assert len(pages) == 3 and all(pg.stat().st_size > 3000 for pg in pages)
+
+
+def test_mismatched_units_exit_2_with_hint(tmp_path):
+    stl = load_mesh(SAMPLES / "cad" / "featuretype.STL")  # inches
+    scan = tmp_path / "scan_mm.xyz"
+    np.savetxt(scan, stl.sample_points(0.02, seed=0).points * 25.4)  # written in mm, not said
+    p = scanqc("inspect", scan, SAMPLES / "cad" / "featuretype.STL", "--tolerance", "0.004", "--json", "-q")
+    assert p.returncode == 2 and p.stdout == "" and "Traceback" not in p.stderr
+    assert "units mismatch" in p.stderr and "--scan-units" in p.stderr
+
+
+@pytest.mark.parametrize("args", [[], ["--tolerance", "-1"], ["--tolerance", "0.1", "--upper", "0.2"], ["--tolerance", "0.1", "--pass-pct", "120"],
+                                  ["--tolerance", "0.1", "--scan-units", "furlong"]])
+def test_bad_options_exit_2(args):
+    p = scanqc("inspect", BUNNY / "bun045.ply", BUNNY / "bun_zipper_res2.ply", "--json", "-q", *args)
+    assert p.returncode == 2 and p.stdout == "" and "Traceback" not in p.stderr and p.stderr.strip()
+
+
+def test_empty_scan_and_point_cloud_as_cad_exit_2(tmp_path):
+    empty = tmp_path / "empty.xyz"
+    empty.write_text("# nothing\n")
+    p = scanqc("inspect", empty, SAMPLES / "cad" / "plate_holes.STL", "--tolerance", "0.1", "-q")
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    p = scanqc("inspect", BUNNY / "bun045.ply", BUNNY / "bun000.ply", "--tolerance", "0.1", "-q")
+    assert p.returncode == 2 and "not a triangle mesh" in p.stderr
+
+
+def test_non_overlapping_scan_fails_exit_1(tmp_path):
+    """A scan of the plate against the featuretype block (both in mm): no verdict, exit 1."""
+    from bench.synthetic import raycast_scan
+
+    plate = load_mesh(SAMPLES / "cad" / "plate_holes.STL")
+    P, _ = raycast_scan(plate, directions=[(0.3, 0.2, -1.0)], spacing=2.0)
+    scan = tmp_path / "plate.npy"
+    np.save(scan, P)
+    block = tmp_path / "block_mm.stl"
+    import trimesh
+
+    ft = load_mesh(SAMPLES / "cad" / "featuretype.STL")
+    trimesh.Trimesh(ft.vertices * 25.4, ft.faces).export(str(block))
+    p = scanqc("inspect", scan, block, "--tolerance", "0.1", "--scan-units", "mm", "--cad-units", "mm", "--json", "-q")
+    assert p.returncode == 1
+    d = json.loads(p.stdout)
+    assert d["status"] == "failed" and d["verdict"] is None and d["reason"]
+
+
+@pytest.mark.skipif(shutil.which("CloudCompare") is None, reason="Debian package cloudcompare not installed (.ci/run installs it)")
+def test_deviations_agree_with_cloudcompare(tmp_path):
+    """Independent cross-check: CloudCompare's C2M signed distances on the same points and mesh."""
+    from bench.deviation import cloudcompare, make_scan
+    from registration.deviation import Surface
+
+    raw = load_mesh(SAMPLES / "cad" / "featuretype.STL")
+    cad = Mesh(raw.vertices * 25.4, raw.faces)
+    P = make_scan(cad, 20000)
+    ours = Surface(cad).signed_distance(P).signed
+    cc, _, _ = cloudcompare(P, cad, tmp_path)
+    diff = np.abs(ours - cc)
+    assert np.median(diff) < 0.002 * 0.01 and np.percentile(diff, 99) < 0.002
+    assert np.mean(np.sign(ours) == np.sign(cc)) > 0.999
