@@ -75,7 +75,7 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--points", type=int, default=1_000_000)
     ap.add_argument("--cad", default="rocker-arm")
-    ap.add_argument("--repeat", type=int, default=3, help="timed runs of ours (best reported, all listed)")
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs of each (best reported, all listed)")
     args = ap.parse_args()
     src = next((DATA / "cad").glob(f"{args.cad}.*"))
     raw = load_mesh(src)
@@ -93,13 +93,18 @@ def main() -> int:
         t2 = time.perf_counter()
         runs.append((t2 - t0, t1 - t0, t2 - t1))
     ours = f.signed
-    with tempfile.TemporaryDirectory() as tmp:
-        cc, cc_s, cc_wall = cloudcompare(scan, cad, Path(tmp))
+    cc_runs = []
+    for _ in range(args.repeat):
+        with tempfile.TemporaryDirectory() as tmp:
+            cc, cc_s, cc_wall = cloudcompare(scan, cad, Path(tmp))
+        cc_runs.append((cc_s, cc_wall))
+    cc_s, cc_wall = min(cc_runs)
     best = min(runs)
     diff = np.abs(ours - cc)
     print(f"ours:         {best[0]:.3f} s  (build {best[1]:.3f} s + query {best[2]:.3f} s; runs: "
           + ", ".join(f"{r[0]:.3f}" for r in runs) + ")")
-    print(f"CloudCompare: {cc_s:.3f} s  (its C2M timing lines; whole process incl. file I/O {cc_wall:.2f} s)")
+    print(f"CloudCompare: {cc_s:.3f} s  (its C2M timing lines; whole process incl. file I/O {cc_wall:.2f} s; runs: "
+          + ", ".join(f"{r[0]:.3f}" for r in cc_runs) + ")")
     print(f"ratio ours / CloudCompare: {best[0] / cc_s:.2f}")
     print(f"|ours - CloudCompare|: median {np.median(diff):.2e} mm, p95 {np.percentile(diff, 95):.2e} mm, "
           f"max {diff.max():.2e} mm; sign agreement {100 * np.mean(np.sign(ours) == np.sign(cc)):.3f}% "

@@ -111,6 +111,7 @@ class Surface:
         self._scene = m.t.geometry.RaycastingScene()
         self._scene.add_triangles(m.core.Tensor(Vl.astype(np.float32)), m.core.Tensor(F.astype(np.uint32)))
         self._o3d = m
+        self._tiny = 1e-9 * max(float(np.linalg.norm(np.ptp(Vl, axis=0))), 1e-300)
 
     def _pseudo_normals(self):
         V, F, N = self._V, self._F, self.face_normals
@@ -141,42 +142,44 @@ class Surface:
 
     # ------------------------------------------------------------------ queries
     def closest(self, points: NDArray) -> dict:
-        """Closest surface points of (N, 3) points in the mesh's (file) frame."""
+        """Closest surface points of (N, 3) points given in the mesh's (file) frame: local query
+        points, closest points (local), triangle ids (of the split mesh) and barycentric (u, v)."""
         P = np.asarray(points, dtype=np.float64) - self.origin
         r = self._scene.compute_closest_points(self._o3d.core.Tensor(P.astype(np.float32)))
-        face = r["primitive_ids"].numpy().astype(np.int64)
-        q = r["points"].numpy().astype(np.float64)
-        uv = r["primitive_uvs"].numpy().astype(np.float64)  # point = (1 - u - v) v0 + u v1 + v v2
-        w = np.column_stack([1.0 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]])
-        return {"local": P, "q": q, "face": face, "w": w}
+        face = r["primitive_ids"].numpy()  # uint32 indexes as well as int64
+        q = r["points"].numpy()  # float32: differences with the float64 queries are taken in float64
+        uv = r["primitive_uvs"].numpy()  # point = (1 - u - v) v0 + u v1 + v v2
+        return {"local": P, "q": q, "face": face, "uv": uv}
 
     def signed_distance(self, points: NDArray, *, parity_check: bool = True) -> "DeviationField":
         t0 = time.perf_counter()
         c = self.closest(points)
-        P, q, face, w = c["local"], c["q"], c["face"], c["w"]  # w: barycentric weights of vertices 0, 1, 2
+        P, q, face, uv = c["local"], c["q"], c["face"], c["uv"]
         diff = P - q
-        dist = np.linalg.norm(diff, axis=1)
+        dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         eps = 1e-5
-        small = w < eps
-        nzero = small.sum(1)
-        normal = self.face_normals[face].copy()
+        u, v = uv[:, 0], uv[:, 1]
+        s0, s1, s2 = (1.0 - u - v) < eps, u < eps, v < eps  # weight of vertex 0, 1, 2 is ~0
+        nzero = s0.astype(np.int8) + s1 + s2
+        normal = self.face_normals[face]
         boundary = np.zeros(len(P), dtype=bool)
-        # on an edge: the weight of the opposite vertex i is ~0; the edge is local edge (i + 1) % 3
         on_edge = nzero == 1
+        on_vertex = nzero >= 2
         if on_edge.any():
-            i = np.argmax(small[on_edge], axis=1)
+            # the weight of vertex i is ~0: the point is on the edge opposite it, local edge (i + 1) % 3
+            i = np.where(s0[on_edge], 0, np.where(s1[on_edge], 1, 2))
             k = (i + 1) % 3
             normal[on_edge] = self._edge_pn[face[on_edge], k]
             boundary[on_edge] = self._edge_boundary[face[on_edge], k]
-        on_vertex = nzero >= 2
         if on_vertex.any():
-            j = np.argmax(w[on_vertex], axis=1)
+            uu, vv = u[on_vertex], v[on_vertex]
+            j = np.argmax(np.column_stack([1.0 - uu - vv, uu, vv]), axis=1)
             vid = self._F[face[on_vertex], j]
             normal[on_vertex] = self._vertex_pn[vid]
             boundary[on_vertex] = self._vertex_boundary[vid]
         dot = np.einsum("ij,ij->i", diff, normal)
-        sign = np.where(dot >= 0, 1.0, -1.0) * self._flip
-        tiny = 1e-9 * max(float(np.linalg.norm(np.ptp(self._V, axis=0))), 1e-300)
+        sign = np.where(dot >= 0, self._flip, -self._flip)
+        tiny = self._tiny
         tangent = (np.abs(dot) < 0.1 * dist) & (dist > tiny)
         uncertain = boundary | tangent
         disagree = np.zeros(len(P), dtype=bool)
@@ -193,7 +196,7 @@ class Surface:
             uncertain |= ~self._consistent_face(face)
         signed = np.where(dist > tiny, sign * dist, 0.0)
         return DeviationField(
-            signed=signed, distance=dist, closest=q + self.origin, face=self.face_of[face], sign_uncertain=uncertain,
+            signed=signed, distance=dist, closest=q + self.origin, face=self.face_of[face].astype(np.int64), sign_uncertain=uncertain,
             n_parity_disagree=int(disagree.sum()), time_s=time.perf_counter() - t0,
         )
 
