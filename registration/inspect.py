@@ -99,6 +99,7 @@ class InspectionResult:
     timings: dict
     config: InspectConfig
     scan_spacing: float = 0.0
+    symmetry: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -121,6 +122,7 @@ class InspectionResult:
             "fit": None if self.fit is None else asdict(self.fit),
             "mesh_check": {**asdict(self.mesh_check), "sign_reliable": self.mesh_check.sign_reliable},
             "units": self.units, "timings": dict(self.timings), "scan_spacing": self.scan_spacing,
+            "symmetry": self.symmetry,
         }
 
 
@@ -168,6 +170,58 @@ def fit_to_surface(
     return T, SurfaceFit(it, reason, inl, rms, scale, len(P), time.perf_counter() - t0)
 
 
+def _robust_score(P: NDArray, surface: Surface, T: Transform, scale: float, gate: float) -> float:
+    """Mean Tukey weight (fixed scale) of the plane residuals: comparable across candidate poses."""
+    X = apply(T, P)
+    c = surface.closest(X)
+    q = c["q"] + surface.origin
+    r = np.einsum("ij,ij->i", X - q, surface.face_normals[c["face"]])
+    d = np.linalg.norm(X - q, axis=1)
+    return float(np.mean(np.where(d < gate, kernel_weights(r, "tukey", scale), 0.0)))
+
+
+def resolve_symmetry(
+    P: NDArray, surface: Surface, T: Transform, fit: SurfaceFit, *, gate: float, config: InspectConfig, seed: int = 0,
+) -> tuple[Transform, SurfaceFit, dict]:
+    """Machined parts are often nearly symmetric (a plate with holes looks the same turned over), and a
+    fit can settle in the twin pose, where only the asymmetric features disagree. Try the three
+    half-turns about the CAD's principal axes, refit each, keep the pose the robust score prefers, and
+    report when two different poses cannot be told apart."""
+    V = surface.mesh.vertices
+    C = surface.mesh.sample_points(float(np.sqrt(surface.mesh.area / 20000)), seed=seed, max_points=20000).points
+    c = C.mean(0)
+    _, _, axes = np.linalg.svd(C - c, full_matrices=False)
+    rng = np.random.default_rng(seed)
+    sub = P if len(P) <= 20000 else P[rng.choice(len(P), 20000, replace=False)]
+    scale = max(fit.kernel_scale, 1e-12)
+    base = _robust_score(sub, surface, T, scale, gate)
+    cands = [("as fitted", T, fit, base)]
+    for k in range(3):
+        R = 2 * np.outer(axes[k], axes[k]) - np.eye(3)  # half-turn about principal axis k
+        T_flip = make_transform(None, c) @ make_transform(R) @ make_transform(None, -c) @ T
+        Tk, fk = fit_to_surface(sub, surface, T_flip, gate=gate, iterations=20, max_points=20000, seed=seed)
+        cands.append((f"half-turn about principal axis {k + 1}", Tk, fk, _robust_score(sub, surface, Tk, scale, gate)))
+    cands.sort(key=lambda x: -x[3])
+    name, Tb, fb, sb = cands[0]
+    info: dict = {"candidates": [{"pose": n, "score": s} for n, _, _, s in cands]}
+    if name != "as fitted":  # the twin pose fits better: refine it fully
+        Tb, fb = fit_to_surface(P, surface, Tb, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed)
+        info["message"] = f"the first fit had settled in a symmetric twin pose; {name} fits better and was kept"
+    ext = float(np.linalg.norm(np.ptp(V, axis=0)))
+    for n2, T2, _, s2 in cands[1:]:
+        from .transforms import pose_error
+
+        rot, trans = pose_error(T2, Tb)
+        if (rot > 1.0 or trans > 0.01 * ext) and s2 >= 0.995 * sb:
+            info["ambiguous"] = True
+            info["message"] = (
+                f"ambiguous: the part is (nearly) symmetric and the {n2} pose fits as well as the chosen one "
+                f"({s2:.4f} vs {sb:.4f}); give the orientation with --init"
+            )
+            break
+    return Tb, fb, info
+
+
 def inspect(
     scan, cad: Mesh, *, config: InspectConfig, T_init: Transform | None = None, seed: int = 0,
     on_progress: Progress | None = None,
@@ -212,13 +266,18 @@ def inspect(
     t_f = time.perf_counter()
     failed_reason = None
     fit = None
+    symmetry: dict = {}
     if alignment is not None and not alignment.ok:
         failed_reason = f"alignment to the CAD failed: {alignment.reason}"
         T = T0
     else:
         say("fit", 0.55, "robust fit against the CAD surface")
         T, fit = fit_to_surface(P, surface, T0, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed)
-        if fit.inlier_fraction < config.min_fit_inliers:
+        say("fit", 0.65, "checking the part's symmetric poses")
+        T, fit, symmetry = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed)
+        if symmetry.get("ambiguous"):
+            failed_reason = symmetry["message"]
+        elif fit.inlier_fraction < config.min_fit_inliers:
             failed_reason = (
                 f"only {100 * fit.inlier_fraction:.0f}% of the scan fits the CAD surface (need "
                 f"{100 * config.min_fit_inliers:.0f}%): wrong part, wrong units or no overlap"
@@ -240,6 +299,8 @@ def inspect(
         )
         if surface.check.messages:
             reason += "; " + "; ".join(surface.check.messages)
+        if symmetry.get("message"):
+            reason += "; " + symmetry["message"]
     else:
         status, verdict, reason = "failed", None, failed_reason
     say("done", 1.0, f"{status}: {reason}")
@@ -249,5 +310,5 @@ def inspect(
     }
     return InspectionResult(
         status, reason, verdict, T, stats, tol, config.pass_pct, config.signed, dev, field_.sign_uncertain, X, regions,
-        alignment, fit, surface.check, units, timings, config, spacing,
+        alignment, fit, surface.check, units, timings, config, spacing, symmetry,
     )
