@@ -273,8 +273,9 @@ def inspect(
     else:
         say("fit", 0.55, "robust fit against the CAD surface")
         T, fit = fit_to_surface(P, surface, T0, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed)
-        say("fit", 0.65, "checking the part's symmetric poses")
-        T, fit, symmetry = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed)
+        if T_init is None:  # an orientation given by the user is the datum: never turned over
+            say("fit", 0.65, "checking the part's symmetric poses")
+            T, fit, symmetry = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed)
         if symmetry.get("ambiguous"):
             failed_reason = symmetry["message"]
         elif fit.inlier_fraction < config.min_fit_inliers:
