@@ -42,6 +42,7 @@ class InspectConfig:
     fit_points: int = 60_000
     fit_iterations: int = 60
     min_fit_inliers: float = 0.5
+    symmetry_ratio: float = 0.99  # a twin pose scoring within 1 % of the chosen one makes the fit ambiguous
 
     def __post_init__(self) -> None:
         if not isinstance(self.tolerance, Tolerance):
@@ -180,6 +181,10 @@ def _robust_score(P: NDArray, surface: Surface, T: Transform, scale: float, gate
     return float(np.mean(np.where(d < gate, kernel_weights(r, "tukey", scale), 0.0)))
 
 
+def _score_of(cands, T) -> float:
+    return next(s for _, Tc, _, s in cands if Tc is T)
+
+
 def resolve_symmetry(
     P: NDArray, surface: Surface, T: Transform, fit: SurfaceFit, *, gate: float, config: InspectConfig, seed: int = 0,
 ) -> tuple[Transform, SurfaceFit, dict]:
@@ -192,19 +197,27 @@ def resolve_symmetry(
     c = C.mean(0)
     _, _, axes = np.linalg.svd(C - c, full_matrices=False)
     rng = np.random.default_rng(seed)
-    sub = P if len(P) <= 20000 else P[rng.choice(len(P), 20000, replace=False)]
+    sub = P if len(P) <= 10000 else P[rng.choice(len(P), 10000, replace=False)]
     scale = max(fit.kernel_scale, 1e-12)
-    base = _robust_score(sub, surface, T, scale, gate)
-    cands = [("as fitted", T, fit, base)]
-    for k in range(3):
-        R = 2 * np.outer(axes[k], axes[k]) - np.eye(3)  # half-turn about principal axis k
-        T_flip = make_transform(None, c) @ make_transform(R) @ make_transform(None, -c) @ T
-        Tk, fk = fit_to_surface(sub, surface, T_flip, gate=gate, iterations=20, max_points=20000, seed=seed)
-        cands.append((f"half-turn about principal axis {k + 1}", Tk, fk, _robust_score(sub, surface, Tk, scale, gate)))
-    cands.sort(key=lambda x: -x[3])
+    cands = [("as fitted", T, fit, _robust_score(sub, surface, T, scale, gate))]
+    flips = [make_transform(None, c) @ make_transform(2 * np.outer(a, a) - np.eye(3)) @ make_transform(None, -c) for a in axes]
+    # Search the half-turns from the best pose so far, and again from any better one (a first fit
+    # that is only near a twin lands, after one turn, near another twin rather than on the truth).
+    frontier, label = T, "as fitted"
+    for _round in range(3):
+        found = []
+        for k, Fk in enumerate(flips):
+            name = f"{label} + half-turn about principal axis {k + 1}" if label != "as fitted" else f"half-turn about principal axis {k + 1}"
+            Tk, fk = fit_to_surface(sub, surface, Fk @ frontier, gate=gate, iterations=40, max_points=10000, seed=seed)
+            found.append((name, Tk, fk, _robust_score(sub, surface, Tk, scale, gate)))
+        cands += found
+        cands.sort(key=lambda x: -x[3])
+        if cands[0][1] is frontier or all(x[3] <= _score_of(cands, frontier) + 1e-12 for x in found):
+            break
+        label, frontier = cands[0][0], cands[0][1]
     name, Tb, fb, sb = cands[0]
     info: dict = {"candidates": [{"pose": n, "score": s} for n, _, _, s in cands]}
-    if name != "as fitted":  # the twin pose fits better: refine it fully
+    if name != "as fitted":  # a twin pose fits better: refine it fully
         Tb, fb = fit_to_surface(P, surface, Tb, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed)
         info["message"] = f"the first fit had settled in a symmetric twin pose; {name} fits better and was kept"
     ext = float(np.linalg.norm(np.ptp(V, axis=0)))
@@ -212,7 +225,7 @@ def resolve_symmetry(
         from .transforms import pose_error
 
         rot, trans = pose_error(T2, Tb)
-        if (rot > 1.0 or trans > 0.01 * ext) and s2 >= 0.995 * sb:
+        if (rot > 1.0 or trans > 0.01 * ext) and s2 >= config.symmetry_ratio * sb:
             info["ambiguous"] = True
             info["message"] = (
                 f"ambiguous: the part is (nearly) symmetric and the {n2} pose fits as well as the chosen one "

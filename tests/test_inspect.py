@@ -146,19 +146,19 @@ def test_cad_with_holes_is_reported(scans, part):
 
 @pytest.mark.parametrize("seed", [11, 12])
 def test_symmetric_part_never_gives_a_confident_twin_pose(seed):
-    """plate_holes looks almost the same turned over. The inspection must either find the true pose
-    (the twin poses are refitted and scored) or refuse as ambiguous; never pass a twin pose."""
-    from registration.transforms import pose_error
-
+    """plate_holes looks (almost) the same turned over. The twin poses are refitted and scored: the
+    inspection must either report deviations that are right (in the true pose, or in a twin pose the
+    part's symmetry makes indistinguishable) or refuse as ambiguous; never a wrong deviation map."""
     plate = load_mesh(SAMPLES / "cad" / "plate_holes.STL")
     rng = np.random.default_rng(seed)
     P, _ = part_scan(plate, rng, spacing=2.0, noise=0.02)
+    truth = Surface(plate).signed_distance(P).signed
     M = make_transform(random_rotation(rng), rng.uniform(-50, 50, 3))
     cfg = InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm")
     r = inspect(apply(M, P), plate, config=cfg)
     if r.status == "ok":
-        rot, trans = pose_error(r.T_cad_scan, invert(M))
-        assert rot < 0.05 and trans < 0.05, (rot, trans, r.symmetry)
+        assert np.percentile(np.abs(r.deviations - truth), 95) < 0.02, r.symmetry
+        assert r.verdict == "pass"
     else:
         assert "ambiguous" in r.reason and r.verdict is None
     known = inspect(apply(M, P), plate, config=cfg, T_init=invert(M))  # with the orientation given
