@@ -7,6 +7,7 @@ stderr and no traceback. With ``--json`` exactly one JSON object is printed on s
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import sys
@@ -58,6 +59,22 @@ def _fail_input(msg: str) -> None:
     raise typer.Exit(EXIT_BAD_INPUT)
 
 
+@contextlib.contextmanager
+def _guarded(bar):
+    """Bad input met while computing becomes exit 2 with a one-line reason; the bar is closed."""
+    from registration import InputError, ParameterError
+
+    try:
+        yield
+    except (InputError, ParameterError) as exc:
+        bar.close()
+        _fail_input(str(exc))
+    except MemoryError:
+        bar.close()
+        _fail_input("not enough memory for these inputs")
+    bar.close()
+
+
 def _read_matrix(path: Path):
     import numpy as np
 
@@ -85,7 +102,7 @@ def align(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Register SOURCE onto TARGET; prints T_target_source (p_target = R p_source + t)."""
-    from registration import AlignConfig, InputError, ParameterError, align as run_align, load
+    from registration import AlignConfig, ParameterError, align as run_align, load
 
     from ._stdout import stdout_to_stderr
     from .progress import StderrProgress
@@ -96,18 +113,10 @@ def align(
     except (ParameterError, ValueError) as exc:
         _fail_input(str(exc))
     bar = StderrProgress(enabled=not quiet)
-    try:
-        with stdout_to_stderr():
-            src, tgt = load(source), load(target)
-            result = run_align(src, tgt, config=config, seed=seed, T_init=T_init, on_progress=bar)
-            saved = _save_aligned(src, result, save_aligned) if save_aligned is not None else None
-    except (InputError, ParameterError) as exc:
-        bar.close()
-        _fail_input(str(exc))
-    except MemoryError:
-        bar.close()
-        _fail_input("not enough memory for these inputs")
-    bar.close()
+    with _guarded(bar), stdout_to_stderr():
+        src, tgt = load(source), load(target)
+        result = run_align(src, tgt, config=config, seed=seed, T_init=T_init, on_progress=bar)
+        saved = _save_aligned(src, result, save_aligned) if save_aligned is not None else None
 
     out = result.to_dict()
     out.update({"source": str(source), "target": str(target), "config": config.to_dict()})
@@ -190,7 +199,7 @@ def inspect(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Inspect SCAN against CAD: best fit, signed deviation per point, verdict and report."""
-    from registration import InputError, ParameterError, load, load_mesh
+    from registration import ParameterError, load, load_mesh
     from registration.deviation import Tolerance
     from registration.inspect import InspectConfig, inspect as run_inspect
 
@@ -213,31 +222,23 @@ def inspect(
     except (ParameterError, ValueError) as exc:
         _fail_input(str(exc))
     bar = StderrProgress(enabled=not quiet)
-    try:
-        with stdout_to_stderr():
-            scan_geom = load(scan)
-            cad_mesh = load_mesh(cad)
-            if not hasattr(scan_geom, "points"):
-                from registration import PointCloud
+    with _guarded(bar), stdout_to_stderr():
+        scan_geom = load(scan)
+        cad_mesh = load_mesh(cad)
+        if not hasattr(scan_geom, "points"):
+            from registration import PointCloud
 
-                scan_geom = PointCloud(scan_geom.vertices, None, None, str(scan))
-            result = run_inspect(scan_geom, cad_mesh, config=config, T_init=T_init, seed=seed, on_progress=bar)
-            if out is not None:
-                bar("report", 0.97, f"writing reports to {out}")
-                from .report import write_all
+            scan_geom = PointCloud(scan_geom.vertices, None, None, str(scan))
+        result = run_inspect(scan_geom, cad_mesh, config=config, T_init=T_init, seed=seed, on_progress=bar)
+        if out is not None:
+            bar("report", 0.97, f"writing reports to {out}")
+            from .report import write_all
 
-                summ = write_all(result, out, scan_path=str(scan), cad_path=str(cad), cad_mesh=cad_mesh, color_range=color_range)
-            else:
-                from .report.writers import summary
+            summ = write_all(result, out, scan_path=str(scan), cad_path=str(cad), cad_mesh=cad_mesh, color_range=color_range)
+        else:
+            from .report.writers import summary
 
-                summ = summary(result, scan_path=str(scan), cad_path=str(cad))
-    except (InputError, ParameterError) as exc:
-        bar.close()
-        _fail_input(str(exc))
-    except MemoryError:
-        bar.close()
-        _fail_input("not enough memory for these inputs")
-    bar.close()
+            summ = summary(result, scan_path=str(scan), cad_path=str(cad))
     if as_json:
         sys.stdout.write(json.dumps(summ, allow_nan=False) + "\n")
     else:

@@ -73,18 +73,21 @@ class RegistrationResult:
                 "runner_up_ratio": g.runner_up_ratio,
             },
             "timings": dict(self.timings),
-            "diagnostics": _jsonable(self.diagnostics),
+            "diagnostics": jsonable(self.diagnostics),
         }
         return out
 
 
-def _jsonable(x):
+def jsonable(x):
+    """Plain-JSON version of results: arrays to lists, numpy scalars to Python, NaN/inf to None."""
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if isinstance(x, np.ndarray):
-        return x.tolist()
+        return jsonable(x.tolist())
     if isinstance(x, np.generic):
-        return x.item()
+        x = x.item()
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
     return x

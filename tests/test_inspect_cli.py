@@ -2,11 +2,9 @@
 a cross-check of the deviations against CloudCompare's cloud-to-mesh distance."""
 
 import json
-import os
 import re
 import shutil
 import subprocess
-import sys
 
 import numpy as np
 import pytest

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from registration.result import jsonable
+
 from .figures import deviation_colors, figure_png, histogram_figure, views_figure
 
 STATIC = Path(__file__).resolve().parents[2] / "static"
@@ -21,23 +23,9 @@ def summary(result, *, scan_path: str, cad_path: str, files: dict | None = None)
     out = result.to_dict()
     out.update({
         "scan": str(scan_path), "cad": str(cad_path), "version": __version__, "files": files or {},
-        "config": _jsonable(result.config.to_dict()),
+        "config": jsonable(result.config.to_dict()),
     })
-    return _jsonable(out)
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, (np.generic,)):
-        return x.item()
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    return x
+    return jsonable(out)
 
 
 def write_csv(path: Path, points: np.ndarray, dev: np.ndarray) -> None:
