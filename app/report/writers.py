@@ -13,7 +13,14 @@ from registration.result import jsonable
 
 from .figures import deviation_colors, figure_png, histogram_figure, views_figure
 
-STATIC = Path(__file__).resolve().parents[2] / "static"
+def _static_dir() -> Path:
+    """static/ in a source checkout, or where a wheel install put it (share/scanqc/static)."""
+    import sys
+
+    for d in (Path(__file__).resolve().parents[2] / "static", Path(sys.prefix) / "share" / "scanqc" / "static"):
+        if (d / "report.html.j2").exists():
+            return d
+    raise FileNotFoundError("report template static/report.html.j2 not found (broken install?)")
 
 
 def summary(result, *, scan_path: str, cad_path: str, files: dict | None = None) -> dict:
@@ -96,7 +103,7 @@ def _context(result, summ: dict, views_png: bytes, hist_png: bytes, callouts) ->
 def write_html(path: Path, ctx: dict) -> None:
     import jinja2
 
-    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(STATIC)), autoescape=True)
+    env = jinja2.Environment(loader=jinja2.FileSystemLoader(str(_static_dir())), autoescape=True)
     path.write_text(env.get_template("report.html.j2").render(**ctx), encoding="utf-8")
 
 
