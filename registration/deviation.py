@@ -1,9 +1,11 @@
 """Signed deviation of points from a triangle surface, and its statistics.
 
-Distances are exact point-to-triangle distances from Open3D's RaycastingScene (a BVH in float32),
-on coordinates shifted to the mesh's centre and with long triangles split in their own plane
-(long thin CAD triangles otherwise lose tens of micrometres in float32 arithmetic): measured
-against a float64 brute force, the error stays under 5e-8 of the part's size (tests/test_deviation.py). The sign comes from the angle-weighted pseudo-normal of the
+Distances are exact point-to-triangle distances. Points near the surface (within half a mean edge)
+are answered by our compiled float64 grid search (registration/_nearest.py, numba); the others by
+Open3D's RaycastingScene (a BVH in float32), on coordinates shifted to the mesh's centre and with
+long triangles split in their own plane (long thin CAD triangles otherwise lose tens of micrometres
+in float32 arithmetic). Against a float64 brute force the error stays under 1e-7 of the part's
+size (tests/test_deviation.py); bench/deviation.py compares the speed with CloudCompare's. The sign comes from the angle-weighted pseudo-normal of the
 closest feature (face, edge or vertex; Baerentzen & Aanaes 2005), which is exact for a closed,
 consistently wound mesh even where the closest point is an edge or a corner. On a closed mesh a
 ray-parity inside/outside test cross-checks it; points where the two disagree, whose closest
@@ -111,6 +113,12 @@ class Surface:
         self._scene = m.t.geometry.RaycastingScene()
         self._scene.add_triangles(m.core.Tensor(Vl.astype(np.float32)), m.core.Tensor(F.astype(np.uint32)))
         self._o3d = m
+        try:  # exact float64 grid search for points near the surface; the BVH stays the fallback
+            from ._nearest import TriangleGrid
+
+            self._grid = TriangleGrid(Vl, F)
+        except ImportError:
+            self._grid = None
         self._tiny = 1e-9 * max(float(np.linalg.norm(np.ptp(Vl, axis=0))), 1e-300)
 
     def _pseudo_normals(self):
@@ -145,16 +153,49 @@ class Surface:
         """Closest surface points of (N, 3) points given in the mesh's (file) frame: local query
         points, closest points (local), triangle ids (of the split mesh) and barycentric (u, v)."""
         P = np.asarray(points, dtype=np.float64) - self.origin
+        if self._grid is not None:
+            face, q, W = self._grid.nearest(P)
+            uv = W[:, 1:]
+            far = np.flatnonzero(face < 0)
+            if len(far):
+                f2, q2, uv2 = self._bvh(P[far])
+                face[far], q[far], uv[far] = f2, q2, uv2
+            return {"local": P, "q": q, "face": face, "uv": uv}
+        face, q, uv = self._bvh(P)
+        return {"local": P, "q": q, "face": face, "uv": uv}
+
+    def _bvh(self, P: NDArray):
         r = self._scene.compute_closest_points(self._o3d.core.Tensor(P.astype(np.float32)))
-        face = r["primitive_ids"].numpy()  # uint32 indexes as well as int64
+        face = r["primitive_ids"].numpy().astype(np.int64)
         q = r["points"].numpy()  # float32: differences with the float64 queries are taken in float64
         uv = r["primitive_uvs"].numpy()  # point = (1 - u - v) v0 + u v1 + v v2
-        return {"local": P, "q": q, "face": face, "uv": uv}
+        return face, q, uv
 
     def signed_distance(self, points: NDArray, *, parity_check: bool = True) -> "DeviationField":
         t0 = time.perf_counter()
         c = self.closest(points)
         P, q, face, uv = c["local"], c["q"], c["face"], c["uv"]
+        if self._grid is not None:  # the same logic as below, compiled
+            from ._nearest import sign_and_flags
+
+            dist, signed, uncertain, feature = sign_and_flags(
+                P, np.ascontiguousarray(q, dtype=np.float64), face.astype(np.int64), np.ascontiguousarray(uv[:, 0], dtype=np.float64),
+                np.ascontiguousarray(uv[:, 1], dtype=np.float64), self._F, self.face_normals, self._edge_pn, self._edge_boundary,
+                self._vertex_pn, self._vertex_boundary, float(self._flip), self._tiny, 1e-5,
+            )
+            disagree = np.zeros(len(P), dtype=bool)
+            if parity_check and self.check.watertight:
+                sub = np.flatnonzero(feature & (dist > self._tiny))
+                if len(sub):
+                    occ = self._scene.compute_occupancy(self._o3d.core.Tensor(P[sub].astype(np.float32)), nsamples=3).numpy() > 0.5
+                    disagree[sub[occ != (signed[sub] < 0)]] = True
+                uncertain |= disagree
+            if not self.check.winding_consistent:
+                uncertain |= ~self._consistent_face(face)
+            return DeviationField(
+                signed=signed, distance=dist, closest=q + self.origin, face=self.face_of[face].astype(np.int64),
+                sign_uncertain=uncertain, n_parity_disagree=int(disagree.sum()), time_s=time.perf_counter() - t0,
+            )
         diff = P - q
         dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
         eps = 1e-5

@@ -1,0 +1,208 @@
+"""Compiled (numba) exact nearest-triangle search on a uniform grid, for points near a surface.
+
+Each triangle is listed in every cell that its bounding box, grown by ``r``, overlaps; a point then
+only tests the triangles of its own cell, in float64 (Ericson's closest point on a triangle),
+skipping those whose bounding sphere is already farther than the best so far and starting from the
+previous point's triangle (scans come in scan-line order). Any triangle closer than ``r`` to a
+point is in that point's cell, so every answer below ``r`` is exact; points with nothing within
+``r`` (or outside the grid) get face -1 and are left to the caller's fallback (Open3D's BVH).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numba as nb
+import numpy as np
+
+nb.config.THREADING_LAYER = "workqueue"  # no TBB probe (and its warning) on machines with an old TBB
+warnings.filterwarnings("ignore", module="numba")
+
+
+@nb.njit(cache=True, inline="always")
+def closest(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return ax, ay, az, 1.0, 0.0, 0.0
+    bpx, bpy, bpz = px - bx, py - by, pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return bx, by, bz, 0.0, 1.0, 0.0
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v = d1 / (d1 - d3)
+        return ax + v * abx, ay + v * aby, az + v * abz, 1.0 - v, v, 0.0
+    cpx, cpy, cpz = px - cx, py - cy, pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return cx, cy, cz, 0.0, 0.0, 1.0
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        return ax + w * acx, ay + w * acy, az + w * acz, 1.0 - w, 0.0, w
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz), 0.0, 1.0 - w, w
+    den = va + vb + vc
+    if den == 0.0:  # degenerate triangle: its first vertex
+        return ax, ay, az, 1.0, 0.0, 0.0
+    v, w = vb / den, vc / den
+    return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w, 1.0 - v - w, v, w
+
+@nb.njit(cache=True)
+def cell_range(T, f, lo, h, dims, r):
+    mn = np.empty(3, np.int64)
+    mx = np.empty(3, np.int64)
+    for k in range(3):
+        a = min(T[f, 0, k], T[f, 1, k], T[f, 2, k]) - r
+        b = max(T[f, 0, k], T[f, 1, k], T[f, 2, k]) + r
+        mn[k] = max(0, int((a - lo[k]) / h))
+        mx[k] = min(dims[k] - 1, int((b - lo[k]) / h))
+    return mn, mx
+
+@nb.njit(cache=True)
+def build(T, lo, h, dims, r):
+    counts = np.zeros(dims[0] * dims[1] * dims[2] + 1, np.int64)
+    for f in range(T.shape[0]):
+        mn, mx = cell_range(T, f, lo, h, dims, r)
+        for i in range(mn[0], mx[0] + 1):
+            for j in range(mn[1], mx[1] + 1):
+                for k in range(mn[2], mx[2] + 1):
+                    counts[(i * dims[1] + j) * dims[2] + k + 1] += 1
+    off = np.cumsum(counts)
+    idx = np.empty(off[-1], np.int32)
+    fill = off[:-1].copy()
+    for f in range(T.shape[0]):
+        mn, mx = cell_range(T, f, lo, h, dims, r)
+        for i in range(mn[0], mx[0] + 1):
+            for j in range(mn[1], mx[1] + 1):
+                for k in range(mn[2], mx[2] + 1):
+                    c = (i * dims[1] + j) * dims[2] + k
+                    idx[fill[c]] = f
+                    fill[c] += 1
+    return off, idx
+
+@nb.njit(parallel=True, cache=True)
+def query(P, T, C, R, lo, h, dims, r, off, idx, nchunks):
+    n = P.shape[0]
+    face = np.full(n, -1, np.int64)
+    Q = np.zeros((n, 3))
+    W = np.zeros((n, 3))
+    step = (n + nchunks - 1) // nchunks
+    for ch in nb.prange(nchunks):
+        prev = -1
+        for i in range(ch * step, min(n, (ch + 1) * step)):
+            px, py, pz = P[i, 0], P[i, 1], P[i, 2]
+            if px < lo[0] or py < lo[1] or pz < lo[2]:
+                continue
+            ci, cj, ck = int((px - lo[0]) / h), int((py - lo[1]) / h), int((pz - lo[2]) / h)
+            if ci >= dims[0] or cj >= dims[1] or ck >= dims[2]:
+                continue
+            c = (ci * dims[1] + cj) * dims[2] + ck
+            best = r * r
+            bf = -1
+            qx = qy = qz = w0 = w1 = w2 = 0.0
+            for t in range(off[c] - 1, off[c + 1]):
+                if t < off[c]:  # first try the previous point's triangle
+                    if prev < 0:
+                        continue
+                    f = prev
+                else:
+                    f = idx[t]
+                    if f == prev:
+                        continue
+                    dx, dy, dz = px - C[f, 0], py - C[f, 1], pz - C[f, 2]
+                    lb = np.sqrt(dx * dx + dy * dy + dz * dz) - R[f]
+                    if lb > 0.0 and lb * lb >= best:
+                        continue
+                x, y, z, u0, u1, u2 = closest(px, py, pz, T[f, 0, 0], T[f, 0, 1], T[f, 0, 2], T[f, 1, 0], T[f, 1, 1],
+                                              T[f, 1, 2], T[f, 2, 0], T[f, 2, 1], T[f, 2, 2])
+                dd = (px - x) ** 2 + (py - y) ** 2 + (pz - z) ** 2
+                if dd < best:
+                    best, bf, qx, qy, qz, w0, w1, w2 = dd, f, x, y, z, u0, u1, u2
+            if bf >= 0:
+                face[i] = bf
+                Q[i, 0], Q[i, 1], Q[i, 2] = qx, qy, qz
+                W[i, 0], W[i, 1], W[i, 2] = w0, w1, w2
+                prev = bf
+    return face, Q, W
+
+
+class TriangleGrid:
+    """Exact nearest triangles within ``r`` of query points (see the module docstring)."""
+
+    MAX_CELLS = 4_000_000
+
+    def __init__(self, V: np.ndarray, F: np.ndarray) -> None:
+        T = np.ascontiguousarray(V[F], dtype=np.float64)
+        self.T = T
+        self.C = np.ascontiguousarray(T.mean(1))
+        self.R = np.ascontiguousarray(np.max(np.linalg.norm(T - self.C[:, None], axis=2), axis=1))
+        span = V.max(0) - V.min(0)
+        h = float(np.mean(np.linalg.norm(T[:, 1] - T[:, 0], axis=1)))
+        h = max(h, float(np.linalg.norm(span)) / 400.0, 1e-12)
+        while True:
+            r = 0.5 * h
+            lo = V.min(0) - r
+            dims = np.ceil((V.max(0) + r - lo) / h).astype(np.int64) + 1
+            if int(np.prod(dims)) <= self.MAX_CELLS:
+                break
+            h *= 1.5
+        self.h, self.r, self.lo, self.dims = h, r, lo, dims
+        self.off, self.idx = build(T, lo, h, dims, r)
+
+    def nearest(self, P: np.ndarray):
+        """(face or -1, closest point, barycentric weights) for (N, 3) float64 points."""
+        return query(np.ascontiguousarray(P, dtype=np.float64), self.T, self.C, self.R, self.lo, self.h,
+                           self.dims, self.r, self.off, self.idx, 64)
+
+
+@nb.njit(parallel=True, cache=True)
+def sign_and_flags(P, Q, face, U, V2, F, face_n, edge_pn, edge_b, vert_pn, vert_b, flip, tiny, eps):
+    """Per point: distance, sign from the pseudo-normal of the closest feature (face, edge or vertex,
+    from the barycentric (u, v)), 'uncertain' (open border or near-tangent offset) and 'feature'
+    (closest point on an edge or a vertex: the caller cross-checks those by ray parity)."""
+    n = P.shape[0]
+    dist = np.empty(n)
+    signed = np.empty(n)
+    uncertain = np.zeros(n, np.bool_)
+    feature = np.zeros(n, np.bool_)
+    for i in nb.prange(n):
+        dx, dy, dz = P[i, 0] - Q[i, 0], P[i, 1] - Q[i, 1], P[i, 2] - Q[i, 2]
+        d = np.sqrt(dx * dx + dy * dy + dz * dz)
+        dist[i] = d
+        f = face[i]
+        u, v = U[i], V2[i]
+        w0 = 1.0 - u - v
+        s0, s1, s2 = w0 < eps, u < eps, v < eps
+        nz = int(s0) + int(s1) + int(s2)
+        b = False
+        if nz == 0:
+            nx, ny, nzz = face_n[f, 0], face_n[f, 1], face_n[f, 2]
+        elif nz == 1:  # on the edge opposite the vertex whose weight is ~0: local edge (i + 1) % 3
+            k = (1 if s0 else (2 if s1 else 0))
+            nx, ny, nzz = edge_pn[f, k, 0], edge_pn[f, k, 1], edge_pn[f, k, 2]
+            b = edge_b[f, k]
+            feature[i] = True
+        else:
+            j = 0
+            if u >= w0 and u >= v:
+                j = 1
+            elif v >= w0 and v >= u:
+                j = 2
+            vid = F[f, j]
+            nx, ny, nzz = vert_pn[vid, 0], vert_pn[vid, 1], vert_pn[vid, 2]
+            b = vert_b[vid]
+            feature[i] = True
+        dot = dx * nx + dy * ny + dz * nzz
+        s = flip if dot >= 0.0 else -flip
+        signed[i] = s * d if d > tiny else 0.0
+        uncertain[i] = b or (abs(dot) < 0.1 * d and d > tiny)
+    return dist, signed, uncertain, feature
