@@ -198,7 +198,19 @@ def resolve_symmetry(
     _, _, axes = np.linalg.svd(C - c, full_matrices=False)
     rng = np.random.default_rng(seed)
     sub = P if len(P) <= 10000 else P[rng.choice(len(P), 10000, replace=False)]
+    probe = sub if len(sub) <= 3000 else sub[rng.choice(len(sub), 3000, replace=False)]
     scale = max(fit.kernel_scale, 1e-12)
+
+    def refit(T_start):
+        """A short fit on a small subset first; only candidates that come close to the best so far
+        are refined on the larger subset (a wrong turn usually scores far lower at once)."""
+        Tq, fq = fit_to_surface(probe, surface, T_start, gate=gate, iterations=10, max_points=3000, seed=seed)
+        if _robust_score(probe, surface, Tq, scale, gate) < 0.8 * best_probe[0]:
+            return Tq, fq, _robust_score(sub, surface, Tq, scale, gate)
+        Tk, fk = fit_to_surface(sub, surface, Tq, gate=gate, iterations=40, max_points=10000, seed=seed)
+        return Tk, fk, _robust_score(sub, surface, Tk, scale, gate)
+
+    best_probe = [_robust_score(probe, surface, T, scale, gate)]
     cands = [("as fitted", T, fit, _robust_score(sub, surface, T, scale, gate))]
     flips = [make_transform(None, c) @ make_transform(2 * np.outer(a, a) - np.eye(3)) @ make_transform(None, -c) for a in axes]
     # Search the half-turns from the best pose so far, and again from any better one (a first fit
@@ -208,8 +220,9 @@ def resolve_symmetry(
         found = []
         for k, Fk in enumerate(flips):
             name = f"{label} + half-turn about principal axis {k + 1}" if label != "as fitted" else f"half-turn about principal axis {k + 1}"
-            Tk, fk = fit_to_surface(sub, surface, Fk @ frontier, gate=gate, iterations=40, max_points=10000, seed=seed)
-            found.append((name, Tk, fk, _robust_score(sub, surface, Tk, scale, gate)))
+            Tk, fk, sk = refit(Fk @ frontier)
+            found.append((name, Tk, fk, sk))
+            best_probe[0] = max(best_probe[0], _robust_score(probe, surface, Tk, scale, gate))
         cands += found
         cands.sort(key=lambda x: -x[3])
         if cands[0][1] is frontier or all(x[3] <= _score_of(cands, frontier) + 1e-12 for x in found):
