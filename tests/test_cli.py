@@ -97,7 +97,7 @@ def test_failed_registration_does_not_write_aligned_file(tmp_path):
 def test_help_and_version_are_fast_and_light():
     p = subprocess.run([sys.executable, "-X", "importtime", "-m", "app.cli", "--help"], capture_output=True, text=True)
     assert p.returncode == 0 and "align" in p.stdout
-    assert "open3d" not in p.stderr and "trimesh" not in p.stderr  # heavy imports stay lazy
+    assert "open3d" not in p.stderr and "trimesh" not in p.stderr and "numba" not in p.stderr  # heavy imports stay lazy
     v = scanqc("--version")
     assert v.returncode == 0 and v.stdout.startswith("scanqc ")
 

@@ -116,3 +116,20 @@ def test_deviation_invariant_under_the_same_rigid_motion(seed):
     d0 = Surface(cad).signed_distance(P).signed
     d1 = Surface(Mesh(apply(M, cad.vertices), cad.faces)).signed_distance(apply(M, P)).signed
     np.testing.assert_allclose(d1, d0, atol=1e-6)
+
+
+def test_compiled_grid_and_bvh_fallback_agree(rng):
+    """The numba grid answers near points, Open3D's BVH the far ones: both paths give the same field."""
+    cad = load_mesh(SAMPLES / "cad" / "featuretype.STL")
+    s = Surface(cad)
+    assert s._grid is not None
+    near = cad.sample_points(0.01, seed=3).points[:20000]
+    P = np.vstack([near + rng.normal(scale=0.002, size=near.shape), rng.uniform(-3, 8, (2000, 3))])
+    a = s.signed_distance(P)
+    grid, s._grid = s._grid, None
+    try:
+        b = s.signed_distance(P)
+    finally:
+        s._grid = grid
+    np.testing.assert_allclose(a.signed, b.signed, atol=1e-6)
+    assert np.mean(a.sign_uncertain != b.sign_uncertain) < 1e-3
