@@ -113,12 +113,9 @@ class Surface:
         self._scene = m.t.geometry.RaycastingScene()
         self._scene.add_triangles(m.core.Tensor(Vl.astype(np.float32)), m.core.Tensor(F.astype(np.uint32)))
         self._o3d = m
-        try:  # exact float64 grid search for points near the surface; the BVH stays the fallback
-            from ._nearest import TriangleGrid
+        from ._nearest import TriangleGrid  # exact float64 grid search near the surface; the BVH beyond
 
-            self._grid = TriangleGrid(Vl, F)
-        except ImportError:
-            self._grid = None
+        self._grid: TriangleGrid | None = TriangleGrid(Vl, F)
         self._tiny = 1e-9 * max(float(np.linalg.norm(np.ptp(Vl, axis=0))), 1e-300)
 
     def _pseudo_normals(self):
@@ -172,73 +169,32 @@ class Surface:
         return face, q, uv
 
     def signed_distance(self, points: NDArray, *, parity_check: bool = True) -> "DeviationField":
+        """Signed distances of (N, 3) points (mesh frame), with the sign checks described above."""
+        from ._nearest import sign_and_flags
+
         t0 = time.perf_counter()
         c = self.closest(points)
         P, q, face, uv = c["local"], c["q"], c["face"], c["uv"]
-        if self._grid is not None:  # the same logic as below, compiled
-            from ._nearest import sign_and_flags
-
-            dist, signed, uncertain, feature = sign_and_flags(
-                P, np.ascontiguousarray(q, dtype=np.float64), face.astype(np.int64), np.ascontiguousarray(uv[:, 0], dtype=np.float64),
-                np.ascontiguousarray(uv[:, 1], dtype=np.float64), self._F, self.face_normals, self._edge_pn, self._edge_boundary,
-                self._vertex_pn, self._vertex_boundary, float(self._flip), self._tiny, 1e-5,
-            )
-            disagree = np.zeros(len(P), dtype=bool)
-            if parity_check and self.check.watertight:
-                sub = np.flatnonzero(feature & (dist > self._tiny))
-                if len(sub):
-                    occ = self._scene.compute_occupancy(self._o3d.core.Tensor(P[sub].astype(np.float32)), nsamples=3).numpy() > 0.5
-                    disagree[sub[occ != (signed[sub] < 0)]] = True
-                uncertain |= disagree
-            if not self.check.winding_consistent:
-                uncertain |= ~self._consistent_face(face)
-            return DeviationField(
-                signed=signed, distance=dist, closest=q + self.origin, face=self.face_of[face].astype(np.int64),
-                sign_uncertain=uncertain, n_parity_disagree=int(disagree.sum()), time_s=time.perf_counter() - t0,
-            )
-        diff = P - q
-        dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-        eps = 1e-5
-        u, v = uv[:, 0], uv[:, 1]
-        s0, s1, s2 = (1.0 - u - v) < eps, u < eps, v < eps  # weight of vertex 0, 1, 2 is ~0
-        nzero = s0.astype(np.int8) + s1 + s2
-        normal = self.face_normals[face]
-        boundary = np.zeros(len(P), dtype=bool)
-        on_edge = nzero == 1
-        on_vertex = nzero >= 2
-        if on_edge.any():
-            # the weight of vertex i is ~0: the point is on the edge opposite it, local edge (i + 1) % 3
-            i = np.where(s0[on_edge], 0, np.where(s1[on_edge], 1, 2))
-            k = (i + 1) % 3
-            normal[on_edge] = self._edge_pn[face[on_edge], k]
-            boundary[on_edge] = self._edge_boundary[face[on_edge], k]
-        if on_vertex.any():
-            uu, vv = u[on_vertex], v[on_vertex]
-            j = np.argmax(np.column_stack([1.0 - uu - vv, uu, vv]), axis=1)
-            vid = self._F[face[on_vertex], j]
-            normal[on_vertex] = self._vertex_pn[vid]
-            boundary[on_vertex] = self._vertex_boundary[vid]
-        dot = np.einsum("ij,ij->i", diff, normal)
-        sign = np.where(dot >= 0, self._flip, -self._flip)
-        tiny = self._tiny
-        tangent = (np.abs(dot) < 0.1 * dist) & (dist > tiny)
-        uncertain = boundary | tangent
+        face = face.astype(np.int64)
+        dist, signed, uncertain, feature = sign_and_flags(
+            P, np.ascontiguousarray(q, dtype=np.float64), face, np.ascontiguousarray(uv[:, 0], dtype=np.float64),
+            np.ascontiguousarray(uv[:, 1], dtype=np.float64), self._F, self.face_normals, self._edge_pn,
+            self._edge_boundary, self._vertex_pn, self._vertex_boundary, float(self._flip), self._tiny, 1e-5,
+        )
         disagree = np.zeros(len(P), dtype=bool)
         if parity_check and self.check.watertight:
             # a face-interior closest point's sign is the face normal's, exactly; where the closest
             # feature is an edge or a vertex, cross-check with ray parity (3 rays, majority)
-            sub = np.flatnonzero((on_edge | on_vertex) & (dist > tiny))
+            sub = np.flatnonzero(feature & (dist > self._tiny))
             if len(sub):
                 occ = self._scene.compute_occupancy(self._o3d.core.Tensor(P[sub].astype(np.float32)), nsamples=3).numpy() > 0.5
-                bad = occ != (sign[sub] < 0)  # sign already follows the outward normal
-                disagree[sub[bad]] = True
+                disagree[sub[occ != (signed[sub] < 0)]] = True  # signed already follows the outward normal
             uncertain |= disagree
         if not self.check.winding_consistent:
             uncertain |= ~self._consistent_face(face)
-        signed = np.where(dist > tiny, sign * dist, 0.0)
         return DeviationField(
-            signed=signed, distance=dist, closest=q + self.origin, face=self.face_of[face].astype(np.int64), sign_uncertain=uncertain,
-            n_parity_disagree=int(disagree.sum()), time_s=time.perf_counter() - t0,
+            signed=signed, distance=dist, closest=q + self.origin, face=self.face_of[face].astype(np.int64),
+            sign_uncertain=uncertain, n_parity_disagree=int(disagree.sum()), time_s=time.perf_counter() - t0,
         )
 
     def _consistent_face(self, face: NDArray) -> NDArray:

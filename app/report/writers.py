@@ -168,19 +168,19 @@ def write_pdf(path: Path, ctx: dict, views_png: bytes, hist_png: bytes) -> None:
         pdf.savefig(fig)
         plt.close(fig)
 
-        fig = plt.figure(figsize=A4)
-        fig.text(0.07, 0.95, "Deviation map", fontsize=12, weight="bold")
-        ax = fig.add_axes([0.05, 0.2, 0.9, 0.72])
-        ax.imshow(mpimg.imread(io.BytesIO(views_png), format="png"))
-        ax.axis("off")
+        def image_page(title, png, rect):
+            fig = plt.figure(figsize=A4)
+            fig.text(0.07, 0.95, title, fontsize=12, weight="bold")
+            ax = fig.add_axes(rect)
+            ax.imshow(mpimg.imread(io.BytesIO(png), format="png"))
+            ax.axis("off")
+            return fig
+
+        fig = image_page("Deviation map", views_png, [0.05, 0.2, 0.9, 0.72])
         pdf.savefig(fig)
         plt.close(fig)
 
-        fig = plt.figure(figsize=A4)
-        fig.text(0.07, 0.95, "Histogram", fontsize=12, weight="bold")
-        ax = fig.add_axes([0.05, 0.68, 0.9, 0.25])
-        ax.imshow(mpimg.imread(io.BytesIO(hist_png), format="png"))
-        ax.axis("off")
+        fig = image_page("Histogram", hist_png, [0.05, 0.68, 0.9, 0.25])
         fig.text(0.07, 0.63, "Worst regions (clustered out-of-tolerance points)", fontsize=12, weight="bold")
         ax = fig.add_axes([0.07, 0.33, 0.86, 0.28])
         ax.axis("off")
