@@ -199,7 +199,7 @@ def inspect(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:
     """Inspect SCAN against CAD: best fit, signed deviation per point, verdict and report."""
-    from registration import ParameterError, load, load_mesh
+    from registration import Mesh, ParameterError, PointCloud, load, load_mesh
     from registration.deviation import Tolerance
     from registration.inspect import InspectConfig, inspect as run_inspect
 
@@ -225,9 +225,7 @@ def inspect(
     with _guarded(bar), stdout_to_stderr():
         scan_geom = load(scan)
         cad_mesh = load_mesh(cad)
-        if not hasattr(scan_geom, "points"):
-            from registration import PointCloud
-
+        if isinstance(scan_geom, Mesh):  # a scan delivered as a mesh: inspect its vertices
             scan_geom = PointCloud(scan_geom.vertices, None, None, str(scan))
         result = run_inspect(scan_geom, cad_mesh, config=config, T_init=T_init, seed=seed, on_progress=bar)
         if out is not None:

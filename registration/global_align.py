@@ -14,7 +14,7 @@ from ._o3d import cloud as _pc
 from ._o3d import o3d
 from .config import AlignConfig, Convergence, IcpLevel
 from .features import to_o3d_feature
-from .icp import _level_own, kernel_weights
+from .icp import refine_level, kernel_weights
 from .preprocess import CloudLevel, nearest
 from .transforms import Transform, apply, pose_error
 
@@ -98,7 +98,7 @@ def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, 
         s_lv, t_lv, F_src, F_tgt = features_at(v)
         r = ransac(s_lv, t_lv, F_src, F_tgt, distance=cfg.ransac_distance_factor * v, seed=s, cfg=cfg)
         T0 = np.asarray(r.transformation, dtype=np.float64)
-        T, rep = _level_own(src, tgt, T0, level, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())
+        T, rep = refine_level(src, tgt, T0, level, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())
         hyps.append(
             Hypothesis(T, s, v, float(r.fitness), len(r.correspondence_set), score(src, tgt, T, dist), rep.fitness, rep.inlier_rmse)
         )

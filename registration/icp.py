@@ -84,7 +84,7 @@ def _kabsch(src: NDArray, tgt: NDArray, w: NDArray) -> Transform:
     return T
 
 
-def _plane_step(src: NDArray, tgt: NDArray, n: NDArray, w: NDArray) -> Transform:
+def plane_step(src: NDArray, tgt: NDArray, n: NDArray, w: NDArray) -> Transform:
     """One Gauss-Newton step of the point-to-plane objective sum w (n.(R s + t - q))^2."""
     r = np.einsum("ij,ij->i", src - tgt, n)
     A = np.hstack([np.cross(src, n), n])
@@ -103,7 +103,7 @@ def _evaluate(tree, P: NDArray, T: Transform, dist: float) -> tuple[float, float
     return fit, rmse, d, j
 
 
-def _level_own(
+def refine_level(
     src: CloudLevel, tgt: CloudLevel, T: Transform, level: IcpLevel, *, method: str, kernel: str,
     trim: float | None, conv: Convergence,
 ) -> tuple[Transform, LevelReport]:
@@ -131,7 +131,7 @@ def _level_own(
             nrm = tgt.normals[j[ok]]
             r = np.einsum("ij,ij->i", s - q, nrm)
             w = kernel_weights(r, kernel, robust_scale(r, kernel, dist))
-            dT = _plane_step(s, q, nrm, w)
+            dT = plane_step(s, q, nrm, w)
         else:
             w = kernel_weights(d[ok], kernel, robust_scale(d[ok], kernel, dist))
             dT = _kabsch(s, q, w)
@@ -187,7 +187,7 @@ def refine_levels(
         if method == "gicp":
             T, rep = _level_gicp(s, t, T, lv, conv=convergence)
         else:
-            T, rep = _level_own(s, t, T, lv, method=method, kernel=kernel, trim=trim, conv=convergence)
+            T, rep = refine_level(s, t, T, lv, method=method, kernel=kernel, trim=trim, conv=convergence)
         reports.append(rep)
         if on_level is not None:
             on_level(k, rep)

@@ -16,11 +16,11 @@ from .config import AlignConfig
 from .deviation import DeviationStats, MeshCheck, Region, Surface, Tolerance, statistics, worst_regions
 from .errors import InputError, ParameterError
 from .geometry import Mesh, PointCloud
-from .icp import _plane_step, kernel_weights
+from .icp import plane_step, kernel_weights
 from .pipeline import Progress, align
-from .preprocess import finite, measure_spacing
+from .preprocess import measure_spacing
 from .result import RegistrationResult
-from .transforms import Transform, apply, as_transform, make_transform, rotation_angle_deg
+from .transforms import Transform, apply, as_transform, make_transform, pose_error, rotation_angle_deg
 from .units import check_scale, factor
 
 
@@ -162,7 +162,7 @@ def fit_to_surface(
         inl = float(np.mean(w > 0))
         rms = float(np.sqrt(np.average(r * r, weights=w))) if w.sum() > 0 else float("inf")
         o = surface.origin  # solve about the surface centre for conditioning
-        dT = _plane_step(X - o, q - o, n, w)
+        dT = plane_step(X - o, q - o, n, w)
         dT = make_transform(None, o) @ dT @ make_transform(None, -o)
         T = dT @ T
         if rotation_angle_deg(dT[:3, :3]) < 1e-4 and np.linalg.norm(dT[:3, 3]) < 1e-6 * ext:
@@ -235,8 +235,6 @@ def resolve_symmetry(
         info["message"] = f"the first fit had settled in a symmetric twin pose; {name} fits better and was kept"
     ext = float(np.linalg.norm(np.ptp(V, axis=0)))
     for n2, T2, _, s2 in cands[1:]:
-        from .transforms import pose_error
-
         rot, trans = pose_error(T2, Tb)
         if (rot > 1.0 or trans > 0.01 * ext) and s2 >= config.symmetry_ratio * sb:
             info["ambiguous"] = True
@@ -263,7 +261,6 @@ def inspect(
         raise InputError("the scan holds no points", path=name if name != "scan" else None)
     if not np.all(np.isfinite(raw)):
         raise InputError("the scan holds NaN or infinite coordinates (read it with registration.load to drop them)")
-    finite(raw)
     # units
     su, cu = config.scan_units, config.cad_units or cad.units
     k = factor(su or cu or "mm", cu or su or "mm")
