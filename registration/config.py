@@ -126,3 +126,61 @@ class AlignConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+FUSIONS = ("tsdf", "poisson", "none")
+
+
+@dataclass(frozen=True)
+class StitchConfig:
+    """Everything that shapes a multi-scan stitch. Defaults need no tuning.
+
+    align : pairwise registration settings (its voxel, when None, is one automatic voxel for all scans)
+    pair_hypotheses : RANSAC hypotheses per pair (the graph's cycle and residual checks, not a
+        second hypothesis, catch a wrong pair here; pairwise ``align`` uses more)
+    candidates_per_scan : each scan is registered globally against this many of its most similar
+        scans (FPFH mutual-match share) before any other pair is tried
+    max_attempts_per_scan : a scan that still connects to nothing is tried against at most this many
+        of its most similar scans in all, then reported unplaced
+    min_pair_overlap : after the pose graph, every placed pair whose overlap under the graph's poses
+        (share of points within one global voxel) reaches this joins the multi-view ICP
+    edge_prune_threshold : Open3D's line-process threshold for pruning loop closures
+    max_edge_rotation_deg / max_edge_translation_factor : after optimization an edge whose measured
+        relative pose disagrees with the graph by more than this (translation in finest voxels) is rejected
+    multiview_iterations : joint multi-view ICP iterations over all kept edges at the finest level
+    fusion : "tsdf", "poisson" or "none"
+    fusion_voxel : TSDF voxel / Poisson resolution; None = 2x the median point spacing
+    merge_voxel : merged.ply deduplication grid; None = the median point spacing
+    """
+
+    align: AlignConfig = field(default_factory=lambda: AlignConfig(target_points=1000))
+    candidates_per_scan: int = 2
+    pair_hypotheses: int = 1
+    max_attempts_per_scan: int = 9
+    min_pair_overlap: float = 0.15
+    edge_prune_threshold: float = 0.25
+    max_edge_rotation_deg: float = 2.0
+    max_edge_translation_factor: float = 4.0
+    multiview_iterations: int = 15
+    fusion: str = "tsdf"
+    fusion_voxel: float | None = None
+    merge_voxel: float | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.align, AlignConfig):
+            raise ParameterError("align must be an AlignConfig")
+        for name, lo, hi in (("candidates_per_scan", 1, 1000), ("pair_hypotheses", 1, 64), ("max_attempts_per_scan", 1, 100_000), ("multiview_iterations", 0, 1000)):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
+                raise ParameterError(f"{name} must be an int in [{lo}, {hi}], got {v!r}")
+        _positive("min_pair_overlap", self.min_pair_overlap, upper=1.0)
+        _positive("edge_prune_threshold", self.edge_prune_threshold, upper=1.0)
+        _positive("max_edge_rotation_deg", self.max_edge_rotation_deg, upper=180.0)
+        _positive("max_edge_translation_factor", self.max_edge_translation_factor, upper=1000.0)
+        _positive("fusion_voxel", self.fusion_voxel, allow_none=True)
+        _positive("merge_voxel", self.merge_voxel, allow_none=True)
+        if self.fusion not in FUSIONS:
+            raise ParameterError(f"fusion must be one of {', '.join(FUSIONS)}, got {self.fusion!r}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)

@@ -200,8 +200,8 @@ def align_prepared(
     fitness = float(ins.mean())
     overlap = float(np.isfinite(d_t).mean())
     rmse = float(np.sqrt(np.mean(d_s[ins] ** 2))) if ins.any() else float("inf")
-    plane_rmse = _plane_rmse(fine_s, fine_t, T_local, tau)
-    status, reason, checks = judge(fitness, overlap, rmse, plane_rmse, tau, gres, ambiguity, config)
+    p_rmse = plane_rmse(fine_s, fine_t, T_local, tau)
+    status, reason, checks = judge(fitness, overlap, rmse, p_rmse, tau, gres, ambiguity, config)
     T = translation(tgt.origin) @ T_local @ translation(-src.origin)
     say("done", 1.0, f"{status}: {reason}")
     t_end = time.perf_counter()
@@ -230,7 +230,7 @@ def _describe(p: PreparedCloud) -> dict:
     return {"name": p.name, "n_points": p.n_input, "n_finite": len(p.points), "spacing": p.spacing, "units": guess_units(world)}
 
 
-def _plane_rmse(src, tgt, T_local: Transform, tau: float) -> float:
+def plane_rmse(src, tgt, T_local: Transform, tau: float) -> float:
     """RMS point-to-plane residual of the inlier pairs: near the scan noise when the surfaces
     coincide, near tau/sqrt(3) when they merely cross inside the inlier band."""
     Sx = apply(T_local, src.points)
