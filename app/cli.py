@@ -31,6 +31,12 @@ class Method(str, Enum):
     gicp = "gicp"
 
 
+class Fusion(str, Enum):
+    tsdf = "tsdf"
+    poisson = "poisson"
+    none = "none"
+
+
 class Kernel(str, Enum):
     none = "none"
     huber = "huber"
@@ -259,6 +265,84 @@ def _print_inspection(s: dict) -> None:
         typer.echo(f"region {i + 1}: {r['kind']} at ({c}), {r['n_points']} points, max {r['max_deviation']:+.4g}")
     t = s["timings"]
     typer.echo(f"time: align {t['align_s']:.2f}s  fit {t['fit_s']:.2f}s  deviation {t['deviation_s']:.2f}s  total {t['total_s']:.2f}s")
+    for k, v in (s.get("files") or {}).items():
+        typer.echo(f"{k}: {v}")
+
+
+@app.command()
+def stitch(
+    scans: list[Path] = typer.Argument(..., help="Two or more partial scans of one object, same units (PLY, PCD, XYZ/PTS/CSV, NPY)."),
+    out: Path = typer.Option(..., "--out", help="Write poses.json, merged.ply, fused.ply and summary.json here."),
+    fuse: Fusion = typer.Option(Fusion.tsdf, "--fuse", help="Surface fusion of the posed scans."),
+    voxel: Optional[float] = typer.Option(None, "--voxel", help="Global-stage voxel size in file units (default: from the point spacing)."),
+    fusion_voxel: Optional[float] = typer.Option(None, "--fusion-voxel", help="TSDF voxel / Poisson resolution (default: 2x the point spacing)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the random choices."),
+    as_json: bool = typer.Option(False, "--json", help="Print exactly one JSON object on stdout."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+) -> None:
+    """Stitch SCANS into one model in the first scan's frame: pairwise + pose graph + multi-view ICP, then fusion.
+
+    A scan that overlaps nothing, a duplicate or an unreadable file is reported and left out; the
+    rest is still stitched (exit 1 when anything was left out)."""
+    from dataclasses import replace
+
+    from registration import AlignConfig, ParameterError, StitchConfig, stitch_files
+
+    from ._stdout import stdout_to_stderr
+    from .progress import StderrProgress
+    from .stitch_out import write_stitch
+
+    try:
+        if len(scans) < 2:
+            raise ParameterError("give at least two scans to stitch")
+        base = StitchConfig()
+        config = replace(base, align=replace(base.align, voxel_size=voxel) if voxel is not None else base.align,
+                         fusion=fuse.value, fusion_voxel=fusion_voxel)
+        if voxel is not None:
+            AlignConfig(voxel_size=voxel)  # validates
+        if out.exists() and not out.is_dir():
+            raise ParameterError(f"--out {out} exists and is not a folder")
+    except ParameterError as exc:
+        _fail_input(str(exc))
+    bar = StderrProgress(enabled=not quiet)
+    with _guarded(bar), stdout_to_stderr():
+        result = stitch_files([str(p) for p in scans], config=config, seed=seed, on_progress=bar)
+        if not any(s.status != "unreadable" for s in result.scans):
+            raise_input = "; ".join(f"{s.name}: {s.reason}" for s in result.scans)
+            _fail_input(f"no scan could be read ({raise_input})")
+        bar("write", 0.99, f"writing {out}")
+        try:
+            summ = write_stitch(result, out, inputs=[str(p) for p in scans], config=config)
+        except OSError as exc:
+            _fail_input(f"cannot write to {out}: {exc.strerror or exc}")
+    for s in result.scans:
+        if s.status != "placed":
+            typer.echo(f"{s.status}: {s.name}: {s.reason}", err=True)
+    if as_json:
+        sys.stdout.write(json.dumps(summ, allow_nan=False) + "\n")
+    else:
+        _print_stitch(summ)
+    raise typer.Exit(EXIT_OK if result.ok else EXIT_FAILED)
+
+
+def _print_stitch(s: dict) -> None:
+    typer.echo(f"{s['status'].upper()}: {s['reason']}")
+    for sc in s["scans"]:
+        typer.echo(f"  {sc['name']:<28} {sc['status']:<10} {'' if sc['status'] == 'placed' else sc['reason']}")
+    kept = [e for e in s["edges"] if e["status"] == "kept"]
+    rej = [e for e in s["edges"] if e["status"] == "rejected"]
+    typer.echo(f"edges: {len(kept)} kept, {len(rej)} rejected, {sum(e['status'] == 'failed' for e in s['edges'])} failed")
+    for e in rej:
+        typer.echo(f"  rejected {e['source']} -> {e['target']}: {e['reason']}")
+    mv = s.get("multiview")
+    if mv:
+        typer.echo(f"multi-view ICP: {mv['pairs']} pairs, {mv['iterations']} it ({mv['reason']}), residual {mv['rmse_before']:.4g} -> {mv['rmse_after']:.4g}")
+    if s.get("mesh_info") or s.get("files", {}).get("mesh"):
+        typer.echo(f"mesh: {s['files']['mesh']}")
+    for w in s["diagnostics"].get("warnings", []):
+        typer.echo(f"note: {w}")
+    t = s["timings"]
+    typer.echo("time: " + "  ".join(f"{k[:-2]} {v:.2f}s" for k, v in t.items()))
     for k, v in (s.get("files") or {}).items():
         typer.echo(f"{k}: {v}")
 

@@ -58,7 +58,7 @@ def make_trial(set_name: str, seed: int):
         truth[f"{nm}.ply"] = gt[f"{nm}.ply"] @ invert(M)  # true T_world(conf)_scan of the moved scan
     first = f"{order[0]}.ply"
     rel = {k: invert(truth[first]) @ T for k, T in truth.items()}  # truth in the first scan's frame
-    return clouds, rel, centre, rot_tol, trans_tol
+    return clouds, rel, centre, rot_tol, trans_tol, truth[first]
 
 
 def errors(poses: dict, rel: dict, centre: dict) -> dict:
@@ -74,6 +74,18 @@ def errors(poses: dict, rel: dict, centre: dict) -> dict:
         c = centre[k][None]
         out[k] = (rot, float(np.linalg.norm(apply(poses[k], c) - apply(rel[k], c))))
     return out
+
+
+def mesh_vs_zipper(mesh, T_conf_world):
+    """Unsigned distances fused mesh -> Stanford's zippered reconstruction (in the conf world) and back."""
+    from registration import Mesh, load_mesh
+    from registration.deviation import Surface
+
+    zipper = load_mesh(DATA / "stanford_bunny" / "reconstruction" / "bun_zipper.ply")
+    ours = Mesh(apply(T_conf_world, mesh.vertices), mesh.faces)
+    fwd = Surface(zipper).signed_distance(ours.vertices).distance
+    back = Surface(ours).signed_distance(zipper.vertices).distance
+    return fwd, back
 
 
 def open3d_multiway(clouds: list[PointCloud], voxel: float, seed: int = 0):
@@ -147,7 +159,7 @@ def main() -> None:
           f"{'ref ok':>6s} {'max deg':>8s} {'max mm':>7s} {'s':>6s}  ratio  pairs (ours / ref)")
     for set_name in a.sets.split(","):
         for trial in range(a.trials):
-            clouds, rel, centre, rt, tt = make_trial(set_name, 1000 + trial)
+            clouds, rel, centre, rt, tt, T_conf_world = make_trial(set_name, 1000 + trial)
             t0 = time.perf_counter()
             res = stitch(clouds, config=StitchConfig(fusion="none"), seed=trial)
             # registration only, as the reference: without writing the merged cloud
@@ -170,8 +182,12 @@ def main() -> None:
             if a.fuse and trial == 0:
                 t0 = time.perf_counter()
                 fres = stitch(clouds, config=StitchConfig(fusion="tsdf"), seed=trial)
-                print(f"        with TSDF fusion: {time.perf_counter() - t0:.2f} s total, fusion {fres.timings['fusion_s']:.2f} s, "
-                      f"{len(fres.mesh.faces)} triangles")
+                msg = (f"        with TSDF fusion: {time.perf_counter() - t0:.2f} s total, fusion {fres.timings['fusion_s']:.2f} s, "
+                       f"{len(fres.mesh.faces)} triangles")
+                if set_name == "bunny":
+                    fwd, back = mesh_vs_zipper(fres.mesh, T_conf_world)
+                    msg += f"; to bun_zipper: mean {1000 * fwd.mean():.3f} mm; zipper to ours: median {1000 * np.median(back):.3f} mm"
+                print(msg, flush=True)
     print()
     for set_name in a.sets.split(","):
         sel = [r for r in rows if r[0] == set_name]

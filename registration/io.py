@@ -379,3 +379,20 @@ def save_points(path: str | os.PathLike, cloud: PointCloud) -> None:
         pc.colors = o3d().utility.Vector3dVector(cloud.colors)
     if not o3d().io.write_point_cloud(str(p), pc, write_ascii=False):
         raise InputError("could not write file", path=str(p))
+
+
+def save_mesh(path: str | os.PathLike, mesh: Mesh) -> None:
+    """Write a triangle mesh (PLY binary, STL, OBJ, OFF, GLB; by extension) through trimesh."""
+    import trimesh
+
+    p = Path(path)
+    ext = p.suffix.lower()
+    if ext not in (".ply", ".stl", ".obj", ".off", ".glb"):
+        raise InputError(f"cannot write a mesh as '{ext}'; use .ply, .stl, .obj, .off or .glb", path=str(p))
+    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    if mesh.vertex_colors is not None:
+        tm.visual.vertex_colors = (np.clip(mesh.vertex_colors, 0, 1) * 255).astype(np.uint8)
+    try:
+        tm.export(str(p))
+    except OSError as exc:
+        raise InputError(f"could not write file ({exc.strerror or exc})", path=str(p)) from None

@@ -262,8 +262,12 @@ def stitch_files(
     say = on_progress or (lambda stage, frac, msg: None)
     if not paths:
         raise ParameterError("no scans given")
+    # by file name; the path as given where different files share a name; "#2" for a repeated path
     base = [Path(p).name for p in paths]
-    names = [b if base.count(b) == 1 else str(p) for b, p in zip(base, paths)]
+    real = [os.path.realpath(p) for p in paths]
+    names = [
+        b if len({r for bb, r in zip(base, real) if bb == b}) == 1 else str(p) for b, p in zip(base, paths)
+    ]
     names = _unique_names(names)
     clouds, skipped = [], []
     for k, (p, nm) in enumerate(zip(paths, names)):
@@ -479,7 +483,7 @@ def stitch(
         return _finish(
             "failed", "no two scans could be registered with confidence", None, prepared, reports, {}, _edges_out(
                 prepared, results, set(), rejected, {}, {}, {}, 1.0
-            ), None, None, None, None, V, finest, timings, warnings, order, t_start, results=results,
+            ), None, None, None, None, V, finest, timings, warnings, order, t_start, results=results, rejected=rejected,
         )
     if root != 0:
         warnings.append(f"the first scan {prepared[0].name} connects to no other scan: the world frame is {prepared[root].name}'s")
@@ -636,7 +640,7 @@ def stitch(
     return _finish(
         status, reason, prepared[root].name, prepared, reports, poses, edges, mv, mesh, merged, merged_n, V, finest,
         timings, warnings, order, t_start, results=results, views=views_world, placed=placed, S=S,
-        unconfirmed=unconfirmed,
+        unconfirmed=unconfirmed, rejected=rejected,
     )
 
 
@@ -672,7 +676,7 @@ def _edges_out(prepared, results, kept, rejected, overlap, info, final, tau) -> 
 
 def _finish(
     status, reason, world, prepared, reports, poses, edges, mv, mesh, merged, merged_n, V, finest, timings, warnings,
-    order, t_start, *, results=None, views=None, placed=(), S=None, unconfirmed=(),
+    order, t_start, *, results=None, views=None, placed=(), S=None, unconfirmed=(), rejected=None,
 ) -> StitchResult:
     views = views or {}
     by_name = {}
@@ -685,20 +689,25 @@ def _finish(
             )
         else:
             tried = [(k, r) for k, r in (results or {}).items() if i in k]
-            if tried:
-                best_k, best = max(tried, key=lambda kr: kr[1].fitness)
-                other = prepared[best_k[1] if best_k[0] == i else best_k[0]].name
+            other = lambda k: prepared[k[1] if k[0] == i else k[0]].name  # noqa: E731
+            if i in unconfirmed:
                 why = (
-                    f"no trusted overlap with any other scan ({len(tried)} pair(s) tried; best: {other}, "
-                    f"fitness {best.fitness:.2f}: {best.reason})"
+                    "placed by the graph, but no overlapping scan confirms it at the finest level "
+                    "(enough overlap with surfaces that coincide): left out"
                 )
-                if i in unconfirmed:
-                    why = (
-                        "placed by the graph, but no kept edge confirms it at the finest level "
-                        "(enough overlap with surfaces that coincide): left out"
-                    )
-                elif any(r.ok for _, r in tried):
-                    why = "its only trusted edges were rejected as inconsistent, or it belongs to a separate group of scans"
+            elif tried:
+                why = f"no trusted overlap with any other scan ({len(tried)} pair(s) tried"
+                dropped = [(k, r) for k, r in tried if r.ok and k in (rejected or {})]
+                if dropped:
+                    k, _ = dropped[0]
+                    why += f"; coarse match with {other(k)} rejected: {rejected[k]}"
+                failed = [(k, r) for k, r in tried if not r.ok]
+                if failed:
+                    k, r = max(failed, key=lambda kr: kr[1].fitness)
+                    why += f"; best failed: {other(k)}, fitness {r.fitness:.2f}: {r.reason}"
+                if any(r.ok and k not in (rejected or {}) for k, r in tried):
+                    why += "; it matches only scans outside the main group"
+                why += ")"
             else:
                 why = "not registered"
             by_name[p.name] = ScanReport(p.name, "unplaced", why, p.n_input, p.spacing)
