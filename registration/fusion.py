@@ -143,7 +143,7 @@ def _clean(m, *, min_component_share: float = 0.01):
 
 def tsdf_fuse(
     scans: list[NDArray], views: list[Viewpoint], *, voxel: float, pixel: float, truncation: float | None = None,
-    max_resolution: int = 320, on_scan=None,
+    max_resolution: int = 256, on_scan=None,
 ) -> tuple[Mesh, list[DepthImage], float]:
     """Integrate posed scans (world frame) into a scalable TSDF volume and extract its surface.
 

@@ -598,6 +598,11 @@ def stitch(
             view = known_viewpoint(Pw, apply(poses[i], np.asarray(vp, dtype=np.float64)[None] - p.origin)[0])
         else:
             view = estimate_viewpoint(apply(poses[i], fine[i].points), rotate(poses[i], fine[i].normals))
+            if view.agreement < 0.6 and config.fusion == "tsdf":
+                warnings.append(
+                    f"{p.name} does not look like a single view ({100 * view.agreement:.0f}% of its normals face one "
+                    "direction): its TSDF depth image keeps only the side facing the estimated viewpoint"
+                )
         flip = np.einsum("ij,ij->i", Nw, view.origin - Pw) < 0
         Nw[flip] *= -1.0
         world_pts.append(Pw)

@@ -85,7 +85,7 @@ def test_known_init_skips_global_stage(bunny, bunny_gt):
 
 def test_scan_against_mesh_target(bunny, bunny_poses):
     """A scan registered onto the (decimated) zippered reconstruction mesh, as to a CAD model."""
-    zipper = load(BUNNY / "bun_zipper_res2.ply")
+    zipper = load(BUNNY / "reconstruction" / "bun_zipper_res2.ply")
     P, M = _moved(np.random.default_rng(11), bunny("bun045").points)
     r = align(P, zipper)
     assert r.status == "ok", r.reason

@@ -90,7 +90,7 @@ def test_known_initial_pose_skips_global_stage(part, scans):
 
 def test_real_bunny_scans_against_the_zippered_nominal():
     """Stats after our best fit match those under the bun.conf ground-truth poses (mean within 0.02 mm)."""
-    zipper = load_mesh(BUNNY / "bun_zipper_res2.ply")
+    zipper = load_mesh(BUNNY / "reconstruction" / "bun_zipper_res2.ply")
     poses = read_stanford_conf(str(BUNNY / "bun.conf"))
     cfg = InspectConfig(Tolerance.symmetric(0.0005), scan_units="m", cad_units="m")
     for name in ("bun000", "bun045"):

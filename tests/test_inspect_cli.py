@@ -21,7 +21,7 @@ STATS = {"n", "mean", "std", "rms", "min", "max", "p05", "p50", "p95", "within_t
 def run(tmp_path_factory):
     """One real inspection of a bunny scan against the decimated zippered mesh, with all outputs."""
     out = tmp_path_factory.mktemp("inspect")
-    p = scanqc("inspect", BUNNY / "bun045.ply", BUNNY / "bun_zipper_res2.ply", "--tolerance", "0.0005",
+    p = scanqc("inspect", BUNNY / "bun045.ply", BUNNY / "reconstruction" / "bun_zipper_res2.ply", "--tolerance", "0.0005",
                "--scan-units", "m", "--cad-units", "m", "--out", out, "--json", "-q")
     return p, out
 
@@ -98,7 +98,7 @@ def test_mismatched_units_exit_2_with_hint(tmp_path):
 @pytest.mark.parametrize("args", [[], ["--tolerance", "-1"], ["--tolerance", "0.1", "--upper", "0.2"], ["--tolerance", "0.1", "--pass-pct", "120"],
                                   ["--tolerance", "0.1", "--scan-units", "furlong"]])
 def test_bad_options_exit_2(args):
-    p = scanqc("inspect", BUNNY / "bun045.ply", BUNNY / "bun_zipper_res2.ply", "--json", "-q", *args)
+    p = scanqc("inspect", BUNNY / "bun045.ply", BUNNY / "reconstruction" / "bun_zipper_res2.ply", "--json", "-q", *args)
     assert p.returncode == 2 and p.stdout == "" and "Traceback" not in p.stderr and p.stderr.strip()
 
 

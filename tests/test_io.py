@@ -19,9 +19,9 @@ def test_real_stanford_scan_reads_vertices_only():
 def test_real_meshes_read_as_meshes():
     m = load(SAMPLES / "cad" / "featuretype.STL")
     assert isinstance(m, Mesh) and len(m.vertices) == 1722 and len(m.faces) == 3476
-    z = load(BUNNY / "bun_zipper_res2.ply")  # PLY with faces -> mesh
+    z = load(BUNNY / "reconstruction" / "bun_zipper_res2.ply")  # PLY with faces -> mesh
     assert isinstance(z, Mesh) and len(z.faces) == 16301
-    pts = load_points(BUNNY / "bun_zipper_res2.ply")  # the same file as points: its used vertices
+    pts = load_points(BUNNY / "reconstruction" / "bun_zipper_res2.ply")  # the same file as points: its used vertices
     assert isinstance(pts, PointCloud) and len(pts) <= 8171
 
 

@@ -97,7 +97,7 @@ def test_bunny_graph_reports_every_edge_and_stays_consistent(bunny_ten):
 def test_fused_bunny_matches_the_zippered_reconstruction(bunny_ten):
     _, _, _, T_conf_world, r = bunny_ten
     assert r.mesh is not None and len(r.mesh.faces) > 10_000
-    zipper = load_mesh(BUNNY / "bun_zipper.ply")
+    zipper = load_mesh(BUNNY / "reconstruction" / "bun_zipper.ply")
     ours = Mesh(apply(T_conf_world, r.mesh.vertices), r.mesh.faces)
     fwd = Surface(zipper).signed_distance(ours.vertices).distance
     back = Surface(ours).signed_distance(zipper.vertices).distance
@@ -174,7 +174,7 @@ def test_same_seed_same_poses_and_poisson_fusion(bunny):
     for k in a.poses:
         assert np.allclose(a.poses[k], b.poses[k], atol=1e-6)
     assert a.mesh is not None and a.mesh.name == "poisson"
-    zipper = load_mesh(BUNNY / "bun_zipper.ply")
+    zipper = load_mesh(BUNNY / "reconstruction" / "bun_zipper.ply")
     d = Surface(zipper).signed_distance(a.mesh.vertices).distance
     assert np.median(d) < 0.001  # Poisson closes the unseen back, so only the median is tight
 
