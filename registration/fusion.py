@@ -50,7 +50,9 @@ def estimate_viewpoint(points: NDArray, normals: NDArray) -> Viewpoint:
 def known_viewpoint(points: NDArray, origin: NDArray) -> Viewpoint:
     o = np.asarray(origin, dtype=np.float64).reshape(3)
     v = np.asarray(points).mean(axis=0) - o
-    return Viewpoint(o, v / max(np.linalg.norm(v), 1e-300), False, 1.0)
+    n = float(np.linalg.norm(v))
+    # a sensor amid its points (LiDAR) has no single direction: tsdf_fuse then uses six cube faces
+    return Viewpoint(o, v / n if n > 1e-12 else np.array([0.0, 0.0, 1.0]), False, 1.0)
 
 
 def _camera(view: Viewpoint) -> NDArray[np.float64]:
@@ -117,6 +119,21 @@ def depth_image(points_world: NDArray, view: Viewpoint, pixel: float, *, max_sid
     return DepthImage(depth.astype(np.float32), float(f), float(cx), float(cy), E)
 
 
+def _cube_images(points: NDArray, view: Viewpoint, pixel: float) -> list[DepthImage]:
+    """Depth images on the six faces of a cube around a sensor that sits among its points."""
+    out = []
+    for axis in np.vstack([np.eye(3), -np.eye(3)]):
+        face = Viewpoint(view.origin, axis, False, 1.0)
+        E = _camera(face)
+        C = points @ E[:3, :3].T + E[:3, 3]
+        m = (C[:, 2] > 1e-9) & (np.abs(C[:, 0]) <= C[:, 2]) & (np.abs(C[:, 1]) <= C[:, 2])
+        if m.sum() >= 10:
+            out.append(depth_image(points[m], face, pixel))
+    if not out:
+        raise InputError("no scan points around the sensor origin: cannot build depth images")
+    return out
+
+
 def _o3d_mesh_to_mesh(m, name: str, shift: NDArray) -> Mesh:
     V = np.asarray(m.vertices, dtype=np.float64) + shift
     F = np.asarray(m.triangles, dtype=np.int64)
@@ -171,16 +188,23 @@ def tsdf_fuse(
     images = []
     for k, (P, view) in enumerate(zip(scans, views)):
         local_view = Viewpoint(view.origin - shift, view.direction, view.estimated, view.agreement)
-        img = depth_image(P - shift, local_view, pixel)
-        H, W = img.depth.shape
-        intr = m3.camera.PinholeCameraIntrinsic(W, H, img.fx, img.fx, img.cx, img.cy)
-        color = m3.geometry.Image(np.zeros((H, W, 3), dtype=np.uint8))
-        rgbd = m3.geometry.RGBDImage.create_from_color_and_depth(
-            color, m3.geometry.Image(img.depth), depth_scale=1.0, depth_trunc=float(img.depth.max() * 2 + 1),
-            convert_rgb_to_intensity=False,
-        )
-        vol.integrate(rgbd, intr, img.extrinsic)
-        images.append(img)
+        Pl = P - shift
+        try:
+            parts = [depth_image(Pl, local_view, pixel)]
+        except InputError:
+            if view.estimated:
+                raise
+            parts = _cube_images(Pl, local_view, pixel)  # a sensor inside the scene (LiDAR): six faces
+        for img in parts:
+            H, W = img.depth.shape
+            intr = m3.camera.PinholeCameraIntrinsic(W, H, img.fx, img.fx, img.cx, img.cy)
+            color = m3.geometry.Image(np.zeros((H, W, 3), dtype=np.uint8))
+            rgbd = m3.geometry.RGBDImage.create_from_color_and_depth(
+                color, m3.geometry.Image(img.depth), depth_scale=1.0, depth_trunc=float(img.depth.max() * 2 + 1),
+                convert_rgb_to_intensity=False,
+            )
+            vol.integrate(rgbd, intr, img.extrinsic)
+            images.append(img)
         if on_scan is not None:
             on_scan(k)
     mesh = _clean(vol.extract_triangle_mesh())

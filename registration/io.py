@@ -11,6 +11,7 @@ import logging
 import os
 import re
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -155,12 +156,33 @@ def _read_pcd(p: Path) -> PointCloud:
         except (ValueError, IndexError):
             raise InputError("bad PCD header (POINTS / SIZE / COUNT)", path=str(p)) from None
         if kind == "ascii":
-            rows = sum(1 for ln in fh if ln.strip())
+            rows, bad = 0, None
+            for ln in fh:
+                if not ln.strip():
+                    continue
+                if rows < 3 and bad is None:  # Open3D reads a non-numeric token as 0: refuse instead
+                    try:
+                        [float(w) for w in ln.split()]
+                    except ValueError:
+                        bad = ln.decode("ascii", "replace").strip()[:60]
+                rows += 1
+            if bad is not None:
+                raise InputError(f"PCD data row is not numbers: {bad!r}", path=str(p))
             if rows < n:
                 raise InputError(f"truncated PCD: header declares {n} points, file holds {rows} rows", path=str(p))
         elif kind == "binary" and p.stat().st_size < header_bytes + n * point_bytes:
             raise InputError(f"truncated PCD: {n} points need {header_bytes + n * point_bytes} bytes", path=str(p))
-    return _read_o3d_cloud(p)
+    cloud = _read_o3d_cloud(p)
+    vp = fields.get("VIEWPOINT")
+    if vp and len(vp) >= 3:
+        try:
+            origin = [float(v) for v in vp[:3]]
+        except ValueError:
+            origin = None
+        if origin is not None and all(np.isfinite(origin)):
+            # the sensor position in the cloud's frame (PCL writes the acquisition viewpoint here)
+            cloud = replace(cloud, meta={**cloud.meta, "viewpoint": origin})
+    return cloud
 
 
 def _read_ply_points(p: Path) -> PointCloud:

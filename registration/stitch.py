@@ -288,8 +288,9 @@ def stitch(
 ) -> StitchResult:
     """Stitch scans (PointClouds or (N, 3) arrays, same units) into one frame, the first scan's.
 
-    ``viewpoints`` optionally gives a scan's sensor position (its own frame) by name; without it the
-    TSDF viewpoint is estimated from the normals and the result says so."""
+    ``viewpoints`` optionally gives a scan's sensor position (its own frame) by name; else the file's
+    own (PCD VIEWPOINT) is used; without either the TSDF viewpoint is estimated from the normals and
+    the result says so."""
     t_start = time.perf_counter()
     say = on_progress or (lambda stage, frac, msg: None)
     if not isinstance(config, StitchConfig):
@@ -307,8 +308,11 @@ def stitch(
     say("preprocess", 0.05, f"preparing {len(clouds)} scans")
     prepared: list[PreparedCloud] = []
     seen: dict[str, str] = {}
+    sensor: dict[str, NDArray] = {}  # sensor origins the files carry (PCD VIEWPOINT)
     for c, nm in zip(clouds, names):
         P = c.points if isinstance(c, PointCloud) else np.asarray(c, dtype=np.float64)
+        if isinstance(c, PointCloud) and c.meta.get("viewpoint") is not None:
+            sensor[nm] = np.asarray(c.meta["viewpoint"], dtype=np.float64)
         try:
             key = _content_key(P)
             if key in seen:
@@ -593,7 +597,7 @@ def stitch(
         # full-resolution normals: each point takes the normal of its nearest finest-level point
         _, j = nearest(fine[i].tree, p.points)
         Nw = rotate(poses[i], fine[i].normals[j])
-        vp = (viewpoints or {}).get(p.name)
+        vp = (viewpoints or {}).get(p.name, sensor.get(p.name))
         if vp is not None:
             view = known_viewpoint(Pw, apply(poses[i], np.asarray(vp, dtype=np.float64)[None] - p.origin)[0])
         else:

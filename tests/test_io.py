@@ -174,3 +174,11 @@ def test_unwritable_format(tmp_path, cloud):
 def test_formats_table_lists_what_load_reads():
     f = available_formats()
     assert ".pcd" in f["points"] and ".stl" in f["mesh"] and ".ply" in f["mesh"]
+
+
+def test_pcd_with_words_in_its_data_is_refused(tmp_path):
+    p = tmp_path / "bad.pcd"
+    p.write_text("VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA ascii\n"
+                 "np.float64(1.0) 2 3\n4 5 6\n")
+    with pytest.raises(InputError, match="not numbers"):
+        load_points(p)

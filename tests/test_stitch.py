@@ -15,7 +15,7 @@ import pytest
 from registration import Mesh, ParameterError, PointCloud, load_mesh, load_points
 from registration.config import StitchConfig
 from registration.deviation import Surface
-from registration.fusion import depth_image, estimate_viewpoint, tsdf_fuse
+from registration.fusion import depth_image, estimate_viewpoint, known_viewpoint, tsdf_fuse
 from registration.posegraph import multiview_refine
 from registration.preprocess import make_level
 from registration.stitch import stitch, stitch_files
@@ -231,6 +231,28 @@ def test_tsdf_of_a_sphere_seen_from_six_sides(rng):
     # within a third of a voxel on average; the worst vertices sit where views graze the sphere
     assert abs(np.mean(r) - 1.0) < 0.01 and np.percentile(np.abs(r - 1.0), 95) < 0.02 and np.max(np.abs(r - 1.0)) < 0.05
     assert len(images) == 6 and voxel <= 0.0301
+
+
+def test_sensor_inside_the_scene_is_fused_on_six_cube_faces(rng, tmp_path):
+    """A LiDAR-like scan of a 4 x 4 x 3 room around its sensor; the PCD's VIEWPOINT is the sensor."""
+    walls = []
+    half = np.array([2.0, 2.0, 1.5])
+    for ax in range(3):
+        for sign in (-1, 1):
+            q = rng.uniform(-1, 1, (30000, 3)) * half
+            q[:, ax] = sign * half[ax]
+            walls.append(q)
+    P = np.vstack(walls) + [10.0, 20.0, 1.0]
+    path = tmp_path / "room.pcd"
+    header = f"VERSION .7\nFIELDS x y z\nSIZE 8 8 8\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {len(P)}\nHEIGHT 1\n"
+    path.write_text(header + f"VIEWPOINT 10 20 1 1 0 0 0\nPOINTS {len(P)}\nDATA ascii\n" + "\n".join(" ".join(f"{v:.9g}" for v in r) for r in P))
+    cloud = load_points(path)
+    assert cloud.meta["viewpoint"] == [10.0, 20.0, 1.0] and np.allclose(cloud.points, P, atol=1e-6)
+    view = known_viewpoint(cloud.points, cloud.meta["viewpoint"])
+    mesh, images, _ = tsdf_fuse([cloud.points], [view], voxel=0.05, pixel=0.03)
+    assert len(images) == 6
+    d = np.min(np.abs(np.abs(mesh.vertices - [10.0, 20.0, 1.0]) - half), axis=1)
+    assert d.mean() < 0.01 and np.percentile(d, 95) < 0.025
 
 
 # ----------------------------------------------------------------------------- CLI contract
