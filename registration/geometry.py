@@ -103,3 +103,26 @@ class Mesh:
         fn = np.cross(b - a, c - a)
         fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
         return PointCloud(pts, None, fn, self.name, {"sampled_from_mesh": True})
+
+
+def pick_point(points: NDArray, ray_origin, ray_direction, *, radius: float) -> int | None:
+    """Index of the point a click ray hits: among points within ``radius`` of the ray and in front
+    of its origin, the nearest to the origin (None when the ray passes no point)."""
+    P = np.asarray(points, dtype=np.float64)
+    o = np.asarray(ray_origin, dtype=np.float64).reshape(3)
+    d = np.asarray(ray_direction, dtype=np.float64).reshape(3)
+    n = np.linalg.norm(d)
+    if not n > 0 or len(P) == 0:
+        return None
+    d = d / n
+    V = P - o
+    along = V @ d
+    perp2 = np.einsum("ij,ij->i", V, V) - along * along
+    ok = (along > 0) & (perp2 <= radius * radius)
+    if not ok.any():
+        return None
+    idx = np.flatnonzero(ok)
+    # the front-most surface: nearest along the ray, within a band of the radius
+    front = along[idx].min()
+    near = idx[along[idx] <= front + 2 * radius]
+    return int(near[np.argmin(perp2[near])])

@@ -7,7 +7,7 @@ triangles) -> signed deviation of every scan point -> statistics, verdict, worst
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -314,19 +314,11 @@ def inspect(
     t_s = time.perf_counter()
     tol = config.tolerance
     stats = statistics(dev, tol, uncertain=field_.sign_uncertain)
-    regions = tuple(worst_regions(X, dev, tol, radius=3 * max(spacing, 1e-12))) if failed_reason is None else ()
     if failed_reason is None:
-        status, verdict = "ok", ("pass" if stats.within_tolerance_pct >= config.pass_pct else "fail")
-        reason = (
-            f"{stats.within_tolerance_pct:.2f}% of {stats.n} points within [{tol.lower:g}, {tol.upper:g}] "
-            f"(pass at {config.pass_pct:g}%)"
-        )
-        if surface.check.messages:
-            reason += "; " + "; ".join(surface.check.messages)
-        if symmetry.get("message"):
-            reason += "; " + symmetry["message"]
+        regions, verdict, reason = _judge(X, dev, stats, tol, config.pass_pct, spacing, surface.check.messages, symmetry)
+        status = "ok"
     else:
-        status, verdict, reason = "failed", None, failed_reason
+        status, verdict, reason, regions = "failed", None, failed_reason, ()
     say("done", 1.0, f"{status}: {reason}")
     t_end = time.perf_counter()
     timings = {
@@ -336,3 +328,32 @@ def inspect(
         status, reason, verdict, T, stats, tol, config.pass_pct, config.signed, dev, field_.sign_uncertain, X, regions,
         alignment, fit, surface.check, units, timings, config, spacing, symmetry,
     )
+
+
+def _judge(X, dev, stats, tol, pass_pct, spacing, check_messages, symmetry):
+    """Worst regions, verdict and the reason line of a trusted inspection."""
+    regions = tuple(worst_regions(X, dev, tol, radius=3 * max(spacing, 1e-12)))
+    verdict = "pass" if stats.within_tolerance_pct >= pass_pct else "fail"
+    reason = f"{stats.within_tolerance_pct:.2f}% of {stats.n} points within [{tol.lower:g}, {tol.upper:g}] (pass at {pass_pct:g}%)"
+    if check_messages:
+        reason += "; " + "; ".join(check_messages)
+    if symmetry.get("message"):
+        reason += "; " + symmetry["message"]
+    return regions, verdict, reason
+
+
+def rejudge(result: InspectionResult, tolerance: Tolerance, *, pass_pct: float | None = None) -> InspectionResult:
+    """The same inspection (pose and deviations unchanged) judged against another band or pass
+    share: new statistics, verdict and worst regions, in milliseconds. A failed fit stays failed."""
+    if not isinstance(tolerance, Tolerance):
+        raise ParameterError("tolerance must be a Tolerance")
+    config = replace(result.config, tolerance=tolerance, pass_pct=result.pass_pct if pass_pct is None else pass_pct)
+    stats = statistics(result.deviations, tolerance, uncertain=result.sign_uncertain)
+    if not result.ok:
+        return replace(result, tolerance=tolerance, pass_pct=config.pass_pct, stats=stats, config=config)
+    regions, verdict, reason = _judge(
+        result.points_cad, result.deviations, stats, tolerance, config.pass_pct, result.scan_spacing,
+        result.mesh_check.messages, result.symmetry,
+    )
+    return replace(result, tolerance=tolerance, pass_pct=config.pass_pct, stats=stats, config=config, regions=regions,
+                   verdict=verdict, reason=reason)

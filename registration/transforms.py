@@ -132,3 +132,23 @@ def read_stanford_conf(path: str) -> dict[str, Transform]:
                 qx, qy, qz, qw = (float(v) for v in parts[5:9])
                 poses[parts[1]] = make_transform(quat_xyzw_to_matrix([qx, qy, qz, -qw]), t)
     return poses
+
+
+def fit_rigid(source: Points, target: Points) -> Transform:
+    """Least-squares rigid transform with ``target ~ apply(T, source)`` from three or more point
+    pairs (Kabsch / Umeyama without scale); refuses pairs that are too few or collinear."""
+    from .errors import ParameterError
+
+    S = np.asarray(source, dtype=np.float64)
+    D = np.asarray(target, dtype=np.float64)
+    if S.shape != D.shape or S.ndim != 2 or S.shape[1] != 3:
+        raise ParameterError(f"point pairs must be two (N, 3) arrays of equal shape, got {S.shape} and {D.shape}")
+    if len(S) < 3:
+        raise ParameterError(f"need at least 3 point pairs, got {len(S)}")
+    cs, cd = S.mean(0), D.mean(0)
+    sv = np.linalg.svd(S - cs, compute_uv=False)
+    if sv[1] < 1e-9 * max(sv[0], 1e-300):
+        raise ParameterError("the picked points are (nearly) on one line: pick three or more spread-out pairs")
+    H = (S - cs).T @ (D - cd)
+    R = project_to_rotation(H.T)
+    return make_transform(R, cd - R @ cs)

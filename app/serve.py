@@ -1,0 +1,63 @@
+"""`scanqc serve`: the viser UI and the REST API in one process; `scanqc api`: the API alone."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+
+class PortBusy(Exception):
+    pass
+
+
+def check_port(host: str, port: int, what: str) -> None:
+    """Refuse a busy port up front (viser would silently move to the next one)."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            raise PortBusy(f"{what} port {port} on {host} is not free ({exc.strerror or exc})") from None
+
+
+def start_api(host: str, port: int, **settings):
+    """Run the FastAPI app with uvicorn on a background thread; returns the uvicorn server."""
+    import uvicorn
+
+    from .api import create_app
+
+    config = uvicorn.Config(create_app(**settings), host=host, port=port, log_level="warning", access_log=False)
+    server = uvicorn.Server(config)
+    thread = threading.Thread(target=server.run, name="scanqc-api", daemon=True)
+    thread.start()
+    for _ in range(200):
+        if server.started:
+            return server
+        if not thread.is_alive():
+            raise PortBusy(f"API could not start on {host}:{port}")
+        time.sleep(0.05)
+    raise PortBusy(f"API did not start on {host}:{port} within 10 s")
+
+
+def start_ui(host: str, port: int, *, demo: bool, max_upload_mb: float):
+    import viser
+
+    from .ui import UiApp
+
+    server = viser.ViserServer(host=host, port=port, verbose=False)
+    if server.get_port() != port:  # viser took another port: refuse, as the user asked for this one
+        server.stop()
+        raise PortBusy(f"UI port {port} on {host} is not free")
+    ui = UiApp(server, demo=demo, max_upload_mb=max_upload_mb)
+    return server, ui
+
+
+def wait_forever(stop: threading.Event | None = None) -> None:
+    stop = stop or threading.Event()
+    try:
+        while not stop.wait(1.0):
+            pass
+    except KeyboardInterrupt:
+        pass

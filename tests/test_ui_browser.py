@@ -1,0 +1,305 @@
+"""The web UI in a real headless Chromium (Debian's, driven by playwright), against a real
+`scanqc serve` process: the demo page, upload -> inspect -> heatmap -> tolerance -> callout ->
+report download, a two-scan stitch by clicking, two tabs side by side, a 1 M point scan.
+
+Screenshots go to a temporary folder; with SCANQC_UPDATE_SCREENSHOTS=1 they replace docs/ui-*.png.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from .conftest import BUNNY, ROOT, SAMPLES
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+        "--disable-sync", "--no-first-run", "--enable-unsafe-swiftshader", "--use-angle=swiftshader"]
+
+pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian chromium is not installed (scripts/setup.sh installs it)")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Served:
+    def __init__(self, *args: str) -> None:
+        self.port, self.api_port = _free_port(), _free_port()
+        exe = Path(sys.executable).with_name("scanqc")
+        self.proc = subprocess.Popen([str(exe), "serve", "--port", str(self.port), "--api-port", str(self.api_port), *args],
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            line = self.proc.stdout.readline()
+            if not line:
+                break
+            self.lines.append(line)
+            if "ScanQC API:" in line:
+                return
+        self.stop()
+        raise RuntimeError("scanqc serve did not start:\n" + "".join(self.lines))
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory) -> Path:
+    if os.environ.get("SCANQC_UPDATE_SCREENSHOTS") == "1":
+        return ROOT / "docs"
+    return tmp_path_factory.mktemp("shots")
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    profile = tempfile.mkdtemp(prefix="scanqc-chromium-")
+    with sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(
+            profile, executable_path=CHROMIUM, args=ARGS, headless=True, viewport={"width": 1400, "height": 900},
+            accept_downloads=True,
+        )
+        yield ctx
+        ctx.close()
+    shutil.rmtree(profile, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def plain():
+    s = Served()
+    yield s
+    s.stop()
+
+
+def _canvas_box(page):
+    return page.locator("canvas").first.bounding_box()
+
+
+def _view(page) -> np.ndarray:
+    from PIL import Image
+
+    box = _canvas_box(page)
+    img = np.asarray(Image.open(io.BytesIO(page.screenshot(clip=box))).convert("RGB")).astype(int)
+    h, w, _ = img.shape
+    return img[int(0.3 * h):int(0.9 * h), int(0.3 * w):int(0.9 * w)]  # away from notifications and the axes icon
+
+
+def _scene_ink(page) -> float:
+    """Share of the 3D view's pixels that are not background (white)."""
+    return float(np.mean(np.abs(_view(page) - 255).sum(axis=2) > 30))
+
+
+def _heat_share(page) -> float:
+    """Share of the 3D view in the heatmap's in-tolerance green (the scan is drawn blue before)."""
+    v = _view(page)
+    return float(np.mean((v[..., 1] > v[..., 0] + 40) & (v[..., 1] > v[..., 2] + 40)))
+
+
+def _wait_text(page, text: str, timeout: float = 90.0, *, exact: bool = False):
+    page.get_by_text(text, exact=exact).first.wait_for(timeout=timeout * 1000)
+
+
+def _upload(page, path: Path) -> None:
+    page.get_by_role("tab", name="Files").click()
+    with page.expect_file_chooser() as fc:
+        page.get_by_role("button", name="Upload scan or CAD").click()
+    fc.value.set_files(str(path))
+    _wait_text(page, f"{path.name} [")
+
+
+def _select(page, label: str, option: str) -> None:
+    page.get_by_label(label, exact=True).click()
+    page.get_by_role("option", name=option, exact=True).click()
+
+
+def _set_number(page, label: str, value: float) -> None:
+    box = page.get_by_label(label, exact=True)
+    box.fill(str(value))
+    box.press("Enter")
+
+
+def test_demo_page_shows_the_part_inspected(browser, shots):
+    s = Served("--demo")
+    try:
+        assert "ScanQC UI:  http://127.0.0.1:" in "".join(s.lines)
+        page = browser.new_page()
+        page.goto(s.url)
+        _wait_text(page, "98.", timeout=120)  # the demo verdict line: "98.xx% of ... points within"
+        time.sleep(2.0)
+        assert _scene_ink(page) > 0.02, "the 3D view is blank"
+        assert page.get_by_text("FAIL").count() >= 1  # the demo part has two bumps and two dents
+        page.screenshot(path=str(shots / "ui-demo.png"))
+        page.close()
+    finally:
+        s.stop()
+
+
+def test_upload_inspect_tolerance_callout_and_report(browser, plain, shots, tmp_path):
+    page = browser.new_page()
+    page.goto(plain.url)
+    page.get_by_role("button", name="Run inspection").wait_for(timeout=30000)
+    _upload(page, SAMPLES / "cad" / "featuretype.STL")
+    _upload(page, SAMPLES / "scans" / "featuretype_scan.ply")
+    page.get_by_role("tab", name="Inspect").click()
+    _select(page, "Scan", "featuretype_scan.ply")
+    _select(page, "CAD", "featuretype.STL")
+    _set_number(page, "Tolerance +/-", 0.004)
+    _set_number(page, "Colour range +/-", 0.008)
+    before = _heat_share(page)
+    page.get_by_role("button", name="Run inspection").click()
+    _wait_text(page, "points within [-0.004, 0.004]", timeout=120)
+    time.sleep(2.0)
+    heat = _heat_share(page)
+    assert heat > 0.02 and heat > 5 * before, f"heatmap not drawn ({heat:.3f} of the view green, {before:.3f} before)"
+    assert page.get_by_text("FAIL").count() >= 1
+    # a wider band re-judges at once (no re-run): the part passes
+    _set_number(page, "Tolerance +/-", 0.05)
+    _wait_text(page, "points within [-0.05, 0.05]", timeout=20)
+    assert page.get_by_text("PASS").count() >= 1
+    _set_number(page, "Tolerance +/-", 0.004)
+    _wait_text(page, "points within [-0.004, 0.004]", timeout=20)
+    # a callout where the view is centred (the camera frames the part)
+    box = _canvas_box(page)
+    page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    _wait_text(page, "Callouts", timeout=20, exact=True)
+    _wait_text(page, "#1:", timeout=5)
+    page.screenshot(path=str(shots / "ui-inspection.png"))
+    page.get_by_role("tab", name="Export").click()
+    with page.expect_download(timeout=60000) as dl:
+        page.get_by_role("button", name="Download report.html").click()
+    html = tmp_path / "report.html"
+    dl.value.save_as(html)
+    text = html.read_text()
+    assert "Callouts" in text and "featuretype_scan.ply" in text and "FAIL" in text.upper()
+    with page.expect_download(timeout=60000) as dl:
+        page.get_by_role("button", name="Download deviations.csv").click()
+    csv = tmp_path / "deviations.csv"
+    dl.value.save_as(csv)
+    assert csv.read_text().splitlines()[0] == "x,y,z,deviation" and len(csv.read_text().splitlines()) == 52788
+    page.close()
+
+
+def test_two_scan_stitch_by_clicking_in_a_second_tab(browser, plain, shots):
+    """A new tab is a new workspace: stitching there leaves the first tab's work alone."""
+    first = browser.new_page()
+    first.goto(plain.url)
+    first.get_by_role("button", name="Run inspection").wait_for(timeout=30000)
+    _upload(first, SAMPLES / "cad" / "plate_holes.STL")
+    page = browser.new_page()
+    page.goto(plain.url)
+    page.get_by_role("button", name="Run inspection").wait_for(timeout=30000)
+    _upload(page, BUNNY / "bun000.ply")
+    _upload(page, BUNNY / "bun045.ply")
+    page.get_by_role("tab", name="Stitch").click()
+    page.get_by_role("button", name="Stitch visible scans").click()
+    _wait_text(page, "2 scans placed", timeout=120)
+    _wait_text(page, "fused-tsdf [mesh]", timeout=60)
+    time.sleep(2.0)
+    assert _scene_ink(page) > 0.02
+    page.screenshot(path=str(shots / "ui-stitch.png"))
+    # the other tab saw none of it
+    first.get_by_role("tab", name="Files").click()
+    assert first.get_by_text("bun000.ply [").count() == 0 and first.get_by_text("plate_holes.STL [").count() == 1
+    assert page.get_by_text("plate_holes.STL [").count() == 0
+    page.close()
+    first.close()
+
+
+def test_upload_past_the_limit_is_refused_with_a_message(browser, tmp_path):
+    s = Served("--max-upload-mb", "1")
+    try:
+        page = browser.new_page()
+        page.goto(s.url)
+        page.get_by_role("button", name="Run inspection").wait_for(timeout=30000)
+        page.get_by_role("tab", name="Files").click()
+        with page.expect_file_chooser() as fc:
+            page.get_by_role("button", name="Upload scan or CAD").click()
+        fc.value.set_files(str(BUNNY / "bun000.ply"))  # 1.9 MB
+        _wait_text(page, "Upload refused", timeout=30)
+        assert page.get_by_text("the limit is 1 MB").count() >= 1
+        # and a bad path on the server is a message too, not a crash
+        page.get_by_label("Path on server").fill("/nonexistent/scan.ply")
+        page.get_by_role("button", name="Open path").click()
+        _wait_text(page, "file does not exist", timeout=30)
+        page.close()
+    finally:
+        s.stop()
+
+
+def test_busy_port_is_refused(plain):
+    exe = Path(sys.executable).with_name("scanqc")
+    p = subprocess.run([str(exe), "serve", "--port", str(plain.port), "--api-port", str(_free_port())],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "not free" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp_path):
+    """1 M ray-cast points of the featuretype part: upload -> inspection -> heatmap, while the page
+    keeps answering (tabs switch, the progress shows)."""
+    from registration import load_mesh, save_points, PointCloud
+
+    sys.path.insert(0, str(ROOT))
+    from bench.synthetic import part_scan
+
+    cad = load_mesh(SAMPLES / "cad" / "featuretype.STL")
+    spacing = 0.01
+    P, _ = part_scan(cad, np.random.default_rng(1), spacing=spacing, noise=0.0003)
+    spacing *= np.sqrt(len(P) / 1.05e6)
+    P, _ = part_scan(cad, np.random.default_rng(1), spacing=spacing, noise=0.0003)
+    P = P[:1_000_000]
+    assert len(P) == 1_000_000
+    big = tmp_path / "million.ply"
+    save_points(big, PointCloud(P))
+    page = browser.new_page()
+    page.goto(plain.url)
+    page.get_by_role("button", name="Run inspection").wait_for(timeout=30000)
+    _upload(page, SAMPLES / "cad" / "featuretype.STL")
+    t0 = time.perf_counter()
+    _upload(page, big)
+    t_loaded = time.perf_counter() - t0
+    page.get_by_role("tab", name="Inspect").click()
+    _select(page, "Scan", "million.ply")
+    _select(page, "CAD", "featuretype.STL")
+    _set_number(page, "Tolerance +/-", 0.004)
+    page.get_by_role("button", name="Run inspection").click()
+    responsive = []
+    for _ in range(60):
+        t = time.perf_counter()
+        page.get_by_role("tab", name="Stitch").click()
+        page.get_by_role("tab", name="Inspect").click()
+        responsive.append(time.perf_counter() - t)
+        if page.get_by_text("points within [-0.004, 0.004]").count():
+            break
+        time.sleep(0.5)
+    _wait_text(page, "points within [-0.004, 0.004]", timeout=180)
+    total = time.perf_counter() - t0
+    time.sleep(2)
+    assert _heat_share(page) > 0.02
+    assert page.get_by_text("1,000,000 points").count() >= 1
+    assert max(responsive) < 5.0, f"the page stalled {max(responsive):.1f} s during the job"
+    print(f"\n1 M points: upload+load {t_loaded:.1f} s, upload to heatmap {total:.1f} s, "
+          f"slowest UI round trip during the job {max(responsive):.2f} s")
+    page.close()
