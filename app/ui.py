@@ -29,7 +29,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-DISPLAY_POINTS = 250_000  # points sent to the browser per item (computations use all)
+DISPLAY_POINTS = 200_000  # points sent to the browser per item (computations use all)
 SCAN_COLORS = [(66, 135, 245), (245, 158, 66), (92, 184, 92), (217, 83, 79), (153, 102, 204), (91, 192, 222),
                (240, 173, 78), (128, 128, 128)]
 CAD_COLOR = (190, 190, 196)
@@ -184,6 +184,7 @@ class Workspace:
             self.upload.on_upload(lambda e: self._guard(self._on_upload))
             self.path_text = g.add_text("Path on server", initial_value="")
             g.add_button("Open path").on_click(lambda e: self._guard(self._open_path))
+            g.add_button("Frame all").on_click(lambda e: self._guard(self.frame_view))
             self.items_folder = g.add_folder("Loaded items")
         with tabs.add_tab("Export"):
             g.add_markdown("Reports of the current inspection (with its callouts).")
@@ -612,6 +613,7 @@ class Workspace:
 
                 world_mesh = Mesh(apply(base, r.mesh.vertices), r.mesh.faces, f"fused ({r.mesh.name})")
                 self.add_geometry(world_mesh, name=f"fused-{r.mesh.name}", kind="mesh")
+            self.frame_view()
             self.notify("Stitch " + r.status, r.reason, error=r.status == "failed")
 
         self.run_job("stitch", work)

@@ -216,10 +216,11 @@ def test_two_scan_stitch_by_clicking_in_a_second_tab(browser, plain, shots):
     page.get_by_role("tab", name="Stitch").click()
     page.get_by_role("button", name="Stitch visible scans").click()
     _wait_text(page, "2 scans placed", timeout=120)
-    _wait_text(page, "fused-tsdf [mesh]", timeout=60)
     time.sleep(2.0)
     assert _scene_ink(page) > 0.02
     page.screenshot(path=str(shots / "ui-stitch.png"))
+    page.get_by_role("tab", name="Files").click()
+    _wait_text(page, "fused-tsdf [mesh]", timeout=60)
     # the other tab saw none of it
     first.get_by_role("tab", name="Files").click()
     assert first.get_by_text("bun000.ply [").count() == 0 and first.get_by_text("plate_holes.STL [").count() == 1
@@ -241,7 +242,8 @@ def test_upload_past_the_limit_is_refused_with_a_message(browser, tmp_path):
         _wait_text(page, "Upload refused", timeout=30)
         assert page.get_by_text("the limit is 1 MB").count() >= 1
         # and a bad path on the server is a message too, not a crash
-        page.get_by_label("Path on server").fill("/nonexistent/scan.ply")
+        row = "//label[contains(., 'Path on server')]/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input"
+        page.locator(f"xpath={row}").fill("/nonexistent/scan.ply")
         page.get_by_role("button", name="Open path").click()
         _wait_text(page, "file does not exist", timeout=30)
         page.close()
@@ -285,21 +287,29 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
     _select(page, "CAD", "featuretype.STL")
     _set_number(page, "Tolerance +/-", 0.004)
     page.get_by_role("button", name="Run inspection").click()
-    responsive = []
-    for _ in range(60):
+    # while it runs: the page keeps answering (a JS round trip), the server keeps answering (its
+    # API, same process), and the progress shows several stages
+    import urllib.request
+
+    js, api, stages = [], [], set()
+    deadline = time.time() + 180
+    while time.time() < deadline and not page.get_by_text("points within [-0.004, 0.004]").count():
         t = time.perf_counter()
-        page.get_by_role("tab", name="Stitch").click()
-        page.get_by_role("tab", name="Inspect").click()
-        responsive.append(time.perf_counter() - t)
-        if page.get_by_text("points within [-0.004, 0.004]").count():
-            break
-        time.sleep(0.5)
-    _wait_text(page, "points within [-0.004, 0.004]", timeout=180)
+        page.evaluate("1 + 1")
+        js.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        urllib.request.urlopen(f"http://127.0.0.1:{plain.api_port}/api/health", timeout=30).read()
+        api.append(time.perf_counter() - t)
+        stages.update(x.strip() for x in page.locator("em").all_inner_texts())
+        time.sleep(0.3)
+    _wait_text(page, "points within [-0.004, 0.004]", timeout=5)
     total = time.perf_counter() - t0
     time.sleep(2)
     assert _heat_share(page) > 0.02
     assert page.get_by_text("1,000,000 points").count() >= 1
-    assert max(responsive) < 5.0, f"the page stalled {max(responsive):.1f} s during the job"
-    print(f"\n1 M points: upload+load {t_loaded:.1f} s, upload to heatmap {total:.1f} s, "
-          f"slowest UI round trip during the job {max(responsive):.2f} s")
+    assert len(stages & {"inspect", "align", "fit", "deviation", "preprocess", "global", "icp"}) >= 2, stages
+    assert max(api) < 2.0, f"the server stalled {max(api):.1f} s during the job"
+    assert max(js) < 3.0, f"the page stalled {max(js):.1f} s during the job"
+    print(f"\n1 M points: upload+load {t_loaded:.1f} s, upload to heatmap {total:.1f} s; during the job the slowest "
+          f"server reply {max(api):.2f} s, slowest page reply {max(js):.2f} s, stages seen {sorted(stages)}")
     page.close()
