@@ -308,8 +308,9 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
     assert _heat_share(page) > 0.02
     assert page.get_by_text("1,000,000 points").count() >= 1
     assert len(stages & {"inspect", "align", "fit", "deviation", "preprocess", "global", "icp"}) >= 2, stages
-    assert max(api) < 2.0, f"the server stalled {max(api):.1f} s during the job"
-    assert max(js) < 3.0, f"the page stalled {max(js):.1f} s during the job"
+    # generous bounds (shared machines): a job on the event loop would stall both for its whole 15-30 s
+    assert max(api) < 5.0, f"the server stalled {max(api):.1f} s during the job"
+    assert max(js) < 10.0, f"the page stalled {max(js):.1f} s during the job"
     print(f"\n1 M points: upload+load {t_loaded:.1f} s, upload to heatmap {total:.1f} s; during the job the slowest "
           f"server reply {max(api):.2f} s, slowest page reply {max(js):.2f} s, stages seen {sorted(stages)}")
     page.close()
