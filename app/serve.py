@@ -22,13 +22,13 @@ def check_port(host: str, port: int, what: str) -> None:
             raise PortBusy(f"{what} port {port} on {host} is not free ({exc.strerror or exc})") from None
 
 
-def start_api(host: str, port: int, **settings):
+def start_api(bind: str, port: int, **settings):
     """Run the FastAPI app with uvicorn on a background thread; returns the uvicorn server."""
     import uvicorn
 
     from .api import create_app
 
-    config = uvicorn.Config(create_app(**settings), host=host, port=port, log_level="warning", access_log=False)
+    config = uvicorn.Config(create_app(**settings), host=bind, port=port, log_level="warning", access_log=False)
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, name="scanqc-api", daemon=True)
     thread.start()
@@ -36,9 +36,9 @@ def start_api(host: str, port: int, **settings):
         if server.started:
             return server
         if not thread.is_alive():
-            raise PortBusy(f"API could not start on {host}:{port}")
+            raise PortBusy(f"API could not start on {bind}:{port}")
         time.sleep(0.05)
-    raise PortBusy(f"API did not start on {host}:{port} within 10 s")
+    raise PortBusy(f"API did not start on {bind}:{port} within 10 s")
 
 
 def start_ui(host: str, port: int, *, demo: bool, max_upload_mb: float):

@@ -1,17 +1,178 @@
-"""FastAPI application: health now; the job endpoints follow (issue 6)."""
+"""FastAPI application: inspections and alignments as jobs in worker processes, state in SQLite +
+a data folder, bounded queue (429), upload limit (413), token when exposed beyond loopback."""
 
 from __future__ import annotations
 
-from fastapi import FastAPI
+import hmac
+import os
+from pathlib import Path
+
+from fastapi import FastAPI, File, Form, HTTPException, Query, Request, UploadFile
+from fastapi.responses import FileResponse, JSONResponse
+
+LOOPBACK = {"127.0.0.1", "localhost", "::1"}
+FILES = {"report.pdf": "application/pdf", "report.html": "text/html", "deviations.csv": "text/csv",
+         "deviation.ply": "application/octet-stream"}
 
 
-def build(**settings) -> FastAPI:
+def default_data_dir() -> Path:
+    base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
+    return Path(base) / "scanqc"
+
+
+def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: str = "127.0.0.1", token: str | None = None,
+          workers: int | None = None, max_pending: int | None = None) -> FastAPI:
     from registration import __version__
+    from registration.io import available_formats
 
-    api = FastAPI(title="ScanQC API", version=__version__, docs_url="/docs")
+    from .jobs import JobStore, QueueFull, run_alignment, run_inspection
+
+    token = token or os.environ.get("SCANQC_API_TOKEN")
+    if host not in LOOPBACK and not token:
+        raise ValueError("an API token is required when binding beyond loopback (--token or SCANQC_API_TOKEN)")
+    store = JobStore(Path(data_dir) if data_dir else default_data_dir(), workers=workers, max_pending=max_pending)
+    limit = int(max_upload_mb * 1024 * 1024)
+    formats = available_formats()
+    point_exts = set(formats["points"]) | set(formats["mesh"])
+    mesh_exts = set(formats["mesh"])
+    from contextlib import asynccontextmanager
+
+    @asynccontextmanager
+    async def lifespan(_app):
+        yield
+        store.close()
+
+    api = FastAPI(title="ScanQC API", version=__version__, docs_url="/docs", lifespan=lifespan)
+    api.state.store = store
+
+    @api.middleware("http")
+    async def guard(request: Request, call_next):
+        if token and request.url.path != "/api/health":
+            given = request.headers.get("authorization", "").removeprefix("Bearer ").strip()
+            if not hmac.compare_digest(given, token):
+                return JSONResponse({"detail": "missing or wrong API token (Authorization: Bearer ...)"}, status_code=401)
+        size = request.headers.get("content-length")
+        if size is not None and size.isdigit() and int(size) > limit + 64 * 1024:
+            return JSONResponse({"detail": f"upload larger than the {max_upload_mb:g} MB limit"}, status_code=413)
+        return await call_next(request)
 
     @api.get("/api/health")
     def health() -> dict:
         return {"status": "ok", "version": __version__}
+
+    async def save(upload: UploadFile, dest_dir: Path, stem: str, allowed: set[str], what: str) -> Path:
+        name = Path(upload.filename or "").name
+        ext = Path(name).suffix.lower()
+        if ext not in allowed:
+            raise HTTPException(415, f"{what}: unknown format '{ext or name}'; use one of {', '.join(sorted(allowed))}")
+        dest = dest_dir / f"{stem}{ext}"  # uploaded names never choose a path on disk
+        total = 0
+        with open(dest, "wb") as fh:
+            while chunk := await upload.read(1 << 20):
+                total += len(chunk)
+                if total > limit:
+                    raise HTTPException(413, f"{what} larger than the {max_upload_mb:g} MB limit")
+                fh.write(chunk)
+        if total == 0:
+            raise HTTPException(422, f"{what} is empty")
+        return dest
+
+    def _job_or_404(job_id: str, kind: str) -> dict:
+        job = store.get(job_id, kind)
+        if job is None:
+            raise HTTPException(404, f"no {kind} job {job_id}")
+        return job
+
+    @api.post("/api/inspections", status_code=202)
+    async def create_inspection(
+        scan: UploadFile = File(...), cad: UploadFile = File(...), tolerance: float | None = Form(None),
+        upper: float | None = Form(None), lower: float | None = Form(None), pass_pct: float = Form(99.5),
+    ) -> dict:
+        import math
+
+        if tolerance is None and upper is None:
+            raise HTTPException(422, "give tolerance, or upper (and optionally lower)")
+        for nm, v in (("tolerance", tolerance), ("upper", upper), ("lower", lower), ("pass_pct", pass_pct)):
+            if v is not None and not math.isfinite(v):
+                raise HTTPException(422, f"{nm} must be a finite number")
+        if tolerance is not None and tolerance <= 0:
+            raise HTTPException(422, "tolerance must be positive")
+        if upper is not None and lower is not None and not lower < upper:
+            raise HTTPException(422, "lower must be below upper")
+        if not 0 < pass_pct <= 100:
+            raise HTTPException(422, "pass_pct must be in (0, 100]")
+        params = {"tolerance": tolerance, "upper": upper, "lower": lower, "pass_pct": pass_pct,
+                  "scan_name": Path(scan.filename or "scan").name[:200], "cad_name": Path(cad.filename or "cad").name[:200]}
+        try:
+            job_id = store.create("inspection", params)
+        except QueueFull as exc:
+            raise HTTPException(429, str(exc)) from None
+        d = store.job_dir(job_id)
+        try:
+            s = await save(scan, d, "scan", point_exts, "scan")
+            c = await save(cad, d, "cad", mesh_exts, "cad")
+        except HTTPException:
+            store.delete(job_id, "inspection")
+            raise
+        store.submit(job_id, run_inspection, str(s), str(c), params)
+        return {"id": job_id}
+
+    @api.get("/api/inspections")
+    def list_inspections(limit: int = Query(20, ge=1, le=200), offset: int = Query(0, ge=0, le=10**9)) -> dict:
+        items, total = store.list("inspection", limit=limit, offset=offset)
+        return {"items": items, "total": total, "limit": limit, "offset": offset}
+
+    @api.get("/api/inspections/{job_id}")
+    def get_inspection(job_id: str) -> dict:
+        return _job_or_404(job_id, "inspection")
+
+    @api.get("/api/inspections/{job_id}/{filename}")
+    def inspection_file(job_id: str, filename: str):
+        job = _job_or_404(job_id, "inspection")
+        if filename not in FILES:
+            raise HTTPException(404, f"no file {filename!r}; one of {', '.join(FILES)}")
+        path = store.job_dir(job_id) / "out" / filename
+        if job["status"] != "done" or not path.is_file():
+            raise HTTPException(409, f"job is {job['status']}: no {filename}")
+        return FileResponse(path, media_type=FILES[filename], filename=filename)
+
+    @api.delete("/api/inspections/{job_id}")
+    def delete_inspection(job_id: str) -> dict:
+        job = _job_or_404(job_id, "inspection")
+        if job["status"] in ("queued", "running"):
+            raise HTTPException(409, "the job is still running")
+        store.delete(job_id, "inspection")
+        return {"id": job_id, "deleted": True}
+
+    @api.post("/api/alignments", status_code=202)
+    async def create_alignment(
+        source: UploadFile = File(...), target: UploadFile = File(...), voxel: float | None = Form(None),
+        method: str = Form("point_to_plane"),
+    ) -> dict:
+        import math
+
+        from registration.config import METHODS
+
+        if method not in METHODS:
+            raise HTTPException(422, f"method must be one of {', '.join(METHODS)}")
+        if voxel is not None and not (math.isfinite(voxel) and voxel > 0):
+            raise HTTPException(422, "voxel must be a positive number")
+        try:
+            job_id = store.create("alignment", {"voxel": voxel, "method": method})
+        except QueueFull as exc:
+            raise HTTPException(429, str(exc)) from None
+        d = store.job_dir(job_id)
+        try:
+            s = await save(source, d, "source", point_exts, "source")
+            t = await save(target, d, "target", point_exts, "target")
+        except HTTPException:
+            store.delete(job_id, "alignment")
+            raise
+        store.submit(job_id, run_alignment, str(s), str(t), {"voxel": voxel, "method": method})
+        return {"id": job_id}
+
+    @api.get("/api/alignments/{job_id}")
+    def get_alignment(job_id: str) -> dict:
+        return _job_or_404(job_id, "alignment")
 
     return api

@@ -1,0 +1,180 @@
+"""Jobs for the REST API: an embedded SQLite store plus a data folder, and a bounded pool of worker
+processes. Workers write their own progress into the store (WAL mode), so the server process only
+reads; a job left queued or running by a server that died is marked failed on the next start."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sqlite3
+import threading
+import time
+import uuid
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY, kind TEXT NOT NULL, status TEXT NOT NULL, progress REAL NOT NULL DEFAULT 0,
+    stage TEXT, error TEXT, result TEXT, params TEXT, verdict TEXT, created REAL NOT NULL, updated REAL NOT NULL
+)"""
+
+
+class QueueFull(Exception):
+    pass
+
+
+def _connect(db: Path) -> sqlite3.Connection:
+    con = sqlite3.connect(str(db), timeout=30, isolation_level=None)
+    con.execute("PRAGMA journal_mode=WAL")
+    con.execute("PRAGMA busy_timeout=30000")
+    return con
+
+
+class JobStore:
+    def __init__(self, data_dir: Path, *, workers: int | None = None, max_pending: int | None = None) -> None:
+        self.dir = Path(data_dir)
+        (self.dir / "jobs").mkdir(parents=True, exist_ok=True)
+        self.db = self.dir / "scanqc.sqlite"
+        with _connect(self.db) as con:
+            con.execute(SCHEMA)
+            now = time.time()
+            con.execute(
+                "UPDATE jobs SET status='failed', error=?, updated=? WHERE status IN ('queued', 'running')",
+                ("the server stopped while this job was queued or running; submit it again", now),
+            )
+        self.workers = workers or os.cpu_count() or 1
+        self.max_pending = max_pending or 4 * self.workers
+        import multiprocessing
+
+        # spawn, not fork: the server process holds threads (uvicorn, viser) and Open3D state
+        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
+        self._lock = threading.Lock()
+
+    def job_dir(self, job_id: str) -> Path:
+        return self.dir / "jobs" / job_id
+
+    def pending(self) -> int:
+        with _connect(self.db) as con:
+            return con.execute("SELECT COUNT(*) FROM jobs WHERE status IN ('queued', 'running')").fetchone()[0]
+
+    def create(self, kind: str, params: dict) -> str:
+        with self._lock:
+            if self.pending() >= self.max_pending:
+                raise QueueFull(f"{self.max_pending} jobs are already queued or running; try again later")
+            job_id = uuid.uuid4().hex
+            now = time.time()
+            with _connect(self.db) as con:
+                con.execute("INSERT INTO jobs (id, kind, status, progress, stage, params, created, updated) VALUES (?,?,?,?,?,?,?,?)",
+                            (job_id, kind, "queued", 0.0, "queued", json.dumps(params), now, now))
+            self.job_dir(job_id).mkdir(parents=True, exist_ok=True)
+            return job_id
+
+    def submit(self, job_id: str, fn, *args) -> None:
+        fut = self.pool.submit(fn, str(self.db), job_id, str(self.job_dir(job_id)), *args)
+        fut.add_done_callback(lambda f: self._finished(job_id, f))
+
+    def _finished(self, job_id: str, fut) -> None:
+        exc = fut.exception()
+        if exc is not None:  # the worker itself died (e.g. killed): never leave the job "running"
+            update(str(self.db), job_id, status="failed", error=f"worker process ended: {type(exc).__name__}: {exc}")
+
+    def get(self, job_id: str, kind: str | None = None) -> dict | None:
+        with _connect(self.db) as con:
+            con.row_factory = sqlite3.Row
+            row = con.execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
+        if row is None or (kind is not None and row["kind"] != kind):
+            return None
+        return _public(row)
+
+    def list(self, kind: str, *, limit: int, offset: int) -> tuple[list[dict], int]:
+        with _connect(self.db) as con:
+            con.row_factory = sqlite3.Row
+            rows = con.execute("SELECT * FROM jobs WHERE kind=? ORDER BY created DESC LIMIT ? OFFSET ?", (kind, limit, offset)).fetchall()
+            total = con.execute("SELECT COUNT(*) FROM jobs WHERE kind=?", (kind,)).fetchone()[0]
+        return [_public(r, brief=True) for r in rows], total
+
+    def delete(self, job_id: str, kind: str) -> bool:
+        job = self.get(job_id, kind)
+        if job is None:
+            return False
+        with _connect(self.db) as con:
+            con.execute("DELETE FROM jobs WHERE id=?", (job_id,))
+        shutil.rmtree(self.job_dir(job_id), ignore_errors=True)
+        return True
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _public(row, *, brief: bool = False) -> dict:
+    out = {"id": row["id"], "kind": row["kind"], "status": row["status"], "progress": row["progress"], "stage": row["stage"],
+           "error": row["error"], "verdict": row["verdict"], "created": row["created"], "updated": row["updated"]}
+    if not brief:
+        out["result"] = json.loads(row["result"]) if row["result"] else None
+    return out
+
+
+def update(db: str, job_id: str, **fields) -> None:
+    fields["updated"] = time.time()
+    cols = ", ".join(f"{k}=?" for k in fields)
+    with _connect(Path(db)) as con:
+        con.execute(f"UPDATE jobs SET {cols} WHERE id=?", (*fields.values(), job_id))
+
+
+def _progress(db: str, job_id: str):
+    last = [0.0]
+
+    def say(stage: str, fraction: float, message: str) -> None:
+        now = time.time()
+        if now - last[0] > 0.2 or fraction >= 1.0:
+            last[0] = now
+            update(db, job_id, status="running", progress=float(min(max(fraction, 0.0), 0.99)), stage=f"{stage}: {message}"[:300])
+
+    return say
+
+
+def run_inspection(db: str, job_id: str, folder: str, scan: str, cad: str, params: dict) -> None:
+    """Worker-process body of an inspection job."""
+    from registration import InputError, Mesh, ParameterError, PointCloud, load, load_mesh
+    from registration.deviation import Tolerance
+    from registration.inspect import InspectConfig, inspect
+    from registration.result import jsonable
+
+    from ..report import write_all
+
+    update(db, job_id, status="running", stage="loading")
+    try:
+        if params.get("upper") is not None:
+            tol = Tolerance(float(params["upper"]), float(params["lower"] if params.get("lower") is not None else -params["upper"]))
+        else:
+            tol = Tolerance.symmetric(float(params["tolerance"]))
+        cfg = InspectConfig(tol, pass_pct=float(params.get("pass_pct") or 99.5))
+        geom = load(scan)
+        if isinstance(geom, Mesh):
+            geom = PointCloud(geom.vertices, None, None, params.get("scan_name", "scan"))
+        mesh = load_mesh(cad)
+        result = inspect(geom, mesh, config=cfg, on_progress=_progress(db, job_id))
+        summ = write_all(result, Path(folder) / "out", scan_path=params.get("scan_name", "scan"),
+                         cad_path=params.get("cad_name", "cad"), cad_mesh=mesh)
+        summ.pop("files", None)
+        status = "done"
+        update(db, job_id, status=status, progress=1.0, stage="done", result=json.dumps(jsonable(summ), allow_nan=False),
+               verdict=result.verdict, error=None if result.ok else result.reason)
+    except (InputError, ParameterError, ValueError, MemoryError) as exc:
+        update(db, job_id, status="failed", stage="failed", error=str(exc) or type(exc).__name__)
+
+
+def run_alignment(db: str, job_id: str, folder: str, source: str, target: str, params: dict) -> None:
+    from registration import AlignConfig, InputError, ParameterError, align, load
+    from registration.result import jsonable
+
+    update(db, job_id, status="running", stage="loading")
+    try:
+        cfg = AlignConfig(voxel_size=params.get("voxel"), method=params.get("method") or "point_to_plane")
+        r = align(load(source), load(target), config=cfg, on_progress=_progress(db, job_id))
+        update(db, job_id, status="done", progress=1.0, stage="done", result=json.dumps(jsonable(r.to_dict()), allow_nan=False),
+               error=None if r.ok else r.reason)
+    except (InputError, ParameterError, ValueError, MemoryError) as exc:
+        update(db, job_id, status="failed", stage="failed", error=str(exc) or type(exc).__name__)

@@ -1,0 +1,141 @@
+"""REST API through FastAPI's TestClient: a real inspection job end to end, every bad-input case,
+the queue bound, restart survival, the token rule."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from .conftest import BUNNY, SAMPLES
+
+fastapi = pytest.importorskip("fastapi")
+from fastapi.testclient import TestClient  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory):
+    from app.api import create_app
+
+    app = create_app(data_dir=str(tmp_path_factory.mktemp("api")), max_upload_mb=5, workers=1)
+    with TestClient(app) as c:
+        yield c
+
+
+def _files(scan, cad):
+    return {"scan": (scan.name, scan.read_bytes()), "cad": (cad.name, cad.read_bytes())}
+
+
+def _wait(client, url, timeout=180):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        job = client.get(url).json()
+        if job["status"] in ("done", "failed"):
+            return job
+        time.sleep(0.5)
+    raise AssertionError(f"job did not finish: {job}")
+
+
+def test_health(client):
+    r = client.get("/api/health")
+    assert r.status_code == 200 and r.json()["status"] == "ok" and r.json()["version"]
+
+
+def test_inspection_upload_poll_download(client):
+    r = client.post("/api/inspections", files=_files(SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STL"),
+                    data={"tolerance": "0.004"})
+    assert r.status_code == 202, r.text
+    job_id = r.json()["id"]
+    job = _wait(client, f"/api/inspections/{job_id}")
+    assert job["status"] == "done", job
+    assert job["verdict"] == "fail" and job["result"]["stats"]["n"] == 52787 and 0 <= job["progress"] <= 1
+    pdf = client.get(f"/api/inspections/{job_id}/report.pdf")
+    assert pdf.status_code == 200 and pdf.content[:4] == b"%PDF"
+    csv = client.get(f"/api/inspections/{job_id}/deviations.csv")
+    assert csv.text.splitlines()[0] == "x,y,z,deviation"
+    listing = client.get("/api/inspections").json()
+    assert listing["items"][0]["id"] == job_id and listing["items"][0]["verdict"] == "fail"
+    assert client.delete(f"/api/inspections/{job_id}").status_code == 200
+    assert client.get(f"/api/inspections/{job_id}").status_code == 404
+
+
+@pytest.mark.parametrize("files,data,code", [
+    ({"scan": ("s.ply", b"x")}, {"tolerance": "0.1"}, 422),  # missing cad
+    ({"scan": ("s.ply", b"ply"), "cad": ("c.stl", b"solid")}, {}, 422),  # missing tolerance
+    ({"scan": ("s.ply", b"ply"), "cad": ("c.stl", b"solid")}, {"tolerance": "-1"}, 422),
+    ({"scan": ("s.ply", b"ply"), "cad": ("c.stl", b"solid")}, {"tolerance": "nan"}, 422),
+    ({"scan": ("s.ply", b"ply"), "cad": ("c.stl", b"solid")}, {"tolerance": "0.1", "pass_pct": "150"}, 422),
+    ({"scan": ("s.docx", b"ply"), "cad": ("c.stl", b"solid")}, {"tolerance": "0.1"}, 415),
+    ({"scan": ("s.ply", b"ply"), "cad": ("c.xyz", b"1 2 3")}, {"tolerance": "0.1"}, 415),
+    ({"scan": ("s.ply", b""), "cad": ("c.stl", b"solid")}, {"tolerance": "0.1"}, 422),
+])
+def test_bad_requests_are_4xx(client, files, data, code):
+    r = client.post("/api/inspections", files=files, data=data)
+    assert r.status_code == code, r.text
+    assert "detail" in r.json()
+
+
+def test_malformed_file_ends_failed_with_the_reason(client):
+    r = client.post("/api/inspections", files={"scan": ("../../etc/passwd.ply", b"ply\nformat ascii 1.0\nelement vertex 10\nend_header\n1 2"),
+                                               "cad": ("cad.stl", (SAMPLES / "cad" / "featuretype.STL").read_bytes())},
+                    data={"tolerance": "0.01"})
+    assert r.status_code == 202
+    job = _wait(client, f"/api/inspections/{r.json()['id']}")
+    assert job["status"] == "failed" and job["error"]
+    store = client.app.state.store
+    assert sorted(p.name for p in store.job_dir(r.json()["id"]).iterdir()) == ["cad.stl", "scan.ply"]
+
+
+def test_upload_limit_and_unknown_ids(client):
+    big = b"0" * (6 * 1024 * 1024)
+    r = client.post("/api/inspections", files={"scan": ("s.ply", big), "cad": ("c.stl", b"solid")}, data={"tolerance": "0.1"})
+    assert r.status_code == 413
+    assert client.get("/api/inspections/nope").status_code == 404
+    assert client.get("/api/alignments/nope").status_code == 404
+    assert client.delete("/api/inspections/nope").status_code == 404
+    assert client.get("/api/inspections?limit=0").status_code == 422
+
+
+def test_alignment_job(client):
+    r = client.post("/api/alignments", files={"source": ("a.ply", (BUNNY / "bun045.ply").read_bytes()),
+                                              "target": ("b.ply", (BUNNY / "bun000.ply").read_bytes())})
+    assert r.status_code == 202
+    job = _wait(client, f"/api/alignments/{r.json()['id']}")
+    assert job["status"] == "done" and job["result"]["status"] == "ok"
+    assert client.post("/api/alignments", files={"source": ("a.ply", b"1"), "target": ("b.ply", b"1")},
+                       data={"method": "magic"}).status_code == 422
+
+
+def test_restart_marks_interrupted_jobs_failed(tmp_path):
+    from app.api.jobs import JobStore
+
+    a = JobStore(tmp_path, workers=1)
+    job_id = a.create("inspection", {})
+    a.close()
+    b = JobStore(tmp_path, workers=1)  # a new server on the same data
+    job = b.get(job_id)
+    assert job["status"] == "failed" and "server stopped" in job["error"]
+    b.close()
+
+
+def test_queue_bound_answers_429(tmp_path):
+    from app.api.jobs import JobStore, QueueFull
+
+    s = JobStore(tmp_path, workers=1, max_pending=2)
+    s.create("inspection", {})
+    s.create("inspection", {})
+    with pytest.raises(QueueFull):
+        s.create("inspection", {})
+    s.close()
+
+
+def test_token_required_beyond_loopback(tmp_path):
+    from app.api import create_app
+
+    with pytest.raises(ValueError, match="token"):
+        create_app(data_dir=str(tmp_path), host="0.0.0.0")
+    app = create_app(data_dir=str(tmp_path), host="0.0.0.0", token="s3cret", workers=1)
+    with TestClient(app) as c:
+        assert c.get("/api/health").status_code == 200
+        assert c.get("/api/inspections").status_code == 401
+        assert c.get("/api/inspections", headers={"Authorization": "Bearer s3cret"}).status_code == 200
