@@ -250,6 +250,80 @@ def inspect(
     raise typer.Exit(EXIT_OK if result.ok else EXIT_FAILED)
 
 
+@app.command("inspect-batch")
+def inspect_batch(
+    cad: Path = typer.Argument(..., help="Nominal CAD: STL, OBJ, OFF, PLY, GLB or STEP."),
+    scans: list[Path] = typer.Argument(..., help="Scans of parts to inspect against CAD."),
+    tolerance: float = typer.Option(..., "--tolerance", help="Symmetric band +/- T (CAD units)."),
+    pass_pct: float = typer.Option(99.5, "--pass-pct", help="Pass when at least this % of points is within tolerance."),
+    scan_units: Optional[str] = typer.Option(None, "--scan-units", help="mm, cm, m, inch, ft, um."),
+    cad_units: Optional[str] = typer.Option(None, "--cad-units", help="mm, cm, m, inch, ft, um."),
+    out: Optional[Path] = typer.Option(None, "--out", help="One report folder per scan here (named by the scan's file name)."),
+    as_json: bool = typer.Option(False, "--json", help="Print exactly one JSON object on stdout."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+) -> None:
+    """Inspect many scans against one CAD (the same work as `inspect`, once per scan); a scan that
+    cannot be read or fitted is reported and the rest still inspected (exit 1 then)."""
+    from registration import InputError, Mesh, ParameterError, PointCloud, load, load_mesh
+    from registration.deviation import Tolerance
+    from registration.inspect import InspectConfig, inspect as run_inspect
+
+    from ._stdout import stdout_to_stderr
+    from .progress import StderrProgress
+    from .report.writers import summary
+
+    try:
+        config = InspectConfig(Tolerance.symmetric(tolerance), pass_pct=pass_pct, scan_units=scan_units, cad_units=cad_units)
+    except ParameterError as exc:
+        _fail_input(str(exc))
+    bar = StderrProgress(enabled=not quiet)
+    rows: list[dict] = []
+    used: set[str] = set()
+    with _guarded(bar), stdout_to_stderr():
+        cad_mesh = load_mesh(cad)
+        for k, scan in enumerate(scans):
+            sub = lambda st, f, m, k=k: bar(st, (k + f) / len(scans), f"[{k + 1}/{len(scans)}] {m}")  # noqa: E731
+            try:
+                g = load(scan)
+                if isinstance(g, Mesh):
+                    g = PointCloud(g.vertices, None, None, str(scan))
+                r = run_inspect(g, cad_mesh, config=config, on_progress=sub)
+            except InputError as exc:
+                rows.append({"scan": str(scan), "status": "bad_input", "verdict": None, "reason": str(exc)})
+                continue
+            if out is not None:
+                from .report import write_all
+
+                summ = write_all(r, out / _unique_stem(scan, used), scan_path=str(scan), cad_path=str(cad), cad_mesh=cad_mesh)
+            else:
+                summ = summary(r, scan_path=str(scan), cad_path=str(cad))
+            rows.append({"scan": str(scan), "status": r.status, "verdict": r.verdict, "reason": r.reason,
+                         "within_tolerance_pct": None if r.stats is None else r.stats.within_tolerance_pct,
+                         "files": summ.get("files")})
+    ok = all(row["status"] == "ok" for row in rows)
+    counts = {v: sum(row["verdict"] == v for row in rows) for v in ("pass", "fail")}
+    counts["not_inspected"] = sum(row["status"] != "ok" for row in rows)
+    result = {"status": "ok" if ok else "partial", "cad": str(cad), "tolerance": tolerance, "results": rows, "counts": counts}
+    if as_json:
+        sys.stdout.write(json.dumps(result, allow_nan=False) + "\n")
+    else:
+        for row in rows:
+            head = (row["verdict"] or row["status"]).upper()
+            typer.echo(f"{head:<10} {row['scan']}: {row['reason']}")
+        typer.echo(f"{counts['pass']} pass, {counts['fail']} fail, {counts['not_inspected']} not inspected")
+    raise typer.Exit(EXIT_OK if ok else EXIT_FAILED)
+
+
+def _unique_stem(path: Path, used: set) -> str:
+    """A report folder name from the scan's file name, never a path, unique within the batch."""
+    stem = "".join(c if c.isalnum() or c in "._-" else "_" for c in path.stem).lstrip(".") or "scan"
+    name, k = stem, 2
+    while name in used:
+        name, k = f"{stem}-{k}", k + 1
+    used.add(name)
+    return name
+
+
 def _print_inspection(s: dict) -> None:
     head = s["verdict"].upper() if s["verdict"] else "FAILED"
     typer.echo(f"{head}: {s['reason']}")

@@ -139,3 +139,23 @@ def test_token_required_beyond_loopback(tmp_path):
         assert c.get("/api/health").status_code == 200
         assert c.get("/api/inspections").status_code == 401
         assert c.get("/api/inspections", headers={"Authorization": "Bearer s3cret"}).status_code == 200
+
+
+def test_batch_of_scans_against_one_cad(client):
+    scan = (SAMPLES / "scans" / "featuretype_scan.ply").read_bytes()
+    files = [("cad", ("featuretype.STL", (SAMPLES / "cad" / "featuretype.STL").read_bytes())),
+             ("scans", ("a.ply", scan)), ("scans", ("b.ply", scan))]
+    r = client.post("/api/batches", files=files, data={"tolerance": "0.05"})
+    assert r.status_code == 202, r.text
+    batch = r.json()
+    assert len(batch["jobs"]) == 2
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        b = client.get(f"/api/batches/{batch['id']}").json()
+        if b["status"] != "running":
+            break
+        time.sleep(0.5)
+    assert b["status"] == "done" and b["verdicts"] == {"pass": 2, "fail": 0}
+    assert {j["id"] for j in b["jobs"]} == set(batch["jobs"])
+    assert client.get("/api/batches/nope").status_code == 404
+    assert client.post("/api/batches", files=files[:1], data={"tolerance": "0.05"}).status_code == 422

@@ -144,3 +144,17 @@ def test_deviations_agree_with_cloudcompare(tmp_path):
     diff = np.abs(ours - cc)
     assert np.median(diff) < 0.002 * 0.01 and np.percentile(diff, 99) < 0.002
     assert np.mean(np.sign(ours) == np.sign(cc)) > 0.999
+
+
+def test_inspect_batch_reports_each_scan_and_goes_on(tmp_path):
+    import json as _json
+
+    scan = SAMPLES / "scans" / "featuretype_scan.ply"
+    p = scanqc("inspect-batch", SAMPLES / "cad" / "featuretype.STL", scan, tmp_path / "missing.ply", scan,
+               "--tolerance", "0.004", "--out", tmp_path / "out", "--json", "-q")
+    assert p.returncode == 1, p.stderr
+    d = _json.loads(p.stdout)
+    assert [r["status"] for r in d["results"]] == ["ok", "bad_input", "ok"]
+    assert d["counts"] == {"pass": 0, "fail": 2, "not_inspected": 1}
+    assert sorted(x.name for x in (tmp_path / "out").iterdir()) == ["featuretype_scan", "featuretype_scan-2"]
+    assert (tmp_path / "out" / "featuretype_scan-2" / "report.pdf").stat().st_size > 10_000

@@ -144,6 +144,64 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
         store.delete(job_id, "inspection")
         return {"id": job_id, "deleted": True}
 
+    @api.post("/api/batches", status_code=202)
+    async def create_batch(
+        cad: UploadFile = File(...), scans: list[UploadFile] = File(...), tolerance: float = Form(...),
+        pass_pct: float = Form(99.5),
+    ) -> dict:
+        """Many scans against one CAD: one inspection job per scan (the same jobs as /api/inspections)."""
+        import math
+        import shutil as _sh
+
+        if not (math.isfinite(tolerance) and tolerance > 0):
+            raise HTTPException(422, "tolerance must be a positive number")
+        if not (math.isfinite(pass_pct) and 0 < pass_pct <= 100):
+            raise HTTPException(422, "pass_pct must be in (0, 100]")
+        if not scans:
+            raise HTTPException(422, "give at least one scan")
+        if store.pending() + len(scans) > store.max_pending:
+            raise HTTPException(429, f"{len(scans)} jobs would exceed the queue of {store.max_pending}; try again later")
+        batch_id = store.create("batch", {"jobs": []})
+        bdir = store.job_dir(batch_id)
+        try:
+            cad_path = await save(cad, bdir, "cad", mesh_exts, "cad")
+            jobs = []
+            for k, up in enumerate(scans):
+                params = {"tolerance": tolerance, "upper": None, "lower": None, "pass_pct": pass_pct, "batch": batch_id,
+                          "scan_name": Path(up.filename or f"scan{k}").name[:200], "cad_name": Path(cad.filename or "cad").name[:200]}
+                job_id = store.create("inspection", params)
+                d = store.job_dir(job_id)
+                s_path = await save(up, d, "scan", point_exts, f"scan {k + 1}")
+                c_path = d / cad_path.name
+                _sh.copyfile(cad_path, c_path)
+                jobs.append((job_id, s_path, c_path, params))
+        except (HTTPException, QueueFull) as exc:
+            for j in locals().get("jobs", []):
+                store.delete(j[0], "inspection")
+            store.delete(batch_id, "batch")
+            if isinstance(exc, QueueFull):
+                raise HTTPException(429, str(exc)) from None
+            raise
+        store.set_params(batch_id, {"jobs": [j[0] for j in jobs]}, status="done")
+        for job_id, s_path, c_path, params in jobs:
+            store.submit(job_id, run_inspection, str(s_path), str(c_path), params)
+        return {"id": batch_id, "jobs": [j[0] for j in jobs]}
+
+    @api.get("/api/batches/{batch_id}")
+    def get_batch(batch_id: str) -> dict:
+        b = store.get(batch_id, "batch", with_params=True)
+        if b is None:
+            raise HTTPException(404, f"no batch {batch_id}")
+        jobs = [store.get(j, "inspection") for j in b["params"]["jobs"]]
+        jobs = [j for j in jobs if j is not None]
+        for j in jobs:
+            j.pop("result", None)
+        states = {j["status"] for j in jobs}
+        status = "running" if states & {"queued", "running"} else ("failed" if "failed" in states else "done")
+        return {"id": batch_id, "status": status, "jobs": jobs,
+                "progress": sum(j["progress"] for j in jobs) / max(1, len(jobs)),
+                "verdicts": {v: sum(j["verdict"] == v for j in jobs) for v in ("pass", "fail")}}
+
     @api.post("/api/alignments", status_code=202)
     async def create_alignment(
         source: UploadFile = File(...), target: UploadFile = File(...), voxel: float | None = Form(None),

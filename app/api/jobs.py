@@ -80,13 +80,22 @@ class JobStore:
         if exc is not None:  # the worker itself died (e.g. killed): never leave the job "running"
             update(str(self.db), job_id, status="failed", error=f"worker process ended: {type(exc).__name__}: {exc}")
 
-    def get(self, job_id: str, kind: str | None = None) -> dict | None:
+    def get(self, job_id: str, kind: str | None = None, *, with_params: bool = False) -> dict | None:
         with _connect(self.db) as con:
             con.row_factory = sqlite3.Row
             row = con.execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
         if row is None or (kind is not None and row["kind"] != kind):
             return None
-        return _public(row)
+        out = _public(row)
+        if with_params:
+            out["params"] = json.loads(row["params"] or "{}")
+        return out
+
+    def set_params(self, job_id: str, params: dict, *, status: str | None = None) -> None:
+        fields = {"params": json.dumps(params)}
+        if status:
+            fields["status"] = status
+        update(str(self.db), job_id, **fields)
 
     def list(self, kind: str, *, limit: int, offset: int) -> tuple[list[dict], int]:
         with _connect(self.db) as con:
@@ -123,10 +132,25 @@ def update(db: str, job_id: str, **fields) -> None:
         con.execute(f"UPDATE jobs SET {cols} WHERE id=?", (*fields.values(), job_id))
 
 
+_PARENT: list[int] = []
+
+
+def _start_worker() -> None:
+    """Remember the server process: a worker orphaned by a killed server stops at its next report
+    instead of writing into a store that the restarted server has already reconciled."""
+    _PARENT[:] = [os.getppid()]
+
+
+def _orphaned() -> bool:
+    return bool(_PARENT) and os.getppid() != _PARENT[0]
+
+
 def _progress(db: str, job_id: str):
     last = [0.0]
 
     def say(stage: str, fraction: float, message: str) -> None:
+        if _orphaned():
+            os._exit(3)
         now = time.time()
         if now - last[0] > 0.2 or fraction >= 1.0:
             last[0] = now
@@ -144,6 +168,7 @@ def run_inspection(db: str, job_id: str, folder: str, scan: str, cad: str, param
 
     from ..report import write_all
 
+    _start_worker()
     update(db, job_id, status="running", stage="loading")
     try:
         if params.get("upper") is not None:
@@ -160,6 +185,8 @@ def run_inspection(db: str, job_id: str, folder: str, scan: str, cad: str, param
                          cad_path=params.get("cad_name", "cad"), cad_mesh=mesh)
         summ.pop("files", None)
         status = "done"
+        if _orphaned():
+            os._exit(3)
         update(db, job_id, status=status, progress=1.0, stage="done", result=json.dumps(jsonable(summ), allow_nan=False),
                verdict=result.verdict, error=None if result.ok else result.reason)
     except (InputError, ParameterError, ValueError, MemoryError) as exc:
@@ -170,6 +197,7 @@ def run_alignment(db: str, job_id: str, folder: str, source: str, target: str, p
     from registration import AlignConfig, InputError, ParameterError, align, load
     from registration.result import jsonable
 
+    _start_worker()
     update(db, job_id, status="running", stage="loading")
     try:
         cfg = AlignConfig(voxel_size=params.get("voxel"), method=params.get("method") or "point_to_plane")
