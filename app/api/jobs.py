@@ -191,6 +191,8 @@ def run_inspection(db: str, job_id: str, folder: str, scan: str, cad: str, param
                verdict=result.verdict, error=None if result.ok else result.reason)
     except (InputError, ParameterError, ValueError, MemoryError) as exc:
         update(db, job_id, status="failed", stage="failed", error=str(exc) or type(exc).__name__)
+    except Exception as exc:  # noqa: BLE001 - a job ends failed with its reason, whatever broke
+        update(db, job_id, status="failed", stage="failed", error=f"internal error: {type(exc).__name__}: {exc}"[:1000])
 
 
 def run_alignment(db: str, job_id: str, folder: str, source: str, target: str, params: dict) -> None:
@@ -206,3 +208,5 @@ def run_alignment(db: str, job_id: str, folder: str, source: str, target: str, p
                error=None if r.ok else r.reason)
     except (InputError, ParameterError, ValueError, MemoryError) as exc:
         update(db, job_id, status="failed", stage="failed", error=str(exc) or type(exc).__name__)
+    except Exception as exc:  # noqa: BLE001
+        update(db, job_id, status="failed", stage="failed", error=f"internal error: {type(exc).__name__}: {exc}"[:1000])
