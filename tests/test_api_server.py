@@ -1,5 +1,6 @@
-"""The REST API end to end against a real `scanqc api` process: upload -> poll -> report, and
-restart survival (killed during a job and after one, restarted on the same data folder)."""
+"""The REST API end to end against a real `scanqc serve` process (UI + API): upload -> poll ->
+report, bad input over the wire, and restart survival (killed during a job and after one,
+restarted on the same data folder)."""
 
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ def _free_port() -> int:
 
 def _start(data: Path, port: int) -> subprocess.Popen:
     exe = Path(sys.executable).with_name("scanqc")
-    p = subprocess.Popen([str(exe), "api", "--port", str(port), "--data-dir", str(data)],
+    p = subprocess.Popen([str(exe), "serve", "--port", str(_free_port()), "--api-port", str(port), "--data-dir", str(data),
+                          "--max-upload-mb", "3"],
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=False)
     deadline = time.time() + 60
     while time.time() < deadline:
@@ -70,6 +72,15 @@ def test_real_server_job_and_restart_survival(tmp_path):
         assert job["status"] == "done" and job["verdict"] == "fail"
         html = httpx.get(f"{base}/api/inspections/{done_id}/report.html", timeout=30)
         assert html.status_code == 200 and "Sign-off" in html.text
+        # bad input over the wire: 4xx with a message
+        cad = ("c.stl", (SAMPLES / "cad" / "featuretype.STL").read_bytes())
+        big = httpx.post(f"{base}/api/inspections", files={"scan": ("s.ply", b"0" * (4 << 20)), "cad": cad},
+                         data={"tolerance": "0.1"}, timeout=60)
+        assert big.status_code == 413 and "limit" in big.json()["detail"]
+        odd = httpx.post(f"{base}/api/inspections", files={"scan": ("s.exe", b"MZ"), "cad": cad}, data={"tolerance": "0.1"}, timeout=60)
+        assert odd.status_code == 415
+        neg = httpx.post(f"{base}/api/inspections", files={"scan": ("s.ply", b"ply"), "cad": cad}, data={"tolerance": "-2"}, timeout=60)
+        assert neg.status_code == 422
         # a second job, killed with the server while it runs
         running_id = _submit(base)
         deadline = time.time() + 60
