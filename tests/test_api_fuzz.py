@@ -5,12 +5,10 @@ from __future__ import annotations
 
 import tempfile
 
-import pytest
+import schemathesis
+from hypothesis import HealthCheck, settings
 
-schemathesis = pytest.importorskip("schemathesis")
-from hypothesis import HealthCheck, settings  # noqa: E402
-
-from app.api import create_app  # noqa: E402
+from app.api import create_app
 
 APP = create_app(data_dir=tempfile.mkdtemp(prefix="scanqc-fuzz-"), max_upload_mb=2, workers=1, max_pending=3)
 schema = schemathesis.openapi.from_asgi("/openapi.json", APP)

@@ -77,6 +77,21 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
             raise HTTPException(422, f"{what} is empty")
         return dest
 
+    async def launch(kind: str, params: dict, uploads: list, fn) -> dict:
+        """Create the job (429 when the queue is full), store its uploads, hand it to a worker."""
+        try:
+            job_id = store.create(kind, params)
+        except QueueFull as exc:
+            raise HTTPException(429, str(exc)) from None
+        d = store.job_dir(job_id)
+        try:
+            paths = [str(await save(up, d, stem, allowed, stem)) for up, stem, allowed in uploads]
+        except HTTPException:
+            store.delete(job_id, kind)
+            raise
+        store.submit(job_id, fn, *paths, params)
+        return {"id": job_id}
+
     def _job_or_404(job_id: str, kind: str) -> dict:
         job = store.get(job_id, kind)
         if job is None:
@@ -103,19 +118,7 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
             raise HTTPException(422, "pass_pct must be in (0, 100]")
         params = {"tolerance": tolerance, "upper": upper, "lower": lower, "pass_pct": pass_pct,
                   "scan_name": Path(scan.filename or "scan").name[:200], "cad_name": Path(cad.filename or "cad").name[:200]}
-        try:
-            job_id = store.create("inspection", params)
-        except QueueFull as exc:
-            raise HTTPException(429, str(exc)) from None
-        d = store.job_dir(job_id)
-        try:
-            s = await save(scan, d, "scan", point_exts, "scan")
-            c = await save(cad, d, "cad", mesh_exts, "cad")
-        except HTTPException:
-            store.delete(job_id, "inspection")
-            raise
-        store.submit(job_id, run_inspection, str(s), str(c), params)
-        return {"id": job_id}
+        return await launch("inspection", params, [(scan, "scan", point_exts), (cad, "cad", mesh_exts)], run_inspection)
 
     @api.get("/api/inspections")
     def list_inspections(limit: int = Query(20, ge=1, le=200), offset: int = Query(0, ge=0, le=10**9)) -> dict:
@@ -215,19 +218,8 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
             raise HTTPException(422, f"method must be one of {', '.join(METHODS)}")
         if voxel is not None and not (math.isfinite(voxel) and voxel > 0):
             raise HTTPException(422, "voxel must be a positive number")
-        try:
-            job_id = store.create("alignment", {"voxel": voxel, "method": method})
-        except QueueFull as exc:
-            raise HTTPException(429, str(exc)) from None
-        d = store.job_dir(job_id)
-        try:
-            s = await save(source, d, "source", point_exts, "source")
-            t = await save(target, d, "target", point_exts, "target")
-        except HTTPException:
-            store.delete(job_id, "alignment")
-            raise
-        store.submit(job_id, run_alignment, str(s), str(t), {"voxel": voxel, "method": method})
-        return {"id": job_id}
+        params = {"voxel": voxel, "method": method}
+        return await launch("alignment", params, [(source, "source", point_exts), (target, "target", point_exts)], run_alignment)
 
     @api.get("/api/alignments/{job_id}")
     def get_alignment(job_id: str) -> dict:
