@@ -314,3 +314,41 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
     print(f"\n1 M points: upload+load {t_loaded:.1f} s, upload to heatmap {total:.1f} s; during the job the slowest "
           f"server reply {max(api):.2f} s, slowest page reply {max(js):.2f} s, stages seen {sorted(stages)}")
     page.close()
+
+
+def test_align_by_clicking_picked_pairs_and_undo(browser, plain):
+    """Auto alignment of two bunny scans, then three point pairs picked on the now coinciding scans
+    (the same screen spot on Moving, then on Fixed), alignment from the pairs, and undo of each step."""
+    page = browser.new_page()
+    page.goto(plain.url)
+    page.get_by_role("button", name="Run inspection").wait_for(timeout=30000)
+    _upload(page, BUNNY / "bun000.ply")
+    _upload(page, BUNNY / "bun045.ply")
+    page.get_by_role("tab", name="Align").click()
+    _select(page, "Moving", "bun045.ply")
+    _select(page, "Fixed", "bun000.ply")
+    page.get_by_role("button", name="Auto align (global + ICP)").click()
+    _wait_text(page, "OK bun045.ply -> bun000.ply", timeout=120)
+    import re
+
+    fit = float(re.search(r"fitness (0\.\d+), inlier RMSE", page.content()).group(1))
+    assert fit > 0.8  # bun045 overlaps bun000 by about 90 %
+    _select(page, "Click action", "pick pair")
+    box = _canvas_box(page)
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    spots = [(cx - 40, cy - 20), (cx + 35, cy + 10), (cx, cy + 45)]
+    picked = 0
+    for x, y in spots:
+        page.mouse.click(x, y)  # on Moving
+        time.sleep(0.8)
+        page.mouse.click(x, y)  # the same spot on Fixed
+        time.sleep(0.8)
+        picked += 1
+    _wait_text(page, f"{picked} pair(s) picked", timeout=20)
+    page.get_by_role("button", name="Align from picked pairs").click()
+    _wait_text(page, "from 3 pairs: residual RMS", timeout=20)
+    page.get_by_role("button", name="Undo").click()
+    _wait_text(page, "Undid one step (1 item(s)); 1 left.", timeout=20)
+    page.get_by_role("button", name="Undo").click()
+    _wait_text(page, "Undid one step (1 item(s)); 0 left.", timeout=20)
+    page.close()
