@@ -136,6 +136,26 @@ class Workspace:
         self.dir.mkdir(parents=True, exist_ok=True)
         self._build_gui()
         client.scene.on_click()(self._on_click)
+        self._refuse_large_uploads_early()
+
+    def _refuse_large_uploads_early(self) -> None:
+        """Drop an over-limit upload when its first message declares the size, so its bytes are never
+        buffered (viser 1.1 internals; without them the limit is checked after the transfer)."""
+        from viser import _messages
+
+        gui = self.client.gui
+        states = getattr(gui, "_current_file_upload_states", None)
+        iface = getattr(gui, "_websock_interface", None)
+        if states is None or iface is None:
+            return
+
+        def on_start(client_id, message) -> None:
+            size = int(getattr(message, "size_bytes", 0) or 0)
+            if size > self.app.max_upload_bytes and states.pop(message.transfer_uuid, None) is not None:
+                self.notify("Upload refused", f"{message.filename} is {size / 2**20:.0f} MB; the limit is "
+                            f"{self.app.max_upload_bytes / 2**20:.0f} MB", error=True)
+
+        iface.register_handler(_messages.FileTransferStartUpload, on_start)
 
     # ------------------------------------------------------------------ GUI
     def _build_gui(self) -> None:
