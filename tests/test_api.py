@@ -102,6 +102,9 @@ def test_alignment_job(client):
     assert r.status_code == 202
     job = _wait(client, f"/api/alignments/{r.json()['id']}")
     assert job["status"] == "done" and job["result"]["status"] == "ok"
+    assert client.get("/api/alignments").json()["items"][0]["id"] == job["id"]
+    assert client.delete(f"/api/alignments/{job['id']}").status_code == 200
+    assert client.get(f"/api/alignments/{job['id']}").status_code == 404
     assert client.post("/api/alignments", files={"source": ("a.ply", b"1"), "target": ("b.ply", b"1")},
                        data={"method": "magic"}).status_code == 422
 

@@ -120,10 +120,29 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
                   "scan_name": Path(scan.filename or "scan").name[:200], "cad_name": Path(cad.filename or "cad").name[:200]}
         return await launch("inspection", params, [(scan, "scan", point_exts), (cad, "cad", mesh_exts)], run_inspection)
 
+    def listing(kind: str, limit: int, offset: int) -> dict:
+        items, total = store.list(kind, limit=limit, offset=offset)
+        return {"items": items, "total": total, "limit": limit, "offset": offset}
+
+    def removal(kind: str, job_id: str) -> dict:
+        job = _job_or_404(job_id, kind)
+        if job["status"] in ("queued", "running"):
+            raise HTTPException(409, "the job is still running")
+        store.delete(job_id, kind)
+        return {"id": job_id, "deleted": True}
+
     @api.get("/api/inspections")
     def list_inspections(limit: int = Query(20, ge=1, le=200), offset: int = Query(0, ge=0, le=10**9)) -> dict:
-        items, total = store.list("inspection", limit=limit, offset=offset)
-        return {"items": items, "total": total, "limit": limit, "offset": offset}
+        """Past inspections, newest first, with their verdicts."""
+        return listing("inspection", limit, offset)
+
+    @api.get("/api/alignments")
+    def list_alignments(limit: int = Query(20, ge=1, le=200), offset: int = Query(0, ge=0, le=10**9)) -> dict:
+        return listing("alignment", limit, offset)
+
+    @api.delete("/api/alignments/{job_id}")
+    def delete_alignment(job_id: str) -> dict:
+        return removal("alignment", job_id)
 
     @api.get("/api/inspections/{job_id}")
     def get_inspection(job_id: str) -> dict:
@@ -141,11 +160,8 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
 
     @api.delete("/api/inspections/{job_id}")
     def delete_inspection(job_id: str) -> dict:
-        job = _job_or_404(job_id, "inspection")
-        if job["status"] in ("queued", "running"):
-            raise HTTPException(409, "the job is still running")
-        store.delete(job_id, "inspection")
-        return {"id": job_id, "deleted": True}
+        """Remove a finished inspection and its files."""
+        return removal("inspection", job_id)
 
     @api.post("/api/batches", status_code=202)
     async def create_batch(
