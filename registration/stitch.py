@@ -30,7 +30,7 @@ from .io import load_points
 from .icp import refine_levels
 from .pipeline import PreparedCloud, align_prepared, plane_rmse, prepare
 from .posegraph import GraphEdge, MultiviewReport, edge_residual, information, multiview_refine, optimize
-from .preprocess import auto_voxel, estimate_normals, nearest
+from .preprocess import auto_voxel, nearest
 from .result import RegistrationResult, jsonable
 from .transforms import Transform, apply, invert, rotate, translation
 

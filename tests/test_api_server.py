@@ -4,7 +4,6 @@ restarted on the same data folder)."""
 
 from __future__ import annotations
 
-import json
 import signal
 import socket
 import subprocess
