@@ -110,8 +110,12 @@ class UiApp:
             ws.load_demo()
 
     def _disconnect(self, client) -> None:
+        import shutil
+
         with self._lock:
-            self.workspaces.pop(client.client_id, None)
+            ws = self.workspaces.pop(client.client_id, None)
+        if ws is not None:  # the tab's uploads and report files go with it
+            shutil.rmtree(ws.dir, ignore_errors=True)
 
 
 class Workspace:
