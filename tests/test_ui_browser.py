@@ -94,6 +94,14 @@ def plain():
     s.stop()
 
 
+def _open(browser, url: str):
+    """A new tab on the UI, once its controls are there."""
+    page = browser.new_page()
+    page.goto(url)
+    page.get_by_role("button", name="Run inspection").wait_for(timeout=30000)
+    return page
+
+
 def _canvas_box(page):
     return page.locator("canvas").first.bounding_box()
 
@@ -158,9 +166,7 @@ def test_demo_page_shows_the_part_inspected(browser, shots):
 
 
 def test_upload_inspect_tolerance_callout_and_report(browser, plain, shots, tmp_path):
-    page = browser.new_page()
-    page.goto(plain.url)
-    page.get_by_role("button", name="Run inspection").wait_for(timeout=30000)
+    page = _open(browser, plain.url)
     _upload(page, SAMPLES / "cad" / "featuretype.STL")
     _upload(page, SAMPLES / "scans" / "featuretype_scan.ply")
     page.get_by_role("tab", name="Inspect").click()
@@ -204,13 +210,9 @@ def test_upload_inspect_tolerance_callout_and_report(browser, plain, shots, tmp_
 
 def test_two_scan_stitch_by_clicking_in_a_second_tab(browser, plain, shots):
     """A new tab is a new workspace: stitching there leaves the first tab's work alone."""
-    first = browser.new_page()
-    first.goto(plain.url)
-    first.get_by_role("button", name="Run inspection").wait_for(timeout=30000)
+    first = _open(browser, plain.url)
     _upload(first, SAMPLES / "cad" / "plate_holes.STL")
-    page = browser.new_page()
-    page.goto(plain.url)
-    page.get_by_role("button", name="Run inspection").wait_for(timeout=30000)
+    page = _open(browser, plain.url)
     _upload(page, BUNNY / "bun000.ply")
     _upload(page, BUNNY / "bun045.ply")
     page.get_by_role("tab", name="Stitch").click()
@@ -232,9 +234,7 @@ def test_two_scan_stitch_by_clicking_in_a_second_tab(browser, plain, shots):
 def test_upload_past_the_limit_is_refused_with_a_message(browser, tmp_path):
     s = Served("--max-upload-mb", "1")
     try:
-        page = browser.new_page()
-        page.goto(s.url)
-        page.get_by_role("button", name="Run inspection").wait_for(timeout=30000)
+        page = _open(browser, s.url)
         page.get_by_role("tab", name="Files").click()
         with page.expect_file_chooser() as fc:
             page.get_by_role("button", name="Upload scan or CAD").click()
@@ -275,9 +275,7 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
     assert len(P) == 1_000_000
     big = tmp_path / "million.ply"
     save_points(big, PointCloud(P))
-    page = browser.new_page()
-    page.goto(plain.url)
-    page.get_by_role("button", name="Run inspection").wait_for(timeout=30000)
+    page = _open(browser, plain.url)
     _upload(page, SAMPLES / "cad" / "featuretype.STL")
     t0 = time.perf_counter()
     _upload(page, big)
@@ -319,9 +317,7 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
 def test_align_by_clicking_picked_pairs_and_undo(browser, plain):
     """Auto alignment of two bunny scans, then three point pairs picked on the now coinciding scans
     (the same screen spot on Moving, then on Fixed), alignment from the pairs, and undo of each step."""
-    page = browser.new_page()
-    page.goto(plain.url)
-    page.get_by_role("button", name="Run inspection").wait_for(timeout=30000)
+    page = _open(browser, plain.url)
     _upload(page, BUNNY / "bun000.ply")
     _upload(page, BUNNY / "bun045.ply")
     page.get_by_role("tab", name="Align").click()
