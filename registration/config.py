@@ -147,7 +147,7 @@ class StitchConfig:
     edge_prune_threshold : Open3D's line-process threshold for pruning loop closures
     max_edge_rotation_deg / max_edge_translation_factor : after optimization an edge whose measured
         relative pose disagrees with the graph by more than this (translation in finest voxels) is rejected
-    multiview_iterations : joint multi-view ICP iterations over all kept edges at the finest level
+    multiview_iterations : joint multi-view ICP iterations at the finest level (over every overlapping pair)
     fusion : "tsdf", "poisson" or "none"
     fusion_voxel : TSDF voxel / Poisson resolution; None = 2x the median point spacing
     merge_voxel : merged.ply deduplication grid; None = the median point spacing

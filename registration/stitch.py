@@ -337,7 +337,7 @@ def stitch(
     V = acfg.voxel_size or max(auto_voxel(p.points, target_points=acfg.target_points, spacing=p.spacing) for p in prepared)
     finest = min(V, max(1.5 * max(p.spacing for p in prepared), V / 4))
     # Pairwise edges only need the coarse pose (global stage + ICP at the global voxel, judged
-    # there): the fine alignment is the joint multi-view ICP's job, over all edges at once.
+    # there): the fine alignment is the joint multi-view ICP's job, over every overlapping pair at once.
     acfg = replace(acfg, voxel_size=float(V), levels=acfg.levels or (IcpLevel(voxel=float(V), max_iterations=20),),
                    hypotheses=min(acfg.hypotheses, config.pair_hypotheses),
                    agreeing_hypotheses=min(acfg.agreeing_hypotheses, config.pair_hypotheses))
@@ -472,7 +472,7 @@ def stitch(
         if not newly:
             break
     rejected.update(loop_rejected)
-    good = usable() | set(loop_rejected)
+    good = usable()  # trusted and consistent: the pose graph's edges
     timings["pairs_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     # the component that holds the first usable input scan, else the largest one
