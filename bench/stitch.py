@@ -2,7 +2,7 @@
 
 Each trial moves every scan by a seeded random rigid motion and shuffles the order, then:
 
-- ours: ``registration.stitch`` (FPFH similarity -> global registration of the most similar
+- ours: ``registration.multiview`` (FPFH similarity -> global registration of the most similar
   pairs -> cycle-consistent tree -> ICP loop closures -> pose graph -> multi-view ICP), no fusion
   in the timed run (fusion is timed separately);
 - reference: Open3D's multiway registration with global registration for every pair, as its
@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.cases import DATA, _rigid  # noqa: E402
 from registration import PointCloud, load_points  # noqa: E402
 from registration.config import StitchConfig  # noqa: E402
-from registration.stitch import stitch  # noqa: E402
+from registration.multiview import stitch  # noqa: E402
 from registration.transforms import apply, invert, pose_error, read_stanford_conf  # noqa: E402
 
 SETS = {

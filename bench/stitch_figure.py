@@ -16,7 +16,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.stitch import make_trial  # noqa: E402
 from registration.config import StitchConfig  # noqa: E402
-from registration.stitch import stitch  # noqa: E402
+from registration.multiview import stitch  # noqa: E402
 from registration.transforms import apply  # noqa: E402
 
 

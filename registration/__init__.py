@@ -15,7 +15,7 @@ from .io import load, load_mesh, load_points, save_mesh, save_points  # noqa: E4
 from .pipeline import PreparedCloud, align, align_prepared, prepare  # noqa: E402
 from .result import RegistrationResult  # noqa: E402
 from .config import StitchConfig  # noqa: E402
-from .stitch import StitchResult, stitch, stitch_files  # noqa: E402
+from .multiview import StitchResult, stitch, stitch_files  # noqa: E402
 from .transforms import apply, invert, pose_error  # noqa: E402
 
 __version__ = "0.1.0"

@@ -15,7 +15,7 @@ from ._o3d import o3d
 from .config import AlignConfig, Convergence, IcpLevel
 from .features import to_o3d_feature
 from .icp import refine_level, kernel_weights
-from .preprocess import CloudLevel, nearest
+from .neighbors import CloudLevel, nearest
 from .transforms import Transform, apply, pose_error
 
 

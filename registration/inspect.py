@@ -16,12 +16,13 @@ from .config import AlignConfig
 from .deviation import DeviationStats, MeshCheck, Region, Surface, Tolerance, statistics, worst_regions
 from .errors import InputError, ParameterError
 from .geometry import Mesh, PointCloud
-from .icp import plane_step, kernel_weights
+from .icp import Pairs, kernel_weights, robust_step
 from .pipeline import Progress, align
 from .preprocess import measure_spacing
-from .result import RegistrationResult
+from .result import PairStatus, RegistrationResult, Verdict, check_literal
 from .transforms import Transform, apply, as_transform, make_transform, pose_error, rotation_angle_deg
 from .units import check_scale, factor
+from .verify import Agreement, Trust, verify
 
 
 @dataclass(frozen=True)
@@ -81,9 +82,9 @@ class InspectionResult:
     """status : "ok" or "failed" (the fit could not be trusted: no verdict then); verdict : "pass" / "fail".
     deviations, sign_uncertain, points_cad : per scan point, in the input order, CAD frame and units."""
 
-    status: str
+    status: PairStatus
     reason: str
-    verdict: str | None
+    verdict: Verdict | None
     T_cad_scan: Transform
     stats: DeviationStats | None
     tolerance: Tolerance
@@ -101,6 +102,11 @@ class InspectionResult:
     config: InspectConfig
     scan_spacing: float = 0.0
     symmetry: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        check_literal("status", self.status, PairStatus)
+        if self.verdict is not None:
+            check_literal("verdict", self.verdict, Verdict)
 
     @property
     def ok(self) -> bool:
@@ -127,16 +133,27 @@ class InspectionResult:
         }
 
 
+def surface_pairs(surface: Surface, X: NDArray, gate: float) -> tuple[Pairs, int]:
+    """Exact closest points on the CAD triangles for moved scan points ``X`` (mesh frame), as ICP
+    core pairs (face normals), those beyond ``gate`` dropped; also returns how many were queried."""
+    c = surface.closest(X)
+    q = c["q"] + surface.origin
+    d = np.linalg.norm(X - q, axis=1)
+    ok = np.flatnonzero(d < gate)
+    return Pairs(X[ok], q[ok], surface.face_normals[c["face"][ok]], d[ok], ok), len(X)
+
+
 def fit_to_surface(
     points: NDArray, surface: Surface, T_init: Transform, *, gate: float, iterations: int = 60, max_points: int = 60_000,
     seed: int = 0,
 ) -> tuple[Transform, SurfaceFit]:
     """Robust point-to-plane ICP of ``points`` against the mesh triangles themselves.
 
-    Each iteration finds every point's closest point on the surface (exact), and takes a
-    Gauss-Newton step on the Tukey-weighted plane residuals; the kernel scale is 4.685 x the
-    residuals' robust sigma (1.4826 MAD), so defects that stand out of the noise get no weight and
-    cannot pull the fit. Pairs beyond ``gate`` are ignored.
+    Each iteration finds every point's closest point on the surface (exact), and takes the ICP
+    core's robust Gauss-Newton step (:func:`registration.icp.robust_step`) on the Tukey-weighted
+    plane residuals; the kernel scale is 4.685 x the residuals' robust sigma (1.4826 MAD), so
+    defects that stand out of the noise get no weight and cannot pull the fit. Pairs beyond
+    ``gate`` are ignored.
     """
     t0 = time.perf_counter()
     P = np.asarray(points)
@@ -146,39 +163,28 @@ def fit_to_surface(
     ext = float(np.linalg.norm(np.ptp(P, axis=0)))
     reason, it, scale, inl, rms = "max_iterations", 0, gate, 0.0, float("nan")
     for it in range(1, iterations + 1):
-        X = apply(T, P)
-        c = surface.closest(X)
-        q = c["q"] + surface.origin
-        n = surface.face_normals[c["face"]]
-        r = np.einsum("ij,ij->i", X - q, n)
-        d = np.linalg.norm(X - q, axis=1)
-        ok = d < gate
-        if ok.sum() < 6:
+        pairs, n = surface_pairs(surface, apply(T, P), gate)
+        if len(pairs) < 6:
             reason = "too_few_correspondences"
             break
-        sigma = 1.4826 * float(np.median(np.abs(r[ok])))
-        scale = float(np.clip(4.685 * sigma, 1e-9 * ext, gate))
-        w = np.where(ok, kernel_weights(r, "tukey", scale), 0.0)
-        inl = float(np.mean(w > 0))
+        # solve about the surface centre for conditioning
+        step = robust_step(pairs, "point_to_plane", kernel="tukey", gate=gate, floor=1e-9 * ext, center=surface.origin)
+        w, r, scale = step.weights, step.residuals, step.scale
+        inl = float(np.count_nonzero(w > 0) / n)
         rms = float(np.sqrt(np.average(r * r, weights=w))) if w.sum() > 0 else float("inf")
-        o = surface.origin  # solve about the surface centre for conditioning
-        dT = plane_step(X - o, q - o, n, w)
-        dT = make_transform(None, o) @ dT @ make_transform(None, -o)
-        T = dT @ T
-        if rotation_angle_deg(dT[:3, :3]) < 1e-4 and np.linalg.norm(dT[:3, 3]) < 1e-6 * ext:
+        T = step.dT @ T
+        if rotation_angle_deg(step.dT[:3, :3]) < 1e-4 and np.linalg.norm(step.dT[:3, 3]) < 1e-6 * ext:
             reason = "transform_change"
             break
-    return T, SurfaceFit(it, reason, inl, rms, scale, len(P), time.perf_counter() - t0)
+    fit = SurfaceFit(iterations=it, reason=reason, inlier_fraction=inl, rms=rms, kernel_scale=scale, n_points=len(P),
+                     time_s=time.perf_counter() - t0)
+    return T, fit
 
 
 def _robust_score(P: NDArray, surface: Surface, T: Transform, scale: float, gate: float) -> float:
     """Mean Tukey weight (fixed scale) of the plane residuals: comparable across candidate poses."""
-    X = apply(T, P)
-    c = surface.closest(X)
-    q = c["q"] + surface.origin
-    r = np.einsum("ij,ij->i", X - q, surface.face_normals[c["face"]])
-    d = np.linalg.norm(X - q, axis=1)
-    return float(np.mean(np.where(d < gate, kernel_weights(r, "tukey", scale), 0.0)))
+    pairs, n = surface_pairs(surface, apply(T, P), gate)
+    return float(kernel_weights(pairs.residuals("point_to_plane"), "tukey", scale).sum() / max(n, 1))
 
 
 def _score_of(cands, T) -> float:
@@ -250,9 +256,45 @@ def inspect(
     scan, cad: Mesh, *, config: InspectConfig, T_init: Transform | None = None, seed: int = 0,
     on_progress: Progress | None = None,
 ) -> InspectionResult:
-    """Inspect a scan (PointCloud or (N, 3) array) against a CAD mesh. See the module docstring."""
+    """Inspect a scan (PointCloud or (N, 3) array) against a CAD mesh. See the module docstring.
+
+        units -> best fit (global + surface fit + symmetric twins, or from T_init) -> trust -> deviations -> verdict
+    """
     t0 = time.perf_counter()
     say = on_progress or (lambda stage, frac, msg: None)
+    P, name, units = _scan_in_cad_units(scan, cad, config)
+    say("prepare", 0.02, "checking the CAD mesh")
+    surface = Surface(cad)
+    spacing = measure_spacing(P) if len(P) > 1 else 0.0
+    t_a = time.perf_counter()
+    fit = best_fit(P, surface, config=config, T_init=T_init, seed=seed, say=say)
+    t_d = time.perf_counter()
+    say("deviation", 0.75, f"signed distance of {len(P)} points to {len(cad.faces)} triangles")
+    X = apply(fit.T, P)
+    field_ = surface.signed_distance(X)
+    dev = field_.signed if config.signed else field_.distance
+    t_s = time.perf_counter()
+    stats = statistics(dev, config.tolerance, uncertain=field_.sign_uncertain)
+    if fit.trust.trusted:
+        regions, verdict, reason = _judge(X, dev, stats, config, spacing, surface.check.messages, fit.symmetry)
+        status = "ok"
+    else:
+        status, verdict, reason, regions = "failed", None, fit.trust.reason, ()
+    say("done", 1.0, f"{status}: {reason}")
+    t_end = time.perf_counter()
+    return InspectionResult(
+        status=status, reason=reason, verdict=verdict, T_cad_scan=fit.T, stats=stats, tolerance=config.tolerance,
+        pass_pct=config.pass_pct, signed=config.signed, deviations=dev, sign_uncertain=field_.sign_uncertain, points_cad=X,
+        regions=regions, alignment=fit.alignment, fit=fit.surface, mesh_check=surface.check, units=units,
+        timings={"align_s": fit.align_s, "fit_s": t_d - t_a - fit.align_s, "deviation_s": t_s - t_d, "stats_s": t_end - t_s,
+                 "total_s": t_end - t0},
+        config=config, scan_spacing=spacing, symmetry=fit.symmetry,
+    )
+
+
+def _scan_in_cad_units(scan, cad, config: InspectConfig) -> tuple[NDArray, str, dict]:
+    """The scan's points scaled into the CAD's units; refuses a scale that does not fit the CAD when
+    the scan's unit is not stated."""
     if not isinstance(cad, Mesh):
         raise InputError("the CAD must be a triangle mesh (STL, OBJ, OFF, PLY with faces, GLB, STEP)")
     name = scan.name if isinstance(scan, PointCloud) else "scan"
@@ -261,77 +303,62 @@ def inspect(
         raise InputError("the scan holds no points", path=name if name != "scan" else None)
     if not np.all(np.isfinite(raw)):
         raise InputError("the scan holds NaN or infinite coordinates (read it with registration.load to drop them)")
-    # units
     su, cu = config.scan_units, config.cad_units or cad.units
     k = factor(su or cu or "mm", cu or su or "mm")
     P = raw * k
     units = {"scan_units": su, "cad_units": cu, "scale_applied": k}
-    if su is None:  # the scan's unit is not stated: refuse a scale that does not match the CAD's
+    if su is None:
         units.update(check_scale(P, cad.vertices, scan_name=name, cad_name=cad.name or "CAD"))
-    say("prepare", 0.02, "checking the CAD mesh")
-    surface = Surface(cad)
-    spacing = measure_spacing(P) if len(P) > 1 else 0.0
-    # best fit
-    alignment = None
-    t_a = time.perf_counter()
+    return P, name, units
+
+
+@dataclass(frozen=True, eq=False)
+class BestFit:
+    """The pose of the scan in the CAD frame and how it was reached and judged."""
+
+    T: Transform
+    trust: Trust
+    alignment: RegistrationResult | None
+    surface: SurfaceFit | None
+    symmetry: dict
+    align_s: float
+
+
+def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Transform | None, seed: int, say) -> BestFit:
+    """Global alignment to the CAD (skipped with ``T_init``), the robust surface fit, the symmetric-twin
+    search (never with a given orientation: it is the datum), then the trust rule on the fit."""
+    t0 = time.perf_counter()
+    cad = surface.mesh
     if T_init is None:
         say("align", 0.05, "global alignment to the CAD")
-
-        def sub(stage, frac, msg):
-            say("align", 0.05 + 0.45 * frac, msg)
-
-        alignment = align(P, cad, config=config.align, seed=seed, on_progress=sub)
-        T0 = alignment.T_target_source
-        gate = 3 * alignment.inlier_distance
+        alignment = align(P, cad, config=config.align, seed=seed, on_progress=lambda st, f, m: say("align", 0.05 + 0.45 * f, m))
+        T0, gate = alignment.T_target_source, 3 * alignment.inlier_distance
     else:
-        T0 = as_transform(T_init, name="T_init")
-        gate = 0.05 * float(np.linalg.norm(np.ptp(cad.vertices, axis=0)))
-    t_f = time.perf_counter()
-    failed_reason = None
-    fit = None
-    symmetry: dict = {}
+        alignment = None
+        T0, gate = as_transform(T_init, name="T_init"), 0.05 * float(np.linalg.norm(np.ptp(cad.vertices, axis=0)))
+    align_s = time.perf_counter() - t0
     if alignment is not None and not alignment.ok:
-        failed_reason = f"alignment to the CAD failed: {alignment.reason}"
-        T = T0
+        trust = Trust(trusted=False, problems=(f"alignment to the CAD failed: {alignment.reason}",))
+        return BestFit(T=T0, trust=trust, alignment=alignment, surface=None, symmetry={}, align_s=align_s)
+    say("fit", 0.55, "robust fit against the CAD surface")
+    T, fit = fit_to_surface(P, surface, T0, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed)
+    symmetry: dict = {}
+    if T_init is None:
+        say("fit", 0.65, "checking the part's symmetric poses")
+        T, fit, symmetry = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed)
+    if symmetry.get("ambiguous"):
+        trust = Trust(trusted=False, problems=(symmetry["message"],))
     else:
-        say("fit", 0.55, "robust fit against the CAD surface")
-        T, fit = fit_to_surface(P, surface, T0, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed)
-        if T_init is None:  # an orientation given by the user is the datum: never turned over
-            say("fit", 0.65, "checking the part's symmetric poses")
-            T, fit, symmetry = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed)
-        if symmetry.get("ambiguous"):
-            failed_reason = symmetry["message"]
-        elif fit.inlier_fraction < config.min_fit_inliers:
-            failed_reason = (
-                f"only {100 * fit.inlier_fraction:.0f}% of the scan fits the CAD surface (need "
-                f"{100 * config.min_fit_inliers:.0f}%): wrong part, wrong units or no overlap"
-            )
-    t_d = time.perf_counter()
-    say("deviation", 0.75, f"signed distance of {len(P)} points to {len(cad.faces)} triangles")
-    X = apply(T, P)
-    field_ = surface.signed_distance(X)
-    dev = field_.signed if config.signed else field_.distance
-    t_s = time.perf_counter()
-    tol = config.tolerance
-    stats = statistics(dev, tol, uncertain=field_.sign_uncertain)
-    if failed_reason is None:
-        regions, verdict, reason = _judge(X, dev, stats, tol, config.pass_pct, spacing, surface.check.messages, symmetry)
-        status = "ok"
-    else:
-        status, verdict, reason, regions = "failed", None, failed_reason, ()
-    say("done", 1.0, f"{status}: {reason}")
-    t_end = time.perf_counter()
-    timings = {
-        "align_s": t_f - t_a, "fit_s": t_d - t_f, "deviation_s": t_s - t_d, "stats_s": t_end - t_s, "total_s": t_end - t0,
-    }
-    return InspectionResult(
-        status, reason, verdict, T, stats, tol, config.pass_pct, config.signed, dev, field_.sign_uncertain, X, regions,
-        alignment, fit, surface.check, units, timings, config, spacing, symmetry,
-    )
+        # the Tukey kernel already bounds the fit's residuals: the overlap is what is judged
+        agreement = Agreement(fitness=fit.inlier_fraction, overlap=float("nan"), rmse=fit.rms, plane_rmse=fit.rms, tau=gate)
+        trust = verify(agreement, min_fitness=config.min_fit_inliers, max_plane_rmse_ratio=None,
+                       points="the scan's points", of="the CAD surface", hint=": wrong part, wrong units or no overlap")
+    return BestFit(T=T, trust=trust, alignment=alignment, surface=fit, symmetry=symmetry, align_s=align_s)
 
 
-def _judge(X, dev, stats, tol, pass_pct, spacing, check_messages, symmetry):
+def _judge(X, dev, stats, config: InspectConfig, spacing, check_messages, symmetry):
     """Worst regions, verdict and the reason line of a trusted inspection."""
+    tol, pass_pct = config.tolerance, config.pass_pct
     regions = tuple(worst_regions(X, dev, tol, radius=3 * max(spacing, 1e-12)))
     verdict = "pass" if stats.within_tolerance_pct >= pass_pct else "fail"
     reason = f"{stats.within_tolerance_pct:.2f}% of {stats.n} points within [{tol.lower:g}, {tol.upper:g}] (pass at {pass_pct:g}%)"
@@ -352,8 +379,7 @@ def rejudge(result: InspectionResult, tolerance: Tolerance, *, pass_pct: float |
     if not result.ok:
         return replace(result, tolerance=tolerance, pass_pct=config.pass_pct, stats=stats, config=config)
     regions, verdict, reason = _judge(
-        result.points_cad, result.deviations, stats, tolerance, config.pass_pct, result.scan_spacing,
-        result.mesh_check.messages, result.symmetry,
+        result.points_cad, result.deviations, stats, config, result.scan_spacing, result.mesh_check.messages, result.symmetry,
     )
     return replace(result, tolerance=tolerance, pass_pct=config.pass_pct, stats=stats, config=config, regions=regions,
                    verdict=verdict, reason=reason)

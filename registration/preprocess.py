@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 from ._o3d import cloud as _pc
 from ._o3d import o3d
 from .errors import InputError, ParameterError
+from .neighbors import CloudLevel, nearest
 
 log = logging.getLogger(__name__)
 
@@ -181,36 +182,6 @@ def auto_voxel(points: NDArray, *, target_points: int = 2500, spacing: float | N
             break
         v *= ratio ** 0.5
     return float(max(v, 2.0 * s))
-
-
-def nearest(tree, queries: NDArray, dist: float = np.inf, k: int = 1):
-    """k-nearest query on a scipy cKDTree: distances are inf (index n) beyond ``dist``. Threads
-    only pay off on large queries on these small machines (measured: one worker is faster up to
-    tens of thousands of points)."""
-    return tree.query(queries, k=k, distance_upper_bound=dist, workers=1 if len(queries) < 50_000 else -1)
-
-
-class CloudLevel:
-    """One resolution of a cloud in the local frame: points, a KD-tree, and oriented normals
-    (estimated on first use, with radius ``normal_radius``)."""
-
-    def __init__(self, voxel: float, points: NDArray, normal_radius: float | None, normals: NDArray | None = None) -> None:
-        from scipy.spatial import cKDTree
-
-        self.voxel = float(voxel)
-        self.points = np.ascontiguousarray(points, dtype=np.float64)
-        self.normal_radius = None if normal_radius is None else float(normal_radius)
-        self.tree = cKDTree(self.points)
-        self._normals = normals
-
-    @property
-    def normals(self) -> NDArray[np.float64]:
-        if self._normals is None:
-            self._normals = estimate_normals(self.points, self.normal_radius, max_nn=30 if self.normal_radius else 20)
-        return self._normals
-
-    def __len__(self) -> int:
-        return len(self.points)
 
 
 def make_level(

@@ -3,12 +3,28 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from typing import Literal, get_args
 
 import numpy as np
 
+from .errors import ParameterError
 from .global_align import GlobalResult
 from .icp import LevelReport
 from .transforms import Transform
+
+# Every status and verdict a result can carry, stated once (the front ends read these names).
+PairStatus = Literal["ok", "failed"]  # a registration or an inspection: trusted, or not (with the reason)
+Verdict = Literal["pass", "fail"]  # an inspected part: within its tolerance share, or rejected
+StitchStatus = Literal["ok", "partial", "failed"]  # every usable scan placed / some left out / fewer than two
+ScanStatus = Literal["placed", "unplaced", "duplicate", "unreadable"]
+EdgeStatus = Literal["kept", "rejected", "failed"]
+EdgeKind = Literal["global", "overlap"]
+
+
+def check_literal(name: str, value, kind) -> None:
+    """Refuse a status outside its Literal (a typo would otherwise reach the front ends)."""
+    if value not in get_args(kind):
+        raise ParameterError(f"{name} must be one of {', '.join(get_args(kind))}, got {value!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -22,7 +38,7 @@ class RegistrationResult:
     inlier_rmse : RMS distance of those source inliers
     """
 
-    status: str
+    status: PairStatus
     reason: str
     T_target_source: Transform
     fitness: float
@@ -35,6 +51,9 @@ class RegistrationResult:
     global_stage: GlobalResult | None
     timings: dict
     diagnostics: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        check_literal("status", self.status, PairStatus)
 
     @property
     def ok(self) -> bool:

@@ -16,9 +16,9 @@ from registration import Mesh, ParameterError, PointCloud, load_mesh, load_point
 from registration.config import StitchConfig
 from registration.deviation import Surface
 from registration.fusion import depth_image, estimate_viewpoint, known_viewpoint, tsdf_fuse
-from registration.posegraph import multiview_refine
+from registration.multiview.refine import multiview_refine
 from registration.preprocess import make_level
-from registration.stitch import stitch, stitch_files
+from registration.multiview import stitch, stitch_files
 from registration.transforms import apply, exp_se3, invert, make_transform, pose_error, random_rotation, read_stanford_conf
 
 from .conftest import BUNNY, SAMPLES

@@ -1,7 +1,7 @@
-"""Coarse-to-fine ICP: point-to-point, point-to-plane (own solver, robust kernels, trimming) and
+"""Coarse-to-fine ICP: point-to-point, point-to-plane (the ICP core's robust step, trimming) and
 generalized ICP (small_gicp). Each level reports why it stopped.
 
-Our point-to-plane / point-to-point loop is a Gauss-Newton step on the (optionally robust-weighted,
+Our point-to-plane / point-to-point loop is :func:`.core.robust_step` on the (optionally robust-weighted,
 optionally trimmed) residuals of nearest-neighbour pairs found in a scipy KD-tree built once per
 level; it exists because Open3D's ICP reports neither iterations nor the reason it stopped and has
 no trimming (see bench/align.py for the speed comparison of the whole pipeline).
@@ -12,16 +12,18 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .config import Convergence, IcpLevel
-from .errors import ParameterError
-from .preprocess import CloudLevel, nearest
-from .transforms import Transform, apply, exp_se3, project_to_rotation, rotation_angle_deg
+from ..config import Convergence, IcpLevel
+from ..neighbors import CloudLevel
+from ..transforms import Transform, apply, rotation_angle_deg
+from .core import agreement, correspond, robust_step
 
-REASONS = ("transform_change", "relative_change", "max_iterations", "too_few_correspondences")
+StopReason = Literal["transform_change", "relative_change", "max_iterations", "too_few_correspondences"]
+REASONS = get_args(StopReason)
 
 
 @dataclass(frozen=True)
@@ -29,7 +31,7 @@ class LevelReport:
     voxel: float
     max_correspondence_distance: float
     iterations: int
-    reason: str
+    reason: StopReason
     fitness: float
     inlier_rmse: float
     n_source: int
@@ -49,60 +51,6 @@ class IcpResult:
         return tuple(lv.iterations for lv in self.levels)
 
 
-def robust_scale(r: NDArray, kernel: str, dist: float) -> float:
-    """Kernel scale from the residuals themselves: sigma = 1.4826 MAD, then Tukey c = 4.685 sigma
-    and Huber k = 1.345 sigma (95 % efficiency under Gaussian noise), kept within
-    [0.25, 1] x dist (Tukey) or [0.05, 1] x dist (Huber) so it neither collapses nor exceeds the gate."""
-    sigma = 1.4826 * float(np.median(np.abs(r))) if len(r) else dist
-    if kernel == "tukey":
-        return float(np.clip(4.685 * sigma, 0.25 * dist, dist))
-    return float(np.clip(1.345 * sigma, 0.05 * dist, dist))
-
-
-def kernel_weights(r: NDArray, kernel: str, scale: float) -> NDArray:
-    """IRLS weights of a robust kernel for residuals ``r`` (Huber: k = scale, Tukey: c = scale)."""
-    a = np.abs(r)
-    if kernel == "none":
-        return np.ones_like(a)
-    if kernel == "huber":
-        return np.where(a <= scale, 1.0, scale / np.maximum(a, 1e-300))
-    if kernel == "tukey":
-        u = np.clip(a / scale, 0.0, 1.0)
-        return (1.0 - u * u) ** 2
-    raise ParameterError(f"unknown kernel {kernel!r}")
-
-
-def _kabsch(src: NDArray, tgt: NDArray, w: NDArray) -> Transform:
-    """Weighted least-squares rigid transform mapping ``src`` onto ``tgt`` (Umeyama without scale)."""
-    sw = w.sum()
-    cs, ct = (w @ src) / sw, (w @ tgt) / sw
-    H = ((src - cs) * w[:, None]).T @ (tgt - ct)
-    R = project_to_rotation(H.T)
-    T = np.eye(4)
-    T[:3, :3] = R
-    T[:3, 3] = ct - R @ cs
-    return T
-
-
-def plane_step(src: NDArray, tgt: NDArray, n: NDArray, w: NDArray) -> Transform:
-    """One Gauss-Newton step of the point-to-plane objective sum w (n.(R s + t - q))^2."""
-    r = np.einsum("ij,ij->i", src - tgt, n)
-    A = np.hstack([np.cross(src, n), n])
-    Aw = A * w[:, None]
-    H = Aw.T @ A
-    b = Aw.T @ r
-    H[np.diag_indices(6)] += 1e-9 * np.trace(H) + 1e-18
-    return exp_se3(np.linalg.solve(H, -b))
-
-
-def _evaluate(tree, P: NDArray, T: Transform, dist: float) -> tuple[float, float, NDArray, NDArray]:
-    d, j = nearest(tree, apply(T, P), dist)
-    ok = np.isfinite(d)
-    fit = float(ok.mean()) if len(P) else 0.0
-    rmse = float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else float("inf")
-    return fit, rmse, d, j
-
-
 def refine_level(
     src: CloudLevel, tgt: CloudLevel, T: Transform, level: IcpLevel, *, method: str, kernel: str,
     trim: float | None, conv: Convergence,
@@ -116,25 +64,12 @@ def refine_level(
     prev: tuple[float, float] | None = None
     reason, it = "max_iterations", 0
     for it in range(1, level.max_iterations + 1):
-        Sx = apply(T, S)
-        d, j = nearest(tgt.tree, Sx, dist)
-        ok = np.flatnonzero(np.isfinite(d))
-        if trim is not None and len(ok):
-            keep = max(6, int(np.ceil(trim * len(ok))))
-            ok = ok[np.argsort(d[ok])[:keep]]
-        if len(ok) < 6:
+        pairs = correspond(tgt, apply(T, S), dist, trim=trim, with_normals=method == "point_to_plane")
+        if len(pairs) < 6:
             reason = "too_few_correspondences"
             break
-        s, q = Sx[ok], tgt.points[j[ok]]
-        fit, rmse = len(ok) / len(S), float(np.sqrt(np.mean(d[ok] ** 2)))
-        if method == "point_to_plane":
-            nrm = tgt.normals[j[ok]]
-            r = np.einsum("ij,ij->i", s - q, nrm)
-            w = kernel_weights(r, kernel, robust_scale(r, kernel, dist))
-            dT = plane_step(s, q, nrm, w)
-        else:
-            w = kernel_weights(d[ok], kernel, robust_scale(d[ok], kernel, dist))
-            dT = _kabsch(s, q, w)
+        fit, rmse = len(pairs) / len(S), float(np.sqrt(np.mean(pairs.d ** 2)))
+        dT = robust_step(pairs, method, kernel=kernel, gate=dist).dT
         T = dT @ T
         if rotation_angle_deg(dT[:3, :3]) < conv.rotation_deg and np.linalg.norm(dT[:3, 3]) < conv.translation * level.voxel:
             reason = "transform_change"
@@ -145,8 +80,9 @@ def refine_level(
             reason = "relative_change"
             break
         prev = (fit, rmse)
-    fit, rmse, _, _ = _evaluate(tgt.tree, S, T, dist)  # on the (thinned) source the level used
-    rep = LevelReport(level.voxel, dist, it, reason, fit, rmse, len(S), len(tgt), time.perf_counter() - t0)
+    fit, rmse = agreement(S, tgt, T, dist)  # on the (thinned) source the level used
+    rep = LevelReport(voxel=level.voxel, max_correspondence_distance=dist, iterations=it, reason=reason, fitness=fit,
+                      inlier_rmse=rmse, n_source=len(S), n_target=len(tgt), time_s=time.perf_counter() - t0)
     return T, rep
 
 
@@ -169,9 +105,10 @@ def _level_gicp(src: CloudLevel, tgt: CloudLevel, T: Transform, level: IcpLevel,
         rotation_epsilon=np.radians(max(conv.rotation_deg, 1e-6)), translation_epsilon=conv.translation * level.voxel,
     )
     T = np.asarray(res.T_target_source, dtype=np.float64)
-    fit, rmse, _, _ = _evaluate(tgt.tree, src.points, T, dist)
+    fit, rmse = agreement(src.points, tgt, T, dist)
     reason = "transform_change" if res.converged else "max_iterations"
-    rep = LevelReport(level.voxel, dist, int(res.iterations), reason, fit, rmse, len(src), len(tgt), time.perf_counter() - t0)
+    rep = LevelReport(voxel=level.voxel, max_correspondence_distance=dist, iterations=int(res.iterations), reason=reason,
+                      fitness=fit, inlier_rmse=rmse, n_source=len(src), n_target=len(tgt), time_s=time.perf_counter() - t0)
     return T, rep
 
 
@@ -192,4 +129,4 @@ def refine_levels(
         if on_level is not None:
             on_level(k, rep)
     last = reports[-1]
-    return IcpResult(T, last.fitness, last.inlier_rmse, tuple(reports))
+    return IcpResult(T_target_source=T, fitness=last.fitness, inlier_rmse=last.inlier_rmse, levels=tuple(reports))

@@ -1,0 +1,105 @@
+"""The first stage of a stitch: the inputs named, validated, deduplicated and prepared with one
+voxel for all, and the scales every later stage derives from."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..config import AlignConfig, IcpLevel, StitchConfig
+from ..errors import InputError
+from ..geometry import PointCloud
+from ..io import load_points
+from ..pipeline import PreparedCloud, finest_voxel, prepare
+from ..preprocess import auto_voxel
+from .results import ScanReport
+
+
+def unique_names(names: list[str]) -> list[str]:
+    out, seen = [], {}
+    for nm in names:
+        k = seen.get(nm, 0)
+        seen[nm] = k + 1
+        out.append(nm if k == 0 else f"{nm}#{k + 1}")
+    return out
+
+
+def file_names(paths) -> list[str]:
+    """Scans by file name; the path as given where different files share a name; "#2" for a repeat."""
+    base = [Path(p).name for p in paths]
+    real = [os.path.realpath(p) for p in paths]
+    names = [b if len({r for bb, r in zip(base, real) if bb == b}) == 1 else str(p) for b, p in zip(base, paths)]
+    return unique_names(names)
+
+
+def read_scans(paths, names, say) -> tuple[list[PointCloud], list[ScanReport]]:
+    """Load every file; an unreadable one is reported (and left out), never fatal."""
+    clouds, skipped = [], []
+    for k, (p, nm) in enumerate(zip(paths, names)):
+        say("load", 0.05 * k / len(paths), f"reading {nm}")
+        try:
+            c = load_points(p)
+        except InputError as exc:
+            skipped.append(ScanReport(name=nm, status="unreadable", reason=exc.reason))
+            continue
+        clouds.append(replace(c, name=nm))
+    return clouds, skipped
+
+
+@dataclass(frozen=True, eq=False)
+class ScanSet:
+    """The usable scans, prepared; the inputs left out (duplicates, unreadable) by name; the sensor
+    origins known per scan (scan frame); and the input order for the reports."""
+
+    prepared: tuple[PreparedCloud, ...]
+    skipped: dict[str, ScanReport]
+    sensors: dict[str, NDArray]
+    order: tuple[str, ...]
+
+
+def prepare_scans(clouds, names, config: StitchConfig, *, skipped=(), order=None, viewpoints=None) -> ScanSet:
+    reports = {s.name: s for s in skipped}
+    prepared, seen, sensors = [], {}, {}
+    for c, nm in zip(clouds, names):
+        P = c.points if isinstance(c, PointCloud) else np.asarray(c, dtype=np.float64)
+        if isinstance(c, PointCloud) and c.meta.get("viewpoint") is not None:
+            sensors[nm] = np.asarray(c.meta["viewpoint"], dtype=np.float64)
+        try:
+            key = hashlib.sha1(np.ascontiguousarray(P, dtype=np.float64).tobytes()).hexdigest()
+            if key in seen:
+                reports[nm] = ScanReport(name=nm, status="duplicate", reason=f"same points as {seen[key]}: left out", n_points=len(P))
+                continue
+            p = prepare(P, config=config.align, name=nm)
+        except InputError as exc:
+            reports[nm] = ScanReport(name=nm, status="unreadable", reason=exc.reason, n_points=int(np.size(P) // 3))
+            continue
+        seen[key] = nm
+        prepared.append(p)
+    sensors.update({k: np.asarray(v, dtype=np.float64) for k, v in (viewpoints or {}).items()})
+    return ScanSet(prepared=tuple(prepared), skipped=reports, sensors=sensors,
+                   order=tuple(order if order is not None else names))
+
+
+@dataclass(frozen=True)
+class Scales:
+    """One global voxel for all scans, the finest level, and the pairwise registration settings:
+    edges only need the coarse pose (global stage + ICP at the global voxel, judged there); the
+    fine alignment is the joint multi-view ICP's job."""
+
+    voxel: float
+    finest: float
+    pair_config: AlignConfig
+
+
+def scales(prepared, config: StitchConfig) -> Scales:
+    a = config.align
+    V = a.voxel_size or max(auto_voxel(p.points, target_points=a.target_points, spacing=p.spacing) for p in prepared)
+    pair = replace(a, voxel_size=float(V), levels=a.levels or (IcpLevel(voxel=float(V), max_iterations=20),),
+                   hypotheses=min(a.hypotheses, config.pair_hypotheses),
+                   agreeing_hypotheses=min(a.agreeing_hypotheses, config.pair_hypotheses))
+    return Scales(voxel=float(V), finest=finest_voxel(V, [p.spacing for p in prepared]), pair_config=pair)
