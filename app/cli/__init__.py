@@ -1,0 +1,62 @@
+"""`scanqc` command line. Contract (stable): ../shared/DESIGN.md and the README.
+
+Exit codes: 0 success; 1 the computation ran but failed (registration could not be trusted);
+2 bad input (unreadable file, unknown format, empty cloud, bad option), with a one-line reason on
+stderr and no traceback. With ``--json`` exactly one JSON object is printed on stdout.
+
+One module per command family (align, inspect + inspect-batch, stitch, serve + api); each builds the
+job's request model (:mod:`app.requests`) and runs the job's task (:mod:`app.tasks`).
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+
+import typer
+
+from .align import align
+from .common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
+from .inspect import inspect, inspect_batch
+from .serve import api, serve
+from .stitch import stitch
+
+app = typer.Typer(
+    add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+    help="ScanQC: trustworthy 3D scan registration and inspection.",
+)
+app.command()(align)
+app.command()(inspect)
+app.command("inspect-batch")(inspect_batch)
+app.command()(stitch)
+app.command()(serve)
+app.command()(api)
+
+
+def _version(value: bool) -> None:
+    if value:
+        from registration import __version__
+
+        typer.echo(f"scanqc {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version and exit."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Log details on stderr."),
+) -> None:
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, stream=sys.stderr,
+                        format="%(levelname)s %(name)s: %(message)s")
+
+
+def main() -> None:
+    """Console-script entry point: typer's usage errors exit 2; nothing escapes as a traceback."""
+    try:
+        app()
+    except KeyboardInterrupt:
+        typer.echo("interrupted", err=True)
+        sys.exit(130)
+
+
+__all__ = ["app", "main", "EXIT_OK", "EXIT_FAILED", "EXIT_BAD_INPUT"]

@@ -1,0 +1,58 @@
+"""`scanqc align SOURCE TARGET`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ..requests import AlignRequest, Kernel, Method
+from .common import EXIT_FAILED, EXIT_OK, JSON_OPTION, QUIET_OPTION, emit, option, read_init, request, running
+
+
+def align(
+    source: Path = typer.Argument(..., help="Scan to move (PLY, PCD, XYZ/PTS/CSV, NPY, or a mesh: STL, OBJ, OFF, PLY, GLB)."),
+    target: Path = typer.Argument(..., help="Scan or mesh that stays fixed."),
+    voxel: Optional[float] = option(AlignRequest, "voxel"),
+    method: Method = option(AlignRequest, "method"),
+    kernel: Kernel = option(AlignRequest, "kernel"),
+    trim: Optional[float] = option(AlignRequest, "trim"),
+    seed: int = option(AlignRequest, "seed"),
+    init: Optional[Path] = typer.Option(None, "--init", help="Known 4x4 T_target_source (text or JSON): skips the global stage."),
+    save_aligned: Optional[Path] = typer.Option(None, "--save-aligned", help="Write the source moved into the target frame (PLY/PCD/XYZ, or a mesh format for a mesh)."),
+    as_json: bool = JSON_OPTION,
+    quiet: bool = QUIET_OPTION,
+) -> None:
+    """Register SOURCE onto TARGET; prints T_target_source (p_target = R p_source + t)."""
+    from ..tasks import align_files
+
+    req = request(AlignRequest, voxel=voxel, method=method, kernel=kernel, trim=trim, seed=seed, init=read_init(init),
+                  save_aligned=save_aligned is not None)
+    with running(quiet) as bar:
+        result, out = align_files(req, source, target, save_aligned=save_aligned, on_progress=bar)
+    if save_aligned is not None and not result.ok:
+        typer.echo(f"not writing {save_aligned}: registration failed", err=True)
+    emit(out, as_json, _print_human)
+    raise typer.Exit(EXIT_OK if result.ok else EXIT_FAILED)
+
+
+def _print_human(out: dict) -> None:
+    import numpy as np
+
+    typer.echo(f"{out['status'].upper()}: {out['reason']}")
+    typer.echo("T_target_source =")
+    for row in np.asarray(out["T_target_source"]):
+        typer.echo("  " + " ".join(f"{v: .9f}" for v in row))
+    typer.echo(
+        f"fitness {out['fitness']:.4f}  overlap {out['overlap']:.4f}  inlier RMSE {out['inlier_rmse']:.6g}  "
+        f"voxel {out['voxel_size']:.6g}  method {out['method']}"
+    )
+    lv = "  ".join(f"[{x['voxel']:.4g}: {x['iterations']} it, {x['reason']}]" for x in out["icp_levels"])
+    typer.echo(f"ICP levels: {lv}")
+    t = out["timings"]
+    typer.echo(
+        f"time: preprocess {t['preprocess_s']:.2f}s  global {t['global_s']:.2f}s  icp {t['icp_s']:.2f}s  total {t['total_s']:.2f}s"
+    )
+    if "aligned" in out:
+        typer.echo(f"aligned source written to {out['aligned']}")

@@ -1,0 +1,69 @@
+"""`scanqc serve` (the web UI and the REST API in one process) and `scanqc api` (the API alone)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .common import fail_input
+
+
+def _url_host(host: str) -> str:
+    return "127.0.0.1" if host in ("0.0.0.0", "") else (f"[{host}]" if ":" in host else host)
+
+
+def serve(
+    demo: bool = typer.Option(False, "--demo", help="Load the bundled samples: a scan and its CAD (inspected), and two scans to stitch."),
+    host: str = typer.Option("127.0.0.1", "--host", help="Interface to bind (loopback unless you say otherwise)."),
+    port: int = typer.Option(8080, "--port", help="Web UI port."),
+    api_port: int = typer.Option(8000, "--api-port", help="REST API port."),
+    max_upload_mb: float = typer.Option(512.0, "--max-upload-mb", help="Largest file accepted from the browser or the API."),
+    token: Optional[str] = typer.Option(None, "--token", help="API token (or $SCANQC_API_TOKEN); required when --host is not loopback."),
+    data_dir: Optional[Path] = typer.Option(None, "--data-dir", help="API jobs database and files (default: ~/.local/share/scanqc)."),
+) -> None:
+    """Start the web UI (viser) and the REST API in one process; prints both URLs."""
+    from .serve import PortBusy, check_port, start_api, start_ui, wait_forever
+
+    try:
+        if port == api_port:
+            raise PortBusy("--port and --api-port must differ")
+        if not 0 < max_upload_mb <= 1_000_000:
+            raise PortBusy("--max-upload-mb must be in (0, 1000000]")
+        check_port(host, port, "UI")
+        check_port(host, api_port, "API")
+        api = start_api(host, api_port, max_upload_mb=max_upload_mb, host=host, token=token,
+                        data_dir=None if data_dir is None else str(data_dir))
+        ui_server, _ = start_ui(host, port, demo=demo, max_upload_mb=max_upload_mb)
+    except (PortBusy, ValueError, OSError) as exc:
+        fail_input(str(exc))
+    typer.echo(f"ScanQC UI:  http://{_url_host(host)}:{port}")
+    typer.echo(f"ScanQC API: http://{_url_host(host)}:{api_port}/docs")
+    sys.stdout.flush()
+    wait_forever()
+    ui_server.stop()
+    api.should_exit = True
+
+
+def api(
+    host: str = typer.Option("127.0.0.1", "--host", help="Interface to bind (loopback unless you say otherwise)."),
+    port: int = typer.Option(8000, "--port", help="REST API port."),
+    max_upload_mb: float = typer.Option(512.0, "--max-upload-mb", help="Largest upload accepted."),
+    token: Optional[str] = typer.Option(None, "--token", help="API token (or $SCANQC_API_TOKEN); required when --host is not loopback."),
+    data_dir: Optional[Path] = typer.Option(None, "--data-dir", help="Jobs database and files (default: ~/.local/share/scanqc)."),
+) -> None:
+    """Start the REST API alone (OpenAPI docs at /docs)."""
+    from .serve import PortBusy, check_port, start_api, wait_forever
+
+    try:
+        check_port(host, port, "API")
+        server = start_api(host, port, max_upload_mb=max_upload_mb, host=host, token=token,
+                           data_dir=None if data_dir is None else str(data_dir))
+    except (PortBusy, ValueError, OSError) as exc:
+        fail_input(str(exc))
+    typer.echo(f"ScanQC API: http://{_url_host(host)}:{port}/docs")
+    sys.stdout.flush()
+    wait_forever()
+    server.should_exit = True

@@ -1,0 +1,66 @@
+"""`scanqc stitch SCAN... --out DIR`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ..requests import Fusion, StitchRequest
+from .common import EXIT_FAILED, EXIT_OK, JSON_OPTION, QUIET_OPTION, emit, fail_input, option, request, running
+
+
+def stitch(
+    scans: list[Path] = typer.Argument(..., help="Two or more partial scans of one object, same units (PLY, PCD, XYZ/PTS/CSV, NPY)."),
+    out: Path = typer.Option(..., "--out", help="Write poses.json, merged.ply, fused.ply and summary.json here."),
+    fuse: Fusion = option(StitchRequest, "fuse"),
+    voxel: Optional[float] = option(StitchRequest, "voxel"),
+    fusion_voxel: Optional[float] = option(StitchRequest, "fusion_voxel"),
+    seed: int = option(StitchRequest, "seed"),
+    as_json: bool = JSON_OPTION,
+    quiet: bool = QUIET_OPTION,
+) -> None:
+    """Stitch SCANS into one model in the first scan's frame: pairwise + pose graph + multi-view ICP, then fusion.
+
+    A scan that overlaps nothing, a duplicate or an unreadable file is reported and left out; the
+    rest is still stitched (exit 1 when anything was left out)."""
+    from ..tasks import stitch_paths
+
+    req = request(StitchRequest, fuse=fuse, voxel=voxel, fusion_voxel=fusion_voxel, seed=seed)
+    if len(scans) < 2:
+        fail_input("give at least two scans to stitch")
+    if out.exists() and not out.is_dir():
+        fail_input(f"--out {out} exists and is not a folder")
+    with running(quiet) as bar:
+        try:
+            result, summ = stitch_paths(req, scans, out, on_progress=bar)
+        except OSError as exc:
+            fail_input(f"cannot write to {out}: {exc.strerror or exc}")
+    for s in result.scans:
+        if s.status != "placed":
+            typer.echo(f"{s.status}: {s.name}: {s.reason}", err=True)
+    emit(summ, as_json, _print_stitch)
+    raise typer.Exit(EXIT_OK if result.ok else EXIT_FAILED)
+
+
+def _print_stitch(s: dict) -> None:
+    typer.echo(f"{s['status'].upper()}: {s['reason']}")
+    for sc in s["scans"]:
+        typer.echo(f"  {sc['name']:<28} {sc['status']:<10} {'' if sc['status'] == 'placed' else sc['reason']}")
+    kept = [e for e in s["edges"] if e["status"] == "kept"]
+    rej = [e for e in s["edges"] if e["status"] == "rejected"]
+    typer.echo(f"edges: {len(kept)} kept, {len(rej)} rejected, {sum(e['status'] == 'failed' for e in s['edges'])} failed")
+    for e in rej:
+        typer.echo(f"  rejected {e['source']} -> {e['target']}: {e['reason']}")
+    mv = s.get("multiview")
+    if mv:
+        typer.echo(f"multi-view ICP: {mv['pairs']} pairs, {mv['iterations']} it ({mv['reason']}), residual "
+                   f"{mv['rmse_before']:.4g} -> {mv['rmse_after']:.4g}")
+    if s.get("files", {}).get("mesh"):
+        typer.echo(f"mesh: {s['files']['mesh']}")
+    for w in s["diagnostics"].get("warnings", []):
+        typer.echo(f"note: {w}")
+    typer.echo("time: " + "  ".join(f"{k[:-2]} {v:.2f}s" for k, v in s["timings"].items()))
+    for k, v in (s.get("files") or {}).items():
+        typer.echo(f"{k}: {v}")

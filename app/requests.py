@@ -1,0 +1,211 @@
+"""One request model per job kind: what `scanqc align|inspect|stitch` take, what the REST API's
+`POST /api/alignments|inspections|stitches|batches` take, what the UI and batch jobs build.
+
+Each front end only adapts its own syntax (command-line options, multipart form fields, widgets)
+to these models; validation, defaults and error text live here, delegated to the library's own
+config checks, so the front ends cannot drift apart. Field names are the CLI's option names with
+``-`` as ``_``; input files (scans, CAD, the ``init`` matrix) are read by the front end.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Literal, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from registration.config import FUSIONS, KERNELS, METHODS
+
+Method = Literal[METHODS]  # type: ignore[valid-type]
+Kernel = Literal[KERNELS]  # type: ignore[valid-type]
+Fusion = Literal[FUSIONS]  # type: ignore[valid-type]
+from registration.units import TO_MM
+
+UNITS = tuple(TO_MM)
+Unit = Literal[UNITS]  # type: ignore[valid-type]
+Matrix = list[list[float]]
+
+HELP = {
+    "voxel": "Global-stage voxel size in file units (default: from the point spacing).",
+    "method": "Fine ICP objective.",
+    "kernel": "Robust kernel of the fine ICP.",
+    "trim": "Trimmed ICP: keep this fraction (0.1-1) of the best pairs.",
+    "seed": "Seed of the random choices (same inputs + seed = same answer).",
+    "init": "Known 4x4 transform of the moving data into the fixed frame (text or JSON): skips the global stage.",
+    "save_aligned": "Also write the source moved into the target frame.",
+    "tolerance": "Symmetric band +/- T (CAD units).",
+    "upper": "Upper limit of an asymmetric band.",
+    "lower": "Lower limit of an asymmetric band (negative = inside).",
+    "pass_pct": "Pass when at least this % of points is within tolerance.",
+    "unsigned": "Report unsigned distances.",
+    "scan_units": "Units of the scan: mm, cm, m, inch, ft, um.",
+    "cad_units": "Units of the CAD: mm, cm, m, inch, ft, um (STEP declares its own).",
+    "range": "Colour range +/- R of the deviation map (default: twice the band).",
+    "fuse": "Surface fusion of the posed scans.",
+    "fusion_voxel": "TSDF voxel / Poisson resolution (default: 2x the point spacing).",
+}
+
+
+def _finite(name: str, v):
+    if v is not None and not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite number, got {v!r}")
+    return v
+
+
+def _library(fn):
+    """Run the library's own config validation; its ParameterError becomes a validation error."""
+    from registration import ParameterError
+
+    try:
+        return fn()
+    except ParameterError as exc:
+        raise ValueError(str(exc)) from None
+
+
+class _Request(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    seed: int = Field(0, ge=0, le=2**31 - 1, description=HELP["seed"])
+    init: Optional[Matrix] = Field(None, description=HELP["init"])
+
+    @field_validator("init")
+    @classmethod
+    def _matrix(cls, v):
+        if v is None:
+            return v
+        from registration.transforms import as_transform
+
+        return _library(lambda: as_transform(v, name="init")).tolist()
+
+    def T_init(self):
+        import numpy as np
+
+        return None if self.init is None else np.asarray(self.init, dtype=np.float64)
+
+
+class AlignRequest(_Request):
+    """``scanqc align SOURCE TARGET`` / ``POST /api/alignments``."""
+
+    voxel: Optional[float] = Field(None, description=HELP["voxel"])
+    method: Method = Field("point_to_plane", description=HELP["method"])
+    kernel: Kernel = Field("tukey", description=HELP["kernel"])
+    trim: Optional[float] = Field(None, description=HELP["trim"])
+    save_aligned: bool = Field(False, description=HELP["save_aligned"])
+
+    @model_validator(mode="after")
+    def _check(self):
+        _finite("voxel", self.voxel)
+        _finite("trim", self.trim)
+        self.to_config()
+        return self
+
+    def to_config(self):
+        from registration import AlignConfig
+
+        return _library(lambda: AlignConfig(voxel_size=self.voxel, method=self.method, kernel=self.kernel, trim=self.trim))
+
+
+class InspectRequest(_Request):
+    """``scanqc inspect SCAN CAD`` / ``POST /api/inspections`` (and every part of a batch)."""
+
+    tolerance: Optional[float] = Field(None, description=HELP["tolerance"])
+    upper: Optional[float] = Field(None, description=HELP["upper"])
+    lower: Optional[float] = Field(None, description=HELP["lower"])
+    pass_pct: float = Field(99.5, description=HELP["pass_pct"])
+    unsigned: bool = Field(False, description=HELP["unsigned"])
+    scan_units: Optional[Unit] = Field(None, description=HELP["scan_units"])
+    cad_units: Optional[Unit] = Field(None, description=HELP["cad_units"])
+    range: Optional[float] = Field(None, description=HELP["range"])
+
+    @model_validator(mode="after")
+    def _check(self):
+        for name in ("tolerance", "upper", "lower", "pass_pct", "range"):
+            _finite(name, getattr(self, name))
+        if self.range is not None and not self.range > 0:
+            raise ValueError(f"range must be positive, got {self.range!r}")
+        self.to_config()
+        return self
+
+    def tolerance_band(self):
+        from registration.deviation import Tolerance
+
+        if self.tolerance is not None and (self.upper is not None or self.lower is not None):
+            raise ValueError("give either tolerance or upper/lower, not both")
+        if self.tolerance is not None:
+            return _library(lambda: Tolerance.symmetric(self.tolerance))
+        if self.upper is None:
+            raise ValueError("a tolerance is required: tolerance T, or upper U [and lower L]")
+        lower = self.lower if self.lower is not None else (0.0 if self.unsigned else -self.upper)
+        return _library(lambda: Tolerance(self.upper, lower))
+
+    def to_config(self):
+        from registration.inspect import InspectConfig
+
+        tol = self.tolerance_band()
+        return _library(lambda: InspectConfig(tol, pass_pct=self.pass_pct, signed=not self.unsigned,
+                                              scan_units=self.scan_units, cad_units=self.cad_units))
+
+
+class StitchRequest(BaseModel):
+    """``scanqc stitch SCAN...`` / ``POST /api/stitches``."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    fuse: Fusion = Field("tsdf", description=HELP["fuse"])
+    voxel: Optional[float] = Field(None, description=HELP["voxel"])
+    fusion_voxel: Optional[float] = Field(None, description=HELP["fusion_voxel"])
+    seed: int = Field(0, ge=0, le=2**31 - 1, description=HELP["seed"])
+
+    @model_validator(mode="after")
+    def _check(self):
+        _finite("voxel", self.voxel)
+        _finite("fusion_voxel", self.fusion_voxel)
+        self.to_config()
+        return self
+
+    def to_config(self):
+        from dataclasses import replace
+
+        from registration import StitchConfig
+
+        def build():
+            base = StitchConfig()
+            align = base.align if self.voxel is None else replace(base.align, voxel_size=self.voxel)
+            return StitchConfig(align=align, fusion=self.fuse, fusion_voxel=self.fusion_voxel)
+
+        return _library(build)
+
+
+def problem(exc: ValidationError) -> str:
+    """One line naming every invalid field and why: the text the CLI prints and the API answers."""
+    parts = []
+    for e in exc.errors():
+        msg = str(e.get("msg", "")).removeprefix("Value error, ")
+        loc = ".".join(str(x) for x in e.get("loc", ()) if x not in ("body", "query"))
+        parts.append(msg if not loc or msg.startswith(loc.split(".")[0]) else f"{loc}: {msg}")
+    return "; ".join(parts)
+
+
+def build(model: type[BaseModel], **fields):
+    """The model from front-end values; a :class:`RequestError` with :func:`problem`'s text."""
+    try:
+        return model(**fields)
+    except ValidationError as exc:
+        raise RequestError(problem(exc)) from None
+
+
+class RequestError(ValueError):
+    """An invalid request (bad option or form field): exit 2 in the CLI, 422 in the API."""
+
+
+def parse_matrix(text: str, *, name: str):
+    """A 4x4 matrix from text (16 numbers, whitespace or commas) or JSON (nested list)."""
+    import numpy as np
+
+    try:
+        t = text.strip()
+        M = np.asarray(json.loads(t), dtype=np.float64) if t.startswith("[") else np.loadtxt(t.replace(",", " ").splitlines())
+        return M.reshape(4, 4).tolist()
+    except (ValueError, TypeError) as exc:
+        raise RequestError(f"{name}: cannot read a 4x4 matrix ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None

@@ -1,0 +1,96 @@
+"""The jobs every front end runs: one function per job kind, from a request model and file paths
+to the library's result and the JSON summary (the CLI's ``--json`` object, the API job's
+``result``). The CLI, the API workers, the batches and the UI call these, never their own copies."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable, Optional
+
+from .requests import AlignRequest, InspectRequest, StitchRequest
+
+Progress = Callable[[str, float, str], None]
+
+
+def _quiet(stage: str, fraction: float, message: str) -> None:
+    pass
+
+
+def load_scan(path, *, name: Optional[str] = None):
+    """A scan for inspection: a cloud, or a mesh's vertices (a scan delivered as a mesh)."""
+    from registration import Mesh, PointCloud, load
+
+    g = load(path)
+    return PointCloud(g.vertices, None, None, name or str(path)) if isinstance(g, Mesh) else g
+
+
+def align_files(req: AlignRequest, source, target, *, save_aligned: Optional[Path] = None,
+                on_progress: Progress = _quiet) -> tuple[object, dict]:
+    """Register SOURCE onto TARGET; writes the moved source to ``save_aligned`` only when trusted."""
+    from registration import __version__, align, load
+
+    src, tgt = load(source), load(target)
+    result = align(src, tgt, config=req.to_config(), seed=req.seed, T_init=req.T_init(), on_progress=on_progress)
+    out = result.to_dict()
+    out.update({"source": str(source), "target": str(target), "config": req.to_config().to_dict(), "version": __version__})
+    if save_aligned is not None and result.ok:
+        out["aligned"] = _save_aligned(src, result.T_target_source, save_aligned)
+    return result, out
+
+
+def _save_aligned(src, T, path: Path) -> str:
+    from registration import Mesh, save_mesh, save_points
+    from registration.transforms import apply
+
+    if isinstance(src, Mesh):
+        save_mesh(path, Mesh(apply(T, src.vertices), src.faces, src.name))
+    else:
+        save_points(path, src.transformed(T))
+    return str(path)
+
+
+def inspect_files(req: InspectRequest, scan, cad, *, out: Optional[Path] = None, scan_name: Optional[str] = None,
+                  cad_name: Optional[str] = None, callouts=None, on_progress: Progress = _quiet,
+                  cad_mesh=None) -> tuple[object, dict]:
+    """Inspect SCAN against CAD; with ``out`` every report file is written there."""
+    from registration import load_mesh
+    from registration.inspect import inspect
+
+    mesh = cad_mesh if cad_mesh is not None else load_mesh(cad)
+    result = inspect(load_scan(scan, name=scan_name), mesh, config=req.to_config(), T_init=req.T_init(), seed=req.seed,
+                     on_progress=on_progress)
+    return result, report_inspection(result, req, mesh, out=out, scan_name=scan_name or str(scan),
+                                     cad_name=cad_name or str(cad), callouts=callouts, on_progress=on_progress)
+
+
+def report_inspection(result, req: InspectRequest, mesh, *, out, scan_name: str, cad_name: str, callouts=None,
+                      on_progress: Progress = _quiet) -> dict:
+    """The inspection's summary, and its report files when ``out`` is given."""
+    if out is None:
+        from .report.writers import summary
+
+        summ = summary(result, scan_path=scan_name, cad_path=cad_name)
+    else:
+        from .report import write_all
+
+        on_progress("report", 0.97, f"writing reports to {out}")
+        summ = write_all(result, Path(out), scan_path=scan_name, cad_path=cad_name, cad_mesh=mesh, callouts=callouts,
+                         color_range=req.range)
+    return summ
+
+
+def stitch_paths(req: StitchRequest, paths, out: Path, *, names=None, on_progress: Progress = _quiet) -> tuple[object, dict]:
+    """Stitch the files and write poses.json, merged.ply, fused.ply and summary.json into ``out``."""
+    from registration import stitch_files
+
+    from .stitch_out import write_stitch
+
+    config = req.to_config()
+    result = stitch_files([str(p) for p in paths], config=config, seed=req.seed, on_progress=on_progress)
+    if not any(s.status != "unreadable" for s in result.scans):
+        from registration import InputError
+
+        raise InputError("no scan could be read (" + "; ".join(f"{s.name}: {s.reason}" for s in result.scans) + ")")
+    on_progress("write", 0.99, f"writing {out}")
+    summ = write_stitch(result, Path(out), inputs=list(names or [str(p) for p in paths]), config=config)
+    return result, summ
