@@ -63,10 +63,14 @@ def _library(fn):
         raise ValueError(str(exc)) from None
 
 
-class _Request(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+class _Model(BaseModel):
+    # extra fields are ignored, not refused: a multipart form also carries the uploaded files
+    model_config = ConfigDict(frozen=True)
 
-    seed: int = Field(0, ge=0, le=2**31 - 1, description=HELP["seed"])
+
+class _Init(_Model):
+    """The ``init`` matrix (the CLI reads it from ``--init FILE``, the API from the ``init`` upload)."""
+
     init: Optional[Matrix] = Field(None, description=HELP["init"])
 
     @field_validator("init")
@@ -84,9 +88,14 @@ class _Request(BaseModel):
         return None if self.init is None else np.asarray(self.init, dtype=np.float64)
 
 
-class AlignRequest(_Request):
-    """``scanqc align SOURCE TARGET`` / ``POST /api/alignments``."""
+def _seed():
+    return Field(0, ge=0, le=2**31 - 1, description=HELP["seed"])
 
+
+class AlignOptions(_Model):
+    """The options of ``scanqc align SOURCE TARGET`` / ``POST /api/alignments`` (form fields)."""
+
+    seed: int = _seed()
     voxel: Optional[float] = Field(None, description=HELP["voxel"])
     method: Method = Field("point_to_plane", description=HELP["method"])
     kernel: Kernel = Field("tukey", description=HELP["kernel"])
@@ -106,9 +115,11 @@ class AlignRequest(_Request):
         return _library(lambda: AlignConfig(voxel_size=self.voxel, method=self.method, kernel=self.kernel, trim=self.trim))
 
 
-class InspectRequest(_Request):
-    """``scanqc inspect SCAN CAD`` / ``POST /api/inspections`` (and every part of a batch)."""
+class InspectOptions(_Model):
+    """The options of ``scanqc inspect SCAN CAD`` / ``POST /api/inspections`` (and of every part of
+    a batch), form fields in the API."""
 
+    seed: int = _seed()
     tolerance: Optional[float] = Field(None, description=HELP["tolerance"])
     upper: Optional[float] = Field(None, description=HELP["upper"])
     lower: Optional[float] = Field(None, description=HELP["lower"])
@@ -147,15 +158,21 @@ class InspectRequest(_Request):
                                               scan_units=self.scan_units, cad_units=self.cad_units))
 
 
-class StitchRequest(BaseModel):
-    """``scanqc stitch SCAN...`` / ``POST /api/stitches``."""
+class AlignRequest(AlignOptions, _Init):
+    """A whole alignment request: the options and the ``init`` matrix."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
+
+class InspectRequest(InspectOptions, _Init):
+    """A whole inspection request: the options and the ``init`` matrix."""
+
+
+class StitchRequest(_Model):
+    """``scanqc stitch SCAN...`` / ``POST /api/stitches``."""
 
     fuse: Fusion = Field("tsdf", description=HELP["fuse"])
     voxel: Optional[float] = Field(None, description=HELP["voxel"])
     fusion_voxel: Optional[float] = Field(None, description=HELP["fusion_voxel"])
-    seed: int = Field(0, ge=0, le=2**31 - 1, description=HELP["seed"])
+    seed: int = _seed()
 
     @model_validator(mode="after")
     def _check(self):
@@ -177,10 +194,11 @@ class StitchRequest(BaseModel):
         return _library(build)
 
 
-def problem(exc: ValidationError) -> str:
-    """One line naming every invalid field and why: the text the CLI prints and the API answers."""
+def problem(errors) -> str:
+    """One line naming every invalid field and why (from pydantic's or FastAPI's error list): the
+    text the CLI prints and the API answers."""
     parts = []
-    for e in exc.errors():
+    for e in errors:
         msg = str(e.get("msg", "")).removeprefix("Value error, ")
         loc = ".".join(str(x) for x in e.get("loc", ()) if x not in ("body", "query"))
         parts.append(msg if not loc or msg.startswith(loc.split(".")[0]) else f"{loc}: {msg}")
@@ -188,11 +206,15 @@ def problem(exc: ValidationError) -> str:
 
 
 def build(model: type[BaseModel], **fields):
-    """The model from front-end values; a :class:`RequestError` with :func:`problem`'s text."""
+    """The model from front-end values; a :class:`RequestError` with :func:`problem`'s text. A field
+    the model does not have is a programming error (models ignore extra fields only for forms)."""
+    unknown = set(fields) - set(model.model_fields)
+    if unknown:
+        raise TypeError(f"{model.__name__} has no field(s) {', '.join(sorted(unknown))}")
     try:
         return model(**fields)
     except ValidationError as exc:
-        raise RequestError(problem(exc)) from None
+        raise RequestError(problem(exc.errors())) from None
 
 
 class RequestError(ValueError):

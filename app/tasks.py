@@ -86,7 +86,7 @@ def stitch_paths(req: StitchRequest, paths, out: Path, *, names=None, on_progres
     from .stitch_out import write_stitch
 
     config = req.to_config()
-    result = stitch_files([str(p) for p in paths], config=config, seed=req.seed, on_progress=on_progress)
+    result = stitch_files([str(p) for p in paths], names=names, config=config, seed=req.seed, on_progress=on_progress)
     if not any(s.status != "unreadable" for s in result.scans):
         from registration import InputError
 

@@ -1,5 +1,5 @@
 """Jobs for the REST API: an embedded SQLite store plus a data folder, and a bounded pool of worker
-processes. Workers write their own progress into the store (WAL mode), so the server process only
+processes (their bodies: :mod:`.workers`). Workers write their own progress into the store (WAL mode), so the server process only
 reads; a job left queued or running by a server that died is marked failed on the next start."""
 
 from __future__ import annotations
@@ -59,20 +59,21 @@ class JobStore:
         with _connect(self.db) as con:
             return con.execute("SELECT COUNT(*) FROM jobs WHERE status IN ('queued', 'running')").fetchone()[0]
 
-    def create(self, kind: str, params: dict) -> str:
+    def create(self, kind: str, params: dict, *, status: str = "queued") -> str:
         with self._lock:
-            if self.pending() >= self.max_pending:
+            if status == "queued" and self.pending() >= self.max_pending:
                 raise QueueFull(f"{self.max_pending} jobs are already queued or running; try again later")
             job_id = uuid.uuid4().hex
             now = time.time()
             with _connect(self.db) as con:
                 con.execute("INSERT INTO jobs (id, kind, status, progress, stage, params, created, updated) VALUES (?,?,?,?,?,?,?,?)",
-                            (job_id, kind, "queued", 0.0, "queued", json.dumps(params), now, now))
+                            (job_id, kind, status, 0.0, status, json.dumps(params), now, now))
             self.job_dir(job_id).mkdir(parents=True, exist_ok=True)
             return job_id
 
-    def submit(self, job_id: str, fn, *args) -> None:
-        fut = self.pool.submit(fn, str(self.db), job_id, str(self.job_dir(job_id)), *args)
+    def submit(self, job_id: str, fn, paths: list[str], params: dict) -> None:
+        """Run ``fn(db, job_id, folder, paths, params)`` in a worker process."""
+        fut = self.pool.submit(fn, str(self.db), job_id, str(self.job_dir(job_id)), paths, params)
         fut.add_done_callback(lambda f: self._finished(job_id, f))
 
     def _finished(self, job_id: str, fut) -> None:
@@ -130,83 +131,3 @@ def update(db: str, job_id: str, **fields) -> None:
     cols = ", ".join(f"{k}=?" for k in fields)
     with _connect(Path(db)) as con:
         con.execute(f"UPDATE jobs SET {cols} WHERE id=?", (*fields.values(), job_id))
-
-
-_PARENT: list[int] = []
-
-
-def _start_worker() -> None:
-    """Remember the server process: a worker orphaned by a killed server stops at its next report
-    instead of writing into a store that the restarted server has already reconciled."""
-    _PARENT[:] = [os.getppid()]
-
-
-def _orphaned() -> bool:
-    return bool(_PARENT) and os.getppid() != _PARENT[0]
-
-
-def _progress(db: str, job_id: str):
-    last = [0.0]
-
-    def say(stage: str, fraction: float, message: str) -> None:
-        if _orphaned():
-            os._exit(3)
-        now = time.time()
-        if now - last[0] > 0.2 or fraction >= 1.0:
-            last[0] = now
-            update(db, job_id, status="running", progress=float(min(max(fraction, 0.0), 0.99)), stage=f"{stage}: {message}"[:300])
-
-    return say
-
-
-def run_inspection(db: str, job_id: str, folder: str, scan: str, cad: str, params: dict) -> None:
-    """Worker-process body of an inspection job."""
-    from registration import InputError, Mesh, ParameterError, PointCloud, load, load_mesh
-    from registration.deviation import Tolerance
-    from registration.inspect import InspectConfig, inspect
-    from registration.result import jsonable
-
-    from ..report import write_all
-
-    _start_worker()
-    update(db, job_id, status="running", stage="loading")
-    try:
-        if params.get("upper") is not None:
-            tol = Tolerance(float(params["upper"]), float(params["lower"] if params.get("lower") is not None else -params["upper"]))
-        else:
-            tol = Tolerance.symmetric(float(params["tolerance"]))
-        cfg = InspectConfig(tol, pass_pct=float(params.get("pass_pct") or 99.5))
-        geom = load(scan)
-        if isinstance(geom, Mesh):
-            geom = PointCloud(geom.vertices, None, None, params.get("scan_name", "scan"))
-        mesh = load_mesh(cad)
-        result = inspect(geom, mesh, config=cfg, on_progress=_progress(db, job_id))
-        summ = write_all(result, Path(folder) / "out", scan_path=params.get("scan_name", "scan"),
-                         cad_path=params.get("cad_name", "cad"), cad_mesh=mesh)
-        summ.pop("files", None)
-        status = "done"
-        if _orphaned():
-            os._exit(3)
-        update(db, job_id, status=status, progress=1.0, stage="done", result=json.dumps(jsonable(summ), allow_nan=False),
-               verdict=result.verdict, error=None if result.ok else result.reason)
-    except (InputError, ParameterError, ValueError, MemoryError) as exc:
-        update(db, job_id, status="failed", stage="failed", error=str(exc) or type(exc).__name__)
-    except Exception as exc:  # noqa: BLE001 - a job ends failed with its reason, whatever broke
-        update(db, job_id, status="failed", stage="failed", error=f"internal error: {type(exc).__name__}: {exc}"[:1000])
-
-
-def run_alignment(db: str, job_id: str, folder: str, source: str, target: str, params: dict) -> None:
-    from registration import AlignConfig, InputError, ParameterError, align, load
-    from registration.result import jsonable
-
-    _start_worker()
-    update(db, job_id, status="running", stage="loading")
-    try:
-        cfg = AlignConfig(voxel_size=params.get("voxel"), method=params.get("method") or "point_to_plane")
-        r = align(load(source), load(target), config=cfg, on_progress=_progress(db, job_id))
-        update(db, job_id, status="done", progress=1.0, stage="done", result=json.dumps(jsonable(r.to_dict()), allow_nan=False),
-               error=None if r.ok else r.reason)
-    except (InputError, ParameterError, ValueError, MemoryError) as exc:
-        update(db, job_id, status="failed", stage="failed", error=str(exc) or type(exc).__name__)
-    except Exception as exc:  # noqa: BLE001
-        update(db, job_id, status="failed", stage="failed", error=f"internal error: {type(exc).__name__}: {exc}"[:1000])

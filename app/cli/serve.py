@@ -25,7 +25,7 @@ def serve(
     data_dir: Optional[Path] = typer.Option(None, "--data-dir", help="API jobs database and files (default: ~/.local/share/scanqc)."),
 ) -> None:
     """Start the web UI (viser) and the REST API in one process; prints both URLs."""
-    from .serve import PortBusy, check_port, start_api, start_ui, wait_forever
+    from ..serve import PortBusy, check_port, start_api, start_ui, wait_forever
 
     try:
         if port == api_port:
@@ -55,7 +55,7 @@ def api(
     data_dir: Optional[Path] = typer.Option(None, "--data-dir", help="Jobs database and files (default: ~/.local/share/scanqc)."),
 ) -> None:
     """Start the REST API alone (OpenAPI docs at /docs)."""
-    from .serve import PortBusy, check_port, start_api, wait_forever
+    from ..serve import PortBusy, check_port, start_api, wait_forever
 
     try:
         check_port(host, port, "API")

@@ -49,13 +49,16 @@ class _Clock:
         return {**self.timings, "total_s": time.perf_counter() - self.start}
 
 
-def stitch_files(paths: Sequence[str | os.PathLike], *, config: StitchConfig = StitchConfig(), seed: int = 0,
-                 on_progress: Progress | None = None) -> StitchResult:
+def stitch_files(paths: Sequence[str | os.PathLike], *, names: Sequence[str] | None = None,
+                 config: StitchConfig = StitchConfig(), seed: int = 0, on_progress: Progress | None = None) -> StitchResult:
     """Load the files (an unreadable one is reported and left out) and :func:`stitch` them.
-    Scans are named by file name (the path as given when two share a name)."""
+    Scans are named by ``names`` when given (an upload's own name), else by file name (the path as
+    given when two share a name)."""
     if not paths:
         raise ParameterError("no scans given")
-    names = file_names(paths)
+    if names is not None and len(names) != len(paths):
+        raise ParameterError(f"{len(names)} names for {len(paths)} files")
+    names = file_names(paths) if names is None else unique_names([str(n) for n in names])
     clouds, skipped = read_scans(paths, names, on_progress or (lambda stage, frac, msg: None))
     return stitch(clouds, config=config, seed=seed, on_progress=on_progress, skipped=skipped, _order=names)
 

@@ -1,0 +1,35 @@
+"""POST /api/alignments and the alignment job routes."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, File, Form, UploadFile
+
+from ..requests import AlignOptions, AlignRequest
+from .context import Context, ctx, init_matrix, launch, request_model
+from .jobroutes import add_job_routes
+from .models import AlignmentJob, Created
+
+FILES = {"aligned.ply": "application/octet-stream"}
+
+router = APIRouter(tags=["alignments"])
+
+
+@router.post("/api/alignments", status_code=202, response_model=Created, operation_id="create_alignment")
+async def create_alignment(
+    options: Annotated[AlignOptions, Form()], source: UploadFile = File(...), target: UploadFile = File(...),
+    init: UploadFile | None = File(None, description="Known 4x4 T_target_source (text or JSON): skips the global stage."),
+    c: Context = Depends(ctx),
+) -> dict:
+    """Register source onto target (the options of `scanqc align`); with save_aligned the moved
+    source is served as aligned.ply when the registration is trusted."""
+    from .workers import run_alignment
+
+    req = request_model(AlignRequest, options, init=await init_matrix(init))
+    return await launch(c, "alignment", {"request": req.model_dump()},
+                        [(source, "source", c.point_exts, "source"), (target, "target", c.point_exts, "target")],
+                        run_alignment)
+
+
+add_job_routes(router, "alignment", "alignments", AlignmentJob, FILES)

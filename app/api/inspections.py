@@ -1,0 +1,94 @@
+"""POST /api/inspections and POST /api/batches (one inspection job per scan), with the inspection
+job routes."""
+
+from __future__ import annotations
+
+import shutil
+from typing import Annotated
+
+from fastapi import APIRouter, Depends, File, Form, HTTPException, UploadFile
+
+from ..requests import InspectOptions, InspectRequest
+from .context import Context, ctx, init_matrix, launch, request_model, save_upload, upload_name
+from .jobroutes import add_job_routes
+from .models import Batch, BatchCreated, Created, InspectionJob
+
+FILES = {"report.pdf": "application/pdf", "report.html": "text/html", "deviations.csv": "text/csv",
+         "deviation.ply": "application/octet-stream", "summary.json": "application/json"}
+
+router = APIRouter(tags=["inspections"])
+
+
+@router.post("/api/inspections", status_code=202, response_model=Created, operation_id="create_inspection")
+async def create_inspection(
+    options: Annotated[InspectOptions, Form()], scan: UploadFile = File(...), cad: UploadFile = File(...),
+    init: UploadFile | None = File(None, description="Known 4x4 T_cad_scan (text or JSON): skips the global stage."),
+    c: Context = Depends(ctx),
+) -> dict:
+    """Inspect a scan against its CAD (the options of `scanqc inspect`)."""
+    from .workers import run_inspection
+
+    req = request_model(InspectRequest, options, init=await init_matrix(init))
+    params = {"request": req.model_dump(), "scan_name": upload_name(scan, "scan"), "cad_name": upload_name(cad, "cad")}
+    return await launch(c, "inspection", params, [(scan, "scan", c.point_exts, "scan"), (cad, "cad", c.mesh_exts, "cad")],
+                        run_inspection)
+
+
+add_job_routes(router, "inspection", "inspections", InspectionJob, FILES)
+
+
+@router.post("/api/batches", status_code=202, response_model=BatchCreated, operation_id="create_batch")
+async def create_batch(
+    options: Annotated[InspectOptions, Form()], cad: UploadFile = File(...), scans: list[UploadFile] = File(...),
+    c: Context = Depends(ctx),
+) -> dict:
+    """Many scans against one CAD: one inspection job per scan (the same jobs and options as
+    /api/inspections). Every upload is checked before any job is queued."""
+    from .jobs import QueueFull
+    from .workers import run_inspection
+
+    req = request_model(InspectRequest, options)
+    if not scans:
+        raise HTTPException(422, "give at least one scan")
+    if c.store.pending() + len(scans) > c.store.max_pending:
+        raise HTTPException(429, f"{len(scans)} jobs would exceed the queue of {c.store.max_pending}; try again later")
+    batch_id = c.store.create("batch", {"jobs": []}, status="done")  # a batch runs nothing itself
+    staged: list[str] = []
+    try:
+        bdir = c.store.job_dir(batch_id)
+        cad_path = await save_upload(c, cad, bdir, "cad", c.mesh_exts, "cad")
+        jobs = []
+        for k, up in enumerate(scans):
+            params = {"request": req.model_dump(), "batch": batch_id, "scan_name": upload_name(up, f"scan{k}"),
+                      "cad_name": upload_name(cad, "cad")}
+            job_id = c.store.create("inspection", params)
+            staged.append(job_id)
+            d = c.store.job_dir(job_id)
+            s_path = await save_upload(c, up, d, "scan", c.point_exts, f"scan {k + 1}")
+            shutil.copyfile(cad_path, d / cad_path.name)
+            jobs.append((job_id, [str(s_path), str(d / cad_path.name)], params))
+    except (HTTPException, QueueFull, OSError) as exc:
+        for j in staged:
+            c.store.delete(j, "inspection")
+        c.store.delete(batch_id, "batch")
+        if isinstance(exc, QueueFull):
+            raise HTTPException(429, str(exc)) from None
+        raise
+    c.store.set_params(batch_id, {"jobs": [j[0] for j in jobs]}, status="done")
+    for job_id, paths, params in jobs:
+        c.store.submit(job_id, run_inspection, paths, params)
+    return {"id": batch_id, "jobs": [j[0] for j in jobs]}
+
+
+@router.get("/api/batches/{batch_id}", response_model=Batch, operation_id="get_batch")
+def get_batch(batch_id: str, c: Context = Depends(ctx)) -> dict:
+    b = c.store.get(batch_id, "batch", with_params=True)
+    if b is None:
+        raise HTTPException(404, f"no batch {batch_id}")
+    jobs = [j for j in (c.store.get(i, "inspection") for i in b["params"]["jobs"]) if j is not None]
+    for j in jobs:
+        j.pop("result", None)
+    states = {j["status"] for j in jobs}
+    status = "running" if states & {"queued", "running"} else ("failed" if "failed" in states else "done")
+    return {"id": batch_id, "status": status, "jobs": jobs, "progress": sum(j["progress"] for j in jobs) / max(1, len(jobs)),
+            "verdicts": {v: sum(j["verdict"] == v for j in jobs) for v in ("pass", "fail")}}

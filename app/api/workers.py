@@ -1,0 +1,107 @@
+"""Worker-process bodies of the API's jobs: each rebuilds the job's request model from the stored
+params and runs the same task as the CLI (:mod:`app.tasks`), writing progress and the result into
+the store. A worker orphaned by a killed server stops at its next report."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from .jobs import update
+
+_PARENT: list[int] = []
+
+
+def _start_worker() -> None:
+    """Remember the server process: a worker orphaned by a killed server stops at its next report
+    instead of writing into a store that the restarted server has already reconciled."""
+    _PARENT[:] = [os.getppid()]
+
+
+def _orphaned() -> bool:
+    return bool(_PARENT) and os.getppid() != _PARENT[0]
+
+
+def _progress(db: str, job_id: str):
+    import time
+
+    last = [0.0]
+
+    def say(stage: str, fraction: float, message: str) -> None:
+        if _orphaned():
+            os._exit(3)
+        now = time.time()
+        if now - last[0] > 0.2 or fraction >= 1.0:
+            last[0] = now
+            update(db, job_id, status="running", progress=float(min(max(fraction, 0.0), 0.99)), stage=f"{stage}: {message}"[:300])
+
+    return say
+
+
+def _run(db: str, job_id: str, work) -> None:
+    """Run ``work(say) -> (result, summary, verdict)`` and store its outcome; any error ends the job
+    ``failed`` with the reason."""
+    from registration import InputError, ParameterError
+    from registration.result import jsonable
+
+    from ..requests import RequestError
+
+    _start_worker()
+    update(db, job_id, status="running", stage="loading")
+    try:
+        result, summ, verdict = work(_progress(db, job_id))
+        summ.pop("files", None)
+        if _orphaned():
+            os._exit(3)
+        update(db, job_id, status="done", progress=1.0, stage="done", result=json.dumps(jsonable(summ), allow_nan=False),
+               verdict=verdict, error=None if result.ok else result.reason)
+    except (InputError, ParameterError, RequestError, ValueError, MemoryError) as exc:
+        update(db, job_id, status="failed", stage="failed", error=str(exc) or type(exc).__name__)
+    except Exception as exc:  # noqa: BLE001 - a job ends failed with its reason, whatever broke
+        update(db, job_id, status="failed", stage="failed", error=f"internal error: {type(exc).__name__}: {exc}"[:1000])
+
+
+def run_inspection(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:
+    from ..requests import InspectRequest
+    from ..tasks import inspect_files
+
+    def work(say):
+        req = InspectRequest(**params["request"])
+        r, summ = inspect_files(req, paths[0], paths[1], out=Path(folder) / "out", scan_name=params.get("scan_name", "scan"),
+                                cad_name=params.get("cad_name", "cad"), on_progress=say)
+        return r, summ, r.verdict
+
+    _run(db, job_id, work)
+
+
+def run_alignment(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:
+    from ..requests import AlignRequest
+    from ..tasks import align_files
+
+    def work(say):
+        req = AlignRequest(**params["request"])
+        out = Path(folder) / "out"
+        out.mkdir(parents=True, exist_ok=True)
+        r, summ = align_files(req, paths[0], paths[1], save_aligned=out / "aligned.ply" if req.save_aligned else None,
+                              on_progress=say)
+        summ.pop("aligned", None)  # a server path: the file is served at .../aligned.ply
+        summ["source"], summ["target"] = "source", "target"
+        return r, summ, None
+
+    _run(db, job_id, work)
+
+
+def run_stitch(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:
+    from ..requests import StitchRequest
+    from ..tasks import stitch_paths
+
+    def work(say):
+        req = StitchRequest(**params["request"])
+        # scans are reported by their uploaded names (stored as scanNNN.<ext>)
+        r, summ = stitch_paths(req, paths, Path(folder) / "out", names=params["names"], on_progress=say)
+        summ.pop("mesh", None)
+        return r, summ, None
+
+    _run(db, job_id, work)
+
