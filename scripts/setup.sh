@@ -27,3 +27,10 @@ fi
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null
 echo "setup: installing scanqc[test] (first time: a few minutes, open3d is large)" >&2
 .venv/bin/python -m pip install -q -c constraints.txt -e ".[test]"
+# openapi-python-client generates the API client that tests/test_openapi_client.py runs; its own pins
+# (typer, httpx) conflict with ScanQC's, so it lives in its own environment
+if [ ! -x .venv-openapi/bin/openapi-python-client ]; then
+    echo "setup: installing openapi-python-client in .venv-openapi (for the generated-client test)" >&2
+    "$PY" -m venv .venv-openapi
+    .venv-openapi/bin/python -m pip install -q openapi-python-client==0.29.1
+fi

@@ -162,3 +162,41 @@ def test_batch_of_scans_against_one_cad(client):
     assert {j["id"] for j in b["jobs"]} == set(batch["jobs"])
     assert client.get("/api/batches/nope").status_code == 404
     assert client.post("/api/batches", files=files[:1], data={"tolerance": "0.05"}).status_code == 422
+
+
+def test_stitch_job_places_both_scans_and_serves_the_files(client):
+    files = [("scans", (nm, (BUNNY / nm).read_bytes())) for nm in ("bun000.ply", "bun045.ply")]
+    r = client.post("/api/stitches", files=files, data={"fuse": "none"})
+    assert r.status_code == 202, r.text
+    job = _wait(client, f"/api/stitches/{r.json()['id']}")
+    assert job["status"] == "done" and job["result"]["status"] == "ok", job
+    assert set(job["result"]["poses"]) == {"bun000.ply", "bun045.ply"}  # reported by the uploaded names
+    poses = client.get(f"/api/stitches/{job['id']}/poses.json")
+    assert poses.status_code == 200 and poses.json()["world"] == "bun000.ply"
+    assert client.get(f"/api/stitches/{job['id']}/fused.ply").status_code == 409  # --fuse none: no mesh
+    assert client.post("/api/stitches", files=files[:1]).status_code == 422
+
+
+def test_alignment_with_init_and_save_aligned_serves_the_moved_source(client):
+    import numpy as np
+
+    from registration import load_points
+    from registration.transforms import invert, read_stanford_conf
+
+    conf = read_stanford_conf(str(BUNNY / "bun.conf"))
+    T = invert(conf["bun000.ply"]) @ conf["bun045.ply"]  # the ground truth: refine only
+    init = "\n".join(" ".join(f"{v:.12g}" for v in row) for row in T)
+    files = {"source": ("a.ply", (BUNNY / "bun045.ply").read_bytes()), "target": ("b.ply", (BUNNY / "bun000.ply").read_bytes()),
+             "init": ("T.txt", init.encode())}
+    r = client.post("/api/alignments", files=files, data={"save_aligned": "true", "kernel": "huber", "seed": "3"})
+    assert r.status_code == 202, r.text
+    job = _wait(client, f"/api/alignments/{r.json()['id']}")
+    assert job["status"] == "done" and job["result"]["status"] == "ok", job
+    assert job["result"]["diagnostics"]["global_skipped"] and job["result"]["diagnostics"]["seed"] == 3
+    ply = client.get(f"/api/alignments/{job['id']}/aligned.ply")
+    assert ply.status_code == 200 and ply.content[:3] == b"ply"
+    n = len(load_points(BUNNY / "bun045.ply").points)
+    assert f"element vertex {n}".encode() in ply.content[:400]
+    bad = dict(files, init=("T.txt", b"not a matrix"))
+    assert client.post("/api/alignments", files=bad).status_code == 422
+    assert np.allclose(job["result"]["T_target_source"], T, atol=0.01)

@@ -61,7 +61,36 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
 
     for module in (inspections, alignments, stitches):
         api.include_router(module.router)
+    _flat_form_schemas(api)
     return api
+
+
+def _flat_form_schemas(api: FastAPI) -> None:
+    """A multipart body made of a form model and files comes out of FastAPI as ``allOf: [model]`` plus
+    the file properties; generated clients (openapi-python-client) keep only the model and lose the
+    files. Merge the model's fields into the body schema itself: one flat object, the same meaning."""
+    plain = api.openapi
+
+    def openapi() -> dict:
+        if api.openapi_schema is None:
+            schema = plain()
+            comps = schema.get("components", {}).get("schemas", {})
+            for body in comps.values():
+                refs = body.get("allOf") or []
+                if body.get("properties") is None or not all("$ref" in r for r in refs) or not refs:
+                    continue
+                props, required = {}, []
+                for r in refs:
+                    base = comps[r["$ref"].rsplit("/", 1)[-1]]
+                    props.update(base.get("properties", {}))
+                    required += base.get("required", [])
+                body["properties"] = {**props, **body["properties"]}
+                body["required"] = sorted(set(required) | set(body.get("required", [])))
+                del body["allOf"]
+            api.openapi_schema = schema
+        return api.openapi_schema
+
+    api.openapi = openapi
 
 
 def _guard(api: FastAPI, token: str | None, c) -> None:
