@@ -35,3 +35,34 @@ def test_library_never_prints_exits_or_asserts():
                     if n.split(".")[0] in ("app", "viser", "fastapi", "typer", "uvicorn"):
                         offenders.append(f"{f.name}:{node.lineno} imports {n}")
     assert not offenders, offenders
+
+
+def _sources():
+    root = LIB.parent
+    for pkg in ("registration", "app"):
+        yield from sorted((root / pkg).rglob("*.py"))
+
+
+def test_modules_and_functions_stay_small():
+    """Modules under 450 lines, functions under 80: one concept a module, one step a function."""
+    too_big = []
+    for f in _sources():
+        text = f.read_text()
+        n = len(text.splitlines())
+        if n > 450:
+            too_big.append(f"{f.relative_to(LIB.parent)}: {n} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 > 80:
+                too_big.append(f"{f.relative_to(LIB.parent)}:{node.lineno} {node.name}() {node.end_lineno - node.lineno + 1} lines")
+    assert not too_big, too_big
+
+
+def test_the_front_ends_share_one_request_model_per_job():
+    """The CLI, the API and the UI build the same request models (no front end parses options itself)."""
+    root = LIB.parent / "app"
+    users = {m: [f.relative_to(root).as_posix() for f in root.rglob("*.py") if m in f.read_text() and f.name != "requests.py"]
+             for m in ("InspectRequest", "AlignRequest", "StitchRequest")}
+    for model, files in users.items():
+        assert any(f.startswith("cli/") for f in files), (model, files)
+        assert any(f.startswith("api/") for f in files), (model, files)
+    assert any(f.startswith("ui/") for f in users["InspectRequest"]) and any(f.startswith("ui/") for f in users["StitchRequest"])

@@ -64,16 +64,13 @@ def views_figure(points, dev, tol, *, cad_points=None, rng: float | None = None,
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.cm import ScalarMappable
-    from matplotlib.colors import Normalize
-
     P = np.asarray(points)
     d = np.asarray(dev)
     pick = np.random.default_rng(seed).choice(len(P), size=min(max_points, len(P)), replace=False)
     P, d = P[pick], d[pick]
     rgb = deviation_colors(d, tol, rng)
-    lo, hi = color_range(tol, rng)
     fig, axes = plt.subplots(2, 2, figsize=(10, 8.2))
+    fig.subplots_adjust(right=0.88)
     for ax, (title, view, up) in zip(axes.ravel(), VIEWS):
         v = np.asarray(view, float)
         v /= np.linalg.norm(v)
@@ -93,15 +90,60 @@ def views_figure(points, dev, tol, *, cad_points=None, rng: float | None = None,
         ax.set_yticks([])
         for s in ax.spines.values():
             s.set_visible(False)
-    sm = ScalarMappable(norm=Normalize(lo, hi), cmap=colormap(tol, lo, hi))
-    cb = fig.colorbar(sm, ax=axes.ravel().tolist(), fraction=0.03, pad=0.02, extend="both")
-    cb.cmap.set_over(GREY)
-    cb.cmap.set_under(GREY)
-    for t in (tol.lower, tol.upper):
-        if lo <= t <= hi:
-            cb.ax.axhline(t, color="black", linewidth=2)
-    cb.set_label(f"deviation (band [{tol.lower:g}, {tol.upper:g}] marked; grey beyond [{lo:g}, {hi:g}])")
+    cax = fig.add_axes([0.9, 0.15, 0.02, 0.7])
+    draw_colorbar(cax, tol, rng, orientation="vertical")
     return fig
+
+
+def draw_colorbar(ax, tol, rng: float | None = None, *, orientation: str = "horizontal") -> None:
+    """The colour bar of the deviation map, drawn into ``ax``: the colour map over the colour range,
+    the tolerance band's limits as black lines, grey (beyond the range) named. The report's map and
+    the UI's colour bar both use it."""
+    lo, hi = color_range(tol, rng)
+    grad = np.linspace(lo, hi, 512)
+    vertical = orientation == "vertical"
+    img = grad[:, None] if vertical else grad[None, :]
+    extent = (0, 1, lo, hi) if vertical else (lo, hi, 0, 1)
+    ax.imshow(img, aspect="auto", cmap=colormap(tol, lo, hi), extent=extent, vmin=lo, vmax=hi, origin="lower")
+    line = ax.axhline if vertical else ax.axvline
+    for v in (tol.lower, tol.upper):
+        if lo < v < hi:
+            line(v, color="k", lw=1.5)
+    (ax.set_xticks if vertical else ax.set_yticks)([])
+    if vertical:
+        ax.yaxis.tick_right()
+        ax.yaxis.set_label_position("right")
+    ax.tick_params(labelsize=7)
+    label = f"deviation (band [{tol.lower:g}, {tol.upper:g}] marked; grey beyond [{lo:g}, {hi:g}])"
+    (ax.set_ylabel if vertical else ax.set_xlabel)(label, fontsize=7 if not vertical else 9)
+
+
+def colorbar_image(tol, rng: float | None = None) -> np.ndarray:
+    """The colour bar alone as an RGB uint8 image (the UI shows it beside the heatmap)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    fig, ax = plt.subplots(figsize=(4.0, 0.9), dpi=100)
+    draw_colorbar(ax, tol, rng)
+    fig.tight_layout(pad=0.2)
+    return np.asarray(Image.open(io.BytesIO(figure_png(fig))).convert("RGB"))
+
+
+def histogram_bins(dev, tol, rng: float | None = None, *, bins: int = 120):
+    """Bins of the deviation histogram: (centres, counts, RGB colours in [0, 1], width). The range
+    covers the colour range and the data's 0.5-99.5 % span; values beyond are clipped into the end
+    bins. The report's histogram and the UI's draw these same bins."""
+    d = np.asarray(dev, dtype=np.float64)
+    lo, hi = color_range(tol, rng)
+    q0, q1 = (float(v) for v in np.percentile(d, [0.5, 99.5])) if d.size else (lo, hi)
+    span = max(hi, q1) - min(lo, q0)
+    a, b = min(lo, q0) - 0.02 * span, max(hi, q1) + 0.02 * span
+    counts, edges = np.histogram(np.clip(d, a, b), bins=bins, range=(a, b))
+    centers = (edges[:-1] + edges[1:]) / 2
+    return centers, counts, deviation_colors(centers, tol, rng), float(edges[1] - edges[0])
 
 
 def histogram_figure(dev, tol, *, rng: float | None = None):
@@ -111,20 +153,16 @@ def histogram_figure(dev, tol, *, rng: float | None = None):
     import matplotlib.pyplot as plt
 
     d = np.asarray(dev)
-    lo, hi = color_range(tol, rng)
-    span = max(hi, float(np.percentile(d, 99.5))) - min(lo, float(np.percentile(d, 0.5)))
-    a, b = min(lo, float(np.percentile(d, 0.5))) - 0.02 * span, max(hi, float(np.percentile(d, 99.5))) + 0.02 * span
+    centers, counts, colors, width = histogram_bins(d, tol, rng)
     fig, ax = plt.subplots(figsize=(10, 3.6))
-    counts, edges = np.histogram(np.clip(d, a, b), bins=120, range=(a, b))
-    centers = (edges[:-1] + edges[1:]) / 2
-    ax.bar(centers, counts, width=edges[1] - edges[0], color=deviation_colors(centers, tol, rng), edgecolor="none")
+    ax.bar(centers, counts, width=width, color=colors, edgecolor="none")
     for t, name in ((tol.lower, "lower"), (tol.upper, "upper")):
         ax.axvline(t, color="black", linestyle="--", linewidth=1.2)
         ax.text(t, ax.get_ylim()[1] * 0.95, f" {name} {t:g}", fontsize=8, va="top")
     ax.axvline(float(np.mean(d)), color="#444", linewidth=1)
     ax.set_xlabel("deviation (CAD units; positive = excess material)")
     ax.set_ylabel("points")
-    ax.set_xlim(a, b)
+    ax.set_xlim(centers[0] - width / 2, centers[-1] + width / 2)
     return fig
 
 

@@ -109,109 +109,6 @@ def write_html(path: Path, ctx: dict) -> None:
     path.write_text(env.get_template("report.html.j2").render(**ctx), encoding="utf-8")
 
 
-def write_pdf(path: Path, ctx: dict, views_png: bytes, hist_png: bytes) -> None:
-    """The same content as the HTML, laid out on A4 pages with matplotlib."""
-    import io
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.image as mpimg
-    import matplotlib.pyplot as plt
-    from matplotlib.backends.backend_pdf import PdfPages
-
-    A4 = (8.27, 11.69)
-    with PdfPages(path, metadata={"Title": f"ScanQC inspection report: {ctx['part']}", "Creator": f"ScanQC {ctx['version']}"}) as pdf:
-        fig = plt.figure(figsize=A4)
-        y = 0.95
-        fig.text(0.07, y, f"Inspection report: {ctx['part']}", fontsize=17, weight="bold")
-        y -= 0.035
-        for k in ("scan_file", "cad_file", "date", "units"):
-            fig.text(0.07, y, f"{k.replace('_file', '').capitalize()}: {ctx[k]}", fontsize=8.5)
-            y -= 0.019
-        fig.text(0.07, y, f"Software: ScanQC {ctx['version']}", fontsize=8.5)
-        y -= 0.05
-        color = {"pass": "#1a8f3c", "fail": "#c62828"}.get(ctx["verdict_class"], "#6d6d6d")
-        fig.text(0.07, y, f" {ctx['verdict_text']} ", fontsize=20, weight="bold", color="white",
-                 bbox={"facecolor": color, "edgecolor": "none", "pad": 6})
-        y -= 0.035
-        fig.text(0.07, y, _wrap(ctx["reason"], 105), fontsize=8.5, va="top")
-        y -= 0.05
-        for w in ctx["warnings"]:
-            fig.text(0.07, y, _wrap("! " + w, 105), fontsize=8, color="#b35900", va="top")
-            y -= 0.03
-        y -= 0.01
-        fig.text(0.07, y, "Alignment", fontsize=12, weight="bold")
-        y -= 0.022
-        fig.text(0.07, y, ctx["align"]["method"], fontsize=8.5)
-        for k, v in ctx["align"]["rows"]:
-            y -= 0.018
-            fig.text(0.07, y, f"{k}: {v}", fontsize=8.5)
-        y -= 0.03
-        fig.text(0.07, y, "T_cad_scan:", fontsize=8.5)
-        for row in ctx["T"]:
-            y -= 0.017
-            fig.text(0.1, y, "   ".join(f"{v:+.8f}" for v in row), fontsize=8, family="monospace")
-        y -= 0.05
-        fig.text(0.07, y, "Statistics", fontsize=12, weight="bold")
-        ax = fig.add_axes([0.07, y - 0.12, 0.86, 0.1])
-        ax.axis("off")
-        if ctx["stats"]:
-            half = (len(ctx["stats"]) + 1) // 2
-            cells = [[k for k, _ in ctx["stats"][:half]], [v for _, v in ctx["stats"][:half]],
-                     [k for k, _ in ctx["stats"][half:]] + [""] * (2 * half - len(ctx["stats"])),
-                     [v for _, v in ctx["stats"][half:]] + [""] * (2 * half - len(ctx["stats"]))]
-            t = ax.table(cellText=cells, loc="upper left", cellLoc="center")
-            t.auto_set_font_size(False)
-            t.set_fontsize(8)
-            for (r, _), cell in t.get_celld().items():
-                if r in (0, 2):
-                    cell.set_facecolor("#eeeeee")
-        pdf.savefig(fig)
-        plt.close(fig)
-
-        def image_page(title, png, rect):
-            fig = plt.figure(figsize=A4)
-            fig.text(0.07, 0.95, title, fontsize=12, weight="bold")
-            ax = fig.add_axes(rect)
-            ax.imshow(mpimg.imread(io.BytesIO(png), format="png"))
-            ax.axis("off")
-            return fig
-
-        fig = image_page("Deviation map", views_png, [0.05, 0.2, 0.9, 0.72])
-        pdf.savefig(fig)
-        plt.close(fig)
-
-        fig = image_page("Histogram", hist_png, [0.05, 0.68, 0.9, 0.25])
-        fig.text(0.07, 0.63, "Worst regions (clustered out-of-tolerance points)", fontsize=12, weight="bold")
-        ax = fig.add_axes([0.07, 0.33, 0.86, 0.28])
-        ax.axis("off")
-        if ctx["regions"]:
-            head = ["#", "kind", "centre x", "centre y", "centre z", "size", "points", "max dev", "mean dev"]
-            rows = [[str(i + 1), r["kind"], *(f"{v:.5g}" for v in r["center"]), r["size"], str(r["n_points"]),
-                     f"{r['max_deviation']:+.4g}", f"{r['mean_deviation']:+.4g}"] for i, r in enumerate(ctx["regions"])]
-            t = ax.table(cellText=rows, colLabels=head, loc="upper left", cellLoc="center")
-            t.auto_set_font_size(False)
-            t.set_fontsize(7.5)
-        else:
-            ax.text(0, 0.9, "No out-of-tolerance region.", fontsize=9)
-        y = 0.28
-        if ctx["callouts"]:
-            fig.text(0.07, y, "Callouts", fontsize=12, weight="bold")
-            for i, c in enumerate(ctx["callouts"][:8]):
-                y -= 0.018
-                fig.text(0.07, y, f"{i + 1}. ({', '.join(f'{v:.5g}' for v in c['point'])})  {c['deviation']:+.4g}  {c.get('note', '')}", fontsize=8)
-        fig.text(0.07, 0.08, "Inspector: ______________________________      Date: ________________      Signature: ______________________", fontsize=9)
-        pdf.savefig(fig)
-        plt.close(fig)
-
-
-def _wrap(text: str, width: int) -> str:
-    import textwrap
-
-    return "\n".join(textwrap.wrap(text, width)) or text
-
-
 def write_all(result, out_dir, *, scan_path: str, cad_path: str, cad_mesh=None, callouts=None, color_range=None) -> dict:
     """Write every output; returns the summary dict (with ``files``)."""
     out = Path(out_dir)
@@ -228,6 +125,8 @@ def write_all(result, out_dir, *, scan_path: str, cad_path: str, cad_mesh=None, 
     summ = summary(result, scan_path=scan_path, cad_path=cad_path, files=files)
     ctx = _context(result, summ, views, hist, callouts)
     write_html(Path(files["html"]), ctx)
+    from .pdf import write_pdf
+
     write_pdf(Path(files["pdf"]), ctx, views, hist)
     Path(files["summary"]).write_text(json.dumps(summ, indent=1, allow_nan=False))
     return summ

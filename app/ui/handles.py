@@ -1,0 +1,98 @@
+"""The tab's controls as typed handles: one dataclass field per widget, built in one place. Callbacks
+are attached by the workspace; nothing here computes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+UNITS = ["auto", "mm", "cm", "m", "inch", "ft", "um"]
+EXPORTS = (("Download report.html", "html"), ("Download report.pdf", "pdf"), ("Download deviations.csv", "csv"),
+           ("Download deviation.ply", "ply"))
+
+
+@dataclass
+class Handles:
+    status: object
+    progress: object
+    # Inspect
+    scan_sel: object
+    cad_sel: object
+    scan_units: object
+    cad_units: object
+    tol: object
+    pass_pct: object
+    run_inspection: object
+    range: object
+    verdict: object
+    colorbar: object
+    hist: object
+    callout_info: object
+    # Align
+    moving: object
+    fixed: object
+    auto_align: object
+    refine: object
+    gizmo_box: object
+    align_pairs: object
+    clear_pairs: object
+    undo: object
+    align_info: object
+    # Stitch
+    fuse: object
+    stitch: object
+    stitch_info: object
+    # Files
+    upload: object
+    path_text: object
+    open_path: object
+    frame_all: object
+    items_folder: object
+    # Export
+    downloads: dict
+    click_mode: object
+
+
+def build_handles(gui, *, max_upload_bytes: int, empty_histogram) -> Handles:
+    """Lay out the tab's panel (tabs Inspect, Align, Stitch, Files, Export) and return its handles."""
+    gui.configure_theme(control_layout="fixed", control_width="large", show_share_button=False, brand_color=(20, 110, 180))
+    gui.add_markdown("## ScanQC")
+    h: dict = {"status": gui.add_markdown("Load scans and CAD files to begin."), "progress": gui.add_progress_bar(0.0, visible=False)}
+    tabs = gui.add_tab_group()
+    with tabs.add_tab("Inspect"):
+        h.update(scan_sel=gui.add_dropdown("Scan", options=["-"], initial_value="-"),
+                 cad_sel=gui.add_dropdown("CAD", options=["-"], initial_value="-"),
+                 scan_units=gui.add_dropdown("Scan units", options=UNITS, initial_value="auto"),
+                 cad_units=gui.add_dropdown("CAD units", options=UNITS, initial_value="auto"),
+                 tol=gui.add_number("Tolerance +/-", initial_value=0.1, min=1e-9, step=0.001),
+                 pass_pct=gui.add_number("Pass at % within", initial_value=99.5, min=0.1, max=100.0, step=0.1),
+                 run_inspection=gui.add_button("Run inspection"),
+                 range=gui.add_number("Colour range +/-", initial_value=0.2, min=1e-9, step=0.001),
+                 verdict=gui.add_markdown(""),
+                 colorbar=gui.add_image(np.full((24, 256, 3), 255, np.uint8), label="deviation", visible=False),
+                 hist=gui.add_plotly(empty_histogram, aspect=0.8, visible=False),
+                 callout_info=gui.add_markdown(""))
+    with tabs.add_tab("Align"):
+        h.update(moving=gui.add_dropdown("Moving", options=["-"], initial_value="-"),
+                 fixed=gui.add_dropdown("Fixed", options=["-"], initial_value="-"),
+                 auto_align=gui.add_button("Auto align (global + ICP)"),
+                 refine=gui.add_button("Refine from current pose (ICP)"),
+                 gizmo_box=gui.add_checkbox("Move with gizmo", initial_value=False))
+        gui.add_markdown("Pick pairs: set *Click action* to *pick pair*, click a point on Moving, then the same spot on Fixed; "
+                         "three or more pairs.")
+        h.update(align_pairs=gui.add_button("Align from picked pairs"), clear_pairs=gui.add_button("Clear pairs"),
+                 undo=gui.add_button("Undo"), align_info=gui.add_markdown(""))
+    with tabs.add_tab("Stitch"):
+        gui.add_markdown("Stitches every **visible scan** (pairs, pose graph, multi-view ICP) in the first one's frame.")
+        h.update(fuse=gui.add_dropdown("Fusion", options=["tsdf", "poisson", "none"], initial_value="tsdf"),
+                 stitch=gui.add_button("Stitch visible scans"), stitch_info=gui.add_markdown(""))
+    with tabs.add_tab("Files"):
+        h.update(upload=gui.add_upload_button("Upload scan or CAD", hint=f"up to {max_upload_bytes // 2**20} MB"),
+                 path_text=gui.add_text("Path on server", initial_value=""), open_path=gui.add_button("Open path"),
+                 frame_all=gui.add_button("Frame all"), items_folder=gui.add_folder("Loaded items"))
+    with tabs.add_tab("Export"):
+        gui.add_markdown("Reports of the current inspection (with its callouts).")
+        h["downloads"] = {key: gui.add_button(label) for label, key in EXPORTS}
+    h["click_mode"] = gui.add_dropdown("Click action", options=["none", "callout", "pick pair"], initial_value="callout")
+    return Handles(**h)

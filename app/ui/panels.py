@@ -1,0 +1,270 @@
+"""The tab's panels as the workspace's behaviour: Inspect (run, instant re-judge, heatmap, callouts,
+export) and Align + Stitch (auto / ICP, gizmo, picked pairs, undo, stitch). Each button builds its
+request and calls :mod:`.actions`; these methods only show the outcome."""
+
+from __future__ import annotations
+
+import logging
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from . import actions, scene
+
+log = logging.getLogger(__name__)
+
+
+class InspectPanel:
+    def _wire_inspect(self) -> None:
+        h, g = self.h, self._guard
+        h.run_inspection.on_click(lambda e: g(lambda: self.run_job("inspect", self._inspect_now)))
+        h.tol.on_update(lambda e: g(self._rejudge))
+        h.pass_pct.on_update(lambda e: g(self._rejudge))
+        h.range.on_update(lambda e: g(self._recolor))
+        for key, button in h.downloads.items():
+            button.on_click(lambda e, k=key: g(lambda: self._download(k)))
+
+    def inspect_request(self):
+        """The panel's values as the inspection request (the CLI's and the API's model)."""
+        from ..requests import InspectRequest, build
+
+        h = self.h
+        units = {k: (None if v == "auto" else v) for k, v in (("scan_units", h.scan_units.value), ("cad_units", h.cad_units.value))}
+        return build(InspectRequest, tolerance=float(h.tol.value), pass_pct=float(h.pass_pct.value),
+                     range=float(h.range.value), **units)
+
+    def _inspect_now(self) -> None:
+        st = self.state
+        scan, cad = st.by_name(self.h.scan_sel.value), st.by_name(self.h.cad_sel.value)
+        req = self.inspect_request()
+        t0 = time.perf_counter()
+        with self.lock:
+            old = st.inspection_items
+        r = actions.inspect_items(st, scan, cad, req, on_progress=self.say)
+        with self.lock:
+            if old and old[0] in st.items:
+                self.redraw(st.items[old[0]])  # the previous heatmap goes
+            self._clear_callout_nodes()
+            self.show_pose(scan)
+            self._show_inspection()
+        self.last_inspection_s = time.perf_counter() - t0
+        log.info("inspection of %d points: %.2f s", len(scan.points), self.last_inspection_s)
+        self.frame_view([scan, cad])
+        self.notify("Inspection " + (r.verdict or "failed"), r.reason, error=not r.ok)
+
+    def _rejudge(self) -> None:
+        from ..requests import RequestError
+
+        with self.lock:
+            if self.state.inspection is None:
+                return
+            try:
+                req = self.inspect_request()
+            except RequestError:
+                return  # a half-typed number: judge again once it is valid
+            self.state.rejudge(req.tolerance_band(), req.pass_pct)
+            self._show_inspection()
+
+    def _recolor(self) -> None:
+        with self.lock:
+            if self.state.inspection is not None:
+                self._show_inspection()
+
+    def _show_inspection(self) -> None:
+        from ..report.figures import colorbar_image
+
+        r = self.state.inspection
+        scan, _ = self.state.inspected()
+        rng = float(self.h.range.value)
+        if r.ok:
+            scan.heat = scene.heat_colors(r, scan, rng)
+            self.views[scan.id].geom.colors = scan.heat
+            self.h.colorbar.image = colorbar_image(r.tolerance, rng)
+            self.h.colorbar.visible = True
+            self.h.hist.figure = scene.histogram(r.deviations, r.tolerance, rng)
+            self.h.hist.visible = True
+        self.h.verdict.content = scene.verdict_text(r)
+
+    def _clear_callout_nodes(self) -> None:
+        for nd in self.callout_nodes:
+            nd.remove()
+        self.callout_nodes = []
+        self.h.callout_info.content = ""
+
+    def _show_cleared(self) -> None:
+        self._clear_callout_nodes()
+        self.h.colorbar.visible = self.h.hist.visible = False
+        self.h.verdict.content = ""
+
+    def _place_callout(self, event) -> None:
+        from registration.transforms import apply
+
+        with self.lock:
+            st = self.state
+            if st.inspection is None or not st.inspection.ok:
+                self.notify("No inspection", "run an inspection, then click the heatmap to place a callout")
+                return
+            c = actions.place_callout(st, event.ray_origin, event.ray_direction)
+            if c is None:
+                self.notify("No point there", "click on the scan's heatmap")
+                return
+            scan, cad = st.inspected()
+            diag = float(np.linalg.norm(np.ptp(scan.world_points(), axis=0)))
+            world = apply(cad.T, np.asarray(c.point)[None])[0] - st.world_origin
+            k = len(st.callouts)
+            self.callout_nodes.append(self.client.scene.add_label(f"/callouts/{len(self.callout_nodes)}", f"#{k} {c.deviation:+.4g}",
+                                                                  position=world))
+            self.callout_nodes.append(self.client.scene.add_icosphere(
+                f"/callouts/dot{len(self.callout_nodes)}", radius=0.004 * diag, color=(20, 20, 20), position=world))
+            self.h.callout_info.content = "**Callouts**  \n" + "  \n".join(
+                f"#{i + 1}: ({', '.join(f'{v:.4g}' for v in x.point)}) {x.deviation:+.4g}" for i, x in enumerate(st.callouts))
+
+    def write_reports(self) -> dict:
+        with self.lock:
+            return actions.write_reports(self.state, self.dir / f"report-{uuid.uuid4().hex[:6]}", self.inspect_request())
+
+    def _download(self, key: str) -> None:
+        def work():
+            path = Path(self.write_reports()["files"][key])
+            self.client.send_file_download(path.name, path.read_bytes(), save_immediately=True)
+            self.notify("Download", f"{path.name} ({path.stat().st_size / 1024:.0f} kB)")
+
+        self.run_job("export", work)
+
+
+class AlignPanel:
+    def _wire_align(self) -> None:
+        h, g = self.h, self._guard
+        h.auto_align.on_click(lambda e: g(lambda: self._align(refine_only=False)))
+        h.refine.on_click(lambda e: g(lambda: self._align(refine_only=True)))
+        h.gizmo_box.on_update(lambda e: g(self._toggle_gizmo))
+        h.align_pairs.on_click(lambda e: g(self._align_pairs))
+        h.clear_pairs.on_click(lambda e: g(self._clear_pairs))
+        h.undo.on_click(lambda e: g(self._undo))
+        h.stitch.on_click(lambda e: g(self._stitch))
+
+    def _pair_items(self):
+        from registration import ParameterError
+
+        mv, fx = self.state.by_name(self.h.moving.value), self.state.by_name(self.h.fixed.value)
+        if mv is fx:
+            raise ParameterError("Moving and Fixed must be different items")
+        return mv, fx
+
+    def _undo(self) -> None:
+        with self.lock:
+            moved = self.state.undo()
+            if not moved:
+                self.notify("Nothing to undo", "no alignment step recorded")
+                return
+            for it in moved:
+                self.show_pose(it)
+            self.h.align_info.content = f"Undid one step ({len(moved)} item(s)); {len(self.state.history)} left."
+
+    def _align(self, *, refine_only: bool) -> None:
+        mv, fx = self._pair_items()
+
+        def work():
+            r = actions.align_items(self.state, mv, fx, refine_only=refine_only, on_progress=self.say)
+            lines = [f"**{r.status.upper()}** {mv.name} -> {fx.name}: {r.reason}",
+                     f"fitness {r.fitness:.3f}, inlier RMSE {r.inlier_rmse:.4g}, overlap {r.overlap:.3f}, {r.timings['total_s']:.2f} s"]
+            if r.ok:
+                with self.lock:
+                    self.show_pose(mv)
+            else:
+                lines.append("Pose left unchanged: pre-align with the gizmo or picked pairs, then *Refine*.")
+            self.h.align_info.content = "\n\n".join(lines)
+            self.notify("Alignment " + r.status, r.reason, error=not r.ok)
+
+        self.run_job("align", work)
+
+    def _toggle_gizmo(self) -> None:
+        from registration.transforms import translation
+
+        with self.lock:
+            if self.gizmo is not None:
+                self.gizmo.remove()
+                self.gizmo = None
+            if not self.h.gizmo_box.value:
+                return
+            item = self.state.by_name(self.h.moving.value)
+            D = self.state.display_T(item)
+            scale = 0.3 * float(np.linalg.norm(np.ptp(item.points, axis=0)))
+            self.gizmo = self.client.scene.add_transform_controls(
+                "/gizmo", scale=scale, wxyz=scene.wxyz(D[:3, :3]), position=D[:3, 3], depth_test=False)
+            start: dict = {}
+
+            @self.gizmo.on_update
+            def _(event) -> None:
+                with self.lock:
+                    if event.phase == "start":
+                        start["T"] = item.T.copy()
+                    D2 = scene.matrix(event.target.wxyz, event.target.position)
+                    self.state.move(item, translation(self.state.world_origin) @ D2 @ translation(-item.origin), record=False)
+                    self.show_pose(item)
+                    if event.phase == "end" and "T" in start:
+                        self.state.push([(item.id, start.pop("T"))])
+
+    def _on_click(self, event) -> None:
+        mode = self.h.click_mode.value
+        if mode == "none" or self.state.world_origin is None:
+            return
+        self._guard(lambda: (self._place_callout if mode == "callout" else self._pick_pair)(event))
+
+    def _pick_pair(self, event) -> None:
+        with self.lock:
+            st = self.state
+            mv, fx = self._pair_items()
+            want_moving = st.wants_moving_pick()
+            item = mv if want_moving else fx
+            hit = actions.pick(item, st.world_origin, event.ray_origin, event.ray_direction)
+            if hit is None:
+                self.notify("No point there", f"click on {item.name}")
+                return
+            st.add_pick(hit[1])
+            r = 0.01 * float(np.linalg.norm(np.ptp(item.points, axis=0)))
+            self.pair_nodes.append(self.client.scene.add_icosphere(
+                f"/pairs/{len(self.pair_nodes)}", radius=r, color=(255, 60, 60) if want_moving else (60, 200, 60),
+                position=hit[1] - st.world_origin))
+            self.h.align_info.content = (f"{len(st.complete_pairs())} pair(s) picked; next: click on "
+                                         f"**{(fx if want_moving else mv).name}**.")
+
+    def _align_pairs(self) -> None:
+        with self.lock:
+            mv, _ = self._pair_items()
+            n = len(self.state.complete_pairs())
+            res = actions.align_from_pairs(self.state, mv)
+            self.show_pose(mv)
+            self._clear_pairs()
+            self.h.align_info.content = (f"Aligned {mv.name} from {n} pairs: residual RMS {np.sqrt(np.mean(res ** 2)):.4g}, "
+                                         f"max {res.max():.4g}. *Refine from current pose* to finish with ICP.")
+
+    def _clear_pairs(self) -> None:
+        for nd in self.pair_nodes:
+            nd.remove()
+        self.pair_nodes, self.state.pairs = [], []
+
+    def _stitch(self) -> None:
+        from registration import ParameterError
+
+        from ..requests import StitchRequest, build
+
+        scans = actions.stitchable(self.state)
+        if len(scans) < 2:
+            raise ParameterError("make at least two scans visible to stitch them")
+        req = build(StitchRequest, fuse=self.h.fuse.value)
+
+        def work():
+            out = actions.stitch_items(self.state, scans, req, on_progress=self.say)
+            with self.lock:
+                for it in out.moved:
+                    self.show_pose(it)
+            self.h.stitch_info.content = scene.stitch_text(out.result)
+            if out.mesh is not None:
+                self.add_geometry(out.mesh, name=f"fused-{out.result.mesh.name}", kind="mesh")
+            self.frame_view()
+            self.notify("Stitch " + out.result.status, out.result.reason, error=out.result.status == "failed")
+
+        self.run_job("stitch", work)

@@ -1,0 +1,226 @@
+"""One browser tab's state, with no viser in it: the loaded items, the undo history, the current
+inspection and its callouts, the picked point pairs. Tested in plain pytest; the workspace shows it.
+
+Metrology precision: an item's coordinates stay float64 in its own file frame; ``T`` maps them into
+the workspace world, and the display shifts the world by one origin per workspace (float32 in the
+browser around that origin)."""
+
+from __future__ import annotations
+
+import re
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+DISPLAY_POINTS = 200_000  # points sent to the browser per item (computations use all)
+SCAN_COLORS = [(66, 135, 245), (245, 158, 66), (92, 184, 92), (217, 83, 79), (153, 102, 204), (91, 192, 222),
+               (240, 173, 78), (128, 128, 128)]
+CAD_COLOR = (190, 190, 196)
+HISTORY = 50  # undo steps kept
+
+
+def safe_filename(name: str) -> str:
+    """A file name that cannot choose a path: the base name's letters, digits, dot, dash, underscore."""
+    base = Path(str(name).replace("\\", "/")).name
+    base = re.sub(r"[^A-Za-z0-9._-]+", "_", base).lstrip(".") or "upload"
+    return base[:120]
+
+
+def spacing_hint(points: np.ndarray) -> float:
+    from registration.preprocess import measure_spacing
+
+    try:
+        return float(measure_spacing(points, sample=2000))
+    except Exception:  # noqa: BLE001 - a hint only
+        return float(np.linalg.norm(np.ptp(points, axis=0))) / 500.0
+
+
+@dataclass(eq=False)
+class Item:
+    """A loaded scan or mesh. ``T`` maps its file coordinates into the workspace world."""
+
+    id: str
+    name: str
+    kind: str  # "scan" | "cad" | "mesh" (a fused result)
+    cloud: object | None  # registration.PointCloud
+    mesh: object | None  # registration.Mesh
+    path: str
+    origin: np.ndarray  # local origin of the item's own coordinates
+    T: np.ndarray = field(default_factory=lambda: np.eye(4))
+    color: tuple = (128, 128, 128)
+    point_size: float = 1.0
+    visible: bool = True
+    display_idx: np.ndarray | None = None
+    heat: np.ndarray | None = None  # per displayed point RGB (uint8) when showing deviations
+
+    @property
+    def points(self) -> np.ndarray:
+        """Full-resolution points in the item's file frame (mesh: its vertices)."""
+        return self.cloud.points if self.cloud is not None else self.mesh.vertices
+
+    def world_points(self) -> np.ndarray:
+        from registration.transforms import apply
+
+        return apply(self.T, self.points)
+
+
+@dataclass(frozen=True)
+class Callout:
+    """A labelled deviation at one scan point (CAD frame), as it goes into the report."""
+
+    point: tuple[float, float, float]
+    deviation: float
+    note: str
+    index: int
+
+    def to_report(self) -> dict:
+        return {"point": list(self.point), "deviation": self.deviation, "note": self.note}
+
+
+class WorkspaceState:
+    """Items, history, inspection, callouts and picked pairs of one tab. Not thread-safe by itself:
+    the workspace holds its lock around every change."""
+
+    def __init__(self) -> None:
+        self.items: dict[str, Item] = {}
+        self.history: list[list[tuple[str, np.ndarray]]] = []
+        self.world_origin: np.ndarray | None = None
+        self.inspection = None  # registration.inspect.InspectionResult
+        self.inspection_items: tuple[str, str] | None = None  # (scan id, cad id)
+        self.callouts: list[Callout] = []
+        self.pairs: list[tuple[np.ndarray, np.ndarray | None]] = []
+
+    # ---------------------------------------------------------------- items
+    def add(self, geom, *, name: str, path: str = "", kind: str | None = None, T=None) -> Item:
+        from registration import Mesh
+        from registration.preprocess import local_origin
+
+        is_mesh = isinstance(geom, Mesh)
+        pts = geom.vertices if is_mesh else geom.points
+        origin = local_origin(pts)
+        if self.world_origin is None:
+            self.world_origin = origin.copy()
+        n_scans = sum(1 for it in self.items.values() if it.kind == "scan")
+        item = Item(
+            id=uuid.uuid4().hex[:8], name=self.unique(name), kind=kind or ("cad" if is_mesh else "scan"),
+            cloud=None if is_mesh else geom, mesh=geom if is_mesh else None, path=path, origin=origin,
+            T=np.eye(4) if T is None else np.asarray(T, dtype=np.float64),
+            color=CAD_COLOR if is_mesh else SCAN_COLORS[n_scans % len(SCAN_COLORS)],
+        )
+        if not is_mesh:
+            n = len(geom.points)
+            item.display_idx = np.arange(n) if n <= DISPLAY_POINTS else np.sort(
+                np.random.default_rng(0).choice(n, DISPLAY_POINTS, replace=False))
+            item.point_size = float(spacing_hint(geom.points) * 1.5)
+        self.items[item.id] = item
+        return item
+
+    def unique(self, name: str) -> str:
+        names = {it.name for it in self.items.values()}
+        if name not in names:
+            return name
+        k = 2
+        while f"{name} ({k})" in names:
+            k += 1
+        return f"{name} ({k})"
+
+    def by_name(self, name: str) -> Item:
+        from registration import ParameterError
+
+        for it in self.items.values():
+            if it.name == name:
+                return it
+        raise ParameterError(f"no loaded item named {name!r}")
+
+    def names(self, kind: str | None = None) -> list[str]:
+        """Item names; ``kind="cloud"`` for scans (point clouds), ``"mesh"`` for CAD and fused meshes."""
+        if kind == "cloud":
+            return [it.name for it in self.items.values() if it.cloud is not None]
+        if kind == "mesh":
+            return [it.name for it in self.items.values() if it.mesh is not None]
+        return [it.name for it in self.items.values()]
+
+    def remove(self, item_id: str) -> Item | None:
+        """Forget an item, its history entries and an inspection that used it."""
+        item = self.items.pop(item_id, None)
+        if item is None:
+            return None
+        self.history = [s for s in ([c for c in step if c[0] != item_id] for step in self.history) if s]
+        if self.inspection_items and item_id in self.inspection_items:
+            self.clear_inspection()
+        return item
+
+    def display_T(self, item: Item) -> np.ndarray:
+        """Item file frame -> display frame (the world shifted by the workspace origin)."""
+        from registration.transforms import translation
+
+        return translation(-self.world_origin) @ item.T @ translation(item.origin)
+
+    # ---------------------------------------------------------------- poses and undo
+    def move(self, item: Item, T, *, record: bool = True) -> None:
+        """Set an item's pose; ``record`` keeps the previous one for :meth:`undo`."""
+        if record:
+            self.push([(item.id, item.T)])
+        item.T = np.asarray(T, dtype=np.float64)
+
+    def push(self, changes: list[tuple[str, np.ndarray]]) -> None:
+        self.history.append([(i, np.array(T, dtype=np.float64)) for i, T in changes])
+        del self.history[:-HISTORY]
+
+    def undo(self) -> list[Item]:
+        """Walk back one step; returns the items moved (empty when there is nothing to undo)."""
+        if not self.history:
+            return []
+        moved = []
+        for item_id, T in self.history.pop():
+            if item_id in self.items:
+                self.items[item_id].T = T
+                moved.append(self.items[item_id])
+        return moved
+
+    # ---------------------------------------------------------------- inspection
+    def set_inspection(self, result, scan: Item, cad: Item) -> None:
+        self.clear_inspection()
+        self.inspection, self.inspection_items = result, (scan.id, cad.id)
+
+    def clear_inspection(self) -> None:
+        if self.inspection_items and self.inspection_items[0] in self.items:
+            self.items[self.inspection_items[0]].heat = None
+        self.inspection, self.inspection_items, self.callouts = None, None, []
+
+    def inspected(self) -> tuple[Item, Item]:
+        from registration import ParameterError
+
+        if self.inspection is None:
+            raise ParameterError("run an inspection first")
+        return self.items[self.inspection_items[0]], self.items[self.inspection_items[1]]
+
+    def rejudge(self, tolerance, pass_pct: float) -> None:
+        """The current inspection judged against another band or pass share (no re-run)."""
+        from registration.inspect import rejudge
+
+        if self.inspection is not None:
+            self.inspection = rejudge(self.inspection, tolerance, pass_pct=pass_pct)
+
+    def add_callout(self, index: int) -> Callout:
+        r = self.inspection
+        c = Callout(point=tuple(float(v) for v in r.points_cad[index]), deviation=float(r.deviations[index]),
+                    note=f"callout {len(self.callouts) + 1}", index=int(index))
+        self.callouts.append(c)
+        return c
+
+    # ---------------------------------------------------------------- picked pairs
+    def wants_moving_pick(self) -> bool:
+        """Whether the next pick is on the Moving item (else on Fixed, to complete the pair)."""
+        return not self.pairs or self.pairs[-1][1] is not None
+
+    def add_pick(self, p: np.ndarray) -> None:
+        if self.wants_moving_pick():
+            self.pairs.append((np.asarray(p, dtype=np.float64), None))
+        else:
+            self.pairs[-1] = (self.pairs[-1][0], np.asarray(p, dtype=np.float64))
+
+    def complete_pairs(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        return [(a, b) for a, b in self.pairs if b is not None]

@@ -1,0 +1,253 @@
+"""One browser tab: its state (:mod:`.state`), its controls (:mod:`.handles`), its scene
+(:mod:`.scene`) and the actions its buttons run (:mod:`.actions`), tied together.
+
+viser runs callbacks on a thread pool, so the state is guarded by the workspace's lock and long
+work runs on one worker thread per tab, reporting through the progress bar."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from . import scene
+from .handles import build_handles
+from .panels import AlignPanel, InspectPanel
+from .state import Item, WorkspaceState, safe_filename
+
+log = logging.getLogger(__name__)
+
+
+class Workspace(InspectPanel, AlignPanel):
+    """One browser tab's work: items, undo history, the current inspection and its callouts."""
+
+    def __init__(self, app, client) -> None:
+        from registration.deviation import Tolerance
+
+        self.app, self.client = app, client
+        self.lock = threading.RLock()
+        self.state = WorkspaceState()
+        self.views: dict[str, scene.ItemView] = {}
+        self.job: threading.Thread | None = None
+        self.callout_nodes: list = []
+        self.pair_nodes: list = []
+        self.gizmo = None
+        self.dir = app.work_dir / f"tab-{client.client_id}-{uuid.uuid4().hex[:8]}"
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.h = build_handles(client.gui, max_upload_bytes=app.max_upload_bytes,
+                               empty_histogram=scene.histogram(np.zeros(1), Tolerance.symmetric(0.1), 0.2))
+        self._wire()
+        client.scene.on_click()(self._on_click)
+        self._refuse_large_uploads_early()
+
+    def _wire(self) -> None:
+        h, g = self.h, self._guard
+        h.upload.on_upload(lambda e: g(self._on_upload))
+        h.open_path.on_click(lambda e: g(self._open_path))
+        h.frame_all.on_click(lambda e: g(self.frame_view))
+        self._wire_inspect()
+        self._wire_align()
+
+    def _refuse_large_uploads_early(self) -> None:
+        """Drop an over-limit upload when its first message declares the size, so its bytes are never
+        buffered (viser 1.1 internals; without them the limit is checked after the transfer)."""
+        from viser import _messages
+
+        gui = self.client.gui
+        states = getattr(gui, "_current_file_upload_states", None)
+        iface = getattr(gui, "_websock_interface", None)
+        if states is None or iface is None:
+            return
+
+        def on_start(client_id, message) -> None:
+            size = int(getattr(message, "size_bytes", 0) or 0)
+            if size > self.app.max_upload_bytes and states.pop(message.transfer_uuid, None) is not None:
+                self.notify("Upload refused", f"{message.filename} is {size / 2**20:.0f} MB; the limit is "
+                            f"{self.app.max_upload_bytes / 2**20:.0f} MB", error=True)
+
+        iface.register_handler(_messages.FileTransferStartUpload, on_start)
+
+    # ------------------------------------------------------------------ running things
+    def _guard(self, fn) -> None:
+        """Run a UI action: expected errors become a notification, nothing propagates."""
+        from registration import ScanQCError
+
+        from ..requests import RequestError
+
+        try:
+            fn()
+        except (ScanQCError, RequestError) as exc:
+            self.notify("Cannot do that", str(exc), error=True)
+        except Exception as exc:  # noqa: BLE001 - a UI callback must never die silently
+            log.exception("UI action failed")
+            self.notify("Unexpected error", f"{type(exc).__name__}: {exc}", error=True)
+
+    def notify(self, title: str, body: str, *, error: bool = False) -> None:
+        self.client.add_notification(title, body, auto_close_seconds=None if error else 6.0, color="red" if error else None)
+        self.h.status.content = f"**{title}**: {body}"
+
+    def say(self, stage: str, fraction: float, message: str) -> None:
+        """Progress callback from the library (any thread)."""
+        self.h.progress.visible = True
+        self.h.progress.value = float(np.clip(100.0 * fraction, 0, 100))
+        self.h.status.content = f"*{stage}*: {message}"
+
+    def run_job(self, label: str, work) -> None:
+        """Run ``work()`` off the event loop, one job per tab at a time."""
+        with self.lock:
+            if self.job is not None and self.job.is_alive():
+                self.notify("Busy", "another job of this tab is still running")
+                return
+
+            def target():
+                t0 = time.perf_counter()
+                self.say(label, 0.0, "starting")
+                try:
+                    self._guard(work)
+                finally:
+                    self.h.progress.value = 100.0
+                    self.h.progress.visible = False
+                    log.info("%s took %.2f s", label, time.perf_counter() - t0)
+
+            self.job = threading.Thread(target=target, name=f"scanqc-{label}", daemon=True)
+            self.job.start()
+
+    # ------------------------------------------------------------------ items
+    def add_geometry(self, geom, *, name: str, path: str = "", kind: str | None = None, T=None) -> Item:
+        with self.lock:
+            item = self.state.add(geom, name=name, path=path, kind=kind, T=T)
+            self.views[item.id] = scene.draw(self.client.scene, item, self.state.display_T(item))
+            self._item_gui(item)
+            self._refresh_selectors()
+        return item
+
+    def redraw(self, item: Item) -> None:
+        scene.draw_geom(self.client.scene, item, self.views[item.id])
+
+    def show_pose(self, item: Item) -> None:
+        scene.place(self.views[item.id], self.state.display_T(item))
+
+    def _item_gui(self, item: Item) -> None:
+        g = self.client.gui
+        with self.h.items_folder:
+            folder = g.add_folder(f"{item.name} [{item.kind}]")
+        with folder:
+            n, shown = len(item.points), item.display_idx
+            g.add_markdown(f"{n:,} {'vertices' if item.mesh is not None else 'points'}"
+                           + ("" if shown is None or len(shown) == n else f", {len(shown):,} shown"))
+            vis = g.add_checkbox("Visible", initial_value=True)
+            col = g.add_rgb("Colour", initial_value=item.color)
+            handles = [vis, col]
+            if item.cloud is not None:
+                size = g.add_slider("Point size", min=item.point_size / 10, max=item.point_size * 10,
+                                    step=item.point_size / 10, initial_value=item.point_size)
+                size.on_update(lambda e: self._guard(lambda: self._set_size(item, size.value)))
+                handles.append(size)
+            rm = g.add_button("Remove", color="red")
+        vis.on_update(lambda e: self._guard(lambda: self.set_visible(item, vis.value)))
+        col.on_update(lambda e: self._guard(lambda: self._set_color(item, col.value)))
+        rm.on_click(lambda e: self._guard(lambda: self.remove(item.id)))
+        self.views[item.id].gui = [folder, *handles, rm]
+
+    def set_visible(self, item: Item, v: bool) -> None:
+        item.visible = bool(v)
+        self.views[item.id].geom.visible = item.visible
+        self.views[item.id].gui[1].value = item.visible
+
+    def _set_color(self, item: Item, rgb) -> None:
+        item.color = tuple(int(c) for c in rgb)
+        if item.heat is None:
+            self.redraw(item)
+
+    def _set_size(self, item: Item, size: float) -> None:
+        item.point_size = float(size)
+        self.views[item.id].geom.point_size = item.point_size
+
+    def remove(self, item_id: str) -> None:
+        with self.lock:
+            was_inspected = bool(self.state.inspection_items and item_id in self.state.inspection_items)
+            item = self.state.remove(item_id)
+            if item is None:
+                return
+            view = self.views.pop(item_id)
+            view.node.remove()
+            view.gui[0].remove()
+            if was_inspected:
+                self._show_cleared()
+            self._refresh_selectors()
+
+    def _refresh_selectors(self) -> None:
+        names, h = self.state.names(), self.h
+        for dd, opts in ((h.moving, names), (h.fixed, names), (h.scan_sel, self.state.names("cloud")),
+                         (h.cad_sel, self.state.names("mesh"))):
+            opts = opts or ["-"]
+            cur = dd.value
+            dd.options = opts
+            if cur in opts:
+                dd.value = cur
+        if len(names) >= 2 and h.moving.value == h.fixed.value:
+            h.moving.value, h.fixed.value = names[-1], names[0]
+
+    # ------------------------------------------------------------------ loading
+    def load_file(self, path: str, *, name: str | None = None) -> Item:
+        from registration import load
+
+        return self.add_geometry(load(path), name=name or Path(path).name, path=str(path))
+
+    def _on_upload(self) -> None:
+        f = self.h.upload.value
+        if not f.name:
+            return
+        size, limit = len(f.content), self.app.max_upload_bytes
+        if size > limit:
+            self.notify("Upload refused", f"{f.name} is {size / 2**20:.0f} MB; the limit is {limit / 2**20:.0f} MB", error=True)
+            return
+        dest = self.dir / f"{uuid.uuid4().hex[:8]}-{safe_filename(f.name)}"
+        dest.write_bytes(f.content)
+        name = safe_filename(f.name)
+        self.run_job("load", lambda: self._loaded(self.load_file(str(dest), name=name)))
+
+    def _open_path(self) -> None:
+        path = self.h.path_text.value.strip()
+        if not path:
+            self.notify("No path", "type a file path on the server first", error=True)
+            return
+        self.run_job("load", lambda: self._loaded(self.load_file(path)))
+
+    def _loaded(self, item: Item) -> None:
+        self.notify("Loaded", f"{item.name}: {len(item.points):,} {'vertices' if item.mesh is not None else 'points'}")
+        self.frame_view()
+
+    def load_demo(self) -> None:
+        """The bundled samples: the featuretype part's scan and CAD (inspected at once), and two bunny
+        scans to stitch (hidden until asked for)."""
+        from ..paths import sample
+
+        def work():
+            cad = self.load_file(str(sample("cad/featuretype.STL")))
+            scan = self.load_file(str(sample("scans/featuretype_scan.ply")))
+            for nm in ("bun000.ply", "bun045.ply"):
+                self.set_visible(self.load_file(str(sample(f"bunny/{nm}"))), False)
+            h = self.h
+            h.scan_sel.value, h.cad_sel.value = scan.name, cad.name
+            h.scan_units.value = h.cad_units.value = "inch"
+            h.tol.value, h.range.value = 0.004, 0.008
+            self._inspect_now()
+
+        self.run_job("demo", work)
+
+    def frame_view(self, items: list[Item] | None = None) -> None:
+        items = items or [it for it in self.state.items.values() if it.visible]
+        if not items or self.state.world_origin is None:
+            return
+        P = np.vstack([it.world_points()[:: max(1, len(it.points) // 5000)] for it in items]) - self.state.world_origin
+        position, look_at = scene.camera_for(P)
+        cam = self.client.camera
+        with self.client.atomic():  # position first: viser moves look_at along with a new position
+            cam.up_direction = (0.0, 0.0, 1.0)
+            cam.position = position
+            cam.look_at = look_at

@@ -1,0 +1,115 @@
+"""The UI's state and actions without a browser: the same request models and library calls the
+panels run, checked on the real samples."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.requests import InspectRequest, StitchRequest, build
+from app.ui import actions
+from app.ui.state import WorkspaceState, safe_filename
+from registration import ParameterError, load, load_mesh
+from registration.transforms import apply, exp_se3, pose_error
+
+from .conftest import BUNNY, SAMPLES
+
+SCAN, CAD = SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STL"
+
+
+@pytest.fixture(scope="module")
+def inspected():
+    st = WorkspaceState()
+    cad = st.add(load_mesh(CAD), name=CAD.name)
+    scan = st.add(load(SCAN), name=SCAN.name)
+    req = build(InspectRequest, tolerance=0.004, scan_units="inch", cad_units="inch", range=0.008)
+    r = actions.inspect_items(st, scan, cad, req)
+    return st, scan, cad, r
+
+
+def test_names_are_unique_and_files_cannot_choose_a_path():
+    st = WorkspaceState()
+    a = st.add(load(BUNNY / "bun000.ply"), name="bun.ply")
+    b = st.add(load(BUNNY / "bun045.ply"), name="bun.ply")
+    assert (a.name, b.name) == ("bun.ply", "bun.ply (2)") and st.names("cloud") == ["bun.ply", "bun.ply (2)"]
+    assert a.color != b.color and st.names("mesh") == []
+    assert safe_filename("../../etc/pass wd") == "pass_wd" and safe_filename("..") == "upload"
+    with pytest.raises(ParameterError):
+        st.by_name("nothing")
+
+
+def test_undo_walks_back_every_move_and_forgets_a_removed_item():
+    st = WorkspaceState()
+    a = st.add(load(BUNNY / "bun000.ply"), name="a")
+    b = st.add(load(BUNNY / "bun045.ply"), name="b")
+    T1, T2 = exp_se3([0.1, 0, 0, 0.01, 0, 0]), exp_se3([0, 0.2, 0, 0, 0.02, 0])
+    st.move(a, T1)
+    st.move(a, T2)
+    st.move(b, T1)
+    assert st.undo() == [b] and np.allclose(b.T, np.eye(4))
+    st.remove(b.id)
+    assert st.undo() == [a] and np.allclose(a.T, T1)
+    assert st.undo() == [a] and np.allclose(a.T, np.eye(4))
+    assert st.undo() == [] and not st.history
+
+
+def test_inspection_moves_the_scan_onto_the_cad_and_rejudges_at_once(inspected):
+    st, scan, cad, r = inspected
+    assert r.ok and r.verdict == "fail" and st.inspection is r and st.inspection_items == (scan.id, cad.id)
+    assert np.allclose(scan.T, cad.T @ r.T_cad_scan) and len(st.history) == 1
+    st.rejudge(build(InspectRequest, tolerance=0.01).tolerance_band(), 99.0)
+    assert st.inspection.verdict == "pass" and st.inspection.deviations is r.deviations
+    st.rejudge(r.tolerance, r.pass_pct)
+    assert st.inspection.verdict == "fail"
+
+
+def test_a_callout_lands_on_the_clicked_point_and_reaches_the_report(inspected, tmp_path):
+    st, scan, _, r = inspected
+    W = scan.world_points()
+    k = int(np.argmax(W[:, 2]))  # the top of the part, seen from above
+    origin = W[k] - st.world_origin + [0.0, 0.0, 10.0]
+    c = actions.place_callout(st, origin, [0.0, 0.0, -1.0])
+    assert c is not None and np.hypot(*(W[c.index, :2] - W[k, :2])) < 0.05
+    assert c.deviation == pytest.approx(float(r.deviations[c.index]))
+    assert actions.place_callout(st, origin + [1e3, 0, 0], [0.0, 0.0, -1.0]) is None  # a miss places nothing
+    summ = actions.write_reports(st, tmp_path / "out", build(InspectRequest, tolerance=0.004, range=0.008))
+    assert (tmp_path / "out" / "report.pdf").read_bytes()[:4] == b"%PDF"
+    assert "callout 1" in (tmp_path / "out" / "report.html").read_text()
+    assert summ["verdict"] == "fail"
+
+
+def test_picked_pairs_align_exactly_and_need_three():
+    st = WorkspaceState()
+    a = st.add(load(BUNNY / "bun000.ply"), name="a")
+    T = exp_se3([0.2, -0.1, 0.3, 0.02, 0.01, -0.03])
+    P = a.world_points()[[10, 5000, 20000, 30000]]
+    st.add_pick(P[0])
+    st.add_pick(apply(T, P[:1])[0])
+    with pytest.raises(ParameterError):
+        actions.align_from_pairs(st, a)
+    for p in P[1:]:
+        assert st.wants_moving_pick()
+        st.add_pick(p)
+        st.add_pick(apply(T, p[None])[0])
+    res = actions.align_from_pairs(st, a)
+    assert res.max() < 1e-9 and st.pairs == []
+    rot, tr = pose_error(a.T, T)
+    assert rot < 1e-6 and tr < 1e-9
+
+
+def test_auto_alignment_and_stitch_move_the_scans_and_refuse_what_cannot_be_done(bunny_poses):
+    st = WorkspaceState()
+    a = st.add(load(BUNNY / "bun000.ply"), name="bun000.ply")
+    b = st.add(load(BUNNY / "bun045.ply"), name="bun045.ply")
+    r = actions.align_items(st, b, a, refine_only=False)
+    truth = np.linalg.inv(bunny_poses["bun000.ply"]) @ bunny_poses["bun045.ply"]
+    assert r.ok and pose_error(b.T, truth)[0] < 2.0
+    with pytest.raises(ParameterError):
+        actions.align_items(st, a, a, refine_only=True)
+    st.undo()
+    out = actions.stitch_items(st, actions.stitchable(st), build(StitchRequest, fuse="none"))
+    assert out.result.status == "ok" and out.moved and out.mesh is None
+    assert pose_error(np.linalg.inv(a.T) @ b.T, truth)[0] < 2.0
+    b.visible = False
+    with pytest.raises(ParameterError):
+        actions.stitch_items(st, actions.stitchable(st), build(StitchRequest))
