@@ -95,12 +95,12 @@ def _seed():
 class AlignOptions(_Model):
     """The options of ``scanqc align SOURCE TARGET`` / ``POST /api/alignments`` (form fields)."""
 
-    seed: int = _seed()
     voxel: Optional[float] = Field(None, description=HELP["voxel"])
     method: Method = Field("point_to_plane", description=HELP["method"])
     kernel: Kernel = Field("tukey", description=HELP["kernel"])
     trim: Optional[float] = Field(None, description=HELP["trim"])
     save_aligned: bool = Field(False, description=HELP["save_aligned"])
+    seed: int = _seed()
 
     @model_validator(mode="after")
     def _check(self):
@@ -119,7 +119,6 @@ class InspectOptions(_Model):
     """The options of ``scanqc inspect SCAN CAD`` / ``POST /api/inspections`` (and of every part of
     a batch), form fields in the API."""
 
-    seed: int = _seed()
     tolerance: Optional[float] = Field(None, description=HELP["tolerance"])
     upper: Optional[float] = Field(None, description=HELP["upper"])
     lower: Optional[float] = Field(None, description=HELP["lower"])
@@ -128,6 +127,7 @@ class InspectOptions(_Model):
     scan_units: Optional[Unit] = Field(None, description=HELP["scan_units"])
     cad_units: Optional[Unit] = Field(None, description=HELP["cad_units"])
     range: Optional[float] = Field(None, description=HELP["range"])
+    seed: int = _seed()
 
     @model_validator(mode="after")
     def _check(self):

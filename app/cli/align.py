@@ -7,33 +7,31 @@ from typing import Optional
 
 import typer
 
-from ..requests import AlignRequest, Kernel, Method
-from .common import EXIT_FAILED, EXIT_OK, JSON_OPTION, QUIET_OPTION, emit, option, read_init, request, running
+from ..requests import AlignOptions, AlignRequest
+from .common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, opt, read_init, request, running, split, takes
 
 
-def align(
-    source: Path = typer.Argument(..., help="Scan to move (PLY, PCD, XYZ/PTS/CSV, NPY, or a mesh: STL, OBJ, OFF, PLY, GLB)."),
-    target: Path = typer.Argument(..., help="Scan or mesh that stays fixed."),
-    voxel: Optional[float] = option(AlignRequest, "voxel"),
-    method: Method = option(AlignRequest, "method"),
-    kernel: Kernel = option(AlignRequest, "kernel"),
-    trim: Optional[float] = option(AlignRequest, "trim"),
-    seed: int = option(AlignRequest, "seed"),
-    init: Optional[Path] = typer.Option(None, "--init", help="Known 4x4 T_target_source (text or JSON): skips the global stage."),
-    save_aligned: Optional[Path] = typer.Option(None, "--save-aligned", help="Write the source moved into the target frame (PLY/PCD/XYZ, or a mesh format for a mesh)."),
-    as_json: bool = JSON_OPTION,
-    quiet: bool = QUIET_OPTION,
-) -> None:
+@takes(AlignOptions, exclude=("save_aligned",), before=(
+    arg("source", Path, "Scan to move (PLY, PCD, XYZ/PTS/CSV, NPY, or a mesh: STL, OBJ, OFF, PLY, GLB)."),
+    arg("target", Path, "Scan or mesh that stays fixed."),
+), after=(
+    opt("init", Optional[Path], None, help="Known 4x4 T_target_source (text or JSON): skips the global stage."),
+    opt("save_aligned", Optional[Path], None, help="Write the source moved into the target frame (PLY/PCD/XYZ, or a mesh "
+        "format for a mesh)."),
+    *TERMINAL,
+))
+def align(**kw) -> None:
     """Register SOURCE onto TARGET; prints T_target_source (p_target = R p_source + t)."""
     from ..tasks import align_files
 
-    req = request(AlignRequest, voxel=voxel, method=method, kernel=kernel, trim=trim, seed=seed, init=read_init(init),
-                  save_aligned=save_aligned is not None)
-    with running(quiet) as bar:
-        result, out = align_files(req, source, target, save_aligned=save_aligned, on_progress=bar)
+    save_aligned = kw.pop("save_aligned")  # a path here, a flag in the model
+    options, rest = split(AlignOptions, kw)
+    req = request(AlignRequest, **options, init=read_init(rest["init"]), save_aligned=save_aligned is not None)
+    with running(rest["quiet"]) as bar:
+        result, out = align_files(req, rest["source"], rest["target"], save_aligned=save_aligned, on_progress=bar)
     if save_aligned is not None and not result.ok:
         typer.echo(f"not writing {save_aligned}: registration failed", err=True)
-    emit(out, as_json, _print_human)
+    emit(out, rest["as_json"], _print_human)
     raise typer.Exit(EXIT_OK if result.ok else EXIT_FAILED)
 
 

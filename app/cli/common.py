@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import json
 import sys
+from inspect import Parameter, Signature
 from pathlib import Path
 from typing import Optional
 
@@ -81,14 +82,37 @@ def _json_default(x):
     raise TypeError(type(x).__name__)
 
 
-def option(model, field: str, *flags: str, **kw):
-    """A typer option whose default and help are the request model's."""
-    from ..requests import HELP
-
-    f = model.model_fields[field]
-    return typer.Option(f.default, *(flags or (f"--{field.replace('_', '-')}",)), help=HELP[field], **kw)
+def arg(name: str, annotation, help: str) -> Parameter:
+    """A positional argument of a command built with :func:`takes`."""
+    return Parameter(name, Parameter.KEYWORD_ONLY, default=typer.Argument(..., help=help), annotation=annotation)
 
 
-JSON_OPTION = typer.Option(False, "--json", help="Print exactly one JSON object on stdout.")
-QUIET_OPTION = typer.Option(False, "--quiet", "-q", help="No progress bar.")
-INIT_HELP = "Known 4x4 transform (text or JSON): skips the global stage."
+def opt(name: str, annotation, default, *flags: str, help: str) -> Parameter:
+    """A front-end-only option of a command built with :func:`takes` (files, output choices)."""
+    flags = flags or (f"--{name.replace('_', '-')}",)
+    return Parameter(name, Parameter.KEYWORD_ONLY, default=typer.Option(default, *flags, help=help), annotation=annotation)
+
+
+def takes(model, *, before=(), after=(), exclude=()):
+    """Give a command every field of a request model as an option: ``--name-with-dashes``, the
+    field's type (Literal fields become choices), default and description. typer reads the
+    command's ``__signature__``, so the options cannot drift from the model (nor from the API,
+    whose form is the same model)."""
+
+    def decorate(fn):
+        fields = [opt(name, f.annotation, f.default, help=f.description or "")
+                  for name, f in model.model_fields.items() if name not in exclude]
+        fn.__signature__ = Signature([*before, *fields, *after])
+        return fn
+
+    return decorate
+
+
+def split(model, kw: dict) -> tuple[dict, dict]:
+    """(the model's fields, the rest) of a command's keyword arguments."""
+    mine = {k: v for k, v in kw.items() if k in model.model_fields}
+    return mine, {k: v for k, v in kw.items() if k not in mine}
+
+
+TERMINAL = (opt("as_json", bool, False, "--json", help="Print exactly one JSON object on stdout."),
+            opt("quiet", bool, False, "--quiet", "-q", help="No progress bar."))

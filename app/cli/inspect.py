@@ -8,87 +8,74 @@ from typing import Optional
 
 import typer
 
-from ..requests import InspectRequest, Unit
-from .common import EXIT_FAILED, EXIT_OK, JSON_OPTION, QUIET_OPTION, emit, option, read_init, request, running
+from ..requests import InspectOptions, InspectRequest
+from .common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, opt, read_init, request, running, split, takes
 
 CAD_HELP = "Nominal CAD: STL, OBJ, OFF, PLY, GLB or STEP."
-R = InspectRequest
+R = InspectOptions
 
 
-def inspect(
-    scan: Path = typer.Argument(..., help="Scan of the part (points: PLY, PCD, XYZ/PTS/CSV, NPY; or a mesh, as its vertices)."),
-    cad: Path = typer.Argument(..., help=CAD_HELP),
-    tolerance: Optional[float] = option(R, "tolerance"),
-    upper: Optional[float] = option(R, "upper"),
-    lower: Optional[float] = option(R, "lower"),
-    pass_pct: float = option(R, "pass_pct"),
-    unsigned: bool = option(R, "unsigned"),
-    scan_units: Optional[Unit] = option(R, "scan_units"),
-    cad_units: Optional[Unit] = option(R, "cad_units"),
-    init: Optional[Path] = typer.Option(None, "--init", help="Known 4x4 T_cad_scan (text or JSON): skips the global stage."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Write deviations.csv, deviation.ply, summary.json, report.html, report.pdf here."),
-    color_range: Optional[float] = option(R, "range", "--range"),
-    seed: int = option(R, "seed"),
-    as_json: bool = JSON_OPTION,
-    quiet: bool = QUIET_OPTION,
-) -> None:
+@takes(R, before=(
+    arg("scan", Path, "Scan of the part (points: PLY, PCD, XYZ/PTS/CSV, NPY; or a mesh, as its vertices)."),
+    arg("cad", Path, CAD_HELP),
+), after=(
+    opt("init", Optional[Path], None, help="Known 4x4 T_cad_scan (text or JSON): skips the global stage."),
+    opt("out", Optional[Path], None, help="Write deviations.csv, deviation.ply, summary.json, report.html, report.pdf here."),
+    *TERMINAL,
+))
+def inspect(**kw) -> None:
     """Inspect SCAN against CAD: best fit, signed deviation per point, verdict and report."""
     from ..tasks import inspect_files
 
-    req = request(R, tolerance=tolerance, upper=upper, lower=lower, pass_pct=pass_pct, unsigned=unsigned,
-                  scan_units=scan_units, cad_units=cad_units, init=read_init(init), range=color_range, seed=seed)
-    with running(quiet) as bar:
-        result, summ = inspect_files(req, scan, cad, out=out, on_progress=bar)
-    emit(summ, as_json, _print_inspection)
+    options, rest = split(R, kw)
+    req = request(InspectRequest, **options, init=read_init(rest["init"]))
+    with running(rest["quiet"]) as bar:
+        result, summ = inspect_files(req, rest["scan"], rest["cad"], out=rest["out"], on_progress=bar)
+    emit(summ, rest["as_json"], _print_inspection)
     raise typer.Exit(EXIT_OK if result.ok else EXIT_FAILED)
 
 
-def inspect_batch(
-    cad: Path = typer.Argument(..., help=CAD_HELP),
-    scans: list[Path] = typer.Argument(..., help="Scans of parts to inspect against CAD."),
-    tolerance: Optional[float] = option(R, "tolerance"),
-    upper: Optional[float] = option(R, "upper"),
-    lower: Optional[float] = option(R, "lower"),
-    pass_pct: float = option(R, "pass_pct"),
-    unsigned: bool = option(R, "unsigned"),
-    scan_units: Optional[Unit] = option(R, "scan_units"),
-    cad_units: Optional[Unit] = option(R, "cad_units"),
-    color_range: Optional[float] = option(R, "range", "--range"),
-    seed: int = option(R, "seed"),
-    out: Optional[Path] = typer.Option(None, "--out", help="One report folder per scan here (named by the scan's file name)."),
-    as_json: bool = JSON_OPTION,
-    quiet: bool = QUIET_OPTION,
-) -> None:
+@takes(R, before=(
+    arg("cad", Path, CAD_HELP),
+    arg("scans", list[Path], "Scans of parts to inspect against CAD."),
+), after=(
+    opt("out", Optional[Path], None, help="One report folder per scan here (named by the scan's file name)."),
+    *TERMINAL,
+))
+def inspect_batch(**kw) -> None:
     """Inspect many scans against one CAD (the same work as `inspect`, once per scan); a scan that
     cannot be read or fitted is reported and the rest still inspected (exit 1 then)."""
-    from registration import InputError, load_mesh
+    from registration import load_mesh
 
-    from ..tasks import inspect_files
-
-    req = request(R, tolerance=tolerance, upper=upper, lower=lower, pass_pct=pass_pct, unsigned=unsigned,
-                  scan_units=scan_units, cad_units=cad_units, range=color_range, seed=seed)
-    rows: list[dict] = []
-    used: set[str] = set()
-    with running(quiet) as bar:
-        mesh = load_mesh(cad)
-        for k, scan in enumerate(scans):
-            sub = lambda st, f, m, k=k: bar(st, (k + f) / len(scans), f"[{k + 1}/{len(scans)}] {m}")  # noqa: E731
-            folder = None if out is None else out / _unique_stem(scan, used)
-            try:
-                r, summ = inspect_files(req, scan, cad, out=folder, cad_mesh=mesh, on_progress=sub)
-            except InputError as exc:
-                rows.append({"scan": str(scan), "status": "bad_input", "verdict": None, "reason": str(exc)})
-                continue
-            rows.append({"scan": str(scan), "status": r.status, "verdict": r.verdict, "reason": r.reason,
-                         "within_tolerance_pct": None if r.stats is None else r.stats.within_tolerance_pct,
-                         "files": summ.get("files")})
+    options, rest = split(R, kw)
+    req = request(InspectRequest, **options)
+    with running(rest["quiet"]) as bar:
+        mesh = load_mesh(rest["cad"])
+        rows = [_batch_row(req, scan, rest, mesh, k, bar) for k, scan in enumerate(rest["scans"])]
     ok = all(row["status"] == "ok" for row in rows)
     counts = {v: sum(row["verdict"] == v for row in rows) for v in ("pass", "fail")}
     counts["not_inspected"] = sum(row["status"] != "ok" for row in rows)
-    result = {"status": "ok" if ok else "partial", "cad": str(cad), "tolerance": tolerance, "request": req.model_dump(),
-              "results": rows, "counts": counts}
-    emit(result, as_json, _print_batch)
+    result = {"status": "ok" if ok else "partial", "cad": str(rest["cad"]), "tolerance": req.tolerance,
+              "request": req.model_dump(), "results": rows, "counts": counts}
+    emit(result, rest["as_json"], _print_batch)
     raise typer.Exit(EXIT_OK if ok else EXIT_FAILED)
+
+
+def _batch_row(req, scan: Path, rest: dict, mesh, k: int, bar) -> dict:
+    """One part of a batch: inspected (and its reports written), or reported as bad input."""
+    from registration import InputError
+
+    from ..tasks import inspect_files
+
+    n, used = len(rest["scans"]), rest.setdefault("_used", set())
+    folder = None if rest["out"] is None else rest["out"] / _unique_stem(scan, used)
+    try:
+        r, summ = inspect_files(req, scan, rest["cad"], out=folder, cad_mesh=mesh,
+                                on_progress=lambda st, f, m: bar(st, (k + f) / n, f"[{k + 1}/{n}] {m}"))
+    except InputError as exc:
+        return {"scan": str(scan), "status": "bad_input", "verdict": None, "reason": str(exc)}
+    return {"scan": str(scan), "status": r.status, "verdict": r.verdict, "reason": r.reason,
+            "within_tolerance_pct": None if r.stats is None else r.stats.within_tolerance_pct, "files": summ.get("files")}
 
 
 def _unique_stem(path: Path, used: set) -> str:

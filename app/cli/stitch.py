@@ -3,36 +3,34 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
-from ..requests import Fusion, StitchRequest
-from .common import EXIT_FAILED, EXIT_OK, JSON_OPTION, QUIET_OPTION, emit, fail_input, option, request, running
+from ..requests import StitchRequest
+from .common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, fail_input, opt, request, running, split, takes
 
 
-def stitch(
-    scans: list[Path] = typer.Argument(..., help="Two or more partial scans of one object, same units (PLY, PCD, XYZ/PTS/CSV, NPY)."),
-    out: Path = typer.Option(..., "--out", help="Write poses.json, merged.ply, fused.ply and summary.json here."),
-    fuse: Fusion = option(StitchRequest, "fuse"),
-    voxel: Optional[float] = option(StitchRequest, "voxel"),
-    fusion_voxel: Optional[float] = option(StitchRequest, "fusion_voxel"),
-    seed: int = option(StitchRequest, "seed"),
-    as_json: bool = JSON_OPTION,
-    quiet: bool = QUIET_OPTION,
-) -> None:
+@takes(StitchRequest, before=(
+    arg("scans", list[Path], "Two or more partial scans of one object, same units (PLY, PCD, XYZ/PTS/CSV, NPY)."),
+), after=(
+    opt("out", Path, ..., help="Write poses.json, merged.ply, fused.ply and summary.json here."),
+    *TERMINAL,
+))
+def stitch(**kw) -> None:
     """Stitch SCANS into one model in the first scan's frame: pairwise + pose graph + multi-view ICP, then fusion.
 
     A scan that overlaps nothing, a duplicate or an unreadable file is reported and left out; the
     rest is still stitched (exit 1 when anything was left out)."""
     from ..tasks import stitch_paths
 
-    req = request(StitchRequest, fuse=fuse, voxel=voxel, fusion_voxel=fusion_voxel, seed=seed)
+    options, rest = split(StitchRequest, kw)
+    req = request(StitchRequest, **options)
+    scans, out = rest["scans"], rest["out"]
     if len(scans) < 2:
         fail_input("give at least two scans to stitch")
     if out.exists() and not out.is_dir():
         fail_input(f"--out {out} exists and is not a folder")
-    with running(quiet) as bar:
+    with running(rest["quiet"]) as bar:
         try:
             result, summ = stitch_paths(req, scans, out, on_progress=bar)
         except OSError as exc:
@@ -40,7 +38,7 @@ def stitch(
     for s in result.scans:
         if s.status != "placed":
             typer.echo(f"{s.status}: {s.name}: {s.reason}", err=True)
-    emit(summ, as_json, _print_stitch)
+    emit(summ, rest["as_json"], _print_stitch)
     raise typer.Exit(EXIT_OK if result.ok else EXIT_FAILED)
 
 
