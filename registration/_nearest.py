@@ -20,33 +20,33 @@ warnings.filterwarnings("ignore", module="numba")
 
 
 @nb.njit(cache=True, inline="always")
+def _edge_dots(abx, aby, abz, acx, acy, acz, qx, qy, qz):
+    """Dot products of the offset q with the triangle's edges ab and ac."""
+    return abx * qx + aby * qy + abz * qz, acx * qx + acy * qy + acz * qz
+
+
+@nb.njit(cache=True, inline="always")
 def closest(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Closest point of triangle abc to p and its barycentric weights (Ericson's Voronoi-region
+    test: the three vertex regions, then the three edge regions, else the interior)."""
     abx, aby, abz = bx - ax, by - ay, bz - az
     acx, acy, acz = cx - ax, cy - ay, cz - az
-    apx, apy, apz = px - ax, py - ay, pz - az
-    d1 = abx * apx + aby * apy + abz * apz
-    d2 = acx * apx + acy * apy + acz * apz
+    d1, d2 = _edge_dots(abx, aby, abz, acx, acy, acz, px - ax, py - ay, pz - az)
+    d3, d4 = _edge_dots(abx, aby, abz, acx, acy, acz, px - bx, py - by, pz - bz)
+    d5, d6 = _edge_dots(abx, aby, abz, acx, acy, acz, px - cx, py - cy, pz - cz)
     if d1 <= 0.0 and d2 <= 0.0:
         return ax, ay, az, 1.0, 0.0, 0.0
-    bpx, bpy, bpz = px - bx, py - by, pz - bz
-    d3 = abx * bpx + aby * bpy + abz * bpz
-    d4 = acx * bpx + acy * bpy + acz * bpz
     if d3 >= 0.0 and d4 <= d3:
         return bx, by, bz, 0.0, 1.0, 0.0
-    vc = d1 * d4 - d3 * d2
+    if d6 >= 0.0 and d5 <= d6:
+        return cx, cy, cz, 0.0, 0.0, 1.0
+    vc, vb, va = d1 * d4 - d3 * d2, d5 * d2 - d1 * d6, d3 * d6 - d5 * d4
     if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
         v = d1 / (d1 - d3)
         return ax + v * abx, ay + v * aby, az + v * abz, 1.0 - v, v, 0.0
-    cpx, cpy, cpz = px - cx, py - cy, pz - cz
-    d5 = abx * cpx + aby * cpy + abz * cpz
-    d6 = acx * cpx + acy * cpy + acz * cpz
-    if d6 >= 0.0 and d5 <= d6:
-        return cx, cy, cz, 0.0, 0.0, 1.0
-    vb = d5 * d2 - d1 * d6
     if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
         w = d2 / (d2 - d6)
         return ax + w * acx, ay + w * acy, az + w * acz, 1.0 - w, 0.0, w
-    va = d3 * d6 - d5 * d4
     if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
         w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
         return bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz), 0.0, 1.0 - w, w
@@ -55,6 +55,7 @@ def closest(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
         return ax, ay, az, 1.0, 0.0, 0.0
     v, w = vb / den, vc / den
     return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w, 1.0 - v - w, v, w
+
 
 @nb.njit(cache=True)
 def cell_range(T, f, lo, h, dims, r):

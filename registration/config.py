@@ -18,6 +18,16 @@ def _positive(name: str, v, *, allow_none: bool = False, upper: float = math.inf
         raise ParameterError(f"{name} must be a finite number in (0, {upper:g}], got {v!r}")
 
 
+def _check(config, *, ints=(), positives=()) -> None:
+    """Table-driven checks: ``ints`` as (name, lo, hi), ``positives`` as (name, upper, allow_none)."""
+    for name, lo, hi in ints:
+        v = getattr(config, name)
+        if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
+            raise ParameterError(f"{name} must be an int in [{lo}, {hi}], got {v!r}")
+    for name, upper, allow_none in positives:
+        _positive(name, getattr(config, name), upper=upper, allow_none=allow_none)
+
+
 @dataclass(frozen=True)
 class IcpLevel:
     """One level of coarse-to-fine ICP.
@@ -80,12 +90,14 @@ class AlignConfig:
     trim: float | None = None
     levels: tuple[IcpLevel, ...] | None = None
     convergence: Convergence = field(default_factory=Convergence)
+    # global stage: FPFH + RANSAC at the automatic voxel (radii in voxels)
     target_points: int = 1500
     normal_radius_factor: float = 2.0
     fpfh_radius_factor: float = 5.0
     ransac_distance_factor: float = 1.5
     ransac_max_iterations: int = 25_000
     ransac_confidence: float = 0.95
+    # independent hypotheses, and outlier removal before the features
     hypotheses: int = 4
     agreeing_hypotheses: int = 2
     remove_outliers: bool = True
@@ -109,20 +121,12 @@ class AlignConfig:
             if not levels or not all(isinstance(lv, IcpLevel) for lv in levels):
                 raise ParameterError("levels must be a non-empty tuple of IcpLevel")
             object.__setattr__(self, "levels", levels)
-        for name in ("normal_radius_factor", "fpfh_radius_factor", "ransac_distance_factor"):
-            _positive(name, getattr(self, name), upper=100.0)
-        if not isinstance(self.hypotheses, int) or not 1 <= self.hypotheses <= 64:
-            raise ParameterError(f"hypotheses must be an int in [1, 64], got {self.hypotheses!r}")
+        _check(self, ints=(("hypotheses", 1, 64), ("target_points", 200, 200_000), ("ransac_max_iterations", 1, 10**9)),
+               positives=(("normal_radius_factor", 100.0, False), ("fpfh_radius_factor", 100.0, False),
+                          ("ransac_distance_factor", 100.0, False), ("ransac_confidence", 1.0, False),
+                          ("min_fitness", 1.0, False), ("max_plane_rmse_ratio", 1.0, False), ("ambiguity_ratio", 1.0, False)))
         if not isinstance(self.agreeing_hypotheses, int) or not 1 <= self.agreeing_hypotheses <= self.hypotheses:
             raise ParameterError(f"agreeing_hypotheses must be an int in [1, hypotheses], got {self.agreeing_hypotheses!r}")
-        if not isinstance(self.target_points, int) or not 200 <= self.target_points <= 200_000:
-            raise ParameterError(f"target_points must be an int in [200, 200000], got {self.target_points!r}")
-        if not isinstance(self.ransac_max_iterations, int) or self.ransac_max_iterations < 1:
-            raise ParameterError("ransac_max_iterations must be a positive int")
-        _positive("ransac_confidence", self.ransac_confidence, upper=1.0)
-        _positive("min_fitness", self.min_fitness, upper=1.0)
-        _positive("max_plane_rmse_ratio", self.max_plane_rmse_ratio, upper=1.0)
-        _positive("ambiguity_ratio", self.ambiguity_ratio, upper=1.0)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -157,11 +161,13 @@ class StitchConfig:
     candidates_per_scan: int = 2
     pair_hypotheses: int = 1
     max_attempts_per_scan: int = 9
+    # pose graph and multi-view refinement
     min_pair_overlap: float = 0.15
     edge_prune_threshold: float = 0.25
     max_edge_rotation_deg: float = 2.0
     max_edge_translation_factor: float = 4.0
     multiview_iterations: int = 15
+    # fusion and the merged cloud
     fusion: str = "tsdf"
     fusion_voxel: float | None = None
     merge_voxel: float | None = None
@@ -169,16 +175,11 @@ class StitchConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.align, AlignConfig):
             raise ParameterError("align must be an AlignConfig")
-        for name, lo, hi in (("candidates_per_scan", 1, 1000), ("pair_hypotheses", 1, 64), ("max_attempts_per_scan", 1, 100_000), ("multiview_iterations", 0, 1000)):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
-                raise ParameterError(f"{name} must be an int in [{lo}, {hi}], got {v!r}")
-        _positive("min_pair_overlap", self.min_pair_overlap, upper=1.0)
-        _positive("edge_prune_threshold", self.edge_prune_threshold, upper=1.0)
-        _positive("max_edge_rotation_deg", self.max_edge_rotation_deg, upper=180.0)
-        _positive("max_edge_translation_factor", self.max_edge_translation_factor, upper=1000.0)
-        _positive("fusion_voxel", self.fusion_voxel, allow_none=True)
-        _positive("merge_voxel", self.merge_voxel, allow_none=True)
+        _check(self, ints=(("candidates_per_scan", 1, 1000), ("pair_hypotheses", 1, 64), ("max_attempts_per_scan", 1, 100_000),
+                           ("multiview_iterations", 0, 1000)),
+               positives=(("min_pair_overlap", 1.0, False), ("edge_prune_threshold", 1.0, False),
+                          ("max_edge_rotation_deg", 180.0, False), ("max_edge_translation_factor", 1000.0, False),
+                          ("fusion_voxel", math.inf, True), ("merge_voxel", math.inf, True)))
         if self.fusion not in FUSIONS:
             raise ParameterError(f"fusion must be one of {', '.join(FUSIONS)}, got {self.fusion!r}")
 

@@ -20,7 +20,7 @@ negative = inside (missing material).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, fields
 
 import numpy as np
 from numpy.typing import NDArray
@@ -252,25 +252,27 @@ class Tolerance:
 
 @dataclass(frozen=True)
 class DeviationStats:
+    """Summary of the deviations against a band (CAD units; percentages of all points)."""
+
     n: int
+    # moments
     mean: float
     std: float
     rms: float
+    # order statistics
     min: float
     max: float
     p05: float
     p50: float
     p95: float
+    # against the band
     within_tolerance_pct: float
     above_pct: float
     below_pct: float
     sign_uncertain_pct: float = 0.0
-    extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in ("n", "mean", "std", "rms", "min", "max", "p05", "p50", "p95",
-                                           "within_tolerance_pct", "above_pct", "below_pct", "sign_uncertain_pct")}
-        return {k: (int(v) if k == "n" else float(v)) for k, v in d.items()}
+        return {f.name: (int if f.name == "n" else float)(getattr(self, f.name)) for f in fields(self)}
 
 
 def statistics(dev: NDArray, tol: Tolerance, *, uncertain: NDArray | None = None) -> DeviationStats:

@@ -86,14 +86,17 @@ class InspectionResult:
     reason: str
     verdict: Verdict | None
     T_cad_scan: Transform
+    # the judgement
     stats: DeviationStats | None
     tolerance: Tolerance
     pass_pct: float
     signed: bool
+    # per scan point
     deviations: NDArray[np.float64]
     sign_uncertain: NDArray[np.bool_]
     points_cad: NDArray[np.float64]
     regions: tuple[Region, ...]
+    # how the pose was found, and the CAD's own checks
     alignment: RegistrationResult | None
     fit: SurfaceFit | None
     mesh_check: MeshCheck
