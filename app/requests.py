@@ -133,8 +133,8 @@ class InspectOptions(_Model):
     def _check(self):
         for name in ("tolerance", "upper", "lower", "pass_pct", "range"):
             _finite(name, getattr(self, name))
-        if self.range is not None and not self.range > 0:
-            raise ValueError(f"range must be positive, got {self.range!r}")
+        if self.range is not None and not 0 < self.range <= 1e9:
+            raise ValueError(f"range must be positive and at most 1e9, got {self.range!r}")
         self.to_config()
         return self
 

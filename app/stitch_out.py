@@ -1,4 +1,4 @@
-"""Files a stitch writes (the CLI, and later the UI and API, call this): poses.json, merged.ply,
+"""Files a stitch writes (the CLI and the API call this): poses.json, merged.ply,
 fused.ply and summary.json in one folder."""
 
 from __future__ import annotations
@@ -11,14 +11,18 @@ import numpy as np
 
 def write_stitch(result, out: Path, *, inputs: list[str], config) -> dict:
     """Write the outputs of ``result`` (a registration.StitchResult) into ``out``; returns the
-    summary dict (what ``--json`` prints), whose ``files`` lists what was written."""
+    summary dict (what ``--json`` prints), whose ``files`` lists what was written (all or nothing)."""
+    from .outputs import staged
+
+    out = Path(out)
+    with staged(out) as tmp:
+        return _write(result, out, tmp, inputs=inputs, config=config)
+
+
+def _write(result, out: Path, tmp: Path, *, inputs, config) -> dict:
     from registration import PointCloud, __version__, save_mesh, save_points
     from registration.result import jsonable
 
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise NotADirectoryError(f"--out {out} exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
     files: dict[str, str] = {}
     poses = {
         "world": result.world,
@@ -26,13 +30,13 @@ def write_stitch(result, out: Path, *, inputs: list[str], config) -> dict:
         "poses": {k: np.asarray(T).tolist() for k, T in result.poses.items()},
         "unplaced": {s.name: s.reason for s in result.scans if s.status != "placed"},
     }
-    (out / "poses.json").write_text(json.dumps(jsonable(poses), indent=1) + "\n")
+    (tmp / "poses.json").write_text(json.dumps(jsonable(poses), indent=1) + "\n")
     files["poses"] = str(out / "poses.json")
     if result.merged_points is not None and len(result.merged_points):
-        save_points(out / "merged.ply", PointCloud(result.merged_points, None, result.merged_normals, "merged"))
+        save_points(tmp / "merged.ply", PointCloud(result.merged_points, None, result.merged_normals, "merged"))
         files["merged"] = str(out / "merged.ply")
     if result.mesh is not None:
-        save_mesh(out / "fused.ply", result.mesh)
+        save_mesh(tmp / "fused.ply", result.mesh)
         files["mesh"] = str(out / "fused.ply")
     summary = result.to_dict()
     summary.update({
@@ -40,5 +44,5 @@ def write_stitch(result, out: Path, *, inputs: list[str], config) -> dict:
         "version": __version__,
     })
     files["summary"] = str(out / "summary.json")
-    (out / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
+    (tmp / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
     return summary

@@ -29,6 +29,10 @@ def align_files(req: AlignRequest, source, target, *, save_aligned: Optional[Pat
     """Register SOURCE onto TARGET; writes the moved source to ``save_aligned`` only when trusted."""
     from registration import __version__, align, load
 
+    from .outputs import writable_file
+
+    if save_aligned is not None:
+        writable_file(save_aligned, what="--save-aligned")
     src, tgt = load(source), load(target)
     result = align(src, tgt, config=req.to_config(), seed=req.seed, T_init=req.T_init(), on_progress=on_progress)
     out = result.to_dict()
@@ -56,11 +60,15 @@ def inspect_files(req: InspectRequest, scan, cad, *, out: Optional[Path] = None,
     from registration import load_mesh
     from registration.inspect import inspect
 
+    from .outputs import display_name, writable_dir
+
+    if out is not None:
+        writable_dir(out)
     mesh = cad_mesh if cad_mesh is not None else load_mesh(cad)
     result = inspect(load_scan(scan, name=scan_name), mesh, config=req.to_config(), T_init=req.T_init(), seed=req.seed,
                      on_progress=on_progress)
-    return result, report_inspection(result, req, mesh, out=out, scan_name=scan_name or str(scan),
-                                     cad_name=cad_name or str(cad), callouts=callouts, on_progress=on_progress)
+    return result, report_inspection(result, req, mesh, out=out, scan_name=display_name(scan_name or scan),
+                                     cad_name=display_name(cad_name or cad), callouts=callouts, on_progress=on_progress)
 
 
 def report_inspection(result, req: InspectRequest, mesh, *, out, scan_name: str, cad_name: str, callouts=None,
@@ -83,8 +91,10 @@ def stitch_paths(req: StitchRequest, paths, out: Path, *, names=None, on_progres
     """Stitch the files and write poses.json, merged.ply, fused.ply and summary.json into ``out``."""
     from registration import stitch_files
 
+    from .outputs import display_name, writable_dir
     from .stitch_out import write_stitch
 
+    writable_dir(out)
     config = req.to_config()
     result = stitch_files([str(p) for p in paths], names=names, config=config, seed=req.seed, on_progress=on_progress)
     if not any(s.status != "unreadable" for s in result.scans):
@@ -92,5 +102,5 @@ def stitch_paths(req: StitchRequest, paths, out: Path, *, names=None, on_progres
 
         raise InputError("no scan could be read (" + "; ".join(f"{s.name}: {s.reason}" for s in result.scans) + ")")
     on_progress("write", 0.99, f"writing {out}")
-    summ = write_stitch(result, Path(out), inputs=list(names or [str(p) for p in paths]), config=config)
+    summ = write_stitch(result, Path(out), inputs=[display_name(n) for n in (names or paths)], config=config)
     return result, summ

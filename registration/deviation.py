@@ -228,6 +228,9 @@ class DeviationField:
     time_s: float = 0.0
 
 
+MAX_BAND = 1e9  # CAD units: no part has a tolerance this wide; beyond it a value is a typo (or 1e308)
+
+
 @dataclass(frozen=True)
 class Tolerance:
     """Accepted band ``lower <= deviation <= upper`` (mesh units). ``Tolerance.symmetric(t)`` is +/- t."""
@@ -240,6 +243,8 @@ class Tolerance:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not np.isfinite(v):
                 raise ParameterError(f"tolerance {name} must be a finite number, got {v!r}")
+            if abs(v) > MAX_BAND:
+                raise ParameterError(f"tolerance {name} {v:g} is beyond {MAX_BAND:g} (CAD units): not a tolerance")
         if not self.lower < self.upper:
             raise ParameterError(f"tolerance lower ({self.lower}) must be below upper ({self.upper})")
 
@@ -247,6 +252,8 @@ class Tolerance:
     def symmetric(cls, t: float) -> "Tolerance":
         if not isinstance(t, (int, float)) or not np.isfinite(t) or t <= 0:
             raise ParameterError(f"tolerance must be a positive number, got {t!r}")
+        if t > MAX_BAND:
+            raise ParameterError(f"tolerance {t:g} is beyond {MAX_BAND:g} (CAD units): not a tolerance")
         return cls(float(t), -float(t))
 
 

@@ -87,7 +87,12 @@ def voxel_downsample(points: NDArray, voxel: float, normals: NDArray | None = No
     """Centroid per occupied voxel (Open3D). Returns (points, normals or None)."""
     if not voxel > 0:
         raise ParameterError(f"voxel size must be > 0, got {voxel}")
-    pc = _pc(points, normals).voxel_down_sample(float(voxel))
+    try:
+        pc = _pc(points, normals).voxel_down_sample(float(voxel))
+    except RuntimeError:  # Open3D: "voxel_size is too small" when extent / voxel overflows its index
+        ext = float(np.linalg.norm(np.ptp(np.asarray(points), axis=0)))
+        raise InputError(f"the cloud spans {ext:.3g} with a voxel of {voxel:.3g}: too large a ratio (a corrupt file or "
+                         "wrong units?)") from None
     P = np.asarray(pc.points)
     N = np.asarray(pc.normals) if normals is not None and pc.has_normals() else None
     if N is not None:

@@ -92,9 +92,9 @@ class RegistrationResult:
                 "runner_up_ratio": g.runner_up_ratio,
             },
             "timings": dict(self.timings),
-            "diagnostics": jsonable(self.diagnostics),
+            "diagnostics": self.diagnostics,
         }
-        return out
+        return jsonable(out)  # JSON has no infinity: an RMSE over zero inliers is null (the reason says why)
 
 
 def jsonable(x):

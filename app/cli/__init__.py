@@ -48,15 +48,33 @@ def _root(
 ) -> None:
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, stream=sys.stderr,
                         format="%(levelname)s %(name)s: %(message)s")
+    if verbose:
+        logging.captureWarnings(True)
+    else:  # other libraries' warnings (numpy, the STEP reader) would stand before the one-line answer
+        import warnings
+
+        warnings.simplefilter("ignore")
+        for name in ("trimesh", "py.warnings"):
+            logging.getLogger(name).setLevel(logging.ERROR)
 
 
 def main() -> None:
-    """Console-script entry point: typer's usage errors exit 2; nothing escapes as a traceback."""
+    """Console-script entry point: a usage error is one line on stderr and exit 2 (the contract);
+    nothing escapes as a traceback."""
+    from typer.exceptions import TyperException
+
     try:
-        app()
+        code = app(standalone_mode=False)
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         sys.exit(130)
+    except TyperException as exc:  # usage errors (bad option value, missing argument), aborts
+        msg = exc.format_message() if hasattr(exc, "format_message") else str(exc)
+        msg = " ".join(msg.split()).replace("Value error, ", "")
+        if msg:  # (no message: the help was printed, as when no command is given)
+            typer.echo(f"error: {msg}", err=True)
+        sys.exit(getattr(exc, "exit_code", EXIT_BAD_INPUT) or EXIT_BAD_INPUT)
+    sys.exit(code if isinstance(code, int) else EXIT_OK)
 
 
 __all__ = ["app", "main", "EXIT_OK", "EXIT_FAILED", "EXIT_BAD_INPUT"]

@@ -54,7 +54,7 @@ def running(quiet: bool):
     from ..progress import StderrProgress
     from ..requests import RequestError
 
-    bar = StderrProgress(enabled=not quiet)
+    bar = StderrProgress(enabled=not quiet and sys.stderr.isatty())  # a bar is for a person at a terminal
     try:
         with stdout_to_stderr():
             yield bar

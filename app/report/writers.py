@@ -110,13 +110,21 @@ def write_html(path: Path, ctx: dict) -> None:
 
 
 def write_all(result, out_dir, *, scan_path: str, cad_path: str, cad_mesh=None, callouts=None, color_range=None) -> dict:
-    """Write every output; returns the summary dict (with ``files``)."""
+    """Write every output (all or nothing: see :func:`app.outputs.staged`); returns the summary dict
+    (with ``files``, their final paths)."""
+    from ..outputs import staged
+
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files = {k: str(out / v) for k, v in (("csv", "deviations.csv"), ("ply", "deviation.ply"), ("summary", "summary.json"),
-                                          ("html", "report.html"), ("pdf", "report.pdf"))}
-    write_csv(Path(files["csv"]), result.points_cad, result.deviations)
-    write_ply(Path(files["ply"]), result.points_cad, result.deviations, result.sign_uncertain, result.tolerance, color_range)
+    names = (("csv", "deviations.csv"), ("ply", "deviation.ply"), ("summary", "summary.json"), ("html", "report.html"),
+             ("pdf", "report.pdf"))
+    with staged(out) as tmp:
+        return _write_all(result, tmp, {k: str(out / v) for k, v in names}, {k: tmp / v for k, v in names}, scan_path=scan_path,
+                          cad_path=cad_path, cad_mesh=cad_mesh, callouts=callouts, color_range=color_range)
+
+
+def _write_all(result, tmp, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, callouts, color_range) -> dict:
+    write_csv(at["csv"], result.points_cad, result.deviations)
+    write_ply(at["ply"], result.points_cad, result.deviations, result.sign_uncertain, result.tolerance, color_range)
     cad_pts = None
     if cad_mesh is not None:
         cad_pts = cad_mesh.sample_points(float(np.sqrt(cad_mesh.area / 30000)), seed=0, max_points=30000).points
@@ -124,9 +132,9 @@ def write_all(result, out_dir, *, scan_path: str, cad_path: str, cad_mesh=None, 
     hist = figure_png(histogram_figure(result.deviations, result.tolerance, rng=color_range))
     summ = summary(result, scan_path=scan_path, cad_path=cad_path, files=files)
     ctx = _context(result, summ, views, hist, callouts)
-    write_html(Path(files["html"]), ctx)
+    write_html(at["html"], ctx)
     from .pdf import write_pdf
 
-    write_pdf(Path(files["pdf"]), ctx, views, hist)
-    Path(files["summary"]).write_text(json.dumps(summ, indent=1, allow_nan=False))
+    write_pdf(at["pdf"], ctx, views, hist)
+    at["summary"].write_text(json.dumps(summ, indent=1, allow_nan=False))
     return summ

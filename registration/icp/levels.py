@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from typing import Literal, get_args
 
 import numpy as np
-from numpy.typing import NDArray
 
 from ..config import Convergence, IcpLevel
 from ..neighbors import CloudLevel

@@ -31,10 +31,15 @@ def unique_names(names: list[str]) -> list[str]:
 
 def file_names(paths) -> list[str]:
     """Scans by file name; the path as given where different files share a name; "#2" for a repeat."""
-    base = [Path(p).name for p in paths]
+    base = [_text(Path(p).name) for p in paths]
     real = [os.path.realpath(p) for p in paths]
-    names = [b if len({r for bb, r in zip(base, real) if bb == b}) == 1 else str(p) for b, p in zip(base, paths)]
+    names = [b if len({r for bb, r in zip(base, real) if bb == b}) == 1 else _text(p) for b, p in zip(base, paths)]
     return unique_names(names)
+
+
+def _text(path) -> str:
+    """A name that can always be written as text (bytes that are not UTF-8 become U+FFFD)."""
+    return os.fsencode(str(path)).decode("utf-8", "replace")
 
 
 def read_scans(paths, names, say) -> tuple[list[PointCloud], list[ScanReport]]:

@@ -1,0 +1,96 @@
+"""What every reader shares: the file checks, the finite filter, and the plausibility checks that
+turn a lying file (a wrong byte order, a count the file cannot hold, garbage) into an
+:class:`InputError` that names the file and the kind of problem, never its content."""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..geometry import PointCloud
+
+log = logging.getLogger("registration.io")
+
+# No real scan has a coordinate this large (a survey grid in micrometres is ~1e13): beyond it the
+# numbers are garbage, typically a binary file read with the wrong byte order.
+MAX_COORDINATE = 1e15
+
+
+def check_file(path: str | os.PathLike) -> Path:
+    p = Path(path)
+    try:
+        if not p.exists():
+            raise InputError("file does not exist", path=str(p))
+        if not p.is_file():
+            raise InputError("not a regular file", path=str(p))
+        if p.stat().st_size == 0:
+            raise InputError("file is empty (0 bytes)", path=str(p))
+        if not os.access(p, os.R_OK):
+            raise InputError("cannot be read (permission denied)", path=str(p))
+    except OSError as exc:
+        raise InputError(f"cannot be read ({exc.strerror or type(exc).__name__})", path=str(p)) from None
+    return p
+
+
+def finite(cloud_pts, colors, normals, path: str) -> PointCloud:
+    """The finite rows of a read cloud; refuses an empty, all-NaN or implausible one."""
+    pts = np.asarray(cloud_pts, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
+        raise InputError("no points could be read", path=path)
+    with np.errstate(invalid="ignore", over="ignore"):
+        ok = np.all(np.isfinite(pts), axis=1)
+    dropped = int((~ok).sum())
+    if not ok.any():
+        raise InputError(f"all {len(pts)} points are NaN or infinite", path=path)
+    big = float(np.max(np.abs(pts[ok])))
+    if big > MAX_COORDINATE:
+        raise InputError(f"coordinates up to {big:.3g} are not plausible (a wrong byte order in the header, or a corrupt "
+                         "file?)", path=path)
+    if dropped:
+        log.warning("%s: dropped %d non-finite points of %d", path, dropped, len(pts))
+    pick = lambda a: None if a is None or len(a) != len(pts) else np.asarray(a, np.float64)[ok]  # noqa: E731
+    normals = pick(normals)
+    if normals is not None and not np.all(np.isfinite(normals)):
+        normals = None
+    return PointCloud(pts[ok], pick(colors), normals, path, {"dropped_nonfinite": dropped, "n_read": len(pts)})
+
+
+def read_o3d_cloud(p: Path) -> PointCloud:
+    from .._o3d import o3d
+
+    pc = o3d().io.read_point_cloud(str(p), remove_nan_points=False, remove_infinite_points=False)
+    pts = np.asarray(pc.points)
+    if len(pts) == 0:
+        raise InputError("no points could be read (corrupt or truncated file?)", path=str(p))
+    colors = np.asarray(pc.colors) if pc.has_colors() else None
+    normals = np.asarray(pc.normals) if pc.has_normals() else None
+    return finite(pts, colors, normals, str(p))
+
+
+def longest_line_ok(p: Path, data_start: int = 0, *, limit: int = 1 << 20) -> None:
+    """Refuse a text file with a line longer than ``limit`` bytes (a point list has short lines;
+    parsing one endless line would take many times the file's size in memory)."""
+    with open(p, "rb") as fh:
+        fh.seek(data_start)
+        tail = 0
+        while block := fh.read(limit):
+            k = block.rfind(b"\n")
+            if k < 0:
+                tail += len(block)
+            else:
+                first = block.find(b"\n")
+                if tail + first > limit:
+                    break
+                tail = len(block) - k - 1
+                inner = block[first + 1:k + 1]
+                if inner and max((len(s) for s in inner.split(b"\n")), default=0) > limit:
+                    break
+            if tail > limit:
+                break
+        else:
+            return
+    raise InputError(f"a line longer than {limit // (1 << 20)} MB: not a list of points", path=str(p))

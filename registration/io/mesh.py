@@ -1,0 +1,45 @@
+"""Meshes through trimesh (STL, OBJ, OFF, PLY with faces, GLB) and STEP through cascadio."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..geometry import Mesh
+from .common import MAX_COORDINATE
+
+
+def read_mesh(p: Path) -> Mesh:
+    import trimesh
+
+    step = p.suffix.lower() in (".step", ".stp")
+    if step:
+        try:
+            import cascadio  # noqa: F401  (trimesh's STEP loader)
+        except ImportError:
+            raise InputError("reading STEP needs the package 'cascadio' (pip install cascadio)", path=str(p)) from None
+    try:
+        m = trimesh.load(str(p), force="mesh", process=True, validate=False)
+    except Exception as exc:  # trimesh raises many types on bad input; their text may quote the file or a temp path
+        what = "not a valid STEP file" if step else f"not a valid {p.suffix.lower().lstrip('.').upper()} mesh"
+        raise InputError(f"cannot read mesh ({what}: {type(exc).__name__})", path=str(p)) from None
+    if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
+        raise InputError("no triangles could be read", path=str(p))
+    v = np.asarray(m.vertices, dtype=np.float64)
+    if not np.all(np.isfinite(v)):
+        raise InputError("mesh has NaN or infinite vertices", path=str(p))
+    if np.max(np.abs(v)) > MAX_COORDINATE:
+        raise InputError(f"vertex coordinates up to {np.max(np.abs(v)):.3g} are not plausible (a corrupt file?)", path=str(p))
+    colors = None
+    try:
+        vc = getattr(m.visual, "vertex_colors", None)
+        if vc is not None and len(vc) == len(v) and m.visual.kind == "vertex":
+            colors = np.asarray(vc[:, :3], dtype=np.float64) / 255.0
+    except Exception:  # visuals are optional
+        colors = None
+    if step:  # cascadio tessellates in metres; weld the per-face patches so edges are shared
+        m.merge_vertices(digits_vertex=9)
+        v = np.asarray(m.vertices, dtype=np.float64)
+    return Mesh(v, np.asarray(m.faces, dtype=np.int64), str(p), colors, "m" if step else None)

@@ -1,0 +1,67 @@
+"""PCD (ascii, binary, binary_compressed) through Open3D, after checking the header's promises,
+with the sensor viewpoint the file records."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..geometry import PointCloud
+from .common import longest_line_ok, read_o3d_cloud
+
+
+def read_pcd(p: Path) -> PointCloud:
+    """PCD (ascii, binary, binary_compressed) through Open3D, after checking that the data the
+    header declares is really there (Open3D pads a short file with zeros)."""
+    fields: dict[str, list[str]] = {}
+    with open(p, "rb") as fh:
+        for _ in range(64):
+            line = fh.readline()
+            if not line:
+                break
+            words = line.decode("ascii", "replace").split()
+            if words and not words[0].startswith("#"):
+                fields[words[0].upper()] = words[1:]
+            if words[:1] == ["DATA"]:
+                break
+        header_bytes = fh.tell()
+        kind = (fields.get("DATA") or [""])[0]
+        if not kind or "POINTS" not in fields:
+            raise InputError("not a PCD file (no POINTS / DATA header lines)", path=str(p))
+        try:
+            n = int(fields["POINTS"][0])
+            point_bytes = sum(int(s) * int(c) for s, c in zip(fields.get("SIZE", []), fields.get("COUNT", fields.get("SIZE", []))))
+        except (ValueError, IndexError):
+            raise InputError("bad PCD header (POINTS / SIZE / COUNT)", path=str(p)) from None
+        if kind == "ascii":
+            longest_line_ok(p, header_bytes)
+            rows, bad = 0, None
+            for ln in fh:
+                if not ln.strip():
+                    continue
+                if rows < 3 and bad is None:  # Open3D reads a non-numeric token as 0: refuse instead
+                    try:
+                        [float(w) for w in ln.split()]
+                    except ValueError:
+                        bad = rows + 1
+                rows += 1
+            if bad is not None:
+                raise InputError(f"PCD data row {bad} is not numbers", path=str(p))
+            if rows < n:
+                raise InputError(f"truncated PCD: header declares {n} points, file holds {rows} rows", path=str(p))
+        elif kind == "binary" and p.stat().st_size < header_bytes + n * point_bytes:
+            raise InputError(f"truncated PCD: {n} points need {header_bytes + n * point_bytes} bytes", path=str(p))
+    cloud = read_o3d_cloud(p)
+    vp = fields.get("VIEWPOINT")
+    if vp and len(vp) >= 3:
+        try:
+            origin = [float(v) for v in vp[:3]]
+        except ValueError:
+            origin = None
+        if origin is not None and all(np.isfinite(origin)):
+            # the sensor position in the cloud's frame (PCL writes the acquisition viewpoint here)
+            cloud = replace(cloud, meta={**cloud.meta, "viewpoint": origin})
+    return cloud
