@@ -12,16 +12,24 @@ import uuid
 from pathlib import Path
 
 
-def writable_dir(out, *, what: str = "--out") -> Path:
-    """Create ``out`` if needed and prove it can be written; an :class:`InputError` naming it otherwise."""
+def writable_dir(out, *, what: str = "--out", create: bool = True) -> Path:
+    """Prove that ``out`` can be written (creating it, or with ``create=False`` only checking the
+    nearest folder that exists, so a check before the work leaves nothing behind); an
+    :class:`InputError` naming it otherwise."""
     from registration import InputError
 
     p = Path(out)
     if p.exists() and not p.is_dir():
         raise InputError(f"{what} exists and is not a folder", path=str(p))
     try:
-        p.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=p, prefix=".scanqc-probe-"):
+        if create:
+            p.mkdir(parents=True, exist_ok=True)
+        probe = p
+        while not probe.exists():
+            probe = probe.parent
+        if not probe.is_dir():
+            raise InputError(f"{what}: {probe} is not a folder", path=str(p))
+        with tempfile.NamedTemporaryFile(dir=probe, prefix=".scanqc-probe-"):
             pass
     except OSError as exc:
         raise InputError(f"{what}: cannot write there ({exc.strerror or type(exc).__name__})", path=str(p)) from None
@@ -35,7 +43,7 @@ def writable_file(path, *, what: str) -> Path:
         from registration import InputError
 
         raise InputError(f"{what} is a folder, not a file", path=str(p))
-    writable_dir(p.parent if str(p.parent) else ".", what=f"{what}'s folder")
+    writable_dir(p.parent if str(p.parent) else ".", what=f"{what}'s folder", create=False)
     return p
 
 

@@ -63,7 +63,7 @@ def inspect_files(req: InspectRequest, scan, cad, *, out: Optional[Path] = None,
     from .outputs import display_name, writable_dir
 
     if out is not None:
-        writable_dir(out)
+        writable_dir(out, create=False)
     mesh = cad_mesh if cad_mesh is not None else load_mesh(cad)
     result = inspect(load_scan(scan, name=scan_name), mesh, config=req.to_config(), T_init=req.T_init(), seed=req.seed,
                      on_progress=on_progress)
@@ -94,7 +94,7 @@ def stitch_paths(req: StitchRequest, paths, out: Path, *, names=None, on_progres
     from .outputs import display_name, writable_dir
     from .stitch_out import write_stitch
 
-    writable_dir(out)
+    writable_dir(out, create=False)
     config = req.to_config()
     result = stitch_files([str(p) for p in paths], names=names, config=config, seed=req.seed, on_progress=on_progress)
     if not any(s.status != "unreadable" for s in result.scans):

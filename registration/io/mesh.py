@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +11,26 @@ import numpy as np
 from ..errors import InputError
 from ..geometry import Mesh
 from .common import MAX_COORDINATE
+
+
+@contextlib.contextmanager
+def _native_quiet(on: bool):
+    """Silence file descriptors 1 and 2 while a native reader runs (OpenCascade prints its parse
+    errors there; the InputError raised after says what went wrong, in one line)."""
+    if not on:
+        yield
+        return
+    saved = [os.dup(1), os.dup(2)]
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, null):
+            os.close(fd)
 
 
 def read_mesh(p: Path) -> Mesh:
@@ -21,10 +43,11 @@ def read_mesh(p: Path) -> Mesh:
         except ImportError:
             raise InputError("reading STEP needs the package 'cascadio' (pip install cascadio)", path=str(p)) from None
     try:
-        m = trimesh.load(str(p), force="mesh", process=True, validate=False)
+        with _native_quiet(step):
+            m = trimesh.load(str(p), force="mesh", process=True, validate=False)
     except Exception as exc:  # trimesh raises many types on bad input; their text may quote the file or a temp path
         what = "not a valid STEP file" if step else f"not a valid {p.suffix.lower().lstrip('.').upper()} mesh"
-        raise InputError(f"cannot read mesh ({what}: {type(exc).__name__})", path=str(p)) from None
+        raise InputError(f"cannot read mesh ({what})", path=str(p)) from None
     if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:
         raise InputError("no triangles could be read", path=str(p))
     v = np.asarray(m.vertices, dtype=np.float64)

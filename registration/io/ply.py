@@ -63,7 +63,8 @@ def _ply_columns(names: list[str], data: dict) -> tuple:
     def pick(*cands):
         for group in cands:
             if all(c in data for c in group):
-                return np.column_stack([np.asarray(data[c], dtype=np.float64) for c in group])
+                with np.errstate(all="ignore"):  # garbage (a wrong byte order) is judged by the caller
+                    return np.column_stack([np.asarray(data[c]).astype(np.float64) for c in group])
         return None
 
     xyz = pick(("x", "y", "z"))
