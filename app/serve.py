@@ -41,21 +41,30 @@ def start_api(bind: str, port: int, **settings):
     raise PortBusy(f"API did not start on {bind}:{port} within 10 s")
 
 
-def start_ui(host: str, port: int, *, demo: bool, max_upload_mb: float):
+def start_ui(host: str, port: int, *, demo: bool, max_upload_mb: float, token: str | None = None, data_roots=()):
+    """The viser UI; with a token every page and websocket request must carry it (see app.ui.gate)."""
     import viser
 
     from .ui import UiApp
+    from .ui.gate import install
 
+    if token:
+        install(port, token)
     server = viser.ViserServer(host=host, port=port, verbose=False)
     if server.get_port() != port:  # viser took another port: refuse, as the user asked for this one
         server.stop()
         raise PortBusy(f"UI port {port} on {host} is not free")
-    ui = UiApp(server, demo=demo, max_upload_mb=max_upload_mb)
+    ui = UiApp(server, demo=demo, max_upload_mb=max_upload_mb, data_roots=data_roots)
     return server, ui
 
 
 def wait_forever(stop: threading.Event | None = None) -> None:
+    """Until Ctrl-C or SIGTERM (then the caller's cleanup runs: no temporary folder outlives the server)."""
+    import signal
+
     stop = stop or threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
         while not stop.wait(1.0):
             pass

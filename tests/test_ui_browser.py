@@ -130,6 +130,16 @@ def _wait_text(page, text: str, timeout: float = 90.0, *, exact: bool = False):
     page.get_by_text(text, exact=exact).first.wait_for(timeout=timeout * 1000)
 
 
+def _until(cond, timeout: float, what: str):
+    """Wait on the state a test needs (software WebGL draws a new frame when it can), never a fixed time."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if cond():
+            return
+        time.sleep(0.25)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
 def _upload(page, path: Path) -> None:
     page.get_by_role("tab", name="Files").click()
     with page.expect_file_chooser() as fc:
@@ -156,8 +166,7 @@ def test_demo_page_shows_the_part_inspected(browser, shots):
         page = browser.new_page()
         page.goto(s.url)
         _wait_text(page, "98.", timeout=120)  # the demo verdict line: "98.xx% of ... points within"
-        time.sleep(2.0)
-        assert _scene_ink(page) > 0.02, "the 3D view is blank"
+        _until(lambda: _scene_ink(page) > 0.02, 60, "the 3D view to show the part")
         assert page.get_by_text("FAIL").count() >= 1  # the demo part has two bumps and two dents
         page.screenshot(path=str(shots / "ui-demo.png"))
         page.close()
@@ -177,9 +186,7 @@ def test_upload_inspect_tolerance_callout_and_report(browser, plain, shots, tmp_
     before = _heat_share(page)
     page.get_by_role("button", name="Run inspection").click()
     _wait_text(page, "points within [-0.004, 0.004]", timeout=120)
-    time.sleep(2.0)
-    heat = _heat_share(page)
-    assert heat > 0.02 and heat > 5 * before, f"heatmap not drawn ({heat:.3f} of the view green, {before:.3f} before)"
+    _until(lambda: _heat_share(page) > max(0.02, 5 * before), 60, f"the heatmap (view {before:.3f} green before)")
     assert page.get_by_text("FAIL").count() >= 1
     # a wider band re-judges at once (no re-run): the part passes
     _set_number(page, "Tolerance +/-", 0.05)
@@ -191,7 +198,7 @@ def test_upload_inspect_tolerance_callout_and_report(browser, plain, shots, tmp_
     box = _canvas_box(page)
     page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
     _wait_text(page, "Callouts", timeout=20, exact=True)
-    _wait_text(page, "#1:", timeout=5)
+    _wait_text(page, "#1:", timeout=60)
     page.screenshot(path=str(shots / "ui-inspection.png"))
     page.get_by_role("tab", name="Export").click()
     with page.expect_download(timeout=60000) as dl:
@@ -218,8 +225,7 @@ def test_two_scan_stitch_by_clicking_in_a_second_tab(browser, plain, shots):
     page.get_by_role("tab", name="Stitch").click()
     page.get_by_role("button", name="Stitch visible scans").click()
     _wait_text(page, "2 scans placed", timeout=120)
-    time.sleep(2.0)
-    assert _scene_ink(page) > 0.02
+    _until(lambda: _scene_ink(page) > 0.02, 60, "the stitched scans in the view")
     page.screenshot(path=str(shots / "ui-stitch.png"))
     page.get_by_role("tab", name="Files").click()
     _wait_text(page, "fused-tsdf [mesh]", timeout=60)
@@ -244,6 +250,9 @@ def test_upload_past_the_limit_is_refused_with_a_message(browser, tmp_path):
         # and a bad path on the server is a message too, not a crash
         row = "//label[contains(., 'Path on server')]/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input"
         page.locator(f"xpath={row}").fill("/nonexistent/scan.ply")
+        page.get_by_role("button", name="Open path").click()
+        _wait_text(page, "Open path reads only under", timeout=30)  # outside the data roots: not even whether it exists
+        page.locator(f"xpath={row}").fill("nonexistent-scan.ply")
         page.get_by_role("button", name="Open path").click()
         _wait_text(page, "file does not exist", timeout=30)
         page.close()
@@ -300,10 +309,9 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
         api.append(time.perf_counter() - t)
         stages.update(x.strip() for x in page.locator("em").all_inner_texts())
         time.sleep(0.3)
-    _wait_text(page, "points within [-0.004, 0.004]", timeout=5)
+    _wait_text(page, "points within [-0.004, 0.004]", timeout=60)
     total = time.perf_counter() - t0
-    time.sleep(2)
-    assert _heat_share(page) > 0.02
+    _until(lambda: _heat_share(page) > 0.02, 60, "the 1 M-point heatmap")
     assert page.get_by_text("1,000,000 points").count() >= 1
     assert len(stages & {"inspect", "align", "fit", "deviation", "preprocess", "global", "icp"}) >= 2, stages
     # generous bounds (shared machines): a job on the event loop would stall both for its whole 15-30 s
@@ -336,10 +344,10 @@ def test_align_by_clicking_picked_pairs_and_undo(browser, plain):
     picked = 0
     for x, y in spots:
         page.mouse.click(x, y)  # on Moving
-        time.sleep(0.8)
+        _wait_text(page, f"{picked} pair(s) picked; next: click on bun000.ply", timeout=60)
         page.mouse.click(x, y)  # the same spot on Fixed
-        time.sleep(0.8)
         picked += 1
+        _wait_text(page, f"{picked} pair(s) picked; next: click on bun045.ply", timeout=60)
     _wait_text(page, f"{picked} pair(s) picked", timeout=20)
     page.get_by_role("button", name="Align from picked pairs").click()
     _wait_text(page, "from 3 pairs: residual RMS", timeout=20)

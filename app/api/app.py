@@ -5,6 +5,7 @@ loopback. The routes live in one module per job kind; this module only assembles
 from __future__ import annotations
 
 import hmac
+import json
 import os
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -48,6 +49,7 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
                             point_exts=frozenset(formats["points"]) | frozenset(formats["mesh"]),
                             mesh_exts=frozenset(formats["mesh"]))
     _guard(api, token, api.state.ctx)
+    api.add_middleware(BodyLimit, limit=api.state.ctx.limit + 64 * 1024, max_upload_mb=max_upload_mb)
 
     @api.exception_handler(RequestValidationError)
     async def invalid(_request: Request, exc: RequestValidationError):
@@ -57,7 +59,8 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
 
     @api.get("/api/health", response_model=Health, operation_id="health")
     def health() -> dict:
-        return {"status": "ok", "version": __version__}
+        pool = store.pool_state()
+        return {"status": "ok" if pool["state"] == "ok" else "degraded", "version": __version__, "pool": pool}
 
     for module in (inspections, alignments, stitches):
         api.include_router(module.router)
@@ -106,3 +109,51 @@ def _guard(api: FastAPI, token: str | None, c) -> None:
         if size is not None and size.isdigit() and int(size) > c.limit + 64 * 1024:
             return JSONResponse({"detail": f"upload larger than the {c.max_upload_mb:g} MB limit"}, status_code=413)
         return await call_next(request)
+
+
+class BodyLimit:
+    """Refuse a request body past the limit as its bytes arrive (413), whatever its headers say: a
+    chunked upload has no Content-Length, and without this it would be on disk before the check."""
+
+    def __init__(self, app, *, limit: int, max_upload_mb: float) -> None:
+        self.app, self.limit, self.mb = app, limit, max_upload_mb
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        seen, started = 0, False
+
+        async def counted():
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > self.limit:
+                    raise _TooLarge()
+            return message
+
+        async def watched(message):
+            nonlocal started
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        try:
+            await self.app(scope, counted, watched)
+        except BaseException as exc:  # _TooLarge, possibly inside an exception group from a task group
+            if not _too_large(exc) or started:
+                raise
+            body = json.dumps({"detail": f"upload larger than the {self.mb:g} MB limit"}).encode()
+            await send({"type": "http.response.start", "status": 413,
+                        "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+            await send({"type": "http.response.body", "body": body})
+
+
+class _TooLarge(BaseException):
+    """Raised from inside the body stream: a BaseException, so no parser's ``except Exception`` turns
+    it into a 400."""
+
+
+def _too_large(exc: BaseException) -> bool:
+    if isinstance(exc, _TooLarge):
+        return True
+    return isinstance(exc, BaseExceptionGroup) and any(_too_large(e) for e in exc.exceptions)

@@ -46,11 +46,27 @@ class JobStore:
             )
         self.workers = workers or os.cpu_count() or 1
         self.max_pending = max_pending or 4 * self.workers
+        self._lock = threading.Lock()
+        self._pool_lock = threading.Lock()
+        self._submitted: dict[str, tuple] = {}  # job id -> (fn, paths, params) until it ends
+        self.replacements = 0
+        self.last_loss: str | None = None
+        self.pool = self._new_pool()
+
+    def _new_pool(self) -> ProcessPoolExecutor:
         import multiprocessing
 
+        from .workers import watch_parent
+
         # spawn, not fork: the server process holds threads (uvicorn, viser) and Open3D state
-        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
-        self._lock = threading.Lock()
+        return ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=watch_parent, initargs=(os.getpid(),))
+
+    def pool_state(self) -> dict:
+        """What health reports of the workers: their number, how often the pool was replaced and why."""
+        broken = bool(getattr(self.pool, "_broken", False))
+        return {"workers": self.workers, "state": "broken" if broken else "ok", "replaced": self.replacements,
+                "last_loss": self.last_loss}
 
     def job_dir(self, job_id: str) -> Path:
         return self.dir / "jobs" / job_id
@@ -72,14 +88,54 @@ class JobStore:
             return job_id
 
     def submit(self, job_id: str, fn, paths: list[str], params: dict) -> None:
-        """Run ``fn(db, job_id, folder, paths, params)`` in a worker process."""
-        fut = self.pool.submit(fn, str(self.db), job_id, str(self.job_dir(job_id)), paths, params)
+        """Run ``fn(db, job_id, folder, paths, params)`` in a worker process (a broken pool is replaced first)."""
+        from concurrent.futures.process import BrokenProcessPool
+
+        self._submitted[job_id] = (fn, paths, params)
+        for _ in range(2):
+            pool = self.pool
+            try:
+                fut = pool.submit(fn, str(self.db), job_id, str(self.job_dir(job_id)), paths, params)
+                break
+            except (BrokenProcessPool, RuntimeError):
+                self._replace(pool, "the pool was broken when a job arrived")
+        else:
+            self._submitted.pop(job_id, None)
+            update(str(self.db), job_id, status="failed", error="no worker process could be started")
+            return
         fut.add_done_callback(lambda f: self._finished(job_id, f))
 
+    def _replace(self, broken, why: str) -> None:
+        with self._pool_lock:
+            if self.pool is broken:  # the first to notice replaces it; the others find the new one
+                self.pool = self._new_pool()
+                self.replacements += 1
+                self.last_loss = why
+                broken.shutdown(wait=False, cancel_futures=True)
+
     def _finished(self, job_id: str, fut) -> None:
+        """A job whose worker died: failed when it had started (the kill was probably about it), run
+        again on a new pool when it was still waiting. A job never stays queued or running."""
+        from concurrent.futures.process import BrokenProcessPool
+
+        args = self._submitted.pop(job_id, None)
+        if fut.cancelled():  # the server is stopping; a restart marks it failed
+            return
         exc = fut.exception()
-        if exc is not None:  # the worker itself died (e.g. killed): never leave the job "running"
-            update(str(self.db), job_id, status="failed", error=f"worker process ended: {type(exc).__name__}: {exc}")
+        if exc is None:
+            return
+        if not isinstance(exc, BrokenProcessPool):
+            update(str(self.db), job_id, status="failed", stage="failed", error=f"worker process ended: {type(exc).__name__}: {exc}")
+            return
+        pool = self.pool
+        if getattr(pool, "_broken", False):
+            self._replace(pool, "a worker process stopped (killed, e.g. out of memory)")
+        job = self.get(job_id)
+        if job is not None and job["status"] == "queued" and args is not None:
+            self.submit(job_id, *args)
+            return
+        update(str(self.db), job_id, status="failed", stage="failed",
+               error="the worker stopped (killed, e.g. out of memory) while running this job; submit it again")
 
     def get(self, job_id: str, kind: str | None = None, *, with_params: bool = False) -> dict | None:
         with _connect(self.db) as con:
@@ -115,6 +171,7 @@ class JobStore:
         return True
 
     def close(self) -> None:
+        self._submitted.clear()
         self.pool.shutdown(wait=False, cancel_futures=True)
 
 

@@ -145,6 +145,14 @@ class Deleted(BaseModel):
     deleted: bool
 
 
+class Pool(BaseModel):
+    workers: int
+    state: Literal["ok", "broken"]
+    replaced: int = Field(description="how often a broken worker pool was replaced since the server started")
+    last_loss: Optional[str] = None
+
+
 class Health(BaseModel):
-    status: Literal["ok"]
+    status: Literal["ok", "degraded"]
     version: str
+    pool: Pool

@@ -13,6 +13,22 @@ from .jobs import update
 _PARENT: list[int] = []
 
 
+def watch_parent(parent: int) -> None:
+    """Pool initializer: an idle worker whose server died (SIGKILL leaves it orphaned) exits within a
+    second instead of living on; a busy one also stops at its next progress report."""
+    import threading
+    import time
+
+    _PARENT[:] = [parent]
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(3)
+
+    threading.Thread(target=watch, name="scanqc-parent-watch", daemon=True).start()
+
+
 def _start_worker() -> None:
     """Remember the server process: a worker orphaned by a killed server stops at its next report
     instead of writing into a store that the restarted server has already reconciled."""

@@ -23,10 +23,18 @@ def serve(
     max_upload_mb: float = typer.Option(512.0, "--max-upload-mb", help="Largest file accepted from the browser or the API."),
     token: Optional[str] = typer.Option(None, "--token", help="API token (or $SCANQC_API_TOKEN); required when --host is not loopback."),
     data_dir: Optional[Path] = typer.Option(None, "--data-dir", help="API jobs database and files (default: ~/.local/share/scanqc)."),
+    data_root: Optional[list[Path]] = typer.Option(None, "--data-root", help="A folder the UI's 'Open path' may read from "
+                                                   "(repeatable; default: the working folder on loopback, none beyond it)."),
 ) -> None:
-    """Start the web UI (viser) and the REST API in one process; prints both URLs."""
+    """Start the web UI (viser) and the REST API in one process; prints both URLs. Beyond loopback both
+    need the token (the browser passes it once: /?token=...)."""
+    import os
+
+    from ..api.app import LOOPBACK
     from ..serve import PortBusy, check_port, start_api, start_ui, wait_forever
 
+    token = token or os.environ.get("SCANQC_API_TOKEN")
+    roots = list(data_root) if data_root else ([Path.cwd()] if host in LOOPBACK else [])
     try:
         if port == api_port:
             raise PortBusy("--port and --api-port must differ")
@@ -36,15 +44,18 @@ def serve(
         check_port(host, api_port, "API")
         api = start_api(host, api_port, max_upload_mb=max_upload_mb, host=host, token=token,
                         data_dir=None if data_dir is None else str(data_dir))
-        ui_server, _ = start_ui(host, port, demo=demo, max_upload_mb=max_upload_mb)
+        ui_server, ui = start_ui(host, port, demo=demo, max_upload_mb=max_upload_mb, token=token, data_roots=roots)
     except (PortBusy, ValueError, OSError) as exc:
         fail_input(str(exc))
-    typer.echo(f"ScanQC UI:  http://{_url_host(host)}:{port}")
+    typer.echo(f"ScanQC UI:  http://{_url_host(host)}:{port}" + ("/?token=<your token>" if token else ""))
     typer.echo(f"ScanQC API: http://{_url_host(host)}:{api_port}/docs")
     sys.stdout.flush()
-    wait_forever()
-    ui_server.stop()
-    api.should_exit = True
+    try:
+        wait_forever()
+    finally:
+        ui_server.stop()
+        ui.close()
+        api.should_exit = True
 
 
 def api(

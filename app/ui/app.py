@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import shutil
 import tempfile
 import threading
@@ -11,11 +12,14 @@ from pathlib import Path
 class UiApp:
     """Builds a workspace for every browser tab of one viser server; a closed tab's files go with it."""
 
-    def __init__(self, server, *, demo: bool = False, max_upload_mb: float = 512.0, work_dir: str | None = None):
+    def __init__(self, server, *, demo: bool = False, max_upload_mb: float = 512.0, work_dir: str | None = None,
+                 data_roots=()):
         self.server = server
         self.demo = demo
+        self.data_roots = tuple(Path(r).resolve() for r in data_roots)  # where "Open path" may read
         self.max_upload_bytes = int(max_upload_mb * 1024 * 1024)
         self.work_dir = Path(work_dir or tempfile.mkdtemp(prefix="scanqc-ui-"))
+        atexit.register(self.close)
         self.workspaces: dict = {}
         self._lock = threading.Lock()
         server.on_client_connect(self._connect)
@@ -29,6 +33,22 @@ class UiApp:
             self.workspaces[client.client_id] = ws
         if self.demo:
             ws.load_demo()
+
+    def allowed(self, path: str) -> Path:
+        """The path, resolved, when it lies under a data root; the same refusal whether or not it exists."""
+        from registration import ParameterError
+
+        if not self.data_roots:
+            raise ParameterError("Open path is off on this server (start it with --data-root FOLDER to allow one)")
+        p = Path(path).expanduser()
+        p = (self.data_roots[0] / p if not p.is_absolute() else p).resolve()
+        if not any(p.is_relative_to(r) for r in self.data_roots):
+            raise ParameterError("Open path reads only under " + ", ".join(str(r) for r in self.data_roots))
+        return p
+
+    def close(self) -> None:
+        """Remove every tab's uploads and reports (the server is stopping)."""
+        shutil.rmtree(self.work_dir, ignore_errors=True)
 
     def _disconnect(self, client) -> None:
         with self._lock:

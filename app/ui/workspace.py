@@ -216,7 +216,8 @@ class Workspace(InspectPanel, AlignPanel):
         if not path:
             self.notify("No path", "type a file path on the server first", error=True)
             return
-        self.run_job("load", lambda: self._loaded(self.load_file(path)))
+        allowed = self.app.allowed(path)  # refused the same way whether or not the file exists
+        self.run_job("load", lambda: self._loaded(self.load_file(str(allowed), name=Path(path).name)))
 
     def _loaded(self, item: Item) -> None:
         self.notify("Loaded", f"{item.name}: {len(item.points):,} {'vertices' if item.mesh is not None else 'points'}")
