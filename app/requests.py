@@ -42,9 +42,16 @@ HELP = {
     "scan_units": "Units of the scan: mm, cm, m, inch, ft, um.",
     "cad_units": "Units of the CAD: mm, cm, m, inch, ft, um (STEP declares its own).",
     "range": "Colour range +/- R of the deviation map (default: twice the band).",
+    "part": "Part name or serial number, for the report.",
+    "operator": "Who measured the part, for the report.",
+    "instrument": "The scanner or instrument used, for the report.",
+    "drawing_revision": "The drawing (CAD) revision inspected against, for the report.",
     "fuse": "Surface fusion of the posed scans.",
     "fusion_voxel": "TSDF voxel / Poisson resolution (default: 2x the point spacing).",
 }
+
+
+REPORT_FIELDS = ("part", "operator", "instrument", "drawing_revision")
 
 
 def _finite(name: str, v):
@@ -128,6 +135,11 @@ class InspectOptions(_Model):
     cad_units: Optional[Unit] = Field(None, description=HELP["cad_units"])
     range: Optional[float] = Field(None, description=HELP["range"])
     seed: int = _seed()
+    # what the report says about the measurement (kept in summary.json)
+    part: Optional[str] = Field(None, max_length=200, description=HELP["part"])
+    operator: Optional[str] = Field(None, max_length=200, description=HELP["operator"])
+    instrument: Optional[str] = Field(None, max_length=200, description=HELP["instrument"])
+    drawing_revision: Optional[str] = Field(None, max_length=200, description=HELP["drawing_revision"])
 
     @model_validator(mode="after")
     def _check(self):
@@ -137,6 +149,10 @@ class InspectOptions(_Model):
             raise ValueError(f"range must be positive and at most 1e9, got {self.range!r}")
         self.to_config()
         return self
+
+    def report_fields(self) -> dict:
+        """The measurement's identification for the report (only what was given)."""
+        return {k: getattr(self, k) for k in REPORT_FIELDS if getattr(self, k)}
 
     def tolerance_band(self):
         from registration.deviation import Tolerance

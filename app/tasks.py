@@ -77,13 +77,13 @@ def report_inspection(result, req: InspectRequest, mesh, *, out, scan_name: str,
     if out is None:
         from .report.writers import summary
 
-        summ = summary(result, scan_path=scan_name, cad_path=cad_name)
+        summ = summary(result, scan_path=scan_name, cad_path=cad_name, fields=req.report_fields())
     else:
         from .report import write_all
 
         on_progress("report", 0.97, f"writing reports to {out}")
         summ = write_all(result, Path(out), scan_path=scan_name, cad_path=cad_name, cad_mesh=mesh, callouts=callouts,
-                         color_range=req.range)
+                         color_range=req.range, fields=req.report_fields())
     return summ
 
 

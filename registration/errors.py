@@ -21,3 +21,8 @@ class InputError(ScanQCError, ValueError):
 
 class ParameterError(ScanQCError, ValueError):
     """An option outside its meaningful range (negative voxel, unknown method, ...)."""
+
+
+class UnitsMismatch(InputError):
+    """The scan's extent does not fit the CAD's in the units given or assumed: wrong units, or another
+    part. Front ends add how their user states the units."""

@@ -249,7 +249,7 @@ def resolve_symmetry(
             info["ambiguous"] = True
             info["message"] = (
                 f"ambiguous: the part is (nearly) symmetric and the {n2} pose fits as well as the chosen one "
-                f"({s2:.4f} vs {sb:.4f}); give the orientation with --init"
+                f"({s2:.4f} vs {sb:.4f}); give the part's orientation (an initial transform)"
             )
             break
     return Tb, fb, info

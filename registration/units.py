@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError, ParameterError
+from .errors import InputError, ParameterError, UnitsMismatch
 
 TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "inch": 25.4, "in": 25.4, "ft": 304.8, "um": 0.001}
 
@@ -48,7 +48,7 @@ def check_scale(scan_points, cad_vertices, *, scan_name: str = "scan", cad_name:
         hint = f"the scan looks like it is in {best[0]} and the CAD in {best[1]}"
     else:
         hint = "no unit pair explains it"
-    raise InputError(
+    raise UnitsMismatch(
         f"units mismatch: {scan_name} spans {ds:.4g} but {cad_name} spans {dc:.4g} ({r:.3g}x); {hint}. "
-        "Say the units with --scan-units / --cad-units (mm, cm, m, inch, ft, um)."
+        "State the scan's and the CAD's units (mm, cm, m, inch, ft, um)."
     )

@@ -65,7 +65,7 @@ def test_ply_holds_colors_and_the_deviation_scalar(run):
 def test_html_is_self_contained_with_figures_and_tables(run):
     _, out = run
     html = (out / "report.html").read_text()
-    assert len(re.findall(r'<img [^>]*src="data:image/png;base64,', html)) == 2
+    assert len(re.findall(r'<img [^>]*src="data:image/png;base64,', html)) == 3  # large map, four views, histogram
     assert not re.search(r'(src|href)="(https?:)?//', html), "no external links"
     for needle in ("Verdict", "T_cad_scan", "Statistics", "Worst regions", "within %", "Sign-off", "bun_zipper_res2"):
         assert needle in html
@@ -76,14 +76,14 @@ def test_pdf_has_its_pages_text_and_renders(run, tmp_path):
     """Poppler (Debian poppler-utils, installed by scripts/setup.sh) reads the text and renders the pages."""
     _, out = run
     pdf = (out / "report.pdf").read_bytes()
-    assert pdf.startswith(b"%PDF") and len(re.findall(rb"/Type\s*/Page[^s]", pdf)) == 3
+    assert pdf.startswith(b"%PDF") and len(re.findall(rb"/Type\s*/Page[^s]", pdf)) == 4  # cover, large map, four views, histogram + regions
     text = subprocess.run(["pdftotext", "-layout", str(out / "report.pdf"), "-"], capture_output=True, text=True, check=True).stdout
     for needle in ("Inspection report", "Alignment", "T_cad_scan", "Statistics", "Deviation map", "Histogram",
                    "Worst regions", "Inspector", "within %"):
         assert needle in text, needle
     subprocess.run(["pdftoppm", "-r", "30", "-png", str(out / "report.pdf"), str(tmp_path / "pg")], check=True)
     pages = sorted(tmp_path.glob("pg*.png"))
-    assert len(pages) == 3 and all(pg.stat().st_size > 3000 for pg in pages)
+    assert len(pages) == 4 and all(pg.stat().st_size > 3000 for pg in pages)
 
 
 def test_mismatched_units_exit_2_with_hint(tmp_path):
@@ -158,3 +158,35 @@ def test_inspect_batch_reports_each_scan_and_goes_on(tmp_path):
     assert d["counts"] == {"pass": 0, "fail": 2, "not_inspected": 1}
     assert sorted(x.name for x in (tmp_path / "out").iterdir()) == ["featuretype_scan", "featuretype_scan-2"]
     assert (tmp_path / "out" / "featuretype_scan-2" / "report.pdf").stat().st_size > 10_000
+
+
+def test_a_failed_inspection_gets_a_not_inspected_report_with_nothing_to_sign(tmp_path):
+    """A scan of another part: exit 1, and the report says NOT INSPECTED with the reason: no statistics,
+    map, regions or sign-off, no deviations.csv or deviation.ply."""
+    out = tmp_path / "out"
+    p = scanqc("inspect", BUNNY / "bun000.ply", SAMPLES / "cad" / "featuretype.STL", "--tolerance", "0.004",
+               "--scan-units", "m", "--cad-units", "inch", "--out", out, "--json", "-q")
+    assert p.returncode == 1, p.stderr
+    assert sorted(f.name for f in out.iterdir()) == ["report.html", "report.pdf", "summary.json"]
+    html = (out / "report.html").read_text()
+    assert "NOT INSPECTED" in html and "Sign-off" not in html and "Statistics" not in html and "Worst regions" not in html
+    text = subprocess.run(["pdftotext", str(out / "report.pdf"), "-"], capture_output=True, text=True).stdout
+    assert "NOT INSPECTED" in text and "Signature" not in text and "Statistics" not in text
+    assert subprocess.run(["pdfinfo", str(out / "report.pdf")], capture_output=True, text=True).stdout.count("Pages:") == 1
+
+
+def test_the_report_carries_the_measurement_fields_units_and_region_labels(tmp_path):
+    out = tmp_path / "out"
+    p = scanqc("inspect", SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STL", "--tolerance", "0.004",
+               "--scan-units", "inch", "--cad-units", "inch", "--out", out, "--json", "-q", "--part", "FT-1042 SN 0007",
+               "--operator", "A. Inspector", "--instrument", "Scanner X", "--drawing-revision", "C")
+    assert p.returncode == 0, p.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["report"] == {"part": "FT-1042 SN 0007", "operator": "A. Inspector", "instrument": "Scanner X",
+                           "drawing_revision": "C"}
+    html = (out / "report.html").read_text()
+    for text in ("FT-1042 SN 0007", "A. Inspector", "Scanner X", "Drawing revision", "max deviation (inch)", "<td>R1</td>",
+                 "Deviation map (inch)"):
+        assert text in html, text
+    pdf = subprocess.run(["pdftotext", str(out / "report.pdf"), "-"], capture_output=True, text=True).stdout
+    assert "FT-1042 SN 0007" in pdf and "max dev (inch)" in pdf and "R1" in pdf and "Deviation map (isometric)" in pdf

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -223,7 +224,7 @@ def test_two_scan_stitch_by_clicking_in_a_second_tab(browser, plain, shots):
     _upload(page, BUNNY / "bun000.ply")
     _upload(page, BUNNY / "bun045.ply")
     page.get_by_role("tab", name="Stitch").click()
-    page.get_by_role("button", name="Stitch visible scans").click()
+    page.get_by_role("button", name="Stitch ticked scans").click()
     _wait_text(page, "2 scans placed", timeout=120)
     _until(lambda: _scene_ink(page) > 0.02, 60, "the stitched scans in the view")
     page.screenshot(path=str(shots / "ui-stitch.png"))
@@ -356,3 +357,46 @@ def test_align_by_clicking_picked_pairs_and_undo(browser, plain):
     page.get_by_role("button", name="Undo").click()
     _wait_text(page, "Undid one step (1 item(s)); 0 left.", timeout=20)
     page.close()
+
+
+def test_an_inspector_reads_one_current_verdict_regions_and_plain_refusals(browser, shots):
+    """The demo as an inspector uses it: the line at the top is the current verdict and follows a new
+    tolerance; the worst regions are listed with units and fly the view there; a scan of another part
+    says NOT INSPECTED in plain words (no stale numbers); a stitch of every ticked scan leaves the part's
+    scan out with its reason and places the bunny scans."""
+    s = Served("--demo")
+    try:
+        page = browser.new_page()
+        page.goto(s.url)
+        _wait_text(page, "FAIL: featuretype_scan.ply against featuretype.STL", timeout=120)
+        assert page.get_by_text("within [-0.004, 0.004] inch").count() >= 1
+        _set_number(page, "Tolerance +/-", 0.05)
+        _wait_text(page, "PASS: featuretype_scan.ply against featuretype.STL", timeout=30)  # the top line follows
+        assert page.get_by_text("within [-0.05, 0.05] inch").count() >= 1
+        _set_number(page, "Tolerance +/-", 0.004)
+        _wait_text(page, "FAIL: featuretype_scan.ply against featuretype.STL", timeout=30)
+        region = page.get_by_role("button", name=re.compile(r"^R1 (excess|missing) [+-]\d"))
+        region.wait_for(timeout=30000)
+        assert "inch" in region.inner_text()
+        before = _view(page)
+        region.click()
+        _until(lambda: np.abs(_view(page).astype(int) - before).mean() > 2.0, 60, "the view to fly to the region")
+        page.screenshot(path=str(shots / "ui-regions.png"))
+        # a scan of another part: NOT INSPECTED, said plainly, and no number of the previous part left
+        _select(page, "Scan", "bun000.ply")
+        _select(page, "Scan units", "m")
+        page.get_by_role("button", name="Run inspection").click()
+        _wait_text(page, "NOT INSPECTED: bun000.ply against featuretype.STL", timeout=120)
+        assert page.get_by_text("wrong part, wrong units").count() >= 1
+        assert page.get_by_text("within [-0.004, 0.004] inch").count() == 0
+        assert page.get_by_role("button", name=re.compile(r"^R1 ")).count() == 0
+        # stitch every ticked scan, the part's scan ticked too: it is left out with its reason
+        page.get_by_role("tab", name="Files").click()
+        page.get_by_label("Include in stitch").first.check()  # the part's scan (the first scan loaded)
+        page.get_by_role("tab", name="Stitch").click()
+        page.get_by_role("button", name="Stitch ticked scans").click()
+        _wait_text(page, "2 scans placed", timeout=180)
+        assert page.get_by_text("featuretype_scan.ply: unplaced").count() >= 1
+        page.close()
+    finally:
+        s.stop()

@@ -110,6 +110,8 @@ def test_auto_alignment_and_stitch_move_the_scans_and_refuse_what_cannot_be_done
     out = actions.stitch_items(st, actions.stitchable(st), build(StitchRequest, fuse="none"))
     assert out.result.status == "ok" and out.moved and out.mesh is None
     assert pose_error(np.linalg.inv(a.T) @ b.T, truth)[0] < 2.0
-    b.visible = False
-    with pytest.raises(ParameterError):
+    cad = st.add(load_mesh(CAD), name=CAD.name)
+    assert cad not in actions.stitchable(st)  # a CAD (a mesh) is not a scan
+    b.stitch = False  # unticked "Include in stitch"
+    with pytest.raises(ParameterError, match="tick at least two scans"):
         actions.stitch_items(st, actions.stitchable(st), build(StitchRequest))

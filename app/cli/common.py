@@ -49,6 +49,7 @@ def running(quiet: bool):
     """The progress bar, with fd 1 pointed at stderr while the library runs (native code may print)
     and bad input met while computing turned into exit 2 with a one-line reason."""
     from registration import InputError, ParameterError
+    from registration.errors import UnitsMismatch
 
     from .._stdout import stdout_to_stderr
     from ..progress import StderrProgress
@@ -58,6 +59,9 @@ def running(quiet: bool):
     try:
         with stdout_to_stderr():
             yield bar
+    except UnitsMismatch as exc:
+        bar.close()
+        fail_input(f"{exc} Say them with --scan-units / --cad-units.")
     except (InputError, ParameterError, RequestError) as exc:
         bar.close()
         fail_input(str(exc))

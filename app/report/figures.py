@@ -14,10 +14,10 @@ GREY = np.array([0.62, 0.62, 0.62])
 
 
 def color_range(tol, rng: float | None = None) -> tuple[float, float]:
-    """Default colour range: twice the tolerance band on each side of zero."""
-    if rng is not None:
-        return -abs(rng), abs(rng)
-    half = 2.0 * max(abs(tol.upper), abs(tol.lower))
+    """The colour range: +/- ``rng``, by default twice the tolerance band; never narrower than the band
+    itself (then 1.25x it), so the band's limits are always on the scale and marked."""
+    band = max(abs(tol.upper), abs(tol.lower))
+    half = 2.0 * band if rng is None else max(abs(rng), 1.25 * band if abs(rng) < band else 0.0)
     return -half, half
 
 
@@ -57,45 +57,58 @@ VIEWS = (  # (title, view direction from the part towards the viewer, up vector)
 )
 
 
-def views_figure(points, dev, tol, *, cad_points=None, rng: float | None = None, max_points: int = 60000, seed: int = 0):
-    """Four fixed orthographic views of the scan coloured by deviation (painter's algorithm: far
-    points drawn first), the CAD in light grey behind, and a colour bar marking the tolerance band."""
+def views_figure(points, dev, tol, *, cad_points=None, rng: float | None = None, max_points: int = 60000, seed: int = 0,
+                 labels=(), unit: str = "", only: str | None = None):
+    """Fixed orthographic views of the scan coloured by deviation (painter's algorithm: far points drawn
+    first), the CAD in light grey behind, the ``labels`` ((text, point) pairs: worst regions, callouts)
+    placed on every view, and a colour bar marking the tolerance band. ``only`` names one view
+    ("isometric") drawn large; else the four views."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     P = np.asarray(points)
     d = np.asarray(dev)
     pick = np.random.default_rng(seed).choice(len(P), size=min(max_points, len(P)), replace=False)
     P, d = P[pick], d[pick]
     rgb = deviation_colors(d, tol, rng)
-    fig, axes = plt.subplots(2, 2, figsize=(10, 8.2))
+    views = [v for v in VIEWS if only is None or v[0] == only]
+    fig, axes = plt.subplots(*((1, 1) if only else (2, 2)), figsize=(10, 8.2), squeeze=False)
     fig.subplots_adjust(right=0.88)
-    for ax, (title, view, up) in zip(axes.ravel(), VIEWS):
-        v = np.asarray(view, float)
-        v /= np.linalg.norm(v)
-        u = np.asarray(up, float)
-        x_axis = np.cross(u, v)
-        x_axis /= np.linalg.norm(x_axis)
-        y_axis = np.cross(v, x_axis)
-        if cad_points is not None:
-            C = np.asarray(cad_points)
-            order = np.argsort(C @ v)
-            ax.scatter(C[order] @ x_axis, C[order] @ y_axis, s=0.6, c=[[0.88, 0.88, 0.88]], linewidths=0, rasterized=True)
-        order = np.argsort(P @ v)
-        ax.scatter(P[order] @ x_axis, P[order] @ y_axis, s=1.2, c=rgb[order], linewidths=0, rasterized=True)
+    C = None if cad_points is None else np.asarray(cad_points)
+    for ax, (title, view, up) in zip(axes.ravel(), views):
+        _draw_view(ax, P, rgb, C, view, up, labels, size=0.8 if only else 1.2)
         ax.set_title(title, fontsize=10)
-        ax.set_aspect("equal")
-        ax.set_xticks([])
-        ax.set_yticks([])
-        for s in ax.spines.values():
-            s.set_visible(False)
     cax = fig.add_axes([0.9, 0.15, 0.02, 0.7])
-    draw_colorbar(cax, tol, rng, orientation="vertical")
+    draw_colorbar(cax, tol, rng, orientation="vertical", unit=unit)
     return fig
 
 
-def draw_colorbar(ax, tol, rng: float | None = None, *, orientation: str = "horizontal") -> None:
+def _draw_view(ax, P, rgb, C, view, up, labels, *, size: float) -> None:
+    v = np.asarray(view, float)
+    v /= np.linalg.norm(v)
+    x_axis = np.cross(np.asarray(up, float), v)
+    x_axis /= np.linalg.norm(x_axis)
+    y_axis = np.cross(v, x_axis)
+    if C is not None:
+        order = np.argsort(C @ v)
+        ax.scatter(C[order] @ x_axis, C[order] @ y_axis, s=0.6, c=[[0.88, 0.88, 0.88]], linewidths=0, rasterized=True)
+    order = np.argsort(P @ v)
+    ax.scatter(P[order] @ x_axis, P[order] @ y_axis, s=size, c=rgb[order], linewidths=0, rasterized=True)
+    for text, point in labels:
+        q = np.asarray(point, float)
+        ax.annotate(text, (q @ x_axis, q @ y_axis), xytext=(6, 6), textcoords="offset points", fontsize=7, weight="bold",
+                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "0.3", "lw": 0.5, "alpha": 0.85},
+                    arrowprops={"arrowstyle": "-", "lw": 0.6, "color": "0.2"})
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    for spine in ax.spines.values():
+        spine.set_visible(False)
+
+
+def draw_colorbar(ax, tol, rng: float | None = None, *, orientation: str = "horizontal", unit: str = "") -> None:
     """The colour bar of the deviation map, drawn into ``ax``: the colour map over the colour range,
     the tolerance band's limits as black lines, grey (beyond the range) named. The report's map and
     the UI's colour bar both use it."""
@@ -114,11 +127,12 @@ def draw_colorbar(ax, tol, rng: float | None = None, *, orientation: str = "hori
         ax.yaxis.tick_right()
         ax.yaxis.set_label_position("right")
     ax.tick_params(labelsize=7)
-    label = f"deviation (band [{tol.lower:g}, {tol.upper:g}] marked; grey beyond [{lo:g}, {hi:g}])"
+    u = f" {unit}" if unit else ""
+    label = f"deviation{' (' + unit + ')' if unit else ''}: band [{tol.lower:g}, {tol.upper:g}]{u} marked; grey beyond [{lo:g}, {hi:g}]"
     (ax.set_ylabel if vertical else ax.set_xlabel)(label, fontsize=7 if not vertical else 9)
 
 
-def colorbar_image(tol, rng: float | None = None) -> np.ndarray:
+def colorbar_image(tol, rng: float | None = None, *, unit: str = "") -> np.ndarray:
     """The colour bar alone as an RGB uint8 image (the UI shows it beside the heatmap)."""
     import matplotlib
 
@@ -127,7 +141,7 @@ def colorbar_image(tol, rng: float | None = None) -> np.ndarray:
     from PIL import Image
 
     fig, ax = plt.subplots(figsize=(4.0, 0.9), dpi=100)
-    draw_colorbar(ax, tol, rng)
+    draw_colorbar(ax, tol, rng, unit=unit)
     fig.tight_layout(pad=0.2)
     return np.asarray(Image.open(io.BytesIO(figure_png(fig))).convert("RGB"))
 
@@ -146,7 +160,7 @@ def histogram_bins(dev, tol, rng: float | None = None, *, bins: int = 120):
     return centers, counts, deviation_colors(centers, tol, rng), float(edges[1] - edges[0])
 
 
-def histogram_figure(dev, tol, *, rng: float | None = None):
+def histogram_figure(dev, tol, *, rng: float | None = None, unit: str = ""):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -160,7 +174,7 @@ def histogram_figure(dev, tol, *, rng: float | None = None):
         ax.axvline(t, color="black", linestyle="--", linewidth=1.2)
         ax.text(t, ax.get_ylim()[1] * 0.95, f" {name} {t:g}", fontsize=8, va="top")
     ax.axvline(float(np.mean(d)), color="#444", linewidth=1)
-    ax.set_xlabel("deviation (CAD units; positive = excess material)")
+    ax.set_xlabel(f"deviation ({unit or 'CAD units'}; positive = excess material)")
     ax.set_ylabel("points")
     ax.set_xlim(centers[0] - width / 2, centers[-1] + width / 2)
     return fig

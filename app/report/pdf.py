@@ -18,13 +18,20 @@ def _plt():
     return plt
 
 
-def write_pdf(path, ctx: dict, views_png: bytes, hist_png: bytes) -> None:
-    """The same content as the HTML, laid out on A4 pages with matplotlib."""
+def write_pdf(path, ctx: dict, large_png: bytes, views_png: bytes, hist_png: bytes) -> None:
+    """The same content as the HTML, laid out on A4 pages with matplotlib: a failed inspection gets the
+    cover alone (NOT INSPECTED and why; no numbers to sign)."""
     from matplotlib.backends.backend_pdf import PdfPages
 
     plt = _plt()
+    pages = [lambda: _cover(ctx)]
+    if ctx["inspected"]:
+        pages += [lambda: _image_page("Deviation map (isometric)", large_png, [0.03, 0.12, 0.94, 0.8]),
+                  lambda: _image_page("Deviation map (four views)", views_png, [0.05, 0.2, 0.9, 0.72]),
+                  lambda: _regions_page(ctx, hist_png)]
     with PdfPages(path, metadata={"Title": f"ScanQC inspection report: {ctx['part']}", "Creator": f"ScanQC {ctx['version']}"}) as pdf:
-        for fig in (_cover(ctx), _image_page("Deviation map", views_png, [0.05, 0.2, 0.9, 0.72]), _regions_page(ctx, hist_png)):
+        for page in pages:
+            fig = page()
             pdf.savefig(fig)
             plt.close(fig)
 
@@ -34,8 +41,9 @@ def _cover(ctx: dict):
     y = 0.95
     fig.text(0.07, y, f"Inspection report: {ctx['part']}", fontsize=17, weight="bold")
     y -= 0.035
-    for k in ("scan_file", "cad_file", "date", "units"):
-        fig.text(0.07, y, f"{k.replace('_file', '').capitalize()}: {ctx[k]}", fontsize=8.5)
+    rows = [(k.replace("_file", "").capitalize(), ctx[k]) for k in ("scan_file", "cad_file", "date", "units")] + ctx["meta"]
+    for k, v in rows:
+        fig.text(0.07, y, f"{k}: {v}", fontsize=8.5)
         y -= 0.019
     fig.text(0.07, y, f"Software: ScanQC {ctx['version']}", fontsize=8.5)
     y -= 0.05
@@ -45,6 +53,10 @@ def _cover(ctx: dict):
     y -= 0.035
     fig.text(0.07, y, _wrap(ctx["reason"], 105), fontsize=8.5, va="top")
     y -= 0.05
+    if not ctx["inspected"]:
+        fig.text(0.07, y, _wrap("The scan could not be fitted to the CAD with confidence, so there are no deviations, "
+                                "statistics or regions to report, and nothing to sign.", 105), fontsize=9, va="top")
+        return fig
     for w in ctx["warnings"]:
         fig.text(0.07, y, _wrap("! " + w, 105), fontsize=8, color="#b35900", va="top")
         y -= 0.03
@@ -102,8 +114,10 @@ def _regions_page(ctx: dict, hist_png: bytes):
     ax = fig.add_axes([0.07, 0.33, 0.86, 0.28])
     ax.axis("off")
     if ctx["regions"]:
-        head = ["#", "kind", "centre x", "centre y", "centre z", "size", "points", "max dev", "mean dev"]
-        rows = [[str(i + 1), r["kind"], *(f"{v:.5g}" for v in r["center"]), r["size"], str(r["n_points"]),
+        u = ctx["unit"]
+        head = ["#", "kind", f"centre x ({u})", f"centre y ({u})", f"centre z ({u})", f"size ({u})", "points", f"max dev ({u})",
+                f"mean dev ({u})"]
+        rows = [[f"R{i + 1}", r["kind"], *(f"{v:.5g}" for v in r["center"]), r["size"], str(r["n_points"]),
                  f"{r['max_deviation']:+.4g}", f"{r['mean_deviation']:+.4g}"] for i, r in enumerate(ctx["regions"])]
         t = ax.table(cellText=rows, colLabels=head, loc="upper left", cellLoc="center")
         t.auto_set_font_size(False)

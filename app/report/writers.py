@@ -23,14 +23,15 @@ def _static_dir() -> Path:
     raise FileNotFoundError("report template static/report.html.j2 not found (broken install?)")
 
 
-def summary(result, *, scan_path: str, cad_path: str, files: dict | None = None) -> dict:
-    """The JSON object of an inspection (the CLI's --json output and summary.json)."""
+def summary(result, *, scan_path: str, cad_path: str, files: dict | None = None, fields: dict | None = None) -> dict:
+    """The JSON object of an inspection (the CLI's --json output and summary.json); ``fields`` is the
+    measurement's identification (part / serial, operator, instrument, drawing revision)."""
     from registration import __version__
 
     out = result.to_dict()
     out.update({
         "scan": str(scan_path), "cad": str(cad_path), "version": __version__, "files": files or {},
-        "config": jsonable(result.config.to_dict()),
+        "config": jsonable(result.config.to_dict()), "report": dict(fields or {}),
     })
     return jsonable(out)
 
@@ -67,7 +68,15 @@ def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.nda
         fh.write(arr.tobytes())
 
 
-def _context(result, summ: dict, views_png: bytes, hist_png: bytes, callouts) -> dict:
+def _unit(result) -> str:
+    """The length unit every deviation is in (the CAD's), for labels and table headers."""
+    return result.units.get("cad_units") or "CAD units"
+
+
+VERDICT_WORDS = {"pass": "PASS", "fail": "FAIL", None: "NOT INSPECTED"}  # words that cannot be confused
+
+
+def _context(result, summ: dict, large_png: bytes, views_png: bytes, hist_png: bytes, callouts) -> dict:
     s = result.stats
     stats_rows = [] if s is None else [
         ("n", f"{s.n}"), ("mean", f"{s.mean:+.4g}"), ("std", f"{s.std:.4g}"), ("RMS", f"{s.rms:.4g}"),
@@ -88,16 +97,20 @@ def _context(result, summ: dict, views_png: bytes, hist_png: bytes, callouts) ->
     unit_txt = result.units.get("cad_units") or "as in the CAD file (not stated)"
     if units.get("scale_applied", 1.0) != 1.0:
         unit_txt += f"; scan scaled x{units['scale_applied']:g} from {result.config.scan_units}"
-    verdict = result.verdict or "no verdict"
     warnings = list(result.mesh_check.messages)
+    fields = summ.get("report") or {}
+    meta = [(label, fields[k]) for k, label in (("part", "Part / serial"), ("operator", "Operator"), ("instrument", "Instrument"),
+                                                 ("drawing_revision", "Drawing revision")) if fields.get(k)]
     return {
-        "part": Path(summ["cad"]).stem, "scan_file": summ["scan"], "cad_file": summ["cad"],
+        "part": fields.get("part") or Path(summ["cad"]).stem, "scan_file": summ["scan"], "cad_file": summ["cad"], "meta": meta,
         "date": _dt.datetime.now().strftime("%Y-%m-%d %H:%M"), "units": unit_txt, "version": summ["version"],
-        "verdict_text": verdict.upper(), "verdict_class": result.verdict or "failed", "reason": result.reason,
+        "unit": _unit(result), "inspected": result.ok,
+        "verdict_text": VERDICT_WORDS[result.verdict], "verdict_class": result.verdict or "failed", "reason": result.reason,
         "warnings": warnings, "align": {"method": "FPFH + RANSAC, multi-scale ICP, robust point-to-plane fit to the CAD triangles", "rows": rows},
         "T": np.asarray(result.T_cad_scan).tolist(), "stats": stats_rows,
         "regions": [dict(r.to_dict(), size=f"{max(r.size):.4g}") for r in result.regions],
-        "views_png": base64.b64encode(views_png).decode("ascii"), "hist_png": base64.b64encode(hist_png).decode("ascii"),
+        "large_png": base64.b64encode(large_png).decode("ascii"), "views_png": base64.b64encode(views_png).decode("ascii"),
+        "hist_png": base64.b64encode(hist_png).decode("ascii"),
         "callouts": callouts or [],
     }
 
@@ -109,32 +122,49 @@ def write_html(path: Path, ctx: dict) -> None:
     path.write_text(env.get_template("report.html.j2").render(**ctx), encoding="utf-8")
 
 
-def write_all(result, out_dir, *, scan_path: str, cad_path: str, cad_mesh=None, callouts=None, color_range=None) -> dict:
+def write_all(result, out_dir, *, scan_path: str, cad_path: str, cad_mesh=None, callouts=None, color_range=None,
+              fields: dict | None = None) -> dict:
     """Write every output (all or nothing: see :func:`app.outputs.staged`); returns the summary dict
-    (with ``files``, their final paths)."""
+    (with ``files``, their final paths). A failed inspection gets summary.json and a "not inspected"
+    report only: no deviations, map, statistics or sign-off (its numbers mean nothing)."""
     from ..outputs import staged
 
     out = Path(out_dir)
-    names = (("csv", "deviations.csv"), ("ply", "deviation.ply"), ("summary", "summary.json"), ("html", "report.html"),
-             ("pdf", "report.pdf"))
+    names = (("summary", "summary.json"), ("html", "report.html"), ("pdf", "report.pdf"))
+    if result.ok:
+        names = (("csv", "deviations.csv"), ("ply", "deviation.ply")) + names
     with staged(out) as tmp:
-        return _write_all(result, tmp, {k: str(out / v) for k, v in names}, {k: tmp / v for k, v in names}, scan_path=scan_path,
-                          cad_path=cad_path, cad_mesh=cad_mesh, callouts=callouts, color_range=color_range)
+        return _write_all(result, {k: str(out / v) for k, v in names}, {k: tmp / v for k, v in names}, scan_path=scan_path,
+                          cad_path=cad_path, cad_mesh=cad_mesh, callouts=callouts, color_range=color_range, fields=fields)
 
 
-def _write_all(result, tmp, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, callouts, color_range) -> dict:
+def _write_all(result, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, callouts, color_range, fields) -> dict:
+    summ = summary(result, scan_path=scan_path, cad_path=cad_path, files=files, fields=fields)
+    if not result.ok:
+        ctx = _context(result, summ, b"", b"", b"", [])
+        write_html(at["html"], ctx)
+        from .pdf import write_pdf
+
+        write_pdf(at["pdf"], ctx, b"", b"", b"")
+        at["summary"].write_text(json.dumps(summ, indent=1, allow_nan=False))
+        return summ
     write_csv(at["csv"], result.points_cad, result.deviations)
     write_ply(at["ply"], result.points_cad, result.deviations, result.sign_uncertain, result.tolerance, color_range)
     cad_pts = None
     if cad_mesh is not None:
         cad_pts = cad_mesh.sample_points(float(np.sqrt(cad_mesh.area / 30000)), seed=0, max_points=30000).points
-    views = figure_png(views_figure(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range))
-    hist = figure_png(histogram_figure(result.deviations, result.tolerance, rng=color_range))
-    summ = summary(result, scan_path=scan_path, cad_path=cad_path, files=files)
-    ctx = _context(result, summ, views, hist, callouts)
+    unit = _unit(result)
+    labels = [(f"R{i + 1}", r.center) for i, r in enumerate(result.regions)] + \
+             [(f"#{i + 1}", c["point"]) for i, c in enumerate(callouts or [])]
+    views = figure_png(views_figure(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
+                                    labels=labels, unit=unit))
+    large = figure_png(views_figure(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
+                                    labels=labels, unit=unit, only="isometric", max_points=150_000))
+    hist = figure_png(histogram_figure(result.deviations, result.tolerance, rng=color_range, unit=unit))
+    ctx = _context(result, summ, large, views, hist, callouts)
     write_html(at["html"], ctx)
     from .pdf import write_pdf
 
-    write_pdf(at["pdf"], ctx, views, hist)
+    write_pdf(at["pdf"], ctx, large, views, hist)
     at["summary"].write_text(json.dumps(summ, indent=1, allow_nan=False))
     return summ

@@ -62,8 +62,8 @@ def align_from_pairs(state: WorkspaceState, moving: Item) -> np.ndarray:
 
 
 def stitchable(state: WorkspaceState) -> list[Item]:
-    """The scans a stitch takes: visible point clouds."""
-    return [it for it in state.items.values() if it.cloud is not None and it.visible]
+    """The scans a stitch takes: point clouds ticked *Include in stitch* (a CAD or a mesh is not a scan)."""
+    return [it for it in state.items.values() if it.cloud is not None and it.stitch]
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,7 +80,7 @@ def stitch_items(state: WorkspaceState, scans: list[Item], req: StitchRequest, *
     from registration.transforms import apply
 
     if len(scans) < 2:
-        raise ParameterError("make at least two scans visible to stitch them")
+        raise ParameterError("tick at least two scans (Include in stitch, in Files) to stitch them")
     clouds = [PointCloud(it.cloud.points, None, None, it.name, dict(it.cloud.meta)) for it in scans]
     r = stitch(clouds, names=[it.name for it in scans], config=req.to_config(), seed=req.seed, on_progress=on_progress)
     base = scans[0].T

@@ -8,14 +8,17 @@ from dataclasses import dataclass
 import numpy as np
 
 UNITS = ["auto", "mm", "cm", "m", "inch", "ft", "um"]
+REPORT_LABELS = (("part", "Part / serial"), ("operator", "Operator"), ("instrument", "Instrument"),
+                 ("drawing_revision", "Drawing revision"))
 EXPORTS = (("Download report.html", "html"), ("Download report.pdf", "pdf"), ("Download deviations.csv", "csv"),
            ("Download deviation.ply", "ply"))
 
 
 @dataclass
 class Handles:
-    status: object
+    status: object  # the current verdict, always true (actions report in notifications and "activity")
     progress: object
+    activity: object
     # Inspect
     scan_sel: object
     cad_sel: object
@@ -28,7 +31,12 @@ class Handles:
     verdict: object
     colorbar: object
     hist: object
+    details_box: object
+    details: object
+    regions_folder: object
     callout_info: object
+    clear_callouts: object
+    report_fields: dict
     # Align
     moving: object
     fixed: object
@@ -51,6 +59,8 @@ class Handles:
     items_folder: object
     # Export
     downloads: dict
+    download_mesh: object
+    views: dict
     click_mode: object
 
 
@@ -58,7 +68,8 @@ def build_handles(gui, *, max_upload_bytes: int, empty_histogram) -> Handles:
     """Lay out the tab's panel (tabs Inspect, Align, Stitch, Files, Export) and return its handles."""
     gui.configure_theme(control_layout="fixed", control_width="large", show_share_button=False, brand_color=(20, 110, 180))
     gui.add_markdown("## ScanQC")
-    h: dict = {"status": gui.add_markdown("Load scans and CAD files to begin."), "progress": gui.add_progress_bar(0.0, visible=False)}
+    h: dict = {"status": gui.add_markdown("**No inspection yet.** Load a scan and its CAD, then *Run inspection*."),
+               "progress": gui.add_progress_bar(0.0, visible=False), "activity": gui.add_markdown("")}
     tabs = gui.add_tab_group()
     with tabs.add_tab("Inspect"):
         h.update(scan_sel=gui.add_dropdown("Scan", options=["-"], initial_value="-"),
@@ -70,9 +81,14 @@ def build_handles(gui, *, max_upload_bytes: int, empty_histogram) -> Handles:
                  run_inspection=gui.add_button("Run inspection"),
                  range=gui.add_number("Colour range +/-", initial_value=0.2, min=1e-9, step=0.001),
                  verdict=gui.add_markdown(""),
+                 details_box=gui.add_checkbox("Show details", initial_value=False),
+                 details=gui.add_markdown("", visible=False),
                  colorbar=gui.add_image(np.full((24, 256, 3), 255, np.uint8), label="deviation", visible=False),
                  hist=gui.add_plotly(empty_histogram, aspect=0.8, visible=False),
-                 callout_info=gui.add_markdown(""))
+                 regions_folder=gui.add_folder("Worst regions"),
+                 callout_info=gui.add_markdown(""), clear_callouts=gui.add_button("Clear callouts"))
+        with gui.add_folder("Report details", expand_by_default=False):
+            h["report_fields"] = {k: gui.add_text(label, initial_value="") for k, label in REPORT_LABELS}
     with tabs.add_tab("Align"):
         h.update(moving=gui.add_dropdown("Moving", options=["-"], initial_value="-"),
                  fixed=gui.add_dropdown("Fixed", options=["-"], initial_value="-"),
@@ -84,15 +100,19 @@ def build_handles(gui, *, max_upload_bytes: int, empty_histogram) -> Handles:
         h.update(align_pairs=gui.add_button("Align from picked pairs"), clear_pairs=gui.add_button("Clear pairs"),
                  undo=gui.add_button("Undo"), align_info=gui.add_markdown(""))
     with tabs.add_tab("Stitch"):
-        gui.add_markdown("Stitches every **visible scan** (pairs, pose graph, multi-view ICP) in the first one's frame.")
+        gui.add_markdown("Stitches the **ticked scans** (*Include in stitch* in Files; CAD and meshes are not scans) in the "
+                         "first one's frame. A scan that cannot be used is left out, with the reason.")
         h.update(fuse=gui.add_dropdown("Fusion", options=["tsdf", "poisson", "none"], initial_value="tsdf"),
-                 stitch=gui.add_button("Stitch visible scans"), stitch_info=gui.add_markdown(""))
+                 stitch=gui.add_button("Stitch ticked scans"), stitch_info=gui.add_markdown(""))
     with tabs.add_tab("Files"):
         h.update(upload=gui.add_upload_button("Upload scan or CAD", hint=f"up to {max_upload_bytes // 2**20} MB"),
                  path_text=gui.add_text("Path on server", initial_value=""), open_path=gui.add_button("Open path"),
-                 frame_all=gui.add_button("Frame all"), items_folder=gui.add_folder("Loaded items"))
+                 frame_all=gui.add_button("Frame all"))
+        h["views"] = {name: gui.add_button(f"View: {name}") for name in ("isometric", "top", "front", "right")}
+        h["items_folder"] = gui.add_folder("Loaded items")
     with tabs.add_tab("Export"):
         gui.add_markdown("Reports of the current inspection (with its callouts).")
         h["downloads"] = {key: gui.add_button(label) for label, key in EXPORTS}
+        h["download_mesh"] = gui.add_button("Download the fused mesh (PLY)")
     h["click_mode"] = gui.add_dropdown("Click action", options=["none", "callout", "pick pair"], initial_value="callout")
     return Handles(**h)

@@ -25,6 +25,10 @@ class InspectPanel:
         h.range.on_update(lambda e: g(self._recolor))
         for key, button in h.downloads.items():
             button.on_click(lambda e, k=key: g(lambda: self._download(k)))
+        h.download_mesh.on_click(lambda e: g(self._download_mesh))
+        h.clear_callouts.on_click(lambda e: g(self._clear_callouts))
+        h.details_box.on_update(lambda e: g(lambda: setattr(h.details, "visible", bool(h.details_box.value))))
+        self.region_nodes, self.region_buttons = [], []
 
     def inspect_request(self):
         """The panel's values as the inspection request (the CLI's and the API's model)."""
@@ -32,8 +36,9 @@ class InspectPanel:
 
         h = self.h
         units = {k: (None if v == "auto" else v) for k, v in (("scan_units", h.scan_units.value), ("cad_units", h.cad_units.value))}
+        fields = {k: (t.value.strip() or None) for k, t in h.report_fields.items()}
         return build(InspectRequest, tolerance=float(h.tol.value), pass_pct=float(h.pass_pct.value),
-                     range=float(h.range.value), **units)
+                     range=float(h.range.value), **units, **fields)
 
     def _inspect_now(self) -> None:
         st = self.state
@@ -52,7 +57,8 @@ class InspectPanel:
         self.last_inspection_s = time.perf_counter() - t0
         log.info("inspection of %d points: %.2f s", len(scan.points), self.last_inspection_s)
         self.frame_view([scan, cad])
-        self.notify("Inspection " + (r.verdict or "failed"), r.reason, error=not r.ok)
+        self.notify(f"Inspection: {scene.VERDICT_WORDS[r.verdict]}", scene.plain_words(r.reason) if not r.ok else r.reason,
+                    error=not r.ok)
 
     def _rejudge(self) -> None:
         from ..requests import RequestError
@@ -75,17 +81,50 @@ class InspectPanel:
     def _show_inspection(self) -> None:
         from ..report.figures import colorbar_image
 
-        r = self.state.inspection
-        scan, _ = self.state.inspected()
-        rng = float(self.h.range.value)
+        r, h = self.state.inspection, self.h
+        scan, cad = self.state.inspected()
+        rng = float(h.range.value)
         if r.ok:
             scan.heat = scene.heat_colors(r, scan, rng)
             self.views[scan.id].geom.colors = scan.heat
-            self.h.colorbar.image = colorbar_image(r.tolerance, rng)
-            self.h.colorbar.visible = True
-            self.h.hist.figure = scene.histogram(r.deviations, r.tolerance, rng)
-            self.h.hist.visible = True
-        self.h.verdict.content = scene.verdict_text(r)
+            h.colorbar.image = colorbar_image(r.tolerance, rng, unit=scene.unit_of(r))
+            h.hist.figure = scene.histogram(r.deviations, r.tolerance, rng, unit=scene.unit_of(r))
+        h.colorbar.visible = h.hist.visible = r.ok  # a failed run shows no numbers (and none of the last part's)
+        h.verdict.content = scene.verdict_text(r)
+        h.details.content = scene.details_text(r)
+        h.status.content = scene.status_line(r, scan.name, cad.name)
+        self._show_regions(r, cad)
+
+    def _show_regions(self, r, cad) -> None:
+        """The worst regions: a labelled marker in the view and a button that flies there."""
+        from registration.transforms import apply
+
+        for nd in self.region_nodes + self.region_buttons:
+            nd.remove()
+        self.region_nodes, self.region_buttons = [], []
+        if not r.ok:
+            return
+        unit = scene.unit_of(r)
+        with self.h.regions_folder:
+            if not r.regions:
+                self.region_buttons.append(self.client.gui.add_markdown("No out-of-tolerance region."))
+        for k, g in enumerate(r.regions):
+            world = apply(cad.T, np.asarray(g.center)[None])[0] - self.state.world_origin
+            self.region_nodes.append(self.client.scene.add_label(f"/regions/{k}", scene.region_label(k, g, unit), position=world))
+            with self.h.regions_folder:
+                b = self.client.gui.add_button(f"{scene.region_label(k, g, unit)}, size {max(g.size):.3g}, {g.n_points} pts")
+            b.on_click(lambda e, w=world, sz=max(g.size): self._guard(lambda: self.fly_to(w, sz)))
+            self.region_buttons.append(b)
+
+    def fly_to(self, point, size: float) -> None:
+        """Move the camera to look at ``point`` (display frame) from where it looks now, close enough to see it."""
+        cam = self.client.camera
+        d = np.asarray(cam.position) - np.asarray(cam.look_at)
+        d = d / (np.linalg.norm(d) or 1.0)
+        dist = max(6.0 * size, 0.05 * float(np.linalg.norm(np.ptp(self.state.inspected()[1].points, axis=0))))
+        with self.client.atomic():
+            cam.position = np.asarray(point) + d * dist
+            cam.look_at = point
 
     def _clear_callout_nodes(self) -> None:
         for nd in self.callout_nodes:
@@ -95,8 +134,17 @@ class InspectPanel:
 
     def _show_cleared(self) -> None:
         self._clear_callout_nodes()
+        for nd in self.region_nodes + self.region_buttons:
+            nd.remove()
+        self.region_nodes, self.region_buttons = [], []
         self.h.colorbar.visible = self.h.hist.visible = False
-        self.h.verdict.content = ""
+        self.h.verdict.content = self.h.details.content = ""
+        self.h.status.content = scene.status_line(None, "", "")
+
+    def _clear_callouts(self) -> None:
+        with self.lock:
+            self.state.clear_callouts()
+            self._clear_callout_nodes()
 
     def _place_callout(self, event) -> None:
         from registration.transforms import apply
@@ -113,12 +161,12 @@ class InspectPanel:
             scan, cad = st.inspected()
             diag = float(np.linalg.norm(np.ptp(scan.world_points(), axis=0)))
             world = apply(cad.T, np.asarray(c.point)[None])[0] - st.world_origin
-            k = len(st.callouts)
-            self.callout_nodes.append(self.client.scene.add_label(f"/callouts/{len(self.callout_nodes)}", f"#{k} {c.deviation:+.4g}",
-                                                                  position=world))
+            k, unit = len(st.callouts), scene.unit_of(st.inspection)
+            self.callout_nodes.append(self.client.scene.add_label(f"/callouts/{len(self.callout_nodes)}",
+                                                                  f"#{k} {c.deviation:+.4g} {unit}", position=world))
             self.callout_nodes.append(self.client.scene.add_icosphere(
                 f"/callouts/dot{len(self.callout_nodes)}", radius=0.004 * diag, color=(20, 20, 20), position=world))
-            self.h.callout_info.content = "**Callouts**  \n" + "  \n".join(
+            self.h.callout_info.content = f"**Callouts** ({unit})  \n" + "  \n".join(
                 f"#{i + 1}: ({', '.join(f'{v:.4g}' for v in x.point)}) {x.deviation:+.4g}" for i, x in enumerate(st.callouts))
 
     def write_reports(self) -> dict:
@@ -126,12 +174,29 @@ class InspectPanel:
             return actions.write_reports(self.state, self.dir / f"report-{uuid.uuid4().hex[:6]}", self.inspect_request())
 
     def _download(self, key: str) -> None:
+        from registration import ParameterError
+
         def work():
-            path = Path(self.write_reports()["files"][key])
+            files = self.write_reports()["files"]
+            if key not in files:
+                raise ParameterError("NOT INSPECTED: there are no deviations to export; the report says why")
+            path = Path(files[key])
             self.client.send_file_download(path.name, path.read_bytes(), save_immediately=True)
             self.notify("Download", f"{path.name} ({path.stat().st_size / 1024:.0f} kB)")
 
         self.run_job("export", work)
+
+
+    def _download_mesh(self) -> None:
+        from registration import ParameterError, save_mesh
+
+        meshes = [it for it in self.state.items.values() if it.kind == "mesh"]
+        if not meshes:
+            raise ParameterError("no fused mesh yet: stitch with TSDF or Poisson fusion first")
+        it = meshes[-1]
+        path = self.dir / f"{it.name}.ply"
+        save_mesh(path, it.mesh)
+        self.client.send_file_download(path.name, path.read_bytes(), save_immediately=True)
 
 
 class AlignPanel:

@@ -64,7 +64,7 @@ def heat_colors(result, item, rng: float) -> np.ndarray:
     return (deviation_colors(result.deviations[item.display_idx], result.tolerance, rng) * 255).astype(np.uint8)
 
 
-def histogram(dev: np.ndarray, tol, rng: float):
+def histogram(dev: np.ndarray, tol, rng: float, *, unit: str = ""):
     """The deviation histogram as a plotly figure: the same bins and colours as the report's."""
     import plotly.graph_objects as go
 
@@ -76,23 +76,76 @@ def histogram(dev: np.ndarray, tol, rng: float):
     for v in (tol.lower, tol.upper):
         fig.add_vline(x=v, line_dash="dash", line_color="black")
     fig.update_layout(margin=dict(l=10, r=10, t=24, b=10), title=dict(text="deviation histogram", font=dict(size=12)),
-                      showlegend=False, bargap=0, height=260)
+                      showlegend=False, bargap=0, height=260,
+                      xaxis=dict(title=dict(text=f"deviation ({unit})" if unit else "deviation", font=dict(size=10))),
+                      yaxis=dict(title=dict(text="points", font=dict(size=10))))
     return fig
 
 
+VERDICT_WORDS = {"pass": "PASS", "fail": "FAIL", None: "NOT INSPECTED"}  # words that cannot be confused
+
+
+def unit_of(r) -> str:
+    return r.units.get("cad_units") or "CAD units"
+
+
+def plain_words(reason: str) -> str:
+    """Why an inspection could not be done, in an inspector's words (the numbers go under details)."""
+    for key, words in (
+        ("units mismatch", "This scan does not match this CAD in size: wrong units, or another part? Choose the "
+                           "*Scan units* and *CAD units* above."),
+        ("ambiguous", "The part is (nearly) symmetric: ScanQC cannot tell which way round the scan lies. Pre-align it "
+                      "(gizmo or picked pairs in *Align*)."),
+        ("alignment to the CAD failed", "This scan could not be placed on this CAD: wrong part, wrong units, or too "
+                                        "little of the part scanned?"),
+        ("low overlap", "Too little of this scan lies on the CAD's surface: wrong part, wrong units, or no overlap?"),
+    ):
+        if key in reason:
+            return words
+    return "The inspection could not be done."
+
+
+def status_line(r, scan_name: str, cad_name: str) -> str:
+    """The one current verdict (top of the panel): always what the panel shows now."""
+    if r is None:
+        return "**No inspection yet.** Load a scan and its CAD, then *Run inspection*."
+    word = VERDICT_WORDS[r.verdict]
+    if not r.ok:
+        return f"**{word}**: {scan_name} against {cad_name}. {plain_words(r.reason)}"
+    t, s = r.tolerance, r.stats
+    return (f"**{word}**: {scan_name} against {cad_name}: {s.within_tolerance_pct:.2f}% within [{t.lower:g}, {t.upper:g}] "
+            f"{unit_of(r)} (pass at {r.pass_pct:g}%)")
+
+
 def verdict_text(r) -> str:
-    """The inspection panel's verdict, reason and statistics (markdown)."""
-    head = f"### {'PASS' if r.verdict == 'pass' else 'FAIL' if r.verdict == 'fail' else 'FAILED'}"
-    body = [head, r.reason]
-    s = r.stats
-    if s is not None and r.ok:
+    """The inspection panel's verdict and statistics (markdown); the raw reason goes in :func:`details_text`."""
+    body = [f"### {VERDICT_WORDS[r.verdict]}"]
+    s, u = r.stats, unit_of(r)
+    if not r.ok:
+        body.append(plain_words(r.reason))
+    elif s is not None:
         body.append(
-            f"n {s.n:,} · mean {s.mean:+.4g} · std {s.std:.4g} · RMS {s.rms:.4g}  \n"
-            f"min {s.min:+.4g} · max {s.max:+.4g} · p05 {s.p05:+.4g} · p95 {s.p95:+.4g}  \n"
-            f"within {s.within_tolerance_pct:.2f}% · above {s.above_pct:.2f}% · below {s.below_pct:.2f}%"
+            f"{s.within_tolerance_pct:.2f}% of {s.n:,} points within [{r.tolerance.lower:g}, {r.tolerance.upper:g}] {u} "
+            f"(pass at {r.pass_pct:g}%)  \n"
+            f"mean {s.mean:+.4g} · std {s.std:.4g} · RMS {s.rms:.4g} {u}  \n"
+            f"min {s.min:+.4g} · max {s.max:+.4g} · p05 {s.p05:+.4g} · p95 {s.p95:+.4g} {u}  \n"
+            f"above {s.above_pct:.2f}% · below {s.below_pct:.2f}%"
         )
-        body.append(f"fit: {r.fit.inlier_fraction * 100:.1f}% inliers, RMS {r.fit.rms:.4g}" if r.fit else "")
     return "\n\n".join(b for b in body if b)
+
+
+def details_text(r) -> str:
+    lines = [f"Reason: {r.reason}"]
+    if r.fit:
+        lines.append(f"Fit: {r.fit.inlier_fraction * 100:.1f}% inliers, RMS {r.fit.rms:.4g} {unit_of(r)}, {r.fit.iterations} iterations")
+    if r.alignment is not None:
+        a = r.alignment
+        lines.append(f"Global alignment: {a.status}, fitness {a.fitness:.3f}, overlap {a.overlap:.3f}")
+    return "  \n".join(lines)
+
+
+def region_label(k: int, g, unit: str) -> str:
+    return f"R{k + 1} {g.kind} {g.max_deviation:+.4g} {unit}"
 
 
 def stitch_text(r) -> str:
@@ -107,9 +160,12 @@ def stitch_text(r) -> str:
     return "\n\n".join(lines)
 
 
-def camera_for(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(position, look-at) framing display-frame points from the front-right, above."""
+VIEW_DIRECTIONS = {"isometric": (0.6, -1.0, 0.7), "top": (0.0, -1e-3, 1.0), "front": (0.0, -1.0, 0.0), "right": (1.0, 0.0, 0.0)}
+
+
+def camera_for(points: np.ndarray, view: str = "isometric") -> tuple[np.ndarray, np.ndarray]:
+    """(position, look-at) framing display-frame points from a standard view (the report's four)."""
     c = 0.5 * (points.min(0) + points.max(0))
     r = float(np.linalg.norm(np.ptp(points, axis=0))) or 1.0
-    d = np.array([0.6, -1.0, 0.7])
+    d = np.array(VIEW_DIRECTIONS[view])
     return c + d / np.linalg.norm(d) * 1.15 * r, c

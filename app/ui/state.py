@@ -52,6 +52,7 @@ class Item:
     color: tuple = (128, 128, 128)
     point_size: float = 1.0
     visible: bool = True
+    stitch: bool = True  # "Include in stitch" (scans only)
     display_idx: np.ndarray | None = None
     heat: np.ndarray | None = None  # per displayed point RGB (uint8) when showing deviations
 
@@ -203,6 +204,9 @@ class WorkspaceState:
 
         if self.inspection is not None:
             self.inspection = rejudge(self.inspection, tolerance, pass_pct=pass_pct)
+
+    def clear_callouts(self) -> None:
+        self.callouts = []
 
     def add_callout(self, index: int) -> Callout:
         r = self.inspection

@@ -49,6 +49,8 @@ class Workspace(InspectPanel, AlignPanel):
         h.upload.on_upload(lambda e: g(self._on_upload))
         h.open_path.on_click(lambda e: g(self._open_path))
         h.frame_all.on_click(lambda e: g(self.frame_view))
+        for name, button in h.views.items():
+            button.on_click(lambda e, v=name: g(lambda: self.frame_view(view=v)))
         self._wire_inspect()
         self._wire_align()
 
@@ -87,14 +89,23 @@ class Workspace(InspectPanel, AlignPanel):
             self.notify("Unexpected error", f"{type(exc).__name__}: {exc}", error=True)
 
     def notify(self, title: str, body: str, *, error: bool = False) -> None:
-        self.client.add_notification(title, body, auto_close_seconds=None if error else 6.0, color="red" if error else None)
-        self.h.status.content = f"**{title}**: {body}"
+        """An action's outcome: a notification that dismisses itself (errors stay longer), and the
+        activity line. The status line above stays the current verdict."""
+        self.client.add_notification(title, body, auto_close_seconds=20.0 if error else 6.0, color="red" if error else None)
+        self.h.activity.content = f"*{title}*: {body}"
+
+    STAGES = {"preprocess": "preparing", "global": "finding the part's pose", "icp": "refining the pose", "align": "aligning",
+              "fit": "fitting to the CAD surface", "deviation": "measuring every point", "pairs": "matching scans",
+              "features": "describing the scans", "optimize": "making the scans consistent", "multiview": "refining all scans",
+              "fusion": "building the surface", "load": "reading", "report": "writing the report"}
 
     def say(self, stage: str, fraction: float, message: str) -> None:
-        """Progress callback from the library (any thread)."""
+        """Progress from the library (any thread): the bar, and the stage in plain words (the library's
+        own message goes to the log)."""
         self.h.progress.visible = True
         self.h.progress.value = float(np.clip(100.0 * fraction, 0, 100))
-        self.h.status.content = f"*{stage}*: {message}"
+        self.h.activity.content = f"*{self.STAGES.get(stage, stage)}* ({100 * fraction:.0f}%)"
+        log.debug("%s: %s", stage, message)
 
     def run_job(self, label: str, work) -> None:
         """Run ``work()`` off the event loop, one job per tab at a time."""
@@ -142,6 +153,10 @@ class Workspace(InspectPanel, AlignPanel):
             vis = g.add_checkbox("Visible", initial_value=True)
             col = g.add_rgb("Colour", initial_value=item.color)
             handles = [vis, col]
+            if item.cloud is not None:
+                tick = g.add_checkbox("Include in stitch", initial_value=item.stitch)
+                tick.on_update(lambda e: setattr(item, "stitch", bool(tick.value)))
+                handles.append(tick)
             if item.cloud is not None:
                 size = g.add_slider("Point size", min=item.point_size / 10, max=item.point_size * 10,
                                     step=item.point_size / 10, initial_value=item.point_size)
@@ -196,7 +211,11 @@ class Workspace(InspectPanel, AlignPanel):
     def load_file(self, path: str, *, name: str | None = None) -> Item:
         from registration import load
 
-        return self.add_geometry(load(path), name=name or Path(path).name, path=str(path))
+        want = name or Path(path).name
+        item = self.add_geometry(load(path), name=want, path=str(path))
+        if item.name != want:
+            self.notify("Loaded again", f"{want} is already loaded: this copy is {item.name}")
+        return item
 
     def _on_upload(self) -> None:
         f = self.h.upload.value
@@ -233,6 +252,7 @@ class Workspace(InspectPanel, AlignPanel):
             scan = self.load_file(str(sample("scans/featuretype_scan.ply")))
             for nm in ("bun000.ply", "bun045.ply"):
                 self.set_visible(self.load_file(str(sample(f"bunny/{nm}"))), False)
+            self.views[scan.id].gui[3].value = scan.stitch = False  # the part's scan is for inspection, not stitching
             h = self.h
             h.scan_sel.value, h.cad_sel.value = scan.name, cad.name
             h.scan_units.value = h.cad_units.value = "inch"
@@ -241,12 +261,12 @@ class Workspace(InspectPanel, AlignPanel):
 
         self.run_job("demo", work)
 
-    def frame_view(self, items: list[Item] | None = None) -> None:
+    def frame_view(self, items: list[Item] | None = None, *, view: str = "isometric") -> None:
         items = items or [it for it in self.state.items.values() if it.visible]
         if not items or self.state.world_origin is None:
             return
         P = np.vstack([it.world_points()[:: max(1, len(it.points) // 5000)] for it in items]) - self.state.world_origin
-        position, look_at = scene.camera_for(P)
+        position, look_at = scene.camera_for(P, view)
         cam = self.client.camera
         with self.client.atomic():  # position first: viser moves look_at along with a new position
             cam.up_direction = (0.0, 0.0, 1.0)

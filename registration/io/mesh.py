@@ -45,7 +45,7 @@ def read_mesh(p: Path) -> Mesh:
     try:
         with _native_quiet(step):
             m = trimesh.load(str(p), force="mesh", process=True, validate=False)
-    except Exception as exc:  # trimesh raises many types on bad input; their text may quote the file or a temp path
+    except Exception:  # trimesh raises many types on bad input; their text may quote the file or a temp path
         what = "not a valid STEP file" if step else f"not a valid {p.suffix.lower().lstrip('.').upper()} mesh"
         raise InputError(f"cannot read mesh ({what})", path=str(p)) from None
     if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0:

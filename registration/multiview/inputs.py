@@ -102,8 +102,14 @@ class Scales:
 
 
 def scales(prepared, config: StitchConfig) -> Scales:
+    """The coarsest automatic voxel among the scans of the common scale: a scan whose own voxel is over
+    3x the median (another object, other units) does not set it; it is left out later if it cannot
+    be used at the common voxel."""
     a = config.align
-    V = a.voxel_size or max(auto_voxel(p.points, target_points=a.target_points, spacing=p.spacing) for p in prepared)
+    V = a.voxel_size
+    if V is None:
+        vs = [auto_voxel(p.points, target_points=a.target_points, spacing=p.spacing) for p in prepared]
+        V = max(v for v in vs if v <= 3.0 * float(np.median(vs)))
     pair = replace(a, voxel_size=float(V), levels=a.levels or (IcpLevel(voxel=float(V), max_iterations=20),),
                    hypotheses=min(a.hypotheses, config.pair_hypotheses),
                    agreeing_hypotheses=min(a.agreeing_hypotheses, config.pair_hypotheses))

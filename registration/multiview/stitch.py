@@ -85,10 +85,11 @@ def stitch(
     if len(P) < 2:
         return _failed(scans, f"only {len(P)} usable scan(s): need at least two", clock, float("nan"), float("nan"))
     sc = scales(P, config)
-    for k, p in enumerate(P):
-        say("features", 0.05 + 0.1 * k / len(P), f"FPFH {p.name}")
-    cand = candidate_pairs(similarity([p.features(sc.voxel, sc.pair_config.fpfh_radius_factor * sc.voxel) for p in P],
-                                      seed=seed), config.candidates_per_scan)
+    scans, feats = _features(scans, sc, say)
+    P = list(scans.prepared)
+    if len(P) < 2:
+        return _failed(scans, f"only {len(P)} usable scan(s): need at least two", clock, sc.voxel, sc.finest)
+    cand = candidate_pairs(similarity(feats, seed=seed), config.candidates_per_scan)
     clock.lap("features_s")
     book = PairBook(prepared=P, config=sc.pair_config, seed=seed)
     n_first = max(1, len(P) * config.candidates_per_scan)
@@ -133,8 +134,8 @@ def _place(scans: ScanSet, sc, pw, where, S, config: StitchConfig, clock: _Clock
     clock.timings.update(merge_s=fusion.merge_s, fusion_s=fusion.fusion_s)
     file_poses = {i: to_file(poses[i], P[i], P[root]) for i in placed}
     left = [P[i].name for i in range(len(P)) if i not in file_poses]
-    left += [s.name for s in scans.skipped.values() if s.status == "unreadable"]
-    unreadable = any(s.status == "unreadable" for s in scans.skipped.values())
+    left += [s.name for s in scans.skipped.values() if s.status in ("unreadable", "unplaced")]
+    unreadable = any(s.status in ("unreadable", "unplaced") for s in scans.skipped.values())
     reason = f"{len(placed)} scans placed in {P[root].name}'s frame with {len(graph.keys)} consistent edges"
     reason += f"; left out: {', '.join(left)}" if left else ""
     return StitchResult(
@@ -146,6 +147,27 @@ def _place(scans: ScanSet, sc, pw, where, S, config: StitchConfig, clock: _Clock
         merged_points=fusion.merged_points, merged_normals=fusion.merged_normals, timings=clock.total(),
         warnings=tuple(warnings) + fusion.warnings, similarity=_similarity_dict(P, S),
     )
+
+
+def _features(scans: ScanSet, sc, say) -> tuple[ScanSet, list]:
+    """FPFH of every scan at the common voxel; a scan with too few points there (a small part among
+    large scans, a sparse cloud) is left out with its reason, and the rest go on."""
+    from dataclasses import replace
+
+    from ..errors import InputError
+
+    kept, feats, skipped = [], [], dict(scans.skipped)
+    for k, p in enumerate(scans.prepared):
+        say("features", 0.05 + 0.1 * k / len(scans.prepared), f"FPFH {p.name}")
+        try:
+            feats.append(p.features(sc.voxel, sc.pair_config.fpfh_radius_factor * sc.voxel))
+        except InputError as exc:
+            skipped[p.name] = ScanReport(name=p.name, status="unplaced", n_points=p.n_input, spacing=p.spacing,
+                                         reason=f"cannot be used at the common voxel {sc.voxel:.4g} of these scans ({exc.reason}): "
+                                                "a much smaller object or a far sparser scan than the others")
+            continue
+        kept.append(p)
+    return replace(scans, prepared=tuple(kept), skipped=skipped), feats
 
 
 def _names(clouds, names) -> list[str]:
