@@ -314,7 +314,9 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
     total = time.perf_counter() - t0
     _until(lambda: _heat_share(page) > 0.02, 60, "the 1 M-point heatmap")
     assert page.get_by_text("1,000,000 points").count() >= 1
-    assert len(stages & {"inspect", "align", "fit", "deviation", "preprocess", "global", "icp"}) >= 2, stages
+    stages = {x.split(" (")[0] for x in stages}  # "aligning (34%)": the stage in plain words
+    assert len(stages & {"aligning", "preparing", "finding the part's pose", "refining the pose", "fitting to the CAD surface",
+                         "measuring every point"}) >= 2, stages
     # generous bounds (shared machines): a job on the event loop would stall both for its whole 15-30 s
     assert max(api) < 5.0, f"the server stalled {max(api):.1f} s during the job"
     assert max(js) < 10.0, f"the page stalled {max(js):.1f} s during the job"
