@@ -37,13 +37,15 @@ def check_scale(scan_points, cad_vertices, *, scan_name: str = "scan", cad_name:
     if 0.15 <= r <= 1.5:
         return info
     best = None
-    for a in TO_MM:
-        for b in TO_MM:
-            if a == b or "in" in (a, b):
-                continue
-            k = TO_MM[b] / TO_MM[a]  # a length written in unit a is k times its number in unit b
-            if 0.15 <= r / k <= 1.5 and (best is None or abs(np.log(r / k / 0.6)) < abs(np.log(best[2] / 0.6))):
-                best = (a, b, r / k)
+    # the units scans and CAD come in most often first; cm, ft and um only when those explain nothing
+    for units in (("mm", "m", "inch"), tuple(u for u in TO_MM if u != "in")):
+        for a in units:
+            for b in units:
+                k = TO_MM[b] / TO_MM[a]  # a length written in unit a is k times its number in unit b
+                if a != b and 0.15 <= r / k <= 1.5 and (best is None or abs(np.log(r / k / 0.6)) < abs(np.log(best[2] / 0.6))):
+                    best = (a, b, r / k)
+        if best is not None:
+            break
     if best is not None:
         hint = f"the scan looks like it is in {best[0]} and the CAD in {best[1]}"
     else:

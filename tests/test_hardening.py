@@ -168,3 +168,12 @@ def test_a_non_ascii_token_is_401_not_500(tmp_path):
         r = c.get("/api/inspections", headers={"Authorization": "Bearer \u00fcml\u00e4ut".encode("utf-8")})
         assert r.status_code == 401
         assert c.get("/api/inspections", headers={"Authorization": "Bearer s3cret"}).status_code == 200
+
+
+def test_align_with_no_inlier_at_all_answers_json_with_null_not_infinity(tmp_path):
+    far = tmp_path / "far.txt"
+    far.write_text("1 0 0 1000\n0 1 0 0\n0 0 1 0\n0 0 0 1\n")  # an --init a kilometre off: zero inliers
+    p = cli("align", BUNNY / "bun045.ply", BUNNY / "bun000.ply", "--init", far, "--json")
+    assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
+    out = json.loads(p.stdout)
+    assert out["status"] == "failed" and out["fitness"] == 0.0 and out["inlier_rmse"] is None and "overlap" in out["reason"]

@@ -28,6 +28,8 @@ class InspectPanel:
         h.download_mesh.on_click(lambda e: g(self._download_mesh))
         h.clear_callouts.on_click(lambda e: g(self._clear_callouts))
         h.details_box.on_update(lambda e: g(lambda: setattr(h.details, "visible", bool(h.details_box.value))))
+        h.scan_sel.on_update(lambda e: g(lambda: self._units_of(h.scan_sel, h.scan_units)))
+        h.cad_sel.on_update(lambda e: g(lambda: self._units_of(h.cad_sel, h.cad_units)))
         self.region_nodes, self.region_buttons = [], []
 
     def inspect_request(self):
@@ -40,10 +42,16 @@ class InspectPanel:
         return build(InspectRequest, tolerance=float(h.tol.value), pass_pct=float(h.pass_pct.value),
                      range=float(h.range.value), **units, **fields)
 
+    def _units_of(self, selector, units) -> None:
+        """The units shown follow the item chosen (the ones last used with it, else auto)."""
+        if selector.value in self.state.names():
+            units.value = self.state.by_name(selector.value).units
+
     def _inspect_now(self) -> None:
         st = self.state
         scan, cad = st.by_name(self.h.scan_sel.value), st.by_name(self.h.cad_sel.value)
         req = self.inspect_request()
+        scan.units, cad.units = self.h.scan_units.value, self.h.cad_units.value
         t0 = time.perf_counter()
         with self.lock:
             old = st.inspection_items

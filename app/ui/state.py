@@ -18,6 +18,7 @@ DISPLAY_POINTS = 200_000  # points sent to the browser per item (computations us
 SCAN_COLORS = [(66, 135, 245), (245, 158, 66), (92, 184, 92), (217, 83, 79), (153, 102, 204), (91, 192, 222),
                (240, 173, 78), (128, 128, 128)]
 CAD_COLOR = (190, 190, 196)
+MESH_COLOR = (86, 140, 200)  # a fused mesh: shaded blue, not the CAD's pale grey
 HISTORY = 50  # undo steps kept
 
 
@@ -53,6 +54,7 @@ class Item:
     point_size: float = 1.0
     visible: bool = True
     stitch: bool = True  # "Include in stitch" (scans only)
+    units: str = "auto"  # the units last chosen for this item (the Inspect panel shows them again)
     display_idx: np.ndarray | None = None
     heat: np.ndarray | None = None  # per displayed point RGB (uint8) when showing deviations
 
@@ -108,13 +110,13 @@ class WorkspaceState:
             id=uuid.uuid4().hex[:8], name=self.unique(name), kind=kind or ("cad" if is_mesh else "scan"),
             cloud=None if is_mesh else geom, mesh=geom if is_mesh else None, path=path, origin=origin,
             T=np.eye(4) if T is None else np.asarray(T, dtype=np.float64),
-            color=CAD_COLOR if is_mesh else SCAN_COLORS[n_scans % len(SCAN_COLORS)],
+            color=(MESH_COLOR if kind == "mesh" else CAD_COLOR) if is_mesh else SCAN_COLORS[n_scans % len(SCAN_COLORS)],
         )
         if not is_mesh:
             n = len(geom.points)
             item.display_idx = np.arange(n) if n <= DISPLAY_POINTS else np.sort(
                 np.random.default_rng(0).choice(n, DISPLAY_POINTS, replace=False))
-            item.point_size = float(spacing_hint(geom.points) * 1.5)
+            item.point_size = float(f"{spacing_hint(geom.points) * 1.5:.2g}")  # two significant digits on the slider
         self.items[item.id] = item
         return item
 

@@ -254,6 +254,7 @@ class Workspace(InspectPanel, AlignPanel):
                 self.set_visible(self.load_file(str(sample(f"bunny/{nm}"))), False)
             self.views[scan.id].gui[3].value = scan.stitch = False  # the part's scan is for inspection, not stitching
             h = self.h
+            scan.units = cad.units = "inch"  # the featuretype part is drawn in inches (the selectors show them)
             h.scan_sel.value, h.cad_sel.value = scan.name, cad.name
             h.scan_units.value = h.cad_units.value = "inch"
             h.tol.value, h.range.value = 0.004, 0.008
