@@ -213,6 +213,10 @@ def test_upload_inspect_tolerance_callout_and_report(browser, plain, shots, tmp_
     csv = tmp_path / "deviations.csv"
     dl.value.save_as(csv)
     assert csv.read_text().splitlines()[0] == "x,y,z,deviation" and len(csv.read_text().splitlines()) == 52788
+    # one callout can be removed
+    page.get_by_role("tab", name="Inspect").click()
+    page.get_by_role("button", name="Remove callout").click()
+    _until(lambda: page.get_by_text("#1:").count() == 0, 30, "the callout to go")
     page.close()
 
 

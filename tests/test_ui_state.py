@@ -115,3 +115,14 @@ def test_auto_alignment_and_stitch_move_the_scans_and_refuse_what_cannot_be_done
     b.stitch = False  # unticked "Include in stitch"
     with pytest.raises(ParameterError, match="tick at least two scans"):
         actions.stitch_items(st, actions.stitchable(st), build(StitchRequest))
+
+
+def test_one_callout_can_be_removed_and_the_rest_keep_their_order(inspected):
+    st, scan, _, r = inspected
+    st.clear_callouts()
+    for k in (10, 20, 30):
+        st.add_callout(k)
+    st.remove_callout(2)
+    assert [c.index for c in st.callouts] == [10, 30]
+    with pytest.raises(ParameterError, match="no callout #5"):
+        st.remove_callout(5)

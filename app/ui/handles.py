@@ -35,6 +35,8 @@ class Handles:
     details: object
     regions_folder: object
     callout_info: object
+    callout_number: object
+    remove_callout: object
     clear_callouts: object
     report_fields: dict
     # Align
@@ -86,7 +88,8 @@ def build_handles(gui, *, max_upload_bytes: int, empty_histogram) -> Handles:
                  colorbar=gui.add_image(np.full((24, 256, 3), 255, np.uint8), label="deviation", visible=False),
                  hist=gui.add_plotly(empty_histogram, aspect=0.8, visible=False),
                  regions_folder=gui.add_folder("Worst regions"),
-                 callout_info=gui.add_markdown(""), clear_callouts=gui.add_button("Clear callouts"))
+                 callout_info=gui.add_markdown(""), callout_number=gui.add_number("Callout #", initial_value=1, min=1, step=1),
+                 remove_callout=gui.add_button("Remove callout"), clear_callouts=gui.add_button("Clear callouts"))
         with gui.add_folder("Report details", expand_by_default=False):
             h["report_fields"] = {k: gui.add_text(label, initial_value="") for k, label in REPORT_LABELS}
     with tabs.add_tab("Align"):

@@ -27,6 +27,7 @@ class InspectPanel:
             button.on_click(lambda e, k=key: g(lambda: self._download(k)))
         h.download_mesh.on_click(lambda e: g(self._download_mesh))
         h.clear_callouts.on_click(lambda e: g(self._clear_callouts))
+        h.remove_callout.on_click(lambda e: g(lambda: self._remove_callout(int(h.callout_number.value))))
         h.details_box.on_update(lambda e: g(lambda: setattr(h.details, "visible", bool(h.details_box.value))))
         h.scan_sel.on_update(lambda e: g(lambda: self._units_of(h.scan_sel, h.scan_units)))
         h.cad_sel.on_update(lambda e: g(lambda: self._units_of(h.cad_sel, h.cad_units)))
@@ -154,28 +155,44 @@ class InspectPanel:
             self.state.clear_callouts()
             self._clear_callout_nodes()
 
-    def _place_callout(self, event) -> None:
+    def _remove_callout(self, number: int) -> None:
+        with self.lock:
+            self.state.remove_callout(number)
+            self._draw_callouts()
+
+    def _draw_callouts(self) -> None:
+        """Every callout as a label and a dot (numbered in order); labels of close callouts are lifted apart."""
         from registration.transforms import apply
 
+        self._clear_callout_nodes()
+        st = self.state
+        if st.inspection is None or not st.callouts:
+            return
+        scan, cad = st.inspected()
+        diag = float(np.linalg.norm(np.ptp(scan.world_points(), axis=0)))
+        unit, placed = scene.unit_of(st.inspection), []
+        for k, c in enumerate(st.callouts):
+            world = apply(cad.T, np.asarray(c.point)[None])[0] - st.world_origin
+            lift = sum(1 for q in placed if np.linalg.norm(q - world) < 0.04 * diag)  # stack labels that would overlap
+            placed.append(world)
+            label_at = world + np.array([0.0, 0.0, 0.025 * diag * lift])
+            self.callout_nodes.append(self.client.scene.add_label(f"/callouts/l{k}", f"#{k + 1} {c.deviation:+.4g} {unit}",
+                                                                  position=label_at))
+            self.callout_nodes.append(self.client.scene.add_icosphere(f"/callouts/d{k}", radius=0.004 * diag, color=(20, 20, 20),
+                                                                      position=world))
+        self.h.callout_info.content = f"**Callouts** ({unit})  \n" + "  \n".join(
+            f"#{i + 1}: ({', '.join(f'{v:.4g}' for v in x.point)}) {x.deviation:+.4g}" for i, x in enumerate(st.callouts))
+
+    def _place_callout(self, event) -> None:
         with self.lock:
             st = self.state
             if st.inspection is None or not st.inspection.ok:
                 self.notify("No inspection", "run an inspection, then click the heatmap to place a callout")
                 return
-            c = actions.place_callout(st, event.ray_origin, event.ray_direction)
-            if c is None:
+            if actions.place_callout(st, event.ray_origin, event.ray_direction) is None:
                 self.notify("No point there", "click on the scan's heatmap")
                 return
-            scan, cad = st.inspected()
-            diag = float(np.linalg.norm(np.ptp(scan.world_points(), axis=0)))
-            world = apply(cad.T, np.asarray(c.point)[None])[0] - st.world_origin
-            k, unit = len(st.callouts), scene.unit_of(st.inspection)
-            self.callout_nodes.append(self.client.scene.add_label(f"/callouts/{len(self.callout_nodes)}",
-                                                                  f"#{k} {c.deviation:+.4g} {unit}", position=world))
-            self.callout_nodes.append(self.client.scene.add_icosphere(
-                f"/callouts/dot{len(self.callout_nodes)}", radius=0.004 * diag, color=(20, 20, 20), position=world))
-            self.h.callout_info.content = f"**Callouts** ({unit})  \n" + "  \n".join(
-                f"#{i + 1}: ({', '.join(f'{v:.4g}' for v in x.point)}) {x.deviation:+.4g}" for i, x in enumerate(st.callouts))
+            self._draw_callouts()
 
     def write_reports(self) -> dict:
         with self.lock:

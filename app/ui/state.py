@@ -210,6 +210,18 @@ class WorkspaceState:
     def clear_callouts(self) -> None:
         self.callouts = []
 
+    def remove_callout(self, number: int) -> Callout:
+        """Remove callout #number (1-based); the others keep their order and are numbered again."""
+        from registration import ParameterError
+
+        from dataclasses import replace
+
+        if not 1 <= number <= len(self.callouts):
+            raise ParameterError(f"there is no callout #{number} ({len(self.callouts)} placed)")
+        gone = self.callouts.pop(number - 1)
+        self.callouts = [replace(c, note=f"callout {i + 1}") for i, c in enumerate(self.callouts)]
+        return gone
+
     def add_callout(self, index: int) -> Callout:
         r = self.inspection
         c = Callout(point=tuple(float(v) for v in r.points_cad[index]), deviation=float(r.deviations[index]),
