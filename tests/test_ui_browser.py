@@ -234,6 +234,10 @@ def test_two_scan_stitch_by_clicking_in_a_second_tab(browser, plain, shots):
     page.screenshot(path=str(shots / "ui-stitch.png"))
     page.get_by_role("tab", name="Files").click()
     _wait_text(page, "fused-tsdf [mesh]", timeout=60)
+    page.get_by_role("tab", name="Export").click()
+    with page.expect_download(timeout=60000) as dl:
+        page.get_by_role("button", name="Download the fused mesh (PLY)").click()
+    assert dl.value.suggested_filename.endswith(".ply")
     # the other tab saw none of it
     first.get_by_role("tab", name="Files").click()
     assert first.get_by_text("bun000.ply [").count() == 0 and first.get_by_text("plate_holes.STL [").count() == 1
@@ -381,6 +385,12 @@ def test_an_inspector_reads_one_current_verdict_regions_and_plain_refusals(brows
         assert page.get_by_text("within [-0.05, 0.05] inch").count() >= 1
         _set_number(page, "Tolerance +/-", 0.004)
         _wait_text(page, "FAIL: featuretype_scan.ply against featuretype.STL", timeout=30)
+        assert page.get_by_text("deviation (inch)").count() >= 1  # the histogram's axis says the unit
+        before = _view(page)
+        page.get_by_role("tab", name="Files").click()
+        page.get_by_role("button", name="View: top").click()  # a standard view
+        _until(lambda: np.abs(_view(page).astype(int) - before).mean() > 2.0, 60, "the top view")
+        page.get_by_role("tab", name="Inspect").click()
         region = page.get_by_role("button", name=re.compile(r"^R1 (excess|missing) [+-]\d"))
         region.wait_for(timeout=30000)
         assert "inch" in region.inner_text()
