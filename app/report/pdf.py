@@ -61,7 +61,7 @@ def _cover(ctx: dict):
         fig.text(0.07, y, _wrap("! " + w, 105), fontsize=8, color="#b35900", va="top")
         y -= 0.03
     y = _alignment_block(fig, ctx, y - 0.01)
-    fig.text(0.07, y, "Statistics", fontsize=12, weight="bold")
+    fig.text(0.07, y, f"Statistics ({ctx['unit']}; percentages of all points)", fontsize=12, weight="bold")
     ax = fig.add_axes([0.07, y - 0.12, 0.86, 0.1])
     ax.axis("off")
     if ctx["stats"]:

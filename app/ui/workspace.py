@@ -94,7 +94,7 @@ class Workspace(InspectPanel, AlignPanel):
         self.client.add_notification(title, body, auto_close_seconds=20.0 if error else 6.0, color="red" if error else None)
         self.h.activity.content = f"*{title}*: {body}"
 
-    STAGES = {"preprocess": "preparing", "global": "finding the part's pose", "icp": "refining the pose", "align": "aligning",
+    STAGES = {"prepare": "checking the CAD", "preprocess": "preparing", "global": "finding the part's pose", "icp": "refining the pose", "align": "aligning",
               "fit": "fitting to the CAD surface", "deviation": "measuring every point", "pairs": "matching scans",
               "features": "describing the scans", "optimize": "making the scans consistent", "multiview": "refining all scans",
               "fusion": "building the surface", "load": "reading", "report": "writing the report"}
