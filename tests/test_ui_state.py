@@ -126,3 +126,15 @@ def test_one_callout_can_be_removed_and_the_rest_keep_their_order(inspected):
     assert [c.index for c in st.callouts] == [10, 30]
     with pytest.raises(ParameterError, match="no callout #5"):
         st.remove_callout(5)
+
+
+def test_a_plain_scan_is_lit_by_its_normals_keeping_its_hue():
+    from app.ui import scene
+
+    st = WorkspaceState()
+    a = st.add(load(BUNNY / "bun000.ply"), name="a")
+    P = a.cloud.points[a.display_idx] - a.origin
+    rgb = scene.shaded(a, P).astype(float)
+    lum = rgb.sum(axis=1) / np.sum(a.color)
+    assert lum.min() >= 0.44 and lum.max() <= 1.0 and lum.std() > 0.05  # a depth cue, never black
+    assert np.allclose(rgb / np.asarray(a.color, float), lum[:, None] / 1.0, atol=0.02)  # the hue is kept

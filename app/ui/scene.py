@@ -47,9 +47,26 @@ def draw_geom(scene, item, view: ItemView) -> None:
                                           side="double", visible=item.visible)
     else:
         P = (item.cloud.points[item.display_idx] - item.origin).astype(np.float32)
-        colors = item.heat if item.heat is not None else np.asarray(item.color, np.uint8)
+        colors = item.heat if item.heat is not None else shaded(item, P)
         view.geom = scene.add_point_cloud(f"/items/{item.id}/geom", P, colors, point_size=item.point_size,
                                           precision="float32", point_shape="circle", visible=item.visible)
+
+
+LIGHT = np.array([0.35, -0.55, 0.76])  # from the front-right, above (the isometric view's side)
+
+
+def shaded(item, P: np.ndarray) -> np.ndarray:
+    """A plain-coloured scan lit by its normals (Lambert, two-sided), so its shape reads without the CAD
+    behind it; a heatmap is never shaded (its colours are the measurement)."""
+    if item.shade is None or len(item.shade) != len(P):
+        try:
+            from registration.preprocess import estimate_normals
+
+            n = estimate_normals(np.asarray(P, dtype=np.float64), None, max_nn=16)
+            item.shade = 0.45 + 0.55 * np.abs(n @ (LIGHT / np.linalg.norm(LIGHT)))
+        except Exception:  # noqa: BLE001 - a display nicety: flat colour when normals cannot be had
+            item.shade = np.ones(len(P))
+    return np.clip(np.asarray(item.color, float)[None, :] * item.shade[:, None], 0, 255).astype(np.uint8)
 
 
 def place(view: ItemView, D: np.ndarray) -> None:

@@ -57,6 +57,7 @@ class Item:
     units: str = "auto"  # the units last chosen for this item (the Inspect panel shows them again)
     display_idx: np.ndarray | None = None
     heat: np.ndarray | None = None  # per displayed point RGB (uint8) when showing deviations
+    shade: np.ndarray | None = None  # per displayed point light factor of the plain colour (the scene fills it)
 
     @property
     def points(self) -> np.ndarray:

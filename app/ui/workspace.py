@@ -158,9 +158,9 @@ class Workspace(InspectPanel, AlignPanel):
                 tick.on_update(lambda e: setattr(item, "stitch", bool(tick.value)))
                 handles.append(tick)
             if item.cloud is not None:
-                size = g.add_slider("Point size", min=item.point_size / 10, max=item.point_size * 10,
-                                    step=item.point_size / 10, initial_value=item.point_size)
-                size.on_update(lambda e: self._guard(lambda: self._set_size(item, size.value)))
+                base = item.point_size / 1.5  # the point spacing
+                size = g.add_slider("Point size (x spacing)", min=0.2, max=6.0, step=0.1, initial_value=1.5)
+                size.on_update(lambda e: self._guard(lambda: self._set_size(item, size.value * base)))
                 handles.append(size)
             rm = g.add_button("Remove", color="red")
         vis.on_update(lambda e: self._guard(lambda: self.set_visible(item, vis.value)))
