@@ -224,6 +224,8 @@ def test_two_scan_stitch_by_clicking_in_a_second_tab(browser, plain, shots):
     """A new tab is a new workspace: stitching there leaves the first tab's work alone."""
     first = _open(browser, plain.url)
     _upload(first, SAMPLES / "cad" / "plate_holes.STL")
+    _upload(first, SAMPLES / "cad" / "plate_holes.STL")  # loaded again: said, not silent
+    _wait_text(first, "plate_holes.STL is already loaded: this copy is plate_holes.STL (2)", timeout=30)
     page = _open(browser, plain.url)
     _upload(page, BUNNY / "bun000.ply")
     _upload(page, BUNNY / "bun045.ply")
@@ -241,6 +243,7 @@ def test_two_scan_stitch_by_clicking_in_a_second_tab(browser, plain, shots):
     # the other tab saw none of it
     first.get_by_role("tab", name="Files").click()
     assert first.get_by_text("bun000.ply [").count() == 0 and first.get_by_text("plate_holes.STL [").count() == 1
+    assert first.get_by_text("plate_holes.STL (2) [").count() == 1
     assert page.get_by_text("plate_holes.STL [").count() == 0
     page.close()
     first.close()
@@ -400,6 +403,7 @@ def test_an_inspector_reads_one_current_verdict_regions_and_plain_refusals(brows
         page.screenshot(path=str(shots / "ui-regions.png"))
         # a scan of another part: NOT INSPECTED, said plainly, and no number of the previous part left
         _select(page, "Scan", "bun000.ply")
+        _until(lambda: page.get_by_label("Scan units", exact=True).input_value() == "auto", 30, "the units of the new scan")
         _select(page, "Scan units", "m")
         page.get_by_role("button", name="Run inspection").click()
         _wait_text(page, "NOT INSPECTED: bun000.ply against featuretype.STL", timeout=120)

@@ -138,3 +138,13 @@ def test_a_plain_scan_is_lit_by_its_normals_keeping_its_hue():
     lum = rgb.sum(axis=1) / np.sum(a.color)
     assert lum.min() >= 0.44 and lum.max() <= 1.0 and lum.std() > 0.05  # a depth cue, never black
     assert np.allclose(rgb / np.asarray(a.color, float), lum[:, None] / 1.0, atol=0.02)  # the hue is kept
+
+
+def test_the_colour_range_never_hides_the_tolerance_band():
+    from app.report.figures import color_range
+    from registration.deviation import Tolerance
+
+    assert color_range(Tolerance.symmetric(0.1), 0.3) == (-0.3, 0.3)
+    lo, hi = color_range(Tolerance.symmetric(0.1), 0.05)  # a range narrower than the band: widened past it
+    assert hi == pytest.approx(0.125) and lo == -hi
+    assert color_range(Tolerance(0.2, -0.05)) == (-0.4, 0.4)
