@@ -177,3 +177,26 @@ def test_align_with_no_inlier_at_all_answers_json_with_null_not_infinity(tmp_pat
     assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
     out = json.loads(p.stdout)
     assert out["status"] == "failed" and out["fitness"] == 0.0 and out["inlier_rmse"] is None and "overlap" in out["reason"]
+
+
+def test_a_chunked_upload_past_the_limit_is_refused_as_it_arrives(tmp_path):
+    """No Content-Length: the body is counted as it streams in and refused (413) once past the limit;
+    nothing is queued."""
+    from fastapi.testclient import TestClient
+
+    from app.api import create_app
+
+    sent = []
+
+    def body():
+        yield b'--b\r\nContent-Disposition: form-data; name="scan"; filename="s.ply"\r\n\r\n'
+        for _ in range(200):  # 20 MB offered against a 1 MB limit
+            sent.append(1)
+            yield b"0" * 100_000
+
+    app = create_app(data_dir=str(tmp_path), max_upload_mb=1, workers=1)
+    with TestClient(app) as c:
+        r = c.post("/api/inspections", content=body(), headers={"Content-Type": "multipart/form-data; boundary=b"})
+        assert r.status_code == 413 and "1 MB" in r.json()["detail"]
+        # (TestClient buffers the request itself, so what the server stopped reading is not seen here)
+        assert c.app.state.store.pending() == 0
