@@ -1,5 +1,7 @@
 """Readers and writers, dispatched through one table per direction: :mod:`.ply`, :mod:`.pcd`,
-:mod:`.text` (XYZ / PTS / CSV, NPY), :mod:`.mesh` (trimesh, STEP), :mod:`.writers`.
+:mod:`.text` (XYZ / PTS / CSV, NPY), :mod:`.las` (LAS / LAZ), :mod:`.e57`, :mod:`.ptx`, :mod:`.mesh`
+(trimesh, STEP), :mod:`.writers`. E57 and PTX files may hold several scans, each with a stored pose:
+:func:`load_scans` gives them one by one, :func:`load` as one cloud in the file's frame.
 
 Every reader either returns a non-empty, finite, plausible geometry or raises :class:`InputError`
 naming the file and the kind of problem (never quoting its content). Non-finite rows (a scanner's
@@ -16,13 +18,17 @@ import numpy as np
 from ..errors import InputError
 from ..geometry import Mesh, PointCloud
 from .common import check_file
+from .e57 import StoredScan, read_e57, read_e57_scans
+from .las import read_las
 from .mesh import read_mesh
 from .pcd import read_pcd
+from .ptx import read_ptx, read_ptx_scans
 from .ply import ply_has_faces, read_ply_points
 from .text import read_ascii, read_npy
 from .writers import atomic, save_mesh, save_points
 
-POINT_FORMATS = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts", ".csv", ".txt", ".asc", ".npy")
+POINT_FORMATS = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts", ".csv", ".txt", ".asc", ".npy", ".las", ".laz", ".e57",
+                 ".ptx")
 MESH_FORMATS = (".stl", ".obj", ".off", ".ply", ".glb", ".gltf", ".step", ".stp")
 
 
@@ -34,6 +40,10 @@ _POINT_READERS = {
     ".ply": read_ply_points,
     ".pcd": read_pcd,
     ".npy": read_npy,
+    ".las": read_las,
+    ".laz": read_las,
+    ".e57": read_e57,
+    ".ptx": read_ptx,
     **{ext: read_ascii for ext in (".xyz", ".xyzn", ".xyzrgb", ".pts", ".csv", ".txt", ".asc")},
 }
 _MESH_READERS = {ext: read_mesh for ext in MESH_FORMATS}
@@ -68,6 +78,19 @@ def load_points(path: str | os.PathLike) -> PointCloud:
     return g
 
 
+def load_scans(path: str | os.PathLike) -> list[StoredScan]:
+    """The scans of a file one by one, each in its own frame with its stored pose to the file's
+    frame (None where none is stored): several for a multi-scan E57 or PTX, else the one cloud."""
+    p = check_file(path)
+    ext = p.suffix.lower()
+    if ext in (".e57", ".ptx"):
+        try:
+            return (read_e57_scans if ext == ".e57" else read_ptx_scans)(p)
+        except MemoryError:
+            raise InputError("too large to read in the memory available", path=str(p)) from None
+    return [StoredScan(load_points(p), None)]
+
+
 def load_mesh(path: str | os.PathLike) -> Mesh:
     g = load(path)
     if not isinstance(g, Mesh):
@@ -75,5 +98,5 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     return g
 
 
-__all__ = ["POINT_FORMATS", "MESH_FORMATS", "available_formats", "atomic", "load", "load_mesh", "load_points", "save_mesh",
-           "save_points", "ply_has_faces"]
+__all__ = ["POINT_FORMATS", "MESH_FORMATS", "StoredScan", "available_formats", "atomic", "load", "load_mesh", "load_points",
+           "load_scans", "save_mesh", "save_points", "ply_has_faces"]

@@ -30,7 +30,8 @@ def atomic(path: str | os.PathLike):
 
 
 def save_points(path: str | os.PathLike, cloud: PointCloud) -> None:
-    """Write a cloud as PLY (binary) or PCD, keeping colors and normals."""
+    """Write a cloud as PLY (binary, float64), PCD, LAS/LAZ (the cloud's own scale and offset when
+    it was read from one) or XYZ/CSV text, keeping colours and normals where the format can."""
     from .._o3d import cloud as to_o3d
     from .._o3d import o3d
 
@@ -42,8 +43,14 @@ def save_points(path: str | os.PathLike, cloud: PointCloud) -> None:
         with atomic(p) as tmp:
             np.savetxt(tmp, np.hstack(cols), fmt="%.9g", delimiter=sep)
         return
+    if ext in (".las", ".laz"):
+        from .las import write_las
+
+        with atomic(p) as tmp:
+            write_las(tmp, cloud)
+        return
     if ext not in (".ply", ".pcd"):
-        raise InputError(f"cannot write format '{ext}'; use .ply, .pcd or .xyz", path=str(p))
+        raise InputError(f"cannot write format '{ext}'; use .ply, .pcd, .las, .laz or .xyz", path=str(p))
     pc = to_o3d(cloud.points, cloud.normals)
     if cloud.colors is not None:
         pc.colors = o3d().utility.Vector3dVector(cloud.colors)
