@@ -142,3 +142,47 @@ def test_las_without_points_and_truncated_e57(tmp_path, bun045):
     _refused(tmp_path / "cut.e57", "E57")
     (tmp_path / "cut.ptx").write_text("100\n100\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n1 2 3 0.5\n")
     _refused(tmp_path / "cut.ptx", "claims")
+
+
+STITCHED = ("bun000", "bun045", "bun090", "bun315")
+
+
+def _bunny_e57(path, bunny_poses, *, wrong=None, posed=True):
+    from registration.transforms import exp_se3
+
+    scans = []
+    for n in STITCHED:
+        T = make_transform(None, FAR) @ bunny_poses[f"{n}.ply"]
+        if n == wrong:  # a stored pose 149 deg off about the turntable's axis: beyond any ICP's reach
+            T = T @ exp_se3(np.r_[0.0, 2.6, 0.0, 0.01, 0.0, 0.0])
+        scans.append((load_points(BUNNY / f"{n}.ply").points, T if posed else None, None))
+    write_e57(path, scans)
+
+
+def test_stitch_one_e57_checks_its_stored_poses(tmp_path, bunny_poses):
+    """`scanqc stitch FILE.e57`: the scans inside, started from their stored poses; a wrong one is
+    caught by the trust rule, registered from scratch and said; every scan lands on the truth."""
+    _bunny_e57(tmp_path / "bunny.e57", bunny_poses, wrong="bun090")
+    p = scanqc("stitch", tmp_path / "bunny.e57", "--out", tmp_path / "out", "--json", "--fuse", "none")
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["status"] == "ok" and len(d["poses"]) == 4
+    G0 = bunny_poses["bun000.ply"]
+    for k, n in enumerate(STITCHED):
+        assert_pose_close(np.asarray(d["poses"][f"bunny.e57#Scan {k}"]), invert(G0) @ bunny_poses[f"{n}.ply"],
+                          rot_tol_deg=1.0, trans_tol=0.002)
+    (note,) = [w for w in d["diagnostics"]["warnings"] if w.startswith("stored poses")]
+    assert "registered from scratch" in note and "Scan 2" in note.split("from scratch")[1]
+    assert "Scan 2" not in note.split("from scratch")[0].split("held")[1]
+
+
+def test_an_e57_without_poses_is_stitched_from_scratch_said_once(tmp_path, bunny_poses):
+    from registration import stitch_files
+    from registration.config import StitchConfig
+
+    _bunny_e57(tmp_path / "bare.e57", bunny_poses, posed=False)
+    r = stitch_files([tmp_path / "bare.e57"], config=StitchConfig(fusion="none"))
+    assert r.status == "ok" and len(r.poses) == 4
+    said = [w for w in r.warnings if "no stored poses" in w]
+    assert len(said) == 1 and "bare.e57" in said[0]
+    assert not any(w.startswith("stored poses") for w in r.warnings)

@@ -25,8 +25,12 @@ async def create_stitch(
     from .workers import run_stitch
 
     req = request_model(StitchRequest, options)
-    if len(scans) < 2:
-        raise HTTPException(422, "give at least two scans to stitch")
+    from pathlib import Path
+
+    from registration.io import MULTI_SCAN_FORMATS
+
+    if len(scans) < 2 and not (scans and Path(scans[0].filename or "").suffix.lower() in MULTI_SCAN_FORMATS):
+        raise HTTPException(422, "give at least two scans to stitch (or one E57 / PTX file of several scans)")
     names = [upload_name(s, f"scan{k}") for k, s in enumerate(scans)]
     uploads = [(s, f"scan{k:03d}", c.point_exts, f"scan {k + 1}") for k, s in enumerate(scans)]
     return await launch(c, "stitch", {"request": req.model_dump(), "names": names}, uploads, run_stitch)

@@ -11,7 +11,8 @@ from .common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, fail_input, opt, 
 
 
 @takes(StitchRequest, before=(
-    arg("scans", list[Path], "Two or more partial scans of one object, same units (PLY, PCD, XYZ/PTS/CSV, NPY)."),
+    arg("scans", list[Path], "Two or more partial scans of one object, same units (PLY, PCD, XYZ/PTS/CSV, NPY, LAS/LAZ, "
+        "E57, PTX), or one E57/PTX holding several scans (their stored poses are the starting guess, checked)."),
 ), after=(
     opt("out", Path, ..., help="Write poses.json, merged.ply, fused.ply and summary.json here."),
     *TERMINAL,
@@ -26,8 +27,10 @@ def stitch(**kw) -> None:
     options, rest = split(StitchRequest, kw)
     req = request(StitchRequest, **options)
     scans, out = rest["scans"], rest["out"]
-    if len(scans) < 2:
-        fail_input("give at least two scans to stitch")
+    from registration.io import MULTI_SCAN_FORMATS
+
+    if len(scans) < 2 and not (scans and scans[0].suffix.lower() in MULTI_SCAN_FORMATS):
+        fail_input("give at least two scans to stitch (or one E57 / PTX file of several scans)")
     if out.exists() and not out.is_dir():
         fail_input(f"--out {out} exists and is not a folder")
     with running(rest["quiet"]) as bar:

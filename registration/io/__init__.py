@@ -29,6 +29,7 @@ from .writers import atomic, save_mesh, save_points
 
 POINT_FORMATS = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts", ".csv", ".txt", ".asc", ".npy", ".las", ".laz", ".e57",
                  ".ptx")
+MULTI_SCAN_FORMATS = (".e57", ".ptx")  # one file may hold several scans, each with its stored pose
 MESH_FORMATS = (".stl", ".obj", ".off", ".ply", ".glb", ".gltf", ".step", ".stp")
 
 
@@ -83,7 +84,7 @@ def load_scans(path: str | os.PathLike) -> list[StoredScan]:
     frame (None where none is stored): several for a multi-scan E57 or PTX, else the one cloud."""
     p = check_file(path)
     ext = p.suffix.lower()
-    if ext in (".e57", ".ptx"):
+    if ext in MULTI_SCAN_FORMATS:
         try:
             return (read_e57_scans if ext == ".e57" else read_ptx_scans)(p)
         except MemoryError:
@@ -98,5 +99,5 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     return g
 
 
-__all__ = ["POINT_FORMATS", "MESH_FORMATS", "StoredScan", "available_formats", "atomic", "load", "load_mesh", "load_points",
+__all__ = ["POINT_FORMATS", "MESH_FORMATS", "MULTI_SCAN_FORMATS", "StoredScan", "available_formats", "atomic", "load", "load_mesh", "load_points",
            "load_scans", "save_mesh", "save_points", "ply_has_faces"]

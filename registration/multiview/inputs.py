@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from ..config import AlignConfig, IcpLevel, StitchConfig
 from ..errors import InputError
 from ..geometry import PointCloud
-from ..io import load_points
+from ..io import load_scans
 from ..pipeline import PreparedCloud, finest_voxel, prepare
 from ..preprocess import auto_voxel
 from .results import ScanReport
@@ -43,17 +43,45 @@ def _text(path) -> str:
 
 
 def read_scans(paths, names, say) -> tuple[list[PointCloud], list[ScanReport]]:
-    """Load every file; an unreadable one is reported (and left out), never fatal."""
+    """Load every file; an unreadable one is reported (and left out), never fatal. A file of several
+    scans (E57, PTX) gives each, named "FILE#NAME", with its stored pose in ``meta["stored_pose"]``."""
     clouds, skipped = [], []
     for k, (p, nm) in enumerate(zip(paths, names)):
         say("load", 0.05 * k / len(paths), f"reading {nm}")
         try:
-            c = load_points(p)
+            scans = load_scans(p)
         except InputError as exc:
             skipped.append(ScanReport(name=nm, status="unreadable", reason=exc.reason))
             continue
-        clouds.append(replace(c, name=nm))
+        if len(scans) == 1:
+            clouds.append(replace(scans[0].cloud, name=nm))
+            continue
+        labels = unique_names([str(s.cloud.meta.get("scan_name") or f"scan {i}") for i, s in enumerate(scans)])
+        for s, lab in zip(scans, labels):
+            meta = {**s.cloud.meta, "container": nm, "stored_pose": s.pose}
+            clouds.append(replace(s.cloud, name=f"{nm}#{lab}", meta=meta))
     return clouds, skipped
+
+
+def stored_poses(clouds, prepared) -> tuple[dict[int, NDArray], list[str]]:
+    """The stored poses (to their file's frame) of the prepared scans that came from one multi-scan
+    file, by index; and what to say about them. A file whose scans carry no pose (or only the
+    identity) is stitched from scratch, said once; within a file that has poses a scan without one
+    stands at the file's origin (E57's rule for an absent pose)."""
+    by_name = {c.name: c.meta for c in clouds if isinstance(c, PointCloud) and "container" in c.meta}
+    files: dict[str, list] = {}
+    for m in by_name.values():
+        files.setdefault(m["container"], []).append(m["stored_pose"])
+    posed = {f for f, Ts in files.items() if any(T is not None and not np.allclose(T, np.eye(4)) for T in Ts)}
+    notes = [f"{f}: its scans carry no stored poses; stitched from scratch" for f in files if f not in posed]
+    if len(posed) > 1:  # two files' frames are unrelated: their poses cannot be compared
+        notes.append(f"stored poses of {len(posed)} files are not compared across files; each file's scans start from their own")
+    guesses = {}
+    for i, p in enumerate(prepared):
+        m = by_name.get(p.name)
+        if m is not None and m["container"] in posed:
+            guesses[i] = (m["container"], np.eye(4) if m["stored_pose"] is None else np.asarray(m["stored_pose"], np.float64))
+    return guesses, notes
 
 
 @dataclass(frozen=True, eq=False)

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from ..pipeline import PreparedCloud, align_prepared
 from ..config import AlignConfig
 from ..result import RegistrationResult
-from ..transforms import Transform, translation
+from ..transforms import Transform, invert, pose_error, translation
 from .tree import Components, Key, components
 
 
@@ -73,6 +73,10 @@ class PairBook:
     results : trusted or not, every global registration run (key: scan indices, smaller first)
     local : each pair's measured relative pose in the scans' local frames (refined once confirmed)
     rejected : pairs ruled out for good (cycles, the fine check), with the reason
+    guesses : (file, stored pose to that file's frame) of a scan from a multi-scan file (E57, PTX), by
+        index: two scans of one file are registered from their relative stored pose first, and from
+        scratch when that pose does not hold
+    stored : per pair started from stored poses, how that pose fared (:meth:`_verdict`)
     """
 
     prepared: list[PreparedCloud]
@@ -83,6 +87,8 @@ class PairBook:
     rejected: dict = field(default_factory=dict)
     confirmed: set = field(default_factory=set)
     attempts: list = field(default_factory=list)
+    guesses: dict = field(default_factory=dict)
+    stored: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self.attempts = [0] * len(self.prepared)
@@ -95,10 +101,27 @@ class PairBook:
         ps, pt = self.prepared[s], self.prepared[t]
         if say is not None:
             say(f"global registration {ps.name} -> {pt.name}")
-        self.results[key] = r = align_prepared(ps, pt, config=self.config, seed=self.seed + 31 * s + t)
+        r = None
+        (fs, Gs), (ft, Gt) = self.guesses.get(s, (None, None)), self.guesses.get(t, (None, None))
+        if fs is not None and fs == ft:  # checked, not trusted: the trust rule judges it as any other pose
+            T0 = invert(Gt) @ Gs
+            r = align_prepared(ps, pt, config=self.config, T_init=T0)
+            self.stored[key] = self._verdict(r, T0)
+        if r is None or not r.ok:
+            r = align_prepared(ps, pt, config=self.config, seed=self.seed + 31 * s + t)
+        self.results[key] = r
         self.local[key] = to_local(r.T_target_source, ps, pt)
         self.attempts[s] += 1
         self.attempts[t] += 1
+
+    @staticmethod
+    def _verdict(r: RegistrationResult, T0: Transform) -> tuple[str, float, float]:
+        """("held" | "corrected" | "replaced", rotation deg, translation) of the stored relative pose
+        against the registration that started from it (corrected: off by over 1 deg or 2 voxels)."""
+        if not r.ok:
+            return "replaced", float("nan"), float("nan")
+        rot, tr = pose_error(r.T_target_source, T0)
+        return ("corrected" if rot > 1.0 or tr > 2 * r.voxel_size else "held"), rot, tr
 
     def usable(self) -> set[Key]:
         return {k for k, r in self.results.items() if r.ok and k not in self.rejected}

@@ -25,7 +25,7 @@ from ..geometry import PointCloud
 from .confirm import confirmed_scans, consistent_tree, final_figures
 from .fuse import fuse
 from .graph import optimize_graph
-from .inputs import ScanSet, file_names, prepare_scans, read_scans, scales, unique_names
+from .inputs import ScanSet, file_names, prepare_scans, read_scans, scales, stored_poses, unique_names
 from .pairs import PairBook, candidate_pairs, similarity, to_file
 from .refine import multiview_voxels, overlapping_pairs, refine_poses
 from .report import edges_out, scan_reports
@@ -91,7 +91,8 @@ def stitch(
         return _failed(scans, f"only {len(P)} usable scan(s): need at least two", clock, sc.voxel, sc.finest)
     cand = candidate_pairs(similarity(feats, seed=seed), config.candidates_per_scan)
     clock.lap("features_s")
-    book = PairBook(prepared=P, config=sc.pair_config, seed=seed)
+    guesses, notes = stored_poses(clouds, P)
+    book = PairBook(prepared=P, config=sc.pair_config, seed=seed, guesses=guesses)
     n_first = max(1, len(P) * config.candidates_per_scan)
     pw = consistent_tree(book, cand, config, finest=sc.finest,
                          say=lambda m: say("pairs", 0.15 + 0.35 * min(1.0, len(book.results) / n_first), m))
@@ -102,13 +103,30 @@ def stitch(
         edges = edges_out(P, pw.results, set(), pw.rejected, {}, {}, {}, 1.0)
         return _failed(scans, "no two scans could be registered with confidence", clock, sc.voxel, sc.finest,
                        edges=edges, pw=pw, similarity=cand.similarity)
-    return _place(scans, sc, pw, where, cand.similarity, config, clock, say)
+    return _place(scans, sc, pw, where, cand.similarity, config, clock, say, notes=notes + _stored_note(book))
 
 
-def _place(scans: ScanSet, sc, pw, where, S, config: StitchConfig, clock: _Clock, say) -> StitchResult:
+def _stored_note(book: PairBook) -> list[str]:
+    """What the stored poses came to: how many pairs they started and held, those a registration
+    corrected (by how much) and those replaced by a registration from scratch."""
+    if not book.stored:
+        return []
+    name = lambda k: f"{book.prepared[k[0]].name} -> {book.prepared[k[1]].name}"  # noqa: E731
+    items = sorted(book.stored.items())
+    held = sum(v[0] == "held" for _, v in items)
+    out = f"stored poses: {held} of {len(items)} pairs held as the file gives them"
+    fixed = [f"{name(k)} ({v[1]:.3g} deg, {v[2]:.3g} off)" for k, v in items if v[0] == "corrected"]
+    gone = [name(k) for k, v in items if v[0] == "replaced"]
+    out += f"; corrected by ICP: {', '.join(fixed)}" if fixed else ""
+    out += f"; wrong beyond ICP's reach, registered from scratch: {', '.join(gone)}" if gone else ""
+    return [out]
+
+
+def _place(scans: ScanSet, sc, pw, where, S, config: StitchConfig, clock: _Clock, say, notes=()) -> StitchResult:
     """Graph, joint refinement, per-scan confirmation and fusion of the placed group."""
     P, placed, root = list(scans.prepared), list(where.placed), where.root
-    warnings = [] if root == 0 else [f"the first scan {P[0].name} connects to no other scan: the world frame is {P[root].name}'s"]
+    warnings = list(notes) + ([] if root == 0 else
+                              [f"the first scan {P[0].name} connects to no other scan: the world frame is {P[root].name}'s"])
     say("optimize", 0.6, "pose graph optimization")
     graph = optimize_graph(P, pw.usable(), pw.tree, placed, root, where.poses, pw.local, voxel=sc.voxel, finest=sc.finest,
                            config=config)
