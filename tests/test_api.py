@@ -263,3 +263,19 @@ def test_rgbd_zip_that_leaves_its_folder_or_holds_no_sequence_fails_with_the_rea
     job = _wait(client, f"/api/rgbd/{client.post('/api/rgbd', files={'sequence': ('c.zip', empty)}).json()['id']}")
     assert job["status"] == "failed" and "no RGB-D sequence" in job["error"]
     assert client.post("/api/rgbd", files={"sequence": ("x.tar", b"abc")}).status_code == 415
+
+
+def test_stitch_job_takes_one_e57_of_several_scans(client, tmp_path):
+    from registration import load_points
+    from registration.transforms import read_stanford_conf
+
+    from .test_scanner_formats import write_e57
+
+    poses = read_stanford_conf(str(BUNNY / "bun.conf"))
+    write_e57(tmp_path / "two.e57", [(load_points(BUNNY / f"{n}.ply").points, poses[f"{n}.ply"], None)
+                                     for n in ("bun000", "bun045")])
+    r = client.post("/api/stitches", files=[("scans", ("two.e57", (tmp_path / "two.e57").read_bytes()))], data={"fuse": "none"})
+    assert r.status_code == 202, r.text
+    job = _wait(client, f"/api/stitches/{r.json()['id']}")
+    assert job["status"] == "done" and job["result"]["status"] == "ok", job
+    assert set(job["result"]["poses"]) == {"two.e57#Scan 0", "two.e57#Scan 1"}
