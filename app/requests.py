@@ -44,6 +44,8 @@ HELP = {
     "upper": "Upper limit of an asymmetric band.",
     "lower": "Lower limit of an asymmetric band (negative = inside).",
     "pass_pct": "Pass when at least this % of points is within tolerance.",
+    "csv": "Write deviations.csv, one row per scan point (off: --no-csv; 10 M rows of text cost time and disk, and "
+           "deviation.ply holds the same values).",
     "features": "Measure the STEP part's features and judge its GD&T (PMI); off: the deviation map only.",
     "align_to": "best-fit: the colour map after the best fit to the whole CAD; datums: after moving the scan onto "
                 "the drawing's datum reference frame (a STEP part with PMI; the features are measured again there); "
@@ -171,6 +173,7 @@ class InspectOptions(_Model):
     flexible: bool = Field(False, description=HELP["flexible"])
     stiffness: Optional[float] = Field(None, description=HELP["stiffness"])
     form_filter: int = Field(16, ge=0, le=1000, description=HELP["form_filter"])
+    csv: bool = Field(True, description=HELP["csv"])
     # what the report says about the measurement (kept in summary.json)
     part: Optional[str] = Field(None, max_length=200, description=HELP["part"])
     operator: Optional[str] = Field(None, max_length=200, description=HELP["operator"])

@@ -83,7 +83,7 @@ def report_inspection(result, req: InspectRequest, mesh, *, out, scan_name: str,
 
         on_progress("report", 0.97, f"writing reports to {out}")
         summ = write_all(result, Path(out), scan_path=scan_name, cad_path=cad_name, cad_mesh=mesh, callouts=callouts,
-                         color_range=req.range, fields=req.report_fields())
+                         color_range=req.range, fields=req.report_fields(), csv=req.csv)
     return summ
 
 

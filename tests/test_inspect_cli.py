@@ -190,3 +190,15 @@ def test_the_report_carries_the_measurement_fields_units_and_region_labels(tmp_p
         assert text in html, text
     pdf = subprocess.run(["pdftotext", str(out / "report.pdf"), "-"], capture_output=True, text=True).stdout
     assert "FT-1042 SN 0007" in pdf and "max dev (inch)" in pdf and "R1" in pdf and "Deviation map (isometric)" in pdf
+
+
+def test_no_csv_and_no_features_leave_those_outputs_out(tmp_path):
+    """Switches that are on by default turn off with --no-X (deviations.csv of 10 M rows is optional;
+    the deviations stay in deviation.ply)."""
+    p = scanqc("inspect", SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STEP", "--tolerance", "0.1",
+               "--out", tmp_path, "--no-csv", "--no-features", "--json", "-q")
+    assert p.returncode in (0, 1), p.stderr
+    d = json.loads(p.stdout)
+    assert not (tmp_path / "deviations.csv").exists() and "csv" not in d["files"]
+    assert (tmp_path / "deviation.ply").exists() and d["features"] == []
+    assert len(load(tmp_path / "deviation.ply").points) == d["stats"]["n"]

@@ -104,12 +104,21 @@ def takes(model, *, before=(), after=(), exclude=()):
     whose form is the same model)."""
 
     def decorate(fn):
-        fields = [opt(name, f.annotation, f.default, *((f"--{f.alias}",) if f.alias else ()), help=f.description or "")
+        fields = [opt(name, f.annotation, f.default, *_flags(name, f), help=f.description or "")
                   for name, f in model.model_fields.items() if name not in exclude]
         fn.__signature__ = Signature([*before, *fields, *after])
         return fn
 
     return decorate
+
+
+def _flags(name: str, f) -> tuple[str, ...]:
+    """A field's own flag: its alias; for a switch that is on by default, ``--x/--no-x`` (a bare
+    ``--x`` could only turn it on)."""
+    if f.annotation is bool and f.default is True:
+        dash = (f.alias or name).replace("_", "-")
+        return (f"--{dash}/--no-{dash}",)
+    return (f"--{f.alias}",) if f.alias else ()
 
 
 def split(model, kw: dict) -> tuple[dict, dict]:

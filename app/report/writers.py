@@ -150,16 +150,16 @@ def write_html(path: Path, ctx: dict) -> None:
 
 
 def write_all(result, out_dir, *, scan_path: str, cad_path: str, cad_mesh=None, callouts=None, color_range=None,
-              fields: dict | None = None) -> dict:
-    """Write every output (all or nothing: see :func:`app.outputs.staged`); returns the summary dict
-    (with ``files``, their final paths). A failed inspection gets summary.json and a "not inspected"
+              fields: dict | None = None, csv: bool = True) -> dict:
+    """Write every output (deviations.csv only with ``csv``; all or nothing: see :func:`app.outputs.staged`);
+    returns the summary dict (with ``files``, their final paths). A failed inspection gets summary.json and a "not inspected"
     report only: no deviations, map, statistics or sign-off (its numbers mean nothing)."""
     from ..outputs import staged
 
     out = Path(out_dir)
     names = (("summary", "summary.json"), ("html", "report.html"), ("pdf", "report.pdf"))
     if result.ok:
-        names = (("csv", "deviations.csv"), ("ply", "deviation.ply")) + names
+        names = (("csv", "deviations.csv"),) * csv + (("ply", "deviation.ply"),) + names
         if result.part is not None:
             names = (("features_csv", "features.csv"),) + names
         names = tuple((f"section_{i + 1}", f"section_{i + 1}.csv") for i in range(len(result.sections))) + names
@@ -178,7 +178,8 @@ def _write_all(result, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, 
         write_pdf(at["pdf"], ctx, b"", b"", b"")
         at["summary"].write_text(json.dumps(summ, indent=1, allow_nan=False))
         return summ
-    write_csv(at["csv"], result.points_cad, result.deviations)
+    if "csv" in at:
+        write_csv(at["csv"], result.points_cad, result.deviations)
     write_ply(at["ply"], result.points_cad, result.deviations, result.sign_uncertain, result.tolerance, color_range,
               deformation=None if result.flexible is None else result.flexible.deformation)
     cad_pts = None
