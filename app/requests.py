@@ -44,6 +44,11 @@ HELP = {
     "upper": "Upper limit of an asymmetric band.",
     "lower": "Lower limit of an asymmetric band (negative = inside).",
     "pass_pct": "Pass when at least this % of points is within tolerance.",
+    "watertight": "Repair the fused mesh into a closed, manifold surface (pymeshlab: holes closed, non-manifold edges "
+                  "and vertices repaired, stray pieces dropped), checked on the result and said in summary.json.",
+    "max_triangles": "Decimate the fused mesh to at most this many triangles (quadric edge collapse).",
+    "repair_cad": "Repair a CAD mesh with holes before inspection (pymeshlab: holes closed, non-manifold parts "
+                  "repaired); said in the report. STEP parts need none.",
     "csv": "Write deviations.csv, one row per scan point (off: --no-csv; 10 M rows of text cost time and disk, and "
            "deviation.ply holds the same values).",
     "features": "Measure the STEP part's features and judge its GD&T (PMI); off: the deviation map only.",
@@ -174,6 +179,7 @@ class InspectOptions(_Model):
     stiffness: Optional[float] = Field(None, description=HELP["stiffness"])
     form_filter: int = Field(16, ge=0, le=1000, description=HELP["form_filter"])
     csv: bool = Field(True, description=HELP["csv"])
+    repair_cad: bool = Field(False, description=HELP["repair_cad"])
     # what the report says about the measurement (kept in summary.json)
     part: Optional[str] = Field(None, max_length=200, description=HELP["part"])
     operator: Optional[str] = Field(None, max_length=200, description=HELP["operator"])
@@ -233,6 +239,8 @@ class StitchRequest(_Model):
     method: Method = Field("point_to_plane", description=HELP["method"])
     global_method: GlobalMethod = Field("ransac", alias="global", description=HELP["global"])
     fusion_voxel: Optional[float] = Field(None, description=HELP["fusion_voxel"])
+    watertight: bool = Field(False, description=HELP["watertight"])
+    max_triangles: Optional[int] = Field(None, description=HELP["max_triangles"])
     seed: int = _seed()
 
     @model_validator(mode="after")
@@ -250,7 +258,8 @@ class StitchRequest(_Model):
         def build():
             base = StitchConfig()
             align = replace(base.align, voxel_size=self.voxel, method=self.method, global_method=self.global_method)
-            return StitchConfig(align=align, fusion=self.fuse, fusion_voxel=self.fusion_voxel)
+            return StitchConfig(align=align, fusion=self.fuse, fusion_voxel=self.fusion_voxel, watertight=self.watertight,
+                                max_triangles=self.max_triangles)
 
         return _library(build)
 

@@ -40,7 +40,7 @@ def _write(result, out: Path, tmp: Path, *, inputs, config) -> dict:
         files["mesh"] = str(out / "fused.ply")
     summary = result.to_dict()
     summary.update({
-        "mesh": files.get("mesh"), "files": files, "inputs": list(inputs), "config": jsonable(config.to_dict()),
+        "mesh": files.get("mesh"), "mesh_info": summary.get("mesh"), "files": files, "inputs": list(inputs), "config": jsonable(config.to_dict()),
         "version": __version__,
     })
     files["summary"] = str(out / "summary.json")

@@ -65,25 +65,43 @@ def inspect_files(req: InspectRequest, scan, cad, *, out: Optional[Path] = None,
     if out is not None:
         writable_dir(out, create=False)
     mesh = cad_mesh if cad_mesh is not None else load_mesh(cad)
+    mesh, repair = repaired_cad(mesh, req, on_progress)
     result = inspect(load_scan(scan, name=scan_name), mesh, config=req.to_config(), T_init=req.T_init(), seed=req.seed,
                      on_progress=on_progress)
     return result, report_inspection(result, req, mesh, out=out, scan_name=display_name(scan_name or scan),
-                                     cad_name=display_name(cad_name or cad), callouts=callouts, on_progress=on_progress)
+                                     cad_name=display_name(cad_name or cad), callouts=callouts, on_progress=on_progress,
+                                     cad_repair=repair)
+
+
+def repaired_cad(mesh, req: InspectRequest, on_progress: Progress = _quiet):
+    """With ``repair_cad``, a CAD mesh made closed and manifold (registration.watertight) and what
+    was done, for the report; a STEP part (exact surfaces) is left as it is, and that is said."""
+    if not req.repair_cad:
+        return mesh, None
+    if mesh.brep is not None:
+        return mesh, "not applied: a STEP part's exact surfaces need no repair"
+    from registration.watertight import make_watertight
+
+    on_progress("cad", 0.01, f"repairing the CAD mesh ({len(mesh.faces):,} triangles)")
+    fixed, rep = make_watertight(mesh)
+    return fixed, rep.summary
 
 
 def report_inspection(result, req: InspectRequest, mesh, *, out, scan_name: str, cad_name: str, callouts=None,
-                      on_progress: Progress = _quiet) -> dict:
-    """The inspection's summary, and its report files when ``out`` is given."""
+                      on_progress: Progress = _quiet, cad_repair: Optional[str] = None) -> dict:
+    """The inspection's summary, and its report files when ``out`` is given (``cad_repair``: what
+    --repair-cad did, said in the report)."""
+    fields = {**req.report_fields(), **({"cad_repair": cad_repair} if cad_repair else {})}
     if out is None:
         from .report.writers import summary
 
-        summ = summary(result, scan_path=scan_name, cad_path=cad_name, fields=req.report_fields())
+        summ = summary(result, scan_path=scan_name, cad_path=cad_name, fields=fields)
     else:
         from .report import write_all
 
         on_progress("report", 0.97, f"writing reports to {out}")
         summ = write_all(result, Path(out), scan_path=scan_name, cad_path=cad_name, cad_mesh=mesh, callouts=callouts,
-                         color_range=req.range, fields=req.report_fields(), csv=req.csv)
+                         color_range=req.range, fields=fields, csv=req.csv)
     return summ
 
 

@@ -15,8 +15,11 @@ import warnings
 import numba as nb
 import numpy as np
 
+from ._numba_cache import find_shipped
+
 nb.config.THREADING_LAYER = "workqueue"  # no TBB probe (and its warning) on machines with an old TBB
 warnings.filterwarnings("ignore", module="numba")
+find_shipped(__file__)  # a read-only install: its compiled kernels, where numba will look for them
 
 
 @nb.njit(cache=True, inline="always")

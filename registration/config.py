@@ -163,6 +163,9 @@ class StitchConfig:
     fusion : "tsdf", "poisson" or "none"
     fusion_voxel : TSDF voxel / Poisson resolution; None = 2x the median point spacing
     merge_voxel : merged.ply deduplication grid; None = the median point spacing
+    watertight : repair the fused mesh into a closed 2-manifold (registration.watertight: holes closed,
+        non-manifold edges and vertices repaired, stray pieces dropped), checked on the result
+    max_triangles : decimate the fused mesh to at most this many triangles (quadric edge collapse)
     """
 
     align: AlignConfig = field(default_factory=lambda: AlignConfig(target_points=1000))
@@ -179,6 +182,8 @@ class StitchConfig:
     fusion: str = "tsdf"
     fusion_voxel: float | None = None
     merge_voxel: float | None = None
+    watertight: bool = False
+    max_triangles: int | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.align, AlignConfig):
@@ -190,6 +195,11 @@ class StitchConfig:
                           ("fusion_voxel", math.inf, True), ("merge_voxel", math.inf, True)))
         if self.fusion not in FUSIONS:
             raise ParameterError(f"fusion must be one of {', '.join(FUSIONS)}, got {self.fusion!r}")
+        if self.max_triangles is not None and (isinstance(self.max_triangles, bool) or not isinstance(self.max_triangles, int)
+                                               or not 4 <= self.max_triangles <= 10**9):
+            raise ParameterError(f"max_triangles must be an integer in [4, 1e9], got {self.max_triangles!r}")
+        if (self.watertight or self.max_triangles) and self.fusion == "none":
+            raise ParameterError("watertight and max_triangles need a fused mesh (fusion tsdf or poisson, not none)")
 
     def to_dict(self) -> dict:
         return asdict(self)

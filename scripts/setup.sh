@@ -27,6 +27,9 @@ fi
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null
 echo "setup: installing scanqc[test] (first time: a few minutes, open3d is large)" >&2
 .venv/bin/python -m pip install -q -c constraints.txt -e ".[test]"
+# compile the numba kernels once, now, into registration/__pycache__ (no command pays the compile later;
+# a read-only copy of the package finds these files too: registration/_numba_cache.py)
+.venv/bin/python -m registration._numba_cache >/dev/null
 # openapi-python-client generates the API client that tests/test_openapi_client.py runs; its own pins
 # (typer, httpx) conflict with ScanQC's, so it lives in its own environment
 if [ ! -x .venv-openapi/bin/openapi-python-client ]; then

@@ -103,7 +103,8 @@ def _context(result, summ: dict, large_png: bytes, views_png: bytes, hist_png: b
     warnings = list(result.mesh_check.messages)
     fields = summ.get("report") or {}
     meta = [(label, fields[k]) for k, label in (("part", "Part / serial"), ("operator", "Operator"), ("instrument", "Instrument"),
-                                                 ("drawing_revision", "Drawing revision")) if fields.get(k)]
+                                                 ("drawing_revision", "Drawing revision"), ("cad_repair", "CAD mesh repaired (--repair-cad)"))
+            if fields.get(k)]
     return {
         "part": fields.get("part") or Path(summ["cad"]).stem, "scan_file": summ["scan"], "cad_file": summ["cad"], "meta": meta,
         "date": _dt.datetime.now().strftime("%Y-%m-%d %H:%M"), "units": unit_txt, "version": summ["version"],

@@ -22,6 +22,7 @@ class FusionStage:
     warnings: tuple[str, ...]
     merge_s: float
     fusion_s: float
+    repair: dict | None = None  # registration.watertight.RepairReport.to_dict() when asked
 
 
 def _posed(p, pose, fine, vp, fusion: str):
@@ -79,10 +80,26 @@ def fuse(prepared, placed, root: int, poses: dict, *, finest: float, sensors: di
     elif config.fusion == "poisson":
         say(0.9, f"screened Poisson on {len(merged)} points")
         mesh = poisson_fuse(merged, merged_n, voxel=fusion_voxel)
+    repair = None
+    if mesh is not None and (config.watertight or config.max_triangles):
+        say(0.96, "repairing the mesh (pymeshlab)" if config.watertight else f"decimating to {config.max_triangles:,} triangles")
+        mesh, repair = _repaired(mesh, config, warnings)
     if mesh is not None:
         mesh = Mesh(mesh.vertices + o_root, mesh.faces, mesh.name)
     return FusionStage(
         mesh=mesh, merged_points=merged + o_root, merged_normals=merged_n,
         views={i: (v.origin + o_root, v.estimated) for i, v in zip(placed, views)}, warnings=tuple(warnings),
-        merge_s=t1 - t0, fusion_s=time.perf_counter() - t1,
+        merge_s=t1 - t0, fusion_s=time.perf_counter() - t1, repair=repair,
     )
+
+
+def _repaired(mesh: Mesh, config, warnings: list) -> tuple[Mesh, dict]:
+    from ..watertight import decimate, make_watertight
+
+    if not config.watertight:
+        out, rep = decimate(mesh, config.max_triangles)
+        return out, rep.to_dict()
+    out, rep = make_watertight(mesh, max_triangles=config.max_triangles)
+    if not rep.watertight:
+        warnings.append(f"the mesh could not be made watertight: {rep.summary}")
+    return out, rep.to_dict()

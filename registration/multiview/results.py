@@ -94,6 +94,7 @@ class StitchResult:
     timings: dict
     warnings: tuple[str, ...] = ()
     similarity: dict | None = None
+    repair: dict | None = None  # the mesh's repair / decimation (registration.watertight), when asked
 
     def __post_init__(self) -> None:
         check_literal("status", self.status, StitchStatus)
@@ -122,6 +123,7 @@ class StitchResult:
             "multiview": None if self.multiview is None else asdict(self.multiview),
             "mesh": None if self.mesh is None else {
                 "method": self.mesh.name, "vertices": len(self.mesh.vertices), "triangles": len(self.mesh.faces),
+                "repair": self.repair,
             },
             "merged_points": None if self.merged_points is None else len(self.merged_points),
             "timings": self.timings,

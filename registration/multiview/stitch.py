@@ -163,7 +163,7 @@ def _place(scans: ScanSet, sc, pw, where, S, config: StitchConfig, clock: _Clock
                            unconfirmed=unconfirmed),
         edges=tuple(edges), voxel_size=sc.voxel, finest_voxel=sc.finest, multiview=ref.report, mesh=fusion.mesh,
         merged_points=fusion.merged_points, merged_normals=fusion.merged_normals, timings=clock.total(),
-        warnings=tuple(warnings) + fusion.warnings, similarity=_similarity_dict(P, S),
+        warnings=tuple(warnings) + fusion.warnings, similarity=_similarity_dict(P, S), repair=fusion.repair,
     )
 
 

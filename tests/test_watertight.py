@@ -1,0 +1,89 @@
+"""Meshes people can use (pymeshlab): the ten bunny scans to a watertight mesh within 0.5 mm of
+Stanford's zippered model, and a CAD mesh with holes repaired before inspection."""
+
+import json
+
+import numpy as np
+import pytest
+
+from registration import Mesh, load_mesh
+from registration.deviation import Surface
+from registration.transforms import apply, read_stanford_conf
+from registration.watertight import make_watertight
+
+from .conftest import BUNNY, SAMPLES
+from .test_cli import scanqc
+
+TEN = ("bun000", "bun045", "bun090", "bun180", "bun270", "bun315", "chin", "ear_back", "top2", "top3")
+
+
+def closed(mesh: Mesh) -> bool:
+    import trimesh
+
+    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    return bool(tm.is_watertight and tm.is_winding_consistent)
+
+
+def mean_gap(a: Mesh, b: Mesh, n: int = 30_000) -> float:
+    """Mean distance from area-uniform samples of ``a`` to the surface of ``b``."""
+    pts = a.sample_points(float(np.sqrt(a.area / n)), seed=0, max_points=n).points
+    return float(np.abs(Surface(b).signed_distance(pts).distance).mean())
+
+
+def test_ten_bunny_scans_to_a_watertight_mesh_near_the_zippered_model(tmp_path):
+    p = scanqc("stitch", *[BUNNY / f"{n}.ply" for n in TEN], "--out", tmp_path, "--fuse", "poisson", "--watertight",
+               "--max-triangles", "100000", "--json", "-q", timeout=900)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    rep = d["mesh_info"]["repair"]  # "mesh" is the file's path
+    assert rep["watertight"] and rep["triangles_after"] <= 100_000 and rep["boundary_edges_after"] == 0, rep
+    mesh = load_mesh(tmp_path / "fused.ply")
+    assert closed(mesh) and len(mesh.faces) <= 100_000
+    conf = read_stanford_conf(str(BUNNY / "bun.conf"))
+    ours = Mesh(apply(conf["bun000.ply"], mesh.vertices), mesh.faces, "ours")  # world: bun000's frame -> the zippered model's
+    zipper = load_mesh(BUNNY / "reconstruction" / "bun_zipper.ply")
+    there, back = mean_gap(ours, zipper), mean_gap(zipper, ours)
+    print(f"fused -> zippered {1000 * there:.3f} mm mean, zippered -> fused {1000 * back:.3f} mm mean")
+    assert there < 0.0005 and back < 0.0005
+
+
+def _holed_cad(rng) -> tuple[Mesh, Mesh]:
+    """featuretype.STL (closed) with three holes punched and a dangling fin on one edge."""
+    m = load_mesh(SAMPLES / "cad" / "featuretype.STL")
+    c = m.vertices[m.faces].mean(1)
+    drop = np.zeros(len(m.faces), bool)
+    for q in c[rng.choice(len(c), 3, replace=False)]:
+        drop |= np.linalg.norm(c - q, axis=1) < 0.2
+    fin = [[m.faces[0][0], m.faces[0][1], len(m.vertices)]]  # a third face on an edge: non-manifold
+    return m, Mesh(np.vstack([m.vertices, [[0.0, 0.0, 5.0]]]), np.vstack([m.faces[~drop], fin]), "holed")
+
+
+def test_repair_closes_holes_and_keeps_the_shape(rng):
+    import trimesh
+
+    whole, holed = _holed_cad(rng)
+    assert not closed(holed)
+    fixed, rep = make_watertight(holed)
+    assert rep.watertight and closed(fixed) and rep.boundary_edges_before > 0 and rep.non_manifold_before > 0
+    v0 = trimesh.Trimesh(whole.vertices, whole.faces, process=False).volume
+    v1 = trimesh.Trimesh(fixed.vertices, fixed.faces, process=False).volume
+    assert abs(v1 - v0) / v0 < 0.01  # the fills are nearly where the removed faces were
+    assert mean_gap(fixed, whole) < 1e-3  # inches: the fin is gone, the rest untouched
+
+
+def test_inspect_repair_cad_says_so_in_the_report(tmp_path, rng):
+    from registration import save_mesh
+
+    _, holed = _holed_cad(rng)
+    save_mesh(tmp_path / "holed.stl", holed)
+    out = tmp_path / "out"
+    out.mkdir()
+    p = scanqc("inspect", SAMPLES / "scans" / "featuretype_scan.ply", tmp_path / "holed.stl", "--tolerance", "0.01",
+               "--repair-cad", "--no-features", "--no-csv", "--out", out, "--json", "-q")
+    assert p.returncode in (0, 1), p.stderr
+    d = json.loads(p.stdout)
+    assert d["report"]["cad_repair"].startswith("watertight and manifold")
+    assert "CAD mesh repaired" in (out / "report.html").read_text()
+    with pytest.raises(AssertionError):  # and without it, the same CAD is not quietly repaired
+        assert "cad_repair" in json.loads(scanqc("inspect", SAMPLES / "scans" / "featuretype_scan.ply", tmp_path / "holed.stl",
+                                                  "--tolerance", "0.01", "--no-features", "--json", "-q").stdout)["report"]
