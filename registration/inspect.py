@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from .config import FIT_STOP, AlignConfig, _positive
+from .config import ALIGN_POINTS, FIT_STOP, AlignConfig, _positive
 from .deviation import DeviationStats, MeshCheck, Region, Surface, Tolerance, statistics, worst_regions
 from .errors import InputError, ParameterError
 from .geometry import Mesh, PointCloud
@@ -389,7 +389,8 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
     cad = surface.mesh
     if T_init is None:
         say("align", 0.05, "global alignment to the CAD")
-        alignment = align(P, cad, config=config.align, seed=seed, on_progress=lambda st, f, m: say("align", 0.05 + 0.45 * f, m))
+        A = P if len(P) <= ALIGN_POINTS else P[np.random.default_rng(seed).random(len(P)) < ALIGN_POINTS / len(P)]
+        alignment = align(A, cad, config=config.align, seed=seed, on_progress=lambda st, f, m: say("align", 0.05 + 0.45 * f, m))
         T0, gate = alignment.T_target_source, 3 * alignment.inlier_distance
     else:
         alignment = None

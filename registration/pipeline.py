@@ -148,10 +148,14 @@ def align(
     the global stage is skipped.
     """
     t0 = time.perf_counter()
-    tgt = prepare(target, config=config, name="target")
-    src = prepare(source, config=config, name="source", spacing_hint=tgt.spacing)
-    if isinstance(target, Mesh):  # resample the mesh at the scan's density
+    if isinstance(target, Mesh) and not isinstance(source, Mesh):  # the mesh sampled once, at the scan's density
+        src = prepare(source, config=config, name="source")
         tgt = prepare(target, config=config, name="target", spacing_hint=src.spacing)
+    else:
+        tgt = prepare(target, config=config, name="target")
+        src = prepare(source, config=config, name="source", spacing_hint=tgt.spacing)
+        if isinstance(target, Mesh):  # resample the mesh at the scan's density
+            tgt = prepare(target, config=config, name="target", spacing_hint=src.spacing)
     return align_prepared(src, tgt, config=config, seed=seed, T_init=T_init, on_progress=on_progress, _t0=t0)
 
 
@@ -266,8 +270,9 @@ def _diagnostics(src, tgt, levels, trust: Trust, seed: int, global_skipped: bool
 
 
 def _describe(p: PreparedCloud) -> dict:
-    world = p.points + p.origin
-    return {"name": p.name, "n_points": p.n_input, "n_finite": len(p.points), "spacing": p.spacing, "units": guess_units(world)}
+    # the extent does not depend on the origin: the local points serve (no copy of a large cloud)
+    return {"name": p.name, "n_points": p.n_input, "n_finite": len(p.points), "spacing": p.spacing,
+            "units": guess_units(p.points)}
 
 
 def judge(a, gres: GlobalResult | None, ambiguity: float | None, cfg: AlignConfig) -> Trust:

@@ -55,8 +55,10 @@ def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_t
 
 
 def extent(points: NDArray) -> NDArray[np.float64]:
-    """Axis-aligned extent (dx, dy, dz) of the robust bounding box (0.1 %-99.9 % quantiles)."""
+    """Axis-aligned extent (dx, dy, dz) of the robust bounding box (0.1 %-99.9 % quantiles; over a
+    regular subset of 200,000 points for larger clouds, which estimates them to well under 1 %)."""
     P = np.asarray(points)
+    P = P[:: len(P) // 200_000 + 1] if len(P) > 200_000 else P
     lo, hi = np.quantile(P, [0.001, 0.999], axis=0) if len(P) > 1000 else (P.min(0), P.max(0))
     return np.asarray(hi - lo, dtype=np.float64)
 

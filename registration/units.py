@@ -19,9 +19,10 @@ def factor(from_unit: str, to_unit: str) -> float:
 
 
 def diagonal(points) -> float:
-    P = np.asarray(points)
-    lo, hi = (np.quantile(P, [0.001, 0.999], axis=0) if len(P) > 1000 else (P.min(0), P.max(0)))
-    return float(np.linalg.norm(hi - lo))
+    """The robust bounding box's diagonal (registration.preprocess.extent)."""
+    from .preprocess import extent
+
+    return float(np.linalg.norm(extent(points)))
 
 
 def check_scale(scan_points, cad_vertices, *, scan_name: str = "scan", cad_name: str = "CAD") -> dict:

@@ -43,6 +43,19 @@ def deviation_colors(dev, tol, rng: float | None = None) -> np.ndarray:
     return rgb
 
 
+def deviation_colors_u8(dev, tol, rng: float | None = None) -> np.ndarray:
+    """:func:`deviation_colors` as (N, 3) uint8, through the colour map's own table (the same colours,
+    without an (N, 4) float array: ten million points cost ~0.2 s, not ~2 s)."""
+    lo, hi = color_range(tol, rng)
+    cmap = colormap(tol, lo, hi)
+    lut = np.round(cmap(np.arange(cmap.N))[:, :3] * 255).astype(np.uint8)
+    d = np.asarray(dev, dtype=np.float64)
+    idx = np.clip((np.clip((d - lo) / (hi - lo), 0, 1) * cmap.N).astype(np.int64), 0, cmap.N - 1)
+    rgb = lut[idx]
+    rgb[(d < lo) | (d > hi)] = np.round(np.asarray(GREY) * 255).astype(np.uint8)
+    return rgb
+
+
 def _png(fig) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")

@@ -37,20 +37,24 @@ def summary(result, *, scan_path: str, cad_path: str, files: dict | None = None,
 
 
 def write_csv(path: Path, points: np.ndarray, dev: np.ndarray) -> None:
-    """``x,y,z,deviation``, one row per scan point in input order (CAD frame)."""
-    data = np.column_stack([points, dev])
-    with open(path, "w", encoding="ascii", newline="\n") as fh:
-        fh.write("x,y,z,deviation\n")
-        for s in range(0, len(data), 100_000):  # one format string per block: ~4x faster than np.savetxt
-            blk = data[s : s + 100_000]
-            fh.write(("%.9g,%.9g,%.9g,%.9g\n" * len(blk)) % tuple(blk.ravel().tolist()))
+    """``x,y,z,deviation``, one row per scan point in input order (CAD frame); each column in fixed
+    decimals holding 9 significant digits at its largest value (registration.io._fixed: compiled,
+    ~10 M rows a second, where %-formatting did ~1 M)."""
+    from registration.io._fixed import format_rows
+
+    with open(path, "wb") as fh:
+        fh.write(b"x,y,z,deviation\n")
+        for s in range(0, len(points), 2_000_000):  # blocks bound the text's memory
+            fh.write(format_rows(np.column_stack([points[s : s + 2_000_000], dev[s : s + 2_000_000]])).data)
 
 
 def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.ndarray, tol, rng=None,
               deformation: np.ndarray | None = None) -> None:
     """Binary PLY: double x y z, uchar red green blue (the report's colour map), double deviation,
     uchar sign_uncertain, and with ``--flexible`` double deformation (the bending taken out)."""
-    rgb = np.round(deviation_colors(dev, tol, rng) * 255).astype(np.uint8)
+    from .figures import deviation_colors_u8
+
+    rgb = deviation_colors_u8(dev, tol, rng)
     fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("red", "u1"), ("green", "u1"), ("blue", "u1"),
               ("deviation", "<f8"), ("sign_uncertain", "u1")] + ([("deformation", "<f8")] if deformation is not None else [])
     arr = np.empty(len(points), dtype=np.dtype(fields))

@@ -43,10 +43,13 @@ def finite(cloud_pts, colors, normals, path: str) -> PointCloud:
         raise InputError("no points could be read", path=path)
     with np.errstate(invalid="ignore", over="ignore"):
         ok = np.all(np.isfinite(pts), axis=1)
-    dropped = int((~ok).sum())
-    if not ok.any():
+    dropped = int(len(ok) - np.count_nonzero(ok))
+    if dropped == len(pts):
         raise InputError(f"all {len(pts)} points are NaN or infinite", path=path)
-    big = float(np.max(np.abs(pts[ok])))
+    if dropped == 0:  # the usual case: no copies of a large cloud
+        ok = slice(None)
+    kept = pts[ok]
+    big = max(float(kept.max()), -float(kept.min()))
     if big > MAX_COORDINATE:
         raise InputError(f"coordinates up to {big:.3g} are not plausible (a wrong byte order in the header, or a corrupt "
                          "file?)", path=path)
@@ -56,7 +59,7 @@ def finite(cloud_pts, colors, normals, path: str) -> PointCloud:
     normals = pick(normals)
     if normals is not None and not np.all(np.isfinite(normals)):
         normals = None
-    return PointCloud(pts[ok], pick(colors), normals, path, {"dropped_nonfinite": dropped, "n_read": len(pts)})
+    return PointCloud(kept, pick(colors), normals, path, {"dropped_nonfinite": dropped, "n_read": len(pts)})
 
 
 def read_o3d_cloud(p: Path) -> PointCloud:
