@@ -148,15 +148,23 @@ def align(
     the global stage is skipped.
     """
     t0 = time.perf_counter()
-    if isinstance(target, Mesh) and not isinstance(source, Mesh):  # the mesh sampled once, at the scan's density
+    if isinstance(target, Mesh) and not isinstance(source, Mesh):  # the mesh sampled once, as finely as needed
         src = prepare(source, config=config, name="source")
-        tgt = prepare(target, config=config, name="target", spacing_hint=src.spacing)
+        tgt = prepare(target, config=config, name="target", spacing_hint=mesh_spacing(src, config))
     else:
         tgt = prepare(target, config=config, name="target")
         src = prepare(source, config=config, name="source", spacing_hint=tgt.spacing)
         if isinstance(target, Mesh):  # resample the mesh at the scan's density
             tgt = prepare(target, config=config, name="target", spacing_hint=src.spacing)
     return align_prepared(src, tgt, config=config, seed=seed, T_init=T_init, on_progress=on_progress, _t0=t0)
+
+
+def mesh_spacing(src: PreparedCloud, config: AlignConfig) -> float:
+    """The spacing to sample a mesh target at: the scan's, but no finer than an eighth of the global
+    voxel (the finest ICP level is at least a quarter of it, so every level still sees two or more
+    samples a voxel; a 10 M-point scan no longer makes the CAD a 2 M-point cloud)."""
+    V = config.voxel_size or auto_voxel(src.points, target_points=config.target_points, spacing=src.spacing)
+    return max(src.spacing, V / 8)
 
 
 def finest_voxel(voxel: float, spacings) -> float:
