@@ -44,7 +44,9 @@ def make_transform(R: ArrayLike | None = None, t: ArrayLike | None = None) -> Tr
 def apply(T: Transform, points: Points) -> Points:
     """``p_target = apply(T_target_source, p_source)`` for (N, 3) points."""
     P = np.asarray(points, dtype=np.float64)
-    return P @ T[:3, :3].T + T[:3, 3]
+    out = P @ np.ascontiguousarray(T[:3, :3].T)
+    out += T[:3, 3]  # in place: a second (N, 3) array costs more than the product on large clouds
+    return out
 
 
 def rotate(T: Transform, vectors: Points) -> Points:

@@ -83,7 +83,7 @@ def views_figure(points, dev, tol, *, cad_points=None, rng: float | None = None,
 
     P = np.asarray(points)
     d = np.asarray(dev)
-    pick = np.random.default_rng(seed).choice(len(P), size=min(max_points, len(P)), replace=False)
+    pick = _subset(len(P), max_points, seed)
     P, d = P[pick], d[pick]
     rgb = deviation_colors(d, tol, rng)
     views = [v for v in VIEWS if only is None or v[0] == only]
@@ -96,6 +96,14 @@ def views_figure(points, dev, tol, *, cad_points=None, rng: float | None = None,
     cax = fig.add_axes([0.9, 0.15, 0.02, 0.7])
     draw_colorbar(cax, tol, rng, orientation="vertical", unit=unit)
     return fig
+
+
+def _subset(n: int, k: int, seed: int) -> np.ndarray:
+    """At most ``k`` of ``n`` indices, seeded, without repeats (no permutation of all ``n`` when n >> k)."""
+    rng = np.random.default_rng(seed)
+    if n <= 4 * k:
+        return rng.choice(n, size=min(k, n), replace=False)
+    return np.unique(rng.integers(0, n, size=int(1.1 * k)))[:k]
 
 
 def _draw_view(ax, P, rgb, C, view, up, labels, *, size: float) -> None:
