@@ -18,6 +18,7 @@ import typer
 from .align import align
 from .common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 from .inspect import inspect, inspect_batch
+from .plan import plan_app, trends
 from .rgbd import rgbd
 from .serve import api, serve
 from .stitch import stitch
@@ -29,6 +30,8 @@ app = typer.Typer(
 app.command()(align)
 app.command()(inspect)
 app.command("inspect-batch")(inspect_batch)
+app.add_typer(plan_app, name="plan")
+app.command()(trends)
 app.command()(stitch)
 app.command()(rgbd)
 app.command()(serve)

@@ -1,0 +1,47 @@
+"""Running a plan on a part: the plan's request, the shared inspection task, its characteristics
+stored. The CLI (``inspect --plan``, ``inspect-batch --plan``) and any other front end use this."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+from ..requests import REPORT_FIELDS, InspectRequest, RequestError
+from .characteristics import characteristics
+from .plan import Plan
+from .store import ResultStore
+
+# what a person may still give beside a plan: the part's identification and the outputs
+PER_PART = frozenset(REPORT_FIELDS) | {"csv", "seed"}
+
+
+def plan_request(plan: Plan, given: dict) -> InspectRequest:
+    """The plan's inspection request with this part's identification; an option the plan fixes is refused."""
+    fixed = sorted(k for k in given if k not in PER_PART)
+    if fixed:
+        raise RequestError(f"{', '.join('--' + k.replace('_', '-') for k in fixed)}: set by the plan {plan.name!r}; "
+                           "edit the plan (and its version) instead")
+    return InspectRequest(**{**plan.options.model_dump(), **given})
+
+
+def default_db(plan_file: Path) -> Path:
+    return Path(plan_file).resolve().parent / "scanqc-results"
+
+
+def inspect_part(plan: Plan, plan_file: Path, scan: Path, *, given: dict, db: Optional[Path], out: Optional[Path],
+                 cad_mesh=None, on_progress=lambda *a: None) -> tuple[object, dict, int]:
+    """Inspect ``scan`` by the plan and keep its results; (result, summary, stored row id)."""
+    from ..tasks import inspect_files
+
+    req = plan_request(plan, given)
+    cad = plan.cad_path(plan_file)
+    from registration import load_mesh
+
+    mesh = cad_mesh if cad_mesh is not None else load_mesh(cad)
+    result, summ = inspect_files(req, scan, cad, out=out, cad_mesh=mesh, on_progress=on_progress)
+    part = req.part or Path(scan).stem
+    store = ResultStore(db or default_db(plan_file))
+    row = store.add(plan=plan, part=part, scan=str(scan), status=result.status, verdict=result.verdict, reason=result.reason,
+                    chars=characteristics(result, summ, mesh.vertices), summary=None)
+    summ["plan"] = {"name": plan.name, "version": plan.version, "db": str(store.path), "part": part, "row": row}
+    return result, summ, row
