@@ -21,6 +21,10 @@ PAIRS = {"align": "/api/alignments", "inspect": "/api/inspections", "inspect-bat
 # and shows progress in the job object.
 TERMINAL_ONLY = {"json", "quiet", "out"}
 FILE_VALUED = {"init", "save_aligned"}  # a path on the command line, an upload (or a flag) in the API
+# inspection plans, their results store and the batch engine are command-line only so far: the API's
+# plan endpoints (POST /api/plans, inspections naming a plan) and `scanqc api --engine ray` are not built
+# yet (issue 14 is open)
+CLI_ONLY = {"plan", "db", "engine", "ray_address"}
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +54,7 @@ def api_fields(api, path: str) -> dict:
 @pytest.mark.parametrize("command", sorted(PAIRS))
 def test_every_cli_option_is_an_api_field_with_the_same_default(api, command):
     cli, web = cli_fields(command), api_fields(api, PAIRS[command])
-    shared = set(cli) - TERMINAL_ONLY
+    shared = set(cli) - TERMINAL_ONLY - CLI_ONLY
     assert shared <= set(web), f"{command}: missing from {PAIRS[command]}: {sorted(shared - set(web))}"
     assert set(web) <= set(cli), f"{PAIRS[command]}: not a {command} option: {sorted(set(web) - set(cli))}"
     for name in shared - FILE_VALUED:

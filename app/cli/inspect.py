@@ -79,6 +79,12 @@ def _inspect_by_plan(options: dict, rest: dict) -> None:
     raise typer.Exit(EXIT_OK if result.ok else EXIT_FAILED)
 
 
+ENGINE = (opt("engine", str, "local", "--engine", help="Where the parts run: local (here, one after the other) or ray "
+              "(one task per scan on a Ray cluster)."),
+          opt("ray_address", Optional[str], None, "--ray-address", help="With --engine ray: an existing cluster (auto, "
+              "ray://host:port); default: a local one started for the run."))
+
+
 @takes(R, before=(
     arg("cad", Path, CAD_HELP + " With --plan: the first scan (the plan names the CAD)."),
     Parameter("scans", Parameter.KEYWORD_ONLY, default=typer.Argument(None, help="Scans of parts to inspect against CAD."),
@@ -86,65 +92,58 @@ def _inspect_by_plan(options: dict, rest: dict) -> None:
 ), after=(
     opt("out", Optional[Path], None, help="One report folder per scan here (named by the scan's file name)."),
     *PLAN,
+    *ENGINE,
     *TERMINAL,
 ))
 def inspect_batch(**kw) -> None:
-    """Inspect many scans against one CAD, or by --plan (the same work as `inspect`, once per scan); a
-    scan that cannot be read or fitted is reported and the rest still inspected (exit 1 then)."""
-    from registration import load_mesh
+    """Inspect many scans against one CAD, or by --plan (the same work as `inspect`, once per scan), here or
+    on a Ray cluster; a scan that cannot be read or fitted is reported and the rest still inspected (exit 1 then)."""
+    from ..production.engines import ENGINES, PartJob, run_local, run_ray
 
     options, rest = split(R, kw)
-    if rest["plan"] is not None:
-        plan = _plan(rest["plan"])
-        rest["scans"], cad = [rest["cad"], *(rest["scans"] or [])], plan.cad_path(rest["plan"])
-        from ..production.run import plan_request
-        from ..requests import RequestError
-
-        try:
-            req = plan_request(plan, _given(options))
-        except RequestError as exc:
-            fail_input(str(exc))
-        rest["_plan"] = plan
-    else:
-        if not rest["scans"]:
-            fail_input("give the CAD and one or more scans (or --plan PLAN and the scans)")
-        req, cad = request(InspectRequest, **options), rest["cad"]
+    if rest["engine"] not in ENGINES:
+        fail_input(f"--engine must be one of {', '.join(ENGINES)}, got {rest['engine']!r}")
+    plan, req, cad = _batch_request(options, rest)
+    used: set = set()
+    jobs = [PartJob(k, str(scan), str(cad), req.model_dump(), None if rest["out"] is None else str(rest["out"] / _unique_stem(scan, used)),
+                    plan is not None) for k, scan in enumerate(rest["scans"])]
     with running(rest["quiet"]) as bar:
-        mesh = load_mesh(cad)
-        rows = [_batch_row(req, scan, rest, mesh, k, bar, cad, _given(options)) for k, scan in enumerate(rest["scans"])]
+        from registration import load_mesh
+
+        load_mesh(cad)  # an unreadable CAD stops the batch before any part runs
+        rows, info = run_ray(jobs, bar, address=rest["ray_address"]) if rest["engine"] == "ray" else run_local(jobs, bar)
+        if plan is not None:
+            from ..production.run import store_rows
+
+            store_rows(plan, rest["plan"], rest["db"], rows)
     ok = all(row["status"] == "ok" for row in rows)
     counts = {v: sum(row["verdict"] == v for row in rows) for v in ("pass", "fail")}
     counts["not_inspected"] = sum(row["status"] != "ok" for row in rows)
-    result = {"status": "ok" if ok else "partial", "cad": str(cad), "tolerance": req.tolerance,
-              "request": req.model_dump(), "results": rows, "counts": counts}
-    if "_plan" in rest:
-        result["plan"] = {"name": rest["_plan"].name, "version": rest["_plan"].version}
+    for row in rows:
+        row.pop("characteristics", None)
+    result = {"status": "ok" if ok else "partial", "cad": str(cad), "tolerance": req.tolerance, "request": req.model_dump(),
+              **info, "parts": rows, "results": rows, "counts": counts}
+    if plan is not None:
+        result["plan"] = {"name": plan.name, "version": plan.version}
     emit(result, rest["as_json"], _print_batch)
     raise typer.Exit(EXIT_OK if ok else EXIT_FAILED)
 
 
-def _batch_row(req, scan: Path, rest: dict, mesh, k: int, bar, cad: Path, given: dict) -> dict:
-    """One part of a batch: inspected (and its reports written, its results kept by a plan), or
-    reported as bad input."""
-    from registration import InputError
+def _batch_request(options: dict, rest: dict):
+    """(plan or None, the request every part runs, the CAD path); with a plan its first positional is a scan."""
+    if rest["plan"] is None:
+        if not rest["scans"]:
+            fail_input("give the CAD and one or more scans (or --plan PLAN and the scans)")
+        return None, request(InspectRequest, **options), rest["cad"]
+    from ..production.run import plan_request
+    from ..requests import RequestError
 
-    from ..tasks import inspect_files
-
-    n, used = len(rest["scans"]), rest.setdefault("_used", set())
-    folder = None if rest["out"] is None else rest["out"] / _unique_stem(scan, used)
-    say = lambda st, f, m: bar(st, (k + f) / n, f"[{k + 1}/{n}] {m}")  # noqa: E731
+    plan = _plan(rest["plan"])
+    rest["scans"] = [rest["cad"], *(rest["scans"] or [])]
     try:
-        if "_plan" in rest:
-            from ..production.run import inspect_part
-
-            r, summ, _ = inspect_part(rest["_plan"], rest["plan"], scan, given=given, db=rest["db"], out=folder, cad_mesh=mesh,
-                                      on_progress=say)
-        else:
-            r, summ = inspect_files(req, scan, cad, out=folder, cad_mesh=mesh, on_progress=say)
-    except InputError as exc:
-        return {"scan": str(scan), "status": "bad_input", "verdict": None, "reason": str(exc)}
-    return {"scan": str(scan), "status": r.status, "verdict": r.verdict, "reason": r.reason,
-            "within_tolerance_pct": None if r.stats is None else r.stats.within_tolerance_pct, "files": summ.get("files")}
+        return plan, plan_request(plan, _given(options)), plan.cad_path(rest["plan"])
+    except RequestError as exc:
+        fail_input(str(exc))
 
 
 def _unique_stem(path: Path, used: set) -> str:

@@ -45,3 +45,15 @@ def inspect_part(plan: Plan, plan_file: Path, scan: Path, *, given: dict, db: Op
                     chars=characteristics(result, summ, mesh.vertices), summary=None)
     summ["plan"] = {"name": plan.name, "version": plan.version, "db": str(store.path), "part": part, "row": row}
     return result, summ, row
+
+
+def store_rows(plan: Plan, plan_file: Path, db: Optional[Path], rows: list[dict]) -> Path:
+    """Keep a batch's parts (rows of :func:`app.production.engines.part_outcome`) in part order."""
+    from .characteristics import Characteristic
+
+    store = ResultStore(db or default_db(plan_file))
+    for row in rows:
+        chars = [Characteristic(**c) for c in row.get("characteristics") or []]
+        store.add(plan=plan, part=Path(row["scan"]).stem, scan=row["scan"], status=row["status"], verdict=row["verdict"],
+                  reason=row["reason"], chars=chars)
+    return store.path
