@@ -279,3 +279,34 @@ def test_stitch_job_takes_one_e57_of_several_scans(client, tmp_path):
     job = _wait(client, f"/api/stitches/{r.json()['id']}")
     assert job["status"] == "done" and job["result"]["status"] == "ok", job
     assert set(job["result"]["poses"]) == {"two.e57#Scan 0", "two.e57#Scan 1"}
+
+
+def test_plans_over_http_keep_every_inspection_and_give_its_trends(client, tmp_path):
+    import json as _json
+
+    from .conftest import SAMPLES
+
+    scan, cad = SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STL"
+    plan = {"name": "http line", "version": 2, "cad": "ignored.stl", "options": {"tolerance": 0.01, "features": False}}
+    bad = client.post("/api/plans", files=[("plan", ("p.json", _json.dumps({**plan, "options": {"tolerence": 1}}).encode())),
+                                           ("cad", ("c.stl", cad.read_bytes()))])
+    assert bad.status_code == 422 and "tolerence" in bad.text
+    r = client.post("/api/plans", files=[("plan", ("p.json", _json.dumps(plan).encode())), ("cad", ("c.stl", cad.read_bytes()))])
+    assert r.status_code == 201, r.text
+    pid = r.json()["id"]
+    assert client.get(f"/api/plans/{pid}").json()["version"] == 2
+    assert pid in {p["id"] for p in client.get("/api/plans").json()["plans"]}
+    assert client.get(f"/api/plans/{pid}/trends").status_code == 404  # no results yet
+    refused = client.post("/api/inspections", files={"scan": ("s.ply", scan.read_bytes())}, data={"plan": pid, "tolerance": "0.5"})
+    assert refused.status_code == 422 and "tolerance" in refused.text  # the plan fixes it
+    for part in ("A-1", "A-2"):
+        r = client.post("/api/inspections", files={"scan": ("s.ply", scan.read_bytes())}, data={"plan": pid, "part": part})
+        assert r.status_code == 202, r.text
+        job = _wait(client, f"/api/inspections/{r.json()['id']}")
+        assert job["status"] == "done" and job["result"]["plan"]["name"] == "http line", job
+    res = client.get(f"/api/plans/{pid}/results").json()
+    assert [p["part"] for p in res["parts"]] == ["A-1", "A-2"] and all(p["plan_version"] == 2 for p in res["parts"])
+    assert len(res["characteristics"]["deviation mean"]["values"]) == 2
+    t = client.get(f"/api/plans/{pid}/trends").json()
+    assert {c["name"] for c in t["characteristics"]} >= {"deviation mean", "within tolerance %"}
+    assert client.get("/api/plans/0123456789ab/results").status_code == 404

@@ -20,11 +20,10 @@ PAIRS = {"align": "/api/alignments", "inspect": "/api/inspections", "inspect-bat
 # Terminal-only choices: the API always answers JSON, always keeps the output files (served per job)
 # and shows progress in the job object.
 TERMINAL_ONLY = {"json", "quiet", "out"}
-FILE_VALUED = {"init", "save_aligned"}  # a path on the command line, an upload (or a flag) in the API
-# inspection plans, their results store and the batch engine are command-line only so far: the API's
-# plan endpoints (POST /api/plans, inspections naming a plan) and `scanqc api --engine ray` are not built
-# yet (issue 14 is open)
-CLI_ONLY = {"plan", "db", "engine", "ray_address"}
+FILE_VALUED = {"init", "save_aligned", "plan"}  # a path on the command line, an upload (or a flag, or an id) in the API
+# the results store's folder (the API keeps its results in its data folder) and the batch engine (the
+# API's batches run on its own worker pool; `scanqc api --engine ray` is not built yet: issue 14 is open)
+CLI_ONLY = {"db", "engine", "ray_address"}
 
 
 @pytest.fixture(scope="module")

@@ -27,7 +27,7 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
     from registration import __version__
     from registration.io import available_formats
 
-    from . import alignments, inspections, rgbd, stitches
+    from . import alignments, inspections, plans, rgbd, stitches
     from .context import Context
     from .jobs import JobStore
     from .models import Health
@@ -62,7 +62,7 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
         pool = store.pool_state()
         return {"status": "ok" if pool["state"] == "ok" else "degraded", "version": __version__, "pool": pool}
 
-    for module in (inspections, alignments, stitches, rgbd):
+    for module in (inspections, alignments, stitches, rgbd, plans):
         api.include_router(module.router)
     _flat_form_schemas(api)
     return api

@@ -4,9 +4,14 @@ job routes."""
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, File, Form, HTTPException, UploadFile
+
+from typing import Optional
+
+from pydantic import Field, model_validator
 
 from ..requests import InspectOptions, InspectRequest
 from .context import Context, ctx, init_matrix, launch, request_model, save_upload, upload_name
@@ -19,19 +24,59 @@ FILES = {"report.pdf": "application/pdf", "report.html": "text/html", "deviation
 router = APIRouter(tags=["inspections"])
 
 
+class InspectForm(InspectOptions):
+    """The inspection's form: the options of `scanqc inspect`, or a plan's id (`scanqc inspect --plan`)."""
+
+    plan: Optional[str] = Field(None, description="A plan's id (POST /api/plans): its CAD and options; the "
+                                "results are kept with the plan. Then only the scan is uploaded, and only the "
+                                "part's identification (part, operator, instrument, drawing_revision) may be given.")
+
+    @model_validator(mode="after")
+    def _check(self):  # replaces InspectOptions' check: with a plan the plan's options are checked (in _by_plan)
+        if self.plan is None:
+            InspectOptions(**self.model_dump(exclude={"plan"}))
+        return self
+
+
 @router.post("/api/inspections", status_code=202, response_model=Created, operation_id="create_inspection")
 async def create_inspection(
-    options: Annotated[InspectOptions, Form()], scan: UploadFile = File(...), cad: UploadFile = File(...),
+    options: Annotated[InspectForm, Form()], scan: UploadFile = File(...),
+    cad: UploadFile | None = File(None, description="The nominal (not with a plan: the plan has it)."),
     init: UploadFile | None = File(None, description="Known 4x4 T_cad_scan (text or JSON): skips the global stage."),
     c: Context = Depends(ctx),
 ) -> dict:
-    """Inspect a scan against its CAD (the options of `scanqc inspect`)."""
+    """Inspect a scan against its CAD (the options of `scanqc inspect`), or by a plan."""
     from .workers import run_inspection
 
-    req = request_model(InspectRequest, options, init=await init_matrix(init))
+    if options.plan is not None:
+        return await _by_plan(options, scan, cad, init, c)
+    if cad is None:
+        raise HTTPException(422, "cad: an upload is required (or a plan)")
+    req = request_model(InspectRequest, InspectOptions(**options.model_dump(exclude={"plan"})), init=await init_matrix(init))
     params = {"request": req.model_dump(), "scan_name": upload_name(scan, "scan"), "cad_name": upload_name(cad, "cad")}
     return await launch(c, "inspection", params, [(scan, "scan", c.point_exts, "scan"), (cad, "cad", c.mesh_exts, "cad")],
                         run_inspection)
+
+
+async def _by_plan(options: InspectForm, scan, cad, init, c: Context) -> dict:
+    from ..production.plan import read_plan
+    from ..production.run import plan_request
+    from ..requests import RequestError
+    from .plans import plan_file, results_dir
+    from .workers import run_inspection
+
+    if cad is not None or init is not None:
+        raise HTTPException(422, "plan: the plan has the CAD and the alignment; upload only the scan")
+    path = plan_file(c, options.plan)
+    given = {k: v for k, v in options.model_dump(exclude={"plan"}).items() if v != InspectOptions.model_fields[k].default}
+    try:
+        plan = read_plan(path)
+        req = plan_request(plan, given)
+    except RequestError as exc:
+        raise HTTPException(422, str(exc)) from None
+    params = {"request": req.model_dump(), "scan_name": upload_name(scan, "scan"), "cad_name": Path(plan.cad).name,
+              "plan": {"file": str(path), "db": str(results_dir(c)), "given": given}}
+    return await launch(c, "inspection", params, [(scan, "scan", c.point_exts, "scan")], run_inspection)
 
 
 add_job_routes(router, "inspection", "inspections", InspectionJob, FILES)
@@ -39,15 +84,16 @@ add_job_routes(router, "inspection", "inspections", InspectionJob, FILES)
 
 @router.post("/api/batches", status_code=202, response_model=BatchCreated, operation_id="create_batch")
 async def create_batch(
-    options: Annotated[InspectOptions, Form()], cad: UploadFile = File(...), scans: list[UploadFile] = File(...),
+    options: Annotated[InspectForm, Form()], scans: list[UploadFile] = File(...),
+    cad: UploadFile | None = File(None, description="The nominal (not with a plan: the plan has it)."),
     c: Context = Depends(ctx),
 ) -> dict:
-    """Many scans against one CAD: one inspection job per scan (the same jobs and options as
-    /api/inspections). Every upload is checked before any job is queued."""
+    """Many scans against one CAD, or by a plan: one inspection job per scan (the same jobs and options
+    as /api/inspections). Every upload is checked before any job is queued."""
     from .jobs import QueueFull
     from .workers import run_inspection
 
-    req = request_model(InspectRequest, options)
+    base, plan = await _batch_base(options, cad, c)
     if not scans:
         raise HTTPException(422, "give at least one scan")
     if c.store.pending() + len(scans) > c.store.max_pending:
@@ -56,17 +102,18 @@ async def create_batch(
     staged: list[str] = []
     try:
         bdir = c.store.job_dir(batch_id)
-        cad_path = await save_upload(c, cad, bdir, "cad", c.mesh_exts, "cad")
+        cad_path = None if plan else await save_upload(c, cad, bdir, "cad", c.mesh_exts, "cad")
         jobs = []
         for k, up in enumerate(scans):
-            params = {"request": req.model_dump(), "batch": batch_id, "scan_name": upload_name(up, f"scan{k}"),
-                      "cad_name": upload_name(cad, "cad")}
+            params = {**base, "batch": batch_id, "scan_name": upload_name(up, f"scan{k}")}
             job_id = c.store.create("inspection", params)
             staged.append(job_id)
             d = c.store.job_dir(job_id)
-            s_path = await save_upload(c, up, d, "scan", c.point_exts, f"scan {k + 1}")
-            shutil.copyfile(cad_path, d / cad_path.name)
-            jobs.append((job_id, [str(s_path), str(d / cad_path.name)], params))
+            paths = [str(await save_upload(c, up, d, "scan", c.point_exts, f"scan {k + 1}"))]
+            if cad_path is not None:
+                shutil.copyfile(cad_path, d / cad_path.name)
+                paths.append(str(d / cad_path.name))
+            jobs.append((job_id, paths, params))
     except (HTTPException, QueueFull, OSError) as exc:
         for j in staged:
             c.store.delete(j, "inspection")
@@ -92,3 +139,28 @@ def get_batch(batch_id: str, c: Context = Depends(ctx)) -> dict:
     status = "running" if states & {"queued", "running"} else ("failed" if "failed" in states else "done")
     return {"id": batch_id, "status": status, "jobs": jobs, "progress": sum(j["progress"] for j in jobs) / max(1, len(jobs)),
             "verdicts": {v: sum(j["verdict"] == v for j in jobs) for v in ("pass", "fail")}}
+
+
+async def _batch_base(options: InspectForm, cad, c: Context) -> tuple[dict, bool]:
+    """The parameters every job of a batch shares, and whether a plan gives them."""
+    if options.plan is None:
+        if cad is None:
+            raise HTTPException(422, "cad: an upload is required (or a plan)")
+        req = request_model(InspectRequest, InspectOptions(**options.model_dump(exclude={"plan"})))
+        return {"request": req.model_dump(), "cad_name": upload_name(cad, "cad")}, False
+    from ..production.plan import read_plan
+    from ..production.run import plan_request
+    from ..requests import RequestError
+    from .plans import plan_file, results_dir
+
+    if cad is not None:
+        raise HTTPException(422, "plan: the plan has the CAD; upload only the scans")
+    path = plan_file(c, options.plan)
+    given = {k: v for k, v in options.model_dump(exclude={"plan"}).items() if v != InspectOptions.model_fields[k].default}
+    try:
+        plan = read_plan(path)
+        req = plan_request(plan, given)
+    except RequestError as exc:
+        raise HTTPException(422, str(exc)) from None
+    return {"request": req.model_dump(), "cad_name": Path(plan.cad).name,
+            "plan": {"file": str(path), "db": str(results_dir(c)), "given": given}}, True

@@ -83,6 +83,16 @@ def run_inspection(db: str, job_id: str, folder: str, paths: list[str], params: 
     from ..tasks import inspect_files
 
     def work(say):
+        if params.get("plan"):  # by a plan: its CAD, its options, the results kept with it
+            from ..production.plan import read_plan
+            from ..production.run import inspect_part
+
+            pl = params["plan"]
+            r, summ, _ = inspect_part(read_plan(Path(pl["file"])), Path(pl["file"]), Path(paths[0]), given=pl["given"],
+                                      db=Path(pl["db"]), out=Path(folder) / "out", on_progress=say)
+            summ["scan"], summ["cad"] = params.get("scan_name", "scan"), params.get("cad_name", "cad")
+            summ["plan"].pop("db", None)  # a server path
+            return r, summ, r.verdict
         req = InspectRequest(**params["request"])
         r, summ = inspect_files(req, paths[0], paths[1], out=Path(folder) / "out", scan_name=params.get("scan_name", "scan"),
                                 cad_name=params.get("cad_name", "cad"), on_progress=say)
