@@ -148,3 +148,25 @@ def test_the_colour_range_never_hides_the_tolerance_band():
     lo, hi = color_range(Tolerance.symmetric(0.1), 0.05)  # a range narrower than the band: widened past it
     assert hi == pytest.approx(0.125) and lo == -hi
     assert color_range(Tolerance(0.2, -0.05)) == (-0.4, 0.4)
+
+
+def test_survey_files_open_and_align_in_the_ui_far_from_the_origin(tmp_path, bunny_poses):
+    """A LAZ and an E57 5e6 m from the origin: the UI's items keep float64 coordinates, show them about
+    the workspace origin (float32 there loses nothing) and align as any cloud."""
+    from registration import PointCloud, save_points
+
+    from .test_scanner_formats import FAR, write_e57
+
+    save_points(tmp_path / "a.laz", PointCloud(load(BUNNY / "bun000.ply").points + FAR, None, None, "a",
+                                               {"las_scale": [1e-5] * 3, "las_offset": list(FAR)}))
+    write_e57(tmp_path / "b.e57", [(load(BUNNY / "bun045.ply").points, np.r_[np.c_[np.eye(3), FAR], [[0, 0, 0, 1]]], None)])
+    st = WorkspaceState()
+    a = st.add(load(tmp_path / "a.laz"), name="a.laz")
+    b = st.add(load(tmp_path / "b.e57"), name="b.e57")
+    assert np.abs(a.cloud.points - FAR).max() < 1.0 and a.cloud.points.dtype == np.float64
+    shown = (a.cloud.points - a.origin).astype(np.float32)
+    assert np.abs(shown.astype(np.float64) + a.origin - a.cloud.points).max() < 1e-5  # what the scene draws
+    r = actions.align_items(st, b, a, refine_only=False)
+    truth = np.linalg.inv(bunny_poses["bun000.ply"]) @ bunny_poses["bun045.ply"]
+    T = np.linalg.inv(np.r_[np.c_[np.eye(3), FAR], [[0, 0, 0, 1]]]) @ b.T @ np.r_[np.c_[np.eye(3), FAR], [[0, 0, 0, 1]]]
+    assert r.ok and pose_error(T, truth)[0] < 2.0 and pose_error(T, truth)[1] < 0.002
