@@ -69,3 +69,22 @@ def test_a_worker_killed_during_a_batch_loses_no_part(tmp_path):
     assert all(p["status"] == "ok" for p in d["parts"]), [p["reason"] for p in d["parts"]]
     means = {p["stats"]["mean"] for p in d["parts"]}
     assert len(means) == 1 or np.ptp(list(means)) < 1e-9  # the retried part is the same inspection
+
+
+def test_the_api_runs_its_jobs_on_ray(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from app.api import create_app
+
+    from .test_api import _wait
+
+    app = create_app(data_dir=str(tmp_path / "api"), engine="ray")
+    with TestClient(app) as c:
+        h = c.get("/api/health").json()
+        assert h["pool"]["engine"] == "ray" and h["pool"]["workers"] >= 1
+        files = {"scan": ("s.ply", SCAN.read_bytes()), "cad": ("c.stl", (SAMPLES / "cad" / "featuretype.STL").read_bytes())}
+        r = c.post("/api/inspections", files=files, data={"tolerance": "0.01", "features": "false"})
+        assert r.status_code == 202, r.text
+        job = _wait(c, f"/api/inspections/{r.json()['id']}")
+        assert job["status"] == "done" and job["result"]["status"] == "ok", job
+        assert c.get(f"/api/inspections/{job['id']}/summary.json").status_code == 200

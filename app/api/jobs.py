@@ -33,7 +33,11 @@ def _connect(db: Path) -> sqlite3.Connection:
 
 
 class JobStore:
-    def __init__(self, data_dir: Path, *, workers: int | None = None, max_pending: int | None = None) -> None:
+    def __init__(self, data_dir: Path, *, workers: int | None = None, max_pending: int | None = None,
+                 engine: str = "local", ray_address: str | None = None) -> None:
+        if engine not in ("local", "ray"):
+            raise ValueError(f"--engine must be local or ray, got {engine!r}")
+        self.engine, self.ray_address = engine, ray_address
         self.dir = Path(data_dir)
         (self.dir / "jobs").mkdir(parents=True, exist_ok=True)
         self.db = self.dir / "scanqc.sqlite"
@@ -52,9 +56,17 @@ class JobStore:
         self.replacements = 0
         self.last_loss: str | None = None
         self.pool = self._new_pool()
+        if engine == "ray":
+            self.workers = self.pool.workers
+            self.max_pending = max_pending or 4 * max(self.workers, 1)
 
-    def _new_pool(self) -> ProcessPoolExecutor:
+    def _new_pool(self):
         import multiprocessing
+
+        if self.engine == "ray":
+            from .ray_pool import RayPool
+
+            return RayPool(self.ray_address)
 
         from .workers import watch_parent
 
@@ -66,7 +78,7 @@ class JobStore:
         """What health reports of the workers: their number, how often the pool was replaced and why."""
         broken = bool(getattr(self.pool, "_broken", False))
         return {"workers": self.workers, "state": "broken" if broken else "ok", "replaced": self.replacements,
-                "last_loss": self.last_loss}
+                "last_loss": self.last_loss, "engine": self.engine}
 
     def job_dir(self, job_id: str) -> Path:
         return self.dir / "jobs" / job_id

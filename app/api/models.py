@@ -190,6 +190,7 @@ class Pool(BaseModel):
     state: Literal["ok", "broken"]
     replaced: int = Field(description="how often a broken worker pool was replaced since the server started")
     last_loss: Optional[str] = None
+    engine: Literal["local", "ray"] = Field("local", description="where the jobs run: local worker processes or a Ray cluster")
 
 
 class Health(BaseModel):

@@ -64,14 +64,20 @@ def api(
     max_upload_mb: float = typer.Option(512.0, "--max-upload-mb", help="Largest upload accepted."),
     token: Optional[str] = typer.Option(None, "--token", help="API token (or $SCANQC_API_TOKEN); required when --host is not loopback."),
     data_dir: Optional[Path] = typer.Option(None, "--data-dir", help="Jobs database and files (default: ~/.local/share/scanqc)."),
+    engine: str = typer.Option("local", "--engine", help="Where jobs run: local (worker processes) or ray (one task per job "
+                               "on a Ray cluster; the data folder must be on storage its nodes share)."),
+    ray_address: Optional[str] = typer.Option(None, "--ray-address", help="With --engine ray: an existing cluster (auto, "
+                                              "ray://host:port); default: a local one started with the server."),
 ) -> None:
     """Start the REST API alone (OpenAPI docs at /docs)."""
     from ..serve import PortBusy, check_port, start_api, wait_forever
 
+    if engine not in ("local", "ray"):
+        fail_input(f"--engine must be local or ray, got {engine!r}")
     try:
         check_port(host, port, "API")
         server = start_api(host, port, max_upload_mb=max_upload_mb, host=host, token=token,
-                           data_dir=None if data_dir is None else str(data_dir))
+                           data_dir=None if data_dir is None else str(data_dir), engine=engine, ray_address=ray_address)
     except (PortBusy, ValueError, OSError) as exc:
         fail_input(str(exc))
     typer.echo(f"ScanQC API: http://{_url_host(host)}:{port}/docs")
