@@ -41,7 +41,8 @@ def start_api(bind: str, port: int, **settings):
     raise PortBusy(f"API did not start on {bind}:{port} within 10 s")
 
 
-def start_ui(host: str, port: int, *, demo: bool, max_upload_mb: float, token: str | None = None, data_roots=()):
+def start_ui(host: str, port: int, *, demo: bool, max_upload_mb: float, token: str | None = None, data_roots=(),
+             production_dir: str | None = None):
     """The viser UI; with a token every page and websocket request must carry it (see app.ui.gate)."""
     import viser
 
@@ -54,7 +55,7 @@ def start_ui(host: str, port: int, *, demo: bool, max_upload_mb: float, token: s
     if server.get_port() != port:  # viser took another port: refuse, as the user asked for this one
         server.stop()
         raise PortBusy(f"UI port {port} on {host} is not free")
-    ui = UiApp(server, demo=demo, max_upload_mb=max_upload_mb, data_roots=data_roots)
+    ui = UiApp(server, demo=demo, max_upload_mb=max_upload_mb, data_roots=data_roots, production_dir=production_dir)
     return server, ui
 
 

@@ -500,3 +500,24 @@ def test_a_zip_of_rgbd_frames_becomes_a_coloured_mesh(browser, plain, tmp_path):
     _wait_text(page, "5 of 5 frames placed", timeout=180)
     _wait_text(page, "livingroom-fused [")
     page.close()
+
+
+def test_production_tab_saves_a_plan_runs_it_and_shows_the_trend(browser, tmp_path):
+    s = Served("--demo", "--data-dir", str(tmp_path / "data"))
+    try:
+        page = browser.new_page()
+        page.goto(s.url)
+        _wait_text(page, "98.", timeout=120)  # the demo part is inspected
+        page.get_by_role("tab", name="Production").click()
+        row = "//label[contains(., 'Plan name')]/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input"
+        page.locator(f"xpath={row}").fill("demo line")
+        page.get_by_role("button", name="Save as plan").click()
+        _wait_text(page, "Plan saved", timeout=60)
+        for n in (1, 2):
+            page.get_by_role("button", name="Run plan on the scan").click()
+            _wait_text(page, f"{n} parts", timeout=180)
+        assert (tmp_path / "data" / "ui-production" / "plans" / "demo_line" / "plan.json").is_file()
+        assert (tmp_path / "data" / "ui-production" / "results" / "results.sqlite").is_file()
+        page.close()
+    finally:
+        s.stop()

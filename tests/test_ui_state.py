@@ -170,3 +170,31 @@ def test_survey_files_open_and_align_in_the_ui_far_from_the_origin(tmp_path, bun
     truth = np.linalg.inv(bunny_poses["bun000.ply"]) @ bunny_poses["bun045.ply"]
     T = np.linalg.inv(np.r_[np.c_[np.eye(3), FAR], [[0, 0, 0, 1]]]) @ b.T @ np.r_[np.c_[np.eye(3), FAR], [[0, 0, 0, 1]]]
     assert r.ok and pose_error(T, truth)[0] < 2.0 and pose_error(T, truth)[1] < 0.002
+
+
+def test_the_production_tab_saves_a_plan_runs_it_and_shows_its_trends(tmp_path, inspected):
+    """What the Production tab's buttons run: the Inspect tab's settings saved as a plan (version raised
+    when saved again), the plan run on the scan (results kept), the trends of the parts so far."""
+    from app.ui import production
+
+    st, scan, cad, _ = inspected
+    scan_file = tmp_path / "scan.ply"
+    scan_file.write_bytes(SCAN.read_bytes())
+    scan.path, cad.path = str(scan_file), str(CAD)
+    req = build(InspectRequest, tolerance=0.004, scan_units="inch", cad_units="inch", features=False)
+    f = production.save_plan(tmp_path / "plans", "bracket line", cad, req)
+    assert production.plans(tmp_path / "plans") == {"bracket line": f}
+    assert production.save_plan(tmp_path / "plans", "bracket line", cad, req) == f
+    from app.production.plan import read_plan
+
+    plan = read_plan(f)
+    assert plan.version == 2 and plan.options.tolerance == 0.004 and (f.parent / plan.cad).is_file()
+    for part in ("S-1", "S-2", "S-3"):
+        r, summ = production.run_plan(f, scan, tmp_path / "db", part=part)
+        assert r.ok and summ["plan"]["part"] == part
+    t = production.plan_trends(tmp_path / "db", "bracket line")
+    assert [p["part"] for p in t["parts"]] == ["S-1", "S-2", "S-3"]
+    assert "3 parts" in production.trends_text(t)
+    with pytest.raises(ParameterError):
+        scan.path = ""
+        production.run_plan(f, scan, tmp_path / "db")

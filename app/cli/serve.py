@@ -44,7 +44,8 @@ def serve(
         check_port(host, api_port, "API")
         api = start_api(host, api_port, max_upload_mb=max_upload_mb, host=host, token=token,
                         data_dir=None if data_dir is None else str(data_dir))
-        ui_server, ui = start_ui(host, port, demo=demo, max_upload_mb=max_upload_mb, token=token, data_roots=roots)
+        ui_server, ui = start_ui(host, port, demo=demo, max_upload_mb=max_upload_mb, token=token, data_roots=roots,
+                                 production_dir=None if data_dir is None else str(Path(data_dir) / "ui-production"))
     except (PortBusy, ValueError, OSError) as exc:
         fail_input(str(exc))
     typer.echo(f"ScanQC UI:  http://{_url_host(host)}:{port}" + ("/?token=<your token>" if token else ""))

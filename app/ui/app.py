@@ -13,12 +13,15 @@ class UiApp:
     """Builds a workspace for every browser tab of one viser server; a closed tab's files go with it."""
 
     def __init__(self, server, *, demo: bool = False, max_upload_mb: float = 512.0, work_dir: str | None = None,
+                 production_dir: str | None = None,
                  data_roots=()):
         self.server = server
         self.demo = demo
         self.data_roots = tuple(Path(r).resolve() for r in data_roots)  # where "Open path" may read
         self.max_upload_bytes = int(max_upload_mb * 1024 * 1024)
         self.work_dir = Path(work_dir or tempfile.mkdtemp(prefix="scanqc-ui-"))
+        # plans saved from the UI and their results: kept across restarts (the tabs' uploads are not)
+        self.production_dir = Path(production_dir) if production_dir else _default_production_dir()
         atexit.register(self.close)
         self.workspaces: dict = {}
         self._lock = threading.Lock()
@@ -55,3 +58,9 @@ class UiApp:
             ws = self.workspaces.pop(client.client_id, None)
         if ws is not None:
             shutil.rmtree(ws.dir, ignore_errors=True)
+
+
+def _default_production_dir() -> Path:
+    from ..api.app import default_data_dir
+
+    return Path(default_data_dir()) / "ui-production"

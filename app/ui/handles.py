@@ -74,6 +74,14 @@ class Handles:
     open_path: object
     frame_all: object
     items_folder: object
+    # Production
+    plan_name: object
+    save_plan: object
+    plan_sel: object
+    run_plan: object
+    trends_info: object
+    trend_char: object
+    trend_plot: object
     # Export
     downloads: dict
     download_mesh: object
@@ -87,7 +95,7 @@ def _features_folder(gui) -> dict:
 
 
 def build_handles(gui, *, max_upload_bytes: int, empty_histogram) -> Handles:
-    """Lay out the tab's panel (tabs Inspect, Align, Stitch, Files, Export) and return its handles."""
+    """Lay out the tab's panel (tabs Inspect, Align, Stitch, Files, Production, Export) and return its handles."""
     gui.configure_theme(control_layout="fixed", control_width="large", show_share_button=False, brand_color=(20, 110, 180))
     gui.add_markdown("## ScanQC")
     h: dict = {"status": gui.add_markdown("**No inspection yet.** Load a scan and its CAD, then *Run inspection*."),
@@ -148,6 +156,16 @@ def build_handles(gui, *, max_upload_bytes: int, empty_histogram) -> Handles:
                  frame_all=gui.add_button("Frame all"))
         h["views"] = {name: gui.add_button(f"View: {name}") for name in ("isometric", "top", "front", "right")}
         h["items_folder"] = gui.add_folder("Loaded items")
+    with tabs.add_tab("Production"):
+        gui.add_markdown("A **plan** keeps the Inspect tab's settings and its CAD; running it on a scan keeps the part's "
+                         "results, and the plan's **trends** show every characteristic part by part (Nelson alarms).")
+        h.update(plan_name=gui.add_text("Plan name", initial_value="", hint="default: the CAD's name"),
+                 save_plan=gui.add_button("Save as plan"),
+                 plan_sel=gui.add_dropdown("Plan", options=["-"], initial_value="-"),
+                 run_plan=gui.add_button("Run plan on the scan"),
+                 trends_info=gui.add_markdown(""),
+                 trend_char=gui.add_dropdown("Characteristic", options=["-"], initial_value="-"),
+                 trend_plot=gui.add_plotly(empty_histogram, aspect=0.6, visible=False))
     with tabs.add_tab("Export"):
         gui.add_markdown("Reports of the current inspection (with its callouts).")
         h["downloads"] = {key: gui.add_button(label) for label, key in EXPORTS}

@@ -17,12 +17,13 @@ import numpy as np
 from . import scene
 from .handles import build_handles
 from .panels import AlignPanel, InspectPanel
+from .production import ProductionPanel
 from .state import Item, WorkspaceState, safe_filename
 
 log = logging.getLogger(__name__)
 
 
-class Workspace(InspectPanel, AlignPanel):
+class Workspace(InspectPanel, AlignPanel, ProductionPanel):
     """One browser tab's work: items, undo history, the current inspection and its callouts."""
 
     def __init__(self, app, client) -> None:
@@ -53,6 +54,7 @@ class Workspace(InspectPanel, AlignPanel):
             button.on_click(lambda e, v=name: g(lambda: self.frame_view(view=v)))
         self._wire_inspect()
         self._wire_align()
+        self._wire_production()
 
     def _refuse_large_uploads_early(self) -> None:
         """Drop an over-limit upload when its first message declares the size, so its bytes are never

@@ -1,0 +1,137 @@
+"""The Production tab: save the current inspection's settings as a plan (with its CAD), run a plan on
+a loaded scan (its results kept, as `scanqc inspect --plan` keeps them) and see the plan's trends
+(alarms by the Nelson rules, a chart per characteristic). The actions are plain functions (tested
+without a browser); :class:`ProductionPanel` only wires them to the tab's widgets."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from registration import ParameterError
+
+from ..requests import InspectOptions, InspectRequest
+
+
+def save_plan(folder: Path, name: str, cad, req: InspectRequest) -> Path:
+    """The plan ``name`` (version raised when it exists) from the inspection's request and the CAD item's
+    file, copied beside it; returns the plan file."""
+    from ..production.plan import Plan, read_plan, write_plan
+    from ..requests import RequestError
+
+    if not cad.path or not Path(cad.path).is_file():
+        raise ParameterError(f"{cad.name} has no file to keep with the plan")
+    d = Path(folder) / "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in name)
+    d.mkdir(parents=True, exist_ok=True)
+    f = d / "plan.json"
+    version = read_plan(f).version + 1 if f.is_file() else 1
+    cad_file = d / f"cad{Path(cad.path).suffix.lower()}"
+    shutil.copyfile(cad.path, cad_file)
+    options = InspectOptions(**req.model_dump(exclude={"init"}))
+    try:
+        plan = Plan(name=name, version=version, cad=cad_file.name, options=options)
+    except Exception as exc:  # pydantic's ValidationError: the name's rules
+        raise RequestError(f"plan name: {exc.errors()[0]['msg'] if hasattr(exc, 'errors') else exc}") from None
+    write_plan(plan, f)
+    return f
+
+
+def plans(folder: Path) -> dict[str, Path]:
+    """Saved plans by name."""
+    from ..production.plan import read_plan
+
+    out = {}
+    for f in sorted(Path(folder).glob("*/plan.json")):
+        out[read_plan(f).name] = f
+    return out
+
+
+def run_plan(plan_file: Path, scan, db: Path, *, part: str | None = None, on_progress=None):
+    """Inspect the scan item's file by the plan and keep its results; (result, summary)."""
+    from ..production.plan import read_plan
+    from ..production.run import inspect_part
+
+    if not scan.path or not Path(scan.path).is_file():
+        raise ParameterError(f"{scan.name} has no file to inspect")
+    given = {"part": part} if part else {}
+    r, summ, _ = inspect_part(read_plan(plan_file), plan_file, Path(scan.path), given=given, db=db, out=None,
+                              on_progress=on_progress or (lambda *a: None))
+    return r, summ
+
+
+def plan_trends(db: Path, name: str) -> dict:
+    from ..production.store import ResultStore
+    from ..production.trends import trends
+
+    return trends(ResultStore(db), name)
+
+
+def trends_text(t: dict) -> str:
+    alarmed = [c for c in t["characteristics"] if c["alarms"]]
+    lines = [f"**{t['plan']}**: {len(t['parts'])} parts, {len(t['characteristics'])} characteristics, "
+             f"{len(alarmed)} with alarms"]
+    for c in alarmed[:12]:
+        rules = ", ".join(sorted({a["rule"] for a in c["alarms"]}))
+        lines.append(f"- {c['name']}: {rules}")
+    return "\n".join(lines)
+
+
+class ProductionPanel:
+    def _wire_production(self) -> None:
+        h, g = self.h, self._guard
+        h.save_plan.on_click(lambda e: g(self._save_plan))
+        h.run_plan.on_click(lambda e: g(lambda: self.run_job("plan", self._run_plan)))
+        h.trend_char.on_update(lambda e: g(self._show_trend_chart))
+        self._refresh_plans()
+
+    @property
+    def _plans_dir(self) -> Path:
+        return self.app.production_dir / "plans"
+
+    @property
+    def _db(self) -> Path:
+        return self.app.production_dir / "results"
+
+    def _refresh_plans(self, select: str | None = None) -> None:
+        names = list(plans(self._plans_dir)) or ["-"]
+        self.h.plan_sel.options = names
+        self.h.plan_sel.value = select if select in names else names[0]
+
+    def _save_plan(self) -> None:
+        st = self.state
+        cad = st.by_name(self.h.cad_sel.value)
+        name = self.h.plan_name.value.strip() or Path(cad.name).stem
+        f = save_plan(self._plans_dir, name, cad, self.inspect_request())
+        self._refresh_plans(select=name)
+        self.notify("Plan saved", f"{name}: the Inspect tab's settings and {cad.name}, in {f.parent}")
+
+    def _run_plan(self) -> None:
+        name = self.h.plan_sel.value
+        f = plans(self._plans_dir).get(name)
+        if f is None:
+            raise ParameterError("save a plan first (Production: Save as plan)")
+        scan = self.state.by_name(self.h.scan_sel.value)
+        part = self.h.report_fields["part"].value.strip() or None
+        r, summ = run_plan(f, scan, self._db, part=part, on_progress=self.say)
+        self._show_trends(name)
+        self.notify(f"Plan {name}: part {summ['plan']['part']}", r.reason, error=not r.ok)
+
+    def _show_trends(self, name: str) -> None:
+        t = plan_trends(self._db, name)
+        self._trends = t
+        self.h.trends_info.content = trends_text(t)
+        names = [c["name"] for c in t["characteristics"]]
+        self.h.trend_char.options = names
+        self.h.trend_char.value = names[0]
+        self._show_trend_chart()
+
+    def _show_trend_chart(self) -> None:
+        from ..production.trends import _figure
+
+        t = getattr(self, "_trends", None)
+        if not t:
+            return
+        c = next((c for c in t["characteristics"] if c["name"] == self.h.trend_char.value), None)
+        if c is not None:
+            self.h.trend_plot.figure = _figure(c, [p["part"] for p in t["parts"]])
+            self.h.trend_plot.visible = True
