@@ -97,3 +97,28 @@ def test_a_growing_bump_raises_six_rising_on_what_it_moves_and_nothing_else(tmp_
     x = np.asarray(c["values"])
     sigma = np.mean(np.abs(np.diff(x))) / 1.128
     assert c["cpk"] == pytest.approx(min(c["usl"] - x.mean(), x.mean() - c["lsl"]) / (3 * sigma), rel=1e-9)
+
+
+def test_a_plans_callouts_and_regions_are_characteristics_and_on_the_report(tmp_path):
+    from registration import load_mesh
+
+    m = load_mesh(CAD)  # CAD frame: the middle of the part's top face
+    C = m.vertices[m.faces].mean(axis=1)
+    up = C[C[:, 2] > C[:, 2].max() - 1e-6]
+    top = up[np.argmin(np.linalg.norm(up - up.mean(axis=0), axis=1))]
+    plan = {"name": "named", "cad": str(CAD), "options": {"tolerance": 0.01, "features": False},
+            "callouts": [{"name": "top", "point": top.tolist()}, {"name": "far away", "point": [100.0, 100.0, 100.0]}],
+            "regions": [{"name": "crown", "center": top.tolist(), "radius": 0.5}]}
+    (tmp_path / "plan.json").write_text(json.dumps(plan))
+    out = tmp_path / "out"
+    out.mkdir()
+    p = scanqc("inspect", "--plan", tmp_path / "plan.json", SCAN, "--db", tmp_path / "db", "--out", out, "--json", "-q")
+    assert p.returncode in (0, 1), p.stderr
+    p = scanqc("trends", "--db", tmp_path / "db", "--plan", "named", "--json")
+    names = {c["name"] for c in json.loads(p.stdout)["characteristics"]}
+    assert {"callout top", "region crown mean", "region crown max |d|"} <= names
+    assert "callout far away" not in names  # no scan point near it: not measured, not made up
+    assert "top" in (out / "report.html").read_text()
+    (tmp_path / "dup.json").write_text(json.dumps({**plan, "regions": plan["regions"] * 2}))
+    p = scanqc("inspect", "--plan", tmp_path / "dup.json", SCAN)
+    assert p.returncode == 2 and "regions" in p.stderr

@@ -58,3 +58,31 @@ def characteristics(result, summary: dict, cad_vertices) -> list[Characteristic]
             out.append(Characteristic(f"{d['name']} {d['kind']}", float(d["measured"]), float(d["nominal"] - d["lower"]),
                                       float(d["nominal"] + d["upper"]), d["verdict"], resolution=L))
     return out
+
+
+def named(plan, result) -> tuple[list[Characteristic], list[dict]]:
+    """The plan's callouts (deviation at the nearest scan point within 3 point spacings; not measured
+    when none is that close) and regions (mean and largest |deviation| of the points within the ball),
+    and the callouts for the part's report."""
+    from scipy.spatial import cKDTree
+
+    if not result.ok or not (plan.callouts or plan.regions):
+        return [], []
+    X, d = np.asarray(result.points_cad), np.asarray(result.deviations)
+    tol = result.config.tolerance
+    L = 1e-6 * float(np.linalg.norm(np.ptp(X, axis=0)))
+    tree = cKDTree(X)
+    out, report = [], []
+    for c in plan.callouts:
+        dist, i = tree.query(np.asarray(c.point), distance_upper_bound=3 * max(result.scan_spacing, 1e-12))
+        if np.isfinite(dist):
+            out.append(Characteristic(f"callout {c.name}", float(d[i]), float(tol.lower), float(tol.upper), resolution=L))
+            report.append({"point": X[i].tolist(), "deviation": float(d[i]), "note": c.name})
+    for r in plan.regions:
+        idx = tree.query_ball_point(np.asarray(r.center), r.radius)
+        if idx:
+            v = d[np.asarray(idx)]
+            out += [Characteristic(f"region {r.name} mean", float(v.mean()), float(tol.lower), float(tol.upper), resolution=L),
+                    Characteristic(f"region {r.name} max |d|", float(np.abs(v).max()), None, float(max(tol.upper, -tol.lower)),
+                                   resolution=L)]
+    return out, report

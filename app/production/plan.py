@@ -1,13 +1,17 @@
 """Inspection plans: what is inspected on every part of a line, in one file (JSON or YAML).
 
     {"name": "bracket-A", "version": 3, "cad": "bracket.step",
-     "options": {"tolerance": 0.1, "pass_pct": 99.5, "align": "datums", "section": ["z=12.5"], ...}}
+     "options": {"tolerance": 0.1, "pass_pct": 99.5, "align": "datums", "section": ["z=12.5"], ...},
+     "callouts": [{"name": "boss top", "point": [12.0, 4.5, 30.0]}],
+     "regions": [{"name": "flange", "center": [0, 0, 5], "radius": 15}]}
 
 ``options`` are exactly the options of ``scanqc inspect`` (the request model every front end shares:
 tolerance band, pass share, units, alignment method, features and GD&T, sections, flexible, ...),
 validated by it; ``cad`` is relative to the plan file. A plan's characteristics (the statistics,
-every feature and every GD&T item of the part) follow from the CAD and the options. A field the
-plan does not know, or a bad value, is refused with the field's name.
+every feature and every GD&T item of the part) follow from the CAD and the options; ``callouts``
+(named CAD-frame points: the deviation there, on every part's report too) and ``regions`` (named
+balls: their mean and largest |deviation|) add named ones. A field the plan does not know, or a bad
+value, is refused with the field's name.
 """
 
 from __future__ import annotations
@@ -19,7 +23,20 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from ..requests import InspectOptions, RequestError, problem
 
-TOP = ("name", "version", "cad", "options")
+TOP = ("name", "version", "cad", "options", "callouts", "regions")
+
+
+class Callout(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    name: str = Field(min_length=1, max_length=100)
+    point: tuple[float, float, float]
+
+
+class Region(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    name: str = Field(min_length=1, max_length=100)
+    center: tuple[float, float, float]
+    radius: float = Field(gt=0, allow_inf_nan=False)
 
 
 class Plan(BaseModel):
@@ -29,6 +46,16 @@ class Plan(BaseModel):
     version: int = Field(1, ge=1)
     cad: str = Field(min_length=1, description="the nominal, relative to the plan file (or absolute)")
     options: InspectOptions
+    callouts: tuple[Callout, ...] = ()
+    regions: tuple[Region, ...] = ()
+
+    @field_validator("callouts", "regions")
+    @classmethod
+    def _unique(cls, v):
+        names = [x.name for x in v]
+        if len(set(names)) != len(names):
+            raise ValueError("names must be unique")
+        return v
 
     @field_validator("options", mode="before")
     @classmethod

@@ -37,12 +37,25 @@ def inspect_part(plan: Plan, plan_file: Path, scan: Path, *, given: dict, db: Op
     cad = plan.cad_path(plan_file)
     from registration import load_mesh
 
-    mesh = cad_mesh if cad_mesh is not None else load_mesh(cad)
-    result, summ = inspect_files(req, scan, cad, out=out, cad_mesh=mesh, on_progress=on_progress)
+    from ..tasks import report_inspection
+    from .characteristics import named
+
+    from ..outputs import writable_dir
+    from ..tasks import repaired_cad
+
+    if out is not None:
+        writable_dir(out, create=False)  # before the work, as for any inspection
+    mesh, repair = repaired_cad(cad_mesh if cad_mesh is not None else load_mesh(cad), req, on_progress)
+    result, summ = inspect_files(req.model_copy(update={"repair_cad": False}), scan, cad, out=None, cad_mesh=mesh,
+                                 on_progress=on_progress)
+    extra, callouts = named(plan, result)
+    if out is not None or repair:  # the report, with the plan's callouts on it (and what --repair-cad did)
+        summ = report_inspection(result, req, mesh, out=out, scan_name=Path(scan).name, cad_name=Path(cad).name,
+                                 callouts=callouts, on_progress=on_progress, cad_repair=repair)
     part = req.part or Path(scan).stem
     store = ResultStore(db or default_db(plan_file))
     row = store.add(plan=plan, part=part, scan=str(scan), status=result.status, verdict=result.verdict, reason=result.reason,
-                    chars=characteristics(result, summ, mesh.vertices), summary=None)
+                    chars=characteristics(result, summ, mesh.vertices) + extra, summary=None)
     summ["plan"] = {"name": plan.name, "version": plan.version, "db": str(store.path), "part": part, "row": row}
     return result, summ, row
 
