@@ -184,17 +184,20 @@ def test_the_production_tab_saves_a_plan_runs_it_and_shows_its_trends(tmp_path, 
     req = build(InspectRequest, tolerance=0.004, scan_units="inch", cad_units="inch", features=False)
     f = production.save_plan(tmp_path / "plans", "bracket line", cad, req)
     assert production.plans(tmp_path / "plans") == {"bracket line": f}
-    assert production.save_plan(tmp_path / "plans", "bracket line", cad, req) == f
+    mark = st.inspection.points_cad[0]
+    assert production.save_plan(tmp_path / "plans", "bracket line", cad, req, callouts=[("callout 1", mark)]) == f
     from app.production.plan import read_plan
 
     plan = read_plan(f)
     assert plan.version == 2 and plan.options.tolerance == 0.004 and (f.parent / plan.cad).is_file()
+    assert plan.callouts[0].name == "callout 1" and np.allclose(plan.callouts[0].point, mark)
     for part in ("S-1", "S-2", "S-3"):
         r, summ = production.run_plan(f, scan, tmp_path / "db", part=part)
         assert r.ok and summ["plan"]["part"] == part
     t = production.plan_trends(tmp_path / "db", "bracket line")
     assert [p["part"] for p in t["parts"]] == ["S-1", "S-2", "S-3"]
     assert "3 parts" in production.trends_text(t)
+    assert "callout callout 1" in {c["name"] for c in t["characteristics"]}  # measured on every part
     with pytest.raises(ParameterError):
         scan.path = ""
         production.run_plan(f, scan, tmp_path / "db")

@@ -13,10 +13,10 @@ from registration import ParameterError
 from ..requests import InspectOptions, InspectRequest
 
 
-def save_plan(folder: Path, name: str, cad, req: InspectRequest) -> Path:
-    """The plan ``name`` (version raised when it exists) from the inspection's request and the CAD item's
-    file, copied beside it; returns the plan file."""
-    from ..production.plan import Plan, read_plan, write_plan
+def save_plan(folder: Path, name: str, cad, req: InspectRequest, callouts=()) -> Path:
+    """The plan ``name`` (version raised when it exists) from the inspection's request, the CAD item's
+    file (copied beside it) and the callouts placed ((name, CAD-frame point) pairs); returns the plan file."""
+    from ..production.plan import Callout, Plan, read_plan, write_plan
     from ..requests import RequestError
 
     if not cad.path or not Path(cad.path).is_file():
@@ -29,7 +29,8 @@ def save_plan(folder: Path, name: str, cad, req: InspectRequest) -> Path:
     shutil.copyfile(cad.path, cad_file)
     options = InspectOptions(**req.model_dump(exclude={"init"}))
     try:
-        plan = Plan(name=name, version=version, cad=cad_file.name, options=options)
+        plan = Plan(name=name, version=version, cad=cad_file.name, options=options,
+                    callouts=tuple(Callout(name=n, point=tuple(float(v) for v in p)) for n, p in callouts))
     except Exception as exc:  # pydantic's ValidationError: the name's rules
         raise RequestError(f"plan name: {exc.errors()[0]['msg'] if hasattr(exc, 'errors') else exc}") from None
     write_plan(plan, f)
@@ -101,9 +102,10 @@ class ProductionPanel:
         st = self.state
         cad = st.by_name(self.h.cad_sel.value)
         name = self.h.plan_name.value.strip() or Path(cad.name).stem
-        f = save_plan(self._plans_dir, name, cad, self.inspect_request())
+        marks = [(c.note, c.point) for c in st.callouts]
+        f = save_plan(self._plans_dir, name, cad, self.inspect_request(), callouts=marks)
         self._refresh_plans(select=name)
-        self.notify("Plan saved", f"{name}: the Inspect tab's settings and {cad.name}, in {f.parent}")
+        self.notify("Plan saved", f"{name}: the Inspect tab's settings, {cad.name} and {len(marks)} callout(s), in {f.parent}")
 
     def _run_plan(self) -> None:
         name = self.h.plan_sel.value
