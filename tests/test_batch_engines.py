@@ -88,3 +88,24 @@ def test_the_api_runs_its_jobs_on_ray(tmp_path):
         job = _wait(c, f"/api/inspections/{r.json()['id']}")
         assert job["status"] == "done" and job["result"]["status"] == "ok", job
         assert c.get(f"/api/inspections/{job['id']}/summary.json").status_code == 200
+
+
+def test_api_jobs_shipped_through_the_object_store(tmp_path):
+    """--ray-ship: the uploads go to the task through Ray's object store and the job's files come back the
+    same way (a node without the server's disk): the job ends done and its report is served."""
+    from fastapi.testclient import TestClient
+
+    from app.api import create_app
+
+    from .test_api import _wait
+
+    app = create_app(data_dir=str(tmp_path / "api"), engine="ray", ray_ship=True)
+    with TestClient(app) as c:
+        files = {"scan": ("s.ply", SCAN.read_bytes()), "cad": ("c.stl", (SAMPLES / "cad" / "featuretype.STL").read_bytes())}
+        r = c.post("/api/inspections", files=files, data={"tolerance": "0.01", "features": "false"})
+        assert r.status_code == 202, r.text
+        job = _wait(c, f"/api/inspections/{r.json()['id']}")
+        assert job["status"] == "done" and job["result"]["status"] == "ok", job
+        pdf = c.get(f"/api/inspections/{job['id']}/report.pdf")
+        assert pdf.status_code == 200 and pdf.content[:4] == b"%PDF"
+        assert c.get(f"/api/inspections/{job['id']}/deviations.csv").text.startswith("x,y,z,deviation")

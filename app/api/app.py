@@ -24,7 +24,7 @@ def default_data_dir() -> Path:
 
 def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: str = "127.0.0.1", token: str | None = None,
           workers: int | None = None, max_pending: int | None = None, engine: str = "local",
-          ray_address: str | None = None) -> FastAPI:
+          ray_address: str | None = None, ray_ship: bool = False) -> FastAPI:
     from registration import __version__
     from registration.io import available_formats
 
@@ -37,7 +37,7 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
     if host not in LOOPBACK and not token:
         raise ValueError("an API token is required when binding beyond loopback (--token or SCANQC_API_TOKEN)")
     store = JobStore(Path(data_dir) if data_dir else default_data_dir(), workers=workers, max_pending=max_pending,
-                     engine=engine, ray_address=ray_address)
+                     engine=engine, ray_address=ray_address, ray_ship=ray_ship)
     formats = available_formats()
 
     @asynccontextmanager

@@ -34,10 +34,10 @@ def _connect(db: Path) -> sqlite3.Connection:
 
 class JobStore:
     def __init__(self, data_dir: Path, *, workers: int | None = None, max_pending: int | None = None,
-                 engine: str = "local", ray_address: str | None = None) -> None:
+                 engine: str = "local", ray_address: str | None = None, ray_ship: bool = False) -> None:
         if engine not in ("local", "ray"):
             raise ValueError(f"--engine must be local or ray, got {engine!r}")
-        self.engine, self.ray_address = engine, ray_address
+        self.engine, self.ray_address, self.ray_ship = engine, ray_address, ray_ship
         self.dir = Path(data_dir)
         (self.dir / "jobs").mkdir(parents=True, exist_ok=True)
         self.db = self.dir / "scanqc.sqlite"
@@ -66,7 +66,7 @@ class JobStore:
         if self.engine == "ray":
             from .ray_pool import RayPool
 
-            return RayPool(self.ray_address)
+            return RayPool(self.ray_address, ship=self.ray_ship)
 
         from .workers import watch_parent
 

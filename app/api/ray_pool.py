@@ -12,9 +12,10 @@ RETRIES = 3
 class RayPool:
     _broken = False  # the job store's check of a process pool; Ray replaces its own workers
 
-    def __init__(self, address: str | None = None) -> None:
+    def __init__(self, address: str | None = None, *, ship: bool = False) -> None:
         import ray
 
+        self.ship = ship  # inputs and outcomes through the object store (nodes without the server's disk)
         self._started = not ray.is_initialized()
         if self._started:
             env = {"env_vars": {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}}
@@ -35,10 +36,36 @@ class RayPool:
     def submit(self, fn, *args):
         import ray
 
+        if self.ship:
+            return self._submit_shipped(fn, *args)
         task = self._tasks.get(fn)
         if task is None:
             task = self._tasks[fn] = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=False)(fn)
         return task.remote(*args).future()
+
+    def _submit_shipped(self, fn, db: str, job_id: str, folder: str, paths: list[str], params: dict):
+        """The job on any node: its uploads in the object store, its outcome kept here before the future ends."""
+        from concurrent.futures import Future
+
+        import ray
+
+        from .ray_ship import keep, pack, run_shipped
+
+        task = self._tasks.get("shipped")
+        if task is None:
+            task = self._tasks["shipped"] = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=False)(run_shipped)
+        inner = task.remote(fn, job_id, params, ray.put(pack(paths))).future()
+        outer: Future = Future()
+
+        def done(f) -> None:
+            try:
+                keep(db, job_id, folder, f.result())
+                outer.set_result(None)
+            except BaseException as exc:  # the job store's callback reports it (the job ends failed)
+                outer.set_exception(exc)
+
+        inner.add_done_callback(done)
+        return outer
 
     def shutdown(self, wait: bool = False, cancel_futures: bool = False) -> None:
         import ray

@@ -69,6 +69,9 @@ def api(
                                "on a Ray cluster; the data folder must be on storage its nodes share)."),
     ray_address: Optional[str] = typer.Option(None, "--ray-address", help="With --engine ray: an existing cluster (auto, "
                                               "ray://host:port); default: a local one started with the server."),
+    ray_ship: bool = typer.Option(False, "--ray-ship", help="With --engine ray: send each job's uploads and bring its "
+                                  "outputs back through Ray's object store (nodes that do not share the data folder; "
+                                  "progress then shows when a job ends)."),
 ) -> None:
     """Start the REST API alone (OpenAPI docs at /docs)."""
     from ..serve import PortBusy, check_port, start_api, wait_forever
@@ -78,7 +81,8 @@ def api(
     try:
         check_port(host, port, "API")
         server = start_api(host, port, max_upload_mb=max_upload_mb, host=host, token=token,
-                           data_dir=None if data_dir is None else str(data_dir), engine=engine, ray_address=ray_address)
+                           data_dir=None if data_dir is None else str(data_dir), engine=engine, ray_address=ray_address,
+                           ray_ship=ray_ship)
     except (PortBusy, ValueError, OSError) as exc:
         fail_input(str(exc))
     typer.echo(f"ScanQC API: http://{_url_host(host)}:{port}/docs")
