@@ -58,15 +58,14 @@ async def create_inspection(
                         run_inspection)
 
 
-async def _by_plan(options: InspectForm, scan, cad, init, c: Context) -> dict:
+def plan_params(options: InspectForm, c: Context) -> dict:
+    """A job's parameters from the plan the form names (its request, CAD name, files); 422 when the form
+    sets what the plan fixes, 404 for an unknown plan. One place for inspections and batches."""
     from ..production.plan import read_plan
     from ..production.run import plan_request
     from ..requests import RequestError
     from .plans import plan_file, results_dir
-    from .workers import run_inspection
 
-    if cad is not None or init is not None:
-        raise HTTPException(422, "plan: the plan has the CAD and the alignment; upload only the scan")
     path = plan_file(c, options.plan)
     given = {k: v for k, v in options.model_dump(exclude={"plan"}).items() if v != InspectOptions.model_fields[k].default}
     try:
@@ -74,8 +73,16 @@ async def _by_plan(options: InspectForm, scan, cad, init, c: Context) -> dict:
         req = plan_request(plan, given)
     except RequestError as exc:
         raise HTTPException(422, str(exc)) from None
-    params = {"request": req.model_dump(), "scan_name": upload_name(scan, "scan"), "cad_name": Path(plan.cad).name,
-              "plan": {"file": str(path), "db": str(results_dir(c)), "given": given}}
+    return {"request": req.model_dump(), "cad_name": Path(plan.cad).name,
+            "plan": {"file": str(path), "db": str(results_dir(c)), "given": given}}
+
+
+async def _by_plan(options: InspectForm, scan, cad, init, c: Context) -> dict:
+    from .workers import run_inspection
+
+    if cad is not None or init is not None:
+        raise HTTPException(422, "plan: the plan has the CAD and the alignment; upload only the scan")
+    params = {**plan_params(options, c), "scan_name": upload_name(scan, "scan")}
     return await launch(c, "inspection", params, [(scan, "scan", c.point_exts, "scan")], run_inspection)
 
 
@@ -148,19 +155,6 @@ async def _batch_base(options: InspectForm, cad, c: Context) -> tuple[dict, bool
             raise HTTPException(422, "cad: an upload is required (or a plan)")
         req = request_model(InspectRequest, InspectOptions(**options.model_dump(exclude={"plan"})))
         return {"request": req.model_dump(), "cad_name": upload_name(cad, "cad")}, False
-    from ..production.plan import read_plan
-    from ..production.run import plan_request
-    from ..requests import RequestError
-    from .plans import plan_file, results_dir
-
     if cad is not None:
         raise HTTPException(422, "plan: the plan has the CAD; upload only the scans")
-    path = plan_file(c, options.plan)
-    given = {k: v for k, v in options.model_dump(exclude={"plan"}).items() if v != InspectOptions.model_fields[k].default}
-    try:
-        plan = read_plan(path)
-        req = plan_request(plan, given)
-    except RequestError as exc:
-        raise HTTPException(422, str(exc)) from None
-    return {"request": req.model_dump(), "cad_name": Path(plan.cad).name,
-            "plan": {"file": str(path), "db": str(results_dir(c)), "given": given}}, True
+    return plan_params(options, c), True

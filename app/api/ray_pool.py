@@ -13,17 +13,10 @@ class RayPool:
     _broken = False  # the job store's check of a process pool; Ray replaces its own workers
 
     def __init__(self, address: str | None = None, *, ship: bool = False) -> None:
-        import ray
-
         self.ship = ship  # inputs and outcomes through the object store (nodes without the server's disk)
-        self._started = not ray.is_initialized()
-        if self._started:
-            env = {"env_vars": {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}}
-            kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=False, runtime_env=env)
-            if address:
-                ray.init(address=address, **kw)
-            else:
-                ray.init(num_cpus=2, object_store_memory=100 * 2**20, **kw)
+        from ..production.engines import start_ray
+
+        self._started = start_ray(address)
         self._tasks: dict = {}
         self.address = address or "local (started)"
 

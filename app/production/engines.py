@@ -58,19 +58,29 @@ def run_local(jobs: list[PartJob], say) -> tuple[list[dict], dict]:
     return rows, {"engine": "local", "workers": 1}
 
 
+def start_ray(address: Optional[str] = None) -> bool:
+    """Join the cluster at ``address`` (auto, ray://host:port) or start a local one of two CPUs with a small
+    object store; single-threaded numerics in its workers (one task a CPU). True when this call started
+    Ray (the caller then shuts it down)."""
+    import ray
+
+    if ray.is_initialized():
+        return False
+    env = {"env_vars": {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}}
+    kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=False, runtime_env=env)
+    if address:
+        ray.init(address=address, **kw)
+    else:
+        ray.init(num_cpus=2, object_store_memory=100 * 2**20, **kw)
+    return True
+
+
 def run_ray(jobs: list[PartJob], say, *, address: Optional[str] = None) -> tuple[list[dict], dict]:
     """One task per part; progress as tasks finish; a part whose task fails after its retries is a row
     with status "failed" and the reason (never dropped)."""
     import ray
 
-    started = not ray.is_initialized()
-    if started:
-        env = {"env_vars": {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}}
-        kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=False, runtime_env=env)
-        if address:
-            ray.init(address=address, **kw)
-        else:
-            ray.init(num_cpus=2, object_store_memory=100 * 2**20, **kw)
+    started = start_ray(address)
     try:
         task = ray.remote(num_cpus=1, max_retries=RAY_RETRIES, retry_exceptions=False)(part_outcome)
         refs = {task.remote(job): job for job in jobs}
