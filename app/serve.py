@@ -42,20 +42,23 @@ def start_api(bind: str, port: int, **settings):
 
 
 def start_ui(host: str, port: int, *, demo: bool, max_upload_mb: float, token: str | None = None, data_roots=(),
-             production_dir: str | None = None):
-    """The viser UI; with a token every page and websocket request must carry it (see app.ui.gate)."""
+             production_dir: str | None = None, inbox=None, api_port: int | None = None):
+    """The viser UI; with a token every page and websocket request must carry it (see app.ui.gate);
+    with an upload inbox (:mod:`app.uploads`) and the API's port the page uploads over HTTP."""
     import viser
 
     from .ui import UiApp
     from .ui.gate import install
+    from .ui.page import Page
 
-    if token:
-        install(port, token)
+    if token or inbox is not None:
+        install(port, token, Page() if inbox is not None else None)
     server = viser.ViserServer(host=host, port=port, verbose=False)
     if server.get_port() != port:  # viser took another port: refuse, as the user asked for this one
         server.stop()
         raise PortBusy(f"UI port {port} on {host} is not free")
-    ui = UiApp(server, demo=demo, max_upload_mb=max_upload_mb, data_roots=data_roots, production_dir=production_dir)
+    ui = UiApp(server, demo=demo, max_upload_mb=max_upload_mb, data_roots=data_roots, production_dir=production_dir,
+               uploads=None if inbox is None else (inbox, api_port))
     return server, ui
 
 

@@ -1,8 +1,6 @@
 """CAD-vs-scan inspection: units -> best fit (global + robust point-to-plane against the CAD's
 triangles) -> signed deviation of every scan point -> statistics, verdict, worst regions.
-
-    result = inspect(load_points("scan.ply"), load_mesh("part.stl"), config=InspectConfig(Tolerance.symmetric(0.1)))
-"""
+    result = inspect(load_points("scan.ply"), load_mesh("part.stl"), config=InspectConfig(Tolerance.symmetric(0.1)))"""
 
 from __future__ import annotations
 
@@ -291,12 +289,14 @@ def resolve_symmetry(
 
 def inspect(
     scan, cad: Mesh, *, config: InspectConfig, T_init: Transform | None = None, seed: int = 0,
-    on_progress: Progress | None = None,
+    on_progress: Progress | None = None, on_preview=None,
 ) -> InspectionResult:
     """Inspect a scan (PointCloud or (N, 3) array) against a CAD mesh. See the module docstring.
 
         units -> best fit (global + surface fit + symmetric twins, or from T_init) -> trust -> deviations -> verdict
-    """
+
+    ``on_preview(T_cad_scan, deviations)`` is called once a trusted best fit's map is measured, before the
+    features, GD&T and verdict (a front end draws it early), where it is final: best-fit reference, rigid part."""
     t0 = time.perf_counter()
     say = on_progress or (lambda stage, frac, msg: None)
     P, name, units = _scan_in_cad_units(scan, cad, config)
@@ -310,6 +310,8 @@ def inspect(
     X = apply(fit.T, P)
     field_ = surface.signed_distance(X)
     t_f = time.perf_counter()
+    if on_preview and fit.trust.trusted and config.reference == "best-fit" and not config.flexible:
+        on_preview(fit.T, field_.signed if config.signed else field_.distance)
     T, part, note = fit.T, None, ""
     if fit.trust.trusted:
         from .gdt.run import realign

@@ -299,14 +299,23 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
     big = tmp_path / "million.ply"
     save_points(big, PointCloud(P))
     page = _open(browser, plain.url)
+    _set_number(page, "Tolerance +/-", 0.004)  # set up first, as for a line's next part: CAD, tolerance
     _upload(page, SAMPLES / "cad" / "featuretype.STL")
+    chunks = []  # the page's upload requests: over HTTP in chunks, not over viser's websocket
+    page.on("requestfinished", lambda r: chunks.append(time.perf_counter()) if "/api/ui-uploads/" in r.url else None)
+    page.evaluate("""() => { window.__up = new Set();
+        new MutationObserver(() => document.querySelectorAll('em').forEach(e => window.__up.add(e.innerText.trim())))
+            .observe(document.body, {subtree: true, childList: true, characterData: true}); }""")
     t0 = time.perf_counter()
     _upload(page, big)
     t_loaded = time.perf_counter() - t0
+    assert len(chunks) >= big.stat().st_size // (4 << 20), len(chunks)
+    assert "uploading" in page.evaluate("Array.from(window.__up)")  # the tab's progress bar said so as chunks came
+    t_sent = chunks[-1] - t0
     page.get_by_role("tab", name="Inspect").click()
-    _select(page, "Scan", "million.ply")
-    _select(page, "CAD", "featuretype.STL")
-    _set_number(page, "Tolerance +/-", 0.004)
+    # the scan just loaded is the one to inspect, the CAD the only one: nothing to choose
+    assert page.get_by_label("Scan", exact=True).input_value() == "million.ply"
+    assert page.get_by_label("CAD", exact=True).input_value() == "featuretype.STL"
     # every stage the page shows is recorded as the DOM changes (a poll would miss a short stage)
     page.evaluate("""() => { window.__stages = new Set();
         const seen = () => document.querySelectorAll('em').forEach(e => window.__stages.add(e.innerText.trim()));
@@ -316,7 +325,7 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
     # API, same process), and the progress shows several stages
     import urllib.request
 
-    js, api = [], []
+    js, api, heat_at = [], [], None
     deadline = time.time() + 180
     while time.time() < deadline and not page.get_by_text("points within [-0.004, 0.004]").count():
         t = time.perf_counter()
@@ -325,10 +334,13 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
         t = time.perf_counter()
         urllib.request.urlopen(f"http://127.0.0.1:{plain.api_port}/api/health", timeout=30).read()
         api.append(time.perf_counter() - t)
-        time.sleep(0.3)
+        if heat_at is None and _heat_share(page) > 0.02:  # the map is drawn as soon as it is measured
+            heat_at = time.perf_counter()
+        time.sleep(0.1)
     _wait_text(page, "points within [-0.004, 0.004]", timeout=60)
-    total = time.perf_counter() - t0
+    t_verdict = time.perf_counter() - t0
     _until(lambda: _heat_share(page) > 0.02, 60, "the 1 M-point heatmap")
+    total = (heat_at or time.perf_counter()) - t0
     assert page.get_by_text("1,000,000 points").count() >= 1
     stages = {x.split(" (")[0] for x in page.evaluate("Array.from(window.__stages)")}  # "aligning (34%)": the stage in plain words
     assert len(stages & {"aligning", "preparing", "finding the part's pose", "refining the pose", "fitting to the CAD surface",
@@ -336,7 +348,17 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
     # generous bounds (shared machines): a job on the event loop would stall both for its whole 15-30 s
     assert max(api) < 5.0, f"the server stalled {max(api):.1f} s during the job"
     assert max(js) < 10.0, f"the page stalled {max(js):.1f} s during the job"
-    print(f"\n1 M points: upload+load {t_loaded:.1f} s, upload to heatmap {total:.1f} s; during the job the slowest "
+    # level of detail: zoomed in, the scan's own points fill the view, in the heatmap's colours
+    page.get_by_role("tab", name="Files").click()
+    box = _canvas_box(page)
+    page.mouse.move(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.5)
+    for _ in range(12):
+        page.mouse.wheel(0, -300)
+    _wait_text(page, " in view", timeout=60)
+    _until(lambda: _heat_share(page) > 0.02, 30, "the heatmap of the detail")
+    print(f"\n1 M points: upload {t_sent:.1f} s in {len(chunks)} chunks, upload+load {t_loaded:.1f} s, upload to heatmap "
+          f"{total:.1f} s (heatmap {total - t_sent:.1f} s after the upload's end, verdict and features {t_verdict:.1f} s "
+          f"after its start); during the job the slowest "
           f"server reply {max(api):.2f} s, slowest page reply {max(js):.2f} s, stages seen {sorted(stages)}")
     page.close()
 

@@ -24,11 +24,11 @@ def default_data_dir() -> Path:
 
 def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: str = "127.0.0.1", token: str | None = None,
           workers: int | None = None, max_pending: int | None = None, engine: str = "local",
-          ray_address: str | None = None, ray_ship: bool = False) -> FastAPI:
+          ray_address: str | None = None, ray_ship: bool = False, ui_inbox=None) -> FastAPI:
     from registration import __version__
     from registration.io import available_formats
 
-    from . import alignments, inspections, plans, rgbd, stitches
+    from . import alignments, inspections, plans, rgbd, stitches, ui_uploads
     from .context import Context
     from .jobs import JobStore
     from .models import Health
@@ -50,8 +50,9 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
     api.state.ctx = Context(store=store, limit=int(max_upload_mb * 1024 * 1024), max_upload_mb=max_upload_mb,
                             point_exts=frozenset(formats["points"]) | frozenset(formats["mesh"]),
                             mesh_exts=frozenset(formats["mesh"]))
-    _guard(api, token, api.state.ctx)
-    api.add_middleware(BodyLimit, limit=api.state.ctx.limit + 64 * 1024, max_upload_mb=max_upload_mb)
+    _guard(api, token, api.state.ctx, open_prefix=None if ui_inbox is None else ui_uploads.PREFIX)
+    api.add_middleware(BodyLimit, limit=api.state.ctx.limit + 64 * 1024, max_upload_mb=max_upload_mb,
+                       open_prefix=None if ui_inbox is None else ui_uploads.PREFIX)
 
     @api.exception_handler(RequestValidationError)
     async def invalid(_request: Request, exc: RequestValidationError):
@@ -66,6 +67,8 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
 
     for module in (inspections, alignments, stitches, rgbd, plans):
         api.include_router(module.router)
+    if ui_inbox is not None:  # scanqc serve: the UI page's chunked uploads (their key is the credential)
+        api.include_router(ui_uploads.router_for(ui_inbox))
     _flat_form_schemas(api)
     return api
 
@@ -98,17 +101,20 @@ def _flat_form_schemas(api: FastAPI) -> None:
     api.openapi = openapi
 
 
-def _guard(api: FastAPI, token: str | None, c) -> None:
-    """Token on every request but health (when one is set); a declared body past the limit is 413."""
+def _guard(api: FastAPI, token: str | None, c, open_prefix: str | None = None) -> None:
+    """Token on every request but health and the UI page's uploads (when one is set); a declared body
+    past the limit is 413 (for the page's uploads a chunk's own limit: the whole file's is the inbox's)."""
+    from .ui_uploads import MAX_CHUNK
 
     @api.middleware("http")
     async def guard(request: Request, call_next):
-        if token and request.url.path != "/api/health":
+        path = request.url.path
+        if token and path != "/api/health" and not (open_prefix and path.startswith(open_prefix)):
             given = request.headers.get("authorization", "").removeprefix("Bearer ").strip()
             if not hmac.compare_digest(given.encode("utf-8", "surrogateescape"), token.encode("utf-8", "surrogateescape")):
                 return JSONResponse({"detail": "missing or wrong API token (Authorization: Bearer ...)"}, status_code=401)
-        size = request.headers.get("content-length")
-        if size is not None and size.isdigit() and int(size) > c.limit + 64 * 1024:
+        size, chunk = request.headers.get("content-length"), open_prefix and path.startswith(open_prefix)
+        if size is not None and size.isdigit() and int(size) > (MAX_CHUNK if chunk else c.limit) + 64 * 1024:
             return JSONResponse({"detail": f"upload larger than the {c.max_upload_mb:g} MB limit"}, status_code=413)
         return await call_next(request)
 
@@ -117,12 +123,12 @@ class BodyLimit:
     """Refuse a request body past the limit as its bytes arrive (413), whatever its headers say: a
     chunked upload has no Content-Length, and without this it would be on disk before the check."""
 
-    def __init__(self, app, *, limit: int, max_upload_mb: float) -> None:
-        self.app, self.limit, self.mb = app, limit, max_upload_mb
+    def __init__(self, app, *, limit: int, max_upload_mb: float, open_prefix: str | None = None) -> None:
+        self.app, self.limit, self.mb, self.open_prefix = app, limit, max_upload_mb, open_prefix
 
     async def __call__(self, scope, receive, send):
-        if scope["type"] != "http":
-            return await self.app(scope, receive, send)
+        if scope["type"] != "http" or (self.open_prefix and scope["path"].startswith(self.open_prefix)):
+            return await self.app(scope, receive, send)  # the page's chunks: their route reads at most MAX_CHUNK
         seen, started = 0, False
 
         async def counted():

@@ -32,6 +32,7 @@ def serve(
 
     from ..api.app import LOOPBACK
     from ..serve import PortBusy, check_port, start_api, start_ui, wait_forever
+    from ..uploads import UploadInbox
 
     token = token or os.environ.get("SCANQC_API_TOKEN")
     roots = list(data_root) if data_root else ([Path.cwd()] if host in LOOPBACK else [])
@@ -42,10 +43,12 @@ def serve(
             raise PortBusy("--max-upload-mb must be in (0, 1000000]")
         check_port(host, port, "UI")
         check_port(host, api_port, "API")
+        inbox = UploadInbox(int(max_upload_mb * 2**20), ui_port=port)  # the page's uploads, over HTTP to the API's port
         api = start_api(host, api_port, max_upload_mb=max_upload_mb, host=host, token=token,
-                        data_dir=None if data_dir is None else str(data_dir))
+                        data_dir=None if data_dir is None else str(data_dir), ui_inbox=inbox)
         ui_server, ui = start_ui(host, port, demo=demo, max_upload_mb=max_upload_mb, token=token, data_roots=roots,
-                                 production_dir=None if data_dir is None else str(Path(data_dir) / "ui-production"))
+                                 production_dir=None if data_dir is None else str(Path(data_dir) / "ui-production"),
+                                 inbox=inbox, api_port=api_port)
     except (PortBusy, ValueError, OSError) as exc:
         fail_input(str(exc))
     typer.echo(f"ScanQC UI:  http://{_url_host(host)}:{port}" + ("/?token=<your token>" if token else ""))

@@ -13,7 +13,7 @@ from ..requests import InspectRequest, StitchRequest
 from .state import Item, WorkspaceState, spacing_hint
 
 
-def inspect_items(state: WorkspaceState, scan: Item, cad: Item, req: InspectRequest, *, on_progress=None):
+def inspect_items(state: WorkspaceState, scan: Item, cad: Item, req: InspectRequest, *, on_progress=None, on_preview=None):
     """Inspect ``scan`` against ``cad``; a trusted fit moves the scan onto the CAD (undoable)."""
     from registration import ParameterError, PointCloud
     from registration.inspect import inspect
@@ -21,7 +21,8 @@ def inspect_items(state: WorkspaceState, scan: Item, cad: Item, req: InspectRequ
     if scan.cloud is None or cad.mesh is None:
         raise ParameterError("pick a scan (point cloud) and a CAD (mesh) to inspect")
     cloud = PointCloud(scan.cloud.points, None, None, scan.name)
-    r = inspect(cloud, cad.mesh, config=req.to_config(), T_init=req.T_init(), seed=req.seed, on_progress=on_progress)
+    r = inspect(cloud, cad.mesh, config=req.to_config(), T_init=req.T_init(), seed=req.seed, on_progress=on_progress,
+                on_preview=on_preview)
     state.set_inspection(r, scan, cad)
     if r.ok:
         state.move(scan, cad.T @ r.T_cad_scan)

@@ -13,9 +13,9 @@ class UiApp:
     """Builds a workspace for every browser tab of one viser server; a closed tab's files go with it."""
 
     def __init__(self, server, *, demo: bool = False, max_upload_mb: float = 512.0, work_dir: str | None = None,
-                 production_dir: str | None = None,
-                 data_roots=()):
+                 production_dir: str | None = None, data_roots=(), uploads=None):
         self.server = server
+        self.uploads = uploads  # (app.uploads.UploadInbox, the API's port): the page uploads over HTTP
         self.demo = demo
         self.data_roots = tuple(Path(r).resolve() for r in data_roots)  # where "Open path" may read
         self.max_upload_bytes = int(max_upload_mb * 1024 * 1024)
@@ -57,6 +57,7 @@ class UiApp:
         with self._lock:
             ws = self.workspaces.pop(client.client_id, None)
         if ws is not None:
+            ws.close()
             shutil.rmtree(ws.dir, ignore_errors=True)
 
 

@@ -1,4 +1,4 @@
-"""The UI's door when it is served beyond loopback: every HTTP request and websocket handshake of the
+"""The UI's door (and its page, :mod:`.page`). Served beyond loopback: every HTTP request and websocket handshake of the
 viser server must carry the token. The browser passes it once (``/?token=...``), gets it back as an
 HttpOnly cookie (a keyed digest, not the token itself) and is redirected to the plain URL; requests
 without it get 401.
@@ -48,8 +48,9 @@ def check(request, token: str):
                     Headers({"Content-Type": "text/plain; charset=utf-8", "Content-Length": str(len(body))}), body)
 
 
-def install(port: int, token: str) -> None:
-    """Gate the websockets server that will listen on ``port`` (call before viser starts it)."""
+def install(port: int, token: str | None = None, page=None) -> None:
+    """Wrap the websockets server that will listen on ``port`` (call before viser starts it): with a
+    token every request must carry it; with a page (:class:`app.ui.page.Page`) ``/`` is that page."""
     import websockets.asyncio.server as wss
 
     original = getattr(wss.serve, "_scanqc_original", wss.serve)
@@ -58,13 +59,16 @@ def install(port: int, token: str) -> None:
         if port_ != port:
             return original(handler, host, port_, *args, process_request=process_request, **kwargs)
 
-        def gated(connection, request):
-            refused = check(request, token)
+        def wrapped(connection, request):
+            refused = check(request, token) if token else None
             if refused is not None:
                 return refused
+            own = page.response(request) if page is not None else None
+            if own is not None:
+                return own
             return None if process_request is None else process_request(connection, request)
 
-        return original(handler, host, port_, *args, process_request=gated, **kwargs)
+        return original(handler, host, port_, *args, process_request=wrapped, **kwargs)
 
     serve._scanqc_original = original  # type: ignore[attr-defined]
     wss.serve = serve

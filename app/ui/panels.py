@@ -51,6 +51,8 @@ class InspectPanel:
             units.value = self.state.by_name(selector.value).units
 
     def _inspect_now(self) -> None:
+        from registration.transforms import translation
+
         st = self.state
         scan, cad = st.by_name(self.h.scan_sel.value), st.by_name(self.h.cad_sel.value)
         req = self.inspect_request()
@@ -58,7 +60,9 @@ class InspectPanel:
         t0 = time.perf_counter()
         with self.lock:
             old = st.inspection_items
-        r = actions.inspect_items(st, scan, cad, req, on_progress=self.say)
+        D = lambda T: translation(-st.world_origin) @ cad.T @ T @ translation(scan.origin)  # noqa: E731 - display pose
+        r = actions.inspect_items(st, scan, cad, req, on_progress=self.say, on_preview=lambda T, dev: scene.preview_heat(
+            self.views[scan.id], scan, D(T), dev, req.tolerance_band(), float(self.h.range.value)))
         with self.lock:
             if old and old[0] in st.items:
                 self.redraw(st.items[old[0]])  # the previous heatmap goes
@@ -98,6 +102,7 @@ class InspectPanel:
         if r.ok:
             scan.heat = scene.heat_colors(r, scan, rng)
             self.views[scan.id].geom.colors = scan.heat
+            self.refresh_detail(scan)
             h.colorbar.image = h.legend_bar.image = colorbar_image(r.tolerance, rng, unit=scene.unit_of(r))
             h.legend_text.content = scene.legend_text(r, scan.name, rng)
             h.hist.figure = scene.histogram(r.deviations, r.tolerance, rng, unit=scene.unit_of(r))

@@ -31,6 +31,8 @@ class ItemView:
     node: object = None
     geom: object = None
     gui: list = field(default_factory=list)
+    detail: object = None  # the full-resolution points in view (app.ui.lod), under the same node
+    count: object = None  # the panel's line saying how many points there are and how many are drawn
 
 
 def draw(scene, item, D: np.ndarray) -> ItemView:
@@ -59,14 +61,35 @@ def shaded(item, P: np.ndarray) -> np.ndarray:
     """A plain-coloured scan lit by its normals (Lambert, two-sided), so its shape reads without the CAD
     behind it; a heatmap is never shaded (its colours are the measurement)."""
     if item.shade is None or len(item.shade) != len(P):
-        try:
-            from registration.preprocess import estimate_normals
-
-            n = estimate_normals(np.asarray(P, dtype=np.float64), None, max_nn=16)
-            item.shade = 0.45 + 0.55 * np.abs(n @ (LIGHT / np.linalg.norm(LIGHT)))
-        except Exception:  # noqa: BLE001 - a display nicety: flat colour when normals cannot be had
-            item.shade = np.ones(len(P))
+        item.shade = _light(P)
     return np.clip(np.asarray(item.color, float)[None, :] * item.shade[:, None], 0, 255).astype(np.uint8)
+
+
+def shaded_points(item, P: np.ndarray) -> np.ndarray:
+    """:func:`shaded` for other points of the item (its level of detail), not kept."""
+    return np.clip(np.asarray(item.color, float)[None, :] * _light(P)[:, None], 0, 255).astype(np.uint8)
+
+
+def _light(P: np.ndarray) -> np.ndarray:
+    try:
+        from registration.preprocess import estimate_normals
+
+        n = estimate_normals(np.asarray(P, dtype=np.float64), None, max_nn=16)
+        return 0.45 + 0.55 * np.abs(n @ (LIGHT / np.linalg.norm(LIGHT)))
+    except Exception:  # noqa: BLE001 - a display nicety: flat colour when normals cannot be had
+        return np.ones(len(P))
+
+
+def draw_detail(scene, item, view: ItemView, idx, colors) -> None:
+    """The item's level of detail (:mod:`.lod`): its points ``idx`` drawn over its subset, or none."""
+    if view.detail is not None:
+        view.detail.remove()
+        view.detail = None
+    if idx is None or not len(idx):
+        return
+    P = (item.cloud.points[idx] - item.origin).astype(np.float32)
+    view.detail = scene.add_point_cloud(f"/items/{item.id}/detail", P, colors, point_size=item.point_size,
+                                        precision="float32", point_shape="circle", visible=item.visible)
 
 
 def place(view: ItemView, D: np.ndarray) -> None:
@@ -76,9 +99,18 @@ def place(view: ItemView, D: np.ndarray) -> None:
 
 def heat_colors(result, item, rng: float) -> np.ndarray:
     """Per displayed point RGB (uint8) of an inspected scan, the report's colour map."""
-    from ..report.figures import deviation_colors
+    from ..report.figures import deviation_colors_u8
 
-    return (deviation_colors(result.deviations[item.display_idx], result.tolerance, rng) * 255).astype(np.uint8)
+    return deviation_colors_u8(result.deviations[item.display_idx], result.tolerance, rng)
+
+
+def preview_heat(view: ItemView, item, D: np.ndarray, dev: np.ndarray, tol, rng: float) -> None:
+    """An inspection's map drawn as soon as it is measured (``inspect``'s preview): the scan's points
+    coloured and placed on the CAD at display pose ``D``; the result, when it comes, draws it for good."""
+    from ..report.figures import deviation_colors_u8
+
+    view.geom.colors = deviation_colors_u8(dev[item.display_idx], tol, rng)
+    place(view, D)
 
 
 def histogram(dev: np.ndarray, tol, rng: float, *, unit: str = ""):

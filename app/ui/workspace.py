@@ -16,6 +16,7 @@ import numpy as np
 
 from . import scene
 from .handles import build_handles
+from .lod import LevelOfDetail, count_words
 from .panels import AlignPanel, InspectPanel
 from .production import ProductionPanel
 from .state import Item, WorkspaceState, safe_filename
@@ -23,7 +24,7 @@ from .state import Item, WorkspaceState, safe_filename
 log = logging.getLogger(__name__)
 
 
-class Workspace(InspectPanel, AlignPanel, ProductionPanel):
+class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
     """One browser tab's work: items, undo history, the current inspection and its callouts."""
 
     def __init__(self, app, client) -> None:
@@ -34,6 +35,7 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel):
         self.state = WorkspaceState()
         self.views: dict[str, scene.ItemView] = {}
         self.job: threading.Thread | None = None
+        self.pending: list = []  # files that arrived while a job ran: (label, work), run in turn
         self.callout_nodes: list = []
         self.pair_nodes: list = []
         self.gizmo = None
@@ -44,6 +46,38 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel):
         self._wire()
         client.scene.on_click()(self._on_click)
         self._refuse_large_uploads_early()
+        self.upload_key = self._offer_http_uploads()
+
+    def _offer_http_uploads(self) -> str | None:
+        """Register with the server's upload inbox and give this tab's page its key (see app.ui.page):
+        a file picked in the page then comes over HTTP in chunks, not over the websocket."""
+        if self.app.uploads is None:
+            return None
+        inbox, api_port = self.app.uploads
+        key = inbox.register(self)
+        self.client.gui.add_html(f'<span data-scanqc-upload="{key}" data-api-port="{int(api_port)}"></span>')
+        return key
+
+    def close(self) -> None:
+        """The tab is gone: its upload key with it (an unfinished upload's file is removed)."""
+        if self.upload_key is not None:
+            self.app.uploads[0].unregister(self.upload_key)
+
+    # ------------------------------------------------------------------ uploads over HTTP (app.uploads.UploadSink)
+    def upload_path(self, name: str) -> Path:
+        return self.dir / f"{uuid.uuid4().hex[:8]}-{safe_filename(name)}"
+
+    def upload_progress(self, name: str, received: int, size: int) -> None:
+        self.h.progress.visible = True
+        self.h.progress.value = 100.0 * received / size
+        self.h.activity.content = f"*uploading* {safe_filename(name)} ({100 * received / size:.0f}% of {size / 2**20:.1f} MB)"
+
+    def upload_done(self, path: Path, name: str) -> None:
+        self._guard(lambda: self._ingest(path, safe_filename(name)))
+
+    def upload_refused(self, name: str, reason: str) -> None:
+        self.h.progress.visible = False
+        self.notify("Upload refused", reason, error=True)
 
     def _wire(self) -> None:
         h, g = self.h, self._guard
@@ -55,6 +89,7 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel):
         self._wire_inspect()
         self._wire_align()
         self._wire_production()
+        self._wire_lod()
 
     def _refuse_large_uploads_early(self) -> None:
         """Drop an over-limit upload when its first message declares the size, so its bytes are never
@@ -111,11 +146,16 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel):
         self.h.activity.content = f"*{self.STAGES.get(stage, stage)}* ({100 * fraction:.0f}%)"
         log.debug("%s: %s", stage, message)
 
-    def run_job(self, label: str, work) -> None:
-        """Run ``work()`` off the event loop, one job per tab at a time."""
+    def run_job(self, label: str, work, *, queue: bool = False) -> None:
+        """Run ``work()`` off the event loop, one job per tab at a time; with ``queue`` (a file that
+        arrived) it waits for the running job instead of being refused."""
         with self.lock:
             if self.job is not None and self.job.is_alive():
-                self.notify("Busy", "another job of this tab is still running")
+                if queue:
+                    self.pending.append((label, work))
+                    self.notify("Queued", "it runs when the tab's current job ends")
+                else:
+                    self.notify("Busy", "another job of this tab is still running")
                 return
 
             def target():
@@ -127,9 +167,18 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel):
                     self.h.progress.value = 100.0
                     self.h.progress.visible = False
                     log.info("%s took %.2f s", label, time.perf_counter() - t0)
+                    threading.Thread(target=self._next_pending, daemon=True).start()
 
             self.job = threading.Thread(target=target, name=f"scanqc-{label}", daemon=True)
             self.job.start()
+
+    def _next_pending(self) -> None:
+        if self.job is not None:
+            self.job.join()
+        with self.lock:
+            nxt = self.pending.pop(0) if self.pending else None
+        if nxt is not None:
+            self.run_job(*nxt, queue=True)
 
     # ------------------------------------------------------------------ items
     def add_geometry(self, geom, *, name: str, path: str = "", kind: str | None = None, T=None) -> Item:
@@ -138,10 +187,18 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel):
             self.views[item.id] = scene.draw(self.client.scene, item, self.state.display_T(item))
             self._item_gui(item)
             self._refresh_selectors()
+            if item.cloud is not None:  # the scan just loaded is the one to inspect next (the next part of a line)
+                self.h.scan_sel.value = item.name
         return item
 
     def redraw(self, item: Item) -> None:
         scene.draw_geom(self.client.scene, item, self.views[item.id])
+        self.refresh_detail(item)
+
+    def refresh_detail(self, item: Item) -> None:
+        """Its level of detail again (new colours), where one is drawn."""
+        if self.views[item.id].detail is not None:
+            self.refine(item)
 
     def show_pose(self, item: Item) -> None:
         scene.place(self.views[item.id], self.state.display_T(item))
@@ -151,9 +208,7 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel):
         with self.h.items_folder:
             folder = g.add_folder(f"{item.name} [{item.kind}]")
         with folder:
-            n, shown = len(item.points), item.display_idx
-            g.add_markdown(f"{n:,} {'vertices' if item.mesh is not None else 'points'}"
-                           + ("" if shown is None or len(shown) == n else f", {len(shown):,} shown"))
+            self.views[item.id].count = g.add_markdown(count_words(item))
             vis = g.add_checkbox("Visible", initial_value=True)
             col = g.add_rgb("Colour", initial_value=item.color)
             handles = [vis, col]
@@ -176,6 +231,8 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel):
     def set_visible(self, item: Item, v: bool) -> None:
         item.visible = bool(v)
         self.views[item.id].geom.visible = item.visible
+        if self.views[item.id].detail is not None:
+            self.views[item.id].detail.visible = item.visible
         self.views[item.id].gui[1].value = item.visible
 
     def _set_color(self, item: Item, rgb) -> None:
@@ -186,6 +243,8 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel):
     def _set_size(self, item: Item, size: float, words=None) -> None:
         item.point_size = float(size)
         self.views[item.id].geom.point_size = item.point_size
+        if self.views[item.id].detail is not None:
+            self.views[item.id].detail.point_size = item.point_size
         if words is not None:
             words.content = self._size_words(item)
 
@@ -238,13 +297,16 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel):
         if size > limit:
             self.notify("Upload refused", f"{f.name} is {size / 2**20:.0f} MB; the limit is {limit / 2**20:.0f} MB", error=True)
             return
-        dest = self.dir / f"{uuid.uuid4().hex[:8]}-{safe_filename(f.name)}"
+        dest = self.upload_path(f.name)
         dest.write_bytes(f.content)
-        name = safe_filename(f.name)
+        self._ingest(dest, safe_filename(f.name))
+
+    def _ingest(self, dest: Path, name: str) -> None:
+        """An uploaded file (either way) into the scene; a .zip is an RGB-D sequence to reconstruct."""
         if name.lower().endswith(".zip"):  # a zip of an RGB-D sequence's folder
-            self.run_job("rgbd", lambda: self._rgbd(dest, name))
+            self.run_job("rgbd", lambda: self._rgbd(dest, name), queue=True)
             return
-        self.run_job("load", lambda: self._loaded(self.load_file(str(dest), name=name)))
+        self.run_job("load", lambda: self._loaded(self.load_file(str(dest), name=name)), queue=True)
 
     def _open_path(self) -> None:
         path = self.h.path_text.value.strip()

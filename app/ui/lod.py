@@ -1,0 +1,124 @@
+"""Level of detail for scans bigger than the browser is sent: the whole scan shows at once as a seeded
+subset (``state.DISPLAY_POINTS``), and where the camera looks closer the scan's own points fill in.
+
+After the camera rests (a short debounce), each visible scan whose subset leaves points out gets a
+second point cloud under its node: its full-resolution points inside the view cone, up to
+``DETAIL_POINTS`` (a seeded subset of them when there are more), in the same colours as its subset
+(the heatmap where it is inspected). Seen whole (the cone holds most of the scan), the subset is
+what shows and the detail goes. Computations never use the display points: this is drawing only."""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+DETAIL_POINTS = 300_000
+REST_S = 0.35  # the camera has rested this long: refine
+WHOLE = 0.6  # the cone holds more than this share of the scan: it is seen whole, the subset is enough
+
+
+def in_view(P: np.ndarray, eye: np.ndarray, forward: np.ndarray, tan_half: float) -> np.ndarray:
+    """Mask of the points inside the view cone (apex ``eye``, unit axis ``forward``, half-angle's tangent)."""
+    V = P - eye
+    t = V @ forward
+    perp2 = np.einsum("ij,ij->i", V, V) - t * t
+    return (t > 0) & (perp2 <= (t * tan_half) ** 2)
+
+
+def detail_indices(P: np.ndarray, shown: int, eye, forward, tan_half: float, cap: int = DETAIL_POINTS,
+                   seed: int = 0) -> np.ndarray | None:
+    """The indices of ``P`` to draw in detail for this view, or None when the subset of ``shown``
+    points is enough (it is the whole scan, the scan is seen whole, or nothing of it is in view)."""
+    if len(P) <= shown:
+        return None
+    mask = in_view(P, np.asarray(eye, float), np.asarray(forward, float), tan_half)
+    n_in = int(np.count_nonzero(mask))
+    if n_in == 0 or n_in > WHOLE * len(P):
+        return None
+    idx = np.flatnonzero(mask)
+    if len(idx) > cap:
+        idx = np.sort(np.random.default_rng(seed).choice(idx, cap, replace=False))
+    return idx
+
+
+def count_words(item, detail: int = 0) -> str:
+    """The item panel's count: all its points, those drawn, and those the view added."""
+    n, shown = len(item.points), item.display_idx
+    words = f"{n:,} {'vertices' if item.mesh is not None else 'points'}"
+    if shown is not None and len(shown) < n:
+        words += f", {len(shown):,} shown" + (f" + {detail:,} in view" if detail else "")
+    return words
+
+
+class LevelOfDetail:
+    """The workspace's part: refine the drawn scans when the camera rests (a Workspace mixin)."""
+
+    def _wire_lod(self) -> None:
+        self._lod_timer: threading.Timer | None = None
+        self._lod_lock = threading.Lock()
+        self.client.camera.on_update(lambda _cam: self._camera_moved())
+
+    def _camera_moved(self) -> None:
+        with self._lod_lock:
+            if self._lod_timer is not None:
+                self._lod_timer.cancel()
+            self._lod_timer = threading.Timer(REST_S, self._refine_all)
+            self._lod_timer.daemon = True
+            self._lod_timer.start()
+
+    def _camera_cone(self):
+        cam = self.client.camera
+        eye, look = np.asarray(cam.position, float), np.asarray(cam.look_at, float)
+        forward = look - eye
+        if not np.linalg.norm(forward) > 0:
+            return None
+        aspect = float(getattr(cam, "aspect", 1.0) or 1.0)
+        return eye, forward / np.linalg.norm(forward), float(np.tan(cam.fov / 2) * np.hypot(1.0, aspect))
+
+    def _refine_all(self) -> None:
+        try:
+            cone = self._camera_cone()
+            if cone is None:
+                return
+            with self.lock:
+                items = [it for it in self.state.items.values() if it.cloud is not None and it.id in self.views]
+            for item in items:
+                self.refine(item, cone)
+        except Exception:  # noqa: BLE001 - a display nicety must never take the tab down
+            log.exception("level of detail failed")
+
+    def refine(self, item, cone=None) -> None:
+        """Draw (or drop) ``item``'s detail for the current view."""
+        from . import scene
+
+        cone = cone or self._camera_cone()
+        view = self.views.get(item.id)
+        if view is None or cone is None:
+            return
+        idx = None
+        if item.display_idx is not None and item.visible:
+            eye, forward, tan_half = cone
+            D_inv = np.linalg.inv(self.state.display_T(item))  # display frame -> the item's drawn (local) frame
+            eye_f = D_inv[:3, :3] @ eye + D_inv[:3, 3] + item.origin  # -> its file frame
+            idx = detail_indices(item.points, len(item.display_idx), eye_f, D_inv[:3, :3] @ forward, tan_half)
+        colors = self.detail_colors(item, idx) if idx is not None else None
+        with self.lock:
+            if item.id not in self.views:  # removed meanwhile
+                return
+            scene.draw_detail(self.client.scene, item, view, idx, colors)
+            if view.count is not None:
+                view.count.content = count_words(item, 0 if idx is None else len(idx))
+
+    def detail_colors(self, item, idx: np.ndarray) -> np.ndarray:
+        """The detail's colours: the inspected scan's heatmap, else the scan's shaded colour."""
+        from ..report.figures import deviation_colors_u8
+        from . import scene
+
+        r = self.state.inspection
+        if item.heat is not None and r is not None and r.deviations is not None and len(r.deviations) == len(item.points):
+            return deviation_colors_u8(r.deviations[idx], r.tolerance, float(self.h.range.value))
+        return scene.shaded_points(item, item.points[idx] - item.origin)
