@@ -12,7 +12,7 @@ KERNELS = ("none", "huber", "tukey")
 GLOBALS = ("ransac", "fgr", "certified")
 # the inspection's global alignment runs on at most this many scan points (a seeded subset: the coarse
 # pose does not need ten million; the surface fit and the deviations then use the scan as it is)
-ALIGN_POINTS = 1_000_000
+ALIGN_POINTS = 300_000
 FIT_STOP = (1e-6, 1e-4)  # the inspection's surface fit stops below this step: translation (share of the extent), rotation (deg)
 
 

@@ -295,8 +295,9 @@ def inspect(
 
         units -> best fit (global + surface fit + symmetric twins, or from T_init) -> trust -> deviations -> verdict
 
-    ``on_preview(T_cad_scan, deviations)`` is called once a trusted best fit's map is measured, before the
-    features, GD&T and verdict (a front end draws it early), where it is final: best-fit reference, rigid part."""
+    ``on_preview(T_cad_scan, measure)``: once a trusted best fit is found, before the map, features, GD&T and
+    verdict, where the map will be final (best-fit reference, rigid part); ``measure(idx)`` gives those scan
+    points' deviations at once (a front end draws the points it shows early)."""
     t0 = time.perf_counter()
     say = on_progress or (lambda stage, frac, msg: None)
     P, name, units = _scan_in_cad_units(scan, cad, config)
@@ -308,10 +309,10 @@ def inspect(
     t_d = time.perf_counter()
     say("deviation", 0.75, f"signed distance of {len(P)} points to {len(cad.faces)} triangles")
     X = apply(fit.T, P)
+    if on_preview and fit.trust.trusted and config.reference == "best-fit" and not config.flexible:
+        on_preview(fit.T, lambda idx: getattr(surface.signed_distance(X[idx]), "signed" if config.signed else "distance"))
     field_ = surface.signed_distance(X)
     t_f = time.perf_counter()
-    if on_preview and fit.trust.trusted and config.reference == "best-fit" and not config.flexible:
-        on_preview(fit.T, field_.signed if config.signed else field_.distance)
     T, part, note = fit.T, None, ""
     if fit.trust.trusted:
         from .gdt.run import realign

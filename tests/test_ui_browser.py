@@ -301,8 +301,9 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
     page = _open(browser, plain.url)
     _set_number(page, "Tolerance +/-", 0.004)  # set up first, as for a line's next part: CAD, tolerance
     _upload(page, SAMPLES / "cad" / "featuretype.STL")
-    chunks = []  # the page's upload requests: over HTTP in chunks, not over viser's websocket
-    page.on("requestfinished", lambda r: chunks.append(time.perf_counter()) if "/api/ui-uploads/" in r.url else None)
+    chunks, sent_at = [], []  # the page's upload requests: over HTTP in chunks, not over viser's websocket
+    page.on("requestfinished", lambda r: (chunks.append(time.perf_counter()), sent_at.append(time.time()))
+            if "/api/ui-uploads/" in r.url else None)
     page.evaluate("""() => { window.__up = new Set();
         new MutationObserver(() => document.querySelectorAll('em').forEach(e => window.__up.add(e.innerText.trim())))
             .observe(document.body, {subtree: true, childList: true, characterData: true}); }""")
@@ -317,15 +318,16 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
     assert page.get_by_label("Scan", exact=True).input_value() == "million.ply"
     assert page.get_by_label("CAD", exact=True).input_value() == "featuretype.STL"
     # every stage the page shows is recorded as the DOM changes (a poll would miss a short stage)
-    page.evaluate("""() => { window.__stages = new Set();
-        const seen = () => document.querySelectorAll('em').forEach(e => window.__stages.add(e.innerText.trim()));
+    page.evaluate("""() => { window.__stages = new Set(); window.__first = {};
+        const seen = () => document.querySelectorAll('em').forEach(e => { const x = e.innerText.trim();
+            window.__stages.add(x); if (!(x in window.__first)) window.__first[x] = Date.now() / 1000; });
         new MutationObserver(seen).observe(document.body, {subtree: true, childList: true, characterData: true}); }""")
     page.get_by_role("button", name="Run inspection").click()
     # while it runs: the page keeps answering (a JS round trip), the server keeps answering (its
     # API, same process), and the progress shows several stages
     import urllib.request
 
-    js, api, heat_at = [], [], None
+    js, api, heat_seen = [], [], False
     deadline = time.time() + 180
     while time.time() < deadline and not page.get_by_text("points within [-0.004, 0.004]").count():
         t = time.perf_counter()
@@ -334,13 +336,15 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
         t = time.perf_counter()
         urllib.request.urlopen(f"http://127.0.0.1:{plain.api_port}/api/health", timeout=30).read()
         api.append(time.perf_counter() - t)
-        if heat_at is None and _heat_share(page) > 0.02:  # the map is drawn as soon as it is measured
-            heat_at = time.perf_counter()
+        heat_seen = heat_seen or _heat_share(page) > 0.02  # the map is drawn before the verdict comes
         time.sleep(0.1)
     _wait_text(page, "points within [-0.004, 0.004]", timeout=60)
     t_verdict = time.perf_counter() - t0
+    assert heat_seen, "no heatmap was drawn before the verdict"
     _until(lambda: _heat_share(page) > 0.02, 60, "the 1 M-point heatmap")
-    total = (heat_at or time.perf_counter()) - t0
+    first = page.evaluate("window.__first")
+    after_upload = first["map drawn, the verdict follows"] - sent_at[-1]  # the page's clock and ours: one machine
+    total = after_upload + t_sent
     assert page.get_by_text("1,000,000 points").count() >= 1
     stages = {x.split(" (")[0] for x in page.evaluate("Array.from(window.__stages)")}  # "aligning (34%)": the stage in plain words
     assert len(stages & {"aligning", "preparing", "finding the part's pose", "refining the pose", "fitting to the CAD surface",
@@ -357,7 +361,7 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
     _wait_text(page, " in view", timeout=60)
     _until(lambda: _heat_share(page) > 0.02, 30, "the heatmap of the detail")
     print(f"\n1 M points: upload {t_sent:.1f} s in {len(chunks)} chunks, upload+load {t_loaded:.1f} s, upload to heatmap "
-          f"{total:.1f} s (heatmap {total - t_sent:.1f} s after the upload's end, verdict and features {t_verdict:.1f} s "
+          f"{total:.1f} s (heatmap {after_upload:.1f} s after the upload's end, verdict and features {t_verdict:.1f} s "
           f"after its start); during the job the slowest "
           f"server reply {max(api):.2f} s, slowest page reply {max(js):.2f} s, stages seen {sorted(stages)}")
     page.close()

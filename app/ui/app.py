@@ -27,6 +27,7 @@ class UiApp:
         self._lock = threading.Lock()
         server.on_client_connect(self._connect)
         server.on_client_disconnect(self._disconnect)
+        threading.Thread(target=_warm_up, name="scanqc-warm-up", daemon=True).start()
 
     def _connect(self, client) -> None:
         from .workspace import Workspace
@@ -59,6 +60,19 @@ class UiApp:
         if ws is not None:
             ws.close()
             shutil.rmtree(ws.dir, ignore_errors=True)
+
+
+def _warm_up() -> None:
+    """Import the library's pipeline and load its compiled kernels while the first files are still being
+    opened, so the tab's first inspection does not pay for them (about a second on this machine)."""
+    try:
+        from registration import _numba_cache, inspect, pipeline  # noqa: F401
+        from registration._o3d import o3d
+
+        o3d()
+        _numba_cache.warm()
+    except Exception:  # noqa: BLE001 - a head start only: the first job loads whatever is missing
+        pass
 
 
 def _default_production_dir() -> Path:

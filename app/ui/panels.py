@@ -60,9 +60,13 @@ class InspectPanel:
         t0 = time.perf_counter()
         with self.lock:
             old = st.inspection_items
-        D = lambda T: translation(-st.world_origin) @ cad.T @ T @ translation(scan.origin)  # noqa: E731 - display pose
-        r = actions.inspect_items(st, scan, cad, req, on_progress=self.say, on_preview=lambda T, dev: scene.preview_heat(
-            self.views[scan.id], scan, D(T), dev, req.tolerance_band(), float(self.h.range.value)))
+        def preview(T, measure) -> None:  # the points shown, measured and drawn on the CAD before the rest
+            D = translation(-st.world_origin) @ cad.T @ T @ translation(scan.origin)
+            dev = measure(scan.display_idx)
+            scene.preview_heat(self.views[scan.id], D, dev, req.tolerance_band(), float(self.h.range.value))
+            self.h.status.content = f"*map drawn, the verdict follows*: {scan.name} against {cad.name}"
+
+        r = actions.inspect_items(st, scan, cad, req, on_progress=self.say, on_preview=preview)
         with self.lock:
             if old and old[0] in st.items:
                 self.redraw(st.items[old[0]])  # the previous heatmap goes

@@ -104,12 +104,12 @@ def heat_colors(result, item, rng: float) -> np.ndarray:
     return deviation_colors_u8(result.deviations[item.display_idx], result.tolerance, rng)
 
 
-def preview_heat(view: ItemView, item, D: np.ndarray, dev: np.ndarray, tol, rng: float) -> None:
-    """An inspection's map drawn as soon as it is measured (``inspect``'s preview): the scan's points
-    coloured and placed on the CAD at display pose ``D``; the result, when it comes, draws it for good."""
+def preview_heat(view: ItemView, D: np.ndarray, dev: np.ndarray, tol, rng: float) -> None:
+    """An inspection's map drawn early (``inspect``'s preview): the displayed points' deviations ``dev``
+    as colours, the scan placed on the CAD at display pose ``D``; the result, when it comes, draws it for good."""
     from ..report.figures import deviation_colors_u8
 
-    view.geom.colors = deviation_colors_u8(dev[item.display_idx], tol, rng)
+    view.geom.colors = deviation_colors_u8(dev, tol, rng)
     place(view, D)
 
 
