@@ -44,8 +44,11 @@ def write_csv(path: Path, points: np.ndarray, dev: np.ndarray) -> None:
 
     with open(path, "wb") as fh:
         fh.write(b"x,y,z,deviation\n")
-        for s in range(0, len(points), 2_000_000):  # blocks bound the text's memory
-            fh.write(format_rows(np.column_stack([points[s : s + 2_000_000], dev[s : s + 2_000_000]])).data)
+        block = np.empty((min(len(points), 2_000_000), 4))  # blocks bound the text's memory
+        for s in range(0, len(points), len(block)):
+            b = block[: min(len(block), len(points) - s)]
+            b[:, :3], b[:, 3] = points[s : s + len(b)], dev[s : s + len(b)]
+            fh.write(format_rows(b).data)
 
 
 def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.ndarray, tol, rng=None,
@@ -72,7 +75,7 @@ def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.nda
     )
     with open(path, "wb") as fh:
         fh.write(header.encode("ascii"))
-        fh.write(arr.tobytes())
+        fh.write(memoryview(arr).cast("B"))  # the records as they are, no copy
 
 
 def _unit(result) -> str:

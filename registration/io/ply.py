@@ -59,12 +59,34 @@ def ply_has_faces(path: str | os.PathLike) -> bool:
     return any(name == "face" and n > 0 for name, n, _ in h["elements"])
 
 
+def _packed(cols: list) -> np.ndarray | None:
+    """Columns that lie side by side as native floats in one record (x y z of most PLYs): one (N, k)
+    float64 array read through a strided view of them (no copy for a record of doubles and nothing
+    else); None otherwise."""
+    first = cols[0]
+    if not all(isinstance(c, np.ndarray) and c.dtype in (np.float64, np.float32) and c.dtype.isnative
+               and c.dtype == first.dtype and c.strides == first.strides for c in cols):
+        return None
+    base, size = first.__array_interface__["data"][0], first.dtype.itemsize
+    if any(c.__array_interface__["data"][0] != base + size * k for k, c in enumerate(cols)):
+        return None
+    view = np.lib.stride_tricks.as_strided(first, shape=(len(first), len(cols)), strides=(first.strides[0], size))
+    if first.dtype == np.float64 and first.strides[0] == size * len(cols):
+        return view
+    return view.astype(np.float64)
+
+
 def _ply_columns(names: list[str], data: dict) -> tuple:
     def pick(*cands):
         for group in cands:
+            if all(c in data for c in group) and (packed := _packed([data[c] for c in group])) is not None:
+                return packed
             if all(c in data for c in group):
+                out = np.empty((len(data[group[0]]), len(group)), dtype=np.float64)
                 with np.errstate(all="ignore"):  # garbage (a wrong byte order) is judged by the caller
-                    return np.column_stack([np.asarray(data[c]).astype(np.float64) for c in group])
+                    for k, c in enumerate(group):  # one pass a column, straight from the record view
+                        out[:, k] = data[c]
+                return out
         return None
 
     xyz = pick(("x", "y", "z"))
