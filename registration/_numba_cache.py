@@ -66,17 +66,21 @@ def _writable(d: Path) -> Path:
 
 def warm() -> dict[str, int]:
     """Compile (or load) every kernel with the types real use gives them: a signed distance on a
-    small closed mesh. Returns each kernel's cache misses in this process (0: loaded, not compiled)."""
+    small closed mesh, a few rows of the deviations CSV. Returns each kernel's cache misses in this
+    process (0: loaded, not compiled)."""
     import numpy as np
 
     from . import _nearest
     from .deviation import Surface
     from .geometry import Mesh
+    from .io import _fixed
 
     V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
     F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
     Surface(Mesh(V, F, "warm")).signed_distance(np.random.default_rng(0).random((64, 3)) * 0.5)
+    _fixed.format_rows(np.array([[1.5, -2.25, 3.0, 0.001]]))
     kernels = {k: getattr(_nearest, k) for k in ("cell_range", "build", "query", "sign_and_flags")}
+    kernels.update({f"fixed.{k}": getattr(_fixed, k) for k in ("_lengths", "_write")})
     return {k: int(sum(f.stats.cache_misses.values())) for k, f in kernels.items()}
 
 

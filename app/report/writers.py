@@ -186,10 +186,25 @@ def _write_all(result, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, 
         write_pdf(at["pdf"], ctx, b"", b"", b"")
         at["summary"].write_text(json.dumps(summ, indent=1, allow_nan=False))
         return summ
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(1, thread_name_prefix="scanqc-bulk") as pool:  # the big files beside the figures
+        bulk = pool.submit(_write_bulk, result, at, color_range)
+        summ = _write_reports(result, summ, at, cad_mesh=cad_mesh, callouts=callouts, color_range=color_range)
+        bulk.result()  # its error, if any, is the job's
+    return summ
+
+
+def _write_bulk(result, at: dict, color_range) -> None:
+    """deviations.csv and deviation.ply: written (compiled, or I/O) while the figures draw."""
     if "csv" in at:
         write_csv(at["csv"], result.points_cad, result.deviations)
     write_ply(at["ply"], result.points_cad, result.deviations, result.sign_uncertain, result.tolerance, color_range,
               deformation=None if result.flexible is None else result.flexible.deformation)
+
+
+def _write_reports(result, summ: dict, at: dict, *, cad_mesh, callouts, color_range) -> dict:
+    """The figures, report.html, report.pdf, features.csv, sections and summary.json of an inspection."""
     cad_pts = None
     if cad_mesh is not None:
         cad_pts = cad_mesh.sample_points(float(np.sqrt(cad_mesh.area / 30000)), seed=0, max_points=30000).points

@@ -40,7 +40,7 @@ def _split(v, scale, dec):
     return neg and u != 0, u // p, u % p
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _lengths(X, scales, decs):
     n, k = X.shape
     out = np.empty(n, np.int64)
@@ -53,7 +53,7 @@ def _lengths(X, scales, decs):
     return out
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, parallel=True, nogil=True)
 def _write(X, scales, decs, starts, buf, sep):
     n, k = X.shape
     for i in nb.prange(n):
