@@ -274,6 +274,20 @@ def test_upload_past_the_limit_is_refused_with_a_message(browser, tmp_path):
         s.stop()
 
 
+def test_an_upload_the_api_cannot_take_goes_over_the_websocket_instead(browser, plain):
+    """The page cannot reach the API (its port closed here; a proxy in between in real life): after its
+    retries the file is handed back to viser's own upload, and it loads all the same."""
+    page = _open(browser, plain.url)
+    page.wait_for_selector("[data-scanqc-upload]", state="attached")
+    page.evaluate(f"document.querySelector('[data-scanqc-upload]').dataset.apiPort = '{_free_port()}'")
+    tried = []
+    page.on("requestfailed", lambda r: tried.append(r.url) if "/api/ui-uploads/" in r.url else None)
+    _upload(page, BUNNY / "bun000.ply")
+    assert len(tried) >= 2  # the page tried HTTP first, and again
+    assert page.get_by_text("40,256 points").count() >= 1
+    page.close()
+
+
 def test_busy_port_is_refused(plain):
     exe = Path(sys.executable).with_name("scanqc")
     p = subprocess.run([str(exe), "serve", "--port", str(plain.port), "--api-port", str(_free_port())],

@@ -94,6 +94,8 @@ def test_lying_oversized_and_empty_uploads_are_refused_and_nothing_is_kept(serve
     r = _post(c, key, "liar.ply", 1000, 500, b"x" * 500)  # the dropped upload cannot be continued
     assert r.status_code == 409
     assert _post(c, key, "empty.ply", 0, 0, b"").status_code == 400
+    r = _post(c, key, "big.ply", 2 * 2**20, 0, b"x" * (17 * 2**20))  # a chunk past 16 MB, whatever the file's size
+    assert r.status_code == 413
     assert not sink.done
 
 

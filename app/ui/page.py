@@ -5,8 +5,10 @@ sends it in one stream that blocks the tab's other messages.
 
 The script takes over a file input's ``change`` event (capture phase, before React sees it) only when
 the tab's controls carry an upload key (``data-scanqc-upload``, put there by the tab's workspace);
-otherwise viser's own upload runs as before. The server drives the tab's progress bar as the chunks
-arrive; the page retries a chunk that did not get an answer and resumes where the server says."""
+otherwise viser's own upload runs as before, and so it does when the API cannot be reached from the
+page at all (the file is handed back to viser's handler). Files picked one after another are sent one
+after another. The server drives the tab's progress bar as the chunks arrive; the page retries a chunk
+that did not get an answer and resumes where the server says."""
 
 from __future__ import annotations
 
@@ -48,15 +50,21 @@ SCRIPT = """<script>(() => {
       offset = answer.received;
     }
   }
+  let queue = Promise.resolve();  // one file after another: a second pick waits for the first
   window.addEventListener('change', (ev) => {
     const input = ev.target;
     if (!(input instanceof HTMLInputElement) || input.type !== 'file' || !input.files || !input.files.length) return;
+    if (input.__scanqcPass) { delete input.__scanqcPass; return; }  // handed back to viser's own upload
     const mark = document.querySelector('[data-scanqc-upload]');
     if (!mark) return;
     ev.stopImmediatePropagation();
     const file = input.files[0];
-    input.value = '';
-    send(file, mark.dataset).catch((e) => toast('Upload of ' + file.name + ' failed: ' + e.message));
+    queue = queue.then(() => send(file, mark.dataset)).then(() => { input.value = ''; }, (e) => {
+      if (e.final) { input.value = ''; toast('Upload of ' + file.name + ' refused: ' + e.message); return; }
+      // the API cannot be reached from this page (a proxy in between?): viser's websocket upload instead
+      input.__scanqcPass = true;
+      input.dispatchEvent(new Event('change', {bubbles: true}));
+    });
   }, true);
 })();</script>"""
 
