@@ -70,10 +70,11 @@ VIEWS = (  # (title, view direction from the part towards the viewer, up vector)
 )
 
 
-def views_figure(points, dev, tol, *, cad_points=None, rng: float | None = None, max_points: int = 60000, seed: int = 0,
+def views_figure(points, dev, tol, *, cad_points=None, rng: float | None = None, max_points: int = 200_000, seed: int = 0,
                  labels=(), unit: str = "", only: str | None = None):
-    """Fixed orthographic views of the scan coloured by deviation (painter's algorithm: far points drawn
-    first), the CAD in light grey behind, the ``labels`` ((text, point) pairs: worst regions, callouts)
+    """Fixed orthographic views of the scan coloured by deviation (rasterised by :func:`splat`: the point
+    nearest the viewer wins each pixel, points drawn about as wide as the subset's gaps, so the near
+    surface hides the far one), the CAD in light grey behind, the ``labels`` ((text, point) pairs: worst regions, callouts)
     placed on every view, and a colour bar marking the tolerance band. ``only`` names one view
     ("isometric") drawn large; else the four views."""
     import matplotlib
@@ -86,12 +87,15 @@ def views_figure(points, dev, tol, *, cad_points=None, rng: float | None = None,
     pick = _subset(len(P), max_points, seed)
     P, d = P[pick], d[pick]
     rgb = deviation_colors(d, tol, rng)
+    from registration.preprocess import measure_spacing
+
+    size = 2.5 * measure_spacing(P) if len(P) > 1 else 0.0  # ~the subset's gaps: a surface drawn closed
     views = [v for v in VIEWS if only is None or v[0] == only]
     fig, axes = plt.subplots(*((1, 1) if only else (2, 2)), figsize=(10, 8.2), squeeze=False)
     fig.subplots_adjust(right=0.88)
     C = None if cad_points is None else np.asarray(cad_points)
     for ax, (title, view, up) in zip(axes.ravel(), views):
-        _draw_view(ax, P, rgb, C, view, up, labels, size=0.8 if only else 1.2)
+        _draw_view(ax, P, rgb, C, view, up, labels, size=size)
         ax.set_title(title, fontsize=10)
     cax = fig.add_axes([0.9, 0.15, 0.02, 0.7])
     draw_colorbar(cax, tol, rng, orientation="vertical", unit=unit)
@@ -106,17 +110,54 @@ def _subset(n: int, k: int, seed: int) -> np.ndarray:
     return np.unique(rng.integers(0, n, size=int(1.1 * k)))[:k]
 
 
+def _pixels(ax) -> tuple[int, int]:
+    """The axes' size in the saved image's pixels (``_png``'s 110 dpi)."""
+    box = ax.get_position()
+    w, h = ax.figure.get_size_inches()
+    return max(int(box.width * w * 110), 16), max(int(box.height * h * 110), 16)
+
+
+def splat(layers, size: tuple[int, int]):
+    """Points drawn into an RGB image, as a painter would: each layer ``(u, v, depth, rgb, size)`` over the
+    one before, and within a layer the point nearest the viewer (largest depth) wins each pixel; a point
+    covers a square of ``size`` (data units: the points' spacing, so a surface is drawn closed and hides
+    what is behind it), 1 to 8 pixels wide. One numpy pass a layer (matplotlib's scatter drew ~60,000
+    markers in ~0.3 s a view). Returns the image (white where nothing is) and its extent for ``imshow``."""
+    us = np.concatenate([L[0] for L in layers])
+    vs = np.concatenate([L[1] for L in layers])
+    lo, hi = np.array([us.min(), vs.min()]), np.array([us.max(), vs.max()])
+    span = np.maximum(hi - lo, 1e-12)
+    lo, hi = lo - 0.02 * span, hi + 0.02 * span
+    scale = min(size[0] / (hi[0] - lo[0]), size[1] / (hi[1] - lo[1]))  # pixels per unit, the same both ways
+    W, H = max(int(np.ceil((hi[0] - lo[0]) * scale)), 1), max(int(np.ceil((hi[1] - lo[1]) * scale)), 1)
+    img = np.ones((H * W, 3))
+    for u, v, depth, rgb, size_ in layers:
+        k = int(np.clip(np.ceil(size_ * scale), 1, 8))
+        order = np.argsort(depth)  # far first: the nearest is drawn last
+        px = ((u[order] - lo[0]) * scale).astype(np.int64)
+        py = ((hi[1] - v[order]) * scale).astype(np.int64)
+        d = np.arange(k) - (k - 1) // 2
+        cx = np.clip(px[:, None, None] + d[None, None, :], 0, W - 1)
+        cy = np.clip(py[:, None, None] + d[None, :, None], 0, H - 1)
+        lin = (cy * W + cx).reshape(-1)  # in drawing order: a later entry paints over an earlier one
+        top = np.full(H * W, -1, np.int64)
+        np.maximum.at(top, lin, np.arange(len(lin)))  # per pixel, the last entry drawn there
+        hit = np.flatnonzero(top >= 0)
+        img[hit] = rgb[order][top[hit] // (k * k)]
+    return img.reshape(H, W, 3), (lo[0], lo[0] + W / scale, hi[1] - H / scale, hi[1])
+
+
 def _draw_view(ax, P, rgb, C, view, up, labels, *, size: float) -> None:
+    """One view; ``size``: how wide a scan point is drawn (data units)."""
     v = np.asarray(view, float)
     v /= np.linalg.norm(v)
     x_axis = np.cross(np.asarray(up, float), v)
     x_axis /= np.linalg.norm(x_axis)
     y_axis = np.cross(v, x_axis)
-    if C is not None:
-        order = np.argsort(C @ v)
-        ax.scatter(C[order] @ x_axis, C[order] @ y_axis, s=0.6, c=[[0.88, 0.88, 0.88]], linewidths=0, rasterized=True)
-    order = np.argsort(P @ v)
-    ax.scatter(P[order] @ x_axis, P[order] @ y_axis, s=size, c=rgb[order], linewidths=0, rasterized=True)
+    layers = [] if C is None else [(C @ x_axis, C @ y_axis, C @ v, np.full((len(C), 3), 0.88), 0.0)]
+    layers.append((P @ x_axis, P @ y_axis, P @ v, np.asarray(rgb, float)[:, :3], size))
+    img, extent = splat(layers, _pixels(ax))
+    ax.imshow(img, extent=extent, interpolation="nearest", origin="upper")
     for text, point in labels:
         q = np.asarray(point, float)
         ax.annotate(text, (q @ x_axis, q @ y_axis), xytext=(6, 6), textcoords="offset points", fontsize=7, weight="bold",

@@ -188,6 +188,11 @@ def _write_all(result, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, 
         return summ
     from concurrent.futures import ThreadPoolExecutor
 
+    import matplotlib
+
+    matplotlib.use("Agg")  # and imported here, once: two threads importing it at once break it
+    import matplotlib.pyplot  # noqa: F401
+
     with ThreadPoolExecutor(1, thread_name_prefix="scanqc-bulk") as pool:  # the big files beside the figures
         bulk = pool.submit(_write_bulk, result, at, color_range)
         summ = _write_reports(result, summ, at, cad_mesh=cad_mesh, callouts=callouts, color_range=color_range)
@@ -216,7 +221,7 @@ def _write_reports(result, summ: dict, at: dict, *, cad_mesh, callouts, color_ra
     views = figure_png(views_figure(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
                                     labels=labels, unit=unit))
     large = figure_png(views_figure(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
-                                    labels=labels, unit=unit, only="isometric", max_points=150_000))
+                                    labels=labels, unit=unit, only="isometric", max_points=400_000))
     hist = figure_png(histogram_figure(result.deviations, result.tolerance, rng=color_range, unit=unit))
     ctx = _context(result, summ, large, views, hist, callouts)
     from .gdt import tables, write_features_csv
