@@ -362,11 +362,11 @@ def _scan_in_cad_units(scan, cad, config: InspectConfig) -> tuple[NDArray, str, 
     raw = scan.points if isinstance(scan, PointCloud) else np.asarray(scan, dtype=np.float64)
     if raw.ndim != 2 or raw.shape[1] != 3 or len(raw) == 0:
         raise InputError("the scan holds no points", path=name if name != "scan" else None)
-    if not np.all(np.isfinite(raw)):
+    if not np.isfinite(np.add.reduce(raw, axis=None)) and not np.all(np.isfinite(raw)):  # the sum: one pass, no mask
         raise InputError("the scan holds NaN or infinite coordinates (read it with registration.load to drop them)")
     su, cu = config.scan_units, config.cad_units or cad.units
     k = factor(su or cu or "mm", cu or su or "mm")
-    P = raw * k
+    P = raw if k == 1.0 else raw * k  # never written: no copy of ten million points for nothing
     units = {"scan_units": su, "cad_units": cu, "scale_applied": k}
     if su is None:
         units.update(check_scale(P, cad.vertices, scan_name=name, cad_name=cad.name or "CAD"))

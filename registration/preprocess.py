@@ -42,9 +42,9 @@ def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_t
         raise InputError("need at least 2 points to measure spacing")
     rng = np.random.default_rng(seed)
     scale = 1.0
-    if len(P) > max_tree:
-        P = P[rng.choice(len(P), size=max_tree, replace=False)]
-        scale = np.sqrt(max_tree / len(points))
+    if len(P) > max_tree:  # distinct uniform indices (a draw with repeats, deduplicated: no permutation of all N)
+        P = P[np.unique(rng.integers(0, len(P), size=max_tree))]
+        scale = np.sqrt(len(P) / len(points))
     idx = rng.choice(len(P), size=min(sample, len(P)), replace=False)
     d, _ = nearest(cKDTree(P), P[idx], k=2)
     nn = d[:, 1]
