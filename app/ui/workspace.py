@@ -261,6 +261,8 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
             if item is None:
                 return
             view = self.views.pop(item_id)
+            if view.detail is not None:
+                view.detail.remove()
             view.node.remove()
             view.gui[0].remove()
             if was_inspected:
