@@ -49,6 +49,7 @@ class _Slot:
     sink: UploadSink
     lock: threading.Lock = field(default_factory=threading.Lock)
     transfer: _Transfer | None = None
+    finished: tuple = ()  # (name, size) of the last file handed over: its last chunk again is answered done
 
 
 class UploadInbox:
@@ -86,6 +87,8 @@ class UploadInbox:
             if offset == 0:
                 self._start(slot, name, size)
             t = slot.transfer
+            if t is None and slot.finished == (name, size) and offset + len(data) == size:
+                return {"received": size, "done": True}  # its answer was lost and the page asks again
             if t is None or t.name != name or t.size != size:
                 raise UploadRefused(409, f"{name}: no upload of this file is under way (start it again)")
             if offset != t.received:  # a retry of a chunk already in, or one sent too early
@@ -100,7 +103,7 @@ class UploadInbox:
             slot.sink.upload_progress(t.name, t.received, t.size)
             if t.received < t.size:
                 return {"received": t.received, "done": False}
-            slot.transfer = None
+            slot.transfer, slot.finished = None, (t.name, t.size)
         slot.sink.upload_done(t.path, t.name)
         return {"received": t.received, "done": True}
 
@@ -108,6 +111,7 @@ class UploadInbox:
         if slot.transfer is not None:  # a new file replaces an unfinished one
             slot.transfer.path.unlink(missing_ok=True)
             slot.transfer = None
+        slot.finished = ()
         if not name or len(name) > 255:
             raise UploadRefused(400, "an upload needs a file name (at most 255 characters)")
         if size <= 0:

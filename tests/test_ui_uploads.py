@@ -77,6 +77,8 @@ def test_a_file_in_chunks_arrives_whole_and_a_retried_chunk_resumes(served):
             break
         offset = r.json()["received"]
     assert sink.arrived.is_set()
+    last = _post(c, key, "scan.ply", len(data), offset, data[offset:])  # the last answer lost: asked again
+    assert last.json() == {"received": len(data), "done": True} and len(sink.done) == 1  # handed over once
     path, name = sink.done[0]
     assert name == "scan.ply" and hashlib.sha256(path.read_bytes()).digest() == hashlib.sha256(data).digest()
     assert [p for p, _ in sink.progress][-1] == len(data) and len(sink.progress) >= 3  # the tab's bar moved per chunk

@@ -32,7 +32,8 @@ SCRIPT = """<script>(() => {
       try {
         const r = await fetch(url, {method: 'POST', body, headers: {'Content-Type': 'application/octet-stream'}});
         const answer = await r.json();
-        if (!r.ok) throw Object.assign(new Error(answer.detail || r.statusText), {final: true});
+        const why = typeof answer.detail === 'string' ? answer.detail : JSON.stringify(answer.detail || r.statusText);
+        if (!r.ok) throw Object.assign(new Error(why), {final: true});
         return answer;
       } catch (e) {
         if (e.final || attempt >= 4) throw e;
