@@ -91,8 +91,9 @@ class LevelOfDetail:
         except Exception:  # noqa: BLE001 - a display nicety must never take the tab down
             log.exception("level of detail failed")
 
-    def refine(self, item, cone=None) -> None:
-        """Draw (or drop) ``item``'s detail for the current view."""
+    def refine(self, item, cone=None, *, again: bool = False) -> None:
+        """Draw (or drop) ``item``'s detail for the current view (the same points are not sent twice,
+        unless ``again``: new colours)."""
         from . import scene
 
         cone = cone or self._camera_cone()
@@ -105,11 +106,16 @@ class LevelOfDetail:
             D_inv = np.linalg.inv(self.state.display_T(item))  # display frame -> the item's drawn (local) frame
             eye_f = D_inv[:3, :3] @ eye + D_inv[:3, 3] + item.origin  # -> its file frame
             idx = detail_indices(item.points, len(item.display_idx), eye_f, D_inv[:3, :3] @ forward, tan_half)
+        same = idx is None and view.detail is None or (idx is not None and view.detail_idx is not None
+                                                         and np.array_equal(idx, view.detail_idx))
+        if same and not again:
+            return
         colors = self.detail_colors(item, idx) if idx is not None else None
         with self.lock:
             if item.id not in self.views:  # removed meanwhile
                 return
             scene.draw_detail(self.client.scene, item, view, idx, colors)
+            view.detail_idx = idx
             if view.count is not None:
                 view.count.content = count_words(item, 0 if idx is None else len(idx))
 

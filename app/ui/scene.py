@@ -33,6 +33,7 @@ class ItemView:
     gui: list = field(default_factory=list)
     detail: object = None  # the full-resolution points in view (app.ui.lod), under the same node
     count: object = None  # the panel's line saying how many points there are and how many are drawn
+    detail_idx: object = None  # the indices the detail shows
 
 
 def draw(scene, item, D: np.ndarray) -> ItemView:

@@ -198,7 +198,7 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
     def refresh_detail(self, item: Item) -> None:
         """Its level of detail again (new colours), where one is drawn."""
         if self.views[item.id].detail is not None:
-            self.refine(item)
+            self.refine(item, again=True)
 
     def show_pose(self, item: Item) -> None:
         scene.place(self.views[item.id], self.state.display_T(item))
