@@ -87,3 +87,19 @@ def test_inspect_repair_cad_says_so_in_the_report(tmp_path, rng):
     with pytest.raises(AssertionError):  # and without it, the same CAD is not quietly repaired
         assert "cad_repair" in json.loads(scanqc("inspect", SAMPLES / "scans" / "featuretype_scan.ply", tmp_path / "holed.stl",
                                                   "--tolerance", "0.01", "--no-features", "--json", "-q").stdout)["report"]
+
+
+def test_an_inconsistent_winding_is_made_consistent_and_outward():
+    """The winding fix MeshLab sometimes leaves to trimesh (after decimation): a closed icosphere with a
+    third of its faces flipped comes back consistent, every normal outward (it needs networkx)."""
+    import trimesh
+
+    from registration.watertight import _winding_fixed
+
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    F = np.array(sphere.faces)
+    F[::3] = F[::3, ::-1]
+    V2, F2 = _winding_fixed(np.asarray(sphere.vertices), F)
+    tm = trimesh.Trimesh(V2, F2, process=False)
+    assert tm.is_winding_consistent and tm.volume > 0
+    assert np.all(np.einsum("ij,ij->i", tm.face_normals, tm.triangles_center) > 0)
