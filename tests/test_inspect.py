@@ -163,3 +163,24 @@ def test_symmetric_part_never_gives_a_confident_twin_pose(seed):
         assert "ambiguous" in r.reason and r.verdict is None
     known = inspect(apply(M, P), plate, config=cfg, T_init=invert(M))  # with the orientation given
     assert known.status == "ok" and known.verdict == "pass", known.reason
+
+
+def test_the_early_map_is_the_final_one_and_only_where_it_will_be(part, scans):
+    """inspect's on_preview: once, with the pose the result keeps and deviations equal to the result's at
+    any points asked; never for a scan that cannot be fitted, nor where the map changes after (flexible)."""
+    P = scans["defective"][0]
+    seen = []
+    pick = np.arange(0, len(P), 7)
+    r = inspect(P, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm"),
+                on_preview=lambda T, measure: seen.append((T, measure(pick))))
+    assert r.ok and len(seen) == 1
+    assert np.allclose(seen[0][0], r.T_cad_scan) and np.allclose(seen[0][1], r.deviations[pick], atol=1e-12)
+    plate = load_mesh(SAMPLES / "cad" / "plate_holes.STL")
+    Q, _ = raycast_scan(plate, directions=[(0.3, 0.2, -1.0)], spacing=2.0)
+    none = []
+    r2 = inspect(Q, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm"),
+                 on_preview=lambda T, m: none.append(T))
+    assert r2.status == "failed" and not none
+    inspect(P, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm", flexible=True),
+            on_preview=lambda T, m: none.append(T))
+    assert not none

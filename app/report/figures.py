@@ -107,7 +107,8 @@ def _subset(n: int, k: int, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     if n <= 4 * k:
         return rng.choice(n, size=min(k, n), replace=False)
-    return np.unique(rng.integers(0, n, size=int(1.1 * k)))[:k]
+    u = np.unique(rng.integers(0, n, size=int(1.1 * k)))
+    return u if len(u) <= k else np.sort(rng.choice(u, size=k, replace=False))  # not the lowest k: the scan's end too
 
 
 def _pixels(ax) -> tuple[int, int]:

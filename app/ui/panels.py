@@ -51,8 +51,6 @@ class InspectPanel:
             units.value = self.state.by_name(selector.value).units
 
     def _inspect_now(self) -> None:
-        from registration.transforms import translation
-
         st = self.state
         scan, cad = st.by_name(self.h.scan_sel.value), st.by_name(self.h.cad_sel.value)
         req = self.inspect_request()
@@ -61,12 +59,18 @@ class InspectPanel:
         with self.lock:
             old = st.inspection_items
         def preview(T, measure) -> None:  # the points shown, measured and drawn on the CAD before the rest
+            from registration.transforms import translation
             D = translation(-st.world_origin) @ cad.T @ T @ translation(scan.origin)
             dev = measure(scan.display_idx)
             scene.preview_heat(self.views[scan.id], D, dev, req.tolerance_band(), float(self.h.range.value))
             self.h.status.content = f"*map drawn, the verdict follows*: {scan.name} against {cad.name}"
 
-        r = actions.inspect_items(st, scan, cad, req, on_progress=self.say, on_preview=preview)
+        before = self.h.status.content
+        try:
+            r = actions.inspect_items(st, scan, cad, req, on_progress=self.say, on_preview=preview)
+        except Exception:
+            self.undo_preview(scan, before)  # an early map must not outlive a run that did not finish
+            raise
         with self.lock:
             if old and old[0] in st.items:
                 self.redraw(st.items[old[0]])  # the previous heatmap goes

@@ -200,6 +200,14 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
         if self.views[item.id].detail is not None:
             self.refine(item, again=True)
 
+    def undo_preview(self, item: Item, status: str) -> None:
+        """The scan as the state has it (its colours, its pose) and the status line as it was: what an
+        inspection that failed half-way had drawn early goes."""
+        with self.lock:
+            self.redraw(item)
+            self.show_pose(item)
+        self.h.status.content = status
+
     def show_pose(self, item: Item) -> None:
         scene.place(self.views[item.id], self.state.display_T(item))
 
