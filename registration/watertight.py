@@ -68,21 +68,49 @@ def make_watertight(mesh: Mesh, *, max_triangles: int | None = None, max_hole_ed
     pieces = _drop_strays(ms)
     _manifold(ms)
     _close(ms, max_hole_edges)
-    decimated = False
-    target = max_triangles
-    while max_triangles is not None and ms.current_mesh().face_number() > max_triangles and target > 4:
+    m = ms.current_mesh()
+    closed = (np.array(m.vertex_matrix(), np.float64), np.array(m.face_matrix(), np.int32))
+    decimated = max_triangles is not None and len(closed[1]) > max_triangles
+    for attempt in range(ATTEMPTS if decimated else 1):
+        if decimated:  # from the closed mesh each time, to a target a little lower after a failed try
+            ms = _fresh(*closed)
+            _decimate(ms, int(max_triangles * (1 - 0.01 * attempt)), max_triangles, max_hole_edges)
+        V, F, b1, nm1, ok = _result(ms)
+        if ok:
+            break
+    rep = RepairReport(triangles_before=n0, triangles_after=len(F), boundary_edges_before=b0, boundary_edges_after=b1,
+                       non_manifold_before=nm0, non_manifold_after=nm1, pieces_removed=pieces, watertight=ok,
+                       decimated=decimated)
+    return Mesh(V, F, mesh.name), rep
+
+
+ATTEMPTS = 4  # decimations tried (MeshLab's collapses now and then leave a flaw its own repairs do not mend)
+
+
+def _fresh(V: np.ndarray, F: np.ndarray):
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(V, F))
+    return ms
+
+
+def _decimate(ms, target: int, max_triangles: int, max_hole_edges) -> None:
+    """Quadric edge collapses to ``max_triangles`` at most, the mesh mended after each pass (a few faces more, hence the loop)."""
+    while ms.current_mesh().face_number() > max_triangles and target > 4:
         ms.meshing_decimation_quadric_edge_collapse(targetfacenum=int(target), preservenormal=True, preservetopology=True,
                                                     qualitythr=0.3, autoclean=True)
-        _close(ms, max_hole_edges)  # mends what the collapses leave (a few faces more, hence the loop)
+        _close(ms, max_hole_edges)
         target -= ms.current_mesh().face_number() - max_triangles + 8
-        decimated = True
+
+
+def _result(ms) -> tuple[np.ndarray, np.ndarray, int, int, bool]:
+    """The mesh's arrays with a consistent outward winding, its boundary and non-manifold counts and
+    whether it checks out as watertight (trimesh's own test, not MeshLab's alone)."""
     m = ms.current_mesh()
     V, F = _winding_fixed(np.asarray(m.vertex_matrix(), np.float64), np.asarray(m.face_matrix(), np.int64))
     b1, nm1 = _measures(ms)
-    rep = RepairReport(triangles_before=n0, triangles_after=len(F), boundary_edges_before=b0, boundary_edges_after=b1,
-                       non_manifold_before=nm0, non_manifold_after=nm1, pieces_removed=pieces,
-                       watertight=_checked(V, F) and b1 == 0 and nm1 == 0, decimated=decimated)
-    return Mesh(V, F, mesh.name), rep
+    return V, F, b1, nm1, _checked(V, F) and b1 == 0 and nm1 == 0
 
 
 def decimate(mesh: Mesh, max_triangles: int) -> tuple[Mesh, RepairReport]:
@@ -103,28 +131,62 @@ def decimate(mesh: Mesh, max_triangles: int) -> tuple[Mesh, RepairReport]:
 
 
 def _close(ms, max_hole_edges) -> None:
-    """Clean, make manifold, close the holes and orient coherently, until the mesh checks out (3 rounds at most)."""
-    for _ in range(3):
+    """Clean, make manifold, close the holes and orient coherently, until the mesh checks out (4 rounds at most)."""
+    for _ in range(4):
         _clean(ms)
         _manifold(ms)
         b, _ = _measures(ms)
         if b:
             ms.meshing_close_holes(maxholesize=int(max_hole_edges or 2 * b + 30), newfaceselected=False, selfintersection=False)
         ms.meshing_re_orient_faces_coherently()
+        if _measures(ms) != (0, 0):
+            continue
         m = ms.current_mesh()
-        if _measures(ms) == (0, 0) and _checked(m.vertex_matrix(), m.face_matrix()):
-            return
+        if _checked(m.vertex_matrix(), m.face_matrix()) or not _cut_seam(ms):
+            return  # checks out, or only its winding is left to fix (_winding_fixed)
+        # closed and manifold but one-sided: cut open where it twists, closed again next round
+
+
+def _cut_seam(ms) -> int:
+    """A closed manifold that no winding makes consistent is one-sided (a twist, as in a Möbius band:
+    Poisson's isosurface can pinch where two sheets touch, and merging their vertices twists it).
+    Orient it breadth first (trimesh); the edges both faces then walk the same way are the seam
+    where it twists. The faces around the seam are taken out (the surface is two-sided without
+    them) so that the hole they leave is closed like any other. Returns the faces taken out."""
+    import pymeshlab
+    import trimesh
+
+    m = ms.current_mesh()
+    V, F = np.asarray(m.vertex_matrix(), np.float64), np.asarray(m.face_matrix(), np.int64)
+    tm = trimesh.Trimesh(V, F, process=False)
+    trimesh.repair.fix_winding(tm)
+    F = np.asarray(tm.faces, np.int64)
+    directed = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    key = directed[:, 0] * len(V) + directed[:, 1]
+    uniq, count = np.unique(key, return_counts=True)
+    seam = np.isin(key, uniq[count > 1]).reshape(-1, 3).any(axis=1)
+    if not seam.any():
+        return 0
+    near = np.zeros(len(V), bool)
+    near[F[seam].ravel()] = True
+    cut = near[F].any(axis=1)  # the seam's faces and every face touching them
+    ms.clear()
+    ms.add_mesh(pymeshlab.Mesh(V, np.ascontiguousarray(F[~cut], np.int32)))
+    return int(cut.sum())
 
 
 def _winding_fixed(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A closed manifold whose faces MeshLab's re-orientation left inconsistent (it happens after
-    decimation): trimesh's breadth-first winding fix, then outward normals."""
+    decimation): trimesh's breadth-first winding fix; and a closed one turned inside out (negative
+    volume) turned outward."""
     import trimesh
 
     tm = trimesh.Trimesh(V, F, process=False)
-    if tm.is_watertight and not tm.is_winding_consistent:
-        trimesh.repair.fix_winding(tm)
-        trimesh.repair.fix_inversion(tm)
+    if tm.is_watertight:
+        if not tm.is_winding_consistent:
+            trimesh.repair.fix_winding(tm)
+        if tm.is_winding_consistent:
+            trimesh.repair.fix_inversion(tm)
     return np.asarray(tm.vertices, np.float64), np.asarray(tm.faces, np.int64)
 
 

@@ -103,3 +103,75 @@ def test_an_inconsistent_winding_is_made_consistent_and_outward():
     tm = trimesh.Trimesh(V2, F2, process=False)
     assert tm.is_winding_consistent and tm.volume > 0
     assert np.all(np.einsum("ij,ij->i", tm.face_normals, tm.triangles_center) > 0)
+
+
+def _flawed_first(monkeypatch, n_flawed: int) -> list:
+    """MeshLab's decimation made to leave a hole (one face taken out) on its first ``n_flawed`` runs."""
+    import pymeshlab
+
+    import registration.watertight as W
+
+    runs, real = [], W._decimate
+
+    def flawed(ms, target, max_triangles, max_hole_edges):
+        real(ms, target, max_triangles, max_hole_edges)
+        runs.append(target)
+        if len(runs) <= n_flawed:
+            m = ms.current_mesh()
+            V, F = m.vertex_matrix(), m.face_matrix()[1:]
+            ms.clear()
+            ms.add_mesh(pymeshlab.Mesh(V, F))
+
+    monkeypatch.setattr(W, "_decimate", flawed)
+    return runs
+
+
+def test_a_flawed_decimation_is_tried_again_and_a_lasting_flaw_is_said(monkeypatch):
+    """The CI's ten-bunny stitch once came back 'not watertight' from a decimation MeshLab did not mend:
+    the decimation is tried again from the closed mesh (a target a little lower), and a mesh that
+    still does not check out is reported so, never called watertight."""
+    whole = load_mesh(SAMPLES / "cad" / "featuretype.STL")
+    runs = _flawed_first(monkeypatch, 1)
+    fixed, rep = make_watertight(whole, max_triangles=2000)
+    assert len(runs) == 2 and runs[1] < runs[0] == 2000
+    assert rep.watertight and rep.decimated and closed(fixed) and len(fixed.faces) <= 2000
+    runs = _flawed_first(monkeypatch, 99)
+    broken, rep = make_watertight(whole, max_triangles=2000)
+    assert len(runs) == 4 and not rep.watertight and rep.boundary_edges_after > 0 and not closed(broken)
+    assert "NOT watertight" in rep.summary
+
+
+def _klein_bottle(n: int = 60, m: int = 31) -> Mesh:
+    """A closed manifold no winding can orient: the figure-8 Klein bottle (m odd: no two samples meet
+    where the immersion crosses itself), glued with its twist where u wraps around."""
+    u = np.arange(n) * 2 * np.pi / n
+    v = np.arange(m) * 2 * np.pi / m
+    U, W = np.meshgrid(u, v, indexing="ij")
+    r = 3.0 + np.cos(U / 2) * np.sin(W) - np.sin(U / 2) * np.sin(2 * W)
+    V = np.c_[(r * np.cos(U)).ravel(), (r * np.sin(U)).ravel(), (np.sin(U / 2) * np.sin(W) + np.cos(U / 2) * np.sin(2 * W)).ravel()]
+
+    def vid(i, j):
+        twist = i >= n  # past u = 2 pi the bottle meets its start with v reversed
+        return np.where(twist, 0, i) * m + np.where(twist, -j, j) % m
+
+    i, j = np.meshgrid(np.arange(n), np.arange(m), indexing="ij")
+    i, j = i.ravel(), j.ravel()
+    a, b, c, d = vid(i, j), vid(i + 1, j), vid(i + 1, j + 1), vid(i, j + 1)
+    return Mesh(V, np.r_[np.c_[a, b, c], np.c_[a, c, d]], "klein")
+
+
+def test_a_one_sided_surface_is_cut_where_it_twists_and_closed():
+    """What made CI's ten-bunny stitch 'NOT watertight' (in 5 of 9 runs measured here): a Poisson surface
+    closed and manifold but one-sided, which no winding fix can orient. The repair cuts it open
+    along the twist and closes the hole: two-sided, closed, consistent, outward."""
+    import trimesh
+
+    klein = _klein_bottle()
+    tm = trimesh.Trimesh(klein.vertices, klein.faces, process=False)
+    assert tm.is_watertight
+    trimesh.repair.fix_winding(tm)
+    assert not tm.is_winding_consistent  # one-sided: no winding is consistent
+    fixed, rep = make_watertight(klein)
+    assert rep.watertight and closed(fixed) and rep.boundary_edges_before == 0 and rep.non_manifold_before == 0
+    assert 0.8 * len(klein.faces) < len(fixed.faces) < len(klein.faces)  # only a band around the twist replaced
+    assert trimesh.Trimesh(fixed.vertices, fixed.faces, process=False).volume > 0
