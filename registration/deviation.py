@@ -192,39 +192,53 @@ class Surface:
         return face, q, uv
 
     def signed_distance(self, points: NDArray, *, parity_check: bool = True) -> "DeviationField":
-        """Signed distances of (N, 3) points (mesh frame), with the sign checks described above."""
-        from ._nearest import sign_and_flags
-
+        """Signed distances of (N, 3) points (mesh frame), with the sign checks described above.
+        Measured in chunks of ``CHUNK`` points into the result's arrays: the working arrays of one
+        chunk at a time (a 10 M-point scan needed 1.6 GB of them at once)."""
         t0 = time.perf_counter()
-        c = self.closest(points)
-        P, q, face, uv = c["local"], c["q"], c["face"], c["uv"]
-        face = face.astype(np.int64)
-        dist, signed, uncertain, feature = sign_and_flags(
-            P, np.ascontiguousarray(q, dtype=np.float64), face, np.ascontiguousarray(uv[:, 0], dtype=np.float64),
-            np.ascontiguousarray(uv[:, 1], dtype=np.float64), self._F, self.face_normals, self._edge_pn,
-            self._edge_boundary, self._vertex_pn, self._vertex_boundary, float(self._flip), self._tiny, 1e-5,
-        )
-        disagree = np.zeros(len(P), dtype=bool)
-        if parity_check and self.check.watertight:
-            # a face-interior closest point's sign is the face normal's, exactly; where the closest
-            # feature is an edge or a vertex, cross-check with ray parity (3 rays, majority)
-            sub = np.flatnonzero(feature & (dist > self._tiny))
-            if len(sub):
-                occ = self._scene.compute_occupancy(self._o3d.core.Tensor(P[sub].astype(np.float32)), nsamples=3).numpy() > 0.5
-                disagree[sub[occ != (signed[sub] < 0)]] = True  # signed already follows the outward normal
-            uncertain |= disagree
-        if not self.check.winding_consistent:
-            uncertain |= ~self._consistent_face(face)
+        P = np.asarray(points, dtype=np.float64)
+        n = len(P)
+        signed, dist, closest, face = np.empty(n), np.empty(n), np.empty((n, 3)), np.empty(n, np.int64)
+        uncertain, disagree = np.empty(n, dtype=bool), np.zeros(n, dtype=bool)
+        for s in range(0, n, CHUNK):
+            k = slice(s, min(n, s + CHUNK))
+            self._signed_chunk(P[k], parity_check, signed[k], dist[k], closest[k], face[k], uncertain[k], disagree[k])
         field = DeviationField(
-            signed=signed, distance=dist, closest=q + self.origin, face=self.face_of[face].astype(np.int64),
-            sign_uncertain=uncertain, n_parity_disagree=int(disagree.sum()), time_s=time.perf_counter() - t0,
+            signed=signed, distance=dist, closest=closest, face=face, sign_uncertain=uncertain,
+            n_parity_disagree=int(disagree.sum()), time_s=time.perf_counter() - t0,
         )
         if self._exact is not None:  # to the exact surfaces of a STEP part, not its chords
             from .cad.exact import correct
 
-            field, _ = correct(field, np.asarray(points, dtype=np.float64), *self._exact)
+            field, _ = correct(field, P, *self._exact)
             field = replace(field, time_s=time.perf_counter() - t0)
         return field
+
+    def _signed_chunk(self, points: NDArray, parity_check: bool, signed, dist, closest, face_out, uncertain, disagree) -> None:
+        """One chunk of :meth:`signed_distance`, written into the given slices of its arrays."""
+        from ._nearest import sign_and_flags
+
+        c = self.closest(points)
+        P, q, face, uv = c["local"], c["q"], c["face"], c["uv"]
+        face = face.astype(np.int64, copy=False)
+        d, sg, unc, feature = sign_and_flags(
+            P, np.ascontiguousarray(q, dtype=np.float64), face, np.ascontiguousarray(uv[:, 0], dtype=np.float64),
+            np.ascontiguousarray(uv[:, 1], dtype=np.float64), self._F, self.face_normals, self._edge_pn,
+            self._edge_boundary, self._vertex_pn, self._vertex_boundary, float(self._flip), self._tiny, 1e-5,
+        )
+        if parity_check and self.check.watertight:
+            # a face-interior closest point's sign is the face normal's, exactly; where the closest
+            # feature is an edge or a vertex, cross-check with ray parity (3 rays, majority)
+            sub = np.flatnonzero(feature & (d > self._tiny))
+            if len(sub):
+                occ = self._scene.compute_occupancy(self._o3d.core.Tensor(P[sub].astype(np.float32)), nsamples=3).numpy() > 0.5
+                disagree[sub[occ != (sg[sub] < 0)]] = True  # signed already follows the outward normal
+            unc |= disagree
+        if not self.check.winding_consistent:
+            unc |= ~self._consistent_face(face)
+        signed[:], dist[:], uncertain[:] = sg, d, unc
+        np.add(q, self.origin, out=closest)
+        face_out[:] = self.face_of[face]
 
     def _consistent_face(self, face: NDArray) -> NDArray:
         """Faces none of whose edges is shared with a face of opposite orientation."""
@@ -257,6 +271,7 @@ class DeviationField:
     time_s: float = 0.0
 
 
+CHUNK = 1 << 18  # points measured at a time by Surface.signed_distance
 MAX_BAND = 1e9  # CAD units: no part has a tolerance this wide; beyond it a value is a typo (or 1e308)
 
 

@@ -133,3 +133,23 @@ def test_compiled_grid_and_bvh_fallback_agree(rng):
         s._grid = grid
     np.testing.assert_allclose(a.signed, b.signed, atol=1e-6)
     assert np.mean(a.sign_uncertain != b.sign_uncertain) < 1e-3
+
+
+def test_chunks_give_the_field_of_one_pass(rng, monkeypatch):
+    """The field is measured chunk by chunk (bounded working memory): chunks of 997 points, far points
+    (the BVH's) and edge points (the parity check's) among them, give exactly the one-pass field."""
+    import registration.deviation as D
+
+    cad = load_mesh(SAMPLES / "cad" / "featuretype.STL")
+    near = cad.sample_points(0.01, seed=3).points[:6000]
+    P = np.vstack([near + rng.normal(scale=0.002, size=near.shape), cad.vertices[:500] * 1.001, rng.uniform(-3, 8, (600, 3))])
+    P = P[rng.permutation(len(P))]
+    holed = Mesh(cad.vertices, cad.faces[40:], "holed")  # open: its border's points are sign-uncertain
+    whole = [Surface(m).signed_distance(P) for m in (cad, holed)]
+    monkeypatch.setattr(D, "CHUNK", 997)
+    parts = [Surface(m).signed_distance(P) for m in (cad, holed)]
+    for a, b in zip(parts, whole):
+        for f in ("signed", "distance", "closest", "face", "sign_uncertain"):
+            np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+        assert a.n_parity_disagree == b.n_parity_disagree
+    assert whole[1].sign_uncertain.any() and (whole[0].distance > 1).any()  # the border and the BVH's far points

@@ -62,6 +62,29 @@ def test_ply_holds_colors_and_the_deviation_scalar(run):
     assert "property double deviation" in head and "property uchar sign_uncertain" in head
 
 
+def test_csv_and_ply_written_in_blocks_are_the_files_of_one_block(tmp_path, monkeypatch, rng):
+    """deviations.csv and deviation.ply are packed a block at a time (bounded buffers): blocks of 1,000
+    rows give the bytes of one block, and every CSV row of a column has the same decimals (the whole
+    column's, not each block's: a block of small values once printed more digits than the rest)."""
+    import app.report.writers as W
+    from registration.deviation import Tolerance
+
+    P = np.vstack([rng.uniform(-0.5, 0.5, (2500, 3)), rng.uniform(-80.0, 80.0, (2500, 3))])  # block 1's values small
+    dev, unc, tol = rng.normal(0, 0.01, 5000), rng.random(5000) < 0.1, Tolerance.symmetric(0.02)
+    W.write_csv(tmp_path / "one.csv", P, dev)
+    W.write_ply(tmp_path / "one.ply", P, dev, unc, tol)
+    monkeypatch.setattr(W, "BLOCK", 1000)
+    W.write_csv(tmp_path / "blocks.csv", P, dev)
+    W.write_ply(tmp_path / "blocks.ply", P, dev, unc, tol)
+    assert (tmp_path / "one.csv").read_bytes() == (tmp_path / "blocks.csv").read_bytes()
+    assert (tmp_path / "one.ply").read_bytes() == (tmp_path / "blocks.ply").read_bytes()
+    rows = (tmp_path / "blocks.csv").read_text().splitlines()[1:]
+    assert len(rows) == 5000 and len({tuple(len(v.split(".")[-1]) for v in r.split(",")) for r in rows}) == 1
+    np.testing.assert_allclose(np.loadtxt(tmp_path / "blocks.csv", delimiter=",", skiprows=1), np.c_[P, dev], rtol=1e-8, atol=1e-7)
+    cloud = load(tmp_path / "blocks.ply")
+    np.testing.assert_array_equal(cloud.points, P)
+
+
 def test_html_is_self_contained_with_figures_and_tables(run):
     _, out = run
     html = (out / "report.html").read_text()

@@ -36,46 +36,53 @@ def summary(result, *, scan_path: str, cad_path: str, files: dict | None = None,
     return jsonable(out)
 
 
+BLOCK = 1 << 18  # rows formatted or packed at a time: a few MB, reused, where whole-scan buffers were hundreds
+
+
 def write_csv(path: Path, points: np.ndarray, dev: np.ndarray) -> None:
     """``x,y,z,deviation``, one row per scan point in input order (CAD frame); each column in fixed
     decimals holding 9 significant digits at its largest value (registration.io._fixed: compiled,
-    ~10 M rows a second, where %-formatting did ~1 M)."""
-    from registration.io._fixed import format_rows
+    ~10 M rows a second, where %-formatting did ~1 M), written in blocks of ``BLOCK`` rows."""
+    from registration.io._fixed import decimals, format_rows
 
+    decs = [decimals(points[:, c]) for c in range(3)] + [decimals(dev)]
     with open(path, "wb") as fh:
         fh.write(b"x,y,z,deviation\n")
-        block = np.empty((min(len(points), 2_000_000), 4))  # blocks bound the text's memory
+        block = np.empty((min(len(points), BLOCK), 4))
         for s in range(0, len(points), len(block)):
             b = block[: min(len(block), len(points) - s)]
             b[:, :3], b[:, 3] = points[s : s + len(b)], dev[s : s + len(b)]
-            fh.write(format_rows(b).data)
+            fh.write(format_rows(b, decs=decs).data)
 
 
 def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.ndarray, tol, rng=None,
               deformation: np.ndarray | None = None) -> None:
     """Binary PLY: double x y z, uchar red green blue (the report's colour map), double deviation,
-    uchar sign_uncertain, and with ``--flexible`` double deformation (the bending taken out)."""
+    uchar sign_uncertain, and with ``--flexible`` double deformation (the bending taken out); the
+    records packed ``BLOCK`` at a time into one reused buffer."""
     from .figures import deviation_colors_u8
 
-    rgb = deviation_colors_u8(dev, tol, rng)
     fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("red", "u1"), ("green", "u1"), ("blue", "u1"),
               ("deviation", "<f8"), ("sign_uncertain", "u1")] + ([("deformation", "<f8")] if deformation is not None else [])
-    arr = np.empty(len(points), dtype=np.dtype(fields))
-    arr["x"], arr["y"], arr["z"] = points.T
-    arr["red"], arr["green"], arr["blue"] = rgb.T
-    arr["deviation"] = dev
-    arr["sign_uncertain"] = uncertain.astype(np.uint8)
-    if deformation is not None:
-        arr["deformation"] = deformation
     header = (
         "ply\nformat binary_little_endian 1.0\ncomment ScanQC deviation map (CAD frame)\n"
         f"element vertex {len(points)}\nproperty double x\nproperty double y\nproperty double z\n"
         "property uchar red\nproperty uchar green\nproperty uchar blue\nproperty double deviation\n"
         "property uchar sign_uncertain\n" + ("property double deformation\n" if deformation is not None else "") + "end_header\n"
     )
+    block = np.empty(min(len(points), BLOCK), dtype=np.dtype(fields))
     with open(path, "wb") as fh:
         fh.write(header.encode("ascii"))
-        fh.write(memoryview(arr).cast("B"))  # the records as they are, no copy
+        for s in range(0, len(points), len(block)):
+            k = slice(s, s + len(block))
+            arr = block[: len(points[k])]
+            arr["x"], arr["y"], arr["z"] = points[k].T
+            arr["red"], arr["green"], arr["blue"] = deviation_colors_u8(dev[k], tol, rng).T
+            arr["deviation"] = dev[k]
+            arr["sign_uncertain"] = uncertain[k]
+            if deformation is not None:
+                arr["deformation"] = deformation[k]
+            fh.write(memoryview(arr).cast("B"))  # the records as they are, no copy
 
 
 def _unit(result) -> str:

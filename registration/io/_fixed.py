@@ -80,7 +80,7 @@ def _write(X, scales, decs, starts, buf, sep):
 
 def decimals(col: np.ndarray) -> int:
     """Decimals giving SIGNIFICANT digits at the column's largest magnitude (within int64's reach)."""
-    big = float(np.max(np.abs(col))) if len(col) else 0.0
+    big = max(abs(float(np.max(col))), abs(float(np.min(col)))) if len(col) else 0.0  # no |col| copy
     if big == 0.0:
         return 0
     d = SIGNIFICANT - int(math.floor(math.log10(big))) - 1
@@ -89,15 +89,18 @@ def decimals(col: np.ndarray) -> int:
     return int(np.clip(d, 0, 15))
 
 
-def format_rows(X: np.ndarray, sep: str = ",") -> np.ndarray:
+def format_rows(X: np.ndarray, sep: str = ",", decs=None) -> np.ndarray:
     """The rows of a finite (N, k) array as text (uint8 ASCII, write it as it is): values joined by
-    ``sep``, one line each."""
+    ``sep``, one line each; column c with ``decs[c]`` decimals (default: :func:`decimals` of the
+    column; a file written in blocks passes the whole columns' so that every row has the same)."""
     X = np.ascontiguousarray(X, dtype=np.float64)
     if X.ndim != 2 or not np.all(np.isfinite(X)):
         raise ValueError("format_rows takes a finite 2-D array")
     if len(X) == 0:
         return np.zeros(0, np.uint8)
-    decs = np.array([decimals(X[:, c]) for c in range(X.shape[1])], dtype=np.int64)
+    if decs is None:
+        decs = [decimals(X[:, c]) for c in range(X.shape[1])]
+    decs = np.asarray(decs, dtype=np.int64)
     scales = 10.0 ** decs.astype(np.float64)
     lengths = _lengths(X, scales, decs)
     starts = np.zeros(len(X), np.int64)
