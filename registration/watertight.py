@@ -170,6 +170,8 @@ def _cut_seam(ms) -> int:
     near = np.zeros(len(V), bool)
     near[F[seam].ravel()] = True
     cut = near[F].any(axis=1)  # the seam's faces and every face touching them
+    if cut.all():
+        return 0  # nothing would be left: reported as it is (not watertight)
     ms.clear()
     ms.add_mesh(pymeshlab.Mesh(V, np.ascontiguousarray(F[~cut], np.int32)))
     return int(cut.sum())
