@@ -36,3 +36,15 @@ def test_a_view_holding_more_than_the_budget_gets_a_seeded_subset_of_it():
     b = detail_indices(P, 200_000, [100, 50, 40], [0, 0, -1], 1.3)
     assert len(a) == DETAIL_POINTS and np.array_equal(a, b)
     assert in_view(P[a], np.array([100.0, 50, 40]), np.array([0.0, 0, -1]), 1.3).all()
+
+
+def test_a_scan_whose_box_is_in_view_is_seen_whole_without_a_pass_over_its_points(monkeypatch):
+    """The camera framing a scan (after a load, an inspection) shows all of it: its bounding box's corners
+    decide, no test of a million points while the inspection runs beside it."""
+    import app.ui.lod as L
+
+    P, sizes, real = _plate(), [], L.in_view
+    monkeypatch.setattr(L, "in_view", lambda Q, *a: (sizes.append(len(Q)), real(Q, *a))[1])
+    assert L.detail_indices(P, 200_000, [100, 50, 500], [0, 0, -1], 0.5) is None and sizes == [8]
+    sizes.clear()
+    assert L.detail_indices(P, 200_000, [100, 50, 40], [0, 0, -1], 1.3) is not None and sizes == [8, len(P)]

@@ -35,7 +35,12 @@ def detail_indices(P: np.ndarray, shown: int, eye, forward, tan_half: float, cap
     points is enough (it is the whole scan, the scan is seen whole, or nothing of it is in view)."""
     if len(P) <= shown:
         return None
-    mask = in_view(P, np.asarray(eye, float), np.asarray(forward, float), tan_half)
+    eye, forward = np.asarray(eye, float), np.asarray(forward, float)
+    lo, hi = P.min(axis=0), P.max(axis=0)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    if in_view(corners, eye, forward, tan_half).all():
+        return None  # the cone is convex: its box in view, the whole scan is (the common case, and no pass over P)
+    mask = in_view(P, eye, forward, tan_half)
     n_in = int(np.count_nonzero(mask))
     if n_in == 0 or n_in > WHOLE * len(P):
         return None
