@@ -49,7 +49,7 @@ def write_csv(path: Path, points: np.ndarray, dev: np.ndarray) -> None:
     with open(path, "wb") as fh:
         fh.write(b"x,y,z,deviation\n")
         block = np.empty((min(len(points), BLOCK), 4))
-        for s in range(0, len(points), len(block)):
+        for s in range(0, len(points), max(1, len(block))):
             b = block[: min(len(block), len(points) - s)]
             b[:, :3], b[:, 3] = points[s : s + len(b)], dev[s : s + len(b)]
             fh.write(format_rows(b, decs=decs).data)
@@ -73,7 +73,7 @@ def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.nda
     block = np.empty(min(len(points), BLOCK), dtype=np.dtype(fields))
     with open(path, "wb") as fh:
         fh.write(header.encode("ascii"))
-        for s in range(0, len(points), len(block)):
+        for s in range(0, len(points), max(1, len(block))):
             k = slice(s, s + len(block))
             arr = block[: len(points[k])]
             arr["x"], arr["y"], arr["z"] = points[k].T
