@@ -83,6 +83,9 @@ def test_csv_and_ply_written_in_blocks_are_the_files_of_one_block(tmp_path, monk
     np.testing.assert_allclose(np.loadtxt(tmp_path / "blocks.csv", delimiter=",", skiprows=1), np.c_[P, dev], rtol=1e-8, atol=1e-7)
     cloud = load(tmp_path / "blocks.ply")
     np.testing.assert_array_equal(cloud.points, P)
+    P[4321, 1] = np.nan  # a value that is not a number is refused, not written as digits
+    with pytest.raises(ValueError, match="finite"):
+        W.write_csv(tmp_path / "nan.csv", P, dev)
 
 
 def test_html_is_self_contained_with_figures_and_tables(run):

@@ -81,6 +81,8 @@ def _write(X, scales, decs, starts, buf, sep):
 def decimals(col: np.ndarray) -> int:
     """Decimals giving SIGNIFICANT digits at the column's largest magnitude (within int64's reach)."""
     big = max(abs(float(np.max(col))), abs(float(np.min(col)))) if len(col) else 0.0  # no |col| copy
+    if not math.isfinite(big):
+        raise ValueError("decimals takes a finite column")  # as format_rows says of its rows
     if big == 0.0:
         return 0
     d = SIGNIFICANT - int(math.floor(math.log10(big))) - 1
