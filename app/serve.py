@@ -62,13 +62,19 @@ def start_ui(host: str, port: int, *, demo: bool, max_upload_mb: float, token: s
     return server, ui
 
 
-def wait_forever(stop: threading.Event | None = None) -> None:
-    """Until Ctrl-C or SIGTERM (then the caller's cleanup runs: no temporary folder outlives the server)."""
+def stop_on_sigterm() -> threading.Event:
+    """An event SIGTERM sets, installed before the server starts or says where it listens: a SIGTERM
+    that comes at once (a supervisor, a test) runs the caller's cleanup instead of killing the process."""
     import signal
 
-    stop = stop or threading.Event()
+    stop = threading.Event()
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    return stop
+
+
+def wait_forever(stop: threading.Event) -> None:
+    """Until Ctrl-C or `stop` is set (then the caller's cleanup runs: no temporary folder outlives the server)."""
     try:
         while not stop.wait(1.0):
             pass

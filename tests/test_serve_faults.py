@@ -184,6 +184,23 @@ def test_nothing_outlives_a_killed_server_and_a_stopped_one_cleans_up(served):
 def test_a_stopped_server_removes_its_temporary_folder(served):
     proc, port, _, tmp = served
     assert list((tmp / "tmp").glob("scanqc-ui-*"))
-    proc.send_signal(signal.SIGTERM)
-    proc.wait(60)
+    proc.send_signal(signal.SIGTERM)  # at once, as the URLs are printed: the handler is already there
+    assert proc.wait(60) == 0
     assert not list((tmp / "tmp").glob("scanqc-ui-*"))
+
+
+def test_a_server_stopped_while_it_starts_still_cleans_up(tmp_path):
+    (tmp_path / "tmp").mkdir()
+    exe = Path(sys.executable).with_name("scanqc")
+    proc = subprocess.Popen([str(exe), "serve", "--host", HOST, "--port", str(_free_port()), "--api-port", str(_free_port()),
+                             "--token", TOKEN, "--data-dir", str(tmp_path / "data")], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, env=dict(os.environ, TMPDIR=str(tmp_path / "tmp")))
+    try:
+        _wait(lambda: list((tmp_path / "tmp").glob("scanqc-ui-*")), 120, "the UI's temporary folder")  # mid start-up
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(60) == 0
+        assert not list((tmp_path / "tmp").glob("scanqc-ui-*"))
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(30)

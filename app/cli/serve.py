@@ -31,9 +31,10 @@ def serve(
     import os
 
     from ..api.app import LOOPBACK
-    from ..serve import PortBusy, check_port, start_api, start_ui, wait_forever
+    from ..serve import PortBusy, check_port, start_api, start_ui, stop_on_sigterm, wait_forever
     from ..uploads import UploadInbox
 
+    stop = stop_on_sigterm()
     token = token or os.environ.get("SCANQC_API_TOKEN")
     roots = list(data_root) if data_root else ([Path.cwd()] if host in LOOPBACK else [])
     try:
@@ -55,7 +56,7 @@ def serve(
     typer.echo(f"ScanQC API: http://{_url_host(host)}:{api_port}/docs")
     sys.stdout.flush()
     try:
-        wait_forever()
+        wait_forever(stop)
     finally:
         ui_server.stop()
         ui.close()
@@ -77,10 +78,11 @@ def api(
                                   "progress then shows when a job ends)."),
 ) -> None:
     """Start the REST API alone (OpenAPI docs at /docs)."""
-    from ..serve import PortBusy, check_port, start_api, wait_forever
+    from ..serve import PortBusy, check_port, start_api, stop_on_sigterm, wait_forever
 
     if engine not in ("local", "ray"):
         fail_input(f"--engine must be local or ray, got {engine!r}")
+    stop = stop_on_sigterm()
     try:
         check_port(host, port, "API")
         server = start_api(host, port, max_upload_mb=max_upload_mb, host=host, token=token,
@@ -90,5 +92,5 @@ def api(
         fail_input(str(exc))
     typer.echo(f"ScanQC API: http://{_url_host(host)}:{port}/docs")
     sys.stdout.flush()
-    wait_forever()
+    wait_forever(stop)
     server.should_exit = True

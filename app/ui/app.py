@@ -27,7 +27,8 @@ class UiApp:
         self._lock = threading.Lock()
         server.on_client_connect(self._connect)
         server.on_client_disconnect(self._disconnect)
-        threading.Thread(target=_warm_up, name="scanqc-warm-up", daemon=True).start()
+        self._warming = threading.Thread(target=_warm_up, name="scanqc-warm-up", daemon=True)
+        self._warming.start()
 
     def _connect(self, client) -> None:
         from .workspace import Workspace
@@ -51,8 +52,12 @@ class UiApp:
         return p
 
     def close(self) -> None:
-        """Remove every tab's uploads and reports (the server is stopping)."""
+        """Remove every tab's uploads and reports (the server is stopping), then let the warm-up end: an
+        interpreter that exits while it is inside Open3D's or LLVM's start-up aborts (C++ threads)."""
         shutil.rmtree(self.work_dir, ignore_errors=True)
+        warming = getattr(self, "_warming", None)
+        if warming is not None and warming is not threading.current_thread():
+            warming.join(timeout=60)
 
     def _disconnect(self, client) -> None:
         with self._lock:
