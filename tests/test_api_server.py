@@ -26,6 +26,24 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _children(pid: int) -> set[int]:
+    out = set()
+    for d in Path("/proc").iterdir():
+        try:
+            if d.name.isdigit() and int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                out.add(int(d.name))
+        except OSError:
+            continue
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
 def _start(data: Path, port: int) -> subprocess.Popen:
     exe = Path(sys.executable).with_name("scanqc")
     p = subprocess.Popen([str(exe), "serve", "--port", str(_free_port()), "--api-port", str(port), "--data-dir", str(data),
@@ -86,6 +104,8 @@ def test_real_server_job_and_restart_survival(tmp_path):
         while httpx.get(f"{base}/api/inspections/{running_id}", timeout=30).json()["status"] != "running":
             assert time.time() < deadline
             time.sleep(0.1)
+        workers = _children(server.pid)  # the orphans-to-be: one of them runs the job
+        assert workers
         server.send_signal(signal.SIGKILL)
         server.wait(30)
         server = _start(data, port)
@@ -97,7 +117,12 @@ def test_real_server_job_and_restart_survival(tmp_path):
         assert httpx.get(f"{base}/api/inspections/{done_id}/report.pdf", timeout=30).content[:4] == b"%PDF"
         lost = httpx.get(f"{base}/api/inspections/{running_id}", timeout=30).json()
         assert lost["status"] == "failed" and "server stopped" in lost["error"]
-        time.sleep(3)  # an orphaned worker must not overwrite the verdict of the restarted server
+        # an orphaned worker must not overwrite the verdict of the restarted server: once every one has
+        # stopped (the running one at its next report, an idle one within a second), the verdict stands
+        deadline = time.time() + 120
+        while any(_alive(w) for w in workers):
+            assert time.time() < deadline, "an orphaned worker outlived its server"
+            time.sleep(0.2)
         assert httpx.get(f"{base}/api/inspections/{running_id}", timeout=30).json()["status"] == "failed"
         assert httpx.get(f"{base}/api/inspections/{uuid.uuid4().hex}", timeout=30).status_code == 404
     finally:
