@@ -336,6 +336,7 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
         const seen = () => document.querySelectorAll('em').forEach(e => { const x = e.innerText.trim();
             window.__stages.add(x); if (!(x in window.__first)) window.__first[x] = Date.now() / 1000; });
         new MutationObserver(seen).observe(document.body, {subtree: true, childList: true, characterData: true}); }""")
+    t_run = time.time()  # (the page's clock and ours: one machine)
     page.get_by_role("button", name="Run inspection").click()
     # while it runs: the page keeps answering (a JS round trip), the server keeps answering (its
     # API, same process), and the progress shows several stages
@@ -375,7 +376,8 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
     _wait_text(page, " in view", timeout=60)
     _until(lambda: _heat_share(page) > 0.02, 30, "the heatmap of the detail")
     print(f"\n1 M points: upload {t_sent:.1f} s in {len(chunks)} chunks, upload+load {t_loaded:.1f} s, upload to heatmap "
-          f"{total:.1f} s (heatmap {after_upload:.1f} s after the upload's end, verdict and features {t_verdict:.1f} s "
+          f"{total:.1f} s (heatmap {after_upload:.1f} s after the upload's end: Run clicked at {t_run - sent_at[-1]:.1f} s, "
+          f"the map {first['map drawn, the verdict follows'] - t_run:.1f} s after it; verdict and features {t_verdict:.1f} s "
           f"after its start); during the job the slowest "
           f"server reply {max(api):.2f} s, slowest page reply {max(js):.2f} s, stages seen {sorted(stages)}")
     page.close()

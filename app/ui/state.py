@@ -14,7 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-DISPLAY_POINTS = 200_000  # points sent to the browser per item (computations use all)
+# points sent to the browser per item (computations use all; the level of detail fills in closer views).
+# 100,000: a software-rendered page (headless Chromium here) spent ~0.4 s a frame on 200,000 and viser draws
+# a frame a second even when idle, which took 70 % of a core from the server during an inspection
+DISPLAY_POINTS = 100_000
 SCAN_COLORS = [(66, 135, 245), (245, 158, 66), (92, 184, 92), (217, 83, 79), (153, 102, 204), (91, 192, 222),
                (240, 173, 78), (128, 128, 128)]
 CAD_COLOR = (190, 190, 196)
