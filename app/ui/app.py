@@ -86,7 +86,7 @@ def _warm_up() -> None:
 def _warm_inspection() -> None:
     """One small inspection (4,000 points on an L-shaped block, no features): the first calls into
     Open3D's FPFH, RANSAC and normals, the KD-trees and the surface's kernels are paid here, not by the
-    tab's first inspection (a 1 M-point scan's map came 0.45 s sooner, measured)."""
+    tab's first inspection (a 1 M-point scan's early map 2.7-3.0 s -> 1.8-2.4 s after Run, in a script)."""
     import trimesh
 
     from registration import Mesh
