@@ -293,6 +293,20 @@ def test_busy_port_is_refused(plain):
     p = subprocess.run([str(exe), "serve", "--port", str(plain.port), "--api-port", str(_free_port())],
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and "not free" in p.stderr and "Traceback" not in p.stderr
+    p = subprocess.run([str(exe), "serve", "--port", str(_free_port()), "--api-port", str(_free_port()), "--display-points", "5"],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "--display-points must be in" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_the_display_budget_is_the_servers_option(browser):
+    s = Served("--display-points", "10000")
+    try:
+        page = _open(browser, s.url)
+        _upload(page, BUNNY / "bun000.ply")
+        _wait_text(page, "40,256 points, 10,000 shown")  # the item's line: all its points, those drawn
+        page.close()
+    finally:
+        s.stop()
 
 
 def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp_path):

@@ -38,6 +38,15 @@ def test_names_are_unique_and_files_cannot_choose_a_path():
         st.by_name("nothing")
 
 
+def test_a_scan_over_the_display_budget_is_drawn_as_a_seeded_subset_of_its_own_points():
+    cloud = load(BUNNY / "bun000.ply")  # 40,256 points
+    st, again, roomy = WorkspaceState(display_points=10_000), WorkspaceState(display_points=10_000), WorkspaceState()
+    a, b, c = (w.add(cloud, name="bun.ply") for w in (st, again, roomy))
+    assert len(a.display_idx) == 10_000 and len(np.unique(a.display_idx)) == 10_000
+    assert np.array_equal(a.display_idx, b.display_idx)  # seeded: the same points every time
+    assert np.array_equal(c.display_idx, np.arange(len(cloud.points)))  # under the budget: every point
+
+
 def test_undo_walks_back_every_move_and_forgets_a_removed_item():
     st = WorkspaceState()
     a = st.add(load(BUNNY / "bun000.ply"), name="a")

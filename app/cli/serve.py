@@ -25,6 +25,9 @@ def serve(
     data_dir: Optional[Path] = typer.Option(None, "--data-dir", help="API jobs database and files (default: ~/.local/share/scanqc)."),
     data_root: Optional[list[Path]] = typer.Option(None, "--data-root", help="A folder the UI's 'Open path' may read from "
                                                    "(repeatable; default: the working folder on loopback, none beyond it)."),
+    display_points: int = typer.Option(100_000, "--display-points", help="Points of a scan sent to the browser at once "
+                                       "(a seeded subset; closer views fill in the scan's own). More look denser on a "
+                                       "good GPU; a software-rendered page slows with them."),
 ) -> None:
     """Start the web UI (viser) and the REST API in one process; prints both URLs. Beyond loopback both
     need the token (the browser passes it once: /?token=...)."""
@@ -42,6 +45,8 @@ def serve(
             raise PortBusy("--port and --api-port must differ")
         if not 0 < max_upload_mb <= 1_000_000:
             raise PortBusy("--max-upload-mb must be in (0, 1000000]")
+        if not 1_000 <= display_points <= 5_000_000:
+            raise PortBusy(f"--display-points must be in [1000, 5000000], got {display_points}")
         check_port(host, port, "UI")
         check_port(host, api_port, "API")
         inbox = UploadInbox(int(max_upload_mb * 2**20), ui_port=port)  # the page's uploads, over HTTP to the API's port
@@ -49,7 +54,7 @@ def serve(
                         data_dir=None if data_dir is None else str(data_dir), ui_inbox=inbox)
         ui_server, ui = start_ui(host, port, demo=demo, max_upload_mb=max_upload_mb, token=token, data_roots=roots,
                                  production_dir=None if data_dir is None else str(Path(data_dir) / "ui-production"),
-                                 inbox=inbox, api_port=api_port)
+                                 inbox=inbox, api_port=api_port, display_points=display_points)
     except (PortBusy, ValueError, OSError) as exc:
         fail_input(str(exc))
     typer.echo(f"ScanQC UI:  http://{_url_host(host)}:{port}" + ("/?token=<your token>" if token else ""))

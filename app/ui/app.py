@@ -10,17 +10,20 @@ from pathlib import Path
 
 import numpy as np
 
+from .state import DISPLAY_POINTS
+
 
 class UiApp:
     """Builds a workspace for every browser tab of one viser server; a closed tab's files go with it."""
 
     def __init__(self, server, *, demo: bool = False, max_upload_mb: float = 512.0, work_dir: str | None = None,
-                 production_dir: str | None = None, data_roots=(), uploads=None):
+                 production_dir: str | None = None, data_roots=(), uploads=None, display_points: int | None = None):
         self.server = server
         self.uploads = uploads  # (app.uploads.UploadInbox, the API's port): the page uploads over HTTP
         self.demo = demo
         self.data_roots = tuple(Path(r).resolve() for r in data_roots)  # where "Open path" may read
         self.max_upload_bytes = int(max_upload_mb * 1024 * 1024)
+        self.display_points = int(display_points or DISPLAY_POINTS)  # points of a scan sent to the page
         self.work_dir = Path(work_dir or tempfile.mkdtemp(prefix="scanqc-ui-"))
         # plans saved from the UI and their results: kept across restarts (the tabs' uploads are not)
         self.production_dir = Path(production_dir) if production_dir else _default_production_dir()

@@ -95,7 +95,8 @@ class WorkspaceState:
     """Items, history, inspection, callouts and picked pairs of one tab. Not thread-safe by itself:
     the workspace holds its lock around every change."""
 
-    def __init__(self) -> None:
+    def __init__(self, display_points: int = DISPLAY_POINTS) -> None:
+        self.display_points = int(display_points)  # a scan over this many points is drawn as a seeded subset
         self.items: dict[str, Item] = {}
         self.history: list[list[tuple[str, np.ndarray]]] = []
         self.world_origin: np.ndarray | None = None
@@ -123,8 +124,8 @@ class WorkspaceState:
         )
         if not is_mesh:
             n = len(geom.points)
-            item.display_idx = np.arange(n) if n <= DISPLAY_POINTS else np.sort(
-                np.random.default_rng(0).choice(n, DISPLAY_POINTS, replace=False))
+            k = self.display_points
+            item.display_idx = np.arange(n) if n <= k else np.sort(np.random.default_rng(0).choice(n, k, replace=False))
             item.point_size = float(f"{spacing_hint(geom.points) * 1.5:.2g}")  # two significant digits on the slider
         self.items[item.id] = item
         return item

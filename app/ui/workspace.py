@@ -32,7 +32,7 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
 
         self.app, self.client = app, client
         self.lock = threading.RLock()
-        self.state = WorkspaceState()
+        self.state = WorkspaceState(display_points=app.display_points)
         self.views: dict[str, scene.ItemView] = {}
         self.job: threading.Thread | None = None
         self.pending: list = []  # files that arrived while a job ran: (label, work), run in turn
