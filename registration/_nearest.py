@@ -15,7 +15,7 @@ import warnings
 import numba as nb
 import numpy as np
 
-from ._numba_cache import find_shipped
+from ._numba_cache import PARALLEL, find_shipped
 
 nb.config.THREADING_LAYER = "workqueue"  # no TBB probe (and its warning) on machines with an old TBB
 warnings.filterwarnings("ignore", module="numba")
@@ -164,8 +164,15 @@ class TriangleGrid:
 
     def nearest(self, P: np.ndarray):
         """(face or -1, closest point, barycentric weights) for (N, 3) float64 points."""
-        return query(np.ascontiguousarray(P, dtype=np.float64), self.T, self.C, self.R, self.lo, self.h,
-                           self.dims, self.r, self.off, self.idx, 64)
+        P = np.ascontiguousarray(P, dtype=np.float64)
+        with PARALLEL:  # see _numba_cache.PARALLEL
+            return query(P, self.T, self.C, self.R, self.lo, self.h, self.dims, self.r, self.off, self.idx, 64)
+
+
+def signs(*args):
+    """:func:`sign_and_flags`, one launch at a time in the process (see ``_numba_cache.PARALLEL``)."""
+    with PARALLEL:
+        return sign_and_flags(*args)
 
 
 @nb.njit(parallel=True, cache=True)

@@ -12,7 +12,13 @@ from __future__ import annotations
 
 import os
 import shutil
+import threading
 from pathlib import Path
+
+# One parallel kernel at a time in a process: numba's workqueue threading layer (ours: no TBB probe)
+# aborts the whole process when two Python threads launch parallel kernels at once (two UI tabs
+# inspecting, the UI's warm-up beside a tab's job, a CSV written on a thread beside a measurement).
+PARALLEL = threading.RLock()
 
 
 def _numba_folder(py_file: str) -> Path:

@@ -216,12 +216,12 @@ class Surface:
 
     def _signed_chunk(self, points: NDArray, parity_check: bool, signed, dist, closest, face_out, uncertain, disagree) -> None:
         """One chunk of :meth:`signed_distance`, written into the given slices of its arrays."""
-        from ._nearest import sign_and_flags
+        from ._nearest import signs
 
         c = self.closest(points)
         P, q, face, uv = c["local"], c["q"], c["face"], c["uv"]
         face = face.astype(np.int64, copy=False)
-        d, sg, unc, feature = sign_and_flags(
+        d, sg, unc, feature = signs(
             P, np.ascontiguousarray(q, dtype=np.float64), face, np.ascontiguousarray(uv[:, 0], dtype=np.float64),
             np.ascontiguousarray(uv[:, 1], dtype=np.float64), self._F, self.face_normals, self._edge_pn,
             self._edge_boundary, self._vertex_pn, self._vertex_boundary, float(self._flip), self._tiny, 1e-5,

@@ -56,13 +56,18 @@ class UiApp:
             raise ParameterError("Open path reads only under " + ", ".join(str(r) for r in self.data_roots))
         return p
 
+    def wait_warm(self, timeout: float = 120.0) -> None:
+        """Until the warm-up has ended (a few seconds after the server starts): a tab's jobs wait for it, so
+        that its first inspection does not share the cores (or Open3D's first calls) with the warm-up's."""
+        warming = getattr(self, "_warming", None)
+        if warming is not None and warming is not threading.current_thread():
+            warming.join(timeout=timeout)
+
     def close(self) -> None:
         """Remove every tab's uploads and reports (the server is stopping), then let the warm-up end: an
         interpreter that exits while it is inside Open3D's or LLVM's start-up aborts (C++ threads)."""
         shutil.rmtree(self.work_dir, ignore_errors=True)
-        warming = getattr(self, "_warming", None)
-        if warming is not None and warming is not threading.current_thread():
-            warming.join(timeout=60)
+        self.wait_warm(timeout=60)
 
     def _disconnect(self, client) -> None:
         with self._lock:

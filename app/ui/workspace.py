@@ -162,6 +162,7 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
                 t0 = time.perf_counter()
                 self.say(label, 0.0, "starting")
                 try:
+                    self.app.wait_warm()  # not beside the warm-up's own inspection
                     self._guard(work)
                 finally:
                     self.h.progress.value = 100.0

@@ -13,7 +13,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .._numba_cache import find_shipped
+from .._numba_cache import PARALLEL, find_shipped
 
 find_shipped(__file__)
 
@@ -104,9 +104,10 @@ def format_rows(X: np.ndarray, sep: str = ",", decs=None) -> np.ndarray:
         decs = [decimals(X[:, c]) for c in range(X.shape[1])]
     decs = np.asarray(decs, dtype=np.int64)
     scales = 10.0 ** decs.astype(np.float64)
-    lengths = _lengths(X, scales, decs)
-    starts = np.zeros(len(X), np.int64)
-    np.cumsum(lengths[:-1], out=starts[1:])
-    buf = np.empty(int(starts[-1] + lengths[-1]), np.uint8)
-    _write(X, scales, decs, starts, buf, np.uint8(ord(sep)))
+    with PARALLEL:  # one parallel kernel at a time in the process (see _numba_cache.PARALLEL)
+        lengths = _lengths(X, scales, decs)
+        starts = np.zeros(len(X), np.int64)
+        np.cumsum(lengths[:-1], out=starts[1:])
+        buf = np.empty(int(starts[-1] + lengths[-1]), np.uint8)
+        _write(X, scales, decs, starts, buf, np.uint8(ord(sep)))
     return buf
