@@ -70,7 +70,7 @@ def test_cli_flexible_writes_the_deformation_layer(plate, bent_scan, tmp_path):
     out = json.loads(p.stdout)
     assert out["flexible"]["stiffness_length"] == 20 and out["flexible"]["max"] > 0.5
     head = (tmp_path / "out" / "deviation.ply").read_bytes()[:600].decode("latin-1")
-    assert "property double deformation" in head
+    assert "property float deformation" in head
     assert "Bending taken out (--flexible)" in (tmp_path / "out" / "report.html").read_text()
     import subprocess
 

@@ -55,11 +55,16 @@ def test_csv_is_in_input_order_in_the_cad_frame(run):
 
 
 def test_ply_holds_colors_and_the_deviation_scalar(run):
-    _, out = run
+    p, out = run
     cloud = load(out / "deviation.ply")
     assert cloud.colors is not None and len(cloud) == 40097
     head = (out / "deviation.ply").read_bytes()[:600].decode("ascii", "replace")
-    assert "property double deviation" in head and "property uchar sign_uncertain" in head
+    assert "property float deviation" in head and "property uchar sign_uncertain" in head
+    # the bunny in metres at +/-0.5 mm: float keeps x y z within a thousandth of the tolerance
+    assert "property float x" in head
+    src, d = load(BUNNY / "bun045.ply").points, json.loads(p.stdout)
+    T = np.asarray(d["T_cad_scan"])
+    assert np.abs(cloud.points - (src @ T[:3, :3].T + T[:3, 3])).max() <= 1e-3 * 0.0005
 
 
 def test_csv_and_ply_written_in_blocks_are_the_files_of_one_block(tmp_path, monkeypatch, rng):
@@ -82,7 +87,11 @@ def test_csv_and_ply_written_in_blocks_are_the_files_of_one_block(tmp_path, monk
     assert len(rows) == 5000 and len({tuple(len(v.split(".")[-1]) for v in r.split(",")) for r in rows}) == 1
     np.testing.assert_allclose(np.loadtxt(tmp_path / "blocks.csv", delimiter=",", skiprows=1), np.c_[P, dev], rtol=1e-8, atol=1e-7)
     cloud = load(tmp_path / "blocks.ply")
-    np.testing.assert_array_equal(cloud.points, P)
+    assert "property float x" in (tmp_path / "blocks.ply").read_bytes()[:400].decode("latin-1")
+    assert np.abs(cloud.points - P).max() <= 1e-3 * 0.02  # float, within a thousandth of the tolerance
+    W.write_ply(tmp_path / "tight.ply", P, dev, unc, Tolerance.symmetric(1e-6))  # too tight for float at 80: double
+    assert "property double x" in (tmp_path / "tight.ply").read_bytes()[:400].decode("latin-1")
+    np.testing.assert_array_equal(load(tmp_path / "tight.ply").points, P)
     P[4321, 1] = np.nan  # a value that is not a number is refused, not written as digits
     with pytest.raises(ValueError, match="finite"):
         W.write_csv(tmp_path / "nan.csv", P, dev)

@@ -57,19 +57,20 @@ def write_csv(path: Path, points: np.ndarray, dev: np.ndarray) -> None:
 
 def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.ndarray, tol, rng=None,
               deformation: np.ndarray | None = None) -> None:
-    """Binary PLY: double x y z, uchar red green blue (the report's colour map), double deviation,
-    uchar sign_uncertain, and with ``--flexible`` double deformation (the bending taken out); the
-    records packed ``BLOCK`` at a time into one reused buffer."""
+    """Binary PLY: x y z, uchar red green blue (the report's colour map), float deviation, uchar
+    sign_uncertain, and with ``--flexible`` float deformation (the bending taken out); the records
+    packed ``BLOCK`` at a time into one reused buffer. x y z are float where float keeps them within
+    a thousandth of the tolerance (:func:`coordinate_type`), double otherwise (large survey frames,
+    very tight tolerances); the deviations are float: their relative rounding (6e-8) is far below
+    any tolerance. Half the bytes of all-double records (20 a point, not 36) on a part in mm."""
     from .figures import deviation_colors_u8
 
-    fields = [("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("red", "u1"), ("green", "u1"), ("blue", "u1"),
-              ("deviation", "<f8"), ("sign_uncertain", "u1")] + ([("deformation", "<f8")] if deformation is not None else [])
-    header = (
-        "ply\nformat binary_little_endian 1.0\ncomment ScanQC deviation map (CAD frame)\n"
-        f"element vertex {len(points)}\nproperty double x\nproperty double y\nproperty double z\n"
-        "property uchar red\nproperty uchar green\nproperty uchar blue\nproperty double deviation\n"
-        "property uchar sign_uncertain\n" + ("property double deformation\n" if deformation is not None else "") + "end_header\n"
-    )
+    xyz = coordinate_type(points, tol)
+    fields = [("x", xyz), ("y", xyz), ("z", xyz), ("red", "u1"), ("green", "u1"), ("blue", "u1"),
+              ("deviation", "<f4"), ("sign_uncertain", "u1")] + ([("deformation", "<f4")] if deformation is not None else [])
+    kind = {"<f4": "float", "<f8": "double", "u1": "uchar"}
+    header = ("ply\nformat binary_little_endian 1.0\ncomment ScanQC deviation map (CAD frame)\n"
+              f"element vertex {len(points)}\n" + "".join(f"property {kind[t]} {n}\n" for n, t in fields) + "end_header\n")
     block = np.empty(min(len(points), BLOCK), dtype=np.dtype(fields))
     with open(path, "wb") as fh:
         fh.write(header.encode("ascii"))
@@ -83,6 +84,17 @@ def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.nda
             if deformation is not None:
                 arr["deformation"] = deformation[k]
             fh.write(memoryview(arr).cast("B"))  # the records as they are, no copy
+
+
+def coordinate_type(points: np.ndarray, tol) -> str:
+    """``"<f4"`` when float's rounding at the largest coordinate (half a unit in the last place:
+    |x| * 2**-24) is at most a thousandth of the tolerance's narrower side, else ``"<f8"``: a 150 mm
+    part at +/-0.1 mm is kept to 9e-6 mm in float; a survey frame 5e6 m from its origin needs double."""
+    sides = [abs(v) for v in (tol.upper, tol.lower) if v != 0 and np.isfinite(v)]
+    if len(points) == 0 or not sides:
+        return "<f8"
+    big = float(max(np.max(points), -np.min(points)))
+    return "<f4" if big * 2.0**-24 <= 1e-3 * min(sides) else "<f8"
 
 
 def _unit(result) -> str:
