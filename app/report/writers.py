@@ -45,8 +45,10 @@ def write_csv(path: Path, points: np.ndarray, dev: np.ndarray) -> None:
     ~10 M rows a second, where %-formatting did ~1 M), written in blocks of ``BLOCK`` rows."""
     from registration.io._fixed import decimals, format_rows
 
+    from registration.io.direct import open_output
+
     decs = [decimals(points[:, c]) for c in range(3)] + [decimals(dev)]
-    with open(path, "wb") as fh:
+    with open_output(path, 40 * len(points)) as fh:  # ~45 bytes a row
         fh.write(b"x,y,z,deviation\n")
         block = np.empty((min(len(points), BLOCK), 4))
         for s in range(0, len(points), max(1, len(block))):
@@ -71,8 +73,10 @@ def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.nda
     kind = {"<f4": "float", "<f8": "double", "u1": "uchar"}
     header = ("ply\nformat binary_little_endian 1.0\ncomment ScanQC deviation map (CAD frame)\n"
               f"element vertex {len(points)}\n" + "".join(f"property {kind[t]} {n}\n" for n, t in fields) + "end_header\n")
+    from registration.io.direct import open_output
+
     block = np.empty(min(len(points), BLOCK), dtype=np.dtype(fields))
-    with open(path, "wb") as fh:
+    with open_output(path, block.itemsize * len(points)) as fh:
         fh.write(header.encode("ascii"))
         for s in range(0, len(points), max(1, len(block))):
             k = slice(s, s + len(block))
@@ -210,19 +214,23 @@ def _write_all(result, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, 
     import matplotlib
 
     matplotlib.use("Agg")  # and imported here, once: two threads importing it at once break it
-    import matplotlib.pyplot  # noqa: F401
+    import matplotlib.colors  # noqa: F401  (all the bulk writer uses: imported before it starts)
 
-    with ThreadPoolExecutor(1, thread_name_prefix="scanqc-bulk") as pool:  # the big files beside the figures
-        bulk = pool.submit(_write_bulk, result, at, color_range)
+    with ThreadPoolExecutor(2, thread_name_prefix="scanqc-bulk") as pool:  # the big files beside the figures
+        bulk = [pool.submit(_write_ply, result, at, color_range)]  # they write while pyplot imports here
+        if "csv" in at:
+            bulk.append(pool.submit(write_csv, at["csv"], result.points_cad, result.deviations))
+        import matplotlib.pyplot  # noqa: F401
+
         summ = _write_reports(result, summ, at, cad_mesh=cad_mesh, callouts=callouts, color_range=color_range)
-        bulk.result()  # its error, if any, is the job's
+        for b in bulk:
+            b.result()  # its error, if any, is the job's
     return summ
 
 
-def _write_bulk(result, at: dict, color_range) -> None:
-    """deviations.csv and deviation.ply: written (compiled, or I/O) while the figures draw."""
-    if "csv" in at:
-        write_csv(at["csv"], result.points_cad, result.deviations)
+def _write_ply(result, at: dict, color_range) -> None:
+    """deviation.ply, written (numpy and I/O: the GIL mostly released) while the figures draw, beside
+    deviations.csv (compiled)."""
     write_ply(at["ply"], result.points_cad, result.deviations, result.sign_uncertain, result.tolerance, color_range,
               deformation=None if result.flexible is None else result.flexible.deformation)
 

@@ -1,0 +1,95 @@
+"""registration.io.direct.BigFile: the bytes written are the bytes given, whatever the pieces, the
+buffer's size or the file system's answer to direct I/O."""
+
+import errno
+import os
+
+import numpy as np
+import pytest
+
+from registration.io import direct
+from registration.io.direct import ALIGN, BigFile, open_output
+
+
+def _pieces(rng, n=150):
+    """Pieces of every awkward size: empty, one byte, just under and over a block, several blocks."""
+    sizes = list(rng.integers(0, 3 * ALIGN, n)) + [0, 1, ALIGN - 1, ALIGN, ALIGN + 1, 5 * ALIGN + 3]
+    return [rng.integers(0, 256, int(k), dtype=np.uint8) for k in sizes]
+
+
+@pytest.mark.parametrize("buffer", [ALIGN, 3 * ALIGN, 1 << 20])
+def test_the_file_holds_exactly_what_was_written(tmp_path, rng, buffer):
+    pieces = _pieces(rng)
+    with BigFile(tmp_path / "out.bin", buffer=buffer) as f:
+        for p in pieces:
+            f.write(p)
+        f.write(b"tail bytes")  # bytes objects too
+    assert (tmp_path / "out.bin").read_bytes() == b"".join(p.tobytes() for p in pieces) + b"tail bytes"
+
+
+def test_a_file_system_refusing_direct_io_gets_the_same_bytes_buffered(tmp_path, rng, monkeypatch):
+    real_open = os.open
+
+    def no_direct(path, flags, *a):
+        if flags & getattr(os, "O_DIRECT", 0):
+            raise OSError(errno.EINVAL, "Invalid argument")
+        return real_open(path, flags, *a)
+
+    monkeypatch.setattr(os, "open", no_direct)
+    pieces = _pieces(rng)
+    with BigFile(tmp_path / "out.bin", buffer=2 * ALIGN) as f:
+        assert not f.direct
+        for p in pieces:
+            f.write(p)
+    assert (tmp_path / "out.bin").read_bytes() == b"".join(p.tobytes() for p in pieces)
+
+
+@pytest.mark.skipif(not hasattr(os, "O_DIRECT"), reason="no direct I/O on this system")
+def test_a_direct_write_refused_midway_goes_on_buffered(tmp_path, rng, monkeypatch):
+    real_write, calls = os.write, []
+
+    def refuse_third(fd, data):
+        calls.append(len(data))
+        if len(calls) == 3:
+            raise OSError(errno.EINVAL, "Invalid argument")
+        return real_write(fd, data)
+
+    monkeypatch.setattr(os, "write", refuse_third)
+    pieces = _pieces(rng)
+    with BigFile(tmp_path / "out.bin", buffer=ALIGN) as f:
+        for p in pieces:
+            f.write(p)
+        assert not f.direct
+    assert (tmp_path / "out.bin").read_bytes() == b"".join(p.tobytes() for p in pieces)
+
+
+def test_small_outputs_are_plain_files_and_big_ones_direct(tmp_path, monkeypatch):
+    with open_output(tmp_path / "small.bin", 1000) as f:
+        assert not isinstance(f, BigFile)
+        f.write(b"x")
+    monkeypatch.setattr(direct, "DIRECT_MIN", 10)
+    with open_output(tmp_path / "big.bin", 1000) as f:
+        assert isinstance(f, BigFile)
+        f.write(b"y" * 5000)
+    assert (tmp_path / "small.bin").read_bytes() == b"x" and (tmp_path / "big.bin").read_bytes() == b"y" * 5000
+
+
+def test_an_unwritable_place_is_an_error_not_a_silent_nothing(tmp_path):
+    with pytest.raises(OSError):
+        BigFile(tmp_path / "no such folder" / "out.bin")
+
+
+def test_the_reports_big_files_are_the_same_bytes_either_way(tmp_path, rng, monkeypatch):
+    """deviations.csv and deviation.ply written directly (as a 10 M-point map is) and buffered."""
+    import app.report.writers as W
+    from registration.deviation import Tolerance
+
+    P, dev = rng.uniform(-80.0, 80.0, (30000, 3)), rng.normal(0, 0.05, 30000)
+    unc, tol = rng.random(30000) < 0.1, Tolerance.symmetric(0.1)
+    monkeypatch.setattr(W, "BLOCK", 7000)
+    for how, least in (("plain", 1 << 62), ("direct", 0)):
+        monkeypatch.setattr(direct, "DIRECT_MIN", least)
+        W.write_csv(tmp_path / f"{how}.csv", P, dev)
+        W.write_ply(tmp_path / f"{how}.ply", P, dev, unc, tol)
+    for ext in ("csv", "ply"):
+        assert (tmp_path / f"plain.{ext}").read_bytes() == (tmp_path / f"direct.{ext}").read_bytes()
