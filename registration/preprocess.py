@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 from ._o3d import cloud as _pc
 from ._o3d import o3d
 from .errors import InputError, ParameterError
-from .neighbors import CloudLevel, nearest
+from .neighbors import CloudLevel, Tree, nearest
 
 log = logging.getLogger(__name__)
 
@@ -35,8 +35,6 @@ def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_t
     Beyond ``max_tree`` points the KD-tree is built on a uniform random subset of m points and the
     result scaled by sqrt(m / N): on a surface the spacing goes as one over the square root of the
     density, so the full cloud need not be indexed just to measure it."""
-    from scipy.spatial import cKDTree
-
     P = np.asarray(points)
     if len(P) < 2:
         raise InputError("need at least 2 points to measure spacing")
@@ -46,7 +44,7 @@ def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_t
         P = P[np.unique(rng.integers(0, len(P), size=max_tree))]
         scale = np.sqrt(len(P) / len(points))
     idx = rng.choice(len(P), size=min(sample, len(P)), replace=False)
-    d, _ = nearest(cKDTree(P), P[idx], k=2)
+    d, _ = nearest(Tree(P), P[idx], k=2)
     nn = d[:, 1]
     nn = nn[nn > 0]
     if len(nn) == 0:

@@ -182,3 +182,23 @@ def test_pcd_with_words_in_its_data_is_refused(tmp_path):
                  "np.float64(1.0) 2 3\n4 5 6\n")
     with pytest.raises(InputError, match="not numbers"):
         load_points(p)
+
+
+def test_the_long_line_check_agrees_with_counting_every_line(tmp_path, rng):
+    """registration.io.common.longest_line_ok (newlines found with numpy, a block at a time) refuses a
+    file exactly when one of its lines is longer than the limit, wherever the lines cross blocks."""
+    from registration.errors import InputError
+    from registration.io.common import longest_line_ok
+
+    limit = 64
+    for trial in range(60):
+        lengths = rng.integers(0, limit + 3 if trial % 2 else limit + 1, rng.integers(1, 40))
+        body = b"\n".join(b"x" * int(k) for k in lengths) + (b"\n" if trial % 3 else b"")
+        p = tmp_path / f"{trial}.xyz"
+        p.write_bytes(body)
+        too_long = max(len(s) for s in body.split(b"\n")) > limit
+        if too_long:
+            with pytest.raises(InputError, match="line longer"):
+                longest_line_ok(p, limit=limit)
+        else:
+            longest_line_ok(p, limit=limit)

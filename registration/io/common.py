@@ -81,16 +81,14 @@ def longest_line_ok(p: Path, data_start: int = 0, *, limit: int = 1 << 20) -> No
         fh.seek(data_start)
         tail = 0
         while block := fh.read(limit):
-            k = block.rfind(b"\n")
-            if k < 0:
+            nl = np.flatnonzero(np.frombuffer(block, np.uint8) == 10)  # the newlines (~1 ms a MB; a split into lines took ~70)
+            if len(nl) == 0:
                 tail += len(block)
             else:
-                first = block.find(b"\n")
-                if tail + first > limit:
+                if tail + nl[0] > limit:
                     break
-                tail = len(block) - k - 1
-                inner = block[first + 1:k + 1]
-                if inner and max((len(s) for s in inner.split(b"\n")), default=0) > limit:
+                tail = len(block) - int(nl[-1]) - 1
+                if len(nl) > 1 and int(np.diff(nl).max()) - 1 > limit:
                     break
             if tail > limit:
                 break
