@@ -46,20 +46,49 @@ def test_a_file_system_refusing_direct_io_gets_the_same_bytes_buffered(tmp_path,
 
 @pytest.mark.skipif(not hasattr(os, "O_DIRECT"), reason="no direct I/O on this system")
 def test_a_direct_write_refused_midway_goes_on_buffered(tmp_path, rng, monkeypatch):
-    real_write, calls = os.write, []
+    import fcntl
 
-    def refuse_third(fd, data):
-        calls.append(len(data))
-        if len(calls) == 3:
+    real_write, refused = os.write, []
+
+    def refuse_direct(fd, data):  # as a file system would: EINVAL for direct I/O only
+        if fcntl.fcntl(fd, fcntl.F_GETFL) & os.O_DIRECT:
+            refused.append(len(data))
             raise OSError(errno.EINVAL, "Invalid argument")
         return real_write(fd, data)
 
-    monkeypatch.setattr(os, "write", refuse_third)
+    monkeypatch.setattr(os, "write", refuse_direct)
+    pieces = _pieces(rng)
+    with BigFile(tmp_path / "out.bin", buffer=ALIGN) as f:
+        assert f.direct
+        for p in pieces:
+            f.write(p)
+        assert not f.direct
+    assert refused and (tmp_path / "out.bin").read_bytes() == b"".join(p.tobytes() for p in pieces)
+
+
+@pytest.mark.skipif(not hasattr(os, "O_DIRECT"), reason="no direct I/O on this system")
+@pytest.mark.parametrize("buffered_s, direct_s, stays_direct", [(0.5, 0.1, True), (0.1, 0.5, False)])
+def test_the_rest_goes_the_way_that_took_less_time(tmp_path, rng, monkeypatch, buffered_s, direct_s, stays_direct):
+    """The first full buffer is written through the cache, the second directly; the rest the quicker
+    way (a slow disk: buffered; a host that backs cache pages slowly: direct). The bytes are the same."""
+    import fcntl
+
+    real_write, ways, now = os.write, [], [0.0]
+
+    def write(fd, data):
+        direct_now = bool(fcntl.fcntl(fd, fcntl.F_GETFL) & os.O_DIRECT)
+        ways.append(direct_now)
+        now[0] += direct_s if direct_now else buffered_s
+        return real_write(fd, data)
+
+    monkeypatch.setattr(os, "write", write)
+    monkeypatch.setattr(direct, "_clock", lambda: now[0])
     pieces = _pieces(rng)
     with BigFile(tmp_path / "out.bin", buffer=ALIGN) as f:
         for p in pieces:
             f.write(p)
-        assert not f.direct
+        assert f.direct == stays_direct
+    assert ways[:2] == [False, True] and set(ways[2:-1]) == {stays_direct}  # the tail (last) is buffered
     assert (tmp_path / "out.bin").read_bytes() == b"".join(p.tobytes() for p in pieces)
 
 

@@ -5,10 +5,13 @@ A deviation map of ten million points is hundreds of MB (deviations.csv 460 MB, 
 page; on the virtual machines this project runs on, a guest page not touched for a few seconds is
 backed again by the host on first touch, and that copy ran at ~110 MB/s (``dd bs=4M`` of 460 MB:
 4.1 s, 97 % of it in the kernel's ``copy_folio_from_iter_atomic``; with ``oflag=direct`` 0.30 s).
-:class:`BigFile` sends whole aligned blocks straight to the device from one reused, page-aligned
-buffer and writes the unaligned tail through the cache; where the file system refuses direct I/O
-(tmpfs, some network file systems) or a direct write fails, it carries on buffered, losing nothing.
-Files under ``DIRECT_MIN`` bytes are never worth it and are written as usual by their callers.
+On a machine with a slow disk it is the other way round: a buffered write returns once copied and
+the disk catches up later, a direct one waits for the disk. So :class:`BigFile` measures: its first
+full buffer goes through the cache, its second straight to the device, and the rest goes the way
+that took less time (whole aligned blocks from one reused, page-aligned buffer; the unaligned tail
+through the cache). Where the file system refuses direct I/O (some network file systems) or a
+direct write fails, it carries on buffered, losing nothing. Files under ``DIRECT_MIN`` bytes are
+never worth it and are written as usual by their callers.
 """
 
 from __future__ import annotations
@@ -16,6 +19,9 @@ from __future__ import annotations
 import errno
 import mmap
 import os
+import time
+
+_clock = time.perf_counter  # the probe's clock (a test stands in for it)
 
 ALIGN = 4096  # the largest logical block size of common devices: offsets, sizes and the buffer aligned to it
 BUFFER = 8 << 20  # bytes sent per direct write
@@ -41,6 +47,7 @@ class BigFile:
         self._buf = mmap.mmap(-1, size)  # anonymous: page-aligned, as direct I/O needs
         self._view = memoryview(self._buf)
         self._used = 0
+        self._trial, self._buffered_s = 0, 0.0  # the probe: buffers written so far (up to 2), the buffered one's time
 
     def write(self, data) -> None:
         """Append ``data`` (bytes or any C-contiguous buffer)."""
@@ -51,7 +58,25 @@ class BigFile:
             self._used += k
             src = src[k:]
             if self._used == len(self._view):
-                self._flush(self._used)
+                self._flush_full()
+
+    def _flush_full(self) -> None:
+        """A full buffer out: the first through the cache, the second directly, both timed; from the
+        third on, the quicker way."""
+        if not self.direct or self._trial >= 2:
+            self._flush(self._used)
+            return
+        t = _clock()
+        if self._trial == 0:
+            self._set_direct(False)
+            self._flush(self._used)
+            self._set_direct(True)
+            self._buffered_s = _clock() - t
+        else:
+            self._flush(self._used)
+            if self.direct and self._buffered_s <= _clock() - t:
+                self._set_direct(False)  # the cache took less time here
+        self._trial += 1
 
     def _flush(self, n: int) -> None:
         """Write the first ``n`` buffered bytes (a multiple of ALIGN while direct) and keep the rest."""
@@ -62,16 +87,17 @@ class BigFile:
             except OSError as e:
                 if not self.direct or e.errno != errno.EINVAL:
                     raise
-                self._buffered()  # refused at write time: the same bytes, through the cache
+                self._set_direct(False)  # refused at write time: the same bytes, through the cache
         rest = self._used - n
         self._view[:rest] = self._view[n:self._used]
         self._used = rest
 
-    def _buffered(self) -> None:
+    def _set_direct(self, on: bool) -> None:
         import fcntl
 
-        fcntl.fcntl(self._fd, fcntl.F_SETFL, fcntl.fcntl(self._fd, fcntl.F_GETFL) & ~os.O_DIRECT)
-        self.direct = False
+        flags = fcntl.fcntl(self._fd, fcntl.F_GETFL)
+        fcntl.fcntl(self._fd, fcntl.F_SETFL, flags | os.O_DIRECT if on else flags & ~os.O_DIRECT)
+        self.direct = on
 
     def close(self) -> None:
         """Write what is buffered (the aligned part directly, the tail through the cache) and close."""
@@ -83,7 +109,7 @@ class BigFile:
                 self._flush(whole)
             if self._used:
                 if self.direct:
-                    self._buffered()
+                    self._set_direct(False)
                 self._flush(self._used)
         finally:
             os.close(self._fd)
