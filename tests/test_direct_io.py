@@ -66,30 +66,45 @@ def test_a_direct_write_refused_midway_goes_on_buffered(tmp_path, rng, monkeypat
     assert refused and (tmp_path / "out.bin").read_bytes() == b"".join(p.tobytes() for p in pieces)
 
 
-@pytest.mark.skipif(not hasattr(os, "O_DIRECT"), reason="no direct I/O on this system")
-@pytest.mark.parametrize("buffered_s, direct_s, stays_direct", [(0.5, 0.1, True), (0.1, 0.5, False)])
-def test_the_rest_goes_the_way_that_took_less_time(tmp_path, rng, monkeypatch, buffered_s, direct_s, stays_direct):
-    """The first full buffer is written through the cache, the second directly; the rest the quicker
-    way (a slow disk: buffered; a host that backs cache pages slowly: direct). The bytes are the same."""
+def _timed_ways(tmp_path, rng, monkeypatch, cost):
+    """Write with a stand-in clock on which a block costs ``cost(direct, k)`` (the k-th write):
+    the ways the blocks went, in order."""
     import fcntl
 
     real_write, ways, now = os.write, [], [0.0]
 
     def write(fd, data):
-        direct_now = bool(fcntl.fcntl(fd, fcntl.F_GETFL) & os.O_DIRECT)
-        ways.append(direct_now)
-        now[0] += direct_s if direct_now else buffered_s
+        ways.append(bool(fcntl.fcntl(fd, fcntl.F_GETFL) & os.O_DIRECT))
+        now[0] += cost(ways[-1], len(ways))
         return real_write(fd, data)
 
     monkeypatch.setattr(os, "write", write)
     monkeypatch.setattr(direct, "_clock", lambda: now[0])
-    pieces = _pieces(rng)
+    pieces = _pieces(rng, n=300)
     with BigFile(tmp_path / "out.bin", buffer=ALIGN) as f:
         for p in pieces:
             f.write(p)
-        assert f.direct == stays_direct
-    assert ways[:2] == [False, True] and set(ways[2:-1]) == {stays_direct}  # the tail (last) is buffered
     assert (tmp_path / "out.bin").read_bytes() == b"".join(p.tobytes() for p in pieces)
+    return ways[:-1]  # the tail goes through the cache whatever was chosen
+
+
+@pytest.mark.skipif(not hasattr(os, "O_DIRECT"), reason="no direct I/O on this system")
+@pytest.mark.parametrize("buffered_s, direct_s, chosen", [(0.5, 0.1, True), (0.1, 0.5, False)])
+def test_blocks_go_the_way_that_took_less_time(tmp_path, rng, monkeypatch, buffered_s, direct_s, chosen):
+    """The first block through the cache, the second directly, then mostly the quicker way (a slow
+    disk: the cache; a host that backs cache pages slowly: direct), the other tried now and then."""
+    ways = _timed_ways(tmp_path, rng, monkeypatch, lambda d, k: direct_s if d else buffered_s)
+    rest = ways[2:]
+    assert ways[:2] == [False, True] and len(rest) > 3 * direct.EXPLORE
+    assert rest.count(chosen) >= len(rest) * (direct.EXPLORE - 2) / direct.EXPLORE and (not chosen) in rest
+
+
+@pytest.mark.skipif(not hasattr(os, "O_DIRECT"), reason="no direct I/O on this system")
+def test_the_choice_follows_a_cache_that_turns_slow(tmp_path, rng, monkeypatch):
+    """A cache cheap for its first blocks (pages just freed) and dear after them: the write moves to
+    direct I/O and stays there."""
+    ways = _timed_ways(tmp_path, rng, monkeypatch, lambda d, k: 0.2 if d else (0.05 if k < 8 else 1.0))
+    assert ways[2] is False and ways[-3 * direct.EXPLORE:].count(True) >= 3 * (direct.EXPLORE - 1)
 
 
 def test_small_outputs_are_plain_files_and_big_ones_direct(tmp_path, monkeypatch):

@@ -6,10 +6,10 @@ page; on the virtual machines this project runs on, a guest page not touched for
 backed again by the host on first touch, and that copy ran at ~110 MB/s (``dd bs=4M`` of 460 MB:
 4.1 s, 97 % of it in the kernel's ``copy_folio_from_iter_atomic``; with ``oflag=direct`` 0.30 s).
 On a machine with a slow disk it is the other way round: a buffered write returns once copied and
-the disk catches up later, a direct one waits for the disk. So :class:`BigFile` measures: its first
-full buffer goes through the cache, its second straight to the device, and the rest goes the way
-that took less time (whole aligned blocks from one reused, page-aligned buffer; the unaligned tail
-through the cache). Where the file system refuses direct I/O (some network file systems) or a
+the disk catches up later, a direct one waits for the disk. So :class:`BigFile` measures as it goes:
+each full buffer goes the way that has taken less time so far, the other way tried again now and
+then (whole aligned blocks from one reused, page-aligned buffer; the unaligned tail through the
+cache). Where the file system refuses direct I/O (some network file systems) or a
 direct write fails, it carries on buffered, losing nothing. Files under ``DIRECT_MIN`` bytes are
 never worth it and are written as usual by their callers.
 """
@@ -26,11 +26,13 @@ _clock = time.perf_counter  # the probe's clock (a test stands in for it)
 ALIGN = 4096  # the largest logical block size of common devices: offsets, sizes and the buffer aligned to it
 BUFFER = 8 << 20  # bytes sent per direct write
 DIRECT_MIN = 32 << 20  # expected file size from which callers use BigFile
+EXPLORE = 6  # every EXPLORE-th full buffer goes the way that was slower so far
 
 
 class BigFile:
     """``with BigFile(path) as f: f.write(data)``: a binary file created (or truncated) at ``path``.
-    ``direct`` says whether direct I/O is (still) in use."""
+    ``direct``: whether the last block went directly; ``allowed``: whether direct I/O may still be
+    used (False where the file system refused it)."""
 
     def __init__(self, path: str | os.PathLike, *, buffer: int = BUFFER) -> None:
         self.path = os.fspath(path)
@@ -47,7 +49,9 @@ class BigFile:
         self._buf = mmap.mmap(-1, size)  # anonymous: page-aligned, as direct I/O needs
         self._view = memoryview(self._buf)
         self._used = 0
-        self._trial, self._buffered_s = 0, 0.0  # the probe: buffers written so far (up to 2), the buffered one's time
+        self.allowed = self.direct  # False once the file system refused direct I/O
+        self._cost = {False: None, True: None}  # seconds a full buffer took, each way (a running mean)
+        self._n = 0
 
     def write(self, data) -> None:
         """Append ``data`` (bytes or any C-contiguous buffer)."""
@@ -61,22 +65,28 @@ class BigFile:
                 self._flush_full()
 
     def _flush_full(self) -> None:
-        """A full buffer out: the first through the cache, the second directly, both timed; from the
-        third on, the quicker way."""
-        if not self.direct or self._trial >= 2:
+        """A full buffer out, the way that has taken less time so far: each way is timed on its first
+        buffers, and the slower one is tried again every ``EXPLORE`` x (its cost / the faster's, 1 to 16)
+        buffers (the cost of the cache
+        changes as a write goes on: its first MB often land on pages just freed, cheap, and the rest
+        not), so the choice follows what the machine does now."""
+        if not self.allowed:
             self._flush(self._used)
             return
+        untimed = [w for w in (False, True) if self._cost[w] is None]
+        way = untimed[0] if untimed else min((False, True), key=lambda w: self._cost[w])
+        self._n += 1
+        if not untimed:  # the slower way again now and then: the more often, the closer the two
+            ratio = self._cost[not way] / max(self._cost[way], 1e-9)
+            if self._n % (EXPLORE * min(int(ratio), 16)) == 0:
+                way = not way
+        if way != self.direct:
+            self._set_direct(way)
         t = _clock()
-        if self._trial == 0:
-            self._set_direct(False)
-            self._flush(self._used)
-            self._set_direct(True)
-            self._buffered_s = _clock() - t
-        else:
-            self._flush(self._used)
-            if self.direct and self._buffered_s <= _clock() - t:
-                self._set_direct(False)  # the cache took less time here
-        self._trial += 1
+        self._flush(self._used)
+        if self.direct == way:  # not refused midway
+            dt = _clock() - t
+            self._cost[way] = dt if self._cost[way] is None else 0.5 * (self._cost[way] + dt)
 
     def _flush(self, n: int) -> None:
         """Write the first ``n`` buffered bytes (a multiple of ALIGN while direct) and keep the rest."""
@@ -88,6 +98,7 @@ class BigFile:
                 if not self.direct or e.errno != errno.EINVAL:
                     raise
                 self._set_direct(False)  # refused at write time: the same bytes, through the cache
+                self.allowed = False
         rest = self._used - n
         self._view[:rest] = self._view[n:self._used]
         self._used = rest
