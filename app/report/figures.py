@@ -163,7 +163,8 @@ def _draw_view(ax, P, rgb, C, view, up, labels, *, size: float) -> None:
         q = np.asarray(point, float)
         ax.annotate(text, (q @ x_axis, q @ y_axis), xytext=(6, 6), textcoords="offset points", fontsize=7, weight="bold",
                     bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "0.3", "lw": 0.5, "alpha": 0.85},
-                    arrowprops={"arrowstyle": "-", "lw": 0.6, "color": "0.2"})
+                    arrowprops={"arrowstyle": "-", "lw": 0.6, "color": "0.2", "patchA": None})  # the label's box
+        # covers the leader's start; clipping it to the box instead cost ~2 ms a label (0.3 s for 150)
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
