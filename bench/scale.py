@@ -11,7 +11,8 @@ deviations, statistics, regions, features of the STL, every report file), run in
 its wall time and peak resident memory (/usr/bin/time -v), and per stage the time and the peak RSS reached by
 the stage's end (the progress callback's stages). CloudCompare: its whole process (load both files,
 C2M distances, save the cloud with its distances: `-C2M_DIST -SAVE_CLOUDS`, binary PLY), wall and
-peak RSS. Prints one table row per size and the growth of each from the smallest size.
+peak RSS. Both start with the input files on disk (``os.sync()`` after writing them), as a user's
+files are. Prints one table row per size and the growth of each from the smallest size.
 """
 
 from __future__ import annotations
@@ -109,6 +110,7 @@ def main() -> int:
             scan, cad = make_files(n, args.cad, work)
             (work / "out").mkdir()
             cmd = [sys.executable, __file__, "--child", str(scan), str(cad), str(work / "out")] + ["--no-csv"] * args.no_csv
+            os.sync()  # the files just written are on disk before either side runs: neither pays their write-back
             wall, rss, p = run_measured(cmd, timeout=3600)
             if p.returncode != 0:
                 raise SystemExit(f"ours failed:\n{p.stderr[-3000:]}")
@@ -116,6 +118,7 @@ def main() -> int:
             (work / "cc").mkdir()
             shutil.copy(scan, work / "cc" / "scan.ply")
             shutil.copy(cad, work / "cc" / "cad.stl")
+            os.sync()
             cc_wall, cc_rss = cloudcompare(work / "cc" / "scan.ply", work / "cc" / "cad.stl", work / "cc")
             rows.append((n, wall, rss, cc_wall, cc_rss, d))
             stages = ", ".join(f"{st} {t:.1f} s / {r:.0f} MB" for st, t, r in d["marks"])

@@ -42,11 +42,11 @@ def serve(
     roots = list(data_root) if data_root else ([Path.cwd()] if host in LOOPBACK else [])
     try:
         if port == api_port:
-            raise PortBusy("--port and --api-port must differ")
+            raise ValueError("--port and --api-port must differ")
         if not 0 < max_upload_mb <= 1_000_000:
-            raise PortBusy("--max-upload-mb must be in (0, 1000000]")
+            raise ValueError("--max-upload-mb must be in (0, 1000000]")
         if not 1_000 <= display_points <= 5_000_000:
-            raise PortBusy(f"--display-points must be in [1000, 5000000], got {display_points}")
+            raise ValueError(f"--display-points must be in [1000, 5000000], got {display_points}")
         check_port(host, port, "UI")
         check_port(host, api_port, "API")
         inbox = UploadInbox(int(max_upload_mb * 2**20), ui_port=port)  # the page's uploads, over HTTP to the API's port
