@@ -4,6 +4,7 @@ to the library's result and the JSON summary (the CLI's ``--json`` object, the A
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -64,10 +65,12 @@ def inspect_files(req: InspectRequest, scan, cad, *, out: Optional[Path] = None,
 
     if out is not None:
         writable_dir(out, create=False)
-    mesh = cad_mesh if cad_mesh is not None else load_mesh(cad)
+    with ThreadPoolExecutor(1, thread_name_prefix="scanqc-read") as pool:  # the scan is read (I/O, numpy: the GIL
+        cloud = pool.submit(load_scan, scan, name=scan_name)  # mostly free) while the CAD is read and its readers import
+        mesh = cad_mesh if cad_mesh is not None else load_mesh(cad)
+        cloud = cloud.result()
     mesh, repair = repaired_cad(mesh, req, on_progress)
-    result = inspect(load_scan(scan, name=scan_name), mesh, config=req.to_config(), T_init=req.T_init(), seed=req.seed,
-                     on_progress=on_progress)
+    result = inspect(cloud, mesh, config=req.to_config(), T_init=req.T_init(), seed=req.seed, on_progress=on_progress)
     return result, report_inspection(result, req, mesh, out=out, scan_name=display_name(scan_name or scan),
                                      cad_name=display_name(cad_name or cad), callouts=callouts, on_progress=on_progress,
                                      cad_repair=repair)
