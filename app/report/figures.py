@@ -71,12 +71,13 @@ VIEWS = (  # (title, view direction from the part towards the viewer, up vector)
 
 
 def views_figure(points, dev, tol, *, cad_points=None, rng: float | None = None, max_points: int = 200_000, seed: int = 0,
-                 labels=(), unit: str = "", only: str | None = None):
+                 labels=(), unit: str = "", only: str | None = None, spacing: float | None = None):
     """Fixed orthographic views of the scan coloured by deviation (rasterised by :func:`splat`: the point
     nearest the viewer wins each pixel, points drawn about as wide as the subset's gaps, so the near
     surface hides the far one), the CAD in light grey behind, the ``labels`` ((text, point) pairs: worst regions, callouts)
     placed on every view, and a colour bar marking the tolerance band. ``only`` names one view
-    ("isometric") drawn large; else the four views."""
+    ("isometric") drawn large; else the four views. ``spacing``: the whole scan's point spacing, when
+    known (the subset's is then that times sqrt(N / n), as on a surface; else it is measured)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -84,12 +85,17 @@ def views_figure(points, dev, tol, *, cad_points=None, rng: float | None = None,
 
     P = np.asarray(points)
     d = np.asarray(dev)
-    pick = _subset(len(P), max_points, seed)
+    n_all = len(P)
+    pick = _subset(n_all, max_points, seed)
     P, d = P[pick], d[pick]
     rgb = deviation_colors(d, tol, rng)
-    from registration.preprocess import measure_spacing
+    if spacing is not None and spacing > 0 and len(P):
+        gaps = spacing * np.sqrt(n_all / len(P))
+    else:
+        from registration.preprocess import measure_spacing
 
-    size = 2.5 * measure_spacing(P) if len(P) > 1 else 0.0  # ~the subset's gaps: a surface drawn closed
+        gaps = measure_spacing(P) if len(P) > 1 else 0.0
+    size = 2.5 * gaps  # ~the subset's gaps: a surface drawn closed
     views = [v for v in VIEWS if only is None or v[0] == only]
     fig, axes = plt.subplots(*((1, 1) if only else (2, 2)), figsize=(10, 8.2), squeeze=False)
     fig.subplots_adjust(right=0.88)

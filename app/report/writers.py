@@ -246,8 +246,10 @@ def _write_reports(result, summ: dict, at: dict, *, cad_mesh, callouts, color_ra
     labels = [(f"R{i + 1}", r.center) for i, r in enumerate(result.regions)] + \
              [(f"#{i + 1}", c["point"]) for i, c in enumerate(callouts or [])] + view_labels(result)
     views = figure_png(views_figure(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
+                                    spacing=result.scan_spacing,
                                     labels=labels, unit=unit))
     large = figure_png(views_figure(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
+                                    spacing=result.scan_spacing,
                                     labels=labels, unit=unit, only="isometric", max_points=400_000))
     hist = figure_png(histogram_figure(result.deviations, result.tolerance, rng=color_range, unit=unit))
     ctx = _context(result, summ, large, views, hist, callouts)
