@@ -225,7 +225,9 @@ def histogram_bins(dev, tol, rng: float | None = None, *, bins: int = 120):
     q0, q1 = (float(v) for v in np.percentile(d, [0.5, 99.5])) if d.size else (lo, hi)
     span = max(hi, q1) - min(lo, q0)
     a, b = min(lo, q0) - 0.02 * span, max(hi, q1) + 0.02 * span
-    counts, edges = np.histogram(np.clip(d, a, b), bins=bins, range=(a, b))
+    counts, edges = np.histogram(d, bins=bins, range=(a, b))  # beyond the range: into the end bins (no clipped copy)
+    counts[0] += np.count_nonzero(d < a)
+    counts[-1] += np.count_nonzero(d > b)
     centers = (edges[:-1] + edges[1:]) / 2
     return centers, counts, deviation_colors(centers, tol, rng), float(edges[1] - edges[0])
 
