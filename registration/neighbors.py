@@ -56,7 +56,7 @@ class Tree:
 
 
 def nearest(tree, queries: NDArray, dist: float = np.inf, k: int = 1):
-    """k-nearest query on a scipy cKDTree: distances are inf (index n) beyond ``dist``. Threads
+    """k-nearest query on a :class:`Tree` or a scipy cKDTree: distances are inf (index n) beyond ``dist``. Threads
     only pay off on large queries on these small machines (measured: one worker is faster up to
     tens of thousands of points)."""
     return tree.query(queries, k=k, distance_upper_bound=dist, workers=1 if len(queries) < 50_000 else -1)

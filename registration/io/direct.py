@@ -26,7 +26,7 @@ _clock = time.perf_counter  # the probe's clock (a test stands in for it)
 ALIGN = 4096  # the largest logical block size of common devices: offsets, sizes and the buffer aligned to it
 BUFFER = 8 << 20  # bytes sent per direct write
 DIRECT_MIN = 32 << 20  # expected file size from which callers use BigFile
-EXPLORE = 6  # every EXPLORE-th full buffer goes the way that was slower so far
+EXPLORE = 6  # the slower way is tried again every EXPLORE x (its cost / the faster's) full buffers
 
 
 class BigFile:
@@ -65,11 +65,10 @@ class BigFile:
                 self._flush_full()
 
     def _flush_full(self) -> None:
-        """A full buffer out, the way that has taken less time so far: each way is timed on its first
-        buffers, and the slower one is tried again every ``EXPLORE`` x (its cost / the faster's, 1 to 16)
-        buffers (the cost of the cache
-        changes as a write goes on: its first MB often land on pages just freed, cheap, and the rest
-        not), so the choice follows what the machine does now."""
+        """A full buffer out, the way that has taken less time so far. Each way is timed on its first
+        buffer; then the slower one is tried again every ``EXPLORE`` x (its cost / the faster's, 1 to 16)
+        buffers, because the cache's cost changes as a write goes on (its first MB often land on pages
+        just freed, cheap, the rest not): the choice follows what the machine does now."""
         if not self.allowed:
             self._flush(self._used)
             return
