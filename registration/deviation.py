@@ -327,17 +327,23 @@ class DeviationStats:
 
 
 def statistics(dev: NDArray, tol: Tolerance, *, uncertain: NDArray | None = None) -> DeviationStats:
-    d = np.asarray(dev, dtype=np.float64)
+    """The deviations' summary: numpy's mean, std, RMS and percentiles, computed in passes over the
+    array without full-size temporaries (registration._order: ten million values in ~0.1 s, not ~0.5)."""
+    from ._order import centred_squares, moments, percentiles
+
+    d = np.ascontiguousarray(dev, dtype=np.float64).reshape(-1)
     if d.size == 0:
         raise InputError("no deviations to summarise (empty scan)")
-    above = d > tol.upper
-    below = d < tol.lower
-    p05, p50, p95 = np.percentile(d, [5, 50, 95])
-    unc = 0.0 if uncertain is None else 100.0 * float(np.mean(uncertain))
+    s, ss, lo, hi, above, below, nan = moments(d, float(tol.lower), float(tol.upper))
+    if nan:
+        raise InputError("the deviations hold NaN: no statistics can be trusted")
+    n = d.size
+    mean = s / n
+    p05, p50, p95 = percentiles(d, [5, 50, 95], lo=lo, hi=hi)
+    unc = 0.0 if uncertain is None else 100.0 * np.count_nonzero(uncertain) / n
     return DeviationStats(
-        int(d.size), float(d.mean()), float(d.std()), float(np.sqrt(np.mean(d * d))), float(d.min()), float(d.max()),
-        float(p05), float(p50), float(p95), 100.0 * float(np.mean(~above & ~below)), 100.0 * float(above.mean()),
-        100.0 * float(below.mean()), unc,
+        int(n), float(mean), float(np.sqrt(centred_squares(d, mean) / n)), float(np.sqrt(ss / n)), float(lo), float(hi),
+        float(p05), float(p50), float(p95), 100.0 * (n - above - below) / n, 100.0 * above / n, 100.0 * below / n, float(unc),
     )
 
 

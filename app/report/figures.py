@@ -222,7 +222,9 @@ def histogram_bins(dev, tol, rng: float | None = None, *, bins: int = 120):
     bins. The report's histogram and the UI's draw these same bins."""
     d = np.asarray(dev, dtype=np.float64)
     lo, hi = color_range(tol, rng)
-    q0, q1 = (float(v) for v in np.percentile(d, [0.5, 99.5])) if d.size else (lo, hi)
+    from registration._order import percentiles  # numpy's percentiles, without a sorted copy of every deviation
+
+    q0, q1 = (float(v) for v in percentiles(d, [0.5, 99.5])) if d.size else (lo, hi)
     span = max(hi, q1) - min(lo, q0)
     a, b = min(lo, q0) - 0.02 * span, max(hi, q1) + 0.02 * span
     counts, edges = np.histogram(d, bins=bins, range=(a, b))  # beyond the range: into the end bins (no clipped copy)
