@@ -93,6 +93,40 @@ def build(T, lo, h, dims, r):
                     fill[c] += 1
     return off, idx
 
+@nb.njit(cache=True, inline="always")
+def _nearest_one(px, py, pz, T, C, R, lo, h, dims, r, off, idx, prev):
+    """(face or -1, closest point, barycentric weights) of one point: its cell's triangles, the
+    previous point's first, those whose bounding sphere is beyond the best so far skipped."""
+    bf = -1
+    qx = qy = qz = w0 = w1 = w2 = 0.0
+    if px < lo[0] or py < lo[1] or pz < lo[2]:
+        return bf, qx, qy, qz, w0, w1, w2
+    ci, cj, ck = int((px - lo[0]) / h), int((py - lo[1]) / h), int((pz - lo[2]) / h)
+    if ci >= dims[0] or cj >= dims[1] or ck >= dims[2]:
+        return bf, qx, qy, qz, w0, w1, w2
+    c = (ci * dims[1] + cj) * dims[2] + ck
+    best = r * r
+    for t in range(off[c] - 1, off[c + 1]):
+        if t < off[c]:  # first try the previous point's triangle
+            if prev < 0:
+                continue
+            f = prev
+        else:
+            f = idx[t]
+            if f == prev:
+                continue
+            dx, dy, dz = px - C[f, 0], py - C[f, 1], pz - C[f, 2]
+            lb = np.sqrt(dx * dx + dy * dy + dz * dz) - R[f]
+            if lb > 0.0 and lb * lb >= best:
+                continue
+        x, y, z, u0, u1, u2 = closest(px, py, pz, T[f, 0, 0], T[f, 0, 1], T[f, 0, 2], T[f, 1, 0], T[f, 1, 1],
+                                      T[f, 1, 2], T[f, 2, 0], T[f, 2, 1], T[f, 2, 2])
+        dd = (px - x) ** 2 + (py - y) ** 2 + (pz - z) ** 2
+        if dd < best:
+            best, bf, qx, qy, qz, w0, w1, w2 = dd, f, x, y, z, u0, u1, u2
+    return bf, qx, qy, qz, w0, w1, w2
+
+
 @nb.njit(parallel=True, cache=True)
 def query(P, T, C, R, lo, h, dims, r, off, idx, nchunks):
     n = P.shape[0]
@@ -103,40 +137,36 @@ def query(P, T, C, R, lo, h, dims, r, off, idx, nchunks):
     for ch in nb.prange(nchunks):
         prev = -1
         for i in range(ch * step, min(n, (ch + 1) * step)):
-            px, py, pz = P[i, 0], P[i, 1], P[i, 2]
-            if px < lo[0] or py < lo[1] or pz < lo[2]:
-                continue
-            ci, cj, ck = int((px - lo[0]) / h), int((py - lo[1]) / h), int((pz - lo[2]) / h)
-            if ci >= dims[0] or cj >= dims[1] or ck >= dims[2]:
-                continue
-            c = (ci * dims[1] + cj) * dims[2] + ck
-            best = r * r
-            bf = -1
-            qx = qy = qz = w0 = w1 = w2 = 0.0
-            for t in range(off[c] - 1, off[c + 1]):
-                if t < off[c]:  # first try the previous point's triangle
-                    if prev < 0:
-                        continue
-                    f = prev
-                else:
-                    f = idx[t]
-                    if f == prev:
-                        continue
-                    dx, dy, dz = px - C[f, 0], py - C[f, 1], pz - C[f, 2]
-                    lb = np.sqrt(dx * dx + dy * dy + dz * dz) - R[f]
-                    if lb > 0.0 and lb * lb >= best:
-                        continue
-                x, y, z, u0, u1, u2 = closest(px, py, pz, T[f, 0, 0], T[f, 0, 1], T[f, 0, 2], T[f, 1, 0], T[f, 1, 1],
-                                              T[f, 1, 2], T[f, 2, 0], T[f, 2, 1], T[f, 2, 2])
-                dd = (px - x) ** 2 + (py - y) ** 2 + (pz - z) ** 2
-                if dd < best:
-                    best, bf, qx, qy, qz, w0, w1, w2 = dd, f, x, y, z, u0, u1, u2
+            bf, qx, qy, qz, w0, w1, w2 = _nearest_one(P[i, 0], P[i, 1], P[i, 2], T, C, R, lo, h, dims, r, off, idx, prev)
             if bf >= 0:
                 face[i] = bf
                 Q[i, 0], Q[i, 1], Q[i, 2] = qx, qy, qz
                 W[i, 0], W[i, 1], W[i, 2] = w0, w1, w2
                 prev = bf
     return face, Q, W
+
+
+@nb.njit(parallel=True, cache=True)
+def measure(P, origin, T, C, R, lo, h, dims, r, off, idx, F, face_n, edge_pn, edge_b, vert_pn, vert_b, flip, tiny, eps,
+            nchunks, signed, dist, closest_out, face, uncertain, feature):
+    """:func:`query` and :func:`sign_and_flags` in one pass, written straight into the caller's arrays:
+    points in the mesh's file frame (``origin`` subtracted here), closest points back in that frame;
+    face -1 (and nothing else written) where the grid has no answer."""
+    n = P.shape[0]
+    step = (n + nchunks - 1) // nchunks
+    for ch in nb.prange(nchunks):
+        prev = -1
+        for i in range(ch * step, min(n, (ch + 1) * step)):
+            px, py, pz = P[i, 0] - origin[0], P[i, 1] - origin[1], P[i, 2] - origin[2]
+            bf, qx, qy, qz, w0, w1, w2 = _nearest_one(px, py, pz, T, C, R, lo, h, dims, r, off, idx, prev)
+            face[i] = bf
+            if bf < 0:
+                continue
+            prev = bf
+            d, sg, unc, feat = _sign_one(px - qx, py - qy, pz - qz, bf, w1, w2, F, face_n, edge_pn, edge_b, vert_pn,
+                                         vert_b, flip, tiny, eps)
+            dist[i], signed[i], uncertain[i], feature[i] = d, sg, unc, feat
+            closest_out[i, 0], closest_out[i, 1], closest_out[i, 2] = qx + origin[0], qy + origin[1], qz + origin[2]
 
 
 class TriangleGrid:
@@ -169,10 +199,51 @@ class TriangleGrid:
             return query(P, self.T, self.C, self.R, self.lo, self.h, self.dims, self.r, self.off, self.idx, 64)
 
 
+    def measure(self, P: np.ndarray, origin, signs_args, out) -> None:
+        """:func:`measure` (nearest triangle and signed distance at once) of (N, 3) points in the mesh's
+        file frame into ``out`` (signed, dist, closest, face, uncertain, feature)."""
+        P = np.ascontiguousarray(P, dtype=np.float64)
+        with PARALLEL:
+            measure(P, np.asarray(origin, dtype=np.float64), self.T, self.C, self.R, self.lo, self.h, self.dims, self.r,
+                    self.off, self.idx, *signs_args, 256, *out)
+
+
 def signs(*args):
     """:func:`sign_and_flags`, one launch at a time in the process (see ``_numba_cache.PARALLEL``)."""
     with PARALLEL:
         return sign_and_flags(*args)
+
+
+@nb.njit(cache=True, inline="always")
+def _sign_one(dx, dy, dz, f, u, v, F, face_n, edge_pn, edge_b, vert_pn, vert_b, flip, tiny, eps):
+    """(distance, signed distance, uncertain, feature) of one offset (point - closest) on face f at
+    barycentric (u, v): the sign from the pseudo-normal of the closest face, edge or vertex."""
+    d = np.sqrt(dx * dx + dy * dy + dz * dz)
+    w0 = 1.0 - u - v
+    s0, s1, s2 = w0 < eps, u < eps, v < eps
+    nz = int(s0) + int(s1) + int(s2)
+    b = False
+    feature = False
+    if nz == 0:
+        nx, ny, nzz = face_n[f, 0], face_n[f, 1], face_n[f, 2]
+    elif nz == 1:  # on the edge opposite the vertex whose weight is ~0: local edge (i + 1) % 3
+        k = (1 if s0 else (2 if s1 else 0))
+        nx, ny, nzz = edge_pn[f, k, 0], edge_pn[f, k, 1], edge_pn[f, k, 2]
+        b = edge_b[f, k]
+        feature = True
+    else:
+        j = 0
+        if u >= w0 and u >= v:
+            j = 1
+        elif v >= w0 and v >= u:
+            j = 2
+        vid = F[f, j]
+        nx, ny, nzz = vert_pn[vid, 0], vert_pn[vid, 1], vert_pn[vid, 2]
+        b = vert_b[vid]
+        feature = True
+    dot = dx * nx + dy * ny + dz * nzz
+    s = flip if dot >= 0.0 else -flip
+    return d, (s * d if d > tiny else 0.0), (b or (abs(dot) < 0.1 * d and d > tiny)), feature
 
 
 @nb.njit(parallel=True, cache=True)
@@ -186,34 +257,7 @@ def sign_and_flags(P, Q, face, U, V2, F, face_n, edge_pn, edge_b, vert_pn, vert_
     uncertain = np.zeros(n, np.bool_)
     feature = np.zeros(n, np.bool_)
     for i in nb.prange(n):
-        dx, dy, dz = P[i, 0] - Q[i, 0], P[i, 1] - Q[i, 1], P[i, 2] - Q[i, 2]
-        d = np.sqrt(dx * dx + dy * dy + dz * dz)
-        dist[i] = d
-        f = face[i]
-        u, v = U[i], V2[i]
-        w0 = 1.0 - u - v
-        s0, s1, s2 = w0 < eps, u < eps, v < eps
-        nz = int(s0) + int(s1) + int(s2)
-        b = False
-        if nz == 0:
-            nx, ny, nzz = face_n[f, 0], face_n[f, 1], face_n[f, 2]
-        elif nz == 1:  # on the edge opposite the vertex whose weight is ~0: local edge (i + 1) % 3
-            k = (1 if s0 else (2 if s1 else 0))
-            nx, ny, nzz = edge_pn[f, k, 0], edge_pn[f, k, 1], edge_pn[f, k, 2]
-            b = edge_b[f, k]
-            feature[i] = True
-        else:
-            j = 0
-            if u >= w0 and u >= v:
-                j = 1
-            elif v >= w0 and v >= u:
-                j = 2
-            vid = F[f, j]
-            nx, ny, nzz = vert_pn[vid, 0], vert_pn[vid, 1], vert_pn[vid, 2]
-            b = vert_b[vid]
-            feature[i] = True
-        dot = dx * nx + dy * ny + dz * nzz
-        s = flip if dot >= 0.0 else -flip
-        signed[i] = s * d if d > tiny else 0.0
-        uncertain[i] = b or (abs(dot) < 0.1 * d and d > tiny)
+        dist[i], signed[i], uncertain[i], feature[i] = _sign_one(
+            P[i, 0] - Q[i, 0], P[i, 1] - Q[i, 1], P[i, 2] - Q[i, 2], face[i], U[i], V2[i], F, face_n, edge_pn, edge_b,
+            vert_pn, vert_b, flip, tiny, eps)
     return dist, signed, uncertain, feature

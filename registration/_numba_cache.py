@@ -92,7 +92,7 @@ def warm() -> dict[str, int]:
     _order.centred_squares(d, 0.0)
     _order.kth(d, float(d.min()), float(d.max()), 7)
     _order.select(d, float(d.min()), float(d.max()), np.array([0, 1], np.int64))
-    kernels = {k: getattr(_nearest, k) for k in ("cell_range", "build", "query", "sign_and_flags")}
+    kernels = {k: getattr(_nearest, k) for k in ("cell_range", "build", "query", "sign_and_flags", "measure")}
     kernels.update({f"fixed.{k}": getattr(_fixed, k) for k in ("_lengths", "_write")})
     kernels.update({f"order.{k}": getattr(_order, k) for k in ("moments", "centred_squares", "select", "kth", "_histogram")})
     return {k: int(sum(f.stats.cache_misses.values())) for k, f in kernels.items()}

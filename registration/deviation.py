@@ -193,16 +193,21 @@ class Surface:
 
     def signed_distance(self, points: NDArray, *, parity_check: bool = True) -> "DeviationField":
         """Signed distances of (N, 3) points (mesh frame), with the sign checks described above.
-        Measured in chunks of ``CHUNK`` points into the result's arrays: the working arrays of one
-        chunk at a time (a 10 M-point scan needed 1.6 GB of them at once)."""
+        Near the surface one compiled pass writes every result in place (nearest triangle, sign, closest
+        point); the points it leaves (nothing within the grid's radius) and the ray-parity checks go
+        in chunks of ``CHUNK`` points, so no working array spans the whole scan."""
         t0 = time.perf_counter()
         P = np.asarray(points, dtype=np.float64)
         n = len(P)
         signed, dist, closest, face = np.empty(n), np.empty(n), np.empty((n, 3)), np.empty(n, np.int64)
         uncertain, disagree = np.empty(n, dtype=bool), np.zeros(n, dtype=bool)
-        for s in range(0, n, CHUNK):
-            k = slice(s, min(n, s + CHUNK))
-            self._signed_chunk(P[k], parity_check, signed[k], dist[k], closest[k], face[k], uncertain[k], disagree[k])
+        rest = np.arange(n) if self._grid is None else self._near(P, parity_check, signed, dist, closest, face, uncertain, disagree)
+        for s in range(0, len(rest), CHUNK):
+            k = rest[s:s + CHUNK]
+            out = np.empty(len(k)), np.empty(len(k)), np.empty((len(k), 3)), np.empty(len(k), np.int64), np.empty(len(k), bool)
+            dis = np.zeros(len(k), dtype=bool)
+            self._signed_chunk(P[k], parity_check, *out, dis)
+            signed[k], dist[k], closest[k], face[k], uncertain[k], disagree[k] = *out, dis
         field = DeviationField(
             signed=signed, distance=dist, closest=closest, face=face, sign_uncertain=uncertain,
             n_parity_disagree=int(disagree.sum()), time_s=time.perf_counter() - t0,
@@ -214,6 +219,30 @@ class Surface:
             field = replace(field, time_s=time.perf_counter() - t0)
         return field
 
+    def _sign_args(self) -> tuple:
+        return (self._F, self.face_normals, self._edge_pn, self._edge_boundary, self._vertex_pn, self._vertex_boundary,
+                float(self._flip), self._tiny, 1e-5)
+
+    def _near(self, P, parity_check, signed, dist, closest, face, uncertain, disagree) -> NDArray:
+        """The grid's one pass over every point, then its sign checks; returns the points it left."""
+        feature = np.zeros(len(P), dtype=bool)
+        self._grid.measure(P, self.origin, self._sign_args(), (signed, dist, closest, face, uncertain, feature))
+        rest = np.flatnonzero(face < 0)
+        feature[rest] = False  # not measured here: the chunked path checks those
+        if parity_check and self.check.watertight:
+            sub = np.flatnonzero(feature & (dist > self._tiny))
+            for s in range(0, len(sub), CHUNK):
+                k = sub[s:s + CHUNK]
+                local = (P[k] - self.origin).astype(np.float32)
+                occ = self._scene.compute_occupancy(self._o3d.core.Tensor(local), nsamples=3).numpy() > 0.5
+                disagree[k[occ != (signed[k] < 0)]] = True
+            uncertain |= disagree
+        near = face >= 0
+        if not self.check.winding_consistent:
+            uncertain[near] |= ~self._consistent_face(face[near])
+        face[near] = self.face_of[face[near]]
+        return rest
+
     def _signed_chunk(self, points: NDArray, parity_check: bool, signed, dist, closest, face_out, uncertain, disagree) -> None:
         """One chunk of :meth:`signed_distance`, written into the given slices of its arrays."""
         from ._nearest import signs
@@ -223,8 +252,7 @@ class Surface:
         face = face.astype(np.int64, copy=False)
         d, sg, unc, feature = signs(
             P, np.ascontiguousarray(q, dtype=np.float64), face, np.ascontiguousarray(uv[:, 0], dtype=np.float64),
-            np.ascontiguousarray(uv[:, 1], dtype=np.float64), self._F, self.face_normals, self._edge_pn,
-            self._edge_boundary, self._vertex_pn, self._vertex_boundary, float(self._flip), self._tiny, 1e-5,
+            np.ascontiguousarray(uv[:, 1], dtype=np.float64), *self._sign_args(),
         )
         if parity_check and self.check.watertight:
             # a face-interior closest point's sign is the face normal's, exactly; where the closest
