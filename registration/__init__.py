@@ -8,15 +8,34 @@ import logging as _logging
 
 _logging.getLogger(__name__).addHandler(_logging.NullHandler())
 
-from .config import AlignConfig, Convergence, IcpLevel  # noqa: E402
+from .config import AlignConfig, Convergence, IcpLevel, StitchConfig  # noqa: E402
 from .errors import InputError, ParameterError, ScanQCError  # noqa: E402
 from .geometry import Mesh, PointCloud  # noqa: E402
-from .io import load, load_mesh, load_points, save_mesh, save_points  # noqa: E402
-from .pipeline import PreparedCloud, align, align_prepared, prepare  # noqa: E402
-from .result import RegistrationResult  # noqa: E402
-from .config import StitchConfig  # noqa: E402
-from .multiview import StitchResult, stitch, stitch_files  # noqa: E402
-from .transforms import apply, invert, pose_error  # noqa: E402
+
+# The rest load on first use (PEP 562): importing the package, or one of its small modules such as
+# ``registration.config``, does not import the readers, the pipeline and multi-view stitching.
+_LAZY = {
+    "load": "io", "load_mesh": "io", "load_points": "io", "save_mesh": "io", "save_points": "io",
+    "PreparedCloud": "pipeline", "align": "pipeline", "align_prepared": "pipeline", "prepare": "pipeline",
+    "RegistrationResult": "result", "StitchResult": "multiview", "stitch": "multiview", "stitch_files": "multiview",
+    "apply": "transforms", "invert": "transforms", "pose_error": "transforms",
+}
+
+
+def __getattr__(name: str):
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'registration' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f".{mod}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __version__ = "0.1.0"
 

@@ -16,7 +16,7 @@ from .errors import InputError, ParameterError
 from .geometry import Mesh, PointCloud
 from .icp import Pairs, kernel_weights, robust_step
 from .pipeline import Progress, align
-from .preprocess import measure_spacing
+from .preprocess import measure_spacing, random_subset
 from .result import PairStatus, RegistrationResult, Verdict, check_literal
 from .gdt.rps import rps_point
 from .section import cut, section_plane
@@ -392,7 +392,7 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
     cad = surface.mesh
     if T_init is None:
         say("align", 0.05, "global alignment to the CAD")
-        A = P if len(P) <= ALIGN_POINTS else P[np.random.default_rng(seed).random(len(P)) < ALIGN_POINTS / len(P)]
+        A = P if len(P) <= ALIGN_POINTS else P[random_subset(len(P), ALIGN_POINTS, seed)]
         alignment = align(A, cad, config=config.align, seed=seed, on_progress=lambda st, f, m: say("align", 0.05 + 0.45 * f, m))
         T0, gate = alignment.T_target_source, 3 * alignment.inlier_distance
     else:

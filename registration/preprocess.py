@@ -29,6 +29,16 @@ def finite(points: NDArray) -> NDArray[np.float64]:
     return P if ok.all() else P[ok]
 
 
+def random_subset(n: int, k: int, seed: int = 0):
+    """About ``k`` of ``n`` indices (n > k), seeded, in scan order: a mask from one random number a
+    point, or Floyd's draw of exactly k indices where that is quicker (n >= 20 k: ten million random
+    numbers cost 0.1-0.7 s, the draw ~15 ms)."""
+    rng = np.random.default_rng(seed)
+    if n < 20 * k:
+        return rng.random(n) < k / n
+    return np.sort(rng.choice(n, k, replace=False, shuffle=False))
+
+
 def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_tree: int = 300_000) -> float:
     """Median nearest-neighbour distance (the scan's point spacing), from a random subset.
 

@@ -107,3 +107,15 @@ def test_the_tree_answers_as_scipys_kd_tree_does(rng, k):
     np.testing.assert_array_equal(i, i_ref)
     assert ours.query(np.empty((0, 3)), k=k)[0].shape == ref.query(np.empty((0, 3)), k=k)[0].shape
     assert sorted(ours.query_ball_point(P[0], 0.05)) == sorted(ref.query_ball_point(P[0], 0.05))
+
+
+def test_random_subset_is_seeded_distinct_and_in_scan_order():
+    from registration.preprocess import random_subset
+
+    big = random_subset(6_000_000, 300_000, seed=3)  # Floyd's draw: exactly k, sorted, distinct
+    assert len(big) == 300_000 and np.all(np.diff(big) > 0) and big[0] >= 0 and big[-1] < 6_000_000
+    np.testing.assert_array_equal(big, random_subset(6_000_000, 300_000, seed=3))
+    assert not np.array_equal(big, random_subset(6_000_000, 300_000, seed=4))
+    assert big[-1] > 5_900_000  # spread over the whole scan, not its start
+    mask = random_subset(1_000_000, 300_000, seed=3)  # the mask: about k
+    assert mask.dtype == bool and len(mask) == 1_000_000 and abs(int(mask.sum()) - 300_000) < 3000
