@@ -29,14 +29,17 @@ def finite(points: NDArray) -> NDArray[np.float64]:
     return P if ok.all() else P[ok]
 
 
-def random_subset(n: int, k: int, seed: int = 0):
-    """About ``k`` of ``n`` indices (n > k), seeded, in scan order: a mask from one random number a
-    point, or Floyd's draw of exactly k indices where that is quicker (n >= 20 k: ten million random
-    numbers cost 0.1-0.7 s, the draw ~15 ms)."""
-    rng = np.random.default_rng(seed)
-    if n < 20 * k:
-        return rng.random(n) < k / n
-    return np.sort(rng.choice(n, k, replace=False, shuffle=False))
+def random_subset(n: int, k: int, seed: int = 0) -> NDArray[np.int64]:
+    """``min(k, n)`` distinct indices of ``n``, seeded, in scan order: one at random in each of k runs
+    of consecutive indices, the runs ``n // k`` or one more wide (an index's chance is one over its
+    run's width: equal to within 1 / (n // k); the whole scan covered). O(k): ~10-35 ms for 400,000 of
+    ten million, where a random number for every point, a permutation or a hashed draw with repeats
+    cost 0.1-0.7 s."""
+    if n <= k:
+        return np.arange(n)
+    edges = (np.arange(k + 1, dtype=np.int64) * n) // k  # integer runs, each at least one index wide
+    width = np.diff(edges)
+    return edges[:-1] + (np.random.default_rng(seed).random(k) * width).astype(np.int64)
 
 
 def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_tree: int = 300_000) -> float:

@@ -112,10 +112,14 @@ def test_the_tree_answers_as_scipys_kd_tree_does(rng, k):
 def test_random_subset_is_seeded_distinct_and_in_scan_order():
     from registration.preprocess import random_subset
 
-    big = random_subset(6_000_000, 300_000, seed=3)  # Floyd's draw: exactly k, sorted, distinct
-    assert len(big) == 300_000 and np.all(np.diff(big) > 0) and big[0] >= 0 and big[-1] < 6_000_000
-    np.testing.assert_array_equal(big, random_subset(6_000_000, 300_000, seed=3))
-    assert not np.array_equal(big, random_subset(6_000_000, 300_000, seed=4))
-    assert big[-1] > 5_900_000  # spread over the whole scan, not its start
-    mask = random_subset(1_000_000, 300_000, seed=3)  # the mask: about k
-    assert mask.dtype == bool and len(mask) == 1_000_000 and abs(int(mask.sum()) - 300_000) < 3000
+    for n, k in ((6_000_000, 300_000), (1_000_003, 300_000), (300_001, 300_000), (10, 3)):
+        idx = random_subset(n, k, seed=3)
+        assert len(idx) == k and np.all(np.diff(idx) > 0) and idx[0] >= 0 and idx[-1] < n  # distinct, sorted
+        np.testing.assert_array_equal(idx, random_subset(n, k, seed=3))
+        assert not np.array_equal(idx, random_subset(n, k, seed=4))
+    np.testing.assert_array_equal(random_subset(5, 8), np.arange(5))
+    n, k, draws = 1000, 300, 3000
+    hits = np.bincount(np.concatenate([random_subset(n, k, seed=s) for s in range(draws)]), minlength=n)
+    width = np.diff((np.arange(k + 1) * n) // k)  # runs 3 or 4 wide: chances 1/3 or 1/4
+    expected = np.repeat(draws / width, width)
+    assert np.all(np.abs(hits - expected) < 5 * np.sqrt(expected))

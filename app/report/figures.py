@@ -109,12 +109,10 @@ def views_figure(points, dev, tol, *, cad_points=None, rng: float | None = None,
 
 
 def _subset(n: int, k: int, seed: int) -> np.ndarray:
-    """At most ``k`` of ``n`` indices, seeded, without repeats (no permutation of all ``n`` when n >> k)."""
-    rng = np.random.default_rng(seed)
-    if n <= 4 * k:
-        return rng.choice(n, size=min(k, n), replace=False)
-    u = np.unique(rng.integers(0, n, size=int(1.1 * k)))
-    return u if len(u) <= k else np.sort(rng.choice(u, size=k, replace=False))  # not the lowest k: the scan's end too
+    """At most ``k`` of ``n`` indices, seeded, distinct, in scan order (registration.preprocess.random_subset)."""
+    from registration.preprocess import random_subset
+
+    return random_subset(n, k, seed)
 
 
 def _pixels(ax) -> tuple[int, int]:
