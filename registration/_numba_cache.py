@@ -86,6 +86,13 @@ def warm() -> dict[str, int]:
     Surface(Mesh(V, F, "warm")).signed_distance(np.random.default_rng(0).random((64, 3)) * 0.5)
     _fixed.format_rows(np.array([[1.5, -2.25, 3.0, 0.001]]))
     from . import _order
+    from .io import _records
+
+    for double in (False, True):  # the deviation map's four record layouts
+        for more in ([], [("deformation", "<f4")]):
+            block = np.empty(2, _records.record_dtype(double, "deviation", "sign_uncertain", more))
+            _records.pack_records(np.zeros((2, 3)), np.zeros(2), np.zeros(2, bool), np.zeros((4, 3), np.uint8),
+                                  np.zeros(3, np.uint8), -1.0, 1.0, block)
 
     d = np.random.default_rng(0).normal(size=300_000)
     _order.percentiles(d, [5, 50, 95])
@@ -94,6 +101,7 @@ def warm() -> dict[str, int]:
     _order.select(d, float(d.min()), float(d.max()), np.array([0, 1], np.int64))
     kernels = {k: getattr(_nearest, k) for k in ("cell_range", "build", "query", "sign_and_flags", "measure")}
     kernels.update({f"fixed.{k}": getattr(_fixed, k) for k in ("_lengths", "_write")})
+    kernels["records.pack"] = _records.pack
     kernels.update({f"order.{k}": getattr(_order, k) for k in ("moments", "centred_squares", "select", "kth", "_histogram")})
     return {k: int(sum(f.stats.cache_misses.values())) for k, f in kernels.items()}
 

@@ -137,3 +137,33 @@ def test_the_reports_big_files_are_the_same_bytes_either_way(tmp_path, rng, monk
         W.write_ply(tmp_path / f"{how}.ply", P, dev, unc, tol)
     for ext in ("csv", "ply"):
         assert (tmp_path / f"plain.{ext}").read_bytes() == (tmp_path / f"direct.{ext}").read_bytes()
+
+
+@pytest.mark.parametrize("double", [False, True])
+@pytest.mark.parametrize("more", [[], [("deformation", "<f4")]])
+def test_packed_ply_records_are_the_fields_and_colours_numpy_gives(double, more):
+    from app.report.figures import deviation_colors_u8
+    from registration.deviation import Tolerance
+    from registration.io._records import pack_records, record_dtype
+
+    rng = np.random.default_rng(5)
+    n = 5000
+    P = rng.normal(size=(n, 3)) * 1e3
+    tol = Tolerance(0.1, -0.05)
+    dev = np.r_[rng.normal(0, 0.15, n - 4), -0.2, 0.2, -0.25, 0.3]  # the colour range's ends and beyond it
+    unc = rng.random(n) < 0.1
+    from app.report.figures import GREY, color_range, colormap
+
+    lo, hi = color_range(tol)
+    cmap = colormap(tol, lo, hi)
+    lut = np.round(cmap(np.arange(cmap.N))[:, :3] * 255).astype(np.uint8)
+    dt = record_dtype(double, "deviation", "sign_uncertain", more)
+    out = np.empty(n + 7, dt)
+    rows = pack_records(P, dev, unc, lut, np.round(GREY * 255).astype(np.uint8), lo, hi, out)
+    ref = np.empty(n, dt)
+    ref["x"], ref["y"], ref["z"] = P.T
+    ref["red"], ref["green"], ref["blue"] = deviation_colors_u8(dev, tol).T
+    ref["deviation"], ref["sign_uncertain"] = dev, unc
+    if more:
+        rows["deformation"] = ref["deformation"] = dev * 2
+    assert len(rows) == n and rows.tobytes() == ref.tobytes()

@@ -65,29 +65,30 @@ def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.nda
     a thousandth of the tolerance (:func:`coordinate_type`), double otherwise (large survey frames,
     very tight tolerances); the deviations are float: their relative rounding (6e-8) is far below
     any tolerance. Half the bytes of all-double records (20 a point, not 36) on a part in mm."""
-    from .figures import deviation_colors_u8
-
-    xyz = coordinate_type(points, tol)
-    fields = [("x", xyz), ("y", xyz), ("z", xyz), ("red", "u1"), ("green", "u1"), ("blue", "u1"),
-              ("deviation", "<f4"), ("sign_uncertain", "u1")] + ([("deformation", "<f4")] if deformation is not None else [])
-    kind = {"<f4": "float", "<f8": "double", "u1": "uchar"}
-    header = ("ply\nformat binary_little_endian 1.0\ncomment ScanQC deviation map (CAD frame)\n"
-              f"element vertex {len(points)}\n" + "".join(f"property {kind[t]} {n}\n" for n, t in fields) + "end_header\n")
+    from registration.io._records import pack_records, record_dtype
     from registration.io.direct import open_output
 
-    block = np.empty(min(len(points), BLOCK), dtype=np.dtype(fields))
-    with open_output(path, block.itemsize * len(points)) as fh:
+    from .figures import GREY, color_range, colormap
+
+    dtype = record_dtype(coordinate_type(points, tol) == "<f8", "deviation", "sign_uncertain",
+                         [("deformation", "<f4")] if deformation is not None else [])
+    kind = {"f4": "float", "f8": "double", "u1": "uchar"}
+    header = ("ply\nformat binary_little_endian 1.0\ncomment ScanQC deviation map (CAD frame)\n"
+              f"element vertex {len(points)}\n" + "".join(f"property {kind[dtype[n].str[1:]]} {n}\n" for n in dtype.names)
+              + "end_header\n")
+    lo, hi = color_range(tol, rng)
+    cmap = colormap(tol, lo, hi)  # the table deviation_colors_u8 indexes: the same colours
+    lut = np.round(cmap(np.arange(cmap.N))[:, :3] * 255).astype(np.uint8)
+    grey = np.round(np.asarray(GREY) * 255).astype(np.uint8)
+    block = np.empty(min(len(points), BLOCK), dtype=dtype)
+    with open_output(path, dtype.itemsize * len(points)) as fh:
         fh.write(header.encode("ascii"))
         for s in range(0, len(points), max(1, len(block))):
             k = slice(s, s + len(block))
-            arr = block[: len(points[k])]
-            arr["x"], arr["y"], arr["z"] = points[k].T
-            arr["red"], arr["green"], arr["blue"] = deviation_colors_u8(dev[k], tol, rng).T
-            arr["deviation"] = dev[k]
-            arr["sign_uncertain"] = uncertain[k]
+            rows = pack_records(points[k], dev[k], uncertain[k], lut, grey, lo, hi, block)
             if deformation is not None:
-                arr["deformation"] = deformation[k]
-            fh.write(memoryview(arr).cast("B"))  # the records as they are, no copy
+                rows["deformation"] = deformation[k]
+            fh.write(memoryview(rows).cast("B"))  # the records as they are, no copy
 
 
 def coordinate_type(points: np.ndarray, tol) -> str:
