@@ -85,6 +85,7 @@ def warm() -> dict[str, int]:
     F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
     Surface(Mesh(V, F, "warm")).signed_distance(np.random.default_rng(0).random((64, 3)) * 0.5)
     _fixed.format_rows(np.array([[1.5, -2.25, 3.0, 0.001]]))
+    _fixed.column_decimals(np.array([[1.5, -2.25, 3.0]]))
     from . import _order
     from .io import _records
 
@@ -100,7 +101,7 @@ def warm() -> dict[str, int]:
     _order.kth(d, float(d.min()), float(d.max()), 7)
     _order.select(d, float(d.min()), float(d.max()), np.array([0, 1], np.int64))
     kernels = {k: getattr(_nearest, k) for k in ("cell_range", "build", "query", "sign_and_flags", "measure")}
-    kernels.update({f"fixed.{k}": getattr(_fixed, k) for k in ("_lengths", "_write")})
+    kernels.update({f"fixed.{k}": getattr(_fixed, k) for k in ("_lengths", "_write", "_max_abs_columns")})
     kernels["records.pack"] = _records.pack
     kernels.update({f"order.{k}": getattr(_order, k) for k in ("moments", "centred_squares", "select", "kth", "_histogram")})
     return {k: int(sum(f.stats.cache_misses.values())) for k, f in kernels.items()}

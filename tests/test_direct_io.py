@@ -167,3 +167,25 @@ def test_packed_ply_records_are_the_fields_and_colours_numpy_gives(double, more)
     if more:
         rows["deformation"] = ref["deformation"] = dev * 2
     assert len(rows) == n and rows.tobytes() == ref.tobytes()
+
+
+def test_fixed_point_rows_spell_every_digit():
+    """format_rows (two digits at a time) against the same rounding spelt out in Python, over
+    magnitudes from 0 to 1e9, both signs, 0 to 15 decimals; column_decimals is decimals per column."""
+    from registration.io._fixed import column_decimals, decimals, format_rows
+
+    rng = np.random.default_rng(9)
+    X = rng.normal(size=(4000, 4)) * 10.0 ** rng.integers(-6, 10, size=(4000, 4))
+    X[:4] = [[0.0, -0.0, 1e-12, -1e-12], [99.995, -0.5, 100.0, 1e9], [5e-7, -5e-7, 0.99999999, 9.5], [1, 22, 333, 4444]]
+    assert column_decimals(X) == [decimals(X[:, c]) for c in range(4)]
+    for decs in ([0, 3, 7, 15], [2, 0, 1, 9], column_decimals(X)):
+        decs = [min(d, 15) if max(abs(X[:, c].max()), abs(X[:, c].min())) * 10.0 ** d < 1e17 else 0
+                for c, d in enumerate(decs)]
+        text = format_rows(X, decs=decs).tobytes().decode("ascii").splitlines()
+
+        def spelt(v, d):
+            u = int(np.int64(abs(v) * 10.0 ** d + 0.5))
+            ip, fp = divmod(u, 10 ** d)
+            return ("-" if v < 0 and u else "") + str(ip) + (f".{fp:0{d}d}" if d else "")
+
+        assert text == [",".join(spelt(v, d) for v, d in zip(row, decs)) for row in X]

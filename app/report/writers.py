@@ -43,11 +43,10 @@ def write_csv(path: Path, points: np.ndarray, dev: np.ndarray) -> None:
     """``x,y,z,deviation``, one row per scan point in input order (CAD frame); each column in fixed
     decimals holding 9 significant digits at its largest value (registration.io._fixed: compiled,
     ~10 M rows a second, where %-formatting did ~1 M), written in blocks of ``BLOCK`` rows."""
-    from registration.io._fixed import decimals, format_rows
-
+    from registration.io._fixed import column_decimals, decimals, format_rows
     from registration.io.direct import open_output
 
-    decs = [decimals(points[:, c]) for c in range(3)] + [decimals(dev)]
+    decs = column_decimals(points) + [decimals(dev)]
     with open_output(path, 40 * len(points)) as fh:  # ~45 bytes a row
         fh.write(b"x,y,z,deviation\n")
         block = np.empty((min(len(points), BLOCK), 4))

@@ -53,9 +53,26 @@ def _lengths(X, scales, decs):
     return out
 
 
+@nb.njit(cache=True, inline="always")
+def _put_digits(buf, o, u, nd, pairs):
+    """The nd decimal digits of u (leading zeros included) at buf[o:o + nd], two at a time."""
+    j = o + nd
+    while j - o >= 2:
+        q = u // 100
+        r = u - q * 100
+        buf[j - 2], buf[j - 1] = pairs[2 * r], pairs[2 * r + 1]
+        u = q
+        j -= 2
+    if j > o:
+        buf[o] = 48 + u % 10
+
+
 @nb.njit(cache=True, parallel=True, nogil=True)
 def _write(X, scales, decs, starts, buf, sep):
     n, k = X.shape
+    pairs = np.empty(200, np.uint8)  # "00" "01" ... "99"
+    for t in range(100):
+        pairs[2 * t], pairs[2 * t + 1] = 48 + t // 10, 48 + t % 10
     for i in nb.prange(n):
         o = starts[i]
         for c in range(k):
@@ -64,23 +81,41 @@ def _write(X, scales, decs, starts, buf, sep):
                 buf[o] = 45  # '-'
                 o += 1
             nd = _digits(ip)
-            for j in range(nd - 1, -1, -1):
-                buf[o + j] = 48 + ip % 10
-                ip //= 10
+            _put_digits(buf, o, ip, nd, pairs)
             o += nd
             if decs[c] > 0:
                 buf[o] = 46  # '.'
-                for j in range(decs[c], 0, -1):
-                    buf[o + j] = 48 + fp % 10
-                    fp //= 10
+                _put_digits(buf, o + 1, fp, decs[c], pairs)
                 o += decs[c] + 1
             buf[o] = sep if c < k - 1 else 10
             o += 1
 
 
+@nb.njit(cache=True, nogil=True)
+def _max_abs_columns(X):
+    out = np.zeros(X.shape[1])
+    for i in range(X.shape[0]):
+        for c in range(X.shape[1]):
+            a = abs(X[i, c])
+            if not a <= out[c]:  # NaN and inf stay, as the check after wants them to
+                out[c] = a
+    return out
+
+
+def column_decimals(X: np.ndarray) -> list[int]:
+    """:func:`decimals` of each column of an (N, k) array, in one compiled pass over its rows (the
+    columns' strided max and min took ~0.1 s each at ten million rows)."""
+    X = np.asarray(X, dtype=np.float64)
+    big = _max_abs_columns(X) if len(X) else np.zeros(X.shape[1])
+    return [_decimals_at(float(b)) for b in big]
+
+
 def decimals(col: np.ndarray) -> int:
     """Decimals giving SIGNIFICANT digits at the column's largest magnitude (within int64's reach)."""
-    big = max(abs(float(np.max(col))), abs(float(np.min(col)))) if len(col) else 0.0  # no |col| copy
+    return _decimals_at(max(abs(float(np.max(col))), abs(float(np.min(col)))) if len(col) else 0.0)  # no |col| copy
+
+
+def _decimals_at(big: float) -> int:
     if not math.isfinite(big):
         raise ValueError("decimals takes a finite column")  # as format_rows says of its rows
     if big == 0.0:
