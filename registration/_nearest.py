@@ -148,10 +148,11 @@ def query(P, T, C, R, lo, h, dims, r, off, idx, nchunks):
 
 @nb.njit(parallel=True, cache=True)
 def measure(P, origin, T, C, R, lo, h, dims, r, off, idx, F, face_n, edge_pn, edge_b, vert_pn, vert_b, flip, tiny, eps,
-            nchunks, signed, dist, closest_out, face, uncertain, feature):
+            nchunks, signed, dist, closest_out, want_closest, face, uncertain, feature):
     """:func:`query` and :func:`sign_and_flags` in one pass, written straight into the caller's arrays:
     points in the mesh's file frame (``origin`` subtracted here), closest points back in that frame;
-    face -1 (and nothing else written) where the grid has no answer."""
+    face -1 (and nothing else written) where the grid has no answer; closest points only with
+    ``want_closest``."""
     n = P.shape[0]
     step = (n + nchunks - 1) // nchunks
     for ch in nb.prange(nchunks):
@@ -166,7 +167,8 @@ def measure(P, origin, T, C, R, lo, h, dims, r, off, idx, F, face_n, edge_pn, ed
             d, sg, unc, feat = _sign_one(px - qx, py - qy, pz - qz, bf, w1, w2, F, face_n, edge_pn, edge_b, vert_pn,
                                          vert_b, flip, tiny, eps)
             dist[i], signed[i], uncertain[i], feature[i] = d, sg, unc, feat
-            closest_out[i, 0], closest_out[i, 1], closest_out[i, 2] = qx + origin[0], qy + origin[1], qz + origin[2]
+            if want_closest:
+                closest_out[i, 0], closest_out[i, 1], closest_out[i, 2] = qx + origin[0], qy + origin[1], qz + origin[2]
 
 
 class TriangleGrid:
@@ -201,11 +203,14 @@ class TriangleGrid:
 
     def measure(self, P: np.ndarray, origin, signs_args, out) -> None:
         """:func:`measure` (nearest triangle and signed distance at once) of (N, 3) points in the mesh's
-        file frame into ``out`` (signed, dist, closest, face, uncertain, feature)."""
+        file frame into ``out`` (signed, dist, closest or None, face, uncertain, feature)."""
         P = np.ascontiguousarray(P, dtype=np.float64)
+        signed, dist, closest, face, uncertain, feature = out
+        want = closest is not None
         with PARALLEL:
             measure(P, np.asarray(origin, dtype=np.float64), self.T, self.C, self.R, self.lo, self.h, self.dims, self.r,
-                    self.off, self.idx, *signs_args, 256, *out)
+                    self.off, self.idx, *signs_args, 256, signed, dist, closest if want else np.empty((1, 3)), want, face,
+                    uncertain, feature)
 
 
 def signs(*args):

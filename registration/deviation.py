@@ -191,15 +191,19 @@ class Surface:
         uv = r["primitive_uvs"].numpy()  # point = (1 - u - v) v0 + u v1 + v v2
         return face, q, uv
 
-    def signed_distance(self, points: NDArray, *, parity_check: bool = True) -> "DeviationField":
+    def signed_distance(self, points: NDArray, *, parity_check: bool = True, closest: bool = True) -> "DeviationField":
         """Signed distances of (N, 3) points (mesh frame), with the sign checks described above.
         Near the surface one compiled pass writes every result in place (nearest triangle, sign, closest
         point); the points it leaves (nothing within the grid's radius) and the ray-parity checks go
-        in chunks of ``CHUNK`` points, so no working array spans the whole scan."""
+        in chunks of ``CHUNK`` points, so no working array spans the whole scan. ``closest=False``:
+        the closest points are not kept (the field's ``closest`` is None; 24 bytes a point less), unless
+        a STEP part's exact surfaces need them."""
         t0 = time.perf_counter()
         P = np.asarray(points, dtype=np.float64)
         n = len(P)
-        signed, dist, closest, face = np.empty(n), np.empty(n), np.empty((n, 3)), np.empty(n, np.int64)
+        keep = closest or self._exact is not None
+        signed, dist, face = np.empty(n), np.empty(n), np.empty(n, np.int64)
+        closest = np.empty((n, 3)) if keep else None
         uncertain, disagree = np.empty(n, dtype=bool), np.zeros(n, dtype=bool)
         rest = np.arange(n) if self._grid is None else self._near(P, parity_check, signed, dist, closest, face, uncertain, disagree)
         for s in range(0, len(rest), CHUNK):
@@ -207,7 +211,9 @@ class Surface:
             out = np.empty(len(k)), np.empty(len(k)), np.empty((len(k), 3)), np.empty(len(k), np.int64), np.empty(len(k), bool)
             dis = np.zeros(len(k), dtype=bool)
             self._signed_chunk(P[k], parity_check, *out, dis)
-            signed[k], dist[k], closest[k], face[k], uncertain[k], disagree[k] = *out, dis
+            signed[k], dist[k], face[k], uncertain[k], disagree[k] = out[0], out[1], out[3], out[4], dis
+            if keep:
+                closest[k] = out[2]
         field = DeviationField(
             signed=signed, distance=dist, closest=closest, face=face, sign_uncertain=uncertain,
             n_parity_disagree=int(disagree.sum()), time_s=time.perf_counter() - t0,
@@ -285,14 +291,14 @@ class DeviationField:
 
     signed : (N,) signed distance (positive outside) in mesh units
     distance : (N,) unsigned distance
-    closest : (N, 3) closest surface points
+    closest : (N, 3) closest surface points (None when not asked for: Surface.signed_distance(closest=False))
     face : (N,) index of the closest triangle (of the input mesh)
     sign_uncertain : (N,) bool, sign not trustworthy (open boundary, tangent offset, parity disagreement)
     """
 
     signed: NDArray[np.float64]
     distance: NDArray[np.float64]
-    closest: NDArray[np.float64]
+    closest: NDArray[np.float64] | None
     face: NDArray[np.int64]
     sign_uncertain: NDArray[np.bool_]
     n_parity_disagree: int = 0

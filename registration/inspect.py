@@ -311,7 +311,7 @@ def inspect(
     X = apply(fit.T, P)
     if on_preview and fit.trust.trusted and config.reference == "best-fit" and not config.flexible:
         on_preview(fit.T, lambda idx: getattr(surface.signed_distance(X[idx]), "signed" if config.signed else "distance"))
-    field_ = surface.signed_distance(X)
+    field_ = surface.signed_distance(X, closest=bool(config.sections))  # only the sections use the closest points
     t_f = time.perf_counter()
     T, part, note = fit.T, None, ""
     if fit.trust.trusted:

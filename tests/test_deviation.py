@@ -153,3 +153,28 @@ def test_chunks_give_the_field_of_one_pass(rng, monkeypatch):
             np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
         assert a.n_parity_disagree == b.n_parity_disagree
     assert whole[1].sign_uncertain.any() and (whole[0].distance > 1).any()  # the border and the BVH's far points
+
+
+def test_the_one_pass_field_is_the_chunked_queries_field(rng, monkeypatch):
+    """Near the surface one compiled pass measures every point in place; every point sent through the
+    chunked path instead (grid query, then signs) gives the same field, on a closed mesh, an open one
+    and one with a flipped face. Without closest points asked for, the rest is unchanged."""
+    cad = load_mesh(SAMPLES / "cad" / "featuretype.STL")
+    near = cad.sample_points(0.01, seed=3).points[:6000]
+    P = np.vstack([near + rng.normal(scale=0.002, size=near.shape), cad.vertices[:500] * 1.001, rng.uniform(-3, 8, (600, 3))])
+    flipped = cad.faces.copy()
+    flipped[7] = flipped[7, ::-1]
+    for mesh in (cad, Mesh(cad.vertices, cad.faces[40:], "holed"), Mesh(cad.vertices, flipped, "flipped")):
+        s = Surface(mesh)
+        one = s.signed_distance(P)
+        bare = s.signed_distance(P, closest=False)
+        with monkeypatch.context() as m:
+            m.setattr(Surface, "_near", lambda self, P, *a: np.arange(len(P)))  # everything through the chunks
+            chunked = s.signed_distance(P)
+        for f in ("signed", "distance", "closest", "sign_uncertain"):
+            np.testing.assert_array_equal(getattr(one, f), getattr(chunked, f), err_msg=f"{mesh.name}: {f}")
+        assert np.mean(one.face != chunked.face) < 1e-3  # only ties: two faces at the same distance
+        assert one.n_parity_disagree == chunked.n_parity_disagree
+        assert bare.closest is None
+        for f in ("signed", "distance", "face", "sign_uncertain"):
+            np.testing.assert_array_equal(getattr(one, f), getattr(bare, f), err_msg=f)

@@ -62,7 +62,7 @@ def on_datums(part, X, cad, surface, config, spacing: float, fit):
         return f"the datums {'|'.join(fr['datums'])} could not be set up: {fr['reason']}"
     T = np.asarray(fr["T"], dtype=np.float64)
     X2 = apply(T, X)
-    field2 = surface.signed_distance(X2)
+    field2 = surface.signed_distance(X2, closest=bool(config.sections))
     return T, X2, field2, part_of(X2, field2, cad, surface, config, spacing, fit)
 
 
@@ -92,6 +92,6 @@ def realign(X, field_, cad, surface, config, spacing: float, fit, say):
     if isinstance(T, str):
         return eye, X, field_, part, "", T
     X2 = apply(T, X)
-    field2 = surface.signed_distance(X2)
+    field2 = surface.signed_distance(X2, closest=bool(config.sections))
     part2 = part_of(X2, field2, cad, surface, config, spacing, fit) if part is not None else None
     return T, X2, field2, part2, f"; map on {len(config.rps)} RPS points", ""
