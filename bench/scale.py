@@ -18,6 +18,7 @@ files are. Prints one table row per size and the growth of each from the smalles
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import resource
@@ -33,27 +34,41 @@ sys.path.insert(0, str(ROOT))
 
 
 def child(scan: str, cad: str, out: str, csv: bool) -> None:
-    """Run one inspection as the CLI does (app.tasks.inspect_files), recording each stage's end."""
+    """Run the real command, ``scanqc inspect SCAN CAD --tolerance 0.1 --out OUT [--no-csv] --json``
+    (app.cli.main: its process-wide settings and exit included), recording each stage's end through
+    the task it calls (app.tasks.inspect_files)."""
     t0 = time.perf_counter()
     marks = []
 
-    def on_progress(stage, frac, msg):
+    def mark(stage):
         rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         if not marks or marks[-1][0] != stage:
             marks.append([stage, time.perf_counter() - t0, rss])
         else:
             marks[-1][1:] = [time.perf_counter() - t0, rss]
 
-    from app.requests import InspectRequest
-    from app.tasks import inspect_files
+    import app.cli
+    import app.tasks
 
-    marks.append(["import", time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024])
-    req = InspectRequest(tolerance=0.1, csv=csv)
-    result, summ = inspect_files(req, Path(scan), Path(cad), out=Path(out), on_progress=on_progress)
-    marks.append(["done", time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024])
-    print(json.dumps({"status": result.status, "n": summ["stats"]["n"] if result.ok else 0, "marks": marks}))
+    mark("import")
+    task = app.tasks.inspect_files
 
+    def recorded(*a, on_progress=None, **kw):
+        def both(stage, frac, msg):
+            mark(stage)
+            if on_progress is not None:
+                on_progress(stage, frac, msg)
 
+        result = task(*a, on_progress=both, **kw)
+        mark("done")
+        sys.stderr.write("SCALE " + json.dumps({"status": result[0].status, "n": result[1]["stats"]["n"] if result[0].ok else 0,
+                                                "marks": marks}) + "\n")
+        return result
+
+    app.tasks.inspect_files = recorded
+    sys.argv = ["scanqc", "inspect", scan, cad, "--tolerance", "0.1", "--out", out, "--json"] + ["--no-csv"] * (not csv)
+    with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet):
+        app.cli.main()
 
 
 def run_measured(cmd: list[str], **kw) -> tuple[float, float, subprocess.CompletedProcess]:
@@ -114,7 +129,7 @@ def main() -> int:
             wall, rss, p = run_measured(cmd, timeout=3600)
             if p.returncode != 0:
                 raise SystemExit(f"ours failed:\n{p.stderr[-3000:]}")
-            d = json.loads(p.stdout.strip().splitlines()[-1])
+            d = json.loads([ln for ln in p.stderr.splitlines() if ln.startswith("SCALE ")][-1][6:])
             (work / "cc").mkdir()
             shutil.copy(scan, work / "cc" / "scan.ply")
             shutil.copy(cad, work / "cc" / "cad.stl")
