@@ -29,6 +29,13 @@ def finite(points: NDArray) -> NDArray[np.float64]:
     return P if ok.all() else P[ok]
 
 
+def sorted_unique(a: NDArray) -> NDArray:
+    """``np.unique(a)`` of a 1-D array by one sort (numpy 2's hashed unique took 75-115 ms on 300,000
+    integers, the sort 3 ms; the same values)."""
+    s = np.sort(np.asarray(a).ravel())
+    return s[np.r_[True, s[1:] != s[:-1]]] if len(s) else s
+
+
 def random_subset(n: int, k: int, seed: int = 0) -> NDArray[np.int64]:
     """``min(k, n)`` distinct indices of ``n``, seeded, in scan order: one at random in each of k runs
     of consecutive indices, the runs ``n // k`` or one more wide (an index's chance is one over its
@@ -54,7 +61,7 @@ def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_t
     rng = np.random.default_rng(seed)
     scale = 1.0
     if len(P) > max_tree:  # distinct uniform indices (a draw with repeats, deduplicated: no permutation of all N)
-        P = P[np.unique(rng.integers(0, len(P), size=max_tree))]
+        P = P[sorted_unique(rng.integers(0, len(P), size=max_tree))]
         scale = np.sqrt(len(P) / len(points))
     idx = rng.choice(len(P), size=min(sample, len(P)), replace=False)
     d, _ = nearest(Tree(P), P[idx], k=2)

@@ -123,3 +123,12 @@ def test_random_subset_is_seeded_distinct_and_in_scan_order():
     width = np.diff((np.arange(k + 1) * n) // k)  # runs 3 or 4 wide: chances 1/3 or 1/4
     expected = np.repeat(draws / width, width)
     assert np.all(np.abs(hits - expected) < 5 * np.sqrt(expected))
+
+
+def test_sorted_unique_is_numpys_unique():
+    from registration.preprocess import sorted_unique
+
+    rng = np.random.default_rng(2)
+    for a in (rng.integers(0, 1000, 5000), rng.integers(-5, 5, (40, 3)), np.array([], np.int64), np.array([7]),
+              rng.normal(size=300), np.repeat([3.5, -1.0], 4)):
+        np.testing.assert_array_equal(sorted_unique(a), np.unique(a))

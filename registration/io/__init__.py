@@ -74,7 +74,9 @@ def load_points(path: str | os.PathLike) -> PointCloud:
     :meth:`Mesh.sample_points` for an area-uniform sampling)."""
     g = load(path)
     if isinstance(g, Mesh):
-        used = np.unique(g.faces)
+        from ..preprocess import sorted_unique
+
+        used = sorted_unique(g.faces)
         return PointCloud(g.vertices[used], None if g.vertex_colors is None else g.vertex_colors[used], None, g.name)
     return g
 
