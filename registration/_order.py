@@ -107,9 +107,14 @@ def kth(d, lo, hi, r):
                 return lo
             vals = _in_range(d, lo, hi)  # a range too narrow to divide: gathered whole
             vals.sort()
-            return vals[r - _count_below(d, lo)]
+            k = r - _count_below(d, lo)
+            if k < 0 or k >= vals.shape[0]:
+                raise ValueError("the rank is outside [lo, hi]: lo and hi must bound the array")
+            return vals[k]
         counts, below = _histogram(d, lo, hi, BUCKETS)
         rr = r - below
+        if rr < 0 or rr >= counts.sum():
+            raise ValueError("the rank is outside [lo, hi]: lo and hi must bound the array")
         b = 0
         while rr >= counts[b]:
             rr -= counts[b]
@@ -136,6 +141,8 @@ def select(d, lo, hi, ranks):
         return out
     counts, _ = _histogram(d, lo, hi, BUCKETS)
     cum = np.cumsum(counts)
+    if cum[-1] != d.shape[0]:
+        raise ValueError("lo and hi must be the array's min and max")
     bucket = np.searchsorted(cum, ranks, side="right")  # the bucket holding each rank
     slot = np.full(BUCKETS, -1, np.int64)
     start = np.zeros(BUCKETS + 1, np.int64)

@@ -56,3 +56,11 @@ def test_nan_deviations_are_refused_not_summarised():
     with pytest.raises(Exception, match="NaN"):
         statistics(d, Tolerance.symmetric(0.1))
     assert np.isnan(_order.percentiles(np.r_[np.zeros(300_000), np.nan], [50])).all()  # numpy's answer
+
+
+def test_bounds_that_are_not_the_extremes_are_refused_not_read_past():
+    d = np.random.default_rng(1).normal(size=300_000)
+    with pytest.raises(ValueError, match="min and max"):
+        _order.select(d, -1.0, 1.0, np.array([5], np.int64))
+    with pytest.raises(ValueError, match="bound"):
+        _order.kth(d, -1.0, 1.0, 299_990)
