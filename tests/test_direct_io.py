@@ -189,3 +189,11 @@ def test_fixed_point_rows_spell_every_digit():
             return ("-" if v < 0 and u else "") + str(ip) + (f".{fp:0{d}d}" if d else "")
 
         assert text == [",".join(spelt(v, d) for v, d in zip(row, decs)) for row in X]
+
+
+def test_packing_into_a_short_block_is_refused():
+    from registration.io._records import pack_records, record_dtype
+
+    with pytest.raises(ValueError, match="at least N rows"):
+        pack_records(np.zeros((5, 3)), np.zeros(5), np.zeros(5, bool), np.zeros((4, 3), np.uint8), np.zeros(3, np.uint8),
+                     -1.0, 1.0, np.empty(4, record_dtype(False, "deviation", "sign_uncertain")))

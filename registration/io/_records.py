@@ -48,6 +48,8 @@ def record_dtype(double: bool, value: str, flag: str, more=()) -> np.dtype:
 def pack_records(P, value, flag, lut, beyond, lo: float, hi: float, out: np.ndarray) -> np.ndarray:
     """:func:`pack` of len(P) records into the first rows of ``out`` (a :func:`record_dtype` block);
     returns those rows."""
+    if not len(out) >= len(P) == len(value) == len(flag) or np.ndim(P) != 2 or np.shape(P)[1] != 3:
+        raise ValueError("pack_records takes (N, 3) points, N values and flags, and a block of at least N rows")
     rows = out[: len(P)]
     names = rows.dtype.names
     view = rows.view(np.dtype({"names": ["x", "y", "z", "red", "green", "blue", "value", "flag", *names[8:]],
