@@ -86,7 +86,7 @@ def _histogram(d, lo, hi, nb_):
 
 @nb.njit(cache=True)
 def _bucket_values(d, lo, hi, nb_, b, m):
-    """The m values of [lo, hi] in bucket b, unsorted; and their smallest and largest."""
+    """The m values of [lo, hi] in bucket b, unsorted."""
     out = np.empty(m)
     scale = nb_ / (hi - lo)
     j = 0
@@ -139,13 +139,14 @@ def select(d, lo, hi, ranks):
         for j in range(ranks.shape[0]):
             out[j] = kth(d, lo, hi, ranks[j])
         return out
+    if ranks.shape[0] and (ranks.min() < 0 or ranks.max() >= d.shape[0]):
+        raise ValueError("ranks must be in [0, len(d))")
     counts, _ = _histogram(d, lo, hi, BUCKETS)
     cum = np.cumsum(counts)
     if cum[-1] != d.shape[0]:
         raise ValueError("lo and hi must be the array's min and max")
     bucket = np.searchsorted(cum, ranks, side="right")  # the bucket holding each rank
     slot = np.full(BUCKETS, -1, np.int64)
-    start = np.zeros(BUCKETS + 1, np.int64)
     total = 0
     for j in range(ranks.shape[0]):
         b = bucket[j]

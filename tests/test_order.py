@@ -64,3 +64,5 @@ def test_bounds_that_are_not_the_extremes_are_refused_not_read_past():
         _order.select(d, -1.0, 1.0, np.array([5], np.int64))
     with pytest.raises(ValueError, match="bound"):
         _order.kth(d, -1.0, 1.0, 299_990)
+    with pytest.raises(ValueError, match="ranks"):
+        _order.select(d, float(d.min()), float(d.max()), np.array([300_000], np.int64))

@@ -90,7 +90,7 @@ def _one_shot_collections(args: list[str]) -> None:
 
 def _skip_final_collection() -> None:
     """The command's work is done and its files are closed: the interpreter's last garbage collection
-    over every object that Open3D, numba and matplotlib created (0.4-0.5 s after a 10 M-point
+    over every object that Open3D, numba and matplotlib created (0.45-0.9 s after a 10 M-point
     inspection, measured) would free nothing that matters to a process about to exit, so the objects
     alive now are frozen out of it. Reference counting, atexit handlers and flushing still happen."""
     import gc

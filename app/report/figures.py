@@ -43,16 +43,23 @@ def deviation_colors(dev, tol, rng: float | None = None) -> np.ndarray:
     return rgb
 
 
-def deviation_colors_u8(dev, tol, rng: float | None = None) -> np.ndarray:
-    """:func:`deviation_colors` as (N, 3) uint8, through the colour map's own table (the same colours,
-    without an (N, 4) float array: ten million points cost ~0.2 s, not ~2 s)."""
+def color_table(tol, rng: float | None = None):
+    """(lo, hi, table, grey): the colour range, the colour map's table as (N, 3) uint8 (a deviation d
+    takes row clip(clip((d - lo) / (hi - lo), 0, 1) * N, 0, N - 1)) and the uint8 grey beyond the range."""
     lo, hi = color_range(tol, rng)
     cmap = colormap(tol, lo, hi)
     lut = np.round(cmap(np.arange(cmap.N))[:, :3] * 255).astype(np.uint8)
+    return lo, hi, lut, np.round(np.asarray(GREY) * 255).astype(np.uint8)
+
+
+def deviation_colors_u8(dev, tol, rng: float | None = None) -> np.ndarray:
+    """:func:`deviation_colors` as (N, 3) uint8, through the colour map's own table (the same colours,
+    without an (N, 4) float array: ten million points cost ~0.2 s, not ~2 s)."""
+    lo, hi, lut, grey = color_table(tol, rng)
     d = np.asarray(dev, dtype=np.float64)
-    idx = np.clip((np.clip((d - lo) / (hi - lo), 0, 1) * cmap.N).astype(np.int64), 0, cmap.N - 1)
+    idx = np.clip((np.clip((d - lo) / (hi - lo), 0, 1) * len(lut)).astype(np.int64), 0, len(lut) - 1)
     rgb = lut[idx]
-    rgb[(d < lo) | (d > hi)] = np.round(np.asarray(GREY) * 255).astype(np.uint8)
+    rgb[(d < lo) | (d > hi)] = grey
     return rgb
 
 

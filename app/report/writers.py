@@ -67,7 +67,7 @@ def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.nda
     from registration.io._records import pack_records, record_dtype
     from registration.io.direct import open_output
 
-    from .figures import GREY, color_range, colormap
+    from .figures import color_table
 
     dtype = record_dtype(coordinate_type(points, tol) == "<f8", "deviation", "sign_uncertain",
                          [("deformation", "<f4")] if deformation is not None else [])
@@ -75,10 +75,7 @@ def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.nda
     header = ("ply\nformat binary_little_endian 1.0\ncomment ScanQC deviation map (CAD frame)\n"
               f"element vertex {len(points)}\n" + "".join(f"property {kind[dtype[n].str[1:]]} {n}\n" for n in dtype.names)
               + "end_header\n")
-    lo, hi = color_range(tol, rng)
-    cmap = colormap(tol, lo, hi)  # the table deviation_colors_u8 indexes: the same colours
-    lut = np.round(cmap(np.arange(cmap.N))[:, :3] * 255).astype(np.uint8)
-    grey = np.round(np.asarray(GREY) * 255).astype(np.uint8)
+    lo, hi, lut, grey = color_table(tol, rng)  # the table deviation_colors_u8 indexes: the same colours
     block = np.empty(min(len(points), BLOCK), dtype=dtype)
     with open_output(path, dtype.itemsize * len(points)) as fh:
         fh.write(header.encode("ascii"))

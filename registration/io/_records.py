@@ -50,8 +50,10 @@ def pack_records(P, value, flag, lut, beyond, lo: float, hi: float, out: np.ndar
     returns those rows."""
     if not len(out) >= len(P) == len(value) == len(flag) or np.ndim(P) != 2 or np.shape(P)[1] != 3:
         raise ValueError("pack_records takes (N, 3) points, N values and flags, and a block of at least N rows")
+    names = out.dtype.names or ()
+    if names[:6] != ("x", "y", "z", "red", "green", "blue") or len(names) < 8:
+        raise ValueError("pack_records takes a block of record_dtype (x y z red green blue value flag ...)")
     rows = out[: len(P)]
-    names = rows.dtype.names
     view = rows.view(np.dtype({"names": ["x", "y", "z", "red", "green", "blue", "value", "flag", *names[8:]],
                                "formats": [rows.dtype.fields[n][0] for n in names],
                                "offsets": [rows.dtype.fields[n][1] for n in names], "itemsize": rows.dtype.itemsize}))
