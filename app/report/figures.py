@@ -133,8 +133,9 @@ def splat(layers, size: tuple[int, int]):
     """Points drawn into an RGB image, as a painter would: each layer ``(u, v, depth, rgb, size)`` over the
     one before, and within a layer the point nearest the viewer (largest depth) wins each pixel; a point
     covers a square of ``size`` (data units: the points' spacing, so a surface is drawn closed and hides
-    what is behind it), 1 to 8 pixels wide. One numpy pass a layer (matplotlib's scatter drew ~60,000
-    markers in ~0.3 s a view). Returns the image (white where nothing is) and its extent for ``imshow``."""
+    what is behind it), 1 to 8 pixels wide. One compiled depth-tested pass a layer
+    (:mod:`registration._raster`; matplotlib's scatter drew ~60,000 markers in ~0.3 s a view). Returns
+    the image (white where nothing is) and its extent for ``imshow``."""
     us = np.concatenate([L[0] for L in layers])
     vs = np.concatenate([L[1] for L in layers])
     lo, hi = np.array([us.min(), vs.min()]), np.array([us.max(), vs.max()])
@@ -143,19 +144,15 @@ def splat(layers, size: tuple[int, int]):
     scale = min(size[0] / (hi[0] - lo[0]), size[1] / (hi[1] - lo[1]))  # pixels per unit, the same both ways
     W, H = max(int(np.ceil((hi[0] - lo[0]) * scale)), 1), max(int(np.ceil((hi[1] - lo[1]) * scale)), 1)
     img = np.ones((H * W, 3))
+    from registration._raster import splat_indices
+
     for u, v, depth, rgb, size_ in layers:
         k = int(np.clip(np.ceil(size_ * scale), 1, 8))
-        order = np.argsort(depth)  # far first: the nearest is drawn last
-        px = ((u[order] - lo[0]) * scale).astype(np.int64)
-        py = ((hi[1] - v[order]) * scale).astype(np.int64)
-        d = np.arange(k) - (k - 1) // 2
-        cx = np.clip(px[:, None, None] + d[None, None, :], 0, W - 1)
-        cy = np.clip(py[:, None, None] + d[None, :, None], 0, H - 1)
-        lin = (cy * W + cx).reshape(-1)  # in drawing order: a later entry paints over an earlier one
-        top = np.full(H * W, -1, np.int64)
-        np.maximum.at(top, lin, np.arange(len(lin)))  # per pixel, the last entry drawn there
+        px = ((u - lo[0]) * scale).astype(np.int64)
+        py = ((hi[1] - v) * scale).astype(np.int64)
+        top = splat_indices(px, py, depth, k, W, H)  # per pixel, the nearest point covering it
         hit = np.flatnonzero(top >= 0)
-        img[hit] = rgb[order][top[hit] // (k * k)]
+        img[hit] = rgb[top[hit]]
     return img.reshape(H, W, 3), (lo[0], lo[0] + W / scale, hi[1] - H / scale, hi[1])
 
 
