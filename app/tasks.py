@@ -59,6 +59,7 @@ def inspect_files(req: InspectRequest, scan, cad, *, out: Optional[Path] = None,
                   cad_mesh=None) -> tuple[object, dict]:
     """Inspect SCAN against CAD; with ``out`` every report file is written there."""
     from registration import load_mesh
+    from registration.deviation import Surface
     from registration.inspect import inspect
 
     from .outputs import display_name, writable_dir
@@ -66,11 +67,13 @@ def inspect_files(req: InspectRequest, scan, cad, *, out: Optional[Path] = None,
     if out is not None:
         writable_dir(out, create=False)
     with ThreadPoolExecutor(1, thread_name_prefix="scanqc-read") as pool:  # the scan is read (I/O, numpy: the GIL
-        cloud = pool.submit(load_scan, scan, name=scan_name)  # mostly free) while the CAD is read and its readers import
-        mesh = cad_mesh if cad_mesh is not None else load_mesh(cad)
+        cloud = pool.submit(load_scan, scan, name=scan_name)  # mostly free) while the CAD is read, repaired and
+        mesh = cad_mesh if cad_mesh is not None else load_mesh(cad)  # prepared for distances (Open3D's import,
+        mesh, repair = repaired_cad(mesh, req, on_progress)  # the compiled kernels' start: Python, the GIL held)
+        surface = Surface(mesh)
         cloud = cloud.result()
-    mesh, repair = repaired_cad(mesh, req, on_progress)
-    result = inspect(cloud, mesh, config=req.to_config(), T_init=req.T_init(), seed=req.seed, on_progress=on_progress)
+    result = inspect(cloud, mesh, config=req.to_config(), T_init=req.T_init(), seed=req.seed, on_progress=on_progress,
+                     surface=surface)
     return result, report_inspection(result, req, mesh, out=out, scan_name=display_name(scan_name or scan),
                                      cad_name=display_name(cad_name or cad), callouts=callouts, on_progress=on_progress,
                                      cad_repair=repair)

@@ -97,10 +97,9 @@ class Surface:
         edges = np.linalg.norm(V[F[:, [1, 2, 0]]] - V[F], axis=2)
         self.face_of = np.arange(len(F))  # subdivided face -> face of the input mesh
         if edges.max() > max_edge:
-            from trimesh.remesh import subdivide_to_size
+            from .subdivide import split_long_edges
 
-            V, F, self.face_of = subdivide_to_size(V, F, max_edge=max_edge, max_iter=20, return_index=True)
-            V, F = np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
+            V, F, self.face_of = split_long_edges(V, F, max_edge)
         Vl = V - self.origin
         self._V, self._F = Vl, F
         fn = np.cross(Vl[F[:, 1]] - Vl[F[:, 0]], Vl[F[:, 2]] - Vl[F[:, 0]])

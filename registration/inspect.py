@@ -289,7 +289,7 @@ def resolve_symmetry(
 
 def inspect(
     scan, cad: Mesh, *, config: InspectConfig, T_init: Transform | None = None, seed: int = 0,
-    on_progress: Progress | None = None, on_preview=None,
+    on_progress: Progress | None = None, on_preview=None, surface: Surface | None = None,
 ) -> InspectionResult:
     """Inspect a scan (PointCloud or (N, 3) array) against a CAD mesh. See the module docstring.
 
@@ -297,12 +297,14 @@ def inspect(
 
     ``on_preview(T_cad_scan, measure)``: once a trusted best fit is found, before the map, features, GD&T and
     verdict, where the map will be final (best-fit reference, rigid part); ``measure(idx)`` gives those scan
-    points' deviations at once (a front end draws the points it shows early)."""
+    points' deviations at once (a front end draws the points it shows early). ``surface``: ``Surface(cad)``, when
+    the caller built it already (the command builds it while the scan is read)."""
     t0 = time.perf_counter()
     say = on_progress or (lambda stage, frac, msg: None)
     P, name, units = _scan_in_cad_units(scan, cad, config)
     say("prepare", 0.02, "checking the CAD mesh")
-    surface = Surface(cad)
+    if surface is None or surface.mesh is not cad:
+        surface = Surface(cad)
     spacing = measure_spacing(P) if len(P) > 1 else 0.0
     t_a = time.perf_counter()
     fit = best_fit(P, surface, config=config, T_init=T_init, seed=seed, say=say)
@@ -424,10 +426,7 @@ def _judge(X, dev, stats, config: InspectConfig, spacing, check_messages, symmet
     regions = tuple(worst_regions(X, dev, tol, radius=3 * max(spacing, 1e-12)))
     verdict = "pass" if stats.within_tolerance_pct >= pass_pct else "fail"
     reason = f"{stats.within_tolerance_pct:.2f}% of {stats.n} points within [{tol.lower:g}, {tol.upper:g}] (pass at {pass_pct:g}%)"
-    if check_messages:
-        reason += "; " + "; ".join(check_messages)
-    if symmetry.get("message"):
-        reason += "; " + symmetry["message"]
+    reason += "".join("; " + m for m in (*check_messages, *([symmetry["message"]] if symmetry.get("message") else [])))
     return regions, verdict, reason
 
 
@@ -440,9 +439,8 @@ def rejudge(result: InspectionResult, tolerance: Tolerance, *, pass_pct: float |
     stats = statistics(result.deviations, tolerance, uncertain=result.sign_uncertain)
     if not result.ok:
         return replace(result, tolerance=tolerance, pass_pct=config.pass_pct, stats=stats, config=config)
-    regions, verdict, reason = _judge(
-        result.points_cad, result.deviations, stats, config, result.scan_spacing, result.mesh_check.messages, result.symmetry,
-    )
+    regions, verdict, reason = _judge(result.points_cad, result.deviations, stats, config, result.scan_spacing,
+                                      result.mesh_check.messages, result.symmetry)
     from .gdt.run import with_drawing
 
     verdict, reason = with_drawing(result.part, verdict, reason)

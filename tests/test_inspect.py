@@ -88,6 +88,15 @@ def test_known_initial_pose_skips_global_stage(part, scans):
     assert np.median(np.abs(r.deviations - truth)) < 0.005
 
 
+def test_a_surface_built_beforehand_gives_the_same_inspection(part, scans):
+    P, _, M = scans["defective"]
+    config = InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm")
+    ref = inspect(P, part, config=config, T_init=invert(M))
+    for surface in (Surface(part), Surface(Mesh(part.vertices + 1.0, part.faces, "another part"))):  # another's: not used
+        r = inspect(P, part, config=config, T_init=invert(M), surface=surface)
+        assert np.array_equal(r.deviations, ref.deviations) and np.array_equal(r.T_cad_scan, ref.T_cad_scan)
+
+
 def test_real_bunny_scans_against_the_zippered_nominal():
     """Stats after our best fit match those under the bun.conf ground-truth poses (mean within 0.02 mm)."""
     zipper = load_mesh(BUNNY / "reconstruction" / "bun_zipper_res2.ply")

@@ -1,4 +1,4 @@
-"""Meshes through trimesh (STL, OBJ, OFF, PLY with faces, GLB); STEP through OpenCascade
+"""Meshes through trimesh (ASCII STL, OBJ, OFF, PLY with faces, GLB), binary STL by :mod:`.stl`; STEP through OpenCascade
 (:mod:`registration.cad.step`: B-rep faces and PMI), or cascadio when OCP is not installed or
 ``SCANQC_STEP_READER=cascadio`` asks for it (a tessellation only: no features, no GD&T)."""
 
@@ -36,6 +36,11 @@ def native_quiet(on: bool):
 
 
 def read_mesh(p: Path) -> Mesh:
+    if p.suffix.lower() == ".stl":
+        from .stl import is_binary, read_binary_stl
+
+        if is_binary(p):
+            return _checked(read_binary_stl(p), p)
     import trimesh
 
     step = p.suffix.lower() in (".step", ".stp")
