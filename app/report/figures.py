@@ -63,9 +63,9 @@ def deviation_colors_u8(dev, tol, rng: float | None = None) -> np.ndarray:
     return rgb
 
 
-def _png(fig) -> bytes:
+def _png(fig, tight: bool = True) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight" if tight else None)
     return buf.getvalue()
 
 
@@ -105,7 +105,8 @@ def views_figure(points, dev, tol, *, cad_points=None, rng: float | None = None,
     size = 2.5 * gaps  # ~the subset's gaps: a surface drawn closed
     views = [v for v in VIEWS if only is None or v[0] == only]
     fig, axes = plt.subplots(*((1, 1) if only else (2, 2)), figsize=(10, 8.2), squeeze=False)
-    fig.subplots_adjust(right=0.88)
+    fig.subplots_adjust(left=0.01, right=0.88, bottom=0.01, top=0.96, wspace=0.03, hspace=0.08)  # the bar's ticks
+    # and label fit right of 0.92, the titles above 0.96: nothing drawn outside the figure (it is saved uncropped)
     C = None if cad_points is None else np.asarray(cad_points)
     for ax, (title, view, up) in zip(axes.ravel(), views):
         _draw_view(ax, P, rgb, C, view, up, labels, size=size)
@@ -245,6 +246,7 @@ def histogram_figure(dev, tol, *, rng: float | None = None, unit: str = ""):
     d = np.asarray(dev)
     centers, counts, colors, width = histogram_bins(d, tol, rng)
     fig, ax = plt.subplots(figsize=(10, 3.6))
+    fig.subplots_adjust(left=0.085, right=0.985, bottom=0.15, top=0.93)  # ticks and labels inside (saved uncropped)
     ax.bar(centers, counts, width=width, color=colors, edgecolor="none")
     for t, name in ((tol.lower, "lower"), (tol.upper, "upper")):
         ax.axvline(t, color="black", linestyle="--", linewidth=1.2)
@@ -256,10 +258,13 @@ def histogram_figure(dev, tol, *, rng: float | None = None, unit: str = ""):
     return fig
 
 
-def figure_png(fig) -> bytes:
+def figure_png(fig, *, tight: bool = True) -> bytes:
+    """The figure as PNG bytes (110 dpi), closed. ``tight``: cropped to what is drawn (matplotlib
+    draws the figure twice for it: ~0.2 s for the four views); the report's maps and histogram lay
+    themselves out in fixed margins and are saved as they are."""
     import matplotlib.pyplot as plt
 
     try:
-        return _png(fig)
+        return _png(fig, tight)
     finally:
         plt.close(fig)

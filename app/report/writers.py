@@ -244,11 +244,11 @@ def _write_reports(result, summ: dict, at: dict, *, cad_mesh, callouts, color_ra
              [(f"#{i + 1}", c["point"]) for i, c in enumerate(callouts or [])] + view_labels(result)
     views = figure_png(views_figure(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
                                     spacing=result.scan_spacing,
-                                    labels=labels, unit=unit))
+                                    labels=labels, unit=unit), tight=False)
     large = figure_png(views_figure(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
                                     spacing=result.scan_spacing,
-                                    labels=labels, unit=unit, only="isometric", max_points=400_000))
-    hist = figure_png(histogram_figure(result.deviations, result.tolerance, rng=color_range, unit=unit))
+                                    labels=labels, unit=unit, only="isometric", max_points=400_000), tight=False)
+    hist = figure_png(histogram_figure(result.deviations, result.tolerance, rng=color_range, unit=unit), tight=False)
     ctx = _context(result, summ, large, views, hist, callouts)
     from .gdt import tables, write_features_csv
 
