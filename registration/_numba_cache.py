@@ -100,6 +100,7 @@ def warm() -> dict[str, int]:
     _order.centred_squares(d, 0.0)
     _order.kth(d, float(d.min()), float(d.max()), 7)
     _order.select(d, float(d.min()), float(d.max()), np.array([0, 1], np.int64))
+    _order.histogram_clipped(d, -1.0, 1.0, 8)
     from . import _raster
 
     _raster.splat_indices(np.array([0, 1]), np.array([1, 0]), np.array([0.5, 0.25]), 2, 3, 2)
@@ -107,7 +108,7 @@ def warm() -> dict[str, int]:
     kernels.update({f"fixed.{k}": getattr(_fixed, k) for k in ("_lengths", "_write", "_max_abs_columns")})
     kernels["records.pack"] = _records.pack
     kernels["raster.nearest_cover"] = _raster.nearest_cover
-    kernels.update({f"order.{k}": getattr(_order, k) for k in ("moments", "centred_squares", "select", "kth", "_histogram")})
+    kernels.update({f"order.{k}": getattr(_order, k) for k in ("moments", "centred_squares", "select", "kth", "_histogram", "_binned")})
     return {k: int(sum(f.stats.cache_misses.values())) for k, f in kernels.items()}
 
 

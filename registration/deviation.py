@@ -415,13 +415,13 @@ def worst_regions(points: NDArray, dev: NDArray, tol: Tolerance, *, radius: floa
         pairs = cKDTree(P).query_pairs(radius, output_type="ndarray")
         g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(P), len(P)))
         ncomp, lab = connected_components(g, directed=False)
-        for c in range(ncomp):
-            sel = lab == c
-            if sel.sum() < min_points:
-                continue
+        counts = np.bincount(lab, minlength=ncomp)
+        members, ends = np.argsort(lab, kind="stable"), np.cumsum(counts)  # each component's points, in order
+        for c in np.flatnonzero(counts >= min_points):  # (a mask per component was ncomp passes over the points)
+            sel = members[ends[c] - counts[c]:ends[c]]
             Q, D = P[sel], dev[idx[sel]]
             k = int(np.argmax(np.abs(D)))
-            out.append(Region(tuple(Q.mean(0).tolist()), tuple(np.ptp(Q, axis=0).tolist()), int(sel.sum()),
+            out.append(Region(tuple(Q.mean(0).tolist()), tuple(np.ptp(Q, axis=0).tolist()), int(counts[c]),
                               float(D[k]), float(D.mean()), kind))
     out.sort(key=lambda r: -abs(r.max_deviation))
     return out[:most]

@@ -66,3 +66,22 @@ def test_bounds_that_are_not_the_extremes_are_refused_not_read_past():
         _order.kth(d, -1.0, 1.0, 299_990)
     with pytest.raises(ValueError, match="ranks"):
         _order.select(d, float(d.min()), float(d.max()), np.array([300_000], np.int64))
+
+
+@pytest.mark.parametrize("case", ["normal", "ties on edges", "ramp", "narrow range", "with NaN"])
+def test_the_clipped_histogram_is_numpys_bin_for_bin(case):
+    from registration._order import histogram_clipped
+
+    rng = np.random.default_rng(11)
+    d, lo, hi, bins = {"normal": (rng.normal(size=300_000), -2.0, 2.0, 120),
+                       "ties on edges": (np.round(rng.normal(size=300_000), 2), -1.0, 1.0, 50),  # values on the edges
+                       "ramp": (np.linspace(-1, 1, 100_001), -1.0, 1.0, 7),
+                       "narrow range": (rng.normal(size=300_000), -0.31, 0.07, 120),
+                       "with NaN": (np.r_[rng.normal(size=1000), np.nan], -1.0, 1.0, 9)}[case]
+    counts, edges = histogram_clipped(d, lo, hi, bins)
+    ref, ref_edges = np.histogram(d[np.isfinite(d)], bins=bins, range=(lo, hi))
+    ref[0] += np.count_nonzero(d < lo)
+    ref[-1] += np.count_nonzero(d > hi)
+    assert np.array_equal(counts, ref) and np.array_equal(edges, ref_edges)
+    with pytest.raises(ValueError):
+        histogram_clipped(d, 1.0, 1.0, bins)

@@ -219,39 +219,41 @@ def colorbar_image(tol, rng: float | None = None, *, unit: str = "") -> np.ndarr
     return np.asarray(Image.open(io.BytesIO(figure_png(fig))).convert("RGB"))
 
 
-def histogram_bins(dev, tol, rng: float | None = None, *, bins: int = 120):
+def histogram_bins(dev, tol, rng: float | None = None, *, bins: int = 120, extremes=None):
     """Bins of the deviation histogram: (centres, counts, RGB colours in [0, 1], width). The range
     covers the colour range and the data's 0.5-99.5 % span; values beyond are clipped into the end
-    bins. The report's histogram and the UI's draw these same bins."""
+    bins. The report's histogram and the UI's draw these same bins. ``extremes``: the deviations'
+    (min, max) when known (the inspection's statistics), saving a pass."""
     d = np.asarray(dev, dtype=np.float64)
     lo, hi = color_range(tol, rng)
-    from registration._order import percentiles  # numpy's percentiles, without a sorted copy of every deviation
+    from registration._order import histogram_clipped, percentiles  # compiled passes, no sorted copy
 
-    q0, q1 = (float(v) for v in percentiles(d, [0.5, 99.5])) if d.size else (lo, hi)
+    ext = {} if extremes is None else {"lo": float(extremes[0]), "hi": float(extremes[1])}
+    q0, q1 = (float(v) for v in percentiles(d, [0.5, 99.5], **ext)) if d.size else (lo, hi)
     span = max(hi, q1) - min(lo, q0)
     a, b = min(lo, q0) - 0.02 * span, max(hi, q1) + 0.02 * span
-    counts, edges = np.histogram(d, bins=bins, range=(a, b))  # beyond the range: into the end bins (no clipped copy)
-    counts[0] += np.count_nonzero(d < a)
-    counts[-1] += np.count_nonzero(d > b)
+    counts, edges = histogram_clipped(d, a, b, bins)  # np.histogram's bins, the values beyond in the end bins
     centers = (edges[:-1] + edges[1:]) / 2
     return centers, counts, deviation_colors(centers, tol, rng), float(edges[1] - edges[0])
 
 
-def histogram_figure(dev, tol, *, rng: float | None = None, unit: str = ""):
+def histogram_figure(dev, tol, *, rng: float | None = None, unit: str = "", stats=None):
+    """The deviation histogram with the band's limits and the mean marked; ``stats``: the deviations'
+    DeviationStats when known (their min, max and mean are not computed again)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     d = np.asarray(dev)
-    centers, counts, colors, width = histogram_bins(d, tol, rng)
+    centers, counts, colors, width = histogram_bins(d, tol, rng, extremes=None if stats is None else (stats.min, stats.max))
     fig, ax = plt.subplots(figsize=(10, 3.6))
     fig.subplots_adjust(left=0.085, right=0.985, bottom=0.15, top=0.93)  # ticks and labels inside (saved uncropped)
     ax.bar(centers, counts, width=width, color=colors, edgecolor="none")
     for t, name in ((tol.lower, "lower"), (tol.upper, "upper")):
         ax.axvline(t, color="black", linestyle="--", linewidth=1.2)
         ax.text(t, ax.get_ylim()[1] * 0.95, f" {name} {t:g}", fontsize=8, va="top")
-    ax.axvline(float(np.mean(d)), color="#444", linewidth=1)
+    ax.axvline(float(np.mean(d)) if stats is None else stats.mean, color="#444", linewidth=1)
     ax.set_xlabel(f"deviation ({unit or 'CAD units'}; positive = excess material)")
     ax.set_ylabel("points")
     ax.set_xlim(centers[0] - width / 2, centers[-1] + width / 2)

@@ -248,7 +248,8 @@ def _write_reports(result, summ: dict, at: dict, *, cad_mesh, callouts, color_ra
     large = figure_png(views_figure(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
                                     spacing=result.scan_spacing,
                                     labels=labels, unit=unit, only="isometric", max_points=400_000), tight=False)
-    hist = figure_png(histogram_figure(result.deviations, result.tolerance, rng=color_range, unit=unit), tight=False)
+    hist = figure_png(histogram_figure(result.deviations, result.tolerance, rng=color_range, unit=unit, stats=result.stats),
+                      tight=False)
     ctx = _context(result, summ, large, views, hist, callouts)
     from .gdt import tables, write_features_csv
 
