@@ -98,28 +98,28 @@ def write_features_csv(path: Path, summ: dict) -> None:
                         u.get("location"), u.get("form"), f.get("reason", "")])
 
 
-def table_pages(ctx: dict, figure) -> list:
-    """PDF pages (matplotlib figures made by ``figure()``) holding the GD&T, size and feature
-    tables, 28 rows a page; none for a part without B-rep features."""
+def table_pages(ctx: dict) -> list:
+    """PDF page drawers (each called with a page of :mod:`.pdfdoc` or :mod:`.mpldoc`) holding the
+    GD&T, size and feature tables, 28 rows a page; none for a part without B-rep features."""
     blocks = [("GD&T (failing first; decision rule: %s)" % ctx.get("decision_rule", "simple"), ctx.get("gdt_head"), ctx.get("gdt_rows")),
               ("Toleranced sizes", ctx.get("dim_head"), ctx.get("dim_rows")),
               ("Features (least-squares fits, form by minimum zone)", ctx.get("feature_head"), ctx.get("feature_rows"))]
     pages = []
     for title, head, rows in blocks:
         for start in range(0, len(rows or []), 28):
-            pages.append(lambda title=title, head=head, chunk=rows[start:start + 28]: _table_page(figure(), title, head, chunk, ctx["unit"]))
+            pages.append(lambda page, title=title, head=head, chunk=rows[start:start + 28]: _table_page(page, title, head, chunk,
+                                                                                                      ctx["unit"]))
     return pages
 
 
-def _table_page(fig, title: str, head: list, rows: list, unit: str):
-    fig.text(0.05, 0.95, f"{title} ({unit})", fontsize=12, weight="bold")
-    ax = fig.add_axes([0.03, 0.05, 0.94, 0.87])
-    ax.axis("off")
+VERDICT_FILL = {"FAIL": (0.957, 0.714, 0.714), "PASS": (0.784, 0.925, 0.784), "NOT PROVEN": (0.969, 0.89, 0.631)}
+
+
+def _table_page(page, title: str, head: list, rows: list, unit: str) -> None:
+    from .pdf import table
+
+    page.text(0.05, 0.95, f"{title} ({unit})", 12, bold=True)
     cells = [[(v if len(v) <= 40 else v[:38] + "..") for v in r] for r in rows]
-    t = ax.table(cellText=cells, colLabels=head, loc="upper left", cellLoc="center")
-    t.auto_set_font_size(False)
-    t.set_fontsize(6)
-    for (i, j), cell in t.get_celld().items():
-        if i > 0 and head[j] == "verdict":
-            cell.set_facecolor({"FAIL": "#f4b6b6", "PASS": "#c8ecc8", "NOT PROVEN": "#f7e3a1"}.get(cell.get_text().get_text(), "#eeeeee"))
-    return fig
+    fills = {(i + 1, j): VERDICT_FILL.get(v, (0.933, 0.933, 0.933)) for i, r in enumerate(cells) for j, v in enumerate(r)
+             if j < len(head) and head[j] == "verdict"}
+    table(page, 0.03, 0.92, 0.94, [head] + cells, 6, fills)
