@@ -86,6 +86,7 @@ def warm() -> dict[str, int]:
     Surface(Mesh(V, F, "warm")).signed_distance(np.random.default_rng(0).random((64, 3)) * 0.5)
     _fixed.format_rows(np.array([[1.5, -2.25, 3.0, 0.001]]))
     _fixed.column_decimals(np.array([[1.5, -2.25, 3.0]]))
+    _fixed.RowText([1, 2, 1, 3], 4).pieces(np.array([[1.5, -2.25, 3.0, 0.001]]))
     from . import _order
     from .io import _records
 
@@ -105,7 +106,7 @@ def warm() -> dict[str, int]:
 
     _raster.splat_indices(np.array([0, 1]), np.array([1, 0]), np.array([0.5, 0.25]), 2, 3, 2)
     kernels = {k: getattr(_nearest, k) for k in ("cell_range", "build", "query", "sign_and_flags", "measure")}
-    kernels.update({f"fixed.{k}": getattr(_fixed, k) for k in ("_lengths", "_write", "_max_abs_columns")})
+    kernels.update({f"fixed.{k}": getattr(_fixed, k) for k in ("_lengths", "_write", "_write_runs", "_pairs", "_max_abs_columns")})
     kernels["records.pack"] = _records.pack
     kernels["raster.nearest_cover"] = _raster.nearest_cover
     kernels.update({f"order.{k}": getattr(_order, k) for k in ("moments", "centred_squares", "select", "kth", "_histogram", "_binned")})

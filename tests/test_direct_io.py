@@ -172,7 +172,7 @@ def test_packed_ply_records_are_the_fields_and_colours_numpy_gives(double, more)
 def test_fixed_point_rows_spell_every_digit():
     """format_rows (two digits at a time) against the same rounding spelt out in Python, over
     magnitudes from 0 to 1e9, both signs, 0 to 15 decimals; column_decimals is decimals per column."""
-    from registration.io._fixed import column_decimals, decimals, format_rows
+    from registration.io._fixed import RowText, column_decimals, decimals, format_rows
 
     rng = np.random.default_rng(9)
     X = rng.normal(size=(4000, 4)) * 10.0 ** rng.integers(-6, 10, size=(4000, 4))
@@ -189,6 +189,22 @@ def test_fixed_point_rows_spell_every_digit():
             return ("-" if v < 0 and u else "") + str(ip) + (f".{fp:0{d}d}" if d else "")
 
         assert text == [",".join(spelt(v, d) for v, d in zip(row, decs)) for row in X]
+        one = RowText(decs, 1500)  # blocks of 1,500 rows cut into runs: the same bytes, in order
+        pieces = b"".join(bytes(p) for s in range(0, len(X), 1500) for p in one.pieces(X[s:s + 1500]))
+        assert pieces == format_rows(X, decs=decs).tobytes()
+
+
+def test_row_text_refuses_what_its_buffer_cannot_hold():
+    from registration.io._fixed import RowText
+
+    text = RowText([2, 2], 10)
+    with pytest.raises(ValueError):
+        text.pieces(np.zeros((text.rows + 1, 2)))  # more rows than it was made for
+    with pytest.raises(ValueError):
+        text.pieces(np.array([[1.0, 2e15]]))  # beyond the column's decimals: more digits than the buffer allows
+    with pytest.raises(ValueError):
+        text.pieces(np.array([[1.0, np.nan]]))
+    assert b"".join(bytes(p) for p in text.pieces(np.array([[1.0, -2.5], [0.125, 3.0]]))) == b"1.00,-2.50\n0.13,3.00\n"
 
 
 def test_packing_into_a_short_block_is_refused():

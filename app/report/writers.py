@@ -43,17 +43,19 @@ def write_csv(path: Path, points: np.ndarray, dev: np.ndarray) -> None:
     """``x,y,z,deviation``, one row per scan point in input order (CAD frame); each column in fixed
     decimals holding 9 significant digits at its largest value (registration.io._fixed: compiled,
     ~10 M rows a second, where %-formatting did ~1 M), written in blocks of ``BLOCK`` rows."""
-    from registration.io._fixed import column_decimals, decimals, format_rows
+    from registration.io._fixed import RowText, column_decimals, decimals
     from registration.io.direct import open_output
 
     decs = column_decimals(points) + [decimals(dev)]
     with open_output(path, 40 * len(points)) as fh:  # ~45 bytes a row
         fh.write(b"x,y,z,deviation\n")
-        block = np.empty((min(len(points), BLOCK), 4))
-        for s in range(0, len(points), max(1, len(block))):
+        block = np.empty((max(1, min(len(points), BLOCK)), 4))
+        text = RowText(decs, len(block))
+        for s in range(0, len(points), len(block)):
             b = block[: min(len(block), len(points) - s)]
             b[:, :3], b[:, 3] = points[s : s + len(b)], dev[s : s + len(b)]
-            fh.write(format_rows(b, decs=decs).data)
+            for piece in text.pieces(b):
+                fh.write(piece)
 
 
 def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.ndarray, tol, rng=None,

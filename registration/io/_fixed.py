@@ -67,28 +67,52 @@ def _put_digits(buf, o, u, nd, pairs):
         buf[o] = 48 + u % 10
 
 
-@nb.njit(cache=True, parallel=True, nogil=True)
-def _write(X, scales, decs, starts, buf, sep):
-    n, k = X.shape
+@nb.njit(cache=True)
+def _pairs():
     pairs = np.empty(200, np.uint8)  # "00" "01" ... "99"
     for t in range(100):
         pairs[2 * t], pairs[2 * t + 1] = 48 + t // 10, 48 + t % 10
-    for i in nb.prange(n):
-        o = starts[i]
-        for c in range(k):
-            neg, ip, fp = _split(X[i, c], scales[c], decs[c])
-            if neg:
-                buf[o] = 45  # '-'
-                o += 1
-            nd = _digits(ip)
-            _put_digits(buf, o, ip, nd, pairs)
-            o += nd
-            if decs[c] > 0:
-                buf[o] = 46  # '.'
-                _put_digits(buf, o + 1, fp, decs[c], pairs)
-                o += decs[c] + 1
-            buf[o] = sep if c < k - 1 else 10
+    return pairs
+
+
+@nb.njit(cache=True, inline="always")
+def _row(X, i, scales, decs, buf, o, pairs, sep):
+    """Row i's text at buf[o:]; returns the offset after its newline."""
+    k = X.shape[1]
+    for c in range(k):
+        neg, ip, fp = _split(X[i, c], scales[c], decs[c])
+        if neg:
+            buf[o] = 45  # '-'
             o += 1
+        nd = _digits(ip)
+        _put_digits(buf, o, ip, nd, pairs)
+        o += nd
+        if decs[c] > 0:
+            buf[o] = 46  # '.'
+            _put_digits(buf, o + 1, fp, decs[c], pairs)
+            o += decs[c] + 1
+        buf[o] = sep if c < k - 1 else 10
+        o += 1
+    return o
+
+
+@nb.njit(cache=True, parallel=True, nogil=True)
+def _write(X, scales, decs, starts, buf, sep):
+    pairs = _pairs()
+    for i in nb.prange(X.shape[0]):
+        _row(X, i, scales, decs, buf, starts[i], pairs, sep)
+
+
+@nb.njit(cache=True, parallel=True, nogil=True)
+def _write_runs(X, scales, decs, step, cap, buf, used, sep):
+    """Rows [r step, (r + 1) step) at buf[r cap:], their byte count in used[r]: one pass, no lengths first."""
+    pairs = _pairs()
+    n = X.shape[0]
+    for r in nb.prange(used.shape[0]):
+        o = r * cap
+        for i in range(r * step, min(n, (r + 1) * step)):
+            o = _row(X, i, scales, decs, buf, o, pairs, sep)
+        used[r] = o - r * cap
 
 
 @nb.njit(cache=True, nogil=True)
@@ -146,3 +170,34 @@ def format_rows(X: np.ndarray, sep: str = ",", decs=None) -> np.ndarray:
         buf = np.empty(int(starts[-1] + lengths[-1]), np.uint8)
         _write(X, scales, decs, starts, buf, np.uint8(ord(sep)))
     return buf
+
+
+class RowText:
+    """Rows of finite (N, k) blocks as text, one compiled pass a block into one reused buffer (no
+    lengths pass, no buffer per block): ``pieces(X)`` gives the block's text as consecutive pieces
+    (write them in order); the same bytes as :func:`format_rows` with these ``decs``."""
+
+    RUNS = 64  # runs of rows a block is cut into (the threads share them out)
+
+    def __init__(self, decs, rows: int, sep: str = ",") -> None:
+        self.decs = np.asarray(decs, dtype=np.int64)
+        self.scales = 10.0 ** self.decs.astype(np.float64)
+        self.step = max(1, -(-int(rows) // self.RUNS))
+        self.cap = self.step * int(np.sum(22 + self.decs))  # a value: sign, <= 18 digits, point, decimals, separator
+        self.buf = np.empty(self.cap * self.RUNS, np.uint8)
+        self.used = np.zeros(self.RUNS, np.int64)
+        self.sep = np.uint8(ord(sep))
+        self.rows = self.step * self.RUNS
+
+    def pieces(self, X: np.ndarray) -> list[memoryview]:
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] != len(self.decs) or len(X) > self.rows:
+            raise ValueError(f"RowText takes blocks of at most {self.rows} rows of {len(self.decs)} values")
+        big = _max_abs_columns(X) if len(X) else np.zeros(len(self.decs))  # (the kernel trusts the buffer's bound)
+        if not np.all(np.isfinite(big)) or np.any(big * self.scales >= MAX_SCALED):
+            raise ValueError("RowText takes finite values within their columns' decimals")
+        self.used[:] = 0
+        with PARALLEL:
+            _write_runs(X, self.scales, self.decs, self.step, self.cap, self.buf, self.used, self.sep)
+        view = memoryview(self.buf)
+        return [view[r * self.cap:r * self.cap + int(u)] for r, u in enumerate(self.used) if u]
