@@ -202,8 +202,9 @@ def test_row_text_refuses_what_its_buffer_cannot_hold():
         text.pieces(np.zeros((text.rows + 1, 2)))  # more rows than it was made for
     with pytest.raises(ValueError):
         text.pieces(np.array([[1.0, 2e15]]))  # beyond the column's decimals: more digits than the buffer allows
-    with pytest.raises(ValueError):
-        text.pieces(np.array([[1.0, np.nan]]))
+    for bad in ([[1.0, np.nan]], [[1.0, np.nan], [1.0, 2.0]], [[np.inf, 0.0], [1.0, 2.0]]):  # not only in the last row
+        with pytest.raises(ValueError):
+            text.pieces(np.array(bad))
     assert b"".join(bytes(p) for p in text.pieces(np.array([[1.0, -2.5], [0.125, 3.0]]))) == b"1.00,-2.50\n0.13,3.00\n"
 
 

@@ -1,4 +1,5 @@
-"""Report figures, rendered with matplotlib's Agg backend (no display, no GPU).
+"""Report figures: the colour map, the views' points rasterised, the histogram's bins (drawn by
+:mod:`.maps`); the sections' figures and the UI's colour bar rendered with matplotlib (Agg).
 
 One colour map serves the figures, the PLY and the UI: blue (missing material) through green
 (on nominal) to red (excess); points beyond the colour range are grey.
@@ -63,9 +64,9 @@ def deviation_colors_u8(dev, tol, rng: float | None = None) -> np.ndarray:
     return rgb
 
 
-def _png(fig, tight: bool = True) -> bytes:
+def _png(fig) -> bytes:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight" if tight else None)
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     return buf.getvalue()
 
 
@@ -77,43 +78,24 @@ VIEWS = (  # (title, view direction from the part towards the viewer, up vector)
 )
 
 
-def views_figure(points, dev, tol, *, cad_points=None, rng: float | None = None, max_points: int = 200_000, seed: int = 0,
-                 labels=(), unit: str = "", only: str | None = None, spacing: float | None = None):
-    """Fixed orthographic views of the scan coloured by deviation (rasterised by :func:`splat`: the point
-    nearest the viewer wins each pixel, points drawn about as wide as the subset's gaps, so the near
-    surface hides the far one), the CAD in light grey behind, the ``labels`` ((text, point) pairs: worst regions, callouts)
-    placed on every view, and a colour bar marking the tolerance band. ``only`` names one view
-    ("isometric") drawn large; else the four views. ``spacing``: the whole scan's point spacing, when
-    known (the subset's is then that times sqrt(N / n), as on a surface; else it is measured)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def view_points(points, dev, tol, *, rng: float | None = None, max_points: int = 200_000, seed: int = 0,
+                spacing: float | None = None):
+    """What the report's views draw: (subset of the points, their colours, how wide a point is drawn).
+    At most ``max_points`` of the scan (seeded, in scan order), drawn about 2.5 x the subset's gaps wide
+    so that a surface is drawn closed and hides what is behind it; ``spacing``: the whole scan's point
+    spacing when known (the subset's is then that times sqrt(N / n), as on a surface), else measured."""
     P = np.asarray(points)
     d = np.asarray(dev)
     n_all = len(P)
     pick = _subset(n_all, max_points, seed)
     P, d = P[pick], d[pick]
-    rgb = deviation_colors(d, tol, rng)
     if spacing is not None and spacing > 0 and len(P):
         gaps = spacing * np.sqrt(n_all / len(P))
     else:
         from registration.preprocess import measure_spacing
 
         gaps = measure_spacing(P) if len(P) > 1 else 0.0
-    size = 2.5 * gaps  # ~the subset's gaps: a surface drawn closed
-    views = [v for v in VIEWS if only is None or v[0] == only]
-    fig, axes = plt.subplots(*((1, 1) if only else (2, 2)), figsize=(10, 8.2), squeeze=False)
-    fig.subplots_adjust(left=0.01, right=0.88, bottom=0.01, top=0.96, wspace=0.03, hspace=0.08)  # the bar's ticks
-    # and label fit right of 0.92, the titles above 0.96: nothing drawn outside the figure (it is saved uncropped)
-    C = None if cad_points is None else np.asarray(cad_points)
-    for ax, (title, view, up) in zip(axes.ravel(), views):
-        _draw_view(ax, P, rgb, C, view, up, labels, size=size)
-        ax.set_title(title, fontsize=10)
-    cax = fig.add_axes([0.9, 0.15, 0.02, 0.7])
-    draw_colorbar(cax, tol, rng, orientation="vertical", unit=unit)
-    return fig
+    return P, deviation_colors(d, tol, rng), 2.5 * gaps
 
 
 def _subset(n: int, k: int, seed: int) -> np.ndarray:
@@ -121,13 +103,6 @@ def _subset(n: int, k: int, seed: int) -> np.ndarray:
     from registration.preprocess import random_subset
 
     return random_subset(n, k, seed)
-
-
-def _pixels(ax) -> tuple[int, int]:
-    """The axes' size in the saved image's pixels (``_png``'s 110 dpi)."""
-    box = ax.get_position()
-    w, h = ax.figure.get_size_inches()
-    return max(int(box.width * w * 110), 16), max(int(box.height * h * 110), 16)
 
 
 def splat(layers, size: tuple[int, int]):
@@ -155,30 +130,6 @@ def splat(layers, size: tuple[int, int]):
         hit = np.flatnonzero(top >= 0)
         img[hit] = rgb[top[hit]]
     return img.reshape(H, W, 3), (lo[0], lo[0] + W / scale, hi[1] - H / scale, hi[1])
-
-
-def _draw_view(ax, P, rgb, C, view, up, labels, *, size: float) -> None:
-    """One view; ``size``: how wide a scan point is drawn (data units)."""
-    v = np.asarray(view, float)
-    v /= np.linalg.norm(v)
-    x_axis = np.cross(np.asarray(up, float), v)
-    x_axis /= np.linalg.norm(x_axis)
-    y_axis = np.cross(v, x_axis)
-    layers = [] if C is None else [(C @ x_axis, C @ y_axis, C @ v, np.full((len(C), 3), 0.88), 0.0)]
-    layers.append((P @ x_axis, P @ y_axis, P @ v, np.asarray(rgb, float)[:, :3], size))
-    img, extent = splat(layers, _pixels(ax))
-    ax.imshow(img, extent=extent, interpolation="nearest", origin="upper")
-    for text, point in labels:
-        q = np.asarray(point, float)
-        ax.annotate(text, (q @ x_axis, q @ y_axis), xytext=(6, 6), textcoords="offset points", fontsize=7, weight="bold",
-                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "0.3", "lw": 0.5, "alpha": 0.85},
-                    arrowprops={"arrowstyle": "-", "lw": 0.6, "color": "0.2", "patchA": None})  # the label's box
-        # covers the leader's start; clipping it to the box instead cost ~2 ms a label (0.3 s for 150)
-    ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    for spine in ax.spines.values():
-        spine.set_visible(False)
 
 
 def draw_colorbar(ax, tol, rng: float | None = None, *, orientation: str = "horizontal", unit: str = "") -> None:
@@ -237,36 +188,11 @@ def histogram_bins(dev, tol, rng: float | None = None, *, bins: int = 120, extre
     return centers, counts, deviation_colors(centers, tol, rng), float(edges[1] - edges[0])
 
 
-def histogram_figure(dev, tol, *, rng: float | None = None, unit: str = "", stats=None):
-    """The deviation histogram with the band's limits and the mean marked; ``stats``: the deviations'
-    DeviationStats when known (their min, max and mean are not computed again)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    d = np.asarray(dev)
-    centers, counts, colors, width = histogram_bins(d, tol, rng, extremes=None if stats is None else (stats.min, stats.max))
-    fig, ax = plt.subplots(figsize=(10, 3.6))
-    fig.subplots_adjust(left=0.085, right=0.985, bottom=0.15, top=0.93)  # ticks and labels inside (saved uncropped)
-    ax.bar(centers, counts, width=width, color=colors, edgecolor="none")
-    for t, name in ((tol.lower, "lower"), (tol.upper, "upper")):
-        ax.axvline(t, color="black", linestyle="--", linewidth=1.2)
-        ax.text(t, ax.get_ylim()[1] * 0.95, f" {name} {t:g}", fontsize=8, va="top")
-    ax.axvline(float(np.mean(d)) if stats is None else stats.mean, color="#444", linewidth=1)
-    ax.set_xlabel(f"deviation ({unit or 'CAD units'}; positive = excess material)")
-    ax.set_ylabel("points")
-    ax.set_xlim(centers[0] - width / 2, centers[-1] + width / 2)
-    return fig
-
-
-def figure_png(fig, *, tight: bool = True) -> bytes:
-    """The figure as PNG bytes (110 dpi), closed. ``tight``: cropped to what is drawn (matplotlib
-    draws the figure twice for it: ~0.2 s for the four views); the report's maps and histogram lay
-    themselves out in fixed margins and are saved as they are."""
+def figure_png(fig) -> bytes:
+    """The figure as PNG bytes (110 dpi, cropped to what is drawn), closed."""
     import matplotlib.pyplot as plt
 
     try:
-        return _png(fig, tight)
+        return _png(fig)
     finally:
         plt.close(fig)

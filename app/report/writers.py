@@ -11,7 +11,8 @@ import numpy as np
 
 from registration.result import jsonable
 
-from .figures import deviation_colors, figure_png, histogram_figure, views_figure
+from .figures import deviation_colors
+from .maps import histogram_png, views_png
 
 def _static_dir() -> Path:
     """static/ in a source checkout, or where a wheel install put it (share/scanqc/static)."""
@@ -166,7 +167,7 @@ def _bending(result, unit: str) -> dict | None:
     if f is None:
         return None
     rng = max(float(np.max(np.abs(f.deformation))), 1e-12)
-    png = figure_png(views_figure(result.points_cad, f.deformation, result.tolerance, rng=rng, unit=unit))
+    png = views_png(result.points_cad, f.deformation, result.tolerance, rng=rng, unit=unit)
     name = (f"Bending taken out (--flexible): up to {f.max_abs:.4g} {unit}, RMS {f.rms:.4g}, stiffness length "
             f"{f.stiffness_length:.4g}; the deviation maps are after it")
     return {"name": name, "png": base64.b64encode(png).decode("ascii"), "png_bytes": png}
@@ -213,14 +214,13 @@ def _write_all(result, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, 
     import matplotlib
 
     matplotlib.use("Agg")  # and imported here, once: two threads importing it at once break it
-    import matplotlib.colors  # noqa: F401  (all the bulk writer uses: imported before it starts)
+    import matplotlib.colors  # noqa: F401  (all the bulk writer uses: imported before it starts; pyplot, for
+    # the sections' figures only, imports on this thread)
 
     with ThreadPoolExecutor(2, thread_name_prefix="scanqc-bulk") as pool:  # the big files beside the figures
-        bulk = [pool.submit(_write_ply, result, at, color_range)]  # they write while pyplot imports here
+        bulk = [pool.submit(_write_ply, result, at, color_range)]
         if "csv" in at:
             bulk.append(pool.submit(write_csv, at["csv"], result.points_cad, result.deviations))
-        import matplotlib.pyplot  # noqa: F401
-
         summ = _write_reports(result, summ, at, cad_mesh=cad_mesh, callouts=callouts, color_range=color_range)
         for b in bulk:
             b.result()  # its error, if any, is the job's
@@ -244,14 +244,11 @@ def _write_reports(result, summ: dict, at: dict, *, cad_mesh, callouts, color_ra
 
     labels = [(f"R{i + 1}", r.center) for i, r in enumerate(result.regions)] + \
              [(f"#{i + 1}", c["point"]) for i, c in enumerate(callouts or [])] + view_labels(result)
-    views = figure_png(views_figure(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
-                                    spacing=result.scan_spacing,
-                                    labels=labels, unit=unit), tight=False)
-    large = figure_png(views_figure(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
-                                    spacing=result.scan_spacing,
-                                    labels=labels, unit=unit, only="isometric", max_points=400_000), tight=False)
-    hist = figure_png(histogram_figure(result.deviations, result.tolerance, rng=color_range, unit=unit, stats=result.stats),
-                      tight=False)
+    views = views_png(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
+                      spacing=result.scan_spacing, labels=labels, unit=unit)
+    large = views_png(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
+                      spacing=result.scan_spacing, labels=labels, unit=unit, only="isometric", max_points=400_000)
+    hist = histogram_png(result.deviations, result.tolerance, rng=color_range, unit=unit, stats=result.stats)
     ctx = _context(result, summ, large, views, hist, callouts)
     from .gdt import tables, write_features_csv
 

@@ -121,7 +121,7 @@ def _max_abs_columns(X):
     for i in range(X.shape[0]):
         for c in range(X.shape[1]):
             a = abs(X[i, c])
-            if not a <= out[c]:  # NaN and inf stay, as the check after wants them to
+            if not a <= out[c] and out[c] == out[c]:  # a NaN or inf stays (once NaN, always), as the checks after want
                 out[c] = a
     return out
 
