@@ -31,23 +31,27 @@ def _digits(u):
 
 
 @nb.njit(cache=True, inline="always")
-def _split(v, scale, dec):
+def _split(v, scale, p):
+    """(negative, integer part, decimals as an integer) of v rounded to p = 10^decimals: the integer
+    part by a float division corrected to the exact floor (an integer division is ~3x slower)."""
     neg = v < 0
     u = np.int64(abs(v) * scale + 0.5)
-    p = np.int64(1)
-    for _ in range(dec):
-        p *= 10
-    return neg and u != 0, u // p, u % p
+    ip = np.int64(u / p)
+    while ip > 0 and ip * p > u:
+        ip -= 1
+    while (ip + 1) * p <= u:
+        ip += 1
+    return neg and u != 0, ip, u - ip * p
 
 
 @nb.njit(cache=True, parallel=True, nogil=True)
-def _lengths(X, scales, decs):
+def _lengths(X, scales, pows, decs):
     n, k = X.shape
     out = np.empty(n, np.int64)
     for i in nb.prange(n):
         total = 0
         for c in range(k):
-            neg, ip, _ = _split(X[i, c], scales[c], decs[c])
+            neg, ip, _ = _split(X[i, c], scales[c], pows[c])
             total += neg + _digits(ip) + (1 + decs[c] if decs[c] > 0 else 0) + 1  # the separator or newline
         out[i] = total
     return out
@@ -76,11 +80,11 @@ def _pairs():
 
 
 @nb.njit(cache=True, inline="always")
-def _row(X, i, scales, decs, buf, o, pairs, sep):
+def _row(X, i, scales, pows, decs, buf, o, pairs, sep):
     """Row i's text at buf[o:]; returns the offset after its newline."""
     k = X.shape[1]
     for c in range(k):
-        neg, ip, fp = _split(X[i, c], scales[c], decs[c])
+        neg, ip, fp = _split(X[i, c], scales[c], pows[c])
         if neg:
             buf[o] = 45  # '-'
             o += 1
@@ -97,21 +101,21 @@ def _row(X, i, scales, decs, buf, o, pairs, sep):
 
 
 @nb.njit(cache=True, parallel=True, nogil=True)
-def _write(X, scales, decs, starts, buf, sep):
+def _write(X, scales, pows, decs, starts, buf, sep):
     pairs = _pairs()
     for i in nb.prange(X.shape[0]):
-        _row(X, i, scales, decs, buf, starts[i], pairs, sep)
+        _row(X, i, scales, pows, decs, buf, starts[i], pairs, sep)
 
 
 @nb.njit(cache=True, parallel=True, nogil=True)
-def _write_runs(X, scales, decs, step, cap, buf, used, sep):
+def _write_runs(X, scales, pows, decs, step, cap, buf, used, sep):
     """Rows [r step, (r + 1) step) at buf[r cap:], their byte count in used[r]: one pass, no lengths first."""
     pairs = _pairs()
     n = X.shape[0]
     for r in nb.prange(used.shape[0]):
         o = r * cap
         for i in range(r * step, min(n, (r + 1) * step)):
-            o = _row(X, i, scales, decs, buf, o, pairs, sep)
+            o = _row(X, i, scales, pows, decs, buf, o, pairs, sep)
         used[r] = o - r * cap
 
 
@@ -162,13 +166,13 @@ def format_rows(X: np.ndarray, sep: str = ",", decs=None) -> np.ndarray:
     if decs is None:
         decs = [decimals(X[:, c]) for c in range(X.shape[1])]
     decs = np.asarray(decs, dtype=np.int64)
-    scales = 10.0 ** decs.astype(np.float64)
+    scales, pows = 10.0 ** decs.astype(np.float64), 10 ** decs
     with PARALLEL:  # one parallel kernel at a time in the process (see _numba_cache.PARALLEL)
-        lengths = _lengths(X, scales, decs)
+        lengths = _lengths(X, scales, pows, decs)
         starts = np.zeros(len(X), np.int64)
         np.cumsum(lengths[:-1], out=starts[1:])
         buf = np.empty(int(starts[-1] + lengths[-1]), np.uint8)
-        _write(X, scales, decs, starts, buf, np.uint8(ord(sep)))
+        _write(X, scales, pows, decs, starts, buf, np.uint8(ord(sep)))
     return buf
 
 
@@ -181,7 +185,7 @@ class RowText:
 
     def __init__(self, decs, rows: int, sep: str = ",") -> None:
         self.decs = np.asarray(decs, dtype=np.int64)
-        self.scales = 10.0 ** self.decs.astype(np.float64)
+        self.scales, self.pows = 10.0 ** self.decs.astype(np.float64), 10 ** self.decs
         self.step = max(1, -(-int(rows) // self.RUNS))
         self.cap = self.step * int(np.sum(22 + self.decs))  # a value: sign, <= 18 digits, point, decimals, separator
         self.buf = np.empty(self.cap * self.RUNS, np.uint8)
@@ -198,6 +202,6 @@ class RowText:
             raise ValueError("RowText takes finite values within their columns' decimals")
         self.used[:] = 0
         with PARALLEL:
-            _write_runs(X, self.scales, self.decs, self.step, self.cap, self.buf, self.used, self.sep)
+            _write_runs(X, self.scales, self.pows, self.decs, self.step, self.cap, self.buf, self.used, self.sep)
         view = memoryview(self.buf)
         return [view[r * self.cap:r * self.cap + int(u)] for r, u in enumerate(self.used) if u]
