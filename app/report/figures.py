@@ -22,24 +22,54 @@ def color_range(tol, rng: float | None = None) -> tuple[float, float]:
     return -half, half
 
 
-def colormap(tol, lo: float, hi: float):
-    """A piecewise-linear map with the tolerance band in green: stops at lo, lower, 0, upper, hi."""
-    from matplotlib.colors import LinearSegmentedColormap
+N_COLORS = 512  # entries of the colour map's table
+
+
+def color_stops(tol, lo: float, hi: float) -> list[tuple[float, tuple[float, float, float]]]:
+    """The colour map's stops (position in [0, 1], RGB): at lo, the band's lower limit, 0, its upper
+    limit and hi, linear between them; the band green."""
 
     def pos(v):
         return float(np.clip((v - lo) / (hi - lo), 0.0, 1.0))
 
-    stops = sorted({0.0: (0.05, 0.1, 0.55), pos(min(tol.lower, 0)): (0.1, 0.75, 0.95), pos(0.0): (0.15, 0.7, 0.25),
-                    pos(max(tol.upper, 0)): (0.98, 0.85, 0.1), 1.0: (0.75, 0.05, 0.05)}.items())
-    return LinearSegmentedColormap.from_list("scanqc", stops, N=512)
+    return sorted({0.0: (0.05, 0.1, 0.55), pos(min(tol.lower, 0)): (0.1, 0.75, 0.95), pos(0.0): (0.15, 0.7, 0.25),
+                   pos(max(tol.upper, 0)): (0.98, 0.85, 0.1), 1.0: (0.75, 0.05, 0.05)}.items())
+
+
+def colormap(tol, lo: float, hi: float):
+    """The colour map as a matplotlib colormap (the sections' figures and the UI's colour bar)."""
+    from matplotlib.colors import LinearSegmentedColormap
+
+    return LinearSegmentedColormap.from_list("scanqc", color_stops(tol, lo, hi), N=N_COLORS)
+
+
+def _table(tol, lo: float, hi: float) -> np.ndarray:
+    """(N_COLORS, 3) RGB in [0, 1]: the entries matplotlib's LinearSegmentedColormap.from_list gives
+    for :func:`color_stops`, computed as it computes them (its interpolation, term for term; tested
+    against it), without importing matplotlib for a report."""
+    stops = color_stops(tol, lo, hi)
+    n = N_COLORS
+    x = np.array([p for p, _ in stops]) * (n - 1)
+    xind = (n - 1) * np.linspace(0, 1, n) ** 1.0
+    ind = np.searchsorted(x, xind)[1:-1]
+    distance = (xind[1:-1] - x[ind - 1]) / (x[ind] - x[ind - 1])
+    out = np.empty((n, 3))
+    for c in range(3):
+        y = np.array([rgb[c] for _, rgb in stops])
+        out[:, c] = np.clip(np.concatenate([[y[0]], distance * (y[ind] - y[ind - 1]) + y[ind - 1], [y[-1]]]), 0.0, 1.0)
+    return out
+
+
+def _rows(d: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """The table row of each deviation (the colour map's indexing of clip((d - lo) / (hi - lo), 0, 1))."""
+    return np.clip((np.clip((d - lo) / (hi - lo), 0, 1) * N_COLORS).astype(np.int64), 0, N_COLORS - 1)
 
 
 def deviation_colors(dev, tol, rng: float | None = None) -> np.ndarray:
     """(N, 3) RGB in [0, 1] for deviations; grey beyond the colour range."""
     lo, hi = color_range(tol, rng)
-    cmap = colormap(tol, lo, hi)
     d = np.asarray(dev, dtype=np.float64)
-    rgb = cmap(np.clip((d - lo) / (hi - lo), 0, 1))[:, :3]
+    rgb = _table(tol, lo, hi)[_rows(d, lo, hi)]
     rgb[(d < lo) | (d > hi)] = GREY
     return rgb
 
@@ -48,8 +78,7 @@ def color_table(tol, rng: float | None = None):
     """(lo, hi, table, grey): the colour range, the colour map's table as (N, 3) uint8 (a deviation d
     takes row clip(clip((d - lo) / (hi - lo), 0, 1) * N, 0, N - 1)) and the uint8 grey beyond the range."""
     lo, hi = color_range(tol, rng)
-    cmap = colormap(tol, lo, hi)
-    lut = np.round(cmap(np.arange(cmap.N))[:, :3] * 255).astype(np.uint8)
+    lut = np.round(_table(tol, lo, hi) * 255).astype(np.uint8)
     return lo, hi, lut, np.round(np.asarray(GREY) * 255).astype(np.uint8)
 
 
@@ -58,8 +87,7 @@ def deviation_colors_u8(dev, tol, rng: float | None = None) -> np.ndarray:
     without an (N, 4) float array: ten million points cost ~0.2 s, not ~2 s)."""
     lo, hi, lut, grey = color_table(tol, rng)
     d = np.asarray(dev, dtype=np.float64)
-    idx = np.clip((np.clip((d - lo) / (hi - lo), 0, 1) * len(lut)).astype(np.int64), 0, len(lut) - 1)
-    rgb = lut[idx]
+    rgb = lut[_rows(d, lo, hi)]
     rgb[(d < lo) | (d > hi)] = grey
     return rgb
 

@@ -29,10 +29,11 @@ class NotAscii(ValueError):
 @lru_cache(maxsize=None)
 def widths(afm: str) -> dict[int, int]:
     """Character code (printable ASCII) -> advance width in 1/1000 em, from the font's AFM file."""
-    import matplotlib
+    from importlib.util import find_spec
 
     by_name, by_code = {}, {}
-    text = (Path(matplotlib.get_data_path()) / "fonts" / "afm" / afm).read_text(encoding="latin-1")
+    data = Path(find_spec("matplotlib").submodule_search_locations[0]) / "mpl-data"  # (its files, not its import)
+    text = (data / "fonts" / "afm" / afm).read_text(encoding="latin-1")
     for line in text.splitlines():
         if line.startswith("C "):
             fields = dict(f.strip().split(" ", 1) for f in line.split(";") if f.strip().count(" ") >= 1)

@@ -211,12 +211,7 @@ def _write_all(result, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, 
         return summ
     from concurrent.futures import ThreadPoolExecutor
 
-    import matplotlib
-
-    matplotlib.use("Agg")  # and imported here, once: two threads importing it at once break it
-    import matplotlib.colors  # noqa: F401  (all the bulk writer uses: imported before it starts; pyplot, for
-    # the sections' figures only, imports on this thread)
-
+    # the bulk writers use numpy and compiled kernels only; matplotlib (the sections' figures) imports on this thread
     with ThreadPoolExecutor(2, thread_name_prefix="scanqc-bulk") as pool:  # the big files beside the figures
         bulk = [pool.submit(_write_ply, result, at, color_range)]
         if "csv" in at:
