@@ -2,8 +2,8 @@
 
 The maps are images already (the scan rasterised by :func:`.figures.splat`); around them go titles,
 labelled leaders, a colour bar with the band marked, and for the histogram its bars, axes and
-ticks. Drawn with matplotlib these cost ~1 s at the report's start plus ~0.5 s to import pyplot;
-drawn here ~0.15 s. 110 pixels to the inch, the size the report has always used.
+ticks. Drawn with matplotlib the three took ~1 s at 10 M points, plus ~0.55 s to import pyplot;
+drawn here ~0.55 s (a third of it PNG compression). 110 pixels to the inch, as the report always was.
 """
 
 from __future__ import annotations

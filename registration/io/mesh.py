@@ -1,5 +1,5 @@
-"""Meshes through trimesh (ASCII STL, OBJ, OFF, PLY with faces, GLB), binary STL by :mod:`.stl`; STEP through OpenCascade
-(:mod:`registration.cad.step`: B-rep faces and PMI), or cascadio when OCP is not installed or
+"""Meshes through trimesh (ASCII STL, OBJ, OFF, PLY with faces, GLB), binary STL by :mod:`.stl`; STEP
+through OpenCascade (:mod:`registration.cad.step`: B-rep faces and PMI), or cascadio when OCP is not installed or
 ``SCANQC_STEP_READER=cascadio`` asks for it (a tessellation only: no features, no GD&T)."""
 
 from __future__ import annotations
