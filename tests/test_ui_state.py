@@ -102,8 +102,8 @@ def test_picked_pairs_align_exactly_and_need_three():
         st.add_pick(apply(T, p[None])[0])
     res = actions.align_from_pairs(st, a)
     assert res.max() < 1e-9 and st.pairs == []
-    rot, tr = pose_error(a.T, T)
-    assert rot < 1e-6 and tr < 1e-9
+    rot, tr = pose_error(a.T, T)  # (the angle from acos(trace) resolves ~1e-6 deg at best: the matrices say more)
+    assert rot < 1e-5 and tr < 1e-9 and np.abs(np.asarray(a.T) - T).max() < 1e-11
 
 
 def test_auto_alignment_and_stitch_move_the_scans_and_refuse_what_cannot_be_done(bunny_poses):
