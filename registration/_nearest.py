@@ -105,7 +105,7 @@ def _nearest_one(px, py, pz, T, C, R, lo, h, dims, r, off, idx, prev):
     if ci >= dims[0] or cj >= dims[1] or ck >= dims[2]:
         return bf, qx, qy, qz, w0, w1, w2
     c = (ci * dims[1] + cj) * dims[2] + ck
-    best = r * r
+    best, root = r * r, r  # the best squared distance so far and its square root
     for t in range(off[c] - 1, off[c + 1]):
         if t < off[c]:  # first try the previous point's triangle
             if prev < 0:
@@ -116,14 +116,15 @@ def _nearest_one(px, py, pz, T, C, R, lo, h, dims, r, off, idx, prev):
             if f == prev:
                 continue
             dx, dy, dz = px - C[f, 0], py - C[f, 1], pz - C[f, 2]
-            lb = np.sqrt(dx * dx + dy * dy + dz * dz) - R[f]
-            if lb > 0.0 and lb * lb >= best:
+            reach = R[f] + root  # no point of the triangle is nearer than best: |p - C| - R >= root (no sqrt here)
+            if dx * dx + dy * dy + dz * dz >= reach * reach:
                 continue
         x, y, z, u0, u1, u2 = closest(px, py, pz, T[f, 0, 0], T[f, 0, 1], T[f, 0, 2], T[f, 1, 0], T[f, 1, 1],
                                       T[f, 1, 2], T[f, 2, 0], T[f, 2, 1], T[f, 2, 2])
         dd = (px - x) ** 2 + (py - y) ** 2 + (pz - z) ** 2
         if dd < best:
             best, bf, qx, qy, qz, w0, w1, w2 = dd, f, x, y, z, u0, u1, u2
+            root = np.sqrt(dd)
     return bf, qx, qy, qz, w0, w1, w2
 
 
