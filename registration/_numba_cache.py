@@ -102,13 +102,16 @@ def warm() -> dict[str, int]:
     _order.kth(d, float(d.min()), float(d.max()), 7)
     _order.select(d, float(d.min()), float(d.max()), np.array([0, 1], np.int64))
     _order.histogram_clipped(d, -1.0, 1.0, 8)
-    from . import _raster
+    from . import _cluster, _raster
+
+    _cluster.radius_groups(np.array([[0.0, 0, 0], [0.5, 0, 0], [3.0, 0, 0]]), 1.0)
 
     _raster.splat_indices(np.array([0, 1]), np.array([1, 0]), np.array([0.5, 0.25]), 2, 3, 2)
     kernels = {k: getattr(_nearest, k) for k in ("cell_range", "build", "query", "sign_and_flags", "measure")}
     kernels.update({f"fixed.{k}": getattr(_fixed, k) for k in ("_lengths", "_write", "_write_runs", "_pairs", "_max_abs_columns")})
     kernels["records.pack"] = _records.pack
     kernels["raster.nearest_cover"] = _raster.nearest_cover
+    kernels["cluster._join"] = _cluster._join
     kernels.update({f"order.{k}": getattr(_order, k) for k in ("moments", "centred_squares", "select", "kth", "_histogram", "_binned")})
     return {k: int(sum(f.stats.cache_misses.values())) for k, f in kernels.items()}
 

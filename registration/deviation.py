@@ -400,9 +400,7 @@ def worst_regions(points: NDArray, dev: NDArray, tol: Tolerance, *, radius: floa
                   most: int = 10) -> list[Region]:
     """Out-of-tolerance points grouped by proximity (``radius``) and by side of the band, largest
     |deviation| first."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
+    from ._cluster import radius_groups  # (SciPy's query_pairs and connected_components: the same groups)
 
     out: list[Region] = []
     for kind, mask in (("excess", dev > tol.upper), ("missing", dev < tol.lower)):
@@ -412,9 +410,7 @@ def worst_regions(points: NDArray, dev: NDArray, tol: Tolerance, *, radius: floa
         if len(idx) > 200_000:  # keep the graph small: every other point still outlines the regions
             idx = idx[:: int(np.ceil(len(idx) / 200_000))]
         P = points[idx]
-        pairs = cKDTree(P).query_pairs(radius, output_type="ndarray")
-        g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(P), len(P)))
-        ncomp, lab = connected_components(g, directed=False)
+        ncomp, lab = radius_groups(P, radius)
         counts = np.bincount(lab, minlength=ncomp)
         members, ends = np.argsort(lab, kind="stable"), np.cumsum(counts)  # each component's points, in order
         for c in np.flatnonzero(counts >= min_points):  # (a mask per component was ncomp passes over the points)
