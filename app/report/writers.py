@@ -47,16 +47,27 @@ def write_csv(path: Path, points: np.ndarray, dev: np.ndarray) -> None:
     from registration.io._fixed import RowText, column_decimals, decimals
     from registration.io.direct import open_output
 
+    from concurrent.futures import ThreadPoolExecutor
+
     decs = column_decimals(points) + [decimals(dev)]
-    with open_output(path, 40 * len(points)) as fh:  # ~45 bytes a row
-        fh.write(b"x,y,z,deviation\n")
+    with open_output(path, 40 * len(points)) as fh, ThreadPoolExecutor(1, thread_name_prefix="scanqc-csv") as out:
+        fh.write(b"x,y,z,deviation\n")  # a block is formatted into one buffer while the one before is written
         block = np.empty((max(1, min(len(points), BLOCK)), 4))
-        text = RowText(decs, len(block))
-        for s in range(0, len(points), len(block)):
+        texts, written = [RowText(decs, len(block)), RowText(decs, len(block))], [None, None]
+        for n, s in enumerate(range(0, len(points), len(block))):
             b = block[: min(len(block), len(points) - s)]
             b[:, :3], b[:, 3] = points[s : s + len(b)], dev[s : s + len(b)]
-            for piece in text.pieces(b):
-                fh.write(piece)
+            if written[n % 2] is not None:
+                written[n % 2].result()  # that buffer's last block is out (its error, if any, raised here)
+            written[n % 2] = out.submit(_write_pieces, fh, texts[n % 2].pieces(b))
+        for w in written:
+            if w is not None:
+                w.result()
+
+
+def _write_pieces(fh, pieces) -> None:
+    for piece in pieces:
+        fh.write(piece)
 
 
 def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.ndarray, tol, rng=None,
