@@ -12,9 +12,9 @@ from app.report.pdf import table, write_pdf
 from app.report.pdfdoc import Document, NotAscii, text_width
 
 
-def _png(rgb, size=(40, 20)):
+def _png(rgb, size=(40, 20), mode="RGBA"):
     buf = io.BytesIO()
-    Image.new("RGBA", size, rgb + (255,)).save(buf, format="PNG")
+    Image.new(mode, size, rgb + (255,) * (mode == "RGBA")).save(buf, format="PNG")
     return buf.getvalue()
 
 
@@ -30,6 +30,7 @@ def test_text_boxes_images_and_tables_read_back(tmp_path):
     p.text(0.1, 0.85, "two\nlines", 9, va="top")
     p.label(0.1, 0.7, "PASS", 20, color=(1, 1, 1), fill=(0.1, 0.56, 0.24), pad=6)
     p.image([0.5, 0.1, 0.4, 0.2], _png((200, 20, 20)))  # wide: fits the rect's width, centred in its height
+    p.image([0.1, 0.05, 0.2, 0.2], _png((20, 20, 200), (30, 30), "RGB"))  # RGB: its PNG rows go in as they are
     table(p, 0.1, 0.6, 0.8, [["name", "value"], ["p95", "+0.034"]], 8, {(0, 0): (0.9, 0.9, 0.9)})
     doc.page().text(0.5, 0.5, "second page", 10, ha="center", mono=True)
     doc.write(tmp_path / "t.pdf", title="ScanQC test", creator="ScanQC")
@@ -44,6 +45,10 @@ def test_text_boxes_images_and_tables_read_back(tmp_path):
     ys, xs = np.nonzero(red)
     assert xs.min() == pytest.approx(0.5 * w, abs=2) and xs.max() == pytest.approx(0.9 * w, abs=2)
     assert (ys.min() + ys.max()) / 2 == pytest.approx(0.8 * h, abs=2)  # centred in the rect's height
+    blue = np.all(np.abs(img.astype(int) - (20, 20, 200)) < 30, axis=2)
+    ys, xs = np.nonzero(blue)  # a square, as wide as the rect (0.2 of the page) and centred in its height
+    assert xs.min() == pytest.approx(0.1 * w, abs=2) and xs.max() == pytest.approx(0.3 * w, abs=2)
+    assert (ys.min() + ys.max()) / 2 == pytest.approx(0.85 * h, abs=2)
     green = np.all(np.abs(img.astype(int) - (26, 143, 61)) < 30, axis=2)
     assert green[int(0.28 * h):int(0.32 * h), int(0.09 * w):int(0.2 * w)].mean() > 0.3  # the verdict's box
 

@@ -98,20 +98,45 @@ class Page:
 
     def image(self, rect, png: bytes) -> None:
         """The PNG's pixels as large as fits ``rect`` ([left, bottom, width, height]), centred, its aspect kept."""
-        from PIL import Image
+        direct = png_rgb_stream(png)
+        if direct is not None:  # an 8-bit RGB PNG's compressed rows go in as they are (PDF reads PNG's row filters)
+            w, h, data = direct
+            name = self.doc.add_image(data, w, h, png_rows=True)
+        else:
+            from PIL import Image
 
-        im = Image.open(io.BytesIO(png))
-        if im.mode != "RGB":
+            im = Image.open(io.BytesIO(png))
             bg = Image.new("RGB", im.size, (255, 255, 255))
             bg.paste(im, mask=im.convert("RGBA").getchannel("A"))
-            im = bg
-        w, h = im.size
+            w, h = bg.size
+            name = self.doc.add_image(zlib.compress(bg.tobytes(), 6), w, h)
         L, B, RW, RH = rect[0] * self.W, rect[1] * self.H, rect[2] * self.W, rect[3] * self.H
         k = min(RW / w, RH / h)
-        name = self.doc.add_image(im.tobytes(), w, h)
         self.images.append(name)
         self.ops.append(b"q %.3f 0 0 %.3f %.2f %.2f cm /%s Do Q" % (w * k, h * k, L + (RW - w * k) / 2,
                                                                  B + (RH - h * k) / 2, name.encode()))
+
+
+def png_rgb_stream(png: bytes):
+    """(width, height, the concatenated IDAT data) of a non-interlaced 8-bit RGB PNG, else None."""
+    import struct
+
+    if png[:8] != b"\x89PNG\r\n\x1a\n":
+        return None
+    pos, idat, head = 8, [], None
+    while pos + 8 <= len(png):
+        n, kind = struct.unpack(">I4s", png[pos:pos + 8])
+        body = png[pos + 8:pos + 8 + n]
+        if kind == b"IHDR":
+            head = struct.unpack(">IIBBBBB", body)
+        elif kind == b"IDAT":
+            idat.append(body)
+        elif kind == b"IEND":
+            break
+        pos += 12 + n
+    if head is None or head[2:] != (8, 2, 0, 0, 0) or not idat:  # depth 8, colour type RGB, no interlace
+        return None
+    return head[0], head[1], b"".join(idat)
 
 
 class Document:
@@ -126,9 +151,10 @@ class Document:
         self.pages.append(p)
         return p
 
-    def add_image(self, rgb: bytes, w: int, h: int) -> str:
+    def add_image(self, data: bytes, w: int, h: int, *, png_rows: bool = False) -> str:
+        """An RGB image, ``data`` zlib-compressed: its rows as they are, or (``png_rows``) PNG's filtered rows."""
         name = f"Im{len(self._images) + 1}"
-        self._images.append((name, zlib.compress(rgb, 6), w, h))
+        self._images.append((name, data, w, h, png_rows))
         return name
 
     def write(self, path, *, title: str = "", creator: str = "") -> None:
@@ -140,9 +166,10 @@ class Document:
 
         fonts = {fid: add(b"<< /Type /Font /Subtype /Type1 /BaseFont /%s /Encoding /WinAnsiEncoding >>" % base.encode())
                  for fid, base, _ in FONTS.values()}
+        parms = b"/DecodeParms << /Predictor 15 /Colors 3 /BitsPerComponent 8 /Columns %d >> "
         images = {name: add(b"<< /Type /XObject /Subtype /Image /Width %d /Height %d /ColorSpace /DeviceRGB "
-                            b"/BitsPerComponent 8 /Filter /FlateDecode /Length %d >>\nstream\n%s\nendstream"
-                            % (w, h, len(data), data)) for name, data, w, h in self._images}
+                            b"/BitsPerComponent 8 /Filter /FlateDecode %s/Length %d >>\nstream\n%s\nendstream"
+                            % (w, h, parms % w if rows else b"", len(data), data)) for name, data, w, h, rows in self._images}
         font_res = b" ".join(b"/%s %d 0 R" % (f.encode(), n) for f, n in fonts.items())
         pages_id = len(objs) + 2 * len(self.pages) + 1
         kids = []
