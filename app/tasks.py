@@ -66,10 +66,13 @@ def inspect_files(req: InspectRequest, scan, cad, *, out: Optional[Path] = None,
 
     if out is not None:
         writable_dir(out, create=False)
-    with ThreadPoolExecutor(1, thread_name_prefix="scanqc-read") as pool:  # the scan is read (I/O, numpy: the GIL
-        cloud = pool.submit(load_scan, scan, name=scan_name)  # mostly free) while the CAD is read, repaired and
-        mesh = cad_mesh if cad_mesh is not None else load_mesh(cad)  # prepared for distances (Open3D's import,
-        mesh, repair = repaired_cad(mesh, req, on_progress)  # the compiled kernels' start: Python, the GIL held)
+    # The scan is read on a thread (I/O and numpy: the GIL mostly free) while this one reads, repairs and prepares
+    # the CAD for distances (Open3D's import and the compiled kernels' start: Python, the GIL held).
+    on_progress("prepare", 0.01, "reading the scan and preparing the CAD")
+    with ThreadPoolExecutor(1, thread_name_prefix="scanqc-read") as pool:
+        cloud = pool.submit(load_scan, scan, name=scan_name)
+        mesh = cad_mesh if cad_mesh is not None else load_mesh(cad)
+        mesh, repair = repaired_cad(mesh, req, on_progress)
         surface = Surface(mesh)
         cloud = cloud.result()
     result = inspect(cloud, mesh, config=req.to_config(), T_init=req.T_init(), seed=req.seed, on_progress=on_progress,

@@ -108,7 +108,7 @@ def warm() -> dict[str, int]:
 
     _raster.splat_indices(np.array([0, 1]), np.array([1, 0]), np.array([0.5, 0.25]), 2, 3, 2)
     kernels = {k: getattr(_nearest, k) for k in ("cell_range", "build", "query", "sign_and_flags", "measure")}
-    kernels.update({f"fixed.{k}": getattr(_fixed, k) for k in ("_lengths", "_write", "_write_runs", "_pairs", "_max_abs_columns")})
+    kernels.update({f"fixed.{k}": getattr(_fixed, k) for k in ("_write_runs", "_pairs", "_max_abs_columns")})
     kernels["records.pack"] = _records.pack
     kernels["raster.nearest_cover"] = _raster.nearest_cover
     kernels["cluster._join"] = _cluster._join

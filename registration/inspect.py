@@ -426,7 +426,8 @@ def _judge(X, dev, stats, config: InspectConfig, spacing, check_messages, symmet
     regions = tuple(worst_regions(X, dev, tol, radius=3 * max(spacing, 1e-12)))
     verdict = "pass" if stats.within_tolerance_pct >= pass_pct else "fail"
     reason = f"{stats.within_tolerance_pct:.2f}% of {stats.n} points within [{tol.lower:g}, {tol.upper:g}] (pass at {pass_pct:g}%)"
-    reason += "".join("; " + m for m in (*check_messages, *([symmetry["message"]] if symmetry.get("message") else [])))
+    notes = [*check_messages, *([symmetry["message"]] if symmetry.get("message") else [])]  # the mesh's, the twins'
+    reason += "".join("; " + m for m in notes)
     return regions, verdict, reason
 
 

@@ -189,9 +189,9 @@ def test_fixed_point_rows_spell_every_digit():
             return ("-" if v < 0 and u else "") + str(ip) + (f".{fp:0{d}d}" if d else "")
 
         assert text == [",".join(spelt(v, d) for v, d in zip(row, decs)) for row in X]
-        one = RowText(decs, 1500)  # blocks of 1,500 rows cut into runs: the same bytes, in order
+        one = RowText(decs, 1500)  # blocks of 1,500 rows cut into runs, the buffer reused: the same text, in order
         pieces = b"".join(bytes(p) for s in range(0, len(X), 1500) for p in one.pieces(X[s:s + 1500]))
-        assert pieces == format_rows(X, decs=decs).tobytes()
+        assert pieces.decode("ascii").splitlines() == text
 
 
 def test_row_text_refuses_what_its_buffer_cannot_hold():

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from importlib.util import find_spec
-from pathlib import Path
 
 import numpy as np
 
 from .figures import VIEWS, color_table, splat, view_points
+from .pdfdoc import mpl_data
 
 DPI = 110
 
@@ -25,7 +24,7 @@ def font(points: float, bold: bool = False):
     """DejaVu Sans (matplotlib's own copy: always installed with ScanQC) at ``points`` for ``DPI``."""
     from PIL import ImageFont
 
-    folder = Path(find_spec("matplotlib").submodule_search_locations[0]) / "mpl-data" / "fonts" / "ttf"
+    folder = mpl_data() / "fonts" / "ttf"
     return ImageFont.truetype(str(folder / ("DejaVuSans-Bold.ttf" if bold else "DejaVuSans.ttf")), round(points * DPI / 72))
 
 

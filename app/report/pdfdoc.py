@@ -26,14 +26,18 @@ class NotAscii(ValueError):
     """A text holds a character the standard fonts' encoding does not have here."""
 
 
+def mpl_data() -> Path:
+    """matplotlib's data folder (its fonts and metrics: always installed with ScanQC), found without importing it."""
+    from importlib.util import find_spec
+
+    return Path(find_spec("matplotlib").submodule_search_locations[0]) / "mpl-data"
+
+
 @lru_cache(maxsize=None)
 def widths(afm: str) -> dict[int, int]:
     """Character code (printable ASCII) -> advance width in 1/1000 em, from the font's AFM file."""
-    from importlib.util import find_spec
-
     by_name, by_code = {}, {}
-    data = Path(find_spec("matplotlib").submodule_search_locations[0]) / "mpl-data"  # (its files, not its import)
-    text = (data / "fonts" / "afm" / afm).read_text(encoding="latin-1")
+    text = (mpl_data() / "fonts" / "afm" / afm).read_text(encoding="latin-1")
     for line in text.splitlines():
         if line.startswith("C "):
             fields = dict(f.strip().split(" ", 1) for f in line.split(";") if f.strip().count(" ") >= 1)
@@ -171,7 +175,7 @@ class Document:
                             b"/BitsPerComponent 8 /Filter /FlateDecode %s/Length %d >>\nstream\n%s\nendstream"
                             % (w, h, parms % w if rows else b"", len(data), data)) for name, data, w, h, rows in self._images}
         font_res = b" ".join(b"/%s %d 0 R" % (f.encode(), n) for f, n in fonts.items())
-        pages_id = len(objs) + 2 * len(self.pages) + 1
+        pages_id = add(b"")  # the page tree: its body once its pages are known
         kids = []
         for p in self.pages:
             content = zlib.compress(b"\n".join(p.ops), 6)
@@ -179,7 +183,7 @@ class Document:
             xo = b" ".join(b"/%s %d 0 R" % (n.encode(), images[n]) for n in p.images)
             kids.append(add(b"<< /Type /Page /Parent %d 0 R /MediaBox [0 0 %.2f %.2f] /Contents %d 0 R "
                             b"/Resources << /Font << %s >> /XObject << %s >> >> >>" % (pages_id, *A4_PT, c, font_res, xo)))
-        assert add(b"<< /Type /Pages /Kids [%s] /Count %d >>" % (b" ".join(b"%d 0 R" % k for k in kids), len(kids))) == pages_id
+        objs[pages_id - 1] = b"<< /Type /Pages /Kids [%s] /Count %d >>" % (b" ".join(b"%d 0 R" % k for k in kids), len(kids))
         catalog = add(b"<< /Type /Catalog /Pages %d 0 R >>" % pages_id)
         info = add(b"<< /Title (%s) /Creator (%s) /Producer (ScanQC) >>" % (_escaped(title), _escaped(creator)))
         out = io.BytesIO()

@@ -44,10 +44,10 @@ def write_csv(path: Path, points: np.ndarray, dev: np.ndarray) -> None:
     """``x,y,z,deviation``, one row per scan point in input order (CAD frame); each column in fixed
     decimals holding 9 significant digits at its largest value (registration.io._fixed: compiled,
     ~10 M rows a second, where %-formatting did ~1 M), written in blocks of ``BLOCK`` rows."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from registration.io._fixed import RowText, column_decimals, decimals
     from registration.io.direct import open_output
-
-    from concurrent.futures import ThreadPoolExecutor
 
     decs = column_decimals(points) + [decimals(dev)]
     with open_output(path, 40 * len(points)) as fh, ThreadPoolExecutor(1, thread_name_prefix="scanqc-csv") as out:

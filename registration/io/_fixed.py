@@ -1,5 +1,6 @@
 """Fast text for millions of rows: every value in fixed-point decimals, formatted by a compiled
-(numba) kernel on every core, in two passes (row lengths, then the bytes at their offsets).
+(numba) kernel on every core in one pass: runs of rows, each into its own region of one buffer
+(:class:`RowText`; a lengths pass first, then the bytes at their offsets, took ~1.3x as long).
 
 A column's decimals give it 9 significant digits at its largest magnitude (``%.9g`` of the
 largest value, and the same absolute resolution for the rest), so a file in metres and one in
@@ -44,19 +45,6 @@ def _split(v, scale, p):
     return neg and u != 0, ip, u - ip * p
 
 
-@nb.njit(cache=True, parallel=True, nogil=True)
-def _lengths(X, scales, pows, decs):
-    n, k = X.shape
-    out = np.empty(n, np.int64)
-    for i in nb.prange(n):
-        total = 0
-        for c in range(k):
-            neg, ip, _ = _split(X[i, c], scales[c], pows[c])
-            total += neg + _digits(ip) + (1 + decs[c] if decs[c] > 0 else 0) + 1  # the separator or newline
-        out[i] = total
-    return out
-
-
 @nb.njit(cache=True, inline="always")
 def _put_digits(buf, o, u, nd, pairs):
     """The nd decimal digits of u (leading zeros included) at buf[o:o + nd], two at a time."""
@@ -98,13 +86,6 @@ def _row(X, i, scales, pows, decs, buf, o, pairs, sep):
         buf[o] = sep if c < k - 1 else 10
         o += 1
     return o
-
-
-@nb.njit(cache=True, parallel=True, nogil=True)
-def _write(X, scales, pows, decs, starts, buf, sep):
-    pairs = _pairs()
-    for i in nb.prange(X.shape[0]):
-        _row(X, i, scales, pows, decs, buf, starts[i], pairs, sep)
 
 
 @nb.njit(cache=True, parallel=True, nogil=True)
@@ -165,21 +146,13 @@ def format_rows(X: np.ndarray, sep: str = ",", decs=None) -> np.ndarray:
         return np.zeros(0, np.uint8)
     if decs is None:
         decs = [decimals(X[:, c]) for c in range(X.shape[1])]
-    decs = np.asarray(decs, dtype=np.int64)
-    scales, pows = 10.0 ** decs.astype(np.float64), 10 ** decs
-    with PARALLEL:  # one parallel kernel at a time in the process (see _numba_cache.PARALLEL)
-        lengths = _lengths(X, scales, pows, decs)
-        starts = np.zeros(len(X), np.int64)
-        np.cumsum(lengths[:-1], out=starts[1:])
-        buf = np.empty(int(starts[-1] + lengths[-1]), np.uint8)
-        _write(X, scales, pows, decs, starts, buf, np.uint8(ord(sep)))
-    return buf
+    return np.frombuffer(b"".join(RowText(decs, len(X), sep).pieces(X)), np.uint8)
 
 
 class RowText:
     """Rows of finite (N, k) blocks as text, one compiled pass a block into one reused buffer (no
     lengths pass, no buffer per block): ``pieces(X)`` gives the block's text as consecutive pieces
-    (write them in order); the same bytes as :func:`format_rows` with these ``decs``."""
+    (write them in order): :func:`format_rows`, a block at a time into one buffer."""
 
     RUNS = 64  # runs of rows a block is cut into (the threads share them out)
 
