@@ -8,7 +8,7 @@ joined by union-find. Groups are numbered by their first point, as SciPy numbers
 
 from __future__ import annotations
 
-import numba as nb
+from ._jit import nb
 import numpy as np
 
 from ._numba_cache import find_shipped

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import warnings
 
-import numba as nb
+from ._jit import nb
 import numpy as np
 
 from ._numba_cache import PARALLEL, find_shipped

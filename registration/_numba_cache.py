@@ -102,9 +102,10 @@ def warm() -> dict[str, int]:
     _order.kth(d, float(d.min()), float(d.max()), 7)
     _order.select(d, float(d.min()), float(d.max()), np.array([0, 1], np.int64))
     _order.histogram_clipped(d, -1.0, 1.0, 8)
-    from . import _cluster, _raster
+    from . import _cluster, _raster, _spacing
 
     _cluster.radius_groups(np.array([[0.0, 0, 0], [0.5, 0, 0], [3.0, 0, 0]]), 1.0)
+    _spacing.nearest_other_distances(np.array([[0.0, 0, 0], [0.5, 0, 0], [3.0, 0, 0]]), np.array([0, 2]))
 
     _raster.splat_indices(np.array([0, 1]), np.array([1, 0]), np.array([0.5, 0.25]), 2, 3, 2)
     kernels = {k: getattr(_nearest, k) for k in ("cell_range", "build", "query", "sign_and_flags", "measure")}
@@ -112,6 +113,7 @@ def warm() -> dict[str, int]:
     kernels["records.pack"] = _records.pack
     kernels["raster.nearest_cover"] = _raster.nearest_cover
     kernels["cluster._join"] = _cluster._join
+    kernels["spacing.nearest_other"] = _spacing.nearest_other
     kernels.update({f"order.{k}": getattr(_order, k) for k in ("moments", "centred_squares", "select", "kth", "_histogram", "_binned")})
     return {k: int(sum(f.stats.cache_misses.values())) for k, f in kernels.items()}
 

@@ -12,7 +12,7 @@ exactly numpy's (order statistics are values of the array; the interpolation is 
 
 from __future__ import annotations
 
-import numba as nb
+from ._jit import nb
 import numpy as np
 
 from ._numba_cache import find_shipped

@@ -8,7 +8,7 @@ drawn) took ~0.18 s for 200,000 points 5 pixels wide on a 500 x 400 image; this 
 
 from __future__ import annotations
 
-import numba as nb
+from ._jit import nb
 import numpy as np
 
 from ._numba_cache import find_shipped

@@ -7,6 +7,8 @@ Every length here derives from one scale, the voxel size (see :mod:`registration
 from __future__ import annotations
 
 import logging
+import sys
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -64,8 +66,14 @@ def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_t
         P = P[sorted_unique(rng.integers(0, len(P), size=max_tree))]
         scale = np.sqrt(len(P) / len(points))
     idx = rng.choice(len(P), size=min(sample, len(P)), replace=False)
-    d, _ = nearest(Tree(P), P[idx], k=2)
-    nn = d[:, 1]
+    if "registration._jit" in sys.modules and np.isfinite(P).all():
+        # the compiled kernels run in this process already (an inspection): the same distances by a sweep,
+        # without a KD-tree over every point (registration._spacing: 0.03-0.04 s where the tree took 0.1 s)
+        from ._spacing import nearest_other_distances
+
+        nn = nearest_other_distances(P, idx)
+    else:
+        nn = nearest(Tree(P), P[idx], k=2)[0][:, 1]
     nn = nn[nn > 0]
     if len(nn) == 0:
         raise InputError("all points coincide: the cloud has no extent")

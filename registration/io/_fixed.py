@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-import numba as nb
+from .._jit import nb
 import numpy as np
 
 from .._numba_cache import PARALLEL, find_shipped

@@ -9,7 +9,7 @@ the colour lookup in array passes took ~0.7 s for ten million points; this pass 
 
 from __future__ import annotations
 
-import numba as nb
+from .._jit import nb
 import numpy as np
 
 from .._numba_cache import find_shipped

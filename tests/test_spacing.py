@@ -1,0 +1,60 @@
+"""The compiled nearest-other-point sweep (registration._spacing) against SciPy's KD-tree, and the scan
+spacing it gives against the KD-tree path of measure_spacing: value for value."""
+
+import sys
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from registration._spacing import nearest_other_distances
+from registration.preprocess import measure_spacing
+
+
+def _clouds(bunny, rng):
+    P = bunny("bun000").points
+    plane = rng.random((60_000, 3)) * [1.0, 1.0, 0.0]
+    return {
+        "bunny": P,
+        "plane with far strays": np.vstack([plane, rng.random((25, 3)) * 1000.0]),
+        "line": np.c_[np.linspace(0, 1, 30_000), np.zeros(30_000), np.zeros(30_000)] + rng.normal(0, 1e-7, (30_000, 3)),
+        "volume": rng.random((50_000, 3)),
+        "duplicates": np.repeat(rng.random((3000, 3)), 3, axis=0),
+        "two far clusters": np.vstack([rng.random((20_000, 3)) * 0.01, rng.random((20_000, 3)) * 0.01 + 100.0]),
+        "large coordinates": P + np.array([5.0e6, 4.0e6, 300.0]),
+    }
+
+
+def test_nearest_other_distances_equal_the_kd_tree(bunny, rng):
+    for name, P in _clouds(bunny, rng).items():
+        q = rng.choice(len(P), 2000, replace=False)
+        want = cKDTree(P).query(P[q], k=2)[0][:, 1]
+        got = nearest_other_distances(P, q)
+        assert np.array_equal(got, want), name
+
+
+def test_a_duplicate_is_at_distance_zero_and_strays_far():
+    P = np.array([[0.0, 0, 0], [0.0, 0, 0], [1.0, 0, 0], [10.0, 5.0, 0]])
+    got = nearest_other_distances(P, np.array([0, 1, 2, 3]))
+    assert got.tolist() == [0.0, 0.0, 1.0, pytest.approx(np.hypot(9.0, 5.0))]
+
+
+def test_bad_input_is_refused():
+    with pytest.raises(ValueError):
+        nearest_other_distances(np.zeros((1, 3)), np.array([0]))
+    with pytest.raises(ValueError):
+        nearest_other_distances(np.array([[0.0, 0, 0], [np.nan, 0, 0]]), np.array([0]))
+
+
+def test_measure_spacing_is_the_same_by_either_path(bunny, rng, monkeypatch):
+    """With the kernels loaded (an inspection) the sweep answers, otherwise the KD-tree: the same value,
+    including beyond the 300,000 points where the tree is built on a subset."""
+    import registration._jit  # noqa: F401  (the sweep's condition)
+
+    big = np.vstack([bunny("bun000").points + rng.normal(0, 1e-4, (40256, 3)) for _ in range(9)])
+    clouds = {k: P for k, P in _clouds(bunny, rng).items() if k != "duplicates"}  # all at 0: refused either way
+    clouds["360,000 points"] = big
+    swept = {k: measure_spacing(P) for k, P in clouds.items()}
+    monkeypatch.delitem(sys.modules, "registration._jit")
+    for k, P in clouds.items():
+        assert measure_spacing(P) == swept[k], k
