@@ -30,6 +30,10 @@ echo "setup: installing scanqc[test] (first time: a few minutes, open3d is large
 # compile the numba kernels once, now, into registration/__pycache__ (no command pays the compile later;
 # a read-only copy of the package finds these files too: registration/_numba_cache.py)
 .venv/bin/python -m registration._numba_cache >/dev/null
+# and the package's bytecode, as pip compiles an installed wheel's: an editable install is not compiled,
+# and where PYTHONDONTWRITEBYTECODE is set (this machine) every command would compile its ~80 modules
+# again (0.15 s of each start, measured); a module edited later is recompiled in memory as usual
+.venv/bin/python -m compileall -q app registration >/dev/null
 # openapi-python-client generates the API client that tests/test_openapi_client.py runs; its own pins
 # (typer, httpx) conflict with ScanQC's, so it lives in its own environment
 if [ ! -x .venv-openapi/bin/openapi-python-client ]; then
