@@ -23,29 +23,6 @@ MAX_SCALED = 1e17  # |value| x 10^decimals must stay an exact int64
 
 
 @nb.njit(cache=True, inline="always")
-def _digits(u):
-    n = 1
-    while u >= 10:
-        u //= 10
-        n += 1
-    return n
-
-
-@nb.njit(cache=True, inline="always")
-def _split(v, scale, p):
-    """(negative, integer part, decimals as an integer) of v rounded to p = 10^decimals: the integer
-    part by a float division corrected to the exact floor (an integer division is ~3x slower)."""
-    neg = v < 0
-    u = np.int64(abs(v) * scale + 0.5)
-    ip = np.int64(u / p)
-    while ip > 0 and ip * p > u:
-        ip -= 1
-    while (ip + 1) * p <= u:
-        ip += 1
-    return neg and u != 0, ip, u - ip * p
-
-
-@nb.njit(cache=True, inline="always")
 def _put_digits(buf, o, u, nd, pairs):
     """The nd decimal digits of u (leading zeros included) at buf[o:o + nd], two at a time."""
     j = o + nd
@@ -68,35 +45,70 @@ def _pairs():
 
 
 @nb.njit(cache=True, inline="always")
-def _row(X, i, scales, pows, decs, buf, o, pairs, sep):
+def _integer_digits(u, d, p10):
+    """Integer digits (at least one) of u / 10^d for 0 <= u < 10^18: comparisons with the powers of ten
+    from 10^(d + 1) up (a part's coordinates have a few)."""
+    n = d + 1
+    while n < 18 and u >= p10[n]:
+        n += 1
+    return n - d
+
+
+@nb.njit(cache=True, inline="always")
+def _put_fixed(buf, o, u, d, pairs, p10):
+    """u / 10^d in fixed point, d decimals and at least one integer digit, at buf[o:]; returns the offset
+    after it. Written from its right end two digits at a time by constant divisions only (the integer
+    part never needs u // 10^d, a division by a runtime value)."""
+    ni = _integer_digits(u, d, p10)
+    end = o + ni + (d + 1 if d > 0 else 0)
+    j, k = end, d
+    while k >= 2:
+        q = u // 100
+        r = u - q * 100
+        j -= 2
+        buf[j], buf[j + 1] = pairs[2 * r], pairs[2 * r + 1]
+        u, k = q, k - 2
+    if k == 1:
+        q = u // 10
+        j -= 1
+        buf[j] = 48 + (u - q * 10)
+        u = q
+    if d > 0:
+        j -= 1
+        buf[j] = 46  # '.'
+    _put_digits(buf, o, u, ni, pairs)
+    return end
+
+
+@nb.njit(cache=True, inline="always")
+def _row(X, i, scales, decs, buf, o, pairs, p10, sep):
     """Row i's text at buf[o:]; returns the offset after its newline."""
     k = X.shape[1]
     for c in range(k):
-        neg, ip, fp = _split(X[i, c], scales[c], pows[c])
-        if neg:
+        v = X[i, c]
+        u = np.int64(abs(v) * scales[c] + 0.5)
+        if v < 0 and u != 0:
             buf[o] = 45  # '-'
             o += 1
-        nd = _digits(ip)
-        _put_digits(buf, o, ip, nd, pairs)
-        o += nd
-        if decs[c] > 0:
-            buf[o] = 46  # '.'
-            _put_digits(buf, o + 1, fp, decs[c], pairs)
-            o += decs[c] + 1
+        o = _put_fixed(buf, o, u, decs[c], pairs, p10)
         buf[o] = sep if c < k - 1 else 10
         o += 1
     return o
 
 
 @nb.njit(cache=True, parallel=True, nogil=True)
-def _write_runs(X, scales, pows, decs, step, cap, buf, used, sep):
+def _write_runs(X, scales, decs, step, cap, buf, used, sep):
     """Rows [r step, (r + 1) step) at buf[r cap:], their byte count in used[r]: one pass, no lengths first."""
     pairs = _pairs()
+    p10 = np.empty(19, np.int64)
+    p10[0] = 1
+    for t in range(1, 19):
+        p10[t] = p10[t - 1] * 10
     n = X.shape[0]
     for r in nb.prange(used.shape[0]):
         o = r * cap
         for i in range(r * step, min(n, (r + 1) * step)):
-            o = _row(X, i, scales, pows, decs, buf, o, pairs, sep)
+            o = _row(X, i, scales, decs, buf, o, pairs, p10, sep)
         used[r] = o - r * cap
 
 
@@ -158,7 +170,7 @@ class RowText:
 
     def __init__(self, decs, rows: int, sep: str = ",") -> None:
         self.decs = np.asarray(decs, dtype=np.int64)
-        self.scales, self.pows = 10.0 ** self.decs.astype(np.float64), 10 ** self.decs
+        self.scales = 10.0 ** self.decs.astype(np.float64)
         self.step = max(1, -(-int(rows) // self.RUNS))
         self.cap = self.step * int(np.sum(22 + self.decs))  # a value: sign, <= 18 digits, point, decimals, separator
         self.buf = np.empty(self.cap * self.RUNS, np.uint8)
@@ -175,6 +187,6 @@ class RowText:
             raise ValueError("RowText takes finite values within their columns' decimals")
         self.used[:] = 0
         with PARALLEL:
-            _write_runs(X, self.scales, self.pows, self.decs, self.step, self.cap, self.buf, self.used, self.sep)
+            _write_runs(X, self.scales, self.decs, self.step, self.cap, self.buf, self.used, self.sep)
         view = memoryview(self.buf)
         return [view[r * self.cap:r * self.cap + int(u)] for r, u in enumerate(self.used) if u]
