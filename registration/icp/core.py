@@ -2,7 +2,7 @@
 
 Every rigid fit in ScanQC is a loop over these pieces: pairwise point-to-plane and point-to-point
 ICP (:mod:`.levels`), the inspection's fit against the CAD triangles
-(:func:`registration.inspect.fit_to_surface`) and the joint multi-view refinement
+(:func:`registration.surface_fit.fit_to_surface`) and the joint multi-view refinement
 (:mod:`registration.multiview.refine`). A new objective plugs in here: a residual, its rows of the
 Jacobian and a step.
 """
