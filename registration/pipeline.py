@@ -19,7 +19,7 @@ from .errors import InputError
 from .features import fpfh
 from .geometry import Mesh, PointCloud
 from .global_align import GlobalResult, different, global_align, score
-from .icp import IcpResult, refine_levels
+from .icp import refine_levels
 from .neighbors import CloudLevel
 from .preprocess import auto_voxel, finite, guess_units, local_origin, make_level, measure_spacing
 from .result import RegistrationResult
@@ -203,7 +203,7 @@ def align_prepared(
     # the global stage's (denoised) clouds serve again for an ICP level at the same voxel
     src_lv = [src.level(lv.voxel, denoise=gres is not None and lv.voxel == V) for lv in levels]
     tgt_lv = [tgt.level(lv.voxel, denoise=gres is not None and lv.voxel == V) for lv in levels]
-    icp, ambiguity = _refine(src_lv, tgt_lv, levels, T_local, gres, config, say)
+    icp, ambiguity, runner = _refine(src_lv, tgt_lv, levels, T_local, gres, config, say)
     t_icp = time.perf_counter()
     tau = levels[-1].distance
     agreement = measure(src_lv[-1], tgt_lv[-1], icp.T_target_source, tau)
@@ -222,6 +222,7 @@ def align_prepared(
         timings={"preprocess_s": t_pre - t0, "global_s": t_glob - t_pre, "icp_s": t_icp - t_glob, "verify_s": t_end - t_icp,
                  "total_s": t_end - t0},
         diagnostics=_diagnostics(src, tgt, levels, trust, seed, T_init is not None),
+        runner_up=None if runner is None else translation(tgt.origin) @ runner @ translation(-src.origin),
     )
 
 
@@ -235,10 +236,11 @@ def _global_stage(src: PreparedCloud, tgt: PreparedCloud, V: float, config: Alig
     return global_align(features_at, V, cfg=config, seed=seed)
 
 
-def _refine(src_lv, tgt_lv, levels, T_local, gres, config: AlignConfig, say) -> tuple[IcpResult, float | None]:
+def _refine(src_lv, tgt_lv, levels, T_local, gres, config: AlignConfig, say):
     """Coarse-to-fine ICP from the start pose. A close runner-up of the global stage is refined all the
     way too and compared at the finest level, where a nearby local minimum usually separates from the
-    true pose; returns the better result and the ambiguity (runner-up score / best, None when none)."""
+    true pose; returns the better result, the ambiguity (runner-up score / best, None when none) and the
+    other refined pose (local frames; None when none was refined or both landed on one pose)."""
     n, tau = len(levels), levels[-1].distance
 
     def run(T_start, label):
@@ -252,13 +254,13 @@ def _refine(src_lv, tgt_lv, levels, T_local, gres, config: AlignConfig, say) -> 
     say("icp", 0.6, f"{config.method} ICP, {n} levels")
     icp, best = run(T_local, "")
     if gres is None or gres.distinct < 2 or gres.runner_up_ratio < config.ambiguity_ratio:
-        return icp, None
+        return icp, None, None
     icp2, second = run(gres.distinct_poses[1].T_target_source, "runner-up ")
     ext = float(np.linalg.norm(np.ptp(src_lv[-1].points, axis=0)))
     if second > best:
         icp, icp2, best, second = icp2, icp, second, best
     same = not different(icp.T_target_source, icp2.T_target_source, levels[-1].voxel, ext)
-    return icp, (0.0 if same or best <= 0 else second / best)
+    return icp, (0.0 if same or best <= 0 else second / best), (None if same else icp2.T_target_source)
 
 
 def _diagnostics(src, tgt, levels, trust: Trust, seed: int, global_skipped: bool) -> dict:
@@ -298,7 +300,9 @@ def judge(a, gres: GlobalResult | None, ambiguity: float | None, cfg: AlignConfi
         checks["certificate"] = cert.to_dict()
         if not cert.certified:
             problems.append(f"the global pose is not certified: {cert.reason}")
-    if ambiguity is not None and ambiguity >= cfg.ambiguity_ratio:
+    ambiguous = ambiguity is not None and ambiguity >= cfg.ambiguity_ratio
+    checks["only_ambiguous"] = bool(ambiguous and not problems)  # every other check held (a caller with a finer judge may go on)
+    if ambiguous:
         problems.append(
             f"ambiguous: a different pose scores {100 * ambiguity:.0f}% of the best one after full refinement "
             "(symmetric shape or too little overlap)"

@@ -52,6 +52,7 @@ class RegistrationResult:
     timings: dict
     diagnostics: dict = field(default_factory=dict)
     global_method: str = "ransac"
+    runner_up: Transform | None = None  # the other pose refined to the finest level, when one came close and differed
 
     def __post_init__(self) -> None:
         check_literal("status", self.status, PairStatus)
@@ -93,6 +94,7 @@ class RegistrationResult:
                 "runner_up_ratio": g.runner_up_ratio,
                 "method": self.global_method,
                 "certificate": None if g.certificate is None else g.certificate.to_dict(),
+                "runner_up_T_target_source": None if self.runner_up is None else np.asarray(self.runner_up).tolist(),
             },
             "timings": dict(self.timings),
             "diagnostics": self.diagnostics,

@@ -97,11 +97,13 @@ def _score_of(cands, T) -> float:
 
 def resolve_symmetry(
     P: NDArray, surface: Surface, T: Transform, fit: SurfaceFit, *, gate: float, config: InspectConfig, seed: int = 0,
+    others: tuple = (),
 ) -> tuple[Transform, SurfaceFit, dict]:
     """Machined parts are often nearly symmetric (a plate with holes looks the same turned over), and a
     fit can settle in the twin pose, where only the asymmetric features disagree. Try the three
-    half-turns about the CAD's principal axes, refit each, keep the pose the robust score prefers, and
-    report when two different poses cannot be told apart."""
+    half-turns about the CAD's principal axes (and the ``others``: (name, start pose) pairs, such as the
+    pose the global alignment could not tell from the best), refit each, keep the pose the robust score
+    prefers, and report when two different poses cannot be told apart."""
     V = surface.mesh.vertices
     C = surface.mesh.sample_points(float(np.sqrt(surface.mesh.area / 20000)), seed=seed, max_points=20000).points
     c = C.mean(0)
@@ -128,9 +130,10 @@ def resolve_symmetry(
     frontier, label = T, "as fitted"
     for _round in range(3):
         found = []
-        for k, Fk in enumerate(flips):
-            name = f"{label} + half-turn about principal axis {k + 1}" if label != "as fitted" else f"half-turn about principal axis {k + 1}"
-            Tk, fk, sk = refit(Fk @ frontier)
+        starts = [(f"{label} + half-turn about principal axis {k + 1}" if label != "as fitted" else
+                   f"half-turn about principal axis {k + 1}", Fk @ frontier) for k, Fk in enumerate(flips)]
+        for name, T_start in starts + (list(others) if _round == 0 else []):
+            Tk, fk, sk = refit(T_start)
             found.append((name, Tk, fk, sk))
             best_probe[0] = max(best_probe[0], _robust_score(probe, surface, Tk, scale, gate))
         cands += found
@@ -182,7 +185,8 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
         alignment = None
         T0, gate = as_transform(T_init, name="T_init"), 0.05 * float(np.linalg.norm(np.ptp(cad.vertices, axis=0)))
     align_s = time.perf_counter() - t0
-    if alignment is not None and not alignment.ok:
+    others = _undecided(alignment)
+    if alignment is not None and not alignment.ok and not others:
         trust = Trust(trusted=False, problems=(f"alignment to the CAD failed: {alignment.reason}",))
         return BestFit(T=T0, trust=trust, alignment=alignment, surface=None, symmetry={}, align_s=align_s)
     say("fit", 0.55, "robust fit against the CAD surface")
@@ -190,7 +194,11 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
     symmetry: dict = {}
     if T_init is None:
         say("fit", 0.65, "checking the part's symmetric poses")
-        T, fit, symmetry = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed)
+        T, fit, symmetry = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed, others=others)
+        if others and not symmetry.get("ambiguous"):
+            symmetry["alignment_undecided"] = (
+                "the global alignment could not tell two poses apart on points sampled from the CAD "
+                f"({alignment.reason}); the fit against the CAD's own surface told them apart")
     if symmetry.get("ambiguous"):
         trust = Trust(trusted=False, problems=(symmetry["message"],))
     else:
@@ -199,3 +207,15 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
         trust = verify(agreement, min_fitness=config.min_fit_inliers, max_plane_rmse_ratio=None,
                        points="the scan's points", of="the CAD surface", hint=": wrong part, wrong units or no overlap")
     return BestFit(T=T, trust=trust, alignment=alignment, surface=fit, symmetry=symmetry, align_s=align_s)
+
+
+def _undecided(alignment: RegistrationResult | None) -> tuple:
+    """The other pose, as a (name, pose) candidate, when the global alignment's only doubt was between two
+    poses it refined alike on points sampled from the CAD: the fit against the CAD's triangles is the finer
+    judge of those (:func:`resolve_symmetry` compares them; it still refuses when they fit alike)."""
+    if alignment is None or alignment.ok or alignment.runner_up is None:
+        return ()
+    if not alignment.diagnostics.get("checks", {}).get("only_ambiguous"):
+        return ()
+    return (("the global alignment's runner-up", alignment.runner_up),)
+

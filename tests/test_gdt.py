@@ -435,3 +435,48 @@ def test_a_form_filter_takes_the_noise_out_of_the_zone(ctc1):
             for key in ("diameter", "point", "axis_point", "normal"):
                 if key in f["measured"]:
                     assert np.allclose(f["measured"][key], b[i]["measured"][key], rtol=0, atol=1e-6), (i, key)
+
+
+def test_a_pose_the_global_alignment_cannot_decide_is_decided_by_the_surface_fit(ctc1):
+    """CTC-01 in a quarter of random poses: the global alignment (on points sampled from the CAD) refines two
+    poses alike and refuses as ambiguous. The inspection does not stop there: both poses are fitted to the
+    CAD's own triangles and the better one kept, which is the true pose (these three poses were each refused
+    before)."""
+    from scipy.spatial.transform import Rotation
+
+    from registration.deviation import Tolerance
+    from registration.inspect import InspectConfig, inspect
+    from registration.transforms import apply, invert, make_transform, pose_error
+
+    undecided = 0
+    for seed in (6, 7, 9):
+        P, _ = sample(ctc1, 60_000, seed=seed)
+        M = make_transform(Rotation.random(random_state=seed).as_matrix(), np.random.default_rng(seed).normal(size=3) * 100)
+        r = inspect(apply(M, P), ctc1, config=InspectConfig(Tolerance.symmetric(0.1), scan_units="mm"), seed=0)
+        assert r.status == "ok", r.reason
+        rot, trans = pose_error(r.T_cad_scan, invert(M))
+        assert rot < 0.001 and trans < 0.001
+        if not r.alignment.ok:
+            assert r.alignment.diagnostics["checks"]["only_ambiguous"] and r.alignment.runner_up is not None
+            assert "told them apart" in r.symmetry["alignment_undecided"]
+            assert any(c["pose"] == "the global alignment's runner-up" for c in r.symmetry["candidates"])
+            undecided += 1
+    assert undecided >= 2  # the case this guards is met
+
+
+def test_only_a_doubt_between_two_poses_is_passed_on():
+    from registration.result import RegistrationResult
+    from registration.surface_fit import _undecided
+
+    def result(status, only_ambiguous, runner_up):
+        return RegistrationResult(status=status, reason="r", T_target_source=np.eye(4), fitness=1.0, inlier_rmse=0.0,
+                                  overlap=1.0, inlier_distance=1.0, voxel_size=1.0, method="point_to_plane", icp_levels=(),
+                                  global_stage=None, timings={}, diagnostics={"checks": {"only_ambiguous": only_ambiguous}},
+                                  runner_up=runner_up)
+
+    other = np.diag([-1.0, -1.0, 1.0, 1.0])
+    assert _undecided(None) == () and _undecided(result("ok", False, None)) == ()
+    assert _undecided(result("failed", False, other)) == ()  # another check failed too: refused as before
+    assert _undecided(result("failed", True, None)) == ()
+    (name, T), = _undecided(result("failed", True, other))
+    assert name == "the global alignment's runner-up" and T is other
