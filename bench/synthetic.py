@@ -22,7 +22,7 @@ def raycast_scan(mesh: Mesh, *, directions, spacing: float) -> tuple[np.ndarray,
     c = (mesh.vertices.min(0) + mesh.vertices.max(0)) / 2
     R = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0))) / 2 * 1.05
     fn = np.cross(*(mesh.vertices[mesh.faces[:, k]] - mesh.vertices[mesh.faces[:, 0]] for k in (1, 2)))
-    fn /= np.linalg.norm(fn, axis=1, keepdims=True)
+    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)  # degenerate triangles (CTC-02) stay zero
     pts, nrm = [], []
     for d in directions:
         d = np.asarray(d, float) / np.linalg.norm(d)

@@ -217,5 +217,5 @@ def _undecided(alignment: RegistrationResult | None) -> tuple:
         return ()
     if not alignment.diagnostics.get("checks", {}).get("only_ambiguous"):
         return ()
-    return (("the global alignment's runner-up", alignment.runner_up),)
+    return (("global alignment's runner-up", alignment.runner_up),)
 

@@ -459,7 +459,7 @@ def test_a_pose_the_global_alignment_cannot_decide_is_decided_by_the_surface_fit
         if not r.alignment.ok:
             assert r.alignment.diagnostics["checks"]["only_ambiguous"] and r.alignment.runner_up is not None
             assert "told them apart" in r.symmetry["alignment_undecided"]
-            assert any(c["pose"] == "the global alignment's runner-up" for c in r.symmetry["candidates"])
+            assert any(c["pose"] == "global alignment's runner-up" for c in r.symmetry["candidates"])
             undecided += 1
     assert undecided >= 2  # the case this guards is met
 
@@ -479,4 +479,24 @@ def test_only_a_doubt_between_two_poses_is_passed_on():
     assert _undecided(result("failed", False, other)) == ()  # another check failed too: refused as before
     assert _undecided(result("failed", True, None)) == ()
     (name, T), = _undecided(result("failed", True, other))
-    assert name == "the global alignment's runner-up" and T is other
+    assert name == "global alignment's runner-up" and T is other
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 0.4, 1.5])
+def test_the_angle_between_two_faces_is_measured(ctc1, tilt_deg):
+    """CTC-01's 60 +/- 0.5 degree angle between faces 18 and 16, with face 16 tilted by a known angle: the
+    measured angle is the one the tilted normals make (known to the hundredth of a degree) and judged
+    against the drawing's limits."""
+    a = np.radians(tilt_deg)
+    P, _ = sample(ctc1, 60_000, errors={"tilt": [(16, a)]} if tilt_deg else None, seed=3)
+    r = _inspect(ctc1, P)
+    dim = next(d for d in r.to_dict()["dimensions"] if d["kind"] == "angle_between")
+    n18, n16 = (np.asarray(ctc1.brep.face(i).params["normal"], float) for i in (18, 16))
+    axis = np.cross(n16, [1.0, 0, 0] if abs(n16[0]) < 0.9 else [0, 1.0, 0])  # the tilt's axis (tests/partscan.py)
+    axis /= np.linalg.norm(axis)
+    tilted = n16 - np.tan(a) * np.cross(axis, n16)
+    between = np.degrees(np.arccos(abs(n18 @ tilted) / np.linalg.norm(tilted)))
+    expected = min((between, 180 - between), key=lambda v: abs(v - 60.0))
+    assert dim["measured"] == pytest.approx(expected, abs=0.02) and dim["uncertainty"] < 0.01
+    assert len(dim["features"]) == 2
+    assert dim["verdict"] == ("pass" if abs(expected - 60.0) < 0.5 - 0.02 else "fail"), (expected, dim)

@@ -310,13 +310,13 @@ def judge_dimension(dim, ctx: _Context, rule: str) -> dict:
         out["reason"] = "no plus/minus tolerance in the file"
         return out
     fs = ctx.features_of(dim.faces[0]) if dim.faces else []
-    out["features"] = [f.id for f in fs]
+    out["features"] = list(dict.fromkeys(f.id for faces in dim.faces for f in ctx.features_of(faces)))
     if dim.kind in ("diameter", "radius") and fs and fs[0].fit is not None and "diameter" in fs[0].fit.params:
         f = fs[0]
         k = 1.0 if dim.kind == "diameter" else 0.5
         value, u = k * float(f.fit.params["diameter"]), k * float(f.fit.u["diameter"])
-    elif dim.kind in ("thickness", "distance") and (len(dim.faces) == 2 or len(fs) >= 2):
-        value, u, why = _distance(dim, ctx)
+    elif dim.kind in ("thickness", "distance", "angle_between") and (len(dim.faces) == 2 or len(fs) >= 2):
+        value, u, why = (_angle if dim.kind == "angle_between" else _distance)(dim, ctx)
         if value is None:
             out["reason"] = why
             return out
@@ -337,6 +337,33 @@ def _distance(dim, ctx: _Context):
     fa, fb = a[0].fit, b[0].fit
     value = abs(float((fb.params["point"] - fa.params["point"]) @ fa.params["normal"]))
     return value, float(np.hypot(fa.u["location"], fb.u["location"])), ""
+
+
+def _direction(f):
+    """(unit direction, its angular uncertainty in radians, "normal" or "axis") of a measured plane, cylinder
+    or cone; None when the feature has neither."""
+    p = f.fit.params if f.fit is not None else {}
+    if f.kind == "plane" and "normal" in p:
+        return np.asarray(p["normal"], float), float(f.fit.u.get("angle", 0.0)), "normal"
+    if "axis_dir" in p:
+        return np.asarray(p["axis_dir"], float), float(f.fit.u.get("angle", 0.0)), "axis"
+    return None
+
+
+def _angle(dim, ctx: _Context):
+    """The angle (degrees) between two measured features: planes by their normals, cylinders and cones by
+    their axes, a plane and an axis as the line's angle to the plane. Which of the angle and its supplement
+    the drawing means is the one nearer its nominal (the two only meet at 90 degrees, where they agree)."""
+    sets = dim.faces if len(dim.faces) == 2 else (dim.faces[0][:1], dim.faces[0][1:])
+    a, b = ctx.features_of(sets[0]), ctx.features_of(sets[1])
+    da, db = (_direction(x[0]) if x else None for x in (a, b))
+    if da is None or db is None:
+        return None, None, "angles are measured between measured planes, cylinders or cones only"
+    between = float(np.degrees(np.arccos(np.clip(abs(float(da[0] @ db[0])), 0.0, 1.0))))  # 0..90
+    if da[2] != db[2]:  # a plane and an axis: the line's angle to the plane
+        between = 90.0 - between
+    value = min((between, 180.0 - between), key=lambda v: abs(v - dim.value))
+    return value, float(np.degrees(np.hypot(da[1], db[1]))), ""
 
 
 def main_frame(pmi) -> tuple[str, ...] | None:
