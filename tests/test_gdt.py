@@ -500,3 +500,62 @@ def test_the_angle_between_two_faces_is_measured(ctc1, tilt_deg):
     assert dim["measured"] == pytest.approx(expected, abs=0.02) and dim["uncertainty"] < 0.01
     assert len(dim["features"]) == 2
     assert dim["verdict"] == ("pass" if abs(expected - 60.0) < 0.5 - 0.02 else "fail"), (expected, dim)
+
+
+def _box_context(targets: dict, X):
+    """A 100 x 60 x 40 box as the part, datums set up by point targets only, and the scan X."""
+    from registration.cad.pmi import Datum, Pmi
+    from registration.deviation import Surface
+    from registration.gdt.part import _Context
+    from registration.geometry import Mesh
+
+    V = np.array([[x, y, z] for x in (0.0, 100.0) for y in (0.0, 60.0) for z in (0.0, 40.0)])
+    F = np.array([[0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
+                  [0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5]])
+    mesh = Mesh(V, F, "box")
+    pmi = Pmi(datums={k: Datum(k, (), tuple(map(tuple, t))) for k, t in targets.items()})
+    return _Context(X, np.zeros(len(X)), [], mesh, Surface(mesh), 1.0, pmi, 0.0)
+
+
+def _box_scan(shift_y_face: float = 0.0, shift_far_x_face: float = 0.0):
+    """Points on the box's z = 0, x = 0, x = 100 and y = 0 faces (1 mm grid): the y = 0 face moved by
+    ``shift_y_face`` along y, the x = 100 face by ``shift_far_x_face`` along x."""
+    g = np.arange(0.5, 100.0, 1.0)
+    h = np.arange(0.5, 40.0, 1.0)
+    bottom = np.array([[x, y, 0.0] for x in g for y in g[g < 60]])
+    side_x = np.array([[0.0, y, z] for y in g[g < 60] for z in h])
+    far_x = side_x + [100.0 + shift_far_x_face, 0, 0]
+    side_y = np.array([[x, shift_y_face, z] for x in g for z in h])
+    return np.vstack([bottom, side_x, side_y, far_x])
+
+
+def test_datums_from_point_targets_fix_what_they_touch():
+    """3-2-1 targets on a box: three on the bottom (A), two on the x = 0 side (B), one on the y = 0 side (C).
+    Moving the scanned y = 0 face by 0.3 moves the frame by 0.3 along y only; nothing is left free."""
+    targets = {"A": [[20.0, 10, 0], [80.0, 10, 0], [50.0, 50, 0]], "B": [[0.0, 10, 20], [0.0, 50, 20]], "C": [[50.0, 0, 20]]}
+    for shift in (0.0, 0.3):
+        ctx = _box_context(targets, _box_scan(shift))
+        T, u, free, _ = ctx.frame(("A", "B", "C"))
+        assert free == [] and u < 1e-6
+        np.testing.assert_allclose(T[:3, :3], np.eye(3), atol=1e-9)
+        np.testing.assert_allclose(T[:3, 3], [0.0, -shift, 0.0], atol=1e-9)
+
+
+def test_targets_on_two_opposed_faces_set_up_the_centre_plane():
+    """B from two targets on each x side (as NIST CTC-02's B): the plane centred between the contacts. The
+    x = 100 side scanned 0.4 farther out moves the centre, and so the frame, by 0.2 along x."""
+    targets = {"A": [[20.0, 10, 0], [80.0, 10, 0], [50.0, 50, 0]],
+               "B": [[0.0, 10, 20], [0.0, 50, 20], [100.0, 10, 20], [100.0, 50, 20]], "C": [[50.0, 0, 20]]}
+    for shift in (0.0, 0.4):
+        ctx = _box_context(targets, _box_scan(shift_far_x_face=shift))
+        T, _, free, got = ctx.frame(("A", "B", "C"))
+        assert free == [] and got[1][0].point[0] == pytest.approx(50.0)
+        np.testing.assert_allclose(T[:3, :3], np.eye(3), atol=1e-9)
+        np.testing.assert_allclose(T[:3, 3], [-shift / 2, 0.0, 0.0], atol=1e-9)
+
+
+def test_targets_that_set_up_no_datum_are_refused_with_the_reason():
+    ctx = _box_context({"B": [[0.0, 10, 20], [50.0, 0, 20], [50.0, 30, 0]]}, _box_scan())  # three ways
+    assert "lie on faces that face more than two ways" in ctx.datum("B")
+    far = _box_context({"C": [[50.0, 0, 20]]}, _box_scan()[:3000])  # the scan has no points near the target
+    assert "too few scan points at its targets" in far.datum("C")

@@ -3,7 +3,9 @@
 A datum feature's simulated datum: a plane feature gives the plane that touches its high points
 (least-squares orientation moved out to the outermost point: the contacting plane of a surface
 plate), a cylinder gives its least-squares axis, a pair of opposed parallel planes their centre
-plane, point targets the plane through the scan points at the targets. The frame is built in
+plane, point targets on faces facing one way: three or more the plane through the scan's contacts at them,
+two the plane through their line along the faces' normal, one the contact point (fixing the origin along
+the normal there). The frame is built in
 precedence order: the primary fixes three degrees of freedom (a plane: its normal and offset; an
 axis: its direction and two offsets), the secondary what it can of the rest (a plane: the
 rotation about the primary normal and one offset; an axis: two offsets), the tertiary the last.
@@ -56,6 +58,10 @@ def frame(geoms: list[DatumGeom], fallback: tuple[NDArray, NDArray] | None = Non
         if origin is None:
             origin = g.point.astype(float).copy()
             fixed = []
+        if g.kind == "point":  # one target: the origin along the surface's normal there, no rotation
+            if z is not None:
+                put(g.point, [d])
+            continue
         if z is None:
             z = d
             put(g.point, [d] if g.kind == "plane" else list(_basis2(d)))
@@ -128,21 +134,57 @@ def nominal_geom(kind: str, nominal: dict) -> DatumGeom | None:
     return None
 
 
-def target_plane(targets: NDArray, X: NDArray, radius: float) -> tuple[DatumGeom | None, DatumGeom | None, float]:
-    """Nominal and simulated datum planes of a datum set up by three or more point targets."""
+CONTACT_POINTS = 12  # scan points a target's contact is taken from
+
+
+def target_contacts(targets: NDArray, X: NDArray, radius: float) -> tuple[NDArray | None, float]:
+    """The scan's contact point at each target and their standard uncertainty. A target's contact is the
+    target moved onto the plane fitted to its CONTACT_POINTS nearest scan points (where a gauge pin at the
+    target would touch the scanned surface; a mean of points around it would shift along the surface where
+    they lie to one side); (None, 0) when those points reach farther than ``radius`` from any target."""
     from scipy.spatial import cKDTree
 
     T = np.asarray(targets, float)
-    if len(T) < 3:
-        return None, None, 0.0
-    fn = fits.fit_plane(T)
-    close = np.flatnonzero(np.min([np.max(np.abs(X - t), axis=1) for t in T], axis=0) <= radius)  # a box first
-    tree = cKDTree(X[close])
-    near = [close[tree.query_ball_point(t, radius)] for t in T]
-    if any(len(n) < 3 for n in near):
-        return DatumGeom("plane", fn.params["point"], fn.params["normal"]), None, 0.0
-    contacts = np.array([X[n].mean(0) for n in near])
-    fm = fits.fit_plane(contacts, normal_hint=fn.params["normal"])
-    u = float(np.mean([X[n].std(0).mean() / np.sqrt(len(n)) for n in near]))
-    return (DatumGeom("plane", fn.params["point"], fn.params["normal"]),
-            DatumGeom("plane", fm.params["point"], fm.params["normal"]), u)
+    if len(X) < CONTACT_POINTS:
+        return None, 0.0
+    d, idx = cKDTree(X).query(T, k=CONTACT_POINTS)
+    if not np.all(d[:, -1] <= radius):
+        return None, 0.0
+    contacts, us = [], []
+    for t, near in zip(T, idx):
+        f = fits.fit_plane(X[near])
+        n = f.params["normal"]
+        contacts.append(t - ((t - f.params["point"]) @ n) * n)
+        us.append(f.sigma / np.sqrt(CONTACT_POINTS))
+    return np.array(contacts), float(np.mean(us))
+
+
+def target_datum(targets: NDArray, normal: NDArray, X: NDArray, radius: float,
+                 offsets: NDArray | None = None) -> tuple[DatumGeom, DatumGeom | None, float]:
+    """Nominal and simulated datums of a datum set up by point targets, ``normal`` its direction: three or
+    more points give the plane through them, two the plane through their line closest to that normal, one a
+    point datum along it. The points are the targets (nominal) and the scan's contacts at them (simulated),
+    each moved by its row of ``offsets`` (targets on two opposed faces: onto the centre plane, so that the
+    datum is the plane centred between the contacts); the simulated datum is None when the scan has too
+    few points at a target."""
+    T = np.asarray(targets, float)
+    off = np.zeros_like(T) if offsets is None else np.asarray(offsets, float)
+    n0 = np.asarray(normal, float) / np.linalg.norm(normal)
+
+    # what the nominal points span decides the datum's kind, for the contacts too: a plane, a line (targets
+    # in pairs across opposed faces meet on the centre plane in a line), a point
+    sv = np.linalg.svd(T + off - (T + off).mean(0), compute_uv=False) if len(T) > 1 else np.zeros(3)
+    kind = "plane" if sv[1] > 1e-6 * sv[0] else "line" if sv[0] > 0 else "point"
+
+    def geom(A):
+        c = A.mean(0)
+        if kind == "plane":
+            f = fits.fit_plane(A, normal_hint=n0)
+            return DatumGeom("plane", f.params["point"], f.params["normal"])
+        if kind == "line":
+            line = np.linalg.svd(A - c)[2][0]
+            return DatumGeom("plane", c, _perp(n0, line) if _perp(n0, line) is not None else n0)
+        return DatumGeom("point", c, n0)
+
+    contacts, u = target_contacts(T, X, radius)
+    return geom(T + off), (None if contacts is None else geom(contacts + off)), u

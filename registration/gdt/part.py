@@ -177,9 +177,8 @@ class _Context:
         d = self.pmi.datums.get(letter)
         if d is None:
             return f"datum {letter} is not defined in the file"
-        if not d.faces and len(d.targets) >= 3:
-            nom, meas, u = dat.target_plane(np.array(d.targets), self.X, max(3 * self.spacing, 1e-3 * self._size()))
-            return (nom, meas, u) if meas is not None else f"datum {letter}: too few scan points at its targets"
+        if not d.faces and d.targets:
+            return self._targets(letter, np.array(d.targets, float))
         fs = self.features_of(d.faces)
         if not fs:
             return f"datum {letter}: its datum feature is not linked to B-rep faces in the file"
@@ -192,6 +191,24 @@ class _Context:
             return f"datum {letter}: {'too few scan points on its feature' if nom else f'a {f.kind} cannot be a datum here'}"
         meas, u = dat.simulate(f.kind, P, f.nominal)
         return nom, meas, u
+
+    def _targets(self, letter, T):
+        """A datum set up by point targets (datums.target_datum): on faces that face one way (within 10
+        degrees), or on two opposed ones (the datum then the plane centred between them)."""
+        c = self.surface.closest(T)
+        N = self.surface.face_normals[c["face"]] * self.surface._flip  # outward
+        same, opposed = N @ N[0] > np.cos(np.radians(10.0)), N @ N[0] < -np.cos(np.radians(10.0))
+        offsets = None
+        if not same.all():
+            if not (same | opposed).all():
+                return f"datum {letter}: its {len(T)} point targets lie on faces that face more than two ways"
+            n = N[same].mean(0) - N[opposed].mean(0)
+            n /= np.linalg.norm(n)
+            mid = (T[same].mean(0) + T[opposed].mean(0)) / 2
+            offsets = -np.outer((T - mid) @ n, n)  # each target onto the centre plane
+            N = np.array([n])
+        nom, meas, u = dat.target_datum(T, N.mean(0), self.X, max(6 * self.spacing, 5e-3 * self._size()), offsets)
+        return (nom, meas, u) if meas is not None else f"datum {letter}: too few scan points at its targets"
 
     def _center_plane(self, letter, fs):
         a, b = fs
