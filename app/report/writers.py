@@ -130,8 +130,10 @@ def _context(result, summ: dict, large_png: bytes, views_png: bytes, hist_png: b
     ]
     a, f = result.alignment, result.fit
     rows = []
+    sym = result.symmetry or {}
     if a is not None:
-        rows += [("global alignment", f"{a.status} (fitness {a.fitness:.3f}, overlap {a.overlap:.3f}, voxel {a.voxel_size:.4g})")]
+        state = "two poses alike, decided by the fit to the CAD surface" if not a.ok and sym.get("alignment_undecided") else a.status
+        rows += [("global alignment", f"{state} (fitness {a.fitness:.3f}, overlap {a.overlap:.3f}, voxel {a.voxel_size:.4g})")]
     else:
         rows += [("global alignment", "skipped (initial transform given)")]
     if f is not None:
