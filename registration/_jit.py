@@ -33,7 +33,9 @@ class _Deferred(types.ModuleType):
                 d["_scanqc_state"] = "done"
 
     def __getattr__(self, name: str):
-        if name.startswith("__") or self.__dict__.get("_scanqc_state") != "deferred":
+        # the import system's own probes (dunders) are answered as for any module; ``__all__`` (``import *``)
+        # and every other name load the package first
+        if (name.startswith("__") and name != "__all__") or self.__dict__.get("_scanqc_state") != "deferred":
             raise AttributeError(f"module {self.__name__!r} has no attribute {name!r}")
         self._scanqc_load()
         return getattr(self, name)

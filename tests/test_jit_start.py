@@ -43,3 +43,15 @@ def test_scipy_linalg_loaded_first_is_left_as_it_is():
         print(type(sys.modules["scipy.linalg"]).__name__, sys.modules["scipy.linalg"] is scipy.linalg)
     """)
     assert out == "module True"
+
+
+def test_a_star_import_of_the_deferred_package_gets_all_its_names():
+    out = _run("""
+        import numpy as np
+        from registration import _order
+        _order.percentiles(np.arange(10.0), [50])
+        from scipy.linalg import *  # noqa: F403
+        print(callable(eigh), callable(lu_factor), round(float(det(np.eye(3) * 2.0)), 9))  # noqa: F405
+    """)
+    assert out == "True True 8.0"
+
