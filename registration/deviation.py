@@ -172,6 +172,10 @@ class Surface:
         face, q, uv = self._bvh(P)
         return {"local": P, "q": q, "face": face, "uv": uv}
 
+    def outward_normals(self, points: NDArray) -> NDArray:
+        """Outward unit normals of the triangles closest to (N, 3) points (mesh frame)."""
+        return self.face_normals[self.closest(points)["face"]] * self._flip
+
     def exact_feet(self, X: NDArray, q: NDArray, face: NDArray) -> tuple[NDArray, NDArray]:
         """Closest points ``q`` (mesh frame) on the triangles ``face`` (of the split mesh) and their
         normals, moved onto a STEP part's exact surfaces where those hold."""

@@ -145,14 +145,18 @@ def target_contacts(targets: NDArray, X: NDArray, radius: float) -> tuple[NDArra
     from scipy.spatial import cKDTree
 
     T = np.asarray(targets, float)
-    if len(X) < CONTACT_POINTS:
+    box = np.zeros(len(X), dtype=bool)  # the points within a box of the radius first: no tree over the whole scan
+    for t in T:
+        box |= np.all(np.abs(X - t) <= radius, axis=1)
+    close = np.flatnonzero(box)
+    if len(close) < CONTACT_POINTS:
         return None, 0.0
-    d, idx = cKDTree(X).query(T, k=CONTACT_POINTS)
+    d, idx = cKDTree(X[close]).query(T, k=CONTACT_POINTS)  # within the radius, the same as over the whole scan
     if not np.all(d[:, -1] <= radius):
         return None, 0.0
     contacts, us = [], []
     for t, near in zip(T, idx):
-        f = fits.fit_plane(X[near])
+        f = fits.fit_plane(X[close[near]])
         n = f.params["normal"]
         contacts.append(t - ((t - f.params["point"]) @ n) * n)
         us.append(f.sigma / np.sqrt(CONTACT_POINTS))

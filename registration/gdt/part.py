@@ -195,8 +195,7 @@ class _Context:
     def _targets(self, letter, T):
         """A datum set up by point targets (datums.target_datum): on faces that face one way (within 10
         degrees), or on two opposed ones (the datum then the plane centred between them)."""
-        c = self.surface.closest(T)
-        N = self.surface.face_normals[c["face"]] * self.surface._flip  # outward
+        N = self.surface.outward_normals(T)
         same, opposed = N @ N[0] > np.cos(np.radians(10.0)), N @ N[0] < -np.cos(np.radians(10.0))
         offsets = None
         if not same.all():
