@@ -4,7 +4,9 @@ Points are sampled uniformly on the part's tessellation, then put exactly on eac
 surface (plane, cylinder, sphere, cone: no chord error), then the chosen faces get their error:
 ``enlarge`` (face ids, diameter change), ``move`` (face ids, vector), ``tilt`` (face id, angle in
 radians about an in-plane axis through the face's centroid), ``bump`` (face id, height, radius: a
-smooth bump at the face's centroid). Gaussian noise last.
+smooth bump at the face's centroid), ``bow`` (face ids, sagitta, direction: the faces bent as one along
+their longest extent, a cylinder along its axis, the middle displaced by the sagitta along the direction
+and the ends not at all: a parabola). Gaussian noise last.
 """
 
 from __future__ import annotations
@@ -68,4 +70,17 @@ def sample(mesh, n: int, *, noise: float = 0.002, errors: dict | None = None, se
         c = P[sel][np.argmin(np.sum((P[sel] - P[sel].mean(0)) ** 2, axis=1))]  # the face's point nearest its centroid
         r2 = np.sum((P[sel] - c) ** 2, axis=1)
         P[sel] += np.outer(height * np.exp(-r2 / (2 * radius**2)), n)
+    for faces, sagitta, direction in errors.get("bow", []):
+        _bow(P, np.isin(fid, faces), brep.face(faces[0]), sagitta, np.asarray(direction, float))
     return P + rng.normal(0, noise, P.shape), fid
+
+
+def _bow(P, sel, face, sagitta: float, direction) -> None:
+    if face.kind == "cylinder":
+        along = np.asarray(face.params["axis_dir"], float)
+    else:
+        Q = P[sel] - P[sel].mean(0)
+        along = np.linalg.svd(Q - np.outer(Q @ direction, direction), full_matrices=False)[2][0]
+    t = P[sel] @ along
+    s = 2 * (t - (t.min() + t.max()) / 2) / np.ptp(t)
+    P[sel] += np.outer(sagitta * (1 - s**2), direction / np.linalg.norm(direction))

@@ -559,3 +559,96 @@ def test_targets_that_set_up_no_datum_are_refused_with_the_reason():
     assert "lie on faces that face more than two ways" in ctx.datum("B")
     far = _box_context({"C": [[50.0, 0, 20]]}, _box_scan()[:3000])  # the scan has no points near the target
     assert "too few scan points at its targets" in far.datum("C")
+
+
+def _banana(n: int, sagitta: float, seed: int = 1, noise: float = 0.0, half: bool = False):
+    """A 10 mm radius, 100 mm long cylinder along z whose axis is bowed by ``sagitta`` along x (a parabola,
+    the ends on the z axis): every generatrix and the derived median line bowed by the sagitta."""
+    rng = np.random.default_rng(seed)
+    z, a = rng.uniform(0, 100, n), rng.uniform(0, np.pi if half else 2 * np.pi, n)
+    P = np.c_[10 * np.cos(a) + sagitta * (1 - (2 * (z - 50) / 100) ** 2), 10 * np.sin(a), z]
+    return P + rng.normal(0, noise, P.shape)
+
+
+def test_line_zone_is_the_exact_minimum_zone_of_a_profile():
+    from registration.gdt.lines import line_zone
+
+    t = np.linspace(-50, 50, 2001)
+    assert line_zone(t, 0.1 * (1 - (2 * t / 100) ** 2) + 0.003 * t) == pytest.approx(0.1 * np.cos(np.arctan(0.003)), rel=1e-6)
+    band = np.random.default_rng(0).uniform(-0.01, 0.01, len(t))
+    assert line_zone(t, 0.02 * t + band) == pytest.approx(0.02 / np.hypot(1, 0.02), rel=0.01)  # tilted: its width across
+    assert line_zone(t, np.zeros_like(t)) == 0.0
+
+
+@pytest.mark.parametrize("half", [False, True])
+def test_straightness_of_a_bowed_cylinder(half):
+    """Line elements and the derived median line of a cylinder bowed 0.08: both about 0.08 (the median line
+    from 21 thin sections, the end ones 1.2 mm in: 0.076), seen whole or from one side; a straight one ~0."""
+    from registration.gdt.lines import cylinder_elements, median_line
+
+    P, z, d = _banana(40_000, 0.08, half=half), np.zeros(3), np.array([0, 0, 1.0])
+    elements, n, fewest = cylinder_elements(P, z, d)
+    assert elements == pytest.approx(0.08, rel=0.01) and n == (5 if half else 8) and fewest >= 10
+    line, sections, _ = median_line(P, z, d, 10.0)
+    assert line == pytest.approx(0.0762, abs=0.001) and sections == 21
+    straight = _banana(40_000, 0.0, noise=0.002)
+    assert median_line(straight, z, d, 10.0)[0] < 0.003 and cylinder_elements(straight, z, d)[0] < 0.02
+
+
+def test_symmetry_is_twice_the_median_points_offset():
+    from registration.gdt.lines import symmetry
+
+    rng = np.random.default_rng(0)
+    side = lambda y: np.c_[rng.uniform(0, 50, 5000), np.full(5000, y), rng.uniform(0, 20, 5000)]  # noqa: E731
+    for a, b, expected in ((-5.0, 5.0, 0.0), (-5.0, 5.06, 0.06), (-4.9, 5.1, 0.2)):
+        value, cells = symmetry(side(a), side(b), np.zeros(3), np.array([0, 1.0, 0]), 5.0)
+        assert value == pytest.approx(expected, abs=1e-9) and cells == 40
+    assert symmetry(side(-5.0)[:4], side(5.0)[:4] + [100, 0, 0], np.zeros(3), np.array([0, 1.0, 0]), 5.0)[0] is None
+
+
+def test_symmetry_of_a_width_feature_on_its_datums():
+    """The box's two x sides as a width feature, its datum frame from point targets (A bottom, B the x = 0 side,
+    C the y = 0 side): the x = 100 side scanned 0.3 farther out moves the median points 0.15, symmetry 0.3."""
+    from registration.cad.pmi import GeomTolerance
+    from registration.gdt.features import Feature
+    from registration.gdt.part import _Context, judge_tolerance
+
+    targets = {"A": [[20.0, 10, 0], [80.0, 10, 0], [50.0, 50, 0]], "B": [[0.0, 10, 20], [0.0, 50, 20]], "C": [[50.0, 0, 20]]}
+    tol = GeomTolerance("sym", "symmetry", 0.2, ("A", "B", "C"), (201, 202))
+    for shift, verdict in ((0.0, "pass"), (0.3, "fail")):
+        base = _box_context(targets, _box_scan(shift_far_x_face=shift))
+        X = base.X
+        sides = [np.flatnonzero(np.abs(X[:, 0] - x) < 1.0) for x in (0.0, 100.0)]
+        fs = [Feature(f"F{k}", "plane", (201 + k,), {"normal": [-1.0 + 2 * k, 0, 0], "point": [100.0 * k, 30, 20]}, idx,
+                      fit=fits.fit_plane(X[idx], normal_hint=np.array([-1.0 + 2 * k, 0, 0]))) for k, idx in enumerate(sides)]
+        ctx = _Context(X, base.dev, fs, base.mesh, base.surface, 1.0, base.pmi, 0.0)
+        got = judge_tolerance(tol, ctx, "simple")
+        assert got["measured"] == pytest.approx(shift, abs=1e-9) and got["verdict"] == verdict, got
+        assert "median points of" in got["reason"]
+    one = judge_tolerance(GeomTolerance("sym", "symmetry", 0.2, ("A", "B", "C"), (201,)), ctx, "simple")
+    assert one["verdict"] == "not evaluated" and "width feature" in one["reason"]
+
+
+def test_straightness_on_a_nist_part_end_to_end(ctc1):
+    """CTC-01 with the d20 bore of faces 53/54 bowed 0.04 and datum A's face bowed 0.04, straightness tolerances
+    added to its PMI: the bowed ones are measured near 0.04 and fail their 0.03, the untouched bore (51/52)
+    passes; every value says what it was measured on."""
+    from dataclasses import replace
+
+    from registration.cad.pmi import GeomTolerance
+
+    b = ctc1.brep
+    n98 = np.asarray(b.face(98).params["normal"], float)
+    extra = (GeomTolerance("S1", "straightness", 0.03, (), (53, 54), diameter_zone=True),
+             GeomTolerance("S2", "straightness", 0.03, (), (98,)),
+             GeomTolerance("S3", "straightness", 0.03, (), (51, 52), diameter_zone=True),
+             GeomTolerance("S4", "straightness", 0.03, (), (51, 52)))
+    mesh = replace(ctc1, brep=replace(b, pmi=replace(b.pmi, tolerances=b.pmi.tolerances + extra)))
+    P, _ = sample(ctc1, 400_000, errors={"bow": [((53, 54), 0.04, (1.0, 0, 0)), ((98,), 0.04, n98)]}, seed=4)
+    got = {g["name"]: g for g in _inspect(mesh, P).to_dict()["gdt"] if g["name"] in ("S1", "S2", "S3", "S4")}
+    assert got["S1"]["measured"] == pytest.approx(0.04, rel=0.2) and got["S1"]["verdict"] == "fail"
+    assert "derived median line (21 cross-sections" in got["S1"]["reason"]
+    assert got["S2"]["measured"] == pytest.approx(0.04, rel=0.1) and got["S2"]["verdict"] == "fail"
+    assert "both in-plane principal directions" in got["S2"]["reason"]
+    for k in ("S3", "S4"):
+        assert got[k]["measured"] < 0.005 and got[k]["verdict"] == "pass" and got[k]["uncertainty"] > 0

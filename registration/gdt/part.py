@@ -10,11 +10,10 @@ from numpy.typing import NDArray
 from . import datums as dat
 from . import evaluate as ev
 from . import features as feats
+from . import lines
 
 DECISION_RULES = ("simple", "iso14253")
 _FORM = {"plane": "flatness", "cylinder": "cylindricity", "sphere": "sphericity", "cone": "form"}
-_UNSUPPORTED = {"straightness": "straightness of line elements is not measured yet",
-                "symmetry": "symmetry is not measured yet"}
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,8 +152,9 @@ def measure_features(X: NDArray, dev: NDArray, triangle: NDArray, mesh, *, band:
 class _Context:
     """What every PMI item needs: the features by face, the scan, the datum frames (cached)."""
 
-    def __init__(self, X, dev, features, mesh, surface, spacing, pmi, fit_u):
+    def __init__(self, X, dev, features, mesh, surface, spacing, pmi, fit_u, form_filter: int = 0):
         self.X, self.dev, self.features, self.mesh, self.surface, self.pmi = X, dev, features, mesh, surface, pmi
+        self.form_filter = int(form_filter)  # the low-pass before form zones (straightness's line elements too)
         self.fit_u = float(fit_u)  # the best fit's residual RMS: the uncertainty of a best-fit profile
         self.by_face = {fc: f for f in features for fc in f.faces}
         self.spacing = spacing
@@ -268,8 +268,6 @@ def judge_tolerance(tol, ctx: _Context, rule: str) -> dict:
 
 def _evaluate(tol, fs, ctx: _Context):
     """(value, standard uncertainty, note) of one tolerance over its features, or (None, None, why)."""
-    if tol.kind in _UNSUPPORTED:
-        return None, None, _UNSUPPORTED[tol.kind]
     if not fs:
         return None, None, "its faces are not in the part"
     missing = [f for f in fs if f.fit is None and f.kind != "freeform"]
@@ -280,6 +278,8 @@ def _evaluate(tol, fs, ctx: _Context):
         if any(f.kind != want or f.form is None for f in fs):
             return None, None, f"{tol.kind} applies to a {want}; its feature is a {fs[0].kind}"
         return max(f.form for f in fs), max(f.form_u or 0.0 for f in fs), ""
+    if tol.kind == "straightness":
+        return lines.judge_straightness(tol, fs, ctx.X, ctx.form_filter)
     if tol.kind == "circularity":
         vals = [ev.circularity_of(ctx.X[f.points], f.fit) for f in fs if f.fit is not None]
         vals = [v for v in vals if v is not None]
@@ -294,6 +294,9 @@ def _evaluate(tol, fs, ctx: _Context):
         return None, None, fr
     T, u_datum, free, got = fr
     note = ("free: " + ", ".join(free)) if free else ""
+    if tol.kind == "symmetry":
+        value, u, why = lines.judge_symmetry(fs, ctx.X, T, u_datum, ctx.spacing)
+        return value, u, "; ".join(x for x in (note, why) if x)
     if tol.kind == "position" and ev.opposed(fs):  # a slot or tab: the centre plane is located, not each side
         u_f = float(np.hypot(fs[0].fit.u["location"], fs[1].fit.u["location"])) / 2
         return ev.width_location(fs, ctx.X, T), 2.0 * float(np.hypot(u_f, u_datum)), "; ".join(x for x in (note, "width feature: its centre plane") if x)
@@ -424,11 +427,11 @@ def inspect_part(X: NDArray, dev: NDArray, triangle: NDArray, mesh, surface, *, 
     pmi = mesh.brep.pmi
     notes = list(mesh.brep.notes)
     if form_filter > 1:
-        notes.append(f"form values (flatness, cylindricity, sphericity) after a low-pass over {form_filter} neighbouring "
+        notes.append(f"form values (flatness, cylindricity, sphericity, line elements' straightness) after a low-pass over {form_filter} neighbouring "
                      "points (the scanner's noise out of the zone); least-squares sizes and locations unfiltered")
     if pmi is None or pmi.empty:
         return PartInspection(tuple(features), (), (), rule, tuple(notes), alignment_u=au)
-    ctx = _Context(X, dev, features, mesh, surface, spacing, pmi, fit_rms)
+    ctx = _Context(X, dev, features, mesh, surface, spacing, pmi, fit_rms, form_filter)
     gdt = tuple(judge_tolerance(t, ctx, rule) for t in pmi.tolerances)
     dims = tuple(judge_dimension(d, ctx, rule) for d in pmi.dimensions)
     order = {"fail": 0, "not proven": 1, "not evaluated": 2, "pass": 3}
