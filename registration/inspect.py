@@ -20,7 +20,7 @@ from .result import PairStatus, RegistrationResult, Verdict, check_literal
 from .gdt.rps import rps_point
 from .section import cut, section_plane
 from .transforms import Transform, apply
-from .units import check_scale, factor
+from .units import check_scale, check_stated, factor
 from .surface_fit import SurfaceFit, best_fit
 from .verify import Trust
 
@@ -168,7 +168,7 @@ def inspect(
     the caller built it already (the command builds it while the scan is read)."""
     t0 = time.perf_counter()
     say = on_progress or (lambda stage, frac, msg: None)
-    P, name, units = _scan_in_cad_units(scan, cad, config)
+    P, name, units = _scan_in_cad_units(scan, cad, config, aligning=T_init is None)
     say("prepare", 0.02, "checking the CAD mesh")
     if surface is None or surface.mesh is not cad:
         surface = Surface(cad)
@@ -222,9 +222,10 @@ def inspect(
     )
 
 
-def _scan_in_cad_units(scan, cad, config: InspectConfig) -> tuple[NDArray, str, dict]:
+def _scan_in_cad_units(scan, cad, config: InspectConfig, *, aligning: bool = True) -> tuple[NDArray, str, dict]:
     """The scan's points scaled into the CAD's units; refuses a scale that does not fit the CAD when
-    the scan's unit is not stated."""
+    the scan's unit is not stated, and (``aligning``: no known pose) a stated one that makes the scan no
+    view of the part."""
     if not isinstance(cad, Mesh):
         raise InputError("the CAD must be a triangle mesh (STL, OBJ, OFF, PLY with faces, GLB, STEP)")
     name = scan.name if isinstance(scan, PointCloud) else "scan"
@@ -239,6 +240,8 @@ def _scan_in_cad_units(scan, cad, config: InspectConfig) -> tuple[NDArray, str, 
     units = {"scan_units": su, "cad_units": cu, "scale_applied": k}
     if su is None:
         units.update(check_scale(P, cad.vertices, scan_name=name, cad_name=cad.name or "CAD"))
+    elif aligning:
+        units.update(check_stated(P, cad.vertices, su, cu or su, scan_name=name, cad_name=cad.name or "CAD"))
     return P, name, units
 
 

@@ -226,6 +226,13 @@ def align_prepared(
     )
 
 
+def global_poses(src: PreparedCloud, tgt: PreparedCloud, *, config: AlignConfig = AlignConfig(), seed: int = 0) -> list:
+    """Every distinct pose the global stage alone proposes (each after its short ICP; no coarse-to-fine levels,
+    no verdict), in the clouds' file frames, best first: start poses for a caller that judges them itself."""
+    g = _global_stage(src, tgt, choose_voxel(src, tgt, config), config, seed, lambda *a: None)
+    return [translation(tgt.origin) @ h.T_target_source @ translation(-src.origin) for h in g.distinct_poses]
+
+
 def _global_stage(src: PreparedCloud, tgt: PreparedCloud, V: float, config: AlignConfig, seed: int, say) -> GlobalResult:
     def features_at(v):
         rf = config.fpfh_radius_factor * v

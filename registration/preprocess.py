@@ -80,6 +80,32 @@ def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_t
     return float(np.median(nn) * scale)
 
 
+def isolated_points(points: NDArray, radius: float, *, few: int = 4) -> NDArray[np.bool_]:
+    """Points with fewer than ``few`` others in their cell and the 26 cells around it, on a grid of
+    ``radius``: stray returns scattered in the air around a scanned part. A surface sampled at a spacing
+    s has about (3 radius / s)^2 points in such a block (144 at radius = 4 s; a quarter of that at an edge
+    or a corner), a scatter of strays a few. Only the points in cells holding fewer than ``few`` + 1 are
+    looked up (a sort, then 26 searches on those)."""
+    P = np.asarray(points, dtype=np.float64)
+    if len(P) == 0 or not radius > 0:
+        return np.zeros(len(P), bool)
+    k = np.floor((P - P.min(0)) / radius).astype(np.int64) + 1
+    span = k.max(0) + 2
+    if float(span[0]) * float(span[1]) * float(span[2]) >= 2.0**62:
+        return np.zeros(len(P), bool)  # a grid beyond int64 (a huge extent for the radius): nothing called isolated
+    flat = (k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2]
+    cells, inv, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    cand = np.flatnonzero(counts <= few)  # cells that may be a stray's
+    around = counts[cand] - 1
+    for dx, dy, dz in ((a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1) if (a, b, c) != (0, 0, 0)):
+        q = cells[cand] + (dx * span[1] + dy) * span[2] + dz
+        j = np.minimum(np.searchsorted(cells, q), len(cells) - 1)
+        around += np.where(cells[j] == q, counts[j], 0)
+    lonely = np.zeros(len(cells), bool)
+    lonely[cand[around < few]] = True
+    return lonely[inv.reshape(-1)]
+
+
 def extent(points: NDArray) -> NDArray[np.float64]:
     """Axis-aligned extent (dx, dy, dz) of the robust bounding box (0.1 %-99.9 % quantiles; over a
     regular subset of 200,000 points for larger clouds, which estimates them to well under 1 %)."""

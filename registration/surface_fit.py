@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from .config import ALIGN_POINTS, FIT_STOP
+from .config import ALIGN_POINTS, FIT_STOP, RECHECK_INLIERS
 from .deviation import Surface
 from .icp import Pairs, kernel_weights, robust_step
 from .pipeline import align
@@ -49,7 +49,7 @@ def surface_pairs(surface: Surface, X: NDArray, gate: float) -> tuple[Pairs, int
 
 def fit_to_surface(
     points: NDArray, surface: Surface, T_init: Transform, *, gate: float, iterations: int = 60, max_points: int = 60_000,
-    seed: int = 0,
+    seed: int = 0, anneal: float | None = None,
 ) -> tuple[Transform, SurfaceFit]:
     """Robust point-to-plane ICP of ``points`` against the mesh triangles themselves.
 
@@ -58,6 +58,11 @@ def fit_to_surface(
     plane residuals; the kernel scale is 4.685 x the residuals' robust sigma (1.4826 MAD), so
     defects that stand out of the noise get no weight and cannot pull the fit. Pairs beyond
     ``gate`` are ignored.
+
+    ``anneal``: the kernel is first held open to at least this scale, halved each iteration down to the
+    residuals' own (graduated non-convexity). From a coarse start, a face still off by more than the
+    noise would otherwise get no weight at once, and the fit settle with it rejected as a "defect" (a
+    one-sided scan slid 2 mm along the one face that held it); the fit does not stop while the kernel is held.
     """
     t0 = time.perf_counter()
     P = np.asarray(points)
@@ -71,13 +76,15 @@ def fit_to_surface(
         if len(pairs) < 6:
             reason = "too_few_correspondences"
             break
+        floor = 1e-9 * ext if anneal is None else max(1e-9 * ext, anneal * 0.5 ** (it - 1))
         # solve about the surface centre for conditioning
-        step = robust_step(pairs, "point_to_plane", kernel="tukey", gate=gate, floor=1e-9 * ext, center=surface.origin)
+        step = robust_step(pairs, "point_to_plane", kernel="tukey", gate=gate, floor=floor, center=surface.origin)
+        held = anneal is not None and floor > 1e-9 * ext and step.scale <= floor * (1 + 1e-9)  # the kernel still held open
         w, r, scale = step.weights, step.residuals, step.scale
         inl = float(np.count_nonzero(w > 0) / n)
         rms = float(np.sqrt(np.average(r * r, weights=w))) if w.sum() > 0 else float("inf")
         T = step.dT @ T
-        if rotation_angle_deg(step.dT[:3, :3]) < FIT_STOP[1] and np.linalg.norm(step.dT[:3, 3]) < FIT_STOP[0] * ext:
+        if not held and rotation_angle_deg(step.dT[:3, :3]) < FIT_STOP[1] and np.linalg.norm(step.dT[:3, 3]) < FIT_STOP[0] * ext:
             reason = "transform_change"
             break
     fit = SurfaceFit(iterations=it, reason=reason, inlier_fraction=inl, rms=rms, kernel_scale=scale, n_points=len(P),
@@ -116,7 +123,7 @@ def resolve_symmetry(
     def refit(T_start):
         """A short fit on a small subset first; only candidates that come close to the best so far
         are refined on the larger subset (a wrong turn usually scores far lower at once)."""
-        Tq, fq = fit_to_surface(probe, surface, T_start, gate=gate, iterations=10, max_points=3000, seed=seed)
+        Tq, fq = fit_to_surface(probe, surface, T_start, gate=gate, iterations=10, max_points=3000, seed=seed, anneal=gate / 3)
         if _robust_score(probe, surface, Tq, scale, gate) < 0.8 * best_probe[0]:
             return Tq, fq, _robust_score(sub, surface, Tq, scale, gate)
         Tk, fk = fit_to_surface(sub, surface, Tq, gate=gate, iterations=40, max_points=10000, seed=seed)
@@ -131,7 +138,8 @@ def resolve_symmetry(
     for _round in range(3):
         found = []
         starts = [(f"{label} + half-turn about principal axis {k + 1}" if label != "as fitted" else
-                   f"half-turn about principal axis {k + 1}", Fk @ frontier) for k, Fk in enumerate(flips)]
+                   f"half-turn about principal axis {k + 1}", Fk @ frontier) for k, Fk in enumerate(flips)
+                  if not label.endswith(f"half-turn about principal axis {k + 1}")]  # (that turn again: back where it came from)
         for name, T_start in starts + (list(others) if _round == 0 else []):
             Tk, fk, sk = refit(T_start)
             found.append((name, Tk, fk, sk))
@@ -143,16 +151,19 @@ def resolve_symmetry(
         label, frontier = cands[0][0], cands[0][1]
     name, Tb, fb, sb = cands[0]
     info: dict = {"candidates": [{"pose": n, "score": s} for n, _, _, s in cands]}
-    if name != "as fitted":  # a twin pose fits better: refine it fully
-        Tb, fb = fit_to_surface(P, surface, Tb, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed)
-        info["message"] = f"the first fit had settled in a symmetric twin pose; {name} fits better and was kept"
     ext = float(np.linalg.norm(np.ptp(V, axis=0)))
+    if name != "as fitted":  # another pose fits better: refine it fully
+        Tb, fb = fit_to_surface(P, surface, Tb, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed)
+        rot, trans = pose_error(Tb, T)
+        if rot > 0.05 or trans > 1e-3 * ext:  # (else the same pose, refined a little further: nothing to say)
+            why = "the first fit had settled in a symmetric twin pose" if name.startswith("half-turn") else "the first fit was not the best pose"
+            info["message"] = f"{why}; {name} fits better (score {sb:.3f} against {_score_of(cands, T):.3f}) and was kept"
     for n2, T2, _, s2 in cands[1:]:
         rot, trans = pose_error(T2, Tb)
         if (rot > 1.0 or trans > 0.01 * ext) and s2 >= config.symmetry_ratio * sb:
             info["ambiguous"] = True
             info["message"] = (
-                f"ambiguous: the part is (nearly) symmetric and the {n2} pose fits as well as the chosen one "
+                f"ambiguous: the part is (nearly) symmetric and another pose ({n2}) fits as well as the chosen one "
                 f"({s2:.4f} vs {sb:.4f}); give the part's orientation (an initial transform)"
             )
             break
@@ -180,6 +191,9 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
         say("align", 0.05, "global alignment to the CAD")
         A = P if len(P) <= ALIGN_POINTS else P[random_subset(len(P), ALIGN_POINTS, seed)]
         alignment = align(A, cad, config=config.align, seed=seed, on_progress=lambda st, f, m: say("align", 0.05 + 0.45 * f, m))
+        n_all = len(A)
+        if not alignment.ok:  # stray points in the air around the part can outweigh its surface at the global voxel
+            A, alignment = _without_strays(A, cad, config, seed, alignment, say)
         T0, gate = alignment.T_target_source, 3 * alignment.inlier_distance
     else:
         alignment = None
@@ -190,11 +204,20 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
         trust = Trust(trusted=False, problems=(f"alignment to the CAD failed: {alignment.reason}",))
         return BestFit(T=T0, trust=trust, alignment=alignment, surface=None, symmetry={}, align_s=align_s)
     say("fit", 0.55, "robust fit against the CAD surface")
-    T, fit = fit_to_surface(P, surface, T0, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed)
+    T, fit = fit_to_surface(P, surface, T0, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed,
+                            anneal=gate / 3)
     symmetry: dict = {}
+    wider: tuple = ()
+    if T_init is None and fit.inlier_fraction < RECHECK_INLIERS:
+        say("fit", 0.6, f"only {fit.inlier_fraction:.0%} of the points on the surface: searching other poses")
+        wider = _more_starts(A, cad, config, seed) + _nudges(T, surface, gate)
     if T_init is None:
         say("fit", 0.65, "checking the part's symmetric poses")
-        T, fit, symmetry = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed, others=others)
+        T, fit, symmetry = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed, others=others + wider)
+        if len(A) < n_all:
+            symmetry["alignment_without_strays"] = (
+                f"the global alignment failed with every point and was run again without {n_all - len(A):,} isolated "
+                f"points (of {n_all:,}; under 4 others within four point spacings); the fit and the deviation map keep them")
         if others and not symmetry.get("ambiguous"):
             symmetry["alignment_undecided"] = (
                 "the global alignment could not tell two poses apart on points sampled from the CAD "
@@ -207,6 +230,47 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
         trust = verify(agreement, min_fitness=config.min_fit_inliers, max_plane_rmse_ratio=None,
                        points="the scan's points", of="the CAD surface", hint=": wrong part, wrong units or no overlap")
     return BestFit(T=T, trust=trust, alignment=alignment, surface=fit, symmetry=symmetry, align_s=align_s)
+
+
+def _without_strays(A: NDArray, cad, config: InspectConfig, seed: int, first: RegistrationResult, say):
+    """(points, alignment) again without the isolated points (:func:`preprocess.isolated_points` at four
+    times the scan's spacing), when there are any; else the first alignment as it was. The fit and the
+    deviation map keep every point: strays are part of what was scanned, only the alignment skips them."""
+    from .preprocess import isolated_points, measure_spacing
+
+    stray = isolated_points(A, 4.0 * measure_spacing(A))
+    if not stray.any() or stray.mean() > 0.5:
+        return A, first
+    say("align", 0.3, f"again without {int(stray.sum()):,} isolated points")
+    kept = A[~stray]
+    return kept, align(kept, cad, config=config.align, seed=seed, on_progress=lambda st, f, m: say("align", 0.3 + 0.2 * f, m))
+
+
+def _more_starts(A: NDArray, cad, config: InspectConfig, seed: int) -> tuple:
+    """Start poses from a wider global search (every hypothesis run, a new seed), for a fit that leaves many
+    points off the surface: a scan of one side can match a wrong pose on a large face, and the first
+    search's runs may agree on it. Every distinct hypothesis is a candidate for :func:`resolve_symmetry`,
+    which refits each against the CAD's triangles and keeps the one the surface prefers."""
+    from dataclasses import replace
+
+    from .pipeline import global_poses, mesh_spacing, prepare
+
+    cfg = replace(config.align, hypotheses=2 * config.align.hypotheses, agreeing_hypotheses=2 * config.align.hypotheses)
+    src = prepare(A, config=cfg, name="scan")
+    tgt = prepare(cad, config=cfg, name="CAD", spacing_hint=mesh_spacing(src, cfg))
+    poses = global_poses(src, tgt, config=cfg, seed=seed + 1)
+    return tuple((f"a wider global search's pose {k + 1}", T) for k, T in enumerate(poses))
+
+
+def _nudges(T: Transform, surface: Surface, gate: float) -> tuple:
+    """The fitted pose moved by a ninth and a third of the gate along and against each principal axis of the
+    CAD: starts for a fit that settled in a local minimum next to the truth (closest points on the wrong one of
+    two parallel faces hold it there even with a wide kernel: a one-sided scan of a stepped part sat 1.9 mm
+    off, 10 % of its points off the surface)."""
+    V = surface.mesh.vertices
+    _, _, axes = np.linalg.svd(V - V.mean(0), full_matrices=False)
+    return tuple((f"the fitted pose moved {sign * k:+.3g} along principal axis {i + 1}", make_transform(None, sign * k * a) @ T)
+                 for k in (gate / 9, gate / 3) for i, a in enumerate(axes) for sign in (1.0, -1.0))
 
 
 def _undecided(alignment: RegistrationResult | None) -> tuple:

@@ -55,3 +55,34 @@ def check_scale(scan_points, cad_vertices, *, scan_name: str = "scan", cad_name:
         f"units mismatch: {scan_name} spans {ds:.4g} but {cad_name} spans {dc:.4g} ({r:.3g}x); {hint}. "
         "State the scan's and the CAD's units (mm, cm, m, inch, ft, um)."
     )
+
+
+# A stated unit is trusted unless the scan then spans under 5 % or over 3x the CAD's diagonal: the global alignment
+# works on about 2,500 voxels of the CAD, a scan under 5 % of its size is a couple of voxels across
+STATED_RATIO = (0.05, 3.0)
+
+
+def check_stated(scan_points, cad_vertices, scan_unit: str, cad_unit: str, *, scan_name: str = "scan",
+                 cad_name: str = "CAD") -> dict:
+    """A scan to be aligned whose units were stated (``scan_points`` already converted to ``cad_unit``) is
+    trusted over a wide range of sizes (``STATED_RATIO``: a scan of one face is legitimate), but not one too
+    small or too large to be aligned to the part at all: a wrong stated unit (mm for inch, m for mm) would
+    otherwise end deep in the alignment as "too few points". Raises UnitsMismatch naming the unit that
+    would fit. (With a known pose no size is refused: a patch of a large part can be inspected.)"""
+    ds, dc = diagonal(scan_points), diagonal(cad_vertices)
+    if dc <= 0 or ds <= 0:
+        raise InputError("scan or CAD has no extent")
+    r = ds / dc
+    info = {"scan_diagonal": ds, "cad_diagonal": dc, "ratio": r}
+    if STATED_RATIO[0] <= r <= STATED_RATIO[1]:
+        return info
+    hint = "no unit explains it"
+    for units in (("mm", "inch", "m"), ("cm", "ft", "um")):  # the common ones first, as check_scale
+        fits = [(u, r * factor(u, scan_unit)) for u in units if u != scan_unit and 0.15 <= r * factor(u, scan_unit) <= 1.5]
+        if fits:
+            u, q = min(fits, key=lambda f: abs(np.log(f[1] / 0.6)))
+            hint = f"in {u} it would span {q:.2f}x the CAD"
+            break
+    raise UnitsMismatch(
+        f"units mismatch: {scan_name}, in {scan_unit} as stated, spans {ds:.4g} {cad_unit} but {cad_name} spans "
+        f"{dc:.4g} {cad_unit} ({r:.3g}x): no view of this part is that size; {hint}. Check the stated units.")

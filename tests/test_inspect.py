@@ -193,3 +193,62 @@ def test_the_early_map_is_the_final_one_and_only_where_it_will_be(part, scans):
     inspect(P, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm", flexible=True),
             on_preview=lambda T, m: none.append(T))
     assert not none
+
+
+# ----------------------------------------------------------------------------- poses the first search gets wrong
+@pytest.fixture(scope="module")
+def riser():
+    cad = load_mesh(SAMPLES / "cad" / "idler_riser.STL")  # inches
+    return Mesh(cad.vertices * 25.4, cad.faces, "idler riser (mm)")
+
+
+def test_a_one_sided_scan_matched_on_a_large_face_is_searched_again(riser):
+    """One view of the idler riser, mostly its large flat face: for two of twelve random poses (the last two
+    here) the first global alignment's runs agreed on a pose 77-96 deg off that lays the flat face on the
+    CAD's, 71-74 % of the points within tolerance, and the inspection said ok (a good part failed). A fit
+    leaving over a tenth of the scan off the surface now searches more poses, and the surface picks the true one."""
+    from registration.transforms import pose_error
+
+    rng = np.random.default_rng(5)
+    P, _ = raycast_scan(riser, directions=[(-1, -0.6, -1.2)], spacing=0.35)
+    P = P + rng.normal(0, 0.02, P.shape)
+    poses = [make_transform(random_rotation(rng), rng.uniform(-100, 100, 3)) for _ in range(12)]
+    for M in poses[10:]:
+        r = inspect(apply(M, P), riser, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm"), seed=0)
+        rot, trans = pose_error(r.T_cad_scan, invert(M))
+        assert r.status == "ok" and rot < 0.01 and trans < 0.01, (r.reason, rot, trans)
+        assert r.verdict == "pass" and "wider global search" in r.reason
+
+
+def test_stray_points_around_the_part_do_not_stop_the_alignment(part):
+    """3 % of the points scattered in the air around the part (stray returns): at the global voxel they
+    outnumbered the surface and two of four random poses were refused. The alignment is run again without
+    the isolated points; the deviation map keeps every point (the strays are what lies out of tolerance)."""
+    from registration.preprocess import isolated_points
+    from registration.transforms import pose_error
+
+    rng = np.random.default_rng(8)
+    P, _ = part_scan(part, rng, spacing=0.4, noise=0.02)
+    lo, hi = P.min(0), P.max(0)
+    strays = rng.uniform(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo), (int(0.03 * len(P)), 3))
+    S = np.vstack([P, strays])
+    flagged = isolated_points(S, 4 * 0.4)
+    assert not flagged[: len(P)].any() and flagged[len(P):].mean() > 0.6  # never a surface point (strays by the surface stay)
+    poses = [make_transform(random_rotation(rng), rng.uniform(-100, 100, 3)) for _ in range(4)]
+    for M in (poses[0], poses[2]):
+        r = _run(part, apply(M, S))
+        rot, trans = pose_error(r.T_cad_scan, invert(M))
+        assert r.status == "ok" and rot < 0.01 and trans < 0.01, (r.reason, rot, trans)
+        assert r.stats.n == len(S) and "isolated points" in r.symmetry["alignment_without_strays"]
+
+
+def test_a_stated_unit_that_makes_the_scan_no_view_of_the_part_is_refused(part, scans):
+    from registration.errors import UnitsMismatch
+
+    P = scans["clean"][0]  # millimetres, said to be inches: 25.4x the part
+    with pytest.raises(UnitsMismatch, match="in inch as stated.*in mm it would span"):
+        inspect(P, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="inch", cad_units="mm"))
+    # with a known pose a patch of any size is inspected: 500 points in inches, said so, on their pose
+    r = inspect(P[:500] / 25.4, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="inch", cad_units="mm"),
+                T_init=invert(scans["clean"][2]))
+    assert r.status == "ok" and r.stats.n == 500
