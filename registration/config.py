@@ -16,6 +16,7 @@ ALIGN_POINTS = 300_000
 # An inspection's first fit leaving more than 5 % of the scan off the CAD surface (a scan of one side matched on a
 # large face, a fixture in the scan, a badly deformed part) searches more start poses before it trusts the fit
 RECHECK_INLIERS = 0.95
+RECHECK_NOISE = 3.0  # ... or whose residuals' robust sigma is over this many times the scan's own noise (its roughness)
 FIT_STOP = (1e-6, 1e-4)  # the inspection's surface fit stops below this step: translation (share of the extent), rotation (deg)
 
 

@@ -106,6 +106,26 @@ def isolated_points(points: NDArray, radius: float, *, few: int = 4) -> NDArray[
     return lonely[inv.reshape(-1)]
 
 
+def roughness(points: NDArray, *, sample: int = 2000, k: int = 12, seed: int = 0, max_points: int = 50_000) -> float:
+    """The scan's own noise, independent of any pose: the median, over ``sample`` random points, of the
+    RMS distance of each one's ``k`` nearest neighbours from their least-squares plane (corrected for the
+    plane's three fitted parameters), among at most ``max_points`` of the points (a random subset: a
+    KD-tree of 300,000 took 0.6 s, of 50,000 0.03 s). Curvature adds to it a little (the neighbourhood's
+    sagitta, larger on a subset), so it is an upper bound of the noise on curved parts and the noise itself
+    on flat ones."""
+    P = np.asarray(points, dtype=np.float64)
+    if len(P) <= k:
+        return float("nan")
+    rng = np.random.default_rng(seed)
+    if len(P) > max_points:
+        P = P[rng.choice(len(P), size=max_points, replace=False)]
+    idx = rng.choice(len(P), size=min(sample, len(P)), replace=False)
+    _, nn = nearest(Tree(P), P[idx], k=k)
+    Q = P[nn] - P[nn].mean(axis=1, keepdims=True)
+    lam = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", Q, Q) / k)[:, 0]
+    return float(np.sqrt(np.median(np.maximum(lam, 0.0)) * k / (k - 3)))
+
+
 def extent(points: NDArray) -> NDArray[np.float64]:
     """Axis-aligned extent (dx, dy, dz) of the robust bounding box (0.1 %-99.9 % quantiles; over a
     regular subset of 200,000 points for larger clouds, which estimates them to well under 1 %)."""

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from .config import ALIGN_POINTS, FIT_STOP, RECHECK_INLIERS
+from .config import ALIGN_POINTS, FIT_STOP, RECHECK_INLIERS, RECHECK_NOISE
 from .deviation import Surface
 from .icp import Pairs, kernel_weights, robust_step
 from .pipeline import align
@@ -208,12 +208,15 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
                             anneal=gate / 3)
     symmetry: dict = {}
     wider: tuple = ()
-    if T_init is None and fit.inlier_fraction < RECHECK_INLIERS:
-        say("fit", 0.6, f"only {fit.inlier_fraction:.0%} of the points on the surface: searching other poses")
+    doubt = _doubt(fit, A) if T_init is None else None
+    if doubt:
+        say("fit", 0.6, f"{doubt}: searching other poses")
         wider = _more_starts(A, cad, config, seed) + _nudges(T, surface, gate)
     if T_init is None:
         say("fit", 0.65, "checking the part's symmetric poses")
         T, fit, symmetry = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed, others=others + wider)
+        if doubt and not symmetry.get("ambiguous"):
+            T, fit, symmetry = _search_again(P, A, surface, T, fit, symmetry, gate=gate, config=config, seed=seed, say=say)
         if len(A) < n_all:
             symmetry["alignment_without_strays"] = (
                 f"the global alignment failed with every point and was run again without {n_all - len(A):,} isolated "
@@ -230,6 +233,34 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
         trust = verify(agreement, min_fitness=config.min_fit_inliers, max_plane_rmse_ratio=None,
                        points="the scan's points", of="the CAD surface", hint=": wrong part, wrong units or no overlap")
     return BestFit(T=T, trust=trust, alignment=alignment, surface=fit, symmetry=symmetry, align_s=align_s)
+
+
+def _search_again(P, A, surface: Surface, T: Transform, fit: SurfaceFit, symmetry: dict, *, gate, config, seed, say):
+    """One more round of nudges from the pose the first search kept, when that one is still doubtful (a
+    nudge can land in the next local minimum, a step short of the truth); the two rounds' messages joined."""
+    doubt = _doubt(fit, A)
+    if not doubt:
+        return T, fit, symmetry
+    say("fit", 0.68, f"{doubt}: searching again around the best pose so far")
+    T2, fit2, sym2 = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed, others=_nudges(T, surface, gate))
+    if sym2.get("ambiguous") or "message" not in sym2:
+        return T, fit, symmetry  # nothing better (or no telling): the first search's pose and words
+    joined = "; then ".join(m for m in (symmetry.get("message"), sym2["message"].replace("the first fit was not the best pose; ", "")) if m)
+    return T2, fit2, {**sym2, "candidates": symmetry.get("candidates", []) + sym2["candidates"], "message": joined}
+
+
+def _doubt(fit: SurfaceFit, A: NDArray) -> str | None:
+    """Why the first fit is not to be trusted without a wider search, or None: more than 5 % of the points
+    off the surface, or residuals far above the scan's own noise (a wrong pose whose residuals all fit
+    inside a widened kernel: a one-sided scan 0.7 deg off, sigma 0.33 mm against 0.02 mm of noise)."""
+    if fit.inlier_fraction < RECHECK_INLIERS:
+        return f"only {fit.inlier_fraction:.0%} of the points on the surface"
+    from .preprocess import roughness
+
+    sigma, noise = fit.kernel_scale / 4.685, roughness(A)
+    if sigma > RECHECK_NOISE * noise:
+        return f"fit residuals (sigma {sigma:.3g}) {sigma / noise:.0f}x the scan's own noise ({noise:.3g})"
+    return None
 
 
 def _without_strays(A: NDArray, cad, config: InspectConfig, seed: int, first: RegistrationResult, say):

@@ -252,3 +252,32 @@ def test_a_stated_unit_that_makes_the_scan_no_view_of_the_part_is_refused(part, 
     r = inspect(P[:500] / 25.4, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="inch", cad_units="mm"),
                 T_init=invert(scans["clean"][2]))
     assert r.status == "ok" and r.stats.n == 500
+
+
+def test_a_one_sided_scan_of_a_nist_part_is_not_left_in_a_local_minimum():
+    """One view of NIST CTC-03 (a stepped plate): from the global alignment the surface fit settled 2 mm
+    off (the wrong one of two parallel faces held it; 69 % of the points within tolerance) or 0.67 deg off
+    with every residual inside a kernel widened to 1.5 mm (27 % within), and both were reported ok. The
+    fit's residuals far above the scan's own noise now start a wider search and nudges of the pose, twice
+    if the first round is still doubtful."""
+    mesh = load_mesh(SAMPLES / "cad" / "nist_pmi" / "nist_ctc_03_asme1_ap242.stp")
+    rng = np.random.default_rng(1)
+    P, _ = raycast_scan(mesh, directions=[(-1, -0.6, -1.2)], spacing=2.0)
+    P = P + rng.normal(0, 0.02, P.shape)
+    c = mesh.vertices.mean(0)
+    poses = [make_transform(random_rotation(rng), rng.uniform(-100, 100, 3)) for _ in range(3)]
+    for M in (poses[0], poses[2]):
+        r = inspect(apply(M, P), mesh, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm"), seed=0)
+        E = r.T_cad_scan @ M  # CAD -> CAD: the identity when right; its error taken at the part's centre
+        rot = np.degrees(np.arccos(np.clip((np.trace(E[:3, :3]) - 1) / 2, -1, 1)))
+        assert r.status == "ok" and rot < 0.01 and np.linalg.norm(E[:3, :3] @ c + E[:3, 3] - c) < 0.01, r.reason
+        assert r.stats.within_tolerance_pct > 99.9 and "fits better" in r.reason
+
+
+def test_roughness_is_the_scans_noise():
+    from registration.preprocess import roughness
+
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(0, 100, (2, 100_000))
+    for sigma in (0.005, 0.02, 0.1):
+        assert roughness(np.c_[x, y, rng.normal(0, sigma, len(x))]) == pytest.approx(sigma, rel=0.1)
