@@ -251,7 +251,7 @@ def _judge(X, dev, stats, config: InspectConfig, spacing, check_messages, symmet
     regions = tuple(worst_regions(X, dev, tol, radius=3 * max(spacing, 1e-12)))
     verdict = "pass" if stats.within_tolerance_pct >= pass_pct else "fail"
     reason = f"{stats.within_tolerance_pct:.2f}% of {stats.n} points within [{tol.lower:g}, {tol.upper:g}] (pass at {pass_pct:g}%)"
-    notes = [*check_messages, *([symmetry["message"]] if symmetry.get("message") else [])]  # the mesh's, the twins'
+    notes = [*check_messages, *(symmetry[k] for k in ("message", "still_doubtful") if symmetry.get(k))]  # the mesh's, the pose search's
     reason += "".join("; " + m for m in notes)
     return regions, verdict, reason
 

@@ -211,12 +211,16 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
     doubt = _doubt(fit, A) if T_init is None else None
     if doubt:
         say("fit", 0.6, f"{doubt}: searching other poses")
-        wider = _more_starts(A, cad, config, seed) + _nudges(T, surface, gate)
+        wider = _more_starts(A, cad, config, seed) + _nudges(T, surface, gate) + _face_turns(T, surface)
     if T_init is None:
         say("fit", 0.65, "checking the part's symmetric poses")
         T, fit, symmetry = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed, others=others + wider)
         if doubt and not symmetry.get("ambiguous"):
             T, fit, symmetry = _search_again(P, A, surface, T, fit, symmetry, gate=gate, config=config, seed=seed, say=say)
+            still = _doubt(fit, A)
+            if still:
+                symmetry["still_doubtful"] = (f"the best pose found still has {still}: a defect that large, the wrong part, "
+                                              "or a pose no search found (check the map, or give the pose with --init)")
         if len(A) < n_all:
             symmetry["alignment_without_strays"] = (
                 f"the global alignment failed with every point and was run again without {n_all - len(A):,} isolated "
@@ -236,13 +240,15 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
 
 
 def _search_again(P, A, surface: Surface, T: Transform, fit: SurfaceFit, symmetry: dict, *, gate, config, seed, say):
-    """One more round of nudges from the pose the first search kept, when that one is still doubtful (a
-    nudge can land in the next local minimum, a step short of the truth); the two rounds' messages joined."""
+    """One more round of nudges and face half-turns from the pose the first search kept, when that one is still
+    doubtful (a nudge can land in the next local minimum, a step short of the truth; a wider search's pose can
+    be a twin of it); the two rounds' messages joined."""
     doubt = _doubt(fit, A)
     if not doubt:
         return T, fit, symmetry
     say("fit", 0.68, f"{doubt}: searching again around the best pose so far")
-    T2, fit2, sym2 = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed, others=_nudges(T, surface, gate))
+    T2, fit2, sym2 = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed,
+                                      others=_nudges(T, surface, gate) + _face_turns(T, surface))
     if sym2.get("ambiguous") or "message" not in sym2:
         return T, fit, symmetry  # nothing better (or no telling): the first search's pose and words
     joined = "; then ".join(m for m in (symmetry.get("message"), sym2["message"].replace("the first fit was not the best pose; ", "")) if m)
@@ -302,6 +308,27 @@ def _nudges(T: Transform, surface: Surface, gate: float) -> tuple:
     _, _, axes = np.linalg.svd(V - V.mean(0), full_matrices=False)
     return tuple((f"the fitted pose moved {sign * k:+.3g} along principal axis {i + 1}", make_transform(None, sign * k * a) @ T)
                  for k in (gate / 9, gate / 3) for i, a in enumerate(axes) for sign in (1.0, -1.0))
+
+
+def _face_turns(T: Transform, surface: Surface, most: int = 6) -> tuple:
+    """Half-turns of the fitted pose about the CAD's main face directions (the normals of its largest triangles,
+    up to ``most`` at least 10 deg apart, through its area centroid): the twins a scan that sees only part of
+    the part can fit, which the principal axes miss (an angle block's face normal lay 5 deg off its first
+    principal axis, and the refit from that half-turn went elsewhere)."""
+    V, F = surface.mesh.vertices, surface.mesh.faces
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    area = np.linalg.norm(n, axis=1)
+    c = (V[F].mean(axis=1) * area[:, None]).sum(0) / max(float(area.sum()), 1e-300)
+    axes: list = []
+    for i in np.argsort(-area)[:20_000]:
+        d = n[i] / max(float(area[i]), 1e-300)
+        if area[i] > 0 and all(abs(float(d @ a)) < np.cos(np.radians(10.0)) for a in axes):
+            axes.append(d)
+            if len(axes) == most:
+                break
+    return tuple((f"a half-turn about face direction {k + 1}",
+                  make_transform(None, c) @ make_transform(2 * np.outer(a, a) - np.eye(3)) @ make_transform(None, -c) @ T)
+                 for k, a in enumerate(axes))
 
 
 def _undecided(alignment: RegistrationResult | None) -> tuple:
