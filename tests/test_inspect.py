@@ -281,3 +281,21 @@ def test_roughness_is_the_scans_noise():
     x, y = rng.uniform(0, 100, (2, 100_000))
     for sigma in (0.005, 0.02, 0.1):
         assert roughness(np.c_[x, y, rng.normal(0, sigma, len(x))]) == pytest.approx(sigma, rel=0.1)
+
+
+def test_face_turns_are_half_turns_about_the_main_face_directions():
+    """The doubtful-pose search's face half-turns: on a 100 x 60 x 40 box, one about each face direction,
+    through the box's centre (each maps the box onto itself)."""
+    from registration.surface_fit import _face_turns
+
+    V = np.array([[x, y, z] for x in (0.0, 100.0) for y in (0.0, 60.0) for z in (0.0, 40.0)])
+    F = np.array([[0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
+                  [0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5]])
+    turns = _face_turns(np.eye(4), Surface(Mesh(V, F, "box")))
+    assert len(turns) == 3
+    axes = set()
+    for _, T in turns:
+        np.testing.assert_allclose(np.sort(apply(T, V), axis=0), np.sort(V, axis=0), atol=1e-9)  # onto itself
+        w, vecs = np.linalg.eigh(T[:3, :3])
+        axes.add(int(np.argmax(np.abs(vecs[:, np.argmax(w)]))))  # the axis: eigenvalue +1
+    assert axes == {0, 1, 2}
