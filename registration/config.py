@@ -13,9 +13,9 @@ GLOBALS = ("ransac", "fgr", "certified")
 # the inspection's global alignment runs on at most this many scan points (a seeded subset: the coarse
 # pose does not need ten million; the surface fit and the deviations then use the scan as it is)
 ALIGN_POINTS = 300_000
-# An inspection's first fit leaving more than 5 % of the scan off the CAD surface (a scan of one side matched on a
+# An inspection's first fit leaving more than 3 % of the scan off the CAD surface (a scan of one side matched on a
 # large face, a fixture in the scan, a badly deformed part) searches more start poses before it trusts the fit
-RECHECK_INLIERS = 0.95
+RECHECK_INLIERS = 0.97
 RECHECK_NOISE = 3.0  # ... or whose residuals' robust sigma is over this many times the scan's own noise (its roughness)
 FIT_STOP = (1e-6, 1e-4)  # the inspection's surface fit stops below this step: translation (share of the extent), rotation (deg)
 

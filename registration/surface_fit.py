@@ -256,7 +256,7 @@ def _search_again(P, A, surface: Surface, T: Transform, fit: SurfaceFit, symmetr
 
 
 def _doubt(fit: SurfaceFit, A: NDArray) -> str | None:
-    """Why the first fit is not to be trusted without a wider search, or None: more than 5 % of the points
+    """Why the first fit is not to be trusted without a wider search, or None: more than 3 % of the points
     off the surface, or residuals far above the scan's own noise (a wrong pose whose residuals all fit
     inside a widened kernel: a one-sided scan 0.7 deg off, sigma 0.33 mm against 0.02 mm of noise)."""
     if fit.inlier_fraction < RECHECK_INLIERS:

@@ -206,7 +206,7 @@ def test_a_one_sided_scan_matched_on_a_large_face_is_searched_again(riser):
     """One view of the idler riser, mostly its large flat face: for two of twelve random poses (the last two
     here) the first global alignment's runs agreed on a pose 77-96 deg off that lays the flat face on the
     CAD's, 71-74 % of the points within tolerance, and the inspection said ok (a good part failed). A fit
-    leaving over a tenth of the scan off the surface now searches more poses, and the surface picks the true one."""
+    leaving over 3 % of the scan off the surface now searches more poses, and the surface picks the true one."""
     from registration.transforms import pose_error
 
     rng = np.random.default_rng(5)
