@@ -106,11 +106,11 @@ def isolated_points(points: NDArray, radius: float, *, few: int = 4) -> NDArray[
     return lonely[inv.reshape(-1)]
 
 
-def roughness(points: NDArray, *, sample: int = 2000, k: int = 12, seed: int = 0, max_points: int = 50_000) -> float:
+def roughness(points: NDArray, *, sample: int = 1500, k: int = 12, seed: int = 0, max_points: int = 30_000) -> float:
     """The scan's own noise, independent of any pose: the median, over ``sample`` random points, of the
     RMS distance of each one's ``k`` nearest neighbours from their least-squares plane (corrected for the
     plane's three fitted parameters), among at most ``max_points`` of the points (a random subset: a
-    KD-tree of 300,000 took 0.6 s, of 50,000 0.03 s). Curvature adds to it a little (the neighbourhood's
+    KD-tree of 300,000 took 0.6 s, of 30,000 0.015 s). Curvature adds to it a little (the neighbourhood's
     sagitta, larger on a subset), so it is an upper bound of the noise on curved parts and the noise itself
     on flat ones."""
     P = np.asarray(points, dtype=np.float64)

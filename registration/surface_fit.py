@@ -60,9 +60,10 @@ def fit_to_surface(
     ``gate`` are ignored.
 
     ``anneal``: the kernel is first held open to at least this scale, halved each iteration down to the
-    residuals' own (graduated non-convexity). From a coarse start, a face still off by more than the
-    noise would otherwise get no weight at once, and the fit settle with it rejected as a "defect" (a
-    one-sided scan slid 2 mm along the one face that held it); the fit does not stop while the kernel is held.
+    residuals' own (graduated non-convexity): from a coarse start (a twin's, a nudged pose's) a face still
+    off by more than the noise would otherwise get no weight at once; the fit does not stop while the kernel
+    is held. The candidates' short fits use it; the first fit from the global alignment does not (it changed
+    no outcome of bench/battery.py there and cost ~0.15 s at 10 M points).
     """
     t0 = time.perf_counter()
     P = np.asarray(points)
@@ -204,8 +205,7 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
         trust = Trust(trusted=False, problems=(f"alignment to the CAD failed: {alignment.reason}",))
         return BestFit(T=T0, trust=trust, alignment=alignment, surface=None, symmetry={}, align_s=align_s)
     say("fit", 0.55, "robust fit against the CAD surface")
-    T, fit = fit_to_surface(P, surface, T0, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed,
-                            anneal=gate / 3)
+    T, fit = fit_to_surface(P, surface, T0, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed)
     symmetry: dict = {}
     wider: tuple = ()
     doubt = _doubt(fit, A) if T_init is None else None
