@@ -149,11 +149,11 @@ def query(P, T, C, R, lo, h, dims, r, off, idx, nchunks):
 
 @nb.njit(parallel=True, cache=True)
 def measure(P, origin, T, C, R, lo, h, dims, r, off, idx, F, face_n, edge_pn, edge_b, vert_pn, vert_b, flip, tiny, eps,
-            nchunks, signed, dist, closest_out, want_closest, face, uncertain, feature):
+            nchunks, signed, closest_out, want_closest, face, uncertain, feature, face_map, map_faces):
     """:func:`query` and :func:`sign_and_flags` in one pass, written straight into the caller's arrays:
     points in the mesh's file frame (``origin`` subtracted here), closest points back in that frame;
-    face -1 (and nothing else written) where the grid has no answer; closest points only with
-    ``want_closest``."""
+    face -1 (and nothing else written) where the grid has no answer, else the triangle's index (with
+    ``map_faces``, ``face_map`` of it: the input mesh's triangle); closest points only with ``want_closest``."""
     n = P.shape[0]
     step = (n + nchunks - 1) // nchunks
     for ch in nb.prange(nchunks):
@@ -161,13 +161,14 @@ def measure(P, origin, T, C, R, lo, h, dims, r, off, idx, F, face_n, edge_pn, ed
         for i in range(ch * step, min(n, (ch + 1) * step)):
             px, py, pz = P[i, 0] - origin[0], P[i, 1] - origin[1], P[i, 2] - origin[2]
             bf, qx, qy, qz, w0, w1, w2 = _nearest_one(px, py, pz, T, C, R, lo, h, dims, r, off, idx, prev)
-            face[i] = bf
             if bf < 0:
+                face[i] = -1
                 continue
+            face[i] = face_map[bf] if map_faces else bf
             prev = bf
             d, sg, unc, feat = _sign_one(px - qx, py - qy, pz - qz, bf, w1, w2, F, face_n, edge_pn, edge_b, vert_pn,
                                          vert_b, flip, tiny, eps)
-            dist[i], signed[i], uncertain[i], feature[i] = d, sg, unc, feat
+            signed[i], uncertain[i], feature[i] = sg, unc, feat  # (the distance is |signed|: DeviationField)
             if want_closest:
                 closest_out[i, 0], closest_out[i, 1], closest_out[i, 2] = qx + origin[0], qy + origin[1], qz + origin[2]
 
@@ -202,16 +203,17 @@ class TriangleGrid:
             return query(P, self.T, self.C, self.R, self.lo, self.h, self.dims, self.r, self.off, self.idx, 64)
 
 
-    def measure(self, P: np.ndarray, origin, signs_args, out) -> None:
+    def measure(self, P: np.ndarray, origin, signs_args, out, face_map=None) -> None:
         """:func:`measure` (nearest triangle and signed distance at once) of (N, 3) points in the mesh's
-        file frame into ``out`` (signed, dist, closest or None, face, uncertain, feature)."""
+        file frame into ``out`` (signed, closest or None, face, uncertain, feature); the faces through
+        ``face_map`` when it is given."""
         P = np.ascontiguousarray(P, dtype=np.float64)
-        signed, dist, closest, face, uncertain, feature = out
+        signed, closest, face, uncertain, feature = out
         want = closest is not None
         with PARALLEL:
             measure(P, np.asarray(origin, dtype=np.float64), self.T, self.C, self.R, self.lo, self.h, self.dims, self.r,
-                    self.off, self.idx, *signs_args, 256, signed, dist, closest if want else np.empty((1, 3)), want, face,
-                    uncertain, feature)
+                    self.off, self.idx, *signs_args, 256, signed, closest if want else np.empty((1, 3)), want, face,
+                    uncertain, feature, np.zeros(1, face.dtype) if face_map is None else face_map, face_map is not None)
 
 
 def signs(*args):

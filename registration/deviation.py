@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace, fields
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -100,6 +101,7 @@ class Surface:
             from .subdivide import split_long_edges
 
             V, F, self.face_of = split_long_edges(V, F, max_edge)
+        self._face_of_index = np.ascontiguousarray(self.face_of, dtype=FACE_INDEX)
         Vl = V - self.origin
         self._V, self._F = Vl, F
         fn = np.cross(Vl[F[:, 1]] - Vl[F[:, 0]], Vl[F[:, 2]] - Vl[F[:, 0]])
@@ -205,20 +207,20 @@ class Surface:
         P = np.asarray(points, dtype=np.float64)
         n = len(P)
         keep = closest or self._exact is not None
-        signed, dist, face = np.empty(n), np.empty(n), np.empty(n, np.int64)
+        signed, face = np.empty(n), np.empty(n, FACE_INDEX)
         closest = np.empty((n, 3)) if keep else None
         uncertain, disagree = np.empty(n, dtype=bool), np.zeros(n, dtype=bool)
-        rest = np.arange(n) if self._grid is None else self._near(P, parity_check, signed, dist, closest, face, uncertain, disagree)
+        rest = np.arange(n) if self._grid is None else self._near(P, parity_check, signed, closest, face, uncertain, disagree)
         for s in range(0, len(rest), CHUNK):
             k = rest[s:s + CHUNK]
-            out = np.empty(len(k)), np.empty(len(k)), np.empty((len(k), 3)), np.empty(len(k), np.int64), np.empty(len(k), bool)
+            out = np.empty(len(k)), np.empty((len(k), 3)), np.empty(len(k), np.int64), np.empty(len(k), bool)
             dis = np.zeros(len(k), dtype=bool)
             self._signed_chunk(P[k], parity_check, *out, dis)
-            signed[k], dist[k], face[k], uncertain[k], disagree[k] = out[0], out[1], out[3], out[4], dis
+            signed[k], face[k], uncertain[k], disagree[k] = out[0], out[2], out[3], dis
             if keep:
-                closest[k] = out[2]
+                closest[k] = out[1]
         field = DeviationField(
-            signed=signed, distance=dist, closest=closest, face=face, sign_uncertain=uncertain,
+            signed=signed, closest=closest, face=face, sign_uncertain=uncertain,
             n_parity_disagree=int(disagree.sum()), time_s=time.perf_counter() - t0,
         )
         if self._exact is not None:  # to the exact surfaces of a STEP part, not its chords
@@ -232,27 +234,29 @@ class Surface:
         return (self._F, self.face_normals, self._edge_pn, self._edge_boundary, self._vertex_pn, self._vertex_boundary,
                 float(self._flip), self._tiny, 1e-5)
 
-    def _near(self, P, parity_check, signed, dist, closest, face, uncertain, disagree) -> NDArray:
+    def _near(self, P, parity_check, signed, closest, face, uncertain, disagree) -> NDArray:
         """The grid's one pass over every point, then its sign checks; returns the points it left."""
         feature = np.zeros(len(P), dtype=bool)
-        self._grid.measure(P, self.origin, self._sign_args(), (signed, dist, closest, face, uncertain, feature))
+        mapped = self.check.winding_consistent  # (else the orientation check below needs the split mesh's faces)
+        self._grid.measure(P, self.origin, self._sign_args(), (signed, closest, face, uncertain, feature),
+                           face_map=self._face_of_index if mapped else None)
         rest = np.flatnonzero(face < 0)
         feature[rest] = False  # not measured here: the chunked path checks those
         if parity_check and self.check.watertight:
-            sub = np.flatnonzero(feature & (dist > self._tiny))
+            sub = np.flatnonzero(feature & (signed != 0.0))  # (signed is 0 exactly where the distance is tiny)
             for s in range(0, len(sub), CHUNK):
                 k = sub[s:s + CHUNK]
                 local = (P[k] - self.origin).astype(np.float32)
                 occ = self._scene.compute_occupancy(self._o3d.core.Tensor(local), nsamples=3).numpy() > 0.5
                 disagree[k[occ != (signed[k] < 0)]] = True
             uncertain |= disagree
-        near = face >= 0
-        if not self.check.winding_consistent:
+        if not mapped:
+            near = face >= 0
             uncertain[near] |= ~self._consistent_face(face[near])
-        face[near] = self.face_of[face[near]]
+            face[near] = self.face_of[face[near]]
         return rest
 
-    def _signed_chunk(self, points: NDArray, parity_check: bool, signed, dist, closest, face_out, uncertain, disagree) -> None:
+    def _signed_chunk(self, points: NDArray, parity_check: bool, signed, closest, face_out, uncertain, disagree) -> None:
         """One chunk of :meth:`signed_distance`, written into the given slices of its arrays."""
         from ._nearest import signs
 
@@ -273,7 +277,7 @@ class Surface:
             unc |= disagree
         if not self.check.winding_consistent:
             unc |= ~self._consistent_face(face)
-        signed[:], dist[:], uncertain[:] = sg, d, unc
+        signed[:], uncertain[:] = sg, unc
         np.add(q, self.origin, out=closest)
         face_out[:] = self.face_of[face]
 
@@ -292,23 +296,27 @@ class Surface:
 class DeviationField:
     """Per-point results, in the order of the query points.
 
-    signed : (N,) signed distance (positive outside) in mesh units
-    distance : (N,) unsigned distance
+    signed : (N,) signed distance (positive outside) in mesh units (0 within 1e-9 of the mesh's diagonal)
+    distance : (N,) unsigned distance, |signed| (computed when first asked for: not kept beside it)
     closest : (N, 3) closest surface points (None when not asked for: Surface.signed_distance(closest=False))
-    face : (N,) index of the closest triangle (of the input mesh)
+    face : (N,) int32 index of the closest triangle (of the input mesh)
     sign_uncertain : (N,) bool, sign not trustworthy (open boundary, tangent offset, parity disagreement)
     """
 
     signed: NDArray[np.float64]
-    distance: NDArray[np.float64]
     closest: NDArray[np.float64] | None
     face: NDArray[np.int64]
     sign_uncertain: NDArray[np.bool_]
     n_parity_disagree: int = 0
     time_s: float = 0.0
 
+    @cached_property
+    def distance(self) -> NDArray[np.float64]:
+        return np.abs(self.signed)
+
 
 CHUNK = 1 << 18  # points measured at a time by Surface.signed_distance
+FACE_INDEX = np.int32  # a deviation field's triangle indices (40 MB less than int64 at ten million points)
 MAX_BAND = 1e9  # CAD units: no part has a tolerance this wide; beyond it a value is a typo (or 1e308)
 
 

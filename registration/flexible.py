@@ -144,4 +144,4 @@ def flexible_field(X: NDArray, field, cad, *, stiffness: float | None, noise: fl
         fn = -fn
     L = stiffness if stiffness is not None else 0.1 * float(np.linalg.norm(np.ptp(V, axis=0)))
     dev, flex = deform(X, field.signed, fn[field.face], stiffness=L, noise=max(noise, 1e-12))
-    return replace(field, signed=dev, distance=np.abs(dev)), flex
+    return replace(field, signed=dev), flex

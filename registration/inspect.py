@@ -19,7 +19,7 @@ from .preprocess import measure_spacing
 from .result import PairStatus, RegistrationResult, Verdict, check_literal
 from .gdt.rps import rps_point
 from .section import cut, section_plane
-from .transforms import Transform, apply
+from .transforms import Transform, apply, apply_in_place
 from .units import check_scale, check_stated, factor
 from .surface_fit import SurfaceFit, best_fit
 from .verify import Trust
@@ -156,7 +156,8 @@ class InspectionResult:
 
 def inspect(
     scan, cad: Mesh, *, config: InspectConfig, T_init: Transform | None = None, seed: int = 0,
-    on_progress: Progress | None = None, on_preview=None, surface: Surface | None = None,
+    on_progress: Progress | None = None, on_preview=None, surface: Surface | None = None, on_deviations=None,
+    overwrite_scan: bool = False,
 ) -> InspectionResult:
     """Inspect a scan (PointCloud or (N, 3) array) against a CAD mesh. See the module docstring.
 
@@ -164,11 +165,16 @@ def inspect(
 
     ``on_preview(T_cad_scan, measure)``: once a trusted best fit is found, before the map, features, GD&T and
     verdict, where the map will be final (best-fit reference, rigid part); ``measure(idx)`` gives those scan
-    points' deviations at once (a front end draws the points it shows early). ``surface``: ``Surface(cad)``, when
-    the caller built it already (the command builds it while the scan is read)."""
+    points' deviations at once (a front end draws the points it shows early). ``on_deviations(X, deviations,
+    sign_uncertain, deformation)``: once a trusted inspection's per-point results are final (the result will be
+    ``ok`` and hold these very arrays), before its statistics, verdict and regions (a front end starts writing the
+    bulk files). ``surface``: ``Surface(cad)``, when the caller built it already (the command builds it while the
+    scan is read). ``overwrite_scan``: the scan's points array (when it is a writable float64 one) may be
+    overwritten, scaled into the CAD's units and moved into its frame, and become the result's ``points_cad``
+    (the command passes it for a cloud it read itself: no second array the size of the scan)."""
     t0 = time.perf_counter()
     say = on_progress or (lambda stage, frac, msg: None)
-    P, name, units = _scan_in_cad_units(scan, cad, config, aligning=T_init is None)
+    P, name, units = _scan_in_cad_units(scan, cad, config, aligning=T_init is None, overwrite=overwrite_scan)
     say("prepare", 0.02, "checking the CAD mesh")
     if surface is None or surface.mesh is not cad:
         surface = Surface(cad)
@@ -177,7 +183,7 @@ def inspect(
     fit = best_fit(P, surface, config=config, T_init=T_init, seed=seed, say=say)
     t_d = time.perf_counter()
     say("deviation", 0.75, f"signed distance of {len(P)} points to {len(cad.faces)} triangles")
-    X = apply(fit.T, P)
+    X = apply_in_place(fit.T, P) if overwrite_scan and _writable(P) else apply(fit.T, P)  # (P is not used after)
     if on_preview and fit.trust.trusted and config.reference == "best-fit" and not config.flexible:
         on_preview(fit.T, lambda idx: getattr(surface.signed_distance(X[idx]), "signed" if config.signed else "distance"))
     field_ = surface.signed_distance(X, closest=bool(config.sections))  # only the sections use the closest points
@@ -198,6 +204,8 @@ def inspect(
         field_, flex = flexible_field(X, field_, cad, stiffness=config.stiffness, noise=fit.surface.rms)
         note += f"; flexible: bending up to {flex.max_abs:.4g} (RMS {flex.rms:.4g}) taken out, stiffness {flex.stiffness_length:.4g}"
     dev = field_.signed if config.signed else field_.distance
+    if on_deviations and fit.trust.trusted:
+        on_deviations(X, dev, field_.sign_uncertain, None if flex is None else flex.deformation)
     t_s = time.perf_counter()
     stats = statistics(dev, config.tolerance, uncertain=field_.sign_uncertain)
     if fit.trust.trusted:
@@ -222,10 +230,15 @@ def inspect(
     )
 
 
-def _scan_in_cad_units(scan, cad, config: InspectConfig, *, aligning: bool = True) -> tuple[NDArray, str, dict]:
-    """The scan's points scaled into the CAD's units; refuses a scale that does not fit the CAD when
-    the scan's unit is not stated, and (``aligning``: no known pose) a stated one that makes the scan no
-    view of the part."""
+def _writable(P) -> bool:
+    return isinstance(P, np.ndarray) and P.dtype == np.float64 and P.flags.writeable
+
+
+def _scan_in_cad_units(scan, cad, config: InspectConfig, *, aligning: bool = True,
+                       overwrite: bool = False) -> tuple[NDArray, str, dict]:
+    """The scan's points scaled into the CAD's units (``overwrite``: in place where they can be); refuses a
+    scale that does not fit the CAD when the scan's unit is not stated, and (``aligning``: no known pose) a
+    stated one that makes the scan no view of the part."""
     if not isinstance(cad, Mesh):
         raise InputError("the CAD must be a triangle mesh (STL, OBJ, OFF, PLY with faces, GLB, STEP)")
     name = scan.name if isinstance(scan, PointCloud) else "scan"
@@ -236,7 +249,10 @@ def _scan_in_cad_units(scan, cad, config: InspectConfig, *, aligning: bool = Tru
         raise InputError("the scan holds NaN or infinite coordinates (read it with registration.load to drop them)")
     su, cu = config.scan_units, config.cad_units or cad.units
     k = factor(su or cu or "mm", cu or su or "mm")
-    P = raw if k == 1.0 else raw * k  # never written: no copy of ten million points for nothing
+    if k == 1.0:
+        P = raw  # never written unless the caller allows it: no copy of ten million points for nothing
+    else:
+        P = np.multiply(raw, k, out=raw) if overwrite and _writable(raw) else raw * k
     units = {"scan_units": su, "cad_units": cu, "scale_applied": k}
     if su is None:
         units.update(check_scale(P, cad.vertices, scan_name=name, cad_name=cad.name or "CAD"))

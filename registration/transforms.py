@@ -49,6 +49,27 @@ def apply(T: Transform, points: Points) -> Points:
     return out
 
 
+def apply_in_place(T: Transform, points: NDArray, *, block: int = 1 << 18) -> NDArray:
+    """:func:`apply` written over ``points`` itself (a writable float64 (N, 3) array, a view included), a block of
+    rows at a time through one small buffer; returns ``points``. No second array the size of the cloud: at ten
+    million points that is 240 MB, and on this project's virtual machines the first touch of fresh pages cost
+    ~0.4 s, six times the product."""
+    from .errors import ParameterError
+
+    if not (isinstance(points, np.ndarray) and points.dtype == np.float64 and points.ndim == 2 and points.shape[1] == 3
+            and points.flags.writeable):
+        raise ParameterError("apply_in_place takes a writable float64 (N, 3) array")
+    R, t = np.ascontiguousarray(T[:3, :3].T), np.asarray(T[:3, 3], dtype=np.float64)
+    buf = np.empty((max(1, min(block, len(points))), 3))
+    for s in range(0, len(points), len(buf)):
+        rows = points[s:s + len(buf)]
+        b = buf[:len(rows)]
+        np.matmul(rows, R, out=b)
+        b += t
+        rows[...] = b
+    return points
+
+
 def rotate(T: Transform, vectors: Points) -> Points:
     """Rotate direction vectors (normals) by the rotation part of ``T``."""
     return np.asarray(vectors, dtype=np.float64) @ T[:3, :3].T

@@ -122,7 +122,7 @@ def correct(field, X: NDArray, brep, agreeing: NDArray, margin: float):
     s[use] = signed[use]
     closest = field.closest.copy()
     closest[use] = X[use] - s[use, None] * normal[use]
-    return replace(field, signed=s, distance=np.abs(s), closest=closest), int(use.sum())
+    return replace(field, signed=s, closest=closest), int(use.sum())
 
 
 def exact_feet(X: NDArray, q: NDArray, normals: NDArray, tri: NDArray, brep, agreeing: NDArray, margin: float):
