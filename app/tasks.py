@@ -5,7 +5,6 @@ to the library's result and the JSON summary (the CLI's ``--json`` object, the A
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import ExitStack
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -76,18 +75,11 @@ def inspect_files(req: InspectRequest, scan, cad, *, out: Optional[Path] = None,
         mesh, repair = repaired_cad(mesh, req, on_progress)
         surface = Surface(mesh)
         cloud = cloud.result()
-    config = req.to_config()
-    with ExitStack() as stack:
-        early = None
-        if out is not None:  # the bulk files start as soon as the deviations are final (app.report.bulk)
-            from .report.bulk import early_bulk
-
-            early = stack.enter_context(early_bulk(out, csv=req.csv, color_range=req.range, tolerance=config.tolerance))
-        result = inspect(cloud, mesh, config=config, T_init=req.T_init(), seed=req.seed, on_progress=on_progress,
-                         surface=surface, on_deviations=early and early.start, overwrite_scan=True)  # (our own cloud)
-        return result, report_inspection(result, req, mesh, out=out, scan_name=display_name(scan_name or scan),
-                                         cad_name=display_name(cad_name or cad), callouts=callouts,
-                                         on_progress=on_progress, cad_repair=repair, early=early)
+    result = inspect(cloud, mesh, config=req.to_config(), T_init=req.T_init(), seed=req.seed, on_progress=on_progress,
+                     surface=surface, overwrite_scan=True)  # (the cloud read here: moved in place, no second copy)
+    return result, report_inspection(result, req, mesh, out=out, scan_name=display_name(scan_name or scan),
+                                     cad_name=display_name(cad_name or cad), callouts=callouts, on_progress=on_progress,
+                                     cad_repair=repair)
 
 
 def repaired_cad(mesh, req: InspectRequest, on_progress: Progress = _quiet):
@@ -105,10 +97,9 @@ def repaired_cad(mesh, req: InspectRequest, on_progress: Progress = _quiet):
 
 
 def report_inspection(result, req: InspectRequest, mesh, *, out, scan_name: str, cad_name: str, callouts=None,
-                      on_progress: Progress = _quiet, cad_repair: Optional[str] = None, early=None) -> dict:
+                      on_progress: Progress = _quiet, cad_repair: Optional[str] = None) -> dict:
     """The inspection's summary, and its report files when ``out`` is given (``cad_repair``: what
-    --repair-cad did, said in the report; ``early``: the bulk files' writer the inspection started, if it
-    did: app.report.bulk)."""
+    --repair-cad did, said in the report)."""
     fields = {**req.report_fields(), **({"cad_repair": cad_repair} if cad_repair else {})}
     if out is None:
         from .report.writers import summary
@@ -119,7 +110,7 @@ def report_inspection(result, req: InspectRequest, mesh, *, out, scan_name: str,
 
         on_progress("report", 0.97, f"writing reports to {out}")
         summ = write_all(result, Path(out), scan_path=scan_name, cad_path=cad_name, cad_mesh=mesh, callouts=callouts,
-                         color_range=req.range, fields=fields, csv=req.csv, early=early)
+                         color_range=req.range, fields=fields, csv=req.csv)
     return summ
 
 

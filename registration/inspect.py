@@ -156,8 +156,7 @@ class InspectionResult:
 
 def inspect(
     scan, cad: Mesh, *, config: InspectConfig, T_init: Transform | None = None, seed: int = 0,
-    on_progress: Progress | None = None, on_preview=None, surface: Surface | None = None, on_deviations=None,
-    overwrite_scan: bool = False,
+    on_progress: Progress | None = None, on_preview=None, surface: Surface | None = None, overwrite_scan: bool = False,
 ) -> InspectionResult:
     """Inspect a scan (PointCloud or (N, 3) array) against a CAD mesh. See the module docstring.
 
@@ -165,10 +164,7 @@ def inspect(
 
     ``on_preview(T_cad_scan, measure)``: once a trusted best fit is found, before the map, features, GD&T and
     verdict, where the map will be final (best-fit reference, rigid part); ``measure(idx)`` gives those scan
-    points' deviations at once (a front end draws the points it shows early). ``on_deviations(X, deviations,
-    sign_uncertain, deformation)``: once a trusted inspection's per-point results are final (the result will be
-    ``ok`` and hold these very arrays), before its statistics, verdict and regions (a front end starts writing the
-    bulk files). ``surface``: ``Surface(cad)``, when the caller built it already (the command builds it while the
+    points' deviations at once (a front end draws the points it shows early). ``surface``: ``Surface(cad)``, when the caller built it already (the command builds it while the
     scan is read). ``overwrite_scan``: the scan's points array (when it is a writable float64 one) may be
     overwritten, scaled into the CAD's units and moved into its frame, and become the result's ``points_cad``
     (the command passes it for a cloud it read itself: no second array the size of the scan)."""
@@ -204,8 +200,6 @@ def inspect(
         field_, flex = flexible_field(X, field_, cad, stiffness=config.stiffness, noise=fit.surface.rms)
         note += f"; flexible: bending up to {flex.max_abs:.4g} (RMS {flex.rms:.4g}) taken out, stiffness {flex.stiffness_length:.4g}"
     dev = field_.signed if config.signed else field_.distance
-    if on_deviations and fit.trust.trusted:
-        on_deviations(X, dev, field_.sign_uncertain, None if flex is None else flex.deformation)
     t_s = time.perf_counter()
     stats = statistics(dev, config.tolerance, uncertain=field_.sign_uncertain)
     if fit.trust.trusted:

@@ -1,6 +1,5 @@
 """An inspection's memory at scale: the scan moved into the CAD frame in place (no second copy of the
-cloud), and the bulk files (deviations.csv, deviation.ply) started as soon as the deviations are final,
-into the outputs' staging folder: the same bytes as written after the report, all or nothing as before."""
+cloud, when the caller allows it: the command, for the cloud it read itself), the same inspection."""
 
 import numpy as np
 import pytest
@@ -50,47 +49,12 @@ def test_overwrite_scan_moves_the_scan_itself_and_gives_the_same_inspection():
     np.testing.assert_array_equal(moved.deviations, kept.deviations)
 
 
-def test_bulk_files_started_early_are_the_files_written_after_the_report(tmp_path):
-    from app.report import write_all
+def test_the_command_moves_its_own_cloud_and_an_inspection_that_raises_creates_no_output_folder(tmp_path):
     from app.tasks import inspect_files
 
-    result, summ = inspect_files(_request(), SCAN, CAD, out=tmp_path / "early")
-    assert result.ok and set(summ["files"]) >= {"csv", "ply"}
-    write_all(result, tmp_path / "after", scan_path=str(SCAN), cad_path=str(CAD), cad_mesh=load_mesh(CAD))
-    for name in ("deviations.csv", "deviation.ply"):
-        assert (tmp_path / "early" / name).read_bytes() == (tmp_path / "after" / name).read_bytes()
-    assert sorted(p.name for p in (tmp_path / "early").iterdir()) == sorted(p.name for p in (tmp_path / "after").iterdir())
-
-
-def test_early_bulk_writes_anew_for_another_result_and_commits_all_or_nothing(tmp_path, monkeypatch):
-    from dataclasses import replace
-
-    from app.report import bulk as B
-    from app.report import write_all
-
-    scan, cad = load(SCAN), load_mesh(CAD)
-    result = inspect(scan, cad, config=InspectConfig(Tolerance.symmetric(0.004), scan_units="inch", cad_units="inch"))
-    other = replace(result, deviations=result.deviations + 0.001)  # not the arrays it was started with
-    with B.early_bulk(tmp_path / "a", csv=True, color_range=None, tolerance=result.tolerance) as early:
-        early.start(result.points_cad, result.deviations, result.sign_uncertain, None)
-        write_all(other, tmp_path / "a", scan_path="s", cad_path="c", early=early)
-    write_all(other, tmp_path / "b", scan_path="s", cad_path="c")
-    assert (tmp_path / "a" / "deviations.csv").read_bytes() == (tmp_path / "b" / "deviations.csv").read_bytes()
-
-    def broken(*a, **k):
-        raise OSError(28, "No space left on device")
-
-    monkeypatch.setattr("app.report.writers.write_csv", broken)
-    with pytest.raises(InputError, match="could not write the outputs"):
-        with B.early_bulk(tmp_path / "c", csv=True, color_range=None, tolerance=result.tolerance) as early:
-            early.start(result.points_cad, result.deviations, result.sign_uncertain, None)
-            write_all(result, tmp_path / "c", scan_path="s", cad_path="c", early=early)
-    assert list((tmp_path / "c").iterdir()) == []  # nothing half-written, no staging folder left
-
-
-def test_an_inspection_that_raises_creates_no_output_folder(tmp_path):
-    from app.tasks import inspect_files
-
+    result, summ = inspect_files(_request(), SCAN, CAD, out=tmp_path / "out")
+    np.testing.assert_allclose(np.loadtxt(tmp_path / "out" / "deviations.csv", delimiter=",", skiprows=1)[:, :3],
+                               apply(np.asarray(summ["T_cad_scan"]), load(SCAN).points), atol=1e-6)
     with pytest.raises(InputError):
         inspect_files(_request(scan_units="m"), SCAN, CAD, out=tmp_path / "never")  # a scan 39x the part
     assert not (tmp_path / "never").exists()

@@ -194,12 +194,10 @@ def write_html(path: Path, ctx: dict) -> None:
 
 
 def write_all(result, out_dir, *, scan_path: str, cad_path: str, cad_mesh=None, callouts=None, color_range=None,
-              fields: dict | None = None, csv: bool = True, early=None) -> dict:
+              fields: dict | None = None, csv: bool = True) -> dict:
     """Write every output (deviations.csv only with ``csv``; all or nothing: see :func:`app.outputs.staged`);
     returns the summary dict (with ``files``, their final paths). A failed inspection gets summary.json and a "not inspected"
-    report only: no deviations, map, statistics or sign-off (its numbers mean nothing). ``early``: an
-    :class:`app.report.bulk.EarlyBulk`; once started, its staging folder (committed by its owner) holds the
-    bulk files or is being written."""
+    report only: no deviations, map, statistics or sign-off (its numbers mean nothing)."""
     from ..outputs import staged
 
     out = Path(out_dir)
@@ -209,18 +207,12 @@ def write_all(result, out_dir, *, scan_path: str, cad_path: str, cad_mesh=None, 
         if result.part is not None:
             names = (("features_csv", "features.csv"),) + names
         names = tuple((f"section_{i + 1}", f"section_{i + 1}.csv") for i in range(len(result.sections))) + names
-    kw = dict(scan_path=scan_path, cad_path=cad_path, cad_mesh=cad_mesh, callouts=callouts, color_range=color_range,
-              fields=fields)
-    files = {k: str(out / v) for k, v in names}
-    if early is not None and early.folder is not None:
-        at = {k: early.folder / v for k, v in names}
-        return _write_all(result, files, at, bulk=early.take(result, at, color_range), **kw)
     with staged(out) as tmp:
-        return _write_all(result, files, {k: tmp / v for k, v in names}, **kw)
+        return _write_all(result, {k: str(out / v) for k, v in names}, {k: tmp / v for k, v in names}, scan_path=scan_path,
+                          cad_path=cad_path, cad_mesh=cad_mesh, callouts=callouts, color_range=color_range, fields=fields)
 
 
-def _write_all(result, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, callouts, color_range, fields,
-               bulk=None) -> dict:
+def _write_all(result, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, callouts, color_range, fields) -> dict:
     summ = summary(result, scan_path=scan_path, cad_path=cad_path, files=files, fields=fields)
     if not result.ok:
         ctx = _context(result, summ, b"", b"", b"", [])
@@ -234,10 +226,9 @@ def _write_all(result, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, 
 
     # the bulk writers use numpy and compiled kernels only; matplotlib (the sections' figures) imports on this thread
     with ThreadPoolExecutor(2, thread_name_prefix="scanqc-bulk") as pool:  # the big files beside the figures
-        if bulk is None:  # (not started already: app.report.bulk)
-            bulk = [pool.submit(_write_ply, result, at, color_range)]
-            if "csv" in at:
-                bulk.append(pool.submit(write_csv, at["csv"], result.points_cad, result.deviations))
+        bulk = [pool.submit(_write_ply, result, at, color_range)]
+        if "csv" in at:
+            bulk.append(pool.submit(write_csv, at["csv"], result.points_cad, result.deviations))
         summ = _write_reports(result, summ, at, cad_mesh=cad_mesh, callouts=callouts, color_range=color_range)
         for b in bulk:
             b.result()  # its error, if any, is the job's
