@@ -191,6 +191,7 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
     if T_init is None:
         say("align", 0.05, "global alignment to the CAD")
         A = P if len(P) <= ALIGN_POINTS else P[random_subset(len(P), ALIGN_POINTS, seed)]
+        seen = A  # (every point of the subset, strays included: A may lose its isolated points below)
         alignment = align(A, cad, config=config.align, seed=seed, on_progress=lambda st, f, m: say("align", 0.05 + 0.45 * f, m))
         n_all = len(A)
         if not alignment.ok:  # stray points in the air around the part can outweigh its surface at the global voxel
@@ -208,7 +209,8 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
     T, fit = fit_to_surface(P, surface, T0, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed)
     symmetry: dict = {}
     wider: tuple = ()
-    doubt = _doubt(fit, A) if T_init is None else None
+    air = _air_share(seen) if T_init is None and fit.inlier_fraction < RECHECK_INLIERS else 0.0
+    doubt = _doubt(fit, A, air) if T_init is None else None
     if doubt:
         say("fit", 0.6, f"{doubt}: searching other poses")
         wider = _more_starts(A, cad, config, seed) + _nudges(T, surface, gate) + _face_turns(T, surface)
@@ -216,8 +218,9 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
         say("fit", 0.65, "checking the part's symmetric poses")
         T, fit, symmetry = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed, others=others + wider)
         if doubt and not symmetry.get("ambiguous"):
-            T, fit, symmetry = _search_again(P, A, surface, T, fit, symmetry, gate=gate, config=config, seed=seed, say=say)
-            still = _doubt(fit, A)
+            T, fit, symmetry = _search_again(P, A, surface, T, fit, symmetry, gate=gate, config=config, seed=seed, say=say,
+                                             air=air)
+            still = _doubt(fit, A, air)
             if still:
                 symmetry["still_doubtful"] = (f"the best pose found still has {still}: a defect that large, the wrong part, "
                                               "or a pose no search found (check the map, or give the pose with --init)")
@@ -239,11 +242,12 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
     return BestFit(T=T, trust=trust, alignment=alignment, surface=fit, symmetry=symmetry, align_s=align_s)
 
 
-def _search_again(P, A, surface: Surface, T: Transform, fit: SurfaceFit, symmetry: dict, *, gate, config, seed, say):
+def _search_again(P, A, surface: Surface, T: Transform, fit: SurfaceFit, symmetry: dict, *, gate, config, seed, say,
+                  air: float = 0.0):
     """One more round of nudges and face half-turns from the pose the first search kept, when that one is still
     doubtful (a nudge can land in the next local minimum, a step short of the truth; a wider search's pose can
     be a twin of it); the two rounds' messages joined."""
-    doubt = _doubt(fit, A)
+    doubt = _doubt(fit, A, air)
     if not doubt:
         return T, fit, symmetry
     say("fit", 0.68, f"{doubt}: searching again around the best pose so far")
@@ -255,12 +259,24 @@ def _search_again(P, A, surface: Surface, T: Transform, fit: SurfaceFit, symmetr
     return T2, fit2, {**sym2, "candidates": symmetry.get("candidates", []) + sym2["candidates"], "message": joined}
 
 
-def _doubt(fit: SurfaceFit, A: NDArray) -> str | None:
+def _air_share(A: NDArray) -> float:
+    """The share of the points scattered in the air (:func:`preprocess.isolated_points` at four times the
+    spacing): stray returns, which no pose puts on the surface."""
+    from .preprocess import isolated_points, measure_spacing
+
+    return float(isolated_points(A, 4.0 * measure_spacing(A)).mean()) if len(A) > 1 else 0.0
+
+
+def _doubt(fit: SurfaceFit, A: NDArray, air: float = 0.0) -> str | None:
     """Why the first fit is not to be trusted without a wider search, or None: more than 3 % of the points
     off the surface, or residuals far above the scan's own noise (a wrong pose whose residuals all fit
-    inside a widened kernel: a one-sided scan 0.7 deg off, sigma 0.33 mm against 0.02 mm of noise)."""
-    if fit.inlier_fraction < RECHECK_INLIERS:
-        return f"only {fit.inlier_fraction:.0%} of the points on the surface"
+    inside a widened kernel: a one-sided scan 0.7 deg off, sigma 0.33 mm against 0.02 mm of noise). ``air``: the
+    share of the points isolated in the air (strays), which the first rule does not count: 3 % of them sent
+    every such scan through the wide search, 10-40 s on a STEP part, for nothing."""
+    on = min(1.0, fit.inlier_fraction / max(1.0 - air, 1e-9))
+    if on < RECHECK_INLIERS:
+        return f"only {fit.inlier_fraction:.0%} of the points on the surface" + (
+            f" ({on:.0%} of those not isolated in the air)" if air > 0 else "")
     from .preprocess import roughness
 
     sigma, noise = fit.kernel_scale / 4.685, roughness(A)

@@ -1,6 +1,8 @@
 """CAD-vs-scan inspection on synthetic scans of real CAD parts (known deviations) and on the real
 bunny scans against the zippered reconstruction."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -281,6 +283,26 @@ def test_roughness_is_the_scans_noise():
     x, y = rng.uniform(0, 100, (2, 100_000))
     for sigma in (0.005, 0.02, 0.1):
         assert roughness(np.c_[x, y, rng.normal(0, sigma, len(x))]) == pytest.approx(sigma, rel=0.1)
+
+
+def test_strays_in_the_air_do_not_make_a_fit_doubtful():
+    """The doubt rule counts the points on the surface among those not isolated in the air: a scan with 3 %
+    strays and 2 % of real defects off the surface is 95 % on it, and the wide pose search it used to start
+    cost 10-40 s a scan (bench/battery.py strays: 25-34 s on featuretype.STEP, 4-5 s now, the same poses).
+    A fit leaving 5 % off the surface without strays is still doubted."""
+    from registration.surface_fit import SurfaceFit, _air_share, _doubt
+
+    rng = np.random.default_rng(3)
+    x, y = rng.uniform(0, 100, (2, 60_000))
+    flat = np.c_[x, y, rng.normal(0, 0.02, len(x))]
+    strays = rng.uniform([-10, -10, 5], [110, 110, 60], (1800, 3))  # 3 % above the surface, in the air
+    air = _air_share(np.vstack([flat, strays]))
+    assert air == pytest.approx(1800 / 61_800, rel=0.05)
+    fit = SurfaceFit(iterations=5, reason="transform_change", inlier_fraction=0.95, rms=0.02, kernel_scale=4.685 * 0.021,
+                     n_points=60_000, time_s=0.1)
+    assert _doubt(fit, flat, air) is None
+    assert "95% of the points on the surface" in _doubt(fit, flat, 0.0)
+    assert "of those not isolated in the air" in _doubt(replace(fit, inlier_fraction=0.92), flat, air)
 
 
 def test_face_turns_are_half_turns_about_the_main_face_directions():
