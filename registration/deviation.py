@@ -305,7 +305,7 @@ class DeviationField:
 
     signed: NDArray[np.float64]
     closest: NDArray[np.float64] | None
-    face: NDArray[np.int64]
+    face: NDArray[np.int32]
     sign_uncertain: NDArray[np.bool_]
     n_parity_disagree: int = 0
     time_s: float = 0.0

@@ -164,10 +164,11 @@ def inspect(
 
     ``on_preview(T_cad_scan, measure)``: once a trusted best fit is found, before the map, features, GD&T and
     verdict, where the map will be final (best-fit reference, rigid part); ``measure(idx)`` gives those scan
-    points' deviations at once (a front end draws the points it shows early). ``surface``: ``Surface(cad)``, when the caller built it already (the command builds it while the
-    scan is read). ``overwrite_scan``: the scan's points array (when it is a writable float64 one) may be
-    overwritten, scaled into the CAD's units and moved into its frame, and become the result's ``points_cad``
-    (the command passes it for a cloud it read itself: no second array the size of the scan)."""
+    points' deviations at once (a front end draws the points it shows early). ``surface``: ``Surface(cad)``, when
+    the caller built it already (the command builds it while the scan is read). ``overwrite_scan``: the scan's
+    points array (when it is a writable float64 one) may be overwritten, scaled into the CAD's units and moved
+    into its frame, and become the result's ``points_cad`` (the command passes it for a cloud it read itself:
+    no second array the size of the scan), even when the inspection then raises."""
     t0 = time.perf_counter()
     say = on_progress or (lambda stage, frac, msg: None)
     P, name, units = _scan_in_cad_units(scan, cad, config, aligning=T_init is None, overwrite=overwrite_scan)
