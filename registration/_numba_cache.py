@@ -108,12 +108,17 @@ def warm() -> dict[str, int]:
     _spacing.nearest_other_distances(np.array([[0.0, 0, 0], [0.5, 0, 0], [3.0, 0, 0]]), np.array([0, 2]))
 
     _raster.splat_indices(np.array([0, 1]), np.array([1, 0]), np.array([0.5, 0.25]), 2, 3, 2)
+    from . import _rows
+
+    for P in (np.zeros((3, 3)), np.zeros((3, 4))[:, :3]):  # plain rows, and a view of wider ones
+        _rows.move_rows(P, np.eye(3), np.zeros(3))
     kernels = {k: getattr(_nearest, k) for k in ("cell_range", "build", "query", "sign_and_flags", "measure")}
     kernels.update({f"fixed.{k}": getattr(_fixed, k) for k in ("_write_runs", "_pairs", "_max_abs_columns")})
     kernels["records.pack"] = _records.pack
     kernels["raster.nearest_cover"] = _raster.nearest_cover
     kernels["cluster._join"] = _cluster._join
     kernels["spacing.nearest_other"] = _spacing.nearest_other
+    kernels["rows.move"] = _rows._move
     kernels.update({f"order.{k}": getattr(_order, k) for k in ("moments", "centred_squares", "select", "kth", "_histogram", "_binned")})
     return {k: int(sum(f.stats.cache_misses.values())) for k, f in kernels.items()}
 

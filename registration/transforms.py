@@ -50,23 +50,25 @@ def apply(T: Transform, points: Points) -> Points:
 
 
 def apply_in_place(T: Transform, points: NDArray, *, block: int = 1 << 18) -> NDArray:
-    """:func:`apply` written over ``points`` itself (a writable float64 (N, 3) array, a view included), a block of
-    rows at a time through one small buffer; returns ``points``. No second array the size of the cloud: at ten
-    million points that is 240 MB, and on this project's virtual machines the first touch of fresh pages cost
-    ~0.4 s, six times the product."""
+    """:func:`apply` written over ``points`` itself (a writable float64 (N, 3) array, a view included); returns
+    ``points``. No second array the size of the cloud: at ten million points that is 240 MB, and on this
+    project's virtual machines the first touch of fresh pages cost ~0.4 s, six times the product. From
+    ``block`` rows on, one compiled pass on every core (registration._rows); below, numpy through a buffer."""
     from .errors import ParameterError
 
     if not (isinstance(points, np.ndarray) and points.dtype == np.float64 and points.ndim == 2 and points.shape[1] == 3
             and points.flags.writeable):
         raise ParameterError("apply_in_place takes a writable float64 (N, 3) array")
-    R, t = np.ascontiguousarray(T[:3, :3].T), np.asarray(T[:3, 3], dtype=np.float64)
-    buf = np.empty((max(1, min(block, len(points))), 3))
-    for s in range(0, len(points), len(buf)):
-        rows = points[s:s + len(buf)]
-        b = buf[:len(rows)]
-        np.matmul(rows, R, out=b)
-        b += t
-        rows[...] = b
+    R, t = np.ascontiguousarray(T[:3, :3], dtype=np.float64), np.ascontiguousarray(T[:3, 3], dtype=np.float64)
+    if len(points) >= block:
+        from ._rows import move_rows
+
+        move_rows(points, R, t)
+        return points
+    if len(points):
+        moved = points @ R.T
+        moved += t
+        points[...] = moved
     return points
 
 

@@ -8,7 +8,7 @@ from registration import InputError, load, load_mesh
 from registration.deviation import Tolerance
 from registration.inspect import InspectConfig, inspect
 from registration.errors import ParameterError
-from registration.transforms import apply, apply_in_place, make_transform
+from registration.transforms import apply, apply_in_place, invert, make_transform
 
 from .conftest import SAMPLES
 
@@ -24,11 +24,14 @@ def _request(**kw):
 def test_apply_in_place_is_apply_on_views_and_refuses_what_it_cannot_write(rng):
     Q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
     T = make_transform(Q * np.sign(np.linalg.det(Q)), rng.normal(size=3))
-    P = rng.normal(size=(1001, 5))[:, 1:4]  # a strided view of a bigger array
-    want = apply(T, P.copy())
-    out = apply_in_place(T, P, block=100)
-    assert out is P
-    np.testing.assert_allclose(P, want, rtol=0, atol=1e-12)
+    for n, block in ((1001, 1 << 18), (300_000, 1 << 18), (1001, 100)):  # numpy below the block, compiled from it
+        P = rng.normal(size=(n, 5))[:, 1:4]  # a strided view of a bigger array
+        orig = P.copy()
+        want = apply(T, orig)
+        out = apply_in_place(T, P, block=block)
+        assert out is P
+        np.testing.assert_allclose(P, want, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(apply_in_place(invert(T), want.copy(), block=block), orig, rtol=0, atol=1e-12)
     ro = np.zeros((4, 3))
     ro.flags.writeable = False
     for bad in (ro, np.zeros((4, 3), np.float32), np.zeros((4, 2))):
@@ -45,8 +48,8 @@ def test_overwrite_scan_moves_the_scan_itself_and_gives_the_same_inspection():
     moved = inspect(scan, cad, config=config, overwrite_scan=True)
     assert moved.status == kept.status == "ok"
     assert np.shares_memory(moved.points_cad, scan.points)  # no second copy of the cloud
-    np.testing.assert_array_equal(moved.points_cad, kept.points_cad)
-    np.testing.assert_array_equal(moved.deviations, kept.deviations)
+    np.testing.assert_allclose(moved.points_cad, kept.points_cad, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(moved.deviations, kept.deviations, rtol=0, atol=1e-12)
 
 
 def test_the_command_moves_its_own_cloud_and_an_inspection_that_raises_creates_no_output_folder(tmp_path):
