@@ -60,7 +60,7 @@ def apply_in_place(T: Transform, points: NDArray, *, block: int = 1 << 18) -> ND
             and points.flags.writeable):
         raise ParameterError("apply_in_place takes a writable float64 (N, 3) array")
     R, t = np.ascontiguousarray(T[:3, :3], dtype=np.float64), np.ascontiguousarray(T[:3, 3], dtype=np.float64)
-    if len(points) >= block:
+    if len(points) >= block and (points.flags.c_contiguous or not points.flags.f_contiguous):  # (the layouts warmed)
         from ._rows import move_rows
 
         move_rows(points, R, t)

@@ -24,8 +24,9 @@ def _request(**kw):
 def test_apply_in_place_is_apply_on_views_and_refuses_what_it_cannot_write(rng):
     Q = np.linalg.qr(rng.normal(size=(3, 3)))[0]
     T = make_transform(Q * np.sign(np.linalg.det(Q)), rng.normal(size=3))
-    for n, block in ((1001, 1 << 18), (300_000, 1 << 18), (1001, 100)):  # numpy below the block, compiled from it
-        P = rng.normal(size=(n, 5))[:, 1:4]  # a strided view of a bigger array
+    cases = ((1001, 1 << 18, False), (300_000, 1 << 18, False), (1001, 100, False), (2000, 100, True))
+    for n, block, fortran in cases:  # numpy below the block, compiled from it (a Fortran-ordered array: numpy)
+        P = np.asfortranarray(rng.normal(size=(n, 3))) if fortran else rng.normal(size=(n, 5))[:, 1:4]  # (a view)
         orig = P.copy()
         want = apply(T, orig)
         out = apply_in_place(T, P, block=block)
