@@ -259,12 +259,21 @@ def _search_again(P, A, surface: Surface, T: Transform, fit: SurfaceFit, symmetr
     return T2, fit2, {**sym2, "candidates": symmetry.get("candidates", []) + sym2["candidates"], "message": joined}
 
 
-def _air_share(A: NDArray) -> float:
-    """The share of the points scattered in the air (:func:`preprocess.isolated_points` at four times the
-    spacing): stray returns, which no pose puts on the surface."""
+AIR_MOST = 0.10  # the largest share of strays the doubt rule discounts: beyond it the "strays" are the scan itself
+
+
+def _isolated(A: NDArray) -> NDArray[np.bool_]:
+    """The scan's points scattered in the air: :func:`preprocess.isolated_points` at four times its spacing."""
     from .preprocess import isolated_points, measure_spacing
 
-    return float(isolated_points(A, 4.0 * measure_spacing(A)).mean()) if len(A) > 1 else 0.0
+    return isolated_points(A, 4.0 * measure_spacing(A)) if len(A) > 1 else np.zeros(len(A), bool)
+
+
+def _air_share(A: NDArray) -> float:
+    """The share of the points scattered in the air (stray returns, which no pose puts on the surface; a
+    property of the scan, whatever the pose), at most ``AIR_MOST`` (a scan of very uneven density could
+    otherwise call its sparse parts strays and silence the doubt rule)."""
+    return min(float(_isolated(A).mean()), AIR_MOST) if len(A) else 0.0
 
 
 def _doubt(fit: SurfaceFit, A: NDArray, air: float = 0.0) -> str | None:
@@ -289,9 +298,7 @@ def _without_strays(A: NDArray, cad, config: InspectConfig, seed: int, first: Re
     """(points, alignment) again without the isolated points (:func:`preprocess.isolated_points` at four
     times the scan's spacing), when there are any; else the first alignment as it was. The fit and the
     deviation map keep every point: strays are part of what was scanned, only the alignment skips them."""
-    from .preprocess import isolated_points, measure_spacing
-
-    stray = isolated_points(A, 4.0 * measure_spacing(A))
+    stray = _isolated(A)
     if not stray.any() or stray.mean() > 0.5:
         return A, first
     say("align", 0.3, f"again without {int(stray.sum()):,} isolated points")

@@ -303,6 +303,8 @@ def test_strays_in_the_air_do_not_make_a_fit_doubtful():
     assert _doubt(fit, flat, air) is None
     assert "95% of the points on the surface" in _doubt(fit, flat, 0.0)
     assert "of those not isolated in the air" in _doubt(replace(fit, inlier_fraction=0.92), flat, air)
+    sparse = np.vstack([flat, rng.uniform([-10, -10, 5], [110, 110, 60], (30_000, 3))])  # a third of it "in the air"
+    assert _air_share(sparse) == pytest.approx(0.10)  # discounted no further than 10 %
 
 
 def test_face_turns_are_half_turns_about_the_main_face_directions():
