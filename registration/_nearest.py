@@ -44,13 +44,14 @@ def closest(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     if d6 >= 0.0 and d5 <= d6:
         return cx, cy, cz, 0.0, 0.0, 1.0
     vc, vb, va = d1 * d4 - d3 * d2, d5 * d2 - d1 * d6, d3 * d6 - d5 * d4
-    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+    # (an edge of zero length, in a degenerate triangle, has no region of its own: the other edges' hold)
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0 and d1 != d3:
         v = d1 / (d1 - d3)
         return ax + v * abx, ay + v * aby, az + v * abz, 1.0 - v, v, 0.0
-    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0 and d2 != d6:
         w = d2 / (d2 - d6)
         return ax + w * acx, ay + w * acy, az + w * acz, 1.0 - w, 0.0, w
-    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0 and (d4 - d3) + (d5 - d6) != 0.0:
         w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
         return bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz), 0.0, 1.0 - w, w
     den = va + vb + vc

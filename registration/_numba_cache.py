@@ -84,6 +84,9 @@ def warm() -> dict[str, int]:
     V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
     F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
     Surface(Mesh(V, F, "warm")).signed_distance(np.random.default_rng(0).random((64, 3)) * 0.5)
+    from . import _bvh
+
+    _bvh.TriangleTree(V[F]).nearest(np.random.default_rng(0).random((64, 3)) * 5.0, 2.0)
     _fixed.format_rows(np.array([[1.5, -2.25, 3.0, 0.001]]))
     _fixed.column_decimals(np.array([[1.5, -2.25, 3.0]]))
     _fixed.RowText([1, 2, 1, 3], 4).pieces(np.array([[1.5, -2.25, 3.0, 0.001]]))
@@ -119,6 +122,7 @@ def warm() -> dict[str, int]:
     kernels["cluster._join"] = _cluster._join
     kernels["spacing.nearest_other"] = _spacing.nearest_other
     kernels["rows.move"] = _rows._move
+    kernels.update({f"bvh.{k}": getattr(_bvh, k) for k in ("build", "query")})
     kernels.update({f"order.{k}": getattr(_order, k) for k in ("moments", "centred_squares", "select", "kth", "_histogram", "_binned")})
     return {k: int(sum(f.stats.cache_misses.values())) for k, f in kernels.items()}
 

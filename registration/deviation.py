@@ -1,10 +1,11 @@
 """Signed deviation of points from a triangle surface, and its statistics.
 
-Distances are exact point-to-triangle distances. Points near the surface (within half a mean edge)
-are answered by our compiled float64 grid search (registration/_nearest.py, numba); the others by
-Open3D's RaycastingScene (a BVH in float32), on coordinates shifted to the mesh's centre and with
-long triangles split in their own plane (long thin CAD triangles otherwise lose tens of micrometres
-in float32 arithmetic). Against a float64 brute force the error stays under 1e-7 of the part's
+Distances are exact point-to-triangle distances, in float64, on coordinates shifted to the mesh's
+centre. Points near the surface (within half a mean edge) are answered by our compiled grid search
+(registration/_nearest.py, numba); the others by our compiled bounding-volume hierarchy
+(registration/_bvh.py; Open3D's RaycastingScene worked in float32 and lost tens of micrometres on
+long thin CAD triangles). Long triangles are split in their own plane (the grid lists a triangle in
+every cell it reaches). Against a float64 brute force the error stays under 1e-7 of the part's
 size (tests/test_deviation.py); bench/deviation.py compares the speed with CloudCompare's. The sign comes from the angle-weighted pseudo-normal of the
 closest feature (face, edge or vertex; Baerentzen & Aanaes 2005), which is exact for a closed,
 consistently wound mesh even where the closest point is an edge or a corner. On a closed mesh a
@@ -91,9 +92,9 @@ class Surface:
         self.check = check_mesh(mesh)
         V, F = mesh.vertices, mesh.faces
         self.origin = (V.min(0) + V.max(0)) / 2.0
-        # Long thin CAD triangles make the BVH's float32 closest-point arithmetic lose tens of
-        # micrometres, enough to pick the wrong one of two near-equidistant triangles: split
-        # them (in their own plane: the surface is unchanged) to at most 1/20 of the diagonal.
+        # Long thin CAD triangles reach across many grid cells and their bounding spheres prune
+        # nothing: split them (in their own plane: the surface is unchanged) to at most 1/20 of
+        # the diagonal.
         max_edge = float(np.linalg.norm(np.ptp(V, axis=0))) / 20.0
         edges = np.linalg.norm(V[F[:, [1, 2, 0]]] - V[F], axis=2)
         self.face_of = np.arange(len(F))  # subdivided face -> face of the input mesh
@@ -114,9 +115,10 @@ class Surface:
         self._scene = m.t.geometry.RaycastingScene()
         self._scene.add_triangles(m.core.Tensor(Vl.astype(np.float32)), m.core.Tensor(F.astype(np.uint32)))
         self._o3d = m
-        from ._nearest import TriangleGrid  # exact float64 grid search near the surface; the BVH beyond
+        from ._nearest import TriangleGrid  # exact float64 grid search near the surface; the hierarchy beyond
 
         self._grid: TriangleGrid | None = TriangleGrid(Vl, F)
+        self._tree = None  # registration._bvh.TriangleTree, for points beyond the grid's reach (built when first needed)
         self._tiny = 1e-9 * max(float(np.linalg.norm(np.ptp(Vl, axis=0))), 1e-300)
         self._exact = self._exact_faces(mesh)
 
@@ -159,19 +161,22 @@ class Surface:
         return vpn, epn, eb, vb
 
     # ------------------------------------------------------------------ queries
-    def closest(self, points: NDArray) -> dict:
+    def closest(self, points: NDArray, *, within: float | None = None) -> dict:
         """Closest surface points of (N, 3) points given in the mesh's (file) frame: local query
-        points, closest points (local), triangle ids (of the split mesh) and barycentric (u, v)."""
+        points, closest points (local), triangle ids (of the split mesh) and barycentric (u, v), all
+        exact in float64. ``within``: only triangles nearer than that are looked for (face -1, and
+        nothing else meaningful, for the points with none)."""
         P = np.asarray(points, dtype=np.float64) - self.origin
+        limit = np.inf if within is None else float(within)
         if self._grid is not None:
             face, q, W = self._grid.nearest(P)
             uv = W[:, 1:]
             far = np.flatnonzero(face < 0)
-            if len(far):
-                f2, q2, uv2 = self._bvh(P[far])
+            if len(far) and limit > self._grid.r:
+                f2, q2, uv2 = self._far(P[far], limit)
                 face[far], q[far], uv[far] = f2, q2, uv2
             return {"local": P, "q": q, "face": face, "uv": uv}
-        face, q, uv = self._bvh(P)
+        face, q, uv = self._far(P, limit)
         return {"local": P, "q": q, "face": face, "uv": uv}
 
     def outward_normals(self, points: NDArray) -> NDArray:
@@ -189,12 +194,15 @@ class Surface:
         brep, ok, margin = self._exact
         return exact_feet(np.asarray(X, dtype=np.float64), q, normals, self.face_of[face], brep, ok, margin)
 
-    def _bvh(self, P: NDArray):
-        r = self._scene.compute_closest_points(self._o3d.core.Tensor(P.astype(np.float32)))
-        face = r["primitive_ids"].numpy().astype(np.int64)
-        q = r["points"].numpy()  # float32: differences with the float64 queries are taken in float64
-        uv = r["primitive_uvs"].numpy()  # point = (1 - u - v) v0 + u v1 + v v2
-        return face, q, uv
+    def _far(self, P: NDArray, within: float = np.inf):
+        """The hierarchy's answer (registration._bvh, built on first use) for local points: face or -1
+        (nothing within ``within``), closest points, barycentric (u, v)."""
+        if self._tree is None:
+            from ._bvh import TriangleTree
+
+            self._tree = TriangleTree(self._V[self._F])
+        face, q, W = self._tree.nearest(P, within)
+        return face, q, W[:, 1:]
 
     def signed_distance(self, points: NDArray, *, parity_check: bool = True, closest: bool = True) -> "DeviationField":
         """Signed distances of (N, 3) points (mesh frame), with the sign checks described above.

@@ -39,12 +39,14 @@ class SurfaceFit:
 def surface_pairs(surface: Surface, X: NDArray, gate: float) -> tuple[Pairs, int]:
     """Exact closest points on the CAD triangles for moved scan points ``X`` (mesh frame), as ICP
     core pairs (face normals; on a STEP part's analytic faces the exact surface's foot and normal),
-    those beyond ``gate`` dropped; also returns how many were queried."""
-    c = surface.closest(X)
-    q, normals = surface.exact_feet(X, c["q"] + surface.origin, c["face"])
-    d = np.linalg.norm(X - q, axis=1)
+    those beyond ``gate`` dropped (and never searched for); also returns how many were queried."""
+    c = surface.closest(X, within=gate)
+    hit = np.flatnonzero(c["face"] >= 0)
+    Xh = X[hit]
+    q, normals = surface.exact_feet(Xh, c["q"][hit] + surface.origin, c["face"][hit])
+    d = np.linalg.norm(Xh - q, axis=1)
     ok = np.flatnonzero(d < gate)
-    return Pairs(X[ok], q[ok], normals[ok], d[ok], ok), len(X)
+    return Pairs(Xh[ok], q[ok], normals[ok], d[ok], hit[ok]), len(X)
 
 
 def fit_to_surface(
