@@ -190,25 +190,32 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
     search (never with a given orientation: it is the datum), then the trust rule on the fit."""
     t0 = time.perf_counter()
     cad = surface.mesh
+    given = None
     if T_init is None:
-        say("align", 0.05, "global alignment to the CAD")
         A = P if len(P) <= ALIGN_POINTS else P[random_subset(len(P), ALIGN_POINTS, seed)]
         seen = A  # (every point of the subset, strays included: A may lose its isolated points below)
-        alignment = align(A, cad, config=config.align, seed=seed, on_progress=lambda st, f, m: say("align", 0.05 + 0.45 * f, m))
         n_all = len(A)
+        given = _as_given(P, A, surface, config=config, seed=seed)
+    if T_init is None and given is None:
+        say("align", 0.05, "global alignment to the CAD")
+        alignment = align(A, cad, config=config.align, seed=seed, on_progress=lambda st, f, m: say("align", 0.05 + 0.45 * f, m))
         if not alignment.ok:  # stray points in the air around the part can outweigh its surface at the global voxel
             A, alignment = _without_strays(A, cad, config, seed, alignment, say)
         T0, gate = alignment.T_target_source, 3 * alignment.inlier_distance
+    elif T_init is None:
+        alignment, (T0, gate, T, fit) = None, given
     else:
         alignment = None
-        T0, gate = as_transform(T_init, name="T_init"), 0.05 * float(np.linalg.norm(np.ptp(cad.vertices, axis=0)))
+        T0, gate = as_transform(T_init, name="T_init"), given_gate(cad)
     align_s = time.perf_counter() - t0
     others = _undecided(alignment)
     if alignment is not None and not alignment.ok and not others:
         trust = Trust(trusted=False, problems=(f"alignment to the CAD failed: {alignment.reason}",))
         return BestFit(T=T0, trust=trust, alignment=alignment, surface=None, symmetry={}, align_s=align_s)
-    say("fit", 0.55, "robust fit against the CAD surface")
-    T, fit = fit_to_surface(P, surface, T0, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed)
+    if given is None:
+        say("fit", 0.55, "robust fit against the CAD surface")
+        T, fit = fit_to_surface(P, surface, T0, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points,
+                                seed=seed)
     symmetry: dict = {}
     wider: tuple = ()
     air = _air_share(seen) if T_init is None and fit.inlier_fraction < RECHECK_INLIERS else 0.0
@@ -230,6 +237,9 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
             symmetry["alignment_without_strays"] = (
                 f"the global alignment failed with every point and was run again without {n_all - len(A):,} isolated "
                 f"points (of {n_all:,}; under 4 others within four point spacings); the fit and the deviation map keep them")
+        if given is not None:
+            symmetry["as_given"] = ("the scan already lay on the CAD surface as given (in the CAD's frame): the global "
+                                    "alignment was skipped; the fit, the doubt rule and the twin-pose search ran as always")
         if others and not symmetry.get("ambiguous"):
             symmetry["alignment_undecided"] = (
                 "the global alignment could not tell two poses apart on points sampled from the CAD "
@@ -242,6 +252,31 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
         trust = verify(agreement, min_fitness=config.min_fit_inliers, max_plane_rmse_ratio=None,
                        points="the scan's points", of="the CAD surface", hint=": wrong part, wrong units or no overlap")
     return BestFit(T=T, trust=trust, alignment=alignment, surface=fit, symmetry=symmetry, align_s=align_s)
+
+
+AS_GIVEN_NEAR = 0.9  # the share of a probe of the scan as given within 1 % of the CAD's diagonal for the fit to be tried
+
+
+def given_gate(cad) -> float:
+    """The fit's gate from a given start pose (T_init, or the scan as given): 5 % of the CAD's diagonal."""
+    return 0.05 * float(np.linalg.norm(np.ptp(cad.vertices, axis=0)))
+
+
+def _as_given(P: NDArray, A: NDArray, surface: Surface, *, config: InspectConfig, seed: int):
+    """(identity, gate, pose, fit) when the scan already lies on the CAD as given (exported in the CAD's frame, a
+    re-inspection): a probe of it mostly within 1 % of the diagonal of the surface, and the fit from there beyond
+    the doubt rule's reach; else None (the global alignment runs, as for any scan). A pose that fits that well
+    is the one the global alignment would refine to, or a twin of it, which the twin search after still sees."""
+    gate = given_gate(surface.mesh)
+    rng = np.random.default_rng(seed)
+    probe = A if len(A) <= 2000 else A[rng.choice(len(A), 2000, replace=False)]
+    near = surface.closest(probe, within=0.2 * gate)["face"] >= 0
+    if near.mean() < AS_GIVEN_NEAR:
+        return None
+    T, fit = fit_to_surface(P, surface, np.eye(4), gate=gate, iterations=config.fit_iterations, max_points=config.fit_points,
+                            seed=seed)
+    air = _air_share(A) if fit.inlier_fraction < RECHECK_INLIERS else 0.0
+    return None if _doubt(fit, A, air) else (np.eye(4), gate, T, fit)
 
 
 def _search_again(P, A, surface: Surface, T: Transform, fit: SurfaceFit, symmetry: dict, *, gate, config, seed, say,

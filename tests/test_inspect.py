@@ -90,6 +90,20 @@ def test_known_initial_pose_skips_global_stage(part, scans):
     assert np.median(np.abs(r.deviations - truth)) < 0.005
 
 
+def test_a_scan_already_in_the_cad_frame_skips_the_global_stage(part, scans):
+    """A scan exported in the CAD's frame (a re-inspection, a scanner's own pre-alignment) is fitted from where it
+    is: no global alignment, the same deviations and verdict; moved off by a few percent of the part, it is not."""
+    P, truth, M = scans["defective"]
+    r = _run(part, apply(invert(M), P))
+    assert r.status == "ok" and r.alignment is None and "as_given" in r.symmetry, r.reason
+    assert np.median(np.abs(r.deviations - truth)) < 0.005 and r.verdict == "fail"
+    assert r.symmetry["candidates"]  # the twin poses were still tried
+    ext = float(np.linalg.norm(np.ptp(part.vertices, axis=0)))
+    off = _run(part, apply(invert(M), P) + [0.04 * ext, 0.0, 0.0])
+    assert off.alignment is not None and "as_given" not in off.symmetry and off.status == "ok"
+    assert np.median(np.abs(off.deviations - truth)) < 0.005
+
+
 def test_a_surface_built_beforehand_gives_the_same_inspection(part, scans):
     P, _, M = scans["defective"]
     config = InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm")
@@ -174,6 +188,14 @@ def test_symmetric_part_never_gives_a_confident_twin_pose(seed):
         assert "ambiguous" in r.reason and r.verdict is None
     known = inspect(apply(M, P), plate, config=cfg, T_init=invert(M))  # with the orientation given
     assert known.status == "ok" and known.verdict == "pass", known.reason
+    turned = apply(make_transform(np.diag([1.0, -1.0, -1.0]), plate.vertices.mean(0)) @ make_transform(None, -plate.vertices.mean(0)), P)
+    for Q in (P, turned):  # in the CAD's frame as given, and turned over there (a twin pose at the identity)
+        g = inspect(Q, plate, config=cfg)
+        assert Q is turned or ("as_given" in g.symmetry and g.alignment is None), g.symmetry
+        if g.status == "ok":
+            assert np.percentile(np.abs(g.deviations - truth), 95) < 0.02, g.symmetry
+        else:
+            assert "ambiguous" in g.reason and g.verdict is None
 
 
 def test_the_early_map_is_the_final_one_and_only_where_it_will_be(part, scans):

@@ -134,6 +134,8 @@ def _context(result, summ: dict, large_png: bytes, views_png: bytes, hist_png: b
     if a is not None:
         state = "two poses alike, decided by the fit to the CAD surface" if not a.ok and sym.get("alignment_undecided") else a.status
         rows += [("global alignment", f"{state} (fitness {a.fitness:.3f}, overlap {a.overlap:.3f}, voxel {a.voxel_size:.4g})")]
+    elif sym.get("as_given"):
+        rows += [("global alignment", "skipped: the scan already lay on the CAD as given (fit, doubt rule and twin search ran)")]
     else:
         rows += [("global alignment", "skipped (initial transform given)")]
     if f is not None:

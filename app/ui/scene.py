@@ -191,6 +191,8 @@ def details_text(r) -> str:
     if r.alignment is not None:
         a = r.alignment
         lines.append(f"Global alignment: {a.status}, fitness {a.fitness:.3f}, overlap {a.overlap:.3f}")
+    elif (r.symmetry or {}).get("as_given"):
+        lines.append("Global alignment: skipped, the scan already lay on the CAD as given")
     return "  \n".join(lines)
 
 
