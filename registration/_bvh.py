@@ -10,6 +10,11 @@ a side empty), leaves of at most ``LEAF`` triangles; boxes in float64. Query: de
 nearer child first, a node skipped when its box is no nearer than the best so far; each point starts
 from the previous point's triangle (scans and fits come in order). ``within``: nothing farther than
 that is looked for (face -1 then), so a fit that drops pairs beyond its gate never pays for them.
+
+Inside or outside (:meth:`TriangleTree.inside`, a closed mesh's ray parity): the triangles each of three rays
+from the point crosses (Moller-Trumbore in float64), counted through the same hierarchy; a point is inside
+where at least two of the three counts are odd (a ray through an edge or a vertex miscounts; three fixed
+directions, skew to every axis, rarely all do). Open3D's ``compute_occupancy`` did this in float32.
 """
 
 from __future__ import annotations
@@ -184,6 +189,96 @@ def query(P, T, order, lo, hi, child, start, count, limit2, nchunks):
     return face, np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
 
 
+RAYS = np.array([[0.5465, 0.6176, 0.5656], [-0.7282, 0.3943, 0.5606], [0.2461, -0.8597, 0.4476]])
+RAYS /= np.linalg.norm(RAYS, axis=1, keepdims=True)  # the parity test's directions: skew to the axes and each other
+
+
+@nb.njit(cache=True, inline="always")
+def _ray_meets(o, inv, lo, hi, node):
+    """Whether the ray o + t d, t >= 0 (inv = 1 / d, every component finite) meets the node's box."""
+    t0, t1 = 0.0, np.inf
+    for k in range(3):
+        a, b = (lo[node, k] - o[k]) * inv[k], (hi[node, k] - o[k]) * inv[k]
+        if a > b:
+            a, b = b, a
+        t0, t1 = max(t0, a), min(t1, b)
+    return t0 <= t1
+
+
+@nb.njit(cache=True, inline="always")
+def _crosses(o, d, T, f):
+    """Whether the ray o + t d, t > 0 crosses triangle f (Moller-Trumbore; a ray in its plane does not)."""
+    e1x, e1y, e1z = T[f, 1, 0] - T[f, 0, 0], T[f, 1, 1] - T[f, 0, 1], T[f, 1, 2] - T[f, 0, 2]
+    e2x, e2y, e2z = T[f, 2, 0] - T[f, 0, 0], T[f, 2, 1] - T[f, 0, 1], T[f, 2, 2] - T[f, 0, 2]
+    px, py, pz = d[1] * e2z - d[2] * e2y, d[2] * e2x - d[0] * e2z, d[0] * e2y - d[1] * e2x
+    det = e1x * px + e1y * py + e1z * pz
+    if det == 0.0:
+        return False
+    inv = 1.0 / det
+    tx, ty, tz = o[0] - T[f, 0, 0], o[1] - T[f, 0, 1], o[2] - T[f, 0, 2]
+    u = (tx * px + ty * py + tz * pz) * inv
+    if u < 0.0 or u > 1.0:
+        return False
+    qx, qy, qz = ty * e1z - tz * e1y, tz * e1x - tx * e1z, tx * e1y - ty * e1x
+    v = (d[0] * qx + d[1] * qy + d[2] * qz) * inv
+    if v < 0.0 or u + v > 1.0:
+        return False
+    return (e2x * qx + e2y * qy + e2z * qz) * inv > 0.0
+
+
+@nb.njit(cache=True)
+def _odd(o, d, T, order, lo, hi, child, start, count, stack, inv):
+    """Whether the ray o + t d (t > 0) crosses the triangles an odd number of times."""
+    for k in range(3):
+        inv[k] = 1.0 / d[k]
+    hits, top = 0, 1
+    stack[0] = 0
+    while top:
+        top -= 1
+        node = stack[top]
+        if not _ray_meets(o, inv, lo, hi, node):
+            continue
+        if count[node] > 0:
+            for t in range(start[node], start[node] + count[node]):
+                if _crosses(o, d, T, order[t]):
+                    hits += 1
+            continue
+        stack[top], stack[top + 1] = child[node], child[node] + 1
+        top += 2
+    return hits % 2 == 1
+
+
+@nb.njit(parallel=True, cache=True)
+def inside(P, T, order, lo, hi, child, start, count, rays, nchunks):
+    """Per point of P (n, 3): at least two of the three ``rays`` (3, 3), each turned to whichever of its two
+    senses leaves the mesh's box sooner (fewer boxes to cross), cross the triangles an odd number of times
+    (the third ray only when the first two disagree)."""
+    n = P.shape[0]
+    out = np.zeros(n, np.bool_)
+    step = (n + nchunks - 1) // nchunks
+    for ch in nb.prange(nchunks):
+        stack = np.empty(STACK, np.int32)
+        o, d, inv = np.empty(3), np.empty(3), np.empty(3)
+        for i in range(ch * step, min(n, (ch + 1) * step)):
+            for k in range(3):
+                o[k] = P[i, k]
+            votes = 0
+            for r in range(3):
+                ahead, back = np.inf, np.inf  # how far along +d and -d the ray leaves the root box
+                for k in range(3):
+                    g = rays[r, k]
+                    a, b = (hi[0, k] - o[k]) / g, (lo[0, k] - o[k]) / g
+                    ahead, back = min(ahead, max(a, b)), min(back, -min(a, b))
+                s = 1.0 if ahead <= back else -1.0
+                for k in range(3):
+                    d[k] = s * rays[r, k]
+                votes += _odd(o, d, T, order, lo, hi, child, start, count, stack, inv)
+                if r == 1 and votes != 1:
+                    break
+            out[i] = votes >= 2
+    return out
+
+
 class TriangleTree:
     """Exact nearest triangles of any points (see the module docstring); ``T``: (n, 3, 3) float64 triangles."""
 
@@ -200,3 +295,10 @@ class TriangleTree:
         limit2 = float(within) ** 2 if np.isfinite(within) else np.inf
         with PARALLEL:  # see _numba_cache.PARALLEL
             return query(P, self.T, *self._nodes, limit2, int(min(64, max(1, len(P) // 256))))
+
+    def inside(self, P: np.ndarray) -> np.ndarray:
+        """Whether each of the (N, 3) float64 points is inside the (closed) mesh, by ray parity (see the module
+        docstring)."""
+        P = np.ascontiguousarray(P, dtype=np.float64)
+        with PARALLEL:
+            return inside(P, self.T, *self._nodes, RAYS, int(min(64, max(1, len(P) // 64))))

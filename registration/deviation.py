@@ -9,7 +9,7 @@ every cell it reaches). Against a float64 brute force the error stays under 1e-7
 size (tests/test_deviation.py); bench/deviation.py compares the speed with CloudCompare's. The sign comes from the angle-weighted pseudo-normal of the
 closest feature (face, edge or vertex; Baerentzen & Aanaes 2005), which is exact for a closed,
 consistently wound mesh even where the closest point is an edge or a corner. On a closed mesh a
-ray-parity inside/outside test cross-checks it; points where the two disagree, whose closest
+ray-parity inside/outside test (three rays, through the same hierarchy) cross-checks it; points where the two disagree, whose closest
 point is on an open boundary, or whose offset is nearly tangent to the surface are flagged
 ``sign_uncertain``. (Where the closest point is inside a face the face normal gives the sign
 exactly, so the parity test only runs for edge and vertex closest points.)
@@ -84,8 +84,6 @@ class Surface:
     """A triangle mesh prepared for closest-point queries and signed distances."""
 
     def __init__(self, mesh: Mesh) -> None:
-        from ._o3d import o3d
-
         if len(mesh.faces) == 0:
             raise InputError("CAD mesh has no triangles", path=mesh.name or None)
         self.mesh = mesh
@@ -111,16 +109,16 @@ class Surface:
         flip = -1.0 if self.check.inverted else 1.0
         self._flip = flip
         self._vertex_pn, self._edge_pn, self._edge_boundary, self._vertex_boundary = self._pseudo_normals()
-        m = o3d()
-        self._scene = m.t.geometry.RaycastingScene()
-        self._scene.add_triangles(m.core.Tensor(Vl.astype(np.float32)), m.core.Tensor(F.astype(np.uint32)))
-        self._o3d = m
         from ._nearest import TriangleGrid  # exact float64 grid search near the surface; the hierarchy beyond
 
         self._grid: TriangleGrid | None = TriangleGrid(Vl, F)
-        self._tree = None  # registration._bvh.TriangleTree, for points beyond the grid's reach (built when first needed)
+        self._tree = None  # registration._bvh.TriangleTree: points beyond the grid's reach, ray parity (built when first needed)
         self._tiny = 1e-9 * max(float(np.linalg.norm(np.ptp(Vl, axis=0))), 1e-300)
         self._exact = self._exact_faces(mesh)
+
+    def _occupied(self, local: NDArray) -> NDArray[np.bool_]:
+        """Ray-parity inside test of local points (registration._bvh: three rays, the majority)."""
+        return self._hierarchy().inside(local)
 
     def _exact_faces(self, mesh: Mesh):
         """A STEP part's exact surfaces (registration.cad.exact), checked against its triangles."""
@@ -194,14 +192,18 @@ class Surface:
         brep, ok, margin = self._exact
         return exact_feet(np.asarray(X, dtype=np.float64), q, normals, self.face_of[face], brep, ok, margin)
 
-    def _far(self, P: NDArray, within: float = np.inf):
-        """The hierarchy's answer (registration._bvh, built on first use) for local points: face or -1
-        (nothing within ``within``), closest points, barycentric (u, v)."""
+    def _hierarchy(self):
+        """registration._bvh.TriangleTree of the (local, split) triangles, built when first needed."""
         if self._tree is None:
             from ._bvh import TriangleTree
 
             self._tree = TriangleTree(self._V[self._F])
-        face, q, W = self._tree.nearest(P, within)
+        return self._tree
+
+    def _far(self, P: NDArray, within: float = np.inf):
+        """The hierarchy's answer for local points: face or -1 (nothing within ``within``), closest points,
+        barycentric (u, v)."""
+        face, q, W = self._hierarchy().nearest(P, within)
         return face, q, W[:, 1:]
 
     def signed_distance(self, points: NDArray, *, parity_check: bool = True, closest: bool = True) -> "DeviationField":
@@ -254,8 +256,7 @@ class Surface:
             sub = np.flatnonzero(feature & (signed != 0.0))  # (signed is 0 exactly where the distance is tiny)
             for s in range(0, len(sub), CHUNK):
                 k = sub[s:s + CHUNK]
-                local = (P[k] - self.origin).astype(np.float32)
-                occ = self._scene.compute_occupancy(self._o3d.core.Tensor(local), nsamples=3).numpy() > 0.5
+                occ = self._occupied(P[k] - self.origin)
                 disagree[k[occ != (signed[k] < 0)]] = True
             uncertain |= disagree
         if not mapped:
@@ -280,7 +281,7 @@ class Surface:
             # feature is an edge or a vertex, cross-check with ray parity (3 rays, majority)
             sub = np.flatnonzero(feature & (d > self._tiny))
             if len(sub):
-                occ = self._scene.compute_occupancy(self._o3d.core.Tensor(P[sub].astype(np.float32)), nsamples=3).numpy() > 0.5
+                occ = self._occupied(P[sub])
                 disagree[sub[occ != (sg[sub] < 0)]] = True  # signed already follows the outward normal
             unc |= disagree
         if not self.check.winding_consistent:

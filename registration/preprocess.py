@@ -120,7 +120,9 @@ def roughness(points: NDArray, *, sample: int = 1500, k: int = 12, seed: int = 0
     if len(P) > max_points:
         P = P[rng.choice(len(P), size=max_points, replace=False)]
     idx = rng.choice(len(P), size=min(sample, len(P)), replace=False)
-    _, nn = nearest(Tree(P), P[idx], k=k)
+    from ._spacing import k_nearest  # (the KD-tree's neighbours by a sweep: no tree, no Open3D to import)
+
+    _, nn = k_nearest(P, idx, k)
     Q = P[nn] - P[nn].mean(axis=1, keepdims=True)
     lam = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", Q, Q) / k)[:, 0]
     return float(np.sqrt(np.median(np.maximum(lam, 0.0)) * k / (k - 3)))

@@ -74,3 +74,19 @@ def test_degenerate_triangles_answer_with_their_edges():
     face, q, w = TriangleTree(segment).nearest(P)
     np.testing.assert_allclose(np.linalg.norm(P - q, axis=1), want, atol=1e-12)
     assert face.tolist() == [0, 0, 0, 1, 1]
+
+
+@pytest.mark.parametrize("name", ["featuretype.STL", "idler_riser.STL"])
+def test_ray_parity_is_the_winding_number(rng, name):
+    """The hierarchy's inside test (three rays, the majority) against the generalized winding number of a
+    closed mesh, on points all through its box and close to its surface."""
+    cad = load_mesh(SAMPLES / "cad" / name)
+    V, F = cad.vertices, cad.faces
+    lo, hi = V.min(0), V.max(0)
+    near = cad.sample_points(float(np.sqrt(cad.area / 400)), seed=4).points[:400]
+    P = np.vstack([rng.uniform(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo), (600, 3)),
+                   near + rng.normal(scale=1e-3 * np.ptp(V), size=near.shape)])
+    want = brute.winding_number(P, V, F) > 0.5
+    got = TriangleTree(V[F]).inside(P)
+    assert want.any() and (~want).any()
+    np.testing.assert_array_equal(got, want)

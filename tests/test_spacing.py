@@ -58,3 +58,19 @@ def test_measure_spacing_is_the_same_by_either_path(bunny, rng, monkeypatch):
     monkeypatch.delitem(sys.modules, "registration._jit")
     for k, P in clouds.items():
         assert measure_spacing(P) == swept[k], k
+
+
+def test_k_nearest_are_the_brute_force_ones():
+    """The sweep's k nearest points (the point itself first) have the brute force's distances, on a scan and on
+    a regular grid (ties everywhere: the sets may differ there, never the distances)."""
+    from registration._spacing import k_nearest
+
+    grid = np.stack(np.meshgrid(*(np.arange(12.0),) * 3), -1).reshape(-1, 3)
+    scan = np.random.default_rng(3).normal(size=(3000, 3)) * [30.0, 10.0, 0.2]
+    for P in (scan, grid):
+        q = np.random.default_rng(0).choice(len(P), 200, replace=False)
+        d, i = k_nearest(P, q, 12)
+        full = np.sort(np.linalg.norm(P[q][:, None] - P[None], axis=2), axis=1)[:, :12]
+        np.testing.assert_allclose(d, full, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(P[i] - P[q][:, None], axis=2), d, rtol=0, atol=1e-12)
+        assert np.array_equal(i[:, 0], q)  # (no duplicates here: each point is its own nearest)
