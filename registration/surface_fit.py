@@ -325,7 +325,8 @@ def _doubt(fit: SurfaceFit, A: NDArray, air: float = 0.0) -> str | None:
             f" ({on:.0%} of those not isolated in the air)" if air > 0 else "")
     from .preprocess import roughness
 
-    sigma, noise = fit.kernel_scale / 4.685, roughness(A)
+    # (a noise-free scan, points sampled on planes, has no roughness at all: its noise is taken as the arithmetic's)
+    sigma, noise = fit.kernel_scale / 4.685, max(roughness(A), 1e-7 * float(np.linalg.norm(np.ptp(A, axis=0))), 1e-300)
     if sigma > RECHECK_NOISE * noise:
         return f"fit residuals (sigma {sigma:.3g}) {sigma / noise:.0f}x the scan's own noise ({noise:.3g})"
     return None

@@ -345,3 +345,19 @@ def test_face_turns_are_half_turns_about_the_main_face_directions():
         w, vecs = np.linalg.eigh(T[:3, :3])
         axes.add(int(np.argmax(np.abs(vecs[:, np.argmax(w)]))))  # the axis: eigenvalue +1
     assert axes == {0, 1, 2}
+
+
+def test_a_noise_free_scan_has_a_noise_floor_not_a_division_by_zero():
+    """Points sampled exactly on a block's planes have no roughness at all: the doubt rule compares the fit with
+    the arithmetic's noise instead (it divided by zero and raised), in the CAD's frame and moved off it."""
+    import trimesh
+
+    block = trimesh.util.concatenate([trimesh.creation.box((40.0, 20.0, 10.0)), trimesh.creation.box(
+        (10.0, 10.0, 10.0), transform=trimesh.transformations.translation_matrix((15.0, 5.0, 10.0)))])
+    cad = Mesh(np.asarray(block.vertices, float), np.asarray(block.faces))
+    P = np.asarray(trimesh.sample.sample_surface(block, 4000, seed=0)[0], dtype=np.float64)
+    M = make_transform(random_rotation(np.random.default_rng(2)), (30.0, -20.0, 15.0))
+    for Q in (P, apply(M, P)):
+        r = _run(cad, Q, features=False)
+        assert r.status == "ok" and r.verdict == "pass", r.reason
+        assert np.abs(r.deviations).max() < 1e-6

@@ -57,3 +57,12 @@ def test_rejudge_changes_the_verdict_not_the_deviations(bunny):
     assert "[-0.01, 0.01]" in wide.reason and wide.config.pass_pct == 95.0 and len(wide.regions) <= len(r.regions)
     with pytest.raises(ParameterError):
         rejudge(r, 0.01)
+
+
+def test_the_ui_warm_up_runs_the_global_alignment():
+    """The tab's warm-up inspection must take the path a real scan takes (global alignment, then the fit), not
+    the shortcut of a scan already on the CAD, or the first real inspection pays Open3D's first calls."""
+    from app.ui.app import _warm_inspection
+
+    r = _warm_inspection()
+    assert r.ok and r.alignment is not None and "as_given" not in r.symmetry, r.reason

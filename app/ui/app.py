@@ -91,8 +91,9 @@ def _warm_up() -> None:
         pass
 
 
-def _warm_inspection() -> None:
-    """One small inspection (4,000 points on an L-shaped block, no features): the first calls into
+def _warm_inspection():
+    """One small inspection (4,000 points on an L-shaped block, no features, the scan turned and moved off the
+    CAD so that the global alignment runs: a scan already on the CAD would skip it): the first calls into
     Open3D's FPFH, RANSAC and normals, the KD-trees and the surface's kernels are paid here, not by the
     tab's first inspection (a 1 M-point scan's early map 2.7-3.0 s -> 1.8-2.4 s after Run, in a script)."""
     import trimesh
@@ -100,12 +101,16 @@ def _warm_inspection() -> None:
     from registration import Mesh
     from registration.deviation import Tolerance
     from registration.inspect import InspectConfig, inspect
+    from registration.transforms import apply, make_transform
 
     block = trimesh.util.concatenate([trimesh.creation.box((40.0, 20.0, 10.0)), trimesh.creation.box(
         (10.0, 10.0, 10.0), transform=trimesh.transformations.translation_matrix((15.0, 5.0, 10.0)))])
     points, _ = trimesh.sample.sample_surface(block, 4000, seed=0)
-    inspect(np.asarray(points, dtype=np.float64), Mesh(np.asarray(block.vertices, float), np.asarray(block.faces)),
-            config=InspectConfig(Tolerance.symmetric(0.1), features=False))
+    c, s = np.cos(np.radians(40.0)), np.sin(np.radians(40.0))
+    moved = apply(make_transform(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), (30.0, -20.0, 15.0)),
+                  np.asarray(points, dtype=np.float64))
+    return inspect(moved, Mesh(np.asarray(block.vertices, float), np.asarray(block.faces)),
+                   config=InspectConfig(Tolerance.symmetric(0.1), features=False))
 
 
 def _default_production_dir() -> Path:
