@@ -3,7 +3,8 @@
 The grid of :mod:`registration._nearest` answers points within its radius of the surface; this
 answers the rest (a scan point off the part, a pose still far from the fit), in float64 like the
 grid (Ericson's closest point on a triangle, :func:`registration._nearest.closest`), where Open3D's
-BVH (``RaycastingScene.compute_closest_points``) worked in float32 and took ~3 us a point here.
+BVH (``RaycastingScene.compute_closest_points``) worked in float32; about as fast as it on points with no
+bound, faster where ``within`` prunes (docs/benchmarks.md).
 
 Build: nodes split at the middle of their centroids' longest extent (at the median when that leaves
 a side empty), leaves of at most ``LEAF`` triangles; boxes in float64. Query: depth first, the

@@ -5,7 +5,7 @@ only tests the triangles of its own cell, in float64 (Ericson's closest point on
 skipping those whose bounding sphere is already farther than the best so far and starting from the
 previous point's triangle (scans come in scan-line order). Any triangle closer than ``r`` to a
 point is in that point's cell, so every answer below ``r`` is exact; points with nothing within
-``r`` (or outside the grid) get face -1 and are left to the caller's fallback (Open3D's BVH).
+``r`` (or outside the grid) get face -1 and are left to the caller's fallback (registration._bvh).
 """
 
 from __future__ import annotations

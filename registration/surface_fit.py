@@ -195,7 +195,10 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
         A = P if len(P) <= ALIGN_POINTS else P[random_subset(len(P), ALIGN_POINTS, seed)]
         seen = A  # (every point of the subset, strays included: A may lose its isolated points below)
         n_all = len(A)
+        say("align", 0.04, "checking whether the scan already lies on the CAD as given")
         given = _as_given(P, A, surface, config=config, seed=seed)
+        if given is not None:
+            say("fit", 0.55, "the scan already lies on the CAD: fitted where it lies, no global alignment")
     if T_init is None and given is None:
         say("align", 0.05, "global alignment to the CAD")
         alignment = align(A, cad, config=config.align, seed=seed, on_progress=lambda st, f, m: say("align", 0.05 + 0.45 * f, m))

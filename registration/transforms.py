@@ -53,7 +53,8 @@ def apply_in_place(T: Transform, points: NDArray, *, block: int = 1 << 18) -> ND
     """:func:`apply` written over ``points`` itself (a writable float64 (N, 3) array, a view included); returns
     ``points``. No second array the size of the cloud: at ten million points that is 240 MB, and on this
     project's virtual machines the first touch of fresh pages cost ~0.4 s, six times the product. From
-    ``block`` rows on, one compiled pass on every core (registration._rows); below, numpy through a buffer."""
+    ``block`` rows on (C-ordered or strided rows), one compiled pass on every core (registration._rows); else
+    numpy, ``block`` rows at a time (a Fortran-ordered array: the compiled pass is not warmed for it)."""
     from .errors import ParameterError
 
     if not (isinstance(points, np.ndarray) and points.dtype == np.float64 and points.ndim == 2 and points.shape[1] == 3
@@ -65,10 +66,11 @@ def apply_in_place(T: Transform, points: NDArray, *, block: int = 1 << 18) -> ND
 
         move_rows(points, R, t)
         return points
-    if len(points):
-        moved = points @ R.T
+    for s in range(0, len(points), block):
+        rows = points[s:s + block]
+        moved = rows @ R.T
         moved += t
-        points[...] = moved
+        rows[...] = moved
     return points
 
 
