@@ -86,7 +86,9 @@ def warm() -> dict[str, int]:
     Surface(Mesh(V, F, "warm")).signed_distance(np.random.default_rng(0).random((64, 3)) * 0.5)
     from . import _bvh
 
-    _bvh.TriangleTree(V[F]).nearest(np.random.default_rng(0).random((64, 3)) * 5.0, 2.0)
+    tree = _bvh.TriangleTree(V[F])
+    tree.nearest(np.random.default_rng(0).random((64, 3)) * 5.0, 2.0)
+    tree.inside(np.random.default_rng(0).random((64, 3)))
     _fixed.format_rows(np.array([[1.5, -2.25, 3.0, 0.001]]))
     _fixed.column_decimals(np.array([[1.5, -2.25, 3.0]]))
     _fixed.RowText([1, 2, 1, 3], 4).pieces(np.array([[1.5, -2.25, 3.0, 0.001]]))
@@ -109,6 +111,7 @@ def warm() -> dict[str, int]:
 
     _cluster.radius_groups(np.array([[0.0, 0, 0], [0.5, 0, 0], [3.0, 0, 0]]), 1.0)
     _spacing.nearest_other_distances(np.array([[0.0, 0, 0], [0.5, 0, 0], [3.0, 0, 0]]), np.array([0, 2]))
+    _spacing.k_nearest(np.array([[0.0, 0, 0], [0.5, 0, 0], [3.0, 0, 0]]), np.array([0, 2]), 2)
 
     _raster.splat_indices(np.array([0, 1]), np.array([1, 0]), np.array([0.5, 0.25]), 2, 3, 2)
     from . import _rows
@@ -121,8 +124,9 @@ def warm() -> dict[str, int]:
     kernels["raster.nearest_cover"] = _raster.nearest_cover
     kernels["cluster._join"] = _cluster._join
     kernels["spacing.nearest_other"] = _spacing.nearest_other
+    kernels["spacing.nearest_k"] = _spacing.nearest_k
     kernels["rows.move"] = _rows._move
-    kernels.update({f"bvh.{k}": getattr(_bvh, k) for k in ("build", "query")})
+    kernels.update({f"bvh.{k}": getattr(_bvh, k) for k in ("build", "query", "inside")})
     kernels.update({f"order.{k}": getattr(_order, k) for k in ("moments", "centred_squares", "select", "kth", "_histogram", "_binned")})
     return {k: int(sum(f.stats.cache_misses.values())) for k, f in kernels.items()}
 
