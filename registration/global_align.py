@@ -1,4 +1,4 @@
-"""Global alignment: FPFH correspondences + RANSAC (Open3D, seeded), several hypotheses, each
+"""Global alignment: FPFH correspondences + RANSAC (ours, seeded: registration.ransac), several hypotheses, each
 verified by a short ICP; the best kept and the runner-up remembered to detect ambiguity."""
 
 from __future__ import annotations
@@ -10,12 +10,15 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from ._blas import one_thread
 from ._o3d import cloud as _pc
 from ._o3d import o3d
 from .config import AlignConfig, Convergence, IcpLevel
 from .features import to_o3d_feature
 from .icp import refine_level, kernel_weights
 from .neighbors import CloudLevel, nearest
+from .ransac import mutual_matches
+from .ransac import ransac as _ransac
 from .transforms import Transform, apply, pose_error
 
 
@@ -62,27 +65,24 @@ def score(src: CloudLevel, tgt: CloudLevel, T: Transform, dist: float) -> float:
     return float(w.mean())
 
 
-def ransac(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, distance: float, seed: int, cfg: AlignConfig):
-    """One seeded Open3D RANSAC run on mutual FPFH matches with edge-length and distance checkers."""
-    m = o3d()
-    R = m.pipelines.registration
-    m.utility.random.seed(int(seed) % (2**31))
-    return R.registration_ransac_based_on_feature_matching(
-        _pc(src.points, src.normals), _pc(tgt.points, tgt.normals), to_o3d_feature(F_src), to_o3d_feature(F_tgt),
-        True, distance, R.TransformationEstimationPointToPoint(False), 3,
-        [R.CorrespondenceCheckerBasedOnEdgeLength(0.9), R.CorrespondenceCheckerBasedOnDistance(distance)],
-        R.RANSACConvergenceCriteria(cfg.ransac_max_iterations, cfg.ransac_confidence),
-    )
+def ransac(src: CloudLevel, tgt: CloudLevel, matches: NDArray, *, distance: float, seed: int, cfg: AlignConfig):
+    """One seeded run of our RANSAC (registration.ransac) on the mutual FPFH matches: (T, fitness, inlier matches)."""
+    with one_thread():
+        r = _ransac(src.points, tgt.points, matches, distance=distance, seed=seed, max_iterations=cfg.ransac_max_iterations,
+                    confidence=cfg.ransac_confidence, tgt_tree=tgt.tree)
+    return r.T_target_source, r.fitness, r.inlier_matches
 
 
 def fgr(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, distance: float, seed: int, cfg: AlignConfig):
     """Fast Global Registration (Zhou, Park, Koltun 2016; Open3D) on the FPFH matches: a graduated
-    Geman-McClure objective over all matches, no sampling (``seed`` only orders nothing here)."""
+    Geman-McClure objective over all matches, no sampling (``seed`` only orders nothing here):
+    (T, fitness, correspondences)."""
     m = o3d()
     R = m.pipelines.registration
     opt = R.FastGlobalRegistrationOption(maximum_correspondence_distance=distance, iteration_number=64)
-    return R.registration_fgr_based_on_feature_matching(
+    r = R.registration_fgr_based_on_feature_matching(
         _pc(src.points, src.normals), _pc(tgt.points, tgt.normals), to_o3d_feature(F_src), to_o3d_feature(F_tgt), opt)
+    return np.asarray(r.transformation, dtype=np.float64), float(r.fitness), len(r.correspondence_set)
 
 
 FeatureSource = Callable[[float], tuple[CloudLevel, CloudLevel, NDArray, NDArray]]
@@ -105,6 +105,7 @@ def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, 
         return _certified(features_at, V, level, dist, seed, t0)
     ext = float(np.linalg.norm(np.ptp(src.points, axis=0)))
     hyps: list[Hypothesis] = []
+    matches: dict[float, NDArray] = {}
     # with FGR, its (deterministic) answer comes first, then the seeded RANSAC runs as always: it is
     # one more proposer, checked by them (FGR alone lands wrong poses on 3DMatch that pass the checks)
     runs = [("fgr", -1)] * (cfg.global_method == "fgr") + [("ransac", h) for h in range(cfg.hypotheses)]
@@ -112,13 +113,15 @@ def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, 
         s = seed * 7919 + h if h >= 0 else -1  # -1: the FGR run (no seed)
         v = V if h % 2 == 0 or h < 0 else 1.5 * V
         s_lv, t_lv, F_src, F_tgt = features_at(v)
-        propose = fgr if kind == "fgr" else ransac
-        r = propose(s_lv, t_lv, F_src, F_tgt, distance=cfg.ransac_distance_factor * v, seed=s, cfg=cfg)
-        T0 = np.asarray(r.transformation, dtype=np.float64)
+        if kind == "fgr":
+            T0, fit, n_in = fgr(s_lv, t_lv, F_src, F_tgt, distance=cfg.ransac_distance_factor * v, seed=s, cfg=cfg)
+        else:
+            if v not in matches:  # the runs at one voxel share its matches
+                with one_thread():
+                    matches[v] = mutual_matches(F_src, F_tgt)
+            T0, fit, n_in = ransac(s_lv, t_lv, matches[v], distance=cfg.ransac_distance_factor * v, seed=s, cfg=cfg)
         T, rep = refine_level(src, tgt, T0, level, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())
-        hyps.append(
-            Hypothesis(T, s, v, float(r.fitness), len(r.correspondence_set), score(src, tgt, T, dist), rep.fitness, rep.inlier_rmse)
-        )
+        hyps.append(Hypothesis(T, s, v, fit, n_in, score(src, tgt, T, dist), rep.fitness, rep.inlier_rmse))
         # Independent runs that land on the same best pose confirm it: stop early. (Runs that
         # found other poses stay in the list: the caller compares the best of them.)
         best = max(hyps, key=lambda x: x.score)
