@@ -108,13 +108,8 @@ class AlignConfig:
     normal_radius_factor: float = 2.0
     fpfh_radius_factor: float = 5.0
     ransac_distance_factor: float = 1.5
-    # Our RANSAC (registration.ransac) counts a draw on the matches, so draws are cheap. Its stopping rule assumes that
-    # every draw of three right matches passes the checks and beats every wrong pose; on hard pairs few do, so the
-    # nominal confidence is set far stricter than it reads. Right poses in 156 runs on the bunny and 3DMatch pairs
-    # of bench/align.py (Open3D's RANSAC at 0.999 / 100,000: 109 in 7.0 s): 0.999: 101 in 1.9 s; 0.99999: 108 in
-    # 1.7 s; 1 - 1e-12: 116 in 2.0 s (at 100,000 draws: 119 in 2.6 s).
-    ransac_max_iterations: int = 50_000
-    ransac_confidence: float = 1.0 - 1e-12
+    ransac_max_iterations: int = 25_000
+    ransac_confidence: float = 0.95
     # independent hypotheses, and outlier removal before the features
     hypotheses: int = 4
     agreeing_hypotheses: int = 2

@@ -1,4 +1,4 @@
-"""Global alignment: FPFH correspondences + RANSAC (ours, seeded: registration.ransac), several hypotheses, each
+"""Global alignment: FPFH correspondences + RANSAC (Open3D, seeded), several hypotheses, each
 verified by a short ICP; the best kept and the runner-up remembered to detect ambiguity."""
 
 from __future__ import annotations
@@ -10,15 +10,12 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from ._blas import one_thread
 from ._o3d import cloud as _pc
 from ._o3d import o3d
 from .config import AlignConfig, Convergence, IcpLevel
-from .features import to_o3d_feature
+from .features import mutual_matches, to_o3d_feature
 from .icp import refine_level, kernel_weights
 from .neighbors import CloudLevel, nearest
-from .ransac import mutual_matches
-from .ransac import ransac as _ransac
 from .transforms import Transform, apply, pose_error
 
 
@@ -66,23 +63,27 @@ def score(src: CloudLevel, tgt: CloudLevel, T: Transform, dist: float) -> float:
 
 
 def ransac(src: CloudLevel, tgt: CloudLevel, matches: NDArray, *, distance: float, seed: int, cfg: AlignConfig):
-    """One seeded run of our RANSAC (registration.ransac) on the mutual FPFH matches: (T, fitness, inlier matches)."""
-    with one_thread():
-        r = _ransac(src.points, tgt.points, matches, distance=distance, seed=seed, max_iterations=cfg.ransac_max_iterations,
-                    confidence=cfg.ransac_confidence, tgt_tree=tgt.tree)
-    return r.T_target_source, r.fitness, r.inlier_matches
+    """One seeded Open3D RANSAC run on the mutual FPFH matches (registration.features.mutual_matches: the set its
+    feature-matching call would build, built once per voxel) with edge-length and distance checkers."""
+    m = o3d()
+    R = m.pipelines.registration
+    m.utility.random.seed(int(seed) % (2**31))
+    return R.registration_ransac_based_on_correspondence(
+        _pc(src.points, src.normals), _pc(tgt.points, tgt.normals), m.utility.Vector2iVector(matches),
+        distance, R.TransformationEstimationPointToPoint(False), 3,
+        [R.CorrespondenceCheckerBasedOnEdgeLength(0.9), R.CorrespondenceCheckerBasedOnDistance(distance)],
+        R.RANSACConvergenceCriteria(cfg.ransac_max_iterations, cfg.ransac_confidence),
+    )
 
 
 def fgr(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, distance: float, seed: int, cfg: AlignConfig):
     """Fast Global Registration (Zhou, Park, Koltun 2016; Open3D) on the FPFH matches: a graduated
-    Geman-McClure objective over all matches, no sampling (``seed`` only orders nothing here):
-    (T, fitness, correspondences)."""
+    Geman-McClure objective over all matches, no sampling (``seed`` only orders nothing here)."""
     m = o3d()
     R = m.pipelines.registration
     opt = R.FastGlobalRegistrationOption(maximum_correspondence_distance=distance, iteration_number=64)
-    r = R.registration_fgr_based_on_feature_matching(
+    return R.registration_fgr_based_on_feature_matching(
         _pc(src.points, src.normals), _pc(tgt.points, tgt.normals), to_o3d_feature(F_src), to_o3d_feature(F_tgt), opt)
-    return np.asarray(r.transformation, dtype=np.float64), float(r.fitness), len(r.correspondence_set)
 
 
 FeatureSource = Callable[[float], tuple[CloudLevel, CloudLevel, NDArray, NDArray]]
@@ -114,14 +115,16 @@ def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, 
         v = V if h % 2 == 0 or h < 0 else 1.5 * V
         s_lv, t_lv, F_src, F_tgt = features_at(v)
         if kind == "fgr":
-            T0, fit, n_in = fgr(s_lv, t_lv, F_src, F_tgt, distance=cfg.ransac_distance_factor * v, seed=s, cfg=cfg)
+            r = fgr(s_lv, t_lv, F_src, F_tgt, distance=cfg.ransac_distance_factor * v, seed=s, cfg=cfg)
         else:
             if v not in matches:  # the runs at one voxel share its matches
-                with one_thread():
-                    matches[v] = mutual_matches(F_src, F_tgt)
-            T0, fit, n_in = ransac(s_lv, t_lv, matches[v], distance=cfg.ransac_distance_factor * v, seed=s, cfg=cfg)
+                matches[v] = mutual_matches(F_src, F_tgt)
+            r = ransac(s_lv, t_lv, matches[v], distance=cfg.ransac_distance_factor * v, seed=s, cfg=cfg)
+        T0 = np.asarray(r.transformation, dtype=np.float64)
         T, rep = refine_level(src, tgt, T0, level, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())
-        hyps.append(Hypothesis(T, s, v, fit, n_in, score(src, tgt, T, dist), rep.fitness, rep.inlier_rmse))
+        hyps.append(
+            Hypothesis(T, s, v, float(r.fitness), len(r.correspondence_set), score(src, tgt, T, dist), rep.fitness, rep.inlier_rmse)
+        )
         # Independent runs that land on the same best pose confirm it: stop early. (Runs that
         # found other poses stay in the list: the caller compares the best of them.)
         best = max(hyps, key=lambda x: x.score)
