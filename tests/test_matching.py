@@ -2,6 +2,7 @@
 matches as the brute force finds them, and the RANSAC on them landing the real bunny."""
 
 import numpy as np
+import pytest
 
 from registration import AlignConfig, prepare
 from registration.pipeline import choose_voxel
@@ -69,3 +70,22 @@ def test_open3d_s_ransac_on_our_matches_lands_the_bunny_from_a_random_pose(bunny
     rot, trans = pose_error(np.asarray(r.transformation), truth)
     assert rot < 5.0 and trans < 2 * V
     assert r.fitness > 0.5
+
+
+def test_one_blas_thread_inside_the_block_and_the_count_restored_after():
+    from registration import _blas
+
+    kind, how = _blas._controller()
+    if kind != "openblas":
+        pytest.skip(f"numpy's BLAS here is not an OpenBLAS found in the process ({kind})")
+    get, put = how
+    before = int(get())
+    with _blas.one_thread():
+        assert int(get()) == 1
+        with _blas.one_thread():  # nested: still one, and the outer block's own restore still right
+            assert int(get()) == 1
+        assert int(get()) == 1
+    assert int(get()) == before
+    with pytest.raises(ValueError), _blas.one_thread():
+        raise ValueError("an error in the block")
+    assert int(get()) == before
