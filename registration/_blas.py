@@ -61,8 +61,8 @@ def _controller():
 
 @contextlib.contextmanager
 def one_thread():
-    """A context in which numpy's BLAS runs on one thread (a no-op where no BLAS is found)."""
-    import numpy  # noqa: F401  # its BLAS must be loaded to be found
+    """A context in which numpy's BLAS runs on one thread (a no-op where no BLAS is found; numpy, loaded by then, has
+    loaded its BLAS)."""
 
     with _lock:
         kind, how = _controller()
