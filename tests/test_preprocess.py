@@ -83,7 +83,7 @@ def test_explicit_voxel_wins(bunny):
     assert choose_voxel(s, t, AlignConfig(voxel_size=0.004)) == 0.004
 
 
-@pytest.mark.parametrize("k", [1, 3])
+@pytest.mark.parametrize("k", [1, 3, 30])
 def test_the_tree_answers_as_scipys_kd_tree_does(rng, k):
     """registration.neighbors.Tree (Open3D's search) against scipy's cKDTree, the reference: the same
     distances and neighbours, inf and index N beyond the bound and past the last point, the same shapes;
@@ -95,16 +95,17 @@ def test_the_tree_answers_as_scipys_kd_tree_does(rng, k):
     P = rng.random((2000, 3))
     Q = np.vstack([P[:300] + rng.normal(0, 0.01, (300, 3)), rng.random((200, 3)) + 3.0])  # the last 200 far away
     ours, ref = Tree(P), cKDTree(P)
-    for bound in (np.inf, 0.02):
+    for bound in (np.inf, 0.02, 0.3, 1e6, 0.0):  # a finite bound: Open3D's hybrid search; none: its k-nearest search
         d, i = ours.query(Q, k=k, distance_upper_bound=bound)
         d_ref, i_ref = ref.query(Q, k=k, distance_upper_bound=bound)
         assert d.shape == d_ref.shape and i.shape == i_ref.shape
         np.testing.assert_allclose(d, d_ref, rtol=1e-12, atol=1e-15)
         assert np.array_equal(i, i_ref)
-    d, i = Tree(P[:2]).query(Q[:5], k=4)  # more neighbours asked than points
-    d_ref, i_ref = cKDTree(P[:2]).query(Q[:5], k=4)
-    np.testing.assert_allclose(d, d_ref)
-    np.testing.assert_array_equal(i, i_ref)
+    for bound in (np.inf, 0.5):
+        d, i = Tree(P[:2]).query(Q[:5], k=4, distance_upper_bound=bound)  # more neighbours asked than points
+        d_ref, i_ref = cKDTree(P[:2]).query(Q[:5], k=4, distance_upper_bound=bound)
+        np.testing.assert_allclose(d, d_ref)
+        np.testing.assert_array_equal(i, i_ref)
     assert ours.query(np.empty((0, 3)), k=k)[0].shape == ref.query(np.empty((0, 3)), k=k)[0].shape
     assert sorted(ours.query_ball_point(P[0], 0.05)) == sorted(ref.query_ball_point(P[0], 0.05))
 
