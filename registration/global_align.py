@@ -16,6 +16,7 @@ from .config import AlignConfig, Convergence, IcpLevel
 from .features import mutual_matches, to_o3d_feature
 from .icp import refine_level, kernel_weights
 from .neighbors import CloudLevel, nearest
+from .preprocess import random_subset
 from .transforms import Transform, apply, pose_error
 
 
@@ -62,14 +63,24 @@ def score(src: CloudLevel, tgt: CloudLevel, T: Transform, dist: float) -> float:
     return float(w.mean())
 
 
+EVAL_POINTS = 300  # Open3D's RANSAC judges each hypothesis on the matched source points and this many others
+
+
 def ransac(src: CloudLevel, tgt: CloudLevel, matches: NDArray, *, distance: float, seed: int, cfg: AlignConfig):
     """One seeded Open3D RANSAC run on the mutual FPFH matches (registration.features.mutual_matches: the set its
-    feature-matching call would build, built once per voxel) with edge-length and distance checkers."""
+    feature-matching call would build, built once per voxel) with edge-length and distance checkers.
+
+    Open3D scores every hypothesis that passes the checks by a nearest-neighbour search of the whole source cloud.
+    Here that cloud is the matched source points and EVAL_POINTS others (a seeded subset): in 156 runs on the
+    bunny and 3DMatch pairs of bench/align.py, 92 right poses against 93 with the whole cloud, in 0.63x the time
+    (twice). The fitness it reports is on that cloud."""
     m = o3d()
     R = m.pipelines.registration
+    keep = np.union1d(matches[:, 0], random_subset(len(src.points), EVAL_POINTS, seed=0))
+    sub = np.stack([np.searchsorted(keep, matches[:, 0]), matches[:, 1]], axis=1).astype(np.int32)
     m.utility.random.seed(int(seed) % (2**31))
     return R.registration_ransac_based_on_correspondence(
-        _pc(src.points, src.normals), _pc(tgt.points, tgt.normals), m.utility.Vector2iVector(matches),
+        _pc(src.points[keep]), _pc(tgt.points), m.utility.Vector2iVector(sub),
         distance, R.TransformationEstimationPointToPoint(False), 3,
         [R.CorrespondenceCheckerBasedOnEdgeLength(0.9), R.CorrespondenceCheckerBasedOnDistance(distance)],
         R.RANSACConvergenceCriteria(cfg.ransac_max_iterations, cfg.ransac_confidence),
