@@ -13,10 +13,9 @@ from numpy.typing import NDArray
 from ._o3d import cloud as _pc
 from ._o3d import o3d
 from .config import AlignConfig, Convergence, IcpLevel
-from .features import mutual_matches, to_o3d_feature
+from .features import to_o3d_feature
 from .icp import refine_level, kernel_weights
 from .neighbors import CloudLevel, nearest
-from .preprocess import random_subset
 from .transforms import Transform, apply, pose_error
 
 
@@ -63,25 +62,14 @@ def score(src: CloudLevel, tgt: CloudLevel, T: Transform, dist: float) -> float:
     return float(w.mean())
 
 
-EVAL_POINTS = 300  # Open3D's RANSAC judges each hypothesis on the matched source points and this many others
-
-
-def ransac(src: CloudLevel, tgt: CloudLevel, matches: NDArray, *, distance: float, seed: int, cfg: AlignConfig):
-    """One seeded Open3D RANSAC run on the mutual FPFH matches (registration.features.mutual_matches: the set its
-    feature-matching call would build, built once per voxel) with edge-length and distance checkers.
-
-    Open3D scores every hypothesis that passes the checks by a nearest-neighbour search of the whole source cloud.
-    Here that cloud is the matched source points and EVAL_POINTS others (a seeded subset): in 156 runs on the
-    bunny and 3DMatch pairs of bench/align.py, 92 right poses against 93 with the whole cloud, in 0.63x the time
-    (twice). The fitness it reports is on that cloud."""
+def ransac(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, distance: float, seed: int, cfg: AlignConfig):
+    """One seeded Open3D RANSAC run on mutual FPFH matches with edge-length and distance checkers."""
     m = o3d()
     R = m.pipelines.registration
-    keep = np.union1d(matches[:, 0], random_subset(len(src.points), EVAL_POINTS, seed=0))
-    sub = np.stack([np.searchsorted(keep, matches[:, 0]), matches[:, 1]], axis=1).astype(np.int32)
     m.utility.random.seed(int(seed) % (2**31))
-    return R.registration_ransac_based_on_correspondence(
-        _pc(src.points[keep]), _pc(tgt.points), m.utility.Vector2iVector(sub),
-        distance, R.TransformationEstimationPointToPoint(False), 3,
+    return R.registration_ransac_based_on_feature_matching(
+        _pc(src.points, src.normals), _pc(tgt.points, tgt.normals), to_o3d_feature(F_src), to_o3d_feature(F_tgt),
+        True, distance, R.TransformationEstimationPointToPoint(False), 3,
         [R.CorrespondenceCheckerBasedOnEdgeLength(0.9), R.CorrespondenceCheckerBasedOnDistance(distance)],
         R.RANSACConvergenceCriteria(cfg.ransac_max_iterations, cfg.ransac_confidence),
     )
@@ -117,7 +105,6 @@ def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, 
         return _certified(features_at, V, level, dist, seed, t0)
     ext = float(np.linalg.norm(np.ptp(src.points, axis=0)))
     hyps: list[Hypothesis] = []
-    matches: dict[float, NDArray] = {}
     # with FGR, its (deterministic) answer comes first, then the seeded RANSAC runs as always: it is
     # one more proposer, checked by them (FGR alone lands wrong poses on 3DMatch that pass the checks)
     runs = [("fgr", -1)] * (cfg.global_method == "fgr") + [("ransac", h) for h in range(cfg.hypotheses)]
@@ -125,12 +112,8 @@ def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, 
         s = seed * 7919 + h if h >= 0 else -1  # -1: the FGR run (no seed)
         v = V if h % 2 == 0 or h < 0 else 1.5 * V
         s_lv, t_lv, F_src, F_tgt = features_at(v)
-        if kind == "fgr":
-            r = fgr(s_lv, t_lv, F_src, F_tgt, distance=cfg.ransac_distance_factor * v, seed=s, cfg=cfg)
-        else:
-            if v not in matches:  # the runs at one voxel share its matches
-                matches[v] = mutual_matches(F_src, F_tgt)
-            r = ransac(s_lv, t_lv, matches[v], distance=cfg.ransac_distance_factor * v, seed=s, cfg=cfg)
+        propose = fgr if kind == "fgr" else ransac
+        r = propose(s_lv, t_lv, F_src, F_tgt, distance=cfg.ransac_distance_factor * v, seed=s, cfg=cfg)
         T0 = np.asarray(r.transformation, dtype=np.float64)
         T, rep = refine_level(src, tgt, T0, level, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())
         hyps.append(
