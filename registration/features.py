@@ -24,4 +24,3 @@ def to_o3d_feature(F: NDArray):
     f = o3d().pipelines.registration.Feature()
     f.data = np.ascontiguousarray(F.T, dtype=np.float64)
     return f
-

@@ -95,7 +95,7 @@ def test_the_tree_answers_as_scipys_kd_tree_does(rng, k):
     P = rng.random((2000, 3))
     Q = np.vstack([P[:300] + rng.normal(0, 0.01, (300, 3)), rng.random((200, 3)) + 3.0])  # the last 200 far away
     ours, ref = Tree(P), cKDTree(P)
-    for bound in (np.inf, 0.02, 0.3, 1e6, 0.0):  # a finite bound: Open3D's hybrid search; none: its k-nearest search
+    for bound in (np.inf, 0.02, 0.3, 1e6, 0.0):  # none, tight, loose, beyond the cloud, nothing within
         d, i = ours.query(Q, k=k, distance_upper_bound=bound)
         d_ref, i_ref = ref.query(Q, k=k, distance_upper_bound=bound)
         assert d.shape == d_ref.shape and i.shape == i_ref.shape
