@@ -105,7 +105,7 @@ def _library(fn):
 
 class _Model(BaseModel):
     # extra fields are ignored, not refused: a multipart form also carries the uploaded files
-    model_config = ConfigDict(frozen=True, populate_by_name=True)
+    model_config = ConfigDict(frozen=True, populate_by_name=True, defer_build=True)
 
 
 class _Init(_Model):

@@ -14,6 +14,7 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from ._blas import single_blas
 from .config import AlignConfig, IcpLevel
 from .errors import InputError
 from .features import fpfh
@@ -137,6 +138,7 @@ def default_levels(voxel: float, finest: float) -> tuple[IcpLevel, ...]:
     return tuple(IcpLevel(voxel=v, max_iterations=i) for v, i in zip(voxels, iters))
 
 
+@single_blas
 def align(
     source, target, *, config: AlignConfig = AlignConfig(), seed: int = 0, T_init: Transform | None = None,
     on_progress: Progress | None = None,
@@ -173,6 +175,7 @@ def finest_voxel(voxel: float, spacings) -> float:
     return min(voxel, max(1.5 * max(spacings), voxel / 4))
 
 
+@single_blas
 def align_prepared(
     src: PreparedCloud, tgt: PreparedCloud, *, config: AlignConfig = AlignConfig(), seed: int = 0,
     T_init: Transform | None = None, on_progress: Progress | None = None, _t0: float | None = None,
@@ -226,6 +229,7 @@ def align_prepared(
     )
 
 
+@single_blas
 def global_poses(src: PreparedCloud, tgt: PreparedCloud, *, config: AlignConfig = AlignConfig(), seed: int = 0) -> list:
     """Every distinct pose the global stage alone proposes (each after its short ICP; no coarse-to-fine levels,
     no verdict), in the clouds' file frames, best first: start poses for a caller that judges them itself."""
