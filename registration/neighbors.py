@@ -3,25 +3,36 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 from numpy.typing import NDArray
+
+
+def _threads(n: int) -> int:
+    """Threads for a build or a query of ``n`` points: one under 1,000 (threads cost more than they save
+    there), else every core this process may use."""
+    if n < 1000:
+        return 1
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # no affinity call on this platform
+        return max(1, os.cpu_count() or 1)
 
 
 class Tree:
     """A KD-tree over (N, 3) points answering ``query`` as scipy's ``cKDTree.query`` does (distances
     ascending, inf and index N beyond ``distance_upper_bound`` or past the last point; (M,) arrays for
-    k = 1, (M, k) otherwise), on Open3D's nearest-neighbour search (nanoflann, float64): the alignment
-    path then never imports SciPy (0.17 s of a 1.2 s ``scanqc align``), at the same query speed
-    (40,000 points, 20,000 queries: 8-10 ms either). Any other cKDTree method or attribute is served
-    by a cKDTree built on first use."""
+    k = 1, (M, k) otherwise), on small_gicp's KD-tree (exact, float64, built and queried on every core
+    for all but small inputs): the alignment path then never imports SciPy (0.17 s of a 1.2 s ``scanqc
+    align``). Against Open3D's nearest-neighbour search, which it replaced: 20,000 points, 5,000 queries on
+    a bunny scan, 2.2 against 5.1 ms to build and 0.8 against 1.6 ms to query (2 cores), the same
+    neighbours. Any other cKDTree method or attribute is served by a cKDTree built on first use."""
 
     def __init__(self, points: NDArray) -> None:
-        from ._o3d import o3d
-
         self.data = np.ascontiguousarray(points, dtype=np.float64)
         self.n = len(self.data)
-        self._core = o3d().core
-        self._nns = None
+        self._sg = None
         self._scipy = None
 
     def query(self, x, k: int = 1, distance_upper_bound: float = np.inf, workers: int = 1, **kw):
@@ -33,12 +44,14 @@ class Tree:
         i = np.full((len(q), k), self.n, dtype=np.intp)
         m = min(k, self.n)
         if len(q) and m:
-            if self._nns is None:
-                self._nns = self._core.nns.NearestNeighborSearch(self._core.Tensor(self.data))
-                self._nns.knn_index()
-            idx, d2 = self._nns.knn_search(self._core.Tensor(q), m)
-            d[:, :m], i[:, :m] = np.sqrt(d2.numpy()), idx.numpy()
-            far = d >= distance_upper_bound  # cKDTree's bound is strict
+            if self._sg is None:
+                import small_gicp
+
+                self._sg = small_gicp.KdTree(self.data, num_threads=_threads(self.n))
+            idx, d2 = self._sg.batch_knn_search(q, m, num_threads=_threads(len(q)))
+            lost = idx >= self.n  # not found (a query of NaN): as beyond the bound
+            d[:, :m], i[:, :m] = np.sqrt(d2), np.where(lost, self.n, idx)
+            far = (d >= distance_upper_bound) | (i >= self.n)  # cKDTree's bound is strict
             d[far], i[far] = np.inf, self.n
         return (d[:, 0], i[:, 0]) if k == 1 else (d, i)
 
