@@ -44,16 +44,25 @@ class Tree:
         i = np.full((len(q), k), self.n, dtype=np.intp)
         m = min(k, self.n)
         if len(q) and m:
-            if self._sg is None:
-                import small_gicp
-
-                self._sg = small_gicp.KdTree(self.data, num_threads=_threads(self.n))
-            idx, d2 = self._sg.batch_knn_search(q, m, num_threads=_threads(len(q)))
+            d2, idx = self.squared(q, m)
             lost = idx >= self.n  # not found (a query of NaN): as beyond the bound
             d[:, :m], i[:, :m] = np.sqrt(d2), np.where(lost, self.n, idx)
             far = (d >= distance_upper_bound) | (i >= self.n)  # cKDTree's bound is strict
             d[far], i[far] = np.inf, self.n
         return (d[:, 0], i[:, 0]) if k == 1 else (d, i)
+
+    def squared(self, x: NDArray, k: int) -> tuple[NDArray, NDArray]:
+        """(squared distances, indices), each (M, k), of the ``k`` nearest points (k at most the tree's size),
+        unbounded: for callers that compare squared distances exactly as the library they replace did."""
+        if not 1 <= k <= self.n:
+            raise ValueError(f"k must be in [1, {self.n}], got {k}")
+        q = np.ascontiguousarray(x, dtype=np.float64)
+        if self._sg is None:
+            import small_gicp
+
+            self._sg = small_gicp.KdTree(self.data, num_threads=_threads(self.n))
+        idx, d2 = self._sg.batch_knn_search(q, int(k), num_threads=_threads(len(q)))
+        return np.asarray(d2), np.asarray(idx, dtype=np.intp)
 
     def _kd(self):
         if self._scipy is None:

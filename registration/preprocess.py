@@ -179,21 +179,44 @@ def voxel_downsample(points: NDArray, voxel: float, normals: NDArray | None = No
 def remove_outliers(
     points: NDArray, *, neighbors: int = 20, std_ratio: float = 2.5, radius: float | None = None, min_neighbors: int = 4
 ) -> NDArray[np.int64]:
-    """Indices of the points kept by the outlier filters (Open3D).
+    """Indices of the points kept by the outlier filters: Open3D's radius and statistical filters, the same
+    rules on our KD-tree (registration.neighbors.Tree), the same points kept.
 
-    With ``radius`` (on a voxel grid: 2 voxels), points with fewer than ``min_neighbors``
-    others within it go first: on a surface every grid point has several, an isolated stray
-    return has none. Then the statistical filter drops points whose mean distance to their
-    ``neighbors`` nearest is over ``std_ratio`` standard deviations above the mean.
+    With ``radius`` (on a voxel grid: 2 voxels), a point stays when more than ``min_neighbors + 1``
+    points (itself included) lie strictly within it: on a surface every grid point has several, an isolated
+    stray return has none. Then the statistical filter drops points whose mean distance to their
+    ``neighbors`` nearest (itself included) is not below the mean of those means plus ``std_ratio``
+    standard deviations, and points whose mean is zero (duplicates).
     """
-    keep = np.arange(len(points))
-    if radius is not None and len(points) > min_neighbors:
-        _, idx = _pc(points).remove_radius_outlier(nb_points=min_neighbors + 1, radius=float(radius))
-        keep = keep[np.asarray(idx, dtype=np.int64)]
+    P = np.asarray(points, dtype=np.float64)
+    keep = np.arange(len(P))
+    if radius is not None and len(P) > min_neighbors:
+        keep = keep[_radius_kept(P, min_neighbors + 1, float(radius))]
     if len(keep) > neighbors:
-        _, idx = _pc(np.asarray(points)[keep]).remove_statistical_outlier(nb_neighbors=neighbors, std_ratio=std_ratio)
-        keep = keep[np.asarray(idx, dtype=np.int64)]
+        keep = keep[_statistical_kept(P[keep], neighbors, std_ratio)]
     return keep
+
+
+def _radius_kept(P: NDArray, nb_points: int, radius: float) -> NDArray[np.int64]:
+    """Open3D's ``remove_radius_outlier(nb_points, radius)``: kept when more than ``nb_points`` points
+    (itself included) lie strictly within ``radius``."""
+    k = nb_points + 1
+    if k > len(P):
+        return np.zeros(0, dtype=np.int64)
+    d2, _ = Tree(P).squared(P, k)
+    return np.flatnonzero(d2[:, k - 1] < radius * radius)
+
+
+def _statistical_kept(P: NDArray, neighbors: int, std_ratio: float) -> NDArray[np.int64]:
+    """Open3D's ``remove_statistical_outlier(neighbors, std_ratio)``: the mean distance to the ``neighbors``
+    nearest points (itself included); kept when positive and under mean + ``std_ratio`` x the sample
+    standard deviation of the positive means."""
+    d2, _ = Tree(P).squared(P, min(neighbors, len(P)))
+    avg = np.sqrt(d2).mean(axis=1)
+    pos = avg > 0
+    mean = avg[pos].sum() / len(avg)
+    std = np.sqrt(((avg[pos] - mean) ** 2).sum() / (len(avg) - 1)) if len(avg) > 1 else 0.0
+    return np.flatnonzero(pos & (avg < mean + std_ratio * std))
 
 
 def estimate_normals(
