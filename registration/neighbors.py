@@ -57,12 +57,16 @@ class Tree:
         if not 1 <= k <= self.n:
             raise ValueError(f"k must be in [1, {self.n}], got {k}")
         q = np.ascontiguousarray(x, dtype=np.float64)
+        idx, d2 = self.small_gicp().batch_knn_search(q, int(k), num_threads=_threads(len(q)))
+        return np.asarray(d2), np.asarray(idx, dtype=np.intp)
+
+    def small_gicp(self):
+        """The small_gicp KdTree behind the queries (built on first use), for small_gicp's own calls on these points."""
         if self._sg is None:
             import small_gicp
 
             self._sg = small_gicp.KdTree(self.data, num_threads=_threads(self.n))
-        idx, d2 = self._sg.batch_knn_search(q, int(k), num_threads=_threads(len(q)))
-        return np.asarray(d2), np.asarray(idx, dtype=np.intp)
+        return self._sg
 
     def _kd(self):
         if self._scipy is None:
@@ -112,7 +116,8 @@ class CloudLevel:
         if self._normals is None:
             from .preprocess import estimate_normals
 
-            self._normals = estimate_normals(self.points, self.normal_radius, max_nn=30 if self.normal_radius else 20)
+            self._normals = estimate_normals(self.points, self.normal_radius, max_nn=30 if self.normal_radius else 20,
+                                             tree=self.tree)
         return self._normals
 
     def __len__(self) -> int:

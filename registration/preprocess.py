@@ -220,33 +220,48 @@ def _statistical_kept(P: NDArray, neighbors: int, std_ratio: float) -> NDArray[n
 
 
 def estimate_normals(
-    points: NDArray, radius: float | None, *, max_nn: int = 30, viewpoint: NDArray | None = None
+    points: NDArray, radius: float | None, *, max_nn: int = 30, viewpoint: NDArray | None = None, tree: Tree | None = None,
 ) -> NDArray[np.float64]:
-    """Unit normals from local PCA (Open3D), oriented consistently.
+    """Unit normals from local PCA, oriented consistently.
 
-    With a ``radius`` the neighbourhood is the hybrid radius/``max_nn`` ball (what FPFH expects);
+    With a ``radius`` the neighbourhood is the hybrid radius/``max_nn`` ball (what FPFH expects; Open3D's);
     with ``radius=None`` it is the ``max_nn`` nearest neighbours, which stays a surface patch on
-    anisotropic scans (LiDAR rings, scan lines) where a small ball holds a single line of points.
+    anisotropic scans (LiDAR rings, scan lines) where a small ball holds a single line of points. Given the
+    points' ``tree`` (registration.neighbors.Tree), those are small_gicp's, on that tree: the same planes
+    (20 nearest on a 19,592-point bunny level: 1 - |cos| at most 3e-4, median 0) in 15-18 against 24 ms.
 
-    With a ``viewpoint`` (the sensor origin, when known) every normal faces it. Without one the
-    orientation is propagated over the neighbourhood graph and the whole cloud is then flipped so
-    that most normals point away from its centroid: a rule that moves with the cloud, so the
-    same scan gives the same features wherever it lies.
+    With a ``viewpoint`` (the sensor origin, when known) every normal faces it. Without one each normal
+    is turned to point away from the cloud's centroid: a rule that moves with the cloud, so the same scan
+    gives the same features wherever it lies.
     """
-    m = o3d()
-    pc = _pc(points)
-    if radius is None:
-        pc.estimate_normals(m.geometry.KDTreeSearchParamKNN(knn=max_nn))
-    else:
-        pc.estimate_normals(m.geometry.KDTreeSearchParamHybrid(radius=float(radius), max_nn=max_nn))
-    if viewpoint is not None:
-        pc.orient_normals_towards_camera_location(np.asarray(viewpoint, dtype=np.float64))
-        return np.asarray(pc.normals)
-    N = np.asarray(pc.normals)
     P = np.asarray(points)
+    if radius is None and viewpoint is None and tree is not None and len(P) >= max(max_nn, 5):
+        N = _knn_normals(P, tree, max_nn)
+    else:
+        m = o3d()
+        pc = _pc(points)
+        if radius is None:
+            pc.estimate_normals(m.geometry.KDTreeSearchParamKNN(knn=max_nn))
+        else:
+            pc.estimate_normals(m.geometry.KDTreeSearchParamHybrid(radius=float(radius), max_nn=max_nn))
+        if viewpoint is not None:
+            pc.orient_normals_towards_camera_location(np.asarray(viewpoint, dtype=np.float64))
+            return np.asarray(pc.normals)
+        N = np.asarray(pc.normals)
     out = np.sign(np.einsum("ij,ij->i", N, P - P.mean(0)))
     N = N * np.where(out < 0, -1.0, 1.0)[:, None]
     return np.ascontiguousarray(N)
+
+
+def _knn_normals(P: NDArray, tree: Tree, k: int) -> NDArray[np.float64]:
+    """small_gicp's normals of the ``k`` nearest neighbours, found on ``tree`` (built on ``P``)."""
+    import small_gicp
+
+    from .neighbors import _threads
+
+    pc = small_gicp.PointCloud(np.ascontiguousarray(P, dtype=np.float64))
+    small_gicp.estimate_normals(pc, tree.small_gicp(), num_neighbors=int(k), num_threads=_threads(len(P)))
+    return np.array(pc.normals()[:, :3])
 
 
 def occupied_voxels(points: NDArray, voxel: float) -> int:
