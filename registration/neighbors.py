@@ -34,6 +34,7 @@ class Tree:
         self.n = len(self.data)
         self._sg = None
         self._scipy = None
+        self._grids: dict = {}  # bound -> [Occupancy, queries left to skip it]
 
     def query(self, x, k: int = 1, distance_upper_bound: float = np.inf, workers: int = 1, **kw):
         if kw or not isinstance(k, (int, np.integer)) or np.ndim(x) != 2:
@@ -44,12 +45,34 @@ class Tree:
         i = np.full((len(q), k), self.n, dtype=np.intp)
         m = min(k, self.n)
         if len(q) and m:
-            d2, idx = self.squared(q, m)
-            lost = idx >= self.n  # not found (a query of NaN): as beyond the bound
-            d[:, :m], i[:, :m] = np.sqrt(d2), np.where(lost, self.n, idx)
-            far = (d >= distance_upper_bound) | (i >= self.n)  # cKDTree's bound is strict
+            rows = self._near(q, float(distance_upper_bound))
+            d2, idx = self.squared(q if rows is None else q[rows], m)
+            lost = (idx < 0) | (idx >= self.n)  # not found (a query of NaN): as beyond the bound
+            sel = slice(None) if rows is None else rows
+            d[sel, :m], i[sel, :m] = np.sqrt(d2), np.where(lost, self.n, idx)
+            far = ~(d < distance_upper_bound) | (i >= self.n)  # cKDTree's bound is strict; a NaN query finds nothing
             d[far], i[far] = np.inf, self.n
         return (d[:, 0], i[:, 0]) if k == 1 else (d, i)
+
+    def _near(self, q: NDArray, bound: float) -> NDArray | None:
+        """Rows of ``q`` that may have a point within ``bound`` (None: all of them). A search far from every
+        point is the KD-tree's slowest (15 against 0.9 ms for 5,000 queries on a bunny level), and a bounded
+        query answers those rows with inf anyway; the grid of :class:`Occupancy` finds them first. Where it
+        finds almost none (an ICP level near convergence), the next three queries at that bound skip it."""
+        if not (np.isfinite(bound) and bound > 0) or len(q) < 256 or self.n < 32:
+            return None
+        state = self._grids.get(bound)
+        if state is None:
+            if len(self._grids) > 8:
+                self._grids.clear()
+            state = self._grids[bound] = [Occupancy(self.data, bound), 0]
+        if state[1] > 0:
+            state[1] -= 1
+            return None
+        rows = np.flatnonzero(state[0].near(q))
+        if len(rows) > 0.97 * len(q):
+            state[1] = 3
+        return rows
 
     def squared(self, x: NDArray, k: int) -> tuple[NDArray, NDArray]:
         """(squared distances, indices), each (M, k), of the ``k`` nearest points (k at most the tree's size),
@@ -79,6 +102,49 @@ class Tree:
         if name.startswith("_"):
             raise AttributeError(name)
         return getattr(self._kd(), name)
+
+
+class Occupancy:
+    """The cells of a grid over some points that hold one, grown by a cell: a point outside them has no point
+    within ``bound`` (cells are at least ``bound`` wide, so such a point's own cell or a neighbour holds it).
+    At most 32 cells a point (and between 65,536 and two million): a wide, sparse cloud gets wider cells, which
+    stay exact (a LiDAR level of 9,053 points: 2.3 ms to build with 1.2 M cells, 1.1 ms with 0.18 M)."""
+
+    def __init__(self, points: NDArray, bound: float, most: int | None = None) -> None:
+        most = most or min(2_000_000, max(1 << 16, 32 * len(points)))
+        self.lo = points.min(axis=0)
+        ext = points.max(axis=0) - self.lo
+        h = bound * (1.0 + 1e-9)  # rounding in the cell index never splits two points closer than the bound
+        while np.prod(np.floor(ext / h) + 3) > most:
+            h *= 1.25
+        self.h = h
+        shape = (np.floor(ext / h).astype(np.int64) + 3)  # a cell of margin on each side
+        grid = np.zeros(shape, dtype=bool)
+        c = self._cells(points)
+        grid[c[:, 0], c[:, 1], c[:, 2]] = True
+        for ax in range(3):  # grow by one cell along each axis in turn: the 27-neighbourhood
+            g = grid.copy()
+            lo, hi = [slice(None)] * 3, [slice(None)] * 3
+            lo[ax], hi[ax] = slice(0, -1), slice(1, None)
+            g[tuple(lo)] |= grid[tuple(hi)]
+            g[tuple(hi)] |= grid[tuple(lo)]
+            grid = g
+        self.grid = grid
+
+    def _cells(self, x: NDArray) -> NDArray[np.int64]:
+        with np.errstate(invalid="ignore"):
+            return np.floor((x - self.lo) / self.h).astype(np.int64) + 1
+
+    def near(self, q: NDArray) -> NDArray[np.bool_]:
+        """Whether each query may have a point within the bound (False: it has none). Cheap rather than sharp:
+        a query off the grid is clamped to its margin, and one a fraction of a cell below it truncates into it;
+        either can only say "may" of a far query, never "none" of a near one."""
+        shape = np.asarray(self.grid.shape)
+        with np.errstate(invalid="ignore"):
+            c = ((q - self.lo) * (1.0 / self.h) + 1.0).astype(np.int64)
+        np.clip(c, 0, shape - 1, out=c)
+        flat = c @ np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
+        return self.grid.reshape(-1)[flat]
 
 
 def nearest(tree, queries: NDArray, dist: float = np.inf, k: int = 1):

@@ -85,7 +85,8 @@ def test_explicit_voxel_wins(bunny):
 
 @pytest.mark.parametrize("k", [1, 3, 30])
 def test_the_tree_answers_as_scipys_kd_tree_does(rng, k):
-    """registration.neighbors.Tree (Open3D's search) against scipy's cKDTree, the reference: the same
+    """registration.neighbors.Tree (small_gicp's KD-tree, far queries sorted out by its grid) against scipy's
+    cKDTree, the reference: the same
     distances and neighbours, inf and index N beyond the bound and past the last point, the same shapes;
     other cKDTree methods still answer."""
     from scipy.spatial import cKDTree
@@ -108,6 +109,38 @@ def test_the_tree_answers_as_scipys_kd_tree_does(rng, k):
         np.testing.assert_array_equal(i, i_ref)
     assert ours.query(np.empty((0, 3)), k=k)[0].shape == ref.query(np.empty((0, 3)), k=k)[0].shape
     assert sorted(ours.query_ball_point(P[0], 0.05)) == sorted(ref.query_ball_point(P[0], 0.05))
+
+
+@pytest.mark.parametrize("shape", ["blob", "wide_sparse", "plane", "line", "one_point"])
+def test_the_tree_s_grid_never_drops_a_query_with_a_point_within_the_bound(rng, shape):
+    """The occupancy grid that spares the KD-tree its far searches only ever rules out queries with no point
+    within the bound (cells coarsened on a wide, sparse cloud; flat and degenerate clouds; queries off the
+    grid, on cell boundaries and at NaN), so bounded queries stay cKDTree's answers, call after call (the
+    grid is skipped for a few calls after it rules out almost nothing)."""
+    from scipy.spatial import cKDTree
+
+    from registration.neighbors import Occupancy, Tree
+
+    P = {"blob": rng.normal(size=(3000, 3)), "wide_sparse": rng.uniform(-1e3, 1e3, (4000, 3)),
+         "plane": np.c_[rng.random((3000, 2)), np.zeros(3000)], "line": np.c_[rng.random(500), np.zeros((500, 2))],
+         "one_point": np.zeros((40, 3))}[shape]
+    for bound in (1e-3, 0.05, 0.25, 30.0):
+        Q = np.vstack([P[rng.integers(0, len(P), 600)] + rng.normal(0, bound, (600, 3)),  # about the bound away
+                       rng.uniform(P.min(0) - 3 * bound, P.max(0) + 3 * bound, (400, 3)),  # over and off the grid
+                       np.round(P[:100] / bound) * bound])  # on cell boundaries
+        d_ref, _ = cKDTree(P).query(Q, distance_upper_bound=bound)
+        assert Occupancy(P, bound).near(Q)[np.isfinite(d_ref)].all()
+        tree, ref = Tree(P), cKDTree(P)
+        for _ in range(5):  # filtered, then skipped, then filtered again
+            d, i = tree.query(Q, distance_upper_bound=bound)
+            d_ref, i_ref = ref.query(Q, distance_upper_bound=bound)
+            assert np.array_equal(np.isfinite(d), np.isfinite(d_ref))
+            np.testing.assert_allclose(d[np.isfinite(d)], d_ref[np.isfinite(d_ref)], rtol=1e-12, atol=1e-15)
+            assert np.array_equal(i, i_ref) or shape == "one_point"  # 40 copies of a point: any of them is nearest
+    Q = rng.normal(size=(300, 3))
+    Q[7] = np.nan
+    d, i = Tree(P).query(Q, distance_upper_bound=0.1)
+    assert d[7] == np.inf and i[7] == len(P)
 
 
 def test_random_subset_is_seeded_distinct_and_in_scan_order():
