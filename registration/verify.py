@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .neighbors import CloudLevel, nearest
 from .transforms import Transform, apply, invert
@@ -65,6 +66,11 @@ def plane_rmse(src: CloudLevel, tgt: CloudLevel, T_local: Transform, tau: float)
     coincide, near tau/sqrt(3) when they merely cross inside the inlier band."""
     Sx = apply(T_local, src.points)
     d, j = nearest(tgt.tree, Sx, tau)
+    return _plane_rmse(Sx, tgt, d, j)
+
+
+def _plane_rmse(Sx: NDArray, tgt: CloudLevel, d: NDArray, j: NDArray) -> float:
+    """plane_rmse on moved source points ``Sx`` whose nearest target points (``d``, ``j``) are found."""
     ok = np.isfinite(d)
     if not ok.any():
         return float("inf")
@@ -77,20 +83,15 @@ def measure(src: CloudLevel, tgt: CloudLevel, T: Transform, tau: float, *, both_
     """Agreement of ``src`` moved by ``T`` with ``tgt`` (same frame after the move). ``source_points``
     measures a (thinned) subset of the source instead of all its points."""
     P = src.points if source_points is None else source_points
-    d_s, _ = nearest(tgt.tree, apply(T, P), tau)
+    Sx = apply(T, P)
+    d_s, j_s = nearest(tgt.tree, Sx, tau)
     ins = np.isfinite(d_s)
     overlap = float("nan")
     if both_ways:
         d_t, _ = nearest(src.tree, apply(invert(T), tgt.points), tau)
         overlap = float(np.isfinite(d_t).mean())
     rmse = float(np.sqrt(np.mean(d_s[ins] ** 2))) if ins.any() else float("inf")
-    probe = src if source_points is None else _Points(P)
-    return Agreement(fitness=float(ins.mean()), overlap=overlap, rmse=rmse, plane_rmse=plane_rmse(probe, tgt, T, tau), tau=tau)
-
-
-class _Points:
-    def __init__(self, points) -> None:
-        self.points = points
+    return Agreement(fitness=float(ins.mean()), overlap=overlap, rmse=rmse, plane_rmse=_plane_rmse(Sx, tgt, d_s, j_s), tau=tau)
 
 
 def verify(
