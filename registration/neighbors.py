@@ -65,7 +65,13 @@ class Tree:
         if state is None:
             if len(self._grids) > 8:
                 self._grids.clear()
-            state = self._grids[bound] = [Occupancy(self.data, bound), 0]
+            try:
+                grid = Occupancy(self.data, bound)
+            except ValueError:  # points that span no finite box: every query searched
+                grid = None
+            state = self._grids[bound] = [grid, 0]
+        if state[0] is None:
+            return None
         if state[1] > 0:
             state[1] -= 1
             return None
@@ -114,7 +120,11 @@ class Occupancy:
         most = most or min(2_000_000, max(1 << 16, 32 * len(points)))
         self.lo = points.min(axis=0)
         ext = points.max(axis=0) - self.lo
-        h = bound * (1.0 + 1e-9)  # rounding in the cell index never splits two points closer than the bound
+        if not (np.all(np.isfinite(ext)) and np.isfinite(bound) and bound > 0):
+            raise ValueError("an occupancy grid needs finite points and a finite, positive bound")
+        # cells a millionth wider than the bound: rounding in a cell index (under 1e-9 of a cell at two million
+        # cells an axis) never puts two points closer than the bound two cells apart
+        h = bound * (1.0 + 1e-6)
         while np.prod(np.floor(ext / h) + 3) > most:
             h *= 1.25
         self.h = h

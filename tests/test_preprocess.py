@@ -141,6 +141,8 @@ def test_the_tree_s_grid_never_drops_a_query_with_a_point_within_the_bound(rng, 
     Q[7] = np.nan
     d, i = Tree(P).query(Q, distance_upper_bound=0.1)
     assert d[7] == np.inf and i[7] == len(P)
+    bad = np.vstack([P, [np.nan, 0.0, 0.0]])  # no finite box: no grid, every query searched
+    assert Tree(bad).query(Q, distance_upper_bound=0.1)[0].shape == (len(Q),)
 
 
 def test_random_subset_is_seeded_distinct_and_in_scan_order():
