@@ -82,12 +82,19 @@ class Tree:
 
     def squared(self, x: NDArray, k: int) -> tuple[NDArray, NDArray]:
         """(squared distances, indices), each (M, k), of the ``k`` nearest points (k at most the tree's size),
-        unbounded: for callers that compare squared distances exactly as the library they replace did."""
+        unbounded. The distances are summed as dx^2 + dy^2 + dz^2, in that order, as SciPy's and Open3D's trees
+        and our compiled sweep (registration._spacing) do: small_gicp's own, summed in another order, can differ
+        in the last bit, and a spacing or a filter's threshold would then depend on the path it took."""
         if not 1 <= k <= self.n:
             raise ValueError(f"k must be in [1, {self.n}], got {k}")
         q = np.ascontiguousarray(x, dtype=np.float64)
         idx, d2 = self.small_gicp().batch_knn_search(q, int(k), num_threads=_threads(len(q)))
-        return np.asarray(d2), np.asarray(idx, dtype=np.intp)
+        idx = np.asarray(idx, dtype=np.intp)
+        found = (idx >= 0) & (idx < self.n)
+        nb = self.data[np.where(found, idx, 0)]  # (M, k, 3)
+        dx, dy, dz = (nb[..., c] - q[:, None, c] for c in range(3))
+        exact = dx * dx + dy * dy + dz * dz
+        return np.where(found, exact, np.asarray(d2)), idx
 
     def small_gicp(self):
         """The small_gicp KdTree behind the queries (built on first use), for small_gicp's own calls on these points."""
