@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 
-def _threads(n: int) -> int:
+def threads_for(n: int) -> int:
     """Threads for a build or a query of ``n`` points: one under 1,000 (threads cost more than they save
     there), else every core this process may use."""
     if n < 1000:
@@ -88,7 +88,7 @@ class Tree:
         if not 1 <= k <= self.n:
             raise ValueError(f"k must be in [1, {self.n}], got {k}")
         q = np.ascontiguousarray(x, dtype=np.float64)
-        idx, d2 = self.small_gicp().batch_knn_search(q, int(k), num_threads=_threads(len(q)))
+        idx, d2 = self.small_gicp().batch_knn_search(q, int(k), num_threads=threads_for(len(q)))
         idx = np.asarray(idx, dtype=np.intp)
         found = (idx >= 0) & (idx < self.n)
         nb = self.data[np.where(found, idx, 0)]  # (M, k, 3)
@@ -101,7 +101,7 @@ class Tree:
         if self._sg is None:
             import small_gicp
 
-            self._sg = small_gicp.KdTree(self.data, num_threads=_threads(self.n))
+            self._sg = small_gicp.KdTree(self.data, num_threads=threads_for(self.n))
         return self._sg
 
     def _kd(self):
@@ -165,9 +165,9 @@ class Occupancy:
 
 
 def nearest(tree, queries: NDArray, dist: float = np.inf, k: int = 1):
-    """k-nearest query on a :class:`Tree` or a scipy cKDTree: distances are inf (index n) beyond ``dist``. Threads
-    only pay off on large queries on these small machines (measured: one worker is faster up to
-    tens of thousands of points)."""
+    """k-nearest query on a :class:`Tree` or a scipy cKDTree: distances are inf (index n) beyond ``dist``. A Tree
+    picks its own threads (:func:`threads_for`); a cKDTree gets one worker under 50,000 queries (measured: its
+    threads only pay off on large queries on these small machines)."""
     return tree.query(queries, k=k, distance_upper_bound=dist, workers=1 if len(queries) < 50_000 else -1)
 
 

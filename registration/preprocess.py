@@ -257,10 +257,10 @@ def _knn_normals(P: NDArray, tree: Tree, k: int) -> NDArray[np.float64]:
     """small_gicp's normals of the ``k`` nearest neighbours, found on ``tree`` (built on ``P``)."""
     import small_gicp
 
-    from .neighbors import _threads
+    from .neighbors import threads_for
 
     pc = small_gicp.PointCloud(np.ascontiguousarray(P, dtype=np.float64))
-    small_gicp.estimate_normals(pc, tree.small_gicp(), num_neighbors=int(k), num_threads=_threads(len(P)))
+    small_gicp.estimate_normals(pc, tree.small_gicp(), num_neighbors=int(k), num_threads=threads_for(len(P)))
     return np.array(pc.normals()[:, :3])
 
 
