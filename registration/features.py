@@ -1,26 +1,115 @@
-"""Local shape descriptors for global alignment."""
+"""Local shape descriptors for global alignment: Fast Point Feature Histograms (Rusu, Blodow, Beetz 2009) as
+Open3D computes them, in numpy on our KD-tree (registration.neighbors.Tree), so that the alignment path never
+loads Open3D (0.25-0.40 s of every ``scanqc align``)."""
 
 from __future__ import annotations
+
+import ctypes
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ._o3d import o3d
+from ._native import kernel
+from .neighbors import Tree
+
+BINS = 11  # per angle: 3 x 11 = 33 values a point
 
 
-def fpfh(points: NDArray, normals: NDArray, radius: float, *, max_nn: int = 100) -> NDArray[np.float64]:
-    """Fast Point Feature Histograms (Rusu et al. 2009, Open3D): (N, 33) float64.
+def fpfh(points: NDArray, normals: NDArray, radius: float, *, max_nn: int = 100, tree: Tree | None = None) -> NDArray[np.float64]:
+    """(N, 33) FPFH of each point over its hybrid neighbourhood (the ``max_nn`` nearest, those strictly within
+    ``radius``), Open3D's definition (``compute_fpfh_feature``) step for step:
 
-    Open3D's tensor implementation: the same histograms as its legacy ``compute_fpfh_feature`` to the last bit
-    (checked in tests/test_features.py), in about two thirds of its time (17 against 25 ms on 2,088 points)."""
-    m = o3d()
-    pc = m.t.geometry.PointCloud(m.core.Tensor(np.ascontiguousarray(points, dtype=np.float64)))
-    pc.point.normals = m.core.Tensor(np.ascontiguousarray(normals, dtype=np.float64))
-    f = m.t.pipelines.registration.compute_fpfh_feature(pc, max_nn=int(max_nn), radius=float(radius))
-    return np.ascontiguousarray(f.numpy(), dtype=np.float64)
+    - the SPFH of a point: the 3 angles (alpha, phi, theta) of its Darboux frame to each neighbour but the first
+      (itself), 11 bins each, every pair adding 100 / (neighbours - 1), so each third sums to 100;
+    - its FPFH: the neighbours' SPFH weighted by one over their squared distance, each third scaled back to sum
+      to 100, plus its own SPFH. A point with no neighbour but itself gets zeros.
+
+    The same histograms as Open3D's to rounding (tests/test_features.py); ``tree``: the points' tree, if built."""
+    P = np.ascontiguousarray(points, dtype=np.float64)
+    Nn = np.ascontiguousarray(normals, dtype=np.float64)
+    n = len(P)
+    if n == 0:
+        return np.zeros((0, 3 * BINS))
+    k = min(int(max_nn), n)
+    d2, idx = (tree if tree is not None else Tree(P)).squared(P, k, exact=False)
+    lib = kernel("fpfh")
+    if lib is not None:
+        return _compiled(lib, P, Nn, idx, float(radius) ** 2)
+    within = d2 < float(radius) ** 2  # ascending rows: a prefix of each
+    count = within.sum(axis=1)
+    spfh = _spfh(P, Nn, idx, within, count)
+    return _weighted(spfh, d2, idx, within, count)
 
 
-def to_o3d_feature(F: NDArray):
-    f = o3d().pipelines.registration.Feature()
-    f.data = np.ascontiguousarray(F.T, dtype=np.float64)
-    return f
+def _spfh(P: NDArray, Nn: NDArray, idx: NDArray, within: NDArray, count: NDArray) -> NDArray[np.float64]:
+    pair = within.copy()
+    pair[:, 0] = False  # the first neighbour is the point itself
+    rows, cols = np.nonzero(pair)
+    j = idx[rows, cols]
+    PT, NT = P.T.copy(), Nn.T.copy()  # components as rows: gathers and products on 1-D arrays
+    bins = _pair_bins(PT[:, rows], NT[:, rows], PT[:, j], NT[:, j])  # (3, pairs) in [0, 11)
+    incr = 100.0 / np.maximum(count - 1, 1)
+    base = rows * (3 * BINS)
+    out = np.zeros(len(P) * 3 * BINS)
+    for g in range(3):
+        out += np.bincount(base + (g * BINS) + bins[g], weights=incr[rows], minlength=len(out))
+    return out.reshape(len(P), 3 * BINS)
+
+
+def _pair_bins(p1: NDArray, n1: NDArray, p2: NDArray, n2: NDArray) -> NDArray[np.int64]:
+    """The bins (3, pairs) of Open3D's pair features (alpha, phi, theta) of each pair, given as (3, pairs)
+    components: the source side is the one whose normal makes the smaller angle with the line between
+    them; a pair at one place, or along a normal, has all three zero (the middle bins)."""
+    d = p2 - p1
+    dist = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    inv = 1.0 / np.where(dist > 0, dist, 1.0)
+    a1 = (n1[0] * d[0] + n1[1] * d[1] + n1[2] * d[2]) * inv
+    a2 = (n2[0] * d[0] + n2[1] * d[1] + n2[2] * d[2]) * inv
+    swap = np.abs(a1) < np.abs(a2)
+    u = np.where(swap, n2, n1)  # the frame's first axis
+    m = np.where(swap, n1, n2)  # the other normal
+    d = np.where(swap, -d, d)
+    theta = np.where(swap, -a2, a1)
+    v = np.stack([d[1] * u[2] - d[2] * u[1], d[2] * u[0] - d[0] * u[2], d[0] * u[1] - d[1] * u[0]])
+    vn = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    v *= 1.0 / np.where(vn > 0, vn, 1.0)
+    w = np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]])
+    phi = v[0] * m[0] + v[1] * m[1] + v[2] * m[2]
+    alpha = np.arctan2(w[0] * m[0] + w[1] * m[1] + w[2] * m[2], u[0] * m[0] + u[1] * m[1] + u[2] * m[2])
+    zero = (dist == 0) | (vn == 0)
+    F = np.stack([(alpha + np.pi) * (BINS / (2.0 * np.pi)), (phi + 1.0) * (BINS * 0.5), (theta + 1.0) * (BINS * 0.5)])
+    F[:, zero] = BINS * 0.5  # the features (0, 0, 0)
+    return np.clip(np.floor(F), 0, BINS - 1).astype(np.int64)
+
+
+def _weighted(spfh: NDArray, d2: NDArray, idx: NDArray, within: NDArray, count: NDArray, block: int = 512) -> NDArray:
+    """FPFH from the SPFH: the neighbours' (not the point itself, nor any at distance 0) over their squared
+    distance, each third rescaled to 100, plus the point's own; zeros where a point has no neighbour."""
+    n = len(spfh)
+    out = np.zeros_like(spfh)
+    use = within.copy()
+    use[:, 0] = False
+    use &= d2 > 0
+    w = np.where(use, 1.0 / np.where(d2 > 0, d2, 1.0), 0.0)
+    for s in range(0, n, block):
+        e = min(s + block, n)
+        acc = np.einsum("ik,ikj->ij", w[s:e], spfh[idx[s:e]])  # (rows, 33)
+        sums = acc.reshape(-1, 3, BINS).sum(axis=2)
+        scale = np.where(sums != 0, 100.0 / np.where(sums != 0, sums, 1.0), 0.0)
+        acc = (acc.reshape(-1, 3, BINS) * scale[:, :, None]).reshape(-1, 3 * BINS)
+        out[s:e] = acc + spfh[s:e]
+    out[count <= 1] = 0.0
+    return out
+
+
+def _compiled(lib, P: NDArray, Nn: NDArray, idx: NDArray, r2: float) -> NDArray[np.float64]:
+    """The same in C (registration/_native/fpfh.c), which also sums each neighbour's squared distance as
+    dx^2 + dy^2 + dz^2 (Open3D's tree's order) before the radius test."""
+    n, k = idx.shape
+    I = np.ascontiguousarray(idx, dtype=np.int64)
+    spfh, out = np.empty((n, 3 * BINS)), np.empty((n, 3 * BINS))
+    count, d2 = np.empty(n, dtype=np.int64), np.empty((n, k))
+    ptr = ctypes.c_void_p
+    lib.scanqc_fpfh(ctypes.c_int64(n), ctypes.c_int64(k), ptr(P.ctypes.data), ptr(Nn.ctypes.data), ptr(I.ctypes.data),
+                    ctypes.c_double(r2), ptr(spfh.ctypes.data), ptr(out.ctypes.data), ptr(count.ctypes.data), ptr(d2.ctypes.data))
+    return out

@@ -1,5 +1,5 @@
-"""Global alignment: FPFH correspondences + RANSAC (Open3D, seeded), several hypotheses, each
-verified by a short ICP; the best kept and the runner-up remembered to detect ambiguity."""
+"""Global alignment: FPFH correspondences + RANSAC (registration.ransac: Open3D's algorithm, seeded), several
+hypotheses, each verified by a short ICP; the best kept and the runner-up remembered to detect ambiguity."""
 
 from __future__ import annotations
 
@@ -13,9 +13,10 @@ from numpy.typing import NDArray
 from ._o3d import cloud as _pc
 from ._o3d import o3d
 from .config import AlignConfig, Convergence, IcpLevel
-from .features import to_o3d_feature
 from .icp import refine_level, kernel_weights
 from .neighbors import CloudLevel, nearest
+from .ransac import RansacResult, Reach, mutual_matches
+from .ransac import ransac as _ransac
 from .transforms import Transform, apply, pose_error
 
 
@@ -62,27 +63,30 @@ def score(src: CloudLevel, tgt: CloudLevel, T: Transform, dist: float) -> float:
     return float(w.mean())
 
 
-def ransac(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, distance: float, seed: int, cfg: AlignConfig):
-    """One seeded Open3D RANSAC run on mutual FPFH matches with edge-length and distance checkers."""
-    m = o3d()
-    R = m.pipelines.registration
-    m.utility.random.seed(int(seed) % (2**31))
-    return R.registration_ransac_based_on_feature_matching(
-        _pc(src.points, src.normals), _pc(tgt.points, tgt.normals), to_o3d_feature(F_src), to_o3d_feature(F_tgt),
-        True, distance, R.TransformationEstimationPointToPoint(False), 3,
-        [R.CorrespondenceCheckerBasedOnEdgeLength(0.9), R.CorrespondenceCheckerBasedOnDistance(distance)],
-        R.RANSACConvergenceCriteria(cfg.ransac_max_iterations, cfg.ransac_confidence),
-    )
+def ransac(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, distance: float, seed: int, cfg: AlignConfig,
+           reach: Reach | None = None) -> RansacResult:
+    """One seeded RANSAC run on mutual FPFH matches with the edge-length and distance checks."""
+    return _ransac(src.points, tgt.points, mutual_matches(F_src, F_tgt), distance, seed=int(seed) % (2**31),
+                   max_draws=cfg.ransac_max_iterations, confidence=cfg.ransac_confidence, tree=tgt.tree, reach=reach)
 
 
-def fgr(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, distance: float, seed: int, cfg: AlignConfig):
+def fgr(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, distance: float, seed: int, cfg: AlignConfig,
+        reach: Reach | None = None) -> RansacResult:
     """Fast Global Registration (Zhou, Park, Koltun 2016; Open3D) on the FPFH matches: a graduated
-    Geman-McClure objective over all matches, no sampling (``seed`` only orders nothing here)."""
+    Geman-McClure objective over all matches, no sampling (``seed`` and ``reach`` play no part)."""
     m = o3d()
     R = m.pipelines.registration
     opt = R.FastGlobalRegistrationOption(maximum_correspondence_distance=distance, iteration_number=64)
-    return R.registration_fgr_based_on_feature_matching(
-        _pc(src.points, src.normals), _pc(tgt.points, tgt.normals), to_o3d_feature(F_src), to_o3d_feature(F_tgt), opt)
+    r = R.registration_fgr_based_on_feature_matching(
+        _pc(src.points, src.normals), _pc(tgt.points, tgt.normals), _o3d_feature(F_src), _o3d_feature(F_tgt), opt)
+    n = len(r.correspondence_set)
+    return RansacResult(np.asarray(r.transformation, dtype=np.float64), float(r.fitness), float(r.inlier_rmse), n, len(F_src), 0, 1)
+
+
+def _o3d_feature(F: NDArray):
+    f = o3d().pipelines.registration.Feature()
+    f.data = np.ascontiguousarray(F.T, dtype=np.float64)
+    return f
 
 
 FeatureSource = Callable[[float], tuple[CloudLevel, CloudLevel, NDArray, NDArray]]
@@ -105,6 +109,7 @@ def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, 
         return _certified(features_at, V, level, dist, seed, t0)
     ext = float(np.linalg.norm(np.ptp(src.points, axis=0)))
     hyps: list[Hypothesis] = []
+    reaches: dict[float, Reach] = {}
     # with FGR, its (deterministic) answer comes first, then the seeded RANSAC runs as always: it is
     # one more proposer, checked by them (FGR alone lands wrong poses on 3DMatch that pass the checks)
     runs = [("fgr", -1)] * (cfg.global_method == "fgr") + [("ransac", h) for h in range(cfg.hypotheses)]
@@ -113,11 +118,14 @@ def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, 
         v = V if h % 2 == 0 or h < 0 else 1.5 * V
         s_lv, t_lv, F_src, F_tgt = features_at(v)
         propose = fgr if kind == "fgr" else ransac
-        r = propose(s_lv, t_lv, F_src, F_tgt, distance=cfg.ransac_distance_factor * v, seed=s, cfg=cfg)
-        T0 = np.asarray(r.transformation, dtype=np.float64)
+        d = cfg.ransac_distance_factor * v
+        if v not in reaches:  # the target's reach at this voxel, shared by the runs there
+            reaches[v] = Reach(t_lv.points, d)
+        r = propose(s_lv, t_lv, F_src, F_tgt, distance=d, seed=s, cfg=cfg, reach=reaches[v])
+        T0 = r.transformation
         T, rep = refine_level(src, tgt, T0, level, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())
         hyps.append(
-            Hypothesis(T, s, v, float(r.fitness), len(r.correspondence_set), score(src, tgt, T, dist), rep.fitness, rep.inlier_rmse)
+            Hypothesis(T, s, v, float(r.fitness), r.inliers, score(src, tgt, T, dist), rep.fitness, rep.inlier_rmse)
         )
         # Independent runs that land on the same best pose confirm it: stop early. (Runs that
         # found other poses stay in the list: the caller compares the best of them.)

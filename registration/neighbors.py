@@ -80,21 +80,34 @@ class Tree:
             state[1] = 3
         return rows
 
-    def squared(self, x: NDArray, k: int) -> tuple[NDArray, NDArray]:
+    def squared(self, x: NDArray, k: int, *, exact: bool = True) -> tuple[NDArray, NDArray]:
         """(squared distances, indices), each (M, k), of the ``k`` nearest points (k at most the tree's size),
         unbounded. The distances are summed as dx^2 + dy^2 + dz^2, in that order, as SciPy's and Open3D's trees
         and our compiled sweep (registration._spacing) do: small_gicp's own, summed in another order, can differ
-        in the last bit, and a spacing or a filter's threshold would then depend on the path it took."""
+        in the last bit, and a spacing or a filter's threshold would then depend on the path it took. With
+        ``exact=False``, small_gicp's own (a third of the time for many neighbours: weights need no last bit)."""
         if not 1 <= k <= self.n:
             raise ValueError(f"k must be in [1, {self.n}], got {k}")
         q = np.ascontiguousarray(x, dtype=np.float64)
         idx, d2 = self.small_gicp().batch_knn_search(q, int(k), num_threads=threads_for(len(q)))
         idx = np.asarray(idx, dtype=np.intp)
+        if not exact:
+            return np.where((idx >= 0) & (idx < self.n), np.asarray(d2), np.inf), idx
         found = (idx >= 0) & (idx < self.n)
         nb = self.data[np.where(found, idx, 0)]  # (M, k, 3)
         dx, dy, dz = (nb[..., c] - q[:, None, c] for c in range(3))
         exact = dx * dx + dy * dy + dz * dz
         return np.where(found, exact, np.asarray(d2)), idx
+
+    def nearest_squared(self, x: NDArray) -> NDArray[np.float64]:
+        """(M,) squared distance of each query to its nearest point, as small_gicp sums it (no index, no
+        bound, no recomputation: the cheapest count of a moved cloud's inliers; inf for a query of NaN)."""
+        q = np.ascontiguousarray(x, dtype=np.float64)
+        if len(q) == 0 or self.n == 0:
+            return np.full(len(q), np.inf)
+        idx, d2 = self.small_gicp().batch_knn_search(q, 1, num_threads=threads_for(len(q)))
+        idx, d2 = np.asarray(idx).reshape(-1), np.asarray(d2, dtype=np.float64).reshape(-1)
+        return np.where((idx < self.n) & (d2 == d2), d2, np.inf)  # (NaN != NaN)
 
     def small_gicp(self):
         """The small_gicp KdTree behind the queries (built on first use), for small_gicp's own calls on these points."""

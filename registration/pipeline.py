@@ -71,7 +71,7 @@ class PreparedCloud:
         key = (round(float(voxel), 12), round(float(radius), 12))
         if key not in self.cache.features:
             lv = self.level(voxel, denoise=True)
-            self.cache.features[key] = fpfh(lv.points, lv.normals, radius)
+            self.cache.features[key] = fpfh(lv.points, lv.normals, radius, tree=lv.tree)
         return self.cache.features[key]
 
 

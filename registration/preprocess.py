@@ -12,8 +12,6 @@ import sys
 import numpy as np
 from numpy.typing import NDArray
 
-from ._o3d import cloud as _pc
-from ._o3d import o3d
 from .errors import InputError, ParameterError
 from .neighbors import CloudLevel, Tree, nearest
 
@@ -160,20 +158,45 @@ def local_origin(points: NDArray) -> NDArray[np.float64]:
 
 
 def voxel_downsample(points: NDArray, voxel: float, normals: NDArray | None = None):
-    """Centroid per occupied voxel (Open3D). Returns (points, normals or None)."""
-    if not voxel > 0:
-        raise ParameterError(f"voxel size must be > 0, got {voxel}")
-    try:
-        pc = _pc(points, normals).voxel_down_sample(float(voxel))
-    except RuntimeError:  # Open3D: "voxel_size is too small" when extent / voxel overflows its index
-        ext = float(np.linalg.norm(np.ptp(np.asarray(points), axis=0)))
-        raise InputError(f"the cloud spans {ext:.3g} with a voxel of {voxel:.3g}: too large a ratio (a corrupt file or "
-                         "wrong units?)") from None
-    P = np.asarray(pc.points)
-    N = np.asarray(pc.normals) if normals is not None and pc.has_normals() else None
+    """Centroid (and mean normal, renormalised) per occupied voxel, on Open3D's grid (cells from the points'
+    lower bound less half a voxel): the same points as its ``voxel_down_sample``, in the order of their cells.
+    Returns (points, normals or None)."""
+    P, (N,) = _voxel_means(points, voxel, normals)
     if N is not None:
         N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
     return P, N
+
+
+def _voxel_means(points: NDArray, voxel: float, *extra: NDArray | None) -> tuple[NDArray, tuple]:
+    """(centroids, (means of each of ``extra``, None where None)) of the points in each occupied voxel."""
+    if not voxel > 0:
+        raise ParameterError(f"voxel size must be > 0, got {voxel}")
+    P = np.asarray(points, dtype=np.float64)
+    if len(P) == 0:
+        return np.zeros((0, 3)), tuple(None if e is None else np.zeros((0, 3)) for e in extra)
+    lo = P.min(axis=0) - 0.5 * voxel
+    span = (P.max(axis=0) + 0.5 * voxel - lo) / voxel
+    if not np.all(np.isfinite(span)) or float(span.max()) > 2**31 - 1:  # Open3D's "voxel_size is too small"
+        ext = float(np.linalg.norm(np.ptp(P, axis=0)))
+        raise InputError(f"the cloud spans {ext:.3g} with a voxel of {voxel:.3g}: too large a ratio (a corrupt file or "
+                         "wrong units?)")
+    cells = np.floor((P - lo) / voxel).astype(np.int64)
+    dims = cells.max(axis=0) + 1
+    if float(dims[0]) * float(dims[1]) * float(dims[2]) < 2.0**62:
+        key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+        order = np.argsort(key, kind="stable")
+        k = key[order]
+        starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+    else:  # a grid past int64: by rows
+        order = np.lexsort(cells.T[::-1])
+        c = cells[order]
+        starts = np.flatnonzero(np.r_[True, np.any(c[1:] != c[:-1], axis=1)])
+    counts = np.diff(np.r_[starts, len(P)]).astype(np.float64)[:, None]
+
+    def mean(X):
+        return np.add.reduceat(np.asarray(X, dtype=np.float64)[order], starts, axis=0) / counts
+
+    return mean(P), tuple(None if e is None else mean(e) for e in extra)
 
 
 def remove_outliers(
@@ -224,32 +247,43 @@ def estimate_normals(
 ) -> NDArray[np.float64]:
     """Unit normals from local PCA, oriented consistently.
 
-    With a ``radius`` the neighbourhood is the hybrid radius/``max_nn`` ball (what FPFH expects; Open3D's);
-    with ``radius=None`` it is the ``max_nn`` nearest neighbours, which stays a surface patch on
-    anisotropic scans (LiDAR rings, scan lines) where a small ball holds a single line of points. Given the
-    points' ``tree`` (registration.neighbors.Tree), those are small_gicp's, on that tree: the same planes
-    (20 nearest on a 19,592-point bunny level: 1 - |cos| at most 3e-4, median 0) in 15-18 against 24 ms.
+    With a ``radius`` the neighbourhood is the hybrid radius/``max_nn`` ball (what FPFH expects; Open3D's rule:
+    the ``max_nn`` nearest, those strictly within the radius, at least 3 of them, else (0, 0, 1)); with
+    ``radius=None`` it is the ``max_nn`` nearest neighbours, which stays a surface patch on anisotropic scans
+    (LiDAR rings, scan lines) where a small ball holds a single line of points: those are small_gicp's normals
+    (20 nearest on a 19,592-point bunny level against Open3D's: 1 - |cos| at most 3e-4, median 0). ``tree``: the
+    points' tree (registration.neighbors.Tree), built here when not given.
 
     With a ``viewpoint`` (the sensor origin, when known) every normal faces it. Without one each normal
     is turned to point away from the cloud's centroid: a rule that moves with the cloud, so the same scan
     gives the same features wherever it lies.
     """
-    P = np.asarray(points)
-    if radius is None and viewpoint is None and tree is not None and len(P) >= max(max_nn, 5):
-        N = _knn_normals(P, tree, max_nn)
+    P = np.ascontiguousarray(points, dtype=np.float64)
+    if len(P) < 3:
+        N = np.tile([0.0, 0.0, 1.0], (len(P), 1))
     else:
-        m = o3d()
-        pc = _pc(points)
-        if radius is None:
-            pc.estimate_normals(m.geometry.KDTreeSearchParamKNN(knn=max_nn))
-        else:
-            pc.estimate_normals(m.geometry.KDTreeSearchParamHybrid(radius=float(radius), max_nn=max_nn))
-        if viewpoint is not None:
-            pc.orient_normals_towards_camera_location(np.asarray(viewpoint, dtype=np.float64))
-            return np.asarray(pc.normals)
-        N = np.asarray(pc.normals)
-    out = np.sign(np.einsum("ij,ij->i", N, P - P.mean(0)))
-    N = N * np.where(out < 0, -1.0, 1.0)[:, None]
+        tree = tree if tree is not None else Tree(P)
+        k = min(int(max_nn), len(P))
+        N = _knn_normals(P, tree, k) if radius is None and k >= 5 else _ball_normals(P, tree, radius, k)
+    if viewpoint is not None:
+        away = np.einsum("ij,ij->i", N, np.asarray(viewpoint, dtype=np.float64) - P) < 0
+    else:
+        away = np.einsum("ij,ij->i", N, P - P.mean(0)) < 0
+    return np.ascontiguousarray(np.where(away[:, None], -N, N))
+
+
+def _ball_normals(P: NDArray, tree: Tree, radius: float | None, k: int) -> NDArray[np.float64]:
+    """The direction of least variance of each point's neighbourhood: its ``k`` nearest, those strictly within
+    ``radius`` (all ``k`` when None); (0, 0, 1) where fewer than 3 are (Open3D's rule)."""
+    d2, idx = tree.squared(P, k)
+    use = np.ones_like(d2, dtype=bool) if radius is None else d2 < float(radius) ** 2
+    n = use.sum(axis=1)
+    Q = P[idx] * use[..., None]
+    mean = Q.sum(axis=1) / np.maximum(n, 1)[:, None]
+    D = (P[idx] - mean[:, None, :]) * use[..., None]
+    C = np.einsum("nki,nkj->nij", D, D)
+    N = np.linalg.eigh(C)[1][:, :, 0]
+    N[n < 3] = (0.0, 0.0, 1.0)
     return np.ascontiguousarray(N)
 
 
@@ -304,12 +338,9 @@ def auto_voxel(points: NDArray, *, target_points: int = 2500, spacing: float | N
 
 
 def _downsample_colored(points: NDArray, colors: NDArray, voxel: float) -> tuple[NDArray, NDArray]:
-    """Centroid and mean colour per occupied voxel (Open3D, the same grid as voxel_downsample)."""
-    try:
-        pc = _pc(points, colors=colors).voxel_down_sample(float(voxel))
-    except RuntimeError:
-        return voxel_downsample(points, voxel)[0], np.zeros((0, 3))  # raises the plain error
-    return np.asarray(pc.points), np.clip(np.asarray(pc.colors), 0.0, 1.0)
+    """Centroid and mean colour per occupied voxel (the same grid as voxel_downsample)."""
+    P, (C,) = _voxel_means(points, voxel, colors)
+    return P, np.clip(C, 0.0, 1.0)
 
 
 def make_level(

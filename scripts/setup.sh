@@ -30,6 +30,8 @@ echo "setup: installing scanqc[test] (first time: a few minutes, open3d is large
 # compile the numba kernels once, now, into registration/__pycache__ (no command pays the compile later;
 # a read-only copy of the package finds these files too: registration/_numba_cache.py)
 .venv/bin/python -m registration._numba_cache >/dev/null
+# the C kernels (registration/_native: FPFH), loaded through ctypes; without a compiler numpy does the same, slower
+.venv/bin/python -m registration._native >/dev/null || true
 # and the package's bytecode, as pip compiles an installed wheel's: an editable install is not compiled,
 # and where PYTHONDONTWRITEBYTECODE is set (this machine) every command would compile its ~80 modules
 # again (0.15 s of each start, measured); a module edited later is recompiled in memory as usual

@@ -103,6 +103,16 @@ def test_help_and_version_are_fast_and_light():
     assert v.returncode == 0 and v.stdout.startswith("scanqc ")
 
 
+def test_align_never_loads_open3d_scipy_or_numba():
+    """The pairwise path (reading PLY, FPFH, RANSAC, ICP, the trust checks) is ours and small_gicp's: Open3D's
+    import alone was 0.25-0.40 s of a 1 s command."""
+    p = subprocess.run([sys.executable, "-X", "importtime", "-m", "app.cli", "align", BUNNY / "bun045.ply", BUNNY / "bun000.ply",
+                        "--json", "-q"], capture_output=True, text=True)
+    assert p.returncode == 0 and json.loads(p.stdout)["status"] == "ok"
+    loaded = {line.split("|")[-1].strip().split(".")[0] for line in p.stderr.splitlines() if line.startswith("import time:")}
+    assert not loaded & {"open3d", "scipy", "numba", "trimesh"}, loaded & {"open3d", "scipy", "numba", "trimesh"}
+
+
 def test_pose_json_matches_library(bunny):
     from registration import align
 
