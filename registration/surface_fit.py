@@ -161,14 +161,17 @@ def resolve_symmetry(
         if rot > 0.05 or trans > 1e-3 * ext:  # (else the same pose, refined a little further: nothing to say)
             why = "the first fit had settled in a symmetric twin pose" if name.startswith("half-turn") else "the first fit was not the best pose"
             info["message"] = f"{why}; {name} fits better (score {sb:.3f} against {_score_of(cands, T):.3f}) and was kept"
+    info["score"] = sb
     for n2, T2, _, s2 in cands[1:]:
         rot, trans = pose_error(T2, Tb)
-        if (rot > 1.0 or trans > 0.01 * ext) and s2 >= config.symmetry_ratio * sb:
-            info["ambiguous"] = True
-            info["message"] = (
-                f"ambiguous: the part is (nearly) symmetric and another pose ({n2}) fits as well as the chosen one "
-                f"({s2:.4f} vs {sb:.4f}); give the part's orientation (an initial transform)"
-            )
+        if rot > 1.0 or trans > 0.01 * ext:  # the best-scoring pose that differs from the chosen one
+            info["runner_up"] = {"pose": n2, "score": s2}
+            if s2 >= config.symmetry_ratio * sb:
+                info["ambiguous"] = True
+                info["message"] = (
+                    f"ambiguous: the part is (nearly) symmetric and another pose ({n2}) fits as well as the chosen one "
+                    f"({s2:.4f} vs {sb:.4f}); give the part's orientation (an initial transform)"
+                )
             break
     return Tb, fb, info
 
@@ -234,8 +237,7 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
                                              air=air)
             still = _doubt(fit, A, air)
             if still:
-                symmetry["still_doubtful"] = (f"the best pose found still has {still}: a defect that large, the wrong part, "
-                                              "or a pose no search found (check the map, or give the pose with --init)")
+                symmetry = _doubtful(symmetry, still)
         if len(A) < n_all:
             symmetry["alignment_without_strays"] = (
                 f"the global alignment failed with every point and was run again without {n_all - len(A):,} isolated "
@@ -283,20 +285,40 @@ def _as_given(P: NDArray, A: NDArray, surface: Surface, *, config: InspectConfig
 
 
 def _search_again(P, A, surface: Surface, T: Transform, fit: SurfaceFit, symmetry: dict, *, gate, config, seed, say,
-                  air: float = 0.0):
-    """One more round of nudges and face half-turns from the pose the first search kept, when that one is still
-    doubtful (a nudge can land in the next local minimum, a step short of the truth; a wider search's pose can
-    be a twin of it); the two rounds' messages joined."""
-    doubt = _doubt(fit, A, air)
-    if not doubt:
-        return T, fit, symmetry
-    say("fit", 0.68, f"{doubt}: searching again around the best pose so far")
-    T2, fit2, sym2 = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed,
-                                      others=_nudges(T, surface, gate) + _face_turns(T, surface))
-    if sym2.get("ambiguous") or "message" not in sym2:
-        return T, fit, symmetry  # nothing better (or no telling): the first search's pose and words
-    joined = "; then ".join(m for m in (symmetry.get("message"), sym2["message"].replace("the first fit was not the best pose; ", "")) if m)
-    return T2, fit2, {**sym2, "candidates": symmetry.get("candidates", []) + sym2["candidates"], "message": joined}
+                  air: float = 0.0, rounds: int = 4):
+    """More rounds of nudges and face half-turns from the pose the search kept, while that one is still doubtful
+    and each round finds a better one (a nudge can land in the next local minimum, a step short of the truth; a
+    wider search's pose can be a twin of it; a scan of a plate with a row of holes can sit a few steps off), up to
+    ``rounds``; the rounds' messages joined."""
+    for _ in range(rounds):
+        doubt = _doubt(fit, A, air)
+        if not doubt:
+            break
+        say("fit", 0.68, f"{doubt}: searching again around the best pose so far")
+        T2, fit2, sym2 = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed,
+                                          others=_nudges(T, surface, gate) + _face_turns(T, surface))
+        if sym2.get("ambiguous") or "message" not in sym2:
+            break  # nothing better (or no telling): the search's pose and words so far
+        joined = "; then ".join(m for m in (symmetry.get("message"), sym2["message"].replace("the first fit was not the best pose; ", "")) if m)
+        T, fit, symmetry = T2, fit2, {**sym2, "candidates": symmetry.get("candidates", []) + sym2["candidates"], "message": joined}
+    return T, fit, symmetry
+
+
+DOUBT_RATIO = 0.95  # a pose left doubtful by every search, with a different one within 5 % of its score: ambiguous
+
+
+def _doubtful(symmetry: dict, still: str) -> dict:
+    """The searches' last word on a pose they left doubtful: ambiguous when a different pose scores within
+    ``DOUBT_RATIO`` of it (on a nearly symmetric part a search that never reached the truth walks between
+    such poses: picking one would report a wrong map as the part's), else kept, with the doubt said."""
+    best, other = symmetry.get("score"), symmetry.get("runner_up")
+    if best and other and other["score"] >= DOUBT_RATIO * best:
+        return {**symmetry, "ambiguous": True, "message": (
+            f"ambiguous: no pose found fits the part well (the best still has {still}) and another pose "
+            f"({other['pose']}) fits nearly as well ({other['score']:.4f} vs {best:.4f}); give the part's orientation "
+            "(an initial transform)")}
+    return {**symmetry, "still_doubtful": (f"the best pose found still has {still}: a defect that large, the wrong part, "
+                                           "or a pose no search found (check the map, or give the pose with --init)")}
 
 
 AIR_MOST = 0.10  # the largest share of strays the doubt rule discounts: beyond it the "strays" are the scan itself
