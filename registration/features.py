@@ -31,9 +31,9 @@ def fpfh(points: NDArray, normals: NDArray, radius: float, *, max_nn: int = 100,
     if n == 0:
         return np.zeros((0, 3 * BINS))
     k = min(int(max_nn), n)
-    d2, idx = (tree if tree is not None else Tree(P)).squared(P, k, exact=False)
     lib = kernel("fpfh")
-    if lib is not None:
+    d2, idx = (tree if tree is not None else Tree(P)).squared(P, k, exact=lib is None)
+    if lib is not None:  # (which sums the squared distances itself, as the tree's exact ones)
         return _compiled(lib, P, Nn, idx, float(radius) ** 2)
     within = d2 < float(radius) ** 2  # ascending rows: a prefix of each
     count = within.sum(axis=1)
@@ -62,9 +62,9 @@ def _pair_bins(p1: NDArray, n1: NDArray, p2: NDArray, n2: NDArray) -> NDArray[np
     them; a pair at one place, or along a normal, has all three zero (the middle bins)."""
     d = p2 - p1
     dist = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    inv = 1.0 / np.where(dist > 0, dist, 1.0)
-    a1 = (n1[0] * d[0] + n1[1] * d[1] + n1[2] * d[2]) * inv
-    a2 = (n2[0] * d[0] + n2[1] * d[1] + n2[2] * d[2]) * inv
+    safe = np.where(dist > 0, dist, 1.0)
+    a1 = (n1[0] * d[0] + n1[1] * d[1] + n1[2] * d[2]) / safe
+    a2 = (n2[0] * d[0] + n2[1] * d[1] + n2[2] * d[2]) / safe
     swap = np.abs(a1) < np.abs(a2)
     u = np.where(swap, n2, n1)  # the frame's first axis
     m = np.where(swap, n1, n2)  # the other normal
@@ -72,12 +72,13 @@ def _pair_bins(p1: NDArray, n1: NDArray, p2: NDArray, n2: NDArray) -> NDArray[np
     theta = np.where(swap, -a2, a1)
     v = np.stack([d[1] * u[2] - d[2] * u[1], d[2] * u[0] - d[0] * u[2], d[0] * u[1] - d[1] * u[0]])
     vn = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    v *= 1.0 / np.where(vn > 0, vn, 1.0)
+    v /= np.where(vn > 0, vn, 1.0)
     w = np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]])
     phi = v[0] * m[0] + v[1] * m[1] + v[2] * m[2]
     alpha = np.arctan2(w[0] * m[0] + w[1] * m[1] + w[2] * m[2], u[0] * m[0] + u[1] * m[1] + u[2] * m[2])
     zero = (dist == 0) | (vn == 0)
-    F = np.stack([(alpha + np.pi) * (BINS / (2.0 * np.pi)), (phi + 1.0) * (BINS * 0.5), (theta + 1.0) * (BINS * 0.5)])
+    # (each in the kernel's order of operations: a bin's edge falls on the same side)
+    F = np.stack([BINS * (alpha + np.pi) / (2.0 * np.pi), BINS * (phi + 1.0) * 0.5, BINS * (theta + 1.0) * 0.5])
     F[:, zero] = BINS * 0.5  # the features (0, 0, 0)
     return np.clip(np.floor(F), 0, BINS - 1).astype(np.int64)
 

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError, ParameterError
-from .neighbors import CloudLevel, Tree, nearest
+from .neighbors import CloudLevel, Tree, bounds, nearest
 
 log = logging.getLogger(__name__)
 
@@ -87,8 +87,9 @@ def isolated_points(points: NDArray, radius: float, *, few: int = 4) -> NDArray[
     P = np.asarray(points, dtype=np.float64)
     if len(P) == 0 or not radius > 0:
         return np.zeros(len(P), bool)
-    k = np.floor((P - P.min(0)) / radius).astype(np.int64) + 1
-    span = k.max(0) + 2
+    lo, hi = bounds(P)
+    k = np.floor((P - lo) / radius).astype(np.int64) + 1
+    span = np.floor((hi - lo) / radius).astype(np.int64) + 3
     if float(span[0]) * float(span[1]) * float(span[2]) >= 2.0**62:
         return np.zeros(len(P), bool)  # a grid beyond int64 (a huge extent for the radius): nothing called isolated
     flat = (k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2]
@@ -174,14 +175,15 @@ def _voxel_means(points: NDArray, voxel: float, *extra: NDArray | None) -> tuple
     P = np.asarray(points, dtype=np.float64)
     if len(P) == 0:
         return np.zeros((0, 3)), tuple(None if e is None else np.zeros((0, 3)) for e in extra)
-    lo = P.min(axis=0) - 0.5 * voxel
-    span = (P.max(axis=0) + 0.5 * voxel - lo) / voxel
+    low, high = bounds(P)
+    lo = low - 0.5 * voxel
+    span = (high + 0.5 * voxel - lo) / voxel
     if not np.all(np.isfinite(span)) or float(span.max()) > 2**31 - 1:  # Open3D's "voxel_size is too small"
         ext = float(np.linalg.norm(np.ptp(P, axis=0)))
         raise InputError(f"the cloud spans {ext:.3g} with a voxel of {voxel:.3g}: too large a ratio (a corrupt file or "
                          "wrong units?)")
     cells = np.floor((P - lo) / voxel).astype(np.int64)
-    dims = cells.max(axis=0) + 1
+    dims = np.floor((high - lo) / voxel).astype(np.int64) + 1  # (the highest cell: the map is monotonic)
     if float(dims[0]) * float(dims[1]) * float(dims[2]) < 2.0**62:
         key = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
         order = np.argsort(key, kind="stable")
@@ -275,6 +277,12 @@ def estimate_normals(
 def _ball_normals(P: NDArray, tree: Tree, radius: float | None, k: int) -> NDArray[np.float64]:
     """The direction of least variance of each point's neighbourhood: its ``k`` nearest, those strictly within
     ``radius`` (all ``k`` when None); (0, 0, 1) where fewer than 3 are (Open3D's rule)."""
+    from ._native import kernel
+
+    lib = kernel("normals")
+    if lib is not None:  # the same in C (registration/_native/normals.c)
+        _, idx = tree.squared(P, k, exact=False)
+        return _compiled_normals(lib, P, idx, -1.0 if radius is None else float(radius) ** 2)
     d2, idx = tree.squared(P, k)
     use = np.ones_like(d2, dtype=bool) if radius is None else d2 < float(radius) ** 2
     n = use.sum(axis=1)
@@ -285,6 +293,17 @@ def _ball_normals(P: NDArray, tree: Tree, radius: float | None, k: int) -> NDArr
     N = np.linalg.eigh(C)[1][:, :, 0]
     N[n < 3] = (0.0, 0.0, 1.0)
     return np.ascontiguousarray(N)
+
+
+def _compiled_normals(lib, P: NDArray, idx: NDArray, r2: float) -> NDArray[np.float64]:
+    import ctypes
+
+    I = np.ascontiguousarray(idx, dtype=np.int64)
+    N = np.empty((len(P), 3))
+    ptr = ctypes.c_void_p
+    lib.scanqc_normals(ctypes.c_int64(len(P)), ctypes.c_int64(I.shape[1]), ptr(P.ctypes.data), ptr(I.ctypes.data),
+                       ctypes.c_double(r2), ptr(N.ctypes.data))
+    return N
 
 
 def _knn_normals(P: NDArray, tree: Tree, k: int) -> NDArray[np.float64]:
@@ -302,8 +321,9 @@ def occupied_voxels(points: NDArray, voxel: float) -> int:
     """Number of occupied voxels, not counting isolated outliers: where the voxel of a typical
     point (the point-weighted median occupancy) holds 6 or more points, voxels holding a single
     point are left out."""
-    keys = np.floor((points - points.min(0)) / voxel).astype(np.int64)
-    span = keys.max(0) + 1
+    lo, hi = bounds(points)
+    keys = np.floor((points - lo) / voxel).astype(np.int64)
+    span = np.floor((hi - lo) / voxel).astype(np.int64) + 1
     flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
     _, counts = np.unique(flat, return_counts=True)
     c = np.sort(counts)

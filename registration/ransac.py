@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .neighbors import Tree
+from .neighbors import Tree, bounds
 from .preprocess import sorted_unique
 
 
@@ -92,14 +92,15 @@ class Reach:
 
     def __init__(self, target: NDArray, distance: float, per_distance: int = 3, most: int = 4_000_000) -> None:
         P = np.asarray(target, dtype=np.float64)
-        c, ext = distance / per_distance, np.ptp(P, axis=0)
+        low, high = bounds(P)
+        c, ext = distance / per_distance, high - low
         r = per_distance + 2  # cells of dilation
         while np.prod(np.floor(ext / c) + 2 * r + 4) > most:  # a wide cloud: coarser cells, still a bound
             c *= 1.5
             r = int(np.ceil(distance / c)) + 2
-        self.c, self.lo = c, P.min(axis=0) - (r + 1) * c
+        self.c, self.lo = c, low - (r + 1) * c
         cells = np.floor((P - self.lo) / c).astype(np.int64)
-        self.shape = cells.max(axis=0) + r + 2
+        self.shape = np.floor((high - self.lo) / c).astype(np.int64) + r + 2
         self.strides = np.array([self.shape[1] * self.shape[2], self.shape[2], 1], dtype=np.int64)
         occupied = sorted_unique(cells @ self.strides)
         o = np.arange(-r, r + 1)

@@ -48,15 +48,27 @@ def test_our_fpfh_gives_open3d_s_histograms(bunny, what):
 
 @pytest.mark.parametrize("what", ["bun090", "plate_holes"])
 def test_the_numpy_fpfh_is_the_kernel_s(bunny, what, monkeypatch):
-    """Where the C kernel is not built, numpy computes the same histograms (to rounding: a pair's angle exactly on
-    a bin's edge may fall either side, which moves 100 / (neighbours - 1) between two bins of one point)."""
+    """Where the C kernel is not built, numpy computes the same histograms: the same operations in the same order
+    (division, not a reciprocal's product; each bin's edge reached the same way), so the same bins."""
     for lv, v in _levels(bunny, what):
         compiled = fpfh(lv.points, lv.normals, 5 * v)
         monkeypatch.setattr(features, "kernel", lambda name: None)
         plain = fpfh(lv.points, lv.normals, 5 * v)
         monkeypatch.undo()
-        rows = np.abs(plain - compiled).max(axis=1) > 1e-9
-        assert rows.mean() < 0.002, rows.sum()
+        assert np.abs(plain - compiled).max() < 1e-9
+
+
+def test_the_numpy_normals_are_the_kernel_s(bunny, monkeypatch):
+    import registration._native as native
+
+    for lv, v in _levels(bunny, "bun090"):
+        for radius in (2 * v, None):
+            compiled = estimate_normals(lv.points, radius, max_nn=30 if radius else 20, tree=lv.tree)
+            monkeypatch.setattr(native, "kernel", lambda name: None)
+            plain = estimate_normals(lv.points, radius, max_nn=30 if radius else 20, tree=lv.tree)
+            monkeypatch.undo()
+            cos = np.abs(np.einsum("ij,ij->i", compiled, plain))
+            assert cos.min() > 1 - 1e-9
 
 
 def test_fpfh_of_isolated_points_and_tiny_clouds_is_zero():

@@ -7,11 +7,10 @@ from __future__ import annotations
 import ctypes
 import functools
 import subprocess
-import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SOURCES = {"fpfh": "fpfh.c"}
+SOURCES = {"fpfh": "fpfh.c", "normals": "normals.c"}
 
 
 def library(name: str) -> Path:
@@ -35,14 +34,8 @@ def build(cc: str = "cc") -> list[str]:
     """Compile every kernel next to its source; the names built."""
     built = []
     for name, src in SOURCES.items():
-        cmd = [cc, "-O2", "-fPIC", "-shared", "-o", str(library(name)), str(HERE / src), "-lm"]
+        cmd = [cc, "-O2", "-fopenmp", "-fPIC", "-shared", "-o", str(library(name)), str(HERE / src), "-lm"]
         subprocess.run(cmd, check=True)
         built.append(name)
     return built
 
-
-if __name__ == "__main__":
-    try:
-        print("built:", ", ".join(build()))
-    except (OSError, subprocess.CalledProcessError) as e:  # no compiler: the numpy paths serve
-        print(f"not built ({e}): the numpy paths serve", file=sys.stderr)

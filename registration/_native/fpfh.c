@@ -1,7 +1,8 @@
 /* FPFH (Rusu, Blodow, Beetz 2009) as Open3D computes it (pipelines/registration/Feature.cpp), step for step,
  * on neighbour lists found by our KD-tree: registration/features.py calls it through ctypes, and computes the
- * same in numpy where this file is not built (scripts/setup.sh builds it). Single-threaded; IEEE arithmetic
- * (no -ffast-math), the operations in Open3D's order, so the histograms agree to rounding. */
+ * same in numpy where this file is not built (scripts/setup.sh builds it). IEEE arithmetic (no -ffast-math),
+ * the operations in Open3D's order, so the histograms agree to rounding; each point's on its own, so any
+ * number of OpenMP threads gives the same bits. */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
@@ -52,6 +53,7 @@ int scanqc_fpfh(int64_t n, int64_t k, const double *P, const double *N, const in
                 double *spfh, double *fpfh, int64_t *count, double *d2) {
     memset(spfh, 0, sizeof(double) * n * DIM);
     memset(fpfh, 0, sizeof(double) * n * DIM);
+#pragma omp parallel for schedule(static)
     for (int64_t i = 0; i < n; i++) {  /* the hybrid neighbourhood: those of the k strictly within the radius */
         int64_t c = 0;
         for (int64_t q = 0; q < k; q++) {
@@ -63,6 +65,7 @@ int scanqc_fpfh(int64_t n, int64_t k, const double *P, const double *N, const in
         }
         count[i] = c;
     }
+#pragma omp parallel for schedule(dynamic, 64)
     for (int64_t i = 0; i < n; i++) {
         if (count[i] <= 1) continue;
         double incr = 100.0 / (double)(count[i] - 1);
@@ -75,6 +78,7 @@ int scanqc_fpfh(int64_t n, int64_t k, const double *P, const double *N, const in
             spfh[i * DIM + 2 * BINS + b[2]] += incr;
         }
     }
+#pragma omp parallel for schedule(dynamic, 64)
     for (int64_t i = 0; i < n; i++) {
         if (count[i] <= 1) continue;
         double sum[3] = {0.0, 0.0, 0.0};
