@@ -32,6 +32,10 @@ def fpfh(points: NDArray, normals: NDArray, radius: float, *, max_nn: int = 100,
         return np.zeros((0, 3 * BINS))
     k = min(int(max_nn), n)
     lib = kernel("fpfh")
+    if lib is not None:
+        out = _compiled_ball(lib, P, Nn, float(radius), k)
+        if out is not None:
+            return out
     d2, idx = (tree if tree is not None else Tree(P)).squared(P, k, exact=lib is None)
     if lib is not None:  # (which sums the squared distances itself, as the tree's exact ones)
         return _compiled(lib, P, Nn, idx, float(radius) ** 2)
@@ -114,3 +118,17 @@ def _compiled(lib, P: NDArray, Nn: NDArray, idx: NDArray, r2: float) -> NDArray[
     lib.scanqc_fpfh(ctypes.c_int64(n), ctypes.c_int64(k), ptr(P.ctypes.data), ptr(Nn.ctypes.data), ptr(I.ctypes.data),
                     ctypes.c_double(r2), ptr(spfh.ctypes.data), ptr(out.ctypes.data), ptr(count.ctypes.data), ptr(d2.ctypes.data))
     return out
+
+
+def _compiled_ball(lib, P: NDArray, Nn: NDArray, radius: float, k: int) -> NDArray[np.float64] | None:
+    """The same in C with its own search for the neighbourhoods: a grid of cells ``radius`` wide, every point
+    strictly within the radius, the ``k`` nearest kept (a KD-tree's 100 nearest cost as much as the histograms).
+    None where the grid would not fit (a cloud spanning 10^15 radii): the tree's search then serves."""
+    n = len(P)
+    spfh, out = np.empty((n, 3 * BINS)), np.empty((n, 3 * BINS))
+    count, idx, d2 = np.empty(n, dtype=np.int64), np.empty((n, k), dtype=np.int64), np.empty((n, k))
+    ptr = ctypes.c_void_p
+    failed = lib.scanqc_fpfh_ball(ctypes.c_int64(n), ptr(P.ctypes.data), ptr(Nn.ctypes.data), ctypes.c_double(radius),
+                                  ctypes.c_int64(k), ptr(spfh.ctypes.data), ptr(out.ctypes.data), ptr(count.ctypes.data),
+                                  ptr(idx.ctypes.data), ptr(d2.ctypes.data))
+    return None if failed else out

@@ -34,7 +34,7 @@ def build(cc: str = "cc") -> list[str]:
     """Compile every kernel next to its source; the names built."""
     built = []
     for name, src in SOURCES.items():
-        cmd = [cc, "-O2", "-fopenmp", "-fPIC", "-shared", "-o", str(library(name)), str(HERE / src), "-lm"]
+        cmd = [cc, "-O3", "-fopenmp", "-fPIC", "-shared", "-o", str(library(name)), str(HERE / src), "-lm"]
         subprocess.run(cmd, check=True)
         built.append(name)
     return built
