@@ -66,12 +66,11 @@ def test_uniform_noise_fails(bunny, rng):
 
 
 def test_same_seed_same_answer_and_seed_is_recorded(bunny):
-    """Same inputs and seed: the same pose. Not always bit for bit: Open3D's multithreaded RANSAC may
-    stop a few iterations apart when the machine is loaded, and the ICP then converges to the same
-    optimum within its stopping threshold (measured: under 3e-7 in any matrix entry)."""
+    """Same inputs and seed: the same pose, bit for bit (the RANSAC's draws are numpy's, seeded, in a fixed order;
+    Open3D's, which it replaced, could stop a few iterations apart on a loaded machine)."""
     a = align(bunny("bun045"), bunny("bun000"), seed=5)
     b = align(bunny("bun045"), bunny("bun000"), seed=5)
-    np.testing.assert_allclose(a.T_target_source, b.T_target_source, atol=1e-6)
+    assert np.array_equal(a.T_target_source, b.T_target_source)
     assert a.diagnostics["seed"] == 5
 
 

@@ -119,4 +119,4 @@ def test_pose_json_matches_library(bunny):
     p = scanqc("align", BUNNY / "bun045.ply", BUNNY / "bun000.ply", "--json", "-q", "--seed", "3")
     lib = align(bunny("bun045"), bunny("bun000"), seed=3)
     rot, trans = pose_error(np.asarray(json.loads(p.stdout)["T_target_source"]), lib.T_target_source)
-    assert rot < 1e-4 and trans < 1e-6  # same seed, same pose (to within RANSAC's threading, see test_align_real)
+    assert rot < 1e-4 and trans < 1e-6  # same seed, same pose (the CLI reads the same points)
