@@ -123,7 +123,7 @@ def _compiled(lib, P: NDArray, Nn: NDArray, idx: NDArray, r2: float) -> NDArray[
 def _compiled_ball(lib, P: NDArray, Nn: NDArray, radius: float, k: int) -> NDArray[np.float64] | None:
     """The same in C with its own search for the neighbourhoods: a grid of cells ``radius`` wide, every point
     strictly within the radius, the ``k`` nearest kept (a KD-tree's 100 nearest cost as much as the histograms).
-    None where the grid would not fit (a cloud spanning 10^15 radii): the tree's search then serves."""
+    None where the grid would not fit (a cloud spanning 10^15 radii, or no memory): the tree's search then serves."""
     n = len(P)
     spfh, out = np.empty((n, 3 * BINS)), np.empty((n, 3 * BINS))
     count, idx, d2 = np.empty(n, dtype=np.int64), np.empty((n, k), dtype=np.int64), np.empty((n, k))

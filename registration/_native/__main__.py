@@ -1,4 +1,5 @@
-"""``python -m registration._native``: build the C kernels (scripts/setup.sh runs it)."""
+"""``python -m registration._native``: build the C kernels (scripts/setup.sh runs it); without a compiler it says
+so and the numpy paths serve."""
 
 import subprocess
 import sys
@@ -6,6 +7,6 @@ import sys
 from . import build
 
 try:
-    print("built:", ", ".join(build()))
-except (OSError, subprocess.CalledProcessError) as e:  # no compiler: the numpy paths serve
-    print(f"not built ({e}): the numpy paths serve", file=sys.stderr)
+    sys.stdout.write("built: " + ", ".join(build()) + "\n")
+except (OSError, subprocess.CalledProcessError) as e:
+    sys.stderr.write(f"not built ({e}): the numpy paths serve\n")

@@ -189,13 +189,19 @@ int scanqc_fpfh_ball(int64_t n, const double *P, const double *N, double r, int6
         if (i == 0 || order[i].key != order[i - 1].key) { keys[m] = order[i].key; start[m++] = i; }
     start[m] = n;
     double r2 = r * r;
+    int out_of_memory = 0;
 #pragma omp parallel
     {
         int64_t cap = 1024;
         double *cd = malloc(sizeof(double) * cap);
         int64_t *cj = malloc(sizeof(int64_t) * cap);
+        if (!cd || !cj) {
+#pragma omp atomic write
+            out_of_memory = 1;
+        }
 #pragma omp for schedule(dynamic, 16)
         for (int64_t cell = 0; cell < m; cell++) {
+            if (!cd || !cj) continue;
             int64_t near[27], nn = 0;
             for (int dx = -1; dx <= 1; dx++)
                 for (int dy = -1; dy <= 1; dy++)
@@ -214,9 +220,16 @@ int scanqc_fpfh_ball(int64_t n, const double *P, const double *N, double r, int6
                         double e = ex * ex + ey * ey + ez * ez;
                         if (!(e < r2) || j == i) continue;
                         if (c == cap) {
+                            double *nd = realloc(cd, sizeof(double) * 2 * cap);
+                            if (nd) cd = nd;
+                            int64_t *nj = realloc(cj, sizeof(int64_t) * 2 * cap);
+                            if (nj) cj = nj;
+                            if (!nd || !nj) {
+#pragma omp atomic write
+                                out_of_memory = 1;
+                                break;
+                            }
                             cap *= 2;
-                            cd = realloc(cd, sizeof(double) * cap);
-                            cj = realloc(cj, sizeof(int64_t) * cap);
                         }
                         cd[c] = e; cj[c] = j; c++;
                     }
@@ -229,6 +242,7 @@ int scanqc_fpfh_ball(int64_t n, const double *P, const double *N, double r, int6
         free(cd); free(cj);
     }
     free(order); free(keys); free(start);
+    if (out_of_memory) return 1;  /* the caller's tree search then serves */
     fpfh_core(n, max_nn, P, N, idx, d2, count, spfh, fpfh);
     return 0;
 }
