@@ -64,16 +64,18 @@ def score(src: CloudLevel, tgt: CloudLevel, T: Transform, dist: float) -> float:
 
 
 def ransac(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, distance: float, seed: int, cfg: AlignConfig,
-           reach: Reach | None = None) -> RansacResult:
-    """One seeded RANSAC run on mutual FPFH matches with the edge-length and distance checks."""
-    return _ransac(src.points, tgt.points, mutual_matches(F_src, F_tgt), distance, seed=int(seed) % (2**31),
+           reach: Reach | None = None, matches: NDArray | None = None) -> RansacResult:
+    """One seeded RANSAC run on mutual FPFH matches (``matches``, when already found) with the edge-length and
+    distance checks."""
+    M = mutual_matches(F_src, F_tgt) if matches is None else matches
+    return _ransac(src.points, tgt.points, M, distance, seed=int(seed) % (2**31),
                    max_draws=cfg.ransac_max_iterations, confidence=cfg.ransac_confidence, tree=tgt.tree, reach=reach)
 
 
 def fgr(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, distance: float, seed: int, cfg: AlignConfig,
-        reach: Reach | None = None) -> RansacResult:
+        reach: Reach | None = None, matches: NDArray | None = None) -> RansacResult:
     """Fast Global Registration (Zhou, Park, Koltun 2016; Open3D) on the FPFH matches: a graduated
-    Geman-McClure objective over all matches, no sampling (``seed`` and ``reach`` play no part)."""
+    Geman-McClure objective over all matches, no sampling (``seed``, ``reach`` and ``matches`` play no part)."""
     m = o3d()
     R = m.pipelines.registration
     opt = R.FastGlobalRegistrationOption(maximum_correspondence_distance=distance, iteration_number=64)
@@ -109,7 +111,7 @@ def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, 
         return _certified(features_at, V, level, dist, seed, t0)
     ext = float(np.linalg.norm(np.ptp(src.points, axis=0)))
     hyps: list[Hypothesis] = []
-    reaches: dict[float, Reach] = {}
+    shared: dict[float, list] = {}
     # with FGR, its (deterministic) answer comes first, then the seeded RANSAC runs as always: it is
     # one more proposer, checked by them (FGR alone lands wrong poses on 3DMatch that pass the checks)
     runs = [("fgr", -1)] * (cfg.global_method == "fgr") + [("ransac", h) for h in range(cfg.hypotheses)]
@@ -119,9 +121,12 @@ def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, 
         s_lv, t_lv, F_src, F_tgt = features_at(v)
         propose = fgr if kind == "fgr" else ransac
         d = cfg.ransac_distance_factor * v
-        if v not in reaches:  # the target's reach at this voxel, shared by the runs there
-            reaches[v] = Reach(t_lv.points, d)
-        r = propose(s_lv, t_lv, F_src, F_tgt, distance=d, seed=s, cfg=cfg, reach=reaches[v])
+        if v not in shared:  # the target's reach and the matches at this voxel, for every run there
+            shared[v] = [Reach(t_lv.points, d), None]
+        if kind == "ransac" and shared[v][1] is None:
+            shared[v][1] = mutual_matches(F_src, F_tgt)
+        reach, matches = shared[v]
+        r = propose(s_lv, t_lv, F_src, F_tgt, distance=d, seed=s, cfg=cfg, reach=reach, matches=matches)
         T0 = r.transformation
         T, rep = refine_level(src, tgt, T0, level, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())
         hyps.append(
