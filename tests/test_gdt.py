@@ -438,10 +438,11 @@ def test_a_form_filter_takes_the_noise_out_of_the_zone(ctc1):
 
 
 def test_a_pose_the_global_alignment_cannot_decide_is_decided_by_the_surface_fit(ctc1):
-    """CTC-01 in a quarter of random poses: the global alignment (on points sampled from the CAD) refines two
-    poses alike and refuses as ambiguous. The inspection does not stop there: both poses are fitted to the
-    CAD's own triangles and the better one kept, which is the true pose (these three poses were each refused
-    before)."""
+    """CTC-01 in some random poses: the global alignment (on points sampled from the CAD) refines two poses alike
+    and refuses as ambiguous. The inspection does not stop there: both poses are fitted to the CAD's own
+    triangles and the better one kept, which is the true pose. (Which poses those are depends on the global
+    stage's draws: with today's, 3 of seeds 0-15, these three, each an undecided alignment and the right pose in
+    the end; the other 13 aligned at once, right too.)"""
     from scipy.spatial.transform import Rotation
 
     from registration.deviation import Tolerance
@@ -449,7 +450,7 @@ def test_a_pose_the_global_alignment_cannot_decide_is_decided_by_the_surface_fit
     from registration.transforms import apply, invert, make_transform, pose_error
 
     undecided = 0
-    for seed in (6, 7, 9):
+    for seed in (4, 5, 9):
         P, _ = sample(ctc1, 60_000, seed=seed)
         M = make_transform(Rotation.random(random_state=seed).as_matrix(), np.random.default_rng(seed).normal(size=3) * 100)
         r = inspect(apply(M, P), ctc1, config=InspectConfig(Tolerance.symmetric(0.1), scan_units="mm"), seed=0)
