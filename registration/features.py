@@ -1,6 +1,8 @@
 """Local shape descriptors for global alignment: Fast Point Feature Histograms (Rusu, Blodow, Beetz 2009) as
-Open3D computes them, in numpy on our KD-tree (registration.neighbors.Tree), so that the alignment path never
-loads Open3D (0.25-0.40 s of every ``scanqc align``)."""
+Open3D computes them, so that the alignment path never loads Open3D (0.25-0.40 s of every ``scanqc align``).
+Three paths, the same histograms: the C kernel with its own grid search for the neighbourhoods (the usual one),
+the C kernel on our KD-tree's neighbours (where that grid would not fit), and numpy on the KD-tree's neighbours
+(where the kernel is not built: registration._native)."""
 
 from __future__ import annotations
 
