@@ -7,7 +7,7 @@ from __future__ import annotations
 import zipfile
 from pathlib import Path, PurePosixPath
 
-from registration import InputError
+from scanqc.registration import InputError
 
 MAX_FILES = 20_000
 

@@ -16,7 +16,7 @@ def writable_dir(out, *, what: str = "--out", create: bool = True) -> Path:
     """Prove that ``out`` can be written (creating it, or with ``create=False`` only checking the
     nearest folder that exists, so a check before the work leaves nothing behind); an
     :class:`InputError` naming it otherwise."""
-    from registration import InputError
+    from scanqc.registration import InputError
 
     p = Path(out)
     if p.exists() and not p.is_dir():
@@ -40,7 +40,7 @@ def writable_file(path, *, what: str) -> Path:
     """The folder of an output file can be written (checked before the work starts)."""
     p = Path(path)
     if p.is_dir():
-        from registration import InputError
+        from scanqc.registration import InputError
 
         raise InputError(f"{what} is a folder, not a file", path=str(p))
     writable_dir(p.parent if str(p.parent) else ".", what=f"{what}'s folder", create=False)
@@ -51,7 +51,7 @@ def writable_file(path, *, what: str) -> Path:
 def staged(out):
     """Yield a staging folder inside ``out``; on success every file in it replaces its namesake in
     ``out``; on failure nothing in ``out`` changes. Writing errors become :class:`InputError`."""
-    from registration import InputError
+    from scanqc.registration import InputError
 
     out = writable_dir(out)
     tmp = out / f".partial-{uuid.uuid4().hex[:8]}"

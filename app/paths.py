@@ -17,7 +17,7 @@ def samples_dir() -> Path:
 def sample(rel: str) -> Path:
     p = samples_dir() / rel
     if not p.is_file():
-        from registration import InputError
+        from scanqc.registration import InputError
 
         raise InputError("bundled sample not found (set SCANQC_SAMPLES to the samples folder)", path=str(p))
     return p

@@ -15,13 +15,13 @@ from typing import Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from registration.config import FUSIONS, GLOBALS, KERNELS, METHODS
+from scanqc.registration.config import FUSIONS, GLOBALS, KERNELS, METHODS
 
 Method = Literal[METHODS]  # type: ignore[valid-type]
 GlobalMethod = Literal[GLOBALS]  # type: ignore[valid-type]
 Kernel = Literal[KERNELS]  # type: ignore[valid-type]
 Fusion = Literal[FUSIONS]  # type: ignore[valid-type]
-from registration.units import TO_MM
+from scanqc.registration.units import TO_MM
 
 UNITS = tuple(TO_MM)
 Unit = Literal[UNITS]  # type: ignore[valid-type]
@@ -95,7 +95,7 @@ def _finite(name: str, v):
 
 def _library(fn):
     """Run the library's own config validation; its ParameterError becomes a validation error."""
-    from registration import ParameterError
+    from scanqc.registration import ParameterError
 
     try:
         return fn()
@@ -118,7 +118,7 @@ class _Init(_Model):
     def _matrix(cls, v):
         if v is None:
             return v
-        from registration.transforms import as_transform
+        from scanqc.registration.transforms import as_transform
 
         return _library(lambda: as_transform(v, name="init")).tolist()
 
@@ -151,7 +151,7 @@ class AlignOptions(_Model):
         return self
 
     def to_config(self):
-        from registration import AlignConfig
+        from scanqc.registration import AlignConfig
 
         return _library(lambda: AlignConfig(voxel_size=self.voxel, method=self.method, global_method=self.global_method,
                                             kernel=self.kernel, trim=self.trim))
@@ -200,7 +200,7 @@ class InspectOptions(_Model):
         return {k: getattr(self, k) for k in REPORT_FIELDS if getattr(self, k)}
 
     def tolerance_band(self):
-        from registration.deviation import Tolerance
+        from scanqc.registration.inspection.deviation import Tolerance
 
         if self.tolerance is not None and (self.upper is not None or self.lower is not None):
             raise ValueError("give either tolerance or upper/lower, not both")
@@ -212,7 +212,7 @@ class InspectOptions(_Model):
         return _library(lambda: Tolerance(self.upper, lower))
 
     def to_config(self):
-        from registration.inspect import InspectConfig
+        from scanqc.registration.inspection.config import InspectConfig
 
         tol = self.tolerance_band()
         return _library(lambda: InspectConfig(tol, pass_pct=self.pass_pct, signed=not self.unsigned,
@@ -253,7 +253,7 @@ class StitchRequest(_Model):
     def to_config(self):
         from dataclasses import replace
 
-        from registration import StitchConfig
+        from scanqc.registration import StitchConfig
 
         def build():
             base = StitchConfig()

@@ -26,7 +26,7 @@ def start_api(bind: str, port: int, **settings):
     """Run the FastAPI app with uvicorn on a background thread; returns the uvicorn server."""
     import uvicorn
 
-    from .api import create_app
+    from scanqc.app.api import create_app
 
     config = uvicorn.Config(create_app(**settings), host=bind, port=port, log_level="warning", access_log=False)
     server = uvicorn.Server(config)
@@ -43,13 +43,13 @@ def start_api(bind: str, port: int, **settings):
 
 def start_ui(host: str, port: int, *, demo: bool, max_upload_mb: float, token: str | None = None, data_roots=(),
              production_dir: str | None = None, inbox=None, api_port: int | None = None, display_points: int | None = None):
-    """The viser UI; with a token every page and websocket request must carry it (see app.ui.gate);
-    with an upload inbox (:mod:`app.uploads`) and the API's port the page uploads over HTTP."""
+    """The viser UI; with a token every page and websocket request must carry it (see scanqc.app.ui.gate);
+    with an upload inbox (:mod:`scanqc.app.uploads`) and the API's port the page uploads over HTTP."""
     import viser
 
-    from .ui import UiApp
-    from .ui.gate import install
-    from .ui.page import Page
+    from scanqc.app.ui import UiApp
+    from scanqc.app.ui.gate import install
+    from scanqc.app.ui.page import Page
 
     if token or inbox is not None:
         install(port, token, Page() if inbox is not None else None)

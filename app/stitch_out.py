@@ -10,9 +10,9 @@ import numpy as np
 
 
 def write_stitch(result, out: Path, *, inputs: list[str], config) -> dict:
-    """Write the outputs of ``result`` (a registration.StitchResult) into ``out``; returns the
+    """Write the outputs of ``result`` (a scanqc.registration.StitchResult) into ``out``; returns the
     summary dict (what ``--json`` prints), whose ``files`` lists what was written (all or nothing)."""
-    from .outputs import staged
+    from scanqc.app.outputs import staged
 
     out = Path(out)
     with staged(out) as tmp:
@@ -20,8 +20,8 @@ def write_stitch(result, out: Path, *, inputs: list[str], config) -> dict:
 
 
 def _write(result, out: Path, tmp: Path, *, inputs, config) -> dict:
-    from registration import PointCloud, __version__, save_mesh, save_points
-    from registration.result import jsonable
+    from scanqc.registration import PointCloud, __version__, save_mesh, save_points
+    from scanqc.registration.result import jsonable
 
     files: dict[str, str] = {}
     poses = {

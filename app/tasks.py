@@ -8,7 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Callable, Optional
 
-from .requests import AlignRequest, InspectRequest, StitchRequest
+from scanqc.app.requests import AlignRequest, InspectRequest, StitchRequest
 
 Progress = Callable[[str, float, str], None]
 
@@ -19,7 +19,7 @@ def _quiet(stage: str, fraction: float, message: str) -> None:
 
 def load_scan(path, *, name: Optional[str] = None):
     """A scan for inspection: a cloud, or a mesh's vertices (a scan delivered as a mesh)."""
-    from registration import Mesh, PointCloud, load
+    from scanqc.registration import Mesh, PointCloud, load
 
     g = load(path)
     return PointCloud(g.vertices, None, None, name or str(path)) if isinstance(g, Mesh) else g
@@ -28,9 +28,9 @@ def load_scan(path, *, name: Optional[str] = None):
 def align_files(req: AlignRequest, source, target, *, save_aligned: Optional[Path] = None,
                 on_progress: Progress = _quiet) -> tuple[object, dict]:
     """Register SOURCE onto TARGET; writes the moved source to ``save_aligned`` only when trusted."""
-    from registration import __version__, align, load
+    from scanqc.registration import __version__, align, load
 
-    from .outputs import writable_file
+    from scanqc.app.outputs import writable_file
 
     if save_aligned is not None:
         writable_file(save_aligned, what="--save-aligned")
@@ -44,8 +44,8 @@ def align_files(req: AlignRequest, source, target, *, save_aligned: Optional[Pat
 
 
 def _save_aligned(src, T, path: Path) -> str:
-    from registration import Mesh, save_mesh, save_points
-    from registration.transforms import apply
+    from scanqc.registration import Mesh, save_mesh, save_points
+    from scanqc.registration.transforms import apply
 
     if isinstance(src, Mesh):
         save_mesh(path, Mesh(apply(T, src.vertices), src.faces, src.name))
@@ -58,11 +58,11 @@ def inspect_files(req: InspectRequest, scan, cad, *, out: Optional[Path] = None,
                   cad_name: Optional[str] = None, callouts=None, on_progress: Progress = _quiet,
                   cad_mesh=None) -> tuple[object, dict]:
     """Inspect SCAN against CAD; with ``out`` every report file is written there."""
-    from registration import load_mesh
-    from registration.deviation import Surface
-    from registration.inspect import inspect
+    from scanqc.registration import load_mesh
+    from scanqc.registration.inspection.deviation import Surface
+    from scanqc.registration.inspection.pipeline import inspect
 
-    from .outputs import display_name, writable_dir
+    from scanqc.app.outputs import display_name, writable_dir
 
     if out is not None:
         writable_dir(out, create=False)
@@ -83,13 +83,13 @@ def inspect_files(req: InspectRequest, scan, cad, *, out: Optional[Path] = None,
 
 
 def repaired_cad(mesh, req: InspectRequest, on_progress: Progress = _quiet):
-    """With ``repair_cad``, a CAD mesh made closed and manifold (registration.watertight) and what
+    """With ``repair_cad``, a CAD mesh made closed and manifold (scanqc.registration.mesh.watertight) and what
     was done, for the report; a STEP part (exact surfaces) is left as it is, and that is said."""
     if not req.repair_cad:
         return mesh, None
     if mesh.brep is not None:
         return mesh, "not applied: a STEP part's exact surfaces need no repair"
-    from registration.watertight import make_watertight
+    from scanqc.registration.mesh.watertight import make_watertight
 
     on_progress("cad", 0.01, f"repairing the CAD mesh ({len(mesh.faces):,} triangles)")
     fixed, rep = make_watertight(mesh)
@@ -102,11 +102,11 @@ def report_inspection(result, req: InspectRequest, mesh, *, out, scan_name: str,
     --repair-cad did, said in the report)."""
     fields = {**req.report_fields(), **({"cad_repair": cad_repair} if cad_repair else {})}
     if out is None:
-        from .report.writers import summary
+        from scanqc.app.report.writers import summary
 
         summ = summary(result, scan_path=scan_name, cad_path=cad_name, fields=fields)
     else:
-        from .report import write_all
+        from scanqc.app.report import write_all
 
         on_progress("report", 0.97, f"writing reports to {out}")
         summ = write_all(result, Path(out), scan_path=scan_name, cad_path=cad_name, cad_mesh=mesh, callouts=callouts,
@@ -116,16 +116,16 @@ def report_inspection(result, req: InspectRequest, mesh, *, out, scan_name: str,
 
 def stitch_paths(req: StitchRequest, paths, out: Path, *, names=None, on_progress: Progress = _quiet) -> tuple[object, dict]:
     """Stitch the files and write poses.json, merged.ply, fused.ply and summary.json into ``out``."""
-    from registration import stitch_files
+    from scanqc.registration import stitch_files
 
-    from .outputs import display_name, writable_dir
-    from .stitch_out import write_stitch
+    from scanqc.app.outputs import display_name, writable_dir
+    from scanqc.app.stitch_out import write_stitch
 
     writable_dir(out, create=False)
     config = req.to_config()
     result = stitch_files([str(p) for p in paths], names=names, config=config, seed=req.seed, on_progress=on_progress)
     if not any(s.status != "unreadable" for s in result.scans):
-        from registration import InputError
+        from scanqc.registration import InputError
 
         raise InputError("no scan could be read (" + "; ".join(f"{s.name}: {s.reason}" for s in result.scans) + ")")
     on_progress("write", 0.99, f"writing {out}")
@@ -139,10 +139,10 @@ def rgbd_folder(req, folder: Path, out: Path, *, intrinsics: Path | None = None,
 
     import numpy as np
 
-    from registration import save_mesh
-    from registration.rgbd import find_sequence, read_intrinsics, reconstruct, write_trajectory_log
+    from scanqc.registration import save_mesh
+    from scanqc.registration.rgbd.reconstruct import find_sequence, read_intrinsics, reconstruct, write_trajectory_log
 
-    from .outputs import writable_dir
+    from scanqc.app.outputs import writable_dir
 
     writable_dir(out, create=False)
     K = read_intrinsics(intrinsics) if intrinsics is not None else None

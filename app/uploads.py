@@ -1,7 +1,7 @@
 """Chunked uploads over HTTP from the UI's page to the tab that asked for them.
 
 The browser tab's page sends a file in chunks to the API server of the same process
-(``POST /api/ui-uploads/{key}?name=&size=&offset=``, see :mod:`app.api.ui_uploads`); ``key`` is a
+(``POST /api/ui-uploads/{key}?name=&size=&offset=``, see :mod:`scanqc.app.api.ui_uploads`); ``key`` is a
 secret the tab's workspace registered here and showed only to its own page. Each chunk goes to
 disk as it arrives (nothing is buffered whole), a chunk must start where the last one ended (a
 retried chunk is answered with what was received, so the page resumes there), and the file is

@@ -28,9 +28,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.cases import bunny_cases, lidar_cases, negative_cases, threedmatch_cases  # noqa: E402
 from bench.reference import open3d_reference  # noqa: E402
-from registration import AlignConfig, align  # noqa: E402
-from registration.config import GLOBALS, METHODS  # noqa: E402
-from registration.transforms import pose_error  # noqa: E402
+from scanqc.registration import AlignConfig, align  # noqa: E402
+from scanqc.registration.config import GLOBALS, METHODS  # noqa: E402
+from scanqc.registration.transforms import pose_error  # noqa: E402
 
 FAMILIES = {"bunny": bunny_cases, "lidar": lidar_cases, "3dmatch": threedmatch_cases, "negative": negative_cases}
 

@@ -25,8 +25,8 @@ CAD = ROOT / "samples" / "cad" / "featuretype.STEP"
 
 
 def jobs(n: int):
-    from app.production.engines import PartJob
-    from app.requests import InspectRequest
+    from scanqc.app.production.engines import PartJob
+    from scanqc.app.requests import InspectRequest
 
     req = InspectRequest(tolerance=0.01).model_dump()
     return [PartJob(k, str(SCAN), str(CAD), req, None, False) for k in range(n)]
@@ -34,7 +34,7 @@ def jobs(n: int):
 
 def timed_part(job):
     """part_outcome with its own wall time (to separate Ray's overhead from the work)."""
-    from app.production.engines import part_outcome
+    from scanqc.app.production.engines import part_outcome
 
     t0 = time.perf_counter()
     row = part_outcome(job)

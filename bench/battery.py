@@ -42,7 +42,7 @@ KINDS = {"4views": (VIEWS, 0.02, 0.0), "1view": (VIEWS[:1], 0.02, 0.0), "2views"
 
 
 def part(name: str):
-    from registration import load_mesh
+    from scanqc.registration import load_mesh
 
     mesh = load_mesh(DATA / "cad" / name)
     if mesh.brep is not None:
@@ -76,9 +76,9 @@ def outcome(r, M, mesh) -> tuple[str, float, float]:
 
 
 def main() -> int:
-    from registration.deviation import Tolerance
-    from registration.inspect import InspectConfig, inspect
-    from registration.transforms import apply, make_transform, random_rotation
+    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration import InspectConfig, inspect
+    from scanqc.registration.transforms import apply, make_transform, random_rotation
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--kinds", default=",".join(KINDS))

@@ -13,10 +13,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.cases import DATA  # noqa: E402
-from registration import load_mesh, load_points  # noqa: E402
-from registration.deviation import Tolerance  # noqa: E402
-from registration.inspect import InspectConfig, inspect  # noqa: E402
-from registration.transforms import read_stanford_conf  # noqa: E402
+from scanqc.registration import load_mesh, load_points  # noqa: E402
+from scanqc.registration.inspection.deviation import Tolerance  # noqa: E402
+from scanqc.registration import InspectConfig, inspect  # noqa: E402
+from scanqc.registration.transforms import read_stanford_conf  # noqa: E402
 
 
 def main() -> int:

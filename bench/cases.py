@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from registration.io import load_points
-from registration.transforms import apply, invert, make_transform, random_rotation, read_stanford_conf
+from scanqc.registration.io import load_points
+from scanqc.registration.transforms import apply, invert, make_transform, random_rotation, read_stanford_conf
 
 DATA = Path(os.environ.get("SCANQC_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"))
 

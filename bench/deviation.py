@@ -28,8 +28,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.cases import DATA  # noqa: E402
-from registration import Mesh, load_mesh  # noqa: E402
-from registration.deviation import Surface  # noqa: E402
+from scanqc.registration import Mesh, load_mesh  # noqa: E402
+from scanqc.registration.inspection.deviation import Surface  # noqa: E402
 
 
 def make_scan(cad: Mesh, n: int, seed: int = 0) -> np.ndarray:

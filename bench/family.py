@@ -35,8 +35,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from registration import AlignConfig, align  # noqa: E402
-from registration.transforms import exp_se3, invert, make_transform, rotation_angle_deg  # noqa: E402
+from scanqc.registration import AlignConfig, align  # noqa: E402
+from scanqc.registration.transforms import exp_se3, invert, make_transform, rotation_angle_deg  # noqa: E402
 
 OURS = ("point_to_plane", "colored", "gicp", "ndt")
 OURS_GLOBAL = ("ransac", "fgr")
@@ -58,8 +58,8 @@ def rgbd_family() -> Family:
     from tests.test_family import TUM, tum_pose
     from tests.test_rgbd import REDWOOD, read_log
 
-    from registration.io.rgbd import intrinsics, read_frame
-    from registration.rgbd import find_sequence
+    from scanqc.registration.io.rgbd import intrinsics, read_frame
+    from scanqc.registration.rgbd.reconstruct import find_sequence
 
     K = intrinsics(517.3, 516.5, 318.6, 255.3)
     tum = {k: (read_frame(TUM / f"{k}_rgb.png", TUM / f"{k}_depth.png", K, depth_scale=5000.0, stride=2),
@@ -74,7 +74,7 @@ def rgbd_family() -> Family:
 
 def lidar_family() -> Family:
     from bench.cases import DATA
-    from registration.io import load_points
+    from scanqc.registration.io import load_points
 
     d = DATA / "registration_pairs" / "lidar_small_gicp"
     G = np.loadtxt(d / "T_target_source.txt").reshape(4, 4)
@@ -82,8 +82,8 @@ def lidar_family() -> Family:
 
 
 def _o3d(cloud, voxel):
-    from registration._o3d import cloud as pc
-    from registration._o3d import o3d
+    from scanqc.registration.kernels.o3d import cloud as pc
+    from scanqc.registration.kernels.o3d import o3d
 
     p = pc(cloud.points, colors=cloud.colors).voxel_down_sample(voxel)
     p.estimate_normals(o3d().geometry.KDTreeSearchParamHybrid(radius=2 * voxel, max_nn=30))
@@ -133,7 +133,7 @@ def _kiss(src, tgt, T0, V, iterations):
 
 
 def _open3d(name, src, tgt, T0, V, iterations, stop):
-    from registration._o3d import o3d
+    from scanqc.registration.kernels.o3d import o3d
 
     R = o3d().pipelines.registration
     s, t = _o3d(src, V / 2), _o3d(tgt, V / 2)
@@ -174,9 +174,9 @@ def error(T, G, at):
 
 def per_iteration(method: str, src, tgt, V) -> float:
     """Seconds per iteration at 10,000 source points (ten iterations of one level, no early stop)."""
-    from registration.config import Convergence, IcpLevel
-    from registration.icp import refine_levels
-    from registration.pipeline import prepare
+    from scanqc.registration.config import Convergence, IcpLevel
+    from scanqc.registration.icp import refine_levels
+    from scanqc.registration.pairwise.pipeline import prepare
 
     if method in OURS:
         cfg = AlignConfig(method=method)

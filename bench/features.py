@@ -36,7 +36,7 @@ def _part(n: int) -> Path:
 
 
 def _choose(mesh):
-    from registration.gdt.features import group_faces, nominal_of
+    from scanqc.registration.gdt.features import group_faces, nominal_of
 
     groups = group_faces(mesh.brep, mesh)
     area = {g: sum(mesh.brep.face(i).area for i in g) for g in groups}
@@ -48,9 +48,9 @@ def _choose(mesh):
 def run(n: int, points: int) -> list[str]:
     from partscan import sample
 
-    from registration import load_mesh
-    from registration.deviation import Tolerance
-    from registration.inspect import InspectConfig, inspect
+    from scanqc.registration import load_mesh
+    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration import InspectConfig, inspect
 
     mesh = load_mesh(_part(n))
     big, moved, flat, tilted, _ = _choose(mesh)

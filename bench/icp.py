@@ -20,16 +20,16 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.cases import DATA  # noqa: E402
-from registration import AlignConfig, load_points, prepare  # noqa: E402
-from registration._o3d import cloud as o3d_cloud  # noqa: E402
-from registration._o3d import o3d  # noqa: E402
-from registration.icp import refine_levels  # noqa: E402
-from registration.pipeline import choose_voxel, default_levels  # noqa: E402
-from registration.transforms import invert, make_transform, pose_error, random_rotation, translation  # noqa: E402
+from scanqc.registration import AlignConfig, load_points, prepare  # noqa: E402
+from scanqc.registration.kernels.o3d import cloud as o3d_cloud  # noqa: E402
+from scanqc.registration.kernels.o3d import o3d  # noqa: E402
+from scanqc.registration.icp import refine_levels  # noqa: E402
+from scanqc.registration.pairwise.pipeline import choose_voxel, default_levels  # noqa: E402
+from scanqc.registration.transforms import invert, make_transform, pose_error, random_rotation, translation  # noqa: E402
 
 
 def pairs():
-    from registration.transforms import read_stanford_conf
+    from scanqc.registration.transforms import read_stanford_conf
 
     b = DATA / "stanford_bunny"
     poses = read_stanford_conf(str(b / "bun.conf"))

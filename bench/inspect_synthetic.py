@@ -21,10 +21,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.cases import DATA  # noqa: E402
 from bench.synthetic import part_scan, raycast_scan  # noqa: E402
-from registration import Mesh, load_mesh  # noqa: E402
-from registration.deviation import Surface, Tolerance  # noqa: E402
-from registration.inspect import InspectConfig, inspect  # noqa: E402
-from registration.transforms import apply, make_transform, random_rotation  # noqa: E402
+from scanqc.registration import Mesh, load_mesh  # noqa: E402
+from scanqc.registration.inspection.deviation import Surface, Tolerance  # noqa: E402
+from scanqc.registration import InspectConfig, inspect  # noqa: E402
+from scanqc.registration.transforms import apply, make_transform, random_rotation  # noqa: E402
 
 
 def main() -> int:

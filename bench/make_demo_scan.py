@@ -17,8 +17,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench.synthetic import part_scan, raycast_scan  # noqa: E402
-from registration import PointCloud, load_mesh, save_points  # noqa: E402
-from registration.transforms import apply, make_transform, random_rotation  # noqa: E402
+from scanqc.registration import PointCloud, load_mesh, save_points  # noqa: E402
+from scanqc.registration.transforms import apply, make_transform, random_rotation  # noqa: E402
 
 
 def main() -> int:

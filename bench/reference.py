@@ -16,7 +16,7 @@ def open3d_reference(source: np.ndarray, target: np.ndarray, voxel: float, seed:
                      global_method: str = "ransac") -> tuple[np.ndarray, float, float]:
     """Returns (T_target_source, fitness, seconds). ``global_method="fgr"``: Open3D's Fast Global
     Registration on the same FPFH (its tutorial's "fast global registration", 0.5v) instead of RANSAC."""
-    from registration._o3d import o3d
+    from scanqc.registration.kernels.o3d import o3d
 
     m = o3d()
     R = m.pipelines.registration

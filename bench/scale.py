@@ -35,8 +35,8 @@ sys.path.insert(0, str(ROOT))
 
 def child(scan: str, cad: str, out: str, csv: bool) -> None:
     """Run the real command, ``scanqc inspect SCAN CAD --tolerance 0.1 --out OUT [--no-csv] --json``
-    (app.cli.main: its process-wide settings and exit included), recording each stage's end through
-    the task it calls (app.tasks.inspect_files)."""
+    (scanqc.app.cli.main: its process-wide settings and exit included), recording each stage's end through
+    the task it calls (scanqc.app.tasks.inspect_files)."""
     t0 = time.perf_counter()
     marks = []
 
@@ -47,11 +47,11 @@ def child(scan: str, cad: str, out: str, csv: bool) -> None:
         else:
             marks[-1][1:] = [time.perf_counter() - t0, rss]
 
-    import app.cli
-    import app.tasks
+    import scanqc.app.cli
+    import scanqc.app.tasks
 
     mark("import")
-    task = app.tasks.inspect_files
+    task = scanqc.app.tasks.inspect_files
 
     def recorded(*a, on_progress=None, **kw):
         def both(stage, frac, msg):
@@ -65,10 +65,10 @@ def child(scan: str, cad: str, out: str, csv: bool) -> None:
                                                 "marks": marks}) + "\n")
         return result
 
-    app.tasks.inspect_files = recorded
+    scanqc.app.tasks.inspect_files = recorded
     sys.argv = ["scanqc", "inspect", scan, cad, "--tolerance", "0.1", "--out", out, "--json"] + ["--no-csv"] * (not csv)
     with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet):
-        app.cli.main()
+        scanqc.app.cli.main()
 
 
 def run_measured(cmd: list[str], **kw) -> tuple[float, float, subprocess.CompletedProcess]:
@@ -97,7 +97,7 @@ def make_files(n: int, cad_name: str, work: Path) -> tuple[Path, Path]:
 
     from bench.cases import DATA
     from bench.deviation import make_scan
-    from registration import Mesh, PointCloud, load_mesh, save_points
+    from scanqc.registration import Mesh, PointCloud, load_mesh, save_points
 
     src = next((DATA / "cad").glob(f"{cad_name}.*"))
     m = load_mesh(src)

@@ -5,7 +5,7 @@
 #
 #   bench/scale_rounds.sh OLD_CHECKOUT SCAN.ply CAD.stl [ROUNDS]
 #
-# OLD_CHECKOUT: e.g. `git worktree add /tmp/old <rev>` (run `python -m registration._numba_cache` there once).
+# OLD_CHECKOUT: e.g. `git worktree add /tmp/old <rev>` (run `python -m scanqc.registration.kernels.cache` there once).
 # SCAN/CAD: e.g. the files bench/scale.py writes (make_files), in the CAD's frame.
 set -euo pipefail
 old=$1; scan=$2; cad=$3; rounds=${4:-2}
@@ -21,7 +21,7 @@ for _ in $(seq "$rounds"); do
       /usr/bin/time -f "%e" -o "$work/t" "$py" -c "
 import sys; sys.path.insert(0, '$tree')
 sys.argv = ['scanqc', 'inspect', '$work/scan.ply', '$work/cad.stl', '--tolerance', '0.1', '--out', '$work/out', '--json'] + sys.argv[1:]
-from app.cli import main; main()" $args > /dev/null 2>&1
+from scanqc.app.cli import main; main()" $args > /dev/null 2>&1
       echo "$tree ${args:-every-output} $(cat "$work/t") s"
     done
   done

@@ -2,7 +2,7 @@
 
 Each trial moves every scan by a seeded random rigid motion and shuffles the order, then:
 
-- ours: ``registration.multiview`` (FPFH similarity -> global registration of the most similar
+- ours: ``scanqc.registration.multiview`` (FPFH similarity -> global registration of the most similar
   pairs -> cycle-consistent tree -> ICP loop closures -> pose graph -> multi-view ICP), no fusion
   in the timed run (fusion is timed separately);
 - reference: Open3D's multiway registration with global registration for every pair, as its
@@ -31,10 +31,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.cases import DATA, _rigid  # noqa: E402
-from registration import PointCloud, load_points  # noqa: E402
-from registration.config import StitchConfig  # noqa: E402
-from registration.multiview import stitch  # noqa: E402
-from registration.transforms import apply, invert, pose_error, read_stanford_conf  # noqa: E402
+from scanqc.registration import PointCloud, load_points  # noqa: E402
+from scanqc.registration.config import StitchConfig  # noqa: E402
+from scanqc.registration.multiview import stitch  # noqa: E402
+from scanqc.registration.transforms import apply, invert, pose_error, read_stanford_conf  # noqa: E402
 
 SETS = {
     "bunny": ("stanford_bunny", "bun.conf", ["bun000", "bun045", "bun090", "bun180", "bun270", "bun315", "chin", "ear_back",
@@ -78,8 +78,8 @@ def errors(poses: dict, rel: dict, centre: dict) -> dict:
 
 def mesh_vs_zipper(mesh, T_conf_world):
     """Unsigned distances fused mesh -> Stanford's zippered reconstruction (in the conf world) and back."""
-    from registration import Mesh, load_mesh
-    from registration.deviation import Surface
+    from scanqc.registration import Mesh, load_mesh
+    from scanqc.registration.inspection.deviation import Surface
 
     zipper = load_mesh(DATA / "stanford_bunny" / "reconstruction" / "bun_zipper.ply")
     ours = Mesh(apply(T_conf_world, mesh.vertices), mesh.faces)
@@ -89,7 +89,7 @@ def mesh_vs_zipper(mesh, T_conf_world):
 
 
 def open3d_multiway(clouds: list[PointCloud], voxel: float, seed: int = 0):
-    from registration._o3d import o3d
+    from scanqc.registration.kernels.o3d import o3d
 
     m = o3d()
     R = m.pipelines.registration
@@ -152,7 +152,7 @@ def main() -> None:
     ap.add_argument("--ref-voxel", type=float, default=0.005)
     a = ap.parse_args()
     rows = []
-    from registration._o3d import o3d
+    from scanqc.registration.kernels.o3d import o3d
 
     o3d()  # import Open3D before any timing (both pipelines use it)
     print(f"{'set':7s} {'trial':>5s} {'scans':>5s}  {'ours ok':>7s} {'max deg':>8s} {'max mm':>7s} {'s':>6s}   "

@@ -15,9 +15,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.stitch import make_trial  # noqa: E402
-from registration.config import StitchConfig  # noqa: E402
-from registration.multiview import stitch  # noqa: E402
-from registration.transforms import apply  # noqa: E402
+from scanqc.registration.config import StitchConfig  # noqa: E402
+from scanqc.registration.multiview import stitch  # noqa: E402
+from scanqc.registration.transforms import apply  # noqa: E402
 
 
 def main() -> None:
@@ -48,7 +48,7 @@ def main() -> None:
         ax.scatter(*to_view(P).T, s=0.3, color=cmap(k % 10))
     ax.set_title("stitched (colour = scan)")
     ax = fig.add_subplot(1, 3, 3, projection="3d")
-    from registration._o3d import o3d
+    from scanqc.registration.kernels.o3d import o3d
 
     m3 = o3d()
     mesh = m3.geometry.TriangleMesh(m3.utility.Vector3dVector(apply(T_conf_world, r.mesh.vertices)),

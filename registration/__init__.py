@@ -8,16 +8,19 @@ import logging as _logging
 
 _logging.getLogger(__name__).addHandler(_logging.NullHandler())
 
-from .config import AlignConfig, Convergence, IcpLevel, StitchConfig  # noqa: E402
-from .errors import InputError, ParameterError, ScanQCError  # noqa: E402
-from .geometry import Mesh, PointCloud  # noqa: E402
+from scanqc.registration.config import AlignConfig, Convergence, IcpLevel, StitchConfig  # noqa: E402
+from scanqc.registration.errors import InputError, ParameterError, ScanQCError  # noqa: E402
+from scanqc.registration.geometry import Mesh, PointCloud  # noqa: E402
 
 # The rest load on first use (PEP 562): importing the package, or one of its small modules such as
-# ``registration.config``, does not import the readers, the pipeline and multi-view stitching.
+# ``scanqc.registration.config``, does not import the readers, the pipeline and multi-view stitching.
 _LAZY = {
     "load": "io", "load_mesh": "io", "load_points": "io", "save_mesh": "io", "save_points": "io",
-    "PreparedCloud": "pipeline", "align": "pipeline", "align_prepared": "pipeline", "prepare": "pipeline",
-    "RegistrationResult": "result", "StitchResult": "multiview", "stitch": "multiview", "stitch_files": "multiview",
+    "PreparedCloud": "pairwise.pipeline", "align": "pairwise.pipeline", "align_prepared": "pairwise.pipeline",
+    "prepare": "pairwise.pipeline", "RegistrationResult": "result",
+    "StitchResult": "multiview", "stitch": "multiview", "stitch_files": "multiview",
+    "InspectConfig": "inspection.config", "InspectionResult": "inspection.pipeline", "inspect": "inspection.pipeline",
+    "rejudge": "inspection.pipeline", "Tolerance": "inspection.deviation",
     "apply": "transforms", "invert": "transforms", "pose_error": "transforms",
 }
 
@@ -25,7 +28,7 @@ _LAZY = {
 def __getattr__(name: str):
     mod = _LAZY.get(name)
     if mod is None:
-        raise AttributeError(f"module 'registration' has no attribute {name!r}")
+        raise AttributeError(f"module 'scanqc.registration' has no attribute {name!r}")
     import importlib
 
     value = getattr(importlib.import_module(f".{mod}", __name__), name)
@@ -42,5 +45,6 @@ __version__ = "0.1.0"
 __all__ = [
     "AlignConfig", "Convergence", "IcpLevel", "InputError", "ParameterError", "ScanQCError", "Mesh", "PointCloud",
     "load", "load_mesh", "load_points", "save_mesh", "save_points", "PreparedCloud", "align", "align_prepared", "prepare",
-    "RegistrationResult", "StitchConfig", "StitchResult", "stitch", "stitch_files", "apply", "invert", "pose_error", "__version__",
+    "RegistrationResult", "StitchConfig", "StitchResult", "stitch", "stitch_files", "InspectConfig", "InspectionResult",
+    "inspect", "rejudge", "Tolerance", "apply", "invert", "pose_error", "__version__",
 ]

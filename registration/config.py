@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
-from .errors import ParameterError
+from scanqc.registration.errors import ParameterError
 
 METHODS = ("point_to_plane", "point_to_point", "gicp", "colored", "ndt")
 KERNELS = ("none", "huber", "tukey")
@@ -170,7 +170,7 @@ class StitchConfig:
     fusion : "tsdf", "poisson" or "none"
     fusion_voxel : TSDF voxel / Poisson resolution; None = 2x the median point spacing
     merge_voxel : merged.ply deduplication grid; None = the median point spacing
-    watertight : repair the fused mesh into a closed 2-manifold (registration.watertight: holes closed,
+    watertight : repair the fused mesh into a closed 2-manifold (scanqc.registration.mesh.watertight: holes closed,
         non-manifold edges and vertices repaired, stray pieces dropped), checked on the result
     max_triangles : decimate the fused mesh to at most this many triangles (quadric edge collapse)
     """

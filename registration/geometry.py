@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import InputError
+from scanqc.registration.errors import InputError
 
 
 def _check_points(a, name: str, what: str) -> NDArray[np.float64]:
@@ -48,7 +48,7 @@ class PointCloud:
         return PointCloud(self.points[mask_or_index], pick(self.colors), pick(self.normals), self.name, dict(self.meta))
 
     def transformed(self, T) -> "PointCloud":
-        from .transforms import apply, rotate
+        from scanqc.registration.transforms import apply, rotate
 
         n = None if self.normals is None else rotate(T, self.normals)
         return PointCloud(apply(T, self.points), self.colors, n, self.name, dict(self.meta))
@@ -64,7 +64,7 @@ class Mesh:
     name: str = ""
     vertex_colors: NDArray[np.float64] | None = None
     units: str | None = None  # known only when the file declares it (STEP)
-    brep: object | None = None  # registration.cad.brep.BRep for a STEP part: faces per triangle, PMI
+    brep: object | None = None  # scanqc.registration.cad.brep.BRep for a STEP part: faces per triangle, PMI
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "vertices", _check_points(self.vertices, self.name, "vertices"))

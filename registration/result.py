@@ -7,10 +7,10 @@ from typing import Literal, get_args
 
 import numpy as np
 
-from .errors import ParameterError
-from .global_align import GlobalResult
-from .icp import LevelReport
-from .transforms import Transform
+from scanqc.registration.errors import ParameterError
+from scanqc.registration.pairwise.global_stage import GlobalResult
+from scanqc.registration.icp import LevelReport
+from scanqc.registration.transforms import Transform
 
 # Every status and verdict a result can carry, stated once (the front ends read these names).
 PairStatus = Literal["ok", "failed"]  # a registration or an inspection: trusted, or not (with the reason)

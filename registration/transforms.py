@@ -16,7 +16,7 @@ Transform = NDArray[np.float64]  # (4, 4) float64, T_to_from
 
 def as_transform(T: ArrayLike, *, name: str = "transform") -> Transform:
     """Validate and return ``T`` as a (4, 4) float64 rigid transform."""
-    from .errors import ParameterError
+    from scanqc.registration.errors import ParameterError
 
     M = np.asarray(T, dtype=np.float64)
     if M.shape != (4, 4):
@@ -53,16 +53,16 @@ def apply_in_place(T: Transform, points: NDArray, *, block: int = 1 << 18) -> ND
     """:func:`apply` written over ``points`` itself (a writable float64 (N, 3) array, a view included); returns
     ``points``. No second array the size of the cloud: at ten million points that is 240 MB, and on this
     project's virtual machines the first touch of fresh pages cost ~0.4 s, six times the product. From
-    ``block`` rows on (C-ordered or strided rows), one compiled pass on every core (registration._rows); else
+    ``block`` rows on (C-ordered or strided rows), one compiled pass on every core (scanqc.registration.kernels.rows); else
     numpy, ``block`` rows at a time (a Fortran-ordered array: the compiled pass is not warmed for it)."""
-    from .errors import ParameterError
+    from scanqc.registration.errors import ParameterError
 
     if not (isinstance(points, np.ndarray) and points.dtype == np.float64 and points.ndim == 2 and points.shape[1] == 3
             and points.flags.writeable):
         raise ParameterError("apply_in_place takes a writable float64 (N, 3) array")
     R, t = np.ascontiguousarray(T[:3, :3], dtype=np.float64), np.ascontiguousarray(T[:3, 3], dtype=np.float64)
     if len(points) >= block and (points.flags.c_contiguous or not points.flags.f_contiguous):  # (the layouts warmed)
-        from ._rows import move_rows
+        from scanqc.registration.kernels.rows import move_rows
 
         move_rows(points, R, t)
         return points
@@ -164,7 +164,7 @@ def read_stanford_conf(path: str) -> dict[str, Transform]:
 def fit_rigid(source: Points, target: Points) -> Transform:
     """Least-squares rigid transform with ``target ~ apply(T, source)`` from three or more point
     pairs (Kabsch / Umeyama without scale); refuses pairs that are too few or collinear."""
-    from .errors import ParameterError
+    from scanqc.registration.errors import ParameterError
 
     S = np.asarray(source, dtype=np.float64)
     D = np.asarray(target, dtype=np.float64)

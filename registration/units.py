@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError, ParameterError, UnitsMismatch
+from scanqc.registration.errors import InputError, ParameterError, UnitsMismatch
 
 TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "inch": 25.4, "in": 25.4, "ft": 304.8, "um": 0.001}
 
@@ -19,8 +19,8 @@ def factor(from_unit: str, to_unit: str) -> float:
 
 
 def diagonal(points) -> float:
-    """The robust bounding box's diagonal (registration.preprocess.extent)."""
-    from .preprocess import extent
+    """The robust bounding box's diagonal (scanqc.registration.cloud.preprocess.extent)."""
+    from scanqc.registration.cloud.preprocess import extent
 
     return float(np.linalg.norm(extent(points)))
 

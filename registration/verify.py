@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from .neighbors import CloudLevel, nearest
-from .transforms import Transform, apply, invert
+from scanqc.registration.cloud.neighbors import CloudLevel, nearest
+from scanqc.registration.transforms import Transform, apply, invert
 
 MARGINAL = 1.5
 

@@ -12,7 +12,7 @@ ldconfig -p 2>/dev/null | grep -q "libusb-1.0.so.0" || need+=(libusb-1.0-0)
 command -v pdftotext >/dev/null || need+=(poppler-utils)
 command -v CloudCompare >/dev/null || need+=(cloudcompare)
 command -v chromium >/dev/null || need+=(chromium)
-command -v cc >/dev/null || need+=(gcc)  # the C kernels (registration/_native); without it numpy serves, slower
+command -v cc >/dev/null || need+=(gcc)  # the C kernels (registration/kernels/native); without it numpy serves, slower
 if [ ${#need[@]} -gt 0 ]; then
     SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
     echo "setup: installing Debian packages: ${need[*]}" >&2
@@ -28,11 +28,11 @@ fi
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null
 echo "setup: installing scanqc[test] (first time: a few minutes, open3d is large)" >&2
 .venv/bin/python -m pip install -q -c constraints.txt -e ".[test]"
-# compile the numba kernels once, now, into registration/__pycache__ (no command pays the compile later;
-# a read-only copy of the package finds these files too: registration/_numba_cache.py)
-.venv/bin/python -m registration._numba_cache >/dev/null
-# the C kernels (registration/_native: FPFH), loaded through ctypes; without a compiler numpy does the same, slower
-.venv/bin/python -m registration._native >/dev/null || true
+# compile the numba kernels once, now, into the kernels' __pycache__ folders (no command pays the compile later;
+# a read-only copy of the package finds these files too: registration/kernels/cache.py)
+.venv/bin/python -m scanqc.registration.warm >/dev/null
+# the C kernels (registration/kernels/native: FPFH), loaded through ctypes; without a compiler numpy does the same, slower
+.venv/bin/python -m scanqc.registration.kernels.native >/dev/null || true
 # and the package's bytecode, as pip compiles an installed wheel's: an editable install is not compiled,
 # and where PYTHONDONTWRITEBYTECODE is set (this machine) every command would compile its ~80 modules
 # again (0.15 s of each start, measured); a module edited later is recompiled in memory as usual

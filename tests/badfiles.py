@@ -24,7 +24,7 @@ def _ply_binary(points: np.ndarray, *, declared: str, actual: str = "<") -> byte
 
 
 def _bunny(n: int = 5000) -> np.ndarray:
-    from registration import load_points
+    from scanqc.registration import load_points
 
     P = load_points(ROOT / "samples" / "bunny" / "bun000.ply").points
     return P[np.random.default_rng(0).choice(len(P), n, replace=False)]

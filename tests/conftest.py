@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from registration import load_points
-from registration.transforms import invert, pose_error, read_stanford_conf
+from scanqc.registration import load_points
+from scanqc.registration.transforms import invert, pose_error, read_stanford_conf
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "samples"

@@ -57,7 +57,7 @@ def main() -> int:
     args = ap.parse_args()
     cap = int(args.memory_gb * (1 << 30))
     resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
-    from registration import InputError, load
+    from scanqc.registration import InputError, load
 
     def alarm(*_):
         raise TooSlow()

@@ -15,7 +15,7 @@ from fastapi.testclient import TestClient  # noqa: E402
 
 @pytest.fixture(scope="module")
 def client(tmp_path_factory):
-    from app.api import create_app
+    from scanqc.app.api import create_app
 
     app = create_app(data_dir=str(tmp_path_factory.mktemp("api")), max_upload_mb=5, workers=1)
     with TestClient(app) as c:
@@ -110,7 +110,7 @@ def test_alignment_job(client):
 
 
 def test_restart_marks_interrupted_jobs_failed(tmp_path):
-    from app.api.jobs import JobStore
+    from scanqc.app.api.jobs import JobStore
 
     a = JobStore(tmp_path, workers=1)
     job_id = a.create("inspection", {})
@@ -122,7 +122,7 @@ def test_restart_marks_interrupted_jobs_failed(tmp_path):
 
 
 def test_queue_bound_answers_429(tmp_path):
-    from app.api.jobs import JobStore, QueueFull
+    from scanqc.app.api.jobs import JobStore, QueueFull
 
     s = JobStore(tmp_path, workers=1, max_pending=2)
     s.create("inspection", {})
@@ -133,7 +133,7 @@ def test_queue_bound_answers_429(tmp_path):
 
 
 def test_token_required_beyond_loopback(tmp_path):
-    from app.api import create_app
+    from scanqc.app.api import create_app
 
     with pytest.raises(ValueError, match="token"):
         create_app(data_dir=str(tmp_path), host="0.0.0.0")
@@ -180,8 +180,8 @@ def test_stitch_job_places_both_scans_and_serves_the_files(client):
 def test_alignment_with_init_and_save_aligned_serves_the_moved_source(client):
     import numpy as np
 
-    from registration import load_points
-    from registration.transforms import invert, read_stanford_conf
+    from scanqc.registration import load_points
+    from scanqc.registration.transforms import invert, read_stanford_conf
 
     conf = read_stanford_conf(str(BUNNY / "bun.conf"))
     T = invert(conf["bun000.ply"]) @ conf["bun045.ply"]  # the ground truth: refine only
@@ -208,7 +208,7 @@ def test_inspection_of_a_step_part_gives_its_features_and_gdt(client, tmp_path):
 
     from .partscan import sample
 
-    from registration import load_mesh
+    from scanqc.registration import load_mesh
 
     cad = SAMPLES / "cad" / "nist_pmi" / "nist_ctc_01_asme1_ap242.stp"
     P, _ = sample(load_mesh(cad), 40_000, seed=3)
@@ -266,8 +266,8 @@ def test_rgbd_zip_that_leaves_its_folder_or_holds_no_sequence_fails_with_the_rea
 
 
 def test_stitch_job_takes_one_e57_of_several_scans(client, tmp_path):
-    from registration import load_points
-    from registration.transforms import read_stanford_conf
+    from scanqc.registration import load_points
+    from scanqc.registration.transforms import read_stanford_conf
 
     from .test_scanner_formats import write_e57
 

@@ -1,4 +1,4 @@
-"""numpy's BLAS on one thread while a registration runs (registration._blas), and put back after."""
+"""numpy's BLAS on one thread while a registration runs (scanqc.registration.kernels.blas), and put back after."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import threading
 import numpy as np
 import pytest
 
-from registration import _blas
-from registration._blas import blas_threads, one_thread, single_blas
+from scanqc.registration.kernels import blas as _blas
+from scanqc.registration.kernels.blas import blas_threads, one_thread, single_blas
 
 OPENBLAS = np.show_config(mode="dicts")["Build Dependencies"]["blas"]["name"].endswith("openblas")
 
@@ -64,7 +64,7 @@ def test_concurrent_blocks_share_it_until_the_last_ends(two_threads):
 
 
 def test_a_registration_runs_on_one_blas_thread_and_leaves_the_count_as_it_was(two_threads):
-    from registration import align
+    from scanqc.registration import align
 
     seen = []
 

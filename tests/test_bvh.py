@@ -1,12 +1,12 @@
-"""The compiled bounding-volume hierarchy (registration._bvh) against an independent brute force:
+"""The compiled bounding-volume hierarchy (scanqc.registration.kernels.bvh) against an independent brute force:
 exact closest points anywhere, the ``within`` bound, and the meshes that stress its build."""
 
 import numpy as np
 import pytest
 
-from registration import load_mesh
-from registration._bvh import MIDPOINT_LEVELS, TriangleTree
-from registration.deviation import Surface
+from scanqc.registration import load_mesh
+from scanqc.registration.kernels.bvh import MIDPOINT_LEVELS, TriangleTree
+from scanqc.registration.inspection.deviation import Surface
 
 from . import brute
 from .conftest import SAMPLES

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from app.cli import app
-from registration import load_points
-from registration.transforms import apply, pose_error
+from scanqc.app.cli import app
+from scanqc.registration import load_points
+from scanqc.registration.transforms import apply, pose_error
 
 from .conftest import BUNNY, assert_pose_close
 
@@ -21,7 +21,7 @@ TIMINGS = {"preprocess_s", "global_s", "icp_s", "total_s"}
 
 def scanqc(*args, timeout=300):
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    return subprocess.run([sys.executable, "-m", "app.cli", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "scanqc.app.cli", *map(str, args)], capture_output=True, text=True,
                           timeout=timeout, env=env, cwd=BUNNY.parents[1])
 
 
@@ -96,7 +96,7 @@ def test_failed_registration_does_not_write_aligned_file(tmp_path):
 
 
 def test_help_and_version_are_fast_and_light():
-    p = subprocess.run([sys.executable, "-X", "importtime", "-m", "app.cli", "--help"], capture_output=True, text=True)
+    p = subprocess.run([sys.executable, "-X", "importtime", "-m", "scanqc.app.cli", "--help"], capture_output=True, text=True)
     assert p.returncode == 0 and "align" in p.stdout
     assert "open3d" not in p.stderr and "trimesh" not in p.stderr and "numba" not in p.stderr  # heavy imports stay lazy
     v = scanqc("--version")
@@ -106,7 +106,7 @@ def test_help_and_version_are_fast_and_light():
 def test_align_never_loads_open3d_scipy_or_numba():
     """The pairwise path (reading PLY, FPFH, RANSAC, ICP, the trust checks) is ours and small_gicp's: Open3D's
     import alone was 0.25-0.40 s of a 1 s command."""
-    p = subprocess.run([sys.executable, "-X", "importtime", "-m", "app.cli", "align", BUNNY / "bun045.ply", BUNNY / "bun000.ply",
+    p = subprocess.run([sys.executable, "-X", "importtime", "-m", "scanqc.app.cli", "align", BUNNY / "bun045.ply", BUNNY / "bun000.ply",
                         "--json", "-q"], capture_output=True, text=True)
     assert p.returncode == 0 and json.loads(p.stdout)["status"] == "ok"
     loaded = {line.split("|")[-1].strip().split(".")[0] for line in p.stderr.splitlines() if line.startswith("import time:")}
@@ -114,7 +114,7 @@ def test_align_never_loads_open3d_scipy_or_numba():
 
 
 def test_pose_json_matches_library(bunny):
-    from registration import align
+    from scanqc.registration import align
 
     p = scanqc("align", BUNNY / "bun045.ply", BUNNY / "bun000.ply", "--json", "-q", "--seed", "3")
     lib = align(bunny("bun045"), bunny("bun000"), seed=3)

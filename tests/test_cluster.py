@@ -1,4 +1,4 @@
-"""registration._cluster: points within a radius grouped as SciPy groups them (query_pairs, then
+"""scanqc.registration.kernels.cluster: points within a radius grouped as SciPy groups them (query_pairs, then
 connected_components), group for group and number for number."""
 
 import numpy as np
@@ -7,7 +7,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from registration._cluster import radius_groups
+from scanqc.registration.kernels.cluster import radius_groups
 
 
 def scipy_groups(P, r):

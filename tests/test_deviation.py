@@ -6,9 +6,9 @@ import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from registration import Mesh, ParameterError, load_mesh
-from registration.deviation import Surface, Tolerance, check_mesh, statistics, worst_regions
-from registration.transforms import apply, make_transform, random_rotation
+from scanqc.registration import Mesh, ParameterError, load_mesh
+from scanqc.registration.inspection.deviation import Surface, Tolerance, check_mesh, statistics, worst_regions
+from scanqc.registration.transforms import apply, make_transform, random_rotation
 
 from . import brute
 from .conftest import SAMPLES
@@ -138,7 +138,7 @@ def test_compiled_grid_and_bvh_fallback_agree(rng):
 def test_chunks_give_the_field_of_one_pass(rng, monkeypatch):
     """The field is measured chunk by chunk (bounded working memory): chunks of 997 points, far points
     (the BVH's) and edge points (the parity check's) among them, give exactly the one-pass field."""
-    import registration.deviation as D
+    import scanqc.registration.inspection.deviation as D
 
     cad = load_mesh(SAMPLES / "cad" / "featuretype.STL")
     near = cad.sample_points(0.01, seed=3).points[:6000]

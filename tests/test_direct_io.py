@@ -1,4 +1,4 @@
-"""registration.io.direct.BigFile: the bytes written are the bytes given, whatever the pieces, the
+"""scanqc.registration.io.direct.BigFile: the bytes written are the bytes given, whatever the pieces, the
 buffer's size or the file system's answer to direct I/O."""
 
 import errno
@@ -7,8 +7,8 @@ import os
 import numpy as np
 import pytest
 
-from registration.io import direct
-from registration.io.direct import ALIGN, BigFile, open_output
+from scanqc.registration.io import direct
+from scanqc.registration.io.direct import ALIGN, BigFile, open_output
 
 
 def _pieces(rng, n=150):
@@ -125,8 +125,8 @@ def test_an_unwritable_place_is_an_error_not_a_silent_nothing(tmp_path):
 
 def test_the_reports_big_files_are_the_same_bytes_either_way(tmp_path, rng, monkeypatch):
     """deviations.csv and deviation.ply written directly (as a 10 M-point map is) and buffered."""
-    import app.report.writers as W
-    from registration.deviation import Tolerance
+    import scanqc.app.report.writers as W
+    from scanqc.registration.inspection.deviation import Tolerance
 
     P, dev = rng.uniform(-80.0, 80.0, (30000, 3)), rng.normal(0, 0.05, 30000)
     unc, tol = rng.random(30000) < 0.1, Tolerance.symmetric(0.1)
@@ -142,9 +142,9 @@ def test_the_reports_big_files_are_the_same_bytes_either_way(tmp_path, rng, monk
 @pytest.mark.parametrize("double", [False, True])
 @pytest.mark.parametrize("more", [[], [("deformation", "<f4")]])
 def test_packed_ply_records_are_the_fields_and_colours_numpy_gives(double, more):
-    from app.report.figures import deviation_colors_u8
-    from registration.deviation import Tolerance
-    from registration.io._records import pack_records, record_dtype
+    from scanqc.app.report.figures import deviation_colors_u8
+    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.io._records import pack_records, record_dtype
 
     rng = np.random.default_rng(5)
     n = 5000
@@ -152,7 +152,7 @@ def test_packed_ply_records_are_the_fields_and_colours_numpy_gives(double, more)
     tol = Tolerance(0.1, -0.05)
     dev = np.r_[rng.normal(0, 0.15, n - 4), -0.2, 0.2, -0.25, 0.3]  # the colour range's ends and beyond it
     unc = rng.random(n) < 0.1
-    from app.report.figures import GREY, color_range, colormap
+    from scanqc.app.report.figures import GREY, color_range, colormap
 
     lo, hi = color_range(tol)
     cmap = colormap(tol, lo, hi)
@@ -172,7 +172,7 @@ def test_packed_ply_records_are_the_fields_and_colours_numpy_gives(double, more)
 def test_fixed_point_rows_spell_every_digit():
     """format_rows (two digits at a time) against the same rounding spelt out in Python, over
     magnitudes from 0 to 1e9, both signs, 0 to 15 decimals; column_decimals is decimals per column."""
-    from registration.io._fixed import RowText, column_decimals, decimals, format_rows
+    from scanqc.registration.io._fixed import RowText, column_decimals, decimals, format_rows
 
     rng = np.random.default_rng(9)
     X = rng.normal(size=(4000, 4)) * 10.0 ** rng.integers(-6, 10, size=(4000, 4))
@@ -195,7 +195,7 @@ def test_fixed_point_rows_spell_every_digit():
 
 
 def test_row_text_refuses_what_its_buffer_cannot_hold():
-    from registration.io._fixed import RowText
+    from scanqc.registration.io._fixed import RowText
 
     text = RowText([2, 2], 10)
     with pytest.raises(ValueError):
@@ -209,7 +209,7 @@ def test_row_text_refuses_what_its_buffer_cannot_hold():
 
 
 def test_packing_into_a_short_block_is_refused():
-    from registration.io._records import pack_records, record_dtype
+    from scanqc.registration.io._records import pack_records, record_dtype
 
     with pytest.raises(ValueError, match="at least N rows"):
         pack_records(np.zeros((5, 3)), np.zeros(5), np.zeros(5, bool), np.zeros((4, 3), np.uint8), np.zeros(3, np.uint8),

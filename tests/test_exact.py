@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from registration import Mesh
-from registration.deviation import Surface
+from scanqc.registration import Mesh
+from scanqc.registration.inspection.deviation import Surface
 
 from .partscan import sample
 
@@ -19,7 +19,7 @@ CTC1 = ROOT / "samples" / "cad" / "nist_pmi" / "nist_ctc_01_asme1_ap242.stp"
 
 @pytest.fixture(scope="module")
 def ctc1():
-    from registration import load_mesh
+    from scanqc.registration import load_mesh
 
     return load_mesh(CTC1)
 
@@ -28,7 +28,7 @@ def _interior(mesh, P, margin):
     """Points farther than ``margin`` from every mesh edge between two faces (a face's trim)."""
     from scipy.spatial import cKDTree
 
-    from registration.gdt.features import edge_points
+    from scanqc.registration.gdt.features import edge_points
 
     E = edge_points(mesh, mesh.brep.triangle_face, margin / 4)
     d, _ = cKDTree(E).query(P, k=1)

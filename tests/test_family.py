@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from registration import AlignConfig, align
-from registration.errors import InputError
-from registration.io.rgbd import intrinsics, read_frame
-from registration.transforms import invert, rotation_angle_deg
+from scanqc.registration import AlignConfig, align
+from scanqc.registration.errors import InputError
+from scanqc.registration.io.rgbd import intrinsics, read_frame
+from scanqc.registration.transforms import invert, rotation_angle_deg
 
 from .conftest import BUNNY_ROT_DEG, BUNNY_TRANS, assert_pose_close
 
@@ -83,7 +83,7 @@ def test_global_methods_on_the_bunny(bunny, bunny_gt, global_method):
 def test_certified_refuses_what_it_cannot_prove(bunny):
     """Matches that carry no information (the target's features shuffled) leave no clique worth
     the name, or a rotation bound the pose does not meet: refused with the reason, never a pose."""
-    from registration.certified import certified_pose
+    from scanqc.registration.pairwise.certified import certified_pose
 
     rng = np.random.default_rng(0)
     S = bunny("bun045").points[::20]

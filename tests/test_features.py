@@ -1,18 +1,18 @@
-"""The global stage's inputs without Open3D: our FPFH (registration.features, C kernel and numpy path), ball
-normals and voxel grid (registration.preprocess), each against Open3D's own call on the same points, on a real
+"""The global stage's inputs without Open3D: our FPFH (scanqc.registration.pairwise.fpfh, C kernel and numpy path), ball
+normals and voxel grid (scanqc.registration.cloud.preprocess), each against Open3D's own call on the same points, on a real
 scan and on a symmetric CAD part's samples (where near ties between features decide the matches)."""
 
 import numpy as np
 import pytest
 
-import registration.features as features
-from registration import AlignConfig, load_mesh, prepare
-from registration._native import kernel
-from registration._o3d import cloud, o3d
-from registration.features import fpfh
-from registration.neighbors import Tree
-from registration.pipeline import choose_voxel
-from registration.preprocess import estimate_normals, voxel_downsample
+import scanqc.registration.pairwise.fpfh as features
+from scanqc.registration import AlignConfig, load_mesh, prepare
+from scanqc.registration.kernels.native import kernel
+from scanqc.registration.kernels.o3d import cloud, o3d
+from scanqc.registration.pairwise.fpfh import fpfh
+from scanqc.registration.cloud.neighbors import Tree
+from scanqc.registration.pairwise.pipeline import choose_voxel
+from scanqc.registration.cloud.preprocess import estimate_normals, voxel_downsample
 
 from .conftest import SAMPLES
 
@@ -38,7 +38,7 @@ def _levels(bunny, what):
 
 @pytest.mark.parametrize("what", ["bun090", "plate_holes"])
 def test_our_fpfh_gives_open3d_s_histograms(bunny, what):
-    assert kernel("fpfh") is not None, "registration/_native is not built (scripts/setup.sh builds it)"
+    assert kernel("fpfh") is not None, "registration/kernels/native is not built (scripts/setup.sh builds it)"
     for lv, v in _levels(bunny, what):
         ours, theirs = fpfh(lv.points, lv.normals, 5 * v, tree=lv.tree), _legacy(lv.points, lv.normals, 5 * v)
         assert ours.shape == theirs.shape == (len(lv), 33)
@@ -59,7 +59,7 @@ def test_the_numpy_fpfh_is_the_kernel_s(bunny, what, monkeypatch):
 
 
 def test_the_numpy_normals_are_the_kernel_s(bunny, monkeypatch):
-    import registration._native as native
+    import scanqc.registration.kernels.native as native
 
     for lv, v in _levels(bunny, "bun090"):
         for radius in (2 * v, None):

@@ -1,15 +1,15 @@
-"""The preprocessing that left Open3D for our KD-tree (registration.neighbors.Tree, small_gicp's): the outlier
+"""The preprocessing that left Open3D for our KD-tree (scanqc.registration.cloud.neighbors.Tree, small_gicp's): the outlier
 filters keep exactly Open3D's points, and the ICP levels' k-nearest normals are Open3D's planes, on real scans
 (a bunny scan, the dragon's, a CAD part's samples with strays added) at the voxels the pipeline uses."""
 
 import numpy as np
 import pytest
 
-from registration import AlignConfig, load_mesh, load_points, prepare
-from registration._o3d import cloud, o3d
-from registration.neighbors import CloudLevel
-from registration.pipeline import choose_voxel
-from registration.preprocess import estimate_normals, remove_outliers, voxel_downsample
+from scanqc.registration import AlignConfig, load_mesh, load_points, prepare
+from scanqc.registration.kernels.o3d import cloud, o3d
+from scanqc.registration.cloud.neighbors import CloudLevel
+from scanqc.registration.pairwise.pipeline import choose_voxel
+from scanqc.registration.cloud.preprocess import estimate_normals, remove_outliers, voxel_downsample
 
 from .conftest import SAMPLES
 

@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from registration import Mesh, PointCloud, save_points
-from registration.deviation import Tolerance
-from registration.inspect import InspectConfig, inspect
+from scanqc.registration import Mesh, PointCloud, save_points
+from scanqc.registration.inspection.deviation import Tolerance
+from scanqc.registration import InspectConfig, inspect
 
 from .test_cli import scanqc
 

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from registration.gdt import datums as dat
-from registration.gdt import fit as fits
-from registration.gdt import zone
-from registration.gdt.evaluate import decide
+from scanqc.registration.gdt import datums as dat
+from scanqc.registration.gdt import fit as fits
+from scanqc.registration.gdt import zone
+from scanqc.registration.gdt.evaluate import decide
 
 from .partscan import sample  # noqa: E402
 
@@ -145,7 +145,7 @@ def test_minimum_zone_flatness_is_exact_on_small_sets(seed):
 
 def test_the_zone_solver_writes_nothing():
     """The library never prints: HiGHS (through highspy) says nothing on stdout or stderr."""
-    code = ("import numpy as np; from registration.gdt import zone; "
+    code = ("import numpy as np; from scanqc.registration.gdt import zone; "
             "P = np.random.default_rng(0).normal(size=(300, 3)) * [10, 10, 0.01]; print(zone.flatness(P, [0, 0, 1.0]))")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert p.returncode == 0 and p.stderr == "" and 0 < float(p.stdout) < 0.08, (p.stdout, p.stderr)
@@ -189,7 +189,7 @@ def test_decision_rules():
 
 @pytest.fixture(scope="module")
 def ctc1():
-    from registration import load_mesh
+    from scanqc.registration import load_mesh
 
     return load_mesh(CTC1)
 
@@ -211,8 +211,8 @@ def test_nist_ctc01_pmi_is_read(ctc1):
 
 
 def _inspect(mesh, P, rule="simple"):
-    from registration.deviation import Tolerance
-    from registration.inspect import InspectConfig, inspect
+    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration import InspectConfig, inspect
 
     return inspect(P, mesh, config=InspectConfig(Tolerance.symmetric(0.1), scan_units="mm", decision_rule=rule), seed=0)
 
@@ -261,7 +261,7 @@ def test_features_do_not_depend_on_the_scan_pose(ctc1, ctc1_errors):
 
 
 def test_step_without_pmi_gives_features_and_an_empty_gdt(tmp_path):
-    from registration import load_mesh
+    from scanqc.registration import load_mesh
 
     m = load_mesh(NIST / "nist_ctc_01_asme1_ap203.stp")
     P, _ = sample(m, 40_000, seed=1)
@@ -279,7 +279,7 @@ def test_cli_writes_features_and_refuses_a_broken_step(tmp_path, ctc1):
     o3d.io.write_point_cloud(str(scan), o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P)))
     out = tmp_path / "out"
     out.mkdir()
-    cli = [str(ROOT / ".venv" / "bin" / "scanqc")] if (ROOT / ".venv" / "bin" / "scanqc").exists() else [sys.executable, "-m", "app.cli"]
+    cli = [str(ROOT / ".venv" / "bin" / "scanqc")] if (ROOT / ".venv" / "bin" / "scanqc").exists() else [sys.executable, "-m", "scanqc.app.cli"]
     run = subprocess.run([*cli, "inspect", str(scan), str(CTC1), "--tolerance", "0.1", "--scan-units", "mm", "--json",
                           "--out", str(out)], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
@@ -296,8 +296,8 @@ def test_cli_writes_features_and_refuses_a_broken_step(tmp_path, ctc1):
 def test_a_tight_map_tolerance_does_not_clip_a_feature(ctc1):
     """The assignment band does not shrink with the colour map's tolerance: an enlarged bore is
     measured at its size with a 0.004 band too."""
-    from registration.deviation import Tolerance
-    from registration.inspect import InspectConfig, inspect
+    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration import InspectConfig, inspect
 
     P, _ = sample(ctc1, 60_000, errors={"enlarge": [((91, 90), 0.04)]}, seed=5)
     r = inspect(P, ctc1, config=InspectConfig(Tolerance.symmetric(0.004), scan_units="mm"), seed=0)
@@ -317,8 +317,8 @@ def test_a_feature_displaced_beyond_the_band_is_refused_not_fitted(ctc1):
 def test_align_datums_puts_the_map_on_the_drawing_frame(ctc1):
     """Datums B and C (two bores) scanned 0.05 off in y: the best fit spreads the error, the datum
     alignment puts both datum axes back on their nominals (origin from B, clocking from C)."""
-    from registration.deviation import Tolerance
-    from registration.inspect import InspectConfig, inspect
+    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration import InspectConfig, inspect
 
     P, _ = sample(ctc1, 80_000, errors={"move": [((91, 90), (0, 0.05, 0)), ((76, 77), (0, 0.05, 0))]}, seed=7)
     cfg = InspectConfig(Tolerance.symmetric(0.1), scan_units="mm", reference="datums")
@@ -332,9 +332,9 @@ def test_align_datums_puts_the_map_on_the_drawing_frame(ctc1):
 
 
 def test_align_datums_without_pmi_is_not_inspected():
-    from registration import load_mesh
-    from registration.deviation import Tolerance
-    from registration.inspect import InspectConfig, inspect
+    from scanqc.registration import load_mesh
+    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration import InspectConfig, inspect
 
     m = load_mesh(NIST / "nist_ctc_01_asme1_ap203.stp")
     P, _ = sample(m, 30_000, seed=8)
@@ -345,9 +345,9 @@ def test_align_datums_without_pmi_is_not_inspected():
 def test_a_cad_mesh_is_segmented_into_its_primitives(ctc1):
     """CTC-01's tessellation as a plain mesh (an STL: no B-rep): planes and cylinders come back with
     their exact sizes (the tessellation's vertices lie on the surfaces); the bunny is no CAD."""
-    from registration import load_mesh
-    from registration.cad.segment import looks_like_cad, segment
-    from registration.geometry import Mesh
+    from scanqc.registration import load_mesh
+    from scanqc.registration.cad.segment import looks_like_cad, segment
+    from scanqc.registration.geometry import Mesh
 
     stl = Mesh(ctc1.vertices, ctc1.faces, "ctc01.stl", units="mm")
     assert looks_like_cad(stl)
@@ -361,7 +361,7 @@ def test_a_cad_mesh_is_segmented_into_its_primitives(ctc1):
 
 
 def test_an_stl_part_gets_its_features_measured(ctc1):
-    from registration.geometry import Mesh
+    from scanqc.registration.geometry import Mesh
 
     P, _ = sample(ctc1, 60_000, errors={"enlarge": [((91, 90), 0.04)]}, seed=10)
     r = _inspect(Mesh(ctc1.vertices, ctc1.faces, "ctc01.stl", units="mm"), P)
@@ -375,7 +375,7 @@ def test_an_stl_part_gets_its_features_measured(ctc1):
 
 
 def test_views_label_the_datums_and_the_failing_features(ctc1_errors):
-    from app.report.gdt import view_labels
+    from scanqc.app.report.gdt import view_labels
 
     labels = dict(view_labels(ctc1_errors))
     bore_b = next(f for f in ctc1_errors.part.features if 90 in f.faces)
@@ -394,8 +394,8 @@ def _plane_point(mesh, normal):
 def test_rps_alignment_puts_the_reference_points_on_the_cad(ctc1):
     """3-2-1 on CTC-01: three points on the top face (along z), two on the largest +x face, one on the
     largest +y face; that +x face scanned 0.05 out: the RPS alignment moves the part 0.05 back in x."""
-    from registration.deviation import Tolerance
-    from registration.inspect import InspectConfig, inspect
+    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration import InspectConfig, inspect
 
     top, _ = _plane_point(ctc1, [0, 0, 1])
     side, fx = _plane_point(ctc1, [1, 0, 0])
@@ -419,8 +419,8 @@ def test_rps_alignment_puts_the_reference_points_on_the_cad(ctc1):
 def test_a_form_filter_takes_the_noise_out_of_the_zone(ctc1):
     """The 0.05 bump on the flatness face: unfiltered the minimum zone holds the 0.002 noise's own
     zone too; over 16 neighbours it reads the bump within 0.01, and the least-squares values stay."""
-    from registration.deviation import Tolerance
-    from registration.inspect import InspectConfig, inspect
+    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration import InspectConfig, inspect
 
     P, _ = sample(ctc1, 120_000, errors={"bump": [(98, 0.05, 40.0)]}, seed=12)
     raw, filt = (inspect(P, ctc1, config=InspectConfig(Tolerance.symmetric(0.1), scan_units="mm", form_filter=k), seed=0)
@@ -445,9 +445,9 @@ def test_a_pose_the_global_alignment_cannot_decide_is_decided_by_the_surface_fit
     the end; the other 13 aligned at once, right too.)"""
     from scipy.spatial.transform import Rotation
 
-    from registration.deviation import Tolerance
-    from registration.inspect import InspectConfig, inspect
-    from registration.transforms import apply, invert, make_transform, pose_error
+    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration import InspectConfig, inspect
+    from scanqc.registration.transforms import apply, invert, make_transform, pose_error
 
     undecided = 0
     for seed in (4, 5, 9):
@@ -466,8 +466,8 @@ def test_a_pose_the_global_alignment_cannot_decide_is_decided_by_the_surface_fit
 
 
 def test_only_a_doubt_between_two_poses_is_passed_on():
-    from registration.result import RegistrationResult
-    from registration.surface_fit import _undecided
+    from scanqc.registration.result import RegistrationResult
+    from scanqc.registration.inspection.fit import _undecided
 
     def result(status, only_ambiguous, runner_up):
         return RegistrationResult(status=status, reason="r", T_target_source=np.eye(4), fitness=1.0, inlier_rmse=0.0,
@@ -505,10 +505,10 @@ def test_the_angle_between_two_faces_is_measured(ctc1, tilt_deg):
 
 def _box_context(targets: dict, X):
     """A 100 x 60 x 40 box as the part, datums set up by point targets only, and the scan X."""
-    from registration.cad.pmi import Datum, Pmi
-    from registration.deviation import Surface
-    from registration.gdt.part import _Context
-    from registration.geometry import Mesh
+    from scanqc.registration.cad.pmi import Datum, Pmi
+    from scanqc.registration.inspection.deviation import Surface
+    from scanqc.registration.gdt.part import _Context
+    from scanqc.registration.geometry import Mesh
 
     V = np.array([[x, y, z] for x in (0.0, 100.0) for y in (0.0, 60.0) for z in (0.0, 40.0)])
     F = np.array([[0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
@@ -572,7 +572,7 @@ def _banana(n: int, sagitta: float, seed: int = 1, noise: float = 0.0, half: boo
 
 
 def test_line_zone_is_the_exact_minimum_zone_of_a_profile():
-    from registration.gdt.lines import line_zone
+    from scanqc.registration.gdt.lines import line_zone
 
     t = np.linspace(-50, 50, 2001)
     assert line_zone(t, 0.1 * (1 - (2 * t / 100) ** 2) + 0.003 * t) == pytest.approx(0.1 * np.cos(np.arctan(0.003)), rel=1e-6)
@@ -585,7 +585,7 @@ def test_line_zone_is_the_exact_minimum_zone_of_a_profile():
 def test_straightness_of_a_bowed_cylinder(half):
     """Line elements and the derived median line of a cylinder bowed 0.08: both about 0.08 (the median line
     from 21 thin sections, the end ones 1.2 mm in: 0.076), seen whole or from one side; a straight one ~0."""
-    from registration.gdt.lines import cylinder_elements, median_line
+    from scanqc.registration.gdt.lines import cylinder_elements, median_line
 
     P, z, d = _banana(40_000, 0.08, half=half), np.zeros(3), np.array([0, 0, 1.0])
     elements, n, fewest = cylinder_elements(P, z, d)
@@ -597,7 +597,7 @@ def test_straightness_of_a_bowed_cylinder(half):
 
 
 def test_symmetry_is_twice_the_median_points_offset():
-    from registration.gdt.lines import symmetry
+    from scanqc.registration.gdt.lines import symmetry
 
     rng = np.random.default_rng(0)
     side = lambda y: np.c_[rng.uniform(0, 50, 5000), np.full(5000, y), rng.uniform(0, 20, 5000)]  # noqa: E731
@@ -610,9 +610,9 @@ def test_symmetry_is_twice_the_median_points_offset():
 def test_symmetry_of_a_width_feature_on_its_datums():
     """The box's two x sides as a width feature, its datum frame from point targets (A bottom, B the x = 0 side,
     C the y = 0 side): the x = 100 side scanned 0.3 farther out moves the median points 0.15, symmetry 0.3."""
-    from registration.cad.pmi import GeomTolerance
-    from registration.gdt.features import Feature
-    from registration.gdt.part import _Context, judge_tolerance
+    from scanqc.registration.cad.pmi import GeomTolerance
+    from scanqc.registration.gdt.features import Feature
+    from scanqc.registration.gdt.part import _Context, judge_tolerance
 
     targets = {"A": [[20.0, 10, 0], [80.0, 10, 0], [50.0, 50, 0]], "B": [[0.0, 10, 20], [0.0, 50, 20]], "C": [[50.0, 0, 20]]}
     tol = GeomTolerance("sym", "symmetry", 0.2, ("A", "B", "C"), (201, 202))
@@ -636,7 +636,7 @@ def test_straightness_on_a_nist_part_end_to_end(ctc1):
     passes; every value says what it was measured on."""
     from dataclasses import replace
 
-    from registration.cad.pmi import GeomTolerance
+    from scanqc.registration.cad.pmi import GeomTolerance
 
     b = ctc1.brep
     n98 = np.asarray(b.face(98).params["normal"], float)

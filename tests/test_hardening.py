@@ -12,7 +12,7 @@ import sys
 
 import pytest
 
-from registration import InputError, load
+from scanqc.registration import InputError, load
 
 from .badfiles import SECRET, make_corpus
 from .conftest import BUNNY, ROOT, SAMPLES
@@ -27,7 +27,7 @@ def corpus(tmp_path_factory):
 
 def cli(*args, cwd=ROOT):
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    return subprocess.run([sys.executable, "-m", "app.cli", *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env)
+    return subprocess.run([sys.executable, "-m", "scanqc.app.cli", *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env)
 
 
 def one_line_refusal(p, name: str) -> None:
@@ -108,10 +108,10 @@ def test_a_name_that_is_not_utf8_still_gets_its_report(tmp_path):
 
 
 def test_a_failed_write_leaves_the_previous_report_whole(tmp_path, monkeypatch):
-    from app.report import writers
+    from scanqc.app.report import writers
 
-    from app.requests import InspectRequest, build
-    from app.tasks import inspect_files
+    from scanqc.app.requests import InspectRequest, build
+    from scanqc.app.tasks import inspect_files
 
     req = build(InspectRequest, tolerance=0.004, scan_units="inch", cad_units="inch")
     scan = SAMPLES / "scans" / "featuretype_scan.ply"
@@ -132,7 +132,7 @@ def test_a_failed_write_leaves_the_previous_report_whole(tmp_path, monkeypatch):
 def api(tmp_path_factory):
     from fastapi.testclient import TestClient
 
-    from app.api import create_app
+    from scanqc.app.api import create_app
 
     app = create_app(data_dir=str(tmp_path_factory.mktemp("hard")), workers=1, max_pending=4)
     with TestClient(app) as c:
@@ -161,7 +161,7 @@ def test_a_refused_batch_queues_nothing(api):
 def test_a_non_ascii_token_is_401_not_500(tmp_path):
     from fastapi.testclient import TestClient
 
-    from app.api import create_app
+    from scanqc.app.api import create_app
 
     app = create_app(data_dir=str(tmp_path), host="127.0.0.2", token="s3cret", workers=1)
     with TestClient(app) as c:
@@ -184,7 +184,7 @@ def test_a_chunked_upload_past_the_limit_is_refused_as_it_arrives(tmp_path):
     nothing is queued."""
     from fastapi.testclient import TestClient
 
-    from app.api import create_app
+    from scanqc.app.api import create_app
 
     sent = []
 

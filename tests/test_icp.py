@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from registration import AlignConfig, IcpLevel, align
-from registration.config import Convergence
-from registration.icp import kernel_weights, refine_levels
-from registration.preprocess import make_level
-from registration.transforms import apply, exp_se3
+from scanqc.registration import AlignConfig, IcpLevel, align
+from scanqc.registration.config import Convergence
+from scanqc.registration.icp import kernel_weights, refine_levels
+from scanqc.registration.cloud.preprocess import make_level
+from scanqc.registration.transforms import apply, exp_se3
 
 from .conftest import assert_pose_close, asymmetric_shape
 

@@ -6,10 +6,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from registration import InputError, Mesh, load_mesh, load_points
-from registration.deviation import Surface, Tolerance
-from registration.inspect import InspectConfig, inspect
-from registration.transforms import apply, invert, make_transform, random_rotation, read_stanford_conf
+from scanqc.registration import InputError, Mesh, load_mesh, load_points
+from scanqc.registration.inspection.deviation import Surface, Tolerance
+from scanqc.registration import InspectConfig, inspect
+from scanqc.registration.transforms import apply, invert, make_transform, random_rotation, read_stanford_conf
 
 from .conftest import BUNNY, SAMPLES
 from bench.synthetic import part_scan, raycast_scan
@@ -233,7 +233,7 @@ def test_a_one_sided_scan_matched_on_a_large_face_is_searched_again(riser):
     now searches more poses, and the surface picks the true one. (Of 24 random poses, 22 came out right, 5 of
     them through that search, and 2 were refused as ambiguous; which poses need it depends on the global
     stage's draws: these two did at the time of writing, and at least one must.)"""
-    from registration.transforms import pose_error
+    from scanqc.registration.transforms import pose_error
 
     rng = np.random.default_rng(5)
     P, _ = raycast_scan(riser, directions=[(-1, -0.6, -1.2)], spacing=0.35)
@@ -254,8 +254,8 @@ def test_stray_points_around_the_part_do_not_stop_the_alignment(part):
     outnumbered the surface and two of four random poses were refused. The alignment is run again without
     the isolated points; the deviation map keeps every point (the strays are what lies out of tolerance). (With
     today's global stage one pose of these ten needs that second run, the sixth; at least one must.)"""
-    from registration.preprocess import isolated_points
-    from registration.transforms import pose_error
+    from scanqc.registration.cloud.preprocess import isolated_points
+    from scanqc.registration.transforms import pose_error
 
     rng = np.random.default_rng(8)
     P, _ = part_scan(part, rng, spacing=0.4, noise=0.02)
@@ -278,7 +278,7 @@ def test_stray_points_around_the_part_do_not_stop_the_alignment(part):
 
 
 def test_a_stated_unit_that_makes_the_scan_no_view_of_the_part_is_refused(part, scans):
-    from registration.errors import UnitsMismatch
+    from scanqc.registration.errors import UnitsMismatch
 
     P = scans["clean"][0]  # millimetres, said to be inches: 25.4x the part
     with pytest.raises(UnitsMismatch, match="in inch as stated.*in mm it would span"):
@@ -310,7 +310,7 @@ def test_a_one_sided_scan_of_a_nist_part_is_not_left_in_a_local_minimum():
 
 
 def test_roughness_is_the_scans_noise():
-    from registration.preprocess import roughness
+    from scanqc.registration.cloud.preprocess import roughness
 
     rng = np.random.default_rng(0)
     x, y = rng.uniform(0, 100, (2, 100_000))
@@ -323,7 +323,7 @@ def test_strays_in_the_air_do_not_make_a_fit_doubtful():
     strays and 2 % of real defects off the surface is 95 % on it, and the wide pose search it used to start
     cost 10-40 s a scan (bench/battery.py strays: 25-34 s on featuretype.STEP, 4-5 s now, the same poses).
     A fit leaving 5 % off the surface without strays is still doubted."""
-    from registration.surface_fit import SurfaceFit, _air_share, _doubt
+    from scanqc.registration.inspection.fit import SurfaceFit, _air_share, _doubt
 
     rng = np.random.default_rng(3)
     x, y = rng.uniform(0, 100, (2, 60_000))
@@ -343,7 +343,7 @@ def test_strays_in_the_air_do_not_make_a_fit_doubtful():
 def test_face_turns_are_half_turns_about_the_main_face_directions():
     """The doubtful-pose search's face half-turns: on a 100 x 60 x 40 box, one about each face direction,
     through the box's centre (each maps the box onto itself)."""
-    from registration.surface_fit import _face_turns
+    from scanqc.registration.inspection.fit import _face_turns
 
     V = np.array([[x, y, z] for x in (0.0, 100.0) for y in (0.0, 60.0) for z in (0.0, 40.0)])
     F = np.array([[0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],

@@ -9,7 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from registration import Mesh, load, load_mesh
+from scanqc.registration import Mesh, load, load_mesh
 
 from .conftest import BUNNY, SAMPLES
 from .test_cli import scanqc
@@ -71,8 +71,8 @@ def test_csv_and_ply_written_in_blocks_are_the_files_of_one_block(tmp_path, monk
     """deviations.csv and deviation.ply are packed a block at a time (bounded buffers): blocks of 1,000
     rows give the bytes of one block, and every CSV row of a column has the same decimals (the whole
     column's, not each block's: a block of small values once printed more digits than the rest)."""
-    import app.report.writers as W
-    from registration.deviation import Tolerance
+    import scanqc.app.report.writers as W
+    from scanqc.registration.inspection.deviation import Tolerance
 
     P = np.vstack([rng.uniform(-0.5, 0.5, (2500, 3)), rng.uniform(-80.0, 80.0, (2500, 3))])  # block 1's values small
     dev, unc, tol = rng.normal(0, 0.01, 5000), rng.random(5000) < 0.1, Tolerance.symmetric(0.02)
@@ -169,7 +169,7 @@ def test_non_overlapping_scan_fails_exit_1(tmp_path):
 def test_deviations_agree_with_cloudcompare(tmp_path):
     """Independent cross-check: CloudCompare's C2M signed distances on the same points and mesh."""
     from bench.deviation import cloudcompare, make_scan
-    from registration.deviation import Surface
+    from scanqc.registration.inspection.deviation import Surface
 
     raw = load_mesh(SAMPLES / "cad" / "featuretype.STL")
     cad = Mesh(raw.vertices * 25.4, raw.faces)

@@ -4,11 +4,11 @@ cloud, when the caller allows it: the command, for the cloud it read itself), th
 import numpy as np
 import pytest
 
-from registration import InputError, load, load_mesh
-from registration.deviation import Tolerance
-from registration.inspect import InspectConfig, inspect
-from registration.errors import ParameterError
-from registration.transforms import apply, apply_in_place, invert, make_transform
+from scanqc.registration import InputError, load, load_mesh
+from scanqc.registration.inspection.deviation import Tolerance
+from scanqc.registration import InspectConfig, inspect
+from scanqc.registration.errors import ParameterError
+from scanqc.registration.transforms import apply, apply_in_place, invert, make_transform
 
 from .conftest import SAMPLES
 
@@ -16,7 +16,7 @@ SCAN, CAD = SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featu
 
 
 def _request(**kw):
-    from app.requests import InspectRequest
+    from scanqc.app.requests import InspectRequest
 
     return InspectRequest(**{"tolerance": 0.004, "scan_units": "inch", "cad_units": "inch", **kw})
 
@@ -54,7 +54,7 @@ def test_overwrite_scan_moves_the_scan_itself_and_gives_the_same_inspection():
 
 
 def test_the_command_moves_its_own_cloud_and_an_inspection_that_raises_creates_no_output_folder(tmp_path):
-    from app.tasks import inspect_files
+    from scanqc.app.tasks import inspect_files
 
     result, summ = inspect_files(_request(), SCAN, CAD, out=tmp_path / "out")
     np.testing.assert_allclose(np.loadtxt(tmp_path / "out" / "deviations.csv", delimiter=",", skiprows=1)[:, :3],

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from registration import InputError, Mesh, PointCloud, load, load_mesh, load_points, save_points
-from registration.io import available_formats
+from scanqc.registration import InputError, Mesh, PointCloud, load, load_mesh, load_points, save_points
+from scanqc.registration.io import available_formats
 
 from .conftest import BUNNY, SAMPLES
 
@@ -185,10 +185,10 @@ def test_pcd_with_words_in_its_data_is_refused(tmp_path):
 
 
 def test_the_long_line_check_agrees_with_counting_every_line(tmp_path, rng):
-    """registration.io.common.longest_line_ok (newlines found with numpy, a block at a time) refuses a
+    """scanqc.registration.io.common.longest_line_ok (newlines found with numpy, a block at a time) refuses a
     file exactly when one of its lines is longer than the limit, wherever the lines cross blocks."""
-    from registration.errors import InputError
-    from registration.io.common import longest_line_ok
+    from scanqc.registration.errors import InputError
+    from scanqc.registration.io.common import longest_line_ok
 
     limit = 64
     for trial in range(60):

@@ -1,4 +1,4 @@
-"""registration._jit: numba without scipy.linalg's start-up, and scipy.linalg whole as soon as it is used."""
+"""scanqc.registration.kernels.jit: numba without scipy.linalg's start-up, and scipy.linalg whole as soon as it is used."""
 
 import subprocess
 import sys
@@ -15,7 +15,7 @@ def test_kernels_run_without_initialising_scipy_linalg_which_then_works_whole():
     out = _run("""
         import sys
         import numpy as np
-        from registration import _order
+        from scanqc.registration.kernels import order as _order
         _order.percentiles(np.arange(100.0), [50])          # a compiled kernel, loaded and run
         L = sys.modules["scipy.linalg"]
         print("deferred" if "eigh" not in vars(L) else "initialised")
@@ -38,7 +38,7 @@ def test_scipy_linalg_loaded_first_is_left_as_it_is():
         import sys
         import scipy.linalg
         import numpy as np
-        from registration import _order
+        from scanqc.registration.kernels import order as _order
         _order.percentiles(np.arange(10.0), [50])
         print(type(sys.modules["scipy.linalg"]).__name__, sys.modules["scipy.linalg"] is scipy.linalg)
     """)
@@ -48,7 +48,7 @@ def test_scipy_linalg_loaded_first_is_left_as_it_is():
 def test_a_star_import_of_the_deferred_package_gets_all_its_names():
     out = _run("""
         import numpy as np
-        from registration import _order
+        from scanqc.registration.kernels import order as _order
         _order.percentiles(np.arange(10.0), [50])
         from scipy.linalg import *  # noqa: F403
         print(callable(eigh), callable(lu_factor), round(float(det(np.eye(3) * 2.0)), 9))  # noqa: F405

@@ -11,8 +11,8 @@ import pytest
 
 from .conftest import ROOT
 
-WARM = ("import json, registration; from registration._numba_cache import warm; "
-        "print(json.dumps(dict(warm(), file=registration.__file__)))")
+WARM = ("import json, scanqc.registration; from scanqc.registration.warm import warm; "
+        "print(json.dumps(dict(warm(), file=scanqc.registration.__file__)))")
 
 
 def _misses(cwd, env=None, user=None) -> dict:
@@ -50,7 +50,7 @@ def test_a_read_only_install_still_finds_its_compiled_kernels(shared_tmp, home_m
     _misses(ROOT)
     tmp_path = shared_tmp
     site = tmp_path / "site"
-    shutil.copytree(ROOT / "registration", site / "registration", copy_function=shutil.copy2)
+    shutil.copytree(ROOT / "registration", site / "scanqc" / "registration", copy_function=shutil.copy2)
     home = tmp_path / "home"
     home.mkdir()
     os.chmod(home, home_mode)
@@ -68,4 +68,4 @@ def test_a_read_only_install_still_finds_its_compiled_kernels(shared_tmp, home_m
     assert d.pop("file").startswith(str(site))  # the read-only copy ran, not the checkout
     assert set(d.values()) == {0}
     if home_mode == 0o777:
-        assert any((home / "cache").rglob("_nearest.*.nbi"))  # they were copied where numba looks
+        assert any((home / "cache").rglob("nearest.*.nbi"))  # they were copied where numba looks

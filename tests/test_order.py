@@ -1,10 +1,10 @@
-"""registration._order: the deviations' statistics without sorting or copying them, exactly numpy's."""
+"""scanqc.registration.kernels.order: the deviations' statistics without sorting or copying them, exactly numpy's."""
 
 import numpy as np
 import pytest
 
-from registration import _order
-from registration.deviation import Tolerance, statistics
+from scanqc.registration.kernels import order as _order
+from scanqc.registration.inspection.deviation import Tolerance, statistics
 
 Q = [0.0, 0.5, 5, 37.3, 50, 95, 99.5, 100]
 
@@ -70,7 +70,7 @@ def test_bounds_that_are_not_the_extremes_are_refused_not_read_past():
 
 @pytest.mark.parametrize("case", ["normal", "ties on edges", "ramp", "narrow range", "with NaN"])
 def test_the_clipped_histogram_is_numpys_bin_for_bin(case):
-    from registration._order import histogram_clipped
+    from scanqc.registration.kernels.order import histogram_clipped
 
     rng = np.random.default_rng(11)
     d, lo, hi, bins = {"normal": (rng.normal(size=300_000), -2.0, 2.0, 120),

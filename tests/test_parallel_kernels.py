@@ -13,9 +13,9 @@ from .conftest import ROOT, SAMPLES
 CODE = f"""
 import threading
 import numpy as np
-from registration import load_mesh
-from registration.deviation import Surface
-from registration.io._fixed import format_rows
+from scanqc.registration import load_mesh
+from scanqc.registration.inspection.deviation import Surface
+from scanqc.registration.io._fixed import format_rows
 
 surface = Surface(load_mesh({str(SAMPLES / "cad" / "featuretype.STL")!r}))
 P = np.random.default_rng(0).random((300_000, 3)) * 50.0

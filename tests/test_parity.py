@@ -11,8 +11,8 @@ import pytest
 from fastapi.testclient import TestClient
 from typer.main import get_command
 
-from app.api import create_app
-from app.cli import app as cli_app
+from scanqc.app.api import create_app
+from scanqc.app.cli import app as cli_app
 
 from .conftest import BUNNY, ROOT
 
@@ -69,7 +69,7 @@ def test_a_bad_value_gets_the_same_error_text(api, field, value, cli_args):
         files = {"source": ("a.ply", (BUNNY / "bun045.ply").read_bytes()), "target": ("b.ply", (BUNNY / "bun000.ply").read_bytes())}
         r = c.post("/api/alignments", files=files, data={field: value})
     assert r.status_code == 422
-    p = subprocess.run([sys.executable, "-m", "app.cli", *cli_args], capture_output=True, text=True, cwd=ROOT)
+    p = subprocess.run([sys.executable, "-m", "scanqc.app.cli", *cli_args], capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 2
     assert p.stderr.strip() == f"error: {r.json()['detail']}", (p.stderr, r.json())
     assert field in r.json()["detail"]
@@ -81,6 +81,6 @@ def test_an_inspection_without_a_tolerance_is_refused_alike(api):
     scan, cad = SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STL"
     with TestClient(api) as c:
         r = c.post("/api/inspections", files={"scan": (scan.name, scan.read_bytes()), "cad": (cad.name, cad.read_bytes())})
-    p = subprocess.run([sys.executable, "-m", "app.cli", "inspect", str(scan), str(cad)], capture_output=True, text=True, cwd=ROOT)
+    p = subprocess.run([sys.executable, "-m", "scanqc.app.cli", "inspect", str(scan), str(cad)], capture_output=True, text=True, cwd=ROOT)
     assert r.status_code == 422 and p.returncode == 2
     assert p.stderr.strip() == f"error: {r.json()['detail']}" and "tolerance" in r.json()["detail"]

@@ -1,4 +1,4 @@
-"""report.pdf written directly (app.report.pdfdoc) and, for text beyond ASCII, by matplotlib: both
+"""report.pdf written directly (scanqc.app.report.pdfdoc) and, for text beyond ASCII, by matplotlib: both
 read back with poppler (pdftotext, pdftoppm), as a reader would."""
 
 import io
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from app.report.pdf import table, write_pdf
-from app.report.pdfdoc import Document, NotAscii, text_width
+from scanqc.app.report.pdf import table, write_pdf
+from scanqc.app.report.pdfdoc import Document, NotAscii, text_width
 
 
 def _png(rgb, size=(40, 20), mode="RGBA"):

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from registration import AlignConfig, InputError, ParameterError, prepare
-from registration.pipeline import choose_voxel
-from registration.preprocess import auto_voxel, estimate_normals, guess_units, measure_spacing, remove_outliers, voxel_downsample
+from scanqc.registration import AlignConfig, InputError, ParameterError, prepare
+from scanqc.registration.pairwise.pipeline import choose_voxel
+from scanqc.registration.cloud.preprocess import auto_voxel, estimate_normals, guess_units, measure_spacing, remove_outliers, voxel_downsample
 
 
 def test_spacing_of_a_grid_is_its_pitch():
@@ -85,13 +85,13 @@ def test_explicit_voxel_wins(bunny):
 
 @pytest.mark.parametrize("k", [1, 3, 30])
 def test_the_tree_answers_as_scipys_kd_tree_does(rng, k):
-    """registration.neighbors.Tree (small_gicp's KD-tree, far queries sorted out by its grid) against scipy's
+    """scanqc.registration.cloud.neighbors.Tree (small_gicp's KD-tree, far queries sorted out by its grid) against scipy's
     cKDTree, the reference: the same
     distances and neighbours, inf and index N beyond the bound and past the last point, the same shapes;
     other cKDTree methods still answer."""
     from scipy.spatial import cKDTree
 
-    from registration.neighbors import Tree
+    from scanqc.registration.cloud.neighbors import Tree
 
     P = rng.random((2000, 3))
     Q = np.vstack([P[:300] + rng.normal(0, 0.01, (300, 3)), rng.random((200, 3)) + 3.0])  # the last 200 far away
@@ -119,7 +119,7 @@ def test_the_tree_s_grid_never_drops_a_query_with_a_point_within_the_bound(rng, 
     grid is skipped for a few calls after it rules out almost nothing)."""
     from scipy.spatial import cKDTree
 
-    from registration.neighbors import Occupancy, Tree
+    from scanqc.registration.cloud.neighbors import Occupancy, Tree
 
     P = {"blob": rng.normal(size=(3000, 3)), "wide_sparse": rng.uniform(-1e3, 1e3, (4000, 3)),
          "plane": np.c_[rng.random((3000, 2)), np.zeros(3000)], "line": np.c_[rng.random(500), np.zeros((500, 2))],
@@ -146,7 +146,7 @@ def test_the_tree_s_grid_never_drops_a_query_with_a_point_within_the_bound(rng, 
 
 
 def test_random_subset_is_seeded_distinct_and_in_scan_order():
-    from registration.preprocess import random_subset
+    from scanqc.registration.cloud.preprocess import random_subset
 
     for n, k in ((6_000_000, 300_000), (1_000_003, 300_000), (300_001, 300_000), (10, 3)):
         idx = random_subset(n, k, seed=3)
@@ -162,7 +162,7 @@ def test_random_subset_is_seeded_distinct_and_in_scan_order():
 
 
 def test_sorted_unique_is_numpys_unique():
-    from registration.preprocess import sorted_unique
+    from scanqc.registration.cloud.preprocess import sorted_unique
 
     rng = np.random.default_rng(2)
     for a in (rng.integers(0, 1000, 5000), rng.integers(-5, 5, (40, 3)), np.array([], np.int64), np.array([7]),

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from registration import PointCloud, load_points, save_points
-from registration.spc import individuals, nelson
+from scanqc.registration import PointCloud, load_points, save_points
+from scanqc.app.production.spc import individuals, nelson
 
 from .conftest import SAMPLES
 from .test_cli import scanqc
@@ -100,7 +100,7 @@ def test_a_growing_bump_raises_six_rising_on_what_it_moves_and_nothing_else(tmp_
 
 
 def test_a_plans_callouts_and_regions_are_characteristics_and_on_the_report(tmp_path):
-    from registration import load_mesh
+    from scanqc.registration import load_mesh
 
     m = load_mesh(CAD)  # CAD frame: the middle of the part's top face
     C = m.vertices[m.faces].mean(axis=1)

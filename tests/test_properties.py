@@ -4,8 +4,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from registration import align
-from registration.transforms import apply, invert, make_transform, pose_error, random_rotation
+from scanqc.registration import align
+from scanqc.registration.transforms import apply, invert, make_transform, pose_error, random_rotation
 
 from .conftest import BUNNY
 
@@ -14,7 +14,7 @@ _cache = {}
 
 def _scan(name):
     if name not in _cache:
-        from registration import load_points
+        from scanqc.registration import load_points
 
         _cache[name] = load_points(BUNNY / f"{name}.ply").points
     return _cache[name]

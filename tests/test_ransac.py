@@ -1,14 +1,14 @@
-"""RANSAC on feature matches without Open3D (registration.ransac): Open3D's matches, its algorithm's answers on
+"""RANSAC on feature matches without Open3D (scanqc.registration.pairwise.ransac): Open3D's matches, its algorithm's answers on
 real scans, an upper bound that never changes the answer, and the edge cases."""
 
 import numpy as np
 import pytest
 
-from registration import AlignConfig, prepare
-from registration._o3d import cloud, o3d
-from registration.pipeline import choose_voxel
-from registration.ransac import Reach, kabsch, mutual_matches, ransac
-from registration.transforms import make_transform, pose_error, random_rotation
+from scanqc.registration import AlignConfig, prepare
+from scanqc.registration.kernels.o3d import cloud, o3d
+from scanqc.registration.pairwise.pipeline import choose_voxel
+from scanqc.registration.pairwise.ransac import Reach, kabsch, mutual_matches, ransac
+from scanqc.registration.transforms import make_transform, pose_error, random_rotation
 
 
 def _o3d_feature(F):

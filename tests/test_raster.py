@@ -1,10 +1,10 @@
-"""registration._raster: the depth-tested point rasteriser of the report's deviation maps, checked
+"""scanqc.registration.kernels.raster: the depth-tested point rasteriser of the report's deviation maps, checked
 against the painter's algorithm it replaced (sort by depth, draw far to near, the last drawn wins)."""
 
 import numpy as np
 import pytest
 
-from registration._raster import splat_indices
+from scanqc.registration.kernels.raster import splat_indices
 
 
 def painter(px, py, depth, k, W, H):

@@ -1,4 +1,4 @@
-"""The report's colour map, maps and histogram (app.report.figures, app.report.maps)."""
+"""The report's colour map, maps and histogram (scanqc.app.report.figures, scanqc.app.report.maps)."""
 
 import io
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from app.report.figures import GREY, N_COLORS, color_range, colormap, deviation_colors, deviation_colors_u8
-from app.report.maps import histogram_png, nice_ticks, tick_text, views_png
-from registration.deviation import Tolerance
+from scanqc.app.report.figures import GREY, N_COLORS, color_range, colormap, deviation_colors, deviation_colors_u8
+from scanqc.app.report.maps import histogram_png, nice_ticks, tick_text, views_png
+from scanqc.registration.inspection.deviation import Tolerance
 
 
 @pytest.mark.parametrize("tol,rng", [(Tolerance.symmetric(0.1), None), (Tolerance(0.1, -0.05), None),

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from registration.transforms import invert, pose_error
+from scanqc.registration.transforms import invert, pose_error
 
 from .test_cli import scanqc
 from .test_family import TUM, tum_pose
@@ -84,9 +84,9 @@ def test_stitch_with_colored_icp_places_the_coloured_frames():
     1 deg / 1 cm of the trajectory (the stitch's own checks and multi-view refinement on top)."""
     from dataclasses import replace
 
-    from registration import StitchConfig, stitch
-    from registration.io.rgbd import read_frame
-    from registration.rgbd import find_sequence
+    from scanqc.registration import StitchConfig, stitch
+    from scanqc.registration.io.rgbd import read_frame
+    from scanqc.registration.rgbd.reconstruct import find_sequence
 
     seq = find_sequence(REDWOOD)
     clouds = [read_frame(f.color, f.depth, seq.K, depth_scale=seq.depth_scale, stride=4) for f in seq.frames]
@@ -103,7 +103,7 @@ def test_stitch_with_colored_icp_places_the_coloured_frames():
 def test_loop_closures_join_the_pose_graph_and_keep_the_poses():
     """Every Redwood frame a keyframe: the non-adjacent ones register from scratch (six loop closures), the
     pose graph is optimised over them, and every pose stays within 1 deg / 1 cm of the trajectory."""
-    from registration.rgbd import find_sequence, reconstruct
+    from scanqc.registration.rgbd.reconstruct import find_sequence, reconstruct
 
     r = reconstruct(find_sequence(REDWOOD), keyframe_every=1)
     assert r.keyframes == (0, 1, 2, 3, 4) and len(r.loops) >= 3 and not r.left_out

@@ -7,9 +7,9 @@ import struct
 import numpy as np
 import pytest
 
-from registration import InputError, PointCloud, align, load, load_points, save_points
-from registration.io import load_scans
-from registration.transforms import apply, invert, make_transform, pose_error
+from scanqc.registration import InputError, PointCloud, align, load, load_points, save_points
+from scanqc.registration.io import load_scans
+from scanqc.registration.transforms import apply, invert, make_transform, pose_error
 
 from .conftest import BUNNY, assert_pose_close
 from .test_cli import scanqc
@@ -148,7 +148,7 @@ STITCHED = ("bun000", "bun045", "bun090", "bun315")
 
 
 def _bunny_e57(path, bunny_poses, *, wrong=None, posed=True):
-    from registration.transforms import exp_se3
+    from scanqc.registration.transforms import exp_se3
 
     scans = []
     for n in STITCHED:
@@ -177,8 +177,8 @@ def test_stitch_one_e57_checks_its_stored_poses(tmp_path, bunny_poses):
 
 
 def test_an_e57_without_poses_is_stitched_from_scratch_said_once(tmp_path, bunny_poses):
-    from registration import stitch_files
-    from registration.config import StitchConfig
+    from scanqc.registration import stitch_files
+    from scanqc.registration.config import StitchConfig
 
     _bunny_e57(tmp_path / "bare.e57", bunny_poses, posed=False)
     r = stitch_files([tmp_path / "bare.e57"], config=StitchConfig(fusion="none"))

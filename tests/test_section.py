@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from registration.errors import ParameterError
-from registration.geometry import Mesh
-from registration.section import cut, outline, section_plane
+from scanqc.registration.errors import ParameterError
+from scanqc.registration.geometry import Mesh
+from scanqc.registration.inspection.section import cut, outline, section_plane
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,7 +57,7 @@ def test_cut_keeps_the_slab_and_its_deviations():
 
 def test_cli_writes_one_csv_per_section_and_refuses_a_bad_one(tmp_path):
     scan, cad = ROOT / "samples" / "scans" / "featuretype_scan.ply", ROOT / "samples" / "cad" / "featuretype.STL"
-    cli = [str(ROOT / ".venv" / "bin" / "scanqc")] if (ROOT / ".venv" / "bin" / "scanqc").exists() else [sys.executable, "-m", "app.cli"]
+    cli = [str(ROOT / ".venv" / "bin" / "scanqc")] if (ROOT / ".venv" / "bin" / "scanqc").exists() else [sys.executable, "-m", "scanqc.app.cli"]
     out = tmp_path / "out"
     out.mkdir()
     run = subprocess.run([*cli, "inspect", str(scan), str(cad), "--tolerance", "0.01", "--section", "z=0.5", "--section",

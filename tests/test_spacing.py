@@ -1,4 +1,4 @@
-"""The compiled nearest-other-point sweep (registration._spacing) against SciPy's KD-tree, and the scan
+"""The compiled nearest-other-point sweep (scanqc.registration.kernels.spacing) against SciPy's KD-tree, and the scan
 spacing it gives against the KD-tree path of measure_spacing: value for value."""
 
 import sys
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from registration._spacing import nearest_other_distances
-from registration.preprocess import measure_spacing
+from scanqc.registration.kernels.spacing import nearest_other_distances
+from scanqc.registration.cloud.preprocess import measure_spacing
 
 
 def _clouds(bunny, rng):
@@ -49,13 +49,13 @@ def test_bad_input_is_refused():
 def test_measure_spacing_is_the_same_by_either_path(bunny, rng, monkeypatch):
     """With the kernels loaded (an inspection) the sweep answers, otherwise the KD-tree: the same value,
     including beyond the 300,000 points where the tree is built on a subset."""
-    import registration._jit  # noqa: F401  (the sweep's condition)
+    import scanqc.registration.kernels.jit  # noqa: F401  (the sweep's condition)
 
     big = np.vstack([bunny("bun000").points + rng.normal(0, 1e-4, (40256, 3)) for _ in range(9)])
     clouds = {k: P for k, P in _clouds(bunny, rng).items() if k != "duplicates"}  # all at 0: refused either way
     clouds["360,000 points"] = big
     swept = {k: measure_spacing(P) for k, P in clouds.items()}
-    monkeypatch.delitem(sys.modules, "registration._jit")
+    monkeypatch.delitem(sys.modules, "scanqc.registration.kernels.jit")
     for k, P in clouds.items():
         assert measure_spacing(P) == swept[k], k
 
@@ -63,7 +63,7 @@ def test_measure_spacing_is_the_same_by_either_path(bunny, rng, monkeypatch):
 def test_k_nearest_are_the_brute_force_ones():
     """The sweep's k nearest points (the point itself first) have the brute force's distances, on a scan and on
     a regular grid (ties everywhere: the sets may differ there, never the distances)."""
-    from registration._spacing import k_nearest
+    from scanqc.registration.kernels.spacing import k_nearest
 
     grid = np.stack(np.meshgrid(*(np.arange(12.0),) * 3), -1).reshape(-1, 3)
     scan = np.random.default_rng(3).normal(size=(3000, 3)) * [30.0, 10.0, 0.2]

@@ -12,14 +12,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from registration import Mesh, ParameterError, PointCloud, load_mesh, load_points
-from registration.config import StitchConfig
-from registration.deviation import Surface
-from registration.fusion import depth_image, estimate_viewpoint, known_viewpoint, tsdf_fuse
-from registration.multiview.refine import multiview_refine
-from registration.preprocess import make_level
-from registration.multiview import stitch, stitch_files
-from registration.transforms import apply, exp_se3, invert, make_transform, pose_error, random_rotation, read_stanford_conf
+from scanqc.registration import Mesh, ParameterError, PointCloud, load_mesh, load_points
+from scanqc.registration.config import StitchConfig
+from scanqc.registration.inspection.deviation import Surface
+from scanqc.registration.mesh.fusion import depth_image, estimate_viewpoint, known_viewpoint, tsdf_fuse
+from scanqc.registration.multiview.refine import multiview_refine
+from scanqc.registration.cloud.preprocess import make_level
+from scanqc.registration.multiview import stitch, stitch_files
+from scanqc.registration.transforms import apply, exp_se3, invert, make_transform, pose_error, random_rotation, read_stanford_conf
 
 from .conftest import BUNNY, SAMPLES
 

@@ -1,4 +1,4 @@
-"""registration.io.stl: binary STL read without trimesh gives trimesh's mesh, vertex for vertex."""
+"""scanqc.registration.io.stl: binary STL read without trimesh gives trimesh's mesh, vertex for vertex."""
 
 from pathlib import Path
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from registration import InputError, load_mesh
-from registration.io.stl import RECORD, is_binary, read_binary_stl
+from scanqc.registration import InputError, load_mesh
+from scanqc.registration.io.stl import RECORD, is_binary, read_binary_stl
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples" / "cad"
 

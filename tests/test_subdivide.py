@@ -1,4 +1,4 @@
-"""registration.subdivide: long CAD triangles split in their own plane (the deviations' float32 BVH
+"""scanqc.registration.mesh.subdivide: long CAD triangles split in their own plane (the deviations' float32 BVH
 needs short ones), checked against the properties a split must keep and against trimesh's split."""
 
 from pathlib import Path
@@ -8,8 +8,8 @@ import pytest
 import trimesh
 from trimesh.remesh import subdivide_to_size
 
-from registration import load_mesh
-from registration.subdivide import split_long_edges, unique_edges
+from scanqc.registration import load_mesh
+from scanqc.registration.mesh.subdivide import split_long_edges, unique_edges
 
 CAD = Path(__file__).resolve().parents[1] / "samples" / "cad" / "featuretype.STL"
 

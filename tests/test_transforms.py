@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from registration.errors import ParameterError
-from registration.transforms import (
+from scanqc.registration.errors import ParameterError
+from scanqc.registration.transforms import (
     apply, as_transform, exp_se3, invert, make_transform, pose_error, quat_xyzw_to_matrix, random_rotation,
 )
 

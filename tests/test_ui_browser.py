@@ -312,7 +312,7 @@ def test_the_display_budget_is_the_servers_option(browser):
 def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp_path):
     """1 M ray-cast points of the featuretype part: upload -> inspection -> heatmap, while the page
     keeps answering (tabs switch, the progress shows)."""
-    from registration import load_mesh, save_points, PointCloud
+    from scanqc.registration import load_mesh, save_points, PointCloud
 
     sys.path.insert(0, str(ROOT))
     from bench.synthetic import part_scan
@@ -494,7 +494,7 @@ def test_a_step_part_shows_its_gdt_datums_and_the_feature_under_a_callout(browse
     import open3d as o3d
 
     from .partscan import sample
-    from registration import load_mesh
+    from scanqc.registration import load_mesh
 
     cad = SAMPLES / "cad" / "nist_pmi" / "nist_ctc_01_asme1_ap242.stp"
     P, _ = sample(load_mesh(cad), 60_000, errors={"enlarge": [((91, 90), 0.04)]}, seed=9)

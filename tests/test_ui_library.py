@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from registration import ParameterError
-from registration.deviation import Tolerance
-from registration.geometry import pick_point
-from registration.transforms import apply, exp_se3, fit_rigid, pose_error
+from scanqc.registration import ParameterError
+from scanqc.registration.inspection.deviation import Tolerance
+from scanqc.registration.geometry import pick_point
+from scanqc.registration.transforms import apply, exp_se3, fit_rigid, pose_error
 
 
 def test_fit_rigid_recovers_a_motion_from_three_pairs(rng):
@@ -43,8 +43,8 @@ def test_pick_point_takes_the_front_surface_under_the_ray(rng):
 
 
 def test_rejudge_changes_the_verdict_not_the_deviations(bunny):
-    from registration import load_mesh
-    from registration.inspect import InspectConfig, inspect, rejudge
+    from scanqc.registration import load_mesh
+    from scanqc.registration import InspectConfig, inspect, rejudge
 
     from .conftest import BUNNY
 
@@ -62,7 +62,7 @@ def test_rejudge_changes_the_verdict_not_the_deviations(bunny):
 def test_the_ui_warm_up_runs_the_global_alignment():
     """The tab's warm-up inspection must take the path a real scan takes (global alignment, then the fit), not
     the shortcut of a scan already on the CAD, or the first real inspection pays Open3D's first calls."""
-    from app.ui.app import _warm_inspection
+    from scanqc.app.ui.app import _warm_inspection
 
     r = _warm_inspection()
     assert r.ok and r.alignment is not None and "as_given" not in r.symmetry, r.reason

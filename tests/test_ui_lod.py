@@ -1,11 +1,11 @@
-"""The UI's level of detail (app.ui.lod): which full-resolution points a view adds to a big scan's
+"""The UI's level of detail (scanqc.app.ui.lod): which full-resolution points a view adds to a big scan's
 subset, on a plate of a million points with known geometry."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from app.ui.lod import DETAIL_POINTS, detail_indices, in_view
+from scanqc.app.ui.lod import DETAIL_POINTS, detail_indices, in_view
 
 
 def _plate(n: int = 1_000_000) -> np.ndarray:
@@ -41,7 +41,7 @@ def test_a_view_holding_more_than_the_budget_gets_a_seeded_subset_of_it():
 def test_a_scan_whose_box_is_in_view_is_seen_whole_without_a_pass_over_its_points(monkeypatch):
     """The camera framing a scan (after a load, an inspection) shows all of it: its bounding box's corners
     decide, no test of a million points while the inspection runs beside it."""
-    import app.ui.lod as L
+    import scanqc.app.ui.lod as L
 
     P, sizes, real = _plate(), [], L.in_view
     monkeypatch.setattr(L, "in_view", lambda Q, *a: (sizes.append(len(Q)), real(Q, *a))[1])

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.requests import InspectRequest, StitchRequest, build
-from app.ui import actions
-from app.ui.state import WorkspaceState, safe_filename
-from registration import ParameterError, load, load_mesh
-from registration.transforms import apply, exp_se3, pose_error
+from scanqc.app.requests import InspectRequest, StitchRequest, build
+from scanqc.app.ui import actions
+from scanqc.app.ui.state import WorkspaceState, safe_filename
+from scanqc.registration import ParameterError, load, load_mesh
+from scanqc.registration.transforms import apply, exp_se3, pose_error
 
 from .conftest import BUNNY, SAMPLES
 
@@ -138,7 +138,7 @@ def test_one_callout_can_be_removed_and_the_rest_keep_their_order(inspected):
 
 
 def test_a_plain_scan_is_lit_by_its_normals_keeping_its_hue():
-    from app.ui import scene
+    from scanqc.app.ui import scene
 
     st = WorkspaceState()
     a = st.add(load(BUNNY / "bun000.ply"), name="a")
@@ -150,8 +150,8 @@ def test_a_plain_scan_is_lit_by_its_normals_keeping_its_hue():
 
 
 def test_the_colour_range_never_hides_the_tolerance_band():
-    from app.report.figures import color_range
-    from registration.deviation import Tolerance
+    from scanqc.app.report.figures import color_range
+    from scanqc.registration.inspection.deviation import Tolerance
 
     assert color_range(Tolerance.symmetric(0.1), 0.3) == (-0.3, 0.3)
     lo, hi = color_range(Tolerance.symmetric(0.1), 0.05)  # a range narrower than the band: widened past it
@@ -162,7 +162,7 @@ def test_the_colour_range_never_hides_the_tolerance_band():
 def test_survey_files_open_and_align_in_the_ui_far_from_the_origin(tmp_path, bunny_poses):
     """A LAZ and an E57 5e6 m from the origin: the UI's items keep float64 coordinates, show them about
     the workspace origin (float32 there loses nothing) and align as any cloud."""
-    from registration import PointCloud, save_points
+    from scanqc.registration import PointCloud, save_points
 
     from .test_scanner_formats import FAR, write_e57
 
@@ -184,7 +184,7 @@ def test_survey_files_open_and_align_in_the_ui_far_from_the_origin(tmp_path, bun
 def test_the_production_tab_saves_a_plan_runs_it_and_shows_its_trends(tmp_path, inspected):
     """What the Production tab's buttons run: the Inspect tab's settings saved as a plan (version raised
     when saved again), the plan run on the scan (results kept), the trends of the parts so far."""
-    from app.ui import production
+    from scanqc.app.ui import production
 
     st, scan, cad, _ = inspected
     scan_file = tmp_path / "scan.ply"
@@ -195,7 +195,7 @@ def test_the_production_tab_saves_a_plan_runs_it_and_shows_its_trends(tmp_path, 
     assert production.plans(tmp_path / "plans") == {"bracket line": f}
     mark = st.inspection.points_cad[0]
     assert production.save_plan(tmp_path / "plans", "bracket line", cad, req, callouts=[("callout 1", mark)]) == f
-    from app.production.plan import read_plan
+    from scanqc.app.production.plan import read_plan
 
     plan = read_plan(f)
     assert plan.version == 2 and plan.options.tolerance == 0.004 and (f.parent / plan.cad).is_file()

@@ -1,4 +1,4 @@
-"""The UI page's chunked HTTP uploads (app.uploads + POST /api/ui-uploads/{key}) through FastAPI's
+"""The UI page's chunked HTTP uploads (scanqc.app.uploads + POST /api/ui-uploads/{key}) through FastAPI's
 TestClient: a file in chunks arrives byte for byte, a retried chunk resumes, a lying or over-limit
 upload is refused before its bytes are kept, the key is the only credential, CORS only for the UI's
 own origin. (The real page doing it in Chromium: tests/test_ui_browser.py.)"""
@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("fastapi")
 from fastapi.testclient import TestClient  # noqa: E402
 
-from app.uploads import UploadInbox  # noqa: E402
+from scanqc.app.uploads import UploadInbox  # noqa: E402
 
 UI_PORT = 8080
 
@@ -43,7 +43,7 @@ class Sink:
 
 @pytest.fixture()
 def served(tmp_path):
-    from app.api import create_app
+    from scanqc.app.api import create_app
 
     inbox = UploadInbox(3 * 2**20, ui_port=UI_PORT)
     app = create_app(data_dir=str(tmp_path / "api"), max_upload_mb=3, workers=1, host="127.0.0.1", token="s3cret",

@@ -6,10 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from registration import Mesh, load_mesh
-from registration.deviation import Surface
-from registration.transforms import apply, read_stanford_conf
-from registration.watertight import make_watertight
+from scanqc.registration import Mesh, load_mesh
+from scanqc.registration.inspection.deviation import Surface
+from scanqc.registration.transforms import apply, read_stanford_conf
+from scanqc.registration.mesh.watertight import make_watertight
 
 from .conftest import BUNNY, SAMPLES
 from .test_cli import scanqc
@@ -72,7 +72,7 @@ def test_repair_closes_holes_and_keeps_the_shape(rng):
 
 
 def test_inspect_repair_cad_says_so_in_the_report(tmp_path, rng):
-    from registration import save_mesh
+    from scanqc.registration import save_mesh
 
     _, holed = _holed_cad(rng)
     save_mesh(tmp_path / "holed.stl", holed)
@@ -94,7 +94,7 @@ def test_an_inconsistent_winding_is_made_consistent_and_outward():
     third of its faces flipped comes back consistent, every normal outward (it needs networkx)."""
     import trimesh
 
-    from registration.watertight import _winding_fixed
+    from scanqc.registration.mesh.watertight import _winding_fixed
 
     sphere = trimesh.creation.icosphere(subdivisions=3)
     F = np.array(sphere.faces)
@@ -109,7 +109,7 @@ def _flawed_first(monkeypatch, n_flawed: int) -> list:
     """MeshLab's decimation made to leave a hole (one face taken out) on its first ``n_flawed`` runs."""
     import pymeshlab
 
-    import registration.watertight as W
+    import scanqc.registration.mesh.watertight as W
 
     runs, real = [], W._decimate
 

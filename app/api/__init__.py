@@ -6,6 +6,6 @@ from __future__ import annotations
 
 def create_app(**settings):
     """The FastAPI application (lazy import: `scanqc --help` stays fast)."""
-    from .app import build
+    from scanqc.app.api.app import build
 
     return build(**settings)

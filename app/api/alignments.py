@@ -6,10 +6,10 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, File, Form, UploadFile
 
-from ..requests import AlignOptions, AlignRequest
-from .context import Context, ctx, init_matrix, launch, request_model
-from .jobroutes import add_job_routes
-from .models import AlignmentJob, Created
+from scanqc.app.requests import AlignOptions, AlignRequest
+from scanqc.app.api.context import Context, ctx, init_matrix, launch, request_model
+from scanqc.app.api.jobroutes import add_job_routes
+from scanqc.app.api.models import AlignmentJob, Created
 
 FILES = {"aligned.ply": "application/octet-stream"}
 
@@ -24,7 +24,7 @@ async def create_alignment(
 ) -> dict:
     """Register source onto target (the options of `scanqc align`); with save_aligned the moved
     source is served as aligned.ply when the registration is trusted."""
-    from .workers import run_alignment
+    from scanqc.app.api.workers import run_alignment
 
     req = request_model(AlignRequest, options, init=await init_matrix(init))
     return await launch(c, "alignment", {"request": req.model_dump()},

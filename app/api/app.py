@@ -25,13 +25,13 @@ def default_data_dir() -> Path:
 def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: str = "127.0.0.1", token: str | None = None,
           workers: int | None = None, max_pending: int | None = None, engine: str = "local",
           ray_address: str | None = None, ray_ship: bool = False, ui_inbox=None) -> FastAPI:
-    from registration import __version__
-    from registration.io import available_formats
+    from scanqc.registration import __version__
+    from scanqc.registration.io import available_formats
 
-    from . import alignments, inspections, plans, rgbd, stitches, ui_uploads
-    from .context import Context
-    from .jobs import JobStore
-    from .models import Health
+    from scanqc.app.api import alignments, inspections, plans, rgbd, stitches, ui_uploads
+    from scanqc.app.api.context import Context
+    from scanqc.app.api.jobs import JobStore
+    from scanqc.app.api.models import Health
 
     token = token or os.environ.get("SCANQC_API_TOKEN")
     if host not in LOOPBACK and not token:
@@ -56,7 +56,7 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
 
     @api.exception_handler(RequestValidationError)
     async def invalid(_request: Request, exc: RequestValidationError):
-        from ..requests import problem
+        from scanqc.app.requests import problem
 
         return JSONResponse({"detail": problem(exc.errors())}, status_code=422)
 
@@ -104,7 +104,7 @@ def _flat_form_schemas(api: FastAPI) -> None:
 def _guard(api: FastAPI, token: str | None, c, open_prefix: str | None = None) -> None:
     """Token on every request but health and the UI page's uploads (when one is set); a declared body
     past the limit is 413 (for the page's uploads a chunk's own limit: the whole file's is the inbox's)."""
-    from .ui_uploads import MAX_CHUNK
+    from scanqc.app.api.ui_uploads import MAX_CHUNK
 
     @api.middleware("http")
     async def guard(request: Request, call_next):

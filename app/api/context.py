@@ -8,7 +8,7 @@ from pathlib import Path
 
 from fastapi import HTTPException, Request, UploadFile
 
-from ..requests import RequestError, build, parse_matrix
+from scanqc.app.requests import RequestError, build, parse_matrix
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ def upload_name(upload: UploadFile, default: str) -> str:
 async def launch(c: Context, kind: str, params: dict, uploads: list, fn) -> dict:
     """Create the job (429 when the queue is full), store its uploads, hand it to a worker. Nothing
     is left queued when an upload is refused."""
-    from .jobs import QueueFull
+    from scanqc.app.api.jobs import QueueFull
 
     try:
         job_id = c.store.create(kind, params)

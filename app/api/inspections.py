@@ -13,10 +13,10 @@ from typing import Optional
 
 from pydantic import Field, model_validator
 
-from ..requests import InspectOptions, InspectRequest
-from .context import Context, ctx, init_matrix, launch, request_model, save_upload, upload_name
-from .jobroutes import add_job_routes
-from .models import Batch, BatchCreated, Created, InspectionJob
+from scanqc.app.requests import InspectOptions, InspectRequest
+from scanqc.app.api.context import Context, ctx, init_matrix, launch, request_model, save_upload, upload_name
+from scanqc.app.api.jobroutes import add_job_routes
+from scanqc.app.api.models import Batch, BatchCreated, Created, InspectionJob
 
 FILES = {"report.pdf": "application/pdf", "report.html": "text/html", "deviations.csv": "text/csv",
          "deviation.ply": "application/octet-stream", "summary.json": "application/json"}
@@ -46,7 +46,7 @@ async def create_inspection(
     c: Context = Depends(ctx),
 ) -> dict:
     """Inspect a scan against its CAD (the options of `scanqc inspect`), or by a plan."""
-    from .workers import run_inspection
+    from scanqc.app.api.workers import run_inspection
 
     if options.plan is not None:
         return await _by_plan(options, scan, cad, init, c)
@@ -61,10 +61,10 @@ async def create_inspection(
 def plan_params(options: InspectForm, c: Context) -> dict:
     """A job's parameters from the plan the form names (its request, CAD name, files); 422 when the form
     sets what the plan fixes, 404 for an unknown plan. One place for inspections and batches."""
-    from ..production.plan import read_plan
-    from ..production.run import plan_request
-    from ..requests import RequestError
-    from .plans import plan_file, results_dir
+    from scanqc.app.production.plan import read_plan
+    from scanqc.app.production.run import plan_request
+    from scanqc.app.requests import RequestError
+    from scanqc.app.api.plans import plan_file, results_dir
 
     path = plan_file(c, options.plan)
     given = {k: v for k, v in options.model_dump(exclude={"plan"}).items() if v != InspectOptions.model_fields[k].default}
@@ -78,7 +78,7 @@ def plan_params(options: InspectForm, c: Context) -> dict:
 
 
 async def _by_plan(options: InspectForm, scan, cad, init, c: Context) -> dict:
-    from .workers import run_inspection
+    from scanqc.app.api.workers import run_inspection
 
     if cad is not None or init is not None:
         raise HTTPException(422, "plan: the plan has the CAD and the alignment; upload only the scan")
@@ -97,8 +97,8 @@ async def create_batch(
 ) -> dict:
     """Many scans against one CAD, or by a plan: one inspection job per scan (the same jobs and options
     as /api/inspections). Every upload is checked before any job is queued."""
-    from .jobs import QueueFull
-    from .workers import run_inspection
+    from scanqc.app.api.jobs import QueueFull
+    from scanqc.app.api.workers import run_inspection
 
     base, plan = await _batch_base(options, cad, c)
     if not scans:

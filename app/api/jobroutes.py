@@ -6,8 +6,8 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, HTTPException, Query
 from fastapi.responses import FileResponse
 
-from .context import Context, ctx, job_or_404
-from .models import Deleted, JobList
+from scanqc.app.api.context import Context, ctx, job_or_404
+from scanqc.app.api.models import Deleted, JobList
 
 
 def add_job_routes(router: APIRouter, kind: str, plural: str, model, files: dict[str, str]) -> None:

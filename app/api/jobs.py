@@ -64,11 +64,11 @@ class JobStore:
         import multiprocessing
 
         if self.engine == "ray":
-            from .ray_pool import RayPool
+            from scanqc.app.api.ray_pool import RayPool
 
             return RayPool(self.ray_address, ship=self.ray_ship)
 
-        from .workers import watch_parent
+        from scanqc.app.api.workers import watch_parent
 
         # spawn, not fork: the server process holds threads (uvicorn, viser) and Open3D state
         return ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),

@@ -11,9 +11,9 @@ from pathlib import Path
 
 from fastapi import APIRouter, Depends, File, HTTPException, UploadFile
 
-from ..production.plan import Plan, _parse
-from ..requests import problem
-from .context import Context, ctx, save_upload
+from scanqc.app.production.plan import Plan, _parse
+from scanqc.app.requests import problem
+from scanqc.app.api.context import Context, ctx, save_upload
 
 router = APIRouter(tags=["plans"])
 MAX_PLAN_BYTES = 256 * 1024
@@ -95,7 +95,7 @@ def get_plan(plan_id: str, c: Context = Depends(ctx)) -> dict:
 def plan_results(plan_id: str, c: Context = Depends(ctx)) -> dict:
     """Every kept inspection of the plan: ``parts`` (part, scan, time, status, verdict, plan version) and
     ``characteristics`` ({name: {values (one per part, null where not measured), lsl, usl, resolution}})."""
-    from ..production.store import ResultStore
+    from scanqc.app.production.store import ResultStore
 
     plan = Plan(**json.loads(plan_file(c, plan_id).read_text()))
     parts, series = ResultStore(results_dir(c)).series(plan.name)
@@ -106,9 +106,9 @@ def plan_results(plan_id: str, c: Context = Depends(ctx)) -> dict:
 @router.get("/api/plans/{plan_id}/trends", operation_id="plan_trends")
 def plan_trends(plan_id: str, c: Context = Depends(ctx)) -> dict:
     """The SPC of ``scanqc trends`` (JSON): 404 while the plan has no results."""
-    from ..production.store import ResultStore
-    from ..production.trends import trends
-    from ..requests import RequestError
+    from scanqc.app.production.store import ResultStore
+    from scanqc.app.production.trends import trends
+    from scanqc.app.requests import RequestError
 
     plan = Plan(**json.loads(plan_file(c, plan_id).read_text()))
     try:

@@ -14,7 +14,7 @@ class RayPool:
 
     def __init__(self, address: str | None = None, *, ship: bool = False) -> None:
         self.ship = ship  # inputs and outcomes through the object store (nodes without the server's disk)
-        from ..production.engines import start_ray
+        from scanqc.app.production.engines import start_ray
 
         self._started = start_ray(address)
         self._tasks: dict = {}
@@ -42,7 +42,7 @@ class RayPool:
 
         import ray
 
-        from .ray_ship import keep, pack, run_shipped
+        from scanqc.app.api.ray_ship import keep, pack, run_shipped
 
         task = self._tasks.get("shipped")
         if task is None:

@@ -20,7 +20,7 @@ def pack(paths: list[str]) -> dict[str, bytes]:
 
 def run_shipped(fn, job_id: str, params: dict, blobs: dict[str, bytes]) -> dict:
     """Run ``fn`` on this node from the shipped inputs; returns the job's row and its output files."""
-    from .jobs import SCHEMA, _connect
+    from scanqc.app.api.jobs import SCHEMA, _connect
 
     if params.get("plan"):
         raise ValueError("a plan's inspection keeps its results in the server's data folder: with --ray-ship the cluster "
@@ -50,7 +50,7 @@ def run_shipped(fn, job_id: str, params: dict, blobs: dict[str, bytes]) -> dict:
 
 def keep(db: str, job_id: str, folder: str, outcome: dict) -> None:
     """The server's side: the shipped job's files into its folder, its row into the store."""
-    from .jobs import update
+    from scanqc.app.api.jobs import update
 
     base = Path(folder).resolve()
     for rel, data in outcome["files"].items():

@@ -6,10 +6,10 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, File, Form, UploadFile
 
-from ..requests import RgbdRequest
-from .context import Context, ctx, launch, request_model
-from .jobroutes import add_job_routes
-from .models import Created, RgbdJob
+from scanqc.app.requests import RgbdRequest
+from scanqc.app.api.context import Context, ctx, launch, request_model
+from scanqc.app.api.jobroutes import add_job_routes
+from scanqc.app.api.models import Created, RgbdJob
 
 FILES = {"trajectory.log": "text/plain", "fused.ply": "application/octet-stream", "summary.json": "application/json"}
 
@@ -23,7 +23,7 @@ async def create_rgbd(
 ) -> dict:
     """An RGB-D sequence (a zip of a Redwood- or TUM-layout folder) to camera poses and a coloured mesh
     (the options of `scanqc rgbd`)."""
-    from .workers import run_rgbd
+    from scanqc.app.api.workers import run_rgbd
 
     req = request_model(RgbdRequest, options)
     return await launch(c, "rgbd", {"request": req.model_dump(), "max_bytes": 4 * c.limit},

@@ -6,10 +6,10 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, File, Form, HTTPException, UploadFile
 
-from ..requests import StitchRequest
-from .context import Context, ctx, launch, request_model, upload_name
-from .jobroutes import add_job_routes
-from .models import Created, StitchJob
+from scanqc.app.requests import StitchRequest
+from scanqc.app.api.context import Context, ctx, launch, request_model, upload_name
+from scanqc.app.api.jobroutes import add_job_routes
+from scanqc.app.api.models import Created, StitchJob
 
 FILES = {"poses.json": "application/json", "merged.ply": "application/octet-stream",
          "fused.ply": "application/octet-stream", "summary.json": "application/json"}
@@ -22,12 +22,12 @@ async def create_stitch(
     options: Annotated[StitchRequest, Form()], scans: list[UploadFile] = File(...), c: Context = Depends(ctx),
 ) -> dict:
     """Stitch two or more scans into one model (the options of `scanqc stitch`)."""
-    from .workers import run_stitch
+    from scanqc.app.api.workers import run_stitch
 
     req = request_model(StitchRequest, options)
     from pathlib import Path
 
-    from registration.io import MULTI_SCAN_FORMATS
+    from scanqc.registration.io import MULTI_SCAN_FORMATS
 
     if len(scans) < 2 and not (scans and Path(scans[0].filename or "").suffix.lower() in MULTI_SCAN_FORMATS):
         raise HTTPException(422, "give at least two scans to stitch (or one E57 / PTX file of several scans)")

@@ -1,4 +1,4 @@
-"""``POST /api/ui-uploads/{key}``: the UI page's chunked uploads (see :mod:`app.uploads`).
+"""``POST /api/ui-uploads/{key}``: the UI page's chunked uploads (see :mod:`scanqc.app.uploads`).
 
 Mounted only by ``scanqc serve``, where the UI and the API share a process. The key is the
 credential (a secret each browser tab's page is given over its own websocket), so these requests
@@ -14,7 +14,7 @@ from fastapi import APIRouter, Query, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, Response
 
-from ..uploads import UploadInbox, UploadRefused
+from scanqc.app.uploads import UploadInbox, UploadRefused
 
 PREFIX = "/api/ui-uploads/"
 MAX_CHUNK = 16 * 2**20

@@ -1,5 +1,5 @@
 """Worker-process bodies of the API's jobs: each rebuilds the job's request model from the stored
-params and runs the same task as the CLI (:mod:`app.tasks`), writing progress and the result into
+params and runs the same task as the CLI (:mod:`scanqc.app.tasks`), writing progress and the result into
 the store. A worker orphaned by a killed server stops at its next report."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import json
 import os
 from pathlib import Path
 
-from .jobs import update
+from scanqc.app.api.jobs import update
 
 _PARENT: list[int] = []
 
@@ -58,10 +58,10 @@ def _progress(db: str, job_id: str):
 def _run(db: str, job_id: str, work) -> None:
     """Run ``work(say) -> (result, summary, verdict)`` and store its outcome; any error ends the job
     ``failed`` with the reason."""
-    from registration import InputError, ParameterError
-    from registration.result import jsonable
+    from scanqc.registration import InputError, ParameterError
+    from scanqc.registration.result import jsonable
 
-    from ..requests import RequestError
+    from scanqc.app.requests import RequestError
 
     _start_worker()
     update(db, job_id, status="running", stage="loading")
@@ -79,13 +79,13 @@ def _run(db: str, job_id: str, work) -> None:
 
 
 def run_inspection(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:
-    from ..requests import InspectRequest
-    from ..tasks import inspect_files
+    from scanqc.app.requests import InspectRequest
+    from scanqc.app.tasks import inspect_files
 
     def work(say):
         if params.get("plan"):  # by a plan: its CAD, its options, the results kept with it
-            from ..production.plan import read_plan
-            from ..production.run import inspect_part
+            from scanqc.app.production.plan import read_plan
+            from scanqc.app.production.run import inspect_part
 
             pl = params["plan"]
             r, summ, _ = inspect_part(read_plan(Path(pl["file"])), Path(pl["file"]), Path(paths[0]), given=pl["given"],
@@ -102,8 +102,8 @@ def run_inspection(db: str, job_id: str, folder: str, paths: list[str], params: 
 
 
 def run_alignment(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:
-    from ..requests import AlignRequest
-    from ..tasks import align_files
+    from scanqc.app.requests import AlignRequest
+    from scanqc.app.tasks import align_files
 
     def work(say):
         req = AlignRequest(**params["request"])
@@ -119,8 +119,8 @@ def run_alignment(db: str, job_id: str, folder: str, paths: list[str], params: d
 
 
 def run_stitch(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:
-    from ..requests import StitchRequest
-    from ..tasks import stitch_paths
+    from scanqc.app.requests import StitchRequest
+    from scanqc.app.tasks import stitch_paths
 
     def work(say):
         req = StitchRequest(**params["request"])
@@ -134,9 +134,9 @@ def run_stitch(db: str, job_id: str, folder: str, paths: list[str], params: dict
 
 
 def run_rgbd(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:
-    from ..archive import extract_zip
-    from ..requests import RgbdRequest
-    from ..tasks import rgbd_folder
+    from scanqc.app.archive import extract_zip
+    from scanqc.app.requests import RgbdRequest
+    from scanqc.app.tasks import rgbd_folder
 
     def work(say):
         req = RgbdRequest(**params["request"])

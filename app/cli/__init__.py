@@ -5,7 +5,7 @@ Exit codes: 0 success; 1 the computation ran but failed (registration could not 
 stderr and no traceback. With ``--json`` exactly one JSON object is printed on stdout.
 
 One module per command family (align, inspect + inspect-batch, stitch, rgbd, serve + api); each builds the
-job's request model (:mod:`app.requests`) and runs the job's task (:mod:`app.tasks`).
+job's request model (:mod:`scanqc.app.requests`) and runs the job's task (:mod:`scanqc.app.tasks`).
 """
 
 from __future__ import annotations
@@ -15,13 +15,13 @@ import sys
 
 import typer
 
-from .align import align
-from .common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
-from .inspect import inspect, inspect_batch
-from .plan import plan_app, trends
-from .rgbd import rgbd
-from .serve import api, serve
-from .stitch import stitch
+from scanqc.app.cli.align import align
+from scanqc.app.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
+from scanqc.app.cli.inspect import inspect, inspect_batch
+from scanqc.app.cli.plan import plan_app, trends
+from scanqc.app.cli.rgbd import rgbd
+from scanqc.app.cli.serve import api, serve
+from scanqc.app.cli.stitch import stitch
 
 app = typer.Typer(
     add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -40,7 +40,7 @@ app.command()(api)
 
 def _version(value: bool) -> None:
     if value:
-        from registration import __version__
+        from scanqc.registration import __version__
 
         typer.echo(f"scanqc {__version__}")
         raise typer.Exit()

@@ -1,3 +1,3 @@
-from . import main
+from scanqc.app.cli import main
 
 main()

@@ -7,8 +7,8 @@ from typing import Optional
 
 import typer
 
-from ..requests import AlignOptions, AlignRequest
-from .common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, opt, read_init, request, running, split, takes
+from scanqc.app.requests import AlignOptions, AlignRequest
+from scanqc.app.cli.common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, opt, read_init, request, running, split, takes
 
 
 @takes(AlignOptions, exclude=("save_aligned",), before=(
@@ -22,7 +22,7 @@ from .common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, opt, read_init, r
 ))
 def align(**kw) -> None:
     """Register SOURCE onto TARGET; prints T_target_source (p_target = R p_source + t)."""
-    from ..tasks import align_files
+    from scanqc.app.tasks import align_files
 
     save_aligned = kw.pop("save_aligned")  # a path here, a flag in the model
     options, rest = split(AlignOptions, kw)

@@ -22,7 +22,7 @@ def fail_input(msg: str) -> None:
 
 def request(model, **fields):
     """Build a request model from the command's options; a bad option is exit 2 with its reason."""
-    from ..requests import RequestError, build
+    from scanqc.app.requests import RequestError, build
 
     try:
         return build(model, **fields)
@@ -34,7 +34,7 @@ def read_init(path: Optional[Path]):
     """The ``--init`` file as a 4x4 nested list (None when not given)."""
     if path is None:
         return None
-    from ..requests import RequestError, parse_matrix
+    from scanqc.app.requests import RequestError, parse_matrix
 
     try:
         return parse_matrix(Path(path).read_text(), name=str(path))
@@ -48,12 +48,12 @@ def read_init(path: Optional[Path]):
 def running(quiet: bool):
     """The progress bar, with fd 1 pointed at stderr while the library runs (native code may print)
     and bad input met while computing turned into exit 2 with a one-line reason."""
-    from registration import InputError, ParameterError
-    from registration.errors import UnitsMismatch
+    from scanqc.registration import InputError, ParameterError
+    from scanqc.registration.errors import UnitsMismatch
 
-    from .._stdout import stdout_to_stderr
-    from ..progress import StderrProgress
-    from ..requests import RequestError
+    from scanqc.app._stdout import stdout_to_stderr
+    from scanqc.app.progress import StderrProgress
+    from scanqc.app.requests import RequestError
 
     bar = StderrProgress(enabled=not quiet and sys.stderr.isatty())  # a bar is for a person at a terminal
     try:

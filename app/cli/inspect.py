@@ -9,8 +9,8 @@ from typing import Optional
 
 import typer
 
-from ..requests import InspectOptions, InspectRequest
-from .common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, fail_input, opt, read_init, request, running, split, takes
+from scanqc.app.requests import InspectOptions, InspectRequest
+from scanqc.app.cli.common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, fail_input, opt, read_init, request, running, split, takes
 
 CAD_HELP = "Nominal CAD: STL, OBJ, OFF, PLY, GLB or STEP."
 R = InspectOptions
@@ -32,8 +32,8 @@ def _given(options: dict) -> dict:
 
 
 def _plan(path: Path):
-    from ..production.plan import read_plan
-    from ..requests import RequestError
+    from scanqc.app.production.plan import read_plan
+    from scanqc.app.requests import RequestError
 
     try:
         return read_plan(path)
@@ -52,7 +52,7 @@ def _plan(path: Path):
 ))
 def inspect(**kw) -> None:
     """Inspect SCAN against CAD (or by --plan): best fit, signed deviation per point, verdict and report."""
-    from ..tasks import inspect_files
+    from scanqc.app.tasks import inspect_files
 
     options, rest = split(R, kw)
     if rest["plan"] is not None:
@@ -67,7 +67,7 @@ def inspect(**kw) -> None:
 
 
 def _inspect_by_plan(options: dict, rest: dict) -> None:
-    from ..production.run import inspect_part
+    from scanqc.app.production.run import inspect_part
 
     plan = _plan(rest["plan"])
     if rest["cad"] is not None or rest["init"] is not None:
@@ -98,7 +98,7 @@ ENGINE = (opt("engine", str, "local", "--engine", help="Where the parts run: loc
 def inspect_batch(**kw) -> None:
     """Inspect many scans against one CAD, or by --plan (the same work as `inspect`, once per scan), here or
     on a Ray cluster; a scan that cannot be read or fitted is reported and the rest still inspected (exit 1 then)."""
-    from ..production.engines import ENGINES, PartJob, run_local, run_ray
+    from scanqc.app.production.engines import ENGINES, PartJob, run_local, run_ray
 
     options, rest = split(R, kw)
     if rest["engine"] not in ENGINES:
@@ -108,12 +108,12 @@ def inspect_batch(**kw) -> None:
     jobs = [PartJob(k, str(scan), str(cad), req.model_dump(), None if rest["out"] is None else str(rest["out"] / _unique_stem(scan, used)),
                     plan is not None) for k, scan in enumerate(rest["scans"])]
     with running(rest["quiet"]) as bar:
-        from registration import load_mesh
+        from scanqc.registration import load_mesh
 
         load_mesh(cad)  # an unreadable CAD stops the batch before any part runs
         rows, info = run_ray(jobs, bar, address=rest["ray_address"]) if rest["engine"] == "ray" else run_local(jobs, bar)
         if plan is not None:
-            from ..production.run import store_rows
+            from scanqc.app.production.run import store_rows
 
             store_rows(plan, rest["plan"], rest["db"], rows)
     ok = all(row["status"] == "ok" for row in rows)
@@ -135,8 +135,8 @@ def _batch_request(options: dict, rest: dict):
         if not rest["scans"]:
             fail_input("give the CAD and one or more scans (or --plan PLAN and the scans)")
         return None, request(InspectRequest, **options), rest["cad"]
-    from ..production.run import plan_request
-    from ..requests import RequestError
+    from scanqc.app.production.run import plan_request
+    from scanqc.app.requests import RequestError
 
     plan = _plan(rest["plan"])
     rest["scans"] = [rest["cad"], *(rest["scans"] or [])]

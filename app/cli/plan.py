@@ -7,8 +7,8 @@ from typing import Optional
 
 import typer
 
-from ..requests import InspectOptions
-from .common import EXIT_OK, TERMINAL, arg, emit, fail_input, opt, request, running, split, takes
+from scanqc.app.requests import InspectOptions
+from scanqc.app.cli.common import EXIT_OK, TERMINAL, arg, emit, fail_input, opt, request, running, split, takes
 
 plan_app = typer.Typer(no_args_is_help=True, help="Inspection plans: what is inspected on every part of a line.")
 
@@ -25,7 +25,7 @@ def create(**kw) -> None:
     """Write a plan: the CAD and the options of `scanqc inspect` (checked now, as every inspection will use them)."""
     import os
 
-    from ..production.plan import Plan, write_plan
+    from scanqc.app.production.plan import Plan, write_plan
 
     options, rest = split(InspectOptions, kw)
     opts = request(InspectOptions, **options)
@@ -33,7 +33,7 @@ def create(**kw) -> None:
     if not cad.is_file():
         fail_input(f"{cad}: file does not exist")
     with running(True):
-        from registration import load_mesh
+        from scanqc.registration import load_mesh
 
         load_mesh(cad)  # a plan whose CAD cannot be read would fail on every part
     rel = os.path.relpath(cad.resolve(), out.resolve().parent)
@@ -42,7 +42,7 @@ def create(**kw) -> None:
     try:
         plan = Plan(name=rest["name"] or cad.stem, version=rest["version"], cad=rel, options=opts)
     except ValidationError as exc:
-        from ..requests import problem
+        from scanqc.app.requests import problem
 
         fail_input(problem(exc.errors()))
     try:
@@ -66,9 +66,9 @@ def trends(
 ) -> None:
     """SPC of a plan's characteristics over its parts: values in part order, mean, sigma, Cp, Cpk,
     individuals / moving-range control limits and Nelson-rule alarms."""
-    from ..production.store import ResultStore
-    from ..production.trends import trends as compute
-    from ..production.trends import write_trends
+    from scanqc.app.production.store import ResultStore
+    from scanqc.app.production.trends import trends as compute
+    from scanqc.app.production.trends import write_trends
 
     if not (Path(db) / "results.sqlite").is_file():
         fail_input(f"{db}: no results here (results.sqlite is made by inspect --plan ... --db {db})")

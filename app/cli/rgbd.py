@@ -7,8 +7,8 @@ from typing import Optional
 
 import typer
 
-from ..requests import RgbdRequest
-from .common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, fail_input, opt, request, running, split, takes
+from scanqc.app.requests import RgbdRequest
+from scanqc.app.cli.common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, fail_input, opt, request, running, split, takes
 
 
 @takes(RgbdRequest, before=(
@@ -21,7 +21,7 @@ from .common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, fail_input, opt, 
 def rgbd(**kw) -> None:
     """Camera poses and a coloured mesh from an RGB-D sequence: colored ICP odometry, a keyframe pose graph
     with loop closures, TSDF fusion with colour. Poses are camera-to-world, the first frame the identity."""
-    from ..tasks import rgbd_folder
+    from scanqc.app.tasks import rgbd_folder
 
     options, rest = split(RgbdRequest, kw)
     req = request(RgbdRequest, **options)

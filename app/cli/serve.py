@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from .common import fail_input
+from scanqc.app.cli.common import fail_input
 
 
 def _url_host(host: str) -> str:
@@ -33,9 +33,9 @@ def serve(
     need the token (the browser passes it once: /?token=...)."""
     import os
 
-    from ..api.app import LOOPBACK
-    from ..serve import PortBusy, check_port, start_api, start_ui, stop_on_sigterm, wait_forever
-    from ..uploads import UploadInbox
+    from scanqc.app.api.app import LOOPBACK
+    from scanqc.app.serve import PortBusy, check_port, start_api, start_ui, stop_on_sigterm, wait_forever
+    from scanqc.app.uploads import UploadInbox
 
     stop = stop_on_sigterm()
     token = token or os.environ.get("SCANQC_API_TOKEN")
@@ -83,7 +83,7 @@ def api(
                                   "progress then shows when a job ends)."),
 ) -> None:
     """Start the REST API alone (OpenAPI docs at /docs)."""
-    from ..serve import PortBusy, check_port, start_api, stop_on_sigterm, wait_forever
+    from scanqc.app.serve import PortBusy, check_port, start_api, stop_on_sigterm, wait_forever
 
     if engine not in ("local", "ray"):
         fail_input(f"--engine must be local or ray, got {engine!r}")

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import typer
 
-from ..requests import StitchRequest
-from .common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, fail_input, opt, request, running, split, takes
+from scanqc.app.requests import StitchRequest
+from scanqc.app.cli.common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, fail_input, opt, request, running, split, takes
 
 
 @takes(StitchRequest, before=(
@@ -22,12 +22,12 @@ def stitch(**kw) -> None:
 
     A scan that overlaps nothing, a duplicate or an unreadable file is reported and left out; the
     rest is still stitched (exit 1 when anything was left out)."""
-    from ..tasks import stitch_paths
+    from scanqc.app.tasks import stitch_paths
 
     options, rest = split(StitchRequest, kw)
     req = request(StitchRequest, **options)
     scans, out = rest["scans"], rest["out"]
-    from registration.io import MULTI_SCAN_FORMATS
+    from scanqc.registration.io import MULTI_SCAN_FORMATS
 
     if len(scans) < 2 and not (scans and scans[0].suffix.lower() in MULTI_SCAN_FORMATS):
         fail_input("give at least two scans to stitch (or one E57 / PTX file of several scans)")

@@ -30,11 +30,11 @@ _MESHES: dict = {}  # one CAD mesh per process (a batch's parts share it)
 
 def part_outcome(job: PartJob) -> dict:
     """Inspect one part (in whatever process runs it): its batch row, and with a plan its characteristics."""
-    from registration import InputError, load_mesh
+    from scanqc.registration import InputError, load_mesh
 
-    from ..requests import InspectRequest
-    from ..tasks import inspect_files
-    from .characteristics import characteristics
+    from scanqc.app.requests import InspectRequest
+    from scanqc.app.tasks import inspect_files
+    from scanqc.app.production.characteristics import characteristics
 
     row = {"index": job.index, "scan": job.scan}
     try:

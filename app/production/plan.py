@@ -21,7 +21,7 @@ from pathlib import Path
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from ..requests import InspectOptions, RequestError, problem
+from scanqc.app.requests import InspectOptions, RequestError, problem
 
 TOP = ("name", "version", "cad", "options", "callouts", "regions")
 

@@ -6,10 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Optional
 
-from ..requests import REPORT_FIELDS, InspectRequest, RequestError
-from .characteristics import characteristics
-from .plan import Plan
-from .store import ResultStore
+from scanqc.app.requests import REPORT_FIELDS, InspectRequest, RequestError
+from scanqc.app.production.characteristics import characteristics
+from scanqc.app.production.plan import Plan
+from scanqc.app.production.store import ResultStore
 
 # what a person may still give beside a plan: the part's identification and the outputs
 PER_PART = frozenset(REPORT_FIELDS) | {"csv", "seed"}
@@ -31,17 +31,17 @@ def default_db(plan_file: Path) -> Path:
 def inspect_part(plan: Plan, plan_file: Path, scan: Path, *, given: dict, db: Optional[Path], out: Optional[Path],
                  cad_mesh=None, on_progress=lambda *a: None) -> tuple[object, dict, int]:
     """Inspect ``scan`` by the plan and keep its results; (result, summary, stored row id)."""
-    from ..tasks import inspect_files
+    from scanqc.app.tasks import inspect_files
 
     req = plan_request(plan, given)
     cad = plan.cad_path(plan_file)
-    from registration import load_mesh
+    from scanqc.registration import load_mesh
 
-    from ..tasks import report_inspection
-    from .characteristics import named
+    from scanqc.app.tasks import report_inspection
+    from scanqc.app.production.characteristics import named
 
-    from ..outputs import writable_dir
-    from ..tasks import repaired_cad
+    from scanqc.app.outputs import writable_dir
+    from scanqc.app.tasks import repaired_cad
 
     if out is not None:
         writable_dir(out, create=False)  # before the work, as for any inspection
@@ -61,8 +61,8 @@ def inspect_part(plan: Plan, plan_file: Path, scan: Path, *, given: dict, db: Op
 
 
 def store_rows(plan: Plan, plan_file: Path, db: Optional[Path], rows: list[dict]) -> Path:
-    """Keep a batch's parts (rows of :func:`app.production.engines.part_outcome`) in part order."""
-    from .characteristics import Characteristic
+    """Keep a batch's parts (rows of :func:`scanqc.app.production.engines.part_outcome`) in part order."""
+    from scanqc.app.production.characteristics import Characteristic
 
     store = ResultStore(db or default_db(plan_file))
     for row in rows:

@@ -1,5 +1,5 @@
 """Trends of a plan's characteristics over its parts: the I-MR statistics, capability and Nelson
-alarms of each (:func:`registration.spc.individuals`), as a JSON object, an interactive HTML page
+alarms of each (:func:`scanqc.app.production.spc.individuals`), as a JSON object, an interactive HTML page
 (plotly, self-contained) and a PDF (matplotlib). Characteristics with alarms come first."""
 
 from __future__ import annotations
@@ -8,9 +8,9 @@ import html
 import math
 from pathlib import Path
 
-from registration.spc import individuals
+from scanqc.app.production.spc import individuals
 
-from .store import ResultStore
+from scanqc.app.production.store import ResultStore
 
 
 def trends(store: ResultStore, plan: str) -> dict:
@@ -18,7 +18,7 @@ def trends(store: ResultStore, plan: str) -> dict:
     alarms}]}``, alarmed characteristics first, then by name."""
     parts, series = store.series(plan)
     if not parts:
-        from ..requests import RequestError
+        from scanqc.app.requests import RequestError
 
         known = ", ".join(store.plans()) or "none"
         raise RequestError(f"no results for plan {plan!r} in {store.path} (plans there: {known})")

@@ -1,3 +1,3 @@
 """Inspection outputs: deviations.csv, deviation.ply, summary.json, report.html, report.pdf."""
 
-from .writers import write_all  # noqa: F401
+from scanqc.app.report.writers import write_all  # noqa: F401

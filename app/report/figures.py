@@ -120,15 +120,15 @@ def view_points(points, dev, tol, *, rng: float | None = None, max_points: int =
     if spacing is not None and spacing > 0 and len(P):
         gaps = spacing * np.sqrt(n_all / len(P))
     else:
-        from registration.preprocess import measure_spacing
+        from scanqc.registration.cloud.preprocess import measure_spacing
 
         gaps = measure_spacing(P) if len(P) > 1 else 0.0
     return P, deviation_colors(d, tol, rng), 2.5 * gaps
 
 
 def _subset(n: int, k: int, seed: int) -> np.ndarray:
-    """At most ``k`` of ``n`` indices, seeded, distinct, in scan order (registration.preprocess.random_subset)."""
-    from registration.preprocess import random_subset
+    """At most ``k`` of ``n`` indices, seeded, distinct, in scan order (scanqc.registration.cloud.preprocess.random_subset)."""
+    from scanqc.registration.cloud.preprocess import random_subset
 
     return random_subset(n, k, seed)
 
@@ -138,7 +138,7 @@ def splat(layers, size: tuple[int, int]):
     one before, and within a layer the point nearest the viewer (largest depth) wins each pixel; a point
     covers a square of ``size`` (data units: the points' spacing, so a surface is drawn closed and hides
     what is behind it), 1 to 8 pixels wide. One compiled depth-tested pass a layer
-    (:mod:`registration._raster`; matplotlib's scatter drew ~60,000 markers in ~0.3 s a view). Returns
+    (:mod:`scanqc.registration.kernels.raster`; matplotlib's scatter drew ~60,000 markers in ~0.3 s a view). Returns
     the image (white where nothing is) and its extent for ``imshow``."""
     us = np.concatenate([L[0] for L in layers])
     vs = np.concatenate([L[1] for L in layers])
@@ -148,7 +148,7 @@ def splat(layers, size: tuple[int, int]):
     scale = min(size[0] / (hi[0] - lo[0]), size[1] / (hi[1] - lo[1]))  # pixels per unit, the same both ways
     W, H = max(int(np.ceil((hi[0] - lo[0]) * scale)), 1), max(int(np.ceil((hi[1] - lo[1]) * scale)), 1)
     img = np.ones((H * W, 3))
-    from registration._raster import splat_indices
+    from scanqc.registration.kernels.raster import splat_indices
 
     for u, v, depth, rgb, size_ in layers:
         k = int(np.clip(np.ceil(size_ * scale), 1, 8))
@@ -205,7 +205,7 @@ def histogram_bins(dev, tol, rng: float | None = None, *, bins: int = 120, extre
     (min, max) when known (the inspection's statistics), saving a pass."""
     d = np.asarray(dev, dtype=np.float64)
     lo, hi = color_range(tol, rng)
-    from registration._order import histogram_clipped, percentiles  # compiled passes, no sorted copy
+    from scanqc.registration.kernels.order import histogram_clipped, percentiles  # compiled passes, no sorted copy
 
     ext = {} if extremes is None else {"lo": float(extremes[0]), "hi": float(extremes[1])}
     q0, q1 = (float(v) for v in percentiles(d, [0.5, 99.5], **ext)) if d.size else (lo, hi)

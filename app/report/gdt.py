@@ -116,7 +116,7 @@ VERDICT_FILL = {"FAIL": (0.957, 0.714, 0.714), "PASS": (0.784, 0.925, 0.784), "N
 
 
 def _table_page(page, title: str, head: list, rows: list, unit: str) -> None:
-    from .pdf import table
+    from scanqc.app.report.pdf import table
 
     page.text(0.05, 0.95, f"{title} ({unit})", 12, bold=True)
     cells = [[(v if len(v) <= 40 else v[:38] + "..") for v in r] for r in rows]

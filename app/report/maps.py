@@ -13,8 +13,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from .figures import VIEWS, color_table, splat, view_points
-from .pdfdoc import mpl_data
+from scanqc.app.report.figures import VIEWS, color_table, splat, view_points
+from scanqc.app.report.pdfdoc import mpl_data
 
 DPI = 110
 
@@ -172,7 +172,7 @@ def histogram_png(dev, tol, *, rng: float | None = None, unit: str = "", stats=N
     DeviationStats when known (their extremes and mean are not computed again)."""
     from PIL import Image, ImageDraw
 
-    from .figures import histogram_bins
+    from scanqc.app.report.figures import histogram_bins
 
     d = np.asarray(dev)
     centers, counts, colors, width = histogram_bins(d, tol, rng, extremes=None if stats is None else (stats.min, stats.max))

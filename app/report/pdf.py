@@ -17,12 +17,12 @@ def _rgb(hex_color: str) -> tuple[float, float, float]:
 def write_pdf(path, ctx: dict, large_png: bytes, views_png: bytes, hist_png: bytes) -> None:
     """The same content as the HTML on A4 pages: a failed inspection gets the cover alone (NOT
     INSPECTED and why; no numbers to sign)."""
-    from .pdfdoc import Document, NotAscii
+    from scanqc.app.report.pdfdoc import Document, NotAscii
 
     try:
         _write(Document(), path, ctx, large_png, views_png, hist_png)
     except NotAscii:  # a name or note the standard fonts cannot spell: matplotlib's embedded fonts can
-        from .mpldoc import Document as Drawn
+        from scanqc.app.report.mpldoc import Document as Drawn
 
         _write(Drawn(), path, ctx, large_png, views_png, hist_png)
 
@@ -33,7 +33,7 @@ def _write(doc, path, ctx: dict, large_png: bytes, views_png: bytes, hist_png: b
         pages += [lambda p: _image_page(p, "Deviation map (isometric)", large_png, [0.03, 0.12, 0.94, 0.8]),
                   lambda p: _image_page(p, "Deviation map (four views)", views_png, [0.05, 0.2, 0.9, 0.72]),
                   lambda p: _regions_page(p, ctx, hist_png)]
-        from .gdt import table_pages
+        from scanqc.app.report.gdt import table_pages
 
         pages += table_pages(ctx)
         pages += [lambda p, sec=sec: _image_page(p, f"Section {sec['name']}", sec["png_bytes"], [0.05, 0.25, 0.9, 0.65])
@@ -49,7 +49,7 @@ def table(page, x: float, top: float, width: float, rows: list[list[str]], size:
     """Rows of cells from ``top`` down (each ``ROW`` high), the text centred; columns as wide as
     their longest text needs, spread over ``width`` (page fractions); ``fills``: (row, column) ->
     colour. Returns the table's bottom."""
-    from .pdfdoc import text_width
+    from scanqc.app.report.pdfdoc import text_width
 
     ncol = max(len(r) for r in rows)
     need = [max(text_width(r[j], size) if j < len(r) else 0.0 for r in rows) / PAGE_W + 0.012 for j in range(ncol)]

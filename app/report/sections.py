@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .figures import deviation_colors, figure_png
+from scanqc.app.report.figures import deviation_colors, figure_png
 
 
 def whisker_gain(cut, tol) -> float:

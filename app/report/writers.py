@@ -9,10 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from registration.result import jsonable
+from scanqc.registration.result import jsonable
 
-from .figures import deviation_colors
-from .maps import histogram_png, views_png
+from scanqc.app.report.figures import deviation_colors
+from scanqc.app.report.maps import histogram_png, views_png
 
 def _static_dir() -> Path:
     """static/ in a source checkout, or where a wheel install put it (share/scanqc/static)."""
@@ -27,7 +27,7 @@ def _static_dir() -> Path:
 def summary(result, *, scan_path: str, cad_path: str, files: dict | None = None, fields: dict | None = None) -> dict:
     """The JSON object of an inspection (the CLI's --json output and summary.json); ``fields`` is the
     measurement's identification (part / serial, operator, instrument, drawing revision)."""
-    from registration import __version__
+    from scanqc.registration import __version__
 
     out = result.to_dict()
     out.update({
@@ -42,12 +42,12 @@ BLOCK = 1 << 18  # rows formatted or packed at a time: a few MB, reused, where w
 
 def write_csv(path: Path, points: np.ndarray, dev: np.ndarray) -> None:
     """``x,y,z,deviation``, one row per scan point in input order (CAD frame); each column in fixed
-    decimals holding 9 significant digits at its largest value (registration.io._fixed: compiled,
+    decimals holding 9 significant digits at its largest value (scanqc.registration.io._fixed: compiled,
     ~10 M rows a second, where %-formatting did ~1 M), written in blocks of ``BLOCK`` rows."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from registration.io._fixed import RowText, column_decimals, decimals
-    from registration.io.direct import open_output
+    from scanqc.registration.io._fixed import RowText, column_decimals, decimals
+    from scanqc.registration.io.direct import open_output
 
     decs = column_decimals(points) + [decimals(dev)]
     with open_output(path, 40 * len(points)) as fh, ThreadPoolExecutor(1, thread_name_prefix="scanqc-csv") as out:
@@ -78,10 +78,10 @@ def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.nda
     a thousandth of the tolerance (:func:`coordinate_type`), double otherwise (large survey frames,
     very tight tolerances); the deviations are float: their relative rounding (6e-8) is far below
     any tolerance. Half the bytes of all-double records (20 a point, not 36) on a part in mm."""
-    from registration.io._records import pack_records, record_dtype
-    from registration.io.direct import open_output
+    from scanqc.registration.io._records import pack_records, record_dtype
+    from scanqc.registration.io.direct import open_output
 
-    from .figures import color_table
+    from scanqc.app.report.figures import color_table
 
     dtype = record_dtype(coordinate_type(points, tol) == "<f8", "deviation", "sign_uncertain",
                          [("deformation", "<f4")] if deformation is not None else [])
@@ -166,7 +166,7 @@ def _context(result, summ: dict, large_png: bytes, views_png: bytes, hist_png: b
 
 def _sections(result, at: dict, unit: str, color_range) -> list[dict]:
     """Each section's CSV written, and its figure for the report (name, PNG as base64 and bytes)."""
-    from .sections import section_pngs, write_section_csv
+    from scanqc.app.report.sections import section_pngs, write_section_csv
 
     out = []
     for i, (cut, png) in enumerate(zip(result.sections, section_pngs(result.sections, result.tolerance, unit=unit,
@@ -197,10 +197,10 @@ def write_html(path: Path, ctx: dict) -> None:
 
 def write_all(result, out_dir, *, scan_path: str, cad_path: str, cad_mesh=None, callouts=None, color_range=None,
               fields: dict | None = None, csv: bool = True) -> dict:
-    """Write every output (deviations.csv only with ``csv``; all or nothing: see :func:`app.outputs.staged`);
+    """Write every output (deviations.csv only with ``csv``; all or nothing: see :func:`scanqc.app.outputs.staged`);
     returns the summary dict (with ``files``, their final paths). A failed inspection gets summary.json and a "not inspected"
     report only: no deviations, map, statistics or sign-off (its numbers mean nothing)."""
-    from ..outputs import staged
+    from scanqc.app.outputs import staged
 
     out = Path(out_dir)
     names = (("summary", "summary.json"), ("html", "report.html"), ("pdf", "report.pdf"))
@@ -219,7 +219,7 @@ def _write_all(result, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, 
     if not result.ok:
         ctx = _context(result, summ, b"", b"", b"", [])
         write_html(at["html"], ctx)
-        from .pdf import write_pdf
+        from scanqc.app.report.pdf import write_pdf
 
         write_pdf(at["pdf"], ctx, b"", b"", b"")
         at["summary"].write_text(json.dumps(summ, indent=1, allow_nan=False))
@@ -250,7 +250,7 @@ def _write_reports(result, summ: dict, at: dict, *, cad_mesh, callouts, color_ra
     if cad_mesh is not None:
         cad_pts = cad_mesh.sample_points(float(np.sqrt(cad_mesh.area / 30000)), seed=0, max_points=30000).points
     unit = _unit(result)
-    from .gdt import view_labels
+    from scanqc.app.report.gdt import view_labels
 
     labels = [(f"R{i + 1}", r.center) for i, r in enumerate(result.regions)] + \
              [(f"#{i + 1}", c["point"]) for i, c in enumerate(callouts or [])] + view_labels(result)
@@ -260,7 +260,7 @@ def _write_reports(result, summ: dict, at: dict, *, cad_mesh, callouts, color_ra
                       spacing=result.scan_spacing, labels=labels, unit=unit, only="isometric", max_points=400_000)
     hist = histogram_png(result.deviations, result.tolerance, rng=color_range, unit=unit, stats=result.stats)
     ctx = _context(result, summ, large, views, hist, callouts)
-    from .gdt import tables, write_features_csv
+    from scanqc.app.report.gdt import tables, write_features_csv
 
     ctx.update(tables(summ))
     if "features_csv" in at:
@@ -268,7 +268,7 @@ def _write_reports(result, summ: dict, at: dict, *, cad_mesh, callouts, color_ra
     ctx["sections"] = _sections(result, at, unit, color_range)
     ctx["bending"] = _bending(result, unit)
     write_html(at["html"], ctx)
-    from .pdf import write_pdf
+    from scanqc.app.report.pdf import write_pdf
 
     write_pdf(at["pdf"], ctx, large, views, hist)
     at["summary"].write_text(json.dumps(summ, indent=1, allow_nan=False))

@@ -9,7 +9,7 @@
 function or a shared task; nothing is computed only in the UI.
 """
 
-from .app import UiApp
-from .state import safe_filename
+from scanqc.app.ui.app import UiApp
+from scanqc.app.ui.state import safe_filename
 
 __all__ = ["UiApp", "safe_filename"]

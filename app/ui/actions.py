@@ -9,14 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..requests import InspectRequest, StitchRequest
-from .state import Item, WorkspaceState, spacing_hint
+from scanqc.app.requests import InspectRequest, StitchRequest
+from scanqc.app.ui.state import Item, WorkspaceState, spacing_hint
 
 
 def inspect_items(state: WorkspaceState, scan: Item, cad: Item, req: InspectRequest, *, on_progress=None, on_preview=None):
     """Inspect ``scan`` against ``cad``; a trusted fit moves the scan onto the CAD (undoable)."""
-    from registration import ParameterError, PointCloud
-    from registration.inspect import inspect
+    from scanqc.registration import ParameterError, PointCloud
+    from scanqc.registration.inspection.pipeline import inspect
 
     if scan.cloud is None or cad.mesh is None:
         raise ParameterError("pick a scan (point cloud) and a CAD (mesh) to inspect")
@@ -31,8 +31,8 @@ def inspect_items(state: WorkspaceState, scan: Item, cad: Item, req: InspectRequ
 
 def align_items(state: WorkspaceState, moving: Item, fixed: Item, *, refine_only: bool, on_progress=None, config=None):
     """Automatic alignment (global + ICP), or ICP from the pose shown; a trusted result moves Moving."""
-    from registration import AlignConfig, ParameterError, align
-    from registration.transforms import invert
+    from scanqc.registration import AlignConfig, ParameterError, align
+    from scanqc.registration.transforms import invert
 
     if moving is fixed:
         raise ParameterError("Moving and Fixed must be different items")
@@ -48,8 +48,8 @@ def align_items(state: WorkspaceState, moving: Item, fixed: Item, *, refine_only
 def align_from_pairs(state: WorkspaceState, moving: Item) -> np.ndarray:
     """Move ``moving`` by the rigid motion taking its picked points onto their partners (world frame);
     returns the residual of each pair. Needs three or more complete pairs."""
-    from registration import ParameterError
-    from registration.transforms import apply, fit_rigid
+    from scanqc.registration import ParameterError
+    from scanqc.registration.transforms import apply, fit_rigid
 
     done = state.complete_pairs()
     if len(done) < 3:
@@ -69,7 +69,7 @@ def stitchable(state: WorkspaceState) -> list[Item]:
 
 @dataclass(frozen=True, eq=False)
 class StitchOutcome:
-    result: object  # registration.StitchResult
+    result: object  # scanqc.registration.StitchResult
     moved: tuple[Item, ...]
     mesh: object | None  # the fused mesh in the workspace world, or None
 
@@ -77,8 +77,8 @@ class StitchOutcome:
 def stitch_items(state: WorkspaceState, scans: list[Item], req: StitchRequest, *, on_progress=None) -> StitchOutcome:
     """Stitch the scans in the first one's frame; the first stays where it is shown, the placed ones
     move (one undo step), the fused mesh is returned in the world frame."""
-    from registration import Mesh, ParameterError, PointCloud, stitch
-    from registration.transforms import apply
+    from scanqc.registration import Mesh, ParameterError, PointCloud, stitch
+    from scanqc.registration.transforms import apply
 
     if len(scans) < 2:
         raise ParameterError("tick at least two scans (Include in stitch, in Files) to stitch them")
@@ -97,7 +97,7 @@ def stitch_items(state: WorkspaceState, scans: list[Item], req: StitchRequest, *
 def pick(item: Item, world_origin: np.ndarray, ray_origin, ray_direction, *, spacing: float | None = None):
     """Index and world point of ``item`` under a click ray given in display coordinates (full
     resolution), or None."""
-    from registration.geometry import pick_point
+    from scanqc.registration.geometry import pick_point
 
     W = item.world_points()
     diag = float(np.linalg.norm(np.ptp(W, axis=0)))
@@ -108,7 +108,7 @@ def pick(item: Item, world_origin: np.ndarray, ray_origin, ray_direction, *, spa
 
 def place_callout(state: WorkspaceState, ray_origin, ray_direction):
     """A callout at the inspected scan's point under the ray; None when the ray misses the scan."""
-    from registration import ParameterError
+    from scanqc.registration import ParameterError
 
     if state.inspection is None or not state.inspection.ok:
         raise ParameterError("run an inspection, then click the heatmap to place a callout")
@@ -122,9 +122,9 @@ def add_section(state: WorkspaceState, spec: str):
     spacing of the plane, their closest CAD points (computed for those points only) and the outline."""
     from dataclasses import replace
 
-    from registration import ParameterError
-    from registration.deviation import Surface
-    from registration.section import cut, section_plane
+    from scanqc.registration import ParameterError
+    from scanqc.registration.inspection.deviation import Surface
+    from scanqc.registration.inspection.section import cut, section_plane
 
     r = state.inspection
     if r is None or not r.ok:
@@ -143,7 +143,7 @@ def add_section(state: WorkspaceState, spec: str):
 
 def write_reports(state: WorkspaceState, out: Path, req: InspectRequest) -> dict:
     """Every report file of the current inspection (with its callouts) into ``out``."""
-    from ..tasks import report_inspection
+    from scanqc.app.tasks import report_inspection
 
     scan, cad = state.inspected()
     return report_inspection(state.inspection, req, cad.mesh, out=out, scan_name=scan.name, cad_name=cad.name,

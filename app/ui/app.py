@@ -1,4 +1,4 @@
-"""The UI server side: one :class:`~app.ui.workspace.Workspace` per browser tab of a viser server."""
+"""The UI server side: one :class:`~scanqc.app.ui.workspace.Workspace` per browser tab of a viser server."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .state import DISPLAY_POINTS
+from scanqc.app.ui.state import DISPLAY_POINTS
 
 
 class UiApp:
@@ -19,7 +19,7 @@ class UiApp:
     def __init__(self, server, *, demo: bool = False, max_upload_mb: float = 512.0, work_dir: str | None = None,
                  production_dir: str | None = None, data_roots=(), uploads=None, display_points: int | None = None):
         self.server = server
-        self.uploads = uploads  # (app.uploads.UploadInbox, the API's port): the page uploads over HTTP
+        self.uploads = uploads  # (scanqc.app.uploads.UploadInbox, the API's port): the page uploads over HTTP
         self.demo = demo
         self.data_roots = tuple(Path(r).resolve() for r in data_roots)  # where "Open path" may read
         self.max_upload_bytes = int(max_upload_mb * 1024 * 1024)
@@ -36,7 +36,7 @@ class UiApp:
         self._warming.start()
 
     def _connect(self, client) -> None:
-        from .workspace import Workspace
+        from scanqc.app.ui.workspace import Workspace
 
         ws = Workspace(self, client)
         with self._lock:
@@ -46,7 +46,7 @@ class UiApp:
 
     def allowed(self, path: str) -> Path:
         """The path, resolved, when it lies under a data root; the same refusal whether or not it exists."""
-        from registration import ParameterError
+        from scanqc.registration import ParameterError
 
         if not self.data_roots:
             raise ParameterError("Open path is off on this server (start it with --data-root FOLDER to allow one)")
@@ -81,11 +81,12 @@ def _warm_up() -> None:
     """Import the library's pipeline and load its compiled kernels while the first files are still being
     opened, so the tab's first inspection does not pay for them (about a second on this machine)."""
     try:
-        from registration import _numba_cache, inspect, pipeline  # noqa: F401
-        from registration._o3d import o3d
+        import scanqc.registration.inspection.pipeline  # noqa: F401
+        from scanqc.registration.kernels.o3d import o3d
+        from scanqc.registration.warm import warm
 
         o3d()
-        _numba_cache.warm()
+        warm()
         _warm_inspection()
     except Exception:  # noqa: BLE001 - a head start only: the first job loads whatever is missing
         pass
@@ -98,10 +99,10 @@ def _warm_inspection():
     tab's first inspection (a 1 M-point scan's early map 2.7-3.0 s -> 1.8-2.4 s after Run, in a script)."""
     import trimesh
 
-    from registration import Mesh
-    from registration.deviation import Tolerance
-    from registration.inspect import InspectConfig, inspect
-    from registration.transforms import apply, make_transform
+    from scanqc.registration import Mesh
+    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration import InspectConfig, inspect
+    from scanqc.registration.transforms import apply, make_transform
 
     block = trimesh.util.concatenate([trimesh.creation.box((40.0, 20.0, 10.0)), trimesh.creation.box(
         (10.0, 10.0, 10.0), transform=trimesh.transformations.translation_matrix((15.0, 5.0, 10.0)))])
@@ -114,6 +115,6 @@ def _warm_inspection():
 
 
 def _default_production_dir() -> Path:
-    from ..api.app import default_data_dir
+    from scanqc.app.api.app import default_data_dir
 
     return Path(default_data_dir()) / "ui-production"

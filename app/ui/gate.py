@@ -50,7 +50,7 @@ def check(request, token: str):
 
 def install(port: int, token: str | None = None, page=None) -> None:
     """Wrap the websockets server that will listen on ``port`` (call before viser starts it): with a
-    token every request must carry it; with a page (:class:`app.ui.page.Page`) ``/`` is that page."""
+    token every request must carry it; with a page (:class:`scanqc.app.ui.page.Page`) ``/`` is that page."""
     import websockets.asyncio.server as wss
 
     original = getattr(wss.serve, "_scanqc_original", wss.serve)

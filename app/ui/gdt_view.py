@@ -64,7 +64,7 @@ def _size_dev(f):
 
 def datum_anchors(r) -> list[tuple[str, np.ndarray]]:
     """(label, CAD-frame point): the datums on their features and the failing features (as in the report)."""
-    from ..report.gdt import view_labels
+    from scanqc.app.report.gdt import view_labels
 
     return view_labels(r)
 

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from registration.config import GLOBALS, METHODS
+from scanqc.registration.config import GLOBALS, METHODS
 
 UNITS = ["auto", "mm", "cm", "m", "inch", "ft", "um"]
 REPORT_LABELS = (("part", "Part / serial"), ("operator", "Operator"), ("instrument", "Instrument"),

@@ -99,7 +99,7 @@ class LevelOfDetail:
     def refine(self, item, cone=None, *, again: bool = False) -> None:
         """Draw (or drop) ``item``'s detail for the current view (the same points are not sent twice,
         unless ``again``: new colours)."""
-        from . import scene
+        from scanqc.app.ui import scene
 
         cone = cone or self._camera_cone()
         view = self.views.get(item.id)
@@ -126,8 +126,8 @@ class LevelOfDetail:
 
     def detail_colors(self, item, idx: np.ndarray) -> np.ndarray:
         """The detail's colours: the inspected scan's heatmap, else the scan's shaded colour."""
-        from ..report.figures import deviation_colors_u8
-        from . import scene
+        from scanqc.app.report.figures import deviation_colors_u8
+        from scanqc.app.ui import scene
 
         r = self.state.inspection
         if item.heat is not None and r is not None and r.deviations is not None and len(r.deviations) == len(item.points):

@@ -1,5 +1,5 @@
 """The UI's page as viser serves it, with one script of ours: a file picked in the page goes to the
-server over HTTP in chunks (``POST /api/ui-uploads/{key}``, :mod:`app.api.ui_uploads`) instead of
+server over HTTP in chunks (``POST /api/ui-uploads/{key}``, :mod:`scanqc.app.api.ui_uploads`) instead of
 viser's websocket transfer, which holds the whole file in the browser and in the server's memory and
 sends it in one stream that blocks the tab's other messages.
 

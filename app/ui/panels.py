@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..requests import AlignRequest, StitchRequest, build
-from . import actions, gdt_view, scene
+from scanqc.app.requests import AlignRequest, StitchRequest, build
+from scanqc.app.ui import actions, gdt_view, scene
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +37,7 @@ class InspectPanel:
 
     def inspect_request(self):
         """The panel's values as the inspection request (the CLI's and the API's model)."""
-        from ..requests import InspectRequest
+        from scanqc.app.requests import InspectRequest
 
         h = self.h
         units = {k: (None if v == "auto" else v) for k, v in (("scan_units", h.scan_units.value), ("cad_units", h.cad_units.value))}
@@ -59,7 +59,7 @@ class InspectPanel:
         with self.lock:
             old = st.inspection_items
         def preview(T, measure) -> None:  # the points shown, measured and drawn on the CAD before the rest
-            from registration.transforms import translation
+            from scanqc.registration.transforms import translation
             D = translation(-st.world_origin) @ cad.T @ T @ translation(scan.origin)
             dev = measure(scan.display_idx)
             scene.preview_heat(self.views[scan.id], D, dev, req.tolerance_band(), float(self.h.range.value))
@@ -84,7 +84,7 @@ class InspectPanel:
                     error=not r.ok)
 
     def _rejudge(self) -> None:
-        from ..requests import RequestError
+        from scanqc.app.requests import RequestError
 
         with self.lock:
             if self.state.inspection is None:
@@ -102,7 +102,7 @@ class InspectPanel:
                 self._show_inspection()
 
     def _show_inspection(self) -> None:
-        from ..report.figures import colorbar_image
+        from scanqc.app.report.figures import colorbar_image
 
         r, h = self.state.inspection, self.h
         scan, cad = self.state.inspected()
@@ -134,7 +134,7 @@ class InspectPanel:
 
     def _show_datums(self, r, cad) -> None:
         """The datum letters on their features and the failing features, labelled in the view."""
-        from registration.transforms import apply
+        from scanqc.registration.transforms import apply
 
         for nd in self.datum_nodes:
             nd.remove()
@@ -144,7 +144,7 @@ class InspectPanel:
 
     def _show_regions(self, r, cad) -> None:
         """The worst regions: a labelled marker in the view and a button that flies there."""
-        from registration.transforms import apply
+        from scanqc.registration.transforms import apply
 
         for nd in self.region_nodes + self.region_buttons:
             nd.remove()
@@ -175,10 +175,10 @@ class InspectPanel:
 
     def _add_section(self) -> None:
         """A section of the current inspection: its figure in the panel, its outline in the view."""
-        from registration.transforms import apply
+        from scanqc.registration.transforms import apply
 
-        from ..report.figures import figure_png
-        from ..report.sections import section_figure
+        from scanqc.app.report.figures import figure_png
+        from scanqc.app.report.sections import section_figure
 
         with self.lock:
             c = actions.add_section(self.state, str(self.h.section_text.value))
@@ -233,7 +233,7 @@ class InspectPanel:
 
     def _draw_callouts(self) -> None:
         """Every callout as a label and a dot (numbered in order); labels of close callouts are lifted apart."""
-        from registration.transforms import apply
+        from scanqc.registration.transforms import apply
 
         self._clear_callout_nodes()
         st = self.state
@@ -269,7 +269,7 @@ class InspectPanel:
 
     def _select_feature(self, f) -> None:
         """The clicked feature's scan points drawn over the heatmap (magenta), replacing the last one."""
-        from registration.transforms import apply
+        from scanqc.registration.transforms import apply
 
         for nd in self.selected_nodes:
             nd.remove()
@@ -289,7 +289,7 @@ class InspectPanel:
             return actions.write_reports(self.state, self.dir / f"report-{uuid.uuid4().hex[:6]}", self.inspect_request())
 
     def _download(self, key: str) -> None:
-        from registration import ParameterError
+        from scanqc.registration import ParameterError
 
         def work():
             files = self.write_reports()["files"]
@@ -303,7 +303,7 @@ class InspectPanel:
 
 
     def _download_mesh(self) -> None:
-        from registration import ParameterError, save_mesh
+        from scanqc.registration import ParameterError, save_mesh
 
         meshes = [it for it in self.state.items.values() if it.kind == "mesh"]
         if not meshes:
@@ -326,7 +326,7 @@ class AlignPanel:
         h.stitch.on_click(lambda e: g(self._stitch))
 
     def _pair_items(self):
-        from registration import ParameterError
+        from scanqc.registration import ParameterError
 
         mv, fx = self.state.by_name(self.h.moving.value), self.state.by_name(self.h.fixed.value)
         if mv is fx:
@@ -362,7 +362,7 @@ class AlignPanel:
         self.run_job("align", work)
 
     def _toggle_gizmo(self) -> None:
-        from registration.transforms import translation
+        from scanqc.registration.transforms import translation
 
         with self.lock:
             if self.gizmo is not None:
@@ -428,7 +428,7 @@ class AlignPanel:
         self.pair_nodes, self.state.pairs = [], []
 
     def _stitch(self) -> None:
-        from registration import ParameterError
+        from scanqc.registration import ParameterError
 
 
         scans = actions.stitchable(self.state)

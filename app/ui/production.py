@@ -8,16 +8,16 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from registration import ParameterError
+from scanqc.registration import ParameterError
 
-from ..requests import InspectOptions, InspectRequest
+from scanqc.app.requests import InspectOptions, InspectRequest
 
 
 def save_plan(folder: Path, name: str, cad, req: InspectRequest, callouts=()) -> Path:
     """The plan ``name`` (version raised when it exists) from the inspection's request, the CAD item's
     file (copied beside it) and the callouts placed ((name, CAD-frame point) pairs); returns the plan file."""
-    from ..production.plan import Callout, Plan, read_plan, write_plan
-    from ..requests import RequestError
+    from scanqc.app.production.plan import Callout, Plan, read_plan, write_plan
+    from scanqc.app.requests import RequestError
 
     if not cad.path or not Path(cad.path).is_file():
         raise ParameterError(f"{cad.name} has no file to keep with the plan")
@@ -39,7 +39,7 @@ def save_plan(folder: Path, name: str, cad, req: InspectRequest, callouts=()) ->
 
 def plans(folder: Path) -> dict[str, Path]:
     """Saved plans by name."""
-    from ..production.plan import read_plan
+    from scanqc.app.production.plan import read_plan
 
     out = {}
     for f in sorted(Path(folder).glob("*/plan.json")):
@@ -49,8 +49,8 @@ def plans(folder: Path) -> dict[str, Path]:
 
 def run_plan(plan_file: Path, scan, db: Path, *, part: str | None = None, on_progress=None):
     """Inspect the scan item's file by the plan and keep its results; (result, summary)."""
-    from ..production.plan import read_plan
-    from ..production.run import inspect_part
+    from scanqc.app.production.plan import read_plan
+    from scanqc.app.production.run import inspect_part
 
     if not scan.path or not Path(scan.path).is_file():
         raise ParameterError(f"{scan.name} has no file to inspect")
@@ -61,8 +61,8 @@ def run_plan(plan_file: Path, scan, db: Path, *, part: str | None = None, on_pro
 
 
 def plan_trends(db: Path, name: str) -> dict:
-    from ..production.store import ResultStore
-    from ..production.trends import trends
+    from scanqc.app.production.store import ResultStore
+    from scanqc.app.production.trends import trends
 
     return trends(ResultStore(db), name)
 
@@ -128,7 +128,7 @@ class ProductionPanel:
         self._show_trend_chart()
 
     def _show_trend_chart(self) -> None:
-        from ..production.trends import _figure
+        from scanqc.app.production.trends import _figure
 
         t = getattr(self, "_trends", None)
         if not t:

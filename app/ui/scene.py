@@ -31,7 +31,7 @@ class ItemView:
     node: object = None
     geom: object = None
     gui: list = field(default_factory=list)
-    detail: object = None  # the full-resolution points in view (app.ui.lod), under the same node
+    detail: object = None  # the full-resolution points in view (scanqc.app.ui.lod), under the same node
     count: object = None  # the panel's line saying how many points there are and how many are drawn
     detail_idx: object = None  # the indices the detail shows
 
@@ -73,7 +73,7 @@ def shaded_points(item, P: np.ndarray) -> np.ndarray:
 
 def _light(P: np.ndarray) -> np.ndarray:
     try:
-        from registration.preprocess import estimate_normals
+        from scanqc.registration.cloud.preprocess import estimate_normals
 
         n = estimate_normals(np.asarray(P, dtype=np.float64), None, max_nn=16)
         return 0.45 + 0.55 * np.abs(n @ (LIGHT / np.linalg.norm(LIGHT)))
@@ -100,7 +100,7 @@ def place(view: ItemView, D: np.ndarray) -> None:
 
 def heat_colors(result, item, rng: float) -> np.ndarray:
     """Per displayed point RGB (uint8) of an inspected scan, the report's colour map."""
-    from ..report.figures import deviation_colors_u8
+    from scanqc.app.report.figures import deviation_colors_u8
 
     return deviation_colors_u8(result.deviations[item.display_idx], result.tolerance, rng)
 
@@ -108,7 +108,7 @@ def heat_colors(result, item, rng: float) -> np.ndarray:
 def preview_heat(view: ItemView, D: np.ndarray, dev: np.ndarray, tol, rng: float) -> None:
     """An inspection's map drawn early (``inspect``'s preview): the displayed points' deviations ``dev``
     as colours, the scan placed on the CAD at display pose ``D``; the result, when it comes, draws it for good."""
-    from ..report.figures import deviation_colors_u8
+    from scanqc.app.report.figures import deviation_colors_u8
 
     view.geom.colors = deviation_colors_u8(dev, tol, rng)
     place(view, D)
@@ -118,7 +118,7 @@ def histogram(dev: np.ndarray, tol, rng: float, *, unit: str = ""):
     """The deviation histogram as a plotly figure: the same bins and colours as the report's."""
     import plotly.graph_objects as go
 
-    from ..report.figures import histogram_bins
+    from scanqc.app.report.figures import histogram_bins
 
     centers, counts, colors, width = histogram_bins(dev, tol, rng)
     hexes = ["#%02x%02x%02x" % tuple(int(round(255 * c)) for c in rgb) for rgb in colors]
@@ -225,7 +225,7 @@ def camera_for(points: np.ndarray, view: str = "isometric") -> tuple[np.ndarray,
 
 def legend_text(r, scan_name: str, rng: float) -> str:
     """What the heatmap's colours mean, in the CAD's unit (the legend over the 3-D view)."""
-    from ..report.figures import color_range
+    from scanqc.app.report.figures import color_range
 
     u, t = unit_of(r), r.tolerance
     lo, hi = color_range(t, rng)

@@ -33,7 +33,7 @@ def safe_filename(name: str) -> str:
 
 
 def spacing_hint(points: np.ndarray) -> float:
-    from registration.preprocess import measure_spacing
+    from scanqc.registration.cloud.preprocess import measure_spacing
 
     try:
         return float(measure_spacing(points, sample=2000))
@@ -48,8 +48,8 @@ class Item:
     id: str
     name: str
     kind: str  # "scan" | "cad" | "mesh" (a fused result)
-    cloud: object | None  # registration.PointCloud
-    mesh: object | None  # registration.Mesh
+    cloud: object | None  # scanqc.registration.PointCloud
+    mesh: object | None  # scanqc.registration.Mesh
     path: str
     origin: np.ndarray  # local origin of the item's own coordinates
     T: np.ndarray = field(default_factory=lambda: np.eye(4))
@@ -68,7 +68,7 @@ class Item:
         return self.cloud.points if self.cloud is not None else self.mesh.vertices
 
     def world_points(self) -> np.ndarray:
-        from registration.transforms import apply
+        from scanqc.registration.transforms import apply
 
         return apply(self.T, self.points)
 
@@ -100,15 +100,15 @@ class WorkspaceState:
         self.items: dict[str, Item] = {}
         self.history: list[list[tuple[str, np.ndarray]]] = []
         self.world_origin: np.ndarray | None = None
-        self.inspection = None  # registration.inspect.InspectionResult
+        self.inspection = None  # scanqc.registration.inspection.pipeline.InspectionResult
         self.inspection_items: tuple[str, str] | None = None  # (scan id, cad id)
         self.callouts: list[Callout] = []
         self.pairs: list[tuple[np.ndarray, np.ndarray | None]] = []
 
     # ---------------------------------------------------------------- items
     def add(self, geom, *, name: str, path: str = "", kind: str | None = None, T=None) -> Item:
-        from registration import Mesh
-        from registration.preprocess import local_origin
+        from scanqc.registration import Mesh
+        from scanqc.registration.cloud.preprocess import local_origin
 
         is_mesh = isinstance(geom, Mesh)
         pts = geom.vertices if is_mesh else geom.points
@@ -140,7 +140,7 @@ class WorkspaceState:
         return f"{name} ({k})"
 
     def by_name(self, name: str) -> Item:
-        from registration import ParameterError
+        from scanqc.registration import ParameterError
 
         for it in self.items.values():
             if it.name == name:
@@ -167,7 +167,7 @@ class WorkspaceState:
 
     def display_T(self, item: Item) -> np.ndarray:
         """Item file frame -> display frame (the world shifted by the workspace origin)."""
-        from registration.transforms import translation
+        from scanqc.registration.transforms import translation
 
         return translation(-self.world_origin) @ item.T @ translation(item.origin)
 
@@ -204,7 +204,7 @@ class WorkspaceState:
         self.inspection, self.inspection_items, self.callouts = None, None, []
 
     def inspected(self) -> tuple[Item, Item]:
-        from registration import ParameterError
+        from scanqc.registration import ParameterError
 
         if self.inspection is None:
             raise ParameterError("run an inspection first")
@@ -212,7 +212,7 @@ class WorkspaceState:
 
     def rejudge(self, tolerance, pass_pct: float) -> None:
         """The current inspection judged against another band or pass share (no re-run)."""
-        from registration.inspect import rejudge
+        from scanqc.registration.inspection.pipeline import rejudge
 
         if self.inspection is not None:
             self.inspection = rejudge(self.inspection, tolerance, pass_pct=pass_pct)
@@ -222,7 +222,7 @@ class WorkspaceState:
 
     def remove_callout(self, number: int) -> Callout:
         """Remove callout #number (1-based); the others keep their order and are numbered again."""
-        from registration import ParameterError
+        from scanqc.registration import ParameterError
 
         from dataclasses import replace
 
@@ -234,7 +234,7 @@ class WorkspaceState:
 
     def add_callout(self, index: int) -> Callout:
         r = self.inspection
-        from .gdt_view import feature_at
+        from scanqc.app.ui.gdt_view import feature_at
 
         on = feature_at(r, int(index))
         c = Callout(point=tuple(float(v) for v in r.points_cad[index]), deviation=float(r.deviations[index]),

@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import scene
-from .handles import build_handles
-from .lod import LevelOfDetail, count_words
-from .panels import AlignPanel, InspectPanel
-from .production import ProductionPanel
-from .state import Item, WorkspaceState, safe_filename
+from scanqc.app.ui import scene
+from scanqc.app.ui.handles import build_handles
+from scanqc.app.ui.lod import LevelOfDetail, count_words
+from scanqc.app.ui.panels import AlignPanel, InspectPanel
+from scanqc.app.ui.production import ProductionPanel
+from scanqc.app.ui.state import Item, WorkspaceState, safe_filename
 
 log = logging.getLogger(__name__)
 
@@ -28,7 +28,7 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
     """One browser tab's work: items, undo history, the current inspection and its callouts."""
 
     def __init__(self, app, client) -> None:
-        from registration.deviation import Tolerance
+        from scanqc.registration.inspection.deviation import Tolerance
 
         self.app, self.client = app, client
         self.lock = threading.RLock()
@@ -49,7 +49,7 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
         self.upload_key = self._offer_http_uploads()
 
     def _offer_http_uploads(self) -> str | None:
-        """Register with the server's upload inbox and give this tab's page its key (see app.ui.page):
+        """Register with the server's upload inbox and give this tab's page its key (see scanqc.app.ui.page):
         a file picked in the page then comes over HTTP in chunks, not over the websocket."""
         if self.app.uploads is None:
             return None
@@ -63,7 +63,7 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
         if self.upload_key is not None:
             self.app.uploads[0].unregister(self.upload_key)
 
-    # ------------------------------------------------------------------ uploads over HTTP (app.uploads.UploadSink)
+    # ------------------------------------------------------------------ uploads over HTTP (scanqc.app.uploads.UploadSink)
     def upload_path(self, name: str) -> Path:
         return self.dir / f"{uuid.uuid4().hex[:8]}-{safe_filename(name)}"
 
@@ -113,9 +113,9 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
     # ------------------------------------------------------------------ running things
     def _guard(self, fn) -> None:
         """Run a UI action: expected errors become a notification, nothing propagates."""
-        from registration import ScanQCError
+        from scanqc.registration import ScanQCError
 
-        from ..requests import RequestError
+        from scanqc.app.requests import RequestError
 
         try:
             fn()
@@ -292,7 +292,7 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
 
     # ------------------------------------------------------------------ loading
     def load_file(self, path: str, *, name: str | None = None) -> Item:
-        from registration import load
+        from scanqc.registration import load
 
         want = name or Path(path).name
         item = self.add_geometry(load(path), name=want, path=str(path))
@@ -332,9 +332,9 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
 
     def _rgbd(self, path: Path, name: str) -> None:
         """An RGB-D sequence (``scanqc rgbd``'s job) to its coloured mesh in the scene and a summary."""
-        from ..archive import extract_zip
-        from ..requests import RgbdRequest
-        from ..tasks import rgbd_folder
+        from scanqc.app.archive import extract_zip
+        from scanqc.app.requests import RgbdRequest
+        from scanqc.app.tasks import rgbd_folder
 
         tag = uuid.uuid4().hex[:8]
         folder = path if path.is_dir() else extract_zip(path, self.dir / f"{tag}-seq", max_bytes=4 * self.app.max_upload_bytes)
@@ -353,7 +353,7 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
     def load_demo(self) -> None:
         """The bundled samples: the featuretype part's scan and CAD (inspected at once), and two bunny
         scans to stitch (hidden until asked for)."""
-        from ..paths import sample
+        from scanqc.app.paths import sample
 
         def work():
             cad = self.load_file(str(sample("cad/featuretype.STL")))

@@ -1,7 +1,7 @@
 """A STEP part as a B-rep: its faces with their exact surfaces, tessellated per face.
 
 OpenCascade (``cadquery-ocp-novtk``) reads the file into an XCAF document (so its PMI can be read
-too, :mod:`registration.cad.pmi`). Faces are numbered 1.. in OpenCascade's indexed-map order of the
+too, :mod:`scanqc.registration.cad.pmi`). Faces are numbered 1.. in OpenCascade's indexed-map order of the
 shape (``TopExp.MapShapes``), which follows the shells' face lists in the file. Each face keeps
 its surface kind and nominal parameters (plane: point, normal; cylinder: axis point, axis
 direction, diameter; cone: apex, axis direction, half angle, with the signed semi-angle, reference point and
@@ -41,7 +41,7 @@ class BRep:
     faces: tuple[BRepFace, ...]
     triangle_face: NDArray[np.int64]
     units: str
-    pmi: object | None = None  # registration.cad.pmi.Pmi when the file holds semantic PMI
+    pmi: object | None = None  # scanqc.registration.cad.pmi.Pmi when the file holds semantic PMI
     deflection: float = 0.0  # the tessellation's chord error (file units); 0: not a tessellation of exact faces
     notes: tuple[str, ...] = field(default_factory=tuple)
 

@@ -1,8 +1,8 @@
 """Semantic PMI of a STEP AP242 file: geometric tolerances, datums and dimensions.
 
 Read with OpenCascade's XCAF GD&T reader (``XCAFDoc_DimTolTool``); faces are the B-rep face
-indices of :mod:`registration.cad.brep`. Datum features OpenCascade does not link to faces, and
-datums set up by point targets, come from the Part 21 text (:mod:`registration.cad.part21`).
+indices of :mod:`scanqc.registration.cad.brep`. Datum features OpenCascade does not link to faces, and
+datums set up by point targets, come from the Part 21 text (:mod:`scanqc.registration.cad.part21`).
 """
 
 from __future__ import annotations

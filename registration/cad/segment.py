@@ -7,7 +7,7 @@ edges (neighbours' normals within ``smooth_deg``) and each region is fitted by a
 and a sphere (least squares on its vertices, started from the normals: a cylinder's axis is
 normal to all its normals, a cone's makes the same angle with all of them), keeping the best fit
 whose RMS is within ``tol`` (1e-4 of the part's size by default); anything else is freeform. The
-result has the shape of a STEP part's :class:`~registration.cad.brep.BRep` (one "face" per region,
+result has the shape of a STEP part's :class:`~scanqc.registration.cad.brep.BRep` (one "face" per region,
 numbered by area, largest first) without PMI.
 """
 
@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ..gdt import fit as fits
-from .brep import BRep, BRepFace
+from scanqc.registration.gdt import fit as fits
+from scanqc.registration.cad.brep import BRep, BRepFace
 
 
 def _adjacent(F: NDArray) -> NDArray:

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import Mesh
-from . import part21
-from .brep import build_brep, faces_of, mesh_shape
-from .pmi import Pmi, read_pmi
+from scanqc.registration.errors import InputError
+from scanqc.registration.geometry import Mesh
+from scanqc.registration.cad import part21
+from scanqc.registration.cad.brep import build_brep, faces_of, mesh_shape
+from scanqc.registration.cad.pmi import Pmi, read_pmi
 
 _MM_PER = {"mm": 1.0, "inch": 25.4, "m": 1000.0}
 
@@ -66,8 +66,8 @@ def read_step(path: Path, *, relative_deflection: float = 2e-5) -> Mesh:
 
     ``relative_deflection`` : the tessellation's chord error as a share of the part's diagonal
     (2e-5: 4 micrometres on a 200 mm part); deviations are then taken to the exact analytic
-    surfaces (:mod:`registration.cad.exact`), so the chords never show in the map."""
-    from ..io.mesh import native_quiet
+    surfaces (:mod:`scanqc.registration.cad.exact`), so the chords never show in the map."""
+    from scanqc.registration.io.mesh import native_quiet
 
     text = Path(path).read_text(errors="replace")
     ents = part21.parse(text)

@@ -3,7 +3,7 @@ and the toleranced sizes; with the decision rule (simple acceptance, or ISO 1425
 
 Values are in the CAD's frame and units. Orientation, location, profile and runout are evaluated
 in the tolerance's own datum reference frame: the scan is moved so that its simulated datums lie
-on the nominal ones (:mod:`registration.gdt.datums`). A tolerance with a material modifier (M or L)
+on the nominal ones (:mod:`scanqc.registration.gdt.datums`). A tolerance with a material modifier (M or L)
 gets the bonus of its feature's measured size (least-squares diameter) from the size dimension on
 the same faces. Anything that cannot be evaluated says why (``verdict`` "not evaluated").
 """
@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from . import fit as fits
-from . import zone
+from scanqc.registration.gdt import fit as fits
+from scanqc.registration.gdt import zone
 
 U_K = 2.0  # coverage factor of the expanded uncertainty (about 95 %)
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from . import fit as fits
-from . import zone
+from scanqc.registration.gdt import fit as fits
+from scanqc.registration.gdt import zone
 
 MIN_POINTS = {"plane": 10, "cylinder": 20, "sphere": 15, "cone": 25, "torus": 30, "freeform": 10}
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ParameterError
+from scanqc.registration.errors import ParameterError
 
 
 @dataclass(frozen=True, eq=False)

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from .fit import _basis
+from scanqc.registration.gdt.fit import _basis
 
 ELEMENTS = 8  # line elements: generatrices of a cylinder, strips of a plane per direction
 SECTIONS = 21  # cross-sections of a cylinder for its derived median line (thin slices, the first and last at its ends)
@@ -193,7 +193,7 @@ def symmetry(Qa: NDArray, Qb: NDArray, centre: NDArray, normal: NDArray, cell: f
 
 def judge_straightness(tol, fs, X: NDArray, form_filter: int) -> tuple[float | None, float | None, str]:
     """(value, standard uncertainty, note) of a straightness tolerance over its features (the worst)."""
-    from .features import _radial, low_pass
+    from scanqc.registration.gdt.features import _radial, low_pass
 
     got = []
     for f in fs:
@@ -223,7 +223,7 @@ def judge_straightness(tol, fs, X: NDArray, form_filter: int) -> tuple[float | N
 
 def judge_symmetry(fs, X: NDArray, T: NDArray, u_datum: float, spacing: float) -> tuple[float | None, float | None, str]:
     """(value, standard uncertainty, note) of a symmetry tolerance on a width feature, the scan on its datums."""
-    from .evaluate import moved, opposed
+    from scanqc.registration.gdt.evaluate import moved, opposed
 
     if not opposed(fs):
         kinds = " and ".join(f.kind for f in fs) or "nothing"

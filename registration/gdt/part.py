@@ -7,10 +7,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from . import datums as dat
-from . import evaluate as ev
-from . import features as feats
-from . import lines
+from scanqc.registration.gdt import datums as dat
+from scanqc.registration.gdt import evaluate as ev
+from scanqc.registration.gdt import features as feats
+from scanqc.registration.gdt import lines
 
 DECISION_RULES = ("simple", "iso14253")
 _FORM = {"plane": "flatness", "cylinder": "cylindricity", "sphere": "sphericity", "cone": "form"}
@@ -407,7 +407,7 @@ def alignment_uncertainty(X: NDArray, fit_rms: float, n_fit: int) -> tuple[float
     """The best fit's own standard uncertainty: translation sigma/sqrt(n), rotation that over the
     scan's RMS extent (a rigid fit of n points with residual sigma), about the scan's centre; with
     the fit's stopping step (uniform within it) added in quadrature."""
-    from ..config import FIT_STOP
+    from scanqc.registration.config import FIT_STOP
 
     c = X.mean(0)
     extent = float(np.sqrt(np.mean(np.sum((X - c) ** 2, axis=1)))) or 1.0

@@ -15,9 +15,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ParameterError
-from ..transforms import make_transform
-from .fit import fit_plane
+from scanqc.registration.errors import ParameterError
+from scanqc.registration.transforms import make_transform
+from scanqc.registration.gdt.fit import fit_plane
 
 
 def rps_point(spec: str) -> tuple[NDArray, NDArray | None]:

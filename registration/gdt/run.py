@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..transforms import apply
+from scanqc.registration.transforms import apply
 
 
 def part_of(X, field_, cad, surface, config, spacing: float, fit):
     """Features and GD&T. A point is assigned to its closest face when within the band: three
     tolerances, ten fit RMS or 0.2 % of the part's size, whichever is largest (so a tight map
     tolerance never clips a displaced feature's points into a nominal-looking fit)."""
-    from .part import inspect_part
+    from scanqc.registration.gdt.part import inspect_part
 
     segments = cad.brep is None
     if segments:
@@ -33,11 +33,11 @@ def part_of(X, field_, cad, surface, config, spacing: float, fit):
 
 
 def segmented(mesh):
-    """The mesh with the B-rep of its segmentation into primitives (registration.cad.segment), or
+    """The mesh with the B-rep of its segmentation into primitives (scanqc.registration.cad.segment), or
     None for a mesh that is no CAD tessellation (a scanned or organic surface)."""
     from dataclasses import replace
 
-    from ..cad.segment import looks_like_cad, segment
+    from scanqc.registration.cad.segment import looks_like_cad, segment
 
     if not looks_like_cad(mesh):
         return None
@@ -85,7 +85,7 @@ def realign(X, field_, cad, surface, config, spacing: float, fit, say):
         if isinstance(moved, str):
             return eye, X, field_, part, "", moved
         return (*moved, f"; map on the datums {'|'.join(moved[3].datum_frame['datums'])}", "")
-    from .rps import rps_transform
+    from scanqc.registration.gdt.rps import rps_transform
 
     say("gdt", 0.9, "moving the scan onto its reference points")
     T = rps_transform(X, surface, config.rps, radius=max(10.0 * spacing, 1e-12))

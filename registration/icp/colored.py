@@ -18,8 +18,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ..transforms import Transform, exp_se3
-from .core import Pairs, kernel_weights, plane_rows, robust_scale, solve_twist
+from scanqc.registration.transforms import Transform, exp_se3
+from scanqc.registration.icp.core import Pairs, kernel_weights, plane_rows, robust_scale, solve_twist
 
 LAMBDA_GEOMETRIC = 0.5  # with both terms in units of their own noise: equal trust
 

@@ -2,8 +2,8 @@
 
 Every rigid fit in ScanQC is a loop over these pieces: pairwise point-to-plane and point-to-point
 ICP (:mod:`.levels`), the inspection's fit against the CAD triangles
-(:func:`registration.surface_fit.fit_to_surface`) and the joint multi-view refinement
-(:mod:`registration.multiview.refine`). A new objective plugs in here: a residual, its rows of the
+(:func:`scanqc.registration.inspection.fit.fit_to_surface`) and the joint multi-view refinement
+(:mod:`scanqc.registration.multiview.refine`). A new objective plugs in here: a residual, its rows of the
 Jacobian and a step.
 """
 
@@ -15,9 +15,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import ParameterError
-from ..neighbors import CloudLevel, nearest
-from ..transforms import Transform, apply, exp_se3, project_to_rotation
+from scanqc.registration.errors import ParameterError
+from scanqc.registration.cloud.neighbors import CloudLevel, nearest
+from scanqc.registration.transforms import Transform, apply, exp_se3, project_to_rotation
 
 Kernel = Literal["none", "huber", "tukey"]
 Objective = Literal["point_to_plane", "point_to_point"]

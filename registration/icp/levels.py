@@ -17,11 +17,11 @@ from typing import Literal, get_args
 
 import numpy as np
 
-from ..config import Convergence, IcpLevel
-from ..neighbors import CloudLevel
-from ..transforms import Transform, apply, rotation_angle_deg
-from .colored import colored_step, intensity
-from .core import agreement, correspond, robust_step
+from scanqc.registration.config import Convergence, IcpLevel
+from scanqc.registration.cloud.neighbors import CloudLevel
+from scanqc.registration.transforms import Transform, apply, rotation_angle_deg
+from scanqc.registration.icp.colored import colored_step, intensity
+from scanqc.registration.icp.core import agreement, correspond, robust_step
 
 StopReason = Literal["transform_change", "relative_change", "max_iterations", "too_few_correspondences"]
 REASONS = get_args(StopReason)
@@ -120,8 +120,8 @@ def _level_gicp(src: CloudLevel, tgt: CloudLevel, T: Transform, level: IcpLevel,
 
 
 def _level_ndt(src: CloudLevel, tgt: CloudLevel, T: Transform, level: IcpLevel, *, conv: Convergence):
-    """NDT at one level: the target's Gaussians on cells of three voxels (registration.icp.ndt)."""
-    from .ndt import ndt_grid, ndt_step
+    """NDT at one level: the target's Gaussians on cells of three voxels (scanqc.registration.icp.ndt)."""
+    from scanqc.registration.icp.ndt import ndt_grid, ndt_step
 
     t0 = time.perf_counter()
     dist = level.distance

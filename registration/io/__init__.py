@@ -15,17 +15,17 @@ import os
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import Mesh, PointCloud
-from .common import check_file
-from .e57 import StoredScan, read_e57, read_e57_scans
-from .las import read_las
-from .mesh import read_mesh
-from .pcd import read_pcd
-from .ptx import read_ptx, read_ptx_scans
-from .ply import ply_has_faces, read_ply_points
-from .text import read_ascii, read_npy
-from .writers import atomic, save_mesh, save_points
+from scanqc.registration.errors import InputError
+from scanqc.registration.geometry import Mesh, PointCloud
+from scanqc.registration.io.common import check_file
+from scanqc.registration.io.e57 import StoredScan, read_e57, read_e57_scans
+from scanqc.registration.io.las import read_las
+from scanqc.registration.io.mesh import read_mesh
+from scanqc.registration.io.pcd import read_pcd
+from scanqc.registration.io.ptx import read_ptx, read_ptx_scans
+from scanqc.registration.io.ply import ply_has_faces, read_ply_points
+from scanqc.registration.io.text import read_ascii, read_npy
+from scanqc.registration.io.writers import atomic, save_mesh, save_points
 
 POINT_FORMATS = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts", ".csv", ".txt", ".asc", ".npy", ".las", ".laz", ".e57",
                  ".ptx")
@@ -74,7 +74,7 @@ def load_points(path: str | os.PathLike) -> PointCloud:
     :meth:`Mesh.sample_points` for an area-uniform sampling)."""
     g = load(path)
     if isinstance(g, Mesh):
-        from ..preprocess import sorted_unique
+        from scanqc.registration.cloud.preprocess import sorted_unique
 
         used = sorted_unique(g.faces)
         return PointCloud(g.vertices[used], None if g.vertex_colors is None else g.vertex_colors[used], None, g.name)

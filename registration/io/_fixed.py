@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import math
 
-from .._jit import nb
+from scanqc.registration.kernels.jit import nb
 import numpy as np
 
-from .._numba_cache import PARALLEL, find_shipped
+from scanqc.registration.kernels.cache import PARALLEL, find_shipped
 
 find_shipped(__file__)
 

@@ -9,10 +9,10 @@ the colour lookup in array passes took ~0.7 s for ten million points; this pass 
 
 from __future__ import annotations
 
-from .._jit import nb
+from scanqc.registration.kernels.jit import nb
 import numpy as np
 
-from .._numba_cache import find_shipped
+from scanqc.registration.kernels.cache import find_shipped
 
 find_shipped(__file__)
 

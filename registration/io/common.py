@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import PointCloud
+from scanqc.registration.errors import InputError
+from scanqc.registration.geometry import PointCloud
 
-log = logging.getLogger("registration.io")
+log = logging.getLogger("scanqc.registration.io")
 
 # No real scan has a coordinate this large (a survey grid in micrometres is ~1e13): beyond it the
 # numbers are garbage, typically a binary file read with the wrong byte order.
@@ -63,7 +63,7 @@ def finite(cloud_pts, colors, normals, path: str) -> PointCloud:
 
 
 def read_o3d_cloud(p: Path) -> PointCloud:
-    from .._o3d import o3d
+    from scanqc.registration.kernels.o3d import o3d
 
     pc = o3d().io.read_point_cloud(str(p), remove_nan_points=False, remove_infinite_points=False)
     pts = np.asarray(pc.points)

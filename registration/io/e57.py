@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InputError
-from ..geometry import PointCloud
-from .common import finite
+from scanqc.registration.errors import InputError
+from scanqc.registration.geometry import PointCloud
+from scanqc.registration.io.common import finite
 
 CHUNK = 1_000_000
 MAX_POINTS = 2_000_000_000
@@ -187,7 +187,7 @@ def read_e57(path: Path) -> PointCloud:
 
 
 def merge_scans(scans: list[StoredScan], name: str, fmt: str) -> PointCloud:
-    from ..transforms import apply
+    from scanqc.registration.transforms import apply
 
     pts = [s.cloud.points if s.pose is None else apply(s.pose, s.cloud.points) for s in scans]
     cols = [s.cloud.colors for s in scans]

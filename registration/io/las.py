@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import PointCloud
-from .common import finite
+from scanqc.registration.errors import InputError
+from scanqc.registration.geometry import PointCloud
+from scanqc.registration.io.common import finite
 
 # laspy logs a decoding error before raising it; the error is ours to report (with the file's name),
 # so its record must reach neither the application's handlers nor Python's last-resort one

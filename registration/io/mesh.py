@@ -1,5 +1,5 @@
 """Meshes through trimesh (ASCII STL, OBJ, OFF, PLY with faces, GLB), binary STL by :mod:`.stl`; STEP
-through OpenCascade (:mod:`registration.cad.step`: B-rep faces and PMI), or cascadio when OCP is not installed or
+through OpenCascade (:mod:`scanqc.registration.cad.step`: B-rep faces and PMI), or cascadio when OCP is not installed or
 ``SCANQC_STEP_READER=cascadio`` asks for it (a tessellation only: no features, no GD&T)."""
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import Mesh
-from .common import MAX_COORDINATE
+from scanqc.registration.errors import InputError
+from scanqc.registration.geometry import Mesh
+from scanqc.registration.io.common import MAX_COORDINATE
 
 
 @contextlib.contextmanager
@@ -37,7 +37,7 @@ def native_quiet(on: bool):
 
 def read_mesh(p: Path) -> Mesh:
     if p.suffix.lower() == ".stl":
-        from .stl import is_binary, read_binary_stl
+        from scanqc.registration.io.stl import is_binary, read_binary_stl
 
         if is_binary(p):
             return _checked(read_binary_stl(p), p)
@@ -45,7 +45,7 @@ def read_mesh(p: Path) -> Mesh:
 
     step = p.suffix.lower() in (".step", ".stp")
     if step and os.environ.get("SCANQC_STEP_READER", "ocp") == "ocp":
-        from ..cad.step import available, read_step
+        from scanqc.registration.cad.step import available, read_step
 
         if available():
             return _checked(read_step(p), p)

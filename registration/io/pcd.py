@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import PointCloud
-from .common import longest_line_ok, read_o3d_cloud
+from scanqc.registration.errors import InputError
+from scanqc.registration.geometry import PointCloud
+from scanqc.registration.io.common import longest_line_ok, read_o3d_cloud
 
 
 def read_pcd(p: Path) -> PointCloud:

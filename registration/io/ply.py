@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import PointCloud
-from .common import check_file, finite, longest_line_ok, read_o3d_cloud
+from scanqc.registration.errors import InputError
+from scanqc.registration.geometry import PointCloud
+from scanqc.registration.io.common import check_file, finite, longest_line_ok, read_o3d_cloud
 
 _PLY_TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",

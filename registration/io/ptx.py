@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from .common import finite, longest_line_ok
-from .e57 import StoredScan, merge_scans
+from scanqc.registration.errors import InputError
+from scanqc.registration.io.common import finite, longest_line_ok
+from scanqc.registration.io.e57 import StoredScan, merge_scans
 
 MIN_LINE = 8  # "0 0 0 0\n": the shortest point line
 

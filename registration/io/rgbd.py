@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InputError, ParameterError
-from ..geometry import PointCloud
+from scanqc.registration.errors import InputError, ParameterError
+from scanqc.registration.geometry import PointCloud
 
 
 def _image(path: Path, *, depth: bool) -> NDArray:

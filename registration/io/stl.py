@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import Mesh
+from scanqc.registration.errors import InputError
+from scanqc.registration.geometry import Mesh
 
 RECORD = np.dtype([("normal", "<f4", (3,)), ("corners", "<f4", (3, 3)), ("attributes", "<u2")])
 DIGITS = 8  # trimesh's tol.merge (1e-8): corners equal to 8 decimals are one vertex

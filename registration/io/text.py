@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import PointCloud
-from .common import finite, longest_line_ok
+from scanqc.registration.errors import InputError
+from scanqc.registration.geometry import PointCloud
+from scanqc.registration.io.common import finite, longest_line_ok
 
 _NUM = re.compile(r"^[\s,;]*[-+]?((\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|nan|inf)", re.IGNORECASE)
 

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..geometry import Mesh, PointCloud
+from scanqc.registration.errors import InputError
+from scanqc.registration.geometry import Mesh, PointCloud
 
 
 @contextlib.contextmanager
@@ -32,8 +32,8 @@ def atomic(path: str | os.PathLike):
 def save_points(path: str | os.PathLike, cloud: PointCloud) -> None:
     """Write a cloud as PLY (binary, float64), PCD, LAS/LAZ (the cloud's own scale and offset when
     it was read from one) or XYZ/CSV text, keeping colours and normals where the format can."""
-    from .._o3d import cloud as to_o3d
-    from .._o3d import o3d
+    from scanqc.registration.kernels.o3d import cloud as to_o3d
+    from scanqc.registration.kernels.o3d import o3d
 
     p = Path(path)
     ext = p.suffix.lower()
@@ -44,7 +44,7 @@ def save_points(path: str | os.PathLike, cloud: PointCloud) -> None:
             np.savetxt(tmp, np.hstack(cols), fmt="%.9g", delimiter=sep)
         return
     if ext in (".las", ".laz"):
-        from .las import write_las
+        from scanqc.registration.io.las import write_las
 
         with atomic(p) as tmp:
             write_las(tmp, cloud)

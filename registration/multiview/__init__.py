@@ -10,7 +10,7 @@
 - :mod:`.report`  per-pair and per-scan reports; :mod:`.results` the result types
 """
 
-from .results import ScanReport, StitchEdge, StitchResult
-from .stitch import stitch, stitch_files
+from scanqc.registration.multiview.results import ScanReport, StitchEdge, StitchResult
+from scanqc.registration.multiview.stitch import stitch, stitch_files
 
 __all__ = ["ScanReport", "StitchEdge", "StitchResult", "stitch", "stitch_files"]

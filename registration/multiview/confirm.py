@@ -1,5 +1,5 @@
 """Confirmation at the finest level: a tree edge is refined there and must pass the trust rule
-(:func:`registration.verify.verify`), and after the multi-view refinement every scan needs a pair
+(:func:`scanqc.registration.verify.verify`), and after the multi-view refinement every scan needs a pair
 that passes it too."""
 
 from __future__ import annotations
@@ -8,14 +8,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import IcpLevel, StitchConfig
-from ..icp import refine_levels
-from ..pipeline import PreparedCloud
-from ..transforms import Transform, invert
-from ..verify import Agreement, measure, verify
-from .graph import GraphEdge, edge_residual
-from .pairs import Candidates, PairBook, Pairwise
-from .tree import Key, cycle_check, spanning_tree
+from scanqc.registration.config import IcpLevel, StitchConfig
+from scanqc.registration.icp import refine_levels
+from scanqc.registration.pairwise.pipeline import PreparedCloud
+from scanqc.registration.transforms import Transform, invert
+from scanqc.registration.verify import Agreement, measure, verify
+from scanqc.registration.multiview.graph import GraphEdge, edge_residual
+from scanqc.registration.multiview.pairs import Candidates, PairBook, Pairwise
+from scanqc.registration.multiview.tree import Key, cycle_check, spanning_tree
 
 
 def confirm_edge(src: PreparedCloud, tgt: PreparedCloud, T_local: Transform, *, finest: float, config) -> tuple[Transform | None, str]:

@@ -8,9 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry import Mesh
-from ..neighbors import nearest
-from ..transforms import apply, rotate
+from scanqc.registration.geometry import Mesh
+from scanqc.registration.cloud.neighbors import nearest
+from scanqc.registration.transforms import apply, rotate
 
 
 @dataclass(frozen=True, eq=False)
@@ -22,13 +22,13 @@ class FusionStage:
     warnings: tuple[str, ...]
     merge_s: float
     fusion_s: float
-    repair: dict | None = None  # registration.watertight.RepairReport.to_dict() when asked
+    repair: dict | None = None  # scanqc.registration.mesh.watertight.RepairReport.to_dict() when asked
 
 
 def _posed(p, pose, fine, vp, fusion: str):
     """A scan's points and full-resolution normals in the world frame (each point takes the normal
     of its nearest finest-level point), flipped towards its viewpoint; and that viewpoint."""
-    from ..fusion import estimate_viewpoint, known_viewpoint
+    from scanqc.registration.mesh.fusion import estimate_viewpoint, known_viewpoint
 
     Pw = apply(pose, p.points)
     _, j = nearest(fine.tree, p.points)
@@ -51,7 +51,7 @@ def fuse(prepared, placed, root: int, poses: dict, *, finest: float, sensors: di
     root scan's file frame. ``sensors`` gives known sensor origins (scan frame) by name."""
     import time
 
-    from ..fusion import merge, poisson_fuse, tsdf_fuse
+    from scanqc.registration.mesh.fusion import merge, poisson_fuse, tsdf_fuse
 
     t0 = time.perf_counter()
     pts, nrm, views, warnings = [], [], [], []
@@ -94,7 +94,7 @@ def fuse(prepared, placed, root: int, poses: dict, *, finest: float, sensors: di
 
 
 def _repaired(mesh: Mesh, config, warnings: list) -> tuple[Mesh, dict]:
-    from ..watertight import decimate, make_watertight
+    from scanqc.registration.mesh.watertight import decimate, make_watertight
 
     if not config.watertight:
         out, rep = decimate(mesh, config.max_triangles)

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .._o3d import cloud as _pc
-from .._o3d import o3d
-from ..neighbors import CloudLevel
-from ..transforms import Transform, invert, pose_error
+from scanqc.registration.kernels.o3d import cloud as _pc
+from scanqc.registration.kernels.o3d import o3d
+from scanqc.registration.cloud.neighbors import CloudLevel
+from scanqc.registration.transforms import Transform, invert, pose_error
 
 
 @dataclass(frozen=True, eq=False)

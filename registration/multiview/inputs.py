@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import AlignConfig, IcpLevel, StitchConfig
-from ..errors import InputError
-from ..geometry import PointCloud
-from ..io import load_scans
-from ..pipeline import PreparedCloud, finest_voxel, prepare
-from ..preprocess import auto_voxel
-from .results import ScanReport
+from scanqc.registration.config import AlignConfig, IcpLevel, StitchConfig
+from scanqc.registration.errors import InputError
+from scanqc.registration.geometry import PointCloud
+from scanqc.registration.io import load_scans
+from scanqc.registration.pairwise.pipeline import PreparedCloud, finest_voxel, prepare
+from scanqc.registration.cloud.preprocess import auto_voxel
+from scanqc.registration.multiview.results import ScanReport
 
 
 def unique_names(names: list[str]) -> list[str]:

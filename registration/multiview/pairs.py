@@ -11,11 +11,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ..pipeline import PreparedCloud, align_prepared
-from ..config import AlignConfig
-from ..result import RegistrationResult
-from ..transforms import Transform, invert, pose_error, translation
-from .tree import Components, Key, components
+from scanqc.registration.pairwise.pipeline import PreparedCloud, align_prepared
+from scanqc.registration.config import AlignConfig
+from scanqc.registration.result import RegistrationResult
+from scanqc.registration.transforms import Transform, invert, pose_error, translation
+from scanqc.registration.multiview.tree import Components, Key, components
 
 
 def similarity(features: list[NDArray], *, sample: int = 800, seed: int = 0) -> NDArray[np.float64]:

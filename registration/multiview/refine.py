@@ -1,5 +1,5 @@
 """Joint multi-view ICP: every overlapping pair at once, all poses solved in one system, built on
-the ICP core (:mod:`registration.icp.core`: kernels, Jacobian rows, damped solve)."""
+the ICP core (:mod:`scanqc.registration.icp.core`: kernels, Jacobian rows, damped solve)."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..icp.core import kernel_weights, plane_rows, robust_scale, solve_twist
-from ..icp.levels import StopReason
-from ..neighbors import CloudLevel, nearest
-from ..transforms import Transform, apply, exp_se3, invert, pose_error, rotate
+from scanqc.registration.icp.core import kernel_weights, plane_rows, robust_scale, solve_twist
+from scanqc.registration.icp.levels import StopReason
+from scanqc.registration.cloud.neighbors import CloudLevel, nearest
+from scanqc.registration.transforms import Transform, apply, exp_se3, invert, pose_error, rotate
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@ every input scan with its pose or the specific reason it was left out."""
 
 from __future__ import annotations
 
-from .results import ScanReport, StitchEdge
+from scanqc.registration.multiview.results import ScanReport, StitchEdge
 
 
 def edges_out(prepared, results, kept, rejected, overlap, info, figures, tau) -> list[StitchEdge]:

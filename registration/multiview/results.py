@@ -7,10 +7,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry import Mesh
-from ..result import EdgeKind, EdgeStatus, ScanStatus, StitchStatus, check_literal, jsonable
-from ..transforms import Transform
-from .refine import MultiviewReport
+from scanqc.registration.geometry import Mesh
+from scanqc.registration.result import EdgeKind, EdgeStatus, ScanStatus, StitchStatus, check_literal, jsonable
+from scanqc.registration.transforms import Transform
+from scanqc.registration.multiview.refine import MultiviewReport
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,7 +94,7 @@ class StitchResult:
     timings: dict
     warnings: tuple[str, ...] = ()
     similarity: dict | None = None
-    repair: dict | None = None  # the mesh's repair / decimation (registration.watertight), when asked
+    repair: dict | None = None  # the mesh's repair / decimation (scanqc.registration.mesh.watertight), when asked
 
     def __post_init__(self) -> None:
         check_literal("status", self.status, StitchStatus)

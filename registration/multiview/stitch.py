@@ -19,18 +19,18 @@ from typing import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import StitchConfig
-from ..errors import ParameterError
-from ..geometry import PointCloud
-from .confirm import confirmed_scans, consistent_tree, final_figures
-from .fuse import fuse
-from .graph import optimize_graph
-from .inputs import ScanSet, file_names, prepare_scans, read_scans, scales, stored_poses, unique_names
-from .pairs import PairBook, candidate_pairs, similarity, to_file
-from .refine import multiview_voxels, overlapping_pairs, refine_poses
-from .report import edges_out, scan_reports
-from .results import ScanReport, StitchResult
-from .tree import placement
+from scanqc.registration.config import StitchConfig
+from scanqc.registration.errors import ParameterError
+from scanqc.registration.geometry import PointCloud
+from scanqc.registration.multiview.confirm import confirmed_scans, consistent_tree, final_figures
+from scanqc.registration.multiview.fuse import fuse
+from scanqc.registration.multiview.graph import optimize_graph
+from scanqc.registration.multiview.inputs import ScanSet, file_names, prepare_scans, read_scans, scales, stored_poses, unique_names
+from scanqc.registration.multiview.pairs import PairBook, candidate_pairs, similarity, to_file
+from scanqc.registration.multiview.refine import multiview_voxels, overlapping_pairs, refine_poses
+from scanqc.registration.multiview.report import edges_out, scan_reports
+from scanqc.registration.multiview.results import ScanReport, StitchResult
+from scanqc.registration.multiview.tree import placement
 
 Progress = Callable[[str, float, str], None]
 
@@ -172,7 +172,7 @@ def _features(scans: ScanSet, sc, say) -> tuple[ScanSet, list]:
     large scans, a sparse cloud) is left out with its reason, and the rest go on."""
     from dataclasses import replace
 
-    from ..errors import InputError
+    from scanqc.registration.errors import InputError
 
     kept, feats, skipped = [], [], dict(scans.skipped)
     for k, p in enumerate(scans.prepared):

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..transforms import Transform, invert
-from .graph import GraphEdge, edge_residual
+from scanqc.registration.transforms import Transform, invert
+from scanqc.registration.multiview.graph import GraphEdge, edge_residual
 
 Key = tuple[int, int]  # a pair of scan indices, smaller first
 

@@ -1,0 +1,70 @@
+"""numba's compiled kernels, found after installation even where the package is read-only.
+
+numba caches a ``cache=True`` kernel in the ``__pycache__`` beside its module when that folder is
+writable, else in the user's cache folder (or ``NUMBA_CACHE_DIR``), where a read-only install (a
+system site-packages, a container image) has nothing: every user's first command would compile
+for seconds. :func:`warm` compiles every kernel once (``scripts/setup.sh`` runs it after
+installing); :func:`find_shipped` copies the cache files shipped beside a read-only module into
+the folder numba will look in, before the kernels load.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import threading
+from pathlib import Path
+
+# One parallel kernel at a time in a process: numba's workqueue threading layer (ours: no TBB probe)
+# aborts the whole process when two Python threads launch parallel kernels at once (two UI tabs
+# inspecting, the UI's warm-up beside a tab's job, a CSV written on a thread beside a measurement).
+PARALLEL = threading.RLock()
+
+
+def _numba_folder(py_file: str) -> Path:
+    """Where numba caches a kernel of ``py_file`` when the module's own folder is not writable."""
+    from numba.core import caching, config
+
+    def probe():  # numba's locators read only the function's first line number
+        return None
+
+    if config.CACHE_DIR:
+        return Path(caching.UserProvidedCacheLocator(probe, py_file).get_cache_path())
+    return Path(caching.UserWideCacheLocator(probe, py_file).get_cache_path())
+
+
+def find_shipped(py_file: str) -> int:
+    """Copy ``py_file``'s shipped cache files (``__pycache__/<module>.*.nbi|nbc``) to numba's fallback
+    folder when the module's folder cannot be written; returns how many were copied (0 when the
+    install is writable, nothing was shipped, or they are there already). When no cache folder can
+    be written at all (numba would then refuse to import the kernels), a temporary one is used."""
+    here = Path(py_file).parent
+    src = here / "__pycache__"
+    if os.access(src if src.is_dir() else here, os.W_OK):
+        return 0
+    try:
+        dst = _writable(_numba_folder(py_file))
+    except OSError:
+        import tempfile
+
+        from numba.core import config
+
+        config.CACHE_DIR = tempfile.mkdtemp(prefix="scanqc-numba-")
+        dst = _writable(_numba_folder(py_file))
+    n = 0
+    for f in src.glob(f"{Path(py_file).stem}.*.nb[ic]") if src.is_dir() else ():
+        target = dst / f.name
+        try:
+            if not target.exists() or target.stat().st_mtime < f.stat().st_mtime:
+                shutil.copy2(f, target)
+                n += 1
+        except OSError:  # that one compiles, as it would have anyway
+            continue
+    return n
+
+
+def _writable(d: Path) -> Path:
+    d.mkdir(parents=True, exist_ok=True)
+    if not os.access(d, os.W_OK):
+        raise OSError(f"{d} is not writable")
+    return d
