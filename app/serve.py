@@ -26,7 +26,7 @@ def start_api(bind: str, port: int, **settings):
     """Run the FastAPI app with uvicorn on a background thread; returns the uvicorn server."""
     import uvicorn
 
-    from scanqc.app.api import create_app
+    from scanqc.app.api.app import create_app
 
     config = uvicorn.Config(create_app(**settings), host=bind, port=port, log_level="warning", access_log=False)
     server = uvicorn.Server(config)
@@ -47,7 +47,7 @@ def start_ui(host: str, port: int, *, demo: bool, max_upload_mb: float, token: s
     with an upload inbox (:mod:`scanqc.app.uploads`) and the API's port the page uploads over HTTP."""
     import viser
 
-    from scanqc.app.ui import UiApp
+    from scanqc.app.ui.app import UiApp
     from scanqc.app.ui.gate import install
     from scanqc.app.ui.page import Page
 

@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.cloud.neighbors import CloudLevel, nearest
+from scanqc.registration.cloud.neighbors import nearest
+from scanqc.registration.cloud.level import CloudLevel
 from scanqc.registration.transforms import Transform, apply, invert
 
 MARGINAL = 1.5

@@ -74,7 +74,7 @@ def test_a_worker_killed_during_a_batch_loses_no_part(tmp_path):
 def test_the_api_runs_its_jobs_on_ray(tmp_path):
     from fastapi.testclient import TestClient
 
-    from scanqc.app.api import create_app
+    from scanqc.app.api.app import create_app
 
     from .test_api import _wait
 
@@ -95,7 +95,7 @@ def test_api_jobs_shipped_through_the_object_store(tmp_path):
     same way (a node without the server's disk): the job ends done and its report is served."""
     from fastapi.testclient import TestClient
 
-    from scanqc.app.api import create_app
+    from scanqc.app.api.app import create_app
 
     from .test_api import _wait
 

@@ -12,7 +12,8 @@ from scanqc.registration.kernels.o3d import cloud, o3d
 from scanqc.registration.pairwise.fpfh import fpfh
 from scanqc.registration.cloud.neighbors import Tree
 from scanqc.registration.pairwise.pipeline import choose_voxel
-from scanqc.registration.cloud.preprocess import estimate_normals, voxel_downsample
+from scanqc.registration.cloud.preprocess import voxel_downsample
+from scanqc.registration.cloud.normals import estimate_normals
 
 from .conftest import SAMPLES
 

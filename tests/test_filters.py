@@ -7,9 +7,10 @@ import pytest
 
 from scanqc.registration import AlignConfig, load_mesh, load_points, prepare
 from scanqc.registration.kernels.o3d import cloud, o3d
-from scanqc.registration.cloud.neighbors import CloudLevel
+from scanqc.registration.cloud.level import CloudLevel
 from scanqc.registration.pairwise.pipeline import choose_voxel
-from scanqc.registration.cloud.preprocess import estimate_normals, remove_outliers, voxel_downsample
+from scanqc.registration.cloud.preprocess import remove_outliers, voxel_downsample
+from scanqc.registration.cloud.normals import estimate_normals
 
 from .conftest import SAMPLES
 

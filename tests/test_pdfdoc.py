@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from scanqc.app.report.pdf import table, write_pdf
+from scanqc.app.report.pdf import write_pdf
+from scanqc.app.report.table import table
 from scanqc.app.report.pdfdoc import Document, NotAscii, text_width
 
 

@@ -3,7 +3,8 @@ import pytest
 
 from scanqc.registration import AlignConfig, InputError, ParameterError, prepare
 from scanqc.registration.pairwise.pipeline import choose_voxel
-from scanqc.registration.cloud.preprocess import auto_voxel, estimate_normals, guess_units, measure_spacing, remove_outliers, voxel_downsample
+from scanqc.registration.cloud.preprocess import auto_voxel, guess_units, measure_spacing, remove_outliers, voxel_downsample
+from scanqc.registration.cloud.normals import estimate_normals
 
 
 def test_spacing_of_a_grid_is_its_pitch():

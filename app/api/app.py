@@ -165,3 +165,8 @@ def _too_large(exc: BaseException) -> bool:
     if isinstance(exc, _TooLarge):
         return True
     return isinstance(exc, BaseExceptionGroup) and any(_too_large(e) for e in exc.exceptions)
+
+
+def create_app(**settings):
+    """The FastAPI application with these settings (:func:`build`)."""
+    return build(**settings)

@@ -1,4 +1,4 @@
-"""Jobs for the REST API: an embedded SQLite store plus a data folder, and a bounded pool of worker
+"""Jobs for the REST API: the jobs database (:mod:`.db`) plus a data folder, and a bounded pool of worker
 processes (their bodies: :mod:`.workers`). Workers write their own progress into the store (WAL mode), so the server process only
 reads; a job left queued or running by a server that died is marked failed on the next start."""
 
@@ -14,22 +14,11 @@ import uuid
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-SCHEMA = """
-CREATE TABLE IF NOT EXISTS jobs (
-    id TEXT PRIMARY KEY, kind TEXT NOT NULL, status TEXT NOT NULL, progress REAL NOT NULL DEFAULT 0,
-    stage TEXT, error TEXT, result TEXT, params TEXT, verdict TEXT, created REAL NOT NULL, updated REAL NOT NULL
-)"""
+from scanqc.app.api.db import SCHEMA, connect, public, update
 
 
 class QueueFull(Exception):
     pass
-
-
-def _connect(db: Path) -> sqlite3.Connection:
-    con = sqlite3.connect(str(db), timeout=30, isolation_level=None)
-    con.execute("PRAGMA journal_mode=WAL")
-    con.execute("PRAGMA busy_timeout=30000")
-    return con
 
 
 class JobStore:
@@ -41,7 +30,7 @@ class JobStore:
         self.dir = Path(data_dir)
         (self.dir / "jobs").mkdir(parents=True, exist_ok=True)
         self.db = self.dir / "scanqc.sqlite"
-        with _connect(self.db) as con:
+        with connect(self.db) as con:
             con.execute(SCHEMA)
             now = time.time()
             con.execute(
@@ -84,7 +73,7 @@ class JobStore:
         return self.dir / "jobs" / job_id
 
     def pending(self) -> int:
-        with _connect(self.db) as con:
+        with connect(self.db) as con:
             return con.execute("SELECT COUNT(*) FROM jobs WHERE status IN ('queued', 'running')").fetchone()[0]
 
     def create(self, kind: str, params: dict, *, status: str = "queued") -> str:
@@ -93,7 +82,7 @@ class JobStore:
                 raise QueueFull(f"{self.max_pending} jobs are already queued or running; try again later")
             job_id = uuid.uuid4().hex
             now = time.time()
-            with _connect(self.db) as con:
+            with connect(self.db) as con:
                 con.execute("INSERT INTO jobs (id, kind, status, progress, stage, params, created, updated) VALUES (?,?,?,?,?,?,?,?)",
                             (job_id, kind, status, 0.0, status, json.dumps(params), now, now))
             self.job_dir(job_id).mkdir(parents=True, exist_ok=True)
@@ -150,12 +139,12 @@ class JobStore:
                error="the worker stopped (killed, e.g. out of memory) while running this job; submit it again")
 
     def get(self, job_id: str, kind: str | None = None, *, with_params: bool = False) -> dict | None:
-        with _connect(self.db) as con:
+        with connect(self.db) as con:
             con.row_factory = sqlite3.Row
             row = con.execute("SELECT * FROM jobs WHERE id=?", (job_id,)).fetchone()
         if row is None or (kind is not None and row["kind"] != kind):
             return None
-        out = _public(row)
+        out = public(row)
         if with_params:
             out["params"] = json.loads(row["params"] or "{}")
         return out
@@ -167,17 +156,17 @@ class JobStore:
         update(str(self.db), job_id, **fields)
 
     def list(self, kind: str, *, limit: int, offset: int) -> tuple[list[dict], int]:
-        with _connect(self.db) as con:
+        with connect(self.db) as con:
             con.row_factory = sqlite3.Row
             rows = con.execute("SELECT * FROM jobs WHERE kind=? ORDER BY created DESC LIMIT ? OFFSET ?", (kind, limit, offset)).fetchall()
             total = con.execute("SELECT COUNT(*) FROM jobs WHERE kind=?", (kind,)).fetchone()[0]
-        return [_public(r, brief=True) for r in rows], total
+        return [public(r, brief=True) for r in rows], total
 
     def delete(self, job_id: str, kind: str) -> bool:
         job = self.get(job_id, kind)
         if job is None:
             return False
-        with _connect(self.db) as con:
+        with connect(self.db) as con:
             con.execute("DELETE FROM jobs WHERE id=?", (job_id,))
         shutil.rmtree(self.job_dir(job_id), ignore_errors=True)
         return True
@@ -185,18 +174,3 @@ class JobStore:
     def close(self) -> None:
         self._submitted.clear()
         self.pool.shutdown(wait=False, cancel_futures=True)
-
-
-def _public(row, *, brief: bool = False) -> dict:
-    out = {"id": row["id"], "kind": row["kind"], "status": row["status"], "progress": row["progress"], "stage": row["stage"],
-           "error": row["error"], "verdict": row["verdict"], "created": row["created"], "updated": row["updated"]}
-    if not brief:
-        out["result"] = json.loads(row["result"]) if row["result"] else None
-    return out
-
-
-def update(db: str, job_id: str, **fields) -> None:
-    fields["updated"] = time.time()
-    cols = ", ".join(f"{k}=?" for k in fields)
-    with _connect(Path(db)) as con:
-        con.execute(f"UPDATE jobs SET {cols} WHERE id=?", (*fields.values(), job_id))

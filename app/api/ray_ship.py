@@ -20,7 +20,7 @@ def pack(paths: list[str]) -> dict[str, bytes]:
 
 def run_shipped(fn, job_id: str, params: dict, blobs: dict[str, bytes]) -> dict:
     """Run ``fn`` on this node from the shipped inputs; returns the job's row and its output files."""
-    from scanqc.app.api.jobs import SCHEMA, _connect
+    from scanqc.app.api.db import SCHEMA, connect
 
     if params.get("plan"):
         raise ValueError("a plan's inspection keeps its results in the server's data folder: with --ray-ship the cluster "
@@ -33,13 +33,13 @@ def run_shipped(fn, job_id: str, params: dict, blobs: dict[str, bytes]) -> dict:
         for name, data in blobs.items():
             (folder / name).write_bytes(data)
             paths.append(str(folder / name))
-        with _connect(db) as con:
+        with connect(db) as con:
             con.execute(SCHEMA)
             now = time.time()
             con.execute("INSERT INTO jobs (id, kind, status, progress, stage, params, created, updated) VALUES (?,?,?,?,?,?,?,?)",
                         (job_id, "shipped", "running", 0.0, "running", "{}", now, now))
         fn(str(db), job_id, str(folder), paths, params)
-        with _connect(db) as con:
+        with connect(db) as con:
             row = dict(zip(ROW, con.execute(f"SELECT {', '.join(ROW)} FROM jobs WHERE id=?", (job_id,)).fetchone()))
         out = folder / "out"
         files = {str(f.relative_to(folder)): f.read_bytes() for f in out.rglob("*") if f.is_file()} if out.is_dir() else {}
@@ -50,7 +50,7 @@ def run_shipped(fn, job_id: str, params: dict, blobs: dict[str, bytes]) -> dict:
 
 def keep(db: str, job_id: str, folder: str, outcome: dict) -> None:
     """The server's side: the shipped job's files into its folder, its row into the store."""
-    from scanqc.app.api.jobs import update
+    from scanqc.app.api.db import update
 
     base = Path(folder).resolve()
     for rel, data in outcome["files"].items():

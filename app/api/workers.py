@@ -8,7 +8,7 @@ import json
 import os
 from pathlib import Path
 
-from scanqc.app.api.jobs import update
+from scanqc.app.api.db import update
 
 _PARENT: list[int] = []
 

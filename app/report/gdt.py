@@ -5,6 +5,8 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+from scanqc.app.report.table import table
+
 _FORM_KEYS = ("flatness", "cylindricity", "sphericity", "form")
 
 
@@ -116,8 +118,6 @@ VERDICT_FILL = {"FAIL": (0.957, 0.714, 0.714), "PASS": (0.784, 0.925, 0.784), "N
 
 
 def _table_page(page, title: str, head: list, rows: list, unit: str) -> None:
-    from scanqc.app.report.pdf import table
-
     page.text(0.05, 0.95, f"{title} ({unit})", 12, bold=True)
     cells = [[(v if len(v) <= 40 else v[:38] + "..") for v in r] for r in rows]
     fills = {(i + 1, j): VERDICT_FILL.get(v, (0.933, 0.933, 0.933)) for i, r in enumerate(cells) for j, v in enumerate(r)

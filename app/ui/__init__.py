@@ -8,8 +8,3 @@
 :mod:`.scene` draws, :mod:`.app` makes a workspace per tab. Every computation is a ``registration``
 function or a shared task; nothing is computed only in the UI.
 """
-
-from scanqc.app.ui.app import UiApp
-from scanqc.app.ui.state import safe_filename
-
-__all__ = ["UiApp", "safe_filename"]

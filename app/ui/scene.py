@@ -73,7 +73,7 @@ def shaded_points(item, P: np.ndarray) -> np.ndarray:
 
 def _light(P: np.ndarray) -> np.ndarray:
     try:
-        from scanqc.registration.cloud.preprocess import estimate_normals
+        from scanqc.registration.cloud.normals import estimate_normals
 
         n = estimate_normals(np.asarray(P, dtype=np.float64), None, max_nn=16)
         return 0.45 + 0.55 * np.abs(n @ (LIGHT / np.linalg.norm(LIGHT)))

@@ -67,7 +67,7 @@ def read_step(path: Path, *, relative_deflection: float = 2e-5) -> Mesh:
     ``relative_deflection`` : the tessellation's chord error as a share of the part's diagonal
     (2e-5: 4 micrometres on a 200 mm part); deviations are then taken to the exact analytic
     surfaces (:mod:`scanqc.registration.cad.exact`), so the chords never show in the map."""
-    from scanqc.registration.io.mesh import native_quiet
+    from scanqc.registration.kernels.quiet import native_quiet
 
     text = Path(path).read_text(errors="replace")
     ents = part21.parse(text)

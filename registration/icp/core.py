@@ -16,7 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from scanqc.registration.errors import ParameterError
-from scanqc.registration.cloud.neighbors import CloudLevel, nearest
+from scanqc.registration.cloud.neighbors import nearest
+from scanqc.registration.cloud.level import CloudLevel
 from scanqc.registration.transforms import Transform, apply, exp_se3, project_to_rotation
 
 Kernel = Literal["none", "huber", "tukey"]

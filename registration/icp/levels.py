@@ -18,9 +18,10 @@ from typing import Literal, get_args
 import numpy as np
 
 from scanqc.registration.config import Convergence, IcpLevel
-from scanqc.registration.cloud.neighbors import CloudLevel
+from scanqc.registration.cloud.level import CloudLevel
 from scanqc.registration.transforms import Transform, apply, rotation_angle_deg
-from scanqc.registration.icp.colored import colored_step, intensity
+from scanqc.registration.icp.colored import colored_step
+from scanqc.registration.cloud.colors import intensity
 from scanqc.registration.icp.core import agreement, correspond, robust_step
 
 StopReason = Literal["transform_change", "relative_change", "max_iterations", "too_few_correspondences"]

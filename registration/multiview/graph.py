@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 
 from scanqc.registration.kernels.o3d import cloud as _pc
 from scanqc.registration.kernels.o3d import o3d
-from scanqc.registration.cloud.neighbors import CloudLevel
+from scanqc.registration.cloud.level import CloudLevel
 from scanqc.registration.transforms import Transform, invert, pose_error
 
 

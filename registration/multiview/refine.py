@@ -10,7 +10,8 @@ from numpy.typing import NDArray
 
 from scanqc.registration.icp.core import kernel_weights, plane_rows, robust_scale, solve_twist
 from scanqc.registration.icp.levels import StopReason
-from scanqc.registration.cloud.neighbors import CloudLevel, nearest
+from scanqc.registration.cloud.neighbors import nearest
+from scanqc.registration.cloud.level import CloudLevel
 from scanqc.registration.transforms import Transform, apply, exp_se3, invert, pose_error, rotate
 
 

@@ -14,7 +14,8 @@ from scanqc.registration.kernels.o3d import cloud as _pc
 from scanqc.registration.kernels.o3d import o3d
 from scanqc.registration.config import AlignConfig, Convergence, IcpLevel
 from scanqc.registration.icp import refine_level, kernel_weights
-from scanqc.registration.cloud.neighbors import CloudLevel, nearest
+from scanqc.registration.cloud.neighbors import nearest
+from scanqc.registration.cloud.level import CloudLevel
 from scanqc.registration.pairwise.ransac import RansacResult, Reach, mutual_matches
 from scanqc.registration.pairwise.ransac import ransac as _ransac
 from scanqc.registration.transforms import Transform, apply, pose_error

@@ -21,7 +21,7 @@ from scanqc.registration.pairwise.fpfh import fpfh
 from scanqc.registration.geometry import Mesh, PointCloud
 from scanqc.registration.pairwise.global_stage import GlobalResult, different, global_align, score
 from scanqc.registration.icp import refine_levels
-from scanqc.registration.cloud.neighbors import CloudLevel
+from scanqc.registration.cloud.level import CloudLevel
 from scanqc.registration.cloud.preprocess import auto_voxel, finite, guess_units, local_origin, make_level, measure_spacing
 from scanqc.registration.result import RegistrationResult
 from scanqc.registration.transforms import Transform, as_transform, translation
