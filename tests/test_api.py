@@ -15,7 +15,7 @@ from fastapi.testclient import TestClient  # noqa: E402
 
 @pytest.fixture(scope="module")
 def client(tmp_path_factory):
-    from scanqc.app.api import create_app
+    from scanqc.app.api.app import create_app
 
     app = create_app(data_dir=str(tmp_path_factory.mktemp("api")), max_upload_mb=5, workers=1)
     with TestClient(app) as c:
@@ -133,7 +133,7 @@ def test_queue_bound_answers_429(tmp_path):
 
 
 def test_token_required_beyond_loopback(tmp_path):
-    from scanqc.app.api import create_app
+    from scanqc.app.api.app import create_app
 
     with pytest.raises(ValueError, match="token"):
         create_app(data_dir=str(tmp_path), host="0.0.0.0")

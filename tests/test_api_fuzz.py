@@ -8,7 +8,7 @@ import tempfile
 import schemathesis
 from hypothesis import HealthCheck, settings
 
-from scanqc.app.api import create_app
+from scanqc.app.api.app import create_app
 
 APP = create_app(data_dir=tempfile.mkdtemp(prefix="scanqc-fuzz-"), max_upload_mb=2, workers=1, max_pending=3)
 schema = schemathesis.openapi.from_asgi("/openapi.json", APP)

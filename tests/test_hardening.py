@@ -132,7 +132,7 @@ def test_a_failed_write_leaves_the_previous_report_whole(tmp_path, monkeypatch):
 def api(tmp_path_factory):
     from fastapi.testclient import TestClient
 
-    from scanqc.app.api import create_app
+    from scanqc.app.api.app import create_app
 
     app = create_app(data_dir=str(tmp_path_factory.mktemp("hard")), workers=1, max_pending=4)
     with TestClient(app) as c:
@@ -161,7 +161,7 @@ def test_a_refused_batch_queues_nothing(api):
 def test_a_non_ascii_token_is_401_not_500(tmp_path):
     from fastapi.testclient import TestClient
 
-    from scanqc.app.api import create_app
+    from scanqc.app.api.app import create_app
 
     app = create_app(data_dir=str(tmp_path), host="127.0.0.2", token="s3cret", workers=1)
     with TestClient(app) as c:
@@ -184,7 +184,7 @@ def test_a_chunked_upload_past_the_limit_is_refused_as_it_arrives(tmp_path):
     nothing is queued."""
     from fastapi.testclient import TestClient
 
-    from scanqc.app.api import create_app
+    from scanqc.app.api.app import create_app
 
     sent = []
 

@@ -33,7 +33,7 @@ content_type_overrides:
 
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
-    from scanqc.app.api import create_app
+    from scanqc.app.api.app import create_app
 
     exe = str(GENERATOR) if GENERATOR.exists() else shutil.which("openapi-python-client")
     assert exe, "openapi-python-client is not installed: run scripts/setup.sh"

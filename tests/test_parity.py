@@ -11,7 +11,7 @@ import pytest
 from fastapi.testclient import TestClient
 from typer.main import get_command
 
-from scanqc.app.api import create_app
+from scanqc.app.api.app import create_app
 from scanqc.app.cli import app as cli_app
 
 from .conftest import BUNNY, ROOT

@@ -7,7 +7,7 @@ import struct
 import numpy as np
 import pytest
 
-from scanqc.registration import InputError, PointCloud, align, load, load_points, save_points
+from scanqc.registration import InputError, PointCloud, load, load_points, save_points
 from scanqc.registration.io import load_scans
 from scanqc.registration.transforms import apply, invert, make_transform, pose_error
 

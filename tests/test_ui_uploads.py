@@ -43,7 +43,7 @@ class Sink:
 
 @pytest.fixture()
 def served(tmp_path):
-    from scanqc.app.api import create_app
+    from scanqc.app.api.app import create_app
 
     inbox = UploadInbox(3 * 2**20, ui_port=UI_PORT)
     app = create_app(data_dir=str(tmp_path / "api"), max_upload_mb=3, workers=1, host="127.0.0.1", token="s3cret",

@@ -4,6 +4,8 @@ loopback. The routes live in one module per job kind; this module only assembles
 
 from __future__ import annotations
 
+import builtins
+
 import hmac
 import json
 import os
@@ -164,7 +166,8 @@ class _TooLarge(BaseException):
 def _too_large(exc: BaseException) -> bool:
     if isinstance(exc, _TooLarge):
         return True
-    return isinstance(exc, BaseExceptionGroup) and any(_too_large(e) for e in exc.exceptions)
+    group = getattr(builtins, "BaseExceptionGroup", None)  # Python 3.11 on (anyio's backport is one on 3.10)
+    return group is not None and isinstance(exc, group) and any(_too_large(e) for e in exc.exceptions)
 
 
 def create_app(**settings):

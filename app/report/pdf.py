@@ -5,7 +5,7 @@ text is printable ASCII, else by matplotlib (:mod:`.mpldoc`, embedded fonts): th
 
 from __future__ import annotations
 
-from scanqc.app.report.table import ROW, table
+from scanqc.app.report.table import table
 
 
 def _rgb(hex_color: str) -> tuple[float, float, float]:

@@ -11,7 +11,6 @@ import numpy as np
 
 from scanqc.registration.result import jsonable
 
-from scanqc.app.report.figures import deviation_colors
 from scanqc.app.report.maps import histogram_png, views_png
 
 def _static_dir() -> Path:

@@ -10,14 +10,12 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.config import AlignConfig, _positive
 from scanqc.registration.inspection.deviation import DeviationStats, MeshCheck, Region, Surface, Tolerance, statistics, worst_regions
 from scanqc.registration.errors import InputError, ParameterError
 from scanqc.registration.geometry import Mesh, PointCloud
 from scanqc.registration.pairwise.pipeline import Progress
 from scanqc.registration.cloud.preprocess import measure_spacing
 from scanqc.registration.result import PairStatus, RegistrationResult, Verdict, check_literal
-from scanqc.registration.gdt.rps import rps_point
 from scanqc.registration.inspection.section import cut, section_plane
 from scanqc.registration.transforms import Transform, apply, apply_in_place
 from scanqc.registration.units import check_scale, check_stated, factor

@@ -12,6 +12,7 @@ import numpy as np
 from scanqc.registration.errors import InputError
 from scanqc.registration.geometry import Mesh
 from scanqc.registration.io.common import MAX_COORDINATE
+from scanqc.registration.kernels.quiet import native_quiet
 
 
 def read_mesh(p: Path) -> Mesh:
