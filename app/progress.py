@@ -13,8 +13,14 @@ class StderrProgress:
         if enabled:
             from tqdm import tqdm
 
-            self._bar = tqdm(total=100, file=sys.stderr, unit="%", leave=False, dynamic_ncols=True,
-                             bar_format="{desc:<40.40}|{bar}| {n:.0f}% {elapsed}")
+            self._bar = tqdm(
+                total=100,
+                file=sys.stderr,
+                unit="%",
+                leave=False,
+                dynamic_ncols=True,
+                bar_format="{desc:<40.40}|{bar}| {n:.0f}% {elapsed}",
+            )
 
     def __call__(self, stage: str, fraction: float, message: str) -> None:
         if self._bar is None:

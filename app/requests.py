@@ -11,17 +11,17 @@ from __future__ import annotations
 
 import json
 import math
-from typing import Literal, Optional
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from scanqc.registration.config import FUSIONS, GLOBALS, KERNELS, METHODS
+from scanqc.registration.units import TO_MM
 
 Method = Literal[METHODS]  # type: ignore[valid-type]
 GlobalMethod = Literal[GLOBALS]  # type: ignore[valid-type]
 Kernel = Literal[KERNELS]  # type: ignore[valid-type]
 Fusion = Literal[FUSIONS]  # type: ignore[valid-type]
-from scanqc.registration.units import TO_MM
 
 UNITS = tuple(TO_MM)
 Unit = Literal[UNITS]  # type: ignore[valid-type]
@@ -31,10 +31,10 @@ Matrix = list[list[float]]
 HELP = {
     "voxel": "Global-stage voxel size in file units (default: from the point spacing).",
     "method": "Fine ICP objective: point_to_plane, point_to_point, gicp, colored (geometry and colour: clouds with "
-              "colours, RGB-D frames), ndt (normal distributions: LiDAR-like data).",
+    "colours, RGB-D frames), ndt (normal distributions: LiDAR-like data).",
     "global": "The start pose: ransac (FPFH + RANSAC), fgr (Fast Global Registration) or certified (a maximum "
-              "clique of consistent matches, then truncated least squares with the bound it proves; refused when "
-              "it proves none).",
+    "clique of consistent matches, then truncated least squares with the bound it proves; refused when "
+    "it proves none).",
     "kernel": "Robust kernel of the fine ICP.",
     "trim": "Trimmed ICP: keep this fraction (0.1-1) of the best pairs.",
     "seed": "Seed of the random choices (same inputs + seed = same answer).",
@@ -45,32 +45,32 @@ HELP = {
     "lower": "Lower limit of an asymmetric band (negative = inside).",
     "pass_pct": "Pass when at least this % of points is within tolerance.",
     "watertight": "Repair the fused mesh into a closed, manifold surface (pymeshlab: holes closed, non-manifold edges "
-                  "and vertices repaired, stray pieces dropped), checked on the result and said in summary.json.",
+    "and vertices repaired, stray pieces dropped), checked on the result and said in summary.json.",
     "max_triangles": "Decimate the fused mesh to at most this many triangles (quadric edge collapse).",
     "repair_cad": "Repair a CAD mesh with holes before inspection (pymeshlab: holes closed, non-manifold parts "
-                  "repaired); said in the report. STEP parts need none.",
+    "repaired); said in the report. STEP parts need none.",
     "csv": "Write deviations.csv, one row per scan point (off: --no-csv; 10 M rows of text cost time and disk, and "
-           "deviation.ply holds the same values).",
+    "deviation.ply holds the same values).",
     "features": "Measure the STEP part's features and judge its GD&T (PMI); off: the deviation map only.",
     "align_to": "best-fit: the colour map after the best fit to the whole CAD; datums: after moving the scan onto "
-                "the drawing's datum reference frame (a STEP part with PMI; the features are measured again there); "
-                "rps: onto the --rps reference points.",
+    "the drawing's datum reference frame (a STEP part with PMI; the features are measured again there); "
+    "rps: onto the --rps reference points.",
     "flexible": "Flexible part inspected in its free state: after the best fit, the nominal is bent toward the scan "
-                "by a smooth field (an embedded deformation graph), so bending leaves the map and local defects stay; "
-                "the bending taken out is reported.",
+    "by a smooth field (an embedded deformation graph), so bending leaves the map and local defects stay; "
+    "the bending taken out is reported.",
     "stiffness": "The flexible field's stiffness length, CAD units (default: a tenth of the part's diagonal): bends "
-                 "much wider than it are followed, defects much narrower stay.",
+    "much wider than it are followed, defects much narrower stay.",
     "depth_scale": "Depth image units per metre (default: 1000 for the Redwood layout, 5000 for TUM's).",
     "rgbd_voxel": "TSDF voxel in metres (the odometry's ICP works at a few of them).",
     "keyframe_every": "A keyframe (pose-graph node, loop-closure candidate) every this many frames.",
     "form_filter": "Form values (flatness, cylindricity, sphericity) after a low-pass over this many neighbouring "
-                   "points, taking the scanner's per-point noise out of the zone (0: the raw zone of the scanned points).",
+    "points, taking the scanner's per-point noise out of the zone (0: the raw zone of the scanned points).",
     "rps": "An RPS reference point (repeatable, with --align rps): x,y,z (along the CAD's normal there) or "
-           "x,y,z,dx,dy,dz, CAD frame; together they must fix all six degrees of freedom (3-2-1).",
+    "x,y,z,dx,dy,dz, CAD frame; together they must fix all six degrees of freedom (3-2-1).",
     "section": "A section (repeatable): z=12.5 (a plane normal to an axis) or px,py,pz,nx,ny,nz, in the CAD's "
-               "frame and units; its cut of the scan and the nominal go into the report and section_N.csv.",
+    "frame and units; its cut of the scan and the nominal go into the report and section_N.csv.",
     "decision_rule": "simple: a value inside its limits passes; iso14253: it passes only when its expanded "
-                     "uncertainty (k=2) is inside too, fails only when outside by more, else 'not proven'.",
+    "uncertainty (k=2) is inside too, fails only when outside by more, else 'not proven'.",
     "unsigned": "Report unsigned distances.",
     "scan_units": "Units of the scan: mm, cm, m, inch, ft, um.",
     "cad_units": "Units of the CAD: mm, cm, m, inch, ft, um (STEP declares its own).",
@@ -111,7 +111,7 @@ class _Model(BaseModel):
 class _Init(_Model):
     """The ``init`` matrix (the CLI reads it from ``--init FILE``, the API from the ``init`` upload)."""
 
-    init: Optional[Matrix] = Field(None, description=HELP["init"])
+    init: Matrix | None = Field(None, description=HELP["init"])
 
     @field_validator("init")
     @classmethod
@@ -135,11 +135,11 @@ def _seed():
 class AlignOptions(_Model):
     """The options of ``scanqc align SOURCE TARGET`` / ``POST /api/alignments`` (form fields)."""
 
-    voxel: Optional[float] = Field(None, description=HELP["voxel"])
+    voxel: float | None = Field(None, description=HELP["voxel"])
     method: Method = Field("point_to_plane", description=HELP["method"])
     global_method: GlobalMethod = Field("ransac", alias="global", description=HELP["global"])
     kernel: Kernel = Field("tukey", description=HELP["kernel"])
-    trim: Optional[float] = Field(None, description=HELP["trim"])
+    trim: float | None = Field(None, description=HELP["trim"])
     save_aligned: bool = Field(False, description=HELP["save_aligned"])
     seed: int = _seed()
 
@@ -153,38 +153,45 @@ class AlignOptions(_Model):
     def to_config(self):
         from scanqc.registration import AlignConfig
 
-        return _library(lambda: AlignConfig(voxel_size=self.voxel, method=self.method, global_method=self.global_method,
-                                            kernel=self.kernel, trim=self.trim))
+        return _library(
+            lambda: AlignConfig(
+                voxel_size=self.voxel,
+                method=self.method,
+                global_method=self.global_method,
+                kernel=self.kernel,
+                trim=self.trim,
+            )
+        )
 
 
 class InspectOptions(_Model):
     """The options of ``scanqc inspect SCAN CAD`` / ``POST /api/inspections`` (and of every part of
     a batch), form fields in the API."""
 
-    tolerance: Optional[float] = Field(None, description=HELP["tolerance"])
-    upper: Optional[float] = Field(None, description=HELP["upper"])
-    lower: Optional[float] = Field(None, description=HELP["lower"])
+    tolerance: float | None = Field(None, description=HELP["tolerance"])
+    upper: float | None = Field(None, description=HELP["upper"])
+    lower: float | None = Field(None, description=HELP["lower"])
     pass_pct: float = Field(99.5, description=HELP["pass_pct"])
     unsigned: bool = Field(False, description=HELP["unsigned"])
-    scan_units: Optional[Unit] = Field(None, description=HELP["scan_units"])
-    cad_units: Optional[Unit] = Field(None, description=HELP["cad_units"])
-    range: Optional[float] = Field(None, description=HELP["range"])
+    scan_units: Unit | None = Field(None, description=HELP["scan_units"])
+    cad_units: Unit | None = Field(None, description=HELP["cad_units"])
+    range: float | None = Field(None, description=HELP["range"])
     seed: int = _seed()
     features: bool = Field(True, description=HELP["features"])
     decision_rule: DecisionRule = Field("simple", description=HELP["decision_rule"])
-    section: Optional[list[str]] = Field(None, max_length=20, description=HELP["section"])
+    section: list[str] | None = Field(None, max_length=20, description=HELP["section"])
     align: Literal["best-fit", "datums", "rps"] = Field("best-fit", description=HELP["align_to"])
-    rps: Optional[list[str]] = Field(None, max_length=50, description=HELP["rps"])
+    rps: list[str] | None = Field(None, max_length=50, description=HELP["rps"])
     flexible: bool = Field(False, description=HELP["flexible"])
-    stiffness: Optional[float] = Field(None, description=HELP["stiffness"])
+    stiffness: float | None = Field(None, description=HELP["stiffness"])
     form_filter: int = Field(16, ge=0, le=1000, description=HELP["form_filter"])
     csv: bool = Field(True, description=HELP["csv"])
     repair_cad: bool = Field(False, description=HELP["repair_cad"])
     # what the report says about the measurement (kept in summary.json)
-    part: Optional[str] = Field(None, max_length=200, description=HELP["part"])
-    operator: Optional[str] = Field(None, max_length=200, description=HELP["operator"])
-    instrument: Optional[str] = Field(None, max_length=200, description=HELP["instrument"])
-    drawing_revision: Optional[str] = Field(None, max_length=200, description=HELP["drawing_revision"])
+    part: str | None = Field(None, max_length=200, description=HELP["part"])
+    operator: str | None = Field(None, max_length=200, description=HELP["operator"])
+    instrument: str | None = Field(None, max_length=200, description=HELP["instrument"])
+    drawing_revision: str | None = Field(None, max_length=200, description=HELP["drawing_revision"])
 
     @model_validator(mode="after")
     def _check(self):
@@ -215,12 +222,23 @@ class InspectOptions(_Model):
         from scanqc.registration.inspection.config import InspectConfig
 
         tol = self.tolerance_band()
-        return _library(lambda: InspectConfig(tol, pass_pct=self.pass_pct, signed=not self.unsigned,
-                                              scan_units=self.scan_units, cad_units=self.cad_units,
-                                              features=self.features, decision_rule=self.decision_rule,
-                                              sections=tuple(self.section or ()), reference=self.align,
-                                              rps=tuple(self.rps or ()), form_filter=self.form_filter,
-                                              flexible=self.flexible, stiffness=self.stiffness))
+        return _library(
+            lambda: InspectConfig(
+                tol,
+                pass_pct=self.pass_pct,
+                signed=not self.unsigned,
+                scan_units=self.scan_units,
+                cad_units=self.cad_units,
+                features=self.features,
+                decision_rule=self.decision_rule,
+                sections=tuple(self.section or ()),
+                reference=self.align,
+                rps=tuple(self.rps or ()),
+                form_filter=self.form_filter,
+                flexible=self.flexible,
+                stiffness=self.stiffness,
+            )
+        )
 
 
 class AlignRequest(AlignOptions, _Init):
@@ -235,12 +253,12 @@ class StitchRequest(_Model):
     """``scanqc stitch SCAN...`` / ``POST /api/stitches``."""
 
     fuse: Fusion = Field("tsdf", description=HELP["fuse"])
-    voxel: Optional[float] = Field(None, description=HELP["voxel"])
+    voxel: float | None = Field(None, description=HELP["voxel"])
     method: Method = Field("point_to_plane", description=HELP["method"])
     global_method: GlobalMethod = Field("ransac", alias="global", description=HELP["global"])
-    fusion_voxel: Optional[float] = Field(None, description=HELP["fusion_voxel"])
+    fusion_voxel: float | None = Field(None, description=HELP["fusion_voxel"])
     watertight: bool = Field(False, description=HELP["watertight"])
-    max_triangles: Optional[int] = Field(None, description=HELP["max_triangles"])
+    max_triangles: int | None = Field(None, description=HELP["max_triangles"])
     seed: int = _seed()
 
     @model_validator(mode="after")
@@ -258,8 +276,13 @@ class StitchRequest(_Model):
         def build():
             base = StitchConfig()
             align = replace(base.align, voxel_size=self.voxel, method=self.method, global_method=self.global_method)
-            return StitchConfig(align=align, fusion=self.fuse, fusion_voxel=self.fusion_voxel, watertight=self.watertight,
-                                max_triangles=self.max_triangles)
+            return StitchConfig(
+                align=align,
+                fusion=self.fuse,
+                fusion_voxel=self.fusion_voxel,
+                watertight=self.watertight,
+                max_triangles=self.max_triangles,
+            )
 
         return _library(build)
 
@@ -267,7 +290,7 @@ class StitchRequest(_Model):
 class RgbdRequest(_Model):
     """``scanqc rgbd FOLDER --out DIR`` / ``POST /api/rgbd``: an RGB-D sequence to poses and a coloured mesh."""
 
-    depth_scale: Optional[float] = Field(None, gt=0, le=1e6, description=HELP["depth_scale"])
+    depth_scale: float | None = Field(None, gt=0, le=1e6, description=HELP["depth_scale"])
     voxel: float = Field(0.01, gt=0, le=10.0, description=HELP["rgbd_voxel"])
     keyframe_every: int = Field(5, ge=1, le=1000, description=HELP["keyframe_every"])
 
@@ -311,7 +334,13 @@ def parse_matrix(text: str, *, name: str):
 
     try:
         t = text.strip()
-        M = np.asarray(json.loads(t), dtype=np.float64) if t.startswith("[") else np.loadtxt(t.replace(",", " ").splitlines())
+        M = (
+            np.asarray(json.loads(t), dtype=np.float64)
+            if t.startswith("[")
+            else np.loadtxt(t.replace(",", " ").splitlines())
+        )
         return M.reshape(4, 4).tolist()
     except (ValueError, TypeError) as exc:
-        raise RequestError(f"{name}: cannot read a 4x4 matrix ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
+        raise RequestError(
+            f"{name}: cannot read a 4x4 matrix ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
+        ) from None

@@ -41,8 +41,19 @@ def start_api(bind: str, port: int, **settings):
     raise PortBusy(f"API did not start on {bind}:{port} within 10 s")
 
 
-def start_ui(host: str, port: int, *, demo: bool, max_upload_mb: float, token: str | None = None, data_roots=(),
-             production_dir: str | None = None, inbox=None, api_port: int | None = None, display_points: int | None = None):
+def start_ui(
+    host: str,
+    port: int,
+    *,
+    demo: bool,
+    max_upload_mb: float,
+    token: str | None = None,
+    data_roots=(),
+    production_dir: str | None = None,
+    inbox=None,
+    api_port: int | None = None,
+    display_points: int | None = None,
+):
     """The viser UI; with a token every page and websocket request must carry it (see scanqc.app.ui.gate);
     with an upload inbox (:mod:`scanqc.app.uploads`) and the API's port the page uploads over HTTP."""
     import viser
@@ -57,8 +68,15 @@ def start_ui(host: str, port: int, *, demo: bool, max_upload_mb: float, token: s
     if server.get_port() != port:  # viser took another port: refuse, as the user asked for this one
         server.stop()
         raise PortBusy(f"UI port {port} on {host} is not free")
-    ui = UiApp(server, demo=demo, max_upload_mb=max_upload_mb, data_roots=data_roots, production_dir=production_dir,
-               uploads=None if inbox is None else (inbox, api_port), display_points=display_points)
+    ui = UiApp(
+        server,
+        demo=demo,
+        max_upload_mb=max_upload_mb,
+        data_roots=data_roots,
+        production_dir=production_dir,
+        uploads=None if inbox is None else (inbox, api_port),
+        display_points=display_points,
+    )
     return server, ui
 
 

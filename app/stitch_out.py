@@ -39,10 +39,16 @@ def _write(result, out: Path, tmp: Path, *, inputs, config) -> dict:
         save_mesh(tmp / "fused.ply", result.mesh)
         files["mesh"] = str(out / "fused.ply")
     summary = result.to_dict()
-    summary.update({
-        "mesh": files.get("mesh"), "mesh_info": summary.get("mesh"), "files": files, "inputs": list(inputs), "config": jsonable(config.to_dict()),
-        "version": __version__,
-    })
+    summary.update(
+        {
+            "mesh": files.get("mesh"),
+            "mesh_info": summary.get("mesh"),
+            "files": files,
+            "inputs": list(inputs),
+            "config": jsonable(config.to_dict()),
+            "version": __version__,
+        }
+    )
     files["summary"] = str(out / "summary.json")
     (tmp / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False) + "\n")
     return summary

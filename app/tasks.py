@@ -4,9 +4,9 @@ to the library's result and the JSON summary (the CLI's ``--json`` object, the A
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Callable, Optional
 
 from scanqc.app.requests import AlignRequest, InspectRequest, StitchRequest
 
@@ -17,7 +17,7 @@ def _quiet(stage: str, fraction: float, message: str) -> None:
     pass
 
 
-def load_scan(path, *, name: Optional[str] = None):
+def load_scan(path, *, name: str | None = None):
     """A scan for inspection: a cloud, or a mesh's vertices (a scan delivered as a mesh)."""
     from scanqc.registration import Mesh, PointCloud, load
 
@@ -25,19 +25,21 @@ def load_scan(path, *, name: Optional[str] = None):
     return PointCloud(g.vertices, None, None, name or str(path)) if isinstance(g, Mesh) else g
 
 
-def align_files(req: AlignRequest, source, target, *, save_aligned: Optional[Path] = None,
-                on_progress: Progress = _quiet) -> tuple[object, dict]:
+def align_files(
+    req: AlignRequest, source, target, *, save_aligned: Path | None = None, on_progress: Progress = _quiet
+) -> tuple[object, dict]:
     """Register SOURCE onto TARGET; writes the moved source to ``save_aligned`` only when trusted."""
-    from scanqc.registration import __version__, align, load
-
     from scanqc.app.outputs import writable_file
+    from scanqc.registration import __version__, align, load
 
     if save_aligned is not None:
         writable_file(save_aligned, what="--save-aligned")
     src, tgt = load(source), load(target)
     result = align(src, tgt, config=req.to_config(), seed=req.seed, T_init=req.T_init(), on_progress=on_progress)
     out = result.to_dict()
-    out.update({"source": str(source), "target": str(target), "config": req.to_config().to_dict(), "version": __version__})
+    out.update(
+        {"source": str(source), "target": str(target), "config": req.to_config().to_dict(), "version": __version__}
+    )
     if save_aligned is not None and result.ok:
         out["aligned"] = _save_aligned(src, result.T_target_source, save_aligned)
     return result, out
@@ -54,15 +56,23 @@ def _save_aligned(src, T, path: Path) -> str:
     return str(path)
 
 
-def inspect_files(req: InspectRequest, scan, cad, *, out: Optional[Path] = None, scan_name: Optional[str] = None,
-                  cad_name: Optional[str] = None, callouts=None, on_progress: Progress = _quiet,
-                  cad_mesh=None) -> tuple[object, dict]:
+def inspect_files(
+    req: InspectRequest,
+    scan,
+    cad,
+    *,
+    out: Path | None = None,
+    scan_name: str | None = None,
+    cad_name: str | None = None,
+    callouts=None,
+    on_progress: Progress = _quiet,
+    cad_mesh=None,
+) -> tuple[object, dict]:
     """Inspect SCAN against CAD; with ``out`` every report file is written there."""
+    from scanqc.app.outputs import display_name, writable_dir
     from scanqc.registration import load_mesh
     from scanqc.registration.inspection.deviation import Surface
     from scanqc.registration.inspection.pipeline import inspect
-
-    from scanqc.app.outputs import display_name, writable_dir
 
     if out is not None:
         writable_dir(out, create=False)
@@ -75,11 +85,27 @@ def inspect_files(req: InspectRequest, scan, cad, *, out: Optional[Path] = None,
         mesh, repair = repaired_cad(mesh, req, on_progress)
         surface = Surface(mesh)
         cloud = cloud.result()
-    result = inspect(cloud, mesh, config=req.to_config(), T_init=req.T_init(), seed=req.seed, on_progress=on_progress,
-                     surface=surface, overwrite_scan=True)  # (the cloud read here: moved in place, no second copy)
-    return result, report_inspection(result, req, mesh, out=out, scan_name=display_name(scan_name or scan),
-                                     cad_name=display_name(cad_name or cad), callouts=callouts, on_progress=on_progress,
-                                     cad_repair=repair)
+    result = inspect(
+        cloud,
+        mesh,
+        config=req.to_config(),
+        T_init=req.T_init(),
+        seed=req.seed,
+        on_progress=on_progress,
+        surface=surface,
+        overwrite_scan=True,
+    )  # (the cloud read here: moved in place, no second copy)
+    return result, report_inspection(
+        result,
+        req,
+        mesh,
+        out=out,
+        scan_name=display_name(scan_name or scan),
+        cad_name=display_name(cad_name or cad),
+        callouts=callouts,
+        on_progress=on_progress,
+        cad_repair=repair,
+    )
 
 
 def repaired_cad(mesh, req: InspectRequest, on_progress: Progress = _quiet):
@@ -96,8 +122,18 @@ def repaired_cad(mesh, req: InspectRequest, on_progress: Progress = _quiet):
     return fixed, rep.summary
 
 
-def report_inspection(result, req: InspectRequest, mesh, *, out, scan_name: str, cad_name: str, callouts=None,
-                      on_progress: Progress = _quiet, cad_repair: Optional[str] = None) -> dict:
+def report_inspection(
+    result,
+    req: InspectRequest,
+    mesh,
+    *,
+    out,
+    scan_name: str,
+    cad_name: str,
+    callouts=None,
+    on_progress: Progress = _quiet,
+    cad_repair: str | None = None,
+) -> dict:
     """The inspection's summary, and its report files when ``out`` is given (``cad_repair``: what
     --repair-cad did, said in the report)."""
     fields = {**req.report_fields(), **({"cad_repair": cad_repair} if cad_repair else {})}
@@ -109,17 +145,27 @@ def report_inspection(result, req: InspectRequest, mesh, *, out, scan_name: str,
         from scanqc.app.report import write_all
 
         on_progress("report", 0.97, f"writing reports to {out}")
-        summ = write_all(result, Path(out), scan_path=scan_name, cad_path=cad_name, cad_mesh=mesh, callouts=callouts,
-                         color_range=req.range, fields=fields, csv=req.csv)
+        summ = write_all(
+            result,
+            Path(out),
+            scan_path=scan_name,
+            cad_path=cad_name,
+            cad_mesh=mesh,
+            callouts=callouts,
+            color_range=req.range,
+            fields=fields,
+            csv=req.csv,
+        )
     return summ
 
 
-def stitch_paths(req: StitchRequest, paths, out: Path, *, names=None, on_progress: Progress = _quiet) -> tuple[object, dict]:
+def stitch_paths(
+    req: StitchRequest, paths, out: Path, *, names=None, on_progress: Progress = _quiet
+) -> tuple[object, dict]:
     """Stitch the files and write poses.json, merged.ply, fused.ply and summary.json into ``out``."""
-    from scanqc.registration import stitch_files
-
     from scanqc.app.outputs import display_name, writable_dir
     from scanqc.app.stitch_out import write_stitch
+    from scanqc.registration import stitch_files
 
     writable_dir(out, create=False)
     config = req.to_config()
@@ -139,10 +185,9 @@ def rgbd_folder(req, folder: Path, out: Path, *, intrinsics: Path | None = None,
 
     import numpy as np
 
+    from scanqc.app.outputs import writable_dir
     from scanqc.registration import save_mesh
     from scanqc.registration.rgbd.reconstruct import find_sequence, read_intrinsics, reconstruct, write_trajectory_log
-
-    from scanqc.app.outputs import writable_dir
 
     writable_dir(out, create=False)
     K = read_intrinsics(intrinsics) if intrinsics is not None else None
@@ -155,8 +200,14 @@ def rgbd_folder(req, folder: Path, out: Path, *, intrinsics: Path | None = None,
     if result.mesh is not None:
         save_mesh(Path(out) / "fused.ply", result.mesh)
         files["mesh"] = "fused.ply"
-    summ = {**result.to_dict(), "layout": seq.layout, "frames": [f.depth.name for f in seq.frames],
-            "intrinsics": np.asarray(seq.K).tolist(), "depth_scale": seq.depth_scale, "files": files,
-            "reason": result.reason}
+    summ = {
+        **result.to_dict(),
+        "layout": seq.layout,
+        "frames": [f.depth.name for f in seq.frames],
+        "intrinsics": np.asarray(seq.K).tolist(),
+        "depth_scale": seq.depth_scale,
+        "files": files,
+        "reason": result.reason,
+    }
     (Path(out) / "summary.json").write_text(json.dumps(summ, indent=1))
     return result, summ

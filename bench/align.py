@@ -26,11 +26,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.cases import bunny_cases, lidar_cases, negative_cases, threedmatch_cases  # noqa: E402
-from bench.reference import open3d_reference  # noqa: E402
-from scanqc.registration import AlignConfig, align  # noqa: E402
-from scanqc.registration.config import GLOBALS, METHODS  # noqa: E402
-from scanqc.registration.transforms import pose_error  # noqa: E402
+from bench.cases import bunny_cases, lidar_cases, negative_cases, threedmatch_cases
+from bench.reference import open3d_reference
+from scanqc.registration import AlignConfig, align
+from scanqc.registration.config import GLOBALS, METHODS
+from scanqc.registration.transforms import pose_error
 
 FAMILIES = {"bunny": bunny_cases, "lidar": lidar_cases, "3dmatch": threedmatch_cases, "negative": negative_cases}
 
@@ -41,7 +41,7 @@ def run_case(c, config: AlignConfig, reference: str, repeat: int, first: str) ->
     t_ours = t_ref = float("inf")
     r = T_ref = None
     for k in range(max(1, repeat)):
-        for side in (("ours", "ref") if (k % 2 == 0) == (first == "ours") else ("ref", "ours")):
+        for side in ("ours", "ref") if (k % 2 == 0) == (first == "ours") else ("ref", "ours"):
             if side == "ours":
                 t0 = time.perf_counter()
                 out = align(c.source, c.target, seed=0, config=config)
@@ -59,10 +59,21 @@ def run_case(c, config: AlignConfig, reference: str, repeat: int, first: str) ->
         within = lambda e: e[0] < c.rot_tol_deg and e[1] < c.trans_tol  # noqa: E731
         ours_ok, ref_ok = r.status == "ok" and within(e_ours), within(e_ref)
     return {
-        "case": c.label, "family": c.family, "ours_status": r.status, "ours_success": ours_ok,
-        "ours_rot_deg": e_ours[0], "ours_trans": e_ours[1], "ours_s": t_ours,
-        "ref_success": ref_ok, "ref_rot_deg": e_ref[0], "ref_trans": e_ref[1], "ref_s": t_ref,
-        "confident_wrong": c.T_gt is not None and r.status == "ok" and not ours_ok or (c.T_gt is None and r.status == "ok"),
+        "case": c.label,
+        "family": c.family,
+        "ours_status": r.status,
+        "ours_success": ours_ok,
+        "ours_rot_deg": e_ours[0],
+        "ours_trans": e_ours[1],
+        "ours_s": t_ours,
+        "ref_success": ref_ok,
+        "ref_rot_deg": e_ref[0],
+        "ref_trans": e_ref[1],
+        "ref_s": t_ref,
+        "confident_wrong": c.T_gt is not None
+        and r.status == "ok"
+        and not ours_ok
+        or (c.T_gt is None and r.status == "ok"),
         "reason": r.reason,
     }
 
@@ -72,25 +83,45 @@ def main() -> int:
     ap.add_argument("--trials", type=int, default=3, help="random initial poses per case")
     ap.add_argument("--families", default="bunny,lidar,3dmatch,negative")
     ap.add_argument("--json", type=Path, help="write per-case rows here")
-    ap.add_argument("--global", dest="global_method", default="ransac", choices=GLOBALS,
-                    help="ScanQC's global stage (the reference is always Open3D's FPFH + RANSAC)")
+    ap.add_argument(
+        "--global",
+        dest="global_method",
+        default="ransac",
+        choices=GLOBALS,
+        help="ScanQC's global stage (the reference is always Open3D's FPFH + RANSAC)",
+    )
     ap.add_argument("--method", default="point_to_plane", choices=METHODS, help="ScanQC's ICP objective")
-    ap.add_argument("--reference", default="ransac", choices=("ransac", "fgr"),
-                    help="Open3D's pipeline: FPFH + RANSAC (default) or FPFH + FGR, then ICP")
-    ap.add_argument("--repeat", type=int, default=1, help="runs per case and side, alternating; each side's fastest counts")
+    ap.add_argument(
+        "--reference",
+        default="ransac",
+        choices=("ransac", "fgr"),
+        help="Open3D's pipeline: FPFH + RANSAC (default) or FPFH + FGR, then ICP",
+    )
+    ap.add_argument(
+        "--repeat", type=int, default=1, help="runs per case and side, alternating; each side's fastest counts"
+    )
     args = ap.parse_args()
     config = AlignConfig(global_method=args.global_method, method=args.method)
 
     rows = []
-    align(*[c for c in (lambda c: (c.source[:5000], c.target[:5000]))(bunny_cases(1, sources=("bun045",), variants=("clean",))[0])])  # warm-up imports
+    align(
+        *[
+            c
+            for c in (lambda c: (c.source[:5000], c.target[:5000]))(
+                bunny_cases(1, sources=("bun045",), variants=("clean",))[0]
+            )
+        ]
+    )  # warm-up imports
     for fam in args.families.split(","):
         for k, c in enumerate(FAMILIES[fam](args.trials if fam != "negative" else max(1, args.trials))):
             row = run_case(c, config, args.reference, args.repeat, first="ours" if k % 2 == 0 else "ref")
             rows.append(row)
             print(
-                f"{c.label:42s} ours {row['ours_status']:6s} {'OK ' if row['ours_success'] else 'BAD'} {row['ours_rot_deg']:7.3f} deg "
+                f"{c.label:42s} ours {row['ours_status']:6s} {'OK ' if row['ours_success'] else 'BAD'} "
+                f"{row['ours_rot_deg']:7.3f} deg "
                 f"{row['ours_trans']:9.5f} {row['ours_s']:6.2f}s | ref "
-                f"{'OK ' if row['ref_success'] else ('-- ' if row['ref_success'] is None else 'BAD')} {row['ref_rot_deg']:7.3f} deg "
+                f"{'OK ' if row['ref_success'] else ('-- ' if row['ref_success'] is None else 'BAD')} "
+                f"{row['ref_rot_deg']:7.3f} deg "
                 f"{row['ref_trans']:9.5f} {row['ref_s']:6.2f}s",
                 flush=True,
             )
@@ -99,7 +130,10 @@ def main() -> int:
     for row in rows:
         by[row["family"]].append(row)
     tot_o = tot_r = 0.0
-    print(f"{'family':10s} {'cases':>5s} {'ours ok':>8s} {'ref ok':>7s} {'conf.wrong':>10s} {'ours s':>8s} {'ref s':>8s} {'ratio':>6s}")
+    print(
+        f"{'family':10s} {'cases':>5s} {'ours ok':>8s} {'ref ok':>7s} {'conf.wrong':>10s} {'ours s':>8s} "
+        f"{'ref s':>8s} {'ratio':>6s}"
+    )
     for fam, rs in by.items():
         so, sr = sum(r["ours_s"] for r in rs), sum(r["ref_s"] for r in rs)
         tot_o, tot_r = tot_o + so, tot_r + sr

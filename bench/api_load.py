@@ -36,8 +36,9 @@ def main() -> None:
         port = s.getsockname()[1]
     data = tempfile.mkdtemp(prefix="scanqc-load-")
     exe = Path(sys.executable).with_name("scanqc")
-    server = subprocess.Popen([str(exe), "api", "--port", str(port), "--data-dir", data], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.STDOUT)
+    server = subprocess.Popen(
+        [str(exe), "api", "--port", str(port), "--data-dir", data], stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT
+    )
     base = f"http://127.0.0.1:{port}"
     for _ in range(200):
         try:
@@ -58,8 +59,11 @@ def main() -> None:
                 job_id, t0 = None, time.perf_counter()
                 while job_id is None and time.time() < end:
                     ts = time.perf_counter()
-                    r = c.post("/api/inspections", files={"scan": ("scan.ply", scan), "cad": ("part.stl", cad)},
-                               data={"tolerance": "0.004"})
+                    r = c.post(
+                        "/api/inspections",
+                        files={"scan": ("scan.ply", scan), "cad": ("part.stl", cad)},
+                        data={"tolerance": "0.004"},
+                    )
                     with lock:
                         submit_ms.append(1000 * (time.perf_counter() - ts))
                     if r.status_code == 202:
@@ -96,14 +100,22 @@ def main() -> None:
     statuses = [v[0] for v in finished.values()]
     listed_ids = {j["id"] for j in listed["items"]}
     lost = [j for j in accepted if j not in finished or j not in listed_ids]
-    print(f"clients {a.clients}, jobs asked {a.clients * a.jobs_per_client}, accepted {len(accepted)}, "
-          f"429 answers {len(refused)} (then retried), finished {len(finished)} "
-          f"({statuses.count('done')} done, {statuses.count('failed')} failed), lost {len(lost)}, poll errors {len(poll_errors)}")
+    print(
+        f"clients {a.clients}, jobs asked {a.clients * a.jobs_per_client}, accepted {len(accepted)}, "
+        f"429 answers {len(refused)} (then retried), finished {len(finished)} "
+        f"({statuses.count('done')} done, {statuses.count('failed')} failed), lost {len(lost)}, poll errors "
+        f"{len(poll_errors)}"
+    )
     if len(lat):
         p50, p90, p99 = np.percentile(lat, [50, 90, 99])
-        print(f"wall {wall:.1f} s, throughput {len(finished) / wall * 60:.1f} inspections/min; submit-to-done latency "
-              f"p50 {p50:.1f} s, p90 {p90:.1f} s, p99 {p99:.1f} s, max {lat.max():.1f} s")
-        print(f"submit request latency p50 {np.percentile(submit_ms, 50):.0f} ms, p99 {np.percentile(submit_ms, 99):.0f} ms")
+        print(
+            f"wall {wall:.1f} s, throughput {len(finished) / wall * 60:.1f} inspections/min; submit-to-done latency "
+            f"p50 {p50:.1f} s, p90 {p90:.1f} s, p99 {p99:.1f} s, max {lat.max():.1f} s"
+        )
+        print(
+            f"submit request latency p50 {np.percentile(submit_ms, 50):.0f} ms, p99 "
+            f"{np.percentile(submit_ms, 99):.0f} ms"
+        )
     if lost:
         raise SystemExit(f"lost jobs: {lost}")
 

@@ -45,7 +45,7 @@ def local(n: int) -> dict:
     t0 = time.perf_counter()
     lat, own = [], []
     for job in jobs(n):
-        s = time.perf_counter()
+        time.perf_counter()
         row, dt = timed_part(job)
         assert row["status"] == "ok", row
         own.append(dt)
@@ -57,8 +57,13 @@ def on_ray(n: int) -> dict:
     import ray
 
     t0 = time.perf_counter()
-    ray.init(num_cpus=2, object_store_memory=100 * 2**20, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}})
+    ray.init(
+        num_cpus=2,
+        object_store_memory=100 * 2**20,
+        include_dashboard=False,
+        log_to_driver=False,
+        runtime_env={"env_vars": {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}},
+    )
     startup = time.perf_counter() - t0
     task = ray.remote(num_cpus=1, max_retries=3)(timed_part)
     t1 = time.perf_counter()
@@ -80,20 +85,30 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--parts", type=int, default=40)
     args = ap.parse_args()
-    print("| engine | parts | workers | wall s | parts / min | latency median s | latency max s | mean part s | start-up s |")
+    print(
+        "| engine | parts | workers | wall s | parts / min | latency median s | latency max s | mean part s | "
+        "start-up s |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     res = {}
     for name, fn in (("local", local), ("ray (local cluster)", on_ray)):
         r = res[name] = fn(args.parts)
-        print(f"| {name} | {args.parts} | {r['workers']} | {r['wall']:.1f} | {60 * args.parts / r['wall']:.1f} | "
-              f"{statistics.median(r['latency']):.1f} | {max(r['latency']):.1f} | {statistics.mean(r['own']):.2f} | {r['startup']:.1f} |",
-              flush=True)
+        print(
+            f"| {name} | {args.parts} | {r['workers']} | {r['wall']:.1f} | {60 * args.parts / r['wall']:.1f} | "
+            f"{statistics.median(r['latency']):.1f} | {max(r['latency']):.1f} | {statistics.mean(r['own']):.2f} | "
+            f"{r['startup']:.1f} |",
+            flush=True,
+        )
     r = res["ray (local cluster)"]
     ideal = sum(r["own"]) / max(r["workers"], 1)
-    print(f"\nRay's overhead on one machine: start-up {r['startup']:.1f} s; wall {r['wall']:.1f} s against {ideal:.1f} s of its "
-          f"tasks' own time over {r['workers']} workers ({100 * (r['wall'] / ideal - 1):.0f} % more); a part alone takes "
-          f"{statistics.mean(r['own']):.2f} s in a worker (1 thread) against {statistics.mean(res['local']['own']):.2f} s here "
-          f"(2 threads)")
+    print(
+        f"\nRay's overhead on one machine: start-up {r['startup']:.1f} s; wall {r['wall']:.1f} s against {ideal:.1f} "
+        "s of its "
+        f"tasks' own time over {r['workers']} workers ({100 * (r['wall'] / ideal - 1):.0f} % more); a part alone takes "
+        f"{statistics.mean(r['own']):.2f} s in a worker (1 thread) against {statistics.mean(res['local']['own']):.2f} "
+        "s here "
+        f"(2 threads)"
+    )
     return 0
 
 

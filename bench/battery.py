@@ -30,15 +30,28 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.cases import DATA  # noqa: E402
-from bench.synthetic import add_defects, raycast_scan  # noqa: E402
+from bench.cases import DATA
+from bench.synthetic import add_defects, raycast_scan
 
-PARTS = ("angle_block.STL", "fandisk.obj", "featuretype.STEP", "idler_riser.STL", "plate_holes.STL", "rocker-arm.obj",
-         "nist_pmi/nist_ctc_01_asme1_ap242.stp", "nist_pmi/nist_ctc_02_asme1_ap242.stp",
-         "nist_pmi/nist_ctc_03_asme1_ap242.stp")
+PARTS = (
+    "angle_block.STL",
+    "fandisk.obj",
+    "featuretype.STEP",
+    "idler_riser.STL",
+    "plate_holes.STL",
+    "rocker-arm.obj",
+    "nist_pmi/nist_ctc_01_asme1_ap242.stp",
+    "nist_pmi/nist_ctc_02_asme1_ap242.stp",
+    "nist_pmi/nist_ctc_03_asme1_ap242.stp",
+)
 VIEWS = [(-1, -0.6, -1.2), (1, -0.3, -1.0), (0.2, 1.0, -1.1), (-0.4, 0.2, 1.0)]
-KINDS = {"4views": (VIEWS, 0.02, 0.0), "1view": (VIEWS[:1], 0.02, 0.0), "2views": (VIEWS[:2], 0.02, 0.0),
-         "noisy": (VIEWS, 0.08, 0.0), "strays": (VIEWS, 0.02, 0.03)}
+KINDS = {
+    "4views": (VIEWS, 0.02, 0.0),
+    "1view": (VIEWS[:1], 0.02, 0.0),
+    "2views": (VIEWS[:2], 0.02, 0.0),
+    "noisy": (VIEWS, 0.08, 0.0),
+    "strays": (VIEWS, 0.02, 0.03),
+}
 
 
 def part(name: str):
@@ -55,7 +68,10 @@ def scan(mesh, kind: str, rng) -> np.ndarray:
     u = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0))) / 150.0  # the part's scale: figures are for 150 mm
     probe, _ = raycast_scan(mesh, directions=views, spacing=150 * u / 300)
     P, N = raycast_scan(mesh, directions=views, spacing=150 * u / 300 * np.sqrt(len(probe) / 150_000))
-    defects = [(c, u * rng.uniform(2, 5), u * rng.choice([-1, 1]) * rng.uniform(0.2, 0.5)) for c in P[rng.choice(len(P), 4, replace=False)]]
+    defects = [
+        (c, u * rng.uniform(2, 5), u * rng.choice([-1, 1]) * rng.uniform(0.2, 0.5))
+        for c in P[rng.choice(len(P), 4, replace=False)]
+    ]
     P = add_defects(P, N, defects) + rng.normal(scale=noise * u, size=P.shape)
     if strays:
         lo, hi = P.min(0), P.max(0)
@@ -71,13 +87,17 @@ def outcome(r, M, mesh) -> tuple[str, float, float]:
     tr = float(np.linalg.norm(E[:3, :3] @ c + E[:3, 3] - c))
     right = rot < 0.05 and tr < 1e-3 * float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
     if r.status == "ok":
-        return ("right" if right else "wrong, said doubtful" if r.symmetry.get("still_doubtful") else "CONFIDENTLY WRONG"), rot, tr
+        return (
+            ("right" if right else "wrong, said doubtful" if r.symmetry.get("still_doubtful") else "CONFIDENTLY WRONG"),
+            rot,
+            tr,
+        )
     return ("refused, right anyway" if right else "refused"), rot, tr
 
 
 def main() -> int:
-    from scanqc.registration.inspection.deviation import Tolerance
     from scanqc.registration import InspectConfig, inspect
+    from scanqc.registration.inspection.deviation import Tolerance
     from scanqc.registration.transforms import apply, make_transform, random_rotation
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -95,12 +115,19 @@ def main() -> int:
             for k in range(args.poses):
                 M = make_transform(random_rotation(rng), rng.uniform(-300, 300, 3) * u)
                 t0 = time.perf_counter()
-                r = inspect(apply(M, P), mesh, config=InspectConfig(Tolerance.symmetric(0.1 * u), scan_units=mesh.units or "mm"),
-                            seed=k)
+                r = inspect(
+                    apply(M, P),
+                    mesh,
+                    config=InspectConfig(Tolerance.symmetric(0.1 * u), scan_units=mesh.units or "mm"),
+                    seed=k,
+                )
                 what, rot, tr = outcome(r, M, mesh)
                 counts[what] += 1
-                print(f"{name:38s} {kind:7s} pose {k}: {what:22s} {rot:8.4f} deg {tr:9.4f} at the centre "
-                      f"{time.perf_counter() - t0:5.1f} s  {'' if r.status == 'ok' else r.reason[:110]}", flush=True)
+                print(
+                    f"{name:38s} {kind:7s} pose {k}: {what:22s} {rot:8.4f} deg {tr:9.4f} at the centre "
+                    f"{time.perf_counter() - t0:5.1f} s  {'' if r.status == 'ok' else r.reason[:110]}",
+                    flush=True,
+                )
     print("\n" + ", ".join(f"{v} {k}" for k, v in counts.most_common()))
     return 1 if counts["CONFIDENTLY WRONG"] else 0
 

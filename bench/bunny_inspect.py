@@ -12,11 +12,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.cases import DATA  # noqa: E402
-from scanqc.registration import load_mesh, load_points  # noqa: E402
-from scanqc.registration.inspection.deviation import Tolerance  # noqa: E402
-from scanqc.registration import InspectConfig, inspect  # noqa: E402
-from scanqc.registration.transforms import read_stanford_conf  # noqa: E402
+from bench.cases import DATA
+from scanqc.registration import InspectConfig, inspect, load_mesh, load_points
+from scanqc.registration.inspection.deviation import Tolerance
+from scanqc.registration.transforms import read_stanford_conf
 
 
 def main() -> int:
@@ -24,7 +23,10 @@ def main() -> int:
     zipper = load_mesh(d / "reconstruction" / "bun_zipper.ply")
     poses = read_stanford_conf(str(d / "bun.conf"))
     cfg = InspectConfig(Tolerance.symmetric(0.0005), scan_units="m", cad_units="m")
-    print(f"{'scan':9s} {'status':6s} {'mean ours mm':>12s} {'mean gt mm':>11s} {'diff mm':>8s} {'rms ours':>9s} {'rms gt':>8s} {'time s':>7s}")
+    print(
+        f"{'scan':9s} {'status':6s} {'mean ours mm':>12s} {'mean gt mm':>11s} {'diff mm':>8s} {'rms ours':>9s} "
+        f"{'rms gt':>8s} {'time s':>7s}"
+    )
     worst = 0.0
     for name in sorted(poses):
         scan = load_points(d / name)
@@ -32,8 +34,11 @@ def main() -> int:
         gt = inspect(scan, zipper, config=cfg, T_init=poses[name])
         diff = 1000 * (ours.stats.mean - gt.stats.mean)
         worst = max(worst, abs(diff))
-        print(f"{name[:-4]:9s} {ours.status:6s} {1000 * ours.stats.mean:12.4f} {1000 * gt.stats.mean:11.4f} {diff:8.4f} "
-              f"{1000 * ours.stats.rms:9.4f} {1000 * gt.stats.rms:8.4f} {ours.timings['total_s']:7.2f}", flush=True)
+        print(
+            f"{name[:-4]:9s} {ours.status:6s} {1000 * ours.stats.mean:12.4f} {1000 * gt.stats.mean:11.4f} {diff:8.4f} "
+            f"{1000 * ours.stats.rms:9.4f} {1000 * gt.stats.rms:8.4f} {ours.timings['total_s']:7.2f}",
+            flush=True,
+        )
     print(f"largest |mean difference|: {worst:.4f} mm")
     return 0
 

@@ -52,7 +52,9 @@ def _variant(rng, pts, kind, *, noise, extent):
     raise ValueError(kind)
 
 
-def bunny_cases(trials: int, seed: int = 0, sources=("bun045", "bun315", "bun090", "bun270"), variants=("clean", "noisy", "sparse")):
+def bunny_cases(
+    trials: int, seed: int = 0, sources=("bun045", "bun315", "bun090", "bun270"), variants=("clean", "noisy", "sparse")
+):
     d = DATA / "stanford_bunny"
     poses = read_stanford_conf(str(d / "bun.conf"))
     tgt = load_points(d / "bun000.ply").points
@@ -66,7 +68,18 @@ def bunny_cases(trials: int, seed: int = 0, sources=("bun045", "bun315", "bun090
                 s = _variant(rng, src, kind, noise=0.0003, extent=0.15)
                 t = _variant(rng, tgt, kind, noise=0.0003, extent=0.15)
                 M = _rigid(rng, s, max_shift=0.1)
-                out.append(Case(f"bunny {name}->bun000 {kind} #{k}", "bunny", apply(M, s), t, T_true @ invert(M), 2.0, 0.002, 0.005))
+                out.append(
+                    Case(
+                        f"bunny {name}->bun000 {kind} #{k}",
+                        "bunny",
+                        apply(M, s),
+                        t,
+                        T_true @ invert(M),
+                        2.0,
+                        0.002,
+                        0.005,
+                    )
+                )
     return out
 
 
@@ -83,15 +96,37 @@ def lidar_cases(trials: int, seed: int = 1):
     d = DATA / "registration_pairs" / "lidar_small_gicp"
     src, tgt = load_points(d / "source.ply").points, load_points(d / "target.ply").points
     T_true = np.loadtxt(d / "T_target_source.txt").reshape(4, 4)
-    return _moved_pair("lidar small_gicp", "lidar", src, tgt, T_true, trials, seed, max_shift=5.0, rot_tol=0.5,
-                       trans_tol=0.10, ref_voxel=1.0)
+    return _moved_pair(
+        "lidar small_gicp",
+        "lidar",
+        src,
+        tgt,
+        T_true,
+        trials,
+        seed,
+        max_shift=5.0,
+        rot_tol=0.5,
+        trans_tol=0.10,
+        ref_voxel=1.0,
+    )
 
 
 def threedmatch_cases(trials: int, seed: int = 2):
     d = DATA / "registration_pairs" / "3dmatch_geotransformer"
     src, tgt, T_true = np.load(d / "src.npy"), np.load(d / "ref.npy"), np.load(d / "gt.npy")
-    return _moved_pair("3dmatch", "3dmatch", src, tgt, T_true, trials, seed, max_shift=1.0, rot_tol=15.0,
-                       trans_tol=0.30, ref_voxel=0.08)
+    return _moved_pair(
+        "3dmatch",
+        "3dmatch",
+        src,
+        tgt,
+        T_true,
+        trials,
+        seed,
+        max_shift=1.0,
+        rot_tol=15.0,
+        trans_tol=0.30,
+        ref_voxel=0.08,
+    )
 
 
 def negative_cases(trials: int, seed: int = 3):

@@ -27,9 +27,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.cases import DATA  # noqa: E402
-from scanqc.registration import Mesh, load_mesh  # noqa: E402
-from scanqc.registration.inspection.deviation import Surface  # noqa: E402
+from bench.cases import DATA
+from scanqc.registration import Mesh, load_mesh
+from scanqc.registration.inspection.deviation import Surface
 
 
 def make_scan(cad: Mesh, n: int, seed: int = 0) -> np.ndarray:
@@ -42,7 +42,10 @@ def make_scan(cad: Mesh, n: int, seed: int = 0) -> np.ndarray:
     probe, _ = raycast_scan(cad, directions=dirs, spacing=1.0)
     P, N = raycast_scan(cad, directions=dirs, spacing=float(np.sqrt(len(probe) / n)))
     P, N = P[:n], N[:n]
-    defects = [(c, rng.uniform(2, 5), rng.choice([-1, 1]) * rng.uniform(0.2, 0.5)) for c in P[rng.choice(len(P), 6, replace=False)]]
+    defects = [
+        (c, rng.uniform(2, 5), rng.choice([-1, 1]) * rng.uniform(0.2, 0.5))
+        for c in P[rng.choice(len(P), 6, replace=False)]
+    ]
     return add_defects(P, N, defects) + rng.normal(scale=0.02, size=P.shape)
 
 
@@ -58,8 +61,29 @@ def cloudcompare(scan: np.ndarray, cad: Mesh, work: Path) -> tuple[np.ndarray, f
     env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
     t0 = time.perf_counter()
     p = subprocess.run(
-        [exe, "-SILENT", "-AUTO_SAVE", "OFF", "-C_EXPORT_FMT", "ASC", "-PREC", "8", "-SEP", "SPACE", "-O", "scan.xyz",
-         "-O", "cad.stl", "-C2M_DIST", "-SAVE_CLOUDS"], cwd=work, env=env, capture_output=True, text=True, timeout=1800,
+        [
+            exe,
+            "-SILENT",
+            "-AUTO_SAVE",
+            "OFF",
+            "-C_EXPORT_FMT",
+            "ASC",
+            "-PREC",
+            "8",
+            "-SEP",
+            "SPACE",
+            "-O",
+            "scan.xyz",
+            "-O",
+            "cad.stl",
+            "-C2M_DIST",
+            "-SAVE_CLOUDS",
+        ],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=1800,
     )
     wall = time.perf_counter() - t0
     log = p.stdout + p.stderr
@@ -82,7 +106,10 @@ def main() -> int:
     scale = 100.0 / float(np.ptp(raw.vertices[:, 2])) if args.cad == "rocker-arm" else 1.0
     cad = Mesh(raw.vertices * scale, raw.faces, src.name)
     scan = make_scan(cad, args.points)
-    print(f"CAD {src.name}: {len(cad.faces)} triangles, {np.ptp(cad.vertices, axis=0).round(1)} mm; scan {len(scan)} points")
+    print(
+        f"CAD {src.name}: {len(cad.faces)} triangles, {np.ptp(cad.vertices, axis=0).round(1)} mm; scan {len(scan)} "
+        "points"
+    )
 
     runs = []
     for _ in range(args.repeat):
@@ -101,14 +128,22 @@ def main() -> int:
     cc_s, cc_wall = min(cc_runs)
     best = min(runs)
     diff = np.abs(ours - cc)
-    print(f"ours:         {best[0]:.3f} s  (build {best[1]:.3f} s + query {best[2]:.3f} s; runs: "
-          + ", ".join(f"{r[0]:.3f}" for r in runs) + ")")
-    print(f"CloudCompare: {cc_s:.3f} s  (its C2M timing lines; whole process incl. file I/O {cc_wall:.2f} s; runs: "
-          + ", ".join(f"{r[0]:.3f}" for r in cc_runs) + ")")
+    print(
+        f"ours:         {best[0]:.3f} s  (build {best[1]:.3f} s + query {best[2]:.3f} s; runs: "
+        + ", ".join(f"{r[0]:.3f}" for r in runs)
+        + ")"
+    )
+    print(
+        f"CloudCompare: {cc_s:.3f} s  (its C2M timing lines; whole process incl. file I/O {cc_wall:.2f} s; runs: "
+        + ", ".join(f"{r[0]:.3f}" for r in cc_runs)
+        + ")"
+    )
     print(f"ratio ours / CloudCompare: {best[0] / cc_s:.2f}")
-    print(f"|ours - CloudCompare|: median {np.median(diff):.2e} mm, p95 {np.percentile(diff, 95):.2e} mm, "
-          f"max {diff.max():.2e} mm; sign agreement {100 * np.mean(np.sign(ours) == np.sign(cc)):.3f}% "
-          f"(|d| > 0.01 mm: {100 * np.mean((np.sign(ours) == np.sign(cc))[np.abs(cc) > 0.01]):.3f}%)")
+    print(
+        f"|ours - CloudCompare|: median {np.median(diff):.2e} mm, p95 {np.percentile(diff, 95):.2e} mm, "
+        f"max {diff.max():.2e} mm; sign agreement {100 * np.mean(np.sign(ours) == np.sign(cc)):.3f}% "
+        f"(|d| > 0.01 mm: {100 * np.mean((np.sign(ours) == np.sign(cc))[np.abs(cc) > 0.01]):.3f}%)"
+    )
     print(f"mean ours {ours.mean():+.5f}  CloudCompare {cc.mean():+.5f}; std {ours.std():.5f} / {cc.std():.5f}")
     return 0
 

@@ -40,8 +40,16 @@ from scanqc.registration.transforms import exp_se3, invert, make_transform, rota
 
 OURS = ("point_to_plane", "colored", "gicp", "ndt")
 OURS_GLOBAL = ("ransac", "fgr")
-REFS = ("o3d point_to_plane", "o3d colored", "o3d gicp", "o3d fgr", "small_gicp GICP", "small_gicp VGICP",
-        "probreg FilterReg", "kiss-icp")
+REFS = (
+    "o3d point_to_plane",
+    "o3d colored",
+    "o3d gicp",
+    "o3d fgr",
+    "small_gicp GICP",
+    "small_gicp VGICP",
+    "probreg FilterReg",
+    "kiss-icp",
+)
 GLOBAL = {f"ScanQC {g}" for g in OURS_GLOBAL} | {"o3d fgr"}
 
 
@@ -55,15 +63,19 @@ class Family:
 
 
 def rgbd_family() -> Family:
+    from scanqc.registration.io.rgbd import intrinsics, read_frame
+    from scanqc.registration.rgbd.reconstruct import find_sequence
     from tests.test_family import TUM, tum_pose
     from tests.test_rgbd import REDWOOD, read_log
 
-    from scanqc.registration.io.rgbd import intrinsics, read_frame
-    from scanqc.registration.rgbd.reconstruct import find_sequence
-
     K = intrinsics(517.3, 516.5, 318.6, 255.3)
-    tum = {k: (read_frame(TUM / f"{k}_rgb.png", TUM / f"{k}_depth.png", K, depth_scale=5000.0, stride=2),
-               tum_pose(TUM / f"{k}_pose.txt")) for k in "ABC"}
+    tum = {
+        k: (
+            read_frame(TUM / f"{k}_rgb.png", TUM / f"{k}_depth.png", K, depth_scale=5000.0, stride=2),
+            tum_pose(TUM / f"{k}_pose.txt"),
+        )
+        for k in "ABC"
+    }
     out = [(f"TUM {a}->{b}", tum[a][0], tum[b][0], invert(tum[b][1]) @ tum[a][1]) for a, b in ("BC", "AB", "AC")]
     seq = find_sequence(REDWOOD)
     fr = [read_frame(f.color, f.depth, seq.K, depth_scale=seq.depth_scale, stride=2) for f in seq.frames]
@@ -78,7 +90,9 @@ def lidar_family() -> Family:
 
     d = DATA / "registration_pairs" / "lidar_small_gicp"
     G = np.loadtxt(d / "T_target_source.txt").reshape(4, 4)
-    return Family("lidar", 1.0, 0.5, 0.10, [("LiDAR small_gicp", load_points(d / "source.ply"), load_points(d / "target.ply"), G)])
+    return Family(
+        "lidar", 1.0, 0.5, 0.10, [("LiDAR small_gicp", load_points(d / "source.ply"), load_points(d / "target.ply"), G)]
+    )
 
 
 def _o3d(cloud, voxel):
@@ -99,16 +113,25 @@ def reference(name: str, src, tgt, T0, V: float, *, iterations: int = 30, stop: 
     if name.startswith("small_gicp"):
         import small_gicp
 
-        res = small_gicp.align(np.ascontiguousarray(tgt.points), np.ascontiguousarray(src.points), init_T_target_source=T0,
-                               registration_type=name.split()[1], downsampling_resolution=V / 2,
-                               max_correspondence_distance=2.5 * V, max_iterations=iterations, num_threads=2, voxel_resolution=2 * V)
+        res = small_gicp.align(
+            np.ascontiguousarray(tgt.points),
+            np.ascontiguousarray(src.points),
+            init_T_target_source=T0,
+            registration_type=name.split()[1],
+            downsampling_resolution=V / 2,
+            max_correspondence_distance=2.5 * V,
+            max_iterations=iterations,
+            num_threads=2,
+            voxel_resolution=2 * V,
+        )
         return np.asarray(res.T_target_source)
     if name == "probreg FilterReg":
         from probreg import filterreg
 
         s = _down(src, V / 2) @ T0[:3, :3].T + T0[:3, 3]
-        tf = filterreg.registration_filterreg(s, _down(tgt, V / 2), sigma2=None, update_sigma2=True, maxiter=iterations,
-                                             tol=1e-6 if stop else 0.0).transformation  # its README's recipe
+        tf = filterreg.registration_filterreg(
+            s, _down(tgt, V / 2), sigma2=None, update_sigma2=True, maxiter=iterations, tol=1e-6 if stop else 0.0
+        ).transformation  # its README's recipe
         return make_transform(tf.rot, tf.t) @ T0
     if name == "kiss-icp":
         return _kiss(src, tgt, T0, V, iterations)
@@ -139,15 +162,25 @@ def _open3d(name, src, tgt, T0, V, iterations, stop):
     s, t = _o3d(src, V / 2), _o3d(tgt, V / 2)
     if name == "o3d fgr":  # its tutorial's pipeline: FPFH at the voxel, FGR, point-to-plane ICP
         sv, tv = _o3d(src, V), _o3d(tgt, V)
-        fs, ft = (R.compute_fpfh_feature(p, o3d().geometry.KDTreeSearchParamHybrid(radius=5 * V, max_nn=100)) for p in (sv, tv))
+        fs, ft = (
+            R.compute_fpfh_feature(p, o3d().geometry.KDTreeSearchParamHybrid(radius=5 * V, max_nn=100))
+            for p in (sv, tv)
+        )
         T0 = R.registration_fgr_based_on_feature_matching(
-            sv, tv, fs, ft, R.FastGlobalRegistrationOption(maximum_correspondence_distance=0.5 * V)).transformation
+            sv, tv, fs, ft, R.FastGlobalRegistrationOption(maximum_correspondence_distance=0.5 * V)
+        ).transformation
         name = "o3d point_to_plane"
     crit = R.ICPConvergenceCriteria(1e-6 if stop else 0.0, 1e-6 if stop else 0.0, iterations)
-    est = {"o3d point_to_plane": R.TransformationEstimationPointToPlane(), "o3d gicp": R.TransformationEstimationForGeneralizedICP(),
-           "o3d colored": R.TransformationEstimationForColoredICP()}[name]
-    fn = R.registration_colored_icp if "colored" in name else (
-        R.registration_generalized_icp if "gicp" in name else R.registration_icp)
+    est = {
+        "o3d point_to_plane": R.TransformationEstimationPointToPlane(),
+        "o3d gicp": R.TransformationEstimationForGeneralizedICP(),
+        "o3d colored": R.TransformationEstimationForColoredICP(),
+    }[name]
+    fn = (
+        R.registration_colored_icp
+        if "colored" in name
+        else (R.registration_generalized_icp if "gicp" in name else R.registration_icp)
+    )
     return np.asarray(fn(s, t, 2.5 * V, T0, est, crit).transformation)
 
 
@@ -155,14 +188,21 @@ def ours(method: str, src, tgt, T0):
     if method.startswith("ScanQC "):  # a global start: the initial pose is not used
         r = align(src, tgt, config=AlignConfig(global_method=method.split()[1]))
     else:
-        r = align(src, tgt, config=AlignConfig(method=method, kernel="none" if method in ("point_to_plane", "colored") else "tukey"),
-                  T_init=T0)
+        r = align(
+            src,
+            tgt,
+            config=AlignConfig(method=method, kernel="none" if method in ("point_to_plane", "colored") else "tukey"),
+            T_init=T0,
+        )
     return r.T_target_source if r.ok else None
 
 
 def run(method: str, src, tgt, T0, V):
-    return ours(method, src, tgt, T0) if method in OURS or method in GLOBAL and method.startswith("ScanQC") else (
-        reference(method, src, tgt, T0, V))
+    return (
+        ours(method, src, tgt, T0)
+        if method in OURS or method in GLOBAL and method.startswith("ScanQC")
+        else (reference(method, src, tgt, T0, V))
+    )
 
 
 def error(T, G, at):
@@ -185,8 +225,9 @@ def per_iteration(method: str, src, tgt, V) -> float:
         sl, tl = ps.level(lv.voxel), pt.level(lv.voxel)
         _ = tl.normals, (tl.color_gradients if method == "colored" else None)
         t0 = time.perf_counter()
-        res = refine_levels([sl], [tl], (lv,), T_init=np.eye(4), method=method, kernel="none",
-                            convergence=Convergence(0, 0, 0, 0))
+        res = refine_levels(
+            [sl], [tl], (lv,), T_init=np.eye(4), method=method, kernel="none", convergence=Convergence(0, 0, 0, 0)
+        )
         return (time.perf_counter() - t0) / max(res.levels[0].iterations, 1)
     t0 = time.perf_counter()
     reference(method, src, tgt, np.eye(4), V, iterations=10, stop=False)
@@ -203,7 +244,9 @@ def basin(method: str, fam: Family, angles) -> float:
             axis = np.random.default_rng(seed).normal(size=3)
             axis /= np.linalg.norm(axis)
             R = exp_se3(np.r_[np.radians(a) * axis, 0, 0, 0])[:3, :3]
-            T0 = G @ make_transform(None, c) @ make_transform(R, None) @ make_transform(None, -c)  # the true pose, turned by a
+            T0 = (
+                G @ make_transform(None, c) @ make_transform(R, None) @ make_transform(None, -c)
+            )  # the true pose, turned by a
             rot, tr = error(run(method, src, tgt, T0, fam.voxel), G, c)
             ok &= rot < 2 * fam.rot_tol and tr < 2 * fam.trans_tol
         if not ok:
@@ -213,7 +256,12 @@ def basin(method: str, fam: Family, angles) -> float:
 
 
 def available(method: str) -> bool:
-    mod = {"probreg FilterReg": "probreg", "kiss-icp": "kiss_icp", "small_gicp GICP": "small_gicp", "small_gicp VGICP": "small_gicp"}
+    mod = {
+        "probreg FilterReg": "probreg",
+        "kiss-icp": "kiss_icp",
+        "small_gicp GICP": "small_gicp",
+        "small_gicp VGICP": "small_gicp",
+    }
     try:
         __import__(mod.get(method, "registration"))
         return True
@@ -235,7 +283,10 @@ def row(m: str, fam: Family, angles) -> str:
     rot, tr = np.median([e[0] for e in errs]), np.median([e[1] for e in errs])
     it = "" if fam.name != "rgbd" or m in GLOBAL else f"{1000 * per_iteration(m, *fam.cases[0][1:3], fam.voxel):.1f} ms"
     b = "global" if m in GLOBAL else f"{basin(m, fam, angles):g}"
-    return (f"| {fam.name} | {name} | {ok}/{len(fam.cases)} | {rot:.3f} | {1000 * tr:.1f} | {np.median(times):.2f} | {it} | {b} |")
+    return (
+        f"| {fam.name} | {name} | {ok}/{len(fam.cases)} | {rot:.3f} | {1000 * tr:.1f} | {np.median(times):.2f} | "
+        f"{it} | {b} |"
+    )
 
 
 def main() -> None:
@@ -249,7 +300,10 @@ def main() -> None:
     for key in args.families.split(","):
         fam = fams[key]()
         for m in OURS + tuple(f"ScanQC {g}" for g in OURS_GLOBAL) + REFS:
-            print(row(m, fam, args.basin_angles) if available(m) else f"| {fam.name} | {m} | not installed | | | | | |", flush=True)
+            print(
+                row(m, fam, args.basin_angles) if available(m) else f"| {fam.name} | {m} | not installed | | | | | |",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -19,13 +19,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.cases import DATA  # noqa: E402
-from scanqc.registration import AlignConfig, load_points, prepare  # noqa: E402
-from scanqc.registration.kernels.o3d import cloud as o3d_cloud  # noqa: E402
-from scanqc.registration.kernels.o3d import o3d  # noqa: E402
-from scanqc.registration.icp import refine_levels  # noqa: E402
-from scanqc.registration.pairwise.pipeline import choose_voxel, default_levels  # noqa: E402
-from scanqc.registration.transforms import invert, make_transform, pose_error, random_rotation, translation  # noqa: E402
+from bench.cases import DATA
+from scanqc.registration import AlignConfig, load_points, prepare
+from scanqc.registration.icp import refine_levels
+from scanqc.registration.kernels.o3d import cloud as o3d_cloud
+from scanqc.registration.kernels.o3d import o3d
+from scanqc.registration.pairwise.pipeline import choose_voxel, default_levels
+from scanqc.registration.transforms import invert, make_transform, pose_error, random_rotation, translation
 
 
 def pairs():
@@ -34,11 +34,23 @@ def pairs():
     b = DATA / "stanford_bunny"
     poses = read_stanford_conf(str(b / "bun.conf"))
     for name in ("bun045", "bun090"):
-        yield (f"bunny {name}", load_points(b / f"{name}.ply").points, load_points(b / "bun000.ply").points,
-               invert(poses["bun000.ply"]) @ poses[f"{name}.ply"], 5.0, 0.01)
+        yield (
+            f"bunny {name}",
+            load_points(b / f"{name}.ply").points,
+            load_points(b / "bun000.ply").points,
+            invert(poses["bun000.ply"]) @ poses[f"{name}.ply"],
+            5.0,
+            0.01,
+        )
     d = DATA / "registration_pairs" / "lidar_small_gicp"
-    yield ("lidar", load_points(d / "source.ply").points, load_points(d / "target.ply").points,
-           np.loadtxt(d / "T_target_source.txt").reshape(4, 4), 2.0, 0.5)
+    yield (
+        "lidar",
+        load_points(d / "source.ply").points,
+        load_points(d / "target.ply").points,
+        np.loadtxt(d / "T_target_source.txt").reshape(4, 4),
+        2.0,
+        0.5,
+    )
 
 
 def open3d_levels(src_lv, tgt_lv, levels, T):
@@ -46,8 +58,14 @@ def open3d_levels(src_lv, tgt_lv, levels, T):
     R = m.pipelines.registration
     for lv, s, t in zip(levels, src_lv, tgt_lv):
         est = R.TransformationEstimationPointToPlane(R.TukeyLoss(k=lv.distance))
-        T = R.registration_icp(o3d_cloud(s.points), o3d_cloud(t.points, t.normals), lv.distance, T, est,
-                               R.ICPConvergenceCriteria(1e-6, 1e-6, lv.max_iterations)).transformation
+        T = R.registration_icp(
+            o3d_cloud(s.points),
+            o3d_cloud(t.points, t.normals),
+            lv.distance,
+            T,
+            est,
+            R.ICPConvergenceCriteria(1e-6, 1e-6, lv.max_iterations),
+        ).transformation
     return np.asarray(T)
 
 
@@ -65,11 +83,16 @@ def main() -> int:
         for lv in t_lv:
             lv.normals  # noqa: B018 (computed once, outside the timings, for every method alike)
         T_loc = translation(-t.origin) @ T_gt @ translation(s.origin)
-        starts = [T_loc @ make_transform(random_rotation(rng, max_angle_deg=max_deg), rng.uniform(-max_t, max_t, 3) / np.sqrt(3))
-                  for _ in range(args.trials)]
+        starts = [
+            T_loc
+            @ make_transform(random_rotation(rng, max_angle_deg=max_deg), rng.uniform(-max_t, max_t, 3) / np.sqrt(3))
+            for _ in range(args.trials)
+        ]
         runs = {
             "ours point_to_plane tukey": lambda T0: refine_levels(s_lv, t_lv, levels, T_init=T0).T_target_source,
-            "ours point_to_point tukey": lambda T0: refine_levels(s_lv, t_lv, levels, T_init=T0, method="point_to_point").T_target_source,
+            "ours point_to_point tukey": lambda T0: (
+                refine_levels(s_lv, t_lv, levels, T_init=T0, method="point_to_point").T_target_source
+            ),
             "open3d point_to_plane tukey": lambda T0: open3d_levels(s_lv, t_lv, levels, T0),
             "small_gicp GICP": lambda T0: refine_levels(s_lv, t_lv, levels, T_init=T0, method="gicp").T_target_source,
         }

@@ -19,18 +19,19 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.cases import DATA  # noqa: E402
-from bench.synthetic import part_scan, raycast_scan  # noqa: E402
-from scanqc.registration import Mesh, load_mesh  # noqa: E402
-from scanqc.registration.inspection.deviation import Surface, Tolerance  # noqa: E402
-from scanqc.registration import InspectConfig, inspect  # noqa: E402
-from scanqc.registration.transforms import apply, make_transform, random_rotation  # noqa: E402
+from bench.cases import DATA
+from bench.synthetic import part_scan, raycast_scan
+from scanqc.registration import InspectConfig, Mesh, inspect, load_mesh
+from scanqc.registration.inspection.deviation import Surface, Tolerance
+from scanqc.registration.transforms import apply, make_transform, random_rotation
 
 
 def main() -> int:
     tol = 0.1
-    print(f"{'part':18s} {'points':>7s} {'status':6s} {'med err':>8s} {'p95 err':>8s} {'defect hit':>10s} {'false':>7s} "
-          f"{'clean':>6s} {'defect':>6s} {'time s':>6s}")
+    print(
+        f"{'part':18s} {'points':>7s} {'status':6s} {'med err':>8s} {'p95 err':>8s} {'defect hit':>10s} {'false':>7s} "
+        f"{'clean':>6s} {'defect':>6s} {'time s':>6s}"
+    )
     for f in sorted((DATA / "cad").iterdir()):
         if f.suffix.lower() not in (".stl", ".obj"):
             continue
@@ -47,7 +48,9 @@ def main() -> int:
             truth = surf.signed_distance(P).signed
             M = make_transform(random_rotation(rng), rng.uniform(-50, 50, 3))
             t0 = time.perf_counter()
-            r = inspect(apply(M, P), cad, config=InspectConfig(Tolerance.symmetric(tol), scan_units="mm", cad_units="mm"))
+            r = inspect(
+                apply(M, P), cad, config=InspectConfig(Tolerance.symmetric(tol), scan_units="mm", cad_units="mm")
+            )
             dt = time.perf_counter() - t0
             row[label] = (r, truth, dt, len(P))
         r, truth, dt, n = row["defective"]
@@ -58,8 +61,11 @@ def main() -> int:
         flag = (r.deviations > tol) | (r.deviations < -tol)
         hit = flag[np.abs(truth) > 1.5 * tol].mean()
         false = flag[np.abs(truth) < 0.5 * tol].mean()
-        print(f"{f.name:18s} {n:7d} {r.status:6s} {np.median(err):8.5f} {np.percentile(err, 95):8.5f} {100 * hit:9.1f}% "
-              f"{100 * false:6.2f}% {row['clean'][0].verdict or row['clean'][0].status:>6s} {r.verdict:>6s} {dt:6.1f}", flush=True)
+        print(
+            f"{f.name:18s} {n:7d} {r.status:6s} {np.median(err):8.5f} {np.percentile(err, 95):8.5f} {100 * hit:9.1f}% "
+            f"{100 * false:6.2f}% {row['clean'][0].verdict or row['clean'][0].status:>6s} {r.verdict:>6s} {dt:6.1f}",
+            flush=True,
+        )
     return 0
 
 

@@ -13,9 +13,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.cases import bunny_cases, lidar_cases, threedmatch_cases  # noqa: E402
-from bench.reference import open3d_reference  # noqa: E402
-from scanqc.registration.transforms import pose_error  # noqa: E402
+from bench.cases import bunny_cases, lidar_cases, threedmatch_cases
+from bench.reference import open3d_reference
+from scanqc.registration.transforms import pose_error
 
 SWEEP = {
     "bunny": (lambda n: bunny_cases(n), (0.002, 0.003, 0.004, 0.005, 0.008)),

@@ -12,8 +12,9 @@ import time
 import numpy as np
 
 
-def open3d_reference(source: np.ndarray, target: np.ndarray, voxel: float, seed: int = 0, *,
-                     global_method: str = "ransac") -> tuple[np.ndarray, float, float]:
+def open3d_reference(
+    source: np.ndarray, target: np.ndarray, voxel: float, seed: int = 0, *, global_method: str = "ransac"
+) -> tuple[np.ndarray, float, float]:
     """Returns (T_target_source, fitness, seconds). ``global_method="fgr"``: Open3D's Fast Global
     Registration on the same FPFH (its tutorial's "fast global registration", 0.5v) instead of RANSAC."""
     from scanqc.registration.kernels.o3d import o3d
@@ -34,11 +35,19 @@ def open3d_reference(source: np.ndarray, target: np.ndarray, voxel: float, seed:
     dist = 1.5 * voxel
     if global_method == "fgr":
         g = R.registration_fgr_based_on_feature_matching(
-            sd, td, sfe, tfe, R.FastGlobalRegistrationOption(maximum_correspondence_distance=0.5 * voxel))
+            sd, td, sfe, tfe, R.FastGlobalRegistrationOption(maximum_correspondence_distance=0.5 * voxel)
+        )
         r = R.registration_icp(sf, tf, 0.4 * voxel, g.transformation, R.TransformationEstimationPointToPlane())
         return np.asarray(r.transformation), float(r.fitness), time.perf_counter() - t0
     g = R.registration_ransac_based_on_feature_matching(
-        sd, td, sfe, tfe, True, dist, R.TransformationEstimationPointToPoint(False), 3,
+        sd,
+        td,
+        sfe,
+        tfe,
+        True,
+        dist,
+        R.TransformationEstimationPointToPoint(False),
+        3,
         [R.CorrespondenceCheckerBasedOnEdgeLength(0.9), R.CorrespondenceCheckerBasedOnDistance(dist)],
         R.RANSACConvergenceCriteria(100000, 0.999),
     )

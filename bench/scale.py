@@ -61,8 +61,13 @@ def child(scan: str, cad: str, out: str, csv: bool) -> None:
 
         result = task(*a, on_progress=both, **kw)
         mark("done")
-        sys.stderr.write("SCALE " + json.dumps({"status": result[0].status, "n": result[1]["stats"]["n"] if result[0].ok else 0,
-                                                "marks": marks}) + "\n")
+        sys.stderr.write(
+            "SCALE "
+            + json.dumps(
+                {"status": result[0].status, "n": result[1]["stats"]["n"] if result[0].ok else 0, "marks": marks}
+            )
+            + "\n"
+        )
         return result
 
     scanqc.app.tasks.inspect_files = recorded
@@ -85,8 +90,25 @@ def cloudcompare(scan: Path, cad: Path, work: Path) -> tuple[float, float]:
     if exe is None:
         raise SystemExit("CloudCompare not found: apt-get install cloudcompare")
     env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
-    wall, rss, p = run_measured([exe, "-SILENT", "-AUTO_SAVE", "OFF", "-C_EXPORT_FMT", "PLY", "-O", str(scan), "-O", str(cad),
-                                 "-C2M_DIST", "-SAVE_CLOUDS"], cwd=work, env=env, timeout=3600)
+    wall, rss, p = run_measured(
+        [
+            exe,
+            "-SILENT",
+            "-AUTO_SAVE",
+            "OFF",
+            "-C_EXPORT_FMT",
+            "PLY",
+            "-O",
+            str(scan),
+            "-O",
+            str(cad),
+            "-C2M_DIST",
+            "-SAVE_CLOUDS",
+        ],
+        cwd=work,
+        env=env,
+        timeout=3600,
+    )
     if p.returncode != 0 or not list(work.glob("*C2M_DIST*")):
         raise SystemExit(f"CloudCompare failed:\n{(p.stdout + p.stderr)[-2000:]}")
     return wall, rss
@@ -124,7 +146,9 @@ def main() -> int:
             work = Path(tmp)
             scan, cad = make_files(n, args.cad, work)
             (work / "out").mkdir()
-            cmd = [sys.executable, __file__, "--child", str(scan), str(cad), str(work / "out")] + ["--no-csv"] * args.no_csv
+            cmd = [sys.executable, __file__, "--child", str(scan), str(cad), str(work / "out")] + [
+                "--no-csv"
+            ] * args.no_csv
             os.sync()  # the files just written are on disk before either side runs: neither pays their write-back
             wall, rss, p = run_measured(cmd, timeout=3600)
             if p.returncode != 0:
@@ -137,8 +161,12 @@ def main() -> int:
             cc_wall, cc_rss = cloudcompare(work / "cc" / "scan.ply", work / "cc" / "cad.stl", work / "cc")
             rows.append((n, wall, rss, cc_wall, cc_rss, d))
             stages = ", ".join(f"{st} {t:.1f} s / {r:.0f} MB" for st, t, r in d["marks"])
-            print(f"{n:>10,d} points: ours {wall:6.1f} s {rss:6.0f} MB | CloudCompare {cc_wall:6.1f} s {cc_rss:6.0f} MB | "
-                  f"ratio {wall / cc_wall:.2f} ({d['status']})\n    stages (end time, peak RSS so far): {stages}", flush=True)
+            print(
+                f"{n:>10,d} points: ours {wall:6.1f} s {rss:6.0f} MB | CloudCompare {cc_wall:6.1f} s {cc_rss:6.0f} MB "
+                "| "
+                f"ratio {wall / cc_wall:.2f} ({d['status']})\n    stages (end time, peak RSS so far): {stages}",
+                flush=True,
+            )
     print("\n| points | ours s | ours peak MB | CloudCompare s | CloudCompare peak MB | ratio (time) |")
     print("|---|---|---|---|---|---|")
     for n, wall, rss, cc_wall, cc_rss, _ in rows:
@@ -147,8 +175,11 @@ def main() -> int:
         n0, w0, r0, c0, cr0, _ = rows[0]
         for n, wall, rss, cc_wall, cc_rss, _ in rows[1:]:
             k = n / n0
-            print(f"x{k:g} points: ours time x{wall / w0:.2f}, memory x{rss / r0:.2f}; CloudCompare time x{cc_wall / c0:.2f}, "
-                  f"memory x{cc_rss / cr0:.2f}")
+            print(
+                f"x{k:g} points: ours time x{wall / w0:.2f}, memory x{rss / r0:.2f}; CloudCompare time "
+                f"x{cc_wall / c0:.2f}, "
+                f"memory x{cc_rss / cr0:.2f}"
+            )
     return 0
 
 

@@ -30,17 +30,27 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.cases import DATA, _rigid  # noqa: E402
-from scanqc.registration import PointCloud, load_points  # noqa: E402
-from scanqc.registration.config import StitchConfig  # noqa: E402
-from scanqc.registration.multiview import stitch  # noqa: E402
-from scanqc.registration.transforms import apply, invert, pose_error, read_stanford_conf  # noqa: E402
+from bench.cases import DATA, _rigid
+from scanqc.registration import PointCloud, load_points
+from scanqc.registration.config import StitchConfig
+from scanqc.registration.multiview import stitch
+from scanqc.registration.transforms import apply, invert, pose_error, read_stanford_conf
 
 SETS = {
-    "bunny": ("stanford_bunny", "bun.conf", ["bun000", "bun045", "bun090", "bun180", "bun270", "bun315", "chin", "ear_back",
-                                             "top2", "top3"], 1.0, 0.001),
-    "dragon": ("stanford_dragon", "dragonStandRight.conf", ["dragonStandRight_0", "dragonStandRight_24", "dragonStandRight_48"],
-               1.0, 0.002),
+    "bunny": (
+        "stanford_bunny",
+        "bun.conf",
+        ["bun000", "bun045", "bun090", "bun180", "bun270", "bun315", "chin", "ear_back", "top2", "top3"],
+        1.0,
+        0.001,
+    ),
+    "dragon": (
+        "stanford_dragon",
+        "dragonStandRight.conf",
+        ["dragonStandRight_0", "dragonStandRight_24", "dragonStandRight_48"],
+        1.0,
+        0.002,
+    ),
 }
 
 
@@ -107,11 +117,20 @@ def open3d_multiway(clouds: list[PointCloud], voxel: float, seed: int = 0):
     for s in range(n):
         for t in range(s + 1, n):
             g = R.registration_ransac_based_on_feature_matching(
-                downs[s], downs[t], feats[s], feats[t], True, dist, R.TransformationEstimationPointToPoint(False), 3,
+                downs[s],
+                downs[t],
+                feats[s],
+                feats[t],
+                True,
+                dist,
+                R.TransformationEstimationPointToPoint(False),
+                3,
                 [R.CorrespondenceCheckerBasedOnEdgeLength(0.9), R.CorrespondenceCheckerBasedOnDistance(dist)],
                 R.RANSACConvergenceCriteria(100000, 0.999),
             )
-            icp = R.registration_icp(downs[s], downs[t], dist, g.transformation, R.TransformationEstimationPointToPlane())
+            icp = R.registration_icp(
+                downs[s], downs[t], dist, g.transformation, R.TransformationEstimationPointToPlane()
+            )
             T = np.asarray(icp.transformation)
             info = np.asarray(R.get_information_matrix_from_point_clouds(downs[s], downs[t], dist, T))
             if icp.fitness > 0 and info[5, 5] / min(len(downs[s].points), len(downs[t].points)) >= 0.3:
@@ -137,7 +156,9 @@ def open3d_multiway(clouds: list[PointCloud], voxel: float, seed: int = 0):
     for (s, t), (T, info) in valid.items():
         pg.edges.append(R.PoseGraphEdge(s, t, T, info, uncertain=(s, t) not in tree))
     R.global_optimization(
-        pg, R.GlobalOptimizationLevenbergMarquardt(), R.GlobalOptimizationConvergenceCriteria(),
+        pg,
+        R.GlobalOptimizationLevenbergMarquardt(),
+        R.GlobalOptimizationConvergenceCriteria(),
         R.GlobalOptimizationOption(max_correspondence_distance=dist, edge_prune_threshold=0.25, reference_node=0),
     )
     out = {clouds[k].name: np.asarray(pg.nodes[k].pose) for k in range(n) if k in poses}
@@ -155,8 +176,10 @@ def main() -> None:
     from scanqc.registration.kernels.o3d import o3d
 
     o3d()  # import Open3D before any timing (both pipelines use it)
-    print(f"{'set':7s} {'trial':>5s} {'scans':>5s}  {'ours ok':>7s} {'max deg':>8s} {'max mm':>7s} {'s':>6s}   "
-          f"{'ref ok':>6s} {'max deg':>8s} {'max mm':>7s} {'s':>6s}  ratio  pairs (ours / ref)")
+    print(
+        f"{'set':7s} {'trial':>5s} {'scans':>5s}  {'ours ok':>7s} {'max deg':>8s} {'max mm':>7s} {'s':>6s}   "
+        f"{'ref ok':>6s} {'max deg':>8s} {'max mm':>7s} {'s':>6s}  ratio  pairs (ours / ref)"
+    )
     for set_name in a.sets.split(","):
         for trial in range(a.trials):
             clouds, rel, centre, rt, tt, T_conf_world = make_trial(set_name, 1000 + trial)
@@ -174,19 +197,30 @@ def main() -> None:
 
             o, r = summ(eo), summ(er)
             n_global = sum(e.kind == "global" for e in res.edges)
-            n_joint = sum(e.final_fitness is not None and (e.kind == "overlap" or e.status == "kept") for e in res.edges)
+            n_joint = sum(
+                e.final_fitness is not None and (e.kind == "overlap" or e.status == "kept") for e in res.edges
+            )
             rows.append((set_name, ours_s, ref_s, o[0], r[0], len(clouds)))
-            print(f"{set_name:7s} {trial:5d} {len(clouds):5d}  {o[0]:7d} {o[1]:8.3f} {o[2]:7.3f} {ours_s:6.2f}   "
-                  f"{r[0]:6d} {r[1]:8.3f} {r[2]:7.3f} {ref_s:6.2f}  {ours_s / ref_s:5.2f}  "
-                  f"{n_global} RANSAC, {n_joint} joint / {ref_pairs} RANSAC", flush=True)
+            print(
+                f"{set_name:7s} {trial:5d} {len(clouds):5d}  {o[0]:7d} {o[1]:8.3f} {o[2]:7.3f} {ours_s:6.2f}   "
+                f"{r[0]:6d} {r[1]:8.3f} {r[2]:7.3f} {ref_s:6.2f}  {ours_s / ref_s:5.2f}  "
+                f"{n_global} RANSAC, {n_joint} joint / {ref_pairs} RANSAC",
+                flush=True,
+            )
             if a.fuse and trial == 0:
                 t0 = time.perf_counter()
                 fres = stitch(clouds, config=StitchConfig(fusion="tsdf"), seed=trial)
-                msg = (f"        with TSDF fusion: {time.perf_counter() - t0:.2f} s total, fusion {fres.timings['fusion_s']:.2f} s, "
-                       f"{len(fres.mesh.faces)} triangles")
+                msg = (
+                    f"        with TSDF fusion: {time.perf_counter() - t0:.2f} s total, fusion "
+                    f"{fres.timings['fusion_s']:.2f} s, "
+                    f"{len(fres.mesh.faces)} triangles"
+                )
                 if set_name == "bunny":
                     fwd, back = mesh_vs_zipper(fres.mesh, T_conf_world)
-                    msg += f"; to bun_zipper: mean {1000 * fwd.mean():.3f} mm; zipper to ours: median {1000 * np.median(back):.3f} mm"
+                    msg += (
+                        f"; to bun_zipper: mean {1000 * fwd.mean():.3f} mm; zipper to ours: median "
+                        f"{1000 * np.median(back):.3f} mm"
+                    )
                 print(msg, flush=True)
     print()
     for set_name in a.sets.split(","):
@@ -194,8 +228,11 @@ def main() -> None:
         if sel:
             ours = sum(r[1] for r in sel)
             ref = sum(r[2] for r in sel)
-            print(f"{set_name}: ours placed {sum(r[3] for r in sel)}/{sum(r[5] for r in sel)} within tolerance, "
-                  f"reference {sum(r[4] for r in sel)}/{sum(r[5] for r in sel)}; time {ours:.1f} s vs {ref:.1f} s, ratio {ours / ref:.2f}")
+            print(
+                f"{set_name}: ours placed {sum(r[3] for r in sel)}/{sum(r[5] for r in sel)} within tolerance, "
+                f"reference {sum(r[4] for r in sel)}/{sum(r[5] for r in sel)}; time {ours:.1f} s vs {ref:.1f} s, "
+                f"ratio {ours / ref:.2f}"
+            )
 
 
 if __name__ == "__main__":

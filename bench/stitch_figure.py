@@ -14,10 +14,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.stitch import make_trial  # noqa: E402
-from scanqc.registration.config import StitchConfig  # noqa: E402
-from scanqc.registration.multiview import stitch  # noqa: E402
-from scanqc.registration.transforms import apply  # noqa: E402
+from bench.stitch import make_trial
+from scanqc.registration.config import StitchConfig
+from scanqc.registration.multiview import stitch
+from scanqc.registration.transforms import apply
 
 
 def main() -> None:
@@ -51,8 +51,10 @@ def main() -> None:
     from scanqc.registration.kernels.o3d import o3d
 
     m3 = o3d()
-    mesh = m3.geometry.TriangleMesh(m3.utility.Vector3dVector(apply(T_conf_world, r.mesh.vertices)),
-                                    m3.utility.Vector3iVector(r.mesh.faces.astype(np.int32)))
+    mesh = m3.geometry.TriangleMesh(
+        m3.utility.Vector3dVector(apply(T_conf_world, r.mesh.vertices)),
+        m3.utility.Vector3iVector(r.mesh.faces.astype(np.int32)),
+    )
     mesh = mesh.simplify_quadric_decimation(25000)
     V, F = to_view(np.asarray(mesh.vertices)), np.asarray(mesh.triangles)
     ls = LightSource(azdeg=315, altdeg=45)
@@ -67,7 +69,9 @@ def main() -> None:
         ax.set_box_aspect((1, 1, 1))
         ax.set_axis_off()
         lo, hi = np.array([-0.1, -0.08, 0.03]), np.array([0.07, 0.09, 0.2])
-        ax.set_xlim(lo[0], hi[0]); ax.set_ylim(lo[1], hi[1]); ax.set_zlim(lo[2], hi[2])  # noqa: E702
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_zlim(lo[2], hi[2])
     fig.axes[0].autoscale()
     fig.tight_layout()
     fig.savefig(a.out)

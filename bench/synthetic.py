@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from scanqc.registration.kernels.o3d import o3d
 from scanqc.registration.geometry import Mesh
+from scanqc.registration.kernels.o3d import o3d
 
 
 def raycast_scan(mesh: Mesh, *, directions, spacing: float) -> tuple[np.ndarray, np.ndarray]:

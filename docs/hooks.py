@@ -41,7 +41,7 @@ def cli_reference() -> str:
     root = typer.main.get_command(app)
     out: list[str] = []
 
-    Context = getattr(root, "context_class")  # typer's own (vendored) click
+    Context = root.context_class  # typer's own (vendored) click
 
     def walk(cmd, path: list[str]) -> None:
         if hasattr(cmd, "list_commands"):
@@ -57,7 +57,10 @@ def cli_reference() -> str:
             opts = [*p.opts, *getattr(p, "secondary_opts", [])]
             names = ", ".join(f"`{o}`" for o in opts) if opts[0].startswith("-") else f"`{(p.name or '').upper()}`"
             default = "" if p.default in (None, False, ()) or callable(p.default) else f"`{p.default}`"
-            rows.append(f"| {names} | {_cell(getattr(p, 'display_type', '') or getattr(p, 'metavar', ''))} | {default} | {_cell(getattr(p, 'help', ''))} |")
+            rows.append(
+                f"| {names} | {_cell(getattr(p, 'display_type', '') or getattr(p, 'metavar', ''))} | {default} | "
+                f"{_cell(getattr(p, 'help', ''))} |"
+            )
         if rows:
             out.append("| argument / option | type | default | what |\n|---|---|---|---|\n" + "\n".join(rows) + "\n")
 
@@ -87,18 +90,27 @@ def rest_reference() -> str:
     for path, methods in spec["paths"].items():
         for method, op in methods.items():
             out.append(f"## `{method.upper()} {path}`\n\n{_cell(op.get('summary'))}\n\n{op.get('description', '')}\n")
-            rows = [f"| `{p['name']}` | {p['in']} | {_schema_type(p.get('schema', {}), schemas)} | "
-                    f"{'yes' if p.get('required') else ''} | {_cell(p.get('description'))} |" for p in op.get("parameters", [])]
+            rows = [
+                f"| `{p['name']}` | {p['in']} | {_schema_type(p.get('schema', {}), schemas)} | "
+                f"{'yes' if p.get('required') else ''} | {_cell(p.get('description'))} |"
+                for p in op.get("parameters", [])
+            ]
             for media, body in op.get("requestBody", {}).get("content", {}).items():
                 ref = body.get("schema", {})
                 form = schemas.get(ref.get("$ref", "").rsplit("/", 1)[-1], ref)
                 for name, f in form.get("properties", {}).items():
                     default = f" (default `{json.dumps(f['default'])}`)" if "default" in f else ""
-                    rows.append(f"| `{name}` | {media} | {_schema_type(f, schemas)} | "
-                                f"{'yes' if name in form.get('required', []) else ''} | {_cell(f.get('description'))}{default} |")
+                    rows.append(
+                        f"| `{name}` | {media} | {_schema_type(f, schemas)} | "
+                        f"{'yes' if name in form.get('required', []) else ''} | "
+                        f"{_cell(f.get('description'))}{default} |"
+                    )
             if rows:
                 out.append("| field | in | type | required | what |\n|---|---|---|---|---|\n" + "\n".join(rows) + "\n")
-            answers = [f"`{code}` {_cell(r.get('description'))}" + (f" ({', '.join(r['content'])})" if r.get("content") else "")
-                       for code, r in op.get("responses", {}).items()]
+            answers = [
+                f"`{code}` {_cell(r.get('description'))}"
+                + (f" ({', '.join(r['content'])})" if r.get("content") else "")
+                for code, r in op.get("responses", {}).items()
+            ]
             out.append("Answers: " + "; ".join(answers) + ".\n")
     return "\n".join(out)

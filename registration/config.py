@@ -17,7 +17,10 @@ ALIGN_POINTS = 300_000
 # large face, a fixture in the scan, a badly deformed part) searches more start poses before it trusts the fit
 RECHECK_INLIERS = 0.97
 RECHECK_NOISE = 3.0  # ... or whose residuals' robust sigma is over this many times the scan's own noise (its roughness)
-FIT_STOP = (1e-6, 1e-4)  # the inspection's surface fit stops below this step: translation (share of the extent), rotation (deg)
+FIT_STOP = (
+    1e-6,
+    1e-4,
+)  # the inspection's surface fit stops below this step: translation (share of the extent), rotation (deg)
 
 
 def _positive(name: str, v, *, allow_none: bool = False, upper: float = math.inf) -> None:
@@ -55,8 +58,12 @@ class IcpLevel:
 
     def __post_init__(self) -> None:
         _positive("IcpLevel.voxel", self.voxel)
-        if self.max_source_points is not None and (not isinstance(self.max_source_points, int) or self.max_source_points < 100):
-            raise ParameterError(f"IcpLevel.max_source_points must be an int >= 100 or None, got {self.max_source_points!r}")
+        if self.max_source_points is not None and (
+            not isinstance(self.max_source_points, int) or self.max_source_points < 100
+        ):
+            raise ParameterError(
+                f"IcpLevel.max_source_points must be an int >= 100 or None, got {self.max_source_points!r}"
+            )
         _positive("IcpLevel.max_correspondence_distance", self.max_correspondence_distance, allow_none=True)
         if not isinstance(self.max_iterations, int) or not 1 <= self.max_iterations <= 10000:
             raise ParameterError(f"IcpLevel.max_iterations must be an int in [1, 10000], got {self.max_iterations!r}")
@@ -136,12 +143,23 @@ class AlignConfig:
             if not levels or not all(isinstance(lv, IcpLevel) for lv in levels):
                 raise ParameterError("levels must be a non-empty tuple of IcpLevel")
             object.__setattr__(self, "levels", levels)
-        _check(self, ints=(("hypotheses", 1, 64), ("target_points", 200, 200_000), ("ransac_max_iterations", 1, 10**9)),
-               positives=(("normal_radius_factor", 100.0, False), ("fpfh_radius_factor", 100.0, False),
-                          ("ransac_distance_factor", 100.0, False), ("ransac_confidence", 1.0, False),
-                          ("min_fitness", 1.0, False), ("max_plane_rmse_ratio", 1.0, False), ("ambiguity_ratio", 1.0, False)))
+        _check(
+            self,
+            ints=(("hypotheses", 1, 64), ("target_points", 200, 200_000), ("ransac_max_iterations", 1, 10**9)),
+            positives=(
+                ("normal_radius_factor", 100.0, False),
+                ("fpfh_radius_factor", 100.0, False),
+                ("ransac_distance_factor", 100.0, False),
+                ("ransac_confidence", 1.0, False),
+                ("min_fitness", 1.0, False),
+                ("max_plane_rmse_ratio", 1.0, False),
+                ("ambiguity_ratio", 1.0, False),
+            ),
+        )
         if not isinstance(self.agreeing_hypotheses, int) or not 1 <= self.agreeing_hypotheses <= self.hypotheses:
-            raise ParameterError(f"agreeing_hypotheses must be an int in [1, hypotheses], got {self.agreeing_hypotheses!r}")
+            raise ParameterError(
+                f"agreeing_hypotheses must be an int in [1, hypotheses], got {self.agreeing_hypotheses!r}"
+            )
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -195,15 +213,30 @@ class StitchConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.align, AlignConfig):
             raise ParameterError("align must be an AlignConfig")
-        _check(self, ints=(("candidates_per_scan", 1, 1000), ("pair_hypotheses", 1, 64), ("max_attempts_per_scan", 1, 100_000),
-                           ("multiview_iterations", 0, 1000)),
-               positives=(("min_pair_overlap", 1.0, False), ("edge_prune_threshold", 1.0, False),
-                          ("max_edge_rotation_deg", 180.0, False), ("max_edge_translation_factor", 1000.0, False),
-                          ("fusion_voxel", math.inf, True), ("merge_voxel", math.inf, True)))
+        _check(
+            self,
+            ints=(
+                ("candidates_per_scan", 1, 1000),
+                ("pair_hypotheses", 1, 64),
+                ("max_attempts_per_scan", 1, 100_000),
+                ("multiview_iterations", 0, 1000),
+            ),
+            positives=(
+                ("min_pair_overlap", 1.0, False),
+                ("edge_prune_threshold", 1.0, False),
+                ("max_edge_rotation_deg", 180.0, False),
+                ("max_edge_translation_factor", 1000.0, False),
+                ("fusion_voxel", math.inf, True),
+                ("merge_voxel", math.inf, True),
+            ),
+        )
         if self.fusion not in FUSIONS:
             raise ParameterError(f"fusion must be one of {', '.join(FUSIONS)}, got {self.fusion!r}")
-        if self.max_triangles is not None and (isinstance(self.max_triangles, bool) or not isinstance(self.max_triangles, int)
-                                               or not 4 <= self.max_triangles <= 10**9):
+        if self.max_triangles is not None and (
+            isinstance(self.max_triangles, bool)
+            or not isinstance(self.max_triangles, int)
+            or not 4 <= self.max_triangles <= 10**9
+        ):
             raise ParameterError(f"max_triangles must be an integer in [4, 1e9], got {self.max_triangles!r}")
         if (self.watertight or self.max_triangles) and self.fusion == "none":
             raise ParameterError("watertight and max_triangles need a fused mesh (fusion tsdf or poisson, not none)")

@@ -42,12 +42,12 @@ class PointCloud:
     def __len__(self) -> int:
         return len(self.points)
 
-    def select(self, mask_or_index) -> "PointCloud":
+    def select(self, mask_or_index) -> PointCloud:
         """A new cloud with the rows picked by a boolean mask or index array."""
         pick = lambda a: None if a is None else a[mask_or_index]  # noqa: E731
         return PointCloud(self.points[mask_or_index], pick(self.colors), pick(self.normals), self.name, dict(self.meta))
 
-    def transformed(self, T) -> "PointCloud":
+    def transformed(self, T) -> PointCloud:
         from scanqc.registration.transforms import apply, rotate
 
         n = None if self.normals is None else rotate(T, self.normals)

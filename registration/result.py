@@ -8,8 +8,8 @@ from typing import Literal, get_args
 import numpy as np
 
 from scanqc.registration.errors import ParameterError
-from scanqc.registration.pairwise.global_stage import GlobalResult
 from scanqc.registration.icp import LevelReport
+from scanqc.registration.pairwise.global_stage import GlobalResult
 from scanqc.registration.transforms import Transform
 
 # Every status and verdict a result can carry, stated once (the front ends read these names).
@@ -85,8 +85,13 @@ class RegistrationResult:
             else {
                 "hypotheses": [
                     {
-                        "seed": h.seed, "voxel": h.voxel, "score": h.score, "fitness": h.fitness, "inlier_rmse": h.inlier_rmse,
-                        "ransac_fitness": h.ransac_fitness, "feature_inliers": h.feature_inliers,
+                        "seed": h.seed,
+                        "voxel": h.voxel,
+                        "score": h.score,
+                        "fitness": h.fitness,
+                        "inlier_rmse": h.inlier_rmse,
+                        "ransac_fitness": h.ransac_fitness,
+                        "feature_inliers": h.feature_inliers,
                     }
                     for h in g.hypotheses
                 ],

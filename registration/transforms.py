@@ -53,12 +53,18 @@ def apply_in_place(T: Transform, points: NDArray, *, block: int = 1 << 18) -> ND
     """:func:`apply` written over ``points`` itself (a writable float64 (N, 3) array, a view included); returns
     ``points``. No second array the size of the cloud: at ten million points that is 240 MB, and on this
     project's virtual machines the first touch of fresh pages cost ~0.4 s, six times the product. From
-    ``block`` rows on (C-ordered or strided rows), one compiled pass on every core (scanqc.registration.kernels.rows); else
+    ``block`` rows on (C-ordered or strided rows), one compiled pass on every core (scanqc.registration.kernels.rows);
+    else
     numpy, ``block`` rows at a time (a Fortran-ordered array: the compiled pass is not warmed for it)."""
     from scanqc.registration.errors import ParameterError
 
-    if not (isinstance(points, np.ndarray) and points.dtype == np.float64 and points.ndim == 2 and points.shape[1] == 3
-            and points.flags.writeable):
+    if not (
+        isinstance(points, np.ndarray)
+        and points.dtype == np.float64
+        and points.ndim == 2
+        and points.shape[1] == 3
+        and points.flags.writeable
+    ):
         raise ParameterError("apply_in_place takes a writable float64 (N, 3) array")
     R, t = np.ascontiguousarray(T[:3, :3], dtype=np.float64), np.ascontiguousarray(T[:3, 3], dtype=np.float64)
     if len(points) >= block and (points.flags.c_contiguous or not points.flags.f_contiguous):  # (the layouts warmed)
@@ -67,7 +73,7 @@ def apply_in_place(T: Transform, points: NDArray, *, block: int = 1 << 18) -> ND
         move_rows(points, R, t)
         return points
     for s in range(0, len(points), block):
-        rows = points[s:s + block]
+        rows = points[s : s + block]
         moved = rows @ R.T
         moved += t
         rows[...] = moved

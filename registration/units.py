@@ -43,7 +43,11 @@ def check_scale(scan_points, cad_vertices, *, scan_name: str = "scan", cad_name:
         for a in units:
             for b in units:
                 k = TO_MM[b] / TO_MM[a]  # a length written in unit a is k times its number in unit b
-                if a != b and 0.15 <= r / k <= 1.5 and (best is None or abs(np.log(r / k / 0.6)) < abs(np.log(best[2] / 0.6))):
+                if (
+                    a != b
+                    and 0.15 <= r / k <= 1.5
+                    and (best is None or abs(np.log(r / k / 0.6)) < abs(np.log(best[2] / 0.6)))
+                ):
                     best = (a, b, r / k)
         if best is not None:
             break
@@ -62,8 +66,9 @@ def check_scale(scan_points, cad_vertices, *, scan_name: str = "scan", cad_name:
 STATED_RATIO = (0.05, 3.0)
 
 
-def check_stated(scan_points, cad_vertices, scan_unit: str, cad_unit: str, *, scan_name: str = "scan",
-                 cad_name: str = "CAD") -> dict:
+def check_stated(
+    scan_points, cad_vertices, scan_unit: str, cad_unit: str, *, scan_name: str = "scan", cad_name: str = "CAD"
+) -> dict:
     """A scan to be aligned whose units were stated (``scan_points`` already converted to ``cad_unit``) is
     trusted over a wide range of sizes (``STATED_RATIO``: a scan of one face is legitimate), but not one too
     small or too large to be aligned to the part at all: a wrong stated unit (mm for inch, m for mm) would
@@ -78,11 +83,14 @@ def check_stated(scan_points, cad_vertices, scan_unit: str, cad_unit: str, *, sc
         return info
     hint = "no unit explains it"
     for units in (("mm", "inch", "m"), ("cm", "ft", "um")):  # the common ones first, as check_scale
-        fits = [(u, r * factor(u, scan_unit)) for u in units if u != scan_unit and 0.15 <= r * factor(u, scan_unit) <= 1.5]
+        fits = [
+            (u, r * factor(u, scan_unit)) for u in units if u != scan_unit and 0.15 <= r * factor(u, scan_unit) <= 1.5
+        ]
         if fits:
             u, q = min(fits, key=lambda f: abs(np.log(f[1] / 0.6)))
             hint = f"in {u} it would span {q:.2f}x the CAD"
             break
     raise UnitsMismatch(
         f"units mismatch: {scan_name}, in {scan_unit} as stated, spans {ds:.4g} {cad_unit} but {cad_name} spans "
-        f"{dc:.4g} {cad_unit} ({r:.3g}x): no view of this part is that size; {hint}. Check the stated units.")
+        f"{dc:.4g} {cad_unit} ({r:.3g}x): no view of this part is that size; {hint}. Check the stated units."
+    )

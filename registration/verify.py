@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.cloud.neighbors import nearest
 from scanqc.registration.cloud.level import CloudLevel
+from scanqc.registration.cloud.neighbors import nearest
 from scanqc.registration.transforms import Transform, apply, invert
 
 MARGINAL = 1.5
@@ -79,8 +79,9 @@ def _plane_rmse(Sx: NDArray, tgt: CloudLevel, d: NDArray, j: NDArray) -> float:
     return float(np.sqrt(np.mean(r * r)))
 
 
-def measure(src: CloudLevel, tgt: CloudLevel, T: Transform, tau: float, *, both_ways: bool = True,
-            source_points=None) -> Agreement:
+def measure(
+    src: CloudLevel, tgt: CloudLevel, T: Transform, tau: float, *, both_ways: bool = True, source_points=None
+) -> Agreement:
     """Agreement of ``src`` moved by ``T`` with ``tgt`` (same frame after the move). ``source_points``
     measures a (thinned) subset of the source instead of all its points."""
     P = src.points if source_points is None else source_points
@@ -92,20 +93,31 @@ def measure(src: CloudLevel, tgt: CloudLevel, T: Transform, tau: float, *, both_
         d_t, _ = nearest(src.tree, apply(invert(T), tgt.points), tau)
         overlap = float(np.isfinite(d_t).mean())
     rmse = float(np.sqrt(np.mean(d_s[ins] ** 2))) if ins.any() else float("inf")
-    return Agreement(fitness=float(ins.mean()), overlap=overlap, rmse=rmse, plane_rmse=_plane_rmse(Sx, tgt, d_s, j_s), tau=tau)
+    return Agreement(
+        fitness=float(ins.mean()), overlap=overlap, rmse=rmse, plane_rmse=_plane_rmse(Sx, tgt, d_s, j_s), tau=tau
+    )
 
 
 def verify(
-    a: Agreement, *, min_fitness: float, max_plane_rmse_ratio: float | None, points: str = "source points",
-    of: str = "the target", hint: str = "",
+    a: Agreement,
+    *,
+    min_fitness: float,
+    max_plane_rmse_ratio: float | None,
+    points: str = "source points",
+    of: str = "the target",
+    hint: str = "",
 ) -> Trust:
     """Judge an agreement by the trust rule (module docstring). ``max_plane_rmse_ratio=None`` judges
     the overlap alone (a fit whose kernel already bounds its residuals). ``points`` / ``of`` / ``hint``
     word the overlap problem for the caller's objects."""
     checks = {
-        "fitness": a.fitness, "min_fitness": min_fitness, "overlap": a.overlap,
+        "fitness": a.fitness,
+        "min_fitness": min_fitness,
+        "overlap": a.overlap,
         "rmse_ratio": a.rmse / a.tau if np.isfinite(a.rmse) else float("inf"),
-        "plane_rmse": a.plane_rmse, "plane_rmse_ratio": a.plane_ratio, "max_plane_rmse_ratio": max_plane_rmse_ratio,
+        "plane_rmse": a.plane_rmse,
+        "plane_rmse_ratio": a.plane_ratio,
+        "max_plane_rmse_ratio": max_plane_rmse_ratio,
     }
     problems = []
     if a.fitness < min_fitness:
@@ -124,7 +136,8 @@ def verify(
         if margin > MARGINAL:
             problems.append(
                 f"marginal on both counts: {100 * a.fitness:.1f}% overlap (need {100 * min_fitness:.0f}%) and "
-                f"point-to-plane RMSE {a.plane_ratio:.2f} of the inlier distance (need under {max_plane_rmse_ratio:.2f}): "
+                f"point-to-plane RMSE {a.plane_ratio:.2f} of the inlier distance (need under "
+                f"{max_plane_rmse_ratio:.2f}): "
                 "a pose that barely passes each check is not trusted"
             )
     return Trust(trusted=not problems, problems=tuple(problems), checks=checks)

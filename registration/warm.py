@@ -14,10 +14,10 @@ def warm() -> dict[str, int]:
     process (0: loaded, not compiled)."""
     import numpy as np
 
-    from scanqc.registration.kernels import nearest as _nearest
-    from scanqc.registration.inspection.deviation import Surface
     from scanqc.registration.geometry import Mesh
+    from scanqc.registration.inspection.deviation import Surface
     from scanqc.registration.io import _fixed
+    from scanqc.registration.kernels import nearest as _nearest
 
     V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
     F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
@@ -30,14 +30,22 @@ def warm() -> dict[str, int]:
     _fixed.format_rows(np.array([[1.5, -2.25, 3.0, 0.001]]))
     _fixed.column_decimals(np.array([[1.5, -2.25, 3.0]]))
     _fixed.RowText([1, 2, 1, 3], 4).pieces(np.array([[1.5, -2.25, 3.0, 0.001]]))
-    from scanqc.registration.kernels import order as _order
     from scanqc.registration.io import _records
+    from scanqc.registration.kernels import order as _order
 
     for double in (False, True):  # the deviation map's four record layouts
         for more in ([], [("deformation", "<f4")]):
             block = np.empty(2, _records.record_dtype(double, "deviation", "sign_uncertain", more))
-            _records.pack_records(np.zeros((2, 3)), np.zeros(2), np.zeros(2, bool), np.zeros((4, 3), np.uint8),
-                                  np.zeros(3, np.uint8), -1.0, 1.0, block)
+            _records.pack_records(
+                np.zeros((2, 3)),
+                np.zeros(2),
+                np.zeros(2, bool),
+                np.zeros((4, 3), np.uint8),
+                np.zeros(3, np.uint8),
+                -1.0,
+                1.0,
+                block,
+            )
 
     d = np.random.default_rng(0).normal(size=300_000)
     _order.percentiles(d, [5, 50, 95])
@@ -67,7 +75,12 @@ def warm() -> dict[str, int]:
     kernels["spacing.nearest_k"] = _spacing.nearest_k
     kernels["rows.move"] = _rows._move
     kernels.update({f"bvh.{k}": getattr(_bvh, k) for k in ("build", "query", "inside")})
-    kernels.update({f"order.{k}": getattr(_order, k) for k in ("moments", "centred_squares", "select", "kth", "_histogram", "_binned")})
+    kernels.update(
+        {
+            f"order.{k}": getattr(_order, k)
+            for k in ("moments", "centred_squares", "select", "kth", "_histogram", "_binned")
+        }
+    )
     return {k: int(sum(f.stats.cache_misses.values())) for k, f in kernels.items()}
 
 

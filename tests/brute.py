@@ -43,7 +43,12 @@ def winding_number(points, V, F):
         x, y, z = a - p, b - p, c - p
         lx, ly, lz = (np.linalg.norm(t, axis=1) for t in (x, y, z))
         num = np.einsum("ij,ij->i", x, np.cross(y, z))
-        den = lx * ly * lz + np.einsum("ij,ij->i", x, y) * lz + np.einsum("ij,ij->i", y, z) * lx + np.einsum("ij,ij->i", z, x) * ly
+        den = (
+            lx * ly * lz
+            + np.einsum("ij,ij->i", x, y) * lz
+            + np.einsum("ij,ij->i", y, z) * lx
+            + np.einsum("ij,ij->i", z, x) * ly
+        )
         out[i] = np.sum(2 * np.arctan2(num, den)) / (4 * np.pi)
     return out
 

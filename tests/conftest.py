@@ -54,7 +54,9 @@ def bunny_gt(bunny_poses):
 
 def assert_pose_close(T_est, T_gt, *, rot_tol_deg: float, trans_tol: float) -> None:
     rot, trans = pose_error(T_est, T_gt)
-    assert rot < rot_tol_deg and trans < trans_tol, f"pose error {rot:.3f} deg, {trans:.6g} (tol {rot_tol_deg} deg, {trans_tol})"
+    assert rot < rot_tol_deg and trans < trans_tol, (
+        f"pose error {rot:.3f} deg, {trans:.6g} (tol {rot_tol_deg} deg, {trans_tol})"
+    )
 
 
 def asymmetric_shape(rng: np.random.Generator, n: int = 4000) -> np.ndarray:

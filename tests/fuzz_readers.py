@@ -40,7 +40,7 @@ def _mutate(rng: np.random.Generator, data: bytes) -> bytes:
         m = list(re.finditer(rb"\d+", head))
         if m:
             g = m[int(rng.integers(0, len(m)))]
-            b[g.start():g.end()] = str(int(rng.choice([0, 1, 7, 10**6, 10**12, 2**31 - 1]))).encode()
+            b[g.start() : g.end()] = str(int(rng.choice([0, 1, 7, 10**6, 10**12, 2**31 - 1]))).encode()
     elif kind == 3:  # random bytes
         b = bytearray(rng.integers(0, 256, int(rng.integers(1, 5000)), dtype=np.uint8).tobytes())
     else:  # swap the byte order line
@@ -78,7 +78,7 @@ def main() -> int:
                     bad.append(f"{path.name}: multi-line message {str(exc)!r}")
             except TooSlow:
                 bad.append(f"{path.name}: over {args.seconds} s")
-            except BaseException as exc:  # noqa: BLE001 - that is what we hunt
+            except BaseException as exc:
                 bad.append(f"{path.name}: {type(exc).__name__}: {str(exc)[:200]}")
             finally:
                 signal.alarm(0)

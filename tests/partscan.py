@@ -22,7 +22,11 @@ def _snap(P, face):
         w = P - p["axis_point"]
         h = w @ p["axis_dir"]
         radial = w - np.outer(h, p["axis_dir"])
-        return p["axis_point"] + np.outer(h, p["axis_dir"]) + radial / np.linalg.norm(radial, axis=1)[:, None] * p["diameter"] / 2
+        return (
+            p["axis_point"]
+            + np.outer(h, p["axis_dir"])
+            + radial / np.linalg.norm(radial, axis=1)[:, None] * p["diameter"] / 2
+        )
     if face.kind == "sphere":
         w = P - p["center"]
         return p["center"] + w / np.linalg.norm(w, axis=1)[:, None] * p["diameter"] / 2

@@ -11,7 +11,11 @@ from .conftest import BUNNY, BUNNY_ROT_DEG, BUNNY_TRANS, assert_pose_close
 
 def _moved(rng, P):
     c = P.mean(0)
-    M = make_transform(None, c) @ make_transform(random_rotation(rng), rng.uniform(-0.1, 0.1, 3)) @ make_transform(None, -c)
+    M = (
+        make_transform(None, c)
+        @ make_transform(random_rotation(rng), rng.uniform(-0.1, 0.1, 3))
+        @ make_transform(None, -c)
+    )
     return apply(M, P), M
 
 
@@ -22,7 +26,9 @@ def test_bun045_from_random_pose(bunny, bunny_gt, rng, trial):
     P, M = _moved(np.random.default_rng(100 + trial), bunny("bun045").points)
     r = align(P, bunny("bun000"))
     assert r.status == "ok", r.reason
-    assert_pose_close(r.T_target_source, bunny_gt("bun045", "bun000") @ invert(M), rot_tol_deg=BUNNY_ROT_DEG, trans_tol=BUNNY_TRANS)
+    assert_pose_close(
+        r.T_target_source, bunny_gt("bun045", "bun000") @ invert(M), rot_tol_deg=BUNNY_ROT_DEG, trans_tol=BUNNY_TRANS
+    )
     # diagnostics carried by the result
     assert 0.8 < r.fitness <= 1.0 and 0 < r.inlier_rmse < 0.001
     assert len(r.icp_levels) >= 2 and all(lv.iterations >= 1 for lv in r.icp_levels)
@@ -35,7 +41,9 @@ def test_low_overlap_pairs(bunny, bunny_gt, name):
     P, M = _moved(np.random.default_rng(7), bunny(name).points)
     r = align(P, bunny("bun000"))
     assert r.status == "ok", r.reason
-    assert_pose_close(r.T_target_source, bunny_gt(name, "bun000") @ invert(M), rot_tol_deg=BUNNY_ROT_DEG, trans_tol=BUNNY_TRANS)
+    assert_pose_close(
+        r.T_target_source, bunny_gt(name, "bun000") @ invert(M), rot_tol_deg=BUNNY_ROT_DEG, trans_tol=BUNNY_TRANS
+    )
     assert r.fitness < 0.7  # it knows the overlap is partial
 
 
@@ -48,7 +56,9 @@ def test_noisy_sparse_variant(bunny, bunny_gt):
     P, M = _moved(rng, s)
     r = align(P, bunny("bun000"))
     assert r.status == "ok", r.reason
-    assert_pose_close(r.T_target_source, bunny_gt("bun045", "bun000") @ invert(M), rot_tol_deg=BUNNY_ROT_DEG, trans_tol=BUNNY_TRANS)
+    assert_pose_close(
+        r.T_target_source, bunny_gt("bun045", "bun000") @ invert(M), rot_tol_deg=BUNNY_ROT_DEG, trans_tol=BUNNY_TRANS
+    )
 
 
 def test_non_overlapping_scans_fail(bunny):
@@ -75,7 +85,9 @@ def test_same_seed_same_answer_and_seed_is_recorded(bunny):
 
 
 def test_known_init_skips_global_stage(bunny, bunny_gt):
-    T0 = bunny_gt("bun045", "bun000") @ make_transform(random_rotation(np.random.default_rng(1), max_angle_deg=2), [0.002, 0, 0])
+    T0 = bunny_gt("bun045", "bun000") @ make_transform(
+        random_rotation(np.random.default_rng(1), max_angle_deg=2), [0.002, 0, 0]
+    )
     r = align(bunny("bun045"), bunny("bun000"), T_init=T0)
     assert r.global_stage is None and r.diagnostics["global_skipped"]
     assert r.status == "ok"
@@ -88,7 +100,9 @@ def test_scan_against_mesh_target(bunny, bunny_poses):
     P, M = _moved(np.random.default_rng(11), bunny("bun045").points)
     r = align(P, zipper)
     assert r.status == "ok", r.reason
-    assert_pose_close(r.T_target_source, bunny_poses["bun045.ply"] @ invert(M), rot_tol_deg=BUNNY_ROT_DEG, trans_tol=BUNNY_TRANS)
+    assert_pose_close(
+        r.T_target_source, bunny_poses["bun045.ply"] @ invert(M), rot_tol_deg=BUNNY_ROT_DEG, trans_tol=BUNNY_TRANS
+    )
 
 
 def test_units_in_millimetres_give_the_same_pose(bunny, bunny_gt):
@@ -151,7 +165,9 @@ def test_a_pose_marginal_on_both_counts_is_not_trusted():
     from scanqc.registration.verify import Agreement, verify
 
     def judge(fitness, ratio):
-        return verify(Agreement(fitness, float("nan"), 0.5, ratio * 0.04, 0.04), min_fitness=0.15, max_plane_rmse_ratio=0.4)
+        return verify(
+            Agreement(fitness, float("nan"), 0.5, ratio * 0.04, 0.04), min_fitness=0.15, max_plane_rmse_ratio=0.4
+        )
 
     wrong = judge(0.181, 0.399)
     assert not wrong.trusted and "marginal on both counts" in wrong.reason

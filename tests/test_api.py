@@ -42,8 +42,11 @@ def test_health(client):
 
 
 def test_inspection_upload_poll_download(client):
-    r = client.post("/api/inspections", files=_files(SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STL"),
-                    data={"tolerance": "0.004"})
+    r = client.post(
+        "/api/inspections",
+        files=_files(SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STL"),
+        data={"tolerance": "0.004"},
+    )
     assert r.status_code == 202, r.text
     job_id = r.json()["id"]
     job = _wait(client, f"/api/inspections/{job_id}")
@@ -59,16 +62,19 @@ def test_inspection_upload_poll_download(client):
     assert client.get(f"/api/inspections/{job_id}").status_code == 404
 
 
-@pytest.mark.parametrize("files,data,code", [
-    ({"scan": ("s.ply", b"x")}, {"tolerance": "0.1"}, 422),  # missing cad
-    ({"scan": ("s.ply", b"ply"), "cad": ("c.stl", b"solid")}, {}, 422),  # missing tolerance
-    ({"scan": ("s.ply", b"ply"), "cad": ("c.stl", b"solid")}, {"tolerance": "-1"}, 422),
-    ({"scan": ("s.ply", b"ply"), "cad": ("c.stl", b"solid")}, {"tolerance": "nan"}, 422),
-    ({"scan": ("s.ply", b"ply"), "cad": ("c.stl", b"solid")}, {"tolerance": "0.1", "pass_pct": "150"}, 422),
-    ({"scan": ("s.docx", b"ply"), "cad": ("c.stl", b"solid")}, {"tolerance": "0.1"}, 415),
-    ({"scan": ("s.ply", b"ply"), "cad": ("c.xyz", b"1 2 3")}, {"tolerance": "0.1"}, 415),
-    ({"scan": ("s.ply", b""), "cad": ("c.stl", b"solid")}, {"tolerance": "0.1"}, 422),
-])
+@pytest.mark.parametrize(
+    "files,data,code",
+    [
+        ({"scan": ("s.ply", b"x")}, {"tolerance": "0.1"}, 422),  # missing cad
+        ({"scan": ("s.ply", b"ply"), "cad": ("c.stl", b"solid")}, {}, 422),  # missing tolerance
+        ({"scan": ("s.ply", b"ply"), "cad": ("c.stl", b"solid")}, {"tolerance": "-1"}, 422),
+        ({"scan": ("s.ply", b"ply"), "cad": ("c.stl", b"solid")}, {"tolerance": "nan"}, 422),
+        ({"scan": ("s.ply", b"ply"), "cad": ("c.stl", b"solid")}, {"tolerance": "0.1", "pass_pct": "150"}, 422),
+        ({"scan": ("s.docx", b"ply"), "cad": ("c.stl", b"solid")}, {"tolerance": "0.1"}, 415),
+        ({"scan": ("s.ply", b"ply"), "cad": ("c.xyz", b"1 2 3")}, {"tolerance": "0.1"}, 415),
+        ({"scan": ("s.ply", b""), "cad": ("c.stl", b"solid")}, {"tolerance": "0.1"}, 422),
+    ],
+)
 def test_bad_requests_are_4xx(client, files, data, code):
     r = client.post("/api/inspections", files=files, data=data)
     assert r.status_code == code, r.text
@@ -76,9 +82,14 @@ def test_bad_requests_are_4xx(client, files, data, code):
 
 
 def test_malformed_file_ends_failed_with_the_reason(client):
-    r = client.post("/api/inspections", files={"scan": ("../../etc/passwd.ply", b"ply\nformat ascii 1.0\nelement vertex 10\nend_header\n1 2"),
-                                               "cad": ("cad.stl", (SAMPLES / "cad" / "featuretype.STL").read_bytes())},
-                    data={"tolerance": "0.01"})
+    r = client.post(
+        "/api/inspections",
+        files={
+            "scan": ("../../etc/passwd.ply", b"ply\nformat ascii 1.0\nelement vertex 10\nend_header\n1 2"),
+            "cad": ("cad.stl", (SAMPLES / "cad" / "featuretype.STL").read_bytes()),
+        },
+        data={"tolerance": "0.01"},
+    )
     assert r.status_code == 202
     job = _wait(client, f"/api/inspections/{r.json()['id']}")
     assert job["status"] == "failed" and job["error"]
@@ -88,7 +99,9 @@ def test_malformed_file_ends_failed_with_the_reason(client):
 
 def test_upload_limit_and_unknown_ids(client):
     big = b"0" * (6 * 1024 * 1024)
-    r = client.post("/api/inspections", files={"scan": ("s.ply", big), "cad": ("c.stl", b"solid")}, data={"tolerance": "0.1"})
+    r = client.post(
+        "/api/inspections", files={"scan": ("s.ply", big), "cad": ("c.stl", b"solid")}, data={"tolerance": "0.1"}
+    )
     assert r.status_code == 413
     assert client.get("/api/inspections/nope").status_code == 404
     assert client.get("/api/alignments/nope").status_code == 404
@@ -97,16 +110,25 @@ def test_upload_limit_and_unknown_ids(client):
 
 
 def test_alignment_job(client):
-    r = client.post("/api/alignments", files={"source": ("a.ply", (BUNNY / "bun045.ply").read_bytes()),
-                                              "target": ("b.ply", (BUNNY / "bun000.ply").read_bytes())})
+    r = client.post(
+        "/api/alignments",
+        files={
+            "source": ("a.ply", (BUNNY / "bun045.ply").read_bytes()),
+            "target": ("b.ply", (BUNNY / "bun000.ply").read_bytes()),
+        },
+    )
     assert r.status_code == 202
     job = _wait(client, f"/api/alignments/{r.json()['id']}")
     assert job["status"] == "done" and job["result"]["status"] == "ok"
     assert client.get("/api/alignments").json()["items"][0]["id"] == job["id"]
     assert client.delete(f"/api/alignments/{job['id']}").status_code == 200
     assert client.get(f"/api/alignments/{job['id']}").status_code == 404
-    assert client.post("/api/alignments", files={"source": ("a.ply", b"1"), "target": ("b.ply", b"1")},
-                       data={"method": "magic"}).status_code == 422
+    assert (
+        client.post(
+            "/api/alignments", files={"source": ("a.ply", b"1"), "target": ("b.ply", b"1")}, data={"method": "magic"}
+        ).status_code
+        == 422
+    )
 
 
 def test_restart_marks_interrupted_jobs_failed(tmp_path):
@@ -146,8 +168,11 @@ def test_token_required_beyond_loopback(tmp_path):
 
 def test_batch_of_scans_against_one_cad(client):
     scan = (SAMPLES / "scans" / "featuretype_scan.ply").read_bytes()
-    files = [("cad", ("featuretype.STL", (SAMPLES / "cad" / "featuretype.STL").read_bytes())),
-             ("scans", ("a.ply", scan)), ("scans", ("b.ply", scan))]
+    files = [
+        ("cad", ("featuretype.STL", (SAMPLES / "cad" / "featuretype.STL").read_bytes())),
+        ("scans", ("a.ply", scan)),
+        ("scans", ("b.ply", scan)),
+    ]
     r = client.post("/api/batches", files=files, data={"tolerance": "0.05"})
     assert r.status_code == 202, r.text
     batch = r.json()
@@ -186,8 +211,11 @@ def test_alignment_with_init_and_save_aligned_serves_the_moved_source(client):
     conf = read_stanford_conf(str(BUNNY / "bun.conf"))
     T = invert(conf["bun000.ply"]) @ conf["bun045.ply"]  # the ground truth: refine only
     init = "\n".join(" ".join(f"{v:.12g}" for v in row) for row in T)
-    files = {"source": ("a.ply", (BUNNY / "bun045.ply").read_bytes()), "target": ("b.ply", (BUNNY / "bun000.ply").read_bytes()),
-             "init": ("T.txt", init.encode())}
+    files = {
+        "source": ("a.ply", (BUNNY / "bun045.ply").read_bytes()),
+        "target": ("b.ply", (BUNNY / "bun000.ply").read_bytes()),
+        "init": ("T.txt", init.encode()),
+    }
     r = client.post("/api/alignments", files=files, data={"save_aligned": "true", "kernel": "huber", "seed": "3"})
     assert r.status_code == 202, r.text
     job = _wait(client, f"/api/alignments/{r.json()['id']}")
@@ -206,16 +234,19 @@ def test_inspection_of_a_step_part_gives_its_features_and_gdt(client, tmp_path):
     """The API's job result holds the same features / gdt / dimensions as the CLI's --json."""
     import open3d as o3d
 
-    from .partscan import sample
-
     from scanqc.registration import load_mesh
+
+    from .partscan import sample
 
     cad = SAMPLES / "cad" / "nist_pmi" / "nist_ctc_01_asme1_ap242.stp"
     P, _ = sample(load_mesh(cad), 40_000, seed=3)
     scan = tmp_path / "ctc01.ply"
     o3d.io.write_point_cloud(str(scan), o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P)))
-    r = client.post("/api/inspections", files=_files(scan, cad),
-                    data={"tolerance": "0.1", "scan_units": "mm", "decision_rule": "iso14253", "section": ["z=-25", "x=0"]})
+    r = client.post(
+        "/api/inspections",
+        files=_files(scan, cad),
+        data={"tolerance": "0.1", "scan_units": "mm", "decision_rule": "iso14253", "section": ["z=-25", "x=0"]},
+    )
     assert r.status_code == 202, r.text
     job = _wait(client, f"/api/inspections/{r.json()['id']}")
     assert job["status"] == "done", job
@@ -272,9 +303,13 @@ def test_stitch_job_takes_one_e57_of_several_scans(client, tmp_path):
     from .test_scanner_formats import write_e57
 
     poses = read_stanford_conf(str(BUNNY / "bun.conf"))
-    write_e57(tmp_path / "two.e57", [(load_points(BUNNY / f"{n}.ply").points, poses[f"{n}.ply"], None)
-                                     for n in ("bun000", "bun045")])
-    r = client.post("/api/stitches", files=[("scans", ("two.e57", (tmp_path / "two.e57").read_bytes()))], data={"fuse": "none"})
+    write_e57(
+        tmp_path / "two.e57",
+        [(load_points(BUNNY / f"{n}.ply").points, poses[f"{n}.ply"], None) for n in ("bun000", "bun045")],
+    )
+    r = client.post(
+        "/api/stitches", files=[("scans", ("two.e57", (tmp_path / "two.e57").read_bytes()))], data={"fuse": "none"}
+    )
     assert r.status_code == 202, r.text
     job = _wait(client, f"/api/stitches/{r.json()['id']}")
     assert job["status"] == "done" and job["result"]["status"] == "ok", job
@@ -288,19 +323,30 @@ def test_plans_over_http_keep_every_inspection_and_give_its_trends(client, tmp_p
 
     scan, cad = SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STL"
     plan = {"name": "http line", "version": 2, "cad": "ignored.stl", "options": {"tolerance": 0.01, "features": False}}
-    bad = client.post("/api/plans", files=[("plan", ("p.json", _json.dumps({**plan, "options": {"tolerence": 1}}).encode())),
-                                           ("cad", ("c.stl", cad.read_bytes()))])
+    bad = client.post(
+        "/api/plans",
+        files=[
+            ("plan", ("p.json", _json.dumps({**plan, "options": {"tolerence": 1}}).encode())),
+            ("cad", ("c.stl", cad.read_bytes())),
+        ],
+    )
     assert bad.status_code == 422 and "tolerence" in bad.text
-    r = client.post("/api/plans", files=[("plan", ("p.json", _json.dumps(plan).encode())), ("cad", ("c.stl", cad.read_bytes()))])
+    r = client.post(
+        "/api/plans", files=[("plan", ("p.json", _json.dumps(plan).encode())), ("cad", ("c.stl", cad.read_bytes()))]
+    )
     assert r.status_code == 201, r.text
     pid = r.json()["id"]
     assert client.get(f"/api/plans/{pid}").json()["version"] == 2
     assert pid in {p["id"] for p in client.get("/api/plans").json()["plans"]}
     assert client.get(f"/api/plans/{pid}/trends").status_code == 404  # no results yet
-    refused = client.post("/api/inspections", files={"scan": ("s.ply", scan.read_bytes())}, data={"plan": pid, "tolerance": "0.5"})
+    refused = client.post(
+        "/api/inspections", files={"scan": ("s.ply", scan.read_bytes())}, data={"plan": pid, "tolerance": "0.5"}
+    )
     assert refused.status_code == 422 and "tolerance" in refused.text  # the plan fixes it
     for part in ("A-1", "A-2"):
-        r = client.post("/api/inspections", files={"scan": ("s.ply", scan.read_bytes())}, data={"plan": pid, "part": part})
+        r = client.post(
+            "/api/inspections", files={"scan": ("s.ply", scan.read_bytes())}, data={"plan": pid, "part": part}
+        )
         assert r.status_code == 202, r.text
         job = _wait(client, f"/api/inspections/{r.json()['id']}")
         assert job["status"] == "done" and job["result"]["plan"]["name"] == "http line", job

@@ -46,9 +46,24 @@ def _alive(pid: int) -> bool:
 
 def _start(data: Path, port: int) -> subprocess.Popen:
     exe = Path(sys.executable).with_name("scanqc")
-    p = subprocess.Popen([str(exe), "serve", "--port", str(_free_port()), "--api-port", str(port), "--data-dir", str(data),
-                          "--max-upload-mb", "3"],
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=False)
+    p = subprocess.Popen(
+        [
+            str(exe),
+            "serve",
+            "--port",
+            str(_free_port()),
+            "--api-port",
+            str(port),
+            "--data-dir",
+            str(data),
+            "--max-upload-mb",
+            "3",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=False,
+    )
     deadline = time.time() + 60
     while time.time() < deadline:
         try:
@@ -61,8 +76,10 @@ def _start(data: Path, port: int) -> subprocess.Popen:
 
 
 def _submit(base: str) -> str:
-    files = {"scan": ("featuretype_scan.ply", (SAMPLES / "scans" / "featuretype_scan.ply").read_bytes()),
-             "cad": ("featuretype.STL", (SAMPLES / "cad" / "featuretype.STL").read_bytes())}
+    files = {
+        "scan": ("featuretype_scan.ply", (SAMPLES / "scans" / "featuretype_scan.ply").read_bytes()),
+        "cad": ("featuretype.STL", (SAMPLES / "cad" / "featuretype.STL").read_bytes()),
+    }
     r = httpx.post(f"{base}/api/inspections", files=files, data={"tolerance": "0.004"}, timeout=60)
     assert r.status_code == 202, r.text
     return r.json()["id"]
@@ -91,12 +108,26 @@ def test_real_server_job_and_restart_survival(tmp_path):
         assert html.status_code == 200 and "Sign-off" in html.text
         # bad input over the wire: 4xx with a message
         cad = ("c.stl", (SAMPLES / "cad" / "featuretype.STL").read_bytes())
-        big = httpx.post(f"{base}/api/inspections", files={"scan": ("s.ply", b"0" * (4 << 20)), "cad": cad},
-                         data={"tolerance": "0.1"}, timeout=60)
+        big = httpx.post(
+            f"{base}/api/inspections",
+            files={"scan": ("s.ply", b"0" * (4 << 20)), "cad": cad},
+            data={"tolerance": "0.1"},
+            timeout=60,
+        )
         assert big.status_code == 413 and "limit" in big.json()["detail"]
-        odd = httpx.post(f"{base}/api/inspections", files={"scan": ("s.exe", b"MZ"), "cad": cad}, data={"tolerance": "0.1"}, timeout=60)
+        odd = httpx.post(
+            f"{base}/api/inspections",
+            files={"scan": ("s.exe", b"MZ"), "cad": cad},
+            data={"tolerance": "0.1"},
+            timeout=60,
+        )
         assert odd.status_code == 415
-        neg = httpx.post(f"{base}/api/inspections", files={"scan": ("s.ply", b"ply"), "cad": cad}, data={"tolerance": "-2"}, timeout=60)
+        neg = httpx.post(
+            f"{base}/api/inspections",
+            files={"scan": ("s.ply", b"ply"), "cad": cad},
+            data={"tolerance": "-2"},
+            timeout=60,
+        )
         assert neg.status_code == 422
         # a second job, killed with the server while it runs
         running_id = _submit(base)

@@ -3,10 +3,10 @@
 import ast
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import pytest
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 LIB = ROOT / "registration"
@@ -37,9 +37,17 @@ def test_library_never_prints_exits_or_asserts():
     for f in LIB.rglob("*.py"):
         tree = ast.parse(f.read_text())
         for node in ast.walk(tree):
-            if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in ("print", "exit", "quit"):
+            if (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Name)
+                and node.func.id in ("print", "exit", "quit")
+            ):
                 offenders.append(f"{f.name}:{node.lineno} {node.func.id}()")
-            if isinstance(node, ast.Attribute) and node.attr in ("exit", "_exit") and getattr(node.value, "id", "") in ("sys", "os"):
+            if (
+                isinstance(node, ast.Attribute)
+                and node.attr in ("exit", "_exit")
+                and getattr(node.value, "id", "") in ("sys", "os")
+            ):
                 offenders.append(f"{f.name}:{node.lineno} {node.value.id}.{node.attr}")
             if isinstance(node, ast.Assert):
                 offenders.append(f"{f.name}:{node.lineno} assert")
@@ -71,16 +79,33 @@ def test_the_distribution_lists_every_package_under_scanqc():
     """pyproject's explicit package list (a package-dir mapping cannot be found automatically) is the folders'."""
     conf = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
     assert conf["package-dir"] == {v: k for k, v in PACKAGES.items()}
-    found = sorted(PACKAGES[d.parts[0]] + "".join("." + p for p in d.parts[1:])
-                   for d in (init.parent.relative_to(ROOT) for k in PACKAGES for init in (ROOT / k).rglob("__init__.py")))
+    found = sorted(
+        PACKAGES[d.parts[0]] + "".join("." + p for p in d.parts[1:])
+        for d in (init.parent.relative_to(ROOT) for k in PACKAGES for init in (ROOT / k).rglob("__init__.py"))
+    )
     assert sorted(conf["packages"]) == found
 
 
 @pytest.mark.slow
 def test_the_wheel_installs_only_scanqc(tmp_path):
     """Nothing but ``scanqc/`` (and the distribution's metadata) lands at the top of site-packages."""
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(tmp_path), str(ROOT)],
-                   check=True, capture_output=True, timeout=600)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "-q",
+            "--no-deps",
+            "--no-build-isolation",
+            "-w",
+            str(tmp_path),
+            str(ROOT),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
     import zipfile
 
     (wheel,) = tmp_path.glob("scanqc-*.whl")
@@ -178,16 +203,24 @@ def test_modules_and_functions_stay_small():
             too_big.append(f"{f.relative_to(ROOT)}: {n} lines")
         for node in ast.walk(ast.parse(text)):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 > 80:
-                too_big.append(f"{f.relative_to(ROOT)}:{node.lineno} {node.name}() {node.end_lineno - node.lineno + 1} lines")
+                too_big.append(
+                    f"{f.relative_to(ROOT)}:{node.lineno} {node.name}() {node.end_lineno - node.lineno + 1} lines"
+                )
     assert not too_big, too_big
 
 
 def test_the_front_ends_share_one_request_model_per_job():
     """The CLI, the API and the UI build the same request models (no front end parses options itself)."""
     root = ROOT / "app"
-    users = {m: [f.relative_to(root).as_posix() for f in root.rglob("*.py") if m in f.read_text() and f.name != "requests.py"]
-             for m in ("InspectRequest", "AlignRequest", "StitchRequest")}
+    users = {
+        m: [
+            f.relative_to(root).as_posix() for f in root.rglob("*.py") if m in f.read_text() and f.name != "requests.py"
+        ]
+        for m in ("InspectRequest", "AlignRequest", "StitchRequest")
+    }
     for model, files in users.items():
         assert any(f.startswith("cli/") for f in files), (model, files)
         assert any(f.startswith("api/") for f in files), (model, files)
-    assert any(f.startswith("ui/") for f in users["InspectRequest"]) and any(f.startswith("ui/") for f in users["StitchRequest"])
+    assert any(f.startswith("ui/") for f in users["InspectRequest"]) and any(
+        f.startswith("ui/") for f in users["StitchRequest"]
+    )

@@ -50,9 +50,27 @@ def _worker_pids(name: str = "ray::part_outcome") -> list[int]:
 def test_a_worker_killed_during_a_batch_loses_no_part(tmp_path):
     scans = _copies(tmp_path, 4)
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    proc = subprocess.Popen([sys.executable, "-m", "scanqc.app.cli", "inspect-batch", str(CAD), *map(str, scans), "--tolerance", "0.01",
-                             "--engine", "ray", "--json", "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env, cwd=BUNNY.parents[1])
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "scanqc.app.cli",
+            "inspect-batch",
+            str(CAD),
+            *map(str, scans),
+            "--tolerance",
+            "0.01",
+            "--engine",
+            "ray",
+            "--json",
+            "-q",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=BUNNY.parents[1],
+    )
     killed = None
     deadline = time.time() + 300
     while killed is None and proc.poll() is None and time.time() < deadline:
@@ -82,7 +100,10 @@ def test_the_api_runs_its_jobs_on_ray(tmp_path):
     with TestClient(app) as c:
         h = c.get("/api/health").json()
         assert h["pool"]["engine"] == "ray" and h["pool"]["workers"] >= 1
-        files = {"scan": ("s.ply", SCAN.read_bytes()), "cad": ("c.stl", (SAMPLES / "cad" / "featuretype.STL").read_bytes())}
+        files = {
+            "scan": ("s.ply", SCAN.read_bytes()),
+            "cad": ("c.stl", (SAMPLES / "cad" / "featuretype.STL").read_bytes()),
+        }
         r = c.post("/api/inspections", files=files, data={"tolerance": "0.01", "features": "false"})
         assert r.status_code == 202, r.text
         job = _wait(c, f"/api/inspections/{r.json()['id']}")
@@ -101,7 +122,10 @@ def test_api_jobs_shipped_through_the_object_store(tmp_path):
 
     app = create_app(data_dir=str(tmp_path / "api"), engine="ray", ray_ship=True)
     with TestClient(app) as c:
-        files = {"scan": ("s.ply", SCAN.read_bytes()), "cad": ("c.stl", (SAMPLES / "cad" / "featuretype.STL").read_bytes())}
+        files = {
+            "scan": ("s.ply", SCAN.read_bytes()),
+            "cad": ("c.stl", (SAMPLES / "cad" / "featuretype.STL").read_bytes()),
+        }
         r = c.post("/api/inspections", files=files, data={"tolerance": "0.01", "features": "false"})
         assert r.status_code == 202, r.text
         job = _wait(c, f"/api/inspections/{r.json()['id']}")

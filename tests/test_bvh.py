@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from scanqc.registration import load_mesh
-from scanqc.registration.kernels.bvh import MIDPOINT_LEVELS, TriangleTree
 from scanqc.registration.inspection.deviation import Surface
+from scanqc.registration.kernels.bvh import MIDPOINT_LEVELS, TriangleTree
 
 from . import brute
 from .conftest import SAMPLES
@@ -31,8 +31,12 @@ def test_real_cad_far_and_near_points_match_brute_force(rng, name):
     T = cad.vertices[cad.faces]
     lo, hi = cad.vertices.min(0), cad.vertices.max(0)
     near = cad.sample_points(float(np.sqrt(cad.area / 300)), seed=2).points[:300]
-    P = np.vstack([near + rng.normal(scale=0.01 * np.ptp(hi - lo), size=near.shape),
-                   rng.uniform(lo - (hi - lo), hi + (hi - lo), (300, 3))])
+    P = np.vstack(
+        [
+            near + rng.normal(scale=0.01 * np.ptp(hi - lo), size=near.shape),
+            rng.uniform(lo - (hi - lo), hi + (hi - lo), (300, 3)),
+        ]
+    )
     _check(T, P)
     _check(T, P, within=0.05 * float(np.linalg.norm(hi - lo)))  # most far points have nothing that near
 
@@ -45,7 +49,7 @@ def test_meshes_that_stress_the_build(rng):
     same = np.repeat(one, 40, axis=0) + rng.normal(scale=1e-3, size=(40, 3, 3)) * [1, 1, 0]
     same -= same.mean(1, keepdims=True) - same.mean((0, 1))  # every centroid the same point
     _check(same, rng.normal(size=(50, 3)))
-    chain = np.array([one[0] * 0.1 + [2.0 ** k, 0, 0] for k in range(MIDPOINT_LEVELS + 40)])
+    chain = np.array([one[0] * 0.1 + [2.0**k, 0, 0] for k in range(MIDPOINT_LEVELS + 40)])
     P = np.vstack([chain.mean(1) + rng.normal(scale=0.5, size=(len(chain), 3)), rng.normal(size=(20, 3)) * 1e12])
     _check(chain, P)
 
@@ -84,8 +88,12 @@ def test_ray_parity_is_the_winding_number(rng, name):
     V, F = cad.vertices, cad.faces
     lo, hi = V.min(0), V.max(0)
     near = cad.sample_points(float(np.sqrt(cad.area / 400)), seed=4).points[:400]
-    P = np.vstack([rng.uniform(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo), (600, 3)),
-                   near + rng.normal(scale=1e-3 * np.ptp(V), size=near.shape)])
+    P = np.vstack(
+        [
+            rng.uniform(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo), (600, 3)),
+            near + rng.normal(scale=1e-3 * np.ptp(V), size=near.shape),
+        ]
+    )
     want = brute.winding_number(P, V, F) > 0.5
     got = TriangleTree(V[F]).inside(P)
     assert want.any() and (~want).any()

@@ -21,8 +21,14 @@ TIMINGS = {"preprocess_s", "global_s", "icp_s", "total_s"}
 
 def scanqc(*args, timeout=300):
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    return subprocess.run([sys.executable, "-m", "scanqc.app.cli", *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, env=env, cwd=BUNNY.parents[1])
+    return subprocess.run(
+        [sys.executable, "-m", "scanqc.app.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        cwd=BUNNY.parents[1],
+    )
 
 
 def test_align_json_success_real_process(bunny_gt, tmp_path):
@@ -83,7 +89,9 @@ def test_bad_input_exits_2_one_line_no_traceback(tmp_path, make, args_after):
 def test_human_output_and_init(tmp_path, bunny_gt):
     init = tmp_path / "init.txt"
     np.savetxt(init, bunny_gt("bun045", "bun000"))
-    r = CliRunner().invoke(app, ["align", str(BUNNY / "bun045.ply"), str(BUNNY / "bun000.ply"), "--init", str(init), "-q"])
+    r = CliRunner().invoke(
+        app, ["align", str(BUNNY / "bun045.ply"), str(BUNNY / "bun000.ply"), "--init", str(init), "-q"]
+    )
     assert r.exit_code == 0, r.output
     assert r.output.startswith("OK:") and "T_target_source" in r.output and "ICP levels" in r.output
 
@@ -96,7 +104,9 @@ def test_failed_registration_does_not_write_aligned_file(tmp_path):
 
 
 def test_help_and_version_are_fast_and_light():
-    p = subprocess.run([sys.executable, "-X", "importtime", "-m", "scanqc.app.cli", "--help"], capture_output=True, text=True)
+    p = subprocess.run(
+        [sys.executable, "-X", "importtime", "-m", "scanqc.app.cli", "--help"], capture_output=True, text=True
+    )
     assert p.returncode == 0 and "align" in p.stdout
     assert "open3d" not in p.stderr and "trimesh" not in p.stderr and "numba" not in p.stderr  # heavy imports stay lazy
     v = scanqc("--version")
@@ -106,10 +116,26 @@ def test_help_and_version_are_fast_and_light():
 def test_align_never_loads_open3d_scipy_or_numba():
     """The pairwise path (reading PLY, FPFH, RANSAC, ICP, the trust checks) is ours and small_gicp's: Open3D's
     import alone was 0.25-0.40 s of a 1 s command."""
-    p = subprocess.run([sys.executable, "-X", "importtime", "-m", "scanqc.app.cli", "align", BUNNY / "bun045.ply", BUNNY / "bun000.ply",
-                        "--json", "-q"], capture_output=True, text=True)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-X",
+            "importtime",
+            "-m",
+            "scanqc.app.cli",
+            "align",
+            BUNNY / "bun045.ply",
+            BUNNY / "bun000.ply",
+            "--json",
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 0 and json.loads(p.stdout)["status"] == "ok"
-    loaded = {line.split("|")[-1].strip().split(".")[0] for line in p.stderr.splitlines() if line.startswith("import time:")}
+    loaded = {
+        line.split("|")[-1].strip().split(".")[0] for line in p.stderr.splitlines() if line.startswith("import time:")
+    }
     assert not loaded & {"open3d", "scipy", "numba", "trimesh"}, loaded & {"open3d", "scipy", "numba", "trimesh"}
 
 

@@ -19,11 +19,13 @@ def scipy_groups(P, r):
 @pytest.mark.parametrize("case", ["uniform", "clusters", "duplicates", "lattice at the radius", "lattice below it"])
 def test_the_groups_are_scipys(case):
     rng = np.random.default_rng(4)
-    P, r = {"uniform": (rng.uniform(-5, 5, (8000, 3)), 0.25),
-            "clusters": (np.vstack([c + rng.normal(0, 0.05, (300, 3)) for c in rng.uniform(-50, 50, (20, 3))]), 0.1),
-            "duplicates": (np.repeat(rng.uniform(0, 1, (50, 3)), 3, axis=0), 1e-9),
-            "lattice at the radius": (np.stack(np.meshgrid(*[np.arange(6.0)] * 3), -1).reshape(-1, 3), 1.0),
-            "lattice below it": (np.stack(np.meshgrid(*[np.arange(6.0)] * 3), -1).reshape(-1, 3), 0.999)}[case]
+    P, r = {
+        "uniform": (rng.uniform(-5, 5, (8000, 3)), 0.25),
+        "clusters": (np.vstack([c + rng.normal(0, 0.05, (300, 3)) for c in rng.uniform(-50, 50, (20, 3))]), 0.1),
+        "duplicates": (np.repeat(rng.uniform(0, 1, (50, 3)), 3, axis=0), 1e-9),
+        "lattice at the radius": (np.stack(np.meshgrid(*[np.arange(6.0)] * 3), -1).reshape(-1, 3), 1.0),
+        "lattice below it": (np.stack(np.meshgrid(*[np.arange(6.0)] * 3), -1).reshape(-1, 3), 0.999),
+    }[case]
     P = P[rng.permutation(len(P))]
     n, labels = radius_groups(P, r)
     n_ref, ref = scipy_groups(P, r)
@@ -32,6 +34,10 @@ def test_the_groups_are_scipys(case):
 
 def test_nothing_and_bad_input():
     assert radius_groups(np.zeros((0, 3)), 1.0)[0] == 0
-    for bad in ((np.zeros((3, 3)), 0.0), (np.array([[0.0, 0, np.nan]]), 1.0), (np.array([[0.0, 0, 0], [1e30, 0, 0]]), 1e-30)):
+    for bad in (
+        (np.zeros((3, 3)), 0.0),
+        (np.array([[0.0, 0, np.nan]]), 1.0),
+        (np.array([[0.0, 0, 0], [1e30, 0, 0]]), 1e-30),
+    ):
         with pytest.raises(ValueError):
             radius_groups(*bad)

@@ -25,8 +25,12 @@ def _exact_box(P, half=1.0):
 
 
 def test_box_is_exact_everywhere_including_edges_and_corners(rng):
-    P = np.vstack([rng.uniform(-2, 2, (5000, 3)),
-                   np.array([[1.5, 1.5, 1.5], [1.2, 1.3, 0.0], [0.9, 0.95, 0.99], [2.0, 0.0, 0.0], [0.0, 0.0, 0.0]])])
+    P = np.vstack(
+        [
+            rng.uniform(-2, 2, (5000, 3)),
+            np.array([[1.5, 1.5, 1.5], [1.2, 1.3, 0.0], [0.9, 0.95, 0.99], [2.0, 0.0, 0.0], [0.0, 0.0, 0.0]]),
+        ]
+    )
     f = Surface(_box()).signed_distance(P)
     np.testing.assert_allclose(f.signed, _exact_box(P), atol=1e-6)
     assert not f.sign_uncertain.any() and f.n_parity_disagree == 0
@@ -38,9 +42,13 @@ def test_real_cad_matches_brute_force(rng, name):
     lo, hi = cad.vertices.min(0), cad.vertices.max(0)
     ext = hi - lo
     near = cad.sample_points(float(np.sqrt(cad.area / 600)), seed=1).points[:600]
-    P = np.vstack([rng.uniform(lo - 0.05 * ext, hi + 0.05 * ext, (600, 3)),
-                   near + rng.normal(scale=0.003 * ext.max(), size=near.shape),
-                   cad.vertices[:100] + 1e-3 * ext.max()])
+    P = np.vstack(
+        [
+            rng.uniform(lo - 0.05 * ext, hi + 0.05 * ext, (600, 3)),
+            near + rng.normal(scale=0.003 * ext.max(), size=near.shape),
+            cad.vertices[:100] + 1e-3 * ext.max(),
+        ]
+    )
     ref = brute.signed_distance(P, cad.vertices, cad.faces)
     f = Surface(cad).signed_distance(P)
     assert np.max(np.abs(f.signed - ref)) < 1e-7 * float(np.linalg.norm(ext))
@@ -142,7 +150,9 @@ def test_chunks_give_the_field_of_one_pass(rng, monkeypatch):
 
     cad = load_mesh(SAMPLES / "cad" / "featuretype.STL")
     near = cad.sample_points(0.01, seed=3).points[:6000]
-    P = np.vstack([near + rng.normal(scale=0.002, size=near.shape), cad.vertices[:500] * 1.001, rng.uniform(-3, 8, (600, 3))])
+    P = np.vstack(
+        [near + rng.normal(scale=0.002, size=near.shape), cad.vertices[:500] * 1.001, rng.uniform(-3, 8, (600, 3))]
+    )
     P = P[rng.permutation(len(P))]
     holed = Mesh(cad.vertices, cad.faces[40:], "holed")  # open: its border's points are sign-uncertain
     whole = [Surface(m).signed_distance(P) for m in (cad, holed)]
@@ -161,7 +171,9 @@ def test_the_one_pass_field_is_the_chunked_queries_field(rng, monkeypatch):
     and one with a flipped face. Without closest points asked for, the rest is unchanged."""
     cad = load_mesh(SAMPLES / "cad" / "featuretype.STL")
     near = cad.sample_points(0.01, seed=3).points[:6000]
-    P = np.vstack([near + rng.normal(scale=0.002, size=near.shape), cad.vertices[:500] * 1.001, rng.uniform(-3, 8, (600, 3))])
+    P = np.vstack(
+        [near + rng.normal(scale=0.002, size=near.shape), cad.vertices[:500] * 1.001, rng.uniform(-3, 8, (600, 3))]
+    )
     flipped = cad.faces.copy()
     flipped[7] = flipped[7, ::-1]
     for mesh in (cad, Mesh(cad.vertices, cad.faces[40:], "holed"), Mesh(cad.vertices, flipped, "flipped")):

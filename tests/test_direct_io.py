@@ -104,7 +104,7 @@ def test_the_choice_follows_a_cache_that_turns_slow(tmp_path, rng, monkeypatch):
     """A cache cheap for its first blocks (pages just freed) and dear after them: the write moves to
     direct I/O and stays there."""
     ways = _timed_ways(tmp_path, rng, monkeypatch, lambda d, k: 0.2 if d else (0.05 if k < 8 else 1.0))
-    assert ways[2] is False and ways[-3 * direct.EXPLORE:].count(True) >= 3 * (direct.EXPLORE - 1)
+    assert ways[2] is False and ways[-3 * direct.EXPLORE :].count(True) >= 3 * (direct.EXPLORE - 1)
 
 
 def test_small_outputs_are_plain_files_and_big_ones_direct(tmp_path, monkeypatch):
@@ -179,18 +179,20 @@ def test_fixed_point_rows_spell_every_digit():
     X[:4] = [[0.0, -0.0, 1e-12, -1e-12], [99.995, -0.5, 100.0, 1e9], [5e-7, -5e-7, 0.99999999, 9.5], [1, 22, 333, 4444]]
     assert column_decimals(X) == [decimals(X[:, c]) for c in range(4)]
     for decs in ([0, 3, 7, 15], [2, 0, 1, 9], column_decimals(X)):
-        decs = [min(d, 15) if max(abs(X[:, c].max()), abs(X[:, c].min())) * 10.0 ** d < 1e17 else 0
-                for c, d in enumerate(decs)]
+        decs = [
+            min(d, 15) if max(abs(X[:, c].max()), abs(X[:, c].min())) * 10.0**d < 1e17 else 0
+            for c, d in enumerate(decs)
+        ]
         text = format_rows(X, decs=decs).tobytes().decode("ascii").splitlines()
 
         def spelt(v, d):
-            u = int(np.int64(abs(v) * 10.0 ** d + 0.5))
-            ip, fp = divmod(u, 10 ** d)
+            u = int(np.int64(abs(v) * 10.0**d + 0.5))
+            ip, fp = divmod(u, 10**d)
             return ("-" if v < 0 and u else "") + str(ip) + (f".{fp:0{d}d}" if d else "")
 
         assert text == [",".join(spelt(v, d) for v, d in zip(row, decs)) for row in X]
         one = RowText(decs, 1500)  # blocks of 1,500 rows cut into runs, the buffer reused: the same text, in order
-        pieces = b"".join(bytes(p) for s in range(0, len(X), 1500) for p in one.pieces(X[s:s + 1500]))
+        pieces = b"".join(bytes(p) for s in range(0, len(X), 1500) for p in one.pieces(X[s : s + 1500]))
         assert pieces.decode("ascii").splitlines() == text
 
 
@@ -212,5 +214,13 @@ def test_packing_into_a_short_block_is_refused():
     from scanqc.registration.io._records import pack_records, record_dtype
 
     with pytest.raises(ValueError, match="at least N rows"):
-        pack_records(np.zeros((5, 3)), np.zeros(5), np.zeros(5, bool), np.zeros((4, 3), np.uint8), np.zeros(3, np.uint8),
-                     -1.0, 1.0, np.empty(4, record_dtype(False, "deviation", "sign_uncertain")))
+        pack_records(
+            np.zeros((5, 3)),
+            np.zeros(5),
+            np.zeros(5, bool),
+            np.zeros((4, 3), np.uint8),
+            np.zeros(3, np.uint8),
+            -1.0,
+            1.0,
+            np.empty(4, record_dtype(False, "deviation", "sign_uncertain")),
+        )

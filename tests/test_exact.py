@@ -47,7 +47,9 @@ def test_a_scan_on_the_exact_surfaces_reads_zero_and_a_known_change_exactly(ctc1
     exact = Surface(ctc1).signed_distance(P).signed
     assert np.max(np.abs(exact[bore] + 0.01)) < 1e-6 and bore.sum() > 200
     assert np.percentile(np.abs(exact[rest]), 99.9) < 1e-6
-    chords = Surface(Mesh(ctc1.vertices, ctc1.faces, "chords", None, ctc1.units, brep=replace(ctc1.brep, deflection=0.0)))
+    chords = Surface(
+        Mesh(ctc1.vertices, ctc1.faces, "chords", None, ctc1.units, brep=replace(ctc1.brep, deflection=0.0))
+    )
     off = chords.signed_distance(P).signed
     assert np.percentile(np.abs(off[rest & (kind == "cylinder")]), 99) > 1e-3  # what the correction takes out
 
@@ -61,8 +63,12 @@ def test_exact_surfaces_that_disagree_with_their_triangles_are_not_used(ctc1):
     wrong = Mesh(ctc1.vertices, ctc1.faces, "wrong", None, ctc1.units, brep=replace(ctc1.brep, faces=flipped))
     P, fid = sample(ctc1, 20_000, noise=0.0, seed=5)
     plane = np.array([ctc1.brep.face(int(i)).kind == "plane" for i in fid]) & _interior(ctc1, P, 0.5)
-    out = np.array([np.asarray(f.params["normal"]) * (1 if f.outward else -1) if f.kind == "plane" else np.zeros(3)
-                    for f in (ctc1.brep.face(int(i)) for i in fid)])
+    out = np.array(
+        [
+            np.asarray(f.params["normal"]) * (1 if f.outward else -1) if f.kind == "plane" else np.zeros(3)
+            for f in (ctc1.brep.face(int(i)) for i in fid)
+        ]
+    )
     Q = P[plane] + 0.01 * out[plane]
     for mesh in (ctc1, wrong):
         assert np.allclose(Surface(mesh).signed_distance(Q).signed, 0.01, atol=1e-6), mesh.name

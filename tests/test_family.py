@@ -24,9 +24,11 @@ def tum_pose(path: Path) -> np.ndarray:
     t = np.loadtxt(path)
     x, y, z, w = t[3:] / np.linalg.norm(t[3:])
     T = np.eye(4)
-    T[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    T[:3, :3] = [
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ]
     T[:3, 3] = t[:3]
     return T
 
@@ -34,8 +36,13 @@ def tum_pose(path: Path) -> np.ndarray:
 @pytest.fixture(scope="module")
 def frames():
     K = intrinsics(*FR1)
-    return {k: (read_frame(TUM / f"{k}_rgb.png", TUM / f"{k}_depth.png", K, depth_scale=5000.0, stride=2),
-                tum_pose(TUM / f"{k}_pose.txt")) for k in "ABC"}
+    return {
+        k: (
+            read_frame(TUM / f"{k}_rgb.png", TUM / f"{k}_depth.png", K, depth_scale=5000.0, stride=2),
+            tum_pose(TUM / f"{k}_pose.txt"),
+        )
+        for k in "ABC"
+    }
 
 
 def _errors(T, gt, at):

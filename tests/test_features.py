@@ -1,5 +1,6 @@
 """The global stage's inputs without Open3D: our FPFH (scanqc.registration.pairwise.fpfh, C kernel and numpy path), ball
-normals and voxel grid (scanqc.registration.cloud.preprocess), each against Open3D's own call on the same points, on a real
+normals and voxel grid (scanqc.registration.cloud.preprocess), each against Open3D's own call on the same points, on a
+real
 scan and on a symmetric CAD part's samples (where near ties between features decide the matches)."""
 
 import numpy as np
@@ -7,21 +8,22 @@ import pytest
 
 import scanqc.registration.pairwise.fpfh as features
 from scanqc.registration import AlignConfig, load_mesh, prepare
+from scanqc.registration.cloud.neighbors import Tree
+from scanqc.registration.cloud.normals import estimate_normals
+from scanqc.registration.cloud.preprocess import voxel_downsample
 from scanqc.registration.kernels.native import kernel
 from scanqc.registration.kernels.o3d import cloud, o3d
 from scanqc.registration.pairwise.fpfh import fpfh
-from scanqc.registration.cloud.neighbors import Tree
 from scanqc.registration.pairwise.pipeline import choose_voxel
-from scanqc.registration.cloud.preprocess import voxel_downsample
-from scanqc.registration.cloud.normals import estimate_normals
 
 from .conftest import SAMPLES
 
 
 def _legacy(points, normals, radius):
     m = o3d()
-    f = m.pipelines.registration.compute_fpfh_feature(cloud(points, normals),
-                                                      m.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=100))
+    f = m.pipelines.registration.compute_fpfh_feature(
+        cloud(points, normals), m.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=100)
+    )
     return np.asarray(f.data).T
 
 

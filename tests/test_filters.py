@@ -1,4 +1,5 @@
-"""The preprocessing that left Open3D for our KD-tree (scanqc.registration.cloud.neighbors.Tree, small_gicp's): the outlier
+"""The preprocessing that left Open3D for our KD-tree (scanqc.registration.cloud.neighbors.Tree, small_gicp's): the
+outlier
 filters keep exactly Open3D's points, and the ICP levels' k-nearest normals are Open3D's planes, on real scans
 (a bunny scan, the dragon's, a CAD part's samples with strays added) at the voxels the pipeline uses."""
 
@@ -6,11 +7,11 @@ import numpy as np
 import pytest
 
 from scanqc.registration import AlignConfig, load_mesh, load_points, prepare
-from scanqc.registration.kernels.o3d import cloud, o3d
 from scanqc.registration.cloud.level import CloudLevel
-from scanqc.registration.pairwise.pipeline import choose_voxel
-from scanqc.registration.cloud.preprocess import remove_outliers, voxel_downsample
 from scanqc.registration.cloud.normals import estimate_normals
+from scanqc.registration.cloud.preprocess import remove_outliers, voxel_downsample
+from scanqc.registration.kernels.o3d import cloud, o3d
+from scanqc.registration.pairwise.pipeline import choose_voxel
 
 from .conftest import SAMPLES
 
@@ -60,4 +61,6 @@ def test_knn_normals_on_the_tree_are_open3d_s_planes(what, rng):
         assert np.median(cos) > 1 - 1e-12 and np.quantile(cos, 0.999) > 1 - 1e-9 and cos.min() > 0.99
         # the orientation rule is the same either way: away from the centroid
         out = np.einsum("ij,ij->i", ours, P - P.mean(0))
-        assert np.all(out >= 0) and np.array_equal(np.sign(out), np.sign(np.einsum("ij,ij->i", estimate_normals(P, None, max_nn=20), P - P.mean(0))))
+        assert np.all(out >= 0) and np.array_equal(
+            np.sign(out), np.sign(np.einsum("ij,ij->i", estimate_normals(P, None, max_nn=20), P - P.mean(0)))
+        )

@@ -8,9 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from scanqc.registration import Mesh, PointCloud, save_points
+from scanqc.registration import InspectConfig, Mesh, PointCloud, inspect, save_points
 from scanqc.registration.inspection.deviation import Tolerance
-from scanqc.registration import InspectConfig, inspect
 
 from .test_cli import scanqc
 
@@ -65,8 +64,26 @@ def test_cli_flexible_writes_the_deformation_layer(plate, bent_scan, tmp_path):
     trimesh.Trimesh(plate.vertices, plate.faces).export(cad)
     init = tmp_path / "init.txt"
     np.savetxt(init, np.eye(4))
-    p = scanqc("inspect", scan, cad, "--tolerance", "0.05", "--scan-units", "mm", "--cad-units", "mm", "--init", init,
-               "--flexible", "--stiffness", "20", "--out", tmp_path / "out", "--json", "-q")
+    p = scanqc(
+        "inspect",
+        scan,
+        cad,
+        "--tolerance",
+        "0.05",
+        "--scan-units",
+        "mm",
+        "--cad-units",
+        "mm",
+        "--init",
+        init,
+        "--flexible",
+        "--stiffness",
+        "20",
+        "--out",
+        tmp_path / "out",
+        "--json",
+        "-q",
+    )
     out = json.loads(p.stdout)
     assert out["flexible"]["stiffness_length"] == 20 and out["flexible"]["max"] > 0.5
     head = (tmp_path / "out" / "deviation.ply").read_bytes()[:600].decode("latin-1")
@@ -74,7 +91,9 @@ def test_cli_flexible_writes_the_deformation_layer(plate, bent_scan, tmp_path):
     assert "Bending taken out (--flexible)" in (tmp_path / "out" / "report.html").read_text()
     import subprocess
 
-    pdf = subprocess.run(["pdftotext", str(tmp_path / "out" / "report.pdf"), "-"], capture_output=True, text=True).stdout
+    pdf = subprocess.run(
+        ["pdftotext", str(tmp_path / "out" / "report.pdf"), "-"], capture_output=True, text=True
+    ).stdout
     assert "Bending taken out" in pdf
     p = scanqc("inspect", scan, cad, "--tolerance", "0.05", "--flexible", "--stiffness", "-1", "--json", "-q")
     assert p.returncode == 2 and "stiffness" in p.stderr

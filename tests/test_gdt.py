@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import mpmath as mp
 import numpy as np
 import pytest
 
@@ -17,9 +18,8 @@ from scanqc.registration.gdt import fit as fits
 from scanqc.registration.gdt import zone
 from scanqc.registration.gdt.evaluate import decide
 
-from .partscan import sample  # noqa: E402
+from .partscan import sample
 
-import mpmath as mp  # noqa: E402  (the 50-digit reference; in the test extra)
 NIST = Path(__file__).resolve().parents[1] / "samples" / "cad" / "nist_pmi"
 CTC1 = NIST / "nist_ctc_01_asme1_ap242.stp"
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,8 +56,9 @@ def test_sphere_fit_matches_50_digit_reference():
     d = rng.normal(size=(25, 3))
     P = _noisy(np.array([1.0, -2.0, 0.5]) + 3.0 * d / np.linalg.norm(d, axis=1)[:, None])
     Pm = [[mp.mpf(float(v)) for v in p] for p in P]
-    ref = _mp_gauss_newton(lambda x: mp.matrix([mp.sqrt(sum((p[i] - x[i]) ** 2 for i in range(3))) - x[3] for p in Pm]),
-                           [1, -2, 0.5, 3])
+    ref = _mp_gauss_newton(
+        lambda x: mp.matrix([mp.sqrt(sum((p[i] - x[i]) ** 2 for i in range(3))) - x[3] for p in Pm]), [1, -2, 0.5, 3]
+    )
     f = fits.fit_sphere(P, [1.1, -1.9, 0.4], 2.9)
     assert np.allclose(f.params["center"], [float(ref[i]) for i in range(3)], atol=1e-9)
     assert f.params["diameter"] == pytest.approx(2 * float(ref[3]), abs=1e-9)
@@ -94,7 +95,9 @@ def test_circle_plane_and_cone_fits_match_references():
     C = _noisy(np.c_[1 + 5 * np.cos(t), 2 + 5 * np.sin(t), np.zeros(20)])
     C[:, 2] = 0.0
     Cm = [[mp.mpf(float(v)) for v in p] for p in C]
-    ref = _mp_gauss_newton(lambda x: mp.matrix([mp.sqrt((p[0] - x[0]) ** 2 + (p[1] - x[1]) ** 2) - x[2] for p in Cm]), [1, 2, 5])
+    ref = _mp_gauss_newton(
+        lambda x: mp.matrix([mp.sqrt((p[0] - x[0]) ** 2 + (p[1] - x[1]) ** 2) - x[2] for p in Cm]), [1, 2, 5]
+    )
     f = fits.fit_circle(C, [0, 0, 1.0], np.array([1.2, 1.8, 0]), 4.8)
     assert np.allclose(f.params["center"][:2], [float(ref[0]), float(ref[1])], atol=1e-9)
     assert f.params["diameter"] == pytest.approx(2 * float(ref[2]), abs=1e-9)
@@ -145,8 +148,10 @@ def test_minimum_zone_flatness_is_exact_on_small_sets(seed):
 
 def test_the_zone_solver_writes_nothing():
     """The library never prints: HiGHS (through highspy) says nothing on stdout or stderr."""
-    code = ("import numpy as np; from scanqc.registration.gdt import zone; "
-            "P = np.random.default_rng(0).normal(size=(300, 3)) * [10, 10, 0.01]; print(zone.flatness(P, [0, 0, 1.0]))")
+    code = (
+        "import numpy as np; from scanqc.registration.gdt import zone; "
+        "P = np.random.default_rng(0).normal(size=(300, 3)) * [10, 10, 0.01]; print(zone.flatness(P, [0, 0, 1.0]))"
+    )
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert p.returncode == 0 and p.stderr == "" and 0 < float(p.stdout) < 0.08, (p.stdout, p.stderr)
 
@@ -197,10 +202,21 @@ def ctc1():
 def test_nist_ctc01_pmi_is_read(ctc1):
     pmi = ctc1.brep.pmi
     got = sorted((t.kind, round(t.tolerance, 6), t.datums) for t in pmi.tolerances)
-    assert got == sorted([("position", 0.75, ("A", "B", "C")), ("position", 0.75, ("A", "B", "C")),
-                          ("profile_of_surface", 1.25, ("A", "B", "C")), ("profile_of_surface", 0.5, ("A",)),
-                          ("perpendicularity", 1.5, ("A",)), ("flatness", 0.2, ())])
-    assert pmi.datums["A"].faces == (98,) and set(pmi.datums["B"].faces) == {90, 91} and set(pmi.datums["C"].faces) == {76, 77}
+    assert got == sorted(
+        [
+            ("position", 0.75, ("A", "B", "C")),
+            ("position", 0.75, ("A", "B", "C")),
+            ("profile_of_surface", 1.25, ("A", "B", "C")),
+            ("profile_of_surface", 0.5, ("A",)),
+            ("perpendicularity", 1.5, ("A",)),
+            ("flatness", 0.2, ()),
+        ]
+    )
+    assert (
+        pmi.datums["A"].faces == (98,)
+        and set(pmi.datums["B"].faces) == {90, 91}
+        and set(pmi.datums["C"].faces) == {76, 77}
+    )
     flat = next(t for t in pmi.tolerances if t.kind == "flatness")
     assert flat.faces == (98,) and ctc1.brep.face(98).kind == "plane"
     d = next(d for d in pmi.dimensions if d.kind == "diameter" and set(d.faces[0]) == {90, 91})
@@ -211,8 +227,8 @@ def test_nist_ctc01_pmi_is_read(ctc1):
 
 
 def _inspect(mesh, P, rule="simple"):
-    from scanqc.registration.inspection.deviation import Tolerance
     from scanqc.registration import InspectConfig, inspect
+    from scanqc.registration.inspection.deviation import Tolerance
 
     return inspect(P, mesh, config=InspectConfig(Tolerance.symmetric(0.1), scan_units="mm", decision_rule=rule), seed=0)
 
@@ -221,8 +237,12 @@ def _inspect(mesh, P, rule="simple"):
 def ctc1_errors(ctc1):
     """CTC-01 scanned with datum B's bore enlarged 0.04, datum C's bore moved 0.03 in x and a 0.05
     bump on datum A (the flatness face), then moved by a rigid motion."""
-    P, _ = sample(ctc1, 120_000, errors={"enlarge": [((91, 90), 0.04)], "move": [((76, 77), (0.03, 0, 0))],
-                                          "bump": [(98, 0.05, 40.0)]}, seed=4)
+    P, _ = sample(
+        ctc1,
+        120_000,
+        errors={"enlarge": [((91, 90), 0.04)], "move": [((76, 77), (0.03, 0, 0))], "bump": [(98, 0.05, 40.0)]},
+        seed=4,
+    )
     a = 0.02
     R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
     return _inspect(ctc1, P @ R.T + [1.0, -2.0, 0.5], rule="iso14253")
@@ -279,9 +299,28 @@ def test_cli_writes_features_and_refuses_a_broken_step(tmp_path, ctc1):
     o3d.io.write_point_cloud(str(scan), o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P)))
     out = tmp_path / "out"
     out.mkdir()
-    cli = [str(ROOT / ".venv" / "bin" / "scanqc")] if (ROOT / ".venv" / "bin" / "scanqc").exists() else [sys.executable, "-m", "scanqc.app.cli"]
-    run = subprocess.run([*cli, "inspect", str(scan), str(CTC1), "--tolerance", "0.1", "--scan-units", "mm", "--json",
-                          "--out", str(out)], capture_output=True, text=True)
+    cli = (
+        [str(ROOT / ".venv" / "bin" / "scanqc")]
+        if (ROOT / ".venv" / "bin" / "scanqc").exists()
+        else [sys.executable, "-m", "scanqc.app.cli"]
+    )
+    run = subprocess.run(
+        [
+            *cli,
+            "inspect",
+            str(scan),
+            str(CTC1),
+            "--tolerance",
+            "0.1",
+            "--scan-units",
+            "mm",
+            "--json",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert run.returncode == 0, run.stderr
     s = json.loads(run.stdout)
     assert {"features", "gdt", "dimensions"} <= set(s) and len(s["gdt"]) == 6
@@ -296,8 +335,8 @@ def test_cli_writes_features_and_refuses_a_broken_step(tmp_path, ctc1):
 def test_a_tight_map_tolerance_does_not_clip_a_feature(ctc1):
     """The assignment band does not shrink with the colour map's tolerance: an enlarged bore is
     measured at its size with a 0.004 band too."""
-    from scanqc.registration.inspection.deviation import Tolerance
     from scanqc.registration import InspectConfig, inspect
+    from scanqc.registration.inspection.deviation import Tolerance
 
     P, _ = sample(ctc1, 60_000, errors={"enlarge": [((91, 90), 0.04)]}, seed=5)
     r = inspect(P, ctc1, config=InspectConfig(Tolerance.symmetric(0.004), scan_units="mm"), seed=0)
@@ -317,8 +356,8 @@ def test_a_feature_displaced_beyond_the_band_is_refused_not_fitted(ctc1):
 def test_align_datums_puts_the_map_on_the_drawing_frame(ctc1):
     """Datums B and C (two bores) scanned 0.05 off in y: the best fit spreads the error, the datum
     alignment puts both datum axes back on their nominals (origin from B, clocking from C)."""
-    from scanqc.registration.inspection.deviation import Tolerance
     from scanqc.registration import InspectConfig, inspect
+    from scanqc.registration.inspection.deviation import Tolerance
 
     P, _ = sample(ctc1, 80_000, errors={"move": [((91, 90), (0, 0.05, 0)), ((76, 77), (0, 0.05, 0))]}, seed=7)
     cfg = InspectConfig(Tolerance.symmetric(0.1), scan_units="mm", reference="datums")
@@ -332,9 +371,8 @@ def test_align_datums_puts_the_map_on_the_drawing_frame(ctc1):
 
 
 def test_align_datums_without_pmi_is_not_inspected():
-    from scanqc.registration import load_mesh
+    from scanqc.registration import InspectConfig, inspect, load_mesh
     from scanqc.registration.inspection.deviation import Tolerance
-    from scanqc.registration import InspectConfig, inspect
 
     m = load_mesh(NIST / "nist_ctc_01_asme1_ap203.stp")
     P, _ = sample(m, 30_000, seed=8)
@@ -356,7 +394,9 @@ def test_a_cad_mesh_is_segmented_into_its_primitives(ctc1):
     assert kinds.count("plane") >= 30 and kinds.count("cylinder") >= 20  # (coplanar B-rep faces merge)
     diameters = {round(f.params["diameter"], 6) for f in b.faces if f.kind == "cylinder"}
     assert {20.0, 25.0, 35.0, 40.0} <= diameters
-    bunny = load_mesh(Path(__file__).resolve().parents[1] / "samples" / "bunny" / "reconstruction" / "bun_zipper_res2.ply")
+    bunny = load_mesh(
+        Path(__file__).resolve().parents[1] / "samples" / "bunny" / "reconstruction" / "bun_zipper_res2.ply"
+    )
     assert not looks_like_cad(bunny)
 
 
@@ -367,8 +407,10 @@ def test_an_stl_part_gets_its_features_measured(ctc1):
     r = _inspect(Mesh(ctc1.vertices, ctc1.faces, "ctc01.stl", units="mm"), P)
     d = r.to_dict()
     assert r.ok and d["gdt"] == [] and any("segmentation" in n for n in d["notes"])
-    bore = min((f for f in d["features"] if f["type"] == "cylinder" and f["measured"]),
-               key=lambda f: np.linalg.norm(np.asarray(f["nominal"]["axis_point"][:2]) - [-325, -175]))
+    bore = min(
+        (f for f in d["features"] if f["type"] == "cylinder" and f["measured"]),
+        key=lambda f: np.linalg.norm(np.asarray(f["nominal"]["axis_point"][:2]) - [-325, -175]),
+    )
     assert bore["nominal"]["diameter"] == pytest.approx(35.0, abs=1e-6)
     assert bore["measured"]["diameter"] == pytest.approx(35.04, abs=0.005)
     assert all(f["type"] != "freeform" for f in d["features"])
@@ -385,7 +427,11 @@ def test_views_label_the_datums_and_the_failing_features(ctc1_errors):
 
 def _plane_point(mesh, normal):
     """The centroid of the largest plane face whose outward normal is ``normal``, and that face."""
-    faces = [f for f in mesh.brep.faces if f.kind == "plane" and np.dot(f.params["normal"], normal) * (1 if f.outward else -1) > 0.999]
+    faces = [
+        f
+        for f in mesh.brep.faces
+        if f.kind == "plane" and np.dot(f.params["normal"], normal) * (1 if f.outward else -1) > 0.999
+    ]
     f = max(faces, key=lambda f: f.area)
     tri = mesh.faces[mesh.brep.triangle_face == f.index]
     return mesh.vertices[tri].mean(1).mean(0), f
@@ -394,15 +440,18 @@ def _plane_point(mesh, normal):
 def test_rps_alignment_puts_the_reference_points_on_the_cad(ctc1):
     """3-2-1 on CTC-01: three points on the top face (along z), two on the largest +x face, one on the
     largest +y face; that +x face scanned 0.05 out: the RPS alignment moves the part 0.05 back in x."""
-    from scanqc.registration.inspection.deviation import Tolerance
     from scanqc.registration import InspectConfig, inspect
+    from scanqc.registration.inspection.deviation import Tolerance
 
     top, _ = _plane_point(ctc1, [0, 0, 1])
     side, fx = _plane_point(ctc1, [1, 0, 0])
     front, _ = _plane_point(ctc1, [0, 1, 0])
     pts = [top + [d, e, 0] for d, e in ((-150, 0), (150, 60), (0, -80))]
-    specs = [",".join(f"{v:.6f}" for v in p) for p in pts] + \
-            [",".join(f"{v:.6f}" for v in (*(side + [0, dy, 0]), 1, 0, 0)) for dy in (-5, 5)] + [",".join(f"{v:.6f}" for v in front)]
+    specs = (
+        [",".join(f"{v:.6f}" for v in p) for p in pts]
+        + [",".join(f"{v:.6f}" for v in (*(side + [0, dy, 0]), 1, 0, 0)) for dy in (-5, 5)]
+        + [",".join(f"{v:.6f}" for v in front)]
+    )
     P, fid = sample(ctc1, 80_000, errors={"move": [((fx.index,), (0.05, 0, 0))]}, seed=11)
     cfg = InspectConfig(Tolerance.symmetric(0.1), scan_units="mm", reference="rps", rps=tuple(specs), features=False)
     r = inspect(P, ctc1, config=cfg, seed=0)
@@ -411,7 +460,9 @@ def test_rps_alignment_puts_the_reference_points_on_the_cad(ctc1):
     assert abs(np.median(r.deviations[on_side])) < 0.005  # the reference face is where the CAD says
     best = _inspect(ctc1, P)
     assert np.median(best.deviations[on_side]) > 0.04  # the best fit left it out by its 0.05
-    few = InspectConfig(Tolerance.symmetric(0.1), scan_units="mm", reference="rps", rps=tuple(specs[:3]), features=False)
+    few = InspectConfig(
+        Tolerance.symmetric(0.1), scan_units="mm", reference="rps", rps=tuple(specs[:3]), features=False
+    )
     r2 = inspect(P, ctc1, config=few, seed=0)
     assert r2.status == "failed" and "fix 3 of the 6 degrees of freedom" in r2.reason
 
@@ -419,12 +470,14 @@ def test_rps_alignment_puts_the_reference_points_on_the_cad(ctc1):
 def test_a_form_filter_takes_the_noise_out_of_the_zone(ctc1):
     """The 0.05 bump on the flatness face: unfiltered the minimum zone holds the 0.002 noise's own
     zone too; over 16 neighbours it reads the bump within 0.01, and the least-squares values stay."""
-    from scanqc.registration.inspection.deviation import Tolerance
     from scanqc.registration import InspectConfig, inspect
+    from scanqc.registration.inspection.deviation import Tolerance
 
     P, _ = sample(ctc1, 120_000, errors={"bump": [(98, 0.05, 40.0)]}, seed=12)
-    raw, filt = (inspect(P, ctc1, config=InspectConfig(Tolerance.symmetric(0.1), scan_units="mm", form_filter=k), seed=0)
-                 for k in (0, 16))
+    raw, filt = (
+        inspect(P, ctc1, config=InspectConfig(Tolerance.symmetric(0.1), scan_units="mm", form_filter=k), seed=0)
+        for k in (0, 16)
+    )
     flat = lambda r: next(g for g in r.to_dict()["gdt"] if g["kind"] == "flatness")["measured"]  # noqa: E731
     assert flat(raw) > 0.058 and abs(flat(filt) - 0.05) < 0.01
     assert any("low-pass over 16" in n for n in filt.to_dict()["notes"])
@@ -445,14 +498,16 @@ def test_a_pose_the_global_alignment_cannot_decide_is_decided_by_the_surface_fit
     the end; the other 13 aligned at once, right too.)"""
     from scipy.spatial.transform import Rotation
 
-    from scanqc.registration.inspection.deviation import Tolerance
     from scanqc.registration import InspectConfig, inspect
+    from scanqc.registration.inspection.deviation import Tolerance
     from scanqc.registration.transforms import apply, invert, make_transform, pose_error
 
     undecided = 0
     for seed in (4, 5, 9):
         P, _ = sample(ctc1, 60_000, seed=seed)
-        M = make_transform(Rotation.random(random_state=seed).as_matrix(), np.random.default_rng(seed).normal(size=3) * 100)
+        M = make_transform(
+            Rotation.random(random_state=seed).as_matrix(), np.random.default_rng(seed).normal(size=3) * 100
+        )
         r = inspect(apply(M, P), ctc1, config=InspectConfig(Tolerance.symmetric(0.1), scan_units="mm"), seed=0)
         assert r.status == "ok", r.reason
         rot, trans = pose_error(r.T_cad_scan, invert(M))
@@ -466,20 +521,32 @@ def test_a_pose_the_global_alignment_cannot_decide_is_decided_by_the_surface_fit
 
 
 def test_only_a_doubt_between_two_poses_is_passed_on():
-    from scanqc.registration.result import RegistrationResult
     from scanqc.registration.inspection.fit import _undecided
+    from scanqc.registration.result import RegistrationResult
 
     def result(status, only_ambiguous, runner_up):
-        return RegistrationResult(status=status, reason="r", T_target_source=np.eye(4), fitness=1.0, inlier_rmse=0.0,
-                                  overlap=1.0, inlier_distance=1.0, voxel_size=1.0, method="point_to_plane", icp_levels=(),
-                                  global_stage=None, timings={}, diagnostics={"checks": {"only_ambiguous": only_ambiguous}},
-                                  runner_up=runner_up)
+        return RegistrationResult(
+            status=status,
+            reason="r",
+            T_target_source=np.eye(4),
+            fitness=1.0,
+            inlier_rmse=0.0,
+            overlap=1.0,
+            inlier_distance=1.0,
+            voxel_size=1.0,
+            method="point_to_plane",
+            icp_levels=(),
+            global_stage=None,
+            timings={},
+            diagnostics={"checks": {"only_ambiguous": only_ambiguous}},
+            runner_up=runner_up,
+        )
 
     other = np.diag([-1.0, -1.0, 1.0, 1.0])
     assert _undecided(None) == () and _undecided(result("ok", False, None)) == ()
     assert _undecided(result("failed", False, other)) == ()  # another check failed too: refused as before
     assert _undecided(result("failed", True, None)) == ()
-    (name, T), = _undecided(result("failed", True, other))
+    ((name, T),) = _undecided(result("failed", True, other))
     assert name == "global alignment's runner-up" and T is other
 
 
@@ -506,13 +573,27 @@ def test_the_angle_between_two_faces_is_measured(ctc1, tilt_deg):
 def _box_context(targets: dict, X):
     """A 100 x 60 x 40 box as the part, datums set up by point targets only, and the scan X."""
     from scanqc.registration.cad.pmi import Datum, Pmi
-    from scanqc.registration.inspection.deviation import Surface
     from scanqc.registration.gdt.part import _Context
     from scanqc.registration.geometry import Mesh
+    from scanqc.registration.inspection.deviation import Surface
 
     V = np.array([[x, y, z] for x in (0.0, 100.0) for y in (0.0, 60.0) for z in (0.0, 40.0)])
-    F = np.array([[0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
-                  [0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5]])
+    F = np.array(
+        [
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+        ]
+    )
     mesh = Mesh(V, F, "box")
     pmi = Pmi(datums={k: Datum(k, (), tuple(map(tuple, t))) for k, t in targets.items()})
     return _Context(X, np.zeros(len(X)), [], mesh, Surface(mesh), 1.0, pmi, 0.0)
@@ -533,7 +614,11 @@ def _box_scan(shift_y_face: float = 0.0, shift_far_x_face: float = 0.0):
 def test_datums_from_point_targets_fix_what_they_touch():
     """3-2-1 targets on a box: three on the bottom (A), two on the x = 0 side (B), one on the y = 0 side (C).
     Moving the scanned y = 0 face by 0.3 moves the frame by 0.3 along y only; nothing is left free."""
-    targets = {"A": [[20.0, 10, 0], [80.0, 10, 0], [50.0, 50, 0]], "B": [[0.0, 10, 20], [0.0, 50, 20]], "C": [[50.0, 0, 20]]}
+    targets = {
+        "A": [[20.0, 10, 0], [80.0, 10, 0], [50.0, 50, 0]],
+        "B": [[0.0, 10, 20], [0.0, 50, 20]],
+        "C": [[50.0, 0, 20]],
+    }
     for shift in (0.0, 0.3):
         ctx = _box_context(targets, _box_scan(shift))
         T, u, free, _ = ctx.frame(("A", "B", "C"))
@@ -545,8 +630,11 @@ def test_datums_from_point_targets_fix_what_they_touch():
 def test_targets_on_two_opposed_faces_set_up_the_centre_plane():
     """B from two targets on each x side (as NIST CTC-02's B): the plane centred between the contacts. The
     x = 100 side scanned 0.4 farther out moves the centre, and so the frame, by 0.2 along x."""
-    targets = {"A": [[20.0, 10, 0], [80.0, 10, 0], [50.0, 50, 0]],
-               "B": [[0.0, 10, 20], [0.0, 50, 20], [100.0, 10, 20], [100.0, 50, 20]], "C": [[50.0, 0, 20]]}
+    targets = {
+        "A": [[20.0, 10, 0], [80.0, 10, 0], [50.0, 50, 0]],
+        "B": [[0.0, 10, 20], [0.0, 50, 20], [100.0, 10, 20], [100.0, 50, 20]],
+        "C": [[50.0, 0, 20]],
+    }
     for shift in (0.0, 0.4):
         ctx = _box_context(targets, _box_scan(shift_far_x_face=shift))
         T, _, free, got = ctx.frame(("A", "B", "C"))
@@ -575,9 +663,13 @@ def test_line_zone_is_the_exact_minimum_zone_of_a_profile():
     from scanqc.registration.gdt.lines import line_zone
 
     t = np.linspace(-50, 50, 2001)
-    assert line_zone(t, 0.1 * (1 - (2 * t / 100) ** 2) + 0.003 * t) == pytest.approx(0.1 * np.cos(np.arctan(0.003)), rel=1e-6)
+    assert line_zone(t, 0.1 * (1 - (2 * t / 100) ** 2) + 0.003 * t) == pytest.approx(
+        0.1 * np.cos(np.arctan(0.003)), rel=1e-6
+    )
     band = np.random.default_rng(0).uniform(-0.01, 0.01, len(t))
-    assert line_zone(t, 0.02 * t + band) == pytest.approx(0.02 / np.hypot(1, 0.02), rel=0.01)  # tilted: its width across
+    assert line_zone(t, 0.02 * t + band) == pytest.approx(
+        0.02 / np.hypot(1, 0.02), rel=0.01
+    )  # tilted: its width across
     assert line_zone(t, np.zeros_like(t)) == 0.0
 
 
@@ -614,14 +706,27 @@ def test_symmetry_of_a_width_feature_on_its_datums():
     from scanqc.registration.gdt.features import Feature
     from scanqc.registration.gdt.part import _Context, judge_tolerance
 
-    targets = {"A": [[20.0, 10, 0], [80.0, 10, 0], [50.0, 50, 0]], "B": [[0.0, 10, 20], [0.0, 50, 20]], "C": [[50.0, 0, 20]]}
+    targets = {
+        "A": [[20.0, 10, 0], [80.0, 10, 0], [50.0, 50, 0]],
+        "B": [[0.0, 10, 20], [0.0, 50, 20]],
+        "C": [[50.0, 0, 20]],
+    }
     tol = GeomTolerance("sym", "symmetry", 0.2, ("A", "B", "C"), (201, 202))
     for shift, verdict in ((0.0, "pass"), (0.3, "fail")):
         base = _box_context(targets, _box_scan(shift_far_x_face=shift))
         X = base.X
         sides = [np.flatnonzero(np.abs(X[:, 0] - x) < 1.0) for x in (0.0, 100.0)]
-        fs = [Feature(f"F{k}", "plane", (201 + k,), {"normal": [-1.0 + 2 * k, 0, 0], "point": [100.0 * k, 30, 20]}, idx,
-                      fit=fits.fit_plane(X[idx], normal_hint=np.array([-1.0 + 2 * k, 0, 0]))) for k, idx in enumerate(sides)]
+        fs = [
+            Feature(
+                f"F{k}",
+                "plane",
+                (201 + k,),
+                {"normal": [-1.0 + 2 * k, 0, 0], "point": [100.0 * k, 30, 20]},
+                idx,
+                fit=fits.fit_plane(X[idx], normal_hint=np.array([-1.0 + 2 * k, 0, 0])),
+            )
+            for k, idx in enumerate(sides)
+        ]
         ctx = _Context(X, base.dev, fs, base.mesh, base.surface, 1.0, base.pmi, 0.0)
         got = judge_tolerance(tol, ctx, "simple")
         assert got["measured"] == pytest.approx(shift, abs=1e-9) and got["verdict"] == verdict, got
@@ -640,10 +745,12 @@ def test_straightness_on_a_nist_part_end_to_end(ctc1):
 
     b = ctc1.brep
     n98 = np.asarray(b.face(98).params["normal"], float)
-    extra = (GeomTolerance("S1", "straightness", 0.03, (), (53, 54), diameter_zone=True),
-             GeomTolerance("S2", "straightness", 0.03, (), (98,)),
-             GeomTolerance("S3", "straightness", 0.03, (), (51, 52), diameter_zone=True),
-             GeomTolerance("S4", "straightness", 0.03, (), (51, 52)))
+    extra = (
+        GeomTolerance("S1", "straightness", 0.03, (), (53, 54), diameter_zone=True),
+        GeomTolerance("S2", "straightness", 0.03, (), (98,)),
+        GeomTolerance("S3", "straightness", 0.03, (), (51, 52), diameter_zone=True),
+        GeomTolerance("S4", "straightness", 0.03, (), (51, 52)),
+    )
     mesh = replace(ctc1, brep=replace(b, pmi=replace(b.pmi, tolerances=b.pmi.tolerances + extra)))
     P, _ = sample(ctc1, 400_000, errors={"bow": [((53, 54), 0.04, (1.0, 0, 0)), ((98,), 0.04, n98)]}, seed=4)
     got = {g["name"]: g for g in _inspect(mesh, P).to_dict()["gdt"] if g["name"] in ("S1", "S2", "S3", "S4")}

@@ -27,7 +27,9 @@ def corpus(tmp_path_factory):
 
 def cli(*args, cwd=ROOT):
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    return subprocess.run([sys.executable, "-m", "scanqc.app.cli", *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env)
+    return subprocess.run(
+        [sys.executable, "-m", "scanqc.app.cli", *map(str, args)], capture_output=True, text=True, cwd=cwd, env=env
+    )
 
 
 def one_line_refusal(p, name: str) -> None:
@@ -48,8 +50,18 @@ def test_the_library_refuses_every_bad_file_by_name(corpus):
         assert expect == "either", f"{name} was read"
 
 
-@pytest.mark.parametrize("name", ["wrong_byte_order.ply", "huge_count_ascii.ply", "one_endless_line.xyz", "secret.xyz",
-                                  "garbage.step", "text.pcd", "bad_ascii_values.ply"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "wrong_byte_order.ply",
+        "huge_count_ascii.ply",
+        "one_endless_line.xyz",
+        "secret.xyz",
+        "garbage.step",
+        "text.pcd",
+        "bad_ascii_values.ply",
+    ],
+)
 def test_the_cli_refuses_a_bad_file_in_one_line(corpus, name):
     path, _ = corpus[name]
     if name.endswith(".step"):
@@ -72,7 +84,17 @@ def test_degenerate_clouds_give_a_json_answer_never_a_traceback(corpus):
 
 def test_a_stitch_leaves_bad_files_out_and_places_the_rest(corpus, tmp_path):
     bad = [corpus["huge_count_ascii.ply"][0], corpus["wrong_byte_order.ply"][0]]
-    p = cli("stitch", BUNNY / "bun000.ply", BUNNY / "bun045.ply", *bad, "--out", tmp_path / "out", "--fuse", "none", "--json")
+    p = cli(
+        "stitch",
+        BUNNY / "bun000.ply",
+        BUNNY / "bun045.ply",
+        *bad,
+        "--out",
+        tmp_path / "out",
+        "--fuse",
+        "none",
+        "--json",
+    )
     assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
     s = json.loads(p.stdout)
     assert s["status"] == "partial" and set(s["poses"]) == {"bun000.ply", "bun045.ply"}
@@ -81,8 +103,12 @@ def test_a_stitch_leaves_bad_files_out_and_places_the_rest(corpus, tmp_path):
 
 
 def test_readers_survive_fuzzing_under_a_memory_cap():
-    p = subprocess.run([sys.executable, "-m", "tests.fuzz_readers", "--examples", "120", "--seed", "3", "--memory-gb", "3"],
-                       capture_output=True, text=True, cwd=ROOT)
+    p = subprocess.run(
+        [sys.executable, "-m", "tests.fuzz_readers", "--examples", "120", "--seed", "3", "--memory-gb", "3"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
 
 
@@ -91,7 +117,9 @@ def test_outputs_are_checked_before_the_work(tmp_path):
     a_file = tmp_path / "taken"
     a_file.write_text("x")
     one_line_refusal(cli("inspect", scan, CAD, "--tolerance", "0.004", "--out", a_file), "taken")
-    one_line_refusal(cli("align", BUNNY / "bun045.ply", BUNNY / "bun000.ply", "--save-aligned", a_file / "x.ply"), "taken")
+    one_line_refusal(
+        cli("align", BUNNY / "bun045.ply", BUNNY / "bun000.ply", "--save-aligned", a_file / "x.ply"), "taken"
+    )
     one_line_refusal(cli("inspect", scan, CAD, "--tolerance", "1e308"), "tolerance")
     one_line_refusal(cli("inspect", scan, CAD, "--upper", "-0.01"), "tolerance")
     one_line_refusal(cli("align", BUNNY / "bun045.ply", BUNNY / "bun000.ply", "--method", "magic"), "--method")
@@ -100,16 +128,29 @@ def test_outputs_are_checked_before_the_work(tmp_path):
 def test_a_name_that_is_not_utf8_still_gets_its_report(tmp_path):
     odd = os.fsdecode(b"scan-\xff\xfe.ply")
     (tmp_path / odd).write_bytes((SAMPLES / "scans" / "featuretype_scan.ply").read_bytes())
-    p = cli("inspect", tmp_path / odd, CAD, "--tolerance", "0.004", "--scan-units", "inch", "--cad-units", "inch",
-            "--out", tmp_path / "out", "-q")
+    p = cli(
+        "inspect",
+        tmp_path / odd,
+        CAD,
+        "--tolerance",
+        "0.004",
+        "--scan-units",
+        "inch",
+        "--cad-units",
+        "inch",
+        "--out",
+        tmp_path / "out",
+        "-q",
+    )
     assert p.returncode in (0, 1) and "Traceback" not in p.stderr, p.stderr
-    assert (tmp_path / "out" / "report.pdf").is_file() and "scan-\ufffd\ufffd.ply" in (tmp_path / "out" / "report.html").read_text()
+    assert (tmp_path / "out" / "report.pdf").is_file() and "scan-\ufffd\ufffd.ply" in (
+        tmp_path / "out" / "report.html"
+    ).read_text()
     assert not [f for f in (tmp_path / "out").iterdir() if f.name.startswith(".")]  # no staging folder left
 
 
 def test_a_failed_write_leaves_the_previous_report_whole(tmp_path, monkeypatch):
     from scanqc.app.report import writers
-
     from scanqc.app.requests import InspectRequest, build
     from scanqc.app.tasks import inspect_files
 
@@ -140,7 +181,10 @@ def api(tmp_path_factory):
 
 
 def test_the_api_refuses_absurd_bands_at_the_request(api):
-    files = {"scan": ("s.ply", (SAMPLES / "scans" / "featuretype_scan.ply").read_bytes()), "cad": ("c.stl", CAD.read_bytes())}
+    files = {
+        "scan": ("s.ply", (SAMPLES / "scans" / "featuretype_scan.ply").read_bytes()),
+        "cad": ("c.stl", CAD.read_bytes()),
+    }
     for data in ({"upper": "-0.01"}, {"tolerance": "1e308"}, {"tolerance": "0.01", "range": "inf"}):
         r = api.post("/api/inspections", files=files, data=data)
         assert r.status_code == 422 and isinstance(r.json()["detail"], str), (data, r.text)
@@ -151,7 +195,11 @@ def test_a_refused_batch_queues_nothing(api):
     cad = ("c.stl", CAD.read_bytes())
     good = ("s.ply", (SAMPLES / "scans" / "featuretype_scan.ply").read_bytes())
     for _ in range(7):
-        r = api.post("/api/batches", files=[("cad", cad), ("scans", good), ("scans", ("bad.docx", b"x"))], data={"tolerance": "0.01"})
+        r = api.post(
+            "/api/batches",
+            files=[("cad", cad), ("scans", good), ("scans", ("bad.docx", b"x"))],
+            data={"tolerance": "0.01"},
+        )
         assert r.status_code == 415
     assert api.app.state.store.pending() == 0
     r = api.post("/api/batches", files=[("cad", cad), ("scans", good)], data={"tolerance": "0.01"})
@@ -176,7 +224,12 @@ def test_align_with_no_inlier_at_all_answers_json_with_null_not_infinity(tmp_pat
     p = cli("align", BUNNY / "bun045.ply", BUNNY / "bun000.ply", "--init", far, "--json")
     assert p.returncode == 1 and "Traceback" not in p.stderr, p.stderr
     out = json.loads(p.stdout)
-    assert out["status"] == "failed" and out["fitness"] == 0.0 and out["inlier_rmse"] is None and "overlap" in out["reason"]
+    assert (
+        out["status"] == "failed"
+        and out["fitness"] == 0.0
+        and out["inlier_rmse"] is None
+        and "overlap" in out["reason"]
+    )
 
 
 def test_a_chunked_upload_past_the_limit_is_refused_as_it_arrives(tmp_path):

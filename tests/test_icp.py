@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from scanqc.registration import AlignConfig, IcpLevel, align
+from scanqc.registration.cloud.preprocess import make_level
 from scanqc.registration.config import Convergence
 from scanqc.registration.icp import kernel_weights, refine_levels
-from scanqc.registration.cloud.preprocess import make_level
 from scanqc.registration.transforms import apply, exp_se3
 
 from .conftest import assert_pose_close, asymmetric_shape
@@ -65,10 +65,17 @@ def test_stop_reasons_are_reported(rng):
     s, t = _levels(P, Q, [0.02])
     capped = refine_levels(s, t, (IcpLevel(0.02, max_correspondence_distance=0.1, max_iterations=1),), T_init=np.eye(4))
     assert capped.levels[0].reason == "max_iterations" and capped.levels[0].iterations == 1
-    done = refine_levels(s, t, (IcpLevel(0.02, max_correspondence_distance=0.1, max_iterations=200),), T_init=np.eye(4),
-                         convergence=Convergence(translation=1e-4, rotation_deg=1e-4))
+    done = refine_levels(
+        s,
+        t,
+        (IcpLevel(0.02, max_correspondence_distance=0.1, max_iterations=200),),
+        T_init=np.eye(4),
+        convergence=Convergence(translation=1e-4, rotation_deg=1e-4),
+    )
     assert done.levels[0].reason in ("transform_change", "relative_change") and done.levels[0].iterations < 200
-    far = refine_levels(s, t, (IcpLevel(0.02, max_correspondence_distance=0.001),), T_init=exp_se3([0, 0, 0, 5.0, 0, 0]))
+    far = refine_levels(
+        s, t, (IcpLevel(0.02, max_correspondence_distance=0.001),), T_init=exp_se3([0, 0, 0, 5.0, 0, 0])
+    )
     assert far.levels[0].reason == "too_few_correspondences"
 
 

@@ -6,13 +6,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from scanqc.registration import InputError, Mesh, load_mesh, load_points
+from bench.synthetic import part_scan, raycast_scan
+from scanqc.registration import InputError, InspectConfig, Mesh, inspect, load_mesh, load_points
 from scanqc.registration.inspection.deviation import Surface, Tolerance
-from scanqc.registration import InspectConfig, inspect
 from scanqc.registration.transforms import apply, invert, make_transform, random_rotation, read_stanford_conf
 
 from .conftest import BUNNY, SAMPLES
-from bench.synthetic import part_scan, raycast_scan
 
 TOL = 0.1  # mm
 
@@ -29,8 +28,13 @@ def scans(part):
     rng = np.random.default_rng(7)
     P0, _ = raycast_scan(part, directions=[(-1, -0.6, -1.2)], spacing=0.5)
     centres = P0[rng.choice(len(P0), 5, replace=False)]
-    defects = [(centres[0], 6.0, 0.45), (centres[1], 5.0, -0.35), (centres[2], 6.0, 0.3), (centres[3], 4.0, -0.5),
-               (centres[4], 5.0, 0.25)]
+    defects = [
+        (centres[0], 6.0, 0.45),
+        (centres[1], 5.0, -0.35),
+        (centres[2], 6.0, 0.3),
+        (centres[3], 4.0, -0.5),
+        (centres[4], 5.0, 0.25),
+    ]
     surf = Surface(part)
     out = {}
     for label, df in (("clean", ()), ("defective", defects)):
@@ -85,7 +89,9 @@ def test_asymmetric_band_and_unsigned_mode(part, scans):
 
 def test_known_initial_pose_skips_global_stage(part, scans):
     P, truth, M = scans["clean"]
-    r = inspect(P, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm"), T_init=invert(M))
+    r = inspect(
+        P, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm"), T_init=invert(M)
+    )
     assert r.alignment is None and r.status == "ok"
     assert np.median(np.abs(r.deviations - truth)) < 0.005
 
@@ -108,7 +114,10 @@ def test_a_surface_built_beforehand_gives_the_same_inspection(part, scans):
     P, _, M = scans["defective"]
     config = InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm")
     ref = inspect(P, part, config=config, T_init=invert(M))
-    for surface in (Surface(part), Surface(Mesh(part.vertices + 1.0, part.faces, "another part"))):  # another's: not used
+    for surface in (
+        Surface(part),
+        Surface(Mesh(part.vertices + 1.0, part.faces, "another part")),
+    ):  # another's: not used
         r = inspect(P, part, config=config, T_init=invert(M), surface=surface)
         assert np.array_equal(r.deviations, ref.deviations) and np.array_equal(r.T_cad_scan, ref.T_cad_scan)
 
@@ -165,7 +174,9 @@ def test_scan_of_another_part_fails_without_verdict(part):
 
 def test_cad_with_holes_is_reported(scans, part):
     holed = Mesh(part.vertices, part.faces[20:], "holed")
-    r = inspect(scans["clean"][0], holed, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm"))
+    r = inspect(
+        scans["clean"][0], holed, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm")
+    )
     assert not r.mesh_check.watertight and "not closed" in r.reason
 
 
@@ -188,7 +199,11 @@ def test_symmetric_part_never_gives_a_confident_twin_pose(seed):
         assert "ambiguous" in r.reason and r.verdict is None
     known = inspect(apply(M, P), plate, config=cfg, T_init=invert(M))  # with the orientation given
     assert known.status == "ok" and known.verdict == "pass", known.reason
-    turned = apply(make_transform(np.diag([1.0, -1.0, -1.0]), plate.vertices.mean(0)) @ make_transform(None, -plate.vertices.mean(0)), P)
+    turned = apply(
+        make_transform(np.diag([1.0, -1.0, -1.0]), plate.vertices.mean(0))
+        @ make_transform(None, -plate.vertices.mean(0)),
+        P,
+    )
     for Q in (P, turned):  # in the CAD's frame as given, and turned over there (a twin pose at the identity)
         g = inspect(Q, plate, config=cfg)
         assert Q is turned or ("as_given" in g.symmetry and g.alignment is None), g.symmetry
@@ -204,18 +219,30 @@ def test_the_early_map_is_the_final_one_and_only_where_it_will_be(part, scans):
     P = scans["defective"][0]
     seen = []
     pick = np.arange(0, len(P), 7)
-    r = inspect(P, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm"),
-                on_preview=lambda T, measure: seen.append((T, measure(pick))))
+    r = inspect(
+        P,
+        part,
+        config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm"),
+        on_preview=lambda T, measure: seen.append((T, measure(pick))),
+    )
     assert r.ok and len(seen) == 1
     assert np.allclose(seen[0][0], r.T_cad_scan) and np.allclose(seen[0][1], r.deviations[pick], atol=1e-12)
     plate = load_mesh(SAMPLES / "cad" / "plate_holes.STL")
     Q, _ = raycast_scan(plate, directions=[(0.3, 0.2, -1.0)], spacing=2.0)
     none = []
-    r2 = inspect(Q, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm"),
-                 on_preview=lambda T, m: none.append(T))
+    r2 = inspect(
+        Q,
+        part,
+        config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm"),
+        on_preview=lambda T, m: none.append(T),
+    )
     assert r2.status == "failed" and not none
-    inspect(P, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm", flexible=True),
-            on_preview=lambda T, m: none.append(T))
+    inspect(
+        P,
+        part,
+        config=InspectConfig(Tolerance.symmetric(TOL), scan_units="mm", cad_units="mm", flexible=True),
+        on_preview=lambda T, m: none.append(T),
+    )
     assert not none
 
 
@@ -263,7 +290,9 @@ def test_stray_points_around_the_part_do_not_stop_the_alignment(part):
     strays = rng.uniform(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo), (int(0.03 * len(P)), 3))
     S = np.vstack([P, strays])
     flagged = isolated_points(S, 4 * 0.4)
-    assert not flagged[: len(P)].any() and flagged[len(P):].mean() > 0.6  # never a surface point (strays by the surface stay)
+    assert (
+        not flagged[: len(P)].any() and flagged[len(P) :].mean() > 0.6
+    )  # never a surface point (strays by the surface stay)
     poses = [make_transform(random_rotation(rng), rng.uniform(-100, 100, 3)) for _ in range(10)]
     again = 0
     for M in (poses[0], poses[6]):
@@ -284,8 +313,12 @@ def test_a_stated_unit_that_makes_the_scan_no_view_of_the_part_is_refused(part, 
     with pytest.raises(UnitsMismatch, match="in inch as stated.*in mm it would span"):
         inspect(P, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="inch", cad_units="mm"))
     # with a known pose a patch of any size is inspected: 500 points in inches, said so, on their pose
-    r = inspect(P[:500] / 25.4, part, config=InspectConfig(Tolerance.symmetric(TOL), scan_units="inch", cad_units="mm"),
-                T_init=invert(scans["clean"][2]))
+    r = inspect(
+        P[:500] / 25.4,
+        part,
+        config=InspectConfig(Tolerance.symmetric(TOL), scan_units="inch", cad_units="mm"),
+        T_init=invert(scans["clean"][2]),
+    )
     assert r.status == "ok" and r.stats.n == 500
 
 
@@ -331,8 +364,15 @@ def test_strays_in_the_air_do_not_make_a_fit_doubtful():
     strays = rng.uniform([-10, -10, 5], [110, 110, 60], (1800, 3))  # 3 % above the surface, in the air
     air = _air_share(np.vstack([flat, strays]))
     assert air == pytest.approx(1800 / 61_800, rel=0.05)
-    fit = SurfaceFit(iterations=5, reason="transform_change", inlier_fraction=0.95, rms=0.02, kernel_scale=4.685 * 0.021,
-                     n_points=60_000, time_s=0.1)
+    fit = SurfaceFit(
+        iterations=5,
+        reason="transform_change",
+        inlier_fraction=0.95,
+        rms=0.02,
+        kernel_scale=4.685 * 0.021,
+        n_points=60_000,
+        time_s=0.1,
+    )
     assert _doubt(fit, flat, air) is None
     assert "95% of the points on the surface" in _doubt(fit, flat, 0.0)
     assert "of those not isolated in the air" in _doubt(replace(fit, inlier_fraction=0.92), flat, air)
@@ -346,8 +386,22 @@ def test_face_turns_are_half_turns_about_the_main_face_directions():
     from scanqc.registration.inspection.fit import _face_turns
 
     V = np.array([[x, y, z] for x in (0.0, 100.0) for y in (0.0, 60.0) for z in (0.0, 40.0)])
-    F = np.array([[0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3], [0, 4, 5], [0, 5, 1], [2, 3, 7], [2, 7, 6],
-                  [0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5]])
+    F = np.array(
+        [
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+        ]
+    )
     turns = _face_turns(np.eye(4), Surface(Mesh(V, F, "box")))
     assert len(turns) == 3
     axes = set()
@@ -363,8 +417,14 @@ def test_a_noise_free_scan_has_a_noise_floor_not_a_division_by_zero():
     the arithmetic's noise instead (it divided by zero and raised), in the CAD's frame and moved off it."""
     import trimesh
 
-    block = trimesh.util.concatenate([trimesh.creation.box((40.0, 20.0, 10.0)), trimesh.creation.box(
-        (10.0, 10.0, 10.0), transform=trimesh.transformations.translation_matrix((15.0, 5.0, 10.0)))])
+    block = trimesh.util.concatenate(
+        [
+            trimesh.creation.box((40.0, 20.0, 10.0)),
+            trimesh.creation.box(
+                (10.0, 10.0, 10.0), transform=trimesh.transformations.translation_matrix((15.0, 5.0, 10.0))
+            ),
+        ]
+    )
     cad = Mesh(np.asarray(block.vertices, float), np.asarray(block.faces))
     P = np.asarray(trimesh.sample.sample_surface(block, 4000, seed=0)[0], dtype=np.float64)
     M = make_transform(random_rotation(np.random.default_rng(2)), (30.0, -20.0, 15.0))

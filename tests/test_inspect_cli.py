@@ -21,8 +21,21 @@ STATS = {"n", "mean", "std", "rms", "min", "max", "p05", "p50", "p95", "within_t
 def run(tmp_path_factory):
     """One real inspection of a bunny scan against the decimated zippered mesh, with all outputs."""
     out = tmp_path_factory.mktemp("inspect")
-    p = scanqc("inspect", BUNNY / "bun045.ply", BUNNY / "reconstruction" / "bun_zipper_res2.ply", "--tolerance", "0.0005",
-               "--scan-units", "m", "--cad-units", "m", "--out", out, "--json", "-q")
+    p = scanqc(
+        "inspect",
+        BUNNY / "bun045.ply",
+        BUNNY / "reconstruction" / "bun_zipper_res2.ply",
+        "--tolerance",
+        "0.0005",
+        "--scan-units",
+        "m",
+        "--cad-units",
+        "m",
+        "--out",
+        out,
+        "--json",
+        "-q",
+    )
     return p, out
 
 
@@ -85,7 +98,9 @@ def test_csv_and_ply_written_in_blocks_are_the_files_of_one_block(tmp_path, monk
     assert (tmp_path / "one.ply").read_bytes() == (tmp_path / "blocks.ply").read_bytes()
     rows = (tmp_path / "blocks.csv").read_text().splitlines()[1:]
     assert len(rows) == 5000 and len({tuple(len(v.split(".")[-1]) for v in r.split(",")) for r in rows}) == 1
-    np.testing.assert_allclose(np.loadtxt(tmp_path / "blocks.csv", delimiter=",", skiprows=1), np.c_[P, dev], rtol=1e-8, atol=1e-7)
+    np.testing.assert_allclose(
+        np.loadtxt(tmp_path / "blocks.csv", delimiter=",", skiprows=1), np.c_[P, dev], rtol=1e-8, atol=1e-7
+    )
     cloud = load(tmp_path / "blocks.ply")
     assert "property float x" in (tmp_path / "blocks.ply").read_bytes()[:400].decode("latin-1")
     assert np.abs(cloud.points - P).max() <= 1e-3 * 0.02  # float, within a thousandth of the tolerance
@@ -111,10 +126,23 @@ def test_pdf_has_its_pages_text_and_renders(run, tmp_path):
     """Poppler (Debian poppler-utils, installed by scripts/setup.sh) reads the text and renders the pages."""
     _, out = run
     pdf = (out / "report.pdf").read_bytes()
-    assert pdf.startswith(b"%PDF") and len(re.findall(rb"/Type\s*/Page[^s]", pdf)) == 4  # cover, large map, four views, histogram + regions
-    text = subprocess.run(["pdftotext", "-layout", str(out / "report.pdf"), "-"], capture_output=True, text=True, check=True).stdout
-    for needle in ("Inspection report", "Alignment", "T_cad_scan", "Statistics", "Deviation map", "Histogram",
-                   "Worst regions", "Inspector", "within %"):
+    assert (
+        pdf.startswith(b"%PDF") and len(re.findall(rb"/Type\s*/Page[^s]", pdf)) == 4
+    )  # cover, large map, four views, histogram + regions
+    text = subprocess.run(
+        ["pdftotext", "-layout", str(out / "report.pdf"), "-"], capture_output=True, text=True, check=True
+    ).stdout
+    for needle in (
+        "Inspection report",
+        "Alignment",
+        "T_cad_scan",
+        "Statistics",
+        "Deviation map",
+        "Histogram",
+        "Worst regions",
+        "Inspector",
+        "within %",
+    ):
         assert needle in text, needle
     subprocess.run(["pdftoppm", "-r", "30", "-png", str(out / "report.pdf"), str(tmp_path / "pg")], check=True)
     pages = sorted(tmp_path.glob("pg*.png"))
@@ -130,8 +158,16 @@ def test_mismatched_units_exit_2_with_hint(tmp_path):
     assert "units mismatch" in p.stderr and "--scan-units" in p.stderr
 
 
-@pytest.mark.parametrize("args", [[], ["--tolerance", "-1"], ["--tolerance", "0.1", "--upper", "0.2"], ["--tolerance", "0.1", "--pass-pct", "120"],
-                                  ["--tolerance", "0.1", "--scan-units", "furlong"]])
+@pytest.mark.parametrize(
+    "args",
+    [
+        [],
+        ["--tolerance", "-1"],
+        ["--tolerance", "0.1", "--upper", "0.2"],
+        ["--tolerance", "0.1", "--pass-pct", "120"],
+        ["--tolerance", "0.1", "--scan-units", "furlong"],
+    ],
+)
 def test_bad_options_exit_2(args):
     p = scanqc("inspect", BUNNY / "bun045.ply", BUNNY / "reconstruction" / "bun_zipper_res2.ply", "--json", "-q", *args)
     assert p.returncode == 2 and p.stdout == "" and "Traceback" not in p.stderr and p.stderr.strip()
@@ -165,7 +201,9 @@ def test_non_overlapping_scan_fails_exit_1(tmp_path):
     assert d["status"] == "failed" and d["verdict"] is None and d["reason"]
 
 
-@pytest.mark.skipif(shutil.which("CloudCompare") is None, reason="Debian package cloudcompare not installed (.ci/run installs it)")
+@pytest.mark.skipif(
+    shutil.which("CloudCompare") is None, reason="Debian package cloudcompare not installed (.ci/run installs it)"
+)
 def test_deviations_agree_with_cloudcompare(tmp_path):
     """Independent cross-check: CloudCompare's C2M signed distances on the same points and mesh."""
     from bench.deviation import cloudcompare, make_scan
@@ -185,8 +223,19 @@ def test_inspect_batch_reports_each_scan_and_goes_on(tmp_path):
     import json as _json
 
     scan = SAMPLES / "scans" / "featuretype_scan.ply"
-    p = scanqc("inspect-batch", SAMPLES / "cad" / "featuretype.STL", scan, tmp_path / "missing.ply", scan,
-               "--tolerance", "0.004", "--out", tmp_path / "out", "--json", "-q")
+    p = scanqc(
+        "inspect-batch",
+        SAMPLES / "cad" / "featuretype.STL",
+        scan,
+        tmp_path / "missing.ply",
+        scan,
+        "--tolerance",
+        "0.004",
+        "--out",
+        tmp_path / "out",
+        "--json",
+        "-q",
+    )
     assert p.returncode == 1, p.stderr
     d = _json.loads(p.stdout)
     assert [r["status"] for r in d["results"]] == ["ok", "bad_input", "ok"]
@@ -199,29 +248,77 @@ def test_a_failed_inspection_gets_a_not_inspected_report_with_nothing_to_sign(tm
     """A scan of another part: exit 1, and the report says NOT INSPECTED with the reason: no statistics,
     map, regions or sign-off, no deviations.csv or deviation.ply."""
     out = tmp_path / "out"
-    p = scanqc("inspect", BUNNY / "bun000.ply", SAMPLES / "cad" / "featuretype.STL", "--tolerance", "0.004",
-               "--scan-units", "m", "--cad-units", "inch", "--out", out, "--json", "-q")
+    p = scanqc(
+        "inspect",
+        BUNNY / "bun000.ply",
+        SAMPLES / "cad" / "featuretype.STL",
+        "--tolerance",
+        "0.004",
+        "--scan-units",
+        "m",
+        "--cad-units",
+        "inch",
+        "--out",
+        out,
+        "--json",
+        "-q",
+    )
     assert p.returncode == 1, p.stderr
     assert sorted(f.name for f in out.iterdir()) == ["report.html", "report.pdf", "summary.json"]
     html = (out / "report.html").read_text()
-    assert "NOT INSPECTED" in html and "Sign-off" not in html and "Statistics" not in html and "Worst regions" not in html
+    assert (
+        "NOT INSPECTED" in html and "Sign-off" not in html and "Statistics" not in html and "Worst regions" not in html
+    )
     text = subprocess.run(["pdftotext", str(out / "report.pdf"), "-"], capture_output=True, text=True).stdout
     assert "NOT INSPECTED" in text and "Signature" not in text and "Statistics" not in text
-    assert subprocess.run(["pdfinfo", str(out / "report.pdf")], capture_output=True, text=True).stdout.count("Pages:") == 1
+    assert (
+        subprocess.run(["pdfinfo", str(out / "report.pdf")], capture_output=True, text=True).stdout.count("Pages:") == 1
+    )
 
 
 def test_the_report_carries_the_measurement_fields_units_and_region_labels(tmp_path):
     out = tmp_path / "out"
-    p = scanqc("inspect", SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STL", "--tolerance", "0.004",
-               "--scan-units", "inch", "--cad-units", "inch", "--out", out, "--json", "-q", "--part", "FT-1042 SN 0007",
-               "--operator", "A. Inspector", "--instrument", "Scanner X", "--drawing-revision", "C")
+    p = scanqc(
+        "inspect",
+        SAMPLES / "scans" / "featuretype_scan.ply",
+        SAMPLES / "cad" / "featuretype.STL",
+        "--tolerance",
+        "0.004",
+        "--scan-units",
+        "inch",
+        "--cad-units",
+        "inch",
+        "--out",
+        out,
+        "--json",
+        "-q",
+        "--part",
+        "FT-1042 SN 0007",
+        "--operator",
+        "A. Inspector",
+        "--instrument",
+        "Scanner X",
+        "--drawing-revision",
+        "C",
+    )
     assert p.returncode == 0, p.stderr
     s = json.loads((out / "summary.json").read_text())
-    assert s["report"] == {"part": "FT-1042 SN 0007", "operator": "A. Inspector", "instrument": "Scanner X",
-                           "drawing_revision": "C"}
+    assert s["report"] == {
+        "part": "FT-1042 SN 0007",
+        "operator": "A. Inspector",
+        "instrument": "Scanner X",
+        "drawing_revision": "C",
+    }
     html = (out / "report.html").read_text()
-    for text in ("FT-1042 SN 0007", "A. Inspector", "Scanner X", "Drawing revision", "max deviation (inch)", "<td>R1</td>",
-                 "Deviation map (inch)"):
+    for text in (
+        "FT-1042 SN 0007",
+        "A. Inspector",
+        "Scanner X",
+        "Drawing revision",
+        "max deviation (inch)",
+        "<td>R1</td>",
+        "Deviation map (inch)",
+    ):
         assert text in html, text
     pdf = subprocess.run(["pdftotext", str(out / "report.pdf"), "-"], capture_output=True, text=True).stdout
     assert "FT-1042 SN 0007" in pdf and "max dev (inch)" in pdf and "R1" in pdf and "Deviation map (isometric)" in pdf
@@ -230,8 +327,19 @@ def test_the_report_carries_the_measurement_fields_units_and_region_labels(tmp_p
 def test_no_csv_and_no_features_leave_those_outputs_out(tmp_path):
     """Switches that are on by default turn off with --no-X (deviations.csv of 10 M rows is optional;
     the deviations stay in deviation.ply)."""
-    p = scanqc("inspect", SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STEP", "--tolerance", "0.1",
-               "--out", tmp_path, "--no-csv", "--no-features", "--json", "-q")
+    p = scanqc(
+        "inspect",
+        SAMPLES / "scans" / "featuretype_scan.ply",
+        SAMPLES / "cad" / "featuretype.STEP",
+        "--tolerance",
+        "0.1",
+        "--out",
+        tmp_path,
+        "--no-csv",
+        "--no-features",
+        "--json",
+        "-q",
+    )
     assert p.returncode in (0, 1), p.stderr
     d = json.loads(p.stdout)
     assert not (tmp_path / "deviations.csv").exists() and "csv" not in d["files"]

@@ -4,10 +4,9 @@ cloud, when the caller allows it: the command, for the cloud it read itself), th
 import numpy as np
 import pytest
 
-from scanqc.registration import InputError, load, load_mesh
-from scanqc.registration.inspection.deviation import Tolerance
-from scanqc.registration import InspectConfig, inspect
+from scanqc.registration import InputError, InspectConfig, inspect, load, load_mesh
 from scanqc.registration.errors import ParameterError
+from scanqc.registration.inspection.deviation import Tolerance
 from scanqc.registration.transforms import apply, apply_in_place, invert, make_transform
 
 from .conftest import SAMPLES
@@ -57,8 +56,11 @@ def test_the_command_moves_its_own_cloud_and_an_inspection_that_raises_creates_n
     from scanqc.app.tasks import inspect_files
 
     result, summ = inspect_files(_request(), SCAN, CAD, out=tmp_path / "out")
-    np.testing.assert_allclose(np.loadtxt(tmp_path / "out" / "deviations.csv", delimiter=",", skiprows=1)[:, :3],
-                               apply(np.asarray(summ["T_cad_scan"]), load(SCAN).points), atol=1e-6)
+    np.testing.assert_allclose(
+        np.loadtxt(tmp_path / "out" / "deviations.csv", delimiter=",", skiprows=1)[:, :3],
+        apply(np.asarray(summ["T_cad_scan"]), load(SCAN).points),
+        atol=1e-6,
+    )
     with pytest.raises(InputError):
         inspect_files(_request(scan_units="m"), SCAN, CAD, out=tmp_path / "never")  # a scan 39x the part
     assert not (tmp_path / "never").exists()

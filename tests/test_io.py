@@ -122,17 +122,29 @@ def _bad(tmp_path, name, content):
         ("garbage.xyz", "hello world\nthis is not a cloud\n", "no points|parse"),
         ("two_cols.csv", "1,2\n3,4\n", "3 columns"),
         ("notply.ply", "solid x\nfacet\n", "not a PLY"),
-        ("truncated.ply", "ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty float x\n"
-         "property float y\nproperty float z\nend_header\n\x00\x01", "truncated"),
-        ("short_ascii.ply", "ply\nformat ascii 1.0\nelement vertex 5\nproperty float x\nproperty float y\n"
-         "property float z\nend_header\n1 2 3\n4 5 6\n", "truncated"),
+        (
+            "truncated.ply",
+            "ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty float x\n"
+            "property float y\nproperty float z\nend_header\n\x00\x01",
+            "truncated",
+        ),
+        (
+            "short_ascii.ply",
+            "ply\nformat ascii 1.0\nelement vertex 5\nproperty float x\nproperty float y\n"
+            "property float z\nend_header\n1 2 3\n4 5 6\n",
+            "truncated",
+        ),
         ("noheader.ply", "ply\nformat ascii 1.0\nelement vertex 3\n", "end_header"),
         ("novert.ply", "ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nend_header\n", "no vertices"),
         ("bad.stl", "solid nothing\nendsolid nothing\n", "triangles|mesh"),
         ("bad.obj", "# only a comment\n", "triangles|mesh"),
         ("bad.pcd", "not a pcd at all\n", "not a PCD"),
-        ("short.pcd", "VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 9\nHEIGHT 1\n"
-         "POINTS 9\nDATA ascii\n1 2 3\n", "truncated|no points"),
+        (
+            "short.pcd",
+            "VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 9\nHEIGHT 1\n"
+            "POINTS 9\nDATA ascii\n1 2 3\n",
+            "truncated|no points",
+        ),
         ("bad.npy", b"\x93NUMPY garbage", "npy"),
         ("mystery.foo", "1 2 3\n", "unknown format"),
     ],
@@ -178,8 +190,10 @@ def test_formats_table_lists_what_load_reads():
 
 def test_pcd_with_words_in_its_data_is_refused(tmp_path):
     p = tmp_path / "bad.pcd"
-    p.write_text("VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA ascii\n"
-                 "np.float64(1.0) 2 3\n4 5 6\n")
+    p.write_text(
+        "VERSION .7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 2\nHEIGHT 1\nPOINTS 2\nDATA ascii\n"
+        "np.float64(1.0) 2 3\n4 5 6\n"
+    )
     with pytest.raises(InputError, match="not numbers"):
         load_points(p)
 

@@ -1,4 +1,5 @@
-"""scanqc.registration.kernels.jit: numba without scipy.linalg's start-up, and scipy.linalg whole as soon as it is used."""
+"""scanqc.registration.kernels.jit: numba without scipy.linalg's start-up, and scipy.linalg whole as soon as it is
+used."""
 
 import subprocess
 import sys
@@ -54,4 +55,3 @@ def test_a_star_import_of_the_deferred_package_gets_all_its_names():
         print(callable(eigh), callable(lu_factor), round(float(det(np.eye(3) * 2.0)), 9))  # noqa: F405
     """)
     assert out == "True True 8.0"
-

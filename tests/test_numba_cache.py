@@ -11,8 +11,10 @@ import pytest
 
 from .conftest import ROOT
 
-WARM = ("import json, scanqc.registration; from scanqc.registration.warm import warm; "
-        "print(json.dumps(dict(warm(), file=scanqc.registration.__file__)))")
+WARM = (
+    "import json, scanqc.registration; from scanqc.registration.warm import warm; "
+    "print(json.dumps(dict(warm(), file=scanqc.registration.__file__)))"
+)
 
 
 def _misses(cwd, env=None, user=None) -> dict:
@@ -61,7 +63,7 @@ def test_a_read_only_install_still_finds_its_compiled_kernels(shared_tmp, home_m
             pytest.skip("setpriv is needed to drop root for this test")
         user = 65534
     else:
-        for d, _, files in os.walk(site):
+        for d, _, _files in os.walk(site):
             os.chmod(d, 0o555)
         user = None
     d = _misses(tmp_path, env, user)

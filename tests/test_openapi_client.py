@@ -41,8 +41,22 @@ def generated(tmp_path_factory):
     app = create_app(data_dir=str(d / "data"), workers=1)
     (d / "openapi.json").write_text(json.dumps(app.openapi()))
     (d / "config.yaml").write_text(CONFIG)
-    p = subprocess.run([exe, "generate", "--path", str(d / "openapi.json"), "--meta", "none", "--output-path",
-                        str(d / "scanqc_client"), "--config", str(d / "config.yaml")], capture_output=True, text=True)
+    p = subprocess.run(
+        [
+            exe,
+            "generate",
+            "--path",
+            str(d / "openapi.json"),
+            "--meta",
+            "none",
+            "--output-path",
+            str(d / "scanqc_client"),
+            "--config",
+            str(d / "config.yaml"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 0, p.stdout + p.stderr
     assert "Warning" not in p.stdout + p.stderr, p.stdout + p.stderr  # every endpoint made it into the client
     sys.path.insert(0, str(d))
@@ -57,7 +71,12 @@ def generated(tmp_path_factory):
 def test_generated_client_runs_an_inspection_and_downloads_the_reports(generated):
     pkg, app = generated
     from scanqc_client import Client
-    from scanqc_client.api.inspections import create_inspection, get_inspection, get_inspection_deviations_csv, get_inspection_report_pdf
+    from scanqc_client.api.inspections import (
+        create_inspection,
+        get_inspection,
+        get_inspection_deviations_csv,
+        get_inspection_report_pdf,
+    )
     from scanqc_client.models import BodyCreateInspection, InspectionJob
     from scanqc_client.types import File
 
@@ -65,9 +84,13 @@ def test_generated_client_runs_an_inspection_and_downloads_the_reports(generated
     with TestClient(app) as http:
         client = Client(base_url="http://testserver")
         client.set_httpx_client(http)
-        body = BodyCreateInspection(scan=File(payload=scan.read_bytes(), file_name=scan.name),
-                                    cad=File(payload=cad.read_bytes(), file_name=cad.name), tolerance=0.004,
-                                    scan_units="inch", cad_units="inch")
+        body = BodyCreateInspection(
+            scan=File(payload=scan.read_bytes(), file_name=scan.name),
+            cad=File(payload=cad.read_bytes(), file_name=cad.name),
+            tolerance=0.004,
+            scan_units="inch",
+            cad_units="inch",
+        )
         created = create_inspection.sync(client=client, body=body)
         assert created is not None and created.id, created
         deadline = time.time() + 300

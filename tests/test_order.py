@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from scanqc.registration.kernels import order as _order
 from scanqc.registration.inspection.deviation import Tolerance, statistics
+from scanqc.registration.kernels import order as _order
 
 Q = [0.0, 0.5, 5, 37.3, 50, 95, 99.5, 100]
 
@@ -15,7 +15,10 @@ def _cases():
     yield "ties", np.round(rng.normal(0, 1, 400_000), 1)  # few distinct values: full buckets
     yield "constant", np.full(300_000, 2.5)
     yield "two values", np.r_[np.zeros(250_000), np.ones(90_000)]
-    yield "a few far outliers", np.r_[rng.normal(0, 1e-9, 300_000), rng.normal(0, 1e6, 5)]  # one bucket holds nearly all
+    yield (
+        "a few far outliers",
+        np.r_[rng.normal(0, 1e-9, 300_000), rng.normal(0, 1e6, 5)],
+    )  # one bucket holds nearly all
     yield "subnormal span", np.r_[np.full(300_000, 1e-310), 2e-310, 3e-310]  # a range too narrow to divide
     yield "huge span", np.r_[rng.normal(0, 1, 300_000), -1.5e308, 1.5e308]  # max - min overflows
     yield "unsorted ramp", rng.permutation(np.arange(250_001, dtype=np.float64))
@@ -73,11 +76,13 @@ def test_the_clipped_histogram_is_numpys_bin_for_bin(case):
     from scanqc.registration.kernels.order import histogram_clipped
 
     rng = np.random.default_rng(11)
-    d, lo, hi, bins = {"normal": (rng.normal(size=300_000), -2.0, 2.0, 120),
-                       "ties on edges": (np.round(rng.normal(size=300_000), 2), -1.0, 1.0, 50),  # values on the edges
-                       "ramp": (np.linspace(-1, 1, 100_001), -1.0, 1.0, 7),
-                       "narrow range": (rng.normal(size=300_000), -0.31, 0.07, 120),
-                       "with NaN": (np.r_[rng.normal(size=1000), np.nan], -1.0, 1.0, 9)}[case]
+    d, lo, hi, bins = {
+        "normal": (rng.normal(size=300_000), -2.0, 2.0, 120),
+        "ties on edges": (np.round(rng.normal(size=300_000), 2), -1.0, 1.0, 50),  # values on the edges
+        "ramp": (np.linspace(-1, 1, 100_001), -1.0, 1.0, 7),
+        "narrow range": (rng.normal(size=300_000), -0.31, 0.07, 120),
+        "with NaN": (np.r_[rng.normal(size=1000), np.nan], -1.0, 1.0, 9),
+    }[case]
     counts, edges = histogram_clipped(d, lo, hi, bins)
     ref, ref_edges = np.histogram(d[np.isfinite(d)], bins=bins, range=(lo, hi))
     ref[0] += np.count_nonzero(d < lo)

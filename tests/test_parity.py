@@ -16,7 +16,12 @@ from scanqc.app.cli import app as cli_app
 
 from .conftest import BUNNY, ROOT
 
-PAIRS = {"align": "/api/alignments", "inspect": "/api/inspections", "inspect-batch": "/api/batches", "stitch": "/api/stitches"}
+PAIRS = {
+    "align": "/api/alignments",
+    "inspect": "/api/inspections",
+    "inspect-batch": "/api/batches",
+    "stitch": "/api/stitches",
+}
 # Terminal-only choices: the API always answers JSON, always keeps the output files (served per job)
 # and shows progress in the job object.
 TERMINAL_ONLY = {"json", "quiet", "out"}
@@ -60,13 +65,19 @@ def test_every_cli_option_is_an_api_field_with_the_same_default(api, command):
         assert cli[name] == web[name], f"{command} {name}: CLI default {cli[name]!r}, API default {web[name]!r}"
 
 
-@pytest.mark.parametrize("field,value,cli_args", [
-    ("trim", "2", ["align", str(BUNNY / "bun045.ply"), str(BUNNY / "bun000.ply"), "--trim", "2"]),
-    ("voxel", "-1", ["align", str(BUNNY / "bun045.ply"), str(BUNNY / "bun000.ply"), "--voxel", "-1"]),
-])
+@pytest.mark.parametrize(
+    "field,value,cli_args",
+    [
+        ("trim", "2", ["align", str(BUNNY / "bun045.ply"), str(BUNNY / "bun000.ply"), "--trim", "2"]),
+        ("voxel", "-1", ["align", str(BUNNY / "bun045.ply"), str(BUNNY / "bun000.ply"), "--voxel", "-1"]),
+    ],
+)
 def test_a_bad_value_gets_the_same_error_text(api, field, value, cli_args):
     with TestClient(api) as c:
-        files = {"source": ("a.ply", (BUNNY / "bun045.ply").read_bytes()), "target": ("b.ply", (BUNNY / "bun000.ply").read_bytes())}
+        files = {
+            "source": ("a.ply", (BUNNY / "bun045.ply").read_bytes()),
+            "target": ("b.ply", (BUNNY / "bun000.ply").read_bytes()),
+        }
         r = c.post("/api/alignments", files=files, data={field: value})
     assert r.status_code == 422
     p = subprocess.run([sys.executable, "-m", "scanqc.app.cli", *cli_args], capture_output=True, text=True, cwd=ROOT)
@@ -80,7 +91,14 @@ def test_an_inspection_without_a_tolerance_is_refused_alike(api):
 
     scan, cad = SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STL"
     with TestClient(api) as c:
-        r = c.post("/api/inspections", files={"scan": (scan.name, scan.read_bytes()), "cad": (cad.name, cad.read_bytes())})
-    p = subprocess.run([sys.executable, "-m", "scanqc.app.cli", "inspect", str(scan), str(cad)], capture_output=True, text=True, cwd=ROOT)
+        r = c.post(
+            "/api/inspections", files={"scan": (scan.name, scan.read_bytes()), "cad": (cad.name, cad.read_bytes())}
+        )
+    p = subprocess.run(
+        [sys.executable, "-m", "scanqc.app.cli", "inspect", str(scan), str(cad)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert r.status_code == 422 and p.returncode == 2
     assert p.stderr.strip() == f"error: {r.json()['detail']}" and "tolerance" in r.json()["detail"]

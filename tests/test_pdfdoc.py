@@ -9,8 +9,8 @@ import pytest
 from PIL import Image
 
 from scanqc.app.report.pdf import write_pdf
-from scanqc.app.report.table import table
 from scanqc.app.report.pdfdoc import Document, NotAscii, text_width
+from scanqc.app.report.table import table
 
 
 def _png(rgb, size=(40, 20), mode="RGBA"):
@@ -35,7 +35,9 @@ def test_text_boxes_images_and_tables_read_back(tmp_path):
     table(p, 0.1, 0.6, 0.8, [["name", "value"], ["p95", "+0.034"]], 8, {(0, 0): (0.9, 0.9, 0.9)})
     doc.page().text(0.5, 0.5, "second page", 10, ha="center", mono=True)
     doc.write(tmp_path / "t.pdf", title="ScanQC test", creator="ScanQC")
-    text = subprocess.run(["pdftotext", "-layout", str(tmp_path / "t.pdf"), "-"], capture_output=True, text=True, check=True).stdout
+    text = subprocess.run(
+        ["pdftotext", "-layout", str(tmp_path / "t.pdf"), "-"], capture_output=True, text=True, check=True
+    ).stdout
     for s in ("Inspection (a) \\ b", "two", "lines", "PASS", "name", "+0.034", "second page"):
         assert s in text
     info = subprocess.run(["pdfinfo", str(tmp_path / "t.pdf")], capture_output=True, text=True, check=True).stdout
@@ -51,17 +53,29 @@ def test_text_boxes_images_and_tables_read_back(tmp_path):
     assert xs.min() == pytest.approx(0.1 * w, abs=2) and xs.max() == pytest.approx(0.3 * w, abs=2)
     assert (ys.min() + ys.max()) / 2 == pytest.approx(0.85 * h, abs=2)
     green = np.all(np.abs(img.astype(int) - (26, 143, 61)) < 30, axis=2)
-    assert green[int(0.28 * h):int(0.32 * h), int(0.09 * w):int(0.2 * w)].mean() > 0.3  # the verdict's box
+    assert green[int(0.28 * h) : int(0.32 * h), int(0.09 * w) : int(0.2 * w)].mean() > 0.3  # the verdict's box
 
 
 def test_text_beyond_ascii_is_refused_and_the_report_falls_back_to_matplotlib(tmp_path):
     with pytest.raises(NotAscii):
         Document().page().text(0.1, 0.1, "Prüfteil", 10)
-    ctx = {"part": "Prüfteil 7", "scan_file": "scan.ply", "cad_file": "teil.stl", "date": "2026-12-18", "units": "mm",
-           "meta": [("Operator", "Jürgen")], "version": "0.1", "verdict_class": None, "verdict_text": "NOT INSPECTED",
-           "reason": "alignment to the CAD failed", "inspected": False}
+    ctx = {
+        "part": "Prüfteil 7",
+        "scan_file": "scan.ply",
+        "cad_file": "teil.stl",
+        "date": "2026-12-18",
+        "units": "mm",
+        "meta": [("Operator", "Jürgen")],
+        "version": "0.1",
+        "verdict_class": None,
+        "verdict_text": "NOT INSPECTED",
+        "reason": "alignment to the CAD failed",
+        "inspected": False,
+    }
     write_pdf(tmp_path / "r.pdf", ctx, b"", b"", b"")
-    text = subprocess.run(["pdftotext", str(tmp_path / "r.pdf"), "-"], capture_output=True, text=True, check=True).stdout
+    text = subprocess.run(
+        ["pdftotext", str(tmp_path / "r.pdf"), "-"], capture_output=True, text=True, check=True
+    ).stdout
     assert "Prüfteil 7" in text and "Jürgen" in text and "NOT INSPECTED" in text
     ctx.update(part="part 7", meta=[("Operator", "J. Smith")])
     write_pdf(tmp_path / "a.pdf", ctx, b"", b"", b"")  # ASCII: written directly

@@ -2,9 +2,15 @@ import numpy as np
 import pytest
 
 from scanqc.registration import AlignConfig, InputError, ParameterError, prepare
-from scanqc.registration.pairwise.pipeline import choose_voxel
-from scanqc.registration.cloud.preprocess import auto_voxel, guess_units, measure_spacing, remove_outliers, voxel_downsample
 from scanqc.registration.cloud.normals import estimate_normals
+from scanqc.registration.cloud.preprocess import (
+    auto_voxel,
+    guess_units,
+    measure_spacing,
+    remove_outliers,
+    voxel_downsample,
+)
+from scanqc.registration.pairwise.pipeline import choose_voxel
 
 
 def test_spacing_of_a_grid_is_its_pitch():
@@ -71,8 +77,19 @@ def test_prepare_rejects_wrong_shape():
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"voxel_size": -1.0}, {"voxel_size": float("nan")}, {"voxel_size": 0.0}, {"method": "go-icp"}, {"global_method": "teaser"}, {"kernel": "cauchy"},
-     {"trim": 0.01}, {"trim": 1.5}, {"hypotheses": 0}, {"target_points": 10}, {"min_fitness": 2.0}],
+    [
+        {"voxel_size": -1.0},
+        {"voxel_size": float("nan")},
+        {"voxel_size": 0.0},
+        {"method": "go-icp"},
+        {"global_method": "teaser"},
+        {"kernel": "cauchy"},
+        {"trim": 0.01},
+        {"trim": 1.5},
+        {"hypotheses": 0},
+        {"target_points": 10},
+        {"min_fitness": 2.0},
+    ],
 )
 def test_absurd_parameters_are_refused(kwargs):
     with pytest.raises(ParameterError):
@@ -86,7 +103,8 @@ def test_explicit_voxel_wins(bunny):
 
 @pytest.mark.parametrize("k", [1, 3, 30])
 def test_the_tree_answers_as_scipys_kd_tree_does(rng, k):
-    """scanqc.registration.cloud.neighbors.Tree (small_gicp's KD-tree, far queries sorted out by its grid) against scipy's
+    """scanqc.registration.cloud.neighbors.Tree (small_gicp's KD-tree, far queries sorted out by its grid) against
+    scipy's
     cKDTree, the reference: the same
     distances and neighbours, inf and index N beyond the bound and past the last point, the same shapes;
     other cKDTree methods still answer."""
@@ -122,13 +140,21 @@ def test_the_tree_s_grid_never_drops_a_query_with_a_point_within_the_bound(rng, 
 
     from scanqc.registration.cloud.neighbors import Occupancy, Tree
 
-    P = {"blob": rng.normal(size=(3000, 3)), "wide_sparse": rng.uniform(-1e3, 1e3, (4000, 3)),
-         "plane": np.c_[rng.random((3000, 2)), np.zeros(3000)], "line": np.c_[rng.random(500), np.zeros((500, 2))],
-         "one_point": np.zeros((40, 3))}[shape]
+    P = {
+        "blob": rng.normal(size=(3000, 3)),
+        "wide_sparse": rng.uniform(-1e3, 1e3, (4000, 3)),
+        "plane": np.c_[rng.random((3000, 2)), np.zeros(3000)],
+        "line": np.c_[rng.random(500), np.zeros((500, 2))],
+        "one_point": np.zeros((40, 3)),
+    }[shape]
     for bound in (1e-3, 0.05, 0.25, 30.0):
-        Q = np.vstack([P[rng.integers(0, len(P), 600)] + rng.normal(0, bound, (600, 3)),  # about the bound away
-                       rng.uniform(P.min(0) - 3 * bound, P.max(0) + 3 * bound, (400, 3)),  # over and off the grid
-                       np.round(P[:100] / bound) * bound])  # on cell boundaries
+        Q = np.vstack(
+            [
+                P[rng.integers(0, len(P), 600)] + rng.normal(0, bound, (600, 3)),  # about the bound away
+                rng.uniform(P.min(0) - 3 * bound, P.max(0) + 3 * bound, (400, 3)),  # over and off the grid
+                np.round(P[:100] / bound) * bound,
+            ]
+        )  # on cell boundaries
         d_ref, _ = cKDTree(P).query(Q, distance_upper_bound=bound)
         assert Occupancy(P, bound).near(Q)[np.isfinite(d_ref)].all()
         tree, ref = Tree(P), cKDTree(P)
@@ -166,6 +192,12 @@ def test_sorted_unique_is_numpys_unique():
     from scanqc.registration.cloud.preprocess import sorted_unique
 
     rng = np.random.default_rng(2)
-    for a in (rng.integers(0, 1000, 5000), rng.integers(-5, 5, (40, 3)), np.array([], np.int64), np.array([7]),
-              rng.normal(size=300), np.repeat([3.5, -1.0], 4)):
+    for a in (
+        rng.integers(0, 1000, 5000),
+        rng.integers(-5, 5, (40, 3)),
+        np.array([], np.int64),
+        np.array([7]),
+        rng.normal(size=300),
+        np.repeat([3.5, -1.0], 4),
+    ):
         np.testing.assert_array_equal(sorted_unique(a), np.unique(a))

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from scanqc.registration import PointCloud, load_points, save_points
 from scanqc.app.production.spc import individuals, nelson
+from scanqc.registration import PointCloud, load_points, save_points
 
 from .conftest import SAMPLES
 from .test_cli import scanqc
@@ -23,7 +23,9 @@ def test_capability_and_limits_match_a_direct_computation(rng):
     assert c.cp == pytest.approx(2.5 / (6 * sigma), rel=1e-12)
     assert c.cpk == pytest.approx(min(11.5 - x.mean(), x.mean() - 9.0) / (3 * sigma), rel=1e-12)
     assert (c.ucl, c.lcl) == pytest.approx((x.mean() + 3 * sigma, x.mean() - 3 * sigma))
-    assert individuals(x, usl=11.5).cp is None and individuals(x, usl=11.5).cpk == pytest.approx((11.5 - x.mean()) / (3 * sigma))
+    assert individuals(x, usl=11.5).cp is None and individuals(x, usl=11.5).cpk == pytest.approx(
+        (11.5 - x.mean()) / (3 * sigma)
+    )
 
 
 def test_nelson_rules_fire_where_they_should_and_only_there():
@@ -44,11 +46,18 @@ def test_a_plan_with_a_wrong_field_is_refused_naming_it(tmp_path):
     bad = {"name": "line", "cad": str(CAD), "options": {"tolerance": 0.01, "tolerence": 0.02}}
     (tmp_path / "bad.json").write_text(json.dumps(bad))
     p = scanqc("inspect", "--plan", tmp_path / "bad.json", SCAN)
-    assert p.returncode == 2 and "tolerence" in p.stderr and "bad.json" in p.stderr and len(p.stderr.strip().splitlines()) == 1
+    assert (
+        p.returncode == 2
+        and "tolerence" in p.stderr
+        and "bad.json" in p.stderr
+        and len(p.stderr.strip().splitlines()) == 1
+    )
     (tmp_path / "bad.yaml").write_text("name: line\ncad: x.step\noptions:\n  tolerance: -1\n")
     p = scanqc("inspect", "--plan", tmp_path / "bad.yaml", SCAN)
     assert p.returncode == 2 and "tolerance" in p.stderr, p.stderr
-    (tmp_path / "top.json").write_text(json.dumps({"name": "line", "cad": str(CAD), "options": {"tolerance": 0.01}, "owner": "x"}))
+    (tmp_path / "top.json").write_text(
+        json.dumps({"name": "line", "cad": str(CAD), "options": {"tolerance": 0.01}, "owner": "x"})
+    )
     p = scanqc("inspect", "--plan", tmp_path / "top.json", SCAN)
     assert p.returncode == 2 and "owner" in p.stderr
 
@@ -91,7 +100,9 @@ def test_a_growing_bump_raises_six_rising_on_what_it_moves_and_nothing_else(tmp_
     print("moved by the bump:", sorted(moved))
     for n in moved:  # and what it moves, it moves one way, part by part: the run rule names the direction
         assert {a["rule"] for a in chars[n]["alarms"]} & {"six rising", "six falling"}, (n, chars[n]["values"])
-    assert (tmp_path / "trends" / "trends.html").stat().st_size > 10_000 and (tmp_path / "trends" / "trends.pdf").exists()
+    assert (tmp_path / "trends" / "trends.html").stat().st_size > 10_000 and (
+        tmp_path / "trends" / "trends.pdf"
+    ).exists()
     # history survives: the store is read again by a new process, and Cp/Cpk match a direct computation
     c = chars["deviation mean"]
     x = np.asarray(c["values"])
@@ -106,9 +117,13 @@ def test_a_plans_callouts_and_regions_are_characteristics_and_on_the_report(tmp_
     C = m.vertices[m.faces].mean(axis=1)
     up = C[C[:, 2] > C[:, 2].max() - 1e-6]
     top = up[np.argmin(np.linalg.norm(up - up.mean(axis=0), axis=1))]
-    plan = {"name": "named", "cad": str(CAD), "options": {"tolerance": 0.01, "features": False},
-            "callouts": [{"name": "top", "point": top.tolist()}, {"name": "far away", "point": [100.0, 100.0, 100.0]}],
-            "regions": [{"name": "crown", "center": top.tolist(), "radius": 0.5}]}
+    plan = {
+        "name": "named",
+        "cad": str(CAD),
+        "options": {"tolerance": 0.01, "features": False},
+        "callouts": [{"name": "top", "point": top.tolist()}, {"name": "far away", "point": [100.0, 100.0, 100.0]}],
+        "regions": [{"name": "crown", "center": top.tolist(), "radius": 0.5}],
+    }
     (tmp_path / "plan.json").write_text(json.dumps(plan))
     out = tmp_path / "out"
     out.mkdir()

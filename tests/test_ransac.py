@@ -1,4 +1,5 @@
-"""RANSAC on feature matches without Open3D (scanqc.registration.pairwise.ransac): Open3D's matches, its algorithm's answers on
+"""RANSAC on feature matches without Open3D (scanqc.registration.pairwise.ransac): Open3D's matches, its algorithm's
+answers on
 real scans, an upper bound that never changes the answer, and the edge cases."""
 
 import numpy as np
@@ -35,9 +36,13 @@ def translation(x):
 def test_mutual_matches_are_open3d_s(pair):
     _, _, Fs, Ft, _, _ = pair
     ours = mutual_matches(Fs, Ft)
-    theirs = np.asarray(o3d().pipelines.registration.correspondences_from_features(_o3d_feature(Fs), _o3d_feature(Ft), True, 0.1))
+    theirs = np.asarray(
+        o3d().pipelines.registration.correspondences_from_features(_o3d_feature(Fs), _o3d_feature(Ft), True, 0.1)
+    )
     assert np.array_equal(ours, theirs)
-    one_way = np.asarray(o3d().pipelines.registration.correspondences_from_features(_o3d_feature(Fs), _o3d_feature(Ft), False))
+    one_way = np.asarray(
+        o3d().pipelines.registration.correspondences_from_features(_o3d_feature(Fs), _o3d_feature(Ft), False)
+    )
     assert np.array_equal(mutual_matches(Fs, Ft, min_ratio=1.01), one_way)  # too few mutual: every source's nearest
 
 
@@ -72,10 +77,18 @@ def test_its_answers_are_distributed_as_open3d_s(pair):
     for seed in range(6):
         ours.append(ransac(S.points, T.points, M, 1.5 * V, seed=seed, max_draws=25_000, confidence=0.95).fitness)
         m.utility.random.seed(seed)
-        theirs.append(R.registration_ransac_based_on_correspondence(
-            cloud(S.points), cloud(T.points), m.utility.Vector2iVector(M), 1.5 * V, R.TransformationEstimationPointToPoint(False), 3,
-            [R.CorrespondenceCheckerBasedOnEdgeLength(0.9), R.CorrespondenceCheckerBasedOnDistance(1.5 * V)],
-            R.RANSACConvergenceCriteria(25_000, 0.95)).fitness)
+        theirs.append(
+            R.registration_ransac_based_on_correspondence(
+                cloud(S.points),
+                cloud(T.points),
+                m.utility.Vector2iVector(M),
+                1.5 * V,
+                R.TransformationEstimationPointToPoint(False),
+                3,
+                [R.CorrespondenceCheckerBasedOnEdgeLength(0.9), R.CorrespondenceCheckerBasedOnDistance(1.5 * V)],
+                R.RANSACConvergenceCriteria(25_000, 0.95),
+            ).fitness
+        )
     assert abs(np.mean(ours) - np.mean(theirs)) < 0.05 and min(ours) > 0.6 and min(theirs) > 0.6
 
 

@@ -11,8 +11,16 @@ from scanqc.app.report.maps import histogram_png, nice_ticks, tick_text, views_p
 from scanqc.registration.inspection.deviation import Tolerance
 
 
-@pytest.mark.parametrize("tol,rng", [(Tolerance.symmetric(0.1), None), (Tolerance(0.1, -0.05), None),
-                                     (Tolerance(0.02, 0.0), None), (Tolerance.symmetric(0.1), 0.05), (Tolerance(0.3, -0.01), 1.0)])
+@pytest.mark.parametrize(
+    "tol,rng",
+    [
+        (Tolerance.symmetric(0.1), None),
+        (Tolerance(0.1, -0.05), None),
+        (Tolerance(0.02, 0.0), None),
+        (Tolerance.symmetric(0.1), 0.05),
+        (Tolerance(0.3, -0.01), 1.0),
+    ],
+)
 def test_the_colours_are_matplotlibs_colormap_without_importing_it(tol, rng):
     lo, hi = color_range(tol, rng)
     d = np.r_[np.linspace(lo - 0.1, hi + 0.1, 20_001), lo, hi, 0.0, tol.lower, tol.upper]
@@ -59,6 +67,7 @@ def test_the_histogram_has_its_bars_where_the_deviations_are():
     img = _image(histogram_png(dev, tol, unit="mm"))
     assert img.shape == (396, 1100, 3)
     coloured = np.ptp(img, axis=2) > 40  # the bars (coloured), not the black and grey of axes and text
-    # the x axis spans the colour range [-0.2, 0.2] (and the data's): deviations at 0.05 +/- 0.01 sit right of its middle
+    # the x axis spans the colour range [-0.2, 0.2] (and the data's): deviations at 0.05 +/- 0.01 sit right of its
+    # middle
     xs = np.nonzero(coloured[200:330].any(axis=0))[0]
     assert xs.min() > 0.5 * 1100 and xs.max() < 0.85 * 1100

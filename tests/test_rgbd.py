@@ -62,7 +62,9 @@ def test_tum_layout_with_mocap_poses(tmp_path):
         shutil.copy(TUM / f"{k}_rgb.png", tmp_path / "rgb" / f"{t:.6f}.png")
         shutil.copy(TUM / f"{k}_depth.png", tmp_path / "depth" / f"{t:.6f}.png")
     (tmp_path / "rgb.txt").write_text("# timestamp filename\n1.000000 rgb/1.000000.png\n2.000000 rgb/2.000000.png\n")
-    (tmp_path / "depth.txt").write_text("# timestamp filename\n1.000000 depth/1.000000.png\n2.000000 depth/2.000000.png\n")
+    (tmp_path / "depth.txt").write_text(
+        "# timestamp filename\n1.000000 depth/1.000000.png\n2.000000 depth/2.000000.png\n"
+    )
     p = scanqc("rgbd", tmp_path, "--out", tmp_path / "out", "--json", "-q")
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout)

@@ -24,7 +24,12 @@ def write_e57(path, scans):
 
     e = pye57.E57(str(path), mode="w")
     for P, T, C in scans:
-        d = {"cartesianX": P[:, 0], "cartesianY": P[:, 1], "cartesianZ": P[:, 2], "intensity": np.linspace(0, 1, len(P))}
+        d = {
+            "cartesianX": P[:, 0],
+            "cartesianY": P[:, 1],
+            "cartesianZ": P[:, 2],
+            "intensity": np.linspace(0, 1, len(P)),
+        }
         if C is not None:
             for k, f in enumerate(("colorRed", "colorGreen", "colorBlue")):
                 d[f] = np.rint(C[:, k] * 255).astype(np.uint8)
@@ -45,7 +50,9 @@ def bun045():
 def test_las_keeps_survey_coordinates_colours_and_intensity(tmp_path, bun045, ext):
     P = bun045.points + FAR
     C = np.random.default_rng(0).random((len(P), 3))
-    src = PointCloud(P, C, None, "bun", {"las_scale": [1e-5] * 3, "las_offset": list(FAR), "intensity": np.arange(len(P)) % 60000})
+    src = PointCloud(
+        P, C, None, "bun", {"las_scale": [1e-5] * 3, "las_offset": list(FAR), "intensity": np.arange(len(P)) % 60000}
+    )
     save_points(tmp_path / f"b.{ext}", src)
     back = load(tmp_path / f"b.{ext}")
     assert len(back) == len(P) and back.meta["format"] == ext
@@ -60,7 +67,10 @@ def test_align_takes_laz_and_e57_and_answers_in_the_files_frames(tmp_path, bunny
     the pose maps one file's frame onto the other's to the bunny's tolerance."""
     s, t = load_points(BUNNY / "bun045.ply"), load_points(BUNNY / "bun000.ply")
     write_e57(tmp_path / "s.e57", [(s.points, None, None)])
-    save_points(tmp_path / "t.laz", PointCloud(t.points + FAR, None, None, "t", {"las_scale": [1e-5] * 3, "las_offset": list(FAR)}))
+    save_points(
+        tmp_path / "t.laz",
+        PointCloud(t.points + FAR, None, None, "t", {"las_scale": [1e-5] * 3, "las_offset": list(FAR)}),
+    )
     p = scanqc("align", tmp_path / "s.e57", tmp_path / "t.laz", "--json", "--save-aligned", tmp_path / "aligned.laz")
     assert p.returncode == 0, p.stderr
     T = np.asarray(json.loads(p.stdout)["T_target_source"])
@@ -140,7 +150,9 @@ def test_las_without_points_and_truncated_e57(tmp_path, bun045):
     b = (tmp_path / "ok.e57").read_bytes()
     (tmp_path / "cut.e57").write_bytes(b[: len(b) // 2])
     _refused(tmp_path / "cut.e57", "E57")
-    (tmp_path / "cut.ptx").write_text("100\n100\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n1 2 3 0.5\n")
+    (tmp_path / "cut.ptx").write_text(
+        "100\n100\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n1 2 3 0.5\n"
+    )
     _refused(tmp_path / "cut.ptx", "claims")
 
 
@@ -169,8 +181,12 @@ def test_stitch_one_e57_checks_its_stored_poses(tmp_path, bunny_poses):
     assert d["status"] == "ok" and len(d["poses"]) == 4
     G0 = bunny_poses["bun000.ply"]
     for k, n in enumerate(STITCHED):
-        assert_pose_close(np.asarray(d["poses"][f"bunny.e57#Scan {k}"]), invert(G0) @ bunny_poses[f"{n}.ply"],
-                          rot_tol_deg=1.0, trans_tol=0.002)
+        assert_pose_close(
+            np.asarray(d["poses"][f"bunny.e57#Scan {k}"]),
+            invert(G0) @ bunny_poses[f"{n}.ply"],
+            rot_tol_deg=1.0,
+            trans_tol=0.002,
+        )
     (note,) = [w for w in d["diagnostics"]["warnings"] if w.startswith("stored poses")]
     assert "registered from scratch" in note and "Scan 2" in note.split("from scratch")[1]
     assert "Scan 2" not in note.split("from scratch")[0].split("held")[1]

@@ -23,8 +23,14 @@ def _box(size=(2.0, 1.0, 1.0)):
     return Mesh(np.asarray(b.vertices, float), np.asarray(b.faces), "box")
 
 
-@pytest.mark.parametrize("spec,point,normal", [("z=0.25", [0, 0, 0.25], [0, 0, 1]), ("X = -1e-1", [-0.1, 0, 0], [1, 0, 0]),
-                                               ("0,0,0,0,3,4", [0, 0, 0], [0, 0.6, 0.8])])
+@pytest.mark.parametrize(
+    "spec,point,normal",
+    [
+        ("z=0.25", [0, 0, 0.25], [0, 0, 1]),
+        ("X = -1e-1", [-0.1, 0, 0], [1, 0, 0]),
+        ("0,0,0,0,3,4", [0, 0, 0], [0, 0.6, 0.8]),
+    ],
+)
 def test_section_specs(spec, point, normal):
     p = section_plane(spec)
     assert np.allclose(p.point, point) and np.allclose(p.normal, normal)
@@ -57,15 +63,39 @@ def test_cut_keeps_the_slab_and_its_deviations():
 
 def test_cli_writes_one_csv_per_section_and_refuses_a_bad_one(tmp_path):
     scan, cad = ROOT / "samples" / "scans" / "featuretype_scan.ply", ROOT / "samples" / "cad" / "featuretype.STL"
-    cli = [str(ROOT / ".venv" / "bin" / "scanqc")] if (ROOT / ".venv" / "bin" / "scanqc").exists() else [sys.executable, "-m", "scanqc.app.cli"]
+    cli = (
+        [str(ROOT / ".venv" / "bin" / "scanqc")]
+        if (ROOT / ".venv" / "bin" / "scanqc").exists()
+        else [sys.executable, "-m", "scanqc.app.cli"]
+    )
     out = tmp_path / "out"
     out.mkdir()
-    run = subprocess.run([*cli, "inspect", str(scan), str(cad), "--tolerance", "0.01", "--section", "z=0.5", "--section",
-                          "x=2.5", "--out", str(out), "-q"], capture_output=True, text=True)
+    run = subprocess.run(
+        [
+            *cli,
+            "inspect",
+            str(scan),
+            str(cad),
+            "--tolerance",
+            "0.01",
+            "--section",
+            "z=0.5",
+            "--section",
+            "x=2.5",
+            "--out",
+            str(out),
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert run.returncode == 0, run.stderr
     lines = (out / "section_1.csv").read_text().splitlines()
     assert lines[1] == "u,v,x,y,z,deviation,closest_u,closest_v" and len(lines) > 20
     assert (out / "section_2.csv").exists() and "Section z=0.5" in (out / "report.html").read_text()
-    bad = subprocess.run([*cli, "inspect", str(scan), str(cad), "--tolerance", "0.01", "--section", "q=1"],
-                         capture_output=True, text=True)
+    bad = subprocess.run(
+        [*cli, "inspect", str(scan), str(cad), "--tolerance", "0.01", "--section", "q=1"],
+        capture_output=True,
+        text=True,
+    )
     assert bad.returncode == 2 and "section" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1

@@ -68,9 +68,26 @@ def served(tmp_path):
     env = dict(os.environ, TMPDIR=str(tmp_path / "tmp"))
     (tmp_path / "tmp").mkdir()
     exe = Path(sys.executable).with_name("scanqc")
-    proc = subprocess.Popen([str(exe), "serve", "--host", HOST, "--port", str(port), "--api-port", str(api_port), "--token", TOKEN,
-                             "--data-dir", str(tmp_path / "data")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=env)
+    proc = subprocess.Popen(
+        [
+            str(exe),
+            "serve",
+            "--host",
+            HOST,
+            "--port",
+            str(port),
+            "--api-port",
+            str(api_port),
+            "--token",
+            TOKEN,
+            "--data-dir",
+            str(tmp_path / "data"),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+    )
     lines = []
     while True:
         line = proc.stdout.readline()
@@ -93,8 +110,13 @@ def _get(port, path, headers=None):
 
 def _handshake(port, cookie: str | None) -> int:
     key = base64.b64encode(os.urandom(16)).decode()
-    req = (f"GET / HTTP/1.1\r\nHost: {HOST}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
-           f"Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: viser-v1\r\n" + (f"Cookie: {cookie}\r\n" if cookie else "") + "\r\n")
+    req = (
+        f"GET / HTTP/1.1\r\nHost: {HOST}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\nSec-WebSocket-Key: "
+        f"{key}\r\n"
+        f"Sec-WebSocket-Version: 13\r\nSec-WebSocket-Protocol: viser-v1\r\n"
+        + (f"Cookie: {cookie}\r\n" if cookie else "")
+        + "\r\n"
+    )
     with socket.create_connection((HOST, port), timeout=30) as s:
         s.sendall(req.encode())
         return int(s.recv(200).split(b" ")[1])
@@ -124,17 +146,23 @@ def test_a_browser_passes_the_token_once_and_the_ui_works(served, tmp_path):
 
     _, port, _, _ = served
     with sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(str(tmp_path / "profile"), executable_path=CHROMIUM, args=ARGS, headless=True)
+        ctx = p.chromium.launch_persistent_context(
+            str(tmp_path / "profile"), executable_path=CHROMIUM, args=ARGS, headless=True
+        )
         try:
             page = ctx.new_page()
             page.goto(f"http://{HOST}:{port}/?token={TOKEN}")
             page.get_by_role("button", name="Run inspection").wait_for(timeout=60000)  # the websocket is up
             assert page.url.rstrip("/") == f"http://{HOST}:{port}"  # the token left the address bar
             page.get_by_role("tab", name="Files").click()
-            row = "//label[contains(., 'Path on server')]/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input"
+            row = (
+                "//label[contains(., 'Path on server')]/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input"
+            )
             page.locator(f"xpath={row}").fill(str(SAMPLES / "cad" / "featuretype.STL"))
             page.get_by_role("button", name="Open path").click()
-            page.get_by_text("Open path is off on this server").first.wait_for(timeout=60000)  # no data root beyond loopback
+            page.get_by_text("Open path is off on this server").first.wait_for(
+                timeout=60000
+            )  # no data root beyond loopback
         finally:
             ctx.close()
 
@@ -143,8 +171,13 @@ def _post_inspection(api_port) -> str:
     import httpx
 
     scan, cad = SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STL"
-    r = httpx.post(f"http://{HOST}:{api_port}/api/inspections", headers={"Authorization": f"Bearer {TOKEN}"}, timeout=60,
-                   files={"scan": (scan.name, scan.read_bytes()), "cad": (cad.name, cad.read_bytes())}, data={"tolerance": "0.004"})
+    r = httpx.post(
+        f"http://{HOST}:{api_port}/api/inspections",
+        headers={"Authorization": f"Bearer {TOKEN}"},
+        timeout=60,
+        files={"scan": (scan.name, scan.read_bytes()), "cad": (cad.name, cad.read_bytes())},
+        data={"tolerance": "0.004"},
+    )
     assert r.status_code == 202, r.text
     return r.json()["id"]
 
@@ -160,12 +193,18 @@ def test_a_killed_worker_fails_its_job_and_the_pool_is_replaced(served):
     workers = [p for p in _children(proc.pid) if "resource_tracker" not in Path(f"/proc/{p}/cmdline").read_text()]
     for pid in workers:
         os.kill(pid, signal.SIGKILL)  # what the OOM killer does
-    job = _wait(lambda: (lambda j: j if j["status"] in ("done", "failed") else None)(_job(api_port, first)), 60, "the job to end")
+    job = _wait(
+        lambda: (lambda j: j if j["status"] in ("done", "failed") else None)(_job(api_port, first)),
+        60,
+        "the job to end",
+    )
     assert job["status"] == "failed" and "worker stopped" in job["error"], job
     health = json.loads(_get(api_port, "/api/health")[2])
     assert health["pool"]["replaced"] >= 1 and health["pool"]["state"] == "ok"
     second = _post_inspection(api_port)
-    job = _wait(lambda: (lambda j: j if j["status"] in ("done", "failed") else None)(_job(api_port, second)), 240, "a new job")
+    job = _wait(
+        lambda: (lambda j: j if j["status"] in ("done", "failed") else None)(_job(api_port, second)), 240, "a new job"
+    )
     assert job["status"] == "done", job
 
 
@@ -192,9 +231,25 @@ def test_a_stopped_server_removes_its_temporary_folder(served):
 def test_a_server_stopped_while_it_starts_still_cleans_up(tmp_path):
     (tmp_path / "tmp").mkdir()
     exe = Path(sys.executable).with_name("scanqc")
-    proc = subprocess.Popen([str(exe), "serve", "--host", HOST, "--port", str(_free_port()), "--api-port", str(_free_port()),
-                             "--token", TOKEN, "--data-dir", str(tmp_path / "data")], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, env=dict(os.environ, TMPDIR=str(tmp_path / "tmp")))
+    proc = subprocess.Popen(
+        [
+            str(exe),
+            "serve",
+            "--host",
+            HOST,
+            "--port",
+            str(_free_port()),
+            "--api-port",
+            str(_free_port()),
+            "--token",
+            TOKEN,
+            "--data-dir",
+            str(tmp_path / "data"),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=dict(os.environ, TMPDIR=str(tmp_path / "tmp")),
+    )
     try:
         _wait(lambda: list((tmp_path / "tmp").glob("scanqc-ui-*")), 120, "the UI's temporary folder")  # mid start-up
         proc.send_signal(signal.SIGTERM)

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from scanqc.registration.kernels.spacing import nearest_other_distances
 from scanqc.registration.cloud.preprocess import measure_spacing
+from scanqc.registration.kernels.spacing import nearest_other_distances
 
 
 def _clouds(bunny, rng):

@@ -13,13 +13,21 @@ import numpy as np
 import pytest
 
 from scanqc.registration import Mesh, ParameterError, PointCloud, load_mesh, load_points
+from scanqc.registration.cloud.preprocess import make_level
 from scanqc.registration.config import StitchConfig
 from scanqc.registration.inspection.deviation import Surface
 from scanqc.registration.mesh.fusion import depth_image, estimate_viewpoint, known_viewpoint, tsdf_fuse
-from scanqc.registration.multiview.refine import multiview_refine
-from scanqc.registration.cloud.preprocess import make_level
 from scanqc.registration.multiview import stitch, stitch_files
-from scanqc.registration.transforms import apply, exp_se3, invert, make_transform, pose_error, random_rotation, read_stanford_conf
+from scanqc.registration.multiview.refine import multiview_refine
+from scanqc.registration.transforms import (
+    apply,
+    exp_se3,
+    invert,
+    make_transform,
+    pose_error,
+    random_rotation,
+    read_stanford_conf,
+)
 
 from .conftest import BUNNY, SAMPLES
 
@@ -38,7 +46,11 @@ def _moved_set(folder: Path, conf: str, names: list[str], seed: int):
     for nm in order:
         P = load_points(folder / f"{nm}.ply").points
         c = P.mean(0)
-        M = make_transform(None, c + rng.uniform(-0.1, 0.1, 3)) @ make_transform(random_rotation(rng)) @ make_transform(None, -c)
+        M = (
+            make_transform(None, c + rng.uniform(-0.1, 0.1, 3))
+            @ make_transform(random_rotation(rng))
+            @ make_transform(None, -c)
+        )
         clouds.append(PointCloud(apply(M, P), name=f"{nm}.ply"))
         truth[f"{nm}.ply"] = gt[f"{nm}.ply"] @ invert(M)
         centre[f"{nm}.ply"] = clouds[-1].points.mean(0)
@@ -121,10 +133,17 @@ def test_three_dragon_scans_within_1deg_2mm():
 def broken_set(tmp_path_factory):
     d = tmp_path_factory.mktemp("broken")
     corrupt = d / "corrupt.ply"
-    corrupt.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty float x\nend_header\n\x00\x01")
+    corrupt.write_bytes(
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty float x\nend_header\n\x00\x01"
+    )
     paths = [
-        BUNNY / "bun000.ply", BUNNY / "bun045.ply", DRAGON / "dragonStandRight_0.ply", BUNNY / "bun045.ply",
-        d / "missing.ply", corrupt, BUNNY / "bun315.ply",
+        BUNNY / "bun000.ply",
+        BUNNY / "bun045.ply",
+        DRAGON / "dragonStandRight_0.ply",
+        BUNNY / "bun045.ply",
+        d / "missing.ply",
+        corrupt,
+        BUNNY / "bun315.ply",
     ]
     return paths, stitch_files([str(p) for p in paths], config=StitchConfig(fusion="none"), seed=0)
 
@@ -133,7 +152,10 @@ def test_failure_paths_are_reported_and_the_rest_is_stitched(broken_set, bunny_g
     _, r = broken_set
     by = {s.name: s for s in r.scans}
     assert r.status == "partial"
-    assert by["dragonStandRight_0.ply"].status == "unplaced" and "no trusted overlap" in by["dragonStandRight_0.ply"].reason
+    assert (
+        by["dragonStandRight_0.ply"].status == "unplaced"
+        and "no trusted overlap" in by["dragonStandRight_0.ply"].reason
+    )
     assert by["bun045.ply#2"].status == "duplicate" and "bun045.ply" in by["bun045.ply#2"].reason
     assert by["missing.ply"].status == "unreadable" and "does not exist" in by["missing.ply"].reason
     assert by["corrupt.ply"].status == "unreadable" and "truncated" in by["corrupt.ply"].reason
@@ -179,10 +201,17 @@ def test_same_seed_same_poses_and_poisson_fusion(bunny):
     assert np.median(d) < 0.001  # Poisson closes the unseen back, so only the median is tight
 
 
-@pytest.mark.parametrize("kw", [
-    {"fusion": "marching"}, {"candidates_per_scan": 0}, {"min_pair_overlap": 0.0}, {"fusion_voxel": -1.0},
-    {"max_edge_rotation_deg": float("nan")}, {"align": "fast"},
-])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"fusion": "marching"},
+        {"candidates_per_scan": 0},
+        {"min_pair_overlap": 0.0},
+        {"fusion_voxel": -1.0},
+        {"max_edge_rotation_deg": float("nan")},
+        {"align": "fast"},
+    ],
+)
 def test_bad_stitch_parameters_are_refused(kw):
     with pytest.raises(ParameterError):
         StitchConfig(**kw)
@@ -196,10 +225,18 @@ def test_multiview_icp_recovers_perturbed_poses(rng):
     z = 0.3 * np.sin(2 * u) * np.cos(1.5 * v) + 0.1 * u * v
     P = np.c_[u, v, z]
     parts = [P[(u < 0.4)], P[(u > -0.4) & (v < 0.5)], P[(u > -0.4) & (v > -0.5)]]
-    start = [np.eye(4), exp_se3([0.01, -0.02, 0.015, 0.01, 0.005, -0.01]), exp_se3([-0.015, 0.01, 0.02, -0.01, 0.01, 0.008])]
+    start = [
+        np.eye(4),
+        exp_se3([0.01, -0.02, 0.015, 0.01, 0.005, -0.01]),
+        exp_se3([-0.015, 0.01, 0.02, -0.01, 0.01, 0.008]),
+    ]
     # a scan posed at T_world_scan = start[k] has points inv(start[k]) p in its own frame
-    levels = [make_level(apply(invert(start[k]), parts[k]), 0.02, normal_radius_factor=None, spacing=0.01) for k in range(3)]
-    poses, rep = multiview_refine(levels, [np.eye(4)] * 3, [(0, 1), (0, 2), (1, 2)], reference=0, distance=0.04, iterations=30)
+    levels = [
+        make_level(apply(invert(start[k]), parts[k]), 0.02, normal_radius_factor=None, spacing=0.01) for k in range(3)
+    ]
+    poses, rep = multiview_refine(
+        levels, [np.eye(4)] * 3, [(0, 1), (0, 2), (1, 2)], reference=0, distance=0.04, iterations=30
+    )
     for k in (1, 2):  # from 1.5 deg / 0.015 off to a few hundredths of the 0.02 voxel
         rot, tr = pose_error(poses[k], start[k])
         assert rot < 0.05 and tr < 0.0006, (k, rot, tr)
@@ -245,7 +282,11 @@ def test_sensor_inside_the_scene_is_fused_on_six_cube_faces(rng, tmp_path):
     P = np.vstack(walls) + [10.0, 20.0, 1.0]
     path = tmp_path / "room.pcd"
     header = f"VERSION .7\nFIELDS x y z\nSIZE 8 8 8\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {len(P)}\nHEIGHT 1\n"
-    path.write_text(header + f"VIEWPOINT 10 20 1 1 0 0 0\nPOINTS {len(P)}\nDATA ascii\n" + "\n".join(" ".join(f"{v:.9g}" for v in r) for r in P))
+    path.write_text(
+        header
+        + f"VIEWPOINT 10 20 1 1 0 0 0\nPOINTS {len(P)}\nDATA ascii\n"
+        + "\n".join(" ".join(f"{v:.9g}" for v in r) for r in P)
+    )
     cloud = load_points(path)
     assert cloud.meta["viewpoint"] == [10.0, 20.0, 1.0] and np.allclose(cloud.points, P, atol=1e-6)
     view = known_viewpoint(cloud.points, cloud.meta["viewpoint"])
@@ -263,8 +304,17 @@ def _cli(*args, cwd=None):
 
 def test_cli_stitch_writes_outputs_and_one_json_object(tmp_path):
     out = tmp_path / "out"
-    p = _cli("stitch", BUNNY / "bun000.ply", BUNNY / "bun045.ply", BUNNY / "bun315.ply", tmp_path / "nope.ply",
-             "--out", out, "--json", "-q")
+    p = _cli(
+        "stitch",
+        BUNNY / "bun000.ply",
+        BUNNY / "bun045.ply",
+        BUNNY / "bun315.ply",
+        tmp_path / "nope.ply",
+        "--out",
+        out,
+        "--json",
+        "-q",
+    )
     assert p.returncode == 1, p.stderr  # one file left out
     d = json.loads(p.stdout)
     assert d["status"] == "partial" and set(d["poses"]) == {"bun000.ply", "bun045.ply", "bun315.ply"}

@@ -4,7 +4,14 @@ from scipy.spatial import cKDTree
 
 from scanqc.registration.errors import ParameterError
 from scanqc.registration.transforms import (
-    apply, as_transform, exp_se3, invert, make_transform, pose_error, quat_xyzw_to_matrix, random_rotation,
+    apply,
+    as_transform,
+    exp_se3,
+    invert,
+    make_transform,
+    pose_error,
+    quat_xyzw_to_matrix,
+    random_rotation,
 )
 
 

@@ -24,10 +24,21 @@ import pytest
 from .conftest import BUNNY, ROOT, SAMPLES
 
 CHROMIUM = "/usr/bin/chromium"
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-        "--disable-sync", "--no-first-run", "--enable-unsafe-swiftshader", "--use-angle=swiftshader"]
+ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--enable-unsafe-swiftshader",
+    "--use-angle=swiftshader",
+]
 
-pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian chromium is not installed (scripts/setup.sh installs it)")
+pytestmark = pytest.mark.skipif(
+    not Path(CHROMIUM).exists(), reason="Debian chromium is not installed (scripts/setup.sh installs it)"
+)
 
 
 def _free_port() -> int:
@@ -40,8 +51,12 @@ class Served:
     def __init__(self, *args: str) -> None:
         self.port, self.api_port = _free_port(), _free_port()
         exe = Path(sys.executable).with_name("scanqc")
-        self.proc = subprocess.Popen([str(exe), "serve", "--port", str(self.port), "--api-port", str(self.api_port), *args],
-                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.proc = subprocess.Popen(
+            [str(exe), "serve", "--port", str(self.port), "--api-port", str(self.api_port), *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         self.lines: list[str] = []
         deadline = time.time() + 60
         while time.time() < deadline:
@@ -80,7 +95,11 @@ def browser():
     profile = tempfile.mkdtemp(prefix="scanqc-chromium-")
     with sync_playwright() as p:
         ctx = p.chromium.launch_persistent_context(
-            profile, executable_path=CHROMIUM, args=ARGS, headless=True, viewport={"width": 1400, "height": 900},
+            profile,
+            executable_path=CHROMIUM,
+            args=ARGS,
+            headless=True,
+            viewport={"width": 1400, "height": 900},
             accept_downloads=True,
         )
         yield ctx
@@ -113,7 +132,7 @@ def _view(page) -> np.ndarray:
     box = _canvas_box(page)
     img = np.asarray(Image.open(io.BytesIO(page.screenshot(clip=box))).convert("RGB")).astype(int)
     h, w, _ = img.shape
-    return img[int(0.3 * h):int(0.9 * h), int(0.3 * w):int(0.9 * w)]  # away from notifications and the axes icon
+    return img[int(0.3 * h) : int(0.9 * h), int(0.3 * w) : int(0.9 * w)]  # away from notifications and the axes icon
 
 
 def _scene_ink(page) -> float:
@@ -179,7 +198,9 @@ def test_upload_inspect_tolerance_callout_and_report(browser, plain, shots, tmp_
     page = _open(browser, plain.url)
     _upload(page, SAMPLES / "cad" / "featuretype.STL")
     _upload(page, SAMPLES / "scans" / "featuretype_scan.ply")
-    page.get_by_role("tab", name="Files").click()  # the point size is said in the file's own length, not a raw slider value
+    page.get_by_role(
+        "tab", name="Files"
+    ).click()  # the point size is said in the file's own length, not a raw slider value
     page.get_by_text(re.compile(r"points drawn [0-9.e+-]+ file units across")).first.wait_for(timeout=30000)
     page.get_by_role("tab", name="Inspect").click()
     _select(page, "Scan", "featuretype_scan.ply")
@@ -290,11 +311,19 @@ def test_an_upload_the_api_cannot_take_goes_over_the_websocket_instead(browser, 
 
 def test_busy_port_is_refused(plain):
     exe = Path(sys.executable).with_name("scanqc")
-    p = subprocess.run([str(exe), "serve", "--port", str(plain.port), "--api-port", str(_free_port())],
-                       capture_output=True, text=True, timeout=60)
+    p = subprocess.run(
+        [str(exe), "serve", "--port", str(plain.port), "--api-port", str(_free_port())],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert p.returncode == 2 and "not free" in p.stderr and "Traceback" not in p.stderr
-    p = subprocess.run([str(exe), "serve", "--port", str(_free_port()), "--api-port", str(_free_port()), "--display-points", "5"],
-                       capture_output=True, text=True, timeout=60)
+    p = subprocess.run(
+        [str(exe), "serve", "--port", str(_free_port()), "--api-port", str(_free_port()), "--display-points", "5"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert p.returncode == 2 and "--display-points must be in" in p.stderr and "Traceback" not in p.stderr
 
 
@@ -312,7 +341,7 @@ def test_the_display_budget_is_the_servers_option(browser):
 def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp_path):
     """1 M ray-cast points of the featuretype part: upload -> inspection -> heatmap, while the page
     keeps answering (tabs switch, the progress shows)."""
-    from scanqc.registration import load_mesh, save_points, PointCloud
+    from scanqc.registration import PointCloud, load_mesh, save_points
 
     sys.path.insert(0, str(ROOT))
     from bench.synthetic import part_scan
@@ -330,8 +359,12 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
     _set_number(page, "Tolerance +/-", 0.004)  # set up first, as for a line's next part: CAD, tolerance
     _upload(page, SAMPLES / "cad" / "featuretype.STL")
     chunks, sent_at = [], []  # the page's upload requests: over HTTP in chunks, not over viser's websocket
-    page.on("requestfinished", lambda r: (chunks.append(time.perf_counter()), sent_at.append(time.time()))
-            if "/api/ui-uploads/" in r.url else None)
+    page.on(
+        "requestfinished",
+        lambda r: (
+            (chunks.append(time.perf_counter()), sent_at.append(time.time())) if "/api/ui-uploads/" in r.url else None
+        ),
+    )
     page.evaluate("""() => { window.__up = new Set();
         new MutationObserver(() => document.querySelectorAll('em').forEach(e => window.__up.add(e.innerText.trim())))
             .observe(document.body, {subtree: true, childList: true, characterData: true}); }""")
@@ -375,9 +408,23 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
     after_upload = first["map drawn, the verdict follows"] - sent_at[-1]  # the page's clock and ours: one machine
     total = after_upload + t_sent
     assert page.get_by_text("1,000,000 points").count() >= 1
-    stages = {x.split(" (")[0] for x in page.evaluate("Array.from(window.__stages)")}  # "aligning (34%)": the stage in plain words
-    assert len(stages & {"aligning", "preparing", "finding the part's pose", "refining the pose", "fitting to the CAD surface",
-                         "measuring every point"}) >= 2, stages
+    stages = {
+        x.split(" (")[0] for x in page.evaluate("Array.from(window.__stages)")
+    }  # "aligning (34%)": the stage in plain words
+    assert (
+        len(
+            stages
+            & {
+                "aligning",
+                "preparing",
+                "finding the part's pose",
+                "refining the pose",
+                "fitting to the CAD surface",
+                "measuring every point",
+            }
+        )
+        >= 2
+    ), stages
     # generous bounds (shared machines): a job on the event loop would stall both for its whole 15-30 s
     assert max(api) < 5.0, f"the server stalled {max(api):.1f} s during the job"
     assert max(js) < 10.0, f"the page stalled {max(js):.1f} s during the job"
@@ -389,11 +436,15 @@ def test_million_point_scan_shows_a_heatmap_without_freezing(browser, plain, tmp
         page.mouse.wheel(0, -300)
     _wait_text(page, " in view", timeout=60)
     _until(lambda: _heat_share(page) > 0.02, 30, "the heatmap of the detail")
-    print(f"\n1 M points: upload {t_sent:.1f} s in {len(chunks)} chunks, upload+load {t_loaded:.1f} s, upload to heatmap "
-          f"{total:.1f} s (heatmap {after_upload:.1f} s after the upload's end: Run clicked at {t_run - sent_at[-1]:.1f} s, "
-          f"the map {first['map drawn, the verdict follows'] - t_run:.1f} s after it; verdict and features {t_verdict:.1f} s "
-          f"after its start); during the job the slowest "
-          f"server reply {max(api):.2f} s, slowest page reply {max(js):.2f} s, stages seen {sorted(stages)}")
+    print(
+        f"\n1 M points: upload {t_sent:.1f} s in {len(chunks)} chunks, upload+load {t_loaded:.1f} s, upload to heatmap "
+        f"{total:.1f} s (heatmap {after_upload:.1f} s after the upload's end: Run clicked at "
+        f"{t_run - sent_at[-1]:.1f} s, "
+        f"the map {first['map drawn, the verdict follows'] - t_run:.1f} s after it; verdict and features "
+        f"{t_verdict:.1f} s "
+        f"after its start); during the job the slowest "
+        f"server reply {max(api):.2f} s, slowest page reply {max(js):.2f} s, stages seen {sorted(stages)}"
+    )
     page.close()
 
 
@@ -451,7 +502,11 @@ def test_an_inspector_reads_one_current_verdict_regions_and_plain_refusals(brows
         _wait_text(page, "FAIL: featuretype_scan.ply against featuretype.STL", timeout=30)
         assert page.get_by_text("deviation (inch)").count() >= 1  # the histogram's axis says the unit
         # the legend floats over the 3-D view: it says what the colours mean, in the part's unit
-        legend = page.get_by_text(re.compile(r"featuretype_scan\.ply, deviation from the CAD in inch: green within the band \[-0\.004, 0\.004\]"))
+        legend = page.get_by_text(
+            re.compile(
+                r"featuretype_scan\.ply, deviation from the CAD in inch: green within the band \[-0\.004, 0\.004\]"
+            )
+        )
         legend.wait_for(timeout=30000)
         box, canvas = legend.bounding_box(), page.locator("canvas").first.bounding_box()
         assert canvas["x"] <= box["x"] and box["x"] + box["width"] <= canvas["x"] + canvas["width"]  # inside the view
@@ -469,7 +524,9 @@ def test_an_inspector_reads_one_current_verdict_regions_and_plain_refusals(brows
         page.screenshot(path=str(shots / "ui-regions.png"))
         # a scan of another part: NOT INSPECTED, said plainly, and no number of the previous part left
         _select(page, "Scan", "bun000.ply")
-        _until(lambda: page.get_by_label("Scan units", exact=True).input_value() == "auto", 30, "the units of the new scan")
+        _until(
+            lambda: page.get_by_label("Scan units", exact=True).input_value() == "auto", 30, "the units of the new scan"
+        )
         _select(page, "Scan units", "m")
         page.get_by_role("button", name="Run inspection").click()
         _wait_text(page, "NOT INSPECTED: bun000.ply against featuretype.STL", timeout=120)
@@ -493,8 +550,9 @@ def test_a_step_part_shows_its_gdt_datums_and_the_feature_under_a_callout(browse
     the datum letters are labelled in the view, and a callout names the feature it is on."""
     import open3d as o3d
 
-    from .partscan import sample
     from scanqc.registration import load_mesh
+
+    from .partscan import sample
 
     cad = SAMPLES / "cad" / "nist_pmi" / "nist_ctc_01_asme1_ap242.stp"
     P, _ = sample(load_mesh(cad), 60_000, errors={"enlarge": [((91, 90), 0.04)]}, seed=9)
@@ -512,7 +570,9 @@ def test_a_step_part_shows_its_gdt_datums_and_the_feature_under_a_callout(browse
     _wait_text(page, "GD&T (mm; rule: simple)", timeout=180)
     assert page.get_by_text("flatness 1").count() >= 1 and page.get_by_text("position 1").count() >= 1
     assert page.get_by_text("A|B|C", exact=True).count() >= 2  # the datum reference frame in one cell
-    assert page.get_by_text("diameter 1").count() >= 1 and page.get_by_text("FAIL").count() >= 1  # the enlarged datum bore
+    assert (
+        page.get_by_text("diameter 1").count() >= 1 and page.get_by_text("FAIL").count() >= 1
+    )  # the enlarged datum bore
     _wait_text(page, "Datums (labelled in the view): A on F86 (plane), B on F82 (cylinder), C on F69 (cylinder)")
     row = "//label[contains(., 'Section plane')]/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input"
     page.locator(f"xpath={row}").fill("z=-25")  # a section: its figure and outline in the view, and into the report

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from scanqc.registration import ParameterError
-from scanqc.registration.inspection.deviation import Tolerance
 from scanqc.registration.geometry import pick_point
+from scanqc.registration.inspection.deviation import Tolerance
 from scanqc.registration.transforms import apply, exp_se3, fit_rigid, pose_error
 
 
@@ -21,11 +21,14 @@ def test_fit_rigid_recovers_a_motion_from_three_pairs(rng):
     assert rot < 0.5 and tr < 0.01
 
 
-@pytest.mark.parametrize("src,dst", [
-    (np.zeros((2, 3)), np.zeros((2, 3))),  # too few
-    (np.c_[np.arange(4.0), np.zeros(4), np.zeros(4)], np.c_[np.arange(4.0), np.zeros(4), np.zeros(4)]),  # collinear
-    (np.zeros((3, 3)), np.zeros((4, 3))),  # shapes differ
-])
+@pytest.mark.parametrize(
+    "src,dst",
+    [
+        (np.zeros((2, 3)), np.zeros((2, 3))),  # too few
+        (np.c_[np.arange(4.0), np.zeros(4), np.zeros(4)], np.c_[np.arange(4.0), np.zeros(4), np.zeros(4)]),  # collinear
+        (np.zeros((3, 3)), np.zeros((4, 3))),  # shapes differ
+    ],
+)
 def test_fit_rigid_refuses_degenerate_pairs(src, dst):
     with pytest.raises(ParameterError):
         fit_rigid(src, dst)
@@ -43,8 +46,7 @@ def test_pick_point_takes_the_front_surface_under_the_ray(rng):
 
 
 def test_rejudge_changes_the_verdict_not_the_deviations(bunny):
-    from scanqc.registration import load_mesh
-    from scanqc.registration import InspectConfig, inspect, rejudge
+    from scanqc.registration import InspectConfig, inspect, load_mesh, rejudge
 
     from .conftest import BUNNY
 

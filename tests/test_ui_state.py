@@ -166,9 +166,15 @@ def test_survey_files_open_and_align_in_the_ui_far_from_the_origin(tmp_path, bun
 
     from .test_scanner_formats import FAR, write_e57
 
-    save_points(tmp_path / "a.laz", PointCloud(load(BUNNY / "bun000.ply").points + FAR, None, None, "a",
-                                               {"las_scale": [1e-5] * 3, "las_offset": list(FAR)}))
-    write_e57(tmp_path / "b.e57", [(load(BUNNY / "bun045.ply").points, np.r_[np.c_[np.eye(3), FAR], [[0, 0, 0, 1]]], None)])
+    save_points(
+        tmp_path / "a.laz",
+        PointCloud(
+            load(BUNNY / "bun000.ply").points + FAR, None, None, "a", {"las_scale": [1e-5] * 3, "las_offset": list(FAR)}
+        ),
+    )
+    write_e57(
+        tmp_path / "b.e57", [(load(BUNNY / "bun045.ply").points, np.r_[np.c_[np.eye(3), FAR], [[0, 0, 0, 1]]], None)]
+    )
     st = WorkspaceState()
     a = st.add(load(tmp_path / "a.laz"), name="a.laz")
     b = st.add(load(tmp_path / "b.e57"), name="b.e57")

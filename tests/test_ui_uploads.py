@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 pytest.importorskip("fastapi")
-from fastapi.testclient import TestClient  # noqa: E402
+from fastapi.testclient import TestClient
 
-from scanqc.app.uploads import UploadInbox  # noqa: E402
+from scanqc.app.uploads import UploadInbox
 
 UI_PORT = 8080
 
@@ -46,16 +46,21 @@ def served(tmp_path):
     from scanqc.app.api.app import create_app
 
     inbox = UploadInbox(3 * 2**20, ui_port=UI_PORT)
-    app = create_app(data_dir=str(tmp_path / "api"), max_upload_mb=3, workers=1, host="127.0.0.1", token="s3cret",
-                     ui_inbox=inbox)
+    app = create_app(
+        data_dir=str(tmp_path / "api"), max_upload_mb=3, workers=1, host="127.0.0.1", token="s3cret", ui_inbox=inbox
+    )
     sink = Sink(tmp_path)
     with TestClient(app, base_url="http://127.0.0.1:8000") as c:
         yield c, inbox, inbox.register(sink), sink
 
 
 def _post(c, key, name, size, offset, data, origin=f"http://127.0.0.1:{UI_PORT}"):
-    return c.post(f"/api/ui-uploads/{key}", params={"name": name, "size": size, "offset": offset}, content=data,
-                  headers={"Origin": origin, "Content-Type": "application/octet-stream"})
+    return c.post(
+        f"/api/ui-uploads/{key}",
+        params={"name": name, "size": size, "offset": offset},
+        content=data,
+        headers={"Origin": origin, "Content-Type": "application/octet-stream"},
+    )
 
 
 def test_a_file_in_chunks_arrives_whole_and_a_retried_chunk_resumes(served):
@@ -67,11 +72,13 @@ def test_a_file_in_chunks_arrives_whole_and_a_retried_chunk_resumes(served):
     # the same chunk again (the page got no answer and retried): answered with what is in, not appended
     r = _post(c, key, "scan.ply", len(data), 0, data[:step])
     assert r.json() == {"received": step, "done": False}
-    r = _post(c, key, "scan.ply", len(data), 0 + step * 2, data[2 * step:])  # ahead of what is in: told where to resume
+    r = _post(
+        c, key, "scan.ply", len(data), 0 + step * 2, data[2 * step :]
+    )  # ahead of what is in: told where to resume
     assert r.json() == {"received": step, "done": False}
     offset = step
     while True:
-        r = _post(c, key, "scan.ply", len(data), offset, data[offset:offset + step])
+        r = _post(c, key, "scan.ply", len(data), offset, data[offset : offset + step])
         assert r.status_code == 200, r.text
         if r.json()["done"]:
             break
@@ -106,11 +113,15 @@ def test_the_key_is_the_credential_and_cors_is_for_the_ui_only(served):
     assert _post(c, "not-a-key", "a.ply", 10, 0, b"0123456789").status_code == 404
     assert c.get("/api/plans").status_code == 401  # the rest of the API still needs the token
     r = _post(c, key, "a.ply", 10, 0, b"0123456789", origin="http://evil.example:8080")
-    assert r.status_code == 200 and "access-control-allow-origin" not in r.headers  # done, but no page elsewhere reads it
+    assert (
+        r.status_code == 200 and "access-control-allow-origin" not in r.headers
+    )  # done, but no page elsewhere reads it
     r = _post(c, key, "b.ply", 10, 0, b"0123456789", origin="http://127.0.0.1:9999")
     assert "access-control-allow-origin" not in r.headers
-    pre = c.options(f"/api/ui-uploads/{key}", headers={"Origin": f"http://127.0.0.1:{UI_PORT}",
-                                                       "Access-Control-Request-Method": "POST"})
+    pre = c.options(
+        f"/api/ui-uploads/{key}",
+        headers={"Origin": f"http://127.0.0.1:{UI_PORT}", "Access-Control-Request-Method": "POST"},
+    )
     assert pre.status_code == 204 and pre.headers["access-control-allow-origin"] == f"http://127.0.0.1:{UI_PORT}"
     inbox.unregister(key)  # the tab closed
     assert _post(c, key, "c.ply", 10, 0, b"0123456789").status_code == 404

@@ -8,8 +8,8 @@ import pytest
 
 from scanqc.registration import Mesh, load_mesh
 from scanqc.registration.inspection.deviation import Surface
-from scanqc.registration.transforms import apply, read_stanford_conf
 from scanqc.registration.mesh.watertight import make_watertight
+from scanqc.registration.transforms import apply, read_stanford_conf
 
 from .conftest import BUNNY, SAMPLES
 from .test_cli import scanqc
@@ -31,8 +31,20 @@ def mean_gap(a: Mesh, b: Mesh, n: int = 30_000) -> float:
 
 
 def test_ten_bunny_scans_to_a_watertight_mesh_near_the_zippered_model(tmp_path):
-    p = scanqc("stitch", *[BUNNY / f"{n}.ply" for n in TEN], "--out", tmp_path, "--fuse", "poisson", "--watertight",
-               "--max-triangles", "100000", "--json", "-q", timeout=900)
+    p = scanqc(
+        "stitch",
+        *[BUNNY / f"{n}.ply" for n in TEN],
+        "--out",
+        tmp_path,
+        "--fuse",
+        "poisson",
+        "--watertight",
+        "--max-triangles",
+        "100000",
+        "--json",
+        "-q",
+        timeout=900,
+    )
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout)
     rep = d["mesh_info"]["repair"]  # "mesh" is the file's path
@@ -40,7 +52,9 @@ def test_ten_bunny_scans_to_a_watertight_mesh_near_the_zippered_model(tmp_path):
     mesh = load_mesh(tmp_path / "fused.ply")
     assert closed(mesh) and len(mesh.faces) <= 100_000
     conf = read_stanford_conf(str(BUNNY / "bun.conf"))
-    ours = Mesh(apply(conf["bun000.ply"], mesh.vertices), mesh.faces, "ours")  # world: bun000's frame -> the zippered model's
+    ours = Mesh(
+        apply(conf["bun000.ply"], mesh.vertices), mesh.faces, "ours"
+    )  # world: bun000's frame -> the zippered model's
     zipper = load_mesh(BUNNY / "reconstruction" / "bun_zipper.ply")
     there, back = mean_gap(ours, zipper), mean_gap(zipper, ours)
     print(f"fused -> zippered {1000 * there:.3f} mm mean, zippered -> fused {1000 * back:.3f} mm mean")
@@ -78,15 +92,40 @@ def test_inspect_repair_cad_says_so_in_the_report(tmp_path, rng):
     save_mesh(tmp_path / "holed.stl", holed)
     out = tmp_path / "out"
     out.mkdir()
-    p = scanqc("inspect", SAMPLES / "scans" / "featuretype_scan.ply", tmp_path / "holed.stl", "--tolerance", "0.01",
-               "--repair-cad", "--no-features", "--no-csv", "--out", out, "--json", "-q")
+    p = scanqc(
+        "inspect",
+        SAMPLES / "scans" / "featuretype_scan.ply",
+        tmp_path / "holed.stl",
+        "--tolerance",
+        "0.01",
+        "--repair-cad",
+        "--no-features",
+        "--no-csv",
+        "--out",
+        out,
+        "--json",
+        "-q",
+    )
     assert p.returncode in (0, 1), p.stderr
     d = json.loads(p.stdout)
     assert d["report"]["cad_repair"].startswith("watertight and manifold")
     assert "CAD mesh repaired" in (out / "report.html").read_text()
     with pytest.raises(AssertionError):  # and without it, the same CAD is not quietly repaired
-        assert "cad_repair" in json.loads(scanqc("inspect", SAMPLES / "scans" / "featuretype_scan.ply", tmp_path / "holed.stl",
-                                                  "--tolerance", "0.01", "--no-features", "--json", "-q").stdout)["report"]
+        assert (
+            "cad_repair"
+            in json.loads(
+                scanqc(
+                    "inspect",
+                    SAMPLES / "scans" / "featuretype_scan.ply",
+                    tmp_path / "holed.stl",
+                    "--tolerance",
+                    "0.01",
+                    "--no-features",
+                    "--json",
+                    "-q",
+                ).stdout
+            )["report"]
+        )
 
 
 def test_an_inconsistent_winding_is_made_consistent_and_outward():
@@ -148,7 +187,11 @@ def _klein_bottle(n: int = 60, m: int = 31) -> Mesh:
     v = np.arange(m) * 2 * np.pi / m
     U, W = np.meshgrid(u, v, indexing="ij")
     r = 3.0 + np.cos(U / 2) * np.sin(W) - np.sin(U / 2) * np.sin(2 * W)
-    V = np.c_[(r * np.cos(U)).ravel(), (r * np.sin(U)).ravel(), (np.sin(U / 2) * np.sin(W) + np.cos(U / 2) * np.sin(2 * W)).ravel()]
+    V = np.c_[
+        (r * np.cos(U)).ravel(),
+        (r * np.sin(U)).ravel(),
+        (np.sin(U / 2) * np.sin(W) + np.cos(U / 2) * np.sin(2 * W)).ravel(),
+    ]
 
     def vid(i, j):
         twist = i >= n  # past u = 2 pi the bottle meets its start with v reversed

@@ -5,7 +5,6 @@ loopback. The routes live in one module per job kind; this module only assembles
 from __future__ import annotations
 
 import builtins
-
 import hmac
 import json
 import os
@@ -24,22 +23,37 @@ def default_data_dir() -> Path:
     return Path(base) / "scanqc"
 
 
-def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: str = "127.0.0.1", token: str | None = None,
-          workers: int | None = None, max_pending: int | None = None, engine: str = "local",
-          ray_address: str | None = None, ray_ship: bool = False, ui_inbox=None) -> FastAPI:
-    from scanqc.registration import __version__
-    from scanqc.registration.io import available_formats
-
+def build(
+    *,
+    max_upload_mb: float = 512.0,
+    data_dir: str | None = None,
+    host: str = "127.0.0.1",
+    token: str | None = None,
+    workers: int | None = None,
+    max_pending: int | None = None,
+    engine: str = "local",
+    ray_address: str | None = None,
+    ray_ship: bool = False,
+    ui_inbox=None,
+) -> FastAPI:
     from scanqc.app.api import alignments, inspections, plans, rgbd, stitches, ui_uploads
     from scanqc.app.api.context import Context
     from scanqc.app.api.jobs import JobStore
     from scanqc.app.api.models import Health
+    from scanqc.registration import __version__
+    from scanqc.registration.io import available_formats
 
     token = token or os.environ.get("SCANQC_API_TOKEN")
     if host not in LOOPBACK and not token:
         raise ValueError("an API token is required when binding beyond loopback (--token or SCANQC_API_TOKEN)")
-    store = JobStore(Path(data_dir) if data_dir else default_data_dir(), workers=workers, max_pending=max_pending,
-                     engine=engine, ray_address=ray_address, ray_ship=ray_ship)
+    store = JobStore(
+        Path(data_dir) if data_dir else default_data_dir(),
+        workers=workers,
+        max_pending=max_pending,
+        engine=engine,
+        ray_address=ray_address,
+        ray_ship=ray_ship,
+    )
     formats = available_formats()
 
     @asynccontextmanager
@@ -49,12 +63,20 @@ def build(*, max_upload_mb: float = 512.0, data_dir: str | None = None, host: st
 
     api = FastAPI(title="ScanQC API", version=__version__, docs_url="/docs", lifespan=lifespan)
     api.state.store = store
-    api.state.ctx = Context(store=store, limit=int(max_upload_mb * 1024 * 1024), max_upload_mb=max_upload_mb,
-                            point_exts=frozenset(formats["points"]) | frozenset(formats["mesh"]),
-                            mesh_exts=frozenset(formats["mesh"]))
+    api.state.ctx = Context(
+        store=store,
+        limit=int(max_upload_mb * 1024 * 1024),
+        max_upload_mb=max_upload_mb,
+        point_exts=frozenset(formats["points"]) | frozenset(formats["mesh"]),
+        mesh_exts=frozenset(formats["mesh"]),
+    )
     _guard(api, token, api.state.ctx, open_prefix=None if ui_inbox is None else ui_uploads.PREFIX)
-    api.add_middleware(BodyLimit, limit=api.state.ctx.limit + 64 * 1024, max_upload_mb=max_upload_mb,
-                       open_prefix=None if ui_inbox is None else ui_uploads.PREFIX)
+    api.add_middleware(
+        BodyLimit,
+        limit=api.state.ctx.limit + 64 * 1024,
+        max_upload_mb=max_upload_mb,
+        open_prefix=None if ui_inbox is None else ui_uploads.PREFIX,
+    )
 
     @api.exception_handler(RequestValidationError)
     async def invalid(_request: Request, exc: RequestValidationError):
@@ -113,8 +135,12 @@ def _guard(api: FastAPI, token: str | None, c, open_prefix: str | None = None) -
         path = request.url.path
         if token and path != "/api/health" and not (open_prefix and path.startswith(open_prefix)):
             given = request.headers.get("authorization", "").removeprefix("Bearer ").strip()
-            if not hmac.compare_digest(given.encode("utf-8", "surrogateescape"), token.encode("utf-8", "surrogateescape")):
-                return JSONResponse({"detail": "missing or wrong API token (Authorization: Bearer ...)"}, status_code=401)
+            if not hmac.compare_digest(
+                given.encode("utf-8", "surrogateescape"), token.encode("utf-8", "surrogateescape")
+            ):
+                return JSONResponse(
+                    {"detail": "missing or wrong API token (Authorization: Bearer ...)"}, status_code=401
+                )
         size, chunk = request.headers.get("content-length"), open_prefix and path.startswith(open_prefix)
         if size is not None and size.isdigit() and int(size) > (MAX_CHUNK if chunk else c.limit) + 64 * 1024:
             return JSONResponse({"detail": f"upload larger than the {c.max_upload_mb:g} MB limit"}, status_code=413)
@@ -153,8 +179,13 @@ class BodyLimit:
             if not _too_large(exc) or started:
                 raise
             body = json.dumps({"detail": f"upload larger than the {self.mb:g} MB limit"}).encode()
-            await send({"type": "http.response.start", "status": 413,
-                        "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+            await send(
+                {
+                    "type": "http.response.start",
+                    "status": 413,
+                    "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())],
+                }
+            )
             await send({"type": "http.response.body", "body": body})
 
 

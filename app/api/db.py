@@ -8,7 +8,6 @@ import sqlite3
 import time
 from pathlib import Path
 
-
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
     id TEXT PRIMARY KEY, kind TEXT NOT NULL, status TEXT NOT NULL, progress REAL NOT NULL DEFAULT 0,
@@ -24,8 +23,17 @@ def connect(db: Path) -> sqlite3.Connection:
 
 
 def public(row, *, brief: bool = False) -> dict:
-    out = {"id": row["id"], "kind": row["kind"], "status": row["status"], "progress": row["progress"], "stage": row["stage"],
-           "error": row["error"], "verdict": row["verdict"], "created": row["created"], "updated": row["updated"]}
+    out = {
+        "id": row["id"],
+        "kind": row["kind"],
+        "status": row["status"],
+        "progress": row["progress"],
+        "stage": row["stage"],
+        "error": row["error"],
+        "verdict": row["verdict"],
+        "created": row["created"],
+        "updated": row["updated"],
+    }
     if not brief:
         out["result"] = json.loads(row["result"]) if row["result"] else None
     return out

@@ -8,18 +8,20 @@ from pathlib import Path
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, File, Form, HTTPException, UploadFile
-
-from typing import Optional
-
 from pydantic import Field, model_validator
 
-from scanqc.app.requests import InspectOptions, InspectRequest
 from scanqc.app.api.context import Context, ctx, init_matrix, launch, request_model, save_upload, upload_name
 from scanqc.app.api.jobroutes import add_job_routes
 from scanqc.app.api.models import Batch, BatchCreated, Created, InspectionJob
+from scanqc.app.requests import InspectOptions, InspectRequest
 
-FILES = {"report.pdf": "application/pdf", "report.html": "text/html", "deviations.csv": "text/csv",
-         "deviation.ply": "application/octet-stream", "summary.json": "application/json"}
+FILES = {
+    "report.pdf": "application/pdf",
+    "report.html": "text/html",
+    "deviations.csv": "text/csv",
+    "deviation.ply": "application/octet-stream",
+    "summary.json": "application/json",
+}
 
 router = APIRouter(tags=["inspections"])
 
@@ -27,9 +29,12 @@ router = APIRouter(tags=["inspections"])
 class InspectForm(InspectOptions):
     """The inspection's form: the options of `scanqc inspect`, or a plan's id (`scanqc inspect --plan`)."""
 
-    plan: Optional[str] = Field(None, description="A plan's id (POST /api/plans): its CAD and options; the "
-                                "results are kept with the plan. Then only the scan is uploaded, and only the "
-                                "part's identification (part, operator, instrument, drawing_revision) may be given.")
+    plan: str | None = Field(
+        None,
+        description="A plan's id (POST /api/plans): its CAD and options; the "
+        "results are kept with the plan. Then only the scan is uploaded, and only the "
+        "part's identification (part, operator, instrument, drawing_revision) may be given.",
+    )
 
     @model_validator(mode="after")
     def _check(self):  # replaces InspectOptions' check: with a plan the plan's options are checked (in _by_plan)
@@ -40,7 +45,8 @@ class InspectForm(InspectOptions):
 
 @router.post("/api/inspections", status_code=202, response_model=Created, operation_id="create_inspection")
 async def create_inspection(
-    options: Annotated[InspectForm, Form()], scan: UploadFile = File(...),
+    options: Annotated[InspectForm, Form()],
+    scan: UploadFile = File(...),
     cad: UploadFile | None = File(None, description="The nominal (not with a plan: the plan has it)."),
     init: UploadFile | None = File(None, description="Known 4x4 T_cad_scan (text or JSON): skips the global stage."),
     c: Context = Depends(ctx),
@@ -52,29 +58,41 @@ async def create_inspection(
         return await _by_plan(options, scan, cad, init, c)
     if cad is None:
         raise HTTPException(422, "cad: an upload is required (or a plan)")
-    req = request_model(InspectRequest, InspectOptions(**options.model_dump(exclude={"plan"})), init=await init_matrix(init))
+    req = request_model(
+        InspectRequest, InspectOptions(**options.model_dump(exclude={"plan"})), init=await init_matrix(init)
+    )
     params = {"request": req.model_dump(), "scan_name": upload_name(scan, "scan"), "cad_name": upload_name(cad, "cad")}
-    return await launch(c, "inspection", params, [(scan, "scan", c.point_exts, "scan"), (cad, "cad", c.mesh_exts, "cad")],
-                        run_inspection)
+    return await launch(
+        c,
+        "inspection",
+        params,
+        [(scan, "scan", c.point_exts, "scan"), (cad, "cad", c.mesh_exts, "cad")],
+        run_inspection,
+    )
 
 
 def plan_params(options: InspectForm, c: Context) -> dict:
     """A job's parameters from the plan the form names (its request, CAD name, files); 422 when the form
     sets what the plan fixes, 404 for an unknown plan. One place for inspections and batches."""
+    from scanqc.app.api.plans import plan_file, results_dir
     from scanqc.app.production.plan import read_plan
     from scanqc.app.production.run import plan_request
     from scanqc.app.requests import RequestError
-    from scanqc.app.api.plans import plan_file, results_dir
 
     path = plan_file(c, options.plan)
-    given = {k: v for k, v in options.model_dump(exclude={"plan"}).items() if v != InspectOptions.model_fields[k].default}
+    given = {
+        k: v for k, v in options.model_dump(exclude={"plan"}).items() if v != InspectOptions.model_fields[k].default
+    }
     try:
         plan = read_plan(path)
         req = plan_request(plan, given)
     except RequestError as exc:
         raise HTTPException(422, str(exc)) from None
-    return {"request": req.model_dump(), "cad_name": Path(plan.cad).name,
-            "plan": {"file": str(path), "db": str(results_dir(c)), "given": given}}
+    return {
+        "request": req.model_dump(),
+        "cad_name": Path(plan.cad).name,
+        "plan": {"file": str(path), "db": str(results_dir(c)), "given": given},
+    }
 
 
 async def _by_plan(options: InspectForm, scan, cad, init, c: Context) -> dict:
@@ -91,7 +109,8 @@ add_job_routes(router, "inspection", "inspections", InspectionJob, FILES)
 
 @router.post("/api/batches", status_code=202, response_model=BatchCreated, operation_id="create_batch")
 async def create_batch(
-    options: Annotated[InspectForm, Form()], scans: list[UploadFile] = File(...),
+    options: Annotated[InspectForm, Form()],
+    scans: list[UploadFile] = File(...),
     cad: UploadFile | None = File(None, description="The nominal (not with a plan: the plan has it)."),
     c: Context = Depends(ctx),
 ) -> dict:
@@ -144,8 +163,13 @@ def get_batch(batch_id: str, c: Context = Depends(ctx)) -> dict:
         j.pop("result", None)
     states = {j["status"] for j in jobs}
     status = "running" if states & {"queued", "running"} else ("failed" if "failed" in states else "done")
-    return {"id": batch_id, "status": status, "jobs": jobs, "progress": sum(j["progress"] for j in jobs) / max(1, len(jobs)),
-            "verdicts": {v: sum(j["verdict"] == v for j in jobs) for v in ("pass", "fail")}}
+    return {
+        "id": batch_id,
+        "status": status,
+        "jobs": jobs,
+        "progress": sum(j["progress"] for j in jobs) / max(1, len(jobs)),
+        "verdicts": {v: sum(j["verdict"] == v for j in jobs) for v in ("pass", "fail")},
+    }
 
 
 async def _batch_base(options: InspectForm, cad, c: Context) -> tuple[dict, bool]:

@@ -1,5 +1,6 @@
 """Jobs for the REST API: the jobs database (:mod:`.db`) plus a data folder, and a bounded pool of worker
-processes (their bodies: :mod:`.workers`). Workers write their own progress into the store (WAL mode), so the server process only
+processes (their bodies: :mod:`.workers`). Workers write their own progress into the store (WAL mode), so the server
+process only
 reads; a job left queued or running by a server that died is marked failed on the next start."""
 
 from __future__ import annotations
@@ -22,8 +23,16 @@ class QueueFull(Exception):
 
 
 class JobStore:
-    def __init__(self, data_dir: Path, *, workers: int | None = None, max_pending: int | None = None,
-                 engine: str = "local", ray_address: str | None = None, ray_ship: bool = False) -> None:
+    def __init__(
+        self,
+        data_dir: Path,
+        *,
+        workers: int | None = None,
+        max_pending: int | None = None,
+        engine: str = "local",
+        ray_address: str | None = None,
+        ray_ship: bool = False,
+    ) -> None:
         if engine not in ("local", "ray"):
             raise ValueError(f"--engine must be local or ray, got {engine!r}")
         self.engine, self.ray_address, self.ray_ship = engine, ray_address, ray_ship
@@ -60,14 +69,23 @@ class JobStore:
         from scanqc.app.api.workers import watch_parent
 
         # spawn, not fork: the server process holds threads (uvicorn, viser) and Open3D state
-        return ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                   initializer=watch_parent, initargs=(os.getpid(),))
+        return ProcessPoolExecutor(
+            max_workers=self.workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=watch_parent,
+            initargs=(os.getpid(),),
+        )
 
     def pool_state(self) -> dict:
         """What health reports of the workers: their number, how often the pool was replaced and why."""
         broken = bool(getattr(self.pool, "_broken", False))
-        return {"workers": self.workers, "state": "broken" if broken else "ok", "replaced": self.replacements,
-                "last_loss": self.last_loss, "engine": self.engine}
+        return {
+            "workers": self.workers,
+            "state": "broken" if broken else "ok",
+            "replaced": self.replacements,
+            "last_loss": self.last_loss,
+            "engine": self.engine,
+        }
 
     def job_dir(self, job_id: str) -> Path:
         return self.dir / "jobs" / job_id
@@ -83,8 +101,11 @@ class JobStore:
             job_id = uuid.uuid4().hex
             now = time.time()
             with connect(self.db) as con:
-                con.execute("INSERT INTO jobs (id, kind, status, progress, stage, params, created, updated) VALUES (?,?,?,?,?,?,?,?)",
-                            (job_id, kind, status, 0.0, status, json.dumps(params), now, now))
+                con.execute(
+                    "INSERT INTO jobs (id, kind, status, progress, stage, params, created, updated) VALUES "
+                    "(?,?,?,?,?,?,?,?)",
+                    (job_id, kind, status, 0.0, status, json.dumps(params), now, now),
+                )
             self.job_dir(job_id).mkdir(parents=True, exist_ok=True)
             return job_id
 
@@ -126,7 +147,13 @@ class JobStore:
         if exc is None:
             return
         if not isinstance(exc, BrokenProcessPool):
-            update(str(self.db), job_id, status="failed", stage="failed", error=f"worker process ended: {type(exc).__name__}: {exc}")
+            update(
+                str(self.db),
+                job_id,
+                status="failed",
+                stage="failed",
+                error=f"worker process ended: {type(exc).__name__}: {exc}",
+            )
             return
         pool = self.pool
         if getattr(pool, "_broken", False):
@@ -135,8 +162,13 @@ class JobStore:
         if job is not None and job["status"] == "queued" and args is not None:
             self.submit(job_id, *args)
             return
-        update(str(self.db), job_id, status="failed", stage="failed",
-               error="the worker stopped (killed, e.g. out of memory) while running this job; submit it again")
+        update(
+            str(self.db),
+            job_id,
+            status="failed",
+            stage="failed",
+            error="the worker stopped (killed, e.g. out of memory) while running this job; submit it again",
+        )
 
     def get(self, job_id: str, kind: str | None = None, *, with_params: bool = False) -> dict | None:
         with connect(self.db) as con:
@@ -158,7 +190,9 @@ class JobStore:
     def list(self, kind: str, *, limit: int, offset: int) -> tuple[list[dict], int]:
         with connect(self.db) as con:
             con.row_factory = sqlite3.Row
-            rows = con.execute("SELECT * FROM jobs WHERE kind=? ORDER BY created DESC LIMIT ? OFFSET ?", (kind, limit, offset)).fetchall()
+            rows = con.execute(
+                "SELECT * FROM jobs WHERE kind=? ORDER BY created DESC LIMIT ? OFFSET ?", (kind, limit, offset)
+            ).fetchall()
             total = con.execute("SELECT COUNT(*) FROM jobs WHERE kind=?", (kind,)).fetchone()[0]
         return [public(r, brief=True) for r in rows], total
 

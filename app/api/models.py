@@ -4,7 +4,7 @@ the CLI's ``--json`` object (additional properties)."""
 
 from __future__ import annotations
 
-from typing import Any, Literal, Optional
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -19,17 +19,17 @@ class _Open(BaseModel):
 
 class Stats(_Open):
     n: int
-    mean: Optional[float] = None
-    std: Optional[float] = None
-    rms: Optional[float] = None
-    min: Optional[float] = None
-    max: Optional[float] = None
-    p05: Optional[float] = None
-    p50: Optional[float] = None
-    p95: Optional[float] = None
-    within_tolerance_pct: Optional[float] = None
-    above_pct: Optional[float] = None
-    below_pct: Optional[float] = None
+    mean: float | None = None
+    std: float | None = None
+    rms: float | None = None
+    min: float | None = None
+    max: float | None = None
+    p05: float | None = None
+    p50: float | None = None
+    p95: float | None = None
+    within_tolerance_pct: float | None = None
+    above_pct: float | None = None
+    below_pct: float | None = None
 
 
 class Band(BaseModel):
@@ -52,7 +52,7 @@ class FeatureItem(_Open):
     faces: list[int]
     n_points: int
     nominal: dict[str, Any]
-    measured: Optional[dict[str, Any]] = None
+    measured: dict[str, Any] | None = None
 
 
 class GdtItem(_Open):
@@ -61,8 +61,8 @@ class GdtItem(_Open):
     name: str
     kind: str
     features: list[str]
-    measured: Optional[float] = None
-    uncertainty: Optional[float] = None
+    measured: float | None = None
+    uncertainty: float | None = None
     verdict: Literal["pass", "fail", "not proven", "not evaluated"]
     reason: str = ""
 
@@ -72,9 +72,9 @@ class InspectionSummary(_Open):
 
     status: Literal["ok", "failed"]
     reason: str
-    verdict: Optional[Literal["pass", "fail"]] = None
+    verdict: Literal["pass", "fail"] | None = None
     T_cad_scan: Matrix
-    stats: Optional[Stats] = None
+    stats: Stats | None = None
     tolerance: Band
     pass_pct: float
     regions: list[Region] = Field(default_factory=list)
@@ -90,7 +90,7 @@ class AlignmentSummary(_Open):
     reason: str
     T_target_source: Matrix
     fitness: float
-    inlier_rmse: Optional[float] = None
+    inlier_rmse: float | None = None
     overlap: float
     voxel_size: float
     timings: dict[str, float]
@@ -100,7 +100,7 @@ class ScanSummary(_Open):
     name: str
     status: Literal["placed", "unplaced", "duplicate", "unreadable"]
     reason: str
-    T_world_scan: Optional[Matrix] = None
+    T_world_scan: Matrix | None = None
 
 
 class StitchSummary(_Open):
@@ -108,7 +108,7 @@ class StitchSummary(_Open):
 
     status: Literal["ok", "partial", "failed"]
     reason: str
-    world: Optional[str] = None
+    world: str | None = None
     poses: dict[str, Matrix]
     scans: list[ScanSummary]
     edges: list[dict]
@@ -119,9 +119,9 @@ class _Job(BaseModel):
     kind: JobKind
     status: JobStatus
     progress: float = Field(description="0..1 of the whole job")
-    stage: Optional[str] = None
-    error: Optional[str] = Field(None, description="why the job failed, or why its result cannot be trusted")
-    verdict: Optional[Literal["pass", "fail"]] = None
+    stage: str | None = None
+    error: str | None = Field(None, description="why the job failed, or why its result cannot be trusted")
+    verdict: Literal["pass", "fail"] | None = None
     created: float
     updated: float
 
@@ -131,15 +131,15 @@ class JobBrief(_Job):
 
 
 class InspectionJob(_Job):
-    result: Optional[InspectionSummary] = None
+    result: InspectionSummary | None = None
 
 
 class AlignmentJob(_Job):
-    result: Optional[AlignmentSummary] = None
+    result: AlignmentSummary | None = None
 
 
 class StitchJob(_Job):
-    result: Optional[StitchSummary] = None
+    result: StitchSummary | None = None
 
 
 class RgbdSummary(_Open):
@@ -147,13 +147,13 @@ class RgbdSummary(_Open):
 
     status: Literal["ok", "failed"]
     reason: str
-    poses: list[Optional[Matrix]] = Field(description="camera-to-world per frame (the first the identity; null: left out)")
+    poses: list[Matrix | None] = Field(description="camera-to-world per frame (the first the identity; null: left out)")
     keyframes: list[int]
     loop_closures: list[list[int]]
 
 
 class RgbdJob(_Job):
-    result: Optional[RgbdSummary] = None
+    result: RgbdSummary | None = None
 
 
 class JobList(BaseModel):
@@ -189,8 +189,10 @@ class Pool(BaseModel):
     workers: int
     state: Literal["ok", "broken"]
     replaced: int = Field(description="how often a broken worker pool was replaced since the server started")
-    last_loss: Optional[str] = None
-    engine: Literal["local", "ray"] = Field("local", description="where the jobs run: local worker processes or a Ray cluster")
+    last_loss: str | None = None
+    engine: Literal["local", "ray"] = Field(
+        "local", description="where the jobs run: local worker processes or a Ray cluster"
+    )
 
 
 class Health(BaseModel):

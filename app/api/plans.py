@@ -11,9 +11,9 @@ from pathlib import Path
 
 from fastapi import APIRouter, Depends, File, HTTPException, UploadFile
 
+from scanqc.app.api.context import Context, ctx, save_upload
 from scanqc.app.production.plan import Plan, _parse
 from scanqc.app.requests import problem
-from scanqc.app.api.context import Context, ctx, save_upload
 
 router = APIRouter(tags=["plans"])
 MAX_PLAN_BYTES = 256 * 1024
@@ -44,9 +44,11 @@ def _info(plan_id: str, plan: Plan) -> dict:
 
 
 @router.post("/api/plans", status_code=201, operation_id="create_plan")
-async def create_plan(plan: UploadFile = File(..., description="The plan (JSON or YAML): name, version, options."),
-                      cad: UploadFile = File(..., description="The plan's CAD (its `cad` field is replaced by this file)."),
-                      c: Context = Depends(ctx)) -> dict:
+async def create_plan(
+    plan: UploadFile = File(..., description="The plan (JSON or YAML): name, version, options."),
+    cad: UploadFile = File(..., description="The plan's CAD (its `cad` field is replaced by this file)."),
+    c: Context = Depends(ctx),
+) -> dict:
     """Store a plan with its CAD; 422 naming every bad field."""
     raw = await plan.read(MAX_PLAN_BYTES + 1)
     if len(raw) > MAX_PLAN_BYTES:

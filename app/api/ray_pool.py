@@ -46,7 +46,9 @@ class RayPool:
 
         task = self._tasks.get("shipped")
         if task is None:
-            task = self._tasks["shipped"] = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=False)(run_shipped)
+            task = self._tasks["shipped"] = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=False)(
+                run_shipped
+            )
         inner = task.remote(fn, job_id, params, ray.put(pack(paths))).future()
         outer: Future = Future()
 

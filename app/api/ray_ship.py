@@ -23,8 +23,10 @@ def run_shipped(fn, job_id: str, params: dict, blobs: dict[str, bytes]) -> dict:
     from scanqc.app.api.db import SCHEMA, connect
 
     if params.get("plan"):
-        raise ValueError("a plan's inspection keeps its results in the server's data folder: with --ray-ship the cluster "
-                         "does not see it (share the data folder and leave --ray-ship out)")
+        raise ValueError(
+            "a plan's inspection keeps its results in the server's data folder: with --ray-ship the cluster "
+            "does not see it (share the data folder and leave --ray-ship out)"
+        )
     scratch = Path(tempfile.mkdtemp(prefix="scanqc-ray-job-"))
     try:
         folder, db = scratch / "job", scratch / "jobs.sqlite"
@@ -36,13 +38,18 @@ def run_shipped(fn, job_id: str, params: dict, blobs: dict[str, bytes]) -> dict:
         with connect(db) as con:
             con.execute(SCHEMA)
             now = time.time()
-            con.execute("INSERT INTO jobs (id, kind, status, progress, stage, params, created, updated) VALUES (?,?,?,?,?,?,?,?)",
-                        (job_id, "shipped", "running", 0.0, "running", "{}", now, now))
+            con.execute(
+                "INSERT INTO jobs (id, kind, status, progress, stage, params, created, updated) VALUES "
+                "(?,?,?,?,?,?,?,?)",
+                (job_id, "shipped", "running", 0.0, "running", "{}", now, now),
+            )
         fn(str(db), job_id, str(folder), paths, params)
         with connect(db) as con:
             row = dict(zip(ROW, con.execute(f"SELECT {', '.join(ROW)} FROM jobs WHERE id=?", (job_id,)).fetchone()))
         out = folder / "out"
-        files = {str(f.relative_to(folder)): f.read_bytes() for f in out.rglob("*") if f.is_file()} if out.is_dir() else {}
+        files = (
+            {str(f.relative_to(folder)): f.read_bytes() for f in out.rglob("*") if f.is_file()} if out.is_dir() else {}
+        )
         return {"row": row, "files": files}
     finally:
         shutil.rmtree(scratch, ignore_errors=True)

@@ -6,20 +6,26 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, File, Form, HTTPException, UploadFile
 
-from scanqc.app.requests import StitchRequest
 from scanqc.app.api.context import Context, ctx, launch, request_model, upload_name
 from scanqc.app.api.jobroutes import add_job_routes
 from scanqc.app.api.models import Created, StitchJob
+from scanqc.app.requests import StitchRequest
 
-FILES = {"poses.json": "application/json", "merged.ply": "application/octet-stream",
-         "fused.ply": "application/octet-stream", "summary.json": "application/json"}
+FILES = {
+    "poses.json": "application/json",
+    "merged.ply": "application/octet-stream",
+    "fused.ply": "application/octet-stream",
+    "summary.json": "application/json",
+}
 
 router = APIRouter(tags=["stitches"])
 
 
 @router.post("/api/stitches", status_code=202, response_model=Created, operation_id="create_stitch")
 async def create_stitch(
-    options: Annotated[StitchRequest, Form()], scans: list[UploadFile] = File(...), c: Context = Depends(ctx),
+    options: Annotated[StitchRequest, Form()],
+    scans: list[UploadFile] = File(...),
+    c: Context = Depends(ctx),
 ) -> dict:
     """Stitch two or more scans into one model (the options of `scanqc stitch`)."""
     from scanqc.app.api.workers import run_stitch

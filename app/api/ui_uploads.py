@@ -27,8 +27,13 @@ def _cors(request: Request, inbox: UploadInbox) -> dict[str, str]:
     o, host = urlsplit(origin), urlsplit(f"//{request.headers.get('host', '')}")
     if o.hostname != host.hostname or (inbox.ui_port is not None and o.port != inbox.ui_port):
         return {}
-    return {"Access-Control-Allow-Origin": origin, "Vary": "Origin", "Access-Control-Allow-Methods": "POST, OPTIONS",
-            "Access-Control-Allow-Headers": "Content-Type", "Access-Control-Max-Age": "600"}
+    return {
+        "Access-Control-Allow-Origin": origin,
+        "Vary": "Origin",
+        "Access-Control-Allow-Methods": "POST, OPTIONS",
+        "Access-Control-Allow-Headers": "Content-Type",
+        "Access-Control-Max-Age": "600",
+    }
 
 
 async def _body(request: Request) -> bytes:
@@ -49,8 +54,13 @@ def router_for(inbox: UploadInbox) -> APIRouter:
         return Response(status_code=204, headers=_cors(request, inbox))
 
     @router.post(PREFIX + "{key}")
-    async def chunk(key: str, request: Request, name: str = Query(..., max_length=255), size: int = Query(..., ge=0),
-                    offset: int = Query(..., ge=0)) -> JSONResponse:
+    async def chunk(
+        key: str,
+        request: Request,
+        name: str = Query(..., max_length=255),
+        size: int = Query(..., ge=0),
+        offset: int = Query(..., ge=0),
+    ) -> JSONResponse:
         headers = _cors(request, inbox)
         try:
             data = await _body(request)

@@ -50,7 +50,13 @@ def _progress(db: str, job_id: str):
         now = time.time()
         if now - last[0] > 0.2 or fraction >= 1.0:
             last[0] = now
-            update(db, job_id, status="running", progress=float(min(max(fraction, 0.0), 0.99)), stage=f"{stage}: {message}"[:300])
+            update(
+                db,
+                job_id,
+                status="running",
+                progress=float(min(max(fraction, 0.0), 0.99)),
+                stage=f"{stage}: {message}"[:300],
+            )
 
     return say
 
@@ -58,10 +64,9 @@ def _progress(db: str, job_id: str):
 def _run(db: str, job_id: str, work) -> None:
     """Run ``work(say) -> (result, summary, verdict)`` and store its outcome; any error ends the job
     ``failed`` with the reason."""
+    from scanqc.app.requests import RequestError
     from scanqc.registration import InputError, ParameterError
     from scanqc.registration.result import jsonable
-
-    from scanqc.app.requests import RequestError
 
     _start_worker()
     update(db, job_id, status="running", stage="loading")
@@ -70,11 +75,19 @@ def _run(db: str, job_id: str, work) -> None:
         summ.pop("files", None)
         if _orphaned():
             os._exit(3)
-        update(db, job_id, status="done", progress=1.0, stage="done", result=json.dumps(jsonable(summ), allow_nan=False),
-               verdict=verdict, error=None if result.ok else result.reason)
+        update(
+            db,
+            job_id,
+            status="done",
+            progress=1.0,
+            stage="done",
+            result=json.dumps(jsonable(summ), allow_nan=False),
+            verdict=verdict,
+            error=None if result.ok else result.reason,
+        )
     except (InputError, ParameterError, RequestError, ValueError, MemoryError) as exc:
         update(db, job_id, status="failed", stage="failed", error=str(exc) or type(exc).__name__)
-    except Exception as exc:  # noqa: BLE001 - a job ends failed with its reason, whatever broke
+    except Exception as exc:
         update(db, job_id, status="failed", stage="failed", error=f"internal error: {type(exc).__name__}: {exc}"[:1000])
 
 
@@ -88,14 +101,28 @@ def run_inspection(db: str, job_id: str, folder: str, paths: list[str], params: 
             from scanqc.app.production.run import inspect_part
 
             pl = params["plan"]
-            r, summ, _ = inspect_part(read_plan(Path(pl["file"])), Path(pl["file"]), Path(paths[0]), given=pl["given"],
-                                      db=Path(pl["db"]), out=Path(folder) / "out", on_progress=say)
+            r, summ, _ = inspect_part(
+                read_plan(Path(pl["file"])),
+                Path(pl["file"]),
+                Path(paths[0]),
+                given=pl["given"],
+                db=Path(pl["db"]),
+                out=Path(folder) / "out",
+                on_progress=say,
+            )
             summ["scan"], summ["cad"] = params.get("scan_name", "scan"), params.get("cad_name", "cad")
             summ["plan"].pop("db", None)  # a server path
             return r, summ, r.verdict
         req = InspectRequest(**params["request"])
-        r, summ = inspect_files(req, paths[0], paths[1], out=Path(folder) / "out", scan_name=params.get("scan_name", "scan"),
-                                cad_name=params.get("cad_name", "cad"), on_progress=say)
+        r, summ = inspect_files(
+            req,
+            paths[0],
+            paths[1],
+            out=Path(folder) / "out",
+            scan_name=params.get("scan_name", "scan"),
+            cad_name=params.get("cad_name", "cad"),
+            on_progress=say,
+        )
         return r, summ, r.verdict
 
     _run(db, job_id, work)
@@ -109,8 +136,9 @@ def run_alignment(db: str, job_id: str, folder: str, paths: list[str], params: d
         req = AlignRequest(**params["request"])
         out = Path(folder) / "out"
         out.mkdir(parents=True, exist_ok=True)
-        r, summ = align_files(req, paths[0], paths[1], save_aligned=out / "aligned.ply" if req.save_aligned else None,
-                              on_progress=say)
+        r, summ = align_files(
+            req, paths[0], paths[1], save_aligned=out / "aligned.ply" if req.save_aligned else None, on_progress=say
+        )
         summ.pop("aligned", None)  # a server path: the file is served at .../aligned.ply
         summ["source"], summ["target"] = "source", "target"
         return r, summ, None
@@ -130,7 +158,6 @@ def run_stitch(db: str, job_id: str, folder: str, paths: list[str], params: dict
         return r, summ, None
 
     _run(db, job_id, work)
-
 
 
 def run_rgbd(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:

@@ -3,23 +3,43 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
+from scanqc.app.cli.common import (
+    EXIT_FAILED,
+    EXIT_OK,
+    TERMINAL,
+    arg,
+    emit,
+    opt,
+    read_init,
+    request,
+    running,
+    split,
+    takes,
+)
 from scanqc.app.requests import AlignOptions, AlignRequest
-from scanqc.app.cli.common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, opt, read_init, request, running, split, takes
 
 
-@takes(AlignOptions, exclude=("save_aligned",), before=(
-    arg("source", Path, "Scan to move (PLY, PCD, XYZ/PTS/CSV, NPY, or a mesh: STL, OBJ, OFF, PLY, GLB)."),
-    arg("target", Path, "Scan or mesh that stays fixed."),
-), after=(
-    opt("init", Optional[Path], None, help="Known 4x4 T_target_source (text or JSON): skips the global stage."),
-    opt("save_aligned", Optional[Path], None, help="Write the source moved into the target frame (PLY/PCD/XYZ, or a mesh "
-        "format for a mesh)."),
-    *TERMINAL,
-))
+@takes(
+    AlignOptions,
+    exclude=("save_aligned",),
+    before=(
+        arg("source", Path, "Scan to move (PLY, PCD, XYZ/PTS/CSV, NPY, or a mesh: STL, OBJ, OFF, PLY, GLB)."),
+        arg("target", Path, "Scan or mesh that stays fixed."),
+    ),
+    after=(
+        opt("init", Path | None, None, help="Known 4x4 T_target_source (text or JSON): skips the global stage."),
+        opt(
+            "save_aligned",
+            Path | None,
+            None,
+            help="Write the source moved into the target frame (PLY/PCD/XYZ, or a mesh format for a mesh).",
+        ),
+        *TERMINAL,
+    ),
+)
 def align(**kw) -> None:
     """Register SOURCE onto TARGET; prints T_target_source (p_target = R p_source + t)."""
     from scanqc.app.tasks import align_files
@@ -50,7 +70,8 @@ def _print_human(out: dict) -> None:
     typer.echo(f"ICP levels: {lv}")
     t = out["timings"]
     typer.echo(
-        f"time: preprocess {t['preprocess_s']:.2f}s  global {t['global_s']:.2f}s  icp {t['icp_s']:.2f}s  total {t['total_s']:.2f}s"
+        f"time: preprocess {t['preprocess_s']:.2f}s  global {t['global_s']:.2f}s  icp {t['icp_s']:.2f}s  total "
+        f"{t['total_s']:.2f}s"
     )
     if "aligned" in out:
         typer.echo(f"aligned source written to {out['aligned']}")

@@ -8,7 +8,6 @@ import json
 import sys
 from inspect import Parameter, Signature
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -30,7 +29,7 @@ def request(model, **fields):
         fail_input(str(exc))
 
 
-def read_init(path: Optional[Path]):
+def read_init(path: Path | None):
     """The ``--init`` file as a 4x4 nested list (None when not given)."""
     if path is None:
         return None
@@ -48,12 +47,11 @@ def read_init(path: Optional[Path]):
 def running(quiet: bool):
     """The progress bar, with fd 1 pointed at stderr while the library runs (native code may print)
     and bad input met while computing turned into exit 2 with a one-line reason."""
-    from scanqc.registration import InputError, ParameterError
-    from scanqc.registration.errors import UnitsMismatch
-
     from scanqc.app._stdout import stdout_to_stderr
     from scanqc.app.progress import StderrProgress
     from scanqc.app.requests import RequestError
+    from scanqc.registration import InputError, ParameterError
+    from scanqc.registration.errors import UnitsMismatch
 
     bar = StderrProgress(enabled=not quiet and sys.stderr.isatty())  # a bar is for a person at a terminal
     try:
@@ -94,7 +92,9 @@ def arg(name: str, annotation, help: str) -> Parameter:
 def opt(name: str, annotation, default, *flags: str, help: str) -> Parameter:
     """A front-end-only option of a command built with :func:`takes` (files, output choices)."""
     flags = flags or (f"--{name.replace('_', '-')}",)
-    return Parameter(name, Parameter.KEYWORD_ONLY, default=typer.Option(default, *flags, help=help), annotation=annotation)
+    return Parameter(
+        name, Parameter.KEYWORD_ONLY, default=typer.Option(default, *flags, help=help), annotation=annotation
+    )
 
 
 def takes(model, *, before=(), after=(), exclude=()):
@@ -104,8 +104,11 @@ def takes(model, *, before=(), after=(), exclude=()):
     whose form is the same model)."""
 
     def decorate(fn):
-        fields = [opt(name, f.annotation, f.default, *_flags(name, f), help=f.description or "")
-                  for name, f in model.model_fields.items() if name not in exclude]
+        fields = [
+            opt(name, f.annotation, f.default, *_flags(name, f), help=f.description or "")
+            for name, f in model.model_fields.items()
+            if name not in exclude
+        ]
         fn.__signature__ = Signature([*before, *fields, *after])
         return fn
 
@@ -127,5 +130,7 @@ def split(model, kw: dict) -> tuple[dict, dict]:
     return mine, {k: v for k, v in kw.items() if k not in mine}
 
 
-TERMINAL = (opt("as_json", bool, False, "--json", help="Print exactly one JSON object on stdout."),
-            opt("quiet", bool, False, "--quiet", "-q", help="No progress bar."))
+TERMINAL = (
+    opt("as_json", bool, False, "--json", help="Print exactly one JSON object on stdout."),
+    opt("quiet", bool, False, "--quiet", "-q", help="No progress bar."),
+)

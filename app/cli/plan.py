@@ -3,24 +3,32 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
-from scanqc.app.requests import InspectOptions
 from scanqc.app.cli.common import EXIT_OK, TERMINAL, arg, emit, fail_input, opt, request, running, split, takes
+from scanqc.app.requests import InspectOptions
 
 plan_app = typer.Typer(no_args_is_help=True, help="Inspection plans: what is inspected on every part of a line.")
 
 
-@takes(InspectOptions, before=(
-    arg("cad", Path, "The nominal (STEP with PMI for features and GD&T, or a mesh); the plan stores its path relative to the plan file."),
-), after=(
-    opt("output", Path, ..., "--output", "-o", help="The plan file to write (.json, or .yaml / .yml)."),
-    opt("name", Optional[str], None, "--name", help="The plan's name (default: the CAD's file name)."),
-    opt("version", int, 1, "--version", help="The plan's version (raise it when the plan changes)."),
-    *TERMINAL,
-))
+@takes(
+    InspectOptions,
+    before=(
+        arg(
+            "cad",
+            Path,
+            "The nominal (STEP with PMI for features and GD&T, or a mesh); the plan stores its path relative to the "
+            "plan file.",
+        ),
+    ),
+    after=(
+        opt("output", Path, ..., "--output", "-o", help="The plan file to write (.json, or .yaml / .yml)."),
+        opt("name", str | None, None, "--name", help="The plan's name (default: the CAD's file name)."),
+        opt("version", int, 1, "--version", help="The plan's version (raise it when the plan changes)."),
+        *TERMINAL,
+    ),
+)
 def create(**kw) -> None:
     """Write a plan: the CAD and the options of `scanqc inspect` (checked now, as every inspection will use them)."""
     import os
@@ -49,8 +57,17 @@ def create(**kw) -> None:
         write_plan(plan, out)
     except OSError as exc:
         fail_input(f"{out}: cannot write ({exc.strerror or exc})")
-    emit({"plan": str(out), "name": plan.name, "version": plan.version, "cad": plan.cad,
-          "options": plan.options.model_dump(mode="json")}, rest["as_json"], lambda d: typer.echo(f"plan {d['name']} -> {d['plan']}"))
+    emit(
+        {
+            "plan": str(out),
+            "name": plan.name,
+            "version": plan.version,
+            "cad": plan.cad,
+            "options": plan.options.model_dump(mode="json"),
+        },
+        rest["as_json"],
+        lambda d: typer.echo(f"plan {d['name']} -> {d['plan']}"),
+    )
     raise typer.Exit(EXIT_OK)
 
 
@@ -60,7 +77,7 @@ plan_app.command()(create)
 def trends(
     db: Path = typer.Option(..., "--db", help="The results folder (inspect --plan ... --db DIR)."),
     plan: str = typer.Option(..., "--plan", help="The plan's name."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Write trends.html (interactive) and trends.pdf here."),
+    out: Path | None = typer.Option(None, "--out", help="Write trends.html (interactive) and trends.pdf here."),
     as_json: bool = typer.Option(False, "--json", help="Print exactly one JSON object on stdout."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ) -> None:

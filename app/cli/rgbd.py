@@ -3,21 +3,45 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
+from scanqc.app.cli.common import (
+    EXIT_FAILED,
+    EXIT_OK,
+    TERMINAL,
+    arg,
+    emit,
+    fail_input,
+    opt,
+    request,
+    running,
+    split,
+    takes,
+)
 from scanqc.app.requests import RgbdRequest
-from scanqc.app.cli.common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, fail_input, opt, request, running, split, takes
 
 
-@takes(RgbdRequest, before=(
-    arg("folder", Path, "An RGB-D sequence: color/ + depth/ + a camera JSON (Redwood, Open3D), or rgb.txt + depth.txt (TUM)."),
-), after=(
-    opt("out", Path, ..., help="Write trajectory.log, fused.ply and summary.json here."),
-    opt("intrinsics", Optional[Path], None, help="Camera intrinsics: Open3D's PinholeCameraIntrinsic JSON or {fx, fy, cx, cy}."),
-    *TERMINAL,
-))
+@takes(
+    RgbdRequest,
+    before=(
+        arg(
+            "folder",
+            Path,
+            "An RGB-D sequence: color/ + depth/ + a camera JSON (Redwood, Open3D), or rgb.txt + depth.txt (TUM).",
+        ),
+    ),
+    after=(
+        opt("out", Path, ..., help="Write trajectory.log, fused.ply and summary.json here."),
+        opt(
+            "intrinsics",
+            Path | None,
+            None,
+            help="Camera intrinsics: Open3D's PinholeCameraIntrinsic JSON or {fx, fy, cx, cy}.",
+        ),
+        *TERMINAL,
+    ),
+)
 def rgbd(**kw) -> None:
     """Camera poses and a coloured mesh from an RGB-D sequence: colored ICP odometry, a keyframe pose graph
     with loop closures, TSDF fusion with colour. Poses are camera-to-world, the first frame the identity."""

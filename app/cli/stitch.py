@@ -6,17 +6,37 @@ from pathlib import Path
 
 import typer
 
+from scanqc.app.cli.common import (
+    EXIT_FAILED,
+    EXIT_OK,
+    TERMINAL,
+    arg,
+    emit,
+    fail_input,
+    opt,
+    request,
+    running,
+    split,
+    takes,
+)
 from scanqc.app.requests import StitchRequest
-from scanqc.app.cli.common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, fail_input, opt, request, running, split, takes
 
 
-@takes(StitchRequest, before=(
-    arg("scans", list[Path], "Two or more partial scans of one object, same units (PLY, PCD, XYZ/PTS/CSV, NPY, LAS/LAZ, "
-        "E57, PTX), or one E57/PTX holding several scans (their stored poses are the starting guess, checked)."),
-), after=(
-    opt("out", Path, ..., help="Write poses.json, merged.ply, fused.ply and summary.json here."),
-    *TERMINAL,
-))
+@takes(
+    StitchRequest,
+    before=(
+        arg(
+            "scans",
+            list[Path],
+            "Two or more partial scans of one object, same units (PLY, PCD, XYZ/PTS/CSV, NPY, LAS/LAZ, "
+            "E57, PTX), or one E57/PTX holding several scans (their stored poses are the starting guess, checked).",
+        ),
+    ),
+    after=(
+        opt("out", Path, ..., help="Write poses.json, merged.ply, fused.ply and summary.json here."),
+        *TERMINAL,
+    ),
+)
 def stitch(**kw) -> None:
     """Stitch SCANS into one model in the first scan's frame: pairwise + pose graph + multi-view ICP, then fusion.
 
@@ -51,13 +71,17 @@ def _print_stitch(s: dict) -> None:
         typer.echo(f"  {sc['name']:<28} {sc['status']:<10} {'' if sc['status'] == 'placed' else sc['reason']}")
     kept = [e for e in s["edges"] if e["status"] == "kept"]
     rej = [e for e in s["edges"] if e["status"] == "rejected"]
-    typer.echo(f"edges: {len(kept)} kept, {len(rej)} rejected, {sum(e['status'] == 'failed' for e in s['edges'])} failed")
+    typer.echo(
+        f"edges: {len(kept)} kept, {len(rej)} rejected, {sum(e['status'] == 'failed' for e in s['edges'])} failed"
+    )
     for e in rej:
         typer.echo(f"  rejected {e['source']} -> {e['target']}: {e['reason']}")
     mv = s.get("multiview")
     if mv:
-        typer.echo(f"multi-view ICP: {mv['pairs']} pairs, {mv['iterations']} it ({mv['reason']}), residual "
-                   f"{mv['rmse_before']:.4g} -> {mv['rmse_after']:.4g}")
+        typer.echo(
+            f"multi-view ICP: {mv['pairs']} pairs, {mv['iterations']} it ({mv['reason']}), residual "
+            f"{mv['rmse_before']:.4g} -> {mv['rmse_after']:.4g}"
+        )
     if s.get("files", {}).get("mesh"):
         typer.echo(f"mesh: {s['files']['mesh']}")
     for w in s["diagnostics"].get("warnings", []):

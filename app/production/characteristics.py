@@ -40,23 +40,55 @@ def characteristics(result, summary: dict, cad_vertices) -> list[Characteristic]
     dev = np.asarray(result.deviations)
     st = summary["stats"]
     L = 1e-6 * float(np.linalg.norm(np.ptp(cad_vertices, axis=0)))  # a length's resolution
-    out = [Characteristic("deviation mean", float(st["mean"]), float(tol.lower), float(tol.upper), resolution=L),
-           Characteristic("deviation p95 |d|", float(np.percentile(np.abs(dev), 95)), None, float(max(tol.upper, -tol.lower)),
-                          resolution=L),
-           Characteristic("within tolerance %", float(st["within_tolerance_pct"]), float(result.config.pass_pct), None,
-                          summary.get("verdict"), resolution=100.0 / max(len(dev), 1))]
+    out = [
+        Characteristic("deviation mean", float(st["mean"]), float(tol.lower), float(tol.upper), resolution=L),
+        Characteristic(
+            "deviation p95 |d|",
+            float(np.percentile(np.abs(dev), 95)),
+            None,
+            float(max(tol.upper, -tol.lower)),
+            resolution=L,
+        ),
+        Characteristic(
+            "within tolerance %",
+            float(st["within_tolerance_pct"]),
+            float(result.config.pass_pct),
+            None,
+            summary.get("verdict"),
+            resolution=100.0 / max(len(dev), 1),
+        ),
+    ]
     for f in summary.get("features") or []:
         m = f.get("measured") or {}
-        out += [Characteristic(f"{f['id']} {k}", float(m[k]), None, None, resolution=1e-6 if k == "angle_deg" else L)
-                for k in SIZES + FORMS if m.get(k) is not None]
+        out += [
+            Characteristic(f"{f['id']} {k}", float(m[k]), None, None, resolution=1e-6 if k == "angle_deg" else L)
+            for k in SIZES + FORMS
+            if m.get(k) is not None
+        ]
     for g in summary.get("gdt") or []:
         if g.get("measured") is not None:
-            out.append(Characteristic(f"{g['name']} {g['kind']}", float(g["measured"]), None, float(g["tolerance"]), g["verdict"],
-                                      resolution=L))
+            out.append(
+                Characteristic(
+                    f"{g['name']} {g['kind']}",
+                    float(g["measured"]),
+                    None,
+                    float(g["tolerance"]),
+                    g["verdict"],
+                    resolution=L,
+                )
+            )
     for d in summary.get("dimensions") or []:
         if d.get("measured") is not None and d.get("lower") is not None:
-            out.append(Characteristic(f"{d['name']} {d['kind']}", float(d["measured"]), float(d["nominal"] - d["lower"]),
-                                      float(d["nominal"] + d["upper"]), d["verdict"], resolution=L))
+            out.append(
+                Characteristic(
+                    f"{d['name']} {d['kind']}",
+                    float(d["measured"]),
+                    float(d["nominal"] - d["lower"]),
+                    float(d["nominal"] + d["upper"]),
+                    d["verdict"],
+                    resolution=L,
+                )
+            )
     return out
 
 
@@ -76,13 +108,24 @@ def named(plan, result) -> tuple[list[Characteristic], list[dict]]:
     for c in plan.callouts:
         dist, i = tree.query(np.asarray(c.point), distance_upper_bound=3 * max(result.scan_spacing, 1e-12))
         if np.isfinite(dist):
-            out.append(Characteristic(f"callout {c.name}", float(d[i]), float(tol.lower), float(tol.upper), resolution=L))
+            out.append(
+                Characteristic(f"callout {c.name}", float(d[i]), float(tol.lower), float(tol.upper), resolution=L)
+            )
             report.append({"point": X[i].tolist(), "deviation": float(d[i]), "note": c.name})
     for r in plan.regions:
         idx = tree.query_ball_point(np.asarray(r.center), r.radius)
         if idx:
             v = d[np.asarray(idx)]
-            out += [Characteristic(f"region {r.name} mean", float(v.mean()), float(tol.lower), float(tol.upper), resolution=L),
-                    Characteristic(f"region {r.name} max |d|", float(np.abs(v).max()), None, float(max(tol.upper, -tol.lower)),
-                                   resolution=L)]
+            out += [
+                Characteristic(
+                    f"region {r.name} mean", float(v.mean()), float(tol.lower), float(tol.upper), resolution=L
+                ),
+                Characteristic(
+                    f"region {r.name} max |d|",
+                    float(np.abs(v).max()),
+                    None,
+                    float(max(tol.upper, -tol.lower)),
+                    resolution=L,
+                ),
+            ]
     return out, report

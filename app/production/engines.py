@@ -9,7 +9,6 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Optional
 
 ENGINES = ("local", "ray")
 RAY_RETRIES = 3
@@ -21,7 +20,7 @@ class PartJob:
     scan: str
     cad: str
     request: dict  # InspectRequest.model_dump()
-    out: Optional[str]  # this part's report folder
+    out: str | None  # this part's report folder
     with_characteristics: bool  # a plan's batch: the characteristics come back too
 
 
@@ -30,21 +29,31 @@ _MESHES: dict = {}  # one CAD mesh per process (a batch's parts share it)
 
 def part_outcome(job: PartJob) -> dict:
     """Inspect one part (in whatever process runs it): its batch row, and with a plan its characteristics."""
-    from scanqc.registration import InputError, load_mesh
-
+    from scanqc.app.production.characteristics import characteristics
     from scanqc.app.requests import InspectRequest
     from scanqc.app.tasks import inspect_files
-    from scanqc.app.production.characteristics import characteristics
+    from scanqc.registration import InputError, load_mesh
 
     row = {"index": job.index, "scan": job.scan}
     try:
         mesh = _MESHES.get(job.cad) or _MESHES.setdefault(job.cad, load_mesh(job.cad))
-        r, summ = inspect_files(InspectRequest(**job.request), Path(job.scan), Path(job.cad),
-                                out=None if job.out is None else Path(job.out), cad_mesh=mesh)
+        r, summ = inspect_files(
+            InspectRequest(**job.request),
+            Path(job.scan),
+            Path(job.cad),
+            out=None if job.out is None else Path(job.out),
+            cad_mesh=mesh,
+        )
     except InputError as exc:
         return {**row, "status": "bad_input", "verdict": None, "reason": str(exc), "stats": None, "files": None}
-    row.update(status=r.status, verdict=r.verdict, reason=r.reason, stats=summ.get("stats"), files=summ.get("files"),
-               within_tolerance_pct=None if r.stats is None else r.stats.within_tolerance_pct)
+    row.update(
+        status=r.status,
+        verdict=r.verdict,
+        reason=r.reason,
+        stats=summ.get("stats"),
+        files=summ.get("files"),
+        within_tolerance_pct=None if r.stats is None else r.stats.within_tolerance_pct,
+    )
     if job.with_characteristics:
         row["characteristics"] = [asdict(c) for c in characteristics(r, summ, mesh.vertices)]
     return row
@@ -58,7 +67,7 @@ def run_local(jobs: list[PartJob], say) -> tuple[list[dict], dict]:
     return rows, {"engine": "local", "workers": 1}
 
 
-def start_ray(address: Optional[str] = None) -> bool:
+def start_ray(address: str | None = None) -> bool:
     """Join the cluster at ``address`` (auto, ray://host:port) or start a local one of two CPUs with a small
     object store; single-threaded numerics in its workers (one task a CPU). True when this call started
     Ray (the caller then shuts it down)."""
@@ -75,7 +84,7 @@ def start_ray(address: Optional[str] = None) -> bool:
     return True
 
 
-def run_ray(jobs: list[PartJob], say, *, address: Optional[str] = None) -> tuple[list[dict], dict]:
+def run_ray(jobs: list[PartJob], say, *, address: str | None = None) -> tuple[list[dict], dict]:
     """One task per part; progress as tasks finish; a part whose task fails after its retries is a row
     with status "failed" and the reason (never dropped)."""
     import ray
@@ -92,11 +101,25 @@ def run_ray(jobs: list[PartJob], say, *, address: Optional[str] = None) -> tuple
             try:
                 rows[job.index] = ray.get(done[0])
             except Exception as exc:  # the task failed after its retries (a node lost for good): said, not lost
-                rows[job.index] = {"index": job.index, "scan": job.scan, "status": "failed", "verdict": None, "stats": None,
-                                   "files": None, "reason": f"the inspection task failed on the cluster: {type(exc).__name__}"}
-            say("batch", len(rows) / len(jobs), f"{len(rows)}/{len(jobs)} parts done on {workers} workers "
-                f"({time.perf_counter() - t0:.0f} s)")
-        return [rows[j.index] for j in jobs], {"engine": "ray", "workers": workers, "address": address or "local (started)"}
+                rows[job.index] = {
+                    "index": job.index,
+                    "scan": job.scan,
+                    "status": "failed",
+                    "verdict": None,
+                    "stats": None,
+                    "files": None,
+                    "reason": f"the inspection task failed on the cluster: {type(exc).__name__}",
+                }
+            say(
+                "batch",
+                len(rows) / len(jobs),
+                f"{len(rows)}/{len(jobs)} parts done on {workers} workers ({time.perf_counter() - t0:.0f} s)",
+            )
+        return [rows[j.index] for j in jobs], {
+            "engine": "ray",
+            "workers": workers,
+            "address": address or "local (started)",
+        }
     finally:
         if started:
             ray.shutdown()

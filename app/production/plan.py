@@ -108,6 +108,9 @@ def write_plan(plan: Plan, path: Path) -> None:
     data = plan.model_dump(mode="json", by_alias=True)
     defaults = InspectOptions.model_fields
     data["options"] = {k: v for k, v in data["options"].items() if v != defaults[k].default}  # what the plan sets
-    text = (__import__("yaml").safe_dump(data, sort_keys=False) if Path(path).suffix.lower() in (".yaml", ".yml")
-            else json.dumps(data, indent=1) + "\n")
+    text = (
+        __import__("yaml").safe_dump(data, sort_keys=False)
+        if Path(path).suffix.lower() in (".yaml", ".yml")
+        else json.dumps(data, indent=1) + "\n"
+    )
     Path(path).write_text(text, encoding="utf-8")

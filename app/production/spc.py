@@ -78,15 +78,19 @@ def nelson(values, mean: float, sigma: float, *, eps: float | None = None) -> tu
     eps = resolution(x) if eps is None else eps
     out: list[Alarm] = []
     if sigma > eps:
-        out += [Alarm("beyond 3 sigma", int(i), f"{x[i]:.6g} is {abs(x[i] - mean) / sigma:.2f} sigma from the mean")
-                for i in np.flatnonzero(np.abs(x - mean) > 3 * sigma)]
+        out += [
+            Alarm("beyond 3 sigma", int(i), f"{x[i]:.6g} is {abs(x[i] - mean) / sigma:.2f} sigma from the mean")
+            for i in np.flatnonzero(np.abs(x - mean) > 3 * sigma)
+        ]
     side = np.where(np.abs(x - mean) > eps, np.sign(x - mean), 0)
     out += _runs(side, 9, "nine on one side", lambda s: f"nine parts in a row {'above' if s > 0 else 'below'} the mean")
     d = np.diff(x)
     step = np.where(np.abs(d) > eps, np.sign(d), 0)
     for sign, rule in ((1, "six rising"), (-1, "six falling")):  # six points: five steps the same way
-        out += [Alarm(rule, i + 1, f"six parts in a row, each {'higher' if sign > 0 else 'lower'} than the last")
-                for i in _run_ends(step == sign, 5)]
+        out += [
+            Alarm(rule, i + 1, f"six parts in a row, each {'higher' if sign > 0 else 'lower'} than the last")
+            for i in _run_ends(step == sign, 5)
+        ]
     return tuple(sorted(out, key=lambda a: (a.index, RULES.index(a.rule))))
 
 
@@ -123,5 +127,17 @@ def individuals(values, *, lsl: float | None = None, usl: float | None = None, r
     cp, cpk = capability(mean, sigma, lsl, usl)
     at = np.flatnonzero(np.isfinite(x))  # alarms name the part, counting the unmeasured ones too
     alarms = tuple(Alarm(a.rule, int(at[a.index]), a.detail) for a in nelson(v, mean, sigma, eps=eps)) if len(v) else ()
-    return Chart(values=tuple(float(a) for a in x), lsl=lsl, usl=usl, mean=mean, sigma=sigma, ucl=mean + 3 * sigma,
-                 lcl=mean - 3 * sigma, mr_mean=mr_mean, mr_ucl=D4 * mr_mean, cp=cp, cpk=cpk, alarms=alarms)
+    return Chart(
+        values=tuple(float(a) for a in x),
+        lsl=lsl,
+        usl=usl,
+        mean=mean,
+        sigma=sigma,
+        ucl=mean + 3 * sigma,
+        lcl=mean - 3 * sigma,
+        mr_mean=mr_mean,
+        mr_ucl=D4 * mr_mean,
+        cp=cp,
+        cpk=cpk,
+        alarms=alarms,
+    )

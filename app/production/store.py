@@ -14,11 +14,13 @@ from pathlib import Path
 from scanqc.app.production.characteristics import Characteristic
 
 SCHEMA = """
-CREATE TABLE IF NOT EXISTS parts (id INTEGER PRIMARY KEY AUTOINCREMENT, plan TEXT NOT NULL, plan_version INTEGER NOT NULL,
+CREATE TABLE IF NOT EXISTS parts (id INTEGER PRIMARY KEY AUTOINCREMENT, plan TEXT NOT NULL, plan_version INTEGER NOT
+         NULL,
   part TEXT NOT NULL, scan TEXT NOT NULL, time TEXT NOT NULL, status TEXT NOT NULL, verdict TEXT, reason TEXT,
   summary TEXT);
 CREATE TABLE IF NOT EXISTS chars (part_id INTEGER NOT NULL REFERENCES parts(id) ON DELETE CASCADE, name TEXT NOT NULL,
-  value REAL NOT NULL, lsl REAL, usl REAL, verdict TEXT, resolution REAL NOT NULL DEFAULT 0, PRIMARY KEY (part_id, name));
+  value REAL NOT NULL, lsl REAL, usl REAL, verdict TEXT, resolution REAL NOT NULL DEFAULT 0, PRIMARY KEY (part_id,
+         name));
 CREATE INDEX IF NOT EXISTS parts_plan ON parts(plan, id);
 """
 
@@ -36,18 +38,41 @@ class ResultStore:
         db.execute("PRAGMA foreign_keys = ON")
         return db
 
-    def add(self, *, plan, part: str, scan: str, status: str, verdict: str | None, reason: str,
-            chars: list[Characteristic], summary: dict | None = None) -> int:
+    def add(
+        self,
+        *,
+        plan,
+        part: str,
+        scan: str,
+        status: str,
+        verdict: str | None,
+        reason: str,
+        chars: list[Characteristic],
+        summary: dict | None = None,
+    ) -> int:
         """Store one inspected part (in one transaction); returns its row id."""
         now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
         with closing(self._connect()) as db, db:
-            cur = db.execute("INSERT INTO parts (plan, plan_version, part, scan, time, status, verdict, reason, summary) "
-                             "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                             (plan.name, plan.version, part, scan, now, status, verdict, reason,
-                              None if summary is None else json.dumps(summary, allow_nan=False)))
+            cur = db.execute(
+                "INSERT INTO parts (plan, plan_version, part, scan, time, status, verdict, reason, summary) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    plan.name,
+                    plan.version,
+                    part,
+                    scan,
+                    now,
+                    status,
+                    verdict,
+                    reason,
+                    None if summary is None else json.dumps(summary, allow_nan=False),
+                ),
+            )
             pid = int(cur.lastrowid)
-            db.executemany("INSERT INTO chars (part_id, name, value, lsl, usl, verdict, resolution) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                           [(pid, c.name, c.value, c.lsl, c.usl, c.verdict, c.resolution) for c in chars])
+            db.executemany(
+                "INSERT INTO chars (part_id, name, value, lsl, usl, verdict, resolution) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                [(pid, c.name, c.value, c.lsl, c.usl, c.verdict, c.resolution) for c in chars],
+            )
         return pid
 
     def plans(self) -> list[str]:
@@ -56,19 +81,26 @@ class ResultStore:
 
     def parts(self, plan: str) -> list[dict]:
         with closing(self._connect()) as db:
-            rows = db.execute("SELECT id, plan_version, part, scan, time, status, verdict, reason FROM parts WHERE plan = ? "
-                              "ORDER BY id", (plan,)).fetchall()
+            rows = db.execute(
+                "SELECT id, plan_version, part, scan, time, status, verdict, reason FROM parts WHERE plan = ? "
+                "ORDER BY id",
+                (plan,),
+            ).fetchall()
         keys = ("id", "plan_version", "part", "scan", "time", "status", "verdict", "reason")
         return [dict(zip(keys, r)) for r in rows]
 
     def series(self, plan: str) -> tuple[list[dict], dict[str, dict]]:
         """(the plan's parts in order, {characteristic: {"values": one per part (NaN where not measured),
-        "lsl", "usl", "resolution"}}); a characteristic's limits are its latest part's (a new plan version may change them)."""
+        "lsl", "usl", "resolution"}}); a characteristic's limits are its latest part's (a new plan version may change
+        them)."""
         parts = self.parts(plan)
         at = {p["id"]: k for k, p in enumerate(parts)}
         with closing(self._connect()) as db:
-            rows = db.execute("SELECT c.part_id, c.name, c.value, c.lsl, c.usl, c.resolution FROM chars c JOIN parts p "
-                              "ON p.id = c.part_id WHERE p.plan = ? ORDER BY c.part_id", (plan,)).fetchall()
+            rows = db.execute(
+                "SELECT c.part_id, c.name, c.value, c.lsl, c.usl, c.resolution FROM chars c JOIN parts p "
+                "ON p.id = c.part_id WHERE p.plan = ? ORDER BY c.part_id",
+                (plan,),
+            ).fetchall()
         out: dict[str, dict] = {}
         for pid, name, value, lsl, usl, res in rows:
             s = out.setdefault(name, {"values": [float("nan")] * len(parts)})

@@ -32,8 +32,15 @@ def color_stops(tol, lo: float, hi: float) -> list[tuple[float, tuple[float, flo
     def pos(v):
         return float(np.clip((v - lo) / (hi - lo), 0.0, 1.0))
 
-    return sorted({0.0: (0.05, 0.1, 0.55), pos(min(tol.lower, 0)): (0.1, 0.75, 0.95), pos(0.0): (0.15, 0.7, 0.25),
-                   pos(max(tol.upper, 0)): (0.98, 0.85, 0.1), 1.0: (0.75, 0.05, 0.05)}.items())
+    return sorted(
+        {
+            0.0: (0.05, 0.1, 0.55),
+            pos(min(tol.lower, 0)): (0.1, 0.75, 0.95),
+            pos(0.0): (0.15, 0.7, 0.25),
+            pos(max(tol.upper, 0)): (0.98, 0.85, 0.1),
+            1.0: (0.75, 0.05, 0.05),
+        }.items()
+    )
 
 
 def colormap(tol, lo: float, hi: float):
@@ -106,8 +113,16 @@ VIEWS = (  # (title, view direction from the part towards the viewer, up vector)
 )
 
 
-def view_points(points, dev, tol, *, rng: float | None = None, max_points: int = 200_000, seed: int = 0,
-                spacing: float | None = None):
+def view_points(
+    points,
+    dev,
+    tol,
+    *,
+    rng: float | None = None,
+    max_points: int = 200_000,
+    seed: int = 0,
+    spacing: float | None = None,
+):
     """What the report's views draw: (subset of the points, their colours, how wide a point is drawn).
     At most ``max_points`` of the scan (seeded, in scan order), drawn about 2.5 x the subset's gaps wide
     so that a surface is drawn closed and hides what is behind it; ``spacing``: the whole scan's point
@@ -127,7 +142,8 @@ def view_points(points, dev, tol, *, rng: float | None = None, max_points: int =
 
 
 def _subset(n: int, k: int, seed: int) -> np.ndarray:
-    """At most ``k`` of ``n`` indices, seeded, distinct, in scan order (scanqc.registration.cloud.preprocess.random_subset)."""
+    """At most ``k`` of ``n`` indices, seeded, distinct, in scan order
+    (scanqc.registration.cloud.preprocess.random_subset)."""
     from scanqc.registration.cloud.preprocess import random_subset
 
     return random_subset(n, k, seed)
@@ -180,7 +196,10 @@ def draw_colorbar(ax, tol, rng: float | None = None, *, orientation: str = "hori
         ax.yaxis.set_label_position("right")
     ax.tick_params(labelsize=7)
     u = f" {unit}" if unit else ""
-    label = f"deviation{' (' + unit + ')' if unit else ''}: band [{tol.lower:g}, {tol.upper:g}]{u} marked; grey beyond [{lo:g}, {hi:g}]"
+    label = (
+        f"deviation{' (' + unit + ')' if unit else ''}: band [{tol.lower:g}, {tol.upper:g}]{u} marked; grey "
+        f"beyond [{lo:g}, {hi:g}]"
+    )
     (ax.set_ylabel if vertical else ax.set_xlabel)(label, fontsize=7 if not vertical else 9)
 
 

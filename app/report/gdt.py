@@ -25,14 +25,37 @@ def feature_rows(summ: dict) -> list[list[str]]:
     for f in summ.get("features", []):
         m, dev, u = f.get("measured") or {}, f.get("deviation") or {}, f.get("uncertainty") or {}
         form = next((m[k] for k in _FORM_KEYS if k in m), None)
-        rows.append([f["id"], f["type"], " ".join(map(str, f["faces"])), str(f["n_points"]), _f(_size(f["nominal"])),
-                     _f(_size(m)), _f(dev.get("size"), "%+.4f"), _f(dev.get("location"), "%+.4f"), _f(form),
-                     _f(2 * u["diameter"] if "diameter" in u else None), f.get("reason", "")])
+        rows.append(
+            [
+                f["id"],
+                f["type"],
+                " ".join(map(str, f["faces"])),
+                str(f["n_points"]),
+                _f(_size(f["nominal"])),
+                _f(_size(m)),
+                _f(dev.get("size"), "%+.4f"),
+                _f(dev.get("location"), "%+.4f"),
+                _f(form),
+                _f(2 * u["diameter"] if "diameter" in u else None),
+                f.get("reason", ""),
+            ]
+        )
     return rows
 
 
-FEATURE_HEAD = ["feature", "type", "B-rep faces", "points", "nominal size", "measured size", "size deviation",
-                "location deviation", "form (min. zone)", "U size (k=2)", "note"]
+FEATURE_HEAD = [
+    "feature",
+    "type",
+    "B-rep faces",
+    "points",
+    "nominal size",
+    "measured size",
+    "size deviation",
+    "location deviation",
+    "form (min. zone)",
+    "U size (k=2)",
+    "note",
+]
 GDT_HEAD = ["item", "tolerance", "datums", "features", "measured", "U (k=2)", "verdict", "note"]
 DIM_HEAD = ["dimension", "nominal", "limits", "features", "measured", "U (k=2)", "verdict", "note"]
 
@@ -41,9 +64,18 @@ def gdt_rows(summ: dict) -> list[list[str]]:
     rows = []
     for g in summ.get("gdt", []):
         tol = g.get("tolerance_applied", g["tolerance"])
-        rows.append([g["name"], _f(tol) + (" (with bonus)" if tol != g["tolerance"] else ""), "|".join(g["datums"]) or "-",
-                     " ".join(g["features"]), _f(g["measured"]), _f(2 * g["uncertainty"] if g["uncertainty"] is not None else None),
-                     g["verdict"].upper(), g.get("reason", "")])
+        rows.append(
+            [
+                g["name"],
+                _f(tol) + (" (with bonus)" if tol != g["tolerance"] else ""),
+                "|".join(g["datums"]) or "-",
+                " ".join(g["features"]),
+                _f(g["measured"]),
+                _f(2 * g["uncertainty"] if g["uncertainty"] is not None else None),
+                g["verdict"].upper(),
+                g.get("reason", ""),
+            ]
+        )
     return rows
 
 
@@ -51,16 +83,33 @@ def dimension_rows(summ: dict) -> list[list[str]]:
     rows = []
     for d in summ.get("dimensions", []):
         lim = "" if d["lower"] is None else f"{d['nominal'] - d['lower']:.4f} .. {d['nominal'] + d['upper']:.4f}"
-        rows.append([d["name"], _f(d["nominal"]), lim, " ".join(d["features"]), _f(d["measured"]),
-                     _f(2 * d["uncertainty"] if d["uncertainty"] is not None else None), d["verdict"].upper(), d.get("reason", "")])
+        rows.append(
+            [
+                d["name"],
+                _f(d["nominal"]),
+                lim,
+                " ".join(d["features"]),
+                _f(d["measured"]),
+                _f(2 * d["uncertainty"] if d["uncertainty"] is not None else None),
+                d["verdict"].upper(),
+                d.get("reason", ""),
+            ]
+        )
     return rows
 
 
 def tables(summ: dict) -> dict:
     """Template context: the three tables (empty lists for a part without B-rep features)."""
-    return {"feature_head": FEATURE_HEAD, "feature_rows": feature_rows(summ), "gdt_head": GDT_HEAD,
-            "gdt_rows": gdt_rows(summ), "dim_head": DIM_HEAD, "dim_rows": dimension_rows(summ),
-            "decision_rule": summ.get("decision_rule", "simple"), "gdt_notes": summ.get("notes", [])}
+    return {
+        "feature_head": FEATURE_HEAD,
+        "feature_rows": feature_rows(summ),
+        "gdt_head": GDT_HEAD,
+        "gdt_rows": gdt_rows(summ),
+        "dim_head": DIM_HEAD,
+        "dim_rows": dimension_rows(summ),
+        "decision_rule": summ.get("decision_rule", "simple"),
+        "gdt_notes": summ.get("notes", []),
+    }
 
 
 def view_labels(result) -> list[tuple[str, object]]:
@@ -90,27 +139,67 @@ def write_features_csv(path: Path, summ: dict) -> None:
     """One row per feature: id, type, faces, points, nominal and measured parameters, deviations."""
     with open(path, "w", encoding="utf-8", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["id", "type", "faces", "n_points", "nominal_size", "measured_size", "size_deviation",
-                    "location_deviation", "angle_deviation_deg", "form", "u_size", "u_location", "u_form", "note"])
+        w.writerow(
+            [
+                "id",
+                "type",
+                "faces",
+                "n_points",
+                "nominal_size",
+                "measured_size",
+                "size_deviation",
+                "location_deviation",
+                "angle_deviation_deg",
+                "form",
+                "u_size",
+                "u_location",
+                "u_form",
+                "note",
+            ]
+        )
         for f in summ.get("features", []):
             m, dev, u = f.get("measured") or {}, f.get("deviation") or {}, f.get("uncertainty") or {}
             form = next((m[k] for k in _FORM_KEYS if k in m), None)
-            w.writerow([f["id"], f["type"], " ".join(map(str, f["faces"])), f["n_points"], _size(f["nominal"]), _size(m),
-                        dev.get("size"), dev.get("location"), dev.get("angle_deg"), form, u.get("diameter"),
-                        u.get("location"), u.get("form"), f.get("reason", "")])
+            w.writerow(
+                [
+                    f["id"],
+                    f["type"],
+                    " ".join(map(str, f["faces"])),
+                    f["n_points"],
+                    _size(f["nominal"]),
+                    _size(m),
+                    dev.get("size"),
+                    dev.get("location"),
+                    dev.get("angle_deg"),
+                    form,
+                    u.get("diameter"),
+                    u.get("location"),
+                    u.get("form"),
+                    f.get("reason", ""),
+                ]
+            )
 
 
 def table_pages(ctx: dict) -> list:
     """PDF page drawers (each called with a page of :mod:`.pdfdoc` or :mod:`.mpldoc`) holding the
     GD&T, size and feature tables, 28 rows a page; none for a part without B-rep features."""
-    blocks = [("GD&T (failing first; decision rule: %s)" % ctx.get("decision_rule", "simple"), ctx.get("gdt_head"), ctx.get("gdt_rows")),
-              ("Toleranced sizes", ctx.get("dim_head"), ctx.get("dim_rows")),
-              ("Features (least-squares fits, form by minimum zone)", ctx.get("feature_head"), ctx.get("feature_rows"))]
+    blocks = [
+        (
+            "GD&T (failing first; decision rule: {})".format(ctx.get("decision_rule", "simple")),
+            ctx.get("gdt_head"),
+            ctx.get("gdt_rows"),
+        ),
+        ("Toleranced sizes", ctx.get("dim_head"), ctx.get("dim_rows")),
+        ("Features (least-squares fits, form by minimum zone)", ctx.get("feature_head"), ctx.get("feature_rows")),
+    ]
     pages = []
     for title, head, rows in blocks:
         for start in range(0, len(rows or []), 28):
-            pages.append(lambda page, title=title, head=head, chunk=rows[start:start + 28]: _table_page(page, title, head, chunk,
-                                                                                                      ctx["unit"]))
+            pages.append(
+                lambda page, title=title, head=head, chunk=rows[start : start + 28]: _table_page(
+                    page, title, head, chunk, ctx["unit"]
+                )
+            )
     return pages
 
 
@@ -120,6 +209,10 @@ VERDICT_FILL = {"FAIL": (0.957, 0.714, 0.714), "PASS": (0.784, 0.925, 0.784), "N
 def _table_page(page, title: str, head: list, rows: list, unit: str) -> None:
     page.text(0.05, 0.95, f"{title} ({unit})", 12, bold=True)
     cells = [[(v if len(v) <= 40 else v[:38] + "..") for v in r] for r in rows]
-    fills = {(i + 1, j): VERDICT_FILL.get(v, (0.933, 0.933, 0.933)) for i, r in enumerate(cells) for j, v in enumerate(r)
-             if j < len(head) and head[j] == "verdict"}
+    fills = {
+        (i + 1, j): VERDICT_FILL.get(v, (0.933, 0.933, 0.933))
+        for i, r in enumerate(cells)
+        for j, v in enumerate(r)
+        if j < len(head) and head[j] == "verdict"
+    }
     table(page, 0.03, 0.92, 0.94, [head] + cells, 6, fills)

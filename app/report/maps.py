@@ -9,7 +9,7 @@ drawn here ~0.55 s (a third of it PNG compression). 110 pixels to the inch, as t
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -19,13 +19,15 @@ from scanqc.app.report.pdfdoc import mpl_data
 DPI = 110
 
 
-@lru_cache(maxsize=None)
+@cache
 def font(points: float, bold: bool = False):
     """DejaVu Sans (matplotlib's own copy: always installed with ScanQC) at ``points`` for ``DPI``."""
     from PIL import ImageFont
 
     folder = mpl_data() / "fonts" / "ttf"
-    return ImageFont.truetype(str(folder / ("DejaVuSans-Bold.ttf" if bold else "DejaVuSans.ttf")), round(points * DPI / 72))
+    return ImageFont.truetype(
+        str(folder / ("DejaVuSans-Bold.ttf" if bold else "DejaVuSans.ttf")), round(points * DPI / 72)
+    )
 
 
 def png(img, level: int = 3) -> bytes:
@@ -42,8 +44,12 @@ def png(img, level: int = 3) -> bytes:
     def chunk(kind: bytes, body: bytes) -> bytes:
         return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body) & 0xFFFFFFFF)
 
-    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-            + chunk(b"IDAT", zlib.compress(rows.tobytes(), level)) + chunk(b"IEND", b""))
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
+        + chunk(b"IDAT", zlib.compress(rows.tobytes(), level))
+        + chunk(b"IEND", b"")
+    )
 
 
 def nice_ticks(lo: float, hi: float, target: int = 7) -> list[float]:
@@ -59,7 +65,11 @@ def nice_ticks(lo: float, hi: float, target: int = 7) -> list[float]:
 
 def tick_text(v: float, ticks: list[float]) -> str:
     step = abs(ticks[1] - ticks[0]) if len(ticks) > 1 else abs(v) or 1.0
-    dec = max(0, -math.floor(math.log10(step) + 1e-9) + (1 if round(step / 10.0 ** math.floor(math.log10(step)), 3) == 2.5 else 0))
+    dec = max(
+        0,
+        -math.floor(math.log10(step) + 1e-9)
+        + (1 if round(step / 10.0 ** math.floor(math.log10(step)), 3) == 2.5 else 0),
+    )
     s = f"{v:.{dec}f}"
     return "0" if float(s) == 0 else s
 
@@ -99,7 +109,10 @@ def colorbar(img, box: tuple[int, int, int, int], tol, rng, unit: str) -> None:
         d.text((R + 6, at(t)), tick_text(t, ticks), font=f, fill="black", anchor="lm")
     width = max(int(f.getlength(tick_text(t, ticks))) for t in ticks)
     u = f" {unit}" if unit else ""
-    label = f"deviation{' (' + unit + ')' if unit else ''}: band [{tol.lower:g}, {tol.upper:g}]{u} marked; grey beyond [{lo:g}, {hi:g}]"
+    label = (
+        f"deviation{' (' + unit + ')' if unit else ''}: band [{tol.lower:g}, {tol.upper:g}]{u} marked; grey "
+        f"beyond [{lo:g}, {hi:g}]"
+    )
     _vertical_text(img, R + 12 + width, (T + B) // 2, label, 9)
 
 
@@ -117,8 +130,20 @@ def _labels(d, labels, project) -> None:
         d.text((x + off, y - off), text, font=f, fill="black", anchor="lb")
 
 
-def views_png(points, dev, tol, *, cad_points=None, rng: float | None = None, max_points: int = 200_000, seed: int = 0,
-              labels=(), unit: str = "", only: str | None = None, spacing: float | None = None) -> bytes:
+def views_png(
+    points,
+    dev,
+    tol,
+    *,
+    cad_points=None,
+    rng: float | None = None,
+    max_points: int = 200_000,
+    seed: int = 0,
+    labels=(),
+    unit: str = "",
+    only: str | None = None,
+    spacing: float | None = None,
+) -> bytes:
     """The four fixed orthographic views (or the one ``only`` names, large) of the scan coloured by
     deviation, the CAD in light grey behind (see :func:`.figures.view_points`), the ``labels`` on
     every view and the colour bar: a 1100 x 902 PNG."""
@@ -175,7 +200,9 @@ def histogram_png(dev, tol, *, rng: float | None = None, unit: str = "", stats=N
     from scanqc.app.report.figures import histogram_bins
 
     d = np.asarray(dev)
-    centers, counts, colors, width = histogram_bins(d, tol, rng, extremes=None if stats is None else (stats.min, stats.max))
+    centers, counts, colors, width = histogram_bins(
+        d, tol, rng, extremes=None if stats is None else (stats.min, stats.max)
+    )
     W, H = 1100, 396
     img = Image.new("RGB", (W, H), "white")
     g = ImageDraw.Draw(img)
@@ -205,8 +232,12 @@ def histogram_png(dev, tol, *, rng: float | None = None, unit: str = "", stats=N
     for t in yt:
         g.line([(L - 4, Y(t)), (L, Y(t))], fill="black")
         g.text((L - 6, Y(t)), f"{t:.0f}", font=f10, fill="black", anchor="rm")
-    g.text(((L + R) // 2, H - 4), f"deviation ({unit or 'CAD units'}; positive = excess material)", font=f10, fill="black",
-           anchor="mb")
+    g.text(
+        ((L + R) // 2, H - 4),
+        f"deviation ({unit or 'CAD units'}; positive = excess material)",
+        font=f10,
+        fill="black",
+        anchor="mb",
+    )
     _vertical_text(img, 4, (T + B) // 2, "points", 10)
     return png(img)
-

@@ -22,18 +22,43 @@ class Page:
         self.fig = _plt().figure(figsize=A4)
 
     def text(self, x, y, s, size, *, bold=False, mono=False, color=(0, 0, 0), va="baseline", ha="left") -> None:
-        self.fig.text(x, y, s, fontsize=size, weight="bold" if bold else "normal", family="monospace" if mono else None,
-                      color=color, va=va, ha=ha)
+        self.fig.text(
+            x,
+            y,
+            s,
+            fontsize=size,
+            weight="bold" if bold else "normal",
+            family="monospace" if mono else None,
+            color=color,
+            va=va,
+            ha=ha,
+        )
 
     def label(self, x, y, s, size, *, color, fill, pad) -> None:
-        self.fig.text(x, y, f" {s} ", fontsize=size, weight="bold", color=color,
-                      bbox={"facecolor": fill, "edgecolor": "none", "pad": pad})
+        self.fig.text(
+            x,
+            y,
+            f" {s} ",
+            fontsize=size,
+            weight="bold",
+            color=color,
+            bbox={"facecolor": fill, "edgecolor": "none", "pad": pad},
+        )
 
     def rect(self, x0, y0, x1, y1, *, fill=None, edge=None, lw: float = 0.5) -> None:
         from matplotlib.patches import Rectangle
 
-        self.fig.add_artist(Rectangle((x0, y0), x1 - x0, y1 - y0, transform=self.fig.transFigure, lw=lw if edge is not None else 0,
-                                      facecolor=fill if fill is not None else "none", edgecolor=edge if edge is not None else "none"))
+        self.fig.add_artist(
+            Rectangle(
+                (x0, y0),
+                x1 - x0,
+                y1 - y0,
+                transform=self.fig.transFigure,
+                lw=lw if edge is not None else 0,
+                facecolor=fill if fill is not None else "none",
+                edgecolor=edge if edge is not None else "none",
+            )
+        )
 
     def image(self, rect, png: bytes) -> None:
         import matplotlib.image as mpimg

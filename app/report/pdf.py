@@ -10,7 +10,7 @@ from scanqc.app.report.table import table
 
 def _rgb(hex_color: str) -> tuple[float, float, float]:
     h = hex_color.lstrip("#")
-    return tuple(int(h[i:i + 2], 16) / 255.0 for i in (0, 2, 4))
+    return tuple(int(h[i : i + 2], 16) / 255.0 for i in (0, 2, 4))
 
 
 def write_pdf(path, ctx: dict, large_png: bytes, views_png: bytes, hist_png: bytes) -> None:
@@ -29,16 +29,24 @@ def write_pdf(path, ctx: dict, large_png: bytes, views_png: bytes, hist_png: byt
 def _write(doc, path, ctx: dict, large_png: bytes, views_png: bytes, hist_png: bytes) -> None:
     pages = [lambda p: _cover(p, ctx)]
     if ctx["inspected"]:
-        pages += [lambda p: _image_page(p, "Deviation map (isometric)", large_png, [0.03, 0.12, 0.94, 0.8]),
-                  lambda p: _image_page(p, "Deviation map (four views)", views_png, [0.05, 0.2, 0.9, 0.72]),
-                  lambda p: _regions_page(p, ctx, hist_png)]
+        pages += [
+            lambda p: _image_page(p, "Deviation map (isometric)", large_png, [0.03, 0.12, 0.94, 0.8]),
+            lambda p: _image_page(p, "Deviation map (four views)", views_png, [0.05, 0.2, 0.9, 0.72]),
+            lambda p: _regions_page(p, ctx, hist_png),
+        ]
         from scanqc.app.report.gdt import table_pages
 
         pages += table_pages(ctx)
-        pages += [lambda p, sec=sec: _image_page(p, f"Section {sec['name']}", sec["png_bytes"], [0.05, 0.25, 0.9, 0.65])
-                  for sec in ctx.get("sections", [])]
+        pages += [
+            lambda p, sec=sec: _image_page(p, f"Section {sec['name']}", sec["png_bytes"], [0.05, 0.25, 0.9, 0.65])
+            for sec in ctx.get("sections", [])
+        ]
         if ctx.get("bending"):
-            pages += [lambda p: _image_page(p, _wrap(ctx["bending"]["name"], 90), ctx["bending"]["png_bytes"], [0.05, 0.2, 0.9, 0.68])]
+            pages += [
+                lambda p: _image_page(
+                    p, _wrap(ctx["bending"]["name"], 90), ctx["bending"]["png_bytes"], [0.05, 0.2, 0.9, 0.68]
+                )
+            ]
     for draw in pages:
         draw(doc.page())
     doc.write(path, title=f"ScanQC inspection report: {ctx['part']}", creator=f"ScanQC {ctx['version']}")
@@ -48,7 +56,9 @@ def _cover(page, ctx: dict) -> None:
     y = 0.95
     page.text(0.07, y, f"Inspection report: {ctx['part']}", 17, bold=True)
     y -= 0.035
-    rows = [(k.replace("_file", "").capitalize(), ctx[k]) for k in ("scan_file", "cad_file", "date", "units")] + ctx["meta"]
+    rows = [(k.replace("_file", "").capitalize(), ctx[k]) for k in ("scan_file", "cad_file", "date", "units")] + ctx[
+        "meta"
+    ]
     for k, v in rows:
         page.text(0.07, y, f"{k}: {v}", 8.5)
         y -= 0.019
@@ -61,8 +71,17 @@ def _cover(page, ctx: dict) -> None:
     page.text(0.07, y, reason, 8.5, va="top")
     y -= 0.05 + 0.0121 * reason.count("\n")
     if not ctx["inspected"]:
-        page.text(0.07, y, _wrap("The scan could not be fitted to the CAD with confidence, so there are no deviations, "
-                                 "statistics or regions to report, and nothing to sign.", 105), 9, va="top")
+        page.text(
+            0.07,
+            y,
+            _wrap(
+                "The scan could not be fitted to the CAD with confidence, so there are no deviations, "
+                "statistics or regions to report, and nothing to sign.",
+                105,
+            ),
+            9,
+            va="top",
+        )
         return
     for w in ctx["warnings"]:
         text = _wrap("! " + w, 105)
@@ -93,8 +112,12 @@ def _stats_table(page, stats, top: float) -> None:
     """The statistics as two pairs of rows (names shaded, values below)."""
     half = (len(stats) + 1) // 2
     pad = [""] * (2 * half - len(stats))
-    cells = [[k for k, _ in stats[:half]], [v for _, v in stats[:half]], [k for k, _ in stats[half:]] + pad,
-             [v for _, v in stats[half:]] + pad]
+    cells = [
+        [k for k, _ in stats[:half]],
+        [v for _, v in stats[:half]],
+        [k for k, _ in stats[half:]] + pad,
+        [v for _, v in stats[half:]] + pad,
+    ]
     grey = (0.933, 0.933, 0.933)
     table(page, 0.07, top, 0.86, cells, 8, {(r, c): grey for r in (0, 2) for c in range(half)})
 
@@ -109,10 +132,29 @@ def _regions_page(page, ctx: dict, hist_png: bytes) -> None:
     page.text(0.07, 0.63, "Worst regions (clustered out-of-tolerance points)", 12, bold=True)
     if ctx["regions"]:
         u = ctx["unit"]
-        head = ["#", "kind", f"centre x ({u})", f"centre y ({u})", f"centre z ({u})", f"size ({u})", "points", f"max dev ({u})",
-                f"mean dev ({u})"]
-        rows = [[f"R{i + 1}", r["kind"], *(f"{v:.5g}" for v in r["center"]), r["size"], str(r["n_points"]),
-                 f"{r['max_deviation']:+.4g}", f"{r['mean_deviation']:+.4g}"] for i, r in enumerate(ctx["regions"])]
+        head = [
+            "#",
+            "kind",
+            f"centre x ({u})",
+            f"centre y ({u})",
+            f"centre z ({u})",
+            f"size ({u})",
+            "points",
+            f"max dev ({u})",
+            f"mean dev ({u})",
+        ]
+        rows = [
+            [
+                f"R{i + 1}",
+                r["kind"],
+                *(f"{v:.5g}" for v in r["center"]),
+                r["size"],
+                str(r["n_points"]),
+                f"{r['max_deviation']:+.4g}",
+                f"{r['mean_deviation']:+.4g}",
+            ]
+            for i, r in enumerate(ctx["regions"])
+        ]
         table(page, 0.07, 0.61, 0.86, [head] + rows, 7.5)
     else:
         page.text(0.07, 0.582, "No out-of-tolerance region.", 9)
@@ -123,8 +165,12 @@ def _regions_page(page, ctx: dict, hist_png: bytes) -> None:
             y -= 0.018
             pt = ", ".join(f"{v:.5g}" for v in c["point"])
             page.text(0.07, y, f"{i + 1}. ({pt})  {c['deviation']:+.4g}  {c.get('note', '')}", 8)
-    page.text(0.07, 0.08, "Inspector: ______________________________      Date: ________________      Signature: "
-              "______________________", 9)
+    page.text(
+        0.07,
+        0.08,
+        "Inspector: ______________________________      Date: ________________      Signature: ______________________",
+        9,
+    )
 
 
 def _wrap(text: str, width: int) -> str:

@@ -13,12 +13,16 @@ from __future__ import annotations
 
 import io
 import zlib
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 A4_PT = (595.28, 841.89)  # 8.27 x 11.69 in
-FONTS = {("sans", False): ("F1", "Helvetica", "phvr8a.afm"), ("sans", True): ("F2", "Helvetica-Bold", "phvb8a.afm"),
-         ("mono", False): ("F3", "Courier", "pcrr8a.afm"), ("mono", True): ("F3", "Courier", "pcrr8a.afm")}
+FONTS = {
+    ("sans", False): ("F1", "Helvetica", "phvr8a.afm"),
+    ("sans", True): ("F2", "Helvetica-Bold", "phvb8a.afm"),
+    ("mono", False): ("F3", "Courier", "pcrr8a.afm"),
+    ("mono", True): ("F3", "Courier", "pcrr8a.afm"),
+}
 ASCENT, LINE = 0.72, 1.2  # Helvetica's cap-height-ish ascent and matplotlib's line spacing, in ems
 
 
@@ -33,7 +37,7 @@ def mpl_data() -> Path:
     return Path(find_spec("matplotlib").submodule_search_locations[0]) / "mpl-data"
 
 
-@lru_cache(maxsize=None)
+@cache
 def widths(afm: str) -> dict[int, int]:
     """Character code (printable ASCII) -> advance width in 1/1000 em, from the font's AFM file."""
     by_name, by_code = {}, {}
@@ -45,7 +49,9 @@ def widths(afm: str) -> dict[int, int]:
             by_name[name] = wx
             if 32 <= code <= 126:
                 by_code[code] = wx
-    by_code[39] = by_name.get("quotesingle", by_code.get(39, 278))  # WinAnsi's ' and ` (AFM codes are StandardEncoding's)
+    by_code[39] = by_name.get(
+        "quotesingle", by_code.get(39, 278)
+    )  # WinAnsi's ' and ` (AFM codes are StandardEncoding's)
     by_code[96] = by_name.get("grave", by_code.get(96, 333))
     return by_code
 
@@ -69,28 +75,43 @@ def _rgb(color) -> str:
 class Page:
     """One page's content (see the module docstring for coordinates)."""
 
-    def __init__(self, doc: "Document") -> None:
+    def __init__(self, doc: Document) -> None:
         self.doc, self.ops, self.images = doc, [], []
         self.W, self.H = A4_PT
 
-    def text(self, x: float, y: float, s: str, size: float, *, bold=False, mono=False, color=(0, 0, 0), va="baseline",
-             ha="left") -> None:
+    def text(
+        self,
+        x: float,
+        y: float,
+        s: str,
+        size: float,
+        *,
+        bold=False,
+        mono=False,
+        color=(0, 0, 0),
+        va="baseline",
+        ha="left",
+    ) -> None:
         """``s`` (lines split at newlines) at (x, y): ``va`` "baseline" (of the first line) or "top";
         ``ha`` "left" or "center"."""
         font = FONTS[("mono" if mono else "sans", bold)][0]
         base = y * self.H - (ASCENT * size if va == "top" else 0.0)
         for i, line in enumerate(s.split("\n")):
             dx = text_width(line, size, bold=bold, mono=mono) / 2 if ha == "center" else 0.0
-            self.ops.append(b"BT /%s %.3f Tf %s rg %.2f %.2f Td (%s) Tj ET" % (
-                font.encode(), size, _rgb(color).encode(), x * self.W - dx, base - i * LINE * size, _escaped(line)))
+            self.ops.append(
+                b"BT /%s %.3f Tf %s rg %.2f %.2f Td (%s) Tj ET"
+                % (font.encode(), size, _rgb(color).encode(), x * self.W - dx, base - i * LINE * size, _escaped(line))
+            )
 
     def label(self, x: float, y: float, s: str, size: float, *, color, fill, pad: float) -> None:
         """Bold text in a filled box ``pad`` points wider on every side, its baseline at y."""
         s = f" {s} "
         w = text_width(s, size, bold=True)
         X, Y = x * self.W, y * self.H
-        self.ops.append(b"%s rg %.2f %.2f %.2f %.2f re f" % (_rgb(fill).encode(), X - pad, Y - 0.21 * size - pad,
-                                                            w + 2 * pad, 0.93 * size + 2 * pad))
+        self.ops.append(
+            b"%s rg %.2f %.2f %.2f %.2f re f"
+            % (_rgb(fill).encode(), X - pad, Y - 0.21 * size - pad, w + 2 * pad, 0.93 * size + 2 * pad)
+        )
         self.text(x, y, s, size, bold=True, color=color)
 
     def rect(self, x0, y0, x1, y1, *, fill=None, edge=None, lw: float = 0.5) -> None:
@@ -117,8 +138,10 @@ class Page:
         L, B, RW, RH = rect[0] * self.W, rect[1] * self.H, rect[2] * self.W, rect[3] * self.H
         k = min(RW / w, RH / h)
         self.images.append(name)
-        self.ops.append(b"q %.3f 0 0 %.3f %.2f %.2f cm /%s Do Q" % (w * k, h * k, L + (RW - w * k) / 2,
-                                                                 B + (RH - h * k) / 2, name.encode()))
+        self.ops.append(
+            b"q %.3f 0 0 %.3f %.2f %.2f cm /%s Do Q"
+            % (w * k, h * k, L + (RW - w * k) / 2, B + (RH - h * k) / 2, name.encode())
+        )
 
 
 def png_rgb_stream(png: bytes):
@@ -129,8 +152,8 @@ def png_rgb_stream(png: bytes):
         return None
     pos, idat, head = 8, [], None
     while pos + 8 <= len(png):
-        n, kind = struct.unpack(">I4s", png[pos:pos + 8])
-        body = png[pos + 8:pos + 8 + n]
+        n, kind = struct.unpack(">I4s", png[pos : pos + 8])
+        body = png[pos + 8 : pos + 8 + n]
         if kind == b"IHDR":
             head = struct.unpack(">IIBBBBB", body)
         elif kind == b"IDAT":
@@ -168,12 +191,19 @@ class Document:
             objs.append(body)
             return len(objs)
 
-        fonts = {fid: add(b"<< /Type /Font /Subtype /Type1 /BaseFont /%s /Encoding /WinAnsiEncoding >>" % base.encode())
-                 for fid, base, _ in FONTS.values()}
+        fonts = {
+            fid: add(b"<< /Type /Font /Subtype /Type1 /BaseFont /%s /Encoding /WinAnsiEncoding >>" % base.encode())
+            for fid, base, _ in FONTS.values()
+        }
         parms = b"/DecodeParms << /Predictor 15 /Colors 3 /BitsPerComponent 8 /Columns %d >> "
-        images = {name: add(b"<< /Type /XObject /Subtype /Image /Width %d /Height %d /ColorSpace /DeviceRGB "
-                            b"/BitsPerComponent 8 /Filter /FlateDecode %s/Length %d >>\nstream\n%s\nendstream"
-                            % (w, h, parms % w if rows else b"", len(data), data)) for name, data, w, h, rows in self._images}
+        images = {
+            name: add(
+                b"<< /Type /XObject /Subtype /Image /Width %d /Height %d /ColorSpace /DeviceRGB "
+                b"/BitsPerComponent 8 /Filter /FlateDecode %s/Length %d >>\nstream\n%s\nendstream"
+                % (w, h, parms % w if rows else b"", len(data), data)
+            )
+            for name, data, w, h, rows in self._images
+        }
         font_res = b" ".join(b"/%s %d 0 R" % (f.encode(), n) for f, n in fonts.items())
         pages_id = add(b"")  # the page tree: its body once its pages are known
         kids = []
@@ -181,9 +211,16 @@ class Document:
             content = zlib.compress(b"\n".join(p.ops), 6)
             c = add(b"<< /Length %d /Filter /FlateDecode >>\nstream\n%s\nendstream" % (len(content), content))
             xo = b" ".join(b"/%s %d 0 R" % (n.encode(), images[n]) for n in p.images)
-            kids.append(add(b"<< /Type /Page /Parent %d 0 R /MediaBox [0 0 %.2f %.2f] /Contents %d 0 R "
-                            b"/Resources << /Font << %s >> /XObject << %s >> >> >>" % (pages_id, *A4_PT, c, font_res, xo)))
-        objs[pages_id - 1] = b"<< /Type /Pages /Kids [%s] /Count %d >>" % (b" ".join(b"%d 0 R" % k for k in kids), len(kids))
+            kids.append(
+                add(
+                    b"<< /Type /Page /Parent %d 0 R /MediaBox [0 0 %.2f %.2f] /Contents %d 0 R "
+                    b"/Resources << /Font << %s >> /XObject << %s >> >> >>" % (pages_id, *A4_PT, c, font_res, xo)
+                )
+            )
+        objs[pages_id - 1] = b"<< /Type /Pages /Kids [%s] /Count %d >>" % (
+            b" ".join(b"%d 0 R" % k for k in kids),
+            len(kids),
+        )
         catalog = add(b"<< /Type /Catalog /Pages %d 0 R >>" % pages_id)
         info = add(b"<< /Title (%s) /Creator (%s) /Producer (ScanQC) >>" % (_escaped(title), _escaped(creator)))
         out = io.BytesIO()
@@ -195,5 +232,8 @@ class Document:
         xref = out.tell()
         out.write(b"xref\n0 %d\n0000000000 65535 f \n" % (len(objs) + 1))
         out.write(b"".join(b"%010d 00000 n \n" % o for o in offsets))
-        out.write(b"trailer\n<< /Size %d /Root %d 0 R /Info %d 0 R >>\nstartxref\n%d\n%%%%EOF\n" % (len(objs) + 1, catalog, info, xref))
+        out.write(
+            b"trailer\n<< /Size %d /Root %d 0 R /Info %d 0 R >>\nstartxref\n%d\n%%%%EOF\n"
+            % (len(objs) + 1, catalog, info, xref)
+        )
         Path(path).write_bytes(out.getvalue())

@@ -33,13 +33,19 @@ def section_figure(cut, tol, *, unit: str = "", rng: float | None = None, max_wh
         sel = np.linspace(0, len(cut.deviations) - 1, min(max_whiskers, len(cut.deviations))).astype(int)
         tips = cut.closest_uv[sel] + k * (cut.points_uv[sel] - cut.closest_uv[sel])
         colors = deviation_colors(cut.deviations, tol, rng)
-        ax.add_collection(LineCollection(np.stack([cut.closest_uv[sel], tips], axis=1), colors=colors[sel], linewidths=1.2))
+        ax.add_collection(
+            LineCollection(np.stack([cut.closest_uv[sel], tips], axis=1), colors=colors[sel], linewidths=1.2)
+        )
         ax.scatter(cut.points_uv[:, 0], cut.points_uv[:, 1], c=colors, s=3, label="scan")
         d = cut.deviations
-        title = (f"section {cut.plane.name}: {len(d)} points, deviation {d.min():+.4g} .. {d.max():+.4g} {unit}, "
-                 f"whiskers x{k:.3g}")
+        title = (
+            f"section {cut.plane.name}: {len(d)} points, deviation {d.min():+.4g} .. {d.max():+.4g} {unit}, "
+            f"whiskers x{k:.3g}"
+        )
     else:
-        title = f"section {cut.plane.name}: " + ("the plane misses the part" if not len(cut.nominal_uv) else "no scan points")
+        title = f"section {cut.plane.name}: " + (
+            "the plane misses the part" if not len(cut.nominal_uv) else "no scan points"
+        )
     ax.set_title(title, fontsize=9)
     ax.set_xlabel(f"u ({unit})" if unit else "u")
     ax.set_ylabel(f"v ({unit})" if unit else "v")
@@ -58,8 +64,10 @@ def write_section_csv(path: Path, cut, points_cad) -> None:
     P = points_cad[cut.index]
     data = np.column_stack([cut.points_uv, P, cut.deviations, cut.closest_uv])
     with open(path, "w", encoding="ascii", newline="\n") as fh:
-        fh.write(f"# section {cut.plane.name}: point {cut.plane.point.tolist()} normal {cut.plane.normal.tolist()} "
-                 f"u_axis {cut.u_axis.tolist()} v_axis {cut.v_axis.tolist()}\n")
+        fh.write(
+            f"# section {cut.plane.name}: point {cut.plane.point.tolist()} normal {cut.plane.normal.tolist()} "
+            f"u_axis {cut.u_axis.tolist()} v_axis {cut.v_axis.tolist()}\n"
+        )
         fh.write("u,v,x,y,z,deviation,closest_u,closest_v\n")
         for row in data:
             fh.write(",".join(f"{v:.9g}" for v in row) + "\n")

@@ -9,7 +9,9 @@ ROW = 12.0 / 841.89  # a table row: 12 points, in page heights
 PAGE_W = 595.28  # points
 
 
-def table(page, x: float, top: float, width: float, rows: list[list[str]], size: float, fills: dict | None = None) -> float:
+def table(
+    page, x: float, top: float, width: float, rows: list[list[str]], size: float, fills: dict | None = None
+) -> float:
     """Rows of cells from ``top`` down (each ``ROW`` high), the text centred; columns as wide as
     their longest text needs, spread over ``width`` (page fractions); ``fills``: (row, column) ->
     colour. Returns the table's bottom."""

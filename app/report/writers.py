@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
+from scanqc.app.report.maps import histogram_png, views_png
 from scanqc.registration.result import jsonable
 
-from scanqc.app.report.maps import histogram_png, views_png
 
 def _static_dir() -> Path:
     """static/ in a source checkout, or where a wheel install put it (share/scanqc/static)."""
@@ -29,10 +29,16 @@ def summary(result, *, scan_path: str, cad_path: str, files: dict | None = None,
     from scanqc.registration import __version__
 
     out = result.to_dict()
-    out.update({
-        "scan": str(scan_path), "cad": str(cad_path), "version": __version__, "files": files or {},
-        "config": jsonable(result.config.to_dict()), "report": dict(fields or {}),
-    })
+    out.update(
+        {
+            "scan": str(scan_path),
+            "cad": str(cad_path),
+            "version": __version__,
+            "files": files or {},
+            "config": jsonable(result.config.to_dict()),
+            "report": dict(fields or {}),
+        }
+    )
     return jsonable(out)
 
 
@@ -69,25 +75,38 @@ def _write_pieces(fh, pieces) -> None:
         fh.write(piece)
 
 
-def write_ply(path: Path, points: np.ndarray, dev: np.ndarray, uncertain: np.ndarray, tol, rng=None,
-              deformation: np.ndarray | None = None) -> None:
+def write_ply(
+    path: Path,
+    points: np.ndarray,
+    dev: np.ndarray,
+    uncertain: np.ndarray,
+    tol,
+    rng=None,
+    deformation: np.ndarray | None = None,
+) -> None:
     """Binary PLY: x y z, uchar red green blue (the report's colour map), float deviation, uchar
     sign_uncertain, and with ``--flexible`` float deformation (the bending taken out); the records
     packed ``BLOCK`` at a time into one reused buffer. x y z are float where float keeps them within
     a thousandth of the tolerance (:func:`coordinate_type`), double otherwise (large survey frames,
     very tight tolerances); the deviations are float: their relative rounding (6e-8) is far below
     any tolerance. Half the bytes of all-double records (20 a point, not 36) on a part in mm."""
+    from scanqc.app.report.figures import color_table
     from scanqc.registration.io._records import pack_records, record_dtype
     from scanqc.registration.io.direct import open_output
 
-    from scanqc.app.report.figures import color_table
-
-    dtype = record_dtype(coordinate_type(points, tol) == "<f8", "deviation", "sign_uncertain",
-                         [("deformation", "<f4")] if deformation is not None else [])
+    dtype = record_dtype(
+        coordinate_type(points, tol) == "<f8",
+        "deviation",
+        "sign_uncertain",
+        [("deformation", "<f4")] if deformation is not None else [],
+    )
     kind = {"f4": "float", "f8": "double", "u1": "uchar"}
-    header = ("ply\nformat binary_little_endian 1.0\ncomment ScanQC deviation map (CAD frame)\n"
-              f"element vertex {len(points)}\n" + "".join(f"property {kind[dtype[n].str[1:]]} {n}\n" for n in dtype.names)
-              + "end_header\n")
+    header = (
+        "ply\nformat binary_little_endian 1.0\ncomment ScanQC deviation map (CAD frame)\n"
+        f"element vertex {len(points)}\n"
+        + "".join(f"property {kind[dtype[n].str[1:]]} {n}\n" for n in dtype.names)
+        + "end_header\n"
+    )
     lo, hi, lut, grey = color_table(tol, rng)  # the table deviation_colors_u8 indexes: the same colours
     block = np.empty(min(len(points), BLOCK), dtype=dtype)
     with open_output(path, dtype.itemsize * len(points)) as fh:
@@ -121,43 +140,95 @@ VERDICT_WORDS = {"pass": "PASS", "fail": "FAIL", None: "NOT INSPECTED"}  # words
 
 def _context(result, summ: dict, large_png: bytes, views_png: bytes, hist_png: bytes, callouts) -> dict:
     s = result.stats
-    stats_rows = [] if s is None else [
-        ("n", f"{s.n}"), ("mean", f"{s.mean:+.4g}"), ("std", f"{s.std:.4g}"), ("RMS", f"{s.rms:.4g}"),
-        ("min", f"{s.min:+.4g}"), ("max", f"{s.max:+.4g}"), ("p05", f"{s.p05:+.4g}"), ("p50", f"{s.p50:+.4g}"),
-        ("p95", f"{s.p95:+.4g}"), ("within %", f"{s.within_tolerance_pct:.2f}"), ("above %", f"{s.above_pct:.2f}"),
-        ("below %", f"{s.below_pct:.2f}"), ("sign uncertain %", f"{s.sign_uncertain_pct:.2f}"),
-    ]
+    stats_rows = (
+        []
+        if s is None
+        else [
+            ("n", f"{s.n}"),
+            ("mean", f"{s.mean:+.4g}"),
+            ("std", f"{s.std:.4g}"),
+            ("RMS", f"{s.rms:.4g}"),
+            ("min", f"{s.min:+.4g}"),
+            ("max", f"{s.max:+.4g}"),
+            ("p05", f"{s.p05:+.4g}"),
+            ("p50", f"{s.p50:+.4g}"),
+            ("p95", f"{s.p95:+.4g}"),
+            ("within %", f"{s.within_tolerance_pct:.2f}"),
+            ("above %", f"{s.above_pct:.2f}"),
+            ("below %", f"{s.below_pct:.2f}"),
+            ("sign uncertain %", f"{s.sign_uncertain_pct:.2f}"),
+        ]
+    )
     a, f = result.alignment, result.fit
     rows = []
     sym = result.symmetry or {}
     if a is not None:
-        state = "two poses alike, decided by the fit to the CAD surface" if not a.ok and sym.get("alignment_undecided") else a.status
-        rows += [("global alignment", f"{state} (fitness {a.fitness:.3f}, overlap {a.overlap:.3f}, voxel {a.voxel_size:.4g})")]
+        state = (
+            "two poses alike, decided by the fit to the CAD surface"
+            if not a.ok and sym.get("alignment_undecided")
+            else a.status
+        )
+        rows += [
+            (
+                "global alignment",
+                f"{state} (fitness {a.fitness:.3f}, overlap {a.overlap:.3f}, voxel {a.voxel_size:.4g})",
+            )
+        ]
     elif sym.get("as_given"):
-        rows += [("global alignment", "skipped: the scan already lay on the CAD as given (fit, doubt rule and twin search ran)")]
+        rows += [
+            (
+                "global alignment",
+                "skipped: the scan already lay on the CAD as given (fit, doubt rule and twin search ran)",
+            )
+        ]
     else:
         rows += [("global alignment", "skipped (initial transform given)")]
     if f is not None:
-        rows += [("surface fit", f"{f.iterations} iterations, {f.reason}; Tukey scale {f.kernel_scale:.4g}"),
-                 ("fit RMS", f"{f.rms:.5g}"), ("fit inliers", f"{100 * f.inlier_fraction:.1f}% of {f.n_points} points")]
+        rows += [
+            ("surface fit", f"{f.iterations} iterations, {f.reason}; Tukey scale {f.kernel_scale:.4g}"),
+            ("fit RMS", f"{f.rms:.5g}"),
+            ("fit inliers", f"{100 * f.inlier_fraction:.1f}% of {f.n_points} points"),
+        ]
     units = result.units
     unit_txt = result.units.get("cad_units") or "as in the CAD file (not stated)"
     if units.get("scale_applied", 1.0) != 1.0:
         unit_txt += f"; scan scaled x{units['scale_applied']:g} from {result.config.scan_units}"
     warnings = list(result.mesh_check.messages)
     fields = summ.get("report") or {}
-    meta = [(label, fields[k]) for k, label in (("part", "Part / serial"), ("operator", "Operator"), ("instrument", "Instrument"),
-                                                 ("drawing_revision", "Drawing revision"), ("cad_repair", "CAD mesh repaired (--repair-cad)"))
-            if fields.get(k)]
+    meta = [
+        (label, fields[k])
+        for k, label in (
+            ("part", "Part / serial"),
+            ("operator", "Operator"),
+            ("instrument", "Instrument"),
+            ("drawing_revision", "Drawing revision"),
+            ("cad_repair", "CAD mesh repaired (--repair-cad)"),
+        )
+        if fields.get(k)
+    ]
     return {
-        "part": fields.get("part") or Path(summ["cad"]).stem, "scan_file": summ["scan"], "cad_file": summ["cad"], "meta": meta,
-        "date": _dt.datetime.now().strftime("%Y-%m-%d %H:%M"), "units": unit_txt, "version": summ["version"],
-        "unit": _unit(result), "inspected": result.ok,
-        "verdict_text": VERDICT_WORDS[result.verdict], "verdict_class": result.verdict or "failed", "reason": result.reason,
-        "warnings": warnings, "align": {"method": "FPFH + RANSAC, multi-scale ICP, robust point-to-plane fit to the CAD triangles", "rows": rows},
-        "T": np.asarray(result.T_cad_scan).tolist(), "stats": stats_rows,
+        "part": fields.get("part") or Path(summ["cad"]).stem,
+        "scan_file": summ["scan"],
+        "cad_file": summ["cad"],
+        "meta": meta,
+        "date": _dt.datetime.now().strftime("%Y-%m-%d %H:%M"),
+        "units": unit_txt,
+        "version": summ["version"],
+        "unit": _unit(result),
+        "inspected": result.ok,
+        "verdict_text": VERDICT_WORDS[result.verdict],
+        "verdict_class": result.verdict or "failed",
+        "reason": result.reason,
+        "warnings": warnings,
+        "align": {
+            "method": "FPFH + RANSAC, multi-scale ICP, robust point-to-plane fit to the CAD triangles",
+            "rows": rows,
+        },
+        "T": np.asarray(result.T_cad_scan).tolist(),
+        "stats": stats_rows,
         "regions": [dict(r.to_dict(), size=f"{max(r.size):.4g}") for r in result.regions],
-        "large_png": base64.b64encode(large_png).decode("ascii"), "views_png": base64.b64encode(views_png).decode("ascii"),
+        "large_png": base64.b64encode(large_png).decode("ascii"),
+        "views_png": base64.b64encode(views_png).decode("ascii"),
         "hist_png": base64.b64encode(hist_png).decode("ascii"),
         "callouts": callouts or [],
     }
@@ -168,8 +239,9 @@ def _sections(result, at: dict, unit: str, color_range) -> list[dict]:
     from scanqc.app.report.sections import section_pngs, write_section_csv
 
     out = []
-    for i, (cut, png) in enumerate(zip(result.sections, section_pngs(result.sections, result.tolerance, unit=unit,
-                                                                      rng=color_range))):
+    for i, (cut, png) in enumerate(
+        zip(result.sections, section_pngs(result.sections, result.tolerance, unit=unit, rng=color_range))
+    ):
         write_section_csv(at[f"section_{i + 1}"], cut, result.points_cad)
         out.append({"name": cut.plane.name, "png": base64.b64encode(png).decode("ascii"), "png_bytes": png})
     return out
@@ -182,8 +254,10 @@ def _bending(result, unit: str) -> dict | None:
         return None
     rng = max(float(np.max(np.abs(f.deformation))), 1e-12)
     png = views_png(result.points_cad, f.deformation, result.tolerance, rng=rng, unit=unit)
-    name = (f"Bending taken out (--flexible): up to {f.max_abs:.4g} {unit}, RMS {f.rms:.4g}, stiffness length "
-            f"{f.stiffness_length:.4g}; the deviation maps are after it")
+    name = (
+        f"Bending taken out (--flexible): up to {f.max_abs:.4g} {unit}, RMS {f.rms:.4g}, stiffness length "
+        f"{f.stiffness_length:.4g}; the deviation maps are after it"
+    )
     return {"name": name, "png": base64.b64encode(png).decode("ascii"), "png_bytes": png}
 
 
@@ -194,10 +268,21 @@ def write_html(path: Path, ctx: dict) -> None:
     path.write_text(env.get_template("report.html.j2").render(**ctx), encoding="utf-8")
 
 
-def write_all(result, out_dir, *, scan_path: str, cad_path: str, cad_mesh=None, callouts=None, color_range=None,
-              fields: dict | None = None, csv: bool = True) -> dict:
+def write_all(
+    result,
+    out_dir,
+    *,
+    scan_path: str,
+    cad_path: str,
+    cad_mesh=None,
+    callouts=None,
+    color_range=None,
+    fields: dict | None = None,
+    csv: bool = True,
+) -> dict:
     """Write every output (deviations.csv only with ``csv``; all or nothing: see :func:`scanqc.app.outputs.staged`);
-    returns the summary dict (with ``files``, their final paths). A failed inspection gets summary.json and a "not inspected"
+    returns the summary dict (with ``files``, their final paths). A failed inspection gets summary.json and a "not
+    inspected"
     report only: no deviations, map, statistics or sign-off (its numbers mean nothing)."""
     from scanqc.app.outputs import staged
 
@@ -209,8 +294,17 @@ def write_all(result, out_dir, *, scan_path: str, cad_path: str, cad_mesh=None, 
             names = (("features_csv", "features.csv"),) + names
         names = tuple((f"section_{i + 1}", f"section_{i + 1}.csv") for i in range(len(result.sections))) + names
     with staged(out) as tmp:
-        return _write_all(result, {k: str(out / v) for k, v in names}, {k: tmp / v for k, v in names}, scan_path=scan_path,
-                          cad_path=cad_path, cad_mesh=cad_mesh, callouts=callouts, color_range=color_range, fields=fields)
+        return _write_all(
+            result,
+            {k: str(out / v) for k, v in names},
+            {k: tmp / v for k, v in names},
+            scan_path=scan_path,
+            cad_path=cad_path,
+            cad_mesh=cad_mesh,
+            callouts=callouts,
+            color_range=color_range,
+            fields=fields,
+        )
 
 
 def _write_all(result, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, callouts, color_range, fields) -> dict:
@@ -239,8 +333,15 @@ def _write_all(result, files: dict, at: dict, *, scan_path, cad_path, cad_mesh, 
 def _write_ply(result, at: dict, color_range) -> None:
     """deviation.ply, written (numpy and I/O: the GIL mostly released) while the figures draw, beside
     deviations.csv (compiled)."""
-    write_ply(at["ply"], result.points_cad, result.deviations, result.sign_uncertain, result.tolerance, color_range,
-              deformation=None if result.flexible is None else result.flexible.deformation)
+    write_ply(
+        at["ply"],
+        result.points_cad,
+        result.deviations,
+        result.sign_uncertain,
+        result.tolerance,
+        color_range,
+        deformation=None if result.flexible is None else result.flexible.deformation,
+    )
 
 
 def _write_reports(result, summ: dict, at: dict, *, cad_mesh, callouts, color_range) -> dict:
@@ -251,12 +352,33 @@ def _write_reports(result, summ: dict, at: dict, *, cad_mesh, callouts, color_ra
     unit = _unit(result)
     from scanqc.app.report.gdt import view_labels
 
-    labels = [(f"R{i + 1}", r.center) for i, r in enumerate(result.regions)] + \
-             [(f"#{i + 1}", c["point"]) for i, c in enumerate(callouts or [])] + view_labels(result)
-    views = views_png(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
-                      spacing=result.scan_spacing, labels=labels, unit=unit)
-    large = views_png(result.points_cad, result.deviations, result.tolerance, cad_points=cad_pts, rng=color_range,
-                      spacing=result.scan_spacing, labels=labels, unit=unit, only="isometric", max_points=400_000)
+    labels = (
+        [(f"R{i + 1}", r.center) for i, r in enumerate(result.regions)]
+        + [(f"#{i + 1}", c["point"]) for i, c in enumerate(callouts or [])]
+        + view_labels(result)
+    )
+    views = views_png(
+        result.points_cad,
+        result.deviations,
+        result.tolerance,
+        cad_points=cad_pts,
+        rng=color_range,
+        spacing=result.scan_spacing,
+        labels=labels,
+        unit=unit,
+    )
+    large = views_png(
+        result.points_cad,
+        result.deviations,
+        result.tolerance,
+        cad_points=cad_pts,
+        rng=color_range,
+        spacing=result.scan_spacing,
+        labels=labels,
+        unit=unit,
+        only="isometric",
+        max_points=400_000,
+    )
     hist = histogram_png(result.deviations, result.tolerance, rng=color_range, unit=unit, stats=result.stats)
     ctx = _context(result, summ, large, views, hist, callouts)
     from scanqc.app.report.gdt import tables, write_features_csv

@@ -13,7 +13,9 @@ from scanqc.app.requests import InspectRequest, StitchRequest
 from scanqc.app.ui.state import Item, WorkspaceState, spacing_hint
 
 
-def inspect_items(state: WorkspaceState, scan: Item, cad: Item, req: InspectRequest, *, on_progress=None, on_preview=None):
+def inspect_items(
+    state: WorkspaceState, scan: Item, cad: Item, req: InspectRequest, *, on_progress=None, on_preview=None
+):
     """Inspect ``scan`` against ``cad``; a trusted fit moves the scan onto the CAD (undoable)."""
     from scanqc.registration import ParameterError, PointCloud
     from scanqc.registration.inspection.pipeline import inspect
@@ -21,8 +23,15 @@ def inspect_items(state: WorkspaceState, scan: Item, cad: Item, req: InspectRequ
     if scan.cloud is None or cad.mesh is None:
         raise ParameterError("pick a scan (point cloud) and a CAD (mesh) to inspect")
     cloud = PointCloud(scan.cloud.points, None, None, scan.name)
-    r = inspect(cloud, cad.mesh, config=req.to_config(), T_init=req.T_init(), seed=req.seed, on_progress=on_progress,
-                on_preview=on_preview)
+    r = inspect(
+        cloud,
+        cad.mesh,
+        config=req.to_config(),
+        T_init=req.T_init(),
+        seed=req.seed,
+        on_progress=on_progress,
+        on_preview=on_preview,
+    )
     state.set_inspection(r, scan, cad)
     if r.ok:
         state.move(scan, cad.T @ r.T_cad_scan)
@@ -146,5 +155,12 @@ def write_reports(state: WorkspaceState, out: Path, req: InspectRequest) -> dict
     from scanqc.app.tasks import report_inspection
 
     scan, cad = state.inspected()
-    return report_inspection(state.inspection, req, cad.mesh, out=out, scan_name=scan.name, cad_name=cad.name,
-                             callouts=[c.to_report() for c in state.callouts])
+    return report_inspection(
+        state.inspection,
+        req,
+        cad.mesh,
+        out=out,
+        scan_name=scan.name,
+        cad_name=cad.name,
+        callouts=[c.to_report() for c in state.callouts],
+    )

@@ -16,8 +16,18 @@ from scanqc.app.ui.state import DISPLAY_POINTS
 class UiApp:
     """Builds a workspace for every browser tab of one viser server; a closed tab's files go with it."""
 
-    def __init__(self, server, *, demo: bool = False, max_upload_mb: float = 512.0, work_dir: str | None = None,
-                 production_dir: str | None = None, data_roots=(), uploads=None, display_points: int | None = None):
+    def __init__(
+        self,
+        server,
+        *,
+        demo: bool = False,
+        max_upload_mb: float = 512.0,
+        work_dir: str | None = None,
+        production_dir: str | None = None,
+        data_roots=(),
+        uploads=None,
+        display_points: int | None = None,
+    ):
         self.server = server
         self.uploads = uploads  # (scanqc.app.uploads.UploadInbox, the API's port): the page uploads over HTTP
         self.demo = demo
@@ -88,7 +98,7 @@ def _warm_up() -> None:
         o3d()
         warm()
         _warm_inspection()
-    except Exception:  # noqa: BLE001 - a head start only: the first job loads whatever is missing
+    except Exception:
         pass
 
 
@@ -99,19 +109,29 @@ def _warm_inspection():
     tab's first inspection (a 1 M-point scan's early map 2.7-3.0 s -> 1.8-2.4 s after Run, in a script)."""
     import trimesh
 
-    from scanqc.registration import Mesh
+    from scanqc.registration import InspectConfig, Mesh, inspect
     from scanqc.registration.inspection.deviation import Tolerance
-    from scanqc.registration import InspectConfig, inspect
     from scanqc.registration.transforms import apply, make_transform
 
-    block = trimesh.util.concatenate([trimesh.creation.box((40.0, 20.0, 10.0)), trimesh.creation.box(
-        (10.0, 10.0, 10.0), transform=trimesh.transformations.translation_matrix((15.0, 5.0, 10.0)))])
+    block = trimesh.util.concatenate(
+        [
+            trimesh.creation.box((40.0, 20.0, 10.0)),
+            trimesh.creation.box(
+                (10.0, 10.0, 10.0), transform=trimesh.transformations.translation_matrix((15.0, 5.0, 10.0))
+            ),
+        ]
+    )
     points, _ = trimesh.sample.sample_surface(block, 4000, seed=0)
     c, s = np.cos(np.radians(40.0)), np.sin(np.radians(40.0))
-    moved = apply(make_transform(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), (30.0, -20.0, 15.0)),
-                  np.asarray(points, dtype=np.float64))
-    return inspect(moved, Mesh(np.asarray(block.vertices, float), np.asarray(block.faces)),
-                   config=InspectConfig(Tolerance.symmetric(0.1), features=False))
+    moved = apply(
+        make_transform(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), (30.0, -20.0, 15.0)),
+        np.asarray(points, dtype=np.float64),
+    )
+    return inspect(
+        moved,
+        Mesh(np.asarray(block.vertices, float), np.asarray(block.faces)),
+        config=InspectConfig(Tolerance.symmetric(0.1), features=False),
+    )
 
 
 def _default_production_dir() -> Path:

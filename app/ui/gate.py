@@ -39,13 +39,24 @@ def check(request, token: str):
         return None
     url = urlsplit(request.path)
     given = (parse_qs(url.query).get("token") or [""])[0]
-    if given and hmac.compare_digest(given.encode("utf-8", "surrogateescape"), token.encode("utf-8", "surrogateescape")):
-        headers = Headers({"Location": url.path or "/", "Set-Cookie": f"{COOKIE}={want}; HttpOnly; SameSite=Strict; Path=/",
-                           "Content-Length": "0"})
+    if given and hmac.compare_digest(
+        given.encode("utf-8", "surrogateescape"), token.encode("utf-8", "surrogateescape")
+    ):
+        headers = Headers(
+            {
+                "Location": url.path or "/",
+                "Set-Cookie": f"{COOKIE}={want}; HttpOnly; SameSite=Strict; Path=/",
+                "Content-Length": "0",
+            }
+        )
         return Response(http.HTTPStatus.SEE_OTHER, "See Other", headers, b"")
     body = b"ScanQC: this UI needs its token: open /?token=... once (the token given to scanqc serve).\n"
-    return Response(http.HTTPStatus.UNAUTHORIZED, "Unauthorized",
-                    Headers({"Content-Type": "text/plain; charset=utf-8", "Content-Length": str(len(body))}), body)
+    return Response(
+        http.HTTPStatus.UNAUTHORIZED,
+        "Unauthorized",
+        Headers({"Content-Type": "text/plain; charset=utf-8", "Content-Length": str(len(body))}),
+        body,
+    )
 
 
 def install(port: int, token: str | None = None, page=None) -> None:

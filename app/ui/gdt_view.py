@@ -19,15 +19,26 @@ def gdt_markdown(r, unit: str) -> str:
         return ""
     lines = []
     if part.gdt:
-        lines += [f"**GD&T** ({unit}; rule: {part.decision_rule})", "", "| item | tol | datums | measured | U | verdict |",
-                  "|---|---|---|---|---|---|"]
+        lines += [
+            f"**GD&T** ({unit}; rule: {part.decision_rule})",
+            "",
+            "| item | tol | datums | measured | U | verdict |",
+            "|---|---|---|---|---|---|",
+        ]
         lines += [_gdt_row(g) for g in part.gdt]
     if part.dimensions:
         lines += ["", f"**Sizes** ({unit})", "", "| size | nominal | measured | verdict |", "|---|---|---|---|"]
-        lines += [f"| {d['name']} | {_v(d['nominal'])} | {_v(d['measured'])} | {_ICON[d['verdict']]} |" for d in part.dimensions]
+        lines += [
+            f"| {d['name']} | {_v(d['nominal'])} | {_v(d['measured'])} | {_ICON[d['verdict']]} |"
+            for d in part.dimensions
+        ]
     if part.datum_faces:
         by_face = {fc: f for f in part.features for fc in f.faces}
-        named = [f"{a} on {by_face[fs[0]].id} ({by_face[fs[0]].kind})" for a, fs in sorted(part.datum_faces.items()) if fs[0] in by_face]
+        named = [
+            f"{a} on {by_face[fs[0]].id} ({by_face[fs[0]].kind})"
+            for a, fs in sorted(part.datum_faces.items())
+            if fs[0] in by_face
+        ]
         lines += ["", "**Datums** (labelled in the view): " + ", ".join(named)]
     for n in part.notes:
         lines += ["", f"*{n}*"]
@@ -40,18 +51,26 @@ def features_markdown(r, unit: str, *, max_features: int = 200) -> str:
     feats = [f for f in part.features if f.fit is not None] if part is not None and r.ok else []
     if not feats:
         return ""
-    lines = [f"{len(feats)} measured of {len(part.features)} ({unit}; all in features.csv)", "",
-             "| feature | type | size | deviation | form |", "|---|---|---|---|---|"]
-    lines += [f"| {f.id} | {f.kind} | {_v(f.fit.params.get('diameter'))} | {_v(_size_dev(f), '%+.4f')} | {_v(f.form)} |"
-              for f in feats[:max_features]]
+    lines = [
+        f"{len(feats)} measured of {len(part.features)} ({unit}; all in features.csv)",
+        "",
+        "| feature | type | size | deviation | form |",
+        "|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {f.id} | {f.kind} | {_v(f.fit.params.get('diameter'))} | {_v(_size_dev(f), '%+.4f')} | {_v(f.form)} |"
+        for f in feats[:max_features]
+    ]
     return "\n".join(lines)
 
 
 def _gdt_row(g: dict) -> str:
     datums = "\\|".join(g["datums"]) or "-"  # A\|B\|C: a pipe inside a markdown table cell is escaped
     u = 2 * g["uncertainty"] if g["uncertainty"] is not None else None
-    return (f"| {g['name']} | {_v(g.get('tolerance_applied', g['tolerance']))} | {datums} | {_v(g['measured'])} | "
-            f"{_v(u)} | {_ICON[g['verdict']]} |")
+    return (
+        f"| {g['name']} | {_v(g.get('tolerance_applied', g['tolerance']))} | {datums} | {_v(g['measured'])} | "
+        f"{_v(u)} | {_ICON[g['verdict']]} |"
+    )
 
 
 def _size_dev(f):

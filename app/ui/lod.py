@@ -29,8 +29,9 @@ def in_view(P: np.ndarray, eye: np.ndarray, forward: np.ndarray, tan_half: float
     return (t > 0) & (perp2 <= (t * tan_half) ** 2)
 
 
-def detail_indices(P: np.ndarray, shown: int, eye, forward, tan_half: float, cap: int = DETAIL_POINTS,
-                   seed: int = 0) -> np.ndarray | None:
+def detail_indices(
+    P: np.ndarray, shown: int, eye, forward, tan_half: float, cap: int = DETAIL_POINTS, seed: int = 0
+) -> np.ndarray | None:
     """The indices of ``P`` to draw in detail for this view, or None when the subset of ``shown``
     points is enough (it is the whole scan, the scan is seen whole, or nothing of it is in view)."""
     if len(P) <= shown:
@@ -93,7 +94,7 @@ class LevelOfDetail:
                 items = [it for it in self.state.items.values() if it.cloud is not None and it.id in self.views]
             for item in items:
                 self.refine(item, cone)
-        except Exception:  # noqa: BLE001 - a display nicety must never take the tab down
+        except Exception:
             log.exception("level of detail failed")
 
     def refine(self, item, cone=None, *, again: bool = False) -> None:
@@ -111,8 +112,11 @@ class LevelOfDetail:
             D_inv = np.linalg.inv(self.state.display_T(item))  # display frame -> the item's drawn (local) frame
             eye_f = D_inv[:3, :3] @ eye + D_inv[:3, 3] + item.origin  # -> its file frame
             idx = detail_indices(item.points, len(item.display_idx), eye_f, D_inv[:3, :3] @ forward, tan_half)
-        same = idx is None and view.detail is None or (idx is not None and view.detail_idx is not None
-                                                         and np.array_equal(idx, view.detail_idx))
+        same = (
+            idx is None
+            and view.detail is None
+            or (idx is not None and view.detail_idx is not None and np.array_equal(idx, view.detail_idx))
+        )
         if same and not again:
             return
         colors = self.detail_colors(item, idx) if idx is not None else None
@@ -130,6 +134,11 @@ class LevelOfDetail:
         from scanqc.app.ui import scene
 
         r = self.state.inspection
-        if item.heat is not None and r is not None and r.deviations is not None and len(r.deviations) == len(item.points):
+        if (
+            item.heat is not None
+            and r is not None
+            and r.deviations is not None
+            and len(r.deviations) == len(item.points)
+        ):
             return deviation_colors_u8(r.deviations[idx], r.tolerance, float(self.h.range.value))
         return scene.shaded_points(item, item.points[idx] - item.origin)

@@ -95,6 +95,12 @@ class Page:
             return None
         zipped = "gzip" in request.headers.get("Accept-Encoding", "")
         body = self.gzipped if zipped else self.plain
-        headers = Headers({"Content-Type": "text/html; charset=utf-8", "Content-Length": str(len(body)),
-                           "Content-Encoding": "gzip" if zipped else "identity", "Cache-Control": "no-store"})
+        headers = Headers(
+            {
+                "Content-Type": "text/html; charset=utf-8",
+                "Content-Length": str(len(body)),
+                "Content-Encoding": "gzip" if zipped else "identity",
+                "Cache-Control": "no-store",
+            }
+        )
         return Response(200, "OK", headers, body)

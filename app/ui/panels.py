@@ -33,17 +33,33 @@ class InspectPanel:
         h.details_box.on_update(lambda e: g(lambda: setattr(h.details, "visible", bool(h.details_box.value))))
         h.scan_sel.on_update(lambda e: g(lambda: self._units_of(h.scan_sel, h.scan_units)))
         h.cad_sel.on_update(lambda e: g(lambda: self._units_of(h.cad_sel, h.cad_units)))
-        self.region_nodes, self.region_buttons, self.datum_nodes, self.section_nodes, self.selected_nodes = [], [], [], [], []
+        self.region_nodes, self.region_buttons, self.datum_nodes, self.section_nodes, self.selected_nodes = (
+            [],
+            [],
+            [],
+            [],
+            [],
+        )
 
     def inspect_request(self):
         """The panel's values as the inspection request (the CLI's and the API's model)."""
         from scanqc.app.requests import InspectRequest
 
         h = self.h
-        units = {k: (None if v == "auto" else v) for k, v in (("scan_units", h.scan_units.value), ("cad_units", h.cad_units.value))}
+        units = {
+            k: (None if v == "auto" else v)
+            for k, v in (("scan_units", h.scan_units.value), ("cad_units", h.cad_units.value))
+        }
         fields = {k: (t.value.strip() or None) for k, t in h.report_fields.items()}
-        return build(InspectRequest, tolerance=float(h.tol.value), pass_pct=float(h.pass_pct.value),
-                     range=float(h.range.value), flexible=bool(h.flexible.value), **units, **fields)
+        return build(
+            InspectRequest,
+            tolerance=float(h.tol.value),
+            pass_pct=float(h.pass_pct.value),
+            range=float(h.range.value),
+            flexible=bool(h.flexible.value),
+            **units,
+            **fields,
+        )
 
     def _units_of(self, selector, units) -> None:
         """The units shown follow the item chosen (the ones last used with it, else auto)."""
@@ -58,8 +74,10 @@ class InspectPanel:
         t0 = time.perf_counter()
         with self.lock:
             old = st.inspection_items
+
         def preview(T, measure) -> None:  # the points shown, measured and drawn on the CAD before the rest
             from scanqc.registration.transforms import translation
+
             D = translation(-st.world_origin) @ cad.T @ T @ translation(scan.origin)
             dev = measure(scan.display_idx)
             scene.preview_heat(self.views[scan.id], D, dev, req.tolerance_band(), float(self.h.range.value))
@@ -80,8 +98,11 @@ class InspectPanel:
         self.last_inspection_s = time.perf_counter() - t0
         log.info("inspection of %d points: %.2f s", len(scan.points), self.last_inspection_s)
         self.frame_view([scan, cad])
-        self.notify(f"Inspection: {scene.VERDICT_WORDS[r.verdict]}", scene.plain_words(r.reason) if not r.ok else r.reason,
-                    error=not r.ok)
+        self.notify(
+            f"Inspection: {scene.VERDICT_WORDS[r.verdict]}",
+            scene.plain_words(r.reason) if not r.ok else r.reason,
+            error=not r.ok,
+        )
 
     def _rejudge(self) -> None:
         from scanqc.app.requests import RequestError
@@ -114,7 +135,9 @@ class InspectPanel:
             h.colorbar.image = h.legend_bar.image = colorbar_image(r.tolerance, rng, unit=scene.unit_of(r))
             h.legend_text.content = scene.legend_text(r, scan.name, rng)
             h.hist.figure = scene.histogram(r.deviations, r.tolerance, rng, unit=scene.unit_of(r))
-        h.colorbar.visible = h.hist.visible = h.legend.visible = r.ok  # a failed run shows no numbers (nor the last part's)
+        h.colorbar.visible = h.hist.visible = h.legend.visible = (
+            r.ok
+        )  # a failed run shows no numbers (nor the last part's)
         h.verdict.content = scene.verdict_text(r)
         h.details.content = scene.details_text(r)
         h.status.content = scene.status_line(r, scan.name, cad.name)
@@ -138,9 +161,12 @@ class InspectPanel:
 
         for nd in self.datum_nodes:
             nd.remove()
-        self.datum_nodes = [self.client.scene.add_label(f"/datums/{k}", text,
-                                                        position=apply(cad.T, p[None])[0] - self.state.world_origin)
-                            for k, (text, p) in enumerate(gdt_view.datum_anchors(r))]
+        self.datum_nodes = [
+            self.client.scene.add_label(
+                f"/datums/{k}", text, position=apply(cad.T, p[None])[0] - self.state.world_origin
+            )
+            for k, (text, p) in enumerate(gdt_view.datum_anchors(r))
+        ]
 
     def _show_regions(self, r, cad) -> None:
         """The worst regions: a labelled marker in the view and a button that flies there."""
@@ -157,10 +183,15 @@ class InspectPanel:
                 self.region_buttons.append(self.client.gui.add_markdown("No out-of-tolerance region."))
         for k, g in enumerate(r.regions):
             world = apply(cad.T, np.asarray(g.center)[None])[0] - self.state.world_origin
-            self.region_nodes.append(self.client.scene.add_label(f"/regions/{k}", scene.region_label(k, g, unit), position=world))
+            self.region_nodes.append(
+                self.client.scene.add_label(f"/regions/{k}", scene.region_label(k, g, unit), position=world)
+            )
             with self.h.regions_folder:
-                b = self.client.gui.add_button(f"{scene.region_label(k, g, unit)}, size {max(g.size):.3g}, {g.n_points} pts")
-            b.on_click(lambda e, w=world, sz=max(g.size): self._guard(lambda: self.fly_to(w, sz)))
+                b = self.client.gui.add_button(
+                    f"{scene.region_label(k, g, unit)}, size {max(g.size):.3g}, {g.n_points} pts"
+                )
+            size = max(g.size)
+            b.on_click(lambda e, w=world, sz=size: self._guard(lambda: self.fly_to(w, sz)))
             self.region_buttons.append(b)
 
     def fly_to(self, point, size: float) -> None:
@@ -175,31 +206,36 @@ class InspectPanel:
 
     def _add_section(self) -> None:
         """A section of the current inspection: its figure in the panel, its outline in the view."""
-        from scanqc.registration.transforms import apply
-
         from scanqc.app.report.figures import figure_png
         from scanqc.app.report.sections import section_figure
+        from scanqc.registration.transforms import apply
 
         with self.lock:
             c = actions.add_section(self.state, str(self.h.section_text.value))
             r, (_, cad) = self.state.inspection, self.state.inspected()
             unit = scene.unit_of(r)
             png = figure_png(section_figure(c, r.tolerance, unit=unit, rng=float(self.h.range.value)))
-            from PIL import Image
             import io
+
+            from PIL import Image
 
             self.h.section_image.image = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
             self.h.section_image.visible = True
             d = c.to_dict()
-            self.h.section_info.content = (f"**Section {c.plane.name}**: {d['n_points']:,} points" +
-                                           (f", deviation {d['min']:+.4g} .. {d['max']:+.4g} {unit}" if d["n_points"] else f": {d['note']}")
-                                           + f" ({len(r.sections)} in the report)")
+            self.h.section_info.content = (
+                f"**Section {c.plane.name}**: {d['n_points']:,} points"
+                + (f", deviation {d['min']:+.4g} .. {d['max']:+.4g} {unit}" if d["n_points"] else f": {d['note']}")
+                + f" ({len(r.sections)} in the report)"
+            )
             self.notify("Section", f"{c.plane.name}: {d['n_points']:,} scan points in the cut")
             seg = c.plane.point + c.nominal_uv[..., :1] * c.u_axis + c.nominal_uv[..., 1:] * c.v_axis
             if len(seg):
                 world = apply(cad.T, seg.reshape(-1, 3)).reshape(-1, 2, 3) - self.state.world_origin
-                self.section_nodes.append(self.client.scene.add_line_segments(f"/sections/{len(r.sections)}", world.astype(np.float32),
-                                                                            colors=(20, 20, 20), line_width=2.0))
+                self.section_nodes.append(
+                    self.client.scene.add_line_segments(
+                        f"/sections/{len(r.sections)}", world.astype(np.float32), colors=(20, 20, 20), line_width=2.0
+                    )
+                )
 
     def _clear_callout_nodes(self) -> None:
         for nd in self.callout_nodes:
@@ -247,12 +283,18 @@ class InspectPanel:
             lift = sum(1 for q in placed if np.linalg.norm(q - world) < 0.04 * diag)  # stack labels that would overlap
             placed.append(world)
             label_at = world + np.array([0.0, 0.0, 0.025 * diag * lift])
-            self.callout_nodes.append(self.client.scene.add_label(f"/callouts/l{k}", f"#{k + 1} {c.deviation:+.4g} {unit}",
-                                                                  position=label_at))
-            self.callout_nodes.append(self.client.scene.add_icosphere(f"/callouts/d{k}", radius=0.004 * diag, color=(20, 20, 20),
-                                                                      position=world))
+            self.callout_nodes.append(
+                self.client.scene.add_label(f"/callouts/l{k}", f"#{k + 1} {c.deviation:+.4g} {unit}", position=label_at)
+            )
+            self.callout_nodes.append(
+                self.client.scene.add_icosphere(
+                    f"/callouts/d{k}", radius=0.004 * diag, color=(20, 20, 20), position=world
+                )
+            )
         self.h.callout_info.content = f"**Callouts** ({unit})  \n" + "  \n".join(
-            f"#{i + 1}: ({', '.join(f'{v:.4g}' for v in x.point)}) {x.deviation:+.4g} {x.on}".rstrip() for i, x in enumerate(st.callouts))
+            f"#{i + 1}: ({', '.join(f'{v:.4g}' for v in x.point)}) {x.deviation:+.4g} {x.on}".rstrip()
+            for i, x in enumerate(st.callouts)
+        )
 
     def _place_callout(self, event) -> None:
         with self.lock:
@@ -281,12 +323,17 @@ class InspectPanel:
         world = apply(scan.T, scan.points[idx]) - self.state.world_origin
         toward = np.asarray(self.client.camera.position) - world  # drawn a little nearer the camera than the heatmap
         world = world + scan.point_size * toward / np.maximum(np.linalg.norm(toward, axis=1, keepdims=True), 1e-300)
-        self.selected_nodes.append(self.client.scene.add_point_cloud(
-            "/selected", world.astype(np.float32), colors=(230, 0, 200), point_size=1.6 * scan.point_size))
+        self.selected_nodes.append(
+            self.client.scene.add_point_cloud(
+                "/selected", world.astype(np.float32), colors=(230, 0, 200), point_size=1.6 * scan.point_size
+            )
+        )
 
     def write_reports(self) -> dict:
         with self.lock:
-            return actions.write_reports(self.state, self.dir / f"report-{uuid.uuid4().hex[:6]}", self.inspect_request())
+            return actions.write_reports(
+                self.state, self.dir / f"report-{uuid.uuid4().hex[:6]}", self.inspect_request()
+            )
 
     def _download(self, key: str) -> None:
         from scanqc.registration import ParameterError
@@ -300,7 +347,6 @@ class InspectPanel:
             self.notify("Download", f"{path.name} ({path.stat().st_size / 1024:.0f} kB)")
 
         self.run_job("export", work)
-
 
     def _download_mesh(self) -> None:
         from scanqc.registration import ParameterError, save_mesh
@@ -347,10 +393,21 @@ class AlignPanel:
         mv, fx = self._pair_items()
 
         def work():
-            r = actions.align_items(self.state, mv, fx, refine_only=refine_only, on_progress=self.say, config=build(
-                AlignRequest, method=self.h.align_method.value, global_method=self.h.align_global.value).to_config())
-            lines = [f"**{r.status.upper()}** {mv.name} -> {fx.name}: {r.reason}",
-                     f"fitness {r.fitness:.3f}, inlier RMSE {r.inlier_rmse:.4g}, overlap {r.overlap:.3f}, {r.timings['total_s']:.2f} s"]
+            r = actions.align_items(
+                self.state,
+                mv,
+                fx,
+                refine_only=refine_only,
+                on_progress=self.say,
+                config=build(
+                    AlignRequest, method=self.h.align_method.value, global_method=self.h.align_global.value
+                ).to_config(),
+            )
+            lines = [
+                f"**{r.status.upper()}** {mv.name} -> {fx.name}: {r.reason}",
+                f"fitness {r.fitness:.3f}, inlier RMSE {r.inlier_rmse:.4g}, overlap {r.overlap:.3f}, "
+                f"{r.timings['total_s']:.2f} s",
+            ]
             if r.ok:
                 with self.lock:
                     self.show_pose(mv)
@@ -374,7 +431,8 @@ class AlignPanel:
             D = self.state.display_T(item)
             scale = 0.3 * float(np.linalg.norm(np.ptp(item.points, axis=0)))
             self.gizmo = self.client.scene.add_transform_controls(
-                "/gizmo", scale=scale, wxyz=scene.wxyz(D[:3, :3]), position=D[:3, 3], depth_test=False)
+                "/gizmo", scale=scale, wxyz=scene.wxyz(D[:3, :3]), position=D[:3, 3], depth_test=False
+            )
             start: dict = {}
 
             @self.gizmo.on_update
@@ -383,7 +441,9 @@ class AlignPanel:
                     if event.phase == "start":
                         start["T"] = item.T.copy()
                     D2 = scene.matrix(event.target.wxyz, event.target.position)
-                    self.state.move(item, translation(self.state.world_origin) @ D2 @ translation(-item.origin), record=False)
+                    self.state.move(
+                        item, translation(self.state.world_origin) @ D2 @ translation(-item.origin), record=False
+                    )
                     self.show_pose(item)
                     if event.phase == "end" and "T" in start:
                         self.state.push([(item.id, start.pop("T"))])
@@ -406,11 +466,17 @@ class AlignPanel:
                 return
             st.add_pick(hit[1])
             r = 0.01 * float(np.linalg.norm(np.ptp(item.points, axis=0)))
-            self.pair_nodes.append(self.client.scene.add_icosphere(
-                f"/pairs/{len(self.pair_nodes)}", radius=r, color=(255, 60, 60) if want_moving else (60, 200, 60),
-                position=hit[1] - st.world_origin))
-            self.h.align_info.content = (f"{len(st.complete_pairs())} pair(s) picked; next: click on "
-                                         f"**{(fx if want_moving else mv).name}**.")
+            self.pair_nodes.append(
+                self.client.scene.add_icosphere(
+                    f"/pairs/{len(self.pair_nodes)}",
+                    radius=r,
+                    color=(255, 60, 60) if want_moving else (60, 200, 60),
+                    position=hit[1] - st.world_origin,
+                )
+            )
+            self.h.align_info.content = (
+                f"{len(st.complete_pairs())} pair(s) picked; next: click on **{(fx if want_moving else mv).name}**."
+            )
 
     def _align_pairs(self) -> None:
         with self.lock:
@@ -419,8 +485,10 @@ class AlignPanel:
             res = actions.align_from_pairs(self.state, mv)
             self.show_pose(mv)
             self._clear_pairs()
-            self.h.align_info.content = (f"Aligned {mv.name} from {n} pairs: residual RMS {np.sqrt(np.mean(res ** 2)):.4g}, "
-                                         f"max {res.max():.4g}. *Refine from current pose* to finish with ICP.")
+            self.h.align_info.content = (
+                f"Aligned {mv.name} from {n} pairs: residual RMS {np.sqrt(np.mean(res**2)):.4g}, "
+                f"max {res.max():.4g}. *Refine from current pose* to finish with ICP."
+            )
 
     def _clear_pairs(self) -> None:
         for nd in self.pair_nodes:
@@ -429,7 +497,6 @@ class AlignPanel:
 
     def _stitch(self) -> None:
         from scanqc.registration import ParameterError
-
 
         scans = actions.stitchable(self.state)
         if len(scans) < 2:

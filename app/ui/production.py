@@ -8,9 +8,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from scanqc.registration import ParameterError
-
 from scanqc.app.requests import InspectOptions, InspectRequest
+from scanqc.registration import ParameterError
 
 
 def save_plan(folder: Path, name: str, cad, req: InspectRequest, callouts=()) -> Path:
@@ -29,8 +28,13 @@ def save_plan(folder: Path, name: str, cad, req: InspectRequest, callouts=()) ->
     shutil.copyfile(cad.path, cad_file)
     options = InspectOptions(**req.model_dump(exclude={"init"}))
     try:
-        plan = Plan(name=name, version=version, cad=cad_file.name, options=options,
-                    callouts=tuple(Callout(name=n, point=tuple(float(v) for v in p)) for n, p in callouts))
+        plan = Plan(
+            name=name,
+            version=version,
+            cad=cad_file.name,
+            options=options,
+            callouts=tuple(Callout(name=n, point=tuple(float(v) for v in p)) for n, p in callouts),
+        )
     except Exception as exc:  # pydantic's ValidationError: the name's rules
         raise RequestError(f"plan name: {exc.errors()[0]['msg'] if hasattr(exc, 'errors') else exc}") from None
     write_plan(plan, f)
@@ -55,8 +59,15 @@ def run_plan(plan_file: Path, scan, db: Path, *, part: str | None = None, on_pro
     if not scan.path or not Path(scan.path).is_file():
         raise ParameterError(f"{scan.name} has no file to inspect")
     given = {"part": part} if part else {}
-    r, summ, _ = inspect_part(read_plan(plan_file), plan_file, Path(scan.path), given=given, db=db, out=None,
-                              on_progress=on_progress or (lambda *a: None))
+    r, summ, _ = inspect_part(
+        read_plan(plan_file),
+        plan_file,
+        Path(scan.path),
+        given=given,
+        db=db,
+        out=None,
+        on_progress=on_progress or (lambda *a: None),
+    )
     return r, summ
 
 
@@ -69,8 +80,10 @@ def plan_trends(db: Path, name: str) -> dict:
 
 def trends_text(t: dict) -> str:
     alarmed = [c for c in t["characteristics"] if c["alarms"]]
-    lines = [f"**{t['plan']}**: {len(t['parts'])} parts, {len(t['characteristics'])} characteristics, "
-             f"{len(alarmed)} with alarms"]
+    lines = [
+        f"**{t['plan']}**: {len(t['parts'])} parts, {len(t['characteristics'])} characteristics, "
+        f"{len(alarmed)} with alarms"
+    ]
     for c in alarmed[:12]:
         rules = ", ".join(sorted({a["rule"] for a in c["alarms"]}))
         lines.append(f"- {c['name']}: {rules}")
@@ -105,7 +118,9 @@ class ProductionPanel:
         marks = [(c.note, c.point) for c in st.callouts]
         f = save_plan(self._plans_dir, name, cad, self.inspect_request(), callouts=marks)
         self._refresh_plans(select=name)
-        self.notify("Plan saved", f"{name}: the Inspect tab's settings, {cad.name} and {len(marks)} callout(s), in {f.parent}")
+        self.notify(
+            "Plan saved", f"{name}: the Inspect tab's settings, {cad.name} and {len(marks)} callout(s), in {f.parent}"
+        )
 
     def _run_plan(self) -> None:
         name = self.h.plan_sel.value

@@ -46,13 +46,26 @@ def draw(scene, item, D: np.ndarray) -> ItemView:
 def draw_geom(scene, item, view: ItemView) -> None:
     if item.mesh is not None:
         V = (item.mesh.vertices - item.origin).astype(np.float32)
-        view.geom = scene.add_mesh_simple(f"/items/{item.id}/geom", V, item.mesh.faces.astype(np.uint32), color=item.color,
-                                          side="double", visible=item.visible)
+        view.geom = scene.add_mesh_simple(
+            f"/items/{item.id}/geom",
+            V,
+            item.mesh.faces.astype(np.uint32),
+            color=item.color,
+            side="double",
+            visible=item.visible,
+        )
     else:
         P = (item.cloud.points[item.display_idx] - item.origin).astype(np.float32)
         colors = item.heat if item.heat is not None else shaded(item, P)
-        view.geom = scene.add_point_cloud(f"/items/{item.id}/geom", P, colors, point_size=item.point_size,
-                                          precision="float32", point_shape="circle", visible=item.visible)
+        view.geom = scene.add_point_cloud(
+            f"/items/{item.id}/geom",
+            P,
+            colors,
+            point_size=item.point_size,
+            precision="float32",
+            point_shape="circle",
+            visible=item.visible,
+        )
 
 
 LIGHT = np.array([0.35, -0.55, 0.76])  # from the front-right, above (the isometric view's side)
@@ -77,7 +90,7 @@ def _light(P: np.ndarray) -> np.ndarray:
 
         n = estimate_normals(np.asarray(P, dtype=np.float64), None, max_nn=16)
         return 0.45 + 0.55 * np.abs(n @ (LIGHT / np.linalg.norm(LIGHT)))
-    except Exception:  # noqa: BLE001 - a display nicety: flat colour when normals cannot be had
+    except Exception:
         return np.ones(len(P))
 
 
@@ -89,8 +102,15 @@ def draw_detail(scene, item, view: ItemView, idx, colors) -> None:
     if idx is None or not len(idx):
         return
     P = (item.cloud.points[idx] - item.origin).astype(np.float32)
-    view.detail = scene.add_point_cloud(f"/items/{item.id}/detail", P, colors, point_size=item.point_size,
-                                        precision="float32", point_shape="circle", visible=item.visible)
+    view.detail = scene.add_point_cloud(
+        f"/items/{item.id}/detail",
+        P,
+        colors,
+        point_size=item.point_size,
+        precision="float32",
+        point_shape="circle",
+        visible=item.visible,
+    )
 
 
 def place(view: ItemView, D: np.ndarray) -> None:
@@ -121,14 +141,19 @@ def histogram(dev: np.ndarray, tol, rng: float, *, unit: str = ""):
     from scanqc.app.report.figures import histogram_bins
 
     centers, counts, colors, width = histogram_bins(dev, tol, rng)
-    hexes = ["#%02x%02x%02x" % tuple(int(round(255 * c)) for c in rgb) for rgb in colors]
+    hexes = ["#{:02x}{:02x}{:02x}".format(*tuple(int(round(255 * c)) for c in rgb)) for rgb in colors]
     fig = go.Figure(go.Bar(x=centers, y=counts, marker_color=hexes, width=width))
     for v in (tol.lower, tol.upper):
         fig.add_vline(x=v, line_dash="dash", line_color="black")
-    fig.update_layout(margin=dict(l=10, r=10, t=24, b=10), title=dict(text="deviation histogram", font=dict(size=12)),
-                      showlegend=False, bargap=0, height=260,
-                      xaxis=dict(title=dict(text=f"deviation ({unit})" if unit else "deviation", font=dict(size=10))),
-                      yaxis=dict(title=dict(text="points", font=dict(size=10))))
+    fig.update_layout(
+        margin=dict(l=10, r=10, t=24, b=10),
+        title=dict(text="deviation histogram", font=dict(size=12)),
+        showlegend=False,
+        bargap=0,
+        height=260,
+        xaxis=dict(title=dict(text=f"deviation ({unit})" if unit else "deviation", font=dict(size=10))),
+        yaxis=dict(title=dict(text="points", font=dict(size=10))),
+    )
     return fig
 
 
@@ -142,12 +167,20 @@ def unit_of(r) -> str:
 def plain_words(reason: str) -> str:
     """Why an inspection could not be done, in an inspector's words (the numbers go under details)."""
     for key, words in (
-        ("units mismatch", "This scan does not match this CAD in size: wrong units, or another part? Choose the "
-                           "*Scan units* and *CAD units* above."),
-        ("ambiguous", "The part is (nearly) symmetric: ScanQC cannot tell which way round the scan lies. Pre-align it "
-                      "(gizmo or picked pairs in *Align*)."),
-        ("alignment to the CAD failed", "This scan could not be placed on this CAD: wrong part, wrong units, or too "
-                                        "little of the part scanned?"),
+        (
+            "units mismatch",
+            "This scan does not match this CAD in size: wrong units, or another part? Choose the "
+            "*Scan units* and *CAD units* above.",
+        ),
+        (
+            "ambiguous",
+            "The part is (nearly) symmetric: ScanQC cannot tell which way round the scan lies. Pre-align it "
+            "(gizmo or picked pairs in *Align*).",
+        ),
+        (
+            "alignment to the CAD failed",
+            "This scan could not be placed on this CAD: wrong part, wrong units, or too little of the part scanned?",
+        ),
         ("low overlap", "Too little of this scan lies on the CAD's surface: wrong part, wrong units, or no overlap?"),
     ):
         if key in reason:
@@ -163,8 +196,10 @@ def status_line(r, scan_name: str, cad_name: str) -> str:
     if not r.ok:
         return f"**{word}**: {scan_name} against {cad_name}. {plain_words(r.reason)}"
     t, s = r.tolerance, r.stats
-    return (f"**{word}**: {scan_name} against {cad_name}: {s.within_tolerance_pct:.2f}% within [{t.lower:g}, {t.upper:g}] "
-            f"{unit_of(r)} (pass at {r.pass_pct:g}%)")
+    return (
+        f"**{word}**: {scan_name} against {cad_name}: {s.within_tolerance_pct:.2f}% within [{t.lower:g}, {t.upper:g}] "
+        f"{unit_of(r)} (pass at {r.pass_pct:g}%)"
+    )
 
 
 def verdict_text(r) -> str:
@@ -175,7 +210,8 @@ def verdict_text(r) -> str:
         body.append(plain_words(r.reason))
     elif s is not None:
         body.append(
-            f"{s.within_tolerance_pct:.2f}% of {s.n:,} points within [{r.tolerance.lower:g}, {r.tolerance.upper:g}] {u} "
+            f"{s.within_tolerance_pct:.2f}% of {s.n:,} points within [{r.tolerance.lower:g}, {r.tolerance.upper:g}] "
+            f"{u} "
             f"(pass at {r.pass_pct:g}%)  \n"
             f"mean {s.mean:+.4g} · std {s.std:.4g} · RMS {s.rms:.4g} {u}  \n"
             f"min {s.min:+.4g} · max {s.max:+.4g} · p05 {s.p05:+.4g} · p95 {s.p95:+.4g} {u}  \n"
@@ -187,7 +223,10 @@ def verdict_text(r) -> str:
 def details_text(r) -> str:
     lines = [f"Reason: {r.reason}"]
     if r.fit:
-        lines.append(f"Fit: {r.fit.inlier_fraction * 100:.1f}% inliers, RMS {r.fit.rms:.4g} {unit_of(r)}, {r.fit.iterations} iterations")
+        lines.append(
+            f"Fit: {r.fit.inlier_fraction * 100:.1f}% inliers, RMS {r.fit.rms:.4g} {unit_of(r)}, {r.fit.iterations} "
+            "iterations"
+        )
     if r.alignment is not None:
         a = r.alignment
         lines.append(f"Global alignment: {a.status}, fitness {a.fitness:.3f}, overlap {a.overlap:.3f}")
@@ -205,14 +244,21 @@ def stitch_text(r) -> str:
     lines += [f"- {s.name}: **{s.status}**, {s.reason}" for s in r.scans if s.status != "placed"]
     kept = sum(e.status == "kept" for e in r.edges)
     if r.multiview:
-        lines.append(f"{kept} pairs kept, {sum(e.status == 'rejected' for e in r.edges)} rejected; "
-                     f"multi-view residual {r.multiview.rmse_after:.4g}")
+        lines.append(
+            f"{kept} pairs kept, {sum(e.status == 'rejected' for e in r.edges)} rejected; "
+            f"multi-view residual {r.multiview.rmse_after:.4g}"
+        )
     lines += [f"- rejected {e.source} -> {e.target}: {e.reason}" for e in r.edges if e.status == "rejected"]
     lines.append(f"{r.timings['total_s']:.1f} s")
     return "\n\n".join(lines)
 
 
-VIEW_DIRECTIONS = {"isometric": (0.6, -1.0, 0.7), "top": (0.0, -1e-3, 1.0), "front": (0.0, -1.0, 0.0), "right": (1.0, 0.0, 0.0)}
+VIEW_DIRECTIONS = {
+    "isometric": (0.6, -1.0, 0.7),
+    "top": (0.0, -1e-3, 1.0),
+    "front": (0.0, -1.0, 0.0),
+    "right": (1.0, 0.0, 0.0),
+}
 
 
 def camera_for(points: np.ndarray, view: str = "isometric") -> tuple[np.ndarray, np.ndarray]:
@@ -229,5 +275,7 @@ def legend_text(r, scan_name: str, rng: float) -> str:
 
     u, t = unit_of(r), r.tolerance
     lo, hi = color_range(t, rng)
-    return (f"**{scan_name}**, deviation from the CAD in {u}: green within the band [{t.lower:g}, {t.upper:g}] {u}, "
-            f"red excess material (+), blue missing material (-); grey beyond the colour range [{lo:g}, {hi:g}] {u}.")
+    return (
+        f"**{scan_name}**, deviation from the CAD in {u}: green within the band [{t.lower:g}, {t.upper:g}] {u}, "
+        f"red excess material (+), blue missing material (-); grey beyond the colour range [{lo:g}, {hi:g}] {u}."
+    )

@@ -18,8 +18,16 @@ import numpy as np
 # 100,000: a software-rendered page (headless Chromium here) spent ~0.4 s a frame on 200,000 and viser draws
 # a frame a second even when idle, which took 70 % of a core from the server during an inspection
 DISPLAY_POINTS = 100_000
-SCAN_COLORS = [(66, 135, 245), (245, 158, 66), (92, 184, 92), (217, 83, 79), (153, 102, 204), (91, 192, 222),
-               (240, 173, 78), (128, 128, 128)]
+SCAN_COLORS = [
+    (66, 135, 245),
+    (245, 158, 66),
+    (92, 184, 92),
+    (217, 83, 79),
+    (153, 102, 204),
+    (91, 192, 222),
+    (240, 173, 78),
+    (128, 128, 128),
+]
 CAD_COLOR = (190, 190, 196)
 MESH_COLOR = (86, 140, 200)  # a fused mesh: shaded blue, not the CAD's pale grey
 HISTORY = 50  # undo steps kept
@@ -37,7 +45,7 @@ def spacing_hint(points: np.ndarray) -> float:
 
     try:
         return float(measure_spacing(points, sample=2000))
-    except Exception:  # noqa: BLE001 - a hint only
+    except Exception:
         return float(np.linalg.norm(np.ptp(points, axis=0))) / 500.0
 
 
@@ -117,8 +125,13 @@ class WorkspaceState:
             self.world_origin = origin.copy()
         n_scans = sum(1 for it in self.items.values() if it.kind == "scan")
         item = Item(
-            id=uuid.uuid4().hex[:8], name=self.unique(name), kind=kind or ("cad" if is_mesh else "scan"),
-            cloud=None if is_mesh else geom, mesh=geom if is_mesh else None, path=path, origin=origin,
+            id=uuid.uuid4().hex[:8],
+            name=self.unique(name),
+            kind=kind or ("cad" if is_mesh else "scan"),
+            cloud=None if is_mesh else geom,
+            mesh=geom if is_mesh else None,
+            path=path,
+            origin=origin,
             T=np.eye(4) if T is None else np.asarray(T, dtype=np.float64),
             color=(MESH_COLOR if kind == "mesh" else CAD_COLOR) if is_mesh else SCAN_COLORS[n_scans % len(SCAN_COLORS)],
         )
@@ -222,9 +235,9 @@ class WorkspaceState:
 
     def remove_callout(self, number: int) -> Callout:
         """Remove callout #number (1-based); the others keep their order and are numbered again."""
-        from scanqc.registration import ParameterError
-
         from dataclasses import replace
+
+        from scanqc.registration import ParameterError
 
         if not 1 <= number <= len(self.callouts):
             raise ParameterError(f"there is no callout #{number} ({len(self.callouts)} placed)")
@@ -237,8 +250,13 @@ class WorkspaceState:
         from scanqc.app.ui.gdt_view import feature_at
 
         on = feature_at(r, int(index))
-        c = Callout(point=tuple(float(v) for v in r.points_cad[index]), deviation=float(r.deviations[index]),
-                    note=_note(len(self.callouts) + 1, on), index=int(index), on=on)
+        c = Callout(
+            point=tuple(float(v) for v in r.points_cad[index]),
+            deviation=float(r.deviations[index]),
+            note=_note(len(self.callouts) + 1, on),
+            index=int(index),
+            on=on,
+        )
         self.callouts.append(c)
         return c
 

@@ -41,8 +41,11 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
         self.gizmo = None
         self.dir = app.work_dir / f"tab-{client.client_id}-{uuid.uuid4().hex[:8]}"
         self.dir.mkdir(parents=True, exist_ok=True)
-        self.h = build_handles(client.gui, max_upload_bytes=app.max_upload_bytes,
-                               empty_histogram=scene.histogram(np.zeros(1), Tolerance.symmetric(0.1), 0.2))
+        self.h = build_handles(
+            client.gui,
+            max_upload_bytes=app.max_upload_bytes,
+            empty_histogram=scene.histogram(np.zeros(1), Tolerance.symmetric(0.1), 0.2),
+        )
         self._wire()
         client.scene.on_click()(self._on_click)
         self._refuse_large_uploads_early()
@@ -63,14 +66,17 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
         if self.upload_key is not None:
             self.app.uploads[0].unregister(self.upload_key)
 
-    # ------------------------------------------------------------------ uploads over HTTP (scanqc.app.uploads.UploadSink)
+    # ------------------------------------------------------------------ uploads over HTTP
+    # (scanqc.app.uploads.UploadSink)
     def upload_path(self, name: str) -> Path:
         return self.dir / f"{uuid.uuid4().hex[:8]}-{safe_filename(name)}"
 
     def upload_progress(self, name: str, received: int, size: int) -> None:
         self.h.progress.visible = True
         self.h.progress.value = 100.0 * received / size
-        self.h.activity.content = f"*uploading* {safe_filename(name)} ({100 * received / size:.0f}% of {size / 2**20:.1f} MB)"
+        self.h.activity.content = (
+            f"*uploading* {safe_filename(name)} ({100 * received / size:.0f}% of {size / 2**20:.1f} MB)"
+        )
 
     def upload_done(self, path: Path, name: str) -> None:
         self._guard(lambda: self._ingest(path, safe_filename(name)))
@@ -105,38 +111,58 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
         def on_start(client_id, message) -> None:
             size = int(getattr(message, "size_bytes", 0) or 0)
             if size > self.app.max_upload_bytes and states.pop(message.transfer_uuid, None) is not None:
-                self.notify("Upload refused", f"{message.filename} is {size / 2**20:.0f} MB; the limit is "
-                            f"{self.app.max_upload_bytes / 2**20:.0f} MB", error=True)
+                self.notify(
+                    "Upload refused",
+                    f"{message.filename} is {size / 2**20:.0f} MB; the limit is "
+                    f"{self.app.max_upload_bytes / 2**20:.0f} MB",
+                    error=True,
+                )
 
         iface.register_handler(_messages.FileTransferStartUpload, on_start)
 
     # ------------------------------------------------------------------ running things
     def _guard(self, fn) -> None:
         """Run a UI action: expected errors become a notification, nothing propagates."""
-        from scanqc.registration import ScanQCError
-
         from scanqc.app.requests import RequestError
+        from scanqc.registration import ScanQCError
 
         try:
             fn()
         except (ScanQCError, RequestError) as exc:
             self.notify("Cannot do that", str(exc), error=True)
-        except Exception as exc:  # noqa: BLE001 - a UI callback must never die silently
+        except Exception as exc:
             log.exception("UI action failed")
             self.notify("Unexpected error", f"{type(exc).__name__}: {exc}", error=True)
 
     def notify(self, title: str, body: str, *, error: bool = False) -> None:
         """An action's outcome: a notification that dismisses itself (errors stay longer), and the
         activity line. The status line above stays the current verdict."""
-        self.client.add_notification(title, body, auto_close_seconds=20.0 if error else 6.0, color="red" if error else None)
+        self.client.add_notification(
+            title, body, auto_close_seconds=20.0 if error else 6.0, color="red" if error else None
+        )
         self.h.activity.content = f"*{title}*: {body}"
 
-    STAGES = {"prepare": "checking the CAD", "preprocess": "preparing", "global": "finding the part's pose", "icp": "refining the pose", "align": "aligning",
-              "fit": "fitting to the CAD surface", "deviation": "measuring every point", "pairs": "matching scans",
-              "features": "describing the scans", "optimize": "making the scans consistent", "multiview": "refining all scans",
-              "fusion": "building the surface", "load": "reading", "report": "writing the report",
-              "gdt": "measuring the features and the GD&T", "section": "cutting the section",
-              "odometry": "following the camera", "loops": "closing loops", "rgbd": "reconstructing the RGB-D sequence"}
+    STAGES = {
+        "prepare": "checking the CAD",
+        "preprocess": "preparing",
+        "global": "finding the part's pose",
+        "icp": "refining the pose",
+        "align": "aligning",
+        "fit": "fitting to the CAD surface",
+        "deviation": "measuring every point",
+        "pairs": "matching scans",
+        "features": "describing the scans",
+        "optimize": "making the scans consistent",
+        "multiview": "refining all scans",
+        "fusion": "building the surface",
+        "load": "reading",
+        "report": "writing the report",
+        "gdt": "measuring the features and the GD&T",
+        "section": "cutting the section",
+        "odometry": "following the camera",
+        "loops": "closing loops",
+        "rgbd": "reconstructing the RGB-D sequence",
+    }
 
     def say(self, stage: str, fraction: float, message: str) -> None:
         """Progress from the library (any thread): the bar, and the stage in plain words (the library's
@@ -280,8 +306,12 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
 
     def _refresh_selectors(self) -> None:
         names, h = self.state.names(), self.h
-        for dd, opts in ((h.moving, names), (h.fixed, names), (h.scan_sel, self.state.names("cloud")),
-                         (h.cad_sel, self.state.names("mesh"))):
+        for dd, opts in (
+            (h.moving, names),
+            (h.fixed, names),
+            (h.scan_sel, self.state.names("cloud")),
+            (h.cad_sel, self.state.names("mesh")),
+        ):
             opts = opts or ["-"]
             cur = dd.value
             dd.options = opts
@@ -306,7 +336,9 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
             return
         size, limit = len(f.content), self.app.max_upload_bytes
         if size > limit:
-            self.notify("Upload refused", f"{f.name} is {size / 2**20:.0f} MB; the limit is {limit / 2**20:.0f} MB", error=True)
+            self.notify(
+                "Upload refused", f"{f.name} is {size / 2**20:.0f} MB; the limit is {limit / 2**20:.0f} MB", error=True
+            )
             return
         dest = self.upload_path(f.name)
         dest.write_bytes(f.content)
@@ -337,14 +369,21 @@ class Workspace(InspectPanel, AlignPanel, ProductionPanel, LevelOfDetail):
         from scanqc.app.tasks import rgbd_folder
 
         tag = uuid.uuid4().hex[:8]
-        folder = path if path.is_dir() else extract_zip(path, self.dir / f"{tag}-seq", max_bytes=4 * self.app.max_upload_bytes)
+        folder = (
+            path
+            if path.is_dir()
+            else extract_zip(path, self.dir / f"{tag}-seq", max_bytes=4 * self.app.max_upload_bytes)
+        )
         result, summ = rgbd_folder(RgbdRequest(), folder, self.dir / f"{tag}-rgbd", on_progress=self.say)
         if result.mesh is not None:
             self.add_geometry(result.mesh, name=f"{Path(name).stem}-fused", kind="mesh")
             self.frame_view()
         left = "; ".join(f"frame {k} left out: {why}" for k, why in result.left_out.items())
-        self.notify("RGB-D " + ("reconstructed" if result.ok else "failed"), summ["reason"] + (f" ({left})" if left else ""),
-                    error=not result.ok)
+        self.notify(
+            "RGB-D " + ("reconstructed" if result.ok else "failed"),
+            summ["reason"] + (f" ({left})" if left else ""),
+            error=not result.ok,
+        )
 
     def _loaded(self, item: Item) -> None:
         self.notify("Loaded", f"{item.name}: {len(item.points):,} {'vertices' if item.mesh is not None else 'points'}")

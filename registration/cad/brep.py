@@ -67,20 +67,32 @@ def _surface(face, scale: float) -> tuple[str, dict]:
     if t == GeomAbs_Cylinder:
         c = s.Cylinder()
         ax = c.Position()
-        return "cylinder", {"axis_point": p(ax.Location()), "axis_dir": _vec(ax.Direction()), "diameter": 2 * scale * c.Radius()}
+        return "cylinder", {
+            "axis_point": p(ax.Location()),
+            "axis_dir": _vec(ax.Direction()),
+            "diameter": 2 * scale * c.Radius(),
+        }
     if t == GeomAbs_Cone:
         c = s.Cone()
-        return "cone", {"apex": p(c.Apex()), "axis_dir": _vec(c.Position().Direction()),
-                        "half_angle": abs(float(c.SemiAngle())), "semi_angle": float(c.SemiAngle()),
-                        "ref_point": p(c.Position().Location()),
-                        "ref_diameter": 2 * scale * c.RefRadius()}
+        return "cone", {
+            "apex": p(c.Apex()),
+            "axis_dir": _vec(c.Position().Direction()),
+            "half_angle": abs(float(c.SemiAngle())),
+            "semi_angle": float(c.SemiAngle()),
+            "ref_point": p(c.Position().Location()),
+            "ref_diameter": 2 * scale * c.RefRadius(),
+        }
     if t == GeomAbs_Sphere:
         c = s.Sphere()
         return "sphere", {"center": p(c.Location()), "diameter": 2 * scale * c.Radius()}
     if t == GeomAbs_Torus:
         c = s.Torus()
-        return "torus", {"center": p(c.Location()), "axis_dir": _vec(c.Position().Direction()),
-                         "major_diameter": 2 * scale * c.MajorRadius(), "minor_diameter": 2 * scale * c.MinorRadius()}
+        return "torus", {
+            "center": p(c.Location()),
+            "axis_dir": _vec(c.Position().Direction()),
+            "major_diameter": 2 * scale * c.MajorRadius(),
+            "minor_diameter": 2 * scale * c.MinorRadius(),
+        }
     return "freeform", {}
 
 
@@ -139,8 +151,11 @@ def build_brep(faces: list, *, scale: float, units: str) -> tuple[NDArray, NDArr
     base = 0
     for i, f in enumerate(faces, start=1):
         kind, params = _surface(f, scale)
-        described.append(BRepFace(index=i, kind=kind, params=params, area=_area(f, scale),
-                                  outward=f.Orientation() != TopAbs_REVERSED))
+        described.append(
+            BRepFace(
+                index=i, kind=kind, params=params, area=_area(f, scale), outward=f.Orientation() != TopAbs_REVERSED
+            )
+        )
         V, F = _triangles(f)
         if len(F):
             Vs.append(V * scale)

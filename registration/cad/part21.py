@@ -16,8 +16,13 @@ from dataclasses import dataclass
 _ENTITY = re.compile(r"#(\d+)\s*=\s*((?:[^;']|'(?:[^']|'')*')*);", re.S)
 _STRING = re.compile(r"'(?:[^']|'')*'")
 _TYPE = re.compile(r"\s*\(?\s*([A-Z][A-Z0-9_]*)")
-_SURFACE_KIND = {"PLANE": "plane", "CYLINDRICAL_SURFACE": "cylinder", "CONICAL_SURFACE": "cone",
-                 "SPHERICAL_SURFACE": "sphere", "TOROIDAL_SURFACE": "torus"}
+_SURFACE_KIND = {
+    "PLANE": "plane",
+    "CYLINDRICAL_SURFACE": "cylinder",
+    "CONICAL_SURFACE": "cone",
+    "SPHERICAL_SURFACE": "sphere",
+    "TOROIDAL_SURFACE": "torus",
+}
 
 
 @dataclass(frozen=True)
@@ -38,8 +43,10 @@ def parse(text: str) -> dict[int, Entity]:
         t = _TYPE.match(body)
         bare = _STRING.sub("''", body)
         out[int(m.group(1))] = Entity(
-            type=t.group(1) if t else "", refs=tuple(int(r) for r in re.findall(r"#(\d+)", bare)),
-            strings=tuple(s[1:-1].replace("''", "'") for s in _STRING.findall(body)), body=bare,
+            type=t.group(1) if t else "",
+            refs=tuple(int(r) for r in re.findall(r"#(\d+)", bare)),
+            strings=tuple(s[1:-1].replace("''", "'") for s in _STRING.findall(body)),
+            body=bare,
         )
     return out
 
@@ -55,7 +62,7 @@ def _unit_name(e: Entity) -> str | None:
 
 
 def length_unit(ents: dict[int, Entity]) -> str:
-    """"mm", "inch" or "m": the length unit of the geometry's context (GLOBAL_UNIT_ASSIGNED_CONTEXT),
+    """ "mm", "inch" or "m": the length unit of the geometry's context (GLOBAL_UNIT_ASSIGNED_CONTEXT),
     else the first length unit declared; mm when it cannot be told."""
     for e in ents.values():
         if "GLOBAL_UNIT_ASSIGNED_CONTEXT" in e.body:
@@ -105,7 +112,9 @@ def _aspect_faces(ents: dict[int, Entity], aspect: int, seen: set[int]) -> list[
     seen.add(aspect)
     faces: list[int] = []
     for e in ents.values():
-        if e.type in ("GEOMETRIC_ITEM_SPECIFIC_USAGE", "ITEM_IDENTIFIED_REPRESENTATION_USAGE") and e.refs[:1] == (aspect,):
+        if e.type in ("GEOMETRIC_ITEM_SPECIFIC_USAGE", "ITEM_IDENTIFIED_REPRESENTATION_USAGE") and e.refs[:1] == (
+            aspect,
+        ):
             faces += [r for r in e.refs[2:] if ents.get(r) and ents[r].type == "ADVANCED_FACE"]
         elif e.type == "SHAPE_ASPECT_RELATIONSHIP" and len(e.refs) >= 2 and e.refs[0] == aspect:
             other = ents.get(e.refs[1])

@@ -61,16 +61,31 @@ class Pmi:
 
 
 _GT_KINDS = {
-    "Flatness": "flatness", "Straightness": "straightness", "CircularityOrRoundness": "circularity",
-    "Cylindricity": "cylindricity", "Parallelism": "parallelism", "Perpendicularity": "perpendicularity",
-    "Angularity": "angularity", "Position": "position", "Concentricity": "concentricity",
-    "Coaxiality": "coaxiality", "Symmetry": "symmetry", "ProfileOfLine": "profile_of_line",
-    "ProfileOfSurface": "profile_of_surface", "CircularRunout": "circular_runout", "TotalRunout": "total_runout",
+    "Flatness": "flatness",
+    "Straightness": "straightness",
+    "CircularityOrRoundness": "circularity",
+    "Cylindricity": "cylindricity",
+    "Parallelism": "parallelism",
+    "Perpendicularity": "perpendicularity",
+    "Angularity": "angularity",
+    "Position": "position",
+    "Concentricity": "concentricity",
+    "Coaxiality": "coaxiality",
+    "Symmetry": "symmetry",
+    "ProfileOfLine": "profile_of_line",
+    "ProfileOfSurface": "profile_of_surface",
+    "CircularRunout": "circular_runout",
+    "TotalRunout": "total_runout",
 }
 _DIM_KINDS = {
-    "Size_Diameter": "diameter", "Size_Radius": "radius", "Size_SphericalDiameter": "spherical_diameter",
-    "Size_SphericalRadius": "spherical_radius", "Size_Thickness": "thickness", "Size_Angular": "angle",
-    "Location_LinearDistance": "distance", "Location_Angular": "angle_between",
+    "Size_Diameter": "diameter",
+    "Size_Radius": "radius",
+    "Size_SphericalDiameter": "spherical_diameter",
+    "Size_SphericalRadius": "spherical_radius",
+    "Size_Thickness": "thickness",
+    "Size_Angular": "angle",
+    "Location_LinearDistance": "distance",
+    "Location_Angular": "angle_between",
 }
 
 
@@ -89,7 +104,13 @@ def _ref_faces(dt_cls, label, face_index) -> tuple[list[int], list[int]]:
 def read_pmi(doc, shape_tool, face_index, scale: float, part21_datums: dict, part21_targets: dict) -> Pmi:
     """The document's geometric tolerances, dimensions and datums (lengths times ``scale``)."""
     from OCP.OCP.collections import Sequence_TDF_Label as Seq
-    from OCP.XCAFDoc import XCAFDoc_Datum, XCAFDoc_Dimension, XCAFDoc_DocumentTool, XCAFDoc_DimTolTool, XCAFDoc_GeomTolerance
+    from OCP.XCAFDoc import (
+        XCAFDoc_Datum,
+        XCAFDoc_Dimension,
+        XCAFDoc_DimTolTool,
+        XCAFDoc_DocumentTool,
+        XCAFDoc_GeomTolerance,
+    )
 
     dt = XCAFDoc_DocumentTool.DimTolTool_s(doc.Main())
     tols, dims, counts = [], [], {}
@@ -111,12 +132,18 @@ def read_pmi(doc, shape_tool, face_index, scale: float, part21_datums: dict, par
         letters = tuple(dict.fromkeys(n for _, n in sorted(datums, key=lambda x: x[0])))
         mat = _enum_name(o.GetMaterialRequirementModifier(), "XCAFDimTolObjects_GeomToleranceMatReqModif_")
         mods = tuple(_enum_name(m, "XCAFDimTolObjects_GeomToleranceModif_").lower() for m in o.GetModifiers())
-        tols.append(GeomTolerance(
-            name=f"{kind.replace('_', ' ')} {counts[kind]}", kind=kind, tolerance=float(o.GetValue()) * scale,
-            datums=letters, faces=tuple(faces),
-            diameter_zone=_enum_name(o.GetTypeOfValue(), "XCAFDimTolObjects_GeomToleranceTypeValue_") != "None",
-            material="" if mat == "None" else mat, modifiers=mods,
-        ))
+        tols.append(
+            GeomTolerance(
+                name=f"{kind.replace('_', ' ')} {counts[kind]}",
+                kind=kind,
+                tolerance=float(o.GetValue()) * scale,
+                datums=letters,
+                faces=tuple(faces),
+                diameter_zone=_enum_name(o.GetTypeOfValue(), "XCAFDimTolObjects_GeomToleranceTypeValue_") != "None",
+                material="" if mat == "None" else mat,
+                modifiers=mods,
+            )
+        )
     labels = Seq()
     dt.GetDimensionLabels(labels)
     dcount: dict = {}
@@ -131,13 +158,23 @@ def read_pmi(doc, shape_tool, face_index, scale: float, part21_datums: dict, par
         pm = o.IsDimWithPlusMinusTolerance()
         first, second = _ref_faces(XCAFDoc_DimTolTool, L, face_index)
         dcount[kind] = dcount.get(kind, 0) + 1
-        dims.append(Dimension(
-            name=f"{kind.replace('_', ' ')} {dcount[kind]}", kind=kind, value=float(o.GetValue()) * k,
-            lower=float(o.GetLowerTolValue()) * k if pm else None, upper=float(o.GetUpperTolValue()) * k if pm else None,
-            faces=tuple(tuple(s) for s in (first, second) if s),
-        ))
+        dims.append(
+            Dimension(
+                name=f"{kind.replace('_', ' ')} {dcount[kind]}",
+                kind=kind,
+                value=float(o.GetValue()) * k,
+                lower=float(o.GetLowerTolValue()) * k if pm else None,
+                upper=float(o.GetUpperTolValue()) * k if pm else None,
+                faces=tuple(tuple(s) for s in (first, second) if s),
+            )
+        )
     letters = sorted({d for t in tols for d in t.datums} | set(part21_datums) | set(part21_targets))
-    datums = {a: Datum(letter=a, faces=tuple(part21_datums.get(a, ())),
-                       targets=tuple(tuple(float(c) for c in p) for p in part21_targets.get(a, ())))  # file units already
-              for a in letters}
+    datums = {
+        a: Datum(
+            letter=a,
+            faces=tuple(part21_datums.get(a, ())),
+            targets=tuple(tuple(float(c) for c in p) for p in part21_targets.get(a, ())),
+        )  # file units already
+        for a in letters
+    }
     return Pmi(tolerances=tuple(tols), dimensions=tuple(dims), datums=datums)

@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.gdt import fit as fits
 from scanqc.registration.cad.brep import BRep, BRepFace
+from scanqc.registration.gdt import fit as fits
 
 
 def _adjacent(F: NDArray) -> NDArray:
@@ -68,7 +68,9 @@ def _curved(P: NDArray, N: NDArray, tol: float):
         cands.append(("sphere", fits.fit_sphere(P, c - N.mean(0) * np.mean(np.linalg.norm(P - c, axis=1)), 1.0)))
     except (np.linalg.LinAlgError, ValueError):
         pass
-    good = [(k, f) for k, f in cands if f.sigma <= tol and np.all(np.isfinite(f.residuals)) and _normals_agree(k, f, P, N)]
+    good = [
+        (k, f) for k, f in cands if f.sigma <= tol and np.all(np.isfinite(f.residuals)) and _normals_agree(k, f, P, N)
+    ]
     if not good:
         return "freeform", {}, None
     kind, f = min(good, key=lambda kf: kf[1].sigma)
@@ -163,7 +165,10 @@ def looks_like_cad(mesh, *, share: float = 0.3) -> bool:
     n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
     N = n / np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
     pairs = _adjacent(F)
-    return bool(len(pairs)) and float(np.mean(np.einsum("ij,ij->i", N[pairs[:, 0]], N[pairs[:, 1]]) > np.cos(np.radians(1.0)))) >= share
+    return (
+        bool(len(pairs))
+        and float(np.mean(np.einsum("ij,ij->i", N[pairs[:, 0]], N[pairs[:, 1]]) > np.cos(np.radians(1.0)))) >= share
+    )
 
 
 def segment(mesh, *, tol: float | None = None, smooth_deg: float = 25.0) -> BRep:
@@ -180,7 +185,11 @@ def segment(mesh, *, tol: float | None = None, smooth_deg: float = 25.0) -> BRep
     for comp in np.unique(comps):
         tri = np.flatnonzero(comps == comp)
         got = _fit_region(V, F, N, area, tri, tol)
-        regions += [_region(got, tri)] if got[0] != "freeform" or len(tri) < 8 else _split(V, F, N, area, tri, pairs, cosang, tol, smooth_deg)
+        regions += (
+            [_region(got, tri)]
+            if got[0] != "freeform" or len(tri) < 8
+            else _split(V, F, N, area, tri, pairs, cosang, tol, smooth_deg)
+        )
     tiny = 1e-5 * float(area.sum())  # a sliver is no feature to measure
     regions = [r if area[r[3]].sum() >= tiny else ("freeform", {}, True, r[3]) for r in regions]
     regions.sort(key=lambda r: -float(area[r[3]].sum()))
@@ -189,6 +198,12 @@ def segment(mesh, *, tol: float | None = None, smooth_deg: float = 25.0) -> BRep
     for i, (kind, params, outward, tri) in enumerate(regions, start=1):
         tf[tri] = i
         faces.append(BRepFace(index=i, kind=kind, params=params, area=float(area[tri].sum()), outward=outward))
-    return BRep(faces=tuple(faces), triangle_face=tf, units=mesh.units or "",
-                notes=("features from a segmentation of the mesh into planes, cylinders, cones and spheres (no B-rep, no "
-                       "PMI: nothing is judged against a drawing)",))
+    return BRep(
+        faces=tuple(faces),
+        triangle_face=tf,
+        units=mesh.units or "",
+        notes=(
+            "features from a segmentation of the mesh into planes, cylinders, cones and spheres (no B-rep, no "
+            "PMI: nothing is judged against a drawing)",
+        ),
+    )

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from scanqc.registration.errors import InputError
-from scanqc.registration.geometry import Mesh
 from scanqc.registration.cad import part21
 from scanqc.registration.cad.brep import build_brep, faces_of, mesh_shape
 from scanqc.registration.cad.pmi import Pmi, read_pmi
+from scanqc.registration.errors import InputError
+from scanqc.registration.geometry import Mesh
 
 _MM_PER = {"mm": 1.0, "inch": 25.4, "m": 1000.0}
 
@@ -40,9 +40,9 @@ def _document(path: Path):
 
 
 def _shape(doc, path: Path):
+    from OCP.BRep import BRep_Builder
     from OCP.OCP.collections import Sequence_TDF_Label as Seq
     from OCP.TopoDS import TopoDS_Compound
-    from OCP.BRep import BRep_Builder
     from OCP.XCAFDoc import XCAFDoc_DocumentTool
 
     st = XCAFDoc_DocumentTool.ShapeTool_s(doc.Main())
@@ -97,9 +97,9 @@ def read_step(path: Path, *, relative_deflection: float = 2e-5) -> Mesh:
 def _pmi(doc, st, imap, scale, ents, brep) -> tuple[Pmi, tuple[str, ...]]:
     """The PMI, with the datum faces OpenCascade missed taken from the Part 21 text when that
     text's face order provably matches OpenCascade's (same count, same surface kinds)."""
+    from OCP.OCP.collections import IndexedMap_TopoDS_Shape_TopTools_ShapeMapHasher as IndexedMap
     from OCP.TopAbs import TopAbs_FACE
     from OCP.TopExp import TopExp
-    from OCP.OCP.collections import IndexedMap_TopoDS_Shape_TopTools_ShapeMapHasher as IndexedMap
 
     def face_index(seq) -> list[int]:
         out: list[int] = []
@@ -112,20 +112,31 @@ def _pmi(doc, st, imap, scale, ents, brep) -> tuple[Pmi, tuple[str, ...]]:
     notes = []
     kinds = [f.kind for f in brep.faces]
     orders = part21.face_orders(ents)
-    order = next((o for o in orders if len(o) == len(kinds) and all(
-        a == b or "freeform" in (a, b) for a, b in zip(part21.face_kinds(ents, o), kinds))), None)
+    order = next(
+        (
+            o
+            for o in orders
+            if len(o) == len(kinds)
+            and all(a == b or "freeform" in (a, b) for a, b in zip(part21.face_kinds(ents, o), kinds))
+        ),
+        None,
+    )
     datum_faces: dict = {}
     if order is not None:
         pos = {eid: i + 1 for i, eid in enumerate(order)}
         datum_faces = {k: [pos[f] for f in v if f in pos] for k, v in part21.datum_faces(ents).items()}
     elif any(orders):
-        notes.append("datum features could not be matched to the B-rep faces (the file's face order differs from "
-                     "OpenCascade's): datums are taken from the tolerances' own faces only")
+        notes.append(
+            "datum features could not be matched to the B-rep faces (the file's face order differs from "
+            "OpenCascade's): datums are taken from the tolerances' own faces only"
+        )
     try:
         pmi = read_pmi(doc, st, face_index, scale, datum_faces, part21.datum_targets(ents))
-    except Exception as e:  # noqa: BLE001  a PMI OpenCascade cannot read leaves the geometry usable
+    except Exception as e:
         return Pmi(notes=(f"the PMI could not be read ({type(e).__name__})",)), tuple(notes)
     if pmi.empty:
-        notes.append("the STEP file holds no semantic PMI (geometric tolerances or dimensions): features are "
-                     "measured, nothing is judged against the drawing")
+        notes.append(
+            "the STEP file holds no semantic PMI (geometric tolerances or dimensions): features are "
+            "measured, nothing is judged against the drawing"
+        )
     return pmi, tuple(notes)

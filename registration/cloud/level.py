@@ -14,8 +14,14 @@ class CloudLevel:
     """One resolution of a cloud in the local frame: points, a KD-tree, and oriented normals
     (estimated on first use, with radius ``normal_radius``)."""
 
-    def __init__(self, voxel: float, points: NDArray, normal_radius: float | None, normals: NDArray | None = None,
-                 colors: NDArray | None = None) -> None:
+    def __init__(
+        self,
+        voxel: float,
+        points: NDArray,
+        normal_radius: float | None,
+        normals: NDArray | None = None,
+        colors: NDArray | None = None,
+    ) -> None:
         self.voxel = float(voxel)
         self.points = np.ascontiguousarray(points, dtype=np.float64)
         self.normal_radius = None if normal_radius is None else float(normal_radius)
@@ -34,8 +40,9 @@ class CloudLevel:
     @property
     def normals(self) -> NDArray[np.float64]:
         if self._normals is None:
-            self._normals = estimate_normals(self.points, self.normal_radius, max_nn=30 if self.normal_radius else 20,
-                                             tree=self.tree)
+            self._normals = estimate_normals(
+                self.points, self.normal_radius, max_nn=30 if self.normal_radius else 20, tree=self.tree
+            )
         return self._normals
 
     def __len__(self) -> int:

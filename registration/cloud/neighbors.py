@@ -92,7 +92,8 @@ class Tree:
     def squared(self, x: NDArray, k: int, *, exact: bool = True) -> tuple[NDArray, NDArray]:
         """(squared distances, indices), each (M, k), of the ``k`` nearest points (k at most the tree's size),
         unbounded. The distances are summed as dx^2 + dy^2 + dz^2, in that order, as SciPy's and Open3D's trees
-        and our compiled sweep (scanqc.registration.kernels.spacing) do: small_gicp's own, summed in another order, can differ
+        and our compiled sweep (scanqc.registration.kernels.spacing) do: small_gicp's own, summed in another order,
+        can differ
         in the last bit, and a spacing or a filter's threshold would then depend on the path it took. With
         ``exact=False``, small_gicp's own (a third of the time for many neighbours: weights need no last bit)."""
         if not 1 <= k <= self.n:
@@ -157,7 +158,7 @@ class Occupancy:
         while np.prod(np.floor(ext / h) + 3) > most:
             h *= 1.25
         self.h = h
-        shape = (np.floor(ext / h).astype(np.int64) + 3)  # a cell of margin on each side
+        shape = np.floor(ext / h).astype(np.int64) + 3  # a cell of margin on each side
         grid = np.zeros(shape, dtype=bool)
         c = self._cells(points)
         grid[c[:, 0], c[:, 1], c[:, 2]] = True

@@ -10,7 +10,12 @@ from scanqc.registration.cloud.neighbors import Tree, threads_for
 
 
 def estimate_normals(
-    points: NDArray, radius: float | None, *, max_nn: int = 30, viewpoint: NDArray | None = None, tree: Tree | None = None,
+    points: NDArray,
+    radius: float | None,
+    *,
+    max_nn: int = 30,
+    viewpoint: NDArray | None = None,
+    tree: Tree | None = None,
 ) -> NDArray[np.float64]:
     """Unit normals from local PCA, oriented consistently.
 
@@ -66,8 +71,14 @@ def _compiled_normals(lib, P: NDArray, idx: NDArray, r2: float) -> NDArray[np.fl
     I = np.ascontiguousarray(idx, dtype=np.int64)
     N = np.empty((len(P), 3))
     ptr = ctypes.c_void_p
-    lib.scanqc_normals(ctypes.c_int64(len(P)), ctypes.c_int64(I.shape[1]), ptr(P.ctypes.data), ptr(I.ctypes.data),
-                       ctypes.c_double(r2), ptr(N.ctypes.data))
+    lib.scanqc_normals(
+        ctypes.c_int64(len(P)),
+        ctypes.c_int64(I.shape[1]),
+        ptr(P.ctypes.data),
+        ptr(I.ctypes.data),
+        ctypes.c_double(r2),
+        ptr(N.ctypes.data),
+    )
     return N
 
 

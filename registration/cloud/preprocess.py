@@ -12,9 +12,9 @@ import sys
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.errors import InputError, ParameterError
-from scanqc.registration.cloud.neighbors import Tree, bounds, nearest
 from scanqc.registration.cloud.level import CloudLevel
+from scanqc.registration.cloud.neighbors import Tree, bounds, nearest
+from scanqc.registration.errors import InputError, ParameterError
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +67,8 @@ def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_t
     idx = rng.choice(len(P), size=min(sample, len(P)), replace=False)
     if "scanqc.registration.kernels.jit" in sys.modules and np.isfinite(P).all():
         # the compiled kernels run in this process already (an inspection): the same distances by a sweep,
-        # without a KD-tree over every point (scanqc.registration.kernels.spacing: 0.03-0.04 s where the tree took 0.1 s)
+        # without a KD-tree over every point (scanqc.registration.kernels.spacing: 0.03-0.04 s where the tree took 0.1
+        # s)
         from scanqc.registration.kernels.spacing import nearest_other_distances
 
         nn = nearest_other_distances(P, idx)
@@ -120,7 +121,9 @@ def roughness(points: NDArray, *, sample: int = 1500, k: int = 12, seed: int = 0
     if len(P) > max_points:
         P = P[rng.choice(len(P), size=max_points, replace=False)]
     idx = rng.choice(len(P), size=min(sample, len(P)), replace=False)
-    from scanqc.registration.kernels.spacing import k_nearest  # (the KD-tree's neighbours by a sweep: no tree, no Open3D to import)
+    from scanqc.registration.kernels.spacing import (
+        k_nearest,
+    )  # (the KD-tree's neighbours by a sweep: no tree, no Open3D to import)
 
     _, nn = k_nearest(P, idx, k)
     Q = P[nn] - P[nn].mean(axis=1, keepdims=True)
@@ -181,8 +184,9 @@ def _voxel_means(points: NDArray, voxel: float, *extra: NDArray | None) -> tuple
     span = (high + 0.5 * voxel - lo) / voxel
     if not np.all(np.isfinite(span)) or float(span.max()) > 2**31 - 1:  # Open3D's "voxel_size is too small"
         ext = float(np.linalg.norm(np.ptp(P, axis=0)))
-        raise InputError(f"the cloud spans {ext:.3g} with a voxel of {voxel:.3g}: too large a ratio (a corrupt file or "
-                         "wrong units?)")
+        raise InputError(
+            f"the cloud spans {ext:.3g} with a voxel of {voxel:.3g}: too large a ratio (a corrupt file or wrong units?)"
+        )
     cells = np.floor((P - lo) / voxel).astype(np.int64)
     dims = np.floor((high - lo) / voxel).astype(np.int64) + 1  # (the highest cell: the map is monotonic)
     if float(dims[0]) * float(dims[1]) * float(dims[2]) < 2.0**62:
@@ -275,13 +279,17 @@ def auto_voxel(points: NDArray, *, target_points: int = 2500, spacing: float | N
         return 2.0 * s
     v = max(2.0 * s, s * np.sqrt(len(P) / target_points))
     # counting occupied voxels of about target_points cells needs far fewer than millions of points
-    C = P if len(P) <= 100 * target_points else P[np.random.default_rng(0).choice(len(P), 100 * target_points, replace=False)]
+    C = (
+        P
+        if len(P) <= 100 * target_points
+        else P[np.random.default_rng(0).choice(len(P), 100 * target_points, replace=False)]
+    )
     for _ in range(8):
         n = max(occupied_voxels(C, v), 1)
         ratio = n / target_points
         if 0.8 < ratio < 1.25:
             break
-        v *= ratio ** 0.5
+        v *= ratio**0.5
     return float(max(v, 2.0 * s))
 
 
@@ -292,7 +300,12 @@ def _downsample_colored(points: NDArray, colors: NDArray, voxel: float) -> tuple
 
 
 def make_level(
-    points: NDArray, voxel: float, *, normal_radius_factor: float | None, spacing: float, denoise: bool = False,
+    points: NDArray,
+    voxel: float,
+    *,
+    normal_radius_factor: float | None,
+    spacing: float,
+    denoise: bool = False,
     colors: NDArray | None = None,
 ) -> CloudLevel:
     """Downsample ``points`` (and their ``colors``, averaged) to ``voxel`` (kept as is when the voxel

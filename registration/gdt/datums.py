@@ -35,7 +35,9 @@ def _perp(v: NDArray, z: NDArray) -> NDArray | None:
     return None if n < 1e-9 else w / n
 
 
-def frame(geoms: list[DatumGeom], fallback: tuple[NDArray, NDArray] | None = None) -> tuple[NDArray, NDArray, list[str]]:
+def frame(
+    geoms: list[DatumGeom], fallback: tuple[NDArray, NDArray] | None = None
+) -> tuple[NDArray, NDArray, list[str]]:
     """Axes (columns x, y, z) and origin fixed by the datums in precedence order; what they leave
     free comes from ``fallback`` (R, origin) and is named in the returned list."""
     z = x = None
@@ -163,8 +165,9 @@ def target_contacts(targets: NDArray, X: NDArray, radius: float) -> tuple[NDArra
     return np.array(contacts), float(np.mean(us))
 
 
-def target_datum(targets: NDArray, normal: NDArray, X: NDArray, radius: float,
-                 offsets: NDArray | None = None) -> tuple[DatumGeom, DatumGeom | None, float]:
+def target_datum(
+    targets: NDArray, normal: NDArray, X: NDArray, radius: float, offsets: NDArray | None = None
+) -> tuple[DatumGeom, DatumGeom | None, float]:
     """Nominal and simulated datums of a datum set up by point targets, ``normal`` its direction: three or
     more points give the plane through them, two the plane through their line closest to that normal, one a
     point datum along it. The points are the targets (nominal) and the scan's contacts at them (simulated),

@@ -20,7 +20,7 @@ U_K = 2.0  # coverage factor of the expanded uncertainty (about 95 %)
 
 
 def decide(measured: float, u: float, upper: float, lower: float | None = None, *, rule: str = "simple") -> str:
-    """"pass", "fail" or (ISO 14253-1) "not proven" when the value +/- U straddles a limit."""
+    """ "pass", "fail" or (ISO 14253-1) "not proven" when the value +/- U straddles a limit."""
     U = U_K * u if rule == "iso14253" else 0.0
     lo = -np.inf if lower is None else lower
     if lo + U <= measured <= upper - U:
@@ -107,8 +107,11 @@ def location(feature, P: NDArray, T: NDArray, surface) -> float:
 
 def opposed(fs) -> bool:
     """Two plane features facing away from each other: the sides of a slot or a tab (a width)."""
-    return (len(fs) == 2 and all(f.kind == "plane" and f.fit is not None for f in fs)
-            and float(np.asarray(fs[0].nominal["normal"]) @ np.asarray(fs[1].nominal["normal"])) < -1 + 1e-6)
+    return (
+        len(fs) == 2
+        and all(f.kind == "plane" and f.fit is not None for f in fs)
+        and float(np.asarray(fs[0].nominal["normal"]) @ np.asarray(fs[1].nominal["normal"])) < -1 + 1e-6
+    )
 
 
 def width_location(fs, X: NDArray, T: NDArray) -> float:
@@ -134,7 +137,9 @@ def runout(kind_tol: str, feature, P: NDArray, T: NDArray, axis_point: NDArray, 
     if kind_tol == "total_runout" or feature.kind == "plane":
         return float(np.ptp(value))
     edges = np.linspace(t.min(), t.max() + 1e-12, 6)
-    spans = [np.ptp(value[(t >= a) & (t < b)]) for a, b in zip(edges[:-1], edges[1:]) if ((t >= a) & (t < b)).sum() >= 10]
+    spans = [
+        np.ptp(value[(t >= a) & (t < b)]) for a, b in zip(edges[:-1], edges[1:]) if ((t >= a) & (t < b)).sum() >= 10
+    ]
     return float(max(spans)) if spans else float(np.ptp(value))
 
 
@@ -142,8 +147,14 @@ def bonus(tol, feature, dimensions, hole: bool) -> tuple[float, str]:
     """Bonus tolerance of a tolerance at MMC (M) or LMC (L) from the feature's measured size."""
     if not tol.material or feature.fit is None or "diameter" not in feature.fit.params:
         return 0.0, ""
-    dim = next((d for d in dimensions if d.kind == "diameter" and d.lower is not None
-                and set(d.faces[0]) & set(feature.faces)), None)
+    dim = next(
+        (
+            d
+            for d in dimensions
+            if d.kind == "diameter" and d.lower is not None and set(d.faces[0]) & set(feature.faces)
+        ),
+        None,
+    )
     if dim is None:
         return 0.0, f"{tol.material} modifier: no size tolerance found on the feature, no bonus"
     lo, hi = dim.value - dim.lower, dim.value + dim.upper
@@ -153,4 +164,8 @@ def bonus(tol, feature, dimensions, hole: bool) -> tuple[float, str]:
     mmc = lo if hole else hi
     lmc = hi if hole else lo
     b = abs(size - (mmc if tol.material == "M" else lmc))
-    return b, f"bonus {b:.4f} from size {size:.4f} ({'MMC' if tol.material == 'M' else 'LMC'} {mmc if tol.material == 'M' else lmc:.4f})"
+    return (
+        b,
+        f"bonus {b:.4f} from size {size:.4f} ({'MMC' if tol.material == 'M' else 'LMC'} "
+        f"{mmc if tol.material == 'M' else lmc:.4f})",
+    )

@@ -105,7 +105,11 @@ def nominal_of(brep, mesh, faces: tuple[int, ...], tri: NDArray | None = None) -
         p = {"point": centroid - ((centroid - p["point"]) @ n) * n, "normal": n}
     elif f0.kind == "cylinder":
         d = p["axis_dir"]
-        p = {"axis_point": p["axis_point"] + ((centroid - p["axis_point"]) @ d) * d, "axis_dir": d, "diameter": p["diameter"]}
+        p = {
+            "axis_point": p["axis_point"] + ((centroid - p["axis_point"]) @ d) * d,
+            "axis_dir": d,
+            "diameter": p["diameter"],
+        }
     elif f0.kind == "cone":
         d = p["axis_dir"] if (centroid - p["apex"]) @ p["axis_dir"] >= 0 else -p["axis_dir"]
         p = {"apex": p["apex"], "axis_dir": d, "half_angle": p["half_angle"]}
@@ -137,7 +141,9 @@ def _by_owner(owner: NDArray, idx: NDArray) -> dict:
     return {int(o[0]): k for o, k in zip(np.split(owner, cuts), np.split(idx, cuts)) if len(o)}
 
 
-def assign(X: NDArray, dev: NDArray, triangle: NDArray, brep, mesh, groups, *, band: float, margin: float) -> tuple[dict, dict]:
+def assign(
+    X: NDArray, dev: NDArray, triangle: NDArray, brep, mesh, groups, *, band: float, margin: float
+) -> tuple[dict, dict]:
     """Scan point indices per feature (keyed by the feature's first face), and per feature how
     many points away from its edges lie beyond the band (a displaced feature, or another part)."""
     from scipy.spatial import cKDTree

@@ -49,7 +49,9 @@ def _forward_jacobian(residual, x: NDArray, r: NDArray) -> NDArray:
     return J
 
 
-def gauss_newton(residual, x0: NDArray, *, jacobian=None, iterations: int = 50, tol: float = 1e-14) -> tuple[NDArray, NDArray, NDArray]:
+def gauss_newton(
+    residual, x0: NDArray, *, jacobian=None, iterations: int = 50, tol: float = 1e-14
+) -> tuple[NDArray, NDArray, NDArray]:
     """Minimise ``sum(residual(x)**2)``: Levenberg-Marquardt with ``jacobian(x)`` (analytic) or a
     forward-difference Jacobian. Returns x, the residuals there and J^T J."""
     x = np.asarray(x0, dtype=np.float64).copy()
@@ -92,7 +94,9 @@ def _sd(v) -> float:
 def _check(P: NDArray, need: int, what: str) -> NDArray:
     P = np.asarray(P, dtype=np.float64)
     if P.ndim != 2 or P.shape[1] != 3 or len(P) < need or not np.all(np.isfinite(P)):
-        raise ParameterError(f"a {what} fit needs at least {need} finite 3-D points, got {len(P) if P.ndim == 2 else 0}")
+        raise ParameterError(
+            f"a {what} fit needs at least {need} finite 3-D points, got {len(P) if P.ndim == 2 else 0}"
+        )
     return P
 
 
@@ -109,7 +113,9 @@ def fit_plane(P: NDArray, *, normal_hint: NDArray | None = None) -> Fit:
     spread = s[:2] / np.sqrt(len(P))  # RMS extent along the plane's two axes
     u_angle = float(sigma / (np.sqrt(len(P)) * max(spread.min(), 1e-300)))
     cov = np.diag([sigma**2 / len(P), u_angle**2, u_angle**2])
-    return Fit("plane", {"point": c, "normal": n}, r, sigma, cov, {"location": sigma / np.sqrt(len(P)), "angle": u_angle})
+    return Fit(
+        "plane", {"point": c, "normal": n}, r, sigma, cov, {"location": sigma / np.sqrt(len(P)), "angle": u_angle}
+    )
 
 
 def fit_circle(P: NDArray, normal: NDArray, center0: NDArray, radius0: float) -> Fit:
@@ -120,6 +126,7 @@ def fit_circle(P: NDArray, normal: NDArray, center0: NDArray, radius0: float) ->
     u, v = _basis(np.asarray(normal, float))
     Q = np.column_stack([(P - c) @ u, (P - c) @ v])
     x0 = np.array([(center0 - c) @ u, (center0 - c) @ v, radius0])
+
     def jac(x):
         w = Q - x[:2]
         return np.column_stack([-w / np.maximum(np.hypot(w[:, 0], w[:, 1]), 1e-300)[:, None], -np.ones(len(Q))])
@@ -127,8 +134,14 @@ def fit_circle(P: NDArray, normal: NDArray, center0: NDArray, radius0: float) ->
     x, r, JtJ = gauss_newton(lambda x: np.hypot(Q[:, 0] - x[0], Q[:, 1] - x[1]) - x[2], x0, jacobian=jac)
     sigma, cov = _cov(r, JtJ)
     center = c + x[0] * u + x[1] * v
-    return Fit("circle", {"center": center, "diameter": 2 * x[2], "normal": np.asarray(normal, float)}, r, sigma, cov,
-               {"diameter": 2 * _sd(cov[2, 2]), "location": _sd(cov[0, 0] + cov[1, 1])})
+    return Fit(
+        "circle",
+        {"center": center, "diameter": 2 * x[2], "normal": np.asarray(normal, float)},
+        r,
+        sigma,
+        cov,
+        {"diameter": 2 * _sd(cov[2, 2]), "location": _sd(cov[0, 0] + cov[1, 1])},
+    )
 
 
 def fit_sphere(P: NDArray, center0: NDArray, radius0: float) -> Fit:
@@ -136,15 +149,23 @@ def fit_sphere(P: NDArray, center0: NDArray, radius0: float) -> Fit:
     P = _check(P, 4, "sphere")
     c = P.mean(0)
     Q = P - c
+
     def jac(x):
         w = Q - x[:3]
         return np.column_stack([-w / np.maximum(np.linalg.norm(w, axis=1), 1e-300)[:, None], -np.ones(len(Q))])
 
-    x, r, JtJ = gauss_newton(lambda x: np.linalg.norm(Q - x[:3], axis=1) - x[3], np.r_[np.asarray(center0) - c, radius0],
-                             jacobian=jac)
+    x, r, JtJ = gauss_newton(
+        lambda x: np.linalg.norm(Q - x[:3], axis=1) - x[3], np.r_[np.asarray(center0) - c, radius0], jacobian=jac
+    )
     sigma, cov = _cov(r, JtJ)
-    return Fit("sphere", {"center": x[:3] + c, "diameter": 2 * x[3]}, r, sigma, cov,
-               {"diameter": 2 * _sd(cov[3, 3]), "location": _sd(np.trace(cov[:3, :3]))})
+    return Fit(
+        "sphere",
+        {"center": x[:3] + c, "diameter": 2 * x[3]},
+        r,
+        sigma,
+        cov,
+        {"diameter": 2 * _sd(cov[3, 3]), "location": _sd(np.trace(cov[:3, :3]))},
+    )
 
 
 def _axis_frame(P: NDArray, point0: NDArray, dir0: NDArray):
@@ -185,8 +206,14 @@ def fit_cylinder(P: NDArray, axis_point0: NDArray, axis_dir0: NDArray, diameter0
     x, r, JtJ = gauss_newton(res, np.array([0, 0, 0, 0, diameter0 / 2.0]), jacobian=jac)
     sigma, cov = _cov(r, JtJ)
     q, d = _line(x, p0 - c, d0, u, v)
-    return Fit("cylinder", {"axis_point": q + c, "axis_dir": d if d @ d0 > 0 else -d, "diameter": 2 * x[4]}, r, sigma, cov,
-               {"diameter": 2 * _sd(cov[4, 4]), "location": _sd(cov[0, 0] + cov[1, 1]), "angle": _sd(cov[2, 2] + cov[3, 3])})
+    return Fit(
+        "cylinder",
+        {"axis_point": q + c, "axis_dir": d if d @ d0 > 0 else -d, "diameter": 2 * x[4]},
+        r,
+        sigma,
+        cov,
+        {"diameter": 2 * _sd(cov[4, 4]), "location": _sd(cov[0, 0] + cov[1, 1]), "angle": _sd(cov[2, 2] + cov[3, 3])},
+    )
 
 
 def fit_cone(P: NDArray, apex0: NDArray, axis_dir0: NDArray, half_angle0: float) -> Fit:
@@ -213,8 +240,14 @@ def fit_cone(P: NDArray, apex0: NDArray, axis_dir0: NDArray, half_angle0: float)
     d = d0 + x[3] * u + x[4] * v
     d /= np.linalg.norm(d)
     apex = a0 + x[0] * u + x[1] * v + x[2] * d0 + c
-    return Fit("cone", {"apex": apex, "axis_dir": d, "half_angle": float(x[5])}, r, sigma, cov,
-               {"half_angle": _sd(cov[5, 5]), "location": _sd(np.trace(cov[:3, :3])), "angle": _sd(cov[3, 3] + cov[4, 4])})
+    return Fit(
+        "cone",
+        {"apex": apex, "axis_dir": d, "half_angle": float(x[5])},
+        r,
+        sigma,
+        cov,
+        {"half_angle": _sd(cov[5, 5]), "location": _sd(np.trace(cov[:3, :3])), "angle": _sd(cov[3, 3] + cov[4, 4])},
+    )
 
 
 def axis_distance(P: NDArray, point: NDArray, direction: NDArray) -> NDArray:

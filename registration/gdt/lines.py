@@ -57,7 +57,11 @@ def _hull(Q: NDArray) -> NDArray:
     def half(points):
         out: list = []
         for p in points:
-            while len(out) >= 2 and (out[-1][0] - out[-2][0]) * (p[1] - out[-2][1]) - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0]) <= 0:
+            while (
+                len(out) >= 2
+                and (out[-1][0] - out[-2][0]) * (p[1] - out[-2][1]) - (out[-1][1] - out[-2][1]) * (p[0] - out[-2][0])
+                <= 0
+            ):
                 out.pop()
             out.append(p)
         return out
@@ -164,9 +168,17 @@ def _enclosing_line(C: NDArray) -> float:
 
     start = worst(np.zeros(4))
     ext = float(np.ptp(C @ d0)) or 1.0
-    r = minimize(worst, np.zeros(4), method="Nelder-Mead",
-                 options={"xatol": 1e-9 * ext, "fatol": 1e-12 * max(start, 1e-300), "maxiter": 4000,
-                          "initial_simplex": np.vstack([np.zeros(4), np.diag([start, start, start / ext, start / ext])])})
+    r = minimize(
+        worst,
+        np.zeros(4),
+        method="Nelder-Mead",
+        options={
+            "xatol": 1e-9 * ext,
+            "fatol": 1e-12 * max(start, 1e-300),
+            "maxiter": 4000,
+            "initial_simplex": np.vstack([np.zeros(4), np.diag([start, start, start / ext, start / ext])]),
+        },
+    )
     return min(float(r.fun), start)
 
 
@@ -208,9 +220,13 @@ def judge_straightness(tol, fs, X: NDArray, form_filter: int) -> tuple[float | N
             what = f"line elements ({n} generatrices, {m} or more points each)"
         elif f.kind == "plane" and not tol.diameter_zone:
             nrm = f.fit.params["normal"]
-            v, n, m = plane_elements(low_pass(P, f.fit.residuals, np.broadcast_to(nrm, P.shape), k) if k > 1 else P, nrm)
-            what = (f"line elements ({n} strips along both in-plane principal directions, {m} or more points each; the "
-                    "drawing's view, which says which direction is meant, is not in the file: the worse is reported)")
+            v, n, m = plane_elements(
+                low_pass(P, f.fit.residuals, np.broadcast_to(nrm, P.shape), k) if k > 1 else P, nrm
+            )
+            what = (
+                f"line elements ({n} strips along both in-plane principal directions, {m} or more points each; the "
+                "drawing's view, which says which direction is meant, is not in the file: the worse is reported)"
+            )
         else:
             zone_of = "a derived median line (a diameter zone)" if tol.diameter_zone else "line elements"
             return None, None, f"straightness of {zone_of} of a {f.kind} is not measured (a cylinder's or a plane's is)"
@@ -221,13 +237,19 @@ def judge_straightness(tol, fs, X: NDArray, form_filter: int) -> tuple[float | N
     return v, u, what
 
 
-def judge_symmetry(fs, X: NDArray, T: NDArray, u_datum: float, spacing: float) -> tuple[float | None, float | None, str]:
+def judge_symmetry(
+    fs, X: NDArray, T: NDArray, u_datum: float, spacing: float
+) -> tuple[float | None, float | None, str]:
     """(value, standard uncertainty, note) of a symmetry tolerance on a width feature, the scan on its datums."""
     from scanqc.registration.gdt.evaluate import moved, opposed
 
     if not opposed(fs):
         kinds = " and ".join(f.kind for f in fs) or "nothing"
-        return None, None, f"symmetry is measured on a width feature (two opposed planes: a slot or a tab); its feature is {kinds}"
+        return (
+            None,
+            None,
+            f"symmetry is measured on a width feature (two opposed planes: a slot or a tab); its feature is {kinds}",
+        )
     a, b = fs
     n = np.asarray(a.nominal["normal"], float)
     centre = (np.asarray(a.nominal["point"], float) + np.asarray(b.nominal["point"], float)) / 2

@@ -37,9 +37,14 @@ class PartInspection:
         return out
 
     def to_dict(self) -> dict:
-        return {"features": [feature_dict(f, self.alignment_u) for f in self.features], "gdt": list(self.gdt),
-                "dimensions": list(self.dimensions), "decision_rule": self.decision_rule, "notes": list(self.notes),
-                "datum_frame": self.datum_frame}
+        return {
+            "features": [feature_dict(f, self.alignment_u) for f in self.features],
+            "gdt": list(self.gdt),
+            "dimensions": list(self.dimensions),
+            "decision_rule": self.decision_rule,
+            "notes": list(self.notes),
+            "datum_frame": self.datum_frame,
+        }
 
 
 def _j(v):
@@ -49,8 +54,12 @@ def _j(v):
 
 
 def _public(kind: str, p: dict) -> dict:
-    keys = {"plane": ("point", "normal"), "cylinder": ("axis_point", "axis_dir", "diameter"),
-            "sphere": ("center", "diameter"), "cone": ("apex", "axis_dir", "half_angle")}.get(kind, ())
+    keys = {
+        "plane": ("point", "normal"),
+        "cylinder": ("axis_point", "axis_dir", "diameter"),
+        "sphere": ("center", "diameter"),
+        "cone": ("apex", "axis_dir", "half_angle"),
+    }.get(kind, ())
     out = {k: _j(p[k]) for k in keys if k in p}
     if "half_angle" in out:
         out["half_angle"] = float(np.degrees(out["half_angle"]))  # degrees, as drawings give it
@@ -65,9 +74,17 @@ def _located_at(f: feats.Feature):
 def feature_dict(f: feats.Feature, alignment_u: tuple | None = None) -> dict:
     """The feature as the JSON gives it; a location's uncertainty includes the best fit's own
     (``alignment_u``: its translation and rotation uncertainties and the centre they refer to)."""
-    d = {"id": f.id, "type": f.kind, "faces": list(f.faces), "n_points": int(len(f.points)),
-         "nominal": _public(f.kind, f.nominal), "measured": None, "deviation": None, "uncertainty": None,
-         "reason": f.reason}
+    d = {
+        "id": f.id,
+        "type": f.kind,
+        "faces": list(f.faces),
+        "n_points": int(len(f.points)),
+        "nominal": _public(f.kind, f.nominal),
+        "measured": None,
+        "deviation": None,
+        "uncertainty": None,
+        "reason": f.reason,
+    }
     if f.fit is None:
         return d
     m = _public(f.kind, f.fit.params)
@@ -113,20 +130,29 @@ def _form_uncertainty(f, seed: int = 0, rounds: int = 200) -> float | None:
     if len(r) < 10:
         return None
     k = min(64, len(r) // 2)
-    lo, hi = np.sort(np.partition(r, k)[:k]), np.sort(np.partition(r, len(r) - k)[len(r) - k:])[::-1]
+    lo, hi = np.sort(np.partition(r, k)[:k]), np.sort(np.partition(r, len(r) - k)[len(r) - k :])[::-1]
     u = np.random.default_rng(seed).random((rounds, 2))
     top, bottom = (np.minimum(np.floor(-np.log(u[:, i])).astype(int), k - 1) for i in (0, 1))
     return float(np.std(hi[top] - lo[bottom], ddof=1))
 
 
-def _one_feature(k: int, g: tuple, X: NDArray, mesh, owned: dict, beyond: dict, band: float, tris: dict,
-                 form_filter: int = 0) -> feats.Feature:
-    kind, nominal = feats.nominal_of(mesh.brep, mesh, g, np.concatenate([tris.get(i, np.zeros(0, np.int64)) for i in g]))
+def _one_feature(
+    k: int, g: tuple, X: NDArray, mesh, owned: dict, beyond: dict, band: float, tris: dict, form_filter: int = 0
+) -> feats.Feature:
+    kind, nominal = feats.nominal_of(
+        mesh.brep, mesh, g, np.concatenate([tris.get(i, np.zeros(0, np.int64)) for i in g])
+    )
     idx = owned.get(g[0], np.zeros(0, np.int64))
     lost = beyond.get(g[0], 0)
     if lost > 0.05 * (lost + len(idx)) and lost >= 10:  # a fit of what is left would look nominal: refuse it
-        fit, form, reason = None, None, (f"{lost} of its {lost + len(idx)} points lie farther than {band:.4g} from it: "
-                                         "the feature is displaced beyond the assignment band (or not this part)")
+        fit, form, reason = (
+            None,
+            None,
+            (
+                f"{lost} of its {lost + len(idx)} points lie farther than {band:.4g} from it: "
+                "the feature is displaced beyond the assignment band (or not this part)"
+            ),
+        )
     elif kind == "freeform":
         fit, form, reason = None, None, "freeform: deviations only"
     else:
@@ -137,8 +163,9 @@ def _one_feature(k: int, g: tuple, X: NDArray, mesh, owned: dict, beyond: dict, 
     return f
 
 
-def measure_features(X: NDArray, dev: NDArray, triangle: NDArray, mesh, *, band: float, margin: float,
-                     form_filter: int = 0) -> list[feats.Feature]:
+def measure_features(
+    X: NDArray, dev: NDArray, triangle: NDArray, mesh, *, band: float, margin: float, form_filter: int = 0
+) -> list[feats.Feature]:
     """Every feature of the part, fitted on the scan points assigned to it."""
     groups = feats.group_faces(mesh.brep, mesh)
     owned, beyond = feats.assign(X, dev, triangle, mesh.brep, mesh, groups, band=band, margin=margin)
@@ -188,7 +215,10 @@ class _Context:
         nom = dat.nominal_geom(f.kind, f.nominal)
         P = self.X[self.points(fs)]
         if nom is None or len(P) < feats.MIN_POINTS.get(f.kind, 10):
-            return f"datum {letter}: {'too few scan points on its feature' if nom else f'a {f.kind} cannot be a datum here'}"
+            return (
+                f"datum {letter}: "
+                f"{'too few scan points on its feature' if nom else f'a {f.kind} cannot be a datum here'}"
+            )
         meas, u = dat.simulate(f.kind, P, f.nominal)
         return nom, meas, u
 
@@ -244,8 +274,18 @@ class _Context:
 
 
 def judge_tolerance(tol, ctx: _Context, rule: str) -> dict:
-    out = {"name": tol.name, "kind": tol.kind, "tolerance": tol.tolerance, "datums": list(tol.datums), "faces": list(tol.faces),
-           "features": [], "measured": None, "uncertainty": None, "verdict": "not evaluated", "reason": ""}
+    out = {
+        "name": tol.name,
+        "kind": tol.kind,
+        "tolerance": tol.tolerance,
+        "datums": list(tol.datums),
+        "faces": list(tol.faces),
+        "features": [],
+        "measured": None,
+        "uncertainty": None,
+        "verdict": "not evaluated",
+        "reason": "",
+    }
     fs = ctx.features_of(tol.faces)
     out["features"] = [f.id for f in fs]
     try:
@@ -261,8 +301,13 @@ def judge_tolerance(tol, ctx: _Context, rule: str) -> dict:
         b, why = ev.bonus(tol, fs[0], ctx.pmi.dimensions, hole)
         limit += b
         note = "; ".join(x for x in (note, why) if x)
-    out.update(measured=float(value), uncertainty=float(u), tolerance_applied=float(limit),
-               verdict=ev.decide(value, u, limit, rule=rule), reason=note)
+    out.update(
+        measured=float(value),
+        uncertainty=float(u),
+        tolerance_applied=float(limit),
+        verdict=ev.decide(value, u, limit, rule=rule),
+        reason=note,
+    )
     return out
 
 
@@ -283,7 +328,11 @@ def _evaluate(tol, fs, ctx: _Context):
     if tol.kind == "circularity":
         vals = [ev.circularity_of(ctx.X[f.points], f.fit) for f in fs if f.fit is not None]
         vals = [v for v in vals if v is not None]
-        return (max(vals), max((f.form_u or 0.0) for f in fs), "largest of 5 cross-sections") if vals else (None, None, "too few points per cross-section")
+        return (
+            (max(vals), max((f.form_u or 0.0) for f in fs), "largest of 5 cross-sections")
+            if vals
+            else (None, None, "too few points per cross-section")
+        )
     if not tol.datums and tol.kind.startswith("profile"):
         P = ctx.points(fs)
         return 2.0 * float(np.max(np.abs(ctx.dev[P]))), ctx.fit_u, "best fit (no datums)"
@@ -299,7 +348,11 @@ def _evaluate(tol, fs, ctx: _Context):
         return value, u, "; ".join(x for x in (note, why) if x)
     if tol.kind == "position" and ev.opposed(fs):  # a slot or tab: the centre plane is located, not each side
         u_f = float(np.hypot(fs[0].fit.u["location"], fs[1].fit.u["location"])) / 2
-        return ev.width_location(fs, ctx.X, T), 2.0 * float(np.hypot(u_f, u_datum)), "; ".join(x for x in (note, "width feature: its centre plane") if x)
+        return (
+            ev.width_location(fs, ctx.X, T),
+            2.0 * float(np.hypot(u_f, u_datum)),
+            "; ".join(x for x in (note, "width feature: its centre plane") if x),
+        )
     vals, us = [], []  # (zone values are twice a distance: their uncertainty is twice the distance's)
     for f in fs:
         P = ctx.X[f.points]
@@ -313,7 +366,14 @@ def _evaluate(tol, fs, ctx: _Context):
             v = ev.runout(tol.kind, f, P, T, g.point, g.direction)
         elif tol.kind.startswith("profile"):
             v = 2.0 * float(np.max(np.abs(ctx.surface.signed_distance(ev.moved(P, T), parity_check=False).signed)))
-            note = "; ".join(x for x in (note, "profile of a line judged over the whole surface" if tol.kind == "profile_of_line" else "") if x)
+            note = "; ".join(
+                x
+                for x in (
+                    note,
+                    "profile of a line judged over the whole surface" if tol.kind == "profile_of_line" else "",
+                )
+                if x
+            )
         else:
             return None, None, f"{tol.kind} is not supported"
         vals.append(v)
@@ -322,9 +382,19 @@ def _evaluate(tol, fs, ctx: _Context):
 
 
 def judge_dimension(dim, ctx: _Context, rule: str) -> dict:
-    out = {"name": dim.name, "kind": dim.kind, "nominal": dim.value, "lower": dim.lower, "upper": dim.upper,
-           "faces": [list(s) for s in dim.faces], "features": [], "measured": None, "uncertainty": None,
-           "verdict": "not evaluated", "reason": ""}
+    out = {
+        "name": dim.name,
+        "kind": dim.kind,
+        "nominal": dim.value,
+        "lower": dim.lower,
+        "upper": dim.upper,
+        "faces": [list(s) for s in dim.faces],
+        "features": [],
+        "measured": None,
+        "uncertainty": None,
+        "verdict": "not evaluated",
+        "reason": "",
+    }
     if dim.lower is None:
         out["reason"] = "no plus/minus tolerance in the file"
         return out
@@ -340,8 +410,13 @@ def judge_dimension(dim, ctx: _Context, rule: str) -> dict:
             out["reason"] = why
             return out
     else:
-        out["reason"] = (f"{dim.kind} dimensions are not measured yet" if dim.kind not in ("diameter", "radius")
-                         else f"{fs[0].id}: {fs[0].reason}" if fs and fs[0].reason else "its feature has no measured size")
+        out["reason"] = (
+            f"{dim.kind} dimensions are not measured yet"
+            if dim.kind not in ("diameter", "radius")
+            else f"{fs[0].id}: {fs[0].reason}"
+            if fs and fs[0].reason
+            else "its feature has no measured size"
+        )
         return out
     lo, hi = dim.value - dim.lower, dim.value + dim.upper
     out.update(measured=value, uncertainty=u, verdict=ev.decide(value, u, hi, lo, rule=rule))
@@ -417,8 +492,20 @@ def alignment_uncertainty(X: NDArray, fit_rms: float, n_fit: int) -> tuple[float
     return float(np.hypot(ut, stop_t)), float(np.hypot(ut / extent, stop_r)), c
 
 
-def inspect_part(X: NDArray, dev: NDArray, triangle: NDArray, mesh, surface, *, band: float, spacing: float,
-                 fit_rms: float, rule: str = "simple", n_fit: int = 0, form_filter: int = 0) -> PartInspection:
+def inspect_part(
+    X: NDArray,
+    dev: NDArray,
+    triangle: NDArray,
+    mesh,
+    surface,
+    *,
+    band: float,
+    spacing: float,
+    fit_rms: float,
+    rule: str = "simple",
+    n_fit: int = 0,
+    form_filter: int = 0,
+) -> PartInspection:
     """Features, GD&T and sizes of a best-fitted scan ``X`` (CAD frame) of a B-rep part; ``n_fit``:
     the points the best fit used (for its own uncertainty)."""
     au = alignment_uncertainty(X, fit_rms, n_fit or len(X))
@@ -427,8 +514,11 @@ def inspect_part(X: NDArray, dev: NDArray, triangle: NDArray, mesh, surface, *, 
     pmi = mesh.brep.pmi
     notes = list(mesh.brep.notes)
     if form_filter > 1:
-        notes.append(f"form values (flatness, cylindricity, sphericity, line elements' straightness) after a low-pass over {form_filter} neighbouring "
-                     "points (the scanner's noise out of the zone); least-squares sizes and locations unfiltered")
+        notes.append(
+            "form values (flatness, cylindricity, sphericity, line elements' straightness) after a low-pass over "
+            f"{form_filter} neighbouring "
+            "points (the scanner's noise out of the zone); least-squares sizes and locations unfiltered"
+        )
     if pmi is None or pmi.empty:
         return PartInspection(tuple(features), (), (), rule, tuple(notes), alignment_u=au)
     ctx = _Context(X, dev, features, mesh, surface, spacing, pmi, fit_rms, form_filter)
@@ -436,6 +526,13 @@ def inspect_part(X: NDArray, dev: NDArray, triangle: NDArray, mesh, surface, *, 
     dims = tuple(judge_dimension(d, ctx, rule) for d in pmi.dimensions)
     order = {"fail": 0, "not proven": 1, "not evaluated": 2, "pass": 3}
     gdt = tuple(sorted(gdt, key=lambda g: order[g["verdict"]]))
-    return PartInspection(tuple(features), gdt, tuple(sorted(dims, key=lambda g: order[g["verdict"]])), rule, tuple(notes),
-                          datum_frame=_frame_record(ctx, main_frame(pmi)),
-                          datum_faces={a: tuple(d.faces) for a, d in pmi.datums.items() if d.faces}, alignment_u=au)
+    return PartInspection(
+        tuple(features),
+        gdt,
+        tuple(sorted(dims, key=lambda g: order[g["verdict"]])),
+        rule,
+        tuple(notes),
+        datum_frame=_frame_record(ctx, main_frame(pmi)),
+        datum_faces={a: tuple(d.faces) for a, d in pmi.datums.items() if d.faces},
+        alignment_u=au,
+    )

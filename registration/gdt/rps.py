@@ -4,7 +4,8 @@ at each reference point the part's surface lies where the CAD says, along that p
 An RPS point is ``"x,y,z"`` (its direction is then the CAD's surface normal there) or
 ``"x,y,z,dx,dy,dz"`` (a direction of its own: a pin's axis, a slot's locking direction), in the CAD
 frame and units. At each one the scan's surface is the plane through its 20 nearest scan points
-(those within ``radius``, at least 5); the rigid motion that puts every such local surface through its reference point along
+(those within ``radius``, at least 5); the rigid motion that puts every such local surface through its reference point
+along
 its direction is solved by least squares. The points must fix all six degrees of freedom (the
 classic 3-2-1: three along a plane's normal, two along a second direction, one along a third),
 else the alignment is refused with how many they fix.
@@ -16,8 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from scanqc.registration.errors import ParameterError
-from scanqc.registration.transforms import make_transform
 from scanqc.registration.gdt.fit import fit_plane
+from scanqc.registration.transforms import make_transform
 
 
 def rps_point(spec: str) -> tuple[NDArray, NDArray | None]:
@@ -25,7 +26,12 @@ def rps_point(spec: str) -> tuple[NDArray, NDArray | None]:
         v = [float(x) for x in str(spec).split(",")]
     except ValueError:
         v = []
-    if len(v) not in (3, 6) or not np.all(np.isfinite(v)) or np.max(np.abs(v[:3])) > 1e12 or (len(v) == 6 and np.linalg.norm(v[3:]) < 1e-12):
+    if (
+        len(v) not in (3, 6)
+        or not np.all(np.isfinite(v))
+        or np.max(np.abs(v[:3])) > 1e12
+        or (len(v) == 6 and np.linalg.norm(v[3:]) < 1e-12)
+    ):
         raise ParameterError(f"RPS point {spec!r}: give x,y,z or x,y,z,dx,dy,dz (CAD frame)")
     d = np.asarray(v[3:]) / np.linalg.norm(v[3:]) if len(v) == 6 else None
     return np.asarray(v[:3]), d
@@ -53,7 +59,9 @@ def rps_transform(X: NDArray, surface, specs, *, radius: float) -> NDArray | str
             d = surface.face_normals[c["face"][0]] * surface._flip
         dist, near = tree.query(p, k=min(20, len(X)))
         if len(X) < 5 or dist[min(4, len(dist) - 1)] > radius:
-            return f"RPS point {spec}: fewer than 5 scan points within {radius:.4g} of it (is it on the scanned surface?)"
+            return (
+                f"RPS point {spec}: fewer than 5 scan points within {radius:.4g} of it (is it on the scanned surface?)"
+            )
         near = near[dist <= radius]
         f = fit_plane(X[near], normal_hint=d)
         P.append(p)
@@ -64,7 +72,10 @@ def rps_transform(X: NDArray, surface, specs, *, radius: float) -> NDArray | str
     J = np.column_stack([np.cross(M, D), D])  # d/d(w, t) of ((R m + t) - p) . d at the identity
     rank = int(np.linalg.matrix_rank(J, tol=1e-9 * max(1.0, float(np.abs(J).max()))))
     if rank < 6:
-        return f"the {len(P)} RPS points fix {rank} of the 6 degrees of freedom (3-2-1: three along one direction, two along a second, one along a third)"
+        return (
+            f"the {len(P)} RPS points fix {rank} of the 6 degrees of freedom (3-2-1: three along one direction, "
+            "two along a second, one along a third)"
+        )
     x = np.zeros(6)
     for _ in range(10):
         R = _rotvec(x[:3])

@@ -22,9 +22,19 @@ def part_of(X, field_, cad, surface, config, spacing: float, fit):
     tol = max(abs(config.tolerance.upper), abs(config.tolerance.lower))
     rms = fit.rms if fit is not None else 0.0
     size = float(np.linalg.norm(np.ptp(cad.vertices, axis=0)))
-    part = inspect_part(X, field_.signed, field_.face, cad, surface, band=max(3 * tol, 10 * rms, 2e-3 * size),
-                        spacing=spacing, fit_rms=rms, rule=config.decision_rule, n_fit=fit.n_points if fit is not None else 0,
-                        form_filter=config.form_filter)
+    part = inspect_part(
+        X,
+        field_.signed,
+        field_.face,
+        cad,
+        surface,
+        band=max(3 * tol, 10 * rms, 2e-3 * size),
+        spacing=spacing,
+        fit_rms=rms,
+        rule=config.decision_rule,
+        n_fit=fit.n_points if fit is not None else 0,
+        form_filter=config.form_filter,
+    )
     if segments:  # a freeform region of a segmented mesh is no feature of its design
         from dataclasses import replace
 

@@ -50,7 +50,8 @@ def _highs():
 
 def _lp(r: NDArray, J: NDArray, radius: NDArray):
     """``min hi - lo`` over ``dx`` (|dx| <= radius), ``lo <= r + J dx <= hi``: the step and the zone."""
-    from highspy import HighsModelStatus, kHighsInf as inf
+    from highspy import HighsModelStatus
+    from highspy import kHighsInf as inf
 
     n, p = J.shape
     h = _highs()
@@ -59,7 +60,9 @@ def _lp(r: NDArray, J: NDArray, radius: NDArray):
     h.changeColsCost(p + 2, np.arange(p + 2, dtype=np.int32), np.r_[np.zeros(p), -1.0, 1.0])
     # rows J dx - hi <= -r and -J dx + lo <= r, each with its p + 1 non-zeros
     vals = np.vstack([np.c_[J, -np.ones(n)], np.c_[-J, np.ones(n)]])
-    cols = np.vstack([np.tile(np.r_[np.arange(p), p + 1], (n, 1)), np.tile(np.r_[np.arange(p), p], (n, 1))]).astype(np.int32)
+    cols = np.vstack([np.tile(np.r_[np.arange(p), p + 1], (n, 1)), np.tile(np.r_[np.arange(p), p], (n, 1))]).astype(
+        np.int32
+    )
     starts = np.arange(0, 2 * n * (p + 1), p + 1, dtype=np.int32)
     h.addRows(2 * n, np.full(2 * n, -inf), np.r_[-r, r], 2 * n * (p + 1), starts, cols.ravel(), vals.ravel())
     h.run()
@@ -68,7 +71,9 @@ def _lp(r: NDArray, J: NDArray, radius: NDArray):
     return np.array(h.getSolution().col_value[:p]), float(h.getInfo().objective_function_value)
 
 
-def minimum_zone(residual, x0: NDArray, scale: NDArray, n: int, *, rounds: int = 30, subset: int = 160) -> tuple[float, NDArray]:
+def minimum_zone(
+    residual, x0: NDArray, scale: NDArray, n: int, *, rounds: int = 30, subset: int = 160
+) -> tuple[float, NDArray]:
     """Width of the minimum zone of ``residual(x, idx)`` (residuals of the points ``idx``) and
     the ``x`` that attains it; ``scale`` : the trust region's half-width per parameter."""
     x = np.asarray(x0, dtype=np.float64).copy()
@@ -79,7 +84,7 @@ def minimum_zone(residual, x0: NDArray, scale: NDArray, n: int, *, rounds: int =
     for _ in range(rounds):
         order = np.argsort(r)
         k = min(subset, n)
-        idx = np.unique(np.r_[order[: k // 2], order[-(k - k // 2):]])
+        idx = np.unique(np.r_[order[: k // 2], order[-(k - k // 2) :]])
         dx, predicted = _lp(r[idx], _jacobian(residual, x, r, idx), radius)
         if dx is None or predicted >= best * (1 - 1e-9):  # no better zone within reach: the optimum
             break

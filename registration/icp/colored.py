@@ -18,8 +18,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.transforms import Transform, exp_se3
 from scanqc.registration.icp.core import Pairs, kernel_weights, plane_rows, robust_scale, solve_twist
+from scanqc.registration.transforms import Transform, exp_se3
 
 LAMBDA_GEOMETRIC = 0.5  # with both terms in units of their own noise: equal trust
 
@@ -30,8 +30,16 @@ def colored_residuals(pairs: Pairs, d: NDArray, gray_q: NDArray, gray_p: NDArray
     return np.einsum("ij,ij->i", e, pairs.n), gray_q + np.einsum("ij,ij->i", e, d) - gray_p
 
 
-def colored_step(pairs: Pairs, d: NDArray, gray_q: NDArray, gray_p: NDArray, *, kernel: str, gate: float,
-                 lam: float = LAMBDA_GEOMETRIC) -> Transform:
+def colored_step(
+    pairs: Pairs,
+    d: NDArray,
+    gray_q: NDArray,
+    gray_p: NDArray,
+    *,
+    kernel: str,
+    gate: float,
+    lam: float = LAMBDA_GEOMETRIC,
+) -> Transform:
     """One robust Gauss-Newton step of the joint objective."""
     rg, rc = colored_residuals(pairs, d, gray_q, gray_p)
     sg = max(1.4826 * float(np.median(np.abs(rg))), 1e-12 * gate)

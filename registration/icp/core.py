@@ -15,9 +15,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.errors import ParameterError
-from scanqc.registration.cloud.neighbors import nearest
 from scanqc.registration.cloud.level import CloudLevel
+from scanqc.registration.cloud.neighbors import nearest
+from scanqc.registration.errors import ParameterError
 from scanqc.registration.transforms import Transform, apply, exp_se3, project_to_rotation
 
 Kernel = Literal["none", "huber", "tukey"]
@@ -49,7 +49,12 @@ class Pairs:
 
 
 def correspond(
-    target: CloudLevel, moved: NDArray, gate: float, *, trim: float | None = None, with_normals: bool = True,
+    target: CloudLevel,
+    moved: NDArray,
+    gate: float,
+    *,
+    trim: float | None = None,
+    with_normals: bool = True,
 ) -> Pairs:
     """Nearest target point of every moved source point within ``gate`` (KD-tree); with ``trim``
     only that fraction of the closest pairs is kept (trimmed ICP for partial overlap)."""
@@ -129,7 +134,12 @@ class Step:
 
 
 def robust_step(
-    pairs: Pairs, objective: Objective, *, kernel: str, gate: float, floor: float | None = None,
+    pairs: Pairs,
+    objective: Objective,
+    *,
+    kernel: str,
+    gate: float,
+    floor: float | None = None,
     center: NDArray | None = None,
 ) -> Step:
     """Weights from the kernel (scale from the residuals' MAD), then one step of the objective.

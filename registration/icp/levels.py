@@ -17,12 +17,12 @@ from typing import Literal, get_args
 
 import numpy as np
 
-from scanqc.registration.config import Convergence, IcpLevel
-from scanqc.registration.cloud.level import CloudLevel
-from scanqc.registration.transforms import Transform, apply, rotation_angle_deg
-from scanqc.registration.icp.colored import colored_step
 from scanqc.registration.cloud.colors import intensity
+from scanqc.registration.cloud.level import CloudLevel
+from scanqc.registration.config import Convergence, IcpLevel
+from scanqc.registration.icp.colored import colored_step
 from scanqc.registration.icp.core import agreement, correspond, robust_step
+from scanqc.registration.transforms import Transform, apply, rotation_angle_deg
 
 StopReason = Literal["transform_change", "relative_change", "max_iterations", "too_few_correspondences"]
 REASONS = get_args(StopReason)
@@ -54,8 +54,15 @@ class IcpResult:
 
 
 def refine_level(
-    src: CloudLevel, tgt: CloudLevel, T: Transform, level: IcpLevel, *, method: str, kernel: str,
-    trim: float | None, conv: Convergence,
+    src: CloudLevel,
+    tgt: CloudLevel,
+    T: Transform,
+    level: IcpLevel,
+    *,
+    method: str,
+    kernel: str,
+    trim: float | None,
+    conv: Convergence,
 ) -> tuple[Transform, LevelReport]:
     t0 = time.perf_counter()
     dist = level.distance
@@ -67,30 +74,50 @@ def refine_level(
         gray_s = None if gray_s is None else gray_s[keep]
     prev: tuple[float, float] | None = None
     reason, it = "max_iterations", 0
-    for it in range(1, level.max_iterations + 1):
+    for it in range(1, level.max_iterations + 1):  # noqa: B007 (the count is read after the loop)
         pairs = correspond(tgt, apply(T, S), dist, trim=trim, with_normals=method in ("point_to_plane", "colored"))
         if len(pairs) < 6:
             reason = "too_few_correspondences"
             break
-        fit, rmse = len(pairs) / len(S), float(np.sqrt(np.mean(pairs.d ** 2)))
+        fit, rmse = len(pairs) / len(S), float(np.sqrt(np.mean(pairs.d**2)))
         if method == "colored":
-            dT = colored_step(pairs, tgt.color_gradients[pairs.target], intensity(tgt.colors)[pairs.target],
-                              gray_s[pairs.index], kernel=kernel, gate=dist)
+            dT = colored_step(
+                pairs,
+                tgt.color_gradients[pairs.target],
+                intensity(tgt.colors)[pairs.target],
+                gray_s[pairs.index],
+                kernel=kernel,
+                gate=dist,
+            )
         else:
             dT = robust_step(pairs, method, kernel=kernel, gate=dist).dT
         T = dT @ T
-        if rotation_angle_deg(dT[:3, :3]) < conv.rotation_deg and np.linalg.norm(dT[:3, 3]) < conv.translation * level.voxel:
+        if (
+            rotation_angle_deg(dT[:3, :3]) < conv.rotation_deg
+            and np.linalg.norm(dT[:3, 3]) < conv.translation * level.voxel
+        ):
             reason = "transform_change"
             break
-        if prev is not None and abs(fit - prev[0]) <= conv.relative_fitness * max(prev[0], 1e-12) and abs(
-            rmse - prev[1]
-        ) <= conv.relative_rmse * max(prev[1], 1e-12):
+        if (
+            prev is not None
+            and abs(fit - prev[0]) <= conv.relative_fitness * max(prev[0], 1e-12)
+            and abs(rmse - prev[1]) <= conv.relative_rmse * max(prev[1], 1e-12)
+        ):
             reason = "relative_change"
             break
         prev = (fit, rmse)
     fit, rmse = agreement(S, tgt, T, dist)  # on the (thinned) source the level used
-    rep = LevelReport(voxel=level.voxel, max_correspondence_distance=dist, iterations=it, reason=reason, fitness=fit,
-                      inlier_rmse=rmse, n_source=len(S), n_target=len(tgt), time_s=time.perf_counter() - t0)
+    rep = LevelReport(
+        voxel=level.voxel,
+        max_correspondence_distance=dist,
+        iterations=it,
+        reason=reason,
+        fitness=fit,
+        inlier_rmse=rmse,
+        n_source=len(S),
+        n_target=len(tgt),
+        time_s=time.perf_counter() - t0,
+    )
     return T, rep
 
 
@@ -108,15 +135,31 @@ def _level_gicp(src: CloudLevel, tgt: CloudLevel, T: Transform, level: IcpLevel,
         clouds.append((pc, tree))
     (tpc, ttree), (spc, _) = clouds
     res = small_gicp.align(
-        tpc, spc, ttree, init_T_target_source=T, registration_type="GICP",
-        max_correspondence_distance=dist, num_threads=threads, max_iterations=level.max_iterations,
-        rotation_epsilon=np.radians(max(conv.rotation_deg, 1e-6)), translation_epsilon=conv.translation * level.voxel,
+        tpc,
+        spc,
+        ttree,
+        init_T_target_source=T,
+        registration_type="GICP",
+        max_correspondence_distance=dist,
+        num_threads=threads,
+        max_iterations=level.max_iterations,
+        rotation_epsilon=np.radians(max(conv.rotation_deg, 1e-6)),
+        translation_epsilon=conv.translation * level.voxel,
     )
     T = np.asarray(res.T_target_source, dtype=np.float64)
     fit, rmse = agreement(src.points, tgt, T, dist)
     reason = "transform_change" if res.converged else "max_iterations"
-    rep = LevelReport(voxel=level.voxel, max_correspondence_distance=dist, iterations=int(res.iterations), reason=reason,
-                      fitness=fit, inlier_rmse=rmse, n_source=len(src), n_target=len(tgt), time_s=time.perf_counter() - t0)
+    rep = LevelReport(
+        voxel=level.voxel,
+        max_correspondence_distance=dist,
+        iterations=int(res.iterations),
+        reason=reason,
+        fitness=fit,
+        inlier_rmse=rmse,
+        n_source=len(src),
+        n_target=len(tgt),
+        time_s=time.perf_counter() - t0,
+    )
     return T, rep
 
 
@@ -131,25 +174,44 @@ def _level_ndt(src: CloudLevel, tgt: CloudLevel, T: Transform, level: IcpLevel, 
     if level.max_source_points is not None and len(S) > level.max_source_points:
         S = S[np.sort(np.random.default_rng(len(S)).choice(len(S), size=level.max_source_points, replace=False))]
     reason, it = "max_iterations", 0
-    for it in range(1, level.max_iterations + 1):
+    for it in range(1, level.max_iterations + 1):  # noqa: B007 (the count is read after the loop)
         dT, n, _ = ndt_step(grid, apply(T, S), 1.5 * grid.cell)
         if n < 6:
             reason = "too_few_correspondences"
             break
         T = dT @ T
-        if rotation_angle_deg(dT[:3, :3]) < conv.rotation_deg and np.linalg.norm(dT[:3, 3]) < conv.translation * level.voxel:
+        if (
+            rotation_angle_deg(dT[:3, :3]) < conv.rotation_deg
+            and np.linalg.norm(dT[:3, 3]) < conv.translation * level.voxel
+        ):
             reason = "transform_change"
             break
     fit, rmse = agreement(S, tgt, T, dist)
-    rep = LevelReport(voxel=level.voxel, max_correspondence_distance=dist, iterations=it, reason=reason, fitness=fit,
-                      inlier_rmse=rmse, n_source=len(S), n_target=len(tgt), time_s=time.perf_counter() - t0)
+    rep = LevelReport(
+        voxel=level.voxel,
+        max_correspondence_distance=dist,
+        iterations=it,
+        reason=reason,
+        fitness=fit,
+        inlier_rmse=rmse,
+        n_source=len(S),
+        n_target=len(tgt),
+        time_s=time.perf_counter() - t0,
+    )
     return T, rep
 
 
 def refine_levels(
-    src_levels: list[CloudLevel], tgt_levels: list[CloudLevel], levels: tuple[IcpLevel, ...], *,
-    T_init: Transform, method: str = "point_to_plane", kernel: str = "tukey", trim: float | None = None,
-    convergence: Convergence = Convergence(), on_level=None,
+    src_levels: list[CloudLevel],
+    tgt_levels: list[CloudLevel],
+    levels: tuple[IcpLevel, ...],
+    *,
+    T_init: Transform,
+    method: str = "point_to_plane",
+    kernel: str = "tukey",
+    trim: float | None = None,
+    convergence: Convergence = Convergence(),
+    on_level=None,
 ) -> IcpResult:
     """Run ICP level by level on prepared clouds (one CloudLevel per IcpLevel, coarse first)."""
     T = np.array(T_init, dtype=np.float64)

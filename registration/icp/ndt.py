@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.transforms import Transform, exp_se3
 from scanqc.registration.icp.core import solve_twist
+from scanqc.registration.transforms import Transform, exp_se3
 
 MIN_CELL_POINTS = 6
 M_GATE = 16.0

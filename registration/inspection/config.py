@@ -38,7 +38,9 @@ class InspectConfig:
     reference: str = "best-fit"  # "datums": the drawing's datum frame (a STEP part with PMI); "rps": the rps points
     rps: tuple[str, ...] = ()  # RPS points "x,y,z" or "x,y,z,dx,dy,dz" (scanqc.registration.gdt.rps)
     form_filter: int = 16  # > 1: form zones after a low-pass over that many neighbouring points (0: the raw zone)
-    flexible: bool = False  # the nominal deformed toward the scan by a smooth field (scanqc.registration.inspection.flexible)
+    flexible: bool = (
+        False  # the nominal deformed toward the scan by a smooth field (scanqc.registration.inspection.flexible)
+    )
     stiffness: float | None = None  # the field's stiffness length (CAD units); None: a tenth of the part's diagonal
 
     def __post_init__(self) -> None:

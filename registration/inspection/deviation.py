@@ -6,10 +6,12 @@ centre. Points near the surface (within half a mean edge) are answered by our co
 (registration/kernels/bvh.py; Open3D's RaycastingScene worked in float32 and lost tens of micrometres on
 long thin CAD triangles). Long triangles are split in their own plane (the grid lists a triangle in
 every cell it reaches). Against a float64 brute force the error stays under 1e-7 of the part's
-size (tests/test_deviation.py); bench/deviation.py compares the speed with CloudCompare's. The sign comes from the angle-weighted pseudo-normal of the
+size (tests/test_deviation.py); bench/deviation.py compares the speed with CloudCompare's. The sign comes from the
+angle-weighted pseudo-normal of the
 closest feature (face, edge or vertex; Baerentzen & Aanaes 2005), which is exact for a closed,
 consistently wound mesh even where the closest point is an edge or a corner. On a closed mesh a
-ray-parity inside/outside test (three rays, through the same hierarchy) cross-checks it; points where the two disagree, whose closest
+ray-parity inside/outside test (three rays, through the same hierarchy) cross-checks it; points where the two
+disagree, whose closest
 point is on an open boundary, or whose offset is nearly tangent to the surface are flagged
 ``sign_uncertain``. (Where the closest point is inside a face the face normal gives the sign
 exactly, so the parity test only runs for edge and vertex closest points.)
@@ -21,7 +23,7 @@ negative = inside (missing material).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace, fields
+from dataclasses import dataclass, fields, replace
 from functools import cached_property
 
 import numpy as np
@@ -74,7 +76,9 @@ def check_mesh(mesh: Mesh) -> MeshCheck:
     if not winding_ok:
         msgs.append("CAD mesh winding is inconsistent (some faces are flipped): signs near them cannot be trusted")
     if inverted:
-        msgs.append("CAD mesh normals point inwards (negative volume): deviation signs are flipped to follow the outward normal")
+        msgs.append(
+            "CAD mesh normals point inwards (negative volume): deviation signs are flipped to follow the outward normal"
+        )
     if degenerate:
         msgs.append(f"CAD mesh has {degenerate} zero-area faces")
     return MeshCheck(len(F), watertight, winding_ok, boundary, nonmanifold, degenerate, inverted, tuple(msgs))
@@ -109,10 +113,14 @@ class Surface:
         flip = -1.0 if self.check.inverted else 1.0
         self._flip = flip
         self._vertex_pn, self._edge_pn, self._edge_boundary, self._vertex_boundary = self._pseudo_normals()
-        from scanqc.registration.kernels.nearest import TriangleGrid  # exact float64 grid search near the surface; the hierarchy beyond
+        from scanqc.registration.kernels.nearest import (
+            TriangleGrid,
+        )  # exact float64 grid search near the surface; the hierarchy beyond
 
         self._grid: TriangleGrid | None = TriangleGrid(Vl, F)
-        self._tree = None  # scanqc.registration.kernels.bvh.TriangleTree: points beyond the grid's reach, ray parity (built when first needed)
+        # scanqc.registration.kernels.bvh.TriangleTree: points beyond the grid's reach, ray parity (built when first
+        # needed)
+        self._tree = None
         self._tiny = 1e-9 * max(float(np.linalg.norm(np.ptp(Vl, axis=0))), 1e-300)
         self._exact = self._exact_faces(mesh)
 
@@ -139,7 +147,9 @@ class Surface:
         for k in range(3):
             a, b, c = V[F[:, k]], V[F[:, (k + 1) % 3]], V[F[:, (k + 2) % 3]]
             u, w = b - a, c - a
-            cosang = np.einsum("ij,ij->i", u, w) / np.maximum(np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1), 1e-300)
+            cosang = np.einsum("ij,ij->i", u, w) / np.maximum(
+                np.linalg.norm(u, axis=1) * np.linalg.norm(w, axis=1), 1e-300
+            )
             ang = np.arccos(np.clip(cosang, -1, 1))
             np.add.at(vpn, F[:, k], N * ang[:, None])
         vpn /= np.maximum(np.linalg.norm(vpn, axis=1, keepdims=True), 1e-300)
@@ -206,7 +216,7 @@ class Surface:
         face, q, W = self._hierarchy().nearest(P, within)
         return face, q, W[:, 1:]
 
-    def signed_distance(self, points: NDArray, *, parity_check: bool = True, closest: bool = True) -> "DeviationField":
+    def signed_distance(self, points: NDArray, *, parity_check: bool = True, closest: bool = True) -> DeviationField:
         """Signed distances of (N, 3) points (mesh frame), with the sign checks described above.
         Near the surface one compiled pass writes every result in place (nearest triangle, sign, closest
         point); the points it leaves (nothing within the grid's radius) and the ray-parity checks go
@@ -220,9 +230,13 @@ class Surface:
         signed, face = np.empty(n), np.empty(n, FACE_INDEX)
         closest = np.empty((n, 3)) if keep else None
         uncertain, disagree = np.empty(n, dtype=bool), np.zeros(n, dtype=bool)
-        rest = np.arange(n) if self._grid is None else self._near(P, parity_check, signed, closest, face, uncertain, disagree)
+        rest = (
+            np.arange(n)
+            if self._grid is None
+            else self._near(P, parity_check, signed, closest, face, uncertain, disagree)
+        )
         for s in range(0, len(rest), CHUNK):
-            k = rest[s:s + CHUNK]
+            k = rest[s : s + CHUNK]
             out = np.empty(len(k)), np.empty((len(k), 3)), np.empty(len(k), np.int64), np.empty(len(k), bool)
             dis = np.zeros(len(k), dtype=bool)
             self._signed_chunk(P[k], parity_check, *out, dis)
@@ -230,8 +244,12 @@ class Surface:
             if keep:
                 closest[k] = out[1]
         field = DeviationField(
-            signed=signed, closest=closest, face=face, sign_uncertain=uncertain,
-            n_parity_disagree=int(disagree.sum()), time_s=time.perf_counter() - t0,
+            signed=signed,
+            closest=closest,
+            face=face,
+            sign_uncertain=uncertain,
+            n_parity_disagree=int(disagree.sum()),
+            time_s=time.perf_counter() - t0,
         )
         if self._exact is not None:  # to the exact surfaces of a STEP part, not its chords
             from scanqc.registration.cad.exact import correct
@@ -241,21 +259,35 @@ class Surface:
         return field
 
     def _sign_args(self) -> tuple:
-        return (self._F, self.face_normals, self._edge_pn, self._edge_boundary, self._vertex_pn, self._vertex_boundary,
-                float(self._flip), self._tiny, 1e-5)
+        return (
+            self._F,
+            self.face_normals,
+            self._edge_pn,
+            self._edge_boundary,
+            self._vertex_pn,
+            self._vertex_boundary,
+            float(self._flip),
+            self._tiny,
+            1e-5,
+        )
 
     def _near(self, P, parity_check, signed, closest, face, uncertain, disagree) -> NDArray:
         """The grid's one pass over every point, then its sign checks; returns the points it left."""
         feature = np.zeros(len(P), dtype=bool)
         mapped = self.check.winding_consistent  # (else the orientation check below needs the split mesh's faces)
-        self._grid.measure(P, self.origin, self._sign_args(), (signed, closest, face, uncertain, feature),
-                           face_map=self._face_of_index if mapped else None)
+        self._grid.measure(
+            P,
+            self.origin,
+            self._sign_args(),
+            (signed, closest, face, uncertain, feature),
+            face_map=self._face_of_index if mapped else None,
+        )
         rest = np.flatnonzero(face < 0)
         feature[rest] = False  # not measured here: the chunked path checks those
         if parity_check and self.check.watertight:
             sub = np.flatnonzero(feature & (signed != 0.0))  # (signed is 0 exactly where the distance is tiny)
             for s in range(0, len(sub), CHUNK):
-                k = sub[s:s + CHUNK]
+                k = sub[s : s + CHUNK]
                 occ = self._occupied(P[k] - self.origin)
                 disagree[k[occ != (signed[k] < 0)]] = True
             uncertain |= disagree
@@ -265,7 +297,9 @@ class Surface:
             face[near] = self.face_of[face[near]]
         return rest
 
-    def _signed_chunk(self, points: NDArray, parity_check: bool, signed, closest, face_out, uncertain, disagree) -> None:
+    def _signed_chunk(
+        self, points: NDArray, parity_check: bool, signed, closest, face_out, uncertain, disagree
+    ) -> None:
         """One chunk of :meth:`signed_distance`, written into the given slices of its arrays."""
         from scanqc.registration.kernels.nearest import signs
 
@@ -273,8 +307,12 @@ class Surface:
         P, q, face, uv = c["local"], c["q"], c["face"], c["uv"]
         face = face.astype(np.int64, copy=False)
         d, sg, unc, feature = signs(
-            P, np.ascontiguousarray(q, dtype=np.float64), face, np.ascontiguousarray(uv[:, 0], dtype=np.float64),
-            np.ascontiguousarray(uv[:, 1], dtype=np.float64), *self._sign_args(),
+            P,
+            np.ascontiguousarray(q, dtype=np.float64),
+            face,
+            np.ascontiguousarray(uv[:, 0], dtype=np.float64),
+            np.ascontiguousarray(uv[:, 1], dtype=np.float64),
+            *self._sign_args(),
         )
         if parity_check and self.check.watertight:
             # a face-interior closest point's sign is the face normal's, exactly; where the closest
@@ -295,7 +333,9 @@ class Surface:
         if not hasattr(self, "_face_ok"):
             F = self._F
             directed = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-            _, inv, cnt = np.unique(directed[:, 0] * np.int64(len(self._V)) + directed[:, 1], return_inverse=True, return_counts=True)
+            _, inv, cnt = np.unique(
+                directed[:, 0] * np.int64(len(self._V)) + directed[:, 1], return_inverse=True, return_counts=True
+            )
             bad_edge = (cnt[inv.reshape(-1)] > 1).reshape(3, -1).T
             self._face_ok = ~bad_edge.any(axis=1)
         return self._face_ok[face]
@@ -347,7 +387,7 @@ class Tolerance:
             raise ParameterError(f"tolerance lower ({self.lower}) must be below upper ({self.upper})")
 
     @classmethod
-    def symmetric(cls, t: float) -> "Tolerance":
+    def symmetric(cls, t: float) -> Tolerance:
         if not isinstance(t, (int, float)) or not np.isfinite(t) or t <= 0:
             raise ParameterError(f"tolerance must be a positive number, got {t!r}")
         if t > MAX_BAND:
@@ -396,8 +436,19 @@ def statistics(dev: NDArray, tol: Tolerance, *, uncertain: NDArray | None = None
     p05, p50, p95 = percentiles(d, [5, 50, 95], lo=lo, hi=hi)
     unc = 0.0 if uncertain is None else 100.0 * np.count_nonzero(uncertain) / n
     return DeviationStats(
-        int(n), float(mean), float(np.sqrt(centred_squares(d, mean) / n)), float(np.sqrt(ss / n)), float(lo), float(hi),
-        float(p05), float(p50), float(p95), 100.0 * (n - above - below) / n, 100.0 * above / n, 100.0 * below / n, float(unc),
+        int(n),
+        float(mean),
+        float(np.sqrt(centred_squares(d, mean) / n)),
+        float(np.sqrt(ss / n)),
+        float(lo),
+        float(hi),
+        float(p05),
+        float(p50),
+        float(p95),
+        100.0 * (n - above - below) / n,
+        100.0 * above / n,
+        100.0 * below / n,
+        float(unc),
     )
 
 
@@ -413,15 +464,24 @@ class Region:
     kind: str  # "excess" (above the band) or "missing" (below)
 
     def to_dict(self) -> dict:
-        return {"center": list(self.center), "size": list(self.size), "n_points": self.n_points,
-                "max_deviation": self.max_deviation, "mean_deviation": self.mean_deviation, "kind": self.kind}
+        return {
+            "center": list(self.center),
+            "size": list(self.size),
+            "n_points": self.n_points,
+            "max_deviation": self.max_deviation,
+            "mean_deviation": self.mean_deviation,
+            "kind": self.kind,
+        }
 
 
-def worst_regions(points: NDArray, dev: NDArray, tol: Tolerance, *, radius: float, min_points: int = 5,
-                  most: int = 10) -> list[Region]:
+def worst_regions(
+    points: NDArray, dev: NDArray, tol: Tolerance, *, radius: float, min_points: int = 5, most: int = 10
+) -> list[Region]:
     """Out-of-tolerance points grouped by proximity (``radius``) and by side of the band, largest
     |deviation| first."""
-    from scanqc.registration.kernels.cluster import radius_groups  # (SciPy's query_pairs and connected_components: the same groups)
+    from scanqc.registration.kernels.cluster import (
+        radius_groups,
+    )  # (SciPy's query_pairs and connected_components: the same groups)
 
     out: list[Region] = []
     for kind, mask in (("excess", dev > tol.upper), ("missing", dev < tol.lower)):
@@ -435,10 +495,18 @@ def worst_regions(points: NDArray, dev: NDArray, tol: Tolerance, *, radius: floa
         counts = np.bincount(lab, minlength=ncomp)
         members, ends = np.argsort(lab, kind="stable"), np.cumsum(counts)  # each component's points, in order
         for c in np.flatnonzero(counts >= min_points):  # (a mask per component was ncomp passes over the points)
-            sel = members[ends[c] - counts[c]:ends[c]]
+            sel = members[ends[c] - counts[c] : ends[c]]
             Q, D = P[sel], dev[idx[sel]]
             k = int(np.argmax(np.abs(D)))
-            out.append(Region(tuple(Q.mean(0).tolist()), tuple(np.ptp(Q, axis=0).tolist()), int(counts[c]),
-                              float(D[k]), float(D.mean()), kind))
+            out.append(
+                Region(
+                    tuple(Q.mean(0).tolist()),
+                    tuple(np.ptp(Q, axis=0).tolist()),
+                    int(counts[c]),
+                    float(D[k]),
+                    float(D.mean()),
+                    kind,
+                )
+            )
     out.sort(key=lambda r: -abs(r.max_deviation))
     return out[:most]

@@ -10,13 +10,20 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.config import ALIGN_POINTS, FIT_STOP, RECHECK_INLIERS, RECHECK_NOISE
-from scanqc.registration.inspection.deviation import Surface
-from scanqc.registration.icp import Pairs, kernel_weights, robust_step
-from scanqc.registration.pairwise.pipeline import align
 from scanqc.registration.cloud.preprocess import random_subset
+from scanqc.registration.config import ALIGN_POINTS, FIT_STOP, RECHECK_INLIERS, RECHECK_NOISE
+from scanqc.registration.icp import Pairs, kernel_weights, robust_step
+from scanqc.registration.inspection.deviation import Surface
+from scanqc.registration.pairwise.pipeline import align
 from scanqc.registration.result import RegistrationResult
-from scanqc.registration.transforms import Transform, apply, as_transform, make_transform, pose_error, rotation_angle_deg
+from scanqc.registration.transforms import (
+    Transform,
+    apply,
+    as_transform,
+    make_transform,
+    pose_error,
+    rotation_angle_deg,
+)
 from scanqc.registration.verify import Agreement, Trust, verify
 
 if TYPE_CHECKING:
@@ -50,8 +57,15 @@ def surface_pairs(surface: Surface, X: NDArray, gate: float) -> tuple[Pairs, int
 
 
 def fit_to_surface(
-    points: NDArray, surface: Surface, T_init: Transform, *, gate: float, iterations: int = 60, max_points: int = 60_000,
-    seed: int = 0, anneal: float | None = None,
+    points: NDArray,
+    surface: Surface,
+    T_init: Transform,
+    *,
+    gate: float,
+    iterations: int = 60,
+    max_points: int = 60_000,
+    seed: int = 0,
+    anneal: float | None = None,
 ) -> tuple[Transform, SurfaceFit]:
     """Robust point-to-plane ICP of ``points`` against the mesh triangles themselves.
 
@@ -82,16 +96,29 @@ def fit_to_surface(
         floor = 1e-9 * ext if anneal is None else max(1e-9 * ext, anneal * 0.5 ** (it - 1))
         # solve about the surface centre for conditioning
         step = robust_step(pairs, "point_to_plane", kernel="tukey", gate=gate, floor=floor, center=surface.origin)
-        held = anneal is not None and floor > 1e-9 * ext and step.scale <= floor * (1 + 1e-9)  # the kernel still held open
+        held = (
+            anneal is not None and floor > 1e-9 * ext and step.scale <= floor * (1 + 1e-9)
+        )  # the kernel still held open
         w, r, scale = step.weights, step.residuals, step.scale
         inl = float(np.count_nonzero(w > 0) / n)
         rms = float(np.sqrt(np.average(r * r, weights=w))) if w.sum() > 0 else float("inf")
         T = step.dT @ T
-        if not held and rotation_angle_deg(step.dT[:3, :3]) < FIT_STOP[1] and np.linalg.norm(step.dT[:3, 3]) < FIT_STOP[0] * ext:
+        if (
+            not held
+            and rotation_angle_deg(step.dT[:3, :3]) < FIT_STOP[1]
+            and np.linalg.norm(step.dT[:3, 3]) < FIT_STOP[0] * ext
+        ):
             reason = "transform_change"
             break
-    fit = SurfaceFit(iterations=it, reason=reason, inlier_fraction=inl, rms=rms, kernel_scale=scale, n_points=len(P),
-                     time_s=time.perf_counter() - t0)
+    fit = SurfaceFit(
+        iterations=it,
+        reason=reason,
+        inlier_fraction=inl,
+        rms=rms,
+        kernel_scale=scale,
+        n_points=len(P),
+        time_s=time.perf_counter() - t0,
+    )
     return T, fit
 
 
@@ -106,7 +133,14 @@ def _score_of(cands, T) -> float:
 
 
 def resolve_symmetry(
-    P: NDArray, surface: Surface, T: Transform, fit: SurfaceFit, *, gate: float, config: InspectConfig, seed: int = 0,
+    P: NDArray,
+    surface: Surface,
+    T: Transform,
+    fit: SurfaceFit,
+    *,
+    gate: float,
+    config: InspectConfig,
+    seed: int = 0,
     others: tuple = (),
 ) -> tuple[Transform, SurfaceFit, dict]:
     """Machined parts are often nearly symmetric (a plate with holes looks the same turned over), and a
@@ -126,7 +160,9 @@ def resolve_symmetry(
     def refit(T_start):
         """A short fit on a small subset first; only candidates that come close to the best so far
         are refined on the larger subset (a wrong turn usually scores far lower at once)."""
-        Tq, fq = fit_to_surface(probe, surface, T_start, gate=gate, iterations=10, max_points=3000, seed=seed, anneal=gate / 3)
+        Tq, fq = fit_to_surface(
+            probe, surface, T_start, gate=gate, iterations=10, max_points=3000, seed=seed, anneal=gate / 3
+        )
         if _robust_score(probe, surface, Tq, scale, gate) < 0.8 * best_probe[0]:
             return Tq, fq, _robust_score(sub, surface, Tq, scale, gate)
         Tk, fk = fit_to_surface(sub, surface, Tq, gate=gate, iterations=40, max_points=10000, seed=seed)
@@ -134,15 +170,25 @@ def resolve_symmetry(
 
     best_probe = [_robust_score(probe, surface, T, scale, gate)]
     cands = [("as fitted", T, fit, _robust_score(sub, surface, T, scale, gate))]
-    flips = [make_transform(None, c) @ make_transform(2 * np.outer(a, a) - np.eye(3)) @ make_transform(None, -c) for a in axes]
+    flips = [
+        make_transform(None, c) @ make_transform(2 * np.outer(a, a) - np.eye(3)) @ make_transform(None, -c)
+        for a in axes
+    ]
     # Search the half-turns from the best pose so far, and again from any better one (a first fit
     # that is only near a twin lands, after one turn, near another twin rather than on the truth).
     frontier, label = T, "as fitted"
     for _round in range(3):
         found = []
-        starts = [(f"{label} + half-turn about principal axis {k + 1}" if label != "as fitted" else
-                   f"half-turn about principal axis {k + 1}", Fk @ frontier) for k, Fk in enumerate(flips)
-                  if not label.endswith(f"half-turn about principal axis {k + 1}")]  # (that turn again: back where it came from)
+        starts = [
+            (
+                f"{label} + half-turn about principal axis {k + 1}"
+                if label != "as fitted"
+                else f"half-turn about principal axis {k + 1}",
+                Fk @ frontier,
+            )
+            for k, Fk in enumerate(flips)
+            if not label.endswith(f"half-turn about principal axis {k + 1}")
+        ]  # (that turn again: back where it came from)
         for name, T_start in starts + (list(others) if _round == 0 else []):
             Tk, fk, sk = refit(T_start)
             found.append((name, Tk, fk, sk))
@@ -156,11 +202,19 @@ def resolve_symmetry(
     info: dict = {"candidates": [{"pose": n, "score": s} for n, _, _, s in cands]}
     ext = float(np.linalg.norm(np.ptp(V, axis=0)))
     if name != "as fitted":  # another pose fits better: refine it fully
-        Tb, fb = fit_to_surface(P, surface, Tb, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed)
+        Tb, fb = fit_to_surface(
+            P, surface, Tb, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed
+        )
         rot, trans = pose_error(Tb, T)
         if rot > 0.05 or trans > 1e-3 * ext:  # (else the same pose, refined a little further: nothing to say)
-            why = "the first fit had settled in a symmetric twin pose" if name.startswith("half-turn") else "the first fit was not the best pose"
-            info["message"] = f"{why}; {name} fits better (score {sb:.3f} against {_score_of(cands, T):.3f}) and was kept"
+            why = (
+                "the first fit had settled in a symmetric twin pose"
+                if name.startswith("half-turn")
+                else "the first fit was not the best pose"
+            )
+            info["message"] = (
+                f"{why}; {name} fits better (score {sb:.3f} against {_score_of(cands, T):.3f}) and was kept"
+            )
     info["score"] = sb
     for n2, T2, _, s2 in cands[1:]:
         rot, trans = pose_error(T2, Tb)
@@ -188,7 +242,9 @@ class BestFit:
     align_s: float
 
 
-def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Transform | None, seed: int, say) -> BestFit:
+def best_fit(
+    P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Transform | None, seed: int, say
+) -> BestFit:
     """Global alignment to the CAD (skipped with ``T_init``), the robust surface fit, the symmetric-twin
     search (never with a given orientation: it is the datum), then the trust rule on the fit."""
     t0 = time.perf_counter()
@@ -204,7 +260,9 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
             say("fit", 0.55, "the scan already lies on the CAD: fitted where it lies, no global alignment")
     if T_init is None and given is None:
         say("align", 0.05, "global alignment to the CAD")
-        alignment = align(A, cad, config=config.align, seed=seed, on_progress=lambda st, f, m: say("align", 0.05 + 0.45 * f, m))
+        alignment = align(
+            A, cad, config=config.align, seed=seed, on_progress=lambda st, f, m: say("align", 0.05 + 0.45 * f, m)
+        )
         if not alignment.ok:  # stray points in the air around the part can outweigh its surface at the global voxel
             A, alignment = _without_strays(A, cad, config, seed, alignment, say)
         T0, gate = alignment.T_target_source, 3 * alignment.inlier_distance
@@ -220,8 +278,9 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
         return BestFit(T=T0, trust=trust, alignment=alignment, surface=None, symmetry={}, align_s=align_s)
     if given is None:
         say("fit", 0.55, "robust fit against the CAD surface")
-        T, fit = fit_to_surface(P, surface, T0, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points,
-                                seed=seed)
+        T, fit = fit_to_surface(
+            P, surface, T0, gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed
+        )
     symmetry: dict = {}
     wider: tuple = ()
     air = _air_share(seen) if T_init is None and fit.inlier_fraction < RECHECK_INLIERS else 0.0
@@ -231,35 +290,53 @@ def best_fit(P: NDArray, surface: Surface, *, config: InspectConfig, T_init: Tra
         wider = _more_starts(A, cad, config, seed) + _nudges(T, surface, gate) + _face_turns(T, surface)
     if T_init is None:
         say("fit", 0.65, "checking the part's symmetric poses")
-        T, fit, symmetry = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed, others=others + wider)
+        T, fit, symmetry = resolve_symmetry(
+            P, surface, T, fit, gate=gate, config=config, seed=seed, others=others + wider
+        )
         if doubt and not symmetry.get("ambiguous"):
-            T, fit, symmetry = _search_again(P, A, surface, T, fit, symmetry, gate=gate, config=config, seed=seed, say=say,
-                                             air=air)
+            T, fit, symmetry = _search_again(
+                P, A, surface, T, fit, symmetry, gate=gate, config=config, seed=seed, say=say, air=air
+            )
             still = _doubt(fit, A, air)
             if still:
                 symmetry = _doubtful(symmetry, still)
         if len(A) < n_all:
             symmetry["alignment_without_strays"] = (
                 f"the global alignment failed with every point and was run again without {n_all - len(A):,} isolated "
-                f"points (of {n_all:,}; under 4 others within four point spacings); the fit and the deviation map keep them")
+                f"points (of {n_all:,}; under 4 others within four point spacings); the fit and the deviation map "
+                "keep them"
+            )
         if given is not None:
-            symmetry["as_given"] = ("the scan already lay on the CAD surface as given (in the CAD's frame): the global "
-                                    "alignment was skipped; the fit, the doubt rule and the twin-pose search ran as always")
+            symmetry["as_given"] = (
+                "the scan already lay on the CAD surface as given (in the CAD's frame): the global "
+                "alignment was skipped; the fit, the doubt rule and the twin-pose search ran as always"
+            )
         if others and not symmetry.get("ambiguous"):
             symmetry["alignment_undecided"] = (
                 "the global alignment could not tell two poses apart on points sampled from the CAD "
-                f"({alignment.reason}); the fit against the CAD's own surface told them apart")
+                f"({alignment.reason}); the fit against the CAD's own surface told them apart"
+            )
     if symmetry.get("ambiguous"):
         trust = Trust(trusted=False, problems=(symmetry["message"],))
     else:
         # the Tukey kernel already bounds the fit's residuals: the overlap is what is judged
-        agreement = Agreement(fitness=fit.inlier_fraction, overlap=float("nan"), rmse=fit.rms, plane_rmse=fit.rms, tau=gate)
-        trust = verify(agreement, min_fitness=config.min_fit_inliers, max_plane_rmse_ratio=None,
-                       points="the scan's points", of="the CAD surface", hint=": wrong part, wrong units or no overlap")
+        agreement = Agreement(
+            fitness=fit.inlier_fraction, overlap=float("nan"), rmse=fit.rms, plane_rmse=fit.rms, tau=gate
+        )
+        trust = verify(
+            agreement,
+            min_fitness=config.min_fit_inliers,
+            max_plane_rmse_ratio=None,
+            points="the scan's points",
+            of="the CAD surface",
+            hint=": wrong part, wrong units or no overlap",
+        )
     return BestFit(T=T, trust=trust, alignment=alignment, surface=fit, symmetry=symmetry, align_s=align_s)
 
 
-AS_GIVEN_NEAR = 0.9  # the share of a probe of the scan as given within 1 % of the CAD's diagonal for the fit to be tried
+AS_GIVEN_NEAR = (
+    0.9  # the share of a probe of the scan as given within 1 % of the CAD's diagonal for the fit to be tried
+)
 
 
 def given_gate(cad) -> float:
@@ -278,14 +355,28 @@ def _as_given(P: NDArray, A: NDArray, surface: Surface, *, config: InspectConfig
     near = surface.closest(probe, within=0.2 * gate)["face"] >= 0
     if near.mean() < AS_GIVEN_NEAR:
         return None
-    T, fit = fit_to_surface(P, surface, np.eye(4), gate=gate, iterations=config.fit_iterations, max_points=config.fit_points,
-                            seed=seed)
+    T, fit = fit_to_surface(
+        P, surface, np.eye(4), gate=gate, iterations=config.fit_iterations, max_points=config.fit_points, seed=seed
+    )
     air = _air_share(A) if fit.inlier_fraction < RECHECK_INLIERS else 0.0
     return None if _doubt(fit, A, air) else (np.eye(4), gate, T, fit)
 
 
-def _search_again(P, A, surface: Surface, T: Transform, fit: SurfaceFit, symmetry: dict, *, gate, config, seed, say,
-                  air: float = 0.0, rounds: int = 4):
+def _search_again(
+    P,
+    A,
+    surface: Surface,
+    T: Transform,
+    fit: SurfaceFit,
+    symmetry: dict,
+    *,
+    gate,
+    config,
+    seed,
+    say,
+    air: float = 0.0,
+    rounds: int = 4,
+):
     """More rounds of nudges and face half-turns from the pose the search kept, while that one is still doubtful
     and each round finds a better one (a nudge can land in the next local minimum, a step short of the truth; a
     wider search's pose can be a twin of it; a scan of a plate with a row of holes can sit a few steps off), up to
@@ -295,12 +386,28 @@ def _search_again(P, A, surface: Surface, T: Transform, fit: SurfaceFit, symmetr
         if not doubt:
             break
         say("fit", 0.68, f"{doubt}: searching again around the best pose so far")
-        T2, fit2, sym2 = resolve_symmetry(P, surface, T, fit, gate=gate, config=config, seed=seed,
-                                          others=_nudges(T, surface, gate) + _face_turns(T, surface))
+        T2, fit2, sym2 = resolve_symmetry(
+            P,
+            surface,
+            T,
+            fit,
+            gate=gate,
+            config=config,
+            seed=seed,
+            others=_nudges(T, surface, gate) + _face_turns(T, surface),
+        )
         if sym2.get("ambiguous") or "message" not in sym2:
             break  # nothing better (or no telling): the search's pose and words so far
-        joined = "; then ".join(m for m in (symmetry.get("message"), sym2["message"].replace("the first fit was not the best pose; ", "")) if m)
-        T, fit, symmetry = T2, fit2, {**sym2, "candidates": symmetry.get("candidates", []) + sym2["candidates"], "message": joined}
+        joined = "; then ".join(
+            m
+            for m in (symmetry.get("message"), sym2["message"].replace("the first fit was not the best pose; ", ""))
+            if m
+        )
+        T, fit, symmetry = (
+            T2,
+            fit2,
+            {**sym2, "candidates": symmetry.get("candidates", []) + sym2["candidates"], "message": joined},
+        )
     return T, fit, symmetry
 
 
@@ -313,12 +420,23 @@ def _doubtful(symmetry: dict, still: str) -> dict:
     such poses: picking one would report a wrong map as the part's), else kept, with the doubt said."""
     best, other = symmetry.get("score"), symmetry.get("runner_up")
     if best and other and other["score"] >= DOUBT_RATIO * best:
-        return {**symmetry, "ambiguous": True, "message": (
-            f"ambiguous: no pose found fits the part well (the best still has {still}) and another pose "
-            f"({other['pose']}) fits nearly as well ({other['score']:.4f} vs {best:.4f}); give the part's orientation "
-            "(an initial transform)")}
-    return {**symmetry, "still_doubtful": (f"the best pose found still has {still}: a defect that large, the wrong part, "
-                                           "or a pose no search found (check the map, or give the pose with --init)")}
+        return {
+            **symmetry,
+            "ambiguous": True,
+            "message": (
+                f"ambiguous: no pose found fits the part well (the best still has {still}) and another pose "
+                f"({other['pose']}) fits nearly as well ({other['score']:.4f} vs {best:.4f}); give the part's "
+                "orientation "
+                "(an initial transform)"
+            ),
+        }
+    return {
+        **symmetry,
+        "still_doubtful": (
+            f"the best pose found still has {still}: a defect that large, the wrong part, "
+            "or a pose no search found (check the map, or give the pose with --init)"
+        ),
+    }
 
 
 AIR_MOST = 0.10  # the largest share of strays the doubt rule discounts: beyond it the "strays" are the scan itself
@@ -347,7 +465,8 @@ def _doubt(fit: SurfaceFit, A: NDArray, air: float = 0.0) -> str | None:
     on = min(1.0, fit.inlier_fraction / max(1.0 - air, 1e-9))
     if on < RECHECK_INLIERS:
         return f"only {fit.inlier_fraction:.0%} of the points on the surface" + (
-            f" ({on:.0%} of those not isolated in the air)" if air > 0 else "")
+            f" ({on:.0%} of those not isolated in the air)" if air > 0 else ""
+        )
     from scanqc.registration.cloud.preprocess import roughness
 
     # (a noise-free scan, points sampled on planes, has no roughness at all: its noise is taken as the arithmetic's)
@@ -366,7 +485,9 @@ def _without_strays(A: NDArray, cad, config: InspectConfig, seed: int, first: Re
         return A, first
     say("align", 0.3, f"again without {int(stray.sum()):,} isolated points")
     kept = A[~stray]
-    return kept, align(kept, cad, config=config.align, seed=seed, on_progress=lambda st, f, m: say("align", 0.3 + 0.2 * f, m))
+    return kept, align(
+        kept, cad, config=config.align, seed=seed, on_progress=lambda st, f, m: say("align", 0.3 + 0.2 * f, m)
+    )
 
 
 def _more_starts(A: NDArray, cad, config: InspectConfig, seed: int) -> tuple:
@@ -392,8 +513,12 @@ def _nudges(T: Transform, surface: Surface, gate: float) -> tuple:
     off, 10 % of its points off the surface)."""
     V = surface.mesh.vertices
     _, _, axes = np.linalg.svd(V - V.mean(0), full_matrices=False)
-    return tuple((f"the fitted pose moved {sign * k:+.3g} along principal axis {i + 1}", make_transform(None, sign * k * a) @ T)
-                 for k in (gate / 9, gate / 3) for i, a in enumerate(axes) for sign in (1.0, -1.0))
+    return tuple(
+        (f"the fitted pose moved {sign * k:+.3g} along principal axis {i + 1}", make_transform(None, sign * k * a) @ T)
+        for k in (gate / 9, gate / 3)
+        for i, a in enumerate(axes)
+        for sign in (1.0, -1.0)
+    )
 
 
 def _face_turns(T: Transform, surface: Surface, most: int = 6) -> tuple:
@@ -412,9 +537,13 @@ def _face_turns(T: Transform, surface: Surface, most: int = 6) -> tuple:
             axes.append(d)
             if len(axes) == most:
                 break
-    return tuple((f"a half-turn about face direction {k + 1}",
-                  make_transform(None, c) @ make_transform(2 * np.outer(a, a) - np.eye(3)) @ make_transform(None, -c) @ T)
-                 for k, a in enumerate(axes))
+    return tuple(
+        (
+            f"a half-turn about face direction {k + 1}",
+            make_transform(None, c) @ make_transform(2 * np.outer(a, a) - np.eye(3)) @ make_transform(None, -c) @ T,
+        )
+        for k, a in enumerate(axes)
+    )
 
 
 def _undecided(alignment: RegistrationResult | None) -> tuple:
@@ -426,4 +555,3 @@ def _undecided(alignment: RegistrationResult | None) -> tuple:
     if not alignment.diagnostics.get("checks", {}).get("only_ambiguous"):
         return ()
     return (("global alignment's runner-up", alignment.runner_up),)
-

@@ -12,7 +12,8 @@ Sumner's weights. The node translations minimise, by iteratively reweighted leas
 where ``d_i`` is the point's signed deviation along the nominal normal ``n_i`` (the linearised,
 small-deformation form of non-rigid point-to-plane ICP, Amberg et al. 2007), ``rho`` Tukey's kernel
 (a dent's points stop pulling the field once it stands out of the fit's noise) and the second
-term the graph's bending (each node against its neighbours' mean: a tilt costs nothing, a curvature does). The stiffness length (default a tenth of the part's
+term the graph's bending (each node against its neighbours' mean: a tilt costs nothing, a curvature does). The
+stiffness length (default a tenth of the part's
 diagonal) sets how wide a bend the field follows: undulations much narrower than it stay in the map.
 The deviations reported are then the points' offsets from the deformed nominal, and the field's
 normal component at every point is the deformation layer.
@@ -95,8 +96,16 @@ def _rigidity(nodes: NDArray, k: int = 6):
     return sparse.csr_matrix((np.r_[v_t, W.ravel()], (np.r_[r_t, r_w], np.r_[c_t, c_w])), shape=(3 * E, 6 * len(nodes)))
 
 
-def deform(X: NDArray, dev: NDArray, normals: NDArray, *, stiffness: float, noise: float,
-           iterations: int = 10, bending: float = 0.1) -> tuple[NDArray, Flexible]:
+def deform(
+    X: NDArray,
+    dev: NDArray,
+    normals: NDArray,
+    *,
+    stiffness: float,
+    noise: float,
+    iterations: int = 10,
+    bending: float = 0.1,
+) -> tuple[NDArray, Flexible]:
     """Deviations of the points ``X`` (signed ``dev`` along the nominal ``normals``) from the nominal
     deformed by the smooth field, and the field."""
     from scipy import sparse
@@ -128,8 +137,9 @@ def deform(X: NDArray, dev: NDArray, normals: NDArray, *, stiffness: float, nois
         r = dev - A @ u_new
         u = u_new
     field = A @ u
-    return dev - field, Flexible(field, float(stiffness), len(nodes), float(np.max(np.abs(field))),
-                                 float(np.sqrt(np.mean(field**2))))
+    return dev - field, Flexible(
+        field, float(stiffness), len(nodes), float(np.max(np.abs(field))), float(np.sqrt(np.mean(field**2)))
+    )
 
 
 def flexible_field(X: NDArray, field, cad, *, stiffness: float | None, noise: float):

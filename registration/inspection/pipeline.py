@@ -10,17 +10,25 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.inspection.deviation import DeviationStats, MeshCheck, Region, Surface, Tolerance, statistics, worst_regions
+from scanqc.registration.cloud.preprocess import measure_spacing
 from scanqc.registration.errors import InputError, ParameterError
 from scanqc.registration.geometry import Mesh, PointCloud
-from scanqc.registration.pairwise.pipeline import Progress
-from scanqc.registration.cloud.preprocess import measure_spacing
-from scanqc.registration.result import PairStatus, RegistrationResult, Verdict, check_literal
+from scanqc.registration.inspection.config import InspectConfig
+from scanqc.registration.inspection.deviation import (
+    DeviationStats,
+    MeshCheck,
+    Region,
+    Surface,
+    Tolerance,
+    statistics,
+    worst_regions,
+)
+from scanqc.registration.inspection.fit import SurfaceFit, best_fit
 from scanqc.registration.inspection.section import cut, section_plane
+from scanqc.registration.pairwise.pipeline import Progress
+from scanqc.registration.result import PairStatus, RegistrationResult, Verdict, check_literal
 from scanqc.registration.transforms import Transform, apply, apply_in_place
 from scanqc.registration.units import check_scale, check_stated, factor
-from scanqc.registration.inspection.config import InspectConfig
-from scanqc.registration.inspection.fit import SurfaceFit, best_fit
 from scanqc.registration.verify import Trust
 
 
@@ -54,7 +62,9 @@ class InspectionResult:
     symmetry: dict = field(default_factory=dict)
     part: object | None = None  # scanqc.registration.gdt.part.PartInspection: features, GD&T, sizes (a STEP part)
     sections: tuple = ()  # scanqc.registration.inspection.section.SectionCut per requested section
-    flexible: object | None = None  # scanqc.registration.inspection.flexible.Flexible: the deformation taken out (--flexible)
+    flexible: object | None = (
+        None  # scanqc.registration.inspection.flexible.Flexible: the deformation taken out (--flexible)
+    )
 
     def __post_init__(self) -> None:
         check_literal("status", self.status, PairStatus)
@@ -68,20 +78,33 @@ class InspectionResult:
     def to_dict(self) -> dict:
         a = self.alignment
         return {
-            "status": self.status, "reason": self.reason, "verdict": self.verdict,
+            "status": self.status,
+            "reason": self.reason,
+            "verdict": self.verdict,
             "T_cad_scan": np.asarray(self.T_cad_scan).tolist(),
             "stats": None if self.stats is None else self.stats.to_dict(),
             "tolerance": {"upper": self.tolerance.upper, "lower": self.tolerance.lower},
-            "pass_pct": self.pass_pct, "signed": self.signed,
+            "pass_pct": self.pass_pct,
+            "signed": self.signed,
             "n_sign_uncertain": int(self.sign_uncertain.sum()),
             "regions": [r.to_dict() for r in self.regions],
-            "alignment": None if a is None else {
-                "status": a.status, "reason": a.reason, "fitness": a.fitness, "inlier_rmse": a.inlier_rmse,
-                "overlap": a.overlap, "voxel_size": a.voxel_size, "method": a.method, "iterations": list(a.iterations),
+            "alignment": None
+            if a is None
+            else {
+                "status": a.status,
+                "reason": a.reason,
+                "fitness": a.fitness,
+                "inlier_rmse": a.inlier_rmse,
+                "overlap": a.overlap,
+                "voxel_size": a.voxel_size,
+                "method": a.method,
+                "iterations": list(a.iterations),
             },
             "fit": None if self.fit is None else asdict(self.fit),
             "mesh_check": {**asdict(self.mesh_check), "sign_reliable": self.mesh_check.sign_reliable},
-            "units": self.units, "timings": dict(self.timings), "scan_spacing": self.scan_spacing,
+            "units": self.units,
+            "timings": dict(self.timings),
+            "scan_spacing": self.scan_spacing,
             "symmetry": self.symmetry,
             **(self.part.to_dict() if self.part is not None else {"features": [], "gdt": [], "dimensions": []}),
             "sections": [c.to_dict() for c in self.sections],
@@ -90,8 +113,16 @@ class InspectionResult:
 
 
 def inspect(
-    scan, cad: Mesh, *, config: InspectConfig, T_init: Transform | None = None, seed: int = 0,
-    on_progress: Progress | None = None, on_preview=None, surface: Surface | None = None, overwrite_scan: bool = False,
+    scan,
+    cad: Mesh,
+    *,
+    config: InspectConfig,
+    T_init: Transform | None = None,
+    seed: int = 0,
+    on_progress: Progress | None = None,
+    on_preview=None,
+    surface: Surface | None = None,
+    overwrite_scan: bool = False,
 ) -> InspectionResult:
     """Inspect a scan (PointCloud or (N, 3) array) against a CAD mesh. See the module docstring.
 
@@ -117,7 +148,9 @@ def inspect(
     say("deviation", 0.75, f"signed distance of {len(P)} points to {len(cad.faces)} triangles")
     X = apply_in_place(fit.T, P) if overwrite_scan and _writable(P) else apply(fit.T, P)  # (P is not used after)
     if on_preview and fit.trust.trusted and config.reference == "best-fit" and not config.flexible:
-        on_preview(fit.T, lambda idx: getattr(surface.signed_distance(X[idx]), "signed" if config.signed else "distance"))
+        on_preview(
+            fit.T, lambda idx: getattr(surface.signed_distance(X[idx]), "signed" if config.signed else "distance")
+        )
     field_ = surface.signed_distance(X, closest=bool(config.sections))  # only the sections use the closest points
     t_f = time.perf_counter()
     T, part, note = fit.T, None, ""
@@ -134,7 +167,10 @@ def inspect(
         from scanqc.registration.inspection.flexible import flexible_field
 
         field_, flex = flexible_field(X, field_, cad, stiffness=config.stiffness, noise=fit.surface.rms)
-        note += f"; flexible: bending up to {flex.max_abs:.4g} (RMS {flex.rms:.4g}) taken out, stiffness {flex.stiffness_length:.4g}"
+        note += (
+            f"; flexible: bending up to {flex.max_abs:.4g} (RMS {flex.rms:.4g}) taken out, stiffness "
+            f"{flex.stiffness_length:.4g}"
+        )
     dev = field_.signed if config.signed else field_.distance
     t_s = time.perf_counter()
     stats = statistics(dev, config.tolerance, uncertain=field_.sign_uncertain)
@@ -146,17 +182,47 @@ def inspect(
         status = "ok"
     else:
         status, verdict, reason, regions, part = "failed", None, fit.trust.reason, (), None
-    sections = tuple(cut(section_plane(spec), X, dev, field_.closest, cad, thickness=max(2.0 * spacing, 1e-12))
-                     for spec in config.sections) if fit.trust.trusted else ()
+    sections = (
+        tuple(
+            cut(section_plane(spec), X, dev, field_.closest, cad, thickness=max(2.0 * spacing, 1e-12))
+            for spec in config.sections
+        )
+        if fit.trust.trusted
+        else ()
+    )
     say("done", 1.0, f"{status}: {reason}")
     t_end = time.perf_counter()
     return InspectionResult(
-        status=status, reason=reason, verdict=verdict, T_cad_scan=T, stats=stats, tolerance=config.tolerance,
-        pass_pct=config.pass_pct, signed=config.signed, deviations=dev, sign_uncertain=field_.sign_uncertain, points_cad=X,
-        regions=regions, alignment=fit.alignment, fit=fit.surface, mesh_check=surface.check, units=units,
-        timings={"align_s": fit.align_s, "fit_s": t_d - t_a - fit.align_s, "deviation_s": t_s - t_d - t_part, "stats_s": t_end - t_s,
-                 "features_s": t_part, "total_s": t_end - t0},
-        config=config, scan_spacing=spacing, symmetry=fit.symmetry, part=part, sections=sections, flexible=flex,
+        status=status,
+        reason=reason,
+        verdict=verdict,
+        T_cad_scan=T,
+        stats=stats,
+        tolerance=config.tolerance,
+        pass_pct=config.pass_pct,
+        signed=config.signed,
+        deviations=dev,
+        sign_uncertain=field_.sign_uncertain,
+        points_cad=X,
+        regions=regions,
+        alignment=fit.alignment,
+        fit=fit.surface,
+        mesh_check=surface.check,
+        units=units,
+        timings={
+            "align_s": fit.align_s,
+            "fit_s": t_d - t_a - fit.align_s,
+            "deviation_s": t_s - t_d - t_part,
+            "stats_s": t_end - t_s,
+            "features_s": t_part,
+            "total_s": t_end - t0,
+        },
+        config=config,
+        scan_spacing=spacing,
+        symmetry=fit.symmetry,
+        part=part,
+        sections=sections,
+        flexible=flex,
     )
 
 
@@ -164,8 +230,9 @@ def _writable(P) -> bool:
     return isinstance(P, np.ndarray) and P.dtype == np.float64 and P.flags.writeable
 
 
-def _scan_in_cad_units(scan, cad, config: InspectConfig, *, aligning: bool = True,
-                       overwrite: bool = False) -> tuple[NDArray, str, dict]:
+def _scan_in_cad_units(
+    scan, cad, config: InspectConfig, *, aligning: bool = True, overwrite: bool = False
+) -> tuple[NDArray, str, dict]:
     """The scan's points scaled into the CAD's units (``overwrite``: in place where they can be); refuses a
     scale that does not fit the CAD when the scan's unit is not stated, and (``aligning``: no known pose) a
     stated one that makes the scan no view of the part."""
@@ -176,7 +243,9 @@ def _scan_in_cad_units(scan, cad, config: InspectConfig, *, aligning: bool = Tru
     if raw.ndim != 2 or raw.shape[1] != 3 or len(raw) == 0:
         raise InputError("the scan holds no points", path=name if name != "scan" else None)
     if not np.isfinite(np.add.reduce(raw, axis=None)) and not np.all(np.isfinite(raw)):  # the sum: one pass, no mask
-        raise InputError("the scan holds NaN or infinite coordinates (read it with scanqc.registration.load to drop them)")
+        raise InputError(
+            "the scan holds NaN or infinite coordinates (read it with scanqc.registration.load to drop them)"
+        )
     su, cu = config.scan_units, config.cad_units or cad.units
     k = factor(su or cu or "mm", cu or su or "mm")
     if k == 1.0:
@@ -196,8 +265,14 @@ def _judge(X, dev, stats, config: InspectConfig, spacing, check_messages, symmet
     tol, pass_pct = config.tolerance, config.pass_pct
     regions = tuple(worst_regions(X, dev, tol, radius=3 * max(spacing, 1e-12)))
     verdict = "pass" if stats.within_tolerance_pct >= pass_pct else "fail"
-    reason = f"{stats.within_tolerance_pct:.2f}% of {stats.n} points within [{tol.lower:g}, {tol.upper:g}] (pass at {pass_pct:g}%)"
-    notes = [*check_messages, *(symmetry[k] for k in ("message", "still_doubtful") if symmetry.get(k))]  # the mesh's, the pose search's
+    reason = (
+        f"{stats.within_tolerance_pct:.2f}% of {stats.n} points within [{tol.lower:g}, {tol.upper:g}] (pass at "
+        f"{pass_pct:g}%)"
+    )
+    notes = [
+        *check_messages,
+        *(symmetry[k] for k in ("message", "still_doubtful") if symmetry.get(k)),
+    ]  # the mesh's, the pose search's
     reason += "".join("; " + m for m in notes)
     return regions, verdict, reason
 
@@ -211,10 +286,25 @@ def rejudge(result: InspectionResult, tolerance: Tolerance, *, pass_pct: float |
     stats = statistics(result.deviations, tolerance, uncertain=result.sign_uncertain)
     if not result.ok:
         return replace(result, tolerance=tolerance, pass_pct=config.pass_pct, stats=stats, config=config)
-    regions, verdict, reason = _judge(result.points_cad, result.deviations, stats, config, result.scan_spacing,
-                                      result.mesh_check.messages, result.symmetry)
+    regions, verdict, reason = _judge(
+        result.points_cad,
+        result.deviations,
+        stats,
+        config,
+        result.scan_spacing,
+        result.mesh_check.messages,
+        result.symmetry,
+    )
     from scanqc.registration.gdt.run import with_drawing
 
     verdict, reason = with_drawing(result.part, verdict, reason)
-    return replace(result, tolerance=tolerance, pass_pct=config.pass_pct, stats=stats, config=config, regions=regions,
-                   verdict=verdict, reason=reason)
+    return replace(
+        result,
+        tolerance=tolerance,
+        pass_pct=config.pass_pct,
+        stats=stats,
+        config=config,
+        regions=regions,
+        verdict=verdict,
+        reason=reason,
+    )

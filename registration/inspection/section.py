@@ -40,7 +40,9 @@ def section_plane(spec: str) -> SectionPlane:
     except ValueError:
         v = []
     if len(v) != 6 or not np.all(np.isfinite(v)) or np.linalg.norm(v[3:]) < 1e-12 or np.max(np.abs(v[:3])) > 1e12:
-        raise ParameterError(f"section {spec!r}: give an axis value like z=12.5 or a point and a normal px,py,pz,nx,ny,nz")
+        raise ParameterError(
+            f"section {spec!r}: give an axis value like z=12.5 or a point and a normal px,py,pz,nx,ny,nz"
+        )
     n = np.asarray(v[3:]) / np.linalg.norm(v[3:])
     return SectionPlane(text.replace(" ", ""), np.asarray(v[:3]), n)
 
@@ -59,12 +61,30 @@ class SectionCut:
 
     def to_dict(self) -> dict:
         d = self.deviations
-        stats = {"min": float(d.min()), "max": float(d.max()), "mean": float(d.mean()),
-                 "rms": float(np.sqrt(np.mean(d**2)))} if len(d) else {}
-        return {"name": self.plane.name, "point": self.plane.point.tolist(), "normal": self.plane.normal.tolist(),
-                "u_axis": self.u_axis.tolist(), "v_axis": self.v_axis.tolist(), "thickness": self.thickness,
-                "n_points": int(len(d)), "n_nominal_segments": int(len(self.nominal_uv)), **stats,
-                "note": "" if len(d) else ("the plane misses the part" if not len(self.nominal_uv) else "no scan points in the cut")}
+        stats = (
+            {
+                "min": float(d.min()),
+                "max": float(d.max()),
+                "mean": float(d.mean()),
+                "rms": float(np.sqrt(np.mean(d**2))),
+            }
+            if len(d)
+            else {}
+        )
+        return {
+            "name": self.plane.name,
+            "point": self.plane.point.tolist(),
+            "normal": self.plane.normal.tolist(),
+            "u_axis": self.u_axis.tolist(),
+            "v_axis": self.v_axis.tolist(),
+            "thickness": self.thickness,
+            "n_points": int(len(d)),
+            "n_nominal_segments": int(len(self.nominal_uv)),
+            **stats,
+            "note": ""
+            if len(d)
+            else ("the plane misses the part" if not len(self.nominal_uv) else "no scan points in the cut"),
+        }
 
 
 def _axes(n: NDArray) -> tuple[NDArray, NDArray]:
@@ -103,5 +123,14 @@ def cut(plane: SectionPlane, X: NDArray, dev: NDArray, closest: NDArray, mesh, *
     to_uv = lambda P: np.column_stack([(P - plane.point) @ u, (P - plane.point) @ v])  # noqa: E731
     seg = outline(mesh.vertices, mesh.faces, plane.point, plane.normal)
     nominal = np.stack([to_uv(seg[:, 0]), to_uv(seg[:, 1])], axis=1) if len(seg) else np.zeros((0, 2, 2))
-    return SectionCut(plane=plane, u_axis=u, v_axis=v, thickness=float(thickness), index=idx, points_uv=to_uv(X[idx]),
-                      closest_uv=to_uv(closest[idx]), deviations=np.asarray(dev)[idx], nominal_uv=nominal)
+    return SectionCut(
+        plane=plane,
+        u_axis=u,
+        v_axis=v,
+        thickness=float(thickness),
+        index=idx,
+        points_uv=to_uv(X[idx]),
+        closest_uv=to_uv(closest[idx]),
+        deviations=np.asarray(dev)[idx],
+        nominal_uv=nominal,
+    )

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import os
 
-import numpy as np
-
 from scanqc.registration.errors import InputError
 from scanqc.registration.geometry import Mesh, PointCloud
 from scanqc.registration.io.common import check_file
@@ -22,13 +20,27 @@ from scanqc.registration.io.e57 import StoredScan, read_e57, read_e57_scans
 from scanqc.registration.io.las import read_las
 from scanqc.registration.io.mesh import read_mesh
 from scanqc.registration.io.pcd import read_pcd
-from scanqc.registration.io.ptx import read_ptx, read_ptx_scans
 from scanqc.registration.io.ply import ply_has_faces, read_ply_points
+from scanqc.registration.io.ptx import read_ptx, read_ptx_scans
 from scanqc.registration.io.text import read_ascii, read_npy
 from scanqc.registration.io.writers import atomic, save_mesh, save_points
 
-POINT_FORMATS = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts", ".csv", ".txt", ".asc", ".npy", ".las", ".laz", ".e57",
-                 ".ptx")
+POINT_FORMATS = (
+    ".ply",
+    ".pcd",
+    ".xyz",
+    ".xyzn",
+    ".xyzrgb",
+    ".pts",
+    ".csv",
+    ".txt",
+    ".asc",
+    ".npy",
+    ".las",
+    ".laz",
+    ".e57",
+    ".ptx",
+)
 MULTI_SCAN_FORMATS = (".e57", ".ptx")  # one file may hold several scans, each with its stored pose
 MESH_FORMATS = (".stl", ".obj", ".off", ".ply", ".glb", ".gltf", ".step", ".stp")
 
@@ -101,5 +113,18 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     return g
 
 
-__all__ = ["POINT_FORMATS", "MESH_FORMATS", "MULTI_SCAN_FORMATS", "StoredScan", "available_formats", "atomic", "load", "load_mesh", "load_points",
-           "load_scans", "save_mesh", "save_points", "ply_has_faces"]
+__all__ = [
+    "POINT_FORMATS",
+    "MESH_FORMATS",
+    "MULTI_SCAN_FORMATS",
+    "StoredScan",
+    "available_formats",
+    "atomic",
+    "load",
+    "load_mesh",
+    "load_points",
+    "load_scans",
+    "save_mesh",
+    "save_points",
+    "ply_has_faces",
+]

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import math
 
-from scanqc.registration.kernels.jit import nb
 import numpy as np
 
 from scanqc.registration.kernels.cache import PARALLEL, find_shipped
+from scanqc.registration.kernels.jit import nb
 
 find_shipped(__file__)
 
@@ -189,4 +189,4 @@ class RowText:
         with PARALLEL:
             _write_runs(X, self.scales, self.decs, self.step, self.cap, self.buf, self.used, self.sep)
         view = memoryview(self.buf)
-        return [view[r * self.cap:r * self.cap + int(u)] for r, u in enumerate(self.used) if u]
+        return [view[r * self.cap : r * self.cap + int(u)] for r, u in enumerate(self.used) if u]

@@ -9,10 +9,10 @@ the colour lookup in array passes took ~0.7 s for ten million points; this pass 
 
 from __future__ import annotations
 
-from scanqc.registration.kernels.jit import nb
 import numpy as np
 
 from scanqc.registration.kernels.cache import find_shipped
+from scanqc.registration.kernels.jit import nb
 
 find_shipped(__file__)
 
@@ -41,8 +41,19 @@ def record_dtype(double: bool, value: str, flag: str, more=()) -> np.dtype:
     """The records' dtype: x y z (``<f8`` or ``<f4``), red green blue, ``value`` and ``flag`` under
     their PLY names, then ``more`` ((name, type) pairs)."""
     xyz = "<f8" if double else "<f4"
-    return np.dtype([("x", xyz), ("y", xyz), ("z", xyz), ("red", "u1"), ("green", "u1"), ("blue", "u1"),
-                     (value, "<f4"), (flag, "u1"), *more])
+    return np.dtype(
+        [
+            ("x", xyz),
+            ("y", xyz),
+            ("z", xyz),
+            ("red", "u1"),
+            ("green", "u1"),
+            ("blue", "u1"),
+            (value, "<f4"),
+            (flag, "u1"),
+            *more,
+        ]
+    )
 
 
 def pack_records(P, value, flag, lut, beyond, lo: float, hi: float, out: np.ndarray) -> np.ndarray:
@@ -54,10 +65,24 @@ def pack_records(P, value, flag, lut, beyond, lo: float, hi: float, out: np.ndar
     if names[:6] != ("x", "y", "z", "red", "green", "blue") or len(names) < 8:
         raise ValueError("pack_records takes a block of record_dtype (x y z red green blue value flag ...)")
     rows = out[: len(P)]
-    view = rows.view(np.dtype({"names": ["x", "y", "z", "red", "green", "blue", "value", "flag", *names[8:]],
-                               "formats": [rows.dtype.fields[n][0] for n in names],
-                               "offsets": [rows.dtype.fields[n][1] for n in names], "itemsize": rows.dtype.itemsize}))
-    pack(np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(value, dtype=np.float64),
-         np.ascontiguousarray(flag, dtype=np.bool_), np.ascontiguousarray(lut, dtype=np.uint8),
-         np.asarray(beyond, dtype=np.uint8), float(lo), float(hi), view)
+    view = rows.view(
+        np.dtype(
+            {
+                "names": ["x", "y", "z", "red", "green", "blue", "value", "flag", *names[8:]],
+                "formats": [rows.dtype.fields[n][0] for n in names],
+                "offsets": [rows.dtype.fields[n][1] for n in names],
+                "itemsize": rows.dtype.itemsize,
+            }
+        )
+    )
+    pack(
+        np.ascontiguousarray(P, dtype=np.float64),
+        np.ascontiguousarray(value, dtype=np.float64),
+        np.ascontiguousarray(flag, dtype=np.bool_),
+        np.ascontiguousarray(lut, dtype=np.uint8),
+        np.asarray(beyond, dtype=np.uint8),
+        float(lo),
+        float(hi),
+        view,
+    )
     return rows

@@ -51,8 +51,10 @@ def finite(cloud_pts, colors, normals, path: str) -> PointCloud:
     kept = pts[ok]
     big = max(float(kept.max()), -float(kept.min()))
     if big > MAX_COORDINATE:
-        raise InputError(f"coordinates up to {big:.3g} are not plausible (a wrong byte order in the header, or a corrupt "
-                         "file?)", path=path)
+        raise InputError(
+            f"coordinates up to {big:.3g} are not plausible (a wrong byte order in the header, or a corrupt file?)",
+            path=path,
+        )
     if dropped:
         log.warning("%s: dropped %d non-finite points of %d", path, dropped, len(pts))
     pick = lambda a: None if a is None or len(a) != len(pts) else np.asarray(a, np.float64)[ok]  # noqa: E731
@@ -81,7 +83,9 @@ def longest_line_ok(p: Path, data_start: int = 0, *, limit: int = 1 << 20) -> No
         fh.seek(data_start)
         tail = 0
         while block := fh.read(limit):
-            nl = np.flatnonzero(np.frombuffer(block, np.uint8) == 10)  # the newlines (~1 ms a MB; a split into lines took ~70)
+            nl = np.flatnonzero(
+                np.frombuffer(block, np.uint8) == 10
+            )  # the newlines (~1 ms a MB; a split into lines took ~70)
             if len(nl) == 0:
                 tail += len(block)
             else:

@@ -58,7 +58,7 @@ class BigFile:
         src = memoryview(data).cast("B")
         while len(src):
             k = min(len(src), len(self._view) - self._used)
-            self._view[self._used:self._used + k] = src[:k]
+            self._view[self._used : self._used + k] = src[:k]
             self._used += k
             src = src[k:]
             if self._used == len(self._view):
@@ -99,7 +99,7 @@ class BigFile:
                 self._set_direct(False)  # refused at write time: the same bytes, through the cache
                 self.allowed = False
         rest = self._used - n
-        self._view[:rest] = self._view[n:self._used]
+        self._view[:rest] = self._view[n : self._used]
         self._used = rest
 
     def _set_direct(self, on: bool) -> None:
@@ -127,7 +127,7 @@ class BigFile:
             self._view.release()
             self._buf.close()
 
-    def __enter__(self) -> "BigFile":
+    def __enter__(self) -> BigFile:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -75,8 +75,10 @@ def _check_count(p: Path, header, index: int) -> int:
     proto = libe57.StructureNode(header.points.prototype())
     bits = sum(_bits(proto.get(k)) for k in range(proto.childCount()))
     if n * bits / 8 > p.stat().st_size:
-        raise InputError(f"scan {index} claims {n:,} points but the file's {p.stat().st_size:,} bytes cannot hold them "
-                         "(truncated?)", path=str(p))
+        raise InputError(
+            f"scan {index} claims {n:,} points but the file's {p.stat().st_size:,} bytes cannot hold them (truncated?)",
+            path=str(p),
+        )
     return n
 
 
@@ -153,11 +155,21 @@ def _scan(p: Path, e, index: int) -> StoredScan:
             valid &= np.asarray(d[f]) == 0
     if not valid.any():
         raise InputError(f"scan {index} holds no valid points", path=str(p))
-    C = np.column_stack([d[f] for f in RGB]).astype(np.float64)[valid] / _color_max(header) if set(RGB) <= set(d) else None
+    C = (
+        np.column_stack([d[f] for f in RGB]).astype(np.float64)[valid] / _color_max(header)
+        if set(RGB) <= set(d)
+        else None
+    )
     cloud = finite(P[valid], C, None, f"{p}#{index}" if e.scan_count > 1 else str(p))
     inten = np.asarray(d["intensity"], np.float32)[valid] if "intensity" in d else None
-    cloud.meta.update({"format": "e57", "scan_index": index, "scan_name": _name(header, index),
-                       "intensity": inten if inten is not None and len(inten) == len(cloud) else None})
+    cloud.meta.update(
+        {
+            "format": "e57",
+            "scan_index": index,
+            "scan_name": _name(header, index),
+            "intensity": inten if inten is not None and len(inten) == len(cloud) else None,
+        }
+    )
     return StoredScan(cloud, _pose(header))
 
 
@@ -194,6 +206,5 @@ def merge_scans(scans: list[StoredScan], name: str, fmt: str) -> PointCloud:
     C = np.vstack(cols) if all(c is not None for c in cols) else None
     inten = [s.cloud.meta.get("intensity") for s in scans]
     I = np.concatenate(inten) if all(i is not None for i in inten) else None
-    meta = {"format": fmt, "scans": len(scans), "intensity": I,
-            "posed_scans": sum(s.pose is not None for s in scans)}
+    meta = {"format": fmt, "scans": len(scans), "intensity": I, "posed_scans": sum(s.pose is not None for s in scans)}
     return PointCloud(np.vstack(pts), C, None, name, meta)

@@ -54,8 +54,9 @@ def _check_count(p: Path, header) -> int:
     body = size - int(header.offset_to_point_data)
     need = n * int(header.point_format.size) if not header.are_points_compressed else n * MIN_LAZ_BYTES_PER_POINT
     if body < need:
-        raise InputError(f"header claims {n:,} points but the file's {size:,} bytes cannot hold them (truncated?)",
-                         path=str(p))
+        raise InputError(
+            f"header claims {n:,} points but the file's {size:,} bytes cannot hold them (truncated?)", path=str(p)
+        )
     return n
 
 
@@ -72,16 +73,24 @@ def read_las(path: Path) -> PointCloud:
                 if len(chunk) == 0:
                     break
                 got += len(chunk)
-                pts.append(np.column_stack([np.asarray(chunk.x, np.float64), np.asarray(chunk.y, np.float64),
-                                            np.asarray(chunk.z, np.float64)]))
+                pts.append(
+                    np.column_stack(
+                        [
+                            np.asarray(chunk.x, np.float64),
+                            np.asarray(chunk.y, np.float64),
+                            np.asarray(chunk.z, np.float64),
+                        ]
+                    )
+                )
                 if has_rgb:
                     cols.append(np.column_stack([chunk.red, chunk.green, chunk.blue]).astype(np.float64))
                 inten.append(np.asarray(chunk.intensity, np.float32))
                 if got > n:
                     break
         except Exception as exc:  # lazrs / laspy decoding errors on a damaged body
-            raise InputError(f"points could not be decoded after {got:,} of {n:,}: truncated or damaged ({_why(exc)})",
-                             path=str(p)) from None
+            raise InputError(
+                f"points could not be decoded after {got:,} of {n:,}: truncated or damaged ({_why(exc)})", path=str(p)
+            ) from None
     if got != n:
         raise InputError(f"header claims {n:,} points but the file holds {got:,} (truncated?)", path=str(p))
     P = np.vstack(pts)
@@ -91,9 +100,15 @@ def read_las(path: Path) -> PointCloud:
         C = C / (65535.0 if C.max() > 255 else 255.0) if C.max() > 0 else None
     cloud = finite(P, C, None, str(p))  # scaled integers are finite unless the header's scale is not
     I = np.concatenate(inten)
-    cloud.meta.update({"format": "laz" if h.are_points_compressed else "las", "las_scale": [float(s) for s in h.scales],
-                       "las_offset": [float(o) for o in h.offsets], "intensity": I if len(I) == len(cloud) else None,
-                       "las_point_format": int(h.point_format.id)})
+    cloud.meta.update(
+        {
+            "format": "laz" if h.are_points_compressed else "las",
+            "las_scale": [float(s) for s in h.scales],
+            "las_offset": [float(o) for o in h.offsets],
+            "intensity": I if len(I) == len(cloud) else None,
+            "las_point_format": int(h.point_format.id),
+        }
+    )
     return cloud
 
 

@@ -61,7 +61,9 @@ def _check_vertices(v, p: Path) -> None:
     if not np.all(np.isfinite(v)):
         raise InputError("mesh has NaN or infinite vertices", path=str(p))
     if np.max(np.abs(v)) > MAX_COORDINATE:
-        raise InputError(f"vertex coordinates up to {np.max(np.abs(v)):.3g} are not plausible (a corrupt file?)", path=str(p))
+        raise InputError(
+            f"vertex coordinates up to {np.max(np.abs(v)):.3g} are not plausible (a corrupt file?)", path=str(p)
+        )
 
 
 def _checked(mesh: Mesh, p: Path) -> Mesh:

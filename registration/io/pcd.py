@@ -33,7 +33,9 @@ def read_pcd(p: Path) -> PointCloud:
             raise InputError("not a PCD file (no POINTS / DATA header lines)", path=str(p))
         try:
             n = int(fields["POINTS"][0])
-            point_bytes = sum(int(s) * int(c) for s, c in zip(fields.get("SIZE", []), fields.get("COUNT", fields.get("SIZE", []))))
+            point_bytes = sum(
+                int(s) * int(c) for s, c in zip(fields.get("SIZE", []), fields.get("COUNT", fields.get("SIZE", [])))
+            )
         except (ValueError, IndexError):
             raise InputError("bad PCD header (POINTS / SIZE / COUNT)", path=str(p)) from None
         if kind == "ascii":

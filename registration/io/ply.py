@@ -13,9 +13,22 @@ from scanqc.registration.geometry import PointCloud
 from scanqc.registration.io.common import check_file, finite, longest_line_ok, read_o3d_cloud
 
 _PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
-    "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
 }
 
 
@@ -49,7 +62,9 @@ def ply_header(p: Path) -> dict:
                     raise InputError("unknown PLY property type in the header", path=str(p))
             elif words[0] == "end_header":
                 if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
-                    raise InputError("unknown PLY format (ascii, binary_little_endian or binary_big_endian)", path=str(p))
+                    raise InputError(
+                        "unknown PLY format (ascii, binary_little_endian or binary_big_endian)", path=str(p)
+                    )
                 return {"format": fmt, "header_bytes": fh.tell(), "elements": elements}
     raise InputError("PLY header too long", path=str(p))
 
@@ -64,8 +79,14 @@ def _packed(cols: list) -> np.ndarray | None:
     float64 array read through a strided view of them (no copy for a record of doubles and nothing
     else); None otherwise."""
     first = cols[0]
-    if not all(isinstance(c, np.ndarray) and c.dtype in (np.float64, np.float32) and c.dtype.isnative
-               and c.dtype == first.dtype and c.strides == first.strides for c in cols):
+    if not all(
+        isinstance(c, np.ndarray)
+        and c.dtype in (np.float64, np.float32)
+        and c.dtype.isnative
+        and c.dtype == first.dtype
+        and c.strides == first.strides
+        for c in cols
+    ):
         return None
     base, size = first.__array_interface__["data"][0], first.dtype.itemsize
     if any(c.__array_interface__["data"][0] != base + size * k for k, c in enumerate(cols)):
@@ -115,8 +136,11 @@ def read_ply_points(p: Path) -> PointCloud:
         if h["format"] == "ascii":
             room = p.stat().st_size - h["header_bytes"]
             if n * 2 * len(props) > room + 1:  # every value takes a digit and a separator at least
-                raise InputError(f"truncated PLY: header declares {n} vertices, the file can hold at most "
-                                 f"{room // (2 * len(props))}", path=str(p))
+                raise InputError(
+                    f"truncated PLY: header declares {n} vertices, the file can hold at most "
+                    f"{room // (2 * len(props))}",
+                    path=str(p),
+                )
             longest_line_ok(p, h["header_bytes"])
             try:
                 with open(p, "rb") as fh:
@@ -125,7 +149,9 @@ def read_ply_points(p: Path) -> PointCloud:
             except ValueError:
                 raise InputError("bad ASCII PLY vertex data (a value is not a number)", path=str(p)) from None
             if data.shape[0] != n or data.shape[1] < len(props):
-                raise InputError(f"truncated PLY: header declares {n} vertices, file holds {data.shape[0]}", path=str(p))
+                raise InputError(
+                    f"truncated PLY: header declares {n} vertices, file holds {data.shape[0]}", path=str(p)
+                )
             cols = {pn: data[:, i] for i, (pn, _) in enumerate(props)}
         else:
             end = "<" if h["format"] == "binary_little_endian" else ">"

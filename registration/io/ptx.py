@@ -60,8 +60,10 @@ def _scan(fh, p: Path, index: int, size: int) -> StoredScan:
     n = cols * rows
     head = _header(fh, p, index)
     if n * MIN_LINE > size - fh.tell():
-        raise InputError(f"scan {index} claims {cols} x {rows} = {n:,} points but the file cannot hold them (truncated?)",
-                         path=str(p))
+        raise InputError(
+            f"scan {index} claims {cols} x {rows} = {n:,} points but the file cannot hold them (truncated?)",
+            path=str(p),
+        )
     a = _rows(fh, p, n, f"points of scan {index}")
     if a.shape[1] < 3:
         raise InputError(f"scan {index}'s point lines have {a.shape[1]} numbers (need x y z)", path=str(p))
@@ -73,8 +75,14 @@ def _scan(fh, p: Path, index: int, size: int) -> StoredScan:
         raise InputError(f"scan {index} holds no returns (every point is 0 0 0)", path=str(p))
     C = a[hit, 4:7] / 255.0 if a.shape[1] >= 7 else None
     cloud = finite(a[hit, :3], C, None, f"{p}#{index}")
-    cloud.meta.update({"format": "ptx", "scan_index": index, "grid": [cols, rows],
-                       "intensity": a[hit, 3].astype(np.float32) if a.shape[1] >= 4 else None})
+    cloud.meta.update(
+        {
+            "format": "ptx",
+            "scan_index": index,
+            "grid": [cols, rows],
+            "intensity": a[hit, 3].astype(np.float32) if a.shape[1] >= 4 else None,
+        }
+    )
     return StoredScan(cloud, None if np.allclose(T, np.eye(4)) else T)
 
 

@@ -36,14 +36,22 @@ def intrinsics(fx: float, fy: float, cx: float, cy: float) -> NDArray[np.float64
     return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
 
 
-def backproject(color: NDArray | None, depth: NDArray, K: NDArray, *, depth_scale: float = 1000.0, max_depth: float = 4.0,
-                stride: int = 1, name: str = "") -> PointCloud:
+def backproject(
+    color: NDArray | None,
+    depth: NDArray,
+    K: NDArray,
+    *,
+    depth_scale: float = 1000.0,
+    max_depth: float = 4.0,
+    stride: int = 1,
+    name: str = "",
+) -> PointCloud:
     """The depth image's valid pixels (0 < z <= ``max_depth`` metres) as points, every ``stride``-th
     pixel in both directions, with the colour image's colours when given (same size)."""
     if not depth_scale > 0:
         raise ParameterError(f"depth_scale must be > 0, got {depth_scale!r}")
     z = depth[::stride, ::stride].astype(np.float64) / depth_scale
-    v, u = np.mgrid[0:depth.shape[0]:stride, 0:depth.shape[1]:stride]
+    v, u = np.mgrid[0 : depth.shape[0] : stride, 0 : depth.shape[1] : stride]
     ok = (z > 0) & (z <= max_depth)
     if not ok.any():
         raise InputError("the depth image holds no valid depth", path=name or None)
@@ -53,16 +61,30 @@ def backproject(color: NDArray | None, depth: NDArray, K: NDArray, *, depth_scal
     C = None
     if color is not None:
         if color.shape[:2] != depth.shape:
-            raise InputError(f"colour {color.shape[:2]} and depth {depth.shape} images differ in size", path=name or None)
-        rgb = color[::stride, ::stride][..., :3] if color.ndim == 3 else np.repeat(color[::stride, ::stride, None], 3, axis=2)
+            raise InputError(
+                f"colour {color.shape[:2]} and depth {depth.shape} images differ in size", path=name or None
+            )
+        rgb = (
+            color[::stride, ::stride][..., :3]
+            if color.ndim == 3
+            else np.repeat(color[::stride, ::stride, None], 3, axis=2)
+        )
         C = rgb[ok].astype(np.float64) / (255.0 if rgb.dtype == np.uint8 else float(np.iinfo(rgb.dtype).max))
     return PointCloud(P, C, None, name)
 
 
-def read_frame(color_path: Path | None, depth_path: Path, K: NDArray, *, depth_scale: float = 1000.0, max_depth: float = 4.0,
-               stride: int = 1) -> PointCloud:
+def read_frame(
+    color_path: Path | None,
+    depth_path: Path,
+    K: NDArray,
+    *,
+    depth_scale: float = 1000.0,
+    max_depth: float = 4.0,
+    stride: int = 1,
+) -> PointCloud:
     """One RGB-D frame from its image files (see :func:`backproject`)."""
     depth = _image(Path(depth_path), depth=True)
     color = _image(Path(color_path), depth=False) if color_path is not None else None
-    return backproject(color, depth, K, depth_scale=depth_scale, max_depth=max_depth, stride=stride,
-                       name=Path(depth_path).name)
+    return backproject(
+        color, depth, K, depth_scale=depth_scale, max_depth=max_depth, stride=stride, name=Path(depth_path).name
+    )

@@ -18,7 +18,7 @@ _NUM = re.compile(r"^[\s,;]*[-+]?((\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|nan|inf)", re
 def read_ascii(p: Path) -> PointCloud:
     """XYZ / PTS / CSV-like text: x y z [then colors, normals or intensity], any of ' ,;\\t'."""
     longest_line_ok(p)
-    with open(p, "r", encoding="utf-8", errors="replace") as fh:
+    with open(p, encoding="utf-8", errors="replace") as fh:
         head = [fh.readline() for _ in range(50)]
     header_names: list[str] | None = None
     skip = 0
@@ -93,8 +93,6 @@ def read_npy(p: Path) -> PointCloud:
     if a.ndim != 2 or a.shape[1] < 3:
         raise InputError(f"expected an (N, 3) array, got shape {a.shape}", path=str(p))
     return finite(a[:, :3], None, None, str(p))
-
-
 
 
 def _where(exc: Exception) -> str:

@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from scanqc.registration.kernels.cache import PARALLEL, find_shipped
 from scanqc.registration.kernels.jit import nb
 from scanqc.registration.kernels.nearest import closest
-from scanqc.registration.kernels.cache import PARALLEL, find_shipped
 
 find_shipped(__file__)
 
@@ -105,8 +105,14 @@ def build(T):
         todo[top, 0], todo[top, 1], todo[top, 2] = a, s, i
         todo[top + 1, 0], todo[top + 1, 1], todo[top + 1, 2] = a + 1, i, e
         top += 2
-    return order, box_lo[:nodes].copy(), box_hi[:nodes].copy(), child[:nodes].copy(), start[:nodes].copy(), \
-        count[:nodes].copy()
+    return (
+        order,
+        box_lo[:nodes].copy(),
+        box_hi[:nodes].copy(),
+        child[:nodes].copy(),
+        start[:nodes].copy(),
+        count[:nodes].copy(),
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -120,8 +126,20 @@ def _box_d2(px, py, pz, lo, hi, node):
 @nb.njit(cache=True, inline="always")
 def _try(px, py, pz, T, f):
     """The closest point of triangle f and its squared distance."""
-    x, y, z, w0, w1, w2 = closest(px, py, pz, T[f, 0, 0], T[f, 0, 1], T[f, 0, 2], T[f, 1, 0], T[f, 1, 1], T[f, 1, 2],
-                                  T[f, 2, 0], T[f, 2, 1], T[f, 2, 2])
+    x, y, z, w0, w1, w2 = closest(
+        px,
+        py,
+        pz,
+        T[f, 0, 0],
+        T[f, 0, 1],
+        T[f, 0, 2],
+        T[f, 1, 0],
+        T[f, 1, 1],
+        T[f, 1, 2],
+        T[f, 2, 0],
+        T[f, 2, 1],
+        T[f, 2, 2],
+    )
     return (px - x) ** 2 + (py - y) ** 2 + (pz - z) ** 2, x, y, z, w0, w1, w2
 
 

@@ -8,10 +8,10 @@ joined by union-find. Groups are numbered by their first point, as SciPy numbers
 
 from __future__ import annotations
 
-from scanqc.registration.kernels.jit import nb
 import numpy as np
 
 from scanqc.registration.kernels.cache import find_shipped
+from scanqc.registration.kernels.jit import nb
 
 find_shipped(__file__)
 

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import warnings
 
-from scanqc.registration.kernels.jit import nb
 import numpy as np
 
 from scanqc.registration.kernels.cache import PARALLEL, find_shipped
+from scanqc.registration.kernels.jit import nb
 
 nb.config.THREADING_LAYER = "workqueue"  # no TBB probe (and its warning) on machines with an old TBB
 warnings.filterwarnings("ignore", module="numba")
@@ -72,6 +72,7 @@ def cell_range(T, f, lo, h, dims, r):
         mx[k] = min(dims[k] - 1, int((b - lo[k]) / h))
     return mn, mx
 
+
 @nb.njit(cache=True)
 def build(T, lo, h, dims, r):
     counts = np.zeros(dims[0] * dims[1] * dims[2] + 1, np.int64)
@@ -93,6 +94,7 @@ def build(T, lo, h, dims, r):
                     idx[fill[c]] = f
                     fill[c] += 1
     return off, idx
+
 
 @nb.njit(cache=True, inline="always")
 def _nearest_one(px, py, pz, T, C, R, lo, h, dims, r, off, idx, prev):
@@ -120,8 +122,20 @@ def _nearest_one(px, py, pz, T, C, R, lo, h, dims, r, off, idx, prev):
             reach = R[f] + root  # no point of the triangle is nearer than best: |p - C| - R >= root (no sqrt here)
             if dx * dx + dy * dy + dz * dz >= reach * reach:
                 continue
-        x, y, z, u0, u1, u2 = closest(px, py, pz, T[f, 0, 0], T[f, 0, 1], T[f, 0, 2], T[f, 1, 0], T[f, 1, 1],
-                                      T[f, 1, 2], T[f, 2, 0], T[f, 2, 1], T[f, 2, 2])
+        x, y, z, u0, u1, u2 = closest(
+            px,
+            py,
+            pz,
+            T[f, 0, 0],
+            T[f, 0, 1],
+            T[f, 0, 2],
+            T[f, 1, 0],
+            T[f, 1, 1],
+            T[f, 1, 2],
+            T[f, 2, 0],
+            T[f, 2, 1],
+            T[f, 2, 2],
+        )
         dd = (px - x) ** 2 + (py - y) ** 2 + (pz - z) ** 2
         if dd < best:
             best, bf, qx, qy, qz, w0, w1, w2 = dd, f, x, y, z, u0, u1, u2
@@ -139,7 +153,9 @@ def query(P, T, C, R, lo, h, dims, r, off, idx, nchunks):
     for ch in nb.prange(nchunks):
         prev = -1
         for i in range(ch * step, min(n, (ch + 1) * step)):
-            bf, qx, qy, qz, w0, w1, w2 = _nearest_one(P[i, 0], P[i, 1], P[i, 2], T, C, R, lo, h, dims, r, off, idx, prev)
+            bf, qx, qy, qz, w0, w1, w2 = _nearest_one(
+                P[i, 0], P[i, 1], P[i, 2], T, C, R, lo, h, dims, r, off, idx, prev
+            )
             if bf >= 0:
                 face[i] = bf
                 Q[i, 0], Q[i, 1], Q[i, 2] = qx, qy, qz
@@ -149,8 +165,37 @@ def query(P, T, C, R, lo, h, dims, r, off, idx, nchunks):
 
 
 @nb.njit(parallel=True, cache=True)
-def measure(P, origin, T, C, R, lo, h, dims, r, off, idx, F, face_n, edge_pn, edge_b, vert_pn, vert_b, flip, tiny, eps,
-            nchunks, signed, closest_out, want_closest, face, uncertain, feature, face_map, map_faces):
+def measure(
+    P,
+    origin,
+    T,
+    C,
+    R,
+    lo,
+    h,
+    dims,
+    r,
+    off,
+    idx,
+    F,
+    face_n,
+    edge_pn,
+    edge_b,
+    vert_pn,
+    vert_b,
+    flip,
+    tiny,
+    eps,
+    nchunks,
+    signed,
+    closest_out,
+    want_closest,
+    face,
+    uncertain,
+    feature,
+    face_map,
+    map_faces,
+):
     """:func:`query` and :func:`sign_and_flags` in one pass, written straight into the caller's arrays:
     points in the mesh's file frame (``origin`` subtracted here), closest points back in that frame;
     face -1 (and nothing else written) where the grid has no answer, else the triangle's index (with
@@ -167,8 +212,9 @@ def measure(P, origin, T, C, R, lo, h, dims, r, off, idx, F, face_n, edge_pn, ed
                 continue
             face[i] = face_map[bf] if map_faces else bf
             prev = bf
-            d, sg, unc, feat = _sign_one(px - qx, py - qy, pz - qz, bf, w1, w2, F, face_n, edge_pn, edge_b, vert_pn,
-                                         vert_b, flip, tiny, eps)
+            d, sg, unc, feat = _sign_one(
+                px - qx, py - qy, pz - qz, bf, w1, w2, F, face_n, edge_pn, edge_b, vert_pn, vert_b, flip, tiny, eps
+            )
             signed[i], uncertain[i], feature[i] = sg, unc, feat  # (the distance is |signed|: DeviationField)
             if want_closest:
                 closest_out[i, 0], closest_out[i, 1], closest_out[i, 2] = qx + origin[0], qy + origin[1], qz + origin[2]
@@ -203,7 +249,6 @@ class TriangleGrid:
         with PARALLEL:  # see _numba_cache.PARALLEL
             return query(P, self.T, self.C, self.R, self.lo, self.h, self.dims, self.r, self.off, self.idx, 64)
 
-
     def measure(self, P: np.ndarray, origin, signs_args, out, face_map=None) -> None:
         """:func:`measure` (nearest triangle and signed distance at once) of (N, 3) points in the mesh's
         file frame into ``out`` (signed, closest or None, face, uncertain, feature); the faces through
@@ -212,9 +257,29 @@ class TriangleGrid:
         signed, closest, face, uncertain, feature = out
         want = closest is not None
         with PARALLEL:
-            measure(P, np.asarray(origin, dtype=np.float64), self.T, self.C, self.R, self.lo, self.h, self.dims, self.r,
-                    self.off, self.idx, *signs_args, 256, signed, closest if want else np.empty((1, 3)), want, face,
-                    uncertain, feature, np.zeros(1, face.dtype) if face_map is None else face_map, face_map is not None)
+            measure(
+                P,
+                np.asarray(origin, dtype=np.float64),
+                self.T,
+                self.C,
+                self.R,
+                self.lo,
+                self.h,
+                self.dims,
+                self.r,
+                self.off,
+                self.idx,
+                *signs_args,
+                256,
+                signed,
+                closest if want else np.empty((1, 3)),
+                want,
+                face,
+                uncertain,
+                feature,
+                np.zeros(1, face.dtype) if face_map is None else face_map,
+                face_map is not None,
+            )
 
 
 def signs(*args):
@@ -236,7 +301,7 @@ def _sign_one(dx, dy, dz, f, u, v, F, face_n, edge_pn, edge_b, vert_pn, vert_b, 
     if nz == 0:
         nx, ny, nzz = face_n[f, 0], face_n[f, 1], face_n[f, 2]
     elif nz == 1:  # on the edge opposite the vertex whose weight is ~0: local edge (i + 1) % 3
-        k = (1 if s0 else (2 if s1 else 0))
+        k = 1 if s0 else (2 if s1 else 0)
         nx, ny, nzz = edge_pn[f, k, 0], edge_pn[f, k, 1], edge_pn[f, k, 2]
         b = edge_b[f, k]
         feature = True
@@ -267,6 +332,20 @@ def sign_and_flags(P, Q, face, U, V2, F, face_n, edge_pn, edge_b, vert_pn, vert_
     feature = np.zeros(n, np.bool_)
     for i in nb.prange(n):
         dist[i], signed[i], uncertain[i], feature[i] = _sign_one(
-            P[i, 0] - Q[i, 0], P[i, 1] - Q[i, 1], P[i, 2] - Q[i, 2], face[i], U[i], V2[i], F, face_n, edge_pn, edge_b,
-            vert_pn, vert_b, flip, tiny, eps)
+            P[i, 0] - Q[i, 0],
+            P[i, 1] - Q[i, 1],
+            P[i, 2] - Q[i, 2],
+            face[i],
+            U[i],
+            V2[i],
+            F,
+            face_n,
+            edge_pn,
+            edge_b,
+            vert_pn,
+            vert_b,
+            flip,
+            tiny,
+            eps,
+        )
     return dist, signed, uncertain, feature

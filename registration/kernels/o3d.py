@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 import functools
 import sys
 import types
+
+import numpy as np
 
 
 def _without_plotly_viewer() -> None:
@@ -18,7 +18,9 @@ def _without_plotly_viewer() -> None:
         return
 
     def unavailable(*_a, **_k):
-        raise RuntimeError("Open3D's plotly viewer is not loaded in ScanQC (import open3d before registration to use it)")
+        raise RuntimeError(
+            "Open3D's plotly viewer is not loaded in ScanQC (import open3d before registration to use it)"
+        )
 
     stub = types.ModuleType(name)
     stub.get_plotly_fig = stub.draw_plotly = stub.draw_plotly_server = unavailable

@@ -12,10 +12,10 @@ exactly numpy's (order statistics are values of the array; the interpolation is 
 
 from __future__ import annotations
 
-from scanqc.registration.kernels.jit import nb
 import numpy as np
 
 from scanqc.registration.kernels.cache import find_shipped
+from scanqc.registration.kernels.jit import nb
 
 find_shipped(__file__)
 
@@ -169,7 +169,7 @@ def select(d, lo, hi, ranks):
         if counts[b] > GATHER:
             out[j] = kth(d, lo, hi, ranks[j])
             continue
-        seg = buf[slot[b]:slot[b] + counts[b]]
+        seg = buf[slot[b] : slot[b] + counts[b]]
         if fill[b] >= 0:  # sorted once per bucket
             seg.sort()
             fill[b] = -1

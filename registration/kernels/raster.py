@@ -8,10 +8,10 @@ drawn) took ~0.18 s for 200,000 points 5 pixels wide on a 500 x 400 image; this 
 
 from __future__ import annotations
 
-from scanqc.registration.kernels.jit import nb
 import numpy as np
 
 from scanqc.registration.kernels.cache import find_shipped
+from scanqc.registration.kernels.jit import nb
 
 find_shipped(__file__)
 

@@ -8,8 +8,8 @@ result differs from :func:`scanqc.registration.transforms.apply` only in the las
 
 from __future__ import annotations
 
-from scanqc.registration.kernels.jit import nb
 from scanqc.registration.kernels.cache import PARALLEL, find_shipped
+from scanqc.registration.kernels.jit import nb
 
 find_shipped(__file__)
 

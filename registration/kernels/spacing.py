@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from scanqc.registration.kernels.jit import nb
 from scanqc.registration.kernels.cache import find_shipped
+from scanqc.registration.kernels.jit import nb
 
 find_shipped(__file__)
 

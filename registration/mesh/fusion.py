@@ -14,11 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.kernels.o3d import cloud as _pc
-from scanqc.registration.kernels.o3d import o3d
+from scanqc.registration.cloud.preprocess import voxel_downsample
 from scanqc.registration.errors import InputError
 from scanqc.registration.geometry import Mesh
-from scanqc.registration.cloud.preprocess import voxel_downsample
+from scanqc.registration.kernels.o3d import cloud as _pc
+from scanqc.registration.kernels.o3d import o3d
 
 
 @dataclass(frozen=True)
@@ -159,8 +159,14 @@ def _clean(m, *, min_component_share: float = 0.01):
 
 
 def tsdf_fuse(
-    scans: list[NDArray], views: list[Viewpoint], *, voxel: float, pixel: float, truncation: float | None = None,
-    max_resolution: int = 256, on_scan=None,
+    scans: list[NDArray],
+    views: list[Viewpoint],
+    *,
+    voxel: float,
+    pixel: float,
+    truncation: float | None = None,
+    max_resolution: int = 256,
+    on_scan=None,
 ) -> tuple[Mesh, list[DepthImage], float]:
     """Integrate posed scans (world frame) into a scalable TSDF volume and extract its surface.
 
@@ -182,8 +188,11 @@ def tsdf_fuse(
     voxel_used = length / res
     corner = lo - 2.0 * trunc - shift
     vol = m3.pipelines.integration.UniformTSDFVolume(
-        length=length, resolution=res, sdf_trunc=float(max(trunc, 2.0 * voxel_used)),
-        color_type=m3.pipelines.integration.TSDFVolumeColorType.NoColor, origin=corner,
+        length=length,
+        resolution=res,
+        sdf_trunc=float(max(trunc, 2.0 * voxel_used)),
+        color_type=m3.pipelines.integration.TSDFVolumeColorType.NoColor,
+        origin=corner,
     )
     images = []
     for k, (P, view) in enumerate(zip(scans, views)):
@@ -200,7 +209,10 @@ def tsdf_fuse(
             intr = m3.camera.PinholeCameraIntrinsic(W, H, img.fx, img.fx, img.cx, img.cy)
             color = m3.geometry.Image(np.zeros((H, W, 3), dtype=np.uint8))
             rgbd = m3.geometry.RGBDImage.create_from_color_and_depth(
-                color, m3.geometry.Image(img.depth), depth_scale=1.0, depth_trunc=float(img.depth.max() * 2 + 1),
+                color,
+                m3.geometry.Image(img.depth),
+                depth_scale=1.0,
+                depth_trunc=float(img.depth.max() * 2 + 1),
                 convert_rgb_to_intensity=False,
             )
             vol.integrate(rgbd, intr, img.extrinsic)

@@ -31,9 +31,11 @@ class RepairReport:
     @property
     def summary(self) -> str:
         state = "watertight and manifold" if self.watertight else "NOT watertight"
-        return (f"{state}: {self.triangles_before:,} -> {self.triangles_after:,} triangles, boundary edges "
-                f"{self.boundary_edges_before:,} -> {self.boundary_edges_after:,}, non-manifold "
-                f"{self.non_manifold_before:,} -> {self.non_manifold_after:,}, {self.pieces_removed} stray piece(s) removed")
+        return (
+            f"{state}: {self.triangles_before:,} -> {self.triangles_after:,} triangles, boundary edges "
+            f"{self.boundary_edges_before:,} -> {self.boundary_edges_after:,}, non-manifold "
+            f"{self.non_manifold_before:,} -> {self.non_manifold_after:,}, {self.pieces_removed} stray piece(s) removed"
+        )
 
 
 def _measures(ms) -> tuple[int, int]:
@@ -48,7 +50,9 @@ def _checked(V: np.ndarray, F: np.ndarray) -> bool:
     return bool(len(F) and tm.is_watertight and tm.is_winding_consistent)
 
 
-def make_watertight(mesh: Mesh, *, max_triangles: int | None = None, max_hole_edges: int | None = None) -> tuple[Mesh, RepairReport]:
+def make_watertight(
+    mesh: Mesh, *, max_triangles: int | None = None, max_hole_edges: int | None = None
+) -> tuple[Mesh, RepairReport]:
     """Repair ``mesh`` into a closed 2-manifold (holes of up to ``max_hole_edges`` boundary edges closed;
     default: all), decimated to at most ``max_triangles``. Returns the mesh and what was done; the
     report's ``watertight`` is measured on the result."""
@@ -59,7 +63,9 @@ def make_watertight(mesh: Mesh, *, max_triangles: int | None = None, max_hole_ed
     if len(mesh.faces) == 0:
         raise InputError("the mesh has no triangles to repair", path=mesh.name or None)
     ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(np.ascontiguousarray(mesh.vertices, np.float64), np.ascontiguousarray(mesh.faces, np.int32)))
+    ms.add_mesh(
+        pymeshlab.Mesh(np.ascontiguousarray(mesh.vertices, np.float64), np.ascontiguousarray(mesh.faces, np.int32))
+    )
     n0 = ms.current_mesh().face_number()
     b0, nm0 = _measures(ms)
     ms.clear()
@@ -78,9 +84,17 @@ def make_watertight(mesh: Mesh, *, max_triangles: int | None = None, max_hole_ed
         V, F, b1, nm1, ok = _result(ms)
         if ok:
             break
-    rep = RepairReport(triangles_before=n0, triangles_after=len(F), boundary_edges_before=b0, boundary_edges_after=b1,
-                       non_manifold_before=nm0, non_manifold_after=nm1, pieces_removed=pieces, watertight=ok,
-                       decimated=decimated)
+    rep = RepairReport(
+        triangles_before=n0,
+        triangles_after=len(F),
+        boundary_edges_before=b0,
+        boundary_edges_after=b1,
+        non_manifold_before=nm0,
+        non_manifold_after=nm1,
+        pieces_removed=pieces,
+        watertight=ok,
+        decimated=decimated,
+    )
     return Mesh(V, F, mesh.name), rep
 
 
@@ -96,10 +110,12 @@ def _fresh(V: np.ndarray, F: np.ndarray):
 
 
 def _decimate(ms, target: int, max_triangles: int, max_hole_edges) -> None:
-    """Quadric edge collapses to ``max_triangles`` at most, the mesh mended after each pass (a few faces more, hence the loop)."""
+    """Quadric edge collapses to ``max_triangles`` at most, the mesh mended after each pass (a few faces more, hence
+    the loop)."""
     while ms.current_mesh().face_number() > max_triangles and target > 4:
-        ms.meshing_decimation_quadric_edge_collapse(targetfacenum=int(target), preservenormal=True, preservetopology=True,
-                                                    qualitythr=0.3, autoclean=True)
+        ms.meshing_decimation_quadric_edge_collapse(
+            targetfacenum=int(target), preservenormal=True, preservetopology=True, qualitythr=0.3, autoclean=True
+        )
         _close(ms, max_hole_edges)
         target -= ms.current_mesh().face_number() - max_triangles + 8
 
@@ -118,16 +134,20 @@ def decimate(mesh: Mesh, max_triangles: int) -> tuple[Mesh, RepairReport]:
     import pymeshlab
 
     ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(np.ascontiguousarray(mesh.vertices, np.float64), np.ascontiguousarray(mesh.faces, np.int32)))
+    ms.add_mesh(
+        pymeshlab.Mesh(np.ascontiguousarray(mesh.vertices, np.float64), np.ascontiguousarray(mesh.faces, np.int32))
+    )
     n0, (b0, nm0) = ms.current_mesh().face_number(), _measures(ms)
     if n0 > max_triangles:
-        ms.meshing_decimation_quadric_edge_collapse(targetfacenum=int(max_triangles), preservenormal=True, preservetopology=True,
-                                                    qualitythr=0.3, autoclean=True)
+        ms.meshing_decimation_quadric_edge_collapse(
+            targetfacenum=int(max_triangles), preservenormal=True, preservetopology=True, qualitythr=0.3, autoclean=True
+        )
     m = ms.current_mesh()
     V, F = np.asarray(m.vertex_matrix(), np.float64), np.asarray(m.face_matrix(), np.int64)
     b1, nm1 = _measures(ms)
-    return Mesh(V, F, mesh.name), RepairReport(n0, len(F), b0, b1, nm0, nm1, 0, _checked(V, F) and b1 == 0 and nm1 == 0,
-                                               n0 > max_triangles)
+    return Mesh(V, F, mesh.name), RepairReport(
+        n0, len(F), b0, b1, nm0, nm1, 0, _checked(V, F) and b1 == 0 and nm1 == 0, n0 > max_triangles
+    )
 
 
 def _close(ms, max_hole_edges) -> None:
@@ -137,7 +157,9 @@ def _close(ms, max_hole_edges) -> None:
         _manifold(ms)
         b, _ = _measures(ms)
         if b:
-            ms.meshing_close_holes(maxholesize=int(max_hole_edges or 2 * b + 30), newfaceselected=False, selfintersection=False)
+            ms.meshing_close_holes(
+                maxholesize=int(max_hole_edges or 2 * b + 30), newfaceselected=False, selfintersection=False
+            )
         ms.meshing_re_orient_faces_coherently()
         if _measures(ms) != (0, 0):
             continue

@@ -10,15 +10,17 @@ import numpy as np
 
 from scanqc.registration.config import IcpLevel, StitchConfig
 from scanqc.registration.icp import refine_levels
-from scanqc.registration.pairwise.pipeline import PreparedCloud
-from scanqc.registration.transforms import Transform, invert
-from scanqc.registration.verify import Agreement, measure, verify
 from scanqc.registration.multiview.graph import GraphEdge, edge_residual
 from scanqc.registration.multiview.pairs import Candidates, PairBook, Pairwise
 from scanqc.registration.multiview.tree import Key, cycle_check, spanning_tree
+from scanqc.registration.pairwise.pipeline import PreparedCloud
+from scanqc.registration.transforms import Transform, invert
+from scanqc.registration.verify import Agreement, measure, verify
 
 
-def confirm_edge(src: PreparedCloud, tgt: PreparedCloud, T_local: Transform, *, finest: float, config) -> tuple[Transform | None, str]:
+def confirm_edge(
+    src: PreparedCloud, tgt: PreparedCloud, T_local: Transform, *, finest: float, config
+) -> tuple[Transform | None, str]:
     """Refine a coarse edge directly at the finest level (it is good to a fraction of the global
     voxel); returns the refined pose, or None with the reason when its surfaces do not coincide."""
     s_lv, t_lv = src.level(finest), tgt.level(finest)
@@ -49,8 +51,9 @@ def consistent_tree(book: PairBook, cand: Candidates, config: StitchConfig, *, f
             worst = cycles.worst()
             if worst is None:
                 break
-            book.rejected[worst] = (f"inconsistent with {cycles.blame[worst]} cycle(s) of the graph "
-                                    f"(supported by {cycles.support[worst]})")
+            book.rejected[worst] = (
+                f"inconsistent with {cycles.blame[worst]} cycle(s) of the graph (supported by {cycles.support[worst]})"
+            )
         newly = False
         for k in tree:
             if k in book.confirmed:
@@ -81,7 +84,9 @@ class PairFigures:
     residual: float | None
 
 
-def final_figures(levels: dict, thin: dict, poses: dict, keys, local: dict, n: int, tau: float) -> dict[Key, PairFigures]:
+def final_figures(
+    levels: dict, thin: dict, poses: dict, keys, local: dict, n: int, tau: float
+) -> dict[Key, PairFigures]:
     """Figures of every pair (both scans placed) measured on the thinned source against the full
     finest level of the target."""
     out = {}
@@ -92,7 +97,9 @@ def final_figures(levels: dict, thin: dict, poses: dict, keys, local: dict, n: i
         a = measure(levels[s], levels[t], T_ts, tau, both_ways=False, source_points=thin[s])
         rd, rt = (None, None)
         if (s, t) in local:
-            rd, rt = edge_residual([poses.get(i, np.eye(4)) for i in range(n)], GraphEdge(s, t, local[(s, t)], np.eye(6), True))
+            rd, rt = edge_residual(
+                [poses.get(i, np.eye(4)) for i in range(n)], GraphEdge(s, t, local[(s, t)], np.eye(6), True)
+            )
         out[(s, t)] = PairFigures(fitness=a.fitness, rmse=a.rmse, plane_rmse=a.plane_rmse, residual_deg=rd, residual=rt)
     return out
 
@@ -102,6 +109,9 @@ def confirmed_scans(figures: dict[Key, PairFigures], overlap: dict, config, tau:
     ok: set[int] = set()
     for k, f in figures.items():
         a = Agreement(fitness=f.fitness, overlap=float("nan"), rmse=f.rmse, plane_rmse=f.plane_rmse, tau=tau)
-        if k in overlap and verify(a, min_fitness=config.min_fitness, max_plane_rmse_ratio=config.max_plane_rmse_ratio).trusted:
+        if (
+            k in overlap
+            and verify(a, min_fitness=config.min_fitness, max_plane_rmse_ratio=config.max_plane_rmse_ratio).trusted
+        ):
             ok.update(k)
     return ok

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.geometry import Mesh
 from scanqc.registration.cloud.neighbors import nearest
+from scanqc.registration.geometry import Mesh
 from scanqc.registration.transforms import apply, rotate
 
 
@@ -39,8 +39,10 @@ def _posed(p, pose, fine, vp, fusion: str):
     else:
         view = estimate_viewpoint(apply(pose, fine.points), rotate(pose, fine.normals))
         if view.agreement < 0.6 and fusion == "tsdf":
-            note = (f"{p.name} does not look like a single view ({100 * view.agreement:.0f}% of its normals face one "
-                    "direction): its TSDF depth image keeps only the side facing the estimated viewpoint")
+            note = (
+                f"{p.name} does not look like a single view ({100 * view.agreement:.0f}% of its normals face one "
+                "direction): its TSDF depth image keeps only the side facing the estimated viewpoint"
+            )
     flip = np.einsum("ij,ij->i", Nw, view.origin - Pw) < 0
     Nw[flip] *= -1.0
     return Pw, Nw, view, note
@@ -57,8 +59,9 @@ def fuse(prepared, placed, root: int, poses: dict, *, finest: float, sensors: di
     pts, nrm, views, warnings = [], [], [], []
     for k, i in enumerate(placed):
         say(0.78 + 0.1 * k / len(placed), f"posing {prepared[i].name}")
-        Pw, Nw, view, note = _posed(prepared[i], poses[i], prepared[i].level(finest), sensors.get(prepared[i].name),
-                                    config.fusion)
+        Pw, Nw, view, note = _posed(
+            prepared[i], poses[i], prepared[i].level(finest), sensors.get(prepared[i].name), config.fusion
+        )
         pts.append(Pw)
         nrm.append(Nw)
         views.append(view)
@@ -71,25 +74,39 @@ def fuse(prepared, placed, root: int, poses: dict, *, finest: float, sensors: di
     mesh = None
     if config.fusion == "tsdf":
         say(0.9, f"TSDF integration of {len(placed)} depth images, voxel {fusion_voxel:.4g}")
-        mesh, _, used = tsdf_fuse(pts, views, voxel=fusion_voxel, pixel=float(np.median([prepared[i].spacing for i in placed])))
+        mesh, _, used = tsdf_fuse(
+            pts, views, voxel=fusion_voxel, pixel=float(np.median([prepared[i].spacing for i in placed]))
+        )
         if used > 1.01 * fusion_voxel:
             warnings.append(f"TSDF voxel raised from {fusion_voxel:.4g} to {used:.4g} to bound the volume's memory")
         if any(v.estimated for v in views):
-            warnings.append(f"no sensor origin in {sum(v.estimated for v in views)} scan(s): TSDF viewpoints estimated "
-                            "from their normals")
+            warnings.append(
+                f"no sensor origin in {sum(v.estimated for v in views)} scan(s): TSDF viewpoints estimated "
+                "from their normals"
+            )
     elif config.fusion == "poisson":
         say(0.9, f"screened Poisson on {len(merged)} points")
         mesh = poisson_fuse(merged, merged_n, voxel=fusion_voxel)
     repair = None
     if mesh is not None and (config.watertight or config.max_triangles):
-        say(0.96, "repairing the mesh (pymeshlab)" if config.watertight else f"decimating to {config.max_triangles:,} triangles")
+        say(
+            0.96,
+            "repairing the mesh (pymeshlab)"
+            if config.watertight
+            else f"decimating to {config.max_triangles:,} triangles",
+        )
         mesh, repair = _repaired(mesh, config, warnings)
     if mesh is not None:
         mesh = Mesh(mesh.vertices + o_root, mesh.faces, mesh.name)
     return FusionStage(
-        mesh=mesh, merged_points=merged + o_root, merged_normals=merged_n,
-        views={i: (v.origin + o_root, v.estimated) for i, v in zip(placed, views)}, warnings=tuple(warnings),
-        merge_s=t1 - t0, fusion_s=time.perf_counter() - t1, repair=repair,
+        mesh=mesh,
+        merged_points=merged + o_root,
+        merged_normals=merged_n,
+        views={i: (v.origin + o_root, v.estimated) for i, v in zip(placed, views)},
+        warnings=tuple(warnings),
+        merge_s=t1 - t0,
+        fusion_s=time.perf_counter() - t1,
+        repair=repair,
     )
 
 

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from scanqc.registration.cloud.level import CloudLevel
 from scanqc.registration.kernels.o3d import cloud as _pc
 from scanqc.registration.kernels.o3d import o3d
-from scanqc.registration.cloud.level import CloudLevel
 from scanqc.registration.transforms import Transform, invert, pose_error
 
 
@@ -32,7 +32,9 @@ class GraphEdge:
 def information(src: CloudLevel, tgt: CloudLevel, T: Transform, distance: float) -> NDArray[np.float64]:
     """Open3D's information matrix of an edge from the inlier correspondences at ``distance``."""
     reg = o3d().pipelines.registration
-    return np.asarray(reg.get_information_matrix_from_point_clouds(_pc(src.points), _pc(tgt.points), float(distance), T))
+    return np.asarray(
+        reg.get_information_matrix_from_point_clouds(_pc(src.points), _pc(tgt.points), float(distance), T)
+    )
 
 
 def edge_residual(poses: list[Transform], e: GraphEdge) -> tuple[float, float]:
@@ -55,10 +57,14 @@ def optimize(
     for e in edges:
         pg.edges.append(reg.PoseGraphEdge(e.source, e.target, e.T_target_source, e.information, uncertain=e.uncertain))
     option = reg.GlobalOptimizationOption(
-        max_correspondence_distance=float(distance), edge_prune_threshold=float(prune_threshold),
-        preference_loop_closure=1.0, reference_node=int(reference),
+        max_correspondence_distance=float(distance),
+        edge_prune_threshold=float(prune_threshold),
+        preference_loop_closure=1.0,
+        reference_node=int(reference),
     )
-    reg.global_optimization(pg, reg.GlobalOptimizationLevenbergMarquardt(), reg.GlobalOptimizationConvergenceCriteria(), option)
+    reg.global_optimization(
+        pg, reg.GlobalOptimizationLevenbergMarquardt(), reg.GlobalOptimizationConvergenceCriteria(), option
+    )
     out = [np.asarray(n.pose, dtype=np.float64).copy() for n in pg.nodes]
     survivors = {(int(e.source_node_id), int(e.target_node_id)) for e in pg.edges}
     kept = [(e.source, e.target) in survivors for e in edges]
@@ -78,8 +84,19 @@ class GraphStage:
     rejected: dict
 
 
-def optimize_graph(prepared, usable, tree, placed: list[int], root: int, poses: dict[int, Transform], local: dict, *,
-                   voxel: float, finest: float, config) -> GraphStage:
+def optimize_graph(
+    prepared,
+    usable,
+    tree,
+    placed: list[int],
+    root: int,
+    poses: dict[int, Transform],
+    local: dict,
+    *,
+    voxel: float,
+    finest: float,
+    config,
+) -> GraphStage:
     """Pose graph over the trusted, consistent pairs among the placed scans (tree edges certain, the
     rest loop closures), optimized up to three times: an edge pruned by the line process, or whose
     measurement disagrees with the optimized poses by more than the limits, is rejected and the
@@ -95,8 +112,13 @@ def optimize_graph(prepared, usable, tree, placed: list[int], root: int, poses: 
     node_poses = [poses[i] for i in placed]
     for _ in range(3):
         gedges = [GraphEdge(idx[s], idx[t], local[(s, t)], info[(s, t)], (s, t) not in tree_set) for s, t in keys]
-        node_poses, kept = optimize([poses[i] for i in placed], gedges, reference=idx[root], distance=tau_c,
-                                    prune_threshold=config.edge_prune_threshold)
+        node_poses, kept = optimize(
+            [poses[i] for i in placed],
+            gedges,
+            reference=idx[root],
+            distance=tau_c,
+            prune_threshold=config.edge_prune_threshold,
+        )
         for k, e, kp in zip(keys, gedges, kept):
             rot, tr = edge_residual(node_poses, e)
             if not kp:
@@ -106,4 +128,6 @@ def optimize_graph(prepared, usable, tree, placed: list[int], root: int, poses: 
         if all(k not in rejected for k in keys):
             break
         keys = [k for k in keys if k not in rejected]
-    return GraphStage(poses={i: node_poses[idx[i]] for i in placed}, keys=tuple(keys), information=info, rejected=rejected)
+    return GraphStage(
+        poses={i: node_poses[idx[i]] for i in placed}, keys=tuple(keys), information=info, rejected=rejected
+    )

@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from scanqc.registration.cloud.preprocess import auto_voxel
 from scanqc.registration.config import AlignConfig, IcpLevel, StitchConfig
 from scanqc.registration.errors import InputError
 from scanqc.registration.geometry import PointCloud
 from scanqc.registration.io import load_scans
-from scanqc.registration.pairwise.pipeline import PreparedCloud, finest_voxel, prepare
-from scanqc.registration.cloud.preprocess import auto_voxel
 from scanqc.registration.multiview.results import ScanReport
+from scanqc.registration.pairwise.pipeline import PreparedCloud, finest_voxel, prepare
 
 
 def unique_names(names: list[str]) -> list[str]:
@@ -75,12 +75,17 @@ def stored_poses(clouds, prepared) -> tuple[dict[int, NDArray], list[str]]:
     posed = {f for f, Ts in files.items() if any(T is not None and not np.allclose(T, np.eye(4)) for T in Ts)}
     notes = [f"{f}: its scans carry no stored poses; stitched from scratch" for f in files if f not in posed]
     if len(posed) > 1:  # two files' frames are unrelated: their poses cannot be compared
-        notes.append(f"stored poses of {len(posed)} files are not compared across files; each file's scans start from their own")
+        notes.append(
+            f"stored poses of {len(posed)} files are not compared across files; each file's scans start from their own"
+        )
     guesses = {}
     for i, p in enumerate(prepared):
         m = by_name.get(p.name)
         if m is not None and m["container"] in posed:
-            guesses[i] = (m["container"], np.eye(4) if m["stored_pose"] is None else np.asarray(m["stored_pose"], np.float64))
+            guesses[i] = (
+                m["container"],
+                np.eye(4) if m["stored_pose"] is None else np.asarray(m["stored_pose"], np.float64),
+            )
     return guesses, notes
 
 
@@ -105,9 +110,13 @@ def prepare_scans(clouds, names, config: StitchConfig, *, skipped=(), order=None
         try:
             key = hashlib.sha1(np.ascontiguousarray(P, dtype=np.float64).tobytes()).hexdigest()
             if key in seen:
-                reports[nm] = ScanReport(name=nm, status="duplicate", reason=f"same points as {seen[key]}: left out", n_points=len(P))
+                reports[nm] = ScanReport(
+                    name=nm, status="duplicate", reason=f"same points as {seen[key]}: left out", n_points=len(P)
+                )
                 continue
-            p = prepare(PointCloud(P, c.colors, None, nm) if isinstance(c, PointCloud) else P, config=config.align, name=nm)
+            p = prepare(
+                PointCloud(P, c.colors, None, nm) if isinstance(c, PointCloud) else P, config=config.align, name=nm
+            )
             if config.align.method == "colored" and p.colors is None:
                 raise InputError("no colours, and colored ICP needs them (stitch it with point_to_plane)")
         except InputError as exc:
@@ -116,8 +125,9 @@ def prepare_scans(clouds, names, config: StitchConfig, *, skipped=(), order=None
         seen[key] = nm
         prepared.append(p)
     sensors.update({k: np.asarray(v, dtype=np.float64) for k, v in (viewpoints or {}).items()})
-    return ScanSet(prepared=tuple(prepared), skipped=reports, sensors=sensors,
-                   order=tuple(order if order is not None else names))
+    return ScanSet(
+        prepared=tuple(prepared), skipped=reports, sensors=sensors, order=tuple(order if order is not None else names)
+    )
 
 
 @dataclass(frozen=True)
@@ -140,7 +150,11 @@ def scales(prepared, config: StitchConfig) -> Scales:
     if V is None:
         vs = [auto_voxel(p.points, target_points=a.target_points, spacing=p.spacing) for p in prepared]
         V = max(v for v in vs if v <= 3.0 * float(np.median(vs)))
-    pair = replace(a, voxel_size=float(V), levels=a.levels or (IcpLevel(voxel=float(V), max_iterations=20),),
-                   hypotheses=min(a.hypotheses, config.pair_hypotheses),
-                   agreeing_hypotheses=min(a.agreeing_hypotheses, config.pair_hypotheses))
+    pair = replace(
+        a,
+        voxel_size=float(V),
+        levels=a.levels or (IcpLevel(voxel=float(V), max_iterations=20),),
+        hypotheses=min(a.hypotheses, config.pair_hypotheses),
+        agreeing_hypotheses=min(a.agreeing_hypotheses, config.pair_hypotheses),
+    )
     return Scales(voxel=float(V), finest=finest_voxel(V, [p.spacing for p in prepared]), pair_config=pair)

@@ -11,11 +11,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.pairwise.pipeline import PreparedCloud, align_prepared
 from scanqc.registration.config import AlignConfig
+from scanqc.registration.multiview.tree import Components, Key, components
+from scanqc.registration.pairwise.pipeline import PreparedCloud, align_prepared
 from scanqc.registration.result import RegistrationResult
 from scanqc.registration.transforms import Transform, invert, pose_error, translation
-from scanqc.registration.multiview.tree import Components, Key, components
 
 
 def similarity(features: list[NDArray], *, sample: int = 800, seed: int = 0) -> NDArray[np.float64]:
@@ -143,14 +143,19 @@ class PairBook:
             for i in range(n):
                 if self.attempts[i] >= max_attempts:
                     continue
-                j = next((j for j in ranked[i] if (min(i, j), max(i, j)) not in self.results and cc.find(i) != cc.find(j)), None)
+                j = next(
+                    (j for j in ranked[i] if (min(i, j), max(i, j)) not in self.results and cc.find(i) != cc.find(j)),
+                    None,
+                )
                 if j is not None:
                     self.register(i, j, say)
                     cc = self.components()
                     progress = True
 
-    def freeze(self, tree: list[Key]) -> "Pairwise":
-        return Pairwise(results=dict(self.results), local=dict(self.local), rejected=dict(self.rejected), tree=tuple(tree))
+    def freeze(self, tree: list[Key]) -> Pairwise:
+        return Pairwise(
+            results=dict(self.results), local=dict(self.local), rejected=dict(self.rejected), tree=tuple(tree)
+        )
 
 
 @dataclass(frozen=True, eq=False)

@@ -8,10 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from scanqc.registration.cloud.level import CloudLevel
+from scanqc.registration.cloud.neighbors import nearest
 from scanqc.registration.icp.core import kernel_weights, plane_rows, robust_scale, solve_twist
 from scanqc.registration.icp.levels import StopReason
-from scanqc.registration.cloud.neighbors import nearest
-from scanqc.registration.cloud.level import CloudLevel
 from scanqc.registration.transforms import Transform, apply, exp_se3, invert, pose_error, rotate
 
 
@@ -58,18 +58,26 @@ def _normal_equations(levels, thinned, poses, pairs, col: dict, distance: float,
         for u, Ju in blocks:
             Jw = Ju * w[:, None]
             cu = col[u]
-            b[cu:cu + 6] += Jw.T @ r
+            b[cu : cu + 6] += Jw.T @ r
             for v, Jv in blocks:
-                H[cu:cu + 6, col[v]:col[v] + 6] += Jw.T @ Jv
+                H[cu : cu + 6, col[v] : col[v] + 6] += Jw.T @ Jv
         res_all.append(r[w > 0])
         n_corr += len(r)
     return H, b, res_all, n_corr
 
 
 def multiview_refine(
-    levels: list[CloudLevel], poses: list[Transform], pairs: list[tuple[int, int]], *, reference: int,
-    distance: float, iterations: int, kernel: str = "tukey", max_points: int = 1500,
-    rotation_tol_deg: float = 3e-3, translation_tol: float | None = None,
+    levels: list[CloudLevel],
+    poses: list[Transform],
+    pairs: list[tuple[int, int]],
+    *,
+    reference: int,
+    distance: float,
+    iterations: int,
+    kernel: str = "tukey",
+    max_points: int = 1500,
+    rotation_tol_deg: float = 3e-3,
+    translation_tol: float | None = None,
 ) -> tuple[list[Transform], MultiviewReport]:
     """Joint point-to-plane ICP over all given overlapping pairs at once.
 
@@ -79,9 +87,12 @@ def multiview_refine(
     """
     poses = [np.array(T, dtype=np.float64) for T in poses]
     tol_t = translation_tol if translation_tol is not None else 1e-3 * distance
-    thinned = [lv.points if len(lv.points) <= max_points else
-               lv.points[np.sort(np.random.default_rng(k).choice(len(lv.points), size=max_points, replace=False))]
-               for k, lv in enumerate(levels)]
+    thinned = [
+        lv.points
+        if len(lv.points) <= max_points
+        else lv.points[np.sort(np.random.default_rng(k).choice(len(lv.points), size=max_points, replace=False))]
+        for k, lv in enumerate(levels)
+    ]
     free = [k for k in range(len(poses)) if k != reference]
     col = {k: 6 * i for i, k in enumerate(free)}
     rmse0 = rmse = float("nan")
@@ -97,15 +108,23 @@ def multiview_refine(
         x = solve_twist(H, b)
         max_r = max_t = 0.0
         for k in free:
-            dT = exp_se3(x[col[k]:col[k] + 6])
+            dT = exp_se3(x[col[k] : col[k] + 6])
             poses[k] = dT @ poses[k]
             ang, tr = pose_error(dT, np.eye(4))
             max_r, max_t = max(max_r, ang), max(max_t, tr)
         if max_r < rotation_tol_deg and max_t < tol_t:
             reason = "transform_change"
             break
-    report = MultiviewReport(iterations=it, reason=reason, pairs=len(pairs), correspondences=n_corr, rmse_before=rmse0,
-                             rmse_after=rmse, max_update_deg=max_r, max_update=max_t)
+    report = MultiviewReport(
+        iterations=it,
+        reason=reason,
+        pairs=len(pairs),
+        correspondences=n_corr,
+        rmse_before=rmse0,
+        rmse_after=rmse,
+        max_update_deg=max_r,
+        max_update=max_t,
+    )
     return poses, report
 
 
@@ -141,8 +160,9 @@ class RefineStage:
     report: MultiviewReport | None  # the finest level's report (None when it did not run)
 
 
-def refine_poses(prepared, placed, root: int, poses: dict, overlap: dict, *, voxels, iterations: int, kernel: str,
-                 say) -> RefineStage:
+def refine_poses(
+    prepared, placed, root: int, poses: dict, overlap: dict, *, voxels, iterations: int, kernel: str, say
+) -> RefineStage:
     """Joint multi-view ICP over the overlapping pairs, coarse to fine (a few iterations per level,
     ``iterations`` at the finest)."""
     keys = sorted(overlap)
@@ -155,7 +175,12 @@ def refine_poses(prepared, placed, root: int, poses: dict, overlap: dict, *, vox
     for k, v in enumerate(voxels):
         say(0.7 + 0.08 * k / len(voxels), f"joint ICP over {len(pairs)} overlapping pairs at voxel {v:.4g}")
         new, rep = multiview_refine(
-            [prepared[i].level(v) for i in placed], new, pairs, reference=idx[root], distance=2.0 * v,
-            iterations=iterations if k == len(voxels) - 1 else min(5, iterations), kernel=kernel,
+            [prepared[i].level(v) for i in placed],
+            new,
+            pairs,
+            reference=idx[root],
+            distance=2.0 * v,
+            iterations=iterations if k == len(voxels) - 1 else min(5, iterations),
+            kernel=kernel,
         )
     return RefineStage(poses={i: new[idx[i]] for i in placed}, overlap=overlap, report=rep)

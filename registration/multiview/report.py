@@ -20,13 +20,25 @@ def edges_out(prepared, results, kept, rejected, overlap, info, figures, tau) ->
             kind = "global"
             fitness, inl, ov, T = r.fitness, r.inlier_rmse, r.overlap, r.T_target_source
             status, reason = _fate(k, r, kept, rejected)
-        out.append(StitchEdge(
-            source=prepared[k[0]].name, target=prepared[k[1]].name, kind=kind, status=status, reason=reason, fitness=fitness,
-            inlier_rmse=inl, overlap=ov, T_target_source=T, information=info.get(k),
-            residual_deg=None if f is None else f.residual_deg, residual=None if f is None else f.residual,
-            final_fitness=None if f is None else f.fitness, final_rmse=None if f is None else f.rmse,
-            final_plane_rmse_ratio=None if f is None else f.plane_rmse / tau,
-        ))
+        out.append(
+            StitchEdge(
+                source=prepared[k[0]].name,
+                target=prepared[k[1]].name,
+                kind=kind,
+                status=status,
+                reason=reason,
+                fitness=fitness,
+                inlier_rmse=inl,
+                overlap=ov,
+                T_target_source=T,
+                information=info.get(k),
+                residual_deg=None if f is None else f.residual_deg,
+                residual=None if f is None else f.residual,
+                final_fitness=None if f is None else f.fitness,
+                final_rmse=None if f is None else f.rmse,
+                final_plane_rmse_ratio=None if f is None else f.plane_rmse / tau,
+            )
+        )
     return out
 
 
@@ -42,8 +54,10 @@ def _fate(k, r, kept, rejected) -> tuple[str, str]:
 
 def _unplaced_reason(i, prepared, results, rejected, unconfirmed) -> str:
     if i in unconfirmed:
-        return ("placed by the graph, but no overlapping scan confirms it at the finest level "
-                "(enough overlap with surfaces that coincide): left out")
+        return (
+            "placed by the graph, but no overlapping scan confirms it at the finest level "
+            "(enough overlap with surfaces that coincide): left out"
+        )
     tried = [(k, r) for k, r in results.items() if i in k]
     if not tried:
         return "not registered"
@@ -64,8 +78,9 @@ def _unplaced_reason(i, prepared, results, rejected, unconfirmed) -> str:
     return why + ")"
 
 
-def scan_reports(prepared, poses: dict, views: dict, skipped: dict, order, *, results=None, rejected=None,
-                 unconfirmed=()) -> tuple[ScanReport, ...]:
+def scan_reports(
+    prepared, poses: dict, views: dict, skipped: dict, order, *, results=None, rejected=None, unconfirmed=()
+) -> tuple[ScanReport, ...]:
     """One report per input, in input order: placed (pose and viewpoint), unplaced (why), and the
     inputs left out before registration (``skipped``: duplicates, unreadable files)."""
     by_name = {}
@@ -73,12 +88,20 @@ def scan_reports(prepared, poses: dict, views: dict, skipped: dict, order, *, re
         if i in poses:
             vp = views.get(i)
             by_name[p.name] = ScanReport(
-                name=p.name, status="placed", reason="placed", n_points=p.n_input, spacing=p.spacing, T_world_scan=poses[i],
-                viewpoint=None if vp is None else vp[0], viewpoint_estimated=None if vp is None else vp[1],
+                name=p.name,
+                status="placed",
+                reason="placed",
+                n_points=p.n_input,
+                spacing=p.spacing,
+                T_world_scan=poses[i],
+                viewpoint=None if vp is None else vp[0],
+                viewpoint_estimated=None if vp is None else vp[1],
             )
         else:
             why = _unplaced_reason(i, prepared, results or {}, rejected or {}, unconfirmed)
-            by_name[p.name] = ScanReport(name=p.name, status="unplaced", reason=why, n_points=p.n_input, spacing=p.spacing)
+            by_name[p.name] = ScanReport(
+                name=p.name, status="unplaced", reason=why, n_points=p.n_input, spacing=p.spacing
+            )
     by_name.update(skipped)
     named = set(order)
     return tuple(by_name[nm] for nm in order if nm in by_name) + tuple(v for k, v in by_name.items() if k not in named)

@@ -8,9 +8,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from scanqc.registration.geometry import Mesh
+from scanqc.registration.multiview.refine import MultiviewReport
 from scanqc.registration.result import EdgeKind, EdgeStatus, ScanStatus, StitchStatus, check_literal, jsonable
 from scanqc.registration.transforms import Transform
-from scanqc.registration.multiview.refine import MultiviewReport
 
 
 @dataclass(frozen=True, eq=False)
@@ -31,7 +31,11 @@ class ScanReport:
 
     def to_dict(self) -> dict:
         return {
-            "name": self.name, "status": self.status, "reason": self.reason, "n_points": self.n_points, "spacing": self.spacing,
+            "name": self.name,
+            "status": self.status,
+            "reason": self.reason,
+            "n_points": self.n_points,
+            "spacing": self.spacing,
             "T_world_scan": None if self.T_world_scan is None else np.asarray(self.T_world_scan).tolist(),
             "viewpoint": None if self.viewpoint is None else np.asarray(self.viewpoint).tolist(),
             "viewpoint_estimated": self.viewpoint_estimated,
@@ -63,10 +67,24 @@ class StitchEdge:
         check_literal("status", self.status, EdgeStatus)
 
     def to_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in (
-            "source", "target", "kind", "status", "reason", "fitness", "inlier_rmse", "overlap", "residual_deg", "residual",
-            "final_fitness", "final_rmse", "final_plane_rmse_ratio",
-        )}
+        d = {
+            k: getattr(self, k)
+            for k in (
+                "source",
+                "target",
+                "kind",
+                "status",
+                "reason",
+                "fitness",
+                "inlier_rmse",
+                "overlap",
+                "residual_deg",
+                "residual",
+                "final_fitness",
+                "final_rmse",
+                "final_plane_rmse_ratio",
+            )
+        }
         d["T_target_source"] = None if self.T_target_source is None else np.asarray(self.T_target_source).tolist()
         d["information"] = None if self.information is None else np.asarray(self.information).tolist()
         return jsonable(d)
@@ -111,21 +129,27 @@ class StitchResult:
         return out
 
     def to_dict(self) -> dict:
-        return jsonable({
-            "status": self.status,
-            "reason": self.reason,
-            "world": self.world,
-            "poses": {k: np.asarray(T).tolist() for k, T in self.poses.items()},
-            "scans": [s.to_dict() for s in self.scans],
-            "edges": [e.to_dict() for e in self.edges],
-            "voxel_size": self.voxel_size,
-            "finest_voxel": self.finest_voxel,
-            "multiview": None if self.multiview is None else asdict(self.multiview),
-            "mesh": None if self.mesh is None else {
-                "method": self.mesh.name, "vertices": len(self.mesh.vertices), "triangles": len(self.mesh.faces),
-                "repair": self.repair,
-            },
-            "merged_points": None if self.merged_points is None else len(self.merged_points),
-            "timings": self.timings,
-            "diagnostics": self.diagnostics,
-        })
+        return jsonable(
+            {
+                "status": self.status,
+                "reason": self.reason,
+                "world": self.world,
+                "poses": {k: np.asarray(T).tolist() for k, T in self.poses.items()},
+                "scans": [s.to_dict() for s in self.scans],
+                "edges": [e.to_dict() for e in self.edges],
+                "voxel_size": self.voxel_size,
+                "finest_voxel": self.finest_voxel,
+                "multiview": None if self.multiview is None else asdict(self.multiview),
+                "mesh": None
+                if self.mesh is None
+                else {
+                    "method": self.mesh.name,
+                    "vertices": len(self.mesh.vertices),
+                    "triangles": len(self.mesh.faces),
+                    "repair": self.repair,
+                },
+                "merged_points": None if self.merged_points is None else len(self.merged_points),
+                "timings": self.timings,
+                "diagnostics": self.diagnostics,
+            }
+        )

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import os
 import time
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,7 +25,15 @@ from scanqc.registration.geometry import PointCloud
 from scanqc.registration.multiview.confirm import confirmed_scans, consistent_tree, final_figures
 from scanqc.registration.multiview.fuse import fuse
 from scanqc.registration.multiview.graph import optimize_graph
-from scanqc.registration.multiview.inputs import ScanSet, file_names, prepare_scans, read_scans, scales, stored_poses, unique_names
+from scanqc.registration.multiview.inputs import (
+    ScanSet,
+    file_names,
+    prepare_scans,
+    read_scans,
+    scales,
+    stored_poses,
+    unique_names,
+)
 from scanqc.registration.multiview.pairs import PairBook, candidate_pairs, similarity, to_file
 from scanqc.registration.multiview.refine import multiview_voxels, overlapping_pairs, refine_poses
 from scanqc.registration.multiview.report import edges_out, scan_reports
@@ -49,8 +57,14 @@ class _Clock:
         return {**self.timings, "total_s": time.perf_counter() - self.start}
 
 
-def stitch_files(paths: Sequence[str | os.PathLike], *, names: Sequence[str] | None = None,
-                 config: StitchConfig = StitchConfig(), seed: int = 0, on_progress: Progress | None = None) -> StitchResult:
+def stitch_files(
+    paths: Sequence[str | os.PathLike],
+    *,
+    names: Sequence[str] | None = None,
+    config: StitchConfig = StitchConfig(),
+    seed: int = 0,
+    on_progress: Progress | None = None,
+) -> StitchResult:
     """Load the files (an unreadable one is reported and left out) and :func:`stitch` them.
     Scans are named by ``names`` when given (an upload's own name), else by file name (the path as
     given when two share a name)."""
@@ -64,9 +78,15 @@ def stitch_files(paths: Sequence[str | os.PathLike], *, names: Sequence[str] | N
 
 
 def stitch(
-    clouds: Sequence[PointCloud | NDArray], *, names: Sequence[str] | None = None, config: StitchConfig = StitchConfig(),
-    seed: int = 0, on_progress: Progress | None = None, viewpoints: dict[str, NDArray] | None = None,
-    skipped: Sequence[ScanReport] = (), _order: Sequence[str] | None = None,
+    clouds: Sequence[PointCloud | NDArray],
+    *,
+    names: Sequence[str] | None = None,
+    config: StitchConfig = StitchConfig(),
+    seed: int = 0,
+    on_progress: Progress | None = None,
+    viewpoints: dict[str, NDArray] | None = None,
+    skipped: Sequence[ScanReport] = (),
+    _order: Sequence[str] | None = None,
 ) -> StitchResult:
     """Stitch scans (PointClouds or (N, 3) arrays, same units) into one frame, the first scan's.
 
@@ -94,15 +114,28 @@ def stitch(
     guesses, notes = stored_poses(clouds, P)
     book = PairBook(prepared=P, config=sc.pair_config, seed=seed, guesses=guesses)
     n_first = max(1, len(P) * config.candidates_per_scan)
-    pw = consistent_tree(book, cand, config, finest=sc.finest,
-                         say=lambda m: say("pairs", 0.15 + 0.35 * min(1.0, len(book.results) / n_first), m))
+    pw = consistent_tree(
+        book,
+        cand,
+        config,
+        finest=sc.finest,
+        say=lambda m: say("pairs", 0.15 + 0.35 * min(1.0, len(book.results) / n_first), m),
+    )
     clock.lap("pairs_s")
     where = placement(len(P), pw.usable(), pw.tree, pw.local)
     clock.lap("graph_s")
     if len(where.placed) < 2:
         edges = edges_out(P, pw.results, set(), pw.rejected, {}, {}, {}, 1.0)
-        return _failed(scans, "no two scans could be registered with confidence", clock, sc.voxel, sc.finest,
-                       edges=edges, pw=pw, similarity=cand.similarity)
+        return _failed(
+            scans,
+            "no two scans could be registered with confidence",
+            clock,
+            sc.voxel,
+            sc.finest,
+            edges=edges,
+            pw=pw,
+            similarity=cand.similarity,
+        )
     return _place(scans, sc, pw, where, cand.similarity, config, clock, say, notes=notes + _stored_note(book))
 
 
@@ -125,30 +158,54 @@ def _stored_note(book: PairBook) -> list[str]:
 def _place(scans: ScanSet, sc, pw, where, S, config: StitchConfig, clock: _Clock, say, notes=()) -> StitchResult:
     """Graph, joint refinement, per-scan confirmation and fusion of the placed group."""
     P, placed, root = list(scans.prepared), list(where.placed), where.root
-    warnings = list(notes) + ([] if root == 0 else
-                              [f"the first scan {P[0].name} connects to no other scan: the world frame is {P[root].name}'s"])
+    warnings = list(notes) + (
+        []
+        if root == 0
+        else [f"the first scan {P[0].name} connects to no other scan: the world frame is {P[root].name}'s"]
+    )
     say("optimize", 0.6, "pose graph optimization")
-    graph = optimize_graph(P, pw.usable(), pw.tree, placed, root, where.poses, pw.local, voxel=sc.voxel, finest=sc.finest,
-                           config=config)
+    graph = optimize_graph(
+        P, pw.usable(), pw.tree, placed, root, where.poses, pw.local, voxel=sc.voxel, finest=sc.finest, config=config
+    )
     rejected = {**pw.rejected, **graph.rejected}
     clock.lap("optimize_s")
     overlap = overlapping_pairs(P, placed, graph.poses, graph.keys, voxel=sc.voxel, min_overlap=config.min_pair_overlap)
-    ref = refine_poses(P, placed, root, graph.poses, overlap, voxels=multiview_voxels(sc.voxel, sc.finest),
-                       iterations=config.multiview_iterations, kernel=sc.pair_config.kernel,
-                       say=lambda f, m: say("multiview", f, m))
+    ref = refine_poses(
+        P,
+        placed,
+        root,
+        graph.poses,
+        overlap,
+        voxels=multiview_voxels(sc.voxel, sc.finest),
+        iterations=config.multiview_iterations,
+        kernel=sc.pair_config.kernel,
+        say=lambda f, m: say("multiview", f, m),
+    )
     clock.lap("multiview_s")
     tau = 2.0 * sc.finest
     fine = {i: P[i].level(sc.finest) for i in placed}
-    thin = {i: fine[i].points if len(fine[i]) <= 3000 else fine[i].points[np.sort(
-        np.random.default_rng(len(fine[i])).choice(len(fine[i]), size=3000, replace=False))] for i in placed}
+    thin = {
+        i: fine[i].points
+        if len(fine[i]) <= 3000
+        else fine[i].points[np.sort(np.random.default_rng(len(fine[i])).choice(len(fine[i]), size=3000, replace=False))]
+        for i in placed
+    }
     figures = final_figures(fine, thin, ref.poses, set(pw.results) | set(overlap), pw.local, len(P), tau)
     ok = confirmed_scans(figures, overlap, sc.pair_config, tau)
     unconfirmed = [i for i in placed if i != root and i not in ok]
     placed = [i for i in placed if i not in unconfirmed]
     poses = {i: ref.poses[i] for i in placed}
     edges = edges_out(P, pw.results, set(graph.keys), rejected, overlap, graph.information, figures, tau)
-    fusion = fuse(P, placed, root, poses, finest=sc.finest, sensors=scans.sensors, config=config,
-                  say=lambda f, m: say("fusion", f, m))
+    fusion = fuse(
+        P,
+        placed,
+        root,
+        poses,
+        finest=sc.finest,
+        sensors=scans.sensors,
+        config=config,
+        say=lambda f, m: say("fusion", f, m),
+    )
     clock.timings.update(merge_s=fusion.merge_s, fusion_s=fusion.fusion_s)
     file_poses = {i: to_file(poses[i], P[i], P[root]) for i in placed}
     left = [P[i].name for i in range(len(P)) if i not in file_poses]
@@ -157,13 +214,31 @@ def _place(scans: ScanSet, sc, pw, where, S, config: StitchConfig, clock: _Clock
     reason = f"{len(placed)} scans placed in {P[root].name}'s frame with {len(graph.keys)} consistent edges"
     reason += f"; left out: {', '.join(left)}" if left else ""
     return StitchResult(
-        status="ok" if len(file_poses) == len(P) and not unreadable else "partial", reason=reason, world=P[root].name,
+        status="ok" if len(file_poses) == len(P) and not unreadable else "partial",
+        reason=reason,
+        world=P[root].name,
         poses={P[i].name: T for i, T in file_poses.items()},
-        scans=scan_reports(P, file_poses, fusion.views, scans.skipped, scans.order, results=pw.results, rejected=rejected,
-                           unconfirmed=unconfirmed),
-        edges=tuple(edges), voxel_size=sc.voxel, finest_voxel=sc.finest, multiview=ref.report, mesh=fusion.mesh,
-        merged_points=fusion.merged_points, merged_normals=fusion.merged_normals, timings=clock.total(),
-        warnings=tuple(warnings) + fusion.warnings, similarity=_similarity_dict(P, S), repair=fusion.repair,
+        scans=scan_reports(
+            P,
+            file_poses,
+            fusion.views,
+            scans.skipped,
+            scans.order,
+            results=pw.results,
+            rejected=rejected,
+            unconfirmed=unconfirmed,
+        ),
+        edges=tuple(edges),
+        voxel_size=sc.voxel,
+        finest_voxel=sc.finest,
+        multiview=ref.report,
+        mesh=fusion.mesh,
+        merged_points=fusion.merged_points,
+        merged_normals=fusion.merged_normals,
+        timings=clock.total(),
+        warnings=tuple(warnings) + fusion.warnings,
+        similarity=_similarity_dict(P, S),
+        repair=fusion.repair,
     )
 
 
@@ -180,9 +255,14 @@ def _features(scans: ScanSet, sc, say) -> tuple[ScanSet, list]:
         try:
             feats.append(p.features(sc.voxel, sc.pair_config.fpfh_radius_factor * sc.voxel))
         except InputError as exc:
-            skipped[p.name] = ScanReport(name=p.name, status="unplaced", n_points=p.n_input, spacing=p.spacing,
-                                         reason=f"cannot be used at the common voxel {sc.voxel:.4g} of these scans ({exc.reason}): "
-                                                "a much smaller object or a far sparser scan than the others")
+            skipped[p.name] = ScanReport(
+                name=p.name,
+                status="unplaced",
+                n_points=p.n_input,
+                spacing=p.spacing,
+                reason=f"cannot be used at the common voxel {sc.voxel:.4g} of these scans ({exc.reason}): "
+                "a much smaller object or a far sparser scan than the others",
+            )
             continue
         kept.append(p)
     return replace(scans, prepared=tuple(kept), skipped=skipped), feats
@@ -200,14 +280,31 @@ def _similarity_dict(P, S) -> dict:
     return {P[i].name: {P[j].name: float(S[i, j]) for j in range(len(P)) if j != i} for i in range(len(P))}
 
 
-def _failed(scans: ScanSet, reason: str, clock: _Clock, voxel: float, finest: float, *, edges=(), pw=None,
-            similarity=None) -> StitchResult:
+def _failed(
+    scans: ScanSet, reason: str, clock: _Clock, voxel: float, finest: float, *, edges=(), pw=None, similarity=None
+) -> StitchResult:
     P = list(scans.prepared)
     return StitchResult(
-        status="failed", reason=reason, world=None, poses={},
-        scans=scan_reports(P, {}, {}, scans.skipped, scans.order, results=None if pw is None else pw.results,
-                           rejected=None if pw is None else pw.rejected),
-        edges=tuple(edges), voxel_size=float(voxel), finest_voxel=float(finest), multiview=None, mesh=None,
-        merged_points=None, merged_normals=None, timings=clock.total(),
+        status="failed",
+        reason=reason,
+        world=None,
+        poses={},
+        scans=scan_reports(
+            P,
+            {},
+            {},
+            scans.skipped,
+            scans.order,
+            results=None if pw is None else pw.results,
+            rejected=None if pw is None else pw.rejected,
+        ),
+        edges=tuple(edges),
+        voxel_size=float(voxel),
+        finest_voxel=float(finest),
+        multiview=None,
+        mesh=None,
+        merged_points=None,
+        merged_normals=None,
+        timings=clock.total(),
         similarity=None if similarity is None else _similarity_dict(P, similarity),
     )

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scanqc.registration.transforms import Transform, invert
 from scanqc.registration.multiview.graph import GraphEdge, edge_residual
+from scanqc.registration.transforms import Transform, invert
 
 Key = tuple[int, int]  # a pair of scan indices, smaller first
 
@@ -105,7 +105,9 @@ class CycleCheck:
         return worst if worst is not None and self.blame[worst] > self.support[worst] else None
 
 
-def cycle_check(n: int, tree: list[Key], non_tree: list[Key], local: dict, *, rot_gate: float, trans_gate: float) -> CycleCheck:
+def cycle_check(
+    n: int, tree: list[Key], non_tree: list[Key], local: dict, *, rot_gate: float, trans_gate: float
+) -> CycleCheck:
     """Close every non-tree edge's loop through the tree and count, per tree edge on the loop,
     whether the loop disagrees (beyond the gates) or agrees."""
     tedges = [(s, t, local[(s, t)]) for s, t in tree]

@@ -140,8 +140,17 @@ def _angles(R: NDArray, R0: NDArray) -> NDArray:
     return np.arccos(np.clip(c, -1.0, 1.0))
 
 
-def rotation_bound(a: NDArray, b: NDArray, tol: float, *, away_from: NDArray, delta: float, max_nodes: int = 60_000,
-                   seconds: float = 6.0, incumbent: int = 0) -> tuple[int, int, bool, NDArray, int]:
+def rotation_bound(
+    a: NDArray,
+    b: NDArray,
+    tol: float,
+    *,
+    away_from: NDArray,
+    delta: float,
+    max_nodes: int = 60_000,
+    seconds: float = 6.0,
+    incumbent: int = 0,
+) -> tuple[int, int, bool, NDArray, int]:
     """Branch and bound on SO(3) over the rotations farther than ``delta`` (rad) from ``away_from``:
     (best count found, proven upper bound, closed, best rotation, nodes) for
     ``max_R #{k: |R a_k - b_k| <= tol}``. A cube of half side h about the angle-axis c holds
@@ -181,8 +190,9 @@ def rotation_bound(a: NDArray, b: NDArray, tol: float, *, away_from: NDArray, de
     return best, best, True, best_R, nodes
 
 
-def certified_pose(S_all: NDArray, T_all: NDArray, F_src: NDArray, F_tgt: NDArray, eps: float, *, seed: int = 0,
-                   min_clique: int = 6) -> tuple[Transform, Certificate]:
+def certified_pose(
+    S_all: NDArray, T_all: NDArray, F_src: NDArray, F_tgt: NDArray, eps: float, *, seed: int = 0, min_clique: int = 6
+) -> tuple[Transform, Certificate]:
     """The pose of the source points ``S_all`` on the target ``T_all`` (features ``F_*``, noise bound
     ``eps``) and its certificate (see the module docstring)."""
     M = matches(F_src, F_tgt)
@@ -190,11 +200,14 @@ def certified_pose(S_all: NDArray, T_all: NDArray, F_src: NDArray, F_tgt: NDArra
     A = consistency(S, T, eps) if len(M) >= 3 else np.zeros((len(M), len(M)), bool)
     clique = max_clique(A) if len(M) >= 3 else np.zeros(0, np.int64)
 
-    def refuse(why: str, X=np.eye(4), explained=0, bound=0, m=0, nodes=0, closed=False):
+    def refuse(why: str, X=None, explained=0, bound=0, m=0, nodes=0, closed=False):
+        X = np.eye(4) if X is None else X
         return X, Certificate(False, explained, bound, m, nodes, closed, len(clique), len(M), why)
 
     if len(clique) < min_clique:
-        return refuse(f"only {len(clique)} mutually consistent feature matches of {len(M)} (at least {min_clique} needed)")
+        return refuse(
+            f"only {len(clique)} mutually consistent feature matches of {len(M)} (at least {min_clique} needed)"
+        )
     X, _ = gnc_tls(S[clique], T[clique], eps)
     i, j = np.nonzero(np.triu(A))
     ext = float(np.linalg.norm(np.ptp(S_all, axis=0)))
@@ -208,22 +221,55 @@ def certified_pose(S_all: NDArray, T_all: NDArray, F_src: NDArray, F_tgt: NDArra
     # the angle that moves a typical measurement by twice the noise: closer rotations cannot be told apart
     delta = float(max(2 * 2 * eps / max(float(np.median(np.linalg.norm(a, axis=1))), 1e-300), np.radians(2.0)))
     if delta > np.radians(30.0):
-        return refuse(f"the matches are too coarse to tell rotations {np.degrees(delta):.0f} deg apart", X, 0, 0, len(a), 0,
-                      False)
+        return refuse(
+            f"the matches are too coarse to tell rotations {np.degrees(delta):.0f} deg apart", X, 0, 0, len(a), 0, False
+        )
     # the search only needs to prove that no distant rotation reaches the pose's count
-    best, bound, closed, _, nodes = rotation_bound(a, b, 2 * eps, away_from=X[:3, :3], delta=delta,
-                                                   incumbent=max(explained - 1, 0))
+    best, bound, closed, _, nodes = rotation_bound(
+        a, b, 2 * eps, away_from=X[:3, :3], delta=delta, incumbent=max(explained - 1, 0)
+    )
     far = f"rotations more than {np.degrees(delta):.1f} deg from this pose's"
     if explained < 10:
-        return refuse(f"the pose explains only {explained} of {len(a)} consistent pair measurements", X, explained, bound,
-                      len(a), nodes, closed)
+        return refuse(
+            f"the pose explains only {explained} of {len(a)} consistent pair measurements",
+            X,
+            explained,
+            bound,
+            len(a),
+            nodes,
+            closed,
+        )
     if not closed:
-        return refuse(f"the rotation search did not close within its budget: {far} may explain up to {bound} of "
-                      f"{len(a)} pair measurements, this pose {explained}", X, explained, bound, len(a), nodes, False)
+        return refuse(
+            f"the rotation search did not close within its budget: {far} may explain up to {bound} of "
+            f"{len(a)} pair measurements, this pose {explained}",
+            X,
+            explained,
+            bound,
+            len(a),
+            nodes,
+            False,
+        )
     if bound >= explained:
-        return refuse(f"{far} explain up to {bound} of {len(a)} pair measurements, this pose {explained}: not unique",
-                      X, explained, bound, len(a), nodes, True)
-    return X, Certificate(True, explained, bound, len(a), nodes, True, len(clique), len(M),
-                          f"no rotation more than {np.degrees(delta):.1f} deg from this pose's explains more than {bound} "
-                          f"of {len(a)} consistent pair measurements; this pose explains {explained} (clique of "
-                          f"{len(clique)} of {len(M)} matches)")
+        return refuse(
+            f"{far} explain up to {bound} of {len(a)} pair measurements, this pose {explained}: not unique",
+            X,
+            explained,
+            bound,
+            len(a),
+            nodes,
+            True,
+        )
+    return X, Certificate(
+        True,
+        explained,
+        bound,
+        len(a),
+        nodes,
+        True,
+        len(clique),
+        len(M),
+        f"no rotation more than {np.degrees(delta):.1f} deg from this pose's explains more than {bound} "
+        f"of {len(a)} consistent pair measurements; this pose explains {explained} (clique of "
+        f"{len(clique)} of {len(M)} matches)",
+    )

@@ -11,13 +11,15 @@ import ctypes
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.kernels.native import kernel
 from scanqc.registration.cloud.neighbors import Tree
+from scanqc.registration.kernels.native import kernel
 
 BINS = 11  # per angle: 3 x 11 = 33 values a point
 
 
-def fpfh(points: NDArray, normals: NDArray, radius: float, *, max_nn: int = 100, tree: Tree | None = None) -> NDArray[np.float64]:
+def fpfh(
+    points: NDArray, normals: NDArray, radius: float, *, max_nn: int = 100, tree: Tree | None = None
+) -> NDArray[np.float64]:
     """(N, 33) FPFH of each point over its hybrid neighbourhood (the ``max_nn`` nearest, those strictly within
     ``radius``), Open3D's definition (``compute_fpfh_feature``) step for step:
 
@@ -117,8 +119,18 @@ def _compiled(lib, P: NDArray, Nn: NDArray, idx: NDArray, r2: float) -> NDArray[
     spfh, out = np.empty((n, 3 * BINS)), np.empty((n, 3 * BINS))
     count, d2 = np.empty(n, dtype=np.int64), np.empty((n, k))
     ptr = ctypes.c_void_p
-    lib.scanqc_fpfh(ctypes.c_int64(n), ctypes.c_int64(k), ptr(P.ctypes.data), ptr(Nn.ctypes.data), ptr(I.ctypes.data),
-                    ctypes.c_double(r2), ptr(spfh.ctypes.data), ptr(out.ctypes.data), ptr(count.ctypes.data), ptr(d2.ctypes.data))
+    lib.scanqc_fpfh(
+        ctypes.c_int64(n),
+        ctypes.c_int64(k),
+        ptr(P.ctypes.data),
+        ptr(Nn.ctypes.data),
+        ptr(I.ctypes.data),
+        ctypes.c_double(r2),
+        ptr(spfh.ctypes.data),
+        ptr(out.ctypes.data),
+        ptr(count.ctypes.data),
+        ptr(d2.ctypes.data),
+    )
     return out
 
 
@@ -130,7 +142,16 @@ def _compiled_ball(lib, P: NDArray, Nn: NDArray, radius: float, k: int) -> NDArr
     spfh, out = np.empty((n, 3 * BINS)), np.empty((n, 3 * BINS))
     count, idx, d2 = np.empty(n, dtype=np.int64), np.empty((n, k), dtype=np.int64), np.empty((n, k))
     ptr = ctypes.c_void_p
-    failed = lib.scanqc_fpfh_ball(ctypes.c_int64(n), ptr(P.ctypes.data), ptr(Nn.ctypes.data), ctypes.c_double(radius),
-                                  ctypes.c_int64(k), ptr(spfh.ctypes.data), ptr(out.ctypes.data), ptr(count.ctypes.data),
-                                  ptr(idx.ctypes.data), ptr(d2.ctypes.data))
+    failed = lib.scanqc_fpfh_ball(
+        ctypes.c_int64(n),
+        ptr(P.ctypes.data),
+        ptr(Nn.ctypes.data),
+        ctypes.c_double(radius),
+        ctypes.c_int64(k),
+        ptr(spfh.ctypes.data),
+        ptr(out.ctypes.data),
+        ptr(count.ctypes.data),
+        ptr(idx.ctypes.data),
+        ptr(d2.ctypes.data),
+    )
     return None if failed else out

@@ -1,21 +1,22 @@
-"""Global alignment: FPFH correspondences + RANSAC (scanqc.registration.pairwise.ransac: Open3D's algorithm, seeded), several
+"""Global alignment: FPFH correspondences + RANSAC (scanqc.registration.pairwise.ransac: Open3D's algorithm, seeded),
+several
 hypotheses, each verified by a short ICP; the best kept and the runner-up remembered to detect ambiguity."""
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
 
+from scanqc.registration.cloud.level import CloudLevel
+from scanqc.registration.cloud.neighbors import nearest
+from scanqc.registration.config import AlignConfig, Convergence, IcpLevel
+from scanqc.registration.icp import kernel_weights, refine_level
 from scanqc.registration.kernels.o3d import cloud as _pc
 from scanqc.registration.kernels.o3d import o3d
-from scanqc.registration.config import AlignConfig, Convergence, IcpLevel
-from scanqc.registration.icp import refine_level, kernel_weights
-from scanqc.registration.cloud.neighbors import nearest
-from scanqc.registration.cloud.level import CloudLevel
 from scanqc.registration.pairwise.ransac import RansacResult, Reach, mutual_matches
 from scanqc.registration.pairwise.ransac import ransac as _ransac
 from scanqc.registration.transforms import Transform, apply, pose_error
@@ -40,7 +41,9 @@ class GlobalResult:
     distinct_poses: tuple[Hypothesis, ...]  # best first, each differing from every better one
     runner_up_ratio: float  # coarse score of the best *different* pose / best score (0 if none)
     time_s: float
-    certificate: object | None = None  # scanqc.registration.pairwise.certified.Certificate (``global_method="certified"``)
+    certificate: object | None = (
+        None  # scanqc.registration.pairwise.certified.Certificate (``global_method="certified"``)
+    )
 
     @property
     def distinct(self) -> int:
@@ -64,26 +67,58 @@ def score(src: CloudLevel, tgt: CloudLevel, T: Transform, dist: float) -> float:
     return float(w.mean())
 
 
-def ransac(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, distance: float, seed: int, cfg: AlignConfig,
-           reach: Reach | None = None, matches: NDArray | None = None) -> RansacResult:
+def ransac(
+    src: CloudLevel,
+    tgt: CloudLevel,
+    F_src: NDArray,
+    F_tgt: NDArray,
+    *,
+    distance: float,
+    seed: int,
+    cfg: AlignConfig,
+    reach: Reach | None = None,
+    matches: NDArray | None = None,
+) -> RansacResult:
     """One seeded RANSAC run on mutual FPFH matches (``matches``, when already found) with the edge-length and
     distance checks."""
     M = mutual_matches(F_src, F_tgt) if matches is None else matches
-    return _ransac(src.points, tgt.points, M, distance, seed=int(seed) % (2**31),
-                   max_draws=cfg.ransac_max_iterations, confidence=cfg.ransac_confidence, tree=tgt.tree, reach=reach)
+    return _ransac(
+        src.points,
+        tgt.points,
+        M,
+        distance,
+        seed=int(seed) % (2**31),
+        max_draws=cfg.ransac_max_iterations,
+        confidence=cfg.ransac_confidence,
+        tree=tgt.tree,
+        reach=reach,
+    )
 
 
-def fgr(src: CloudLevel, tgt: CloudLevel, F_src: NDArray, F_tgt: NDArray, *, distance: float, seed: int, cfg: AlignConfig,
-        reach: Reach | None = None, matches: NDArray | None = None) -> RansacResult:
+def fgr(
+    src: CloudLevel,
+    tgt: CloudLevel,
+    F_src: NDArray,
+    F_tgt: NDArray,
+    *,
+    distance: float,
+    seed: int,
+    cfg: AlignConfig,
+    reach: Reach | None = None,
+    matches: NDArray | None = None,
+) -> RansacResult:
     """Fast Global Registration (Zhou, Park, Koltun 2016; Open3D) on the FPFH matches: a graduated
     Geman-McClure objective over all matches, no sampling (``seed``, ``reach`` and ``matches`` play no part)."""
     m = o3d()
     R = m.pipelines.registration
     opt = R.FastGlobalRegistrationOption(maximum_correspondence_distance=distance, iteration_number=64)
     r = R.registration_fgr_based_on_feature_matching(
-        _pc(src.points, src.normals), _pc(tgt.points, tgt.normals), _o3d_feature(F_src), _o3d_feature(F_tgt), opt)
+        _pc(src.points, src.normals), _pc(tgt.points, tgt.normals), _o3d_feature(F_src), _o3d_feature(F_tgt), opt
+    )
     n = len(r.correspondence_set)
-    return RansacResult(np.asarray(r.transformation, dtype=np.float64), float(r.fitness), float(r.inlier_rmse), n, len(F_src), 0, 1)
+    return RansacResult(
+        np.asarray(r.transformation, dtype=np.float64), float(r.fitness), float(r.inlier_rmse), n, len(F_src), 0, 1
+    )
 
 
 def _o3d_feature(F: NDArray):
@@ -129,7 +164,9 @@ def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, 
         reach, matches = shared[v]
         r = propose(s_lv, t_lv, F_src, F_tgt, distance=d, seed=s, cfg=cfg, reach=reach, matches=matches)
         T0 = r.transformation
-        T, rep = refine_level(src, tgt, T0, level, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())
+        T, rep = refine_level(
+            src, tgt, T0, level, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence()
+        )
         hyps.append(
             Hypothesis(T, s, v, float(r.fitness), r.inliers, score(src, tgt, T, dist), rep.fitness, rep.inlier_rmse)
         )
@@ -148,15 +185,25 @@ def global_align(features_at: FeatureSource, voxel: float, *, cfg: AlignConfig, 
     )
 
 
-def _certified(features_at: FeatureSource, V: float, level: IcpLevel, dist: float, seed: int, t0: float) -> GlobalResult:
+def _certified(
+    features_at: FeatureSource, V: float, level: IcpLevel, dist: float, seed: int, t0: float
+) -> GlobalResult:
     """One certified hypothesis (scanqc.registration.pairwise.certified), polished by the same short ICP."""
     from scanqc.registration.pairwise.certified import certified_pose
 
     src, tgt, F_src, F_tgt = features_at(V)
     T0, cert = certified_pose(src.points, tgt.points, F_src, F_tgt, dist, seed=seed)
     T, rep = refine_level(src, tgt, T0, level, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())
-    h = Hypothesis(T, seed, V, cert.explained / max(cert.measurements, 1), cert.clique, score(src, tgt, T, dist),
-                   rep.fitness, rep.inlier_rmse)
+    h = Hypothesis(
+        T,
+        seed,
+        V,
+        cert.explained / max(cert.measurements, 1),
+        cert.clique,
+        score(src, tgt, T, dist),
+        rep.fitness,
+        rep.inlier_rmse,
+    )
     return GlobalResult(T, (h,), (h,), 0.0, time.perf_counter() - t0, cert)
 
 

@@ -8,21 +8,28 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.kernels.blas import single_blas
+from scanqc.registration.cloud.level import CloudLevel
+from scanqc.registration.cloud.preprocess import (
+    auto_voxel,
+    finite,
+    guess_units,
+    local_origin,
+    make_level,
+    measure_spacing,
+)
 from scanqc.registration.config import AlignConfig, IcpLevel
 from scanqc.registration.errors import InputError
-from scanqc.registration.pairwise.fpfh import fpfh
 from scanqc.registration.geometry import Mesh, PointCloud
-from scanqc.registration.pairwise.global_stage import GlobalResult, different, global_align, score
 from scanqc.registration.icp import refine_levels
-from scanqc.registration.cloud.level import CloudLevel
-from scanqc.registration.cloud.preprocess import auto_voxel, finite, guess_units, local_origin, make_level, measure_spacing
+from scanqc.registration.kernels.blas import single_blas
+from scanqc.registration.pairwise.fpfh import fpfh
+from scanqc.registration.pairwise.global_stage import GlobalResult, different, global_align, score
 from scanqc.registration.result import RegistrationResult
 from scanqc.registration.transforms import Transform, as_transform, translation
 from scanqc.registration.verify import Trust, measure, verify
@@ -63,8 +70,14 @@ class PreparedCloud:
         if key not in self.cache.levels:
             # the global stage's FPFH wants ball normals (2 voxels); ICP levels use 20-NN normals
             factor = self.normal_radius_factor if denoise else None
-            self.cache.levels[key] = make_level(self.points, voxel, normal_radius_factor=factor, spacing=self.spacing,
-                                                denoise=key[1], colors=self.colors)
+            self.cache.levels[key] = make_level(
+                self.points,
+                voxel,
+                normal_radius_factor=factor,
+                spacing=self.spacing,
+                denoise=key[1],
+                colors=self.colors,
+            )
         return self.cache.levels[key]
 
     def features(self, voxel: float, radius: float) -> NDArray[np.float64]:
@@ -96,7 +109,9 @@ def _colors_for(config: AlignConfig, C, P_all: NDArray, n_finite: int) -> NDArra
     return np.clip(np.nan_to_num(C), 0.0, 1.0)
 
 
-def prepare(cloud, *, config: AlignConfig = AlignConfig(), name: str = "", spacing_hint: float | None = None) -> PreparedCloud:
+def prepare(
+    cloud, *, config: AlignConfig = AlignConfig(), name: str = "", spacing_hint: float | None = None
+) -> PreparedCloud:
     """Validate and measure a cloud (PointCloud, Mesh or (N, 3) array) for registration."""
     P, C, nm = _as_cloud(cloud, spacing_hint=spacing_hint, name=name)
     n_in = len(P) if np.ndim(P) == 2 else 0
@@ -113,8 +128,16 @@ def prepare(cloud, *, config: AlignConfig = AlignConfig(), name: str = "", spaci
         s = measure_spacing(Pl)
     except InputError as exc:
         raise InputError(exc.reason, path=nm or None) from None
-    return PreparedCloud(name=nm, points=Pl, origin=o, spacing=s, n_input=n_in, remove_outliers=config.remove_outliers,
-                         normal_radius_factor=config.normal_radius_factor, colors=C)
+    return PreparedCloud(
+        name=nm,
+        points=Pl,
+        origin=o,
+        spacing=s,
+        n_input=n_in,
+        remove_outliers=config.remove_outliers,
+        normal_radius_factor=config.normal_radius_factor,
+        colors=C,
+    )
 
 
 def choose_voxel(src: PreparedCloud, tgt: PreparedCloud, config: AlignConfig) -> float:
@@ -140,7 +163,12 @@ def default_levels(voxel: float, finest: float) -> tuple[IcpLevel, ...]:
 
 @single_blas
 def align(
-    source, target, *, config: AlignConfig = AlignConfig(), seed: int = 0, T_init: Transform | None = None,
+    source,
+    target,
+    *,
+    config: AlignConfig = AlignConfig(),
+    seed: int = 0,
+    T_init: Transform | None = None,
     on_progress: Progress | None = None,
 ) -> RegistrationResult:
     """Register ``source`` onto ``target`` (PointCloud, Mesh or (N, 3) arrays, same units).
@@ -177,20 +205,28 @@ def finest_voxel(voxel: float, spacings) -> float:
 
 @single_blas
 def align_prepared(
-    src: PreparedCloud, tgt: PreparedCloud, *, config: AlignConfig = AlignConfig(), seed: int = 0,
-    T_init: Transform | None = None, on_progress: Progress | None = None, _t0: float | None = None,
+    src: PreparedCloud,
+    tgt: PreparedCloud,
+    *,
+    config: AlignConfig = AlignConfig(),
+    seed: int = 0,
+    T_init: Transform | None = None,
+    on_progress: Progress | None = None,
+    _t0: float | None = None,
 ) -> RegistrationResult:
     """Registration on prepared clouds (reuses their cached levels and features).
 
-        start pose (global stage, or T_init) -> coarse-to-fine ICP (and the close runner-up) -> verify
+    start pose (global stage, or T_init) -> coarse-to-fine ICP (and the close runner-up) -> verify
     """
     t0 = _t0 if _t0 is not None else time.perf_counter()
     say = on_progress or (lambda stage, frac, msg: None)
     if config.method == "colored":
         for p in (src, tgt):
             if p.colors is None:
-                raise InputError("colored ICP needs colours on both clouds, and this one has none (use point_to_plane)",
-                                 path=p.name or None)
+                raise InputError(
+                    "colored ICP needs colours on both clouds, and this one has none (use point_to_plane)",
+                    path=p.name or None,
+                )
     if T_init is not None:
         T_init = as_transform(T_init, name="T_init")
     V = choose_voxel(src, tgt, config)
@@ -212,18 +248,36 @@ def align_prepared(
     agreement = measure(src_lv[-1], tgt_lv[-1], icp.T_target_source, tau)
     trust = judge(agreement, gres, ambiguity, config)
     status = "ok" if trust.trusted else "failed"
-    reason = trust.reason if not trust.trusted else (
-        f"fitness {agreement.fitness:.3f}, point-to-plane RMSE {agreement.plane_rmse:.3g} "
-        f"({agreement.plane_ratio:.2f} of inlier distance {tau:.3g})"
+    reason = (
+        trust.reason
+        if not trust.trusted
+        else (
+            f"fitness {agreement.fitness:.3f}, point-to-plane RMSE {agreement.plane_rmse:.3g} "
+            f"({agreement.plane_ratio:.2f} of inlier distance {tau:.3g})"
+        )
     )
     say("done", 1.0, f"{status}: {reason}")
     t_end = time.perf_counter()
     return RegistrationResult(
-        status=status, reason=reason, T_target_source=translation(tgt.origin) @ icp.T_target_source @ translation(-src.origin),
-        fitness=agreement.fitness, inlier_rmse=agreement.rmse, overlap=agreement.overlap, inlier_distance=tau, voxel_size=V,
-        method=config.method, icp_levels=icp.levels, global_stage=gres, global_method=config.global_method,
-        timings={"preprocess_s": t_pre - t0, "global_s": t_glob - t_pre, "icp_s": t_icp - t_glob, "verify_s": t_end - t_icp,
-                 "total_s": t_end - t0},
+        status=status,
+        reason=reason,
+        T_target_source=translation(tgt.origin) @ icp.T_target_source @ translation(-src.origin),
+        fitness=agreement.fitness,
+        inlier_rmse=agreement.rmse,
+        overlap=agreement.overlap,
+        inlier_distance=tau,
+        voxel_size=V,
+        method=config.method,
+        icp_levels=icp.levels,
+        global_stage=gres,
+        global_method=config.global_method,
+        timings={
+            "preprocess_s": t_pre - t0,
+            "global_s": t_glob - t_pre,
+            "icp_s": t_icp - t_glob,
+            "verify_s": t_end - t_icp,
+            "total_s": t_end - t0,
+        },
         diagnostics=_diagnostics(src, tgt, levels, trust, seed, T_init is not None),
         runner_up=None if runner is None else translation(tgt.origin) @ runner @ translation(-src.origin),
     )
@@ -237,7 +291,9 @@ def global_poses(src: PreparedCloud, tgt: PreparedCloud, *, config: AlignConfig 
     return [translation(tgt.origin) @ h.T_target_source @ translation(-src.origin) for h in g.distinct_poses]
 
 
-def _global_stage(src: PreparedCloud, tgt: PreparedCloud, V: float, config: AlignConfig, seed: int, say) -> GlobalResult:
+def _global_stage(
+    src: PreparedCloud, tgt: PreparedCloud, V: float, config: AlignConfig, seed: int, say
+) -> GlobalResult:
     def features_at(v):
         rf = config.fpfh_radius_factor * v
         return src.level(v, denoise=True), tgt.level(v, denoise=True), src.features(v, rf), tgt.features(v, rf)
@@ -256,10 +312,23 @@ def _refine(src_lv, tgt_lv, levels, T_local, gres, config: AlignConfig, say):
 
     def run(T_start, label):
         def on_level(k, rep):
-            say("icp", 0.6 + 0.35 * (k + 1) / n, f"{label}level {k + 1}/{n} voxel {rep.voxel:.4g}: {rep.iterations} it, {rep.reason}")
+            say(
+                "icp",
+                0.6 + 0.35 * (k + 1) / n,
+                f"{label}level {k + 1}/{n} voxel {rep.voxel:.4g}: {rep.iterations} it, {rep.reason}",
+            )
 
-        res = refine_levels(src_lv, tgt_lv, levels, T_init=T_start, method=config.method, kernel=config.kernel,
-                            trim=config.trim, convergence=config.convergence, on_level=on_level)
+        res = refine_levels(
+            src_lv,
+            tgt_lv,
+            levels,
+            T_init=T_start,
+            method=config.method,
+            kernel=config.kernel,
+            trim=config.trim,
+            convergence=config.convergence,
+            on_level=on_level,
+        )
         return res, score(src_lv[-1], tgt_lv[-1], res.T_target_source, tau)
 
     say("icp", 0.6, f"{config.method} ICP, {n} levels")
@@ -279,8 +348,10 @@ def _diagnostics(src, tgt, levels, trust: Trust, seed: int, global_skipped: bool
         "checks": trust.checks,
         "source": _describe(src),
         "target": _describe(tgt),
-        "levels": [{"voxel": lv.voxel, "max_correspondence_distance": lv.distance, "max_iterations": lv.max_iterations}
-                   for lv in levels],
+        "levels": [
+            {"voxel": lv.voxel, "max_correspondence_distance": lv.distance, "max_iterations": lv.max_iterations}
+            for lv in levels
+        ],
         "seed": seed,
         "global_skipped": global_skipped,
     }
@@ -292,8 +363,13 @@ def _diagnostics(src, tgt, levels, trust: Trust, seed: int, global_skipped: bool
 
 def _describe(p: PreparedCloud) -> dict:
     # the extent does not depend on the origin: the local points serve (no copy of a large cloud)
-    return {"name": p.name, "n_points": p.n_input, "n_finite": len(p.points), "spacing": p.spacing,
-            "units": guess_units(p.points)}
+    return {
+        "name": p.name,
+        "n_points": p.n_input,
+        "n_finite": len(p.points),
+        "spacing": p.spacing,
+        "units": guess_units(p.points),
+    }
 
 
 def judge(a, gres: GlobalResult | None, ambiguity: float | None, cfg: AlignConfig) -> Trust:
@@ -303,8 +379,13 @@ def judge(a, gres: GlobalResult | None, ambiguity: float | None, cfg: AlignConfi
     trust = verify(a, min_fitness=cfg.min_fitness, max_plane_rmse_ratio=cfg.max_plane_rmse_ratio)
     if gres is None:
         return trust
-    checks = {**trust.checks, "distinct_poses": gres.distinct, "coarse_runner_up_ratio": gres.runner_up_ratio,
-              "fine_runner_up_ratio": ambiguity, "ambiguity_ratio": cfg.ambiguity_ratio}
+    checks = {
+        **trust.checks,
+        "distinct_poses": gres.distinct,
+        "coarse_runner_up_ratio": gres.runner_up_ratio,
+        "fine_runner_up_ratio": ambiguity,
+        "ambiguity_ratio": cfg.ambiguity_ratio,
+    }
     problems = list(trust.problems)
     cert = gres.certificate
     if cert is not None:
@@ -312,7 +393,9 @@ def judge(a, gres: GlobalResult | None, ambiguity: float | None, cfg: AlignConfi
         if not cert.certified:
             problems.append(f"the global pose is not certified: {cert.reason}")
     ambiguous = ambiguity is not None and ambiguity >= cfg.ambiguity_ratio
-    checks["only_ambiguous"] = bool(ambiguous and not problems)  # every other check held (a caller with a finer judge may go on)
+    checks["only_ambiguous"] = bool(
+        ambiguous and not problems
+    )  # every other check held (a caller with a finer judge may go on)
     if ambiguous:
         problems.append(
             f"ambiguous: a different pose scores {100 * ambiguity:.0f}% of the best one after full refinement "

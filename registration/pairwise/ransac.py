@@ -67,19 +67,19 @@ def _nearest_of(Q: NDArray, R: NDArray, Q32: NDArray, R32: NDArray, cells: int) 
     out = np.empty(len(Q), dtype=np.int64)
     step = max(1, cells // max(len(R), 1))
     for s in range(0, len(Q), step):
-        D = Q32[s:s + step] @ R32.T
+        D = Q32[s : s + step] @ R32.T
         D *= -2.0
         D += rr32[None, :]  # + |q|^2, the same along a row, changes no row's order
         rows = np.arange(len(D))
         j = np.argmin(D, axis=1)
         first = D[rows, j]
         D[rows, j] = np.inf
-        close = D.min(axis=1) <= first + 2.0 * err[s:s + step]
+        close = D.min(axis=1) <= first + 2.0 * err[s : s + step]
         D[rows, j] = first
         for r in np.flatnonzero(close):
             cand = np.flatnonzero(D[r] <= first[r] + 2.0 * err[s + r])
             j[r] = cand[np.argmin(((R[cand] - Q[s + r]) ** 2).sum(axis=1))]
-        out[s:s + step] = j
+        out[s : s + step] = j
     return out
 
 
@@ -124,9 +124,19 @@ class Reach:
         return self.flat[flat]
 
 
-def ransac(S: NDArray, T: NDArray, matches: NDArray, distance: float, *, seed: int, max_draws: int = 100_000,
-           confidence: float = 0.999, tree: Tree | None = None, reach: Reach | None = None,
-           batch: int = 2048) -> RansacResult:
+def ransac(
+    S: NDArray,
+    T: NDArray,
+    matches: NDArray,
+    distance: float,
+    *,
+    seed: int,
+    max_draws: int = 100_000,
+    confidence: float = 0.999,
+    tree: Tree | None = None,
+    reach: Reach | None = None,
+    batch: int = 2048,
+) -> RansacResult:
     """The best rigid pose by RANSAC over ``matches`` ((M, 2) rows of S and T), Open3D's way (module doc):
     three matches a draw, uniformly with repetition; the edge-length (0.9) and distance checks; each
     surviving hypothesis judged on all of S against T (``tree`` and ``reach`` of T, built when not given);
@@ -217,4 +227,6 @@ class _Search:
 
     def result(self, draws: int) -> RansacResult:
         fit = self.count / len(self.S)
-        return RansacResult(self.pose, fit, self.rmse if self.count else 0.0, self.count, len(self.M), draws, self.judged)
+        return RansacResult(
+            self.pose, fit, self.rmse if self.count else 0.0, self.count, len(self.M), draws, self.judged
+        )

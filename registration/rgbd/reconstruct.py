@@ -116,15 +116,22 @@ class RgbdResult:
     @property
     def reason(self) -> str:
         placed = sum(p is not None for p in self.poses)
-        return (f"{placed} of {len(self.poses)} frames placed, {len(self.loops)} loop closures"
-                + ("" if self.mesh is not None else "; the frames fused to no surface"))
+        return f"{placed} of {len(self.poses)} frames placed, {len(self.loops)} loop closures" + (
+            "" if self.mesh is not None else "; the frames fused to no surface"
+        )
 
     def to_dict(self) -> dict:
-        return {"status": "ok" if self.ok else "failed", "poses": [None if p is None else np.asarray(p).tolist() for p in self.poses],
-                "keyframes": list(self.keyframes), "loop_closures": [list(x) for x in self.loops],
-                "left_out": {str(k): v for k, v in self.left_out.items()},
-                "mesh": None if self.mesh is None else {"vertices": len(self.mesh.vertices), "triangles": len(self.mesh.faces)},
-                "timings": dict(self.timings)}
+        return {
+            "status": "ok" if self.ok else "failed",
+            "poses": [None if p is None else np.asarray(p).tolist() for p in self.poses],
+            "keyframes": list(self.keyframes),
+            "loop_closures": [list(x) for x in self.loops],
+            "left_out": {str(k): v for k, v in self.left_out.items()},
+            "mesh": None
+            if self.mesh is None
+            else {"vertices": len(self.mesh.vertices), "triangles": len(self.mesh.faces)},
+            "timings": dict(self.timings),
+        }
 
 
 def write_trajectory_log(path: Path, poses) -> None:
@@ -149,5 +156,11 @@ def reconstruct(seq: Sequence, *, keyframe_every: int = 5, voxel: float = 0.01, 
     t1 = time.perf_counter()
     say("fusion", 0.85, "TSDF with colour")
     mesh = fuse(seq, clouds, poses, voxel=voxel)
-    return RgbdResult(tuple(poses), mesh, tuple(keys), tuple(loops), left,
-                      {"odometry_s": t1 - t0, "fusion_s": time.perf_counter() - t1, "total_s": time.perf_counter() - t0})
+    return RgbdResult(
+        tuple(poses),
+        mesh,
+        tuple(keys),
+        tuple(loops),
+        left,
+        {"odometry_s": t1 - t0, "fusion_s": time.perf_counter() - t1, "total_s": time.perf_counter() - t0},
+    )

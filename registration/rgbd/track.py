@@ -77,8 +77,7 @@ def _close_loops(clouds, poses, keys, cfg: AlignConfig, say):
     out = []
     glob = replace(cfg, voxel_size=None)
     for n, i in enumerate(keys):
-        earlier = [j for j in keys[: max(n - 1, 0)]
-                   if np.linalg.norm(poses[i][:3, 3] - poses[j][:3, 3]) <= LOOP_RADIUS]
+        earlier = [j for j in keys[: max(n - 1, 0)] if np.linalg.norm(poses[i][:3, 3] - poses[j][:3, 3]) <= LOOP_RADIUS]
         earlier.sort(key=lambda j: float(np.linalg.norm(poses[i][:3, 3] - poses[j][:3, 3])))
         for j in earlier[:LOOP_CANDIDATES]:
             r = align(clouds[i], clouds[j], config=glob)
@@ -125,8 +124,8 @@ def fuse(seq, clouds, poses, *, voxel: float, max_resolution: int = 384) -> Mesh
     """TSDF with colour over the placed frames (Open3D's dense volume over their extent: its hashed
     volumes integrate nothing in the 0.20 CPU build, see scanqc.registration.mesh.fusion); the voxel coarsens
     when the scene needs more than ``max_resolution`` a side. None when no frame is placed."""
-    from scanqc.registration.kernels.o3d import o3d
     from scanqc.registration.io.rgbd import _image
+    from scanqc.registration.kernels.o3d import o3d
 
     placed = [(f, c, T) for f, c, T in zip(seq.frames, clouds, poses) if T is not None]
     if not placed:
@@ -138,17 +137,27 @@ def fuse(seq, clouds, poses, *, voxel: float, max_resolution: int = 384) -> Mesh
     length = float(np.max(hi - lo)) + 4 * trunc
     res = int(min(max_resolution, np.ceil(length / voxel)))
     vol = m.pipelines.integration.UniformTSDFVolume(
-        length=length, resolution=res, sdf_trunc=float(max(trunc, 2 * length / res)),
-        color_type=m.pipelines.integration.TSDFVolumeColorType.RGB8, origin=(lo - 2 * trunc).reshape(3, 1))
+        length=length,
+        resolution=res,
+        sdf_trunc=float(max(trunc, 2 * length / res)),
+        color_type=m.pipelines.integration.TSDFVolumeColorType.RGB8,
+        origin=(lo - 2 * trunc).reshape(3, 1),
+    )
     K = seq.K
     for f, _, T in placed:
         depth = _image(f.depth, depth=True).astype(np.uint16)
-        color = _image(f.color, depth=False)[..., :3] if f.color is not None else np.full((*depth.shape, 3), 180, np.uint8)
+        color = (
+            _image(f.color, depth=False)[..., :3] if f.color is not None else np.full((*depth.shape, 3), 180, np.uint8)
+        )
         h, w = depth.shape
         cam = m.camera.PinholeCameraIntrinsic(w, h, K[0, 0], K[1, 1], K[0, 2], K[1, 2])
         rgbd = m.geometry.RGBDImage.create_from_color_and_depth(
-            m.geometry.Image(np.ascontiguousarray(color.astype(np.uint8))), m.geometry.Image(np.ascontiguousarray(depth)),
-            depth_scale=seq.depth_scale, depth_trunc=4.0, convert_rgb_to_intensity=False)
+            m.geometry.Image(np.ascontiguousarray(color.astype(np.uint8))),
+            m.geometry.Image(np.ascontiguousarray(depth)),
+            depth_scale=seq.depth_scale,
+            depth_trunc=4.0,
+            convert_rgb_to_intensity=False,
+        )
         vol.integrate(rgbd, cam, invert(T))
     mesh = vol.extract_triangle_mesh()
     V, F = np.asarray(mesh.vertices), np.asarray(mesh.triangles)

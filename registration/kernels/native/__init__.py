@@ -1,4 +1,5 @@
-"""Small C kernels, built by ``scripts/setup.sh`` (``python -m scanqc.registration.kernels.native``) and loaded through ctypes
+"""Small C kernels, built by ``scripts/setup.sh`` (``python -m scanqc.registration.kernels.native``) and loaded
+through ctypes
 (about 1 ms: numba's import costs 0.3 s of a command, Open3D's 0.25-0.40 s). Where a kernel's library is not
 built (no compiler), :func:`kernel` says None and its caller computes the same in numpy."""
 
@@ -38,4 +39,3 @@ def build(cc: str = "cc") -> list[str]:
         subprocess.run(cmd, check=True)
         built.append(name)
     return built
-

@@ -1,4 +1,5 @@
-"""``python -m scanqc.registration.kernels.native``: build the C kernels (scripts/setup.sh runs it); without a compiler it says
+"""``python -m scanqc.registration.kernels.native``: build the C kernels (scripts/setup.sh runs it); without a
+compiler it says
 so and the numpy paths serve."""
 
 import subprocess
