@@ -88,7 +88,7 @@ def outcome(r, M, mesh) -> tuple[str, float, float]:
     right = rot < 0.05 and tr < 1e-3 * float(np.linalg.norm(np.ptp(mesh.vertices, axis=0)))
     if r.status == "ok":
         return (
-            ("right" if right else "wrong, said doubtful" if r.symmetry.get("still_doubtful") else "CONFIDENTLY WRONG"),
+            ("right" if right else "wrong, said doubtful" if r.symmetry.still_doubtful else "CONFIDENTLY WRONG"),
             rot,
             tr,
         )

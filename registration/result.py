@@ -7,7 +7,7 @@ from typing import Literal, get_args
 
 import numpy as np
 
-from scanqc.registration.errors import ParameterError
+from scanqc.registration.errors import ParameterError, Problem
 from scanqc.registration.icp import LevelReport
 from scanqc.registration.pairwise.global_stage import GlobalResult
 from scanqc.registration.transforms import Transform
@@ -53,6 +53,7 @@ class RegistrationResult:
     diagnostics: dict = field(default_factory=dict)
     global_method: str = "ransac"
     runner_up: Transform | None = None  # the other pose refined to the finest level, when one came close and differed
+    problems: tuple[Problem, ...] = ()  # why it is not trusted (coded: scanqc.registration.errors.CODES)
 
     def __post_init__(self) -> None:
         check_literal("status", self.status, PairStatus)
@@ -71,6 +72,7 @@ class RegistrationResult:
         out = {
             "status": self.status,
             "reason": self.reason,
+            "problems": [p.to_dict() for p in self.problems],
             "T_target_source": np.asarray(self.T_target_source).tolist(),
             "fitness": self.fitness,
             "inlier_rmse": self.inlier_rmse,

@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 
 from scanqc.registration.cloud.level import CloudLevel
 from scanqc.registration.cloud.neighbors import nearest
+from scanqc.registration.errors import Problem, messages
 from scanqc.registration.transforms import Transform, apply, invert
 
 MARGINAL = 1.5
@@ -54,12 +55,16 @@ class Trust:
     the figures it was judged on (``checks``, the JSON ``diagnostics.checks``)."""
 
     trusted: bool
-    problems: tuple[str, ...]
+    problems: tuple[Problem, ...]
     checks: dict = field(default_factory=dict)
 
     @property
     def reason(self) -> str:
-        return "; ".join(self.problems)
+        return messages(self.problems)
+
+    @property
+    def codes(self) -> tuple[str, ...]:
+        return tuple(p.code for p in self.problems)
 
 
 def plane_rmse(src: CloudLevel, tgt: CloudLevel, T_local: Transform, tau: float) -> float:
@@ -119,25 +124,36 @@ def verify(
         "plane_rmse_ratio": a.plane_ratio,
         "max_plane_rmse_ratio": max_plane_rmse_ratio,
     }
-    problems = []
+    problems: list[Problem] = []
     if a.fitness < min_fitness:
         problems.append(
-            f"low overlap: only {100 * a.fitness:.1f}% of {points} lie within {a.tau:.3g} of {of} "
-            f"(need {100 * min_fitness:.0f}%){hint}"
+            Problem(
+                "low_overlap",
+                f"low overlap: only {100 * a.fitness:.1f}% of {points} lie within {a.tau:.3g} of {of} "
+                f"(need {100 * min_fitness:.0f}%){hint}",
+                {"fitness": a.fitness, "min_fitness": min_fitness, "tau": a.tau},
+            )
         )
     if max_plane_rmse_ratio is not None and not a.plane_ratio <= max_plane_rmse_ratio:
         problems.append(
-            f"surfaces do not coincide: point-to-plane RMSE {a.plane_rmse:.3g} is {a.plane_ratio:.2f} of the inlier "
-            f"distance (need under {max_plane_rmse_ratio:.2f}; {1 / np.sqrt(3):.2f} means random crossings)"
+            Problem(
+                "surfaces_cross",
+                f"surfaces do not coincide: point-to-plane RMSE {a.plane_rmse:.3g} is {a.plane_ratio:.2f} of the "
+                f"inlier distance (need under {max_plane_rmse_ratio:.2f}; {1 / np.sqrt(3):.2f} means random crossings)",
+                {"plane_rmse_ratio": a.plane_ratio, "max_plane_rmse_ratio": max_plane_rmse_ratio},
+            )
         )
     if not problems and max_plane_rmse_ratio is not None:
         margin = a.plane_ratio / max_plane_rmse_ratio + min_fitness / max(a.fitness, 1e-300)
         checks["marginal"] = margin
         if margin > MARGINAL:
             problems.append(
-                f"marginal on both counts: {100 * a.fitness:.1f}% overlap (need {100 * min_fitness:.0f}%) and "
-                f"point-to-plane RMSE {a.plane_ratio:.2f} of the inlier distance (need under "
-                f"{max_plane_rmse_ratio:.2f}): "
-                "a pose that barely passes each check is not trusted"
+                Problem(
+                    "marginal",
+                    f"marginal on both counts: {100 * a.fitness:.1f}% overlap (need {100 * min_fitness:.0f}%) and "
+                    f"point-to-plane RMSE {a.plane_ratio:.2f} of the inlier distance (need under "
+                    f"{max_plane_rmse_ratio:.2f}): a pose that barely passes each check is not trusted",
+                    {"margin": margin, "limit": MARGINAL},
+                )
             )
     return Trust(trusted=not problems, problems=tuple(problems), checks=checks)

@@ -514,14 +514,14 @@ def test_a_pose_the_global_alignment_cannot_decide_is_decided_by_the_surface_fit
         assert rot < 0.001 and trans < 0.001
         if not r.alignment.ok:
             assert r.alignment.diagnostics["checks"]["only_ambiguous"] and r.alignment.runner_up is not None
-            assert "told them apart" in r.symmetry["alignment_undecided"]
-            assert any(c["pose"] == "global alignment's runner-up" for c in r.symmetry["candidates"])
+            assert "told them apart" in r.symmetry.note("alignment_undecided").message
+            assert any(c.pose == "global alignment's runner-up" for c in r.symmetry.candidates)
             undecided += 1
     assert undecided >= 2  # the case this guards is met
 
 
 def test_only_a_doubt_between_two_poses_is_passed_on():
-    from scanqc.registration.inspection.fit import _undecided
+    from scanqc.registration.inspection.pose import _undecided
     from scanqc.registration.result import RegistrationResult
 
     def result(status, only_ambiguous, runner_up):
@@ -546,8 +546,8 @@ def test_only_a_doubt_between_two_poses_is_passed_on():
     assert _undecided(None) == () and _undecided(result("ok", False, None)) == ()
     assert _undecided(result("failed", False, other)) == ()  # another check failed too: refused as before
     assert _undecided(result("failed", True, None)) == ()
-    ((name, T),) = _undecided(result("failed", True, other))
-    assert name == "global alignment's runner-up" and T is other
+    (start,) = _undecided(result("failed", True, other))
+    assert start.label == "global alignment's runner-up" and start.T is other
 
 
 @pytest.mark.parametrize("tilt_deg", [0.0, 0.4, 1.5])
@@ -573,7 +573,7 @@ def test_the_angle_between_two_faces_is_measured(ctc1, tilt_deg):
 def _box_context(targets: dict, X):
     """A 100 x 60 x 40 box as the part, datums set up by point targets only, and the scan X."""
     from scanqc.registration.cad.pmi import Datum, Pmi
-    from scanqc.registration.gdt.part import _Context
+    from scanqc.registration.gdt.context import Context as _Context
     from scanqc.registration.geometry import Mesh
     from scanqc.registration.inspection.deviation import Surface
 
@@ -704,7 +704,8 @@ def test_symmetry_of_a_width_feature_on_its_datums():
     C the y = 0 side): the x = 100 side scanned 0.3 farther out moves the median points 0.15, symmetry 0.3."""
     from scanqc.registration.cad.pmi import GeomTolerance
     from scanqc.registration.gdt.features import Feature
-    from scanqc.registration.gdt.part import _Context, judge_tolerance
+    from scanqc.registration.gdt.context import Context as _Context
+    from scanqc.registration.gdt.part import judge_tolerance
 
     targets = {
         "A": [[20.0, 10, 0], [80.0, 10, 0], [50.0, 50, 0]],

@@ -101,12 +101,12 @@ def test_a_scan_already_in_the_cad_frame_skips_the_global_stage(part, scans):
     is: no global alignment, the same deviations and verdict; moved off by a few percent of the part, it is not."""
     P, truth, M = scans["defective"]
     r = _run(part, apply(invert(M), P))
-    assert r.status == "ok" and r.alignment is None and "as_given" in r.symmetry, r.reason
+    assert r.status == "ok" and r.alignment is None and r.symmetry.has("as_given"), r.reason
     assert np.median(np.abs(r.deviations - truth)) < 0.005 and r.verdict == "fail"
-    assert r.symmetry["candidates"]  # the twin poses were still tried
+    assert r.symmetry.candidates  # the twin poses were still tried
     ext = float(np.linalg.norm(np.ptp(part.vertices, axis=0)))
     off = _run(part, apply(invert(M), P) + [0.04 * ext, 0.0, 0.0])
-    assert off.alignment is not None and "as_given" not in off.symmetry and off.status == "ok"
+    assert off.alignment is not None and not off.symmetry.has("as_given") and off.status == "ok"
     assert np.median(np.abs(off.deviations - truth)) < 0.005
 
 
@@ -206,7 +206,7 @@ def test_symmetric_part_never_gives_a_confident_twin_pose(seed):
     )
     for Q in (P, turned):  # in the CAD's frame as given, and turned over there (a twin pose at the identity)
         g = inspect(Q, plate, config=cfg)
-        assert Q is turned or ("as_given" in g.symmetry and g.alignment is None), g.symmetry
+        assert Q is turned or (g.symmetry.has("as_given") and g.alignment is None), g.symmetry
         if g.status == "ok":
             assert np.percentile(np.abs(g.deviations - truth), 95) < 0.02, g.symmetry
         else:
@@ -300,9 +300,9 @@ def test_stray_points_around_the_part_do_not_stop_the_alignment(part):
         rot, trans = pose_error(r.T_cad_scan, invert(M))
         assert r.status == "ok" and rot < 0.01 and trans < 0.01, (r.reason, rot, trans)
         assert r.stats.n == len(S)
-        if "alignment_without_strays" in r.symmetry:
+        if r.symmetry.has("strays_set_aside"):
             again += 1
-            assert "isolated points" in r.symmetry["alignment_without_strays"]
+            assert "isolated points" in r.symmetry.note("strays_set_aside").message
     assert again >= 1
 
 
@@ -356,7 +356,8 @@ def test_strays_in_the_air_do_not_make_a_fit_doubtful():
     strays and 2 % of real defects off the surface is 95 % on it, and the wide pose search it used to start
     cost 10-40 s a scan (bench/battery.py strays: 25-34 s on featuretype.STEP, 4-5 s now, the same poses).
     A fit leaving 5 % off the surface without strays is still doubted."""
-    from scanqc.registration.inspection.fit import SurfaceFit, _air_share, _doubt
+    from scanqc.registration.inspection.fit import SurfaceFit
+    from scanqc.registration.inspection.pose import _air_share, _doubt
 
     rng = np.random.default_rng(3)
     x, y = rng.uniform(0, 100, (2, 60_000))
@@ -383,7 +384,7 @@ def test_strays_in_the_air_do_not_make_a_fit_doubtful():
 def test_face_turns_are_half_turns_about_the_main_face_directions():
     """The doubtful-pose search's face half-turns: on a 100 x 60 x 40 box, one about each face direction,
     through the box's centre (each maps the box onto itself)."""
-    from scanqc.registration.inspection.fit import _face_turns
+    from scanqc.registration.inspection.pose import _face_turns
 
     V = np.array([[x, y, z] for x in (0.0, 100.0) for y in (0.0, 60.0) for z in (0.0, 40.0)])
     F = np.array(
@@ -405,7 +406,7 @@ def test_face_turns_are_half_turns_about_the_main_face_directions():
     turns = _face_turns(np.eye(4), Surface(Mesh(V, F, "box")))
     assert len(turns) == 3
     axes = set()
-    for _, T in turns:
+    for T in (t.T for t in turns):
         np.testing.assert_allclose(np.sort(apply(T, V), axis=0), np.sort(V, axis=0), atol=1e-9)  # onto itself
         w, vecs = np.linalg.eigh(T[:3, :3])
         axes.add(int(np.argmax(np.abs(vecs[:, np.argmax(w)]))))  # the axis: eigenvalue +1

@@ -67,4 +67,4 @@ def test_the_ui_warm_up_runs_the_global_alignment():
     from scanqc.app.ui.app import _warm_inspection
 
     r = _warm_inspection()
-    assert r.ok and r.alignment is not None and "as_given" not in r.symmetry, r.reason
+    assert r.ok and r.alignment is not None and not r.symmetry.has("as_given"), r.reason

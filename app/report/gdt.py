@@ -125,7 +125,7 @@ def view_labels(result) -> list[tuple[str, object]]:
     for a, faces in sorted(part.datum_faces.items()):
         for fid in dict.fromkeys(by_face[fc].id for fc in faces if fc in by_face):
             datums.setdefault(fid, []).append(a)
-    failing = {fid for g in (*part.gdt, *part.dimensions) if g["verdict"] == "fail" for fid in g["features"]}
+    failing = {fid for g in (*part.gdt, *part.dimensions) if g.verdict == "fail" for fid in g.features}
     out = []
     for f in part.features:
         if (f.id in datums or f.id in failing) and len(f.points):

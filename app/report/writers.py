@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from scanqc.app.report.maps import histogram_png, views_png
+from scanqc.app.report.method import method_rows, method_summary
+from scanqc.app.words import VERDICT_WORDS
 from scanqc.registration.result import jsonable
 
 
@@ -135,9 +137,6 @@ def _unit(result) -> str:
     return result.units.get("cad_units") or "CAD units"
 
 
-VERDICT_WORDS = {"pass": "PASS", "fail": "FAIL", None: "NOT INSPECTED"}  # words that cannot be confused
-
-
 def _context(result, summ: dict, large_png: bytes, views_png: bytes, hist_png: bytes, callouts) -> dict:
     s = result.stats
     stats_rows = (
@@ -159,36 +158,10 @@ def _context(result, summ: dict, large_png: bytes, views_png: bytes, hist_png: b
             ("sign uncertain %", f"{s.sign_uncertain_pct:.2f}"),
         ]
     )
-    a, f = result.alignment, result.fit
-    rows = []
-    sym = result.symmetry or {}
-    if a is not None:
-        state = (
-            "two poses alike, decided by the fit to the CAD surface"
-            if not a.ok and sym.get("alignment_undecided")
-            else a.status
-        )
-        rows += [
-            (
-                "global alignment",
-                f"{state} (fitness {a.fitness:.3f}, overlap {a.overlap:.3f}, voxel {a.voxel_size:.4g})",
-            )
-        ]
-    elif sym.get("as_given"):
-        rows += [
-            (
-                "global alignment",
-                "skipped: the scan already lay on the CAD as given (fit, doubt rule and twin search ran)",
-            )
-        ]
-    else:
-        rows += [("global alignment", "skipped (initial transform given)")]
+    f = result.fit
+    rows = method_rows(result)
     if f is not None:
-        rows += [
-            ("surface fit", f"{f.iterations} iterations, {f.reason}; Tukey scale {f.kernel_scale:.4g}"),
-            ("fit RMS", f"{f.rms:.5g}"),
-            ("fit inliers", f"{100 * f.inlier_fraction:.1f}% of {f.n_points} points"),
-        ]
+        rows += [("fit RMS", f"{f.rms:.5g}"), ("fit inliers", f"{100 * f.inlier_fraction:.1f}% of {f.n_points} points")]
     units = result.units
     unit_txt = result.units.get("cad_units") or "as in the CAD file (not stated)"
     if units.get("scale_applied", 1.0) != 1.0:
@@ -220,10 +193,7 @@ def _context(result, summ: dict, large_png: bytes, views_png: bytes, hist_png: b
         "verdict_class": result.verdict or "failed",
         "reason": result.reason,
         "warnings": warnings,
-        "align": {
-            "method": "FPFH + RANSAC, multi-scale ICP, robust point-to-plane fit to the CAD triangles",
-            "rows": rows,
-        },
+        "align": {"method": method_summary(result), "rows": rows},
         "T": np.asarray(result.T_cad_scan).tolist(),
         "stats": stats_rows,
         "regions": [dict(r.to_dict(), size=f"{max(r.size):.4g}") for r in result.regions],

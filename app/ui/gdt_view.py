@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-_ICON = {"pass": "PASS", "fail": "**FAIL**", "not proven": "*NOT PROVEN*", "not evaluated": "not evaluated"}
+from scanqc.app.words import VERDICT_CELLS
 
 
 def _v(x, fmt="%.4f") -> str:
@@ -29,8 +29,7 @@ def gdt_markdown(r, unit: str) -> str:
     if part.dimensions:
         lines += ["", f"**Sizes** ({unit})", "", "| size | nominal | measured | verdict |", "|---|---|---|---|"]
         lines += [
-            f"| {d['name']} | {_v(d['nominal'])} | {_v(d['measured'])} | {_ICON[d['verdict']]} |"
-            for d in part.dimensions
+            f"| {d.name} | {_v(d.nominal)} | {_v(d.measured)} | {VERDICT_CELLS[d.verdict]} |" for d in part.dimensions
         ]
     if part.datum_faces:
         by_face = {fc: f for f in part.features for fc in f.faces}
@@ -64,13 +63,11 @@ def features_markdown(r, unit: str, *, max_features: int = 200) -> str:
     return "\n".join(lines)
 
 
-def _gdt_row(g: dict) -> str:
-    datums = "\\|".join(g["datums"]) or "-"  # A\|B\|C: a pipe inside a markdown table cell is escaped
-    u = 2 * g["uncertainty"] if g["uncertainty"] is not None else None
-    return (
-        f"| {g['name']} | {_v(g.get('tolerance_applied', g['tolerance']))} | {datums} | {_v(g['measured'])} | "
-        f"{_v(u)} | {_ICON[g['verdict']]} |"
-    )
+def _gdt_row(g) -> str:
+    datums = "\\|".join(g.datums) or "-"  # A\|B\|C: a pipe inside a markdown table cell is escaped
+    u = 2 * g.uncertainty if g.uncertainty is not None else None
+    limit = g.tolerance_applied if g.tolerance_applied is not None else g.tolerance
+    return f"| {g.name} | {_v(limit)} | {datums} | {_v(g.measured)} | {_v(u)} | {VERDICT_CELLS[g.verdict]} |"
 
 
 def _size_dev(f):

@@ -13,6 +13,7 @@ import numpy as np
 
 from scanqc.app.requests import AlignRequest, StitchRequest, build
 from scanqc.app.ui import actions, gdt_view, scene
+from scanqc.app.words import VERDICT_WORDS, plain_words
 
 log = logging.getLogger(__name__)
 
@@ -99,8 +100,8 @@ class InspectPanel:
         log.info("inspection of %d points: %.2f s", len(scan.points), self.last_inspection_s)
         self.frame_view([scan, cad])
         self.notify(
-            f"Inspection: {scene.VERDICT_WORDS[r.verdict]}",
-            scene.plain_words(r.reason) if not r.ok else r.reason,
+            f"Inspection: {VERDICT_WORDS[r.verdict]}",
+            plain_words(r.problems) if not r.ok else r.reason,
             error=not r.ok,
         )
 

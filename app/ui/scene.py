@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from scanqc.app.words import VERDICT_WORDS, plain_words
+
 
 def wxyz(R: np.ndarray) -> np.ndarray:
     import viser.transforms as vtf
@@ -157,35 +159,8 @@ def histogram(dev: np.ndarray, tol, rng: float, *, unit: str = ""):
     return fig
 
 
-VERDICT_WORDS = {"pass": "PASS", "fail": "FAIL", None: "NOT INSPECTED"}  # words that cannot be confused
-
-
 def unit_of(r) -> str:
     return r.units.get("cad_units") or "CAD units"
-
-
-def plain_words(reason: str) -> str:
-    """Why an inspection could not be done, in an inspector's words (the numbers go under details)."""
-    for key, words in (
-        (
-            "units mismatch",
-            "This scan does not match this CAD in size: wrong units, or another part? Choose the "
-            "*Scan units* and *CAD units* above.",
-        ),
-        (
-            "ambiguous",
-            "The part is (nearly) symmetric: ScanQC cannot tell which way round the scan lies. Pre-align it "
-            "(gizmo or picked pairs in *Align*).",
-        ),
-        (
-            "alignment to the CAD failed",
-            "This scan could not be placed on this CAD: wrong part, wrong units, or too little of the part scanned?",
-        ),
-        ("low overlap", "Too little of this scan lies on the CAD's surface: wrong part, wrong units, or no overlap?"),
-    ):
-        if key in reason:
-            return words
-    return "The inspection could not be done."
 
 
 def status_line(r, scan_name: str, cad_name: str) -> str:
@@ -194,7 +169,7 @@ def status_line(r, scan_name: str, cad_name: str) -> str:
         return "**No inspection yet.** Load a scan and its CAD, then *Run inspection*."
     word = VERDICT_WORDS[r.verdict]
     if not r.ok:
-        return f"**{word}**: {scan_name} against {cad_name}. {plain_words(r.reason)}"
+        return f"**{word}**: {scan_name} against {cad_name}. {plain_words(r.problems)}"
     t, s = r.tolerance, r.stats
     return (
         f"**{word}**: {scan_name} against {cad_name}: {s.within_tolerance_pct:.2f}% within [{t.lower:g}, {t.upper:g}] "
@@ -207,7 +182,7 @@ def verdict_text(r) -> str:
     body = [f"### {VERDICT_WORDS[r.verdict]}"]
     s, u = r.stats, unit_of(r)
     if not r.ok:
-        body.append(plain_words(r.reason))
+        body.append(plain_words(r.problems))
     elif s is not None:
         body.append(
             f"{s.within_tolerance_pct:.2f}% of {s.n:,} points within [{r.tolerance.lower:g}, {r.tolerance.upper:g}] "
@@ -230,7 +205,7 @@ def details_text(r) -> str:
     if r.alignment is not None:
         a = r.alignment
         lines.append(f"Global alignment: {a.status}, fitness {a.fitness:.3f}, overlap {a.overlap:.3f}")
-    elif (r.symmetry or {}).get("as_given"):
+    elif r.symmetry.has("as_given"):
         lines.append("Global alignment: skipped, the scan already lay on the CAD as given")
     return "  \n".join(lines)
 

@@ -2,123 +2,18 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.gdt import datums as dat
 from scanqc.registration.gdt import evaluate as ev
 from scanqc.registration.gdt import features as feats
 from scanqc.registration.gdt import lines
+from scanqc.registration.gdt.context import Context
+from scanqc.registration.gdt.results import VERDICT_ORDER, Characteristic, DatumFrame, PartInspection, SizeCheck
 
 DECISION_RULES = ("simple", "iso14253")
-_FORM = {"plane": "flatness", "cylinder": "cylindricity", "sphere": "sphericity", "cone": "form"}
-
-
-@dataclass(frozen=True, eq=False)
-class PartInspection:
-    features: tuple[feats.Feature, ...]
-    gdt: tuple[dict, ...]
-    dimensions: tuple[dict, ...]
-    decision_rule: str
-    notes: tuple[str, ...] = field(default_factory=tuple)
-    datum_frame: dict | None = None  # the part's main datum reference frame: datums, T (scan onto datums) or reason
-    datum_faces: dict = field(default_factory=dict)  # letter -> B-rep faces of its datum feature
-    alignment_u: tuple | None = None  # (translation u, rotation u in rad, centre): the best fit's own uncertainty
-
-    def datum_points(self) -> dict:
-        """Letter -> indices of the scan points on its datum feature."""
-        by_face = {fc: f for f in self.features for fc in f.faces}
-        out = {}
-        for letter, faces in self.datum_faces.items():
-            fs = {by_face[fc].id: by_face[fc] for fc in faces if fc in by_face}
-            out[letter] = np.concatenate([f.points for f in fs.values()]) if fs else np.zeros(0, np.int64)
-        return out
-
-    def to_dict(self) -> dict:
-        return {
-            "features": [feature_dict(f, self.alignment_u) for f in self.features],
-            "gdt": list(self.gdt),
-            "dimensions": list(self.dimensions),
-            "decision_rule": self.decision_rule,
-            "notes": list(self.notes),
-            "datum_frame": self.datum_frame,
-        }
-
-
-def _j(v):
-    if isinstance(v, np.ndarray):
-        return [float(x) for x in v]
-    return float(v) if isinstance(v, (float, np.floating)) else v
-
-
-def _public(kind: str, p: dict) -> dict:
-    keys = {
-        "plane": ("point", "normal"),
-        "cylinder": ("axis_point", "axis_dir", "diameter"),
-        "sphere": ("center", "diameter"),
-        "cone": ("apex", "axis_dir", "half_angle"),
-    }.get(kind, ())
-    out = {k: _j(p[k]) for k in keys if k in p}
-    if "half_angle" in out:
-        out["half_angle"] = float(np.degrees(out["half_angle"]))  # degrees, as drawings give it
-    return out
-
-
-def _located_at(f: feats.Feature):
-    p = f.fit.params
-    return p.get("axis_point", p.get("point", p.get("center", p.get("apex"))))
-
-
-def feature_dict(f: feats.Feature, alignment_u: tuple | None = None) -> dict:
-    """The feature as the JSON gives it; a location's uncertainty includes the best fit's own
-    (``alignment_u``: its translation and rotation uncertainties and the centre they refer to)."""
-    d = {
-        "id": f.id,
-        "type": f.kind,
-        "faces": list(f.faces),
-        "n_points": int(len(f.points)),
-        "nominal": _public(f.kind, f.nominal),
-        "measured": None,
-        "deviation": None,
-        "uncertainty": None,
-        "reason": f.reason,
-    }
-    if f.fit is None:
-        return d
-    m = _public(f.kind, f.fit.params)
-    if f.form is not None:
-        m[_FORM.get(f.kind, "form")] = float(f.form)
-    d["measured"] = m
-    d["deviation"] = deviation(f)
-    u = {k: float(v) for k, v in f.fit.u.items()} | ({"form": float(f.form_u)} if f.form_u is not None else {})
-    if alignment_u is not None and "location" in u:
-        ut, ur, c = alignment_u
-        u["alignment"] = float(np.hypot(ut, ur * np.linalg.norm(np.asarray(_located_at(f)) - c)))
-        u["location"] = float(np.hypot(u["location"], u["alignment"]))
-    d["uncertainty"] = u
-    return d
-
-
-def deviation(f: feats.Feature) -> dict:
-    """Size, location and orientation of the measured feature against its nominal."""
-    n, m = f.nominal, f.fit.params
-    out: dict = {}
-    if "diameter" in n and "diameter" in m:
-        out["size"] = float(m["diameter"] - n["diameter"])
-    if f.kind == "plane":
-        out["location"] = float((m["point"] - n["point"]) @ n["normal"])
-        out["angle_deg"] = float(np.degrees(np.arccos(np.clip(abs(m["normal"] @ n["normal"]), -1, 1))))
-    elif f.kind == "cylinder":
-        out["location"] = float(feats.fits.axis_distance(m["axis_point"][None], n["axis_point"], n["axis_dir"])[0])
-        out["angle_deg"] = float(np.degrees(np.arccos(np.clip(abs(m["axis_dir"] @ n["axis_dir"]), -1, 1))))
-    elif f.kind == "sphere":
-        out["location"] = float(np.linalg.norm(m["center"] - n["center"]))
-    elif f.kind == "cone":
-        out["location"] = float(np.linalg.norm(m["apex"] - n["apex"]))
-        out["half_angle_deg"] = float(np.degrees(m["half_angle"] - n["half_angle"]))
-    return out
 
 
 def _form_uncertainty(f, seed: int = 0, rounds: int = 200) -> float | None:
@@ -176,142 +71,39 @@ def measure_features(
     return [_one_feature(k, g, X, mesh, owned, beyond, band, tris, form_filter) for k, g in enumerate(groups, start=1)]
 
 
-class _Context:
-    """What every PMI item needs: the features by face, the scan, the datum frames (cached)."""
-
-    def __init__(self, X, dev, features, mesh, surface, spacing, pmi, fit_u, form_filter: int = 0):
-        self.X, self.dev, self.features, self.mesh, self.surface, self.pmi = X, dev, features, mesh, surface, pmi
-        self.form_filter = int(form_filter)  # the low-pass before form zones (straightness's line elements too)
-        self.fit_u = float(fit_u)  # the best fit's residual RMS: the uncertainty of a best-fit profile
-        self.by_face = {fc: f for f in features for fc in f.faces}
-        self.spacing = spacing
-        self._frames: dict = {}
-
-    def features_of(self, faces) -> list:
-        seen, out = set(), []
-        for fc in faces:
-            f = self.by_face.get(fc)
-            if f is not None and f.id not in seen:
-                seen.add(f.id)
-                out.append(f)
-        return out
-
-    def points(self, fs) -> NDArray:
-        return np.concatenate([f.points for f in fs]) if fs else np.zeros(0, np.int64)
-
-    def datum(self, letter: str):
-        """(nominal geom, measured geom, u) of one datum, or a reason string."""
-        d = self.pmi.datums.get(letter)
-        if d is None:
-            return f"datum {letter} is not defined in the file"
-        if not d.faces and d.targets:
-            return self._targets(letter, np.array(d.targets, float))
-        fs = self.features_of(d.faces)
-        if not fs:
-            return f"datum {letter}: its datum feature is not linked to B-rep faces in the file"
-        f = fs[0]
-        if f.kind == "plane" and len(fs) == 2 and fs[1].kind == "plane":
-            return self._center_plane(letter, fs)
-        nom = dat.nominal_geom(f.kind, f.nominal)
-        P = self.X[self.points(fs)]
-        if nom is None or len(P) < feats.MIN_POINTS.get(f.kind, 10):
-            return (
-                f"datum {letter}: "
-                f"{'too few scan points on its feature' if nom else f'a {f.kind} cannot be a datum here'}"
-            )
-        meas, u = dat.simulate(f.kind, P, f.nominal)
-        return nom, meas, u
-
-    def _targets(self, letter, T):
-        """A datum set up by point targets (datums.target_datum): on faces that face one way (within 10
-        degrees), or on two opposed ones (the datum then the plane centred between them)."""
-        N = self.surface.outward_normals(T)
-        same, opposed = N @ N[0] > np.cos(np.radians(10.0)), N @ N[0] < -np.cos(np.radians(10.0))
-        offsets = None
-        if not same.all():
-            if not (same | opposed).all():
-                return f"datum {letter}: its {len(T)} point targets lie on faces that face more than two ways"
-            n = N[same].mean(0) - N[opposed].mean(0)
-            n /= np.linalg.norm(n)
-            mid = (T[same].mean(0) + T[opposed].mean(0)) / 2
-            offsets = -np.outer((T - mid) @ n, n)  # each target onto the centre plane
-            N = np.array([n])
-        nom, meas, u = dat.target_datum(T, N.mean(0), self.X, max(6 * self.spacing, 5e-3 * self._size()), offsets)
-        return (nom, meas, u) if meas is not None else f"datum {letter}: too few scan points at its targets"
-
-    def _center_plane(self, letter, fs):
-        a, b = fs
-        if a.fit is None or b.fit is None:
-            return f"datum {letter}: too few scan points on its feature"
-        na, nb = a.nominal["normal"], b.nominal["normal"]
-        if na @ nb > -1 + 1e-9:
-            return f"datum {letter}: two planes that are not opposed cannot be a datum here"
-        mid = lambda p, q: (np.asarray(p) + np.asarray(q)) / 2  # noqa: E731
-        nom = dat.DatumGeom("plane", mid(a.nominal["point"], b.nominal["point"]), na)
-        ma, mb = a.fit.params, b.fit.params
-        n = ma["normal"] - mb["normal"]
-        meas = dat.DatumGeom("plane", mid(ma["point"], mb["point"]), n / np.linalg.norm(n))
-        return nom, meas, float(np.hypot(a.fit.u["location"], b.fit.u["location"]) / 2)
-
-    def _size(self) -> float:
-        return float(np.linalg.norm(np.ptp(self.mesh.vertices, axis=0)))
-
-    def frame(self, letters: tuple[str, ...]):
-        """(T moving the scan onto the datums, u of the datums, free dofs) or a reason string."""
-        if letters in self._frames:
-            return self._frames[letters]
-        got = [self.datum(a) for a in letters]
-        bad = next((g for g in got if isinstance(g, str)), None)
-        if bad is not None:
-            self._frames[letters] = bad
-            return bad
-        Rn, on, free = dat.frame([g[0] for g in got])
-        Rm, om, _ = dat.frame([g[1] for g in got], fallback=(Rn, on))
-        T = dat.align_transform((Rn, on), (Rm, om))
-        res = (T, float(np.sqrt(sum(g[2] ** 2 for g in got))), free, got)
-        self._frames[letters] = res
-        return res
-
-
-def judge_tolerance(tol, ctx: _Context, rule: str) -> dict:
-    out = {
-        "name": tol.name,
-        "kind": tol.kind,
-        "tolerance": tol.tolerance,
-        "datums": list(tol.datums),
-        "faces": list(tol.faces),
-        "features": [],
-        "measured": None,
-        "uncertainty": None,
-        "verdict": "not evaluated",
-        "reason": "",
-    }
+def judge_tolerance(tol, ctx: Context, rule: str) -> Characteristic:
     fs = ctx.features_of(tol.faces)
-    out["features"] = [f.id for f in fs]
+    row = Characteristic(
+        name=tol.name,
+        kind=tol.kind,
+        tolerance=tol.tolerance,
+        datums=tuple(tol.datums),
+        faces=tuple(tol.faces),
+        features=tuple(f.id for f in fs),
+    )
     try:
         value, u, note = _evaluate(tol, fs, ctx)
     except (np.linalg.LinAlgError, ValueError) as e:
         value, u, note = None, None, f"could not be evaluated ({e})"
     if value is None:
-        out["reason"] = note
-        return out
+        return replace(row, reason=note)
     limit = tol.tolerance
     if tol.material:
         hole = any(not ctx.mesh.brep.face(fc).outward for f in fs for fc in f.faces if f.kind == "cylinder")
         b, why = ev.bonus(tol, fs[0], ctx.pmi.dimensions, hole)
         limit += b
         note = "; ".join(x for x in (note, why) if x)
-    out.update(
+    return replace(
+        row,
         measured=float(value),
         uncertainty=float(u),
         tolerance_applied=float(limit),
         verdict=ev.decide(value, u, limit, rule=rule),
         reason=note,
     )
-    return out
 
 
-def _evaluate(tol, fs, ctx: _Context):
+def _evaluate(tol, fs, ctx: Context):
     """(value, standard uncertainty, note) of one tolerance over its features, or (None, None, why)."""
     if not fs:
         return None, None, "its faces are not in the part"
@@ -339,9 +131,9 @@ def _evaluate(tol, fs, ctx: _Context):
     if not tol.datums:
         return None, None, f"a {tol.kind.replace('_', ' ')} tolerance needs datums and names none"
     fr = ctx.frame(tuple(tol.datums))
-    if isinstance(fr, str):
-        return None, None, fr
-    T, u_datum, free, got = fr
+    if not fr.ok:
+        return None, None, fr.why
+    T, u_datum, free, got = fr.value
     note = ("free: " + ", ".join(free)) if free else ""
     if tol.kind == "symmetry":
         value, u, why = lines.judge_symmetry(fs, ctx.X, T, u_datum, ctx.spacing)
@@ -381,25 +173,19 @@ def _evaluate(tol, fs, ctx: _Context):
     return max(vals), float(us[int(np.argmax(vals))]), note
 
 
-def judge_dimension(dim, ctx: _Context, rule: str) -> dict:
-    out = {
-        "name": dim.name,
-        "kind": dim.kind,
-        "nominal": dim.value,
-        "lower": dim.lower,
-        "upper": dim.upper,
-        "faces": [list(s) for s in dim.faces],
-        "features": [],
-        "measured": None,
-        "uncertainty": None,
-        "verdict": "not evaluated",
-        "reason": "",
-    }
+def judge_dimension(dim, ctx: Context, rule: str) -> SizeCheck:
+    row = SizeCheck(
+        name=dim.name,
+        kind=dim.kind,
+        nominal=dim.value,
+        lower=dim.lower,
+        upper=dim.upper,
+        faces=tuple(tuple(s) for s in dim.faces),
+    )
     if dim.lower is None:
-        out["reason"] = "no plus/minus tolerance in the file"
-        return out
+        return replace(row, reason="no plus/minus tolerance in the file")
     fs = ctx.features_of(dim.faces[0]) if dim.faces else []
-    out["features"] = list(dict.fromkeys(f.id for faces in dim.faces for f in ctx.features_of(faces)))
+    row = replace(row, features=tuple(dict.fromkeys(f.id for faces in dim.faces for f in ctx.features_of(faces))))
     if dim.kind in ("diameter", "radius") and fs and fs[0].fit is not None and "diameter" in fs[0].fit.params:
         f = fs[0]
         k = 1.0 if dim.kind == "diameter" else 0.5
@@ -407,23 +193,18 @@ def judge_dimension(dim, ctx: _Context, rule: str) -> dict:
     elif dim.kind in ("thickness", "distance", "angle_between") and (len(dim.faces) == 2 or len(fs) >= 2):
         value, u, why = (_angle if dim.kind == "angle_between" else _distance)(dim, ctx)
         if value is None:
-            out["reason"] = why
-            return out
+            return replace(row, reason=why)
     else:
-        out["reason"] = (
-            f"{dim.kind} dimensions are not measured yet"
-            if dim.kind not in ("diameter", "radius")
-            else f"{fs[0].id}: {fs[0].reason}"
-            if fs and fs[0].reason
-            else "its feature has no measured size"
-        )
-        return out
+        if dim.kind not in ("diameter", "radius"):
+            why = f"{dim.kind} dimensions are not measured yet"
+        else:
+            why = f"{fs[0].id}: {fs[0].reason}" if fs and fs[0].reason else "its feature has no measured size"
+        return replace(row, reason=why)
     lo, hi = dim.value - dim.lower, dim.value + dim.upper
-    out.update(measured=value, uncertainty=u, verdict=ev.decide(value, u, hi, lo, rule=rule))
-    return out
+    return replace(row, measured=value, uncertainty=u, verdict=ev.decide(value, u, hi, lo, rule=rule))
 
 
-def _distance(dim, ctx: _Context):
+def _distance(dim, ctx: Context):
     sets = dim.faces if len(dim.faces) == 2 else (dim.faces[0][:1], dim.faces[0][1:])
     a, b = ctx.features_of(sets[0]), ctx.features_of(sets[1])
     if not a or not b or a[0].kind != "plane" or b[0].kind != "plane" or a[0].fit is None or b[0].fit is None:
@@ -444,7 +225,7 @@ def _direction(f):
     return None
 
 
-def _angle(dim, ctx: _Context):
+def _angle(dim, ctx: Context):
     """The angle (degrees) between two measured features: planes by their normals, cylinders and cones by
     their axes, a plane and an axis as the line's angle to the plane. Which of the angle and its supplement
     the drawing means is the one nearer its nominal (the two only meet at 90 degrees, where they agree)."""
@@ -469,13 +250,13 @@ def main_frame(pmi) -> tuple[str, ...] | None:
     return max(counts, key=lambda d: (len(d), counts[d])) if counts else None
 
 
-def _frame_record(ctx: _Context, letters) -> dict | None:
+def _frame_record(ctx: Context, letters) -> DatumFrame | None:
     if letters is None:
         return None
     fr = ctx.frame(tuple(letters))
-    if isinstance(fr, str):
-        return {"datums": list(letters), "T": None, "free": [], "reason": fr}
-    return {"datums": list(letters), "T": fr[0].tolist(), "free": list(fr[2]), "reason": ""}
+    if not fr.ok:
+        return DatumFrame(tuple(letters), None, (), fr.why)
+    return DatumFrame(tuple(letters), np.asarray(fr.value[0], dtype=np.float64), tuple(fr.value[2]), "")
 
 
 def alignment_uncertainty(X: NDArray, fit_rms: float, n_fit: int) -> tuple[float, float, NDArray]:
@@ -521,15 +302,14 @@ def inspect_part(
         )
     if pmi is None or pmi.empty:
         return PartInspection(tuple(features), (), (), rule, tuple(notes), alignment_u=au)
-    ctx = _Context(X, dev, features, mesh, surface, spacing, pmi, fit_rms, form_filter)
+    ctx = Context(X, dev, features, mesh, surface, spacing, pmi, fit_rms, form_filter)
     gdt = tuple(judge_tolerance(t, ctx, rule) for t in pmi.tolerances)
     dims = tuple(judge_dimension(d, ctx, rule) for d in pmi.dimensions)
-    order = {"fail": 0, "not proven": 1, "not evaluated": 2, "pass": 3}
-    gdt = tuple(sorted(gdt, key=lambda g: order[g["verdict"]]))
+    gdt = tuple(sorted(gdt, key=lambda g: VERDICT_ORDER[g.verdict]))
     return PartInspection(
         tuple(features),
         gdt,
-        tuple(sorted(dims, key=lambda g: order[g["verdict"]])),
+        tuple(sorted(dims, key=lambda g: VERDICT_ORDER[g.verdict])),
         rule,
         tuple(notes),
         datum_frame=_frame_record(ctx, main_frame(pmi)),

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.errors import ParameterError
+from scanqc.registration.errors import Outcome, ParameterError
 from scanqc.registration.gdt.fit import fit_plane
 from scanqc.registration.transforms import make_transform
 
@@ -46,7 +46,7 @@ def _rotvec(w: NDArray) -> NDArray:
     return np.eye(3) + np.sin(th) * K + (1 - np.cos(th)) * K @ K
 
 
-def rps_transform(X: NDArray, surface, specs, *, radius: float) -> NDArray | str:
+def rps_transform(X: NDArray, surface, specs, *, radius: float) -> Outcome[NDArray]:
     """4 x 4 moving the scan ``X`` (CAD frame) onto its reference points, or why it cannot be done."""
     from scipy.spatial import cKDTree
 
@@ -59,8 +59,10 @@ def rps_transform(X: NDArray, surface, specs, *, radius: float) -> NDArray | str
             d = surface.face_normals[c["face"][0]] * surface._flip
         dist, near = tree.query(p, k=min(20, len(X)))
         if len(X) < 5 or dist[min(4, len(dist) - 1)] > radius:
-            return (
-                f"RPS point {spec}: fewer than 5 scan points within {radius:.4g} of it (is it on the scanned surface?)"
+            return Outcome.refused(
+                "rps_unavailable",
+                f"RPS point {spec}: fewer than 5 scan points within {radius:.4g} of it (is it on the scanned surface?)",
+                point=spec,
             )
         near = near[dist <= radius]
         f = fit_plane(X[near], normal_hint=d)
@@ -72,9 +74,11 @@ def rps_transform(X: NDArray, surface, specs, *, radius: float) -> NDArray | str
     J = np.column_stack([np.cross(M, D), D])  # d/d(w, t) of ((R m + t) - p) . d at the identity
     rank = int(np.linalg.matrix_rank(J, tol=1e-9 * max(1.0, float(np.abs(J).max()))))
     if rank < 6:
-        return (
+        return Outcome.refused(
+            "rps_unavailable",
             f"the {len(P)} RPS points fix {rank} of the 6 degrees of freedom (3-2-1: three along one direction, "
-            "two along a second, one along a third)"
+            "two along a second, one along a third)",
+            rank=rank,
         )
     x = np.zeros(6)
     for _ in range(10):
@@ -85,4 +89,4 @@ def rps_transform(X: NDArray, surface, specs, *, radius: float) -> NDArray | str
         x = x + step
         if np.linalg.norm(step) < 1e-14:
             break
-    return make_transform(_rotvec(x[:3]), x[3:])
+    return Outcome.of(make_transform(_rotvec(x[:3]), x[3:]))

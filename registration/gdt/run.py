@@ -3,8 +3,13 @@ verdict folded into the part's, and the move of the scan onto its datums (``--al
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
+from scanqc.registration.errors import Outcome, Problem
+from scanqc.registration.gdt.part import inspect_part
+from scanqc.registration.gdt.rps import rps_transform
 from scanqc.registration.transforms import apply
 
 
@@ -12,8 +17,6 @@ def part_of(X, field_, cad, surface, config, spacing: float, fit):
     """Features and GD&T. A point is assigned to its closest face when within the band: three
     tolerances, ten fit RMS or 0.2 % of the part's size, whichever is largest (so a tight map
     tolerance never clips a displaced feature's points into a nominal-looking fit)."""
-    from scanqc.registration.gdt.part import inspect_part
-
     segments = cad.brep is None
     if segments:
         cad = segmented(cad)
@@ -36,8 +39,6 @@ def part_of(X, field_, cad, surface, config, spacing: float, fit):
         form_filter=config.form_filter,
     )
     if segments:  # a freeform region of a segmented mesh is no feature of its design
-        from dataclasses import replace
-
         part = replace(part, features=tuple(f for f in part.features if f.kind != "freeform"))
     return part
 
@@ -45,8 +46,6 @@ def part_of(X, field_, cad, surface, config, spacing: float, fit):
 def segmented(mesh):
     """The mesh with the B-rep of its segmentation into primitives (scanqc.registration.cad.segment), or
     None for a mesh that is no CAD tessellation (a scanned or organic surface)."""
-    from dataclasses import replace
-
     from scanqc.registration.cad.segment import looks_like_cad, segment
 
     if not looks_like_cad(mesh):
@@ -54,54 +53,63 @@ def segmented(mesh):
     return replace(mesh, brep=segment(mesh))
 
 
-def with_drawing(part, verdict, reason):
-    """A characteristic of the drawing out of tolerance rejects the part, whatever the map says."""
-    failing = [g["name"] for g in (*part.gdt, *part.dimensions) if g["verdict"] == "fail"] if part is not None else []
+def with_drawing(part, verdict: str) -> tuple[str, Problem | None]:
+    """A characteristic of the drawing out of tolerance rejects the part, whatever the map says: the verdict,
+    and the note that says which (None when none fails)."""
+    failing = [g.name for g in (*part.gdt, *part.dimensions) if g.verdict == "fail"] if part is not None else []
     if not failing:
-        return verdict, reason
-    return "fail", reason + f"; out of tolerance on the drawing: {', '.join(failing)}"
+        return verdict, None
+    return "fail", Problem(
+        "drawing_fails", f"out of tolerance on the drawing: {', '.join(failing)}", {"names": failing}
+    )
 
 
-def on_datums(part, X, cad, surface, config, spacing: float, fit):
+def on_datums(part, X, cad, surface, config, spacing: float, fit) -> Outcome[tuple]:
     """(T, moved points, their deviation field, the features measured again) with the scan moved
     so its simulated datums lie on the nominal ones; or why that cannot be done."""
     fr = part.datum_frame
     if fr is None:
-        return "a datum alignment needs datums, and this part's PMI references none"
-    if fr["T"] is None:
-        return f"the datums {'|'.join(fr['datums'])} could not be set up: {fr['reason']}"
-    T = np.asarray(fr["T"], dtype=np.float64)
-    X2 = apply(T, X)
+        return Outcome.refused(
+            "datums_unavailable", "a datum alignment needs datums, and this part's PMI references none"
+        )
+    if fr.T is None:
+        return Outcome.refused(
+            "datums_unavailable", f"the datums {'|'.join(fr.datums)} could not be set up: {fr.reason}", datums=fr.datums
+        )
+    X2 = apply(fr.T, X)
     field2 = surface.signed_distance(X2, closest=bool(config.sections))
-    return T, X2, field2, part_of(X2, field2, cad, surface, config, spacing, fit)
+    return Outcome.of((fr.T, X2, field2, part_of(X2, field2, cad, surface, config, spacing, fit)))
 
 
 def realign(X, field_, cad, surface, config, spacing: float, fit, say):
-    """Features on the best fit, then the pose the request asks for: (T, X, field, part, note,
-    problem). ``T`` moves the best-fitted scan further (identity for the best fit); ``problem`` is
-    why the asked alignment cannot be done (the inspection is then not inspected)."""
+    """Features on the best fit, then the pose the request asks for: (T, X, field, part, note, problem). ``T``
+    moves the best-fitted scan further (identity for the best fit); ``note`` says how the map was placed (None
+    for the best fit); ``problem`` is why the asked alignment cannot be done (the inspection is then not
+    inspected), else None."""
     eye = np.eye(4)
     part = None
     if config.features and (cad.brep is not None or config.reference != "datums"):
         say("gdt", 0.8, "measuring the features and the GD&T of the drawing")
         part = part_of(X, field_, cad, surface, config, spacing, fit)  # None: a freeform mesh, no features
     if config.reference == "best-fit":
-        return eye, X, field_, part, "", ""
+        return eye, X, field_, part, None, None
     if config.reference == "datums":
         if part is None or cad.brep is None:
-            return eye, X, field_, part, "", "a datum alignment needs a STEP part with its datums (PMI)"
+            why = Problem("datums_unavailable", "a datum alignment needs a STEP part with its datums (PMI)")
+            return eye, X, field_, part, None, why
         say("gdt", 0.9, "moving the scan onto its datums")
         moved = on_datums(part, X, cad, surface, config, spacing, fit)
-        if isinstance(moved, str):
-            return eye, X, field_, part, "", moved
-        return (*moved, f"; map on the datums {'|'.join(moved[3].datum_frame['datums'])}", "")
-    from scanqc.registration.gdt.rps import rps_transform
-
+        if not moved.ok:
+            return eye, X, field_, part, None, moved.problem
+        datums = moved.value[3].datum_frame.datums
+        note = Problem("on_datums", f"map on the datums {'|'.join(datums)}", {"datums": list(datums)})
+        return (*moved.value, note, None)
     say("gdt", 0.9, "moving the scan onto its reference points")
     T = rps_transform(X, surface, config.rps, radius=max(10.0 * spacing, 1e-12))
-    if isinstance(T, str):
-        return eye, X, field_, part, "", T
-    X2 = apply(T, X)
+    if not T.ok:
+        return eye, X, field_, part, None, T.problem
+    X2 = apply(T.value, X)
     field2 = surface.signed_distance(X2, closest=bool(config.sections))
     part2 = part_of(X2, field2, cad, surface, config, spacing, fit) if part is not None else None
-    return T, X2, field2, part2, f"; map on {len(config.rps)} RPS points", ""
+    note = Problem("on_rps", f"map on {len(config.rps)} RPS points", {"points": len(config.rps)})
+    return T.value, X2, field2, part2, note, None

@@ -6,12 +6,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from scanqc.registration.cloud.preprocess import measure_spacing
-from scanqc.registration.errors import InputError, ParameterError
+from scanqc.registration.errors import InputError, ParameterError, Problem
+from scanqc.registration.gdt.results import PartInspection
+from scanqc.registration.gdt.run import realign, with_drawing
 from scanqc.registration.geometry import Mesh, PointCloud
 from scanqc.registration.inspection.config import InspectConfig
 from scanqc.registration.inspection.deviation import (
@@ -23,13 +26,18 @@ from scanqc.registration.inspection.deviation import (
     statistics,
     worst_regions,
 )
-from scanqc.registration.inspection.fit import SurfaceFit, best_fit
-from scanqc.registration.inspection.section import cut, section_plane
+from scanqc.registration.inspection.fit import SurfaceFit
+from scanqc.registration.inspection.flexible import Flexible, flexible_field
+from scanqc.registration.inspection.pose import BestFit, best_fit
+from scanqc.registration.inspection.section import SectionCut, cut, section_plane
+from scanqc.registration.inspection.symmetry import PoseSearch
 from scanqc.registration.pairwise.pipeline import Progress
 from scanqc.registration.result import PairStatus, RegistrationResult, Verdict, check_literal
 from scanqc.registration.transforms import Transform, apply, apply_in_place
 from scanqc.registration.units import check_scale, check_stated, factor
 from scanqc.registration.verify import Trust
+
+PoseStart = Literal["global", "as_given", "init"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,12 +67,14 @@ class InspectionResult:
     timings: dict
     config: InspectConfig
     scan_spacing: float = 0.0
-    symmetry: dict = field(default_factory=dict)
-    part: object | None = None  # scanqc.registration.gdt.part.PartInspection: features, GD&T, sizes (a STEP part)
-    sections: tuple = ()  # scanqc.registration.inspection.section.SectionCut per requested section
-    flexible: object | None = (
-        None  # scanqc.registration.inspection.flexible.Flexible: the deformation taken out (--flexible)
-    )
+    symmetry: PoseSearch = field(default_factory=PoseSearch)
+    part: PartInspection | None = None  # features, GD&T, sizes (a part with a B-rep or a segmented mesh)
+    sections: tuple[SectionCut, ...] = ()  # one per requested section
+    flexible: Flexible | None = None  # the deformation taken out (--flexible)
+    problems: tuple[Problem, ...] = ()  # why it failed (coded: scanqc.registration.errors.CODES)
+    notes: tuple[Problem, ...] = ()  # what a trusted inspection has to say: the mesh, the pose search, the drawing
+    how: tuple[Problem, ...] = ()  # how the map was placed beyond the best fit (datums, RPS, flexible)
+    pose_start: PoseStart = "global"  # the start pose: a global registration, the scan as given, or T_init
 
     def __post_init__(self) -> None:
         check_literal("status", self.status, PairStatus)
@@ -105,7 +115,10 @@ class InspectionResult:
             "units": self.units,
             "timings": dict(self.timings),
             "scan_spacing": self.scan_spacing,
-            "symmetry": self.symmetry,
+            "pose_start": self.pose_start,
+            "symmetry": self.symmetry.to_dict(),
+            "problems": [p.to_dict() for p in self.problems],
+            "notes": [p.to_dict() for p in self.notes],
             **(self.part.to_dict() if self.part is not None else {"features": [], "gdt": [], "dimensions": []}),
             "sections": [c.to_dict() for c in self.sections],
             "flexible": None if self.flexible is None else self.flexible.to_dict(),
@@ -153,77 +166,98 @@ def inspect(
         )
     field_ = surface.signed_distance(X, closest=bool(config.sections))  # only the sections use the closest points
     t_f = time.perf_counter()
-    T, part, note = fit.T, None, ""
-    if fit.trust.trusted:
-        from scanqc.registration.gdt.run import realign
-
-        T_more, X, field_, part, note, problem = realign(X, field_, cad, surface, config, spacing, fit.surface, say)
-        T = T_more @ fit.T
-        if problem:
-            fit = replace(fit, trust=Trust(trusted=False, problems=(problem,)))
+    ref = _on_reference(X, field_, fit, surface, config, spacing, say)
     t_part = time.perf_counter() - t_f
-    flex = None
-    if config.flexible and fit.trust.trusted:
-        from scanqc.registration.inspection.flexible import flexible_field
-
-        field_, flex = flexible_field(X, field_, cad, stiffness=config.stiffness, noise=fit.surface.rms)
-        note += (
-            f"; flexible: bending up to {flex.max_abs:.4g} (RMS {flex.rms:.4g}) taken out, stiffness "
-            f"{flex.stiffness_length:.4g}"
-        )
-    dev = field_.signed if config.signed else field_.distance
+    dev = ref.field.signed if config.signed else ref.field.distance
     t_s = time.perf_counter()
-    stats = statistics(dev, config.tolerance, uncertain=field_.sign_uncertain)
-    if fit.trust.trusted:
-        regions, verdict, reason = _judge(X, dev, stats, config, spacing, surface.check.messages, fit.symmetry)
-        from scanqc.registration.gdt.run import with_drawing
-
-        verdict, reason = with_drawing(part, verdict, reason + note)
-        status = "ok"
-    else:
-        status, verdict, reason, regions, part = "failed", None, fit.trust.reason, (), None
+    stats = statistics(dev, config.tolerance, uncertain=ref.field.sign_uncertain)
+    judged = _judge(ref.X, dev, stats, config, spacing, surface.check, ref.fit.symmetry, ref.part, ref.how)
+    status = "ok" if ref.fit.trust.trusted else "failed"
+    verdict, reason, regions, notes = judged if status == "ok" else (None, ref.fit.trust.reason, (), ())
     sections = (
         tuple(
-            cut(section_plane(spec), X, dev, field_.closest, cad, thickness=max(2.0 * spacing, 1e-12))
+            cut(section_plane(spec), ref.X, dev, ref.field.closest, cad, thickness=max(2.0 * spacing, 1e-12))
             for spec in config.sections
         )
-        if fit.trust.trusted
+        if status == "ok"
         else ()
     )
     say("done", 1.0, f"{status}: {reason}")
     t_end = time.perf_counter()
+    timings = {
+        "align_s": fit.align_s,
+        "fit_s": t_d - t_a - fit.align_s,
+        "deviation_s": t_s - t_d - t_part,
+        "stats_s": t_end - t_s,
+        "features_s": t_part,
+        "total_s": t_end - t0,
+    }
     return InspectionResult(
         status=status,
         reason=reason,
         verdict=verdict,
-        T_cad_scan=T,
+        T_cad_scan=ref.T,
         stats=stats,
         tolerance=config.tolerance,
         pass_pct=config.pass_pct,
         signed=config.signed,
         deviations=dev,
-        sign_uncertain=field_.sign_uncertain,
-        points_cad=X,
+        sign_uncertain=ref.field.sign_uncertain,
+        points_cad=ref.X,
         regions=regions,
         alignment=fit.alignment,
         fit=fit.surface,
         mesh_check=surface.check,
         units=units,
-        timings={
-            "align_s": fit.align_s,
-            "fit_s": t_d - t_a - fit.align_s,
-            "deviation_s": t_s - t_d - t_part,
-            "stats_s": t_end - t_s,
-            "features_s": t_part,
-            "total_s": t_end - t0,
-        },
+        timings=timings,
         config=config,
         scan_spacing=spacing,
         symmetry=fit.symmetry,
-        part=part,
+        part=ref.part if status == "ok" else None,
         sections=sections,
-        flexible=flex,
+        flexible=ref.flexible,
+        problems=() if status == "ok" else ref.fit.trust.problems,
+        notes=notes,
+        how=ref.how,
+        pose_start="init" if T_init is not None else "as_given" if fit.symmetry.has("as_given") else "global",
     )
+
+
+@dataclass(frozen=True, eq=False)
+class _Reference:
+    """The scan on the reference the request asks for (best fit, datums, RPS; a flexible part's field taken
+    out): its pose, points, deviation field, part (features and GD&T) and the coded notes on how."""
+
+    T: Transform
+    X: NDArray
+    field: object
+    part: object | None
+    fit: BestFit
+    flexible: object | None
+    how: tuple[Problem, ...]
+
+
+def _on_reference(X, field_, fit: BestFit, surface: Surface, config: InspectConfig, spacing: float, say) -> _Reference:
+    if not fit.trust.trusted:
+        return _Reference(fit.T, X, field_, None, fit, None, ())
+    cad, how = surface.mesh, []
+    T_more, X, field_, part, note, problem = realign(X, field_, cad, surface, config, spacing, fit.surface, say)
+    if note is not None:
+        how.append(note)
+    if problem is not None:
+        fit = replace(fit, trust=Trust(trusted=False, problems=(problem,)))
+    flex = None
+    if config.flexible and fit.trust.trusted:
+        field_, flex = flexible_field(X, field_, cad, stiffness=config.stiffness, noise=fit.surface.rms)
+        how.append(
+            Problem(
+                "flexible",
+                f"flexible: bending up to {flex.max_abs:.4g} (RMS {flex.rms:.4g}) taken out, stiffness "
+                f"{flex.stiffness_length:.4g}",
+                {"max_abs": flex.max_abs, "rms": flex.rms, "stiffness": flex.stiffness_length},
+            )
+        )
+    return _Reference(T_more @ fit.T, X, field_, part, fit, flex, tuple(how))
 
 
 def _writable(P) -> bool:
@@ -260,8 +294,9 @@ def _scan_in_cad_units(
     return P, name, units
 
 
-def _judge(X, dev, stats, config: InspectConfig, spacing, check_messages, symmetry):
-    """Worst regions, verdict and the reason line of a trusted inspection."""
+def _judge(X, dev, stats, config: InspectConfig, spacing, check, search: PoseSearch, part, how=()):
+    """(verdict, reason line, worst regions, coded notes) of a trusted inspection: the share within the band, the
+    mesh's and the pose search's notes, how the map was placed, and the drawing's characteristics."""
     tol, pass_pct = config.tolerance, config.pass_pct
     regions = tuple(worst_regions(X, dev, tol, radius=3 * max(spacing, 1e-12)))
     verdict = "pass" if stats.within_tolerance_pct >= pass_pct else "fail"
@@ -270,11 +305,16 @@ def _judge(X, dev, stats, config: InspectConfig, spacing, check_messages, symmet
         f"{pass_pct:g}%)"
     )
     notes = [
-        *check_messages,
-        *(symmetry[k] for k in ("message", "still_doubtful") if symmetry.get(k)),
+        *(Problem("mesh_check", m) for m in check.messages),
+        *(p for p in (search.finding, search.still_doubtful) if p is not None),
     ]  # the mesh's, the pose search's
-    reason += "".join("; " + m for m in notes)
-    return regions, verdict, reason
+    reason += "".join("; " + p.message for p in notes)
+    reason += "".join("; " + p.message for p in how)
+    verdict, failing = with_drawing(part, verdict)
+    if failing is not None:
+        notes.append(failing)
+        reason += "; " + failing.message
+    return verdict, reason, regions, (*notes, *how)
 
 
 def rejudge(result: InspectionResult, tolerance: Tolerance, *, pass_pct: float | None = None) -> InspectionResult:
@@ -286,18 +326,17 @@ def rejudge(result: InspectionResult, tolerance: Tolerance, *, pass_pct: float |
     stats = statistics(result.deviations, tolerance, uncertain=result.sign_uncertain)
     if not result.ok:
         return replace(result, tolerance=tolerance, pass_pct=config.pass_pct, stats=stats, config=config)
-    regions, verdict, reason = _judge(
+    verdict, reason, regions, notes = _judge(
         result.points_cad,
         result.deviations,
         stats,
         config,
         result.scan_spacing,
-        result.mesh_check.messages,
+        result.mesh_check,
         result.symmetry,
+        result.part,
+        result.how,
     )
-    from scanqc.registration.gdt.run import with_drawing
-
-    verdict, reason = with_drawing(result.part, verdict, reason)
     return replace(
         result,
         tolerance=tolerance,
@@ -307,4 +346,5 @@ def rejudge(result: InspectionResult, tolerance: Tolerance, *, pass_pct: float |
         regions=regions,
         verdict=verdict,
         reason=reason,
+        notes=notes,
     )

@@ -24,7 +24,7 @@ from scanqc.registration.cloud.preprocess import (
     measure_spacing,
 )
 from scanqc.registration.config import AlignConfig, IcpLevel
-from scanqc.registration.errors import InputError
+from scanqc.registration.errors import InputError, Problem
 from scanqc.registration.geometry import Mesh, PointCloud
 from scanqc.registration.icp import refine_levels
 from scanqc.registration.kernels.blas import single_blas
@@ -261,6 +261,7 @@ def align_prepared(
     return RegistrationResult(
         status=status,
         reason=reason,
+        problems=trust.problems,
         T_target_source=translation(tgt.origin) @ icp.T_target_source @ translation(-src.origin),
         fitness=agreement.fitness,
         inlier_rmse=agreement.rmse,
@@ -386,19 +387,25 @@ def judge(a, gres: GlobalResult | None, ambiguity: float | None, cfg: AlignConfi
         "fine_runner_up_ratio": ambiguity,
         "ambiguity_ratio": cfg.ambiguity_ratio,
     }
-    problems = list(trust.problems)
+    problems: list[Problem] = list(trust.problems)
     cert = gres.certificate
     if cert is not None:
         checks["certificate"] = cert.to_dict()
         if not cert.certified:
-            problems.append(f"the global pose is not certified: {cert.reason}")
+            problems.append(
+                Problem("not_certified", f"the global pose is not certified: {cert.reason}", cert.to_dict())
+            )
     ambiguous = ambiguity is not None and ambiguity >= cfg.ambiguity_ratio
     checks["only_ambiguous"] = bool(
         ambiguous and not problems
     )  # every other check held (a caller with a finer judge may go on)
     if ambiguous:
         problems.append(
-            f"ambiguous: a different pose scores {100 * ambiguity:.0f}% of the best one after full refinement "
-            "(symmetric shape or too little overlap)"
+            Problem(
+                "ambiguous",
+                f"ambiguous: a different pose scores {100 * ambiguity:.0f}% of the best one after full refinement "
+                "(symmetric shape or too little overlap)",
+                {"runner_up_ratio": ambiguity, "ambiguity_ratio": cfg.ambiguity_ratio},
+            )
         )
     return Trust(trusted=not problems, problems=tuple(problems), checks=checks)
