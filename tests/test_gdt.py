@@ -621,7 +621,7 @@ def test_datums_from_point_targets_fix_what_they_touch():
     }
     for shift in (0.0, 0.3):
         ctx = _box_context(targets, _box_scan(shift))
-        T, u, free, _ = ctx.frame(("A", "B", "C"))
+        T, u, free, _ = ctx.frame(("A", "B", "C")).value
         assert free == [] and u < 1e-6
         np.testing.assert_allclose(T[:3, :3], np.eye(3), atol=1e-9)
         np.testing.assert_allclose(T[:3, 3], [0.0, -shift, 0.0], atol=1e-9)
@@ -637,7 +637,7 @@ def test_targets_on_two_opposed_faces_set_up_the_centre_plane():
     }
     for shift in (0.0, 0.4):
         ctx = _box_context(targets, _box_scan(shift_far_x_face=shift))
-        T, _, free, got = ctx.frame(("A", "B", "C"))
+        T, _, free, got = ctx.frame(("A", "B", "C")).value
         assert free == [] and got[1][0].point[0] == pytest.approx(50.0)
         np.testing.assert_allclose(T[:3, :3], np.eye(3), atol=1e-9)
         np.testing.assert_allclose(T[:3, 3], [-shift / 2, 0.0, 0.0], atol=1e-9)
@@ -645,9 +645,9 @@ def test_targets_on_two_opposed_faces_set_up_the_centre_plane():
 
 def test_targets_that_set_up_no_datum_are_refused_with_the_reason():
     ctx = _box_context({"B": [[0.0, 10, 20], [50.0, 0, 20], [50.0, 30, 0]]}, _box_scan())  # three ways
-    assert "lie on faces that face more than two ways" in ctx.datum("B")
+    assert "lie on faces that face more than two ways" in ctx.datum("B").why
     far = _box_context({"C": [[50.0, 0, 20]]}, _box_scan()[:3000])  # the scan has no points near the target
-    assert "too few scan points at its targets" in far.datum("C")
+    assert "too few scan points at its targets" in far.datum("C").why
 
 
 def _banana(n: int, sagitta: float, seed: int = 1, noise: float = 0.0, half: bool = False):
@@ -703,8 +703,8 @@ def test_symmetry_of_a_width_feature_on_its_datums():
     """The box's two x sides as a width feature, its datum frame from point targets (A bottom, B the x = 0 side,
     C the y = 0 side): the x = 100 side scanned 0.3 farther out moves the median points 0.15, symmetry 0.3."""
     from scanqc.registration.cad.pmi import GeomTolerance
-    from scanqc.registration.gdt.features import Feature
     from scanqc.registration.gdt.context import Context as _Context
+    from scanqc.registration.gdt.features import Feature
     from scanqc.registration.gdt.part import judge_tolerance
 
     targets = {
@@ -730,10 +730,10 @@ def test_symmetry_of_a_width_feature_on_its_datums():
         ]
         ctx = _Context(X, base.dev, fs, base.mesh, base.surface, 1.0, base.pmi, 0.0)
         got = judge_tolerance(tol, ctx, "simple")
-        assert got["measured"] == pytest.approx(shift, abs=1e-9) and got["verdict"] == verdict, got
-        assert "median points of" in got["reason"]
+        assert got.measured == pytest.approx(shift, abs=1e-9) and got.verdict == verdict, got
+        assert "median points of" in got.reason
     one = judge_tolerance(GeomTolerance("sym", "symmetry", 0.2, ("A", "B", "C"), (201,)), ctx, "simple")
-    assert one["verdict"] == "not evaluated" and "width feature" in one["reason"]
+    assert one.verdict == "not evaluated" and "width feature" in one.reason and one.problem.code == "not_evaluated"
 
 
 def test_straightness_on_a_nist_part_end_to_end(ctc1):

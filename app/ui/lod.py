@@ -61,23 +61,24 @@ def count_words(item, detail: int = 0) -> str:
 
 
 class LevelOfDetail:
-    """The workspace's part: refine the drawn scans when the camera rests (a Workspace mixin)."""
+    """One workspace's level of detail: its drawn scans refined when the camera rests."""
 
-    def _wire_lod(self) -> None:
-        self._lod_timer: threading.Timer | None = None
-        self._lod_lock = threading.Lock()
-        self.client.camera.on_update(lambda _cam: self._camera_moved())
+    def __init__(self, ws) -> None:
+        self.ws = ws
+        self._timer: threading.Timer | None = None
+        self._timer_lock = threading.Lock()
+        ws.client.camera.on_update(lambda _cam: self._camera_moved())
 
     def _camera_moved(self) -> None:
-        with self._lod_lock:
-            if self._lod_timer is not None:
-                self._lod_timer.cancel()
-            self._lod_timer = threading.Timer(REST_S, self._refine_all)
-            self._lod_timer.daemon = True
-            self._lod_timer.start()
+        with self._timer_lock:
+            if self._timer is not None:
+                self._timer.cancel()
+            self._timer = threading.Timer(REST_S, self._refine_all)
+            self._timer.daemon = True
+            self._timer.start()
 
     def _camera_cone(self):
-        cam = self.client.camera
+        cam = self.ws.client.camera
         eye, look = np.asarray(cam.position, float), np.asarray(cam.look_at, float)
         forward = look - eye
         if not np.linalg.norm(forward) > 0:
@@ -90,8 +91,9 @@ class LevelOfDetail:
             cone = self._camera_cone()
             if cone is None:
                 return
-            with self.lock:
-                items = [it for it in self.state.items.values() if it.cloud is not None and it.id in self.views]
+            ws = self.ws
+            with ws.lock:
+                items = [it for it in ws.state.items.values() if it.cloud is not None and it.id in ws.views]
             for item in items:
                 self.refine(item, cone)
         except Exception:
@@ -102,14 +104,15 @@ class LevelOfDetail:
         unless ``again``: new colours)."""
         from scanqc.app.ui import scene
 
+        ws = self.ws
         cone = cone or self._camera_cone()
-        view = self.views.get(item.id)
+        view = ws.views.get(item.id)
         if view is None or cone is None:
             return
         idx = None
         if item.display_idx is not None and item.visible:
             eye, forward, tan_half = cone
-            D_inv = np.linalg.inv(self.state.display_T(item))  # display frame -> the item's drawn (local) frame
+            D_inv = np.linalg.inv(ws.state.display_T(item))  # display frame -> the item's drawn (local) frame
             eye_f = D_inv[:3, :3] @ eye + D_inv[:3, 3] + item.origin  # -> its file frame
             idx = detail_indices(item.points, len(item.display_idx), eye_f, D_inv[:3, :3] @ forward, tan_half)
         same = (
@@ -120,10 +123,10 @@ class LevelOfDetail:
         if same and not again:
             return
         colors = self.detail_colors(item, idx) if idx is not None else None
-        with self.lock:
-            if item.id not in self.views:  # removed meanwhile
+        with ws.lock:
+            if item.id not in ws.views:  # removed meanwhile
                 return
-            scene.draw_detail(self.client.scene, item, view, idx, colors)
+            scene.draw_detail(ws.client.scene, item, view, idx, colors)
             view.detail_idx = idx
             if view.count is not None:
                 view.count.content = count_words(item, 0 if idx is None else len(idx))
@@ -133,12 +136,12 @@ class LevelOfDetail:
         from scanqc.app.report.figures import deviation_colors_u8
         from scanqc.app.ui import scene
 
-        r = self.state.inspection
+        r = self.ws.state.inspection
         if (
             item.heat is not None
             and r is not None
             and r.deviations is not None
             and len(r.deviations) == len(item.points)
         ):
-            return deviation_colors_u8(r.deviations[idx], r.tolerance, float(self.h.range.value))
+            return deviation_colors_u8(r.deviations[idx], r.tolerance, self.ws.color_range())
         return scene.shaded_points(item, item.points[idx] - item.origin)

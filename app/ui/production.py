@@ -1,12 +1,15 @@
 """The Production tab: save the current inspection's settings as a plan (with its CAD), run a plan on
 a loaded scan (its results kept, as `scanqc inspect --plan` keeps them) and see the plan's trends
 (alarms by the Nelson rules, a chart per characteristic). The actions are plain functions (tested
-without a browser); :class:`ProductionPanel` only wires them to the tab's widgets."""
+without a browser); :class:`ProductionPanel` owns the tab's widgets and wires them to those."""
 
 from __future__ import annotations
 
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
+
+import plotly.graph_objects as go
 
 from scanqc.app.requests import InspectOptions, InspectRequest
 from scanqc.registration import ParameterError
@@ -90,21 +93,53 @@ def trends_text(t: dict) -> str:
     return "\n".join(lines)
 
 
+@dataclass
+class ProductionHandles:
+    plan_name: object
+    save_plan: object
+    plan_sel: object
+    run_plan: object
+    trends_info: object
+    trend_char: object
+    trend_plot: object
+
+
+def build_production(gui) -> ProductionHandles:
+    gui.add_markdown(
+        "A **plan** keeps the Inspect tab's settings and its CAD; running it on a scan keeps the part's "
+        "results, and the plan's **trends** show every characteristic part by part (Nelson alarms)."
+    )
+    return ProductionHandles(
+        plan_name=gui.add_text("Plan name", initial_value="", hint="default: the CAD's name"),
+        save_plan=gui.add_button("Save as plan"),
+        plan_sel=gui.add_dropdown("Plan", options=["-"], initial_value="-"),
+        run_plan=gui.add_button("Run plan on the scan"),
+        trends_info=gui.add_markdown(""),
+        trend_char=gui.add_dropdown("Characteristic", options=["-"], initial_value="-"),
+        trend_plot=gui.add_plotly(go.Figure(), aspect=0.6, visible=False),
+    )
+
+
 class ProductionPanel:
-    def _wire_production(self) -> None:
-        h, g = self.h, self._guard
+    """The Production tab of one workspace: plans from the Inspect tab's settings and their trends."""
+
+    def __init__(self, ws, inspect) -> None:
+        self.ws, self.inspect = ws, inspect
+        self.h = h = build_production(ws.client.gui)
+        self._trends: dict | None = None
+        g = ws.guard
         h.save_plan.on_click(lambda e: g(self._save_plan))
-        h.run_plan.on_click(lambda e: g(lambda: self.run_job("plan", self._run_plan)))
+        h.run_plan.on_click(lambda e: g(lambda: ws.run_job("plan", self._run_plan)))
         h.trend_char.on_update(lambda e: g(self._show_trend_chart))
         self._refresh_plans()
 
     @property
     def _plans_dir(self) -> Path:
-        return self.app.production_dir / "plans"
+        return self.ws.app.production_dir / "plans"
 
     @property
     def _db(self) -> Path:
-        return self.app.production_dir / "results"
+        return self.ws.app.production_dir / "results"
 
     def _refresh_plans(self, select: str | None = None) -> None:
         names = list(plans(self._plans_dir)) or ["-"]
@@ -112,26 +147,26 @@ class ProductionPanel:
         self.h.plan_sel.value = select if select in names else names[0]
 
     def _save_plan(self) -> None:
-        st = self.state
-        cad = st.by_name(self.h.cad_sel.value)
+        st, ih = self.ws.state, self.inspect.h
+        cad = st.by_name(ih.cad_sel.value)
         name = self.h.plan_name.value.strip() or Path(cad.name).stem
         marks = [(c.note, c.point) for c in st.callouts]
-        f = save_plan(self._plans_dir, name, cad, self.inspect_request(), callouts=marks)
+        f = save_plan(self._plans_dir, name, cad, self.inspect.request(), callouts=marks)
         self._refresh_plans(select=name)
-        self.notify(
+        self.ws.notify(
             "Plan saved", f"{name}: the Inspect tab's settings, {cad.name} and {len(marks)} callout(s), in {f.parent}"
         )
 
     def _run_plan(self) -> None:
-        name = self.h.plan_sel.value
+        name, ih = self.h.plan_sel.value, self.inspect.h
         f = plans(self._plans_dir).get(name)
         if f is None:
             raise ParameterError("save a plan first (Production: Save as plan)")
-        scan = self.state.by_name(self.h.scan_sel.value)
-        part = self.h.report_fields["part"].value.strip() or None
-        r, summ = run_plan(f, scan, self._db, part=part, on_progress=self.say)
+        scan = self.ws.state.by_name(ih.scan_sel.value)
+        part = ih.report_fields["part"].value.strip() or None
+        r, summ = run_plan(f, scan, self._db, part=part, on_progress=self.ws.say)
         self._show_trends(name)
-        self.notify(f"Plan {name}: part {summ['plan']['part']}", r.reason, error=not r.ok)
+        self.ws.notify(f"Plan {name}: part {summ['plan']['part']}", r.reason, error=not r.ok)
 
     def _show_trends(self, name: str) -> None:
         t = plan_trends(self._db, name)
@@ -145,7 +180,7 @@ class ProductionPanel:
     def _show_trend_chart(self) -> None:
         from scanqc.app.production.trends import _figure
 
-        t = getattr(self, "_trends", None)
+        t = self._trends
         if not t:
             return
         c = next((c for c in t["characteristics"] if c["name"] == self.h.trend_char.value), None)

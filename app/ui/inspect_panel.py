@@ -1,0 +1,336 @@
+"""The Inspect tab: its controls, the run and the instant re-judge, and what an inspection shows (the heatmap
+and its legend, statistics, GD&T tables, worst regions, datums, sections). Each button builds the request and
+calls :mod:`.actions`; the panel only shows the outcome. Callouts are :mod:`.callouts`'."""
+
+from __future__ import annotations
+
+import io
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from scanqc.app.requests import InspectRequest, RequestError, build
+from scanqc.app.ui import actions, gdt_view, scene
+from scanqc.app.ui.callouts import Callouts
+from scanqc.app.ui.handles import UNITS, refresh_dropdown
+from scanqc.app.words import VERDICT_WORDS, plain_words
+from scanqc.registration.inspection.deviation import Tolerance
+from scanqc.registration.transforms import apply, translation
+
+log = logging.getLogger(__name__)
+
+REPORT_LABELS = (
+    ("part", "Part / serial"),
+    ("operator", "Operator"),
+    ("instrument", "Instrument"),
+    ("drawing_revision", "Drawing revision"),
+)
+
+
+@dataclass
+class InspectHandles:
+    scan_sel: object
+    cad_sel: object
+    scan_units: object
+    cad_units: object
+    tol: object
+    pass_pct: object
+    flexible: object
+    run_inspection: object
+    range: object
+    verdict: object
+    details_box: object
+    details: object
+    colorbar: object
+    hist: object
+    gdt: object  # GD&T and sizes of a STEP part (markdown tables)
+    features: object  # the measured features, in a folder closed at first
+    section_text: object
+    add_section: object
+    section_info: object
+    section_image: object
+    regions_folder: object
+    callout_info: object
+    callout_number: object
+    remove_callout: object
+    clear_callouts: object
+    report_fields: dict
+    legend: object  # a floating window over the 3-D view: the colour bar and what the colours mean
+    legend_bar: object
+    legend_text: object
+
+
+def build_legend(gui) -> dict:
+    """The floating legend over the 3-D view (built before the tabs: it is no tab's)."""
+    legend = gui.add_panel(visible=False)
+    with legend.add_tab("Legend"):
+        out = {
+            "legend": legend,
+            "legend_bar": gui.add_image(np.full((24, 256, 3), 255, np.uint8), label="deviation"),
+            "legend_text": gui.add_markdown(""),
+        }
+    legend.float(x=16, y=16, width=360)
+    return out
+
+
+def _blank(label: str, **kw):
+    return {"image": np.full((24, 256, 3), 255, np.uint8), "label": label, **kw}
+
+
+def build_inspect(gui, legend: dict) -> InspectHandles:
+    h = dict(
+        scan_sel=gui.add_dropdown("Scan", options=["-"], initial_value="-"),
+        cad_sel=gui.add_dropdown("CAD", options=["-"], initial_value="-"),
+        scan_units=gui.add_dropdown("Scan units", options=UNITS, initial_value="auto"),
+        cad_units=gui.add_dropdown("CAD units", options=UNITS, initial_value="auto"),
+        tol=gui.add_number("Tolerance +/-", initial_value=0.1, min=1e-9, step=0.001),
+        pass_pct=gui.add_number("Pass at % within", initial_value=99.5, min=0.1, max=100.0, step=0.1),
+        flexible=gui.add_checkbox("Flexible part (bend taken out)", initial_value=False),
+        run_inspection=gui.add_button("Run inspection"),
+        range=gui.add_number("Colour range +/-", initial_value=0.2, min=1e-9, step=0.001),
+        verdict=gui.add_markdown(""),
+        details_box=gui.add_checkbox("Show details", initial_value=False),
+        details=gui.add_markdown("", visible=False),
+        colorbar=gui.add_image(**_blank("deviation", visible=False)),
+        hist=gui.add_plotly(scene.histogram(np.zeros(1), Tolerance.symmetric(0.1), 0.2), aspect=0.8, visible=False),
+        gdt=gui.add_markdown(""),
+    )
+    with gui.add_folder("Features", expand_by_default=False):
+        h["features"] = gui.add_markdown("")
+    h.update(
+        section_text=gui.add_text("Section plane", initial_value="z=0", hint="z=12.5 or px,py,pz,nx,ny,nz (CAD frame)"),
+        add_section=gui.add_button("Add section"),
+        section_info=gui.add_markdown(""),
+        section_image=gui.add_image(**_blank("section", visible=False)),
+        regions_folder=gui.add_folder("Worst regions"),
+        callout_info=gui.add_markdown(""),
+        callout_number=gui.add_number("Callout #", initial_value=1, min=1, step=1),
+        remove_callout=gui.add_button("Remove callout"),
+        clear_callouts=gui.add_button("Clear callouts"),
+    )
+    with gui.add_folder("Report details", expand_by_default=False):
+        h["report_fields"] = {k: gui.add_text(label, initial_value="") for k, label in REPORT_LABELS}
+    return InspectHandles(**h, **legend)
+
+
+class InspectPanel:
+    """The Inspect tab of one workspace: its controls (``h``), the nodes it drew in the view, and the run."""
+
+    def __init__(self, ws, legend: dict) -> None:
+        self.ws = ws
+        self.h = build_inspect(ws.client.gui, legend)
+        self.region_nodes: list = []
+        self.region_buttons: list = []
+        self.datum_nodes: list = []
+        self.section_nodes: list = []
+        self.callouts = Callouts(ws, self.h)
+        self._wire()
+
+    def _wire(self) -> None:
+        h, g, ws = self.h, self.ws.guard, self.ws
+        h.run_inspection.on_click(lambda e: g(lambda: ws.run_job("inspect", self.inspect_now)))
+        h.tol.on_update(lambda e: g(self._rejudge))
+        h.pass_pct.on_update(lambda e: g(self._rejudge))
+        h.range.on_update(lambda e: g(self._recolor))
+        h.clear_callouts.on_click(lambda e: g(self.callouts.clear))
+        h.add_section.on_click(lambda e: g(lambda: ws.run_job("section", self._add_section)))
+        h.remove_callout.on_click(lambda e: g(lambda: self.callouts.remove(int(h.callout_number.value))))
+        h.details_box.on_update(lambda e: g(lambda: setattr(h.details, "visible", bool(h.details_box.value))))
+        h.scan_sel.on_update(lambda e: g(lambda: self._units_of(h.scan_sel, h.scan_units)))
+        h.cad_sel.on_update(lambda e: g(lambda: self._units_of(h.cad_sel, h.cad_units)))
+
+    def items_changed(self, state) -> None:
+        refresh_dropdown(self.h.scan_sel, state.names("cloud"))
+        refresh_dropdown(self.h.cad_sel, state.names("mesh"))
+
+    def request(self) -> InspectRequest:
+        """The panel's values as the inspection request (the CLI's and the API's model)."""
+        h = self.h
+        units = {
+            k: (None if v == "auto" else v)
+            for k, v in (("scan_units", h.scan_units.value), ("cad_units", h.cad_units.value))
+        }
+        fields = {k: (t.value.strip() or None) for k, t in h.report_fields.items()}
+        return build(
+            InspectRequest,
+            tolerance=float(h.tol.value),
+            pass_pct=float(h.pass_pct.value),
+            range=float(h.range.value),
+            flexible=bool(h.flexible.value),
+            **units,
+            **fields,
+        )
+
+    def _units_of(self, selector, units) -> None:
+        """The units shown follow the item chosen (the ones last used with it, else auto)."""
+        if selector.value in self.ws.state.names():
+            units.value = self.ws.state.by_name(selector.value).units
+
+    def inspect_now(self) -> None:
+        ws, st, h = self.ws, self.ws.state, self.h
+        scan, cad = st.by_name(h.scan_sel.value), st.by_name(h.cad_sel.value)
+        req = self.request()
+        scan.units, cad.units = h.scan_units.value, h.cad_units.value
+        t0 = time.perf_counter()
+        with ws.lock:
+            old = st.inspection_items
+
+        def preview(T, measure) -> None:  # the points shown, measured and drawn on the CAD before the rest
+            D = translation(-st.world_origin) @ cad.T @ T @ translation(scan.origin)
+            dev = measure(scan.display_idx)
+            scene.preview_heat(ws.views[scan.id], D, dev, req.tolerance_band(), float(h.range.value))
+            ws.top.status.content = f"*map drawn, the verdict follows*: {scan.name} against {cad.name}"
+
+        before = ws.top.status.content
+        try:
+            r = actions.inspect_items(st, scan, cad, req, on_progress=ws.say, on_preview=preview)
+        except Exception:
+            ws.undo_preview(scan, before)  # an early map must not outlive a run that did not finish
+            raise
+        with ws.lock:
+            if old and old[0] in st.items:
+                ws.redraw(st.items[old[0]])  # the previous heatmap goes
+            self.callouts.clear_nodes()
+            ws.show_pose(scan)
+            self.show()
+        log.info("inspection of %d points: %.2f s", len(scan.points), time.perf_counter() - t0)
+        ws.frame_view([scan, cad])
+        words = plain_words(r.problems) if not r.ok else r.reason
+        ws.notify(f"Inspection: {VERDICT_WORDS[r.verdict]}", words, error=not r.ok)
+
+    def _rejudge(self) -> None:
+        with self.ws.lock:
+            if self.ws.state.inspection is None:
+                return
+            try:
+                req = self.request()
+            except RequestError:
+                return  # a half-typed number: judge again once it is valid
+            self.ws.state.rejudge(req.tolerance_band(), req.pass_pct)
+            self.show()
+
+    def _recolor(self) -> None:
+        with self.ws.lock:
+            if self.ws.state.inspection is not None:
+                self.show()
+
+    def show(self) -> None:
+        """The current inspection everywhere the panel and the view show it."""
+        from scanqc.app.report.figures import colorbar_image
+
+        ws, h = self.ws, self.h
+        r = ws.state.inspection
+        scan, cad = ws.state.inspected()
+        rng = float(h.range.value)
+        if r.ok:
+            scan.heat = scene.heat_colors(r, scan, rng)
+            ws.views[scan.id].geom.colors = scan.heat
+            ws.refresh_detail(scan)
+            h.colorbar.image = h.legend_bar.image = colorbar_image(r.tolerance, rng, unit=scene.unit_of(r))
+            h.legend_text.content = scene.legend_text(r, scan.name, rng)
+            h.hist.figure = scene.histogram(r.deviations, r.tolerance, rng, unit=scene.unit_of(r))
+        h.colorbar.visible = h.hist.visible = h.legend.visible = r.ok  # a failed run shows no numbers
+        h.verdict.content = scene.verdict_text(r)
+        h.details.content = scene.details_text(r)
+        ws.top.status.content = scene.status_line(r, scan.name, cad.name)
+        h.gdt.content = gdt_view.gdt_markdown(r, scene.unit_of(r))
+        h.features.content = gdt_view.features_markdown(r, scene.unit_of(r))
+        self._show_regions(r, cad)
+        self._show_datums(r, cad)
+        if not r.sections:  # a new inspection: the previous one's sections go
+            self._clear_sections()
+
+    def cleared(self) -> None:
+        """The inspected scan or CAD is gone: nothing of its inspection stays on screen."""
+        self.callouts.clear_nodes()
+        for nd in self.region_nodes + self.region_buttons + self.datum_nodes:
+            nd.remove()
+        self.region_nodes, self.region_buttons, self.datum_nodes = [], [], []
+        self.h.colorbar.visible = self.h.hist.visible = self.h.legend.visible = False
+        self.h.verdict.content = self.h.details.content = self.h.gdt.content = self.h.features.content = ""
+        self.callouts.select_feature(None)
+        self._clear_sections()
+        self.ws.top.status.content = scene.status_line(None, "", "")
+
+    def _clear_sections(self) -> None:
+        for nd in self.section_nodes:
+            nd.remove()
+        self.section_nodes = []
+        self.h.section_info.content = ""
+        self.h.section_image.visible = False
+
+    def _show_datums(self, r, cad) -> None:
+        """The datum letters on their features and the failing features, labelled in the view."""
+        ws = self.ws
+        for nd in self.datum_nodes:
+            nd.remove()
+        self.datum_nodes = [
+            ws.client.scene.add_label(f"/datums/{k}", text, position=apply(cad.T, p[None])[0] - ws.state.world_origin)
+            for k, (text, p) in enumerate(gdt_view.datum_anchors(r))
+        ]
+
+    def _show_regions(self, r, cad) -> None:
+        """The worst regions: a labelled marker in the view and a button that flies there."""
+        ws = self.ws
+        for nd in self.region_nodes + self.region_buttons:
+            nd.remove()
+        self.region_nodes, self.region_buttons = [], []
+        if not r.ok:
+            return
+        unit = scene.unit_of(r)
+        with self.h.regions_folder:
+            if not r.regions:
+                self.region_buttons.append(ws.client.gui.add_markdown("No out-of-tolerance region."))
+        for k, g in enumerate(r.regions):
+            world = apply(cad.T, np.asarray(g.center)[None])[0] - ws.state.world_origin
+            label = scene.region_label(k, g, unit)
+            self.region_nodes.append(ws.client.scene.add_label(f"/regions/{k}", label, position=world))
+            with self.h.regions_folder:
+                b = ws.client.gui.add_button(f"{label}, size {max(g.size):.3g}, {g.n_points} pts")
+            size = max(g.size)
+            b.on_click(lambda e, w=world, sz=size: ws.guard(lambda: self.fly_to(w, sz)))
+            self.region_buttons.append(b)
+
+    def fly_to(self, point, size: float) -> None:
+        """Move the camera to look at ``point`` (display frame) from where it looks now, close enough to see it."""
+        client, st = self.ws.client, self.ws.state
+        cam = client.camera
+        d = np.asarray(cam.position) - np.asarray(cam.look_at)
+        d = d / (np.linalg.norm(d) or 1.0)
+        dist = max(6.0 * size, 0.05 * float(np.linalg.norm(np.ptp(st.inspected()[1].points, axis=0))))
+        with client.atomic():
+            cam.position = np.asarray(point) + d * dist
+            cam.look_at = point
+
+    def _add_section(self) -> None:
+        """A section of the current inspection: its figure in the panel, its outline in the view."""
+        from PIL import Image
+
+        from scanqc.app.report.figures import figure_png
+        from scanqc.app.report.sections import section_figure
+
+        ws, h = self.ws, self.h
+        with ws.lock:
+            c = actions.add_section(ws.state, str(h.section_text.value))
+            r, (_, cad) = ws.state.inspection, ws.state.inspected()
+            unit = scene.unit_of(r)
+            png = figure_png(section_figure(c, r.tolerance, unit=unit, rng=float(h.range.value)))
+            h.section_image.image = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+            h.section_image.visible = True
+            d = c.to_dict()
+            h.section_info.content = (
+                f"**Section {c.plane.name}**: {d['n_points']:,} points"
+                + (f", deviation {d['min']:+.4g} .. {d['max']:+.4g} {unit}" if d["n_points"] else f": {d['note']}")
+                + f" ({len(r.sections)} in the report)"
+            )
+            ws.notify("Section", f"{c.plane.name}: {d['n_points']:,} scan points in the cut")
+            seg = c.plane.point + c.nominal_uv[..., :1] * c.u_axis + c.nominal_uv[..., 1:] * c.v_axis
+            if len(seg):
+                world = apply(cad.T, seg.reshape(-1, 3)).reshape(-1, 2, 3) - ws.state.world_origin
+                self.section_nodes.append(
+                    ws.client.scene.add_line_segments(
+                        f"/sections/{len(r.sections)}", world.astype(np.float32), colors=(20, 20, 20), line_width=2.0
+                    )
+                )
