@@ -207,7 +207,7 @@ class InspectOptions(_Model):
         return {k: getattr(self, k) for k in REPORT_FIELDS if getattr(self, k)}
 
     def tolerance_band(self):
-        from scanqc.registration.inspection.deviation import Tolerance
+        from scanqc.registration.inspection.statistics import Tolerance
 
         if self.tolerance is not None and (self.upper is not None or self.lower is not None):
             raise ValueError("give either tolerance or upper/lower, not both")

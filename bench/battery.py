@@ -97,7 +97,7 @@ def outcome(r, M, mesh) -> tuple[str, float, float]:
 
 def main() -> int:
     from scanqc.registration import InspectConfig, inspect
-    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.inspection.statistics import Tolerance
     from scanqc.registration.transforms import apply, make_transform, random_rotation
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

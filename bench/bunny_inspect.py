@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.cases import DATA
 from scanqc.registration import InspectConfig, inspect, load_mesh, load_points
-from scanqc.registration.inspection.deviation import Tolerance
+from scanqc.registration.inspection.statistics import Tolerance
 from scanqc.registration.transforms import read_stanford_conf
 
 

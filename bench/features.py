@@ -49,7 +49,7 @@ def run(n: int, points: int) -> list[str]:
     from partscan import sample
 
     from scanqc.registration import InspectConfig, inspect, load_mesh
-    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.inspection.statistics import Tolerance
 
     mesh = load_mesh(_part(n))
     big, moved, flat, tilted, _ = _choose(mesh)

@@ -22,7 +22,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.cases import DATA
 from bench.synthetic import part_scan, raycast_scan
 from scanqc.registration import InspectConfig, Mesh, inspect, load_mesh
-from scanqc.registration.inspection.deviation import Surface, Tolerance
+from scanqc.registration.inspection.deviation import Surface
+from scanqc.registration.inspection.statistics import Tolerance
 from scanqc.registration.transforms import apply, make_transform, random_rotation
 
 

@@ -32,7 +32,7 @@ _LAZY = {
     "InspectionResult": "inspection.pipeline",
     "inspect": "inspection.pipeline",
     "rejudge": "inspection.pipeline",
-    "Tolerance": "inspection.deviation",
+    "Tolerance": "inspection.statistics",
     "apply": "transforms",
     "invert": "transforms",
     "pose_error": "transforms",

@@ -7,7 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from scanqc.registration import Mesh, ParameterError, load_mesh
-from scanqc.registration.inspection.deviation import Surface, Tolerance, check_mesh, statistics, worst_regions
+from scanqc.registration.inspection.deviation import Surface, check_mesh
+from scanqc.registration.inspection.statistics import Tolerance, statistics, worst_regions
 from scanqc.registration.transforms import apply, make_transform, random_rotation
 
 from . import brute

@@ -126,7 +126,7 @@ def test_an_unwritable_place_is_an_error_not_a_silent_nothing(tmp_path):
 def test_the_reports_big_files_are_the_same_bytes_either_way(tmp_path, rng, monkeypatch):
     """deviations.csv and deviation.ply written directly (as a 10 M-point map is) and buffered."""
     import scanqc.app.report.writers as W
-    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.inspection.statistics import Tolerance
 
     P, dev = rng.uniform(-80.0, 80.0, (30000, 3)), rng.normal(0, 0.05, 30000)
     unc, tol = rng.random(30000) < 0.1, Tolerance.symmetric(0.1)
@@ -143,7 +143,7 @@ def test_the_reports_big_files_are_the_same_bytes_either_way(tmp_path, rng, monk
 @pytest.mark.parametrize("more", [[], [("deformation", "<f4")]])
 def test_packed_ply_records_are_the_fields_and_colours_numpy_gives(double, more):
     from scanqc.app.report.figures import deviation_colors_u8
-    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.inspection.statistics import Tolerance
     from scanqc.registration.io._records import pack_records, record_dtype
 
     rng = np.random.default_rng(5)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from scanqc.registration import InspectConfig, Mesh, PointCloud, inspect, save_points
-from scanqc.registration.inspection.deviation import Tolerance
+from scanqc.registration.inspection.statistics import Tolerance
 
 from .test_cli import scanqc
 

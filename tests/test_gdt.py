@@ -228,7 +228,7 @@ def test_nist_ctc01_pmi_is_read(ctc1):
 
 def _inspect(mesh, P, rule="simple"):
     from scanqc.registration import InspectConfig, inspect
-    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.inspection.statistics import Tolerance
 
     return inspect(P, mesh, config=InspectConfig(Tolerance.symmetric(0.1), scan_units="mm", decision_rule=rule), seed=0)
 
@@ -336,7 +336,7 @@ def test_a_tight_map_tolerance_does_not_clip_a_feature(ctc1):
     """The assignment band does not shrink with the colour map's tolerance: an enlarged bore is
     measured at its size with a 0.004 band too."""
     from scanqc.registration import InspectConfig, inspect
-    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.inspection.statistics import Tolerance
 
     P, _ = sample(ctc1, 60_000, errors={"enlarge": [((91, 90), 0.04)]}, seed=5)
     r = inspect(P, ctc1, config=InspectConfig(Tolerance.symmetric(0.004), scan_units="mm"), seed=0)
@@ -357,7 +357,7 @@ def test_align_datums_puts_the_map_on_the_drawing_frame(ctc1):
     """Datums B and C (two bores) scanned 0.05 off in y: the best fit spreads the error, the datum
     alignment puts both datum axes back on their nominals (origin from B, clocking from C)."""
     from scanqc.registration import InspectConfig, inspect
-    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.inspection.statistics import Tolerance
 
     P, _ = sample(ctc1, 80_000, errors={"move": [((91, 90), (0, 0.05, 0)), ((76, 77), (0, 0.05, 0))]}, seed=7)
     cfg = InspectConfig(Tolerance.symmetric(0.1), scan_units="mm", reference="datums")
@@ -372,7 +372,7 @@ def test_align_datums_puts_the_map_on_the_drawing_frame(ctc1):
 
 def test_align_datums_without_pmi_is_not_inspected():
     from scanqc.registration import InspectConfig, inspect, load_mesh
-    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.inspection.statistics import Tolerance
 
     m = load_mesh(NIST / "nist_ctc_01_asme1_ap203.stp")
     P, _ = sample(m, 30_000, seed=8)
@@ -441,7 +441,7 @@ def test_rps_alignment_puts_the_reference_points_on_the_cad(ctc1):
     """3-2-1 on CTC-01: three points on the top face (along z), two on the largest +x face, one on the
     largest +y face; that +x face scanned 0.05 out: the RPS alignment moves the part 0.05 back in x."""
     from scanqc.registration import InspectConfig, inspect
-    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.inspection.statistics import Tolerance
 
     top, _ = _plane_point(ctc1, [0, 0, 1])
     side, fx = _plane_point(ctc1, [1, 0, 0])
@@ -471,7 +471,7 @@ def test_a_form_filter_takes_the_noise_out_of_the_zone(ctc1):
     """The 0.05 bump on the flatness face: unfiltered the minimum zone holds the 0.002 noise's own
     zone too; over 16 neighbours it reads the bump within 0.01, and the least-squares values stay."""
     from scanqc.registration import InspectConfig, inspect
-    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.inspection.statistics import Tolerance
 
     P, _ = sample(ctc1, 120_000, errors={"bump": [(98, 0.05, 40.0)]}, seed=12)
     raw, filt = (
@@ -499,7 +499,7 @@ def test_a_pose_the_global_alignment_cannot_decide_is_decided_by_the_surface_fit
     from scipy.spatial.transform import Rotation
 
     from scanqc.registration import InspectConfig, inspect
-    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.inspection.statistics import Tolerance
     from scanqc.registration.transforms import apply, invert, make_transform, pose_error
 
     undecided = 0

@@ -8,7 +8,8 @@ import pytest
 
 from bench.synthetic import part_scan, raycast_scan
 from scanqc.registration import InputError, InspectConfig, Mesh, inspect, load_mesh, load_points
-from scanqc.registration.inspection.deviation import Surface, Tolerance
+from scanqc.registration.inspection.deviation import Surface
+from scanqc.registration.inspection.statistics import Tolerance
 from scanqc.registration.transforms import apply, invert, make_transform, random_rotation, read_stanford_conf
 
 from .conftest import BUNNY, SAMPLES

@@ -85,7 +85,7 @@ def test_csv_and_ply_written_in_blocks_are_the_files_of_one_block(tmp_path, monk
     rows give the bytes of one block, and every CSV row of a column has the same decimals (the whole
     column's, not each block's: a block of small values once printed more digits than the rest)."""
     import scanqc.app.report.writers as W
-    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.inspection.statistics import Tolerance
 
     P = np.vstack([rng.uniform(-0.5, 0.5, (2500, 3)), rng.uniform(-80.0, 80.0, (2500, 3))])  # block 1's values small
     dev, unc, tol = rng.normal(0, 0.01, 5000), rng.random(5000) < 0.1, Tolerance.symmetric(0.02)

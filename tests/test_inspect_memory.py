@@ -6,7 +6,7 @@ import pytest
 
 from scanqc.registration import InputError, InspectConfig, inspect, load, load_mesh
 from scanqc.registration.errors import ParameterError
-from scanqc.registration.inspection.deviation import Tolerance
+from scanqc.registration.inspection.statistics import Tolerance
 from scanqc.registration.transforms import apply, apply_in_place, invert, make_transform
 
 from .conftest import SAMPLES

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from scanqc.registration.inspection.deviation import Tolerance, statistics
+from scanqc.registration.inspection.statistics import Tolerance, statistics
 from scanqc.registration.kernels import order as _order
 
 Q = [0.0, 0.5, 5, 37.3, 50, 95, 99.5, 100]

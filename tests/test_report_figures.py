@@ -8,7 +8,7 @@ from PIL import Image
 
 from scanqc.app.report.figures import GREY, N_COLORS, color_range, colormap, deviation_colors, deviation_colors_u8
 from scanqc.app.report.maps import histogram_png, nice_ticks, tick_text, views_png
-from scanqc.registration.inspection.deviation import Tolerance
+from scanqc.registration.inspection.statistics import Tolerance
 
 
 @pytest.mark.parametrize(

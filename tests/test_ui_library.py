@@ -7,7 +7,7 @@ import pytest
 
 from scanqc.registration import ParameterError
 from scanqc.registration.geometry import pick_point
-from scanqc.registration.inspection.deviation import Tolerance
+from scanqc.registration.inspection.statistics import Tolerance
 from scanqc.registration.transforms import apply, exp_se3, fit_rigid, pose_error
 
 

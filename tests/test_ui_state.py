@@ -151,7 +151,7 @@ def test_a_plain_scan_is_lit_by_its_normals_keeping_its_hue():
 
 def test_the_colour_range_never_hides_the_tolerance_band():
     from scanqc.app.report.figures import color_range
-    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.inspection.statistics import Tolerance
 
     assert color_range(Tolerance.symmetric(0.1), 0.3) == (-0.3, 0.3)
     lo, hi = color_range(Tolerance.symmetric(0.1), 0.05)  # a range narrower than the band: widened past it

@@ -14,6 +14,15 @@ def _url_host(host: str) -> str:
     return "127.0.0.1" if host in ("0.0.0.0", "") else (f"[{host}]" if ":" in host else host)
 
 
+def _check_options(port: int, api_port: int, max_upload_mb: float, display_points: int) -> None:
+    if port == api_port:
+        raise ValueError("--port and --api-port must differ")
+    if not 0 < max_upload_mb <= 1_000_000:
+        raise ValueError("--max-upload-mb must be in (0, 1000000]")
+    if not 1_000 <= display_points <= 5_000_000:
+        raise ValueError(f"--display-points must be in [1000, 5000000], got {display_points}")
+
+
 def serve(
     demo: bool = typer.Option(
         False, "--demo", help="Load the bundled samples: a scan and its CAD (inspected), and two scans to stitch."
@@ -56,12 +65,7 @@ def serve(
     token = token or os.environ.get("SCANQC_API_TOKEN")
     roots = list(data_root) if data_root else ([Path.cwd()] if host in LOOPBACK else [])
     try:
-        if port == api_port:
-            raise ValueError("--port and --api-port must differ")
-        if not 0 < max_upload_mb <= 1_000_000:
-            raise ValueError("--max-upload-mb must be in (0, 1000000]")
-        if not 1_000 <= display_points <= 5_000_000:
-            raise ValueError(f"--display-points must be in [1000, 5000000], got {display_points}")
+        _check_options(port, api_port, max_upload_mb, display_points)
         check_port(host, port, "UI")
         check_port(host, api_port, "API")
         inbox = UploadInbox(int(max_upload_mb * 2**20), ui_port=port)  # the page's uploads, over HTTP to the API's port

@@ -110,7 +110,7 @@ def _warm_inspection():
     import trimesh
 
     from scanqc.registration import InspectConfig, Mesh, inspect
-    from scanqc.registration.inspection.deviation import Tolerance
+    from scanqc.registration.inspection.statistics import Tolerance
     from scanqc.registration.transforms import apply, make_transform
 
     block = trimesh.util.concatenate(

@@ -16,7 +16,7 @@ from scanqc.app.ui import actions, gdt_view, scene
 from scanqc.app.ui.callouts import Callouts
 from scanqc.app.ui.handles import UNITS, refresh_dropdown
 from scanqc.app.words import VERDICT_WORDS, plain_words
-from scanqc.registration.inspection.deviation import Tolerance
+from scanqc.registration.inspection.statistics import Tolerance
 from scanqc.registration.transforms import apply, translation
 
 log = logging.getLogger(__name__)

@@ -8,8 +8,8 @@ from dataclasses import asdict, dataclass, field
 from scanqc.registration.config import AlignConfig, _positive
 from scanqc.registration.errors import ParameterError
 from scanqc.registration.gdt.rps import rps_point
-from scanqc.registration.inspection.deviation import Tolerance
 from scanqc.registration.inspection.section import section_plane
+from scanqc.registration.inspection.statistics import Tolerance
 from scanqc.registration.units import factor
 
 

@@ -17,19 +17,12 @@ from scanqc.registration.gdt.results import PartInspection
 from scanqc.registration.gdt.run import realign, with_drawing
 from scanqc.registration.geometry import Mesh, PointCloud
 from scanqc.registration.inspection.config import InspectConfig
-from scanqc.registration.inspection.deviation import (
-    DeviationStats,
-    MeshCheck,
-    Region,
-    Surface,
-    Tolerance,
-    statistics,
-    worst_regions,
-)
+from scanqc.registration.inspection.deviation import MeshCheck, Surface
 from scanqc.registration.inspection.fit import SurfaceFit
 from scanqc.registration.inspection.flexible import Flexible, flexible_field
 from scanqc.registration.inspection.pose import BestFit, best_fit
 from scanqc.registration.inspection.section import SectionCut, cut, section_plane
+from scanqc.registration.inspection.statistics import DeviationStats, Region, Tolerance, statistics, worst_regions
 from scanqc.registration.inspection.symmetry import PoseSearch
 from scanqc.registration.pairwise.pipeline import Progress
 from scanqc.registration.result import PairStatus, RegistrationResult, Verdict, check_literal
@@ -161,9 +154,8 @@ def inspect(
     say("deviation", 0.75, f"signed distance of {len(P)} points to {len(cad.faces)} triangles")
     X = apply_in_place(fit.T, P) if overwrite_scan and _writable(P) else apply(fit.T, P)  # (P is not used after)
     if on_preview and fit.trust.trusted and config.reference == "best-fit" and not config.flexible:
-        on_preview(
-            fit.T, lambda idx: getattr(surface.signed_distance(X[idx]), "signed" if config.signed else "distance")
-        )
+        kind = "signed" if config.signed else "distance"
+        on_preview(fit.T, lambda idx: getattr(surface.signed_distance(X[idx]), kind))
     field_ = surface.signed_distance(X, closest=bool(config.sections))  # only the sections use the closest points
     t_f = time.perf_counter()
     ref = _on_reference(X, field_, fit, surface, config, spacing, say)
@@ -172,28 +164,13 @@ def inspect(
     t_s = time.perf_counter()
     stats = statistics(dev, config.tolerance, uncertain=ref.field.sign_uncertain)
     judged = _judge(ref.X, dev, stats, config, spacing, surface.check, ref.fit.symmetry, ref.part, ref.how)
-    status = "ok" if ref.fit.trust.trusted else "failed"
-    verdict, reason, regions, notes = judged if status == "ok" else (None, ref.fit.trust.reason, (), ())
-    sections = (
-        tuple(
-            cut(section_plane(spec), ref.X, dev, ref.field.closest, cad, thickness=max(2.0 * spacing, 1e-12))
-            for spec in config.sections
-        )
-        if status == "ok"
-        else ()
-    )
-    say("done", 1.0, f"{status}: {reason}")
-    t_end = time.perf_counter()
-    timings = {
-        "align_s": fit.align_s,
-        "fit_s": t_d - t_a - fit.align_s,
-        "deviation_s": t_s - t_d - t_part,
-        "stats_s": t_end - t_s,
-        "features_s": t_part,
-        "total_s": t_end - t0,
-    }
+    ok = ref.fit.trust.trusted
+    verdict, reason, regions, notes = judged if ok else (None, ref.fit.trust.reason, (), ())
+    sections = _sections(config, ref, dev, cad, spacing) if ok else ()
+    say("done", 1.0, f"{'ok' if ok else 'failed'}: {reason}")
+    timings = _timings(fit.align_s, t0, t_a, t_d, t_part, t_s, time.perf_counter())
     return InspectionResult(
-        status=status,
+        status="ok" if ok else "failed",
         reason=reason,
         verdict=verdict,
         T_cad_scan=ref.T,
@@ -213,14 +190,32 @@ def inspect(
         config=config,
         scan_spacing=spacing,
         symmetry=fit.symmetry,
-        part=ref.part if status == "ok" else None,
+        part=ref.part if ok else None,
         sections=sections,
         flexible=ref.flexible,
-        problems=() if status == "ok" else ref.fit.trust.problems,
+        problems=() if ok else ref.fit.trust.problems,
         notes=notes,
         how=ref.how,
         pose_start="init" if T_init is not None else "as_given" if fit.symmetry.has("as_given") else "global",
     )
+
+
+def _sections(config: InspectConfig, ref, dev, cad, spacing: float) -> tuple:
+    thickness = max(2.0 * spacing, 1e-12)
+    return tuple(
+        cut(section_plane(spec), ref.X, dev, ref.field.closest, cad, thickness=thickness) for spec in config.sections
+    )
+
+
+def _timings(align_s, t0, t_a, t_d, t_part, t_s, t_end) -> dict:
+    return {
+        "align_s": align_s,
+        "fit_s": t_d - t_a - align_s,
+        "deviation_s": t_s - t_d - t_part,
+        "stats_s": t_end - t_s,
+        "features_s": t_part,
+        "total_s": t_end - t0,
+    }
 
 
 @dataclass(frozen=True, eq=False)

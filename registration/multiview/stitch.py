@@ -183,16 +183,7 @@ def _place(scans: ScanSet, sc, pw, where, S, config: StitchConfig, clock: _Clock
     )
     clock.lap("multiview_s")
     tau = 2.0 * sc.finest
-    fine = {i: P[i].level(sc.finest) for i in placed}
-    thin = {
-        i: fine[i].points
-        if len(fine[i]) <= 3000
-        else fine[i].points[np.sort(np.random.default_rng(len(fine[i])).choice(len(fine[i]), size=3000, replace=False))]
-        for i in placed
-    }
-    figures = final_figures(fine, thin, ref.poses, set(pw.results) | set(overlap), pw.local, len(P), tau)
-    ok = confirmed_scans(figures, overlap, sc.pair_config, tau)
-    unconfirmed = [i for i in placed if i != root and i not in ok]
+    figures, unconfirmed = _confirm(P, placed, root, ref.poses, pw, overlap, sc, tau)
     placed = [i for i in placed if i not in unconfirmed]
     poses = {i: ref.poses[i] for i in placed}
     edges = edges_out(P, pw.results, set(graph.keys), rejected, overlap, graph.information, figures, tau)
@@ -240,6 +231,21 @@ def _place(scans: ScanSet, sc, pw, where, S, config: StitchConfig, clock: _Clock
         similarity=_similarity_dict(P, S),
         repair=fusion.repair,
     )
+
+
+def _confirm(P, placed, root, poses, pw, overlap, sc, tau: float):
+    """Each placed scan confirmed against its neighbours at the finest level, under the refined poses:
+    (the pairs' figures, the scans that could not be confirmed)."""
+    fine = {i: P[i].level(sc.finest) for i in placed}
+    thin = {
+        i: fine[i].points
+        if len(fine[i]) <= 3000
+        else fine[i].points[np.sort(np.random.default_rng(len(fine[i])).choice(len(fine[i]), size=3000, replace=False))]
+        for i in placed
+    }
+    figures = final_figures(fine, thin, poses, set(pw.results) | set(overlap), pw.local, len(P), tau)
+    ok = confirmed_scans(figures, overlap, sc.pair_config, tau)
+    return figures, [i for i in placed if i != root and i not in ok]
 
 
 def _features(scans: ScanSet, sc, say) -> tuple[ScanSet, list]:

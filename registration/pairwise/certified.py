@@ -190,6 +190,18 @@ def rotation_bound(
     return best, best, True, best_R, nodes
 
 
+def _pair_measurements(S: NDArray, T: NDArray, A: NDArray, ext: float, eps: float, seed: int):
+    """The clique-consistent pairs' difference vectors in both clouds (at most ``TIMS``, seeded), the short
+    ones left out: they say little of a rotation."""
+    i, j = np.nonzero(np.triu(A))
+    long = np.linalg.norm(S[i] - S[j], axis=1) >= max(10 * eps, 0.1 * ext)
+    i, j = i[long], j[long]
+    if len(i) > TIMS:
+        pick = np.random.default_rng(seed).choice(len(i), TIMS, replace=False)
+        i, j = i[pick], j[pick]
+    return S[i] - S[j], T[i] - T[j]
+
+
 def certified_pose(
     S_all: NDArray, T_all: NDArray, F_src: NDArray, F_tgt: NDArray, eps: float, *, seed: int = 0, min_clique: int = 6
 ) -> tuple[Transform, Certificate]:
@@ -209,14 +221,7 @@ def certified_pose(
             f"only {len(clique)} mutually consistent feature matches of {len(M)} (at least {min_clique} needed)"
         )
     X, _ = gnc_tls(S[clique], T[clique], eps)
-    i, j = np.nonzero(np.triu(A))
-    ext = float(np.linalg.norm(np.ptp(S_all, axis=0)))
-    long = np.linalg.norm(S[i] - S[j], axis=1) >= max(10 * eps, 0.1 * ext)  # short pairs say little of a rotation
-    i, j = i[long], j[long]
-    if len(i) > TIMS:
-        pick = np.random.default_rng(seed).choice(len(i), TIMS, replace=False)
-        i, j = i[pick], j[pick]
-    a, b = S[i] - S[j], T[i] - T[j]
+    a, b = _pair_measurements(S, T, A, float(np.linalg.norm(np.ptp(S_all, axis=0))), eps, seed)
     explained = int(np.count_nonzero(np.linalg.norm(a @ X[:3, :3].T - b, axis=1) <= 2 * eps))
     # the angle that moves a typical measurement by twice the noise: closer rotations cannot be told apart
     delta = float(max(2 * 2 * eps / max(float(np.median(np.linalg.norm(a, axis=1))), 1e-300), np.radians(2.0)))
@@ -229,37 +234,19 @@ def certified_pose(
         a, b, 2 * eps, away_from=X[:3, :3], delta=delta, incumbent=max(explained - 1, 0)
     )
     far = f"rotations more than {np.degrees(delta):.1f} deg from this pose's"
+    got = (X, explained, bound, len(a), nodes)
     if explained < 10:
-        return refuse(
-            f"the pose explains only {explained} of {len(a)} consistent pair measurements",
-            X,
-            explained,
-            bound,
-            len(a),
-            nodes,
-            closed,
-        )
+        return refuse(f"the pose explains only {explained} of {len(a)} consistent pair measurements", *got, closed)
     if not closed:
         return refuse(
             f"the rotation search did not close within its budget: {far} may explain up to {bound} of "
             f"{len(a)} pair measurements, this pose {explained}",
-            X,
-            explained,
-            bound,
-            len(a),
-            nodes,
+            *got,
             False,
         )
     if bound >= explained:
-        return refuse(
-            f"{far} explain up to {bound} of {len(a)} pair measurements, this pose {explained}: not unique",
-            X,
-            explained,
-            bound,
-            len(a),
-            nodes,
-            True,
-        )
+        why = f"{far} explain up to {bound} of {len(a)} pair measurements, this pose {explained}: not unique"
+        return refuse(why, *got, True)
     return X, Certificate(
         True,
         explained,
