@@ -26,8 +26,8 @@ if [ ! -x .venv/bin/python ]; then
     "$PY" -m venv .venv
 fi
 .venv/bin/python -m pip install -q --upgrade pip >/dev/null
-echo "setup: installing scanqc[test] (first time: a few minutes, open3d is large)" >&2
-.venv/bin/python -m pip install -q -c constraints.txt -e ".[test]"
+echo "setup: installing scanqc[test,dev,docs] (first time: a few minutes, open3d is large)" >&2
+.venv/bin/python -m pip install -q -c constraints.txt -e ".[test,dev,docs]"
 # compile the numba kernels once, now, into the kernels' __pycache__ folders (no command pays the compile later;
 # a read-only copy of the package finds these files too: registration/kernels/cache.py)
 .venv/bin/python -m scanqc.registration.warm >/dev/null
@@ -37,6 +37,8 @@ echo "setup: installing scanqc[test] (first time: a few minutes, open3d is large
 # and where PYTHONDONTWRITEBYTECODE is set (this machine) every command would compile its ~80 modules
 # again (0.15 s of each start, measured); a module edited later is recompiled in memory as usual
 .venv/bin/python -m compileall -q app registration >/dev/null
+# the type check's import names (scripts/typecheck.sh lays them out as links: mypy cannot follow the mapping)
+mkdir -p .typecheck/scanqc && ln -sfn ../../registration .typecheck/scanqc/registration && ln -sfn ../../app .typecheck/scanqc/app
 # openapi-python-client generates the API client that tests/test_openapi_client.py runs; its own pins
 # (typer, httpx) conflict with ScanQC's, so it lives in its own environment
 if [ ! -x .venv-openapi/bin/openapi-python-client ]; then

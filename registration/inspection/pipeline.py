@@ -17,7 +17,7 @@ from scanqc.registration.gdt.results import PartInspection
 from scanqc.registration.gdt.run import realign, with_drawing
 from scanqc.registration.geometry import Mesh, PointCloud
 from scanqc.registration.inspection.config import InspectConfig
-from scanqc.registration.inspection.deviation import MeshCheck, Surface
+from scanqc.registration.inspection.deviation import DeviationField, MeshCheck, Surface
 from scanqc.registration.inspection.fit import SurfaceFit
 from scanqc.registration.inspection.flexible import Flexible, flexible_field
 from scanqc.registration.inspection.pose import BestFit, best_fit
@@ -225,10 +225,10 @@ class _Reference:
 
     T: Transform
     X: NDArray
-    field: object
-    part: object | None
+    field: DeviationField
+    part: PartInspection | None
     fit: BestFit
-    flexible: object | None
+    flexible: Flexible | None
     how: tuple[Problem, ...]
 
 
@@ -243,7 +243,7 @@ def _on_reference(X, field_, fit: BestFit, surface: Surface, config: InspectConf
         fit = replace(fit, trust=Trust(trusted=False, problems=(problem,)))
     flex = None
     if config.flexible and fit.trust.trusted:
-        field_, flex = flexible_field(X, field_, cad, stiffness=config.stiffness, noise=fit.surface.rms)
+        field_, flex = flexible_field(X, field_, cad, stiffness=config.stiffness, noise=fit.surface.rms if fit.surface else 0.0)
         how.append(
             Problem(
                 "flexible",

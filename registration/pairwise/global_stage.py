@@ -17,6 +17,7 @@ from scanqc.registration.config import AlignConfig, Convergence, IcpLevel
 from scanqc.registration.icp import kernel_weights, refine_level
 from scanqc.registration.kernels.o3d import cloud as _pc
 from scanqc.registration.kernels.o3d import o3d
+from scanqc.registration.pairwise.certified import Certificate, certified_pose
 from scanqc.registration.pairwise.ransac import RansacResult, Reach, mutual_matches
 from scanqc.registration.pairwise.ransac import ransac as _ransac
 from scanqc.registration.transforms import Transform, apply, pose_error
@@ -41,9 +42,7 @@ class GlobalResult:
     distinct_poses: tuple[Hypothesis, ...]  # best first, each differing from every better one
     runner_up_ratio: float  # coarse score of the best *different* pose / best score (0 if none)
     time_s: float
-    certificate: object | None = (
-        None  # scanqc.registration.pairwise.certified.Certificate (``global_method="certified"``)
-    )
+    certificate: Certificate | None = None  # the certified stage's (``global_method="certified"``)
 
     @property
     def distinct(self) -> int:
@@ -189,8 +188,6 @@ def _certified(
     features_at: FeatureSource, V: float, level: IcpLevel, dist: float, seed: int, t0: float
 ) -> GlobalResult:
     """One certified hypothesis (scanqc.registration.pairwise.certified), polished by the same short ICP."""
-    from scanqc.registration.pairwise.certified import certified_pose
-
     src, tgt, F_src, F_tgt = features_at(V)
     T0, cert = certified_pose(src.points, tgt.points, F_src, F_tgt, dist, seed=seed)
     T, rep = refine_level(src, tgt, T0, level, method="point_to_plane", kernel="tukey", trim=None, conv=Convergence())

@@ -30,7 +30,7 @@ from scanqc.registration.icp import refine_levels
 from scanqc.registration.kernels.blas import single_blas
 from scanqc.registration.pairwise.fpfh import fpfh
 from scanqc.registration.pairwise.global_stage import GlobalResult, different, global_align, score
-from scanqc.registration.result import RegistrationResult
+from scanqc.registration.result import PairStatus, RegistrationResult
 from scanqc.registration.transforms import Transform, as_transform, translation
 from scanqc.registration.verify import Trust, measure, verify
 
@@ -247,7 +247,7 @@ def align_prepared(
     tau = levels[-1].distance
     agreement = measure(src_lv[-1], tgt_lv[-1], icp.T_target_source, tau)
     trust = judge(agreement, gres, ambiguity, config)
-    status = "ok" if trust.trusted else "failed"
+    status: PairStatus = "ok" if trust.trusted else "failed"
     reason = (
         trust.reason
         if not trust.trusted
@@ -399,7 +399,7 @@ def judge(a, gres: GlobalResult | None, ambiguity: float | None, cfg: AlignConfi
     checks["only_ambiguous"] = bool(
         ambiguous and not problems
     )  # every other check held (a caller with a finer judge may go on)
-    if ambiguous:
+    if ambiguity is not None and ambiguous:
         problems.append(
             Problem(
                 "ambiguous",

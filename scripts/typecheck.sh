@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Type-check the library's public API with mypy (configured in pyproject.toml): the modules that
+# scanqc.registration exports from. mypy cannot follow the package-dir mapping, so the import names
+# are laid out as links first (.typecheck/scanqc/{registration,app}).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+mkdir -p .typecheck/scanqc
+ln -sfn ../../registration .typecheck/scanqc/registration
+ln -sfn ../../app .typecheck/scanqc/app
+PY=${PYTHON:-.venv/bin/python}
+exec "$PY" -m mypy \
+    -m scanqc.registration \
+    -m scanqc.registration.config \
+    -m scanqc.registration.errors \
+    -m scanqc.registration.geometry \
+    -m scanqc.registration.result \
+    -m scanqc.registration.transforms \
+    -m scanqc.registration.verify \
+    -m scanqc.registration.io \
+    -m scanqc.registration.pairwise.pipeline \
+    -m scanqc.registration.inspection.config \
+    -m scanqc.registration.inspection.pipeline \
+    -m scanqc.registration.inspection.statistics \
+    -m scanqc.registration.inspection.symmetry \
+    -m scanqc.registration.multiview.stitch \
+    -m scanqc.registration.multiview.results \
+    "$@"
