@@ -243,7 +243,8 @@ def _on_reference(X, field_, fit: BestFit, surface: Surface, config: InspectConf
         fit = replace(fit, trust=Trust(trusted=False, problems=(problem,)))
     flex = None
     if config.flexible and fit.trust.trusted:
-        field_, flex = flexible_field(X, field_, cad, stiffness=config.stiffness, noise=fit.surface.rms if fit.surface else 0.0)
+        noise = fit.surface.rms if fit.surface else 0.0
+        field_, flex = flexible_field(X, field_, cad, stiffness=config.stiffness, noise=noise)
         how.append(
             Problem(
                 "flexible",
