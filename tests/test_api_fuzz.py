@@ -5,10 +5,13 @@ from __future__ import annotations
 
 import tempfile
 
+import pytest
 import schemathesis
 from hypothesis import HealthCheck, settings
 
 from scanqc.app.api.app import create_app
+
+pytestmark = pytest.mark.slow  # schemathesis over every endpoint
 
 APP = create_app(data_dir=tempfile.mkdtemp(prefix="scanqc-fuzz-"), max_upload_mb=2, workers=1, max_pending=3)
 schema = schemathesis.openapi.from_asgi("/openapi.json", APP)

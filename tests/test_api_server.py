@@ -17,6 +17,8 @@ import pytest
 
 from .conftest import SAMPLES
 
+pytestmark = pytest.mark.slow  # a real server process
+
 httpx = pytest.importorskip("httpx")
 
 

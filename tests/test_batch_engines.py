@@ -14,6 +14,8 @@ import pytest
 from .conftest import BUNNY, SAMPLES
 from .test_cli import scanqc
 
+pytestmark = pytest.mark.slow  # Ray clusters and killed workers
+
 ray = pytest.importorskip("ray")
 SCAN = SAMPLES / "scans" / "featuretype_scan.ply"
 CAD = SAMPLES / "cad" / "featuretype.STEP"

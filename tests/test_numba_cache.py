@@ -11,6 +11,8 @@ import pytest
 
 from .conftest import ROOT
 
+pytestmark = pytest.mark.slow  # fresh processes, a read-only install
+
 WARM = (
     "import json, scanqc.registration; from scanqc.registration.warm import warm; "
     "print(json.dumps(dict(warm(), file=scanqc.registration.__file__)))"

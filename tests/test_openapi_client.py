@@ -20,6 +20,8 @@ from fastapi.testclient import TestClient
 
 from .conftest import ROOT, SAMPLES
 
+pytestmark = pytest.mark.slow  # generates and runs a client in its own environment
+
 GENERATOR = ROOT / ".venv-openapi" / "bin" / "openapi-python-client"
 CONFIG = """post_hooks: []
 project_name_override: scanqc_client

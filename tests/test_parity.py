@@ -102,3 +102,31 @@ def test_an_inspection_without_a_tolerance_is_refused_alike(api):
     )
     assert r.status_code == 422 and p.returncode == 2
     assert p.stderr.strip() == f"error: {r.json()['detail']}" and "tolerance" in r.json()["detail"]
+
+
+def test_the_command_lines_switches_are_fields_and_a_field_the_api_lacks_is_refused(api):
+    """``--no-csv`` / ``--no-features`` are ``csv=false`` / ``features=false`` (and do what they say); a field no
+    endpoint takes (``no_csv``, a typo) is a 422 naming it, never silently the default."""
+    import time
+
+    from .conftest import SAMPLES
+
+    scan, cad = SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STL"
+    files = {"scan": (scan.name, scan.read_bytes()), "cad": (cad.name, cad.read_bytes())}
+    with TestClient(api) as c:
+        r = c.post("/api/inspections", files=files, data={"tolerance": "0.004", "no_csv": "true"})
+        assert r.status_code == 422 and "no_csv" in r.json()["detail"] and "csv=false" in r.json()["detail"]
+        r = c.post("/api/inspections", files=files, data={"tolerance": "0.004", "tolerence": "0.1"})
+        assert r.status_code == 422 and "tolerence: not a field" in r.json()["detail"]
+        src = {"source": ("a.ply", (BUNNY / "bun045.ply").read_bytes()), "target": ("b.ply", b"x")}
+        assert c.post("/api/alignments", files=src, data={"voxl": "1"}).status_code == 422
+        data = {"tolerance": "0.004", "scan_units": "inch", "cad_units": "inch", "csv": "false", "features": "false"}
+        job_id = c.post("/api/inspections", files=files, data=data).json()["id"]
+        deadline = time.time() + 300
+        while (job := c.get(f"/api/inspections/{job_id}").json())["status"] not in ("done", "failed"):
+            assert time.time() < deadline, job
+            time.sleep(0.5)
+        assert job["status"] == "done", job
+        assert job["result"]["features"] == [] and job["result"]["stats"]["n"] == 52787
+        assert c.get(f"/api/inspections/{job_id}/deviations.csv").status_code == 409  # not produced
+        assert c.get(f"/api/inspections/{job_id}/deviation.ply").status_code == 200

@@ -21,6 +21,8 @@ import pytest
 
 from .conftest import SAMPLES
 
+pytestmark = pytest.mark.slow  # real server processes, killed and restarted
+
 HOST, TOKEN = "127.0.0.2", "s3cret-token"
 CHROMIUM = "/usr/bin/chromium"
 

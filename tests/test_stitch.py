@@ -31,6 +31,8 @@ from scanqc.registration.transforms import (
 
 from .conftest import BUNNY, SAMPLES
 
+pytestmark = pytest.mark.slow  # ten bunny scans and the dragon stitched and fused
+
 DRAGON = SAMPLES / "dragon"
 BUNNY_SCANS = ["bun000", "bun045", "bun090", "bun180", "bun270", "bun315", "chin", "ear_back", "top2", "top3"]
 DRAGON_SCANS = ["dragonStandRight_0", "dragonStandRight_24", "dragonStandRight_48"]

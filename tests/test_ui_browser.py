@@ -36,9 +36,12 @@ ARGS = [
     "--use-angle=swiftshader",
 ]
 
-pytestmark = pytest.mark.skipif(
-    not Path(CHROMIUM).exists(), reason="Debian chromium is not installed (scripts/setup.sh installs it)"
-)
+pytestmark = [
+    pytest.mark.slow,  # a real headless Chromium on software WebGL
+    pytest.mark.skipif(
+        not Path(CHROMIUM).exists(), reason="Debian chromium is not installed (scripts/setup.sh installs it)"
+    ),
+]
 
 
 def _free_port() -> int:

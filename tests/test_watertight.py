@@ -14,6 +14,8 @@ from scanqc.registration.transforms import apply, read_stanford_conf
 from .conftest import BUNNY, SAMPLES
 from .test_cli import scanqc
 
+pytestmark = pytest.mark.slow  # ten bunny scans fused and repaired
+
 TEN = ("bun000", "bun045", "bun090", "bun180", "bun270", "bun315", "chin", "ear_back", "top2", "top3")
 
 

@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, File, Form, UploadFile
 
-from scanqc.app.api.context import Context, ctx, init_matrix, launch, request_model
+from scanqc.app.api.context import Context, ctx, init_matrix, known_fields, launch, request_model
 from scanqc.app.api.jobroutes import add_job_routes
 from scanqc.app.api.models import AlignmentJob, Created
 from scanqc.app.requests import AlignOptions, AlignRequest
@@ -16,7 +16,13 @@ FILES = {"aligned.ply": "application/octet-stream"}
 router = APIRouter(tags=["alignments"])
 
 
-@router.post("/api/alignments", status_code=202, response_model=Created, operation_id="create_alignment")
+@router.post(
+    "/api/alignments",
+    status_code=202,
+    response_model=Created,
+    operation_id="create_alignment",
+    dependencies=[Depends(known_fields(AlignOptions, "source", "target", "init"))],
+)
 async def create_alignment(
     options: Annotated[AlignOptions, Form()],
     source: UploadFile = File(...),

@@ -24,6 +24,29 @@ def ctx(request: Request) -> Context:
     return request.app.state.ctx
 
 
+def known_fields(form: type | None, *files: str):
+    """A route dependency: 422 naming every form field the endpoint does not take. FastAPI would drop it
+    silently, and a client's typo (or the command line's ``--no-csv`` sent as ``no_csv``) would run with the
+    default instead of what was asked."""
+    known = set(files) | (set(form.model_fields) if form is not None else set())
+
+    async def check(request: Request) -> None:
+        if not request.headers.get("content-type", "").startswith(("multipart/form-data", "application/x-www-form")):
+            return
+        unknown = sorted(set((await request.form()).keys()) - known)
+        if unknown:
+            raise HTTPException(422, "; ".join(_unknown(name, known) for name in unknown))
+
+    return check
+
+
+def _unknown(name: str, known: set) -> str:
+    flag = name.removeprefix("no_")
+    if flag != name and flag in known:
+        return f"{name}: not a field; --no-{flag.replace('_', '-')} on the command line is {flag}=false here"
+    return f"{name}: not a field of this endpoint (it takes {', '.join(sorted(known))})"
+
+
 async def save_upload(c: Context, upload: UploadFile, dest_dir: Path, stem: str, allowed, what: str) -> Path:
     """Store an upload as ``stem.<ext>`` (its name never chooses a path); 415 for an unknown format,
     413 past the limit (counted while reading, whatever the headers say), 422 when empty."""

@@ -10,7 +10,16 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, File, Form, HTTPException, UploadFile
 from pydantic import Field, model_validator
 
-from scanqc.app.api.context import Context, ctx, init_matrix, launch, request_model, save_upload, upload_name
+from scanqc.app.api.context import (
+    Context,
+    ctx,
+    init_matrix,
+    known_fields,
+    launch,
+    request_model,
+    save_upload,
+    upload_name,
+)
 from scanqc.app.api.jobroutes import add_job_routes
 from scanqc.app.api.models import Batch, BatchCreated, Created, InspectionJob
 from scanqc.app.requests import InspectOptions, InspectRequest
@@ -43,7 +52,13 @@ class InspectForm(InspectOptions):
         return self
 
 
-@router.post("/api/inspections", status_code=202, response_model=Created, operation_id="create_inspection")
+@router.post(
+    "/api/inspections",
+    status_code=202,
+    response_model=Created,
+    operation_id="create_inspection",
+    dependencies=[Depends(known_fields(InspectForm, "scan", "cad", "init"))],
+)
 async def create_inspection(
     options: Annotated[InspectForm, Form()],
     scan: UploadFile = File(...),
@@ -107,7 +122,13 @@ async def _by_plan(options: InspectForm, scan, cad, init, c: Context) -> dict:
 add_job_routes(router, "inspection", "inspections", InspectionJob, FILES)
 
 
-@router.post("/api/batches", status_code=202, response_model=BatchCreated, operation_id="create_batch")
+@router.post(
+    "/api/batches",
+    status_code=202,
+    response_model=BatchCreated,
+    operation_id="create_batch",
+    dependencies=[Depends(known_fields(InspectForm, "scans", "cad"))],
+)
 async def create_batch(
     options: Annotated[InspectForm, Form()],
     scans: list[UploadFile] = File(...),

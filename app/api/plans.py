@@ -11,7 +11,7 @@ from pathlib import Path
 
 from fastapi import APIRouter, Depends, File, HTTPException, UploadFile
 
-from scanqc.app.api.context import Context, ctx, save_upload
+from scanqc.app.api.context import Context, ctx, known_fields, save_upload
 from scanqc.app.production.plan import Plan, _parse
 from scanqc.app.requests import problem
 
@@ -43,7 +43,9 @@ def _info(plan_id: str, plan: Plan) -> dict:
     return {"id": plan_id, "name": plan.name, "version": plan.version, "options": plan.options.model_dump(mode="json")}
 
 
-@router.post("/api/plans", status_code=201, operation_id="create_plan")
+@router.post(
+    "/api/plans", status_code=201, operation_id="create_plan", dependencies=[Depends(known_fields(None, "plan", "cad"))]
+)
 async def create_plan(
     plan: UploadFile = File(..., description="The plan (JSON or YAML): name, version, options."),
     cad: UploadFile = File(..., description="The plan's CAD (its `cad` field is replaced by this file)."),

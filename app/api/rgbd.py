@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, File, Form, UploadFile
 
-from scanqc.app.api.context import Context, ctx, launch, request_model
+from scanqc.app.api.context import Context, ctx, known_fields, launch, request_model
 from scanqc.app.api.jobroutes import add_job_routes
 from scanqc.app.api.models import Created, RgbdJob
 from scanqc.app.requests import RgbdRequest
@@ -16,7 +16,13 @@ FILES = {"trajectory.log": "text/plain", "fused.ply": "application/octet-stream"
 router = APIRouter(tags=["rgbd"])
 
 
-@router.post("/api/rgbd", status_code=202, response_model=Created, operation_id="create_rgbd")
+@router.post(
+    "/api/rgbd",
+    status_code=202,
+    response_model=Created,
+    operation_id="create_rgbd",
+    dependencies=[Depends(known_fields(RgbdRequest, "sequence"))],
+)
 async def create_rgbd(
     options: Annotated[RgbdRequest, Form()],
     sequence: UploadFile = File(..., description="a zip of the sequence's folder"),

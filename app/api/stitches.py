@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, File, Form, HTTPException, UploadFile
 
-from scanqc.app.api.context import Context, ctx, launch, request_model, upload_name
+from scanqc.app.api.context import Context, ctx, known_fields, launch, request_model, upload_name
 from scanqc.app.api.jobroutes import add_job_routes
 from scanqc.app.api.models import Created, StitchJob
 from scanqc.app.requests import StitchRequest
@@ -21,7 +21,13 @@ FILES = {
 router = APIRouter(tags=["stitches"])
 
 
-@router.post("/api/stitches", status_code=202, response_model=Created, operation_id="create_stitch")
+@router.post(
+    "/api/stitches",
+    status_code=202,
+    response_model=Created,
+    operation_id="create_stitch",
+    dependencies=[Depends(known_fields(StitchRequest, "scans"))],
+)
 async def create_stitch(
     options: Annotated[StitchRequest, Form()],
     scans: list[UploadFile] = File(...),
