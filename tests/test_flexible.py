@@ -41,6 +41,7 @@ def _figures(res):
     return d[r < 1].min(), float(np.percentile(np.abs(d[r > 12]), 95))
 
 
+@pytest.mark.slow
 def test_flexible_takes_the_bend_out_and_keeps_the_dent(plate, bent_scan):
     cfg = dict(tolerance=Tolerance.symmetric(0.05), scan_units="mm")
     rigid = inspect(bent_scan, plate, config=InspectConfig(**cfg), T_init=np.eye(4))

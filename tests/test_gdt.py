@@ -248,6 +248,7 @@ def ctc1_errors(ctc1):
     return _inspect(ctc1, P @ R.T + [1.0, -2.0, 0.5], rule="iso14253")
 
 
+@pytest.mark.slow
 def test_known_errors_are_measured(ctc1_errors):
     r = ctc1_errors
     assert r.ok
@@ -269,6 +270,7 @@ def test_known_errors_are_measured(ctc1_errors):
         assert g["measured"] is None or g["uncertainty"] > 0
 
 
+@pytest.mark.slow
 def test_features_do_not_depend_on_the_scan_pose(ctc1, ctc1_errors):
     P = ctc1_errors.points_cad
     R = np.array([[1, 0, 0], [0, np.cos(0.5), -np.sin(0.5)], [0, np.sin(0.5), np.cos(0.5)]])
@@ -490,6 +492,7 @@ def test_a_form_filter_takes_the_noise_out_of_the_zone(ctc1):
                     assert np.allclose(f["measured"][key], b[i]["measured"][key], rtol=0, atol=1e-6), (i, key)
 
 
+@pytest.mark.slow
 def test_a_pose_the_global_alignment_cannot_decide_is_decided_by_the_surface_fit(ctc1):
     """CTC-01 in some random poses: the global alignment (on points sampled from the CAD) refines two poses alike
     and refuses as ambiguous. The inspection does not stop there: both poses are fitted to the CAD's own
@@ -736,6 +739,7 @@ def test_symmetry_of_a_width_feature_on_its_datums():
     assert one.verdict == "not evaluated" and "width feature" in one.reason and one.problem.code == "not_evaluated"
 
 
+@pytest.mark.slow
 def test_straightness_on_a_nist_part_end_to_end(ctc1):
     """CTC-01 with the d20 bore of faces 53/54 bowed 0.04 and datum A's face bowed 0.04, straightness tolerances
     added to its PMI: the bowed ones are measured near 0.04 and fail their 0.03, the untouched bore (51/52)

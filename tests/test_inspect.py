@@ -139,6 +139,7 @@ def test_real_bunny_scans_against_the_zippered_nominal():
         assert "not closed" in ours.reason
 
 
+@pytest.mark.slow
 def test_step_cad_against_a_scan_in_inches():
     """featuretype.STEP (declares inches: read in inches) against a scan of the STL (inches)."""
     step = load_mesh(SAMPLES / "cad" / "featuretype.STEP")
@@ -181,6 +182,7 @@ def test_cad_with_holes_is_reported(scans, part):
     assert not r.mesh_check.watertight and "not closed" in r.reason
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [11, 12])
 def test_symmetric_part_never_gives_a_confident_twin_pose(seed):
     """plate_holes looks (almost) the same turned over. The twin poses are refitted and scored: the
@@ -214,6 +216,7 @@ def test_symmetric_part_never_gives_a_confident_twin_pose(seed):
             assert "ambiguous" in g.reason and g.verdict is None
 
 
+@pytest.mark.slow
 def test_the_early_map_is_the_final_one_and_only_where_it_will_be(part, scans):
     """inspect's on_preview: once, with the pose the result keeps and deviations equal to the result's at
     any points asked; never for a scan that cannot be fitted, nor where the map changes after (flexible)."""
@@ -254,6 +257,7 @@ def riser():
     return Mesh(cad.vertices * 25.4, cad.faces, "idler riser (mm)")
 
 
+@pytest.mark.slow
 def test_a_one_sided_scan_matched_on_a_large_face_is_searched_again(riser):
     """One view of the idler riser, mostly its large flat face: for some random poses the first global alignment's
     runs agree on a pose 77-96 deg off that lays the flat face on the CAD's, 71-74 % of the points within
@@ -323,6 +327,7 @@ def test_a_stated_unit_that_makes_the_scan_no_view_of_the_part_is_refused(part, 
     assert r.status == "ok" and r.stats.n == 500
 
 
+@pytest.mark.slow
 def test_a_one_sided_scan_of_a_nist_part_is_not_left_in_a_local_minimum():
     """One view of NIST CTC-03 (a stepped plate): from the global alignment the surface fit settled 2 mm
     off (the wrong one of two parallel faces held it; 69 % of the points within tolerance) or 0.67 deg off

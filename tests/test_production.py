@@ -76,6 +76,7 @@ def _bumped(tmp_path, k: int):
     return path
 
 
+@pytest.mark.slow
 def test_a_growing_bump_raises_six_rising_on_what_it_moves_and_nothing_else(tmp_path):
     plan = tmp_path / "plan.json"
     p = scanqc("plan", "create", CAD, "--tolerance", "0.01", "-o", plan, "--name", "featuretype line", "--json")
