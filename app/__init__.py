@@ -1,11 +1,12 @@
-"""ScanQC front ends: CLI (typer). They adapt the `registration` library and compute nothing of their own.
+"""ScanQC front ends (the CLI, the REST API, the web UI, reports, production). They adapt the library
+(`scanqc.registration`) and compute nothing of their own.
 
 A front end owns its process, so it sets one process-wide memory policy here: numpy's huge-page
 advice off (``NUMPY_MADVISE_HUGEPAGE=0``) unless the user set that variable. With the advice on,
 every large array numpy allocates asks the kernel for transparent huge pages; with the common
 ``defrag=madvise`` setting a fault then stalls in direct compaction whenever the page cache has
-fragmented memory (after reading and writing big scans). Measured on a 10 M-point inspection
-(docs/benchmarks.md, "Ten million points"): 13.7-15.8 s with the advice, 8.2-9.5 s without it.
+fragmented memory (after reading and writing big scans): a 10 M-point inspection takes far longer
+(docs/benchmarks.md, "Ten million points").
 Child processes (UI jobs, batch workers) inherit the variable.
 """
 

@@ -51,8 +51,8 @@ def apply(T: Transform, points: Points) -> Points:
 
 def apply_in_place(T: Transform, points: NDArray, *, block: int = 1 << 18) -> NDArray:
     """:func:`apply` written over ``points`` itself (a writable float64 (N, 3) array, a view included); returns
-    ``points``. No second array the size of the cloud: at ten million points that is 240 MB, and on this
-    project's virtual machines the first touch of fresh pages cost ~0.4 s, six times the product. From
+    ``points``. No second array the size of the cloud: at ten million points that is 240 MB, and touching
+    fresh pages costs more than the product itself. From
     ``block`` rows on (C-ordered or strided rows), one compiled pass on every core (scanqc.registration.kernels.rows);
     else
     numpy, ``block`` rows at a time (a Fortran-ordered array: the compiled pass is not warmed for it)."""

@@ -106,7 +106,7 @@ def _warm_inspection():
     """One small inspection (4,000 points on an L-shaped block, no features, the scan turned and moved off the
     CAD so that the global alignment runs: a scan already on the CAD would skip it): the first calls into
     Open3D's FPFH, RANSAC and normals, the KD-trees and the surface's kernels are paid here, not by the
-    tab's first inspection (a 1 M-point scan's early map 2.7-3.0 s -> 1.8-2.4 s after Run, in a script)."""
+    tab's first inspection."""
     import trimesh
 
     from scanqc.registration import InspectConfig, Mesh, inspect

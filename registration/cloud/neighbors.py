@@ -1,5 +1,5 @@
-"""Nearest-neighbour queries: the KD-tree helper every stage shares, and one resolution of a cloud
-(points, KD-tree, lazily estimated normals)."""
+"""Nearest-neighbour queries: the KD-tree every stage shares (:class:`Tree`), its bounded queries' occupancy
+grid, and :func:`nearest`. One resolution of a cloud (points, tree, normals) is :mod:`.level`."""
 
 from __future__ import annotations
 
@@ -33,10 +33,9 @@ class Tree:
     """A KD-tree over (N, 3) points answering ``query`` as scipy's ``cKDTree.query`` does (distances
     ascending, inf and index N beyond ``distance_upper_bound`` or past the last point; (M,) arrays for
     k = 1, (M, k) otherwise), on small_gicp's KD-tree (exact, float64, built and queried on every core
-    for all but small inputs): the alignment path then never imports SciPy (0.17 s of a 1.2 s ``scanqc
-    align``). Against Open3D's nearest-neighbour search, which it replaced: 20,000 points, 5,000 queries on
-    a bunny scan, 2.2 against 5.1 ms to build and 0.8 against 1.6 ms to query (2 cores), the same
-    neighbours. Any other cKDTree method or attribute is served by a cKDTree built on first use."""
+    for all but small inputs): the alignment path then never imports SciPy, and it builds and queries faster
+    than Open3D's search, which it replaced, with the same neighbours (docs/benchmarks.md). Any other cKDTree method
+    or attribute is served by a cKDTree built on first use."""
 
     def __init__(self, points: NDArray) -> None:
         self.data = np.ascontiguousarray(points, dtype=np.float64)
@@ -189,6 +188,6 @@ class Occupancy:
 
 def nearest(tree, queries: NDArray, dist: float = np.inf, k: int = 1):
     """k-nearest query on a :class:`Tree` or a scipy cKDTree: distances are inf (index n) beyond ``dist``. A Tree
-    picks its own threads (:func:`threads_for`); a cKDTree gets one worker under 50,000 queries (measured: its
-    threads only pay off on large queries on these small machines)."""
+    picks its own threads (:func:`threads_for`); a cKDTree gets one worker under 50,000 queries (its
+    threads only pay off on large queries)."""
     return tree.query(queries, k=k, distance_upper_bound=dist, workers=1 if len(queries) < 50_000 else -1)

@@ -64,7 +64,7 @@ def fit_to_surface(
     residuals' own (graduated non-convexity): from a coarse start (a twin's, a nudged pose's) a face still
     off by more than the noise would otherwise get no weight at once; the fit does not stop while the kernel
     is held. The candidates' short fits use it; the first fit from the global alignment does not (it changed
-    no outcome of bench/battery.py there and cost ~0.15 s at 10 M points).
+    no outcome there and costs time on large scans).
     """
     t0 = time.perf_counter()
     P = np.asarray(points)

@@ -1,11 +1,11 @@
 """Fast text for millions of rows: every value in fixed-point decimals, formatted by a compiled
 (numba) kernel on every core in one pass: runs of rows, each into its own region of one buffer
-(:class:`RowText`; a lengths pass first, then the bytes at their offsets, took ~1.3x as long).
+(:class:`RowText`; one pass, not a lengths pass and then the bytes at their offsets).
 
 A column's decimals give it 9 significant digits at its largest magnitude (``%.9g`` of the
 largest value, and the same absolute resolution for the rest), so a file in metres and one in
-millimetres keep the same relative precision; ``np.savetxt`` / ``%`` formatting took ~0.9 s per
-million rows of four values, this ~0.03 s."""
+millimetres keep the same relative precision; ``np.savetxt`` / ``%`` formatting is far slower (figures in
+docs/benchmarks.md, "Ten million points")."""
 
 from __future__ import annotations
 

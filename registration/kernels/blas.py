@@ -2,10 +2,8 @@
 
 After every product that OpenBLAS runs on several threads (a transform applied to a cloud of tens of
 thousands of points is one), its worker threads spin for a while. On a 2-core machine they take the cores
-from the Open3D calls that follow (FPFH, normals, nearest neighbours, RANSAC). Measured over the 32 cases of
-bench/align.py in one process, alternating: 12.13 + 12.32 s with numpy's default two threads against
-11.27 + 10.98 s with one (0.91x). The registration's own products are small (rows of 3), and one thread
-runs them as fast.
+from the native calls that follow (FPFH, normals, nearest neighbours). The registration's own products are
+small (rows of 3), and one thread runs them as fast (the gain on bench/align.py is in docs/benchmarks.md).
 
 numpy's own OpenBLAS (the wheels' ``scipy_openblas``) is found among the libraries this process has
 mapped and told directly (about 1 ms, once). Where it is not found (another BLAS, no ``/proc``), the

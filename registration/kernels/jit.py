@@ -1,8 +1,8 @@
 """numba, imported once for every compiled kernel, without paying for scipy.linalg at start-up.
 
 numba's import checks that BLAS is there by importing ``scipy.linalg.cython_blas``, and importing that
-submodule runs ``scipy/linalg/__init__.py`` first: 0.2 s of every command that uses a kernel (0.31 s of
-numba's 0.35 s import, measured), for a package none of our kernels use. So, when scipy.linalg is not
+submodule runs ``scipy/linalg/__init__.py`` first: most of numba's import time, in every command that uses a
+kernel, for a package none of our kernels use. So, when scipy.linalg is not
 loaded yet, its package is entered in ``sys.modules`` *uninitialised*: numba finds its compiled BLAS and
 LAPACK submodules (the real ones, by the real ``__path__``), and the package's own ``__init__`` runs the
 first time anything asks it for a name (``from scipy.linalg import eigh``, ``scipy.linalg.solve``), in the

@@ -11,7 +11,7 @@ import numpy as np
 
 def _without_plotly_viewer() -> None:
     """Open3D's ``visualization`` package imports its plotly viewer, which imports dash and plotly:
-    a quarter of a second of every command's start (measured: 0.25 s of 0.54 s). ScanQC never uses
+    a large part of every command's start. ScanQC never uses
     that viewer, so its module is stood in for before Open3D loads; calling it says why."""
     name = "open3d.visualization.draw_plotly"
     if name in sys.modules:

@@ -2,8 +2,7 @@
 
 A point covers a ``k`` x ``k`` square of pixels centred on it (clipped to the image); a pixel keeps
 the point with the largest depth (nearest the viewer) among those covering it, the later one on a
-tie. numpy's version (sort by depth, every covered pixel as an entry, ``np.maximum.at`` for the last
-drawn) took ~0.18 s for 200,000 points 5 pixels wide on a 500 x 400 image; this pass ~0.02 s.
+tie. One compiled pass, where numpy needed a sort by depth and every covered pixel as an entry.
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
 """A rigid transform applied to millions of points where they lie (compiled, numba, every core).
 
-:func:`scanqc.registration.transforms.apply_in_place` hands large clouds here: one pass over the rows, each
-read and written once (numpy's product through a block buffer took 0.13-0.2 s at ten million points,
-this 0.02-0.03 s on two cores). Each coordinate is ``R[k, 0] x + R[k, 1] y + R[k, 2] z + t[k]``, so the
-result differs from :func:`scanqc.registration.transforms.apply` only in the last bit or two.
+:func:`scanqc.registration.transforms.apply_in_place` hands large clouds here: one pass over the rows,
+each read and written once (numpy's product needs a block buffer and several passes). Each coordinate
+is ``R[k, 0] x + R[k, 1] y + R[k, 2] z + t[k]``, so the result differs from
+:func:`scanqc.registration.transforms.apply` only in the last bit or two.
 """
 
 from __future__ import annotations

@@ -34,8 +34,8 @@ def _model(clouds, poses, keys, voxel: float) -> PointCloud:
 def _config(clouds, voxel: float) -> AlignConfig:
     """Colored ICP (point-to-plane without colours) with no robust kernel: consecutive frames overlap
     almost wholly, the pairs' gate is the outlier rejection, and a kernel scaled to the residuals'
-    MAD biases the pose on depth noise that is not Gaussian (measured on the Redwood frames: Tukey
-    0.35 deg off, no kernel 0.06 deg)."""
+    MAD biases the pose on depth noise that is not Gaussian (several times the
+    error on the Redwood frames)."""
     colored = all(c.colors is not None for c in clouds)
     return AlignConfig(method="colored" if colored else "point_to_plane", kernel="none", voxel_size=4 * voxel)
 
