@@ -24,7 +24,7 @@ _LAZY = {
     "align": "pairwise.pipeline",
     "align_prepared": "pairwise.pipeline",
     "prepare": "pairwise.pipeline",
-    "RegistrationResult": "result",
+    "RegistrationResult": "pairwise.result",
     "StitchResult": "multiview",
     "stitch": "multiview",
     "stitch_files": "multiview",

@@ -4,6 +4,7 @@ Nothing is ever rescaled silently: callers pass units explicitly or get told."""
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from scanqc.registration.errors import InputError, ParameterError, UnitsMismatch
 
@@ -19,9 +20,7 @@ def factor(from_unit: str, to_unit: str) -> float:
 
 
 def diagonal(points) -> float:
-    """The robust bounding box's diagonal (scanqc.registration.cloud.preprocess.extent)."""
-    from scanqc.registration.cloud.preprocess import extent
-
+    """The robust bounding box's diagonal (:func:`extent`)."""
     return float(np.linalg.norm(extent(points)))
 
 
@@ -94,3 +93,12 @@ def check_stated(
         f"units mismatch: {scan_name}, in {scan_unit} as stated, spans {ds:.4g} {cad_unit} but {cad_name} spans "
         f"{dc:.4g} {cad_unit} ({r:.3g}x): no view of this part is that size; {hint}. Check the stated units."
     )
+
+
+def extent(points: NDArray) -> NDArray[np.float64]:
+    """Axis-aligned extent (dx, dy, dz) of the robust bounding box (0.1 %-99.9 % quantiles; over a
+    regular subset of 200,000 points for larger clouds, which estimates them to well under 1 %)."""
+    P = np.asarray(points)
+    P = P[:: len(P) // 200_000 + 1] if len(P) > 200_000 else P
+    lo, hi = np.quantile(P, [0.001, 0.999], axis=0) if len(P) > 1000 else (P.min(0), P.max(0))
+    return np.asarray(hi - lo, dtype=np.float64)

@@ -15,9 +15,10 @@ exec "$PY" -m mypy \
     -m scanqc.registration.geometry \
     -m scanqc.registration.result \
     -m scanqc.registration.transforms \
-    -m scanqc.registration.verify \
+    -m scanqc.registration.pairwise.verify \
     -m scanqc.registration.io \
     -m scanqc.registration.pairwise.pipeline \
+    -m scanqc.registration.pairwise.result \
     -m scanqc.registration.inspection.config \
     -m scanqc.registration.inspection.pipeline \
     -m scanqc.registration.inspection.statistics \

@@ -162,7 +162,7 @@ def test_a_pose_marginal_on_both_counts_is_not_trusted():
     """The figures of a 3DMatch pose 136 deg and 6 m off (Open3D's FGR answer, refined) scraped past each
     limit on its own: fitness 0.181 (need 0.15), plane ratio 0.399 (need under 0.4). Together they fail;
     the true 3DMatch pose (0.448, 0.282) and the weakest true bunny pair (bun270 noisy: 0.393, 0.24) pass."""
-    from scanqc.registration.verify import Agreement, verify
+    from scanqc.registration.pairwise.verify import Agreement, verify
 
     def judge(fitness, ratio):
         return verify(

@@ -88,26 +88,31 @@ def test_the_distribution_lists_every_package_under_scanqc():
 
 @pytest.mark.slow
 def test_the_wheel_installs_only_scanqc(tmp_path):
-    """Nothing but ``scanqc/`` (and the distribution's metadata) lands at the top of site-packages."""
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "wheel",
-            "-q",
-            "--no-deps",
-            "--no-build-isolation",
-            "-w",
-            str(tmp_path),
-            str(ROOT),
-        ],
-        check=True,
-        capture_output=True,
-        timeout=600,
-    )
+    """Nothing but ``scanqc/`` (and the distribution's metadata) lands at the top of site-packages. Built from a
+    copy of the sources, so no build/ or egg-info is left in the checkout."""
+    import shutil
     import zipfile
 
+    src = tmp_path / "src"
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy2(ROOT / name, src / name)
+    for name in ("registration", "app", "static"):
+        skip = shutil.ignore_patterns("__pycache__", "*.so")
+        shutil.copytree(ROOT / name, src / name, ignore=skip)
+    cmd = [
+        sys.executable,
+        "-m",
+        "pip",
+        "wheel",
+        "-q",
+        "--no-deps",
+        "--no-build-isolation",
+        "-w",
+        str(tmp_path),
+        str(src),
+    ]
+    subprocess.run(cmd, check=True, capture_output=True, timeout=600)
     (wheel,) = tmp_path.glob("scanqc-*.whl")
     tops = {n.split("/")[0] for n in zipfile.ZipFile(wheel).namelist()}
     assert {t for t in tops if not t.endswith((".dist-info", ".data"))} == {"scanqc"}, tops
@@ -182,6 +187,35 @@ def test_no_import_circles():
     """Every import counts, function-local ones too: a lazy import may keep start-up fast, never hide a circle."""
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]  # the detector works
     assert cycles(import_graph()) == []
+
+
+def _area(module: str) -> str:
+    """The library area a module belongs to: its folder, "root" for the root modules, "warm" for the installer's
+    warm-up (it compiles every area's kernels, so it sits above them all)."""
+    parts = module.split(".")
+    if parts[:2] != ["scanqc", "registration"]:
+        return "app"
+    if len(parts) == 2:
+        return "root"
+    if (LIB / parts[2]).is_dir():
+        return parts[2]
+    return "warm" if parts[2] == "warm" else "root"
+
+
+def test_the_library_areas_form_layers():
+    """Between folders too there is no circle (cad and gdt, the root and a stage), and the root modules lean only
+    on the compiled kernels: the tree is the architecture."""
+    areas: dict[str, set[str]] = {}
+    for m, targets in import_graph().items():
+        for t in targets:
+            a, b = _area(m), _area(t)
+            if a != b and "app" not in (a, b):
+                areas.setdefault(a, set()).add(b)
+    for a in list(areas.values()):
+        for b in a:
+            areas.setdefault(b, set())
+    assert cycles(areas) == [], areas
+    assert areas.get("root", set()) <= {"kernels"}, areas["root"]
 
 
 def test_the_library_root_is_small_and_every_area_says_what_it_holds():

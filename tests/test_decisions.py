@@ -15,8 +15,8 @@ from scanqc.app.report.method import method_rows, method_summary
 from scanqc.app.words import PROBLEM_WORDS, VERDICT_WORDS, plain_words
 from scanqc.registration import InspectConfig, Mesh, Tolerance, align, inspect
 from scanqc.registration.errors import CODES, Outcome, Problem
+from scanqc.registration.pairwise.verify import Agreement, verify
 from scanqc.registration.transforms import apply, make_transform
-from scanqc.registration.verify import Agreement, verify
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -13,9 +13,9 @@ import mpmath as mp
 import numpy as np
 import pytest
 
+from scanqc.registration.fit import lsq as fits
+from scanqc.registration.fit import zone
 from scanqc.registration.gdt import datums as dat
-from scanqc.registration.gdt import fit as fits
-from scanqc.registration.gdt import zone
 from scanqc.registration.gdt.evaluate import decide
 
 from .partscan import sample
@@ -149,7 +149,7 @@ def test_minimum_zone_flatness_is_exact_on_small_sets(seed):
 def test_the_zone_solver_writes_nothing():
     """The library never prints: HiGHS (through highspy) says nothing on stdout or stderr."""
     code = (
-        "import numpy as np; from scanqc.registration.gdt import zone; "
+        "import numpy as np; from scanqc.registration.fit import zone; "
         "P = np.random.default_rng(0).normal(size=(300, 3)) * [10, 10, 0.01]; print(zone.flatness(P, [0, 0, 1.0]))"
     )
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
@@ -525,7 +525,7 @@ def test_a_pose_the_global_alignment_cannot_decide_is_decided_by_the_surface_fit
 
 def test_only_a_doubt_between_two_poses_is_passed_on():
     from scanqc.registration.inspection.pose import _undecided
-    from scanqc.registration.result import RegistrationResult
+    from scanqc.registration.pairwise.result import RegistrationResult
 
     def result(status, only_ambiguous, runner_up):
         return RegistrationResult(

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from scanqc.registration.cad.brep import BRep, BRepFace
-from scanqc.registration.gdt import fit as fits
+from scanqc.registration.fit import lsq as fits
 
 
 def _adjacent(F: NDArray) -> NDArray:

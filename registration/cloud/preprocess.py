@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 from scanqc.registration.cloud.level import CloudLevel
 from scanqc.registration.cloud.neighbors import Tree, bounds, nearest
 from scanqc.registration.errors import InputError, ParameterError
+from scanqc.registration.units import extent
 
 log = logging.getLogger(__name__)
 
@@ -129,15 +130,6 @@ def roughness(points: NDArray, *, sample: int = 1500, k: int = 12, seed: int = 0
     Q = P[nn] - P[nn].mean(axis=1, keepdims=True)
     lam = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", Q, Q) / k)[:, 0]
     return float(np.sqrt(np.median(np.maximum(lam, 0.0)) * k / (k - 3)))
-
-
-def extent(points: NDArray) -> NDArray[np.float64]:
-    """Axis-aligned extent (dx, dy, dz) of the robust bounding box (0.1 %-99.9 % quantiles; over a
-    regular subset of 200,000 points for larger clouds, which estimates them to well under 1 %)."""
-    P = np.asarray(points)
-    P = P[:: len(P) // 200_000 + 1] if len(P) > 200_000 else P
-    lo, hi = np.quantile(P, [0.001, 0.999], axis=0) if len(P) > 1000 else (P.min(0), P.max(0))
-    return np.asarray(hi - lo, dtype=np.float64)
 
 
 def guess_units(points: NDArray) -> dict:

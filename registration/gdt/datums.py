@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.gdt import fit as fits
+from scanqc.registration.fit import lsq as fits
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.gdt import fit as fits
-from scanqc.registration.gdt import zone
+from scanqc.registration.fit import lsq as fits
+from scanqc.registration.fit import zone
 
 U_K = 2.0  # coverage factor of the expanded uncertainty (about 95 %)
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.gdt import fit as fits
-from scanqc.registration.gdt import zone
+from scanqc.registration.fit import lsq as fits
+from scanqc.registration.fit import zone
 
 MIN_POINTS = {"plane": 10, "cylinder": 20, "sphere": 15, "cone": 25, "torus": 30, "freeform": 10}
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.gdt.fit import _basis
+from scanqc.registration.fit.lsq import _basis
 
 ELEMENTS = 8  # line elements: generatrices of a cylinder, strips of a plane per direction
 SECTIONS = 21  # cross-sections of a cylinder for its derived median line (thin slices, the first and last at its ends)

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from scanqc.registration.errors import Outcome, ParameterError
-from scanqc.registration.gdt.fit import fit_plane
+from scanqc.registration.fit.lsq import fit_plane
 from scanqc.registration.transforms import make_transform
 
 

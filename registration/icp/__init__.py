@@ -1,5 +1,8 @@
 """ICP: the shared core (:mod:`.core`: correspondences, kernels, trimming, one Gauss-Newton step)
-and the coarse-to-fine pairwise levels built on it (:mod:`.levels`)."""
+and the coarse-to-fine pairwise levels built on it (:mod:`.levels`).
+
+May import: cloud/ (levels, neighbours), kernels/ and the library's root modules.
+"""
 
 from scanqc.registration.icp.core import (
     Pairs,

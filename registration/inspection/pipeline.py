@@ -25,10 +25,11 @@ from scanqc.registration.inspection.section import SectionCut, cut, section_plan
 from scanqc.registration.inspection.statistics import DeviationStats, Region, Tolerance, statistics, worst_regions
 from scanqc.registration.inspection.symmetry import PoseSearch
 from scanqc.registration.pairwise.pipeline import Progress
-from scanqc.registration.result import PairStatus, RegistrationResult, Verdict, check_literal
+from scanqc.registration.pairwise.result import RegistrationResult
+from scanqc.registration.pairwise.verify import Trust
+from scanqc.registration.result import PairStatus, Verdict, check_literal
 from scanqc.registration.transforms import Transform, apply, apply_in_place
 from scanqc.registration.units import check_scale, check_stated, factor
-from scanqc.registration.verify import Trust
 
 PoseStart = Literal["global", "as_given", "init"]
 

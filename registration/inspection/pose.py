@@ -18,9 +18,9 @@ from scanqc.registration.inspection.deviation import Surface
 from scanqc.registration.inspection.fit import SurfaceFit, fit_to_surface
 from scanqc.registration.inspection.symmetry import PoseSearch, Start, doubtful, resolve_symmetry, then
 from scanqc.registration.pairwise.pipeline import align, global_poses, mesh_spacing, prepare
-from scanqc.registration.result import RegistrationResult
+from scanqc.registration.pairwise.result import RegistrationResult
+from scanqc.registration.pairwise.verify import Agreement, Trust, verify
 from scanqc.registration.transforms import Transform, as_transform, make_transform
-from scanqc.registration.verify import Agreement, Trust, verify
 
 if TYPE_CHECKING:
     from scanqc.registration.inspection.config import InspectConfig

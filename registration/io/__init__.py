@@ -7,6 +7,8 @@ Every reader either returns a non-empty, finite, plausible geometry or raises :c
 naming the file and the kind of problem (never quoting its content). Non-finite rows (a scanner's
 missing returns) are dropped and counted in ``meta["dropped_nonfinite"]``; a file with no finite
 point at all is an error.
+
+May import: cad/ (STEP through OpenCascade), kernels/ and the library's root modules.
 """
 
 from __future__ import annotations

@@ -8,6 +8,8 @@
 - :mod:`.refine`  joint multi-view ICP over every overlapping pair (``RefineStage``)
 - :mod:`.fuse`    posed scans, merged cloud, TSDF / Poisson (``FusionStage``)
 - :mod:`.report`  per-pair and per-scan reports; :mod:`.results` the result types
+
+May import: pairwise/, icp/, cloud/, mesh/ (fusion), io/, kernels/ and the library's root modules.
 """
 
 from scanqc.registration.multiview.results import ScanReport, StitchEdge, StitchResult

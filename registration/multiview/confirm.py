@@ -1,5 +1,5 @@
 """Confirmation at the finest level: a tree edge is refined there and must pass the trust rule
-(:func:`scanqc.registration.verify.verify`), and after the multi-view refinement every scan needs a pair
+(:func:`scanqc.registration.pairwise.verify.verify`), and after the multi-view refinement every scan needs a pair
 that passes it too."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from scanqc.registration.multiview.graph import GraphEdge, edge_residual
 from scanqc.registration.multiview.pairs import Candidates, PairBook, Pairwise
 from scanqc.registration.multiview.tree import Key, cycle_check, spanning_tree
 from scanqc.registration.pairwise.pipeline import PreparedCloud
+from scanqc.registration.pairwise.verify import Agreement, measure, verify
 from scanqc.registration.transforms import Transform, invert
-from scanqc.registration.verify import Agreement, measure, verify
 
 
 def confirm_edge(

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from scanqc.registration.config import AlignConfig
 from scanqc.registration.multiview.tree import Components, Key, components
 from scanqc.registration.pairwise.pipeline import PreparedCloud, align_prepared
-from scanqc.registration.result import RegistrationResult
+from scanqc.registration.pairwise.result import RegistrationResult
 from scanqc.registration.transforms import Transform, invert, pose_error, translation
 
 

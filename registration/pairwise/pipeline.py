@@ -30,9 +30,10 @@ from scanqc.registration.icp import refine_levels
 from scanqc.registration.kernels.blas import single_blas
 from scanqc.registration.pairwise.fpfh import fpfh
 from scanqc.registration.pairwise.global_stage import GlobalResult, different, global_align, score
-from scanqc.registration.result import PairStatus, RegistrationResult
+from scanqc.registration.pairwise.result import RegistrationResult
+from scanqc.registration.pairwise.verify import Trust, measure, verify
+from scanqc.registration.result import PairStatus
 from scanqc.registration.transforms import Transform, as_transform, translation
-from scanqc.registration.verify import Trust, measure, verify
 
 log = logging.getLogger(__name__)
 
@@ -374,7 +375,7 @@ def _describe(p: PreparedCloud) -> dict:
 
 
 def judge(a, gres: GlobalResult | None, ambiguity: float | None, cfg: AlignConfig) -> Trust:
-    """Decide whether a registration can be trusted: the trust rule (:func:`scanqc.registration.verify.verify`)
+    """Decide whether a registration can be trusted: the trust rule (:func:`scanqc.registration.pairwise.verify.verify`)
     and, after a global stage, uniqueness: ``ambiguity`` is the fine-level score of the best different
     pose over the chosen one's (None when no close contender)."""
     trust = verify(a, min_fitness=cfg.min_fitness, max_plane_rmse_ratio=cfg.max_plane_rmse_ratio)

@@ -17,7 +17,7 @@ import threading
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.gdt.fit import _basis
+from scanqc.registration.fit.lsq import _basis
 
 
 def _jacobian(residual, x: NDArray, r: NDArray, idx: NDArray) -> NDArray:
