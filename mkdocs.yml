@@ -14,7 +14,7 @@ plugins:
   - mkdocstrings:
       handlers:
         python:
-          paths: [.docs-build]
+          paths: [.pkgnames]
           options:
             show_source: false
             docstring_style: numpy

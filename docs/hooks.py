@@ -1,23 +1,19 @@
-"""mkdocs hooks: the CLI reference from the typer app, the REST reference from the OpenAPI schema, and the
-``scanqc`` import name laid out for mkdocstrings (the repository's folders are mapped, not nested)."""
+"""mkdocs hooks: the CLI reference from the typer app and the REST reference from the OpenAPI schema; the
+``scanqc`` import name is laid out for mkdocstrings by scripts/pkgnames.sh (the folders are mapped, not nested)."""
 
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def on_pre_build(config) -> None:
-    """``.docs-build/scanqc/{registration,app}`` as links to the folders, so griffe finds ``scanqc.registration``."""
-    pkg = ROOT / ".docs-build" / "scanqc"
-    pkg.mkdir(parents=True, exist_ok=True)
-    for name in ("registration", "app"):
-        link = pkg / name
-        if not link.is_symlink():
-            os.symlink(ROOT / name, link)
+def on_startup(command, dirty) -> None:
+    """The import names as links (scripts/pkgnames.sh; setup.sh runs it too), so mkdocstrings finds ``scanqc``."""
+    import subprocess
+
+    subprocess.run(["bash", str(ROOT / "scripts" / "pkgnames.sh")], check=True)
 
 
 def on_page_markdown(markdown: str, page, config, files) -> str:

@@ -37,8 +37,8 @@ echo "setup: installing scanqc[test,dev,docs] (first time: a few minutes, open3d
 # and where PYTHONDONTWRITEBYTECODE is set (this machine) every command would compile its ~80 modules
 # again (0.15 s of each start, measured); a module edited later is recompiled in memory as usual
 .venv/bin/python -m compileall -q app registration >/dev/null
-# the type check's import names (scripts/typecheck.sh lays them out as links: mypy cannot follow the mapping)
-mkdir -p .typecheck/scanqc && ln -sfn ../../registration .typecheck/scanqc/registration && ln -sfn ../../app .typecheck/scanqc/app
+# the import names as links for mypy and mkdocstrings, which read sources by path and cannot follow the mapping
+bash scripts/pkgnames.sh
 # openapi-python-client generates the API client that tests/test_openapi_client.py runs; its own pins
 # (typer, httpx) conflict with ScanQC's, so it lives in its own environment
 if [ ! -x .venv-openapi/bin/openapi-python-client ]; then

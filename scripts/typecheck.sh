@@ -1,12 +1,10 @@
 #!/usr/bin/env bash
 # Type-check the library's public API with mypy (configured in pyproject.toml): the modules that
 # scanqc.registration exports from. mypy cannot follow the package-dir mapping, so the import names
-# are laid out as links first (.typecheck/scanqc/{registration,app}).
+# are laid out as links first (scripts/pkgnames.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-mkdir -p .typecheck/scanqc
-ln -sfn ../../registration .typecheck/scanqc/registration
-ln -sfn ../../app .typecheck/scanqc/app
+bash scripts/pkgnames.sh
 PY=${PYTHON:-.venv/bin/python}
 exec "$PY" -m mypy \
     -m scanqc.registration \
