@@ -27,6 +27,9 @@ def extract_zip(path: Path, dest: Path, *, max_bytes: int) -> Path:
             p = PurePosixPath(m.filename)
             if p.is_absolute() or ".." in p.parts or (m.external_attr >> 16) & 0o170000 == 0o120000:
                 raise InputError(f"the zip member {m.filename!r} would leave its folder (or is a link)", path=str(path))
+        why = layout_problem([m.filename for m in members])
+        if why:  # refused from the member list: nothing inflated
+            raise InputError(why, path=str(path))
         total = 0
         dest.mkdir(parents=True, exist_ok=True)
         for m in members:
@@ -42,3 +45,37 @@ def extract_zip(path: Path, dest: Path, *, max_bytes: int) -> Path:
         if (d / "depth").is_dir() or (d / "depth.txt").exists():
             return d
     raise InputError("no RGB-D sequence in the zip: no depth/ folder and no depth.txt", path=str(path))
+
+
+IMAGES = (".png", ".jpg", ".jpeg")
+
+
+def layout_problem(names: list[str]) -> str:
+    """Why the zip's member list holds no RGB-D sequence ("" when one folder does): the TUM layout (rgb.txt
+    and depth.txt) or the Redwood one (depth/ images, as many color/ images when there are any, a camera
+    JSON). Judged on the names alone, before anything is inflated."""
+    folders: dict[PurePosixPath, dict] = {}
+    for name in names:
+        p = PurePosixPath(name)
+        for parent, child in ((p.parent, p), (p.parent.parent, p.parent)):
+            d = folders.setdefault(parent, {"files": set(), "depth": 0, "color": 0, "json": 0})
+            if child is p:
+                d["files"].add(p.name)
+                d["json"] += p.suffix.lower() == ".json"
+            elif child.name in ("depth", "color") and p.suffix.lower() in IMAGES:
+                d[child.name] += 1
+    whys = []
+    for where, d in sorted(folders.items(), key=lambda kv: len(kv[0].parts)):
+        label = "the zip's root" if str(where) in ("", ".") else f"{where}/"
+        if {"rgb.txt", "depth.txt"} <= d["files"]:
+            return ""
+        if d["depth"]:
+            if d["color"] and d["color"] != d["depth"]:
+                whys.append(f"{label}: {d['color']} colour and {d['depth']} depth images: they must pair up")
+            elif not d["json"]:
+                whys.append(f"{label}: depth/ images but no camera JSON beside them")
+            else:
+                return ""
+    if whys:
+        return "no usable RGB-D sequence in the zip: " + "; ".join(whys)
+    return "no RGB-D sequence in the zip: no depth/ folder of images (Redwood layout) and no rgb.txt + depth.txt (TUM)"

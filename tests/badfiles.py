@@ -25,6 +25,17 @@ def _ply_binary(points: np.ndarray, *, declared: str, actual: str = "<") -> byte
     return head + np.ascontiguousarray(points, dtype=actual + "f4").tobytes()
 
 
+def _nested_step(depth: int) -> bytes:
+    """A Part 21 file whose one entity nests parentheses ``depth`` deep (a few hundred KB)."""
+    head = (
+        "ISO-10303-21;\nHEADER;\nFILE_DESCRIPTION(('x'),'2;1');\nFILE_NAME('x','',(''),(''),'','','');\n"
+        "FILE_SCHEMA(('AUTOMOTIVE_DESIGN'));\nENDSEC;\nDATA;\n"
+    )
+    return (
+        head + "#1=PRODUCT_DEFINITION_CONTEXT('x'," + "(" * depth + ")" * depth + ");\nENDSEC;\nEND-ISO-10303-21;\n"
+    ).encode()
+
+
 def _bunny(n: int = 5000) -> np.ndarray:
     from scanqc.registration import load_points
 
@@ -64,6 +75,7 @@ def corpus() -> list[tuple[str, bytes, str]]:
         ("all_nan.xyz", b"nan nan nan\n" * 100, "refused"),
         ("two_columns.csv", b"1,2\n3,4\n5,6\n", "refused"),
         ("garbage.step", np.random.default_rng(2).integers(0, 256, 4000, dtype=np.uint8).tobytes(), "refused"),
+        ("nested.step", _nested_step(100_000), "refused"),  # crashed OpenCascade's parser (SIGSEGV) before
         ("garbage.stl", b"solid x\n facet normal 0 0 1\n  outer loop\n   vertex 1 2\n", "refused"),
         (
             "pickle.npy",

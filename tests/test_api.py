@@ -3,7 +3,9 @@ the queue bound, restart survival, the token rule."""
 
 from __future__ import annotations
 
+import io
 import time
+import zipfile
 
 import pytest
 
@@ -356,3 +358,58 @@ def test_plans_over_http_keep_every_inspection_and_give_its_trends(client, tmp_p
     t = client.get(f"/api/plans/{pid}/trends").json()
     assert {c["name"] for c in t["characteristics"]} >= {"deviation mean", "within tolerance %"}
     assert client.get("/api/plans/0123456789ab/results").status_code == 404
+
+
+def _crash_with(db: str, job_id: str, folder: str, paths: list, params: dict) -> None:
+    """A job body that dies the way a native library's fault kills a worker (run in a spawned worker)."""
+    import os
+    import signal
+
+    from scanqc.app.api.db import update
+
+    update(db, job_id, status="running", stage="running")
+    os.kill(os.getpid(), getattr(signal, params["signal"]))
+
+
+@pytest.mark.parametrize(("sig", "words"), [("SIGSEGV", "crashed: SIGSEGV"), ("SIGKILL", "SIGKILL: the out-of-memory")])
+def test_a_dead_workers_job_names_the_signal(tmp_path, sig, words):
+    """A crash is not an out-of-memory kill: the failed job says which signal ended its worker."""
+    from scanqc.app.api.jobs import JobStore
+
+    s = JobStore(tmp_path, workers=1)
+    try:
+        job_id = s.create("inspection", {})
+        s.submit(job_id, _crash_with, [], {"signal": sig})
+        deadline = time.time() + 120
+        while (job := s.get(job_id))["status"] not in ("failed", "done"):
+            assert time.time() < deadline, job
+            time.sleep(0.2)
+        assert job["status"] == "failed" and "worker stopped" in job["error"] and words in job["error"], job
+        assert s.pool_state()["replaced"] >= 1
+    finally:
+        s.close()
+
+
+def test_failed_jobs_speak_of_the_clients_files_never_of_the_servers_folders(client):
+    """A malformed upload's error names the upload's field and file name; a zip without an RGB-D layout is refused
+    from its member list (nothing inflated) and named by the client's zip name and its member folders."""
+    data_dir = str(client.app.state.store.job_dir("x").parents[1])
+    r = client.post(
+        "/api/inspections",
+        files={
+            "scan": ("part7.ply", b"ply\nformat ascii 1.0\nelement vertex 10\nend_header\n1 2"),
+            "cad": ("cad.stl", (SAMPLES / "cad" / "featuretype.STL").read_bytes()),
+        },
+        data={"tolerance": "0.01"},
+    )
+    job = _wait(client, f"/api/inspections/{r.json()['id']}")
+    assert job["status"] == "failed" and "scan (part7.ply)" in job["error"] and data_dir not in job["error"], job
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.writestr("seq/depth/0001.png", b"x" * 10)
+        zf.writestr("seq/notes.txt", b"no camera, no colour")
+    r = client.post("/api/rgbd", files={"sequence": ("scans-monday.zip", buf.getvalue())})
+    job = _wait(client, f"/api/rgbd/{r.json()['id']}")
+    assert job["status"] == "failed" and data_dir not in job["error"], job
+    assert "sequence (scans-monday.zip)" in job["error"] and "seq/: depth/ images but no camera JSON" in job["error"]
+    assert not (client.app.state.store.job_dir(job["id"]) / "sequence").exists()  # refused before inflating

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -58,6 +59,7 @@ def test_the_library_refuses_every_bad_file_by_name(corpus):
         "one_endless_line.xyz",
         "secret.xyz",
         "garbage.step",
+        "nested.step",
         "text.pcd",
         "bad_ascii_values.ply",
     ],
@@ -253,3 +255,26 @@ def test_a_chunked_upload_past_the_limit_is_refused_as_it_arrives(tmp_path):
         assert r.status_code == 413 and "1 MB" in r.json()["detail"]
         # (TestClient buffers the request itself, so what the server stopped reading is not seen here)
         assert c.app.state.store.pending() == 0
+
+
+def test_a_plan_with_a_non_finite_number_is_refused_naming_the_field(tmp_path):
+    """Python's json writes and reads NaN: a plan holding one is refused with the field named, exit 2."""
+    shutil.copyfile(CAD, tmp_path / "cad.stl")
+    plan = {"name": "p", "version": 1, "cad": "cad.stl", "options": {"tolerance": 0.004}}
+    for bad in (
+        {"callouts": [{"name": "c", "point": [float("nan"), 0, 0]}]},
+        {"regions": [{"name": "r", "center": [0, float("inf"), 0], "radius": 1.0}]},
+    ):
+        (tmp_path / "plan.json").write_text(json.dumps({**plan, **bad}))
+        p = cli("inspect", "--plan", tmp_path / "plan.json", SAMPLES / "scans" / "featuretype_scan.ply")
+        one_line_refusal(p, "plan.json")
+        assert "finite" in p.stderr and ("callouts.0.point" in p.stderr or "regions.0.center" in p.stderr), p.stderr
+
+
+@pytest.mark.parametrize("content", [b"\x00garbage" * 300, b"SQLite format 3\x00" + b"half-written" * 50])
+def test_a_results_file_that_is_no_database_is_refused_and_left_as_it_was(tmp_path, content):
+    db = tmp_path / "results.sqlite"
+    db.write_bytes(content)
+    p = cli("trends", "--db", tmp_path, "--plan", "p", "--out", tmp_path / "out")
+    one_line_refusal(p, "results.sqlite")
+    assert db.read_bytes() == content  # never written into

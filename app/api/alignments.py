@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, File, Form, UploadFile
 
-from scanqc.app.api.context import Context, ctx, init_matrix, known_fields, launch, request_model
+from scanqc.app.api.context import Context, ctx, init_matrix, known_fields, launch, request_model, upload_name
 from scanqc.app.api.jobroutes import add_job_routes
 from scanqc.app.api.models import AlignmentJob, Created
 from scanqc.app.requests import AlignOptions, AlignRequest
@@ -40,7 +40,11 @@ async def create_alignment(
     return await launch(
         c,
         "alignment",
-        {"request": req.model_dump()},
+        {
+            "request": req.model_dump(),
+            "source_name": upload_name(source, "source"),
+            "target_name": upload_name(target, "target"),
+        },
         [(source, "source", c.point_exts, "source"), (target, "target", c.point_exts, "target")],
         run_alignment,
     )

@@ -156,8 +156,9 @@ class JobStore:
             )
             return
         pool = self.pool
+        how = how_it_stopped(pool)
         if getattr(pool, "_broken", False):
-            self._replace(pool, "a worker process stopped (killed, e.g. out of memory)")
+            self._replace(pool, f"a worker process stopped ({how})")
         job = self.get(job_id)
         if job is not None and job["status"] == "queued" and args is not None:
             self.submit(job_id, *args)
@@ -167,7 +168,7 @@ class JobStore:
             job_id,
             status="failed",
             stage="failed",
-            error="the worker stopped (killed, e.g. out of memory) while running this job; submit it again",
+            error=f"the worker stopped ({how}) while running this job; submit it again",
         )
 
     def get(self, job_id: str, kind: str | None = None, *, with_params: bool = False) -> dict | None:
@@ -208,3 +209,28 @@ class JobStore:
     def close(self) -> None:
         self._submitted.clear()
         self.pool.shutdown(wait=False, cancel_futures=True)
+
+
+_CRASHES = {"SIGSEGV", "SIGBUS", "SIGABRT", "SIGFPE", "SIGILL"}
+
+
+def how_it_stopped(pool) -> str:
+    """How a broken pool's worker ended, from its exit status: the signal that killed it (SIGKILL: the
+    out-of-memory killer or a kill; SIGSEGV and the like: a crash in native code), or its exit code."""
+    import signal
+
+    codes = [p.exitcode for p in list(getattr(pool, "_processes", {}).values()) if p.exitcode not in (None, 0)]
+    code = next((c for c in codes if c != -signal.SIGTERM), codes[0] if codes else None)
+    if code is None:
+        return "killed, e.g. out of memory"
+    if code > 0:
+        return f"it exited with code {code}"
+    try:
+        name = signal.Signals(-code).name
+    except ValueError:
+        return f"signal {-code}"
+    if name == "SIGKILL":
+        return "killed by SIGKILL: the out-of-memory killer, or a kill"
+    if name in _CRASHES:
+        return f"it crashed: {name}, a fault in native code"
+    return f"ended by {name}"

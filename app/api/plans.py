@@ -99,10 +99,8 @@ def get_plan(plan_id: str, c: Context = Depends(ctx)) -> dict:
 def plan_results(plan_id: str, c: Context = Depends(ctx)) -> dict:
     """Every kept inspection of the plan: ``parts`` (part, scan, time, status, verdict, plan version) and
     ``characteristics`` ({name: {values (one per part, null where not measured), lsl, usl, resolution}})."""
-    from scanqc.app.production.store import ResultStore
-
     plan = Plan(**json.loads(plan_file(c, plan_id).read_text()))
-    parts, series = ResultStore(results_dir(c)).series(plan.name)
+    parts, series = _store(c).series(plan.name)
     clean = {k: {**v, "values": [None if x != x else x for x in v["values"]]} for k, v in series.items()}
     return {"plan": _info(plan_id, plan), "parts": parts, "characteristics": clean}
 
@@ -110,12 +108,24 @@ def plan_results(plan_id: str, c: Context = Depends(ctx)) -> dict:
 @router.get("/api/plans/{plan_id}/trends", operation_id="plan_trends")
 def plan_trends(plan_id: str, c: Context = Depends(ctx)) -> dict:
     """The SPC of ``scanqc trends`` (JSON): 404 while the plan has no results."""
-    from scanqc.app.production.store import ResultStore
     from scanqc.app.production.trends import trends
     from scanqc.app.requests import RequestError
 
     plan = Plan(**json.loads(plan_file(c, plan_id).read_text()))
+    store = _store(c)
     try:
-        return trends(ResultStore(results_dir(c)), plan.name)
+        return trends(store, plan.name)
     except RequestError as exc:
         raise HTTPException(404, str(exc)) from None
+
+
+def _store(c: Context):
+    """The plans' results store; 503 (the server's own file, not the request, is at fault) when it is damaged,
+    saying what is wrong with it and not where the server keeps it."""
+    from scanqc.app.production.store import ResultStore
+    from scanqc.registration.errors import InputError
+
+    try:
+        return ResultStore(results_dir(c))
+    except InputError as exc:
+        raise HTTPException(503, f"the server's results store cannot be read: {exc.reason}") from None

@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, File, Form, UploadFile
 
-from scanqc.app.api.context import Context, ctx, known_fields, launch, request_model
+from scanqc.app.api.context import Context, ctx, known_fields, launch, request_model, upload_name
 from scanqc.app.api.jobroutes import add_job_routes
 from scanqc.app.api.models import Created, RgbdJob
 from scanqc.app.requests import RgbdRequest
@@ -36,7 +36,7 @@ async def create_rgbd(
     return await launch(
         c,
         "rgbd",
-        {"request": req.model_dump(), "max_bytes": 4 * c.limit},
+        {"request": req.model_dump(), "max_bytes": 4 * c.limit, "sequence_name": upload_name(sequence, "sequence.zip")},
         [(sequence, "sequence", frozenset({".zip"}), "sequence")],
         run_rgbd,
     )

@@ -61,12 +61,26 @@ def _progress(db: str, job_id: str):
     return say
 
 
-def _run(db: str, job_id: str, work) -> None:
+def client_words(text: str, folder: str, names: dict[str, str]) -> str:
+    """A message in the client's own terms: each stored upload by its field and file name ("scan (part7.ply)"),
+    a file inside an unpacked zip by its member path, and nothing of where the server keeps the job."""
+    for stored, client in sorted(names.items(), key=lambda kv: -len(kv[0])):
+        text = text.replace(stored, client)
+    job = Path(folder)
+    for prefix, words in ((job / "sequence", ""), (job / "out", ""), (job, ""), (job.parents[1], "")):
+        text = text.replace(f"{prefix}/", words).replace(str(prefix), "the job's folder")
+    return text
+
+
+def _run(db: str, job_id: str, work, folder: str = "", names: dict[str, str] | None = None) -> None:
     """Run ``work(say) -> (result, summary, verdict)`` and store its outcome; any error ends the job
-    ``failed`` with the reason."""
+    ``failed`` with the reason, in the client's terms (:func:`client_words`: no server path)."""
     from scanqc.app.requests import RequestError
     from scanqc.registration import InputError, ParameterError
     from scanqc.registration.result import jsonable
+
+    def words(text: str) -> str:
+        return client_words(text, folder, names or {}) if folder else text
 
     _start_worker()
     update(db, job_id, status="running", stage="loading")
@@ -83,12 +97,18 @@ def _run(db: str, job_id: str, work) -> None:
             stage="done",
             result=json.dumps(jsonable(summ), allow_nan=False),
             verdict=verdict,
-            error=None if result.ok else result.reason,
+            error=None if result.ok else words(result.reason),
         )
     except (InputError, ParameterError, RequestError, ValueError, MemoryError) as exc:
-        update(db, job_id, status="failed", stage="failed", error=str(exc) or type(exc).__name__)
+        update(db, job_id, status="failed", stage="failed", error=words(str(exc) or type(exc).__name__))
     except Exception as exc:
-        update(db, job_id, status="failed", stage="failed", error=f"internal error: {type(exc).__name__}: {exc}"[:1000])
+        update(
+            db,
+            job_id,
+            status="failed",
+            stage="failed",
+            error=words(f"internal error: {type(exc).__name__}: {exc}")[:1000],
+        )
 
 
 def run_inspection(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:
@@ -125,7 +145,10 @@ def run_inspection(db: str, job_id: str, folder: str, paths: list[str], params: 
         )
         return r, summ, r.verdict
 
-    _run(db, job_id, work)
+    names = {paths[0]: f"scan ({params.get('scan_name', 'scan')})"}
+    if len(paths) > 1:
+        names[paths[1]] = f"cad ({params.get('cad_name', 'cad')})"
+    _run(db, job_id, work, folder, names)
 
 
 def run_alignment(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:
@@ -143,7 +166,9 @@ def run_alignment(db: str, job_id: str, folder: str, paths: list[str], params: d
         summ["source"], summ["target"] = "source", "target"
         return r, summ, None
 
-    _run(db, job_id, work)
+    names = {paths[0]: f"source ({params.get('source_name', 'source')})"}
+    names[paths[1]] = f"target ({params.get('target_name', 'target')})"
+    _run(db, job_id, work, folder, names)
 
 
 def run_stitch(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:
@@ -157,7 +182,7 @@ def run_stitch(db: str, job_id: str, folder: str, paths: list[str], params: dict
         summ.pop("mesh", None)
         return r, summ, None
 
-    _run(db, job_id, work)
+    _run(db, job_id, work, folder, {p: f"scan {k + 1} ({n})" for k, (p, n) in enumerate(zip(paths, params["names"]))})
 
 
 def run_rgbd(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:
@@ -171,4 +196,4 @@ def run_rgbd(db: str, job_id: str, folder: str, paths: list[str], params: dict) 
         r, summ = rgbd_folder(req, seq, Path(folder) / "out", on_progress=say)
         return r, summ, None
 
-    _run(db, job_id, work)
+    _run(db, job_id, work, folder, {paths[0]: f"sequence ({params.get('sequence_name', 'sequence.zip')})"})

@@ -12,6 +12,7 @@ from contextlib import closing
 from pathlib import Path
 
 from scanqc.app.production.characteristics import Characteristic
+from scanqc.registration.errors import InputError
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS parts (id INTEGER PRIMARY KEY AUTOINCREMENT, plan TEXT NOT NULL, plan_version INTEGER NOT
@@ -25,13 +26,35 @@ CREATE INDEX IF NOT EXISTS parts_plan ON parts(plan, id);
 """
 
 
+_HEADER = b"SQLite format 3\x00"
+
+
+def _check_database(path: Path) -> None:
+    """Refuse a results file that is not an SQLite database (garbage, a half-written copy) before anything
+    opens it for writing: sqlite would otherwise fail on the first query, or a later write could go into it."""
+    if not path.exists() or path.stat().st_size == 0:
+        return
+    with open(path, "rb") as fh:
+        head = fh.read(len(_HEADER))
+    if head != _HEADER:
+        raise InputError(
+            "not an SQLite database (its first bytes are not SQLite's header): the results kept "
+            "there cannot be read; move it aside to start a new one",
+            path=str(path),
+        )
+
+
 class ResultStore:
     def __init__(self, folder: Path) -> None:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.path = self.folder / "results.sqlite"
-        with closing(self._connect()) as db, db:
-            db.executescript(SCHEMA)
+        _check_database(self.path)
+        try:
+            with closing(self._connect()) as db, db:
+                db.executescript(SCHEMA)
+        except sqlite3.DatabaseError as exc:  # a damaged file behind a valid header
+            raise InputError(f"not a usable results database ({exc})", path=str(self.path)) from None
 
     def _connect(self) -> sqlite3.Connection:
         db = sqlite3.connect(self.path, timeout=30)

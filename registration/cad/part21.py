@@ -164,3 +164,21 @@ def datum_faces(ents: dict[int, Entity]) -> dict[str, list[int]]:
             out.setdefault(letter, [])
             out[letter] += [f for f in faces if f not in out[letter]]
     return out
+
+
+MAX_NESTING = 1000  # parentheses deeper than this are no part a CAD system writes (they nest a dozen deep)
+
+
+def max_nesting(text: str, *, chunk: int = 1 << 24) -> int:
+    """The deepest nesting of parentheses outside strings: OpenCascade's Part 21 parser recurses once per
+    level and crashes the process (a stack overflow, no exception) on a hostile file nested ~100,000 deep."""
+    import numpy as np
+
+    bare = _STRING.sub("''", text).encode("ascii", "replace")
+    deepest, depth = 0, 0
+    for start in range(0, len(bare), chunk):
+        a = np.frombuffer(bare, np.uint8, count=min(chunk, len(bare) - start), offset=start)
+        d = np.cumsum((a == 40).astype(np.int32) - (a == 41).astype(np.int32)) + depth
+        if len(d):
+            deepest, depth = max(deepest, int(d.max())), int(d[-1])
+    return deepest

@@ -24,6 +24,8 @@ def read_mesh(p: Path) -> Mesh:
     import trimesh
 
     step = p.suffix.lower() in (".step", ".stp")
+    if step:
+        _check_step(p)
     if step and os.environ.get("SCANQC_STEP_READER", "ocp") == "ocp":
         from scanqc.registration.cad.step import available, read_step
 
@@ -55,6 +57,18 @@ def read_mesh(p: Path) -> Mesh:
         m.merge_vertices(digits_vertex=9)
         v = np.asarray(m.vertices, dtype=np.float64)
     return Mesh(v, np.asarray(m.faces, dtype=np.int64), str(p), colors, "m" if step else None)
+
+
+def _check_step(p: Path) -> None:
+    """Refuse what the native STEP readers cannot take without crashing the process (a pre-check of the text)."""
+    from scanqc.registration.cad.part21 import MAX_NESTING, max_nesting
+
+    depth = max_nesting(p.read_text(errors="replace"))
+    if depth > MAX_NESTING:
+        raise InputError(
+            f"cannot read mesh (not a valid STEP file: parentheses nested {depth:,} deep, more than {MAX_NESTING:,})",
+            path=str(p),
+        )
 
 
 def _check_vertices(v, p: Path) -> None:
