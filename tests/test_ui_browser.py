@@ -501,6 +501,8 @@ def test_an_inspector_reads_one_current_verdict_regions_and_plain_refusals(brows
         _set_number(page, "Tolerance +/-", 0.05)
         _wait_text(page, "PASS: featuretype_scan.ply against featuretype.STL", timeout=30)  # the top line follows
         assert page.get_by_text("within [-0.05, 0.05] inch").count() >= 1
+        stale = re.compile(r"FAIL: 9\d\.\d+% of \d+ points|\[-0\.004, 0\.004\]")  # the old verdict, the old band
+        _until(lambda: page.get_by_text(stale).count() == 0, 30, "no stale verdict or band left on the page")
         _set_number(page, "Tolerance +/-", 0.004)
         _wait_text(page, "FAIL: featuretype_scan.ply against featuretype.STL", timeout=30)
         assert page.get_by_text("deviation (inch)").count() >= 1  # the histogram's axis says the unit

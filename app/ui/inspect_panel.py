@@ -125,6 +125,7 @@ class InspectPanel:
         self.region_buttons: list = []
         self.datum_nodes: list = []
         self.section_nodes: list = []
+        self._verdict_note = None  # the notification of the last run's verdict, while it is still up
         self.callouts = Callouts(ws, self.h)
         self._wire()
 
@@ -198,7 +199,7 @@ class InspectPanel:
         log.info("inspection of %d points: %.2f s", len(scan.points), time.perf_counter() - t0)
         ws.frame_view([scan, cad])
         words = plain_words(r.problems) if not r.ok else r.reason
-        ws.notify(f"Inspection: {VERDICT_WORDS[r.verdict]}", words, error=not r.ok)
+        self._verdict_note = ws.notify(f"Inspection: {VERDICT_WORDS[r.verdict]}", words, error=not r.ok)
 
     def _rejudge(self) -> None:
         with self.ws.lock:
@@ -210,6 +211,17 @@ class InspectPanel:
                 return  # a half-typed number: judge again once it is valid
             self.ws.state.rejudge(req.tolerance_band(), req.pass_pct)
             self.show()
+            self._verdict_now()
+
+    def _verdict_now(self) -> None:
+        """After a re-judge nothing on the page may state the old verdict or band: the inspection's notification
+        goes, and the activity line says the new verdict."""
+        r = self.ws.state.inspection
+        if self._verdict_note is not None:
+            self._verdict_note.remove()
+            self._verdict_note = None
+        if r.ok:
+            self.ws.top.activity.content = f"*Re-judged: {VERDICT_WORDS[r.verdict]}*: {r.reason}"
 
     def _recolor(self) -> None:
         with self.ws.lock:

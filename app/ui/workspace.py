@@ -144,13 +144,14 @@ class Workspace:
             log.exception("UI action failed")
             self.notify("Unexpected error", f"{type(exc).__name__}: {exc}", error=True)
 
-    def notify(self, title: str, body: str, *, error: bool = False) -> None:
+    def notify(self, title: str, body: str, *, error: bool = False):
         """An action's outcome: a notification that dismisses itself (errors stay longer), and the
-        activity line. The status line above stays the current verdict."""
-        self.client.add_notification(
+        activity line; returns the notification (a panel removes one that is no longer true). The status
+        line above stays the current verdict."""
+        self.top.activity.content = f"*{title}*: {body}"
+        return self.client.add_notification(
             title, body, auto_close_seconds=20.0 if error else 6.0, color="red" if error else None
         )
-        self.top.activity.content = f"*{title}*: {body}"
 
     STAGES = {
         "prepare": "checking the CAD",
