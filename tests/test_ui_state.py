@@ -216,3 +216,20 @@ def test_the_production_tab_saves_a_plan_runs_it_and_shows_its_trends(tmp_path, 
     with pytest.raises(ParameterError):
         scan.path = ""
         production.run_plan(f, scan, tmp_path / "db")
+
+
+def test_a_pass_with_a_defect_beyond_the_band_says_how_far(inspected):
+    """The demo passes at 99 % within +/-0.01 inch with a bump about twice that: the verdict says so next to it,
+    in multiples of the limit; a band that holds every point says nothing more."""
+    from scanqc.app.ui import scene
+    from scanqc.registration import rejudge
+
+    _, _, _, r = inspected
+    passed = rejudge(r, build(InspectRequest, tolerance=0.01).tolerance_band(), pass_pct=99.0)
+    assert passed.verdict == "pass"
+    text = scene.excursion_text(passed)
+    ratio = max(passed.stats.max / 0.01, -passed.stats.min / 0.01)
+    assert ratio > 1.5 and f"{ratio:.1f}x the" in text and "passes on its share" in text, text
+    assert text in scene.verdict_text(passed)
+    wide = rejudge(r, build(InspectRequest, tolerance=1.0).tolerance_band())
+    assert scene.excursion_text(wide) == "" and "Largest deviation" not in scene.verdict_text(wide)

@@ -192,7 +192,24 @@ def verdict_text(r) -> str:
             f"min {s.min:+.4g} · max {s.max:+.4g} · p05 {s.p05:+.4g} · p95 {s.p95:+.4g} {u}  \n"
             f"above {s.above_pct:.2f}% · below {s.below_pct:.2f}%"
         )
+        body.append(excursion_text(r))
     return "\n\n".join(b for b in body if b)
+
+
+def excursion_text(r) -> str:
+    """The largest deviation beyond the band, in multiples of the limit it passes ("" when none does): a part
+    can pass on its share within the band with a defect several times the tolerance, and that must show."""
+    s, t, u = r.stats, r.tolerance, unit_of(r)
+    sides = [
+        (s.max / t.upper, s.max, "upper") if t.upper > 0 and s.max > t.upper else None,
+        (s.min / t.lower, s.min, "lower") if t.lower < 0 and s.min < t.lower else None,
+    ]
+    worst = max((x for x in sides if x is not None), default=None)
+    if worst is None:
+        return ""
+    ratio, value, side = worst
+    tail = " (the part passes on its share within the band)" if r.verdict == "pass" else ""
+    return f"**Largest deviation {value:+.4g} {u}: {ratio:.1f}x the {side} limit**{tail}"
 
 
 def details_text(r) -> str:
