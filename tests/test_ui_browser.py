@@ -256,6 +256,7 @@ def test_two_scan_stitch_by_clicking_in_a_second_tab(browser, plain, shots):
     _upload(page, BUNNY / "bun000.ply")
     _upload(page, BUNNY / "bun045.ply")
     page.get_by_role("tab", name="Stitch").click()
+    _wait_text(page, "Will stitch 2 scans: bun000.ply, bun045.ply", timeout=30)  # the tab says what it takes
     page.get_by_role("button", name="Stitch ticked scans").click()
     _wait_text(page, "2 scans placed", timeout=120)
     _until(lambda: _scene_ink(page) > 0.02, 60, "the stitched scans in the view")

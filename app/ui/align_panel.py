@@ -194,6 +194,7 @@ class AlignPanel:
 
 @dataclass
 class StitchHandles:
+    will: object  # what a stitch would take now: the ticked scans, by name
     fuse: object
     stitch_method: object
     stitch: object
@@ -211,12 +212,17 @@ class StitchPanel:
             "first one's frame. A scan that cannot be used is left out, with the reason."
         )
         self.h = StitchHandles(
+            will=gui.add_markdown(will_text([])),
             fuse=gui.add_dropdown("Fusion", options=["tsdf", "poisson", "none"], initial_value="tsdf"),
             stitch_method=gui.add_dropdown("ICP method ", options=list(METHODS), initial_value="point_to_plane"),
             stitch=gui.add_button("Stitch ticked scans"),
             stitch_info=gui.add_markdown(""),
         )
         self.h.stitch.on_click(lambda e: ws.guard(self._stitch))
+
+    def items_changed(self, state) -> None:
+        """The list of what a stitch takes, kept true as items come, go and are ticked."""
+        self.h.will.content = will_text([it.name for it in actions.stitchable(state)])
 
     def _stitch(self) -> None:
         ws = self.ws
@@ -231,9 +237,16 @@ class StitchPanel:
                 for it in out.moved:
                     ws.show_pose(it)
             self.h.stitch_info.content = scene.stitch_text(out.result)
+            fused = None
             if out.mesh is not None:
-                ws.add_geometry(out.mesh, name=f"fused-{out.result.mesh.name}", kind="mesh")
-            ws.frame_view()
+                fused = ws.add_geometry(out.mesh, name=f"fused-{out.result.mesh.name}", kind="mesh")
+            ws.frame_view([fused] if fused is not None else None)  # the fused mesh, framed as it appears
             ws.notify("Stitch " + out.result.status, out.result.reason, error=out.result.status == "failed")
 
         ws.run_job("stitch", work)
+
+
+def will_text(names: list[str]) -> str:
+    if not names:
+        return "*No scan ticked*: tick *Include in stitch* on the scans in Files."
+    return f"**Will stitch {len(names)} scan{'s' if len(names) != 1 else ''}**: " + ", ".join(names)

@@ -64,7 +64,7 @@ class FilesPanel:
             handles = [vis, col]
             if item.cloud is not None:
                 tick = g.add_checkbox("Include in stitch", initial_value=item.stitch)
-                tick.on_update(lambda e: setattr(item, "stitch", bool(tick.value)))
+                tick.on_update(lambda e: ws.guard(lambda: self.set_stitch(item, bool(tick.value))))
                 base = item.point_size / 1.5  # the point spacing
                 size = g.add_slider("Point size (x spacing)", min=0.2, max=6.0, step=0.1, initial_value=1.5)
                 across = g.add_markdown(self._size_words(item))
@@ -85,7 +85,10 @@ class FilesPanel:
         view.gui[1].value = item.visible
 
     def set_stitch(self, item: Item, v: bool) -> None:
-        self.ws.views[item.id].gui[3].value = item.stitch = bool(v)
+        item.stitch = bool(v)
+        if self.ws.views[item.id].gui[3].value != item.stitch:
+            self.ws.views[item.id].gui[3].value = item.stitch
+        self.ws.stitch.items_changed(self.ws.state)
 
     def _set_color(self, item: Item, rgb) -> None:
         item.color = tuple(int(c) for c in rgb)

@@ -267,6 +267,7 @@ class Workspace:
     def refresh_selectors(self) -> None:
         self.inspect.items_changed(self.state)
         self.align.items_changed(self.state)
+        self.stitch.items_changed(self.state)
 
     def load_demo(self) -> None:
         """The bundled samples: the featuretype part's scan and CAD (inspected at once), and two bunny
