@@ -160,3 +160,14 @@ def test_the_method_section_names_the_reference_the_map_is_on(inspected):
     assert "3 RPS points" in dict(method_rows(rps))["reference"] and "RPS alignment" in method_summary(rps)
     flex = replace(g, how=(Problem("flexible", "flexible: bending up to 0.2 taken out"),))
     assert "bending up to 0.2" in dict(method_rows(flex))["reference"]
+
+
+def test_no_inlier_at_all_is_said_as_low_overlap_not_as_an_infinite_residual():
+    """A scan left out of a stitch read "point-to-plane RMSE inf is inf of the inlier distance": with no point
+    near the other surface the overlap is the whole story."""
+    trust = verify(
+        Agreement(fitness=0.0, overlap=0.0, rmse=float("inf"), plane_rmse=float("inf"), tau=1.0),
+        min_fitness=0.15,
+        max_plane_rmse_ratio=0.4,
+    )
+    assert trust.codes == ("low_overlap",) and "inf" not in trust.reason and not trust.trusted

@@ -134,7 +134,8 @@ def verify(
                 {"fitness": a.fitness, "min_fitness": min_fitness, "tau": a.tau},
             )
         )
-    if max_plane_rmse_ratio is not None and not a.plane_ratio <= max_plane_rmse_ratio:
+    # (no inlier at all: the low overlap says it; an infinite residual ratio would only be jargon beside it)
+    if max_plane_rmse_ratio is not None and np.isfinite(a.plane_ratio) and not a.plane_ratio <= max_plane_rmse_ratio:
         problems.append(
             Problem(
                 "surfaces_cross",
