@@ -219,7 +219,10 @@ def how_it_stopped(pool) -> str:
     out-of-memory killer or a kill; SIGSEGV and the like: a crash in native code), or its exit code."""
     import signal
 
-    codes = [p.exitcode for p in list(getattr(pool, "_processes", {}).values()) if p.exitcode not in (None, 0)]
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    deadline = time.monotonic() + 1.0  # a worker's pipe closes a moment before its exit status can be read
+    while not (codes := [p.exitcode for p in procs if p.exitcode not in (None, 0)]) and time.monotonic() < deadline:
+        time.sleep(0.02)
     code = next((c for c in codes if c != -signal.SIGTERM), codes[0] if codes else None)
     if code is None:
         return "killed, e.g. out of memory"
