@@ -44,6 +44,10 @@ HELP = {
     "upper": "Upper limit of an asymmetric band.",
     "lower": "Lower limit of an asymmetric band (negative = inside).",
     "pass_pct": "Pass when at least this % of points is within tolerance.",
+    "max_excursion": "Also fail when any point lies beyond K times the band (2: twice each limit), whatever the "
+    "share within: a pass share alone can hide one large defect.",
+    "excursion_size": "With --max-excursion: only a region beyond K times the band larger than this (CAD units, "
+    "its largest extent) fails; isolated points do not.",
     "watertight": "Repair the fused mesh into a closed, manifold surface (pymeshlab: holes closed, non-manifold edges "
     "and vertices repaired, stray pieces dropped), checked on the result and said in summary.json.",
     "max_triangles": "Decimate the fused mesh to at most this many triangles (quadric edge collapse).",
@@ -172,6 +176,8 @@ class InspectOptions(_Model):
     upper: float | None = Field(None, description=HELP["upper"])
     lower: float | None = Field(None, description=HELP["lower"])
     pass_pct: float = Field(99.5, description=HELP["pass_pct"])
+    max_excursion: float | None = Field(None, description=HELP["max_excursion"])
+    excursion_size: float | None = Field(None, description=HELP["excursion_size"])
     unsigned: bool = Field(False, description=HELP["unsigned"])
     scan_units: Unit | None = Field(None, description=HELP["scan_units"])
     cad_units: Unit | None = Field(None, description=HELP["cad_units"])
@@ -195,7 +201,16 @@ class InspectOptions(_Model):
 
     @model_validator(mode="after")
     def _check(self):
-        for name in ("tolerance", "upper", "lower", "pass_pct", "range", "stiffness"):
+        for name in (
+            "tolerance",
+            "upper",
+            "lower",
+            "pass_pct",
+            "range",
+            "stiffness",
+            "max_excursion",
+            "excursion_size",
+        ):
             _finite(name, getattr(self, name))
         if self.range is not None and not 0 < self.range <= 1e9:
             raise ValueError(f"range must be positive and at most 1e9, got {self.range!r}")
@@ -237,6 +252,8 @@ class InspectOptions(_Model):
                 form_filter=self.form_filter,
                 flexible=self.flexible,
                 stiffness=self.stiffness,
+                max_excursion=self.max_excursion,
+                excursion_size=self.excursion_size,
             )
         )
 

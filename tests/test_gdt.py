@@ -290,7 +290,7 @@ def test_step_without_pmi_gives_features_and_an_empty_gdt(tmp_path):
     r = _inspect(m, P)
     d = r.to_dict()
     assert r.ok and d["gdt"] == [] and len(d["features"]) > 50
-    assert sum("no semantic PMI" in n for n in d["notes"]) == 1
+    assert sum("no semantic PMI" in n for n in d["part_notes"]) == 1
 
 
 def test_cli_writes_features_and_refuses_a_broken_step(tmp_path, ctc1):
@@ -408,7 +408,7 @@ def test_an_stl_part_gets_its_features_measured(ctc1):
     P, _ = sample(ctc1, 60_000, errors={"enlarge": [((91, 90), 0.04)]}, seed=10)
     r = _inspect(Mesh(ctc1.vertices, ctc1.faces, "ctc01.stl", units="mm"), P)
     d = r.to_dict()
-    assert r.ok and d["gdt"] == [] and any("segmentation" in n for n in d["notes"])
+    assert r.ok and d["gdt"] == [] and any("segmentation" in n for n in d["part_notes"])
     bore = min(
         (f for f in d["features"] if f["type"] == "cylinder" and f["measured"]),
         key=lambda f: np.linalg.norm(np.asarray(f["nominal"]["axis_point"][:2]) - [-325, -175]),
@@ -482,7 +482,7 @@ def test_a_form_filter_takes_the_noise_out_of_the_zone(ctc1):
     )
     flat = lambda r: next(g for g in r.to_dict()["gdt"] if g["kind"] == "flatness")["measured"]  # noqa: E731
     assert flat(raw) > 0.058 and abs(flat(filt) - 0.05) < 0.01
-    assert any("low-pass over 16" in n for n in filt.to_dict()["notes"])
+    assert any("low-pass over 16" in n for n in filt.to_dict()["part_notes"])
     a, b = ({f["id"]: f for f in r.to_dict()["features"]} for r in (raw, filt))
     for i, f in a.items():  # sizes and locations are the least-squares fit's, filter or not (two runs agree to
         # ~1e-9 mm only: the alignment's threaded reductions)

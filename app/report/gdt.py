@@ -108,7 +108,7 @@ def tables(summ: dict) -> dict:
         "dim_head": DIM_HEAD,
         "dim_rows": dimension_rows(summ),
         "decision_rule": summ.get("decision_rule", "simple"),
-        "gdt_notes": summ.get("notes", []),
+        "gdt_notes": summ.get("part_notes", []),
     }
 
 

@@ -21,6 +21,7 @@ from scanqc.registration.transforms import apply, translation
 
 log = logging.getLogger(__name__)
 
+RULES = ("simple", "iso14253")  # the request model's DecisionRule: the drawing's values with or without U
 REPORT_LABELS = (
     ("part", "Part / serial"),
     ("operator", "Operator"),
@@ -37,6 +38,9 @@ class InspectHandles:
     cad_units: object
     tol: object
     pass_pct: object
+    excursion: object  # k: no point beyond k x band (0: off)
+    excursion_size: object  # with k: only a region larger than this fails (0: any point)
+    rule: object  # the decision rule of the drawing's characteristics
     flexible: object
     run_inspection: object
     range: object
@@ -87,6 +91,13 @@ def build_inspect(gui, legend: dict) -> InspectHandles:
         cad_units=gui.add_dropdown("CAD units", options=UNITS, initial_value="auto"),
         tol=gui.add_number("Tolerance +/-", initial_value=0.1, min=1e-9, step=0.001),
         pass_pct=gui.add_number("Pass at % within", initial_value=99.5, min=0.1, max=100.0, step=0.1),
+        excursion=gui.add_number(
+            "Fail beyond k x band", initial_value=0.0, min=0.0, step=0.5, hint="0: off; 2: no point past twice a limit"
+        ),
+        excursion_size=gui.add_number(
+            "Region allowed", initial_value=0.0, min=0.0, step=0.01, hint="0: any point fails; else a larger region"
+        ),
+        rule=gui.add_dropdown("Decision rule", options=RULES, initial_value=RULES[0]),
         flexible=gui.add_checkbox("Flexible part (bend taken out)", initial_value=False),
         run_inspection=gui.add_button("Run inspection"),
         range=gui.add_number("Colour range +/-", initial_value=0.2, min=1e-9, step=0.001),
@@ -134,6 +145,9 @@ class InspectPanel:
         h.run_inspection.on_click(lambda e: g(lambda: ws.run_job("inspect", self.inspect_now)))
         h.tol.on_update(lambda e: g(self._rejudge))
         h.pass_pct.on_update(lambda e: g(self._rejudge))
+        h.excursion.on_update(lambda e: g(self._rejudge))
+        h.excursion_size.on_update(lambda e: g(self._rejudge))
+        h.rule.on_update(lambda e: g(self._rejudge))
         h.range.on_update(lambda e: g(self._recolor))
         h.clear_callouts.on_click(lambda e: g(self.callouts.clear))
         h.add_section.on_click(lambda e: g(lambda: ws.run_job("section", self._add_section)))
@@ -158,6 +172,9 @@ class InspectPanel:
             InspectRequest,
             tolerance=float(h.tol.value),
             pass_pct=float(h.pass_pct.value),
+            max_excursion=float(h.excursion.value) or None,
+            excursion_size=(float(h.excursion_size.value) or None) if float(h.excursion.value) else None,
+            decision_rule=h.rule.value,
             range=float(h.range.value),
             flexible=bool(h.flexible.value),
             **units,
@@ -209,7 +226,7 @@ class InspectPanel:
                 req = self.request()
             except RequestError:
                 return  # a half-typed number: judge again once it is valid
-            self.ws.state.rejudge(req.tolerance_band(), req.pass_pct)
+            self.ws.state.rejudge(req.tolerance_band(), req.pass_pct, (req.max_excursion, req.excursion_size), req.decision_rule)
             self.show()
             self._verdict_now()
 

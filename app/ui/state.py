@@ -223,12 +223,14 @@ class WorkspaceState:
             raise ParameterError("run an inspection first")
         return self.items[self.inspection_items[0]], self.items[self.inspection_items[1]]
 
-    def rejudge(self, tolerance, pass_pct: float) -> None:
-        """The current inspection judged against another band or pass share (no re-run)."""
+    def rejudge(self, tolerance, pass_pct: float, excursion=(None, None), rule: str | None = None) -> None:
+        """The current inspection judged against another band, pass share, excursion limit ((k, size)) or decision
+        rule, with no re-run."""
         from scanqc.registration.inspection.pipeline import rejudge
 
         if self.inspection is not None:
-            self.inspection = rejudge(self.inspection, tolerance, pass_pct=pass_pct)
+            limit = excursion if excursion[0] is not None else None
+            self.inspection = rejudge(self.inspection, tolerance, pass_pct=pass_pct, excursion_limit=limit, decision_rule=rule)
 
     def clear_callouts(self) -> None:
         self.callouts = []

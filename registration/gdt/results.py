@@ -140,7 +140,7 @@ class PartInspection:
             "gdt": [g.to_dict() for g in self.gdt],
             "dimensions": [d.to_dict() for d in self.dimensions],
             "decision_rule": self.decision_rule,
-            "notes": list(self.notes),
+            "part_notes": list(self.notes),  # how the features were measured ("notes" are the inspection's, coded)
             "datum_frame": None if self.datum_frame is None else self.datum_frame.to_dict(),
         }
 

@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 
 from scanqc.registration.errors import Outcome, Problem
+from scanqc.registration.gdt.evaluate import decide
 from scanqc.registration.gdt.part import inspect_part
 from scanqc.registration.gdt.rps import rps_transform
 from scanqc.registration.transforms import apply
@@ -41,6 +42,28 @@ def part_of(X, field_, cad, surface, config, spacing: float, fit):
     if segments:  # a freeform region of a segmented mesh is no feature of its design
         part = replace(part, features=tuple(f for f in part.features if f.kind != "freeform"))
     return part
+
+
+def by_rule(part, rule: str):
+    """The same measurements judged by another decision rule (simple, or ISO 14253-1 with the expanded
+    uncertainty): every evaluated characteristic and size decided again, nothing measured again."""
+    if part is None or rule == part.decision_rule:
+        return part
+
+    def gdt(g):
+        if g.measured is None or g.tolerance_applied is None:
+            return g
+        return replace(g, verdict=decide(g.measured, g.uncertainty or 0.0, g.tolerance_applied, rule=rule))
+
+    def size(d):
+        if d.measured is None or d.lower is None or d.upper is None:
+            return d
+        hi, lo = d.nominal + d.upper, d.nominal - d.lower
+        return replace(d, verdict=decide(d.measured, d.uncertainty or 0.0, hi, lo, rule=rule))
+
+    return replace(
+        part, gdt=tuple(map(gdt, part.gdt)), dimensions=tuple(map(size, part.dimensions)), decision_rule=rule
+    )
 
 
 def segmented(mesh):

@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass, field
 from scanqc.registration.config import AlignConfig, _positive
 from scanqc.registration.errors import ParameterError
 from scanqc.registration.gdt.rps import rps_point
+from scanqc.registration.inspection.excursion import check_limit
 from scanqc.registration.inspection.section import section_plane
 from scanqc.registration.inspection.statistics import Tolerance
 from scanqc.registration.units import factor
@@ -42,6 +43,8 @@ class InspectConfig:
         False  # the nominal deformed toward the scan by a smooth field (scanqc.registration.inspection.flexible)
     )
     stiffness: float | None = None  # the field's stiffness length (CAD units); None: a tenth of the part's diagonal
+    max_excursion: float | None = None  # k: fail when a point (or a region over excursion_size) lies beyond k x band
+    excursion_size: float | None = None  # with max_excursion: only a region larger than this (CAD units) fails
 
     def __post_init__(self) -> None:
         if not isinstance(self.tolerance, Tolerance):
@@ -70,6 +73,7 @@ class InspectConfig:
             raise ParameterError("a datum alignment measures the datum features: it needs features on")
         if self.decision_rule not in ("simple", "iso14253"):
             raise ParameterError(f"decision_rule must be 'simple' or 'iso14253', got {self.decision_rule!r}")
+        check_limit(self.max_excursion, self.excursion_size)
         if not isinstance(self.fit_points, int) or self.fit_points < 100:
             raise ParameterError("fit_points must be an int >= 100")
 

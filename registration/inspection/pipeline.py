@@ -14,10 +14,11 @@ from numpy.typing import NDArray
 from scanqc.registration.cloud.preprocess import measure_spacing
 from scanqc.registration.errors import InputError, ParameterError, Problem
 from scanqc.registration.gdt.results import PartInspection
-from scanqc.registration.gdt.run import realign, with_drawing
+from scanqc.registration.gdt.run import by_rule, realign, with_drawing
 from scanqc.registration.geometry import Mesh, PointCloud
 from scanqc.registration.inspection.config import InspectConfig
 from scanqc.registration.inspection.deviation import DeviationField, MeshCheck, Surface
+from scanqc.registration.inspection.excursion import excursion
 from scanqc.registration.inspection.fit import SurfaceFit
 from scanqc.registration.inspection.flexible import Flexible, flexible_field
 from scanqc.registration.inspection.pose import BestFit, best_fit
@@ -30,6 +31,8 @@ from scanqc.registration.pairwise.verify import Trust
 from scanqc.registration.result import PairStatus, Verdict, check_literal
 from scanqc.registration.transforms import Transform, apply, apply_in_place
 from scanqc.registration.units import check_scale, check_stated, factor
+
+KEEP = object()  # rejudge: keep the inspection's own excursion limit
 
 PoseStart = Literal["global", "as_given", "init"]
 
@@ -307,6 +310,16 @@ def _judge(X, dev, stats, config: InspectConfig, spacing, check, search: PoseSea
     ]  # the mesh's, the pose search's
     reason += "".join("; " + p.message for p in notes)
     reason += "".join("; " + p.message for p in how)
+    if config.max_excursion is not None:
+        over = excursion(X, dev, tol, config.max_excursion, config.excursion_size, spacing=max(spacing, 1e-12))
+        if over is None:
+            reason += f"; nothing beyond {config.max_excursion:g} times the band" + (
+                f" larger than {config.excursion_size:g}" if config.excursion_size is not None else ""
+            )
+        else:
+            verdict = "fail"
+            notes.append(over)
+            reason += "; " + over.message
     verdict, failing = with_drawing(part, verdict)
     if failing is not None:
         notes.append(failing)
@@ -314,12 +327,33 @@ def _judge(X, dev, stats, config: InspectConfig, spacing, check, search: PoseSea
     return verdict, reason, regions, (*notes, *how)
 
 
-def rejudge(result: InspectionResult, tolerance: Tolerance, *, pass_pct: float | None = None) -> InspectionResult:
-    """The same inspection (pose and deviations unchanged) judged against another band or pass
-    share: new statistics, verdict and worst regions, in milliseconds. A failed fit stays failed."""
+def rejudge(
+    result: InspectionResult,
+    tolerance: Tolerance,
+    *,
+    pass_pct: float | None = None,
+    excursion_limit=KEEP,
+    decision_rule: str | None = None,
+) -> InspectionResult:
+    """The same inspection (pose and deviations unchanged) judged against another band, pass share,
+    excursion limit (``(k, size)``, or None for none; kept when not given) or decision rule of the drawing's
+    characteristics: new statistics, verdicts and worst regions, in milliseconds. A failed fit stays failed."""
     if not isinstance(tolerance, Tolerance):
         raise ParameterError("tolerance must be a Tolerance")
-    config = replace(result.config, tolerance=tolerance, pass_pct=result.pass_pct if pass_pct is None else pass_pct)
+    k, size = (
+        (result.config.max_excursion, result.config.excursion_size)
+        if excursion_limit is KEEP
+        else (excursion_limit or (None, None))
+    )
+    config = replace(
+        result.config,
+        tolerance=tolerance,
+        pass_pct=result.pass_pct if pass_pct is None else pass_pct,
+        max_excursion=k,
+        excursion_size=size,
+        decision_rule=decision_rule or result.config.decision_rule,
+    )
+    part = by_rule(result.part, config.decision_rule)
     stats = statistics(result.deviations, tolerance, uncertain=result.sign_uncertain)
     if not result.ok:
         return replace(result, tolerance=tolerance, pass_pct=config.pass_pct, stats=stats, config=config)
@@ -331,7 +365,7 @@ def rejudge(result: InspectionResult, tolerance: Tolerance, *, pass_pct: float |
         result.scan_spacing,
         result.mesh_check,
         result.symmetry,
-        result.part,
+        part,
         result.how,
     )
     return replace(
@@ -344,4 +378,5 @@ def rejudge(result: InspectionResult, tolerance: Tolerance, *, pass_pct: float |
         verdict=verdict,
         reason=reason,
         notes=notes,
+        part=part,
     )
