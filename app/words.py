@@ -12,6 +12,12 @@ from scanqc.registration.errors import CODES, Problem
 VERDICT_WORDS = {"pass": "PASS", "fail": "FAIL", None: "NOT INSPECTED"}
 
 # a GD&T characteristic's or a size's verdict, in a markdown table cell
+VERDICT_HTML = {
+    "pass": "PASS",
+    "fail": "<b>FAIL</b>",
+    "not proven": "<i>NOT PROVEN</i>",
+    "not evaluated": "not evaluated",
+}
 VERDICT_CELLS = {"pass": "PASS", "fail": "**FAIL**", "not proven": "*NOT PROVEN*", "not evaluated": "not evaluated"}
 
 _SYMMETRIC = (

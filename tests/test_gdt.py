@@ -422,9 +422,8 @@ def test_views_label_the_datums_and_the_failing_features(ctc1_errors):
     from scanqc.app.report.gdt import view_labels
 
     labels = dict(view_labels(ctc1_errors))
-    bore_b = next(f for f in ctc1_errors.part.features if 90 in f.faces)
-    assert f"datum B: {bore_b.id} FAIL" in labels and "datum A" in labels
-    assert np.linalg.norm(labels[f"datum B: {bore_b.id} FAIL"][:2] - [-325, -175]) < 1.0
+    assert "datum B · diameter 1 FAIL" in labels and "datum A" in labels  # the drawing's names, no feature ids
+    assert np.linalg.norm(labels["datum B · diameter 1 FAIL"][:2] - [-325, -175]) < 1.0
 
 
 def _plane_point(mesh, normal):

@@ -99,9 +99,9 @@ def test_the_cli_and_a_plan_carry_the_limit(tmp_path):
 
 
 def test_the_decision_rule_is_changed_without_a_new_run():
-    """The shipped NIST CTC-01 scan: the datum-C cylinder (35 +0.2/-0) is made at nominal and measures
+    """The shipped NIST CTC-01 scan: the datum-C hole (35 +0.2/-0) is made at nominal and measures
     34.9999, a hair under its lower limit: FAIL by the simple rule, 'not proven' by ISO 14253-1 (its
-    expanded uncertainty straddles the limit); the enlarged datum-B cylinder (35 +0/-0.2, made 0.04 over)
+    expanded uncertainty straddles the limit); the enlarged datum-B hole (35 +0/-0.2, made 0.04 over)
     fails by both."""
     cad = load_mesh(SAMPLES / "cad" / "nist_pmi" / "nist_ctc_01_asme1_ap242.stp")
     r = inspect(

@@ -176,6 +176,13 @@ def _select(page, label: str, option: str) -> None:
     page.get_by_role("option", name=option, exact=True).click()
 
 
+def _fill(page, label: str, text: str) -> None:
+    """A text field by the label beside it (viser's text inputs are not tied to their labels)."""
+    row = f"//label[contains(., '{label}')]/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input"
+    page.locator(f"xpath={row}").fill(text)
+    page.locator(f"xpath={row}").press("Enter")
+
+
 def _set_number(page, label: str, value: float) -> None:
     box = page.get_by_label(label, exact=True)
     box.fill(str(value))
@@ -256,6 +263,8 @@ def test_two_scan_stitch_by_clicking_in_a_second_tab(browser, plain, shots):
     _upload(page, BUNNY / "bun000.ply")
     _upload(page, BUNNY / "bun045.ply")
     page.get_by_role("tab", name="Stitch").click()
+    _wait_text(page, "No scan ticked", timeout=30)  # an upload is not ticked for stitching by default
+    page.get_by_role("button", name="Tick all scans").click()
     _wait_text(page, "Will stitch 2 scans: bun000.ply, bun045.ply", timeout=30)  # the tab says what it takes
     page.get_by_role("button", name="Stitch ticked scans").click()
     _wait_text(page, "2 scans placed", timeout=120)
@@ -552,41 +561,42 @@ def test_an_inspector_reads_one_current_verdict_regions_and_plain_refusals(brows
 
 
 def test_a_step_part_shows_its_gdt_datums_and_the_feature_under_a_callout(browser, plain, shots, tmp_path):
-    """A NIST STEP part with PMI and a scan of it: the GD&T table and the sizes appear beside the heatmap,
-    the datum letters are labelled in the view, and a callout names the feature it is on."""
-    import open3d as o3d
-
-    from scanqc.registration import load_mesh
-
-    from .partscan import sample
-
-    cad = SAMPLES / "cad" / "nist_pmi" / "nist_ctc_01_asme1_ap242.stp"
-    P, _ = sample(load_mesh(cad), 60_000, errors={"enlarge": [((91, 90), 0.04)]}, seed=9)
-    scan = tmp_path / "ctc01_scan.ply"
-    o3d.io.write_point_cloud(str(scan), o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P)))
+    """One click opens the NIST STEP part with PMI and its shipped scan: the GD&T table shows feature control
+    frames and the share of each zone used, the sizes their limits, features and datums by what an inspector
+    calls them; the decision rule is changed on the page; a folder opened by path lists its files; a section and
+    a callout name the feature they are on."""
     page = _open(browser, plain.url)
-    _upload(page, cad)
-    _upload(page, scan)
+    page.get_by_role("tab", name="Files").click()
+    _fill(page, "Path on server", str(SAMPLES / "scans"))
+    page.get_by_role("button", name="Open path").click()
+    _wait_text(page, "scans/: 2 file(s)", timeout=30)  # a plain folder is listed, not read as RGB-D frames
+    _select(page, "File in folder", "featuretype_scan.ply")
+    _wait_text(page, "featuretype_scan.ply [", timeout=60)
+    page.get_by_role("button", name="Remove", exact=True).first.click()  # (it would share the views below)
+    _until(lambda: page.get_by_text("featuretype_scan.ply [").count() == 0, 30, "the picked file removed")
+    page.get_by_role("button", name="Open the GD&T sample (NIST CTC-01)").click()
     page.get_by_role("tab", name="Inspect").click()
-    _select(page, "Scan", scan.name)
-    _select(page, "CAD", cad.name)
-    _select(page, "Scan units", "mm")
-    _set_number(page, "Tolerance +/-", 0.1)
-    page.get_by_role("button", name="Run inspection").click()
-    _wait_text(page, "GD&T (mm; rule: simple)", timeout=180)
+    _wait_text(page, "decision rule: simple", timeout=180)
     assert page.get_by_text("flatness 1").count() >= 1 and page.get_by_text("position 1").count() >= 1
-    assert page.get_by_text("A|B|C", exact=True).count() >= 2  # the datum reference frame in one cell
-    assert (
-        page.get_by_text("diameter 1").count() >= 1 and page.get_by_text("FAIL").count() >= 1
-    )  # the enlarged datum bore
-    _wait_text(page, "Datums (labelled in the view): A on F86 (plane), B on F82 (cylinder), C on F69 (cylinder)")
+    assert page.get_by_text("⌖", exact=True).count() == 2  # each position item's frame: symbol, zone, datums
+    assert page.get_by_text("34.8000 to 35.0000", exact=True).count() == 1  # datum B's limits (35 -0.2/+0)
+    assert page.get_by_text("(all around)").count() == 0 and page.get_by_text("all around", exact=True).count() == 1
+    _wait_text(page, "hole ⌀35.000 at x -325.0, y -175.0")  # datum B by its type, size and place
+    assert page.get_by_text(re.compile(r"\bF\d+\b")).count() == 0  # no internal feature id in the tables
+    assert page.get_by_text("FAIL", exact=True).count() >= 2  # datums B and C, both sizes fail
+    _select(page, "Decision rule", "iso14253")
+    _wait_text(page, "decision rule: iso14253", timeout=30)
+    _wait_text(page, "NOT PROVEN", timeout=30)  # datum C at 34.9999 on its 35.0 limit: U straddles it
+    _select(page, "Decision rule", "simple")
+    _wait_text(page, "decision rule: simple", timeout=30)
+    page.get_by_text("decision rule: simple").first.scroll_into_view_if_needed()
+    page.screenshot(path=str(shots / "ui-gdt.png"))
     row = "//label[contains(., 'Section plane')]/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input"
     page.locator(f"xpath={row}").fill("z=-25")  # a section: its figure and outline in the view, and into the report
     page.locator(f"xpath={row}").press("Enter")
     page.get_by_role("button", name="Add section").click()
     page.get_by_text(re.compile(r"Section z=-25: [0-9,]+ points, deviation [+-]")).first.wait_for(timeout=60000)
     _wait_text(page, "(1 in the report)")
-    page.screenshot(path=str(shots / "ui-gdt.png"))
     before = _view(page)
     page.get_by_role("tab", name="Files").click()
     page.get_by_role("button", name="View: top").click()  # the whole part from above: its centre is the top face
@@ -594,7 +604,9 @@ def test_a_step_part_shows_its_gdt_datums_and_the_feature_under_a_callout(browse
     box = _canvas_box(page)
     page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
     page.get_by_role("tab", name="Inspect").click()
-    page.get_by_text(re.compile(r"#1: \(.*\) [+-][0-9.e-]+ on F\d+ \(")).first.wait_for(timeout=30000)
+    page.get_by_text(re.compile(r"#1: \(.*\) [+-][0-9.e-]+ on (plane|hole|cylinder).* \(F\d+")).first.wait_for(
+        timeout=30000
+    )
     magenta = lambda img: int(np.sum((img[..., 0] > 180) & (img[..., 1] < 80) & (img[..., 2] > 150)))  # noqa: E731
     try:
         _until(lambda: magenta(_view(page)) > 200, 60, "the clicked feature highlighted in the view")

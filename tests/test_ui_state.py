@@ -116,6 +116,8 @@ def test_auto_alignment_and_stitch_move_the_scans_and_refuse_what_cannot_be_done
     with pytest.raises(ParameterError):
         actions.align_items(st, a, a, refine_only=True)
     st.undo()
+    assert actions.stitchable(st) == []  # nothing is stitched unless ticked
+    a.stitch = b.stitch = True
     out = actions.stitch_items(st, actions.stitchable(st), build(StitchRequest, fuse="none"))
     assert out.result.status == "ok" and out.moved and out.mesh is None
     assert pose_error(np.linalg.inv(a.T) @ b.T, truth)[0] < 2.0

@@ -113,8 +113,9 @@ def tables(summ: dict) -> dict:
 
 
 def view_labels(result) -> list[tuple[str, object]]:
-    """(text, CAD point) for the report's and the UI's views, one per feature that is a datum or
-    fails an item of the drawing ("datum B: F82 FAIL"), at its scan points' centre."""
+    """(text, CAD point) for the report's and the UI's views, one per feature that is a datum or fails an
+    item of the drawing ("datum B", "diameter 1 FAIL", "datum B · diameter 1 FAIL"), at its scan points'
+    centre: what an inspector reads on a drawing, never an internal feature id."""
     import numpy as np
 
     part = getattr(result, "part", None)
@@ -125,13 +126,17 @@ def view_labels(result) -> list[tuple[str, object]]:
     for a, faces in sorted(part.datum_faces.items()):
         for fid in dict.fromkeys(by_face[fc].id for fc in faces if fc in by_face):
             datums.setdefault(fid, []).append(a)
-    failing = {fid for g in (*part.gdt, *part.dimensions) if g.verdict == "fail" for fid in g.features}
+    failing: dict = {}
+    for g in (*part.gdt, *part.dimensions):
+        if g.verdict == "fail":
+            for fid in dict.fromkeys(g.features):
+                failing.setdefault(fid, []).append(g.name)
     out = []
     for f in part.features:
         if (f.id in datums or f.id in failing) and len(f.points):
             head = f"datum {''.join(datums[f.id])}" if f.id in datums else ""
-            tail = f"{f.id} FAIL" if f.id in failing else ""
-            out.append((": ".join(x for x in (head, tail) if x), np.asarray(result.points_cad[f.points].mean(0))))
+            tail = f"{', '.join(failing[f.id])} FAIL" if f.id in failing else ""
+            out.append((" · ".join(x for x in (head, tail) if x), np.asarray(result.points_cad[f.points].mean(0))))
     return out
 
 

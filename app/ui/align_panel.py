@@ -195,6 +195,7 @@ class AlignPanel:
 @dataclass
 class StitchHandles:
     will: object  # what a stitch would take now: the ticked scans, by name
+    tick_all: object
     fuse: object
     stitch_method: object
     stitch: object
@@ -213,12 +214,20 @@ class StitchPanel:
         )
         self.h = StitchHandles(
             will=gui.add_markdown(will_text([])),
+            tick_all=gui.add_button("Tick all scans"),
             fuse=gui.add_dropdown("Fusion", options=["tsdf", "poisson", "none"], initial_value="tsdf"),
             stitch_method=gui.add_dropdown("ICP method ", options=list(METHODS), initial_value="point_to_plane"),
             stitch=gui.add_button("Stitch ticked scans"),
             stitch_info=gui.add_markdown(""),
         )
         self.h.stitch.on_click(lambda e: ws.guard(self._stitch))
+        self.h.tick_all.on_click(lambda e: ws.guard(self._tick_all))
+
+    def _tick_all(self) -> None:
+        """Every loaded scan ticked (uploads never are by default: a part's scan is not a piece of a stitch)."""
+        for it in list(self.ws.state.items.values()):
+            if it.cloud is not None:
+                self.ws.files.set_stitch(it, True)
 
     def items_changed(self, state) -> None:
         """The list of what a stitch takes, kept true as items come, go and are ticked."""
@@ -228,7 +237,9 @@ class StitchPanel:
         ws = self.ws
         scans = actions.stitchable(ws.state)
         if len(scans) < 2:
-            raise ParameterError("make at least two scans visible to stitch them")
+            raise ParameterError(
+                "tick at least two scans to stitch them (Tick all scans, or Include in stitch in Files)"
+            )
         req = build(StitchRequest, fuse=self.h.fuse.value, method=self.h.stitch_method.value)
 
         def work():

@@ -14,11 +14,26 @@ from scanqc.app.ui.state import Item, safe_filename
 VIEWS = ("isometric", "top", "front", "right")
 
 
+def loadable(folder: Path) -> list[str]:
+    """The names of the files in ``folder`` the Files tab can open (scans, meshes, CAD, RGB-D zips), sorted."""
+    from scanqc.registration.io import MESH_FORMATS, POINT_FORMATS
+
+    exts = {*POINT_FORMATS, *MESH_FORMATS, ".zip"}
+    return sorted((p.name for p in folder.iterdir() if p.is_file() and p.suffix.lower() in exts), key=str.lower)
+
+
+def is_rgbd_folder(folder: Path) -> bool:
+    """A folder laid out as an RGB-D sequence (TUM's rgb.txt and depth.txt, or Redwood's depth/ images)."""
+    return (folder / "depth").is_dir() or ((folder / "rgb.txt").is_file() and (folder / "depth.txt").is_file())
+
+
 @dataclass
 class FilesHandles:
     upload: object
     path_text: object
     open_path: object
+    folder_files: object  # the files of a folder opened by path, to pick one (hidden until then)
+    gdt_sample: object  # one click: the NIST part with PMI and its simulated scan, inspected
     frame_all: object
     views: dict
     items_folder: object
@@ -32,6 +47,8 @@ def build_files(gui, max_upload_bytes: int) -> FilesHandles:
         ),
         path_text=gui.add_text("Path on server", initial_value=""),
         open_path=gui.add_button("Open path"),
+        folder_files=gui.add_dropdown("File in folder", options=["-"], initial_value="-", visible=False),
+        gdt_sample=gui.add_button("Open the GD&T sample (NIST CTC-01)"),
         frame_all=gui.add_button("Frame all"),
     )
     h["views"] = {name: gui.add_button(f"View: {name}") for name in VIEWS}
@@ -44,10 +61,13 @@ class FilesPanel:
 
     def __init__(self, ws) -> None:
         self.ws = ws
+        self._folder: Path | None = None  # the folder whose files the picker lists
         self.h = h = build_files(ws.client.gui, ws.app.max_upload_bytes)
         g = ws.guard
         h.upload.on_upload(lambda e: g(self._on_upload))
         h.open_path.on_click(lambda e: g(self._open_path))
+        h.folder_files.on_update(lambda e: g(self._open_listed))
+        h.gdt_sample.on_click(lambda e: g(ws.load_gdt_sample))
         h.frame_all.on_click(lambda e: g(ws.frame_view))
         for name, button in h.views.items():
             button.on_click(lambda e, v=name: g(lambda: ws.frame_view(view=v)))
@@ -148,10 +168,35 @@ class FilesPanel:
             ws.notify("No path", "type a file path on the server first", error=True)
             return
         allowed = ws.app.allowed(path)  # refused the same way whether or not the file exists
+        if allowed.is_dir() and not is_rgbd_folder(allowed):
+            self._list_folder(allowed)
+            return
         if allowed.is_dir() or allowed.suffix.lower() == ".zip":  # an RGB-D sequence (a folder or its zip)
             ws.run_job("rgbd", lambda: self._rgbd(allowed, allowed.name))
             return
         ws.run_job("load", lambda: self._loaded(self.load_file(str(allowed), name=Path(path).name)))
+
+    def _list_folder(self, folder: Path) -> None:
+        """A plain folder: its loadable files to pick from (the pick opens it), or why there are none."""
+        names = loadable(folder)
+        h = self.h
+        self._folder = folder
+        if not names:
+            h.folder_files.visible = False
+            self.ws.notify("Nothing to open", f"{folder.name}/ holds no scan, mesh, CAD or RGB-D zip", error=True)
+            return
+        h.folder_files.options = ["-", *names]
+        h.folder_files.value = "-"
+        h.folder_files.visible = True
+        self.ws.notify("Folder", f"{folder.name}/: {len(names)} file(s); pick one under *File in folder*")
+
+    def _open_listed(self) -> None:
+        name = self.h.folder_files.value
+        if name == "-" or self._folder is None:
+            return
+        self.h.path_text.value = str(self._folder / name)
+        self.h.folder_files.value = "-"
+        self._open_path()
 
     def _rgbd(self, path: Path, name: str) -> None:
         """An RGB-D sequence (``scanqc rgbd``'s job) to its coloured mesh in the scene and a summary."""

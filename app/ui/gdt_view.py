@@ -3,71 +3,132 @@ letters in the view, and the feature under a callout. Plain functions (no viser)
 
 from __future__ import annotations
 
+from html import escape as esc
+
 import numpy as np
 
-from scanqc.app.words import VERDICT_CELLS
+from scanqc.app.report import names
+from scanqc.app.words import VERDICT_HTML
 
 
 def _v(x, fmt="%.4f") -> str:
     return "-" if x is None else fmt % x
 
 
-def gdt_markdown(r, unit: str) -> str:
-    """GD&T items, sizes (failing first, as the report) and the datums; empty without features."""
+CELL = "padding:2px 6px;border-bottom:1px solid #ddd;vertical-align:top"
+BOX = "border:1px solid #333;padding:0 4px;margin-right:-1px;display:inline-block;white-space:nowrap"
+SHADE = {"pass": "#d3f9d8", "fail": "#ffc9c9", "not proven": "#ffec99", "not evaluated": "#e9ecef"}
+
+
+def _row(cells: list[str], head: bool = False) -> str:
+    tag = "th" if head else "td"
+    style = CELL + (";text-align:left;font-weight:600" if head else "")
+    return "<tr>" + "".join(f'<{tag} style="{style}">{c}</{tag}>' for c in cells) + "</tr>"
+
+
+def _table(head: list[str], rows: list[list[str]]) -> str:
+    body = _row(head, True) + "".join(_row(r) for r in rows)
+    return f'<table style="border-collapse:collapse;width:100%;font-size:12px;margin:4px 0 10px">{body}</table>'
+
+
+def _verdict(v: str, why: str = "") -> str:
+    small = f"<br><small>{esc(why)}</small>" if why and v == "not evaluated" else ""
+    return f'<span style="background:{SHADE[v]};padding:1px 5px;border-radius:3px">{VERDICT_HTML[v]}</span>{small}'
+
+
+def _frame(g: dict) -> str:
+    boxes = "".join(f'<span style="{BOX}">{esc(c)}</span>' for c in names.frame_cells(g))
+    mods = "".join("<br><small>all around</small>" for m in g.get("modifiers", []) if m == "all_around")
+    return f'<span style="white-space:nowrap">{boxes}</span>' + mods
+
+
+def _on(ids, named: dict) -> str:
+    return "<br><small>on " + "; ".join(esc(named.get(i, i)) for i in ids) + "</small>" if ids else ""
+
+
+def _pct(v) -> str:
+    return "-" if v is None else ("past its limit" if v == float("inf") else f"{v:.0f}%")
+
+
+def gdt_html(r, unit: str) -> str:
+    """The drawing's characteristics as an inspector reads them (HTML: real table cells): each GD&T item with
+    its feature control frame, measured value and U, the share of its zone used, the verdict; each size with its
+    limits; the datums by their features' names. Empty without features."""
     part = getattr(r, "part", None)
     if part is None or not r.ok:
         return ""
-    lines = []
-    if part.gdt:
-        lines += [
-            f"**GD&T** ({unit}; rule: {part.decision_rule})",
-            "",
-            "| item | tol | datums | measured | U | verdict |",
-            "|---|---|---|---|---|---|",
+    summ = part.to_dict()
+    named = names.feature_names(summ)
+    out = []
+    if summ["gdt"]:
+        rows = [
+            [
+                esc(g["name"]) + _on(g["features"], named),
+                _frame(g),
+                f"{_v(g['measured'])}<br><small>U {_v(2 * g['uncertainty'] if g['uncertainty'] else None)}</small>",
+                _pct(names.tolerance_used(g)),
+                _verdict(g["verdict"], g["reason"]),
+            ]
+            for g in summ["gdt"]
         ]
-        lines += [_gdt_row(g) for g in part.gdt]
-    if part.dimensions:
-        lines += ["", f"**Sizes** ({unit})", "", "| size | nominal | measured | verdict |", "|---|---|---|---|"]
-        lines += [
-            f"| {d.name} | {_v(d.nominal)} | {_v(d.measured)} | {VERDICT_CELLS[d.verdict]} |" for d in part.dimensions
+        out += [
+            f"<b>GD&amp;T</b> ({esc(unit)}; decision rule: {esc(part.decision_rule)})",
+            _table(["characteristic", "frame", "measured", "of zone", "verdict"], rows),
+        ]
+    if summ["dimensions"]:
+        out += [
+            f"<b>Sizes</b> ({esc(unit)})",
+            _table(
+                ["size", "nominal", "limits", "measured", "verdict"], [_size_row(d, named) for d in summ["dimensions"]]
+            ),
         ]
     if part.datum_faces:
-        by_face = {fc: f for f in part.features for fc in f.faces}
-        named = [
-            f"{a} on {by_face[fs[0]].id} ({by_face[fs[0]].kind})"
+        by_face = {fc: f for f in summ["features"] for fc in f["faces"]}
+        named_datums = [
+            f"<b>{esc(a)}</b>: {esc(named[by_face[fs[0]]['id']])}"
             for a, fs in sorted(part.datum_faces.items())
-            if fs[0] in by_face
+            if fs and fs[0] in by_face
         ]
-        lines += ["", "**Datums** (labelled in the view): " + ", ".join(named)]
-    for n in part.notes:
-        lines += ["", f"*{n}*"]
-    return "\n".join(lines)
+        out.append("<b>Datums</b> (labelled in the view): " + "; ".join(named_datums))
+    out += [f"<p><i>{esc(n)}</i></p>" for n in part.notes]
+    return '<div style="font-size:13px">' + "\n".join(out) + "</div>"
+
+
+def _size_row(d: dict, named: dict) -> list[str]:
+    lim = names.size_limits(d)
+    limits = "-" if lim is None else f'<span style="white-space:nowrap">{lim[0]:.4f} to {lim[1]:.4f}</span>'
+    dev = (
+        ""
+        if d["measured"] is None
+        else f"<br><small>{d['measured'] - d['nominal']:+.4f}, {_pct(names.size_used(d))}</small>"
+    )
+    return [
+        esc(d["name"]) + _on(d["features"], named),
+        _v(d["nominal"]),
+        limits,
+        _v(d["measured"]) + dev,
+        _verdict(d["verdict"], d["reason"]),
+    ]
 
 
 def features_markdown(r, unit: str, *, max_features: int = 200) -> str:
-    """The measured features (the first ``max_features``; all of them in features.csv)."""
+    """The measured features by name (the first ``max_features``; all of them in features.csv)."""
     part = getattr(r, "part", None)
     feats = [f for f in part.features if f.fit is not None] if part is not None and r.ok else []
     if not feats:
         return ""
+    named = names.feature_names(part.to_dict())
     lines = [
         f"{len(feats)} measured of {len(part.features)} ({unit}; all in features.csv)",
         "",
-        "| feature | type | size | deviation | form |",
-        "|---|---|---|---|---|",
+        "| feature | size | deviation | form |",
+        "|---|---|---|---|",
     ]
     lines += [
-        f"| {f.id} | {f.kind} | {_v(f.fit.params.get('diameter'))} | {_v(_size_dev(f), '%+.4f')} | {_v(f.form)} |"
+        f"| {named[f.id]} | {_v(f.fit.params.get('diameter'))} | {_v(_size_dev(f), '%+.4f')} | {_v(f.form)} |"
         for f in feats[:max_features]
     ]
     return "\n".join(lines)
-
-
-def _gdt_row(g) -> str:
-    datums = "\\|".join(g.datums) or "-"  # A\|B\|C: a pipe inside a markdown table cell is escaped
-    u = 2 * g.uncertainty if g.uncertainty is not None else None
-    limit = g.tolerance_applied if g.tolerance_applied is not None else g.tolerance
-    return f"| {g.name} | {_v(limit)} | {datums} | {_v(g.measured)} | {_v(u)} | {VERDICT_CELLS[g.verdict]} |"
 
 
 def _size_dev(f):
@@ -99,5 +160,6 @@ def feature_at(r, index: int) -> str:
     if f is None:
         return ""
     size, nominal = f.fit.params.get("diameter"), f.nominal.get("diameter")
-    what = f" d {size:.4f} (nominal {nominal:.4f})" if size is not None and nominal is not None else ""
-    return f"on {f.id} ({f.kind}{what}, faces {' '.join(map(str, f.faces))})"
+    what = f", measured ⌀{size:.4f}" if size is not None and nominal is not None else ""
+    name = names.feature_names(r.part.to_dict()).get(f.id, f.id)
+    return f"on {name} ({f.id}{what})"

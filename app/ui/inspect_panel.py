@@ -106,7 +106,7 @@ def build_inspect(gui, legend: dict) -> InspectHandles:
         details=gui.add_markdown("", visible=False),
         colorbar=gui.add_image(**_blank("deviation", visible=False)),
         hist=gui.add_plotly(scene.histogram(np.zeros(1), Tolerance.symmetric(0.1), 0.2), aspect=0.8, visible=False),
-        gdt=gui.add_markdown(""),
+        gdt=gui.add_html(""),
     )
     with gui.add_folder("Features", expand_by_default=False):
         h["features"] = gui.add_markdown("")
@@ -226,7 +226,9 @@ class InspectPanel:
                 req = self.request()
             except RequestError:
                 return  # a half-typed number: judge again once it is valid
-            self.ws.state.rejudge(req.tolerance_band(), req.pass_pct, (req.max_excursion, req.excursion_size), req.decision_rule)
+            self.ws.state.rejudge(
+                req.tolerance_band(), req.pass_pct, (req.max_excursion, req.excursion_size), req.decision_rule
+            )
             self.show()
             self._verdict_now()
 
@@ -264,7 +266,7 @@ class InspectPanel:
         h.verdict.content = scene.verdict_text(r)
         h.details.content = scene.details_text(r)
         ws.top.status.content = scene.status_line(r, scan.name, cad.name)
-        h.gdt.content = gdt_view.gdt_markdown(r, scene.unit_of(r))
+        h.gdt.content = gdt_view.gdt_html(r, scene.unit_of(r))
         h.features.content = gdt_view.features_markdown(r, scene.unit_of(r))
         self._show_regions(r, cad)
         self._show_datums(r, cad)

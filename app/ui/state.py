@@ -64,7 +64,7 @@ class Item:
     color: tuple = (128, 128, 128)
     point_size: float = 1.0
     visible: bool = True
-    stitch: bool = True  # "Include in stitch" (scans only)
+    stitch: bool = False  # "Include in stitch" (scans only): each scan is ticked on purpose, never by default
     units: str = "auto"  # the units last chosen for this item (the Inspect panel shows them again)
     display_idx: np.ndarray | None = None
     heat: np.ndarray | None = None  # per displayed point RGB (uint8) when showing deviations
@@ -230,7 +230,9 @@ class WorkspaceState:
 
         if self.inspection is not None:
             limit = excursion if excursion[0] is not None else None
-            self.inspection = rejudge(self.inspection, tolerance, pass_pct=pass_pct, excursion_limit=limit, decision_rule=rule)
+            self.inspection = rejudge(
+                self.inspection, tolerance, pass_pct=pass_pct, excursion_limit=limit, decision_rule=rule
+            )
 
     def clear_callouts(self) -> None:
         self.callouts = []

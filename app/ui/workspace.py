@@ -29,6 +29,15 @@ from scanqc.app.ui.state import Item, WorkspaceState, safe_filename
 log = logging.getLogger(__name__)
 
 
+DEMO_PART = {"cad": "cad/featuretype.STL", "scan": "scans/featuretype_scan.ply", "units": "inch", "tolerance": 0.004}
+GDT_PART = {
+    "cad": "cad/nist_pmi/nist_ctc_01_asme1_ap242.stp",
+    "scan": "scans/nist_ctc_01_scan.ply",
+    "units": "mm",
+    "tolerance": 0.1,
+}
+
+
 class Workspace:
     """One browser tab's work: the shared state and scene, its jobs and notifications; the panels do the rest."""
 
@@ -274,22 +283,32 @@ class Workspace:
         scans to stitch (hidden until asked for)."""
         from scanqc.app.paths import sample
 
-        files = self.files
-
-        def work():
-            cad = files.load_file(str(sample("cad/featuretype.STL")))
-            scan = files.load_file(str(sample("scans/featuretype_scan.ply")))
+        def bunnies():
             for nm in ("bun000.ply", "bun045.ply"):
-                files.set_visible(files.load_file(str(sample(f"bunny/{nm}"))), False)
-            files.set_stitch(scan, False)  # the part's scan is for inspection, not stitching
-            h = self.inspect.h
-            scan.units = cad.units = "inch"  # the featuretype part is drawn in inches (the selectors show them)
-            h.scan_sel.value, h.cad_sel.value = scan.name, cad.name
-            h.scan_units.value = h.cad_units.value = "inch"
-            h.tol.value, h.range.value = 0.004, 0.008
-            self.inspect.inspect_now()
+                bunny = self.files.load_file(str(sample(f"bunny/{nm}")))
+                self.files.set_visible(bunny, False)
+                self.files.set_stitch(bunny, True)  # the demo's pieces to stitch (the part's scan is not one)
 
-        self.run_job("demo", work)
+        self.run_job("demo", lambda: self._inspect_sample(DEMO_PART, then=bunnies))
+
+    def load_gdt_sample(self) -> None:
+        """One click: the NIST CTC-01 part with its PMI and ScanQC's simulated scan of it, inspected (the
+        feature, GD&T and size tables; the datums in the view)."""
+        self.run_job("sample", lambda: self._inspect_sample(GDT_PART))
+
+    def _inspect_sample(self, part: dict, then=None) -> None:
+        from scanqc.app.paths import sample
+
+        files, h = self.files, self.inspect.h
+        cad = files.load_file(str(sample(part["cad"])))
+        scan = files.load_file(str(sample(part["scan"])))
+        if then is not None:
+            then()
+        scan.units = cad.units = part["units"]
+        h.scan_sel.value, h.cad_sel.value = scan.name, cad.name
+        h.scan_units.value = h.cad_units.value = part["units"]
+        h.tol.value, h.range.value = part["tolerance"], 2 * part["tolerance"]
+        self.inspect.inspect_now()
 
     def frame_view(self, items: list[Item] | None = None, *, view: str = "isometric") -> None:
         items = items or [it for it in self.state.items.values() if it.visible]

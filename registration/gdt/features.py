@@ -109,6 +109,7 @@ def nominal_of(brep, mesh, faces: tuple[int, ...], tri: NDArray | None = None) -
             "axis_point": p["axis_point"] + ((centroid - p["axis_point"]) @ d) * d,
             "axis_dir": d,
             "diameter": p["diameter"],
+            "internal": not getattr(f0, "outward", True),  # a hole: the material lies outside the surface
         }
     elif f0.kind == "cone":
         d = p["axis_dir"] if (centroid - p["apex"]) @ p["axis_dir"] >= 0 else -p["axis_dir"]

@@ -80,6 +80,9 @@ def judge_tolerance(tol, ctx: Context, rule: str) -> Characteristic:
         datums=tuple(tol.datums),
         faces=tuple(tol.faces),
         features=tuple(f.id for f in fs),
+        zone_diameter=tol.diameter_zone,
+        material=tol.material,
+        modifiers=tuple(tol.modifiers),
     )
     try:
         value, u, note = _evaluate(tol, fs, ctx)

@@ -35,6 +35,9 @@ class Characteristic:
     verdict: Verdict = "not evaluated"
     reason: str = ""
     tolerance_applied: float | None = None
+    zone_diameter: bool = False  # the frame's value is a diameter (a cylindrical zone)
+    material: str = ""  # "M" (maximum), "L" (least material condition) or "" (regardless of feature size)
+    modifiers: tuple[str, ...] = ()  # the frame's other modifiers as read (all_around, ...)
 
     @property
     def problem(self) -> Problem | None:
@@ -52,6 +55,9 @@ class Characteristic:
             "uncertainty": self.uncertainty,
             "verdict": self.verdict,
             "reason": self.reason,
+            "zone_diameter": self.zone_diameter,
+            "material": self.material,
+            "modifiers": list(self.modifiers),
         }
         if self.tolerance_applied is not None:
             out["tolerance_applied"] = self.tolerance_applied
@@ -178,6 +184,7 @@ def feature_dict(f: feats.Feature, alignment_u: tuple | None = None) -> dict:
         "faces": list(f.faces),
         "n_points": int(len(f.points)),
         "nominal": _public(f.kind, f.nominal),
+        "internal": f.nominal.get("internal"),  # a cylinder's material outside it (a hole), or None
         "measured": None,
         "deviation": None,
         "uncertainty": None,
