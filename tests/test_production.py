@@ -138,3 +138,12 @@ def test_a_plans_callouts_and_regions_are_characteristics_and_on_the_report(tmp_
     (tmp_path / "dup.json").write_text(json.dumps({**plan, "regions": plan["regions"] * 2}))
     p = scanqc("inspect", "--plan", tmp_path / "dup.json", SCAN)
     assert p.returncode == 2 and "regions" in p.stderr
+
+
+def test_a_plan_never_holds_a_parts_serial(tmp_path):
+    from scanqc.app.production.plan import read_plan
+
+    f = tmp_path / "plan.json"
+    f.write_text('{"name": "p", "cad": "cad.stl", "options": {"tolerance": 0.1, "part": "SN-7"}}')
+    with pytest.raises(Exception, match="a part's serial is not a plan's"):
+        read_plan(f)

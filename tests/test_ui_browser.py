@@ -8,6 +8,7 @@ Screenshots go to a temporary folder; with SCANQC_UPDATE_SCREENSHOTS=1 they repl
 from __future__ import annotations
 
 import io
+import json
 import os
 import re
 import shutil
@@ -637,21 +638,35 @@ def test_a_zip_of_rgbd_frames_becomes_a_coloured_mesh(browser, plain, tmp_path):
 
 
 def test_production_tab_saves_a_plan_runs_it_and_shows_the_trend(browser, tmp_path):
+    """Each part keeps its own identity: the plan holds no serial or colour range, a run shows its part on the
+    top line and the map (not the part before), and choosing another scan clears the last part's serial."""
     s = Served("--demo", "--data-dir", str(tmp_path / "data"))
     try:
         page = browser.new_page()
         page.goto(s.url)
         _wait_text(page, "98.", timeout=120)  # the demo part is inspected
+        page.get_by_role("tab", name="Inspect").click()
+        page.get_by_text("Report details").click()
+        _fill(page, "Part / serial", "SN-0")
         page.get_by_role("tab", name="Production").click()
-        row = "//label[contains(., 'Plan name')]/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input"
-        page.locator(f"xpath={row}").fill("demo line")
+        _fill(page, "Plan name", "demo line")
         page.get_by_role("button", name="Save as plan").click()
         _wait_text(page, "Plan saved", timeout=60)
+        plan = json.loads((tmp_path / "data" / "ui-production" / "plans" / "demo_line" / "plan.json").read_text())
+        assert "part" not in plan["options"] and "range" not in plan["options"]
         for n in (1, 2):
+            page.get_by_role("tab", name="Inspect").click()
+            _fill(page, "Part / serial", f"SN-{n}")
+            page.get_by_role("tab", name="Production").click()
             page.get_by_role("button", name="Run plan on the scan").click()
             _wait_text(page, f"{n} parts", timeout=180)
-        assert (tmp_path / "data" / "ui-production" / "plans" / "demo_line" / "plan.json").is_file()
+            _wait_text(page, f"SN-{n}", exact=True)  # the top line names the part it shows
+        assert page.get_by_text("SN-1", exact=True).count() == 0  # nothing on the page is the last part's
         assert (tmp_path / "data" / "ui-production" / "results" / "results.sqlite").is_file()
+        page.get_by_role("tab", name="Inspect").click()
+        _select(page, "Scan", "bun000.ply")  # another scan is another part
+        row = "//label[contains(., 'Part / serial')]/ancestor::div[contains(@class, 'mantine-Flex-root')][1]//input"
+        _until(lambda: page.locator(f"xpath={row}").input_value() == "", 30, "the last part's serial cleared")
         page.close()
     finally:
         s.stop()

@@ -3,6 +3,8 @@ panels run, checked on the real samples."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -198,8 +200,12 @@ def test_the_production_tab_saves_a_plan_runs_it_and_shows_its_trends(tmp_path, 
     scan_file = tmp_path / "scan.ply"
     scan_file.write_bytes(SCAN.read_bytes())
     scan.path, cad.path = str(scan_file), str(CAD)
-    req = build(InspectRequest, tolerance=0.004, scan_units="inch", cad_units="inch", features=False)
+    req = build(
+        InspectRequest, tolerance=0.004, scan_units="inch", cad_units="inch", features=False, part="S-0", range=0.05
+    )
     f = production.save_plan(tmp_path / "plans", "bracket line", cad, req)
+    kept = json.loads(f.read_text())["options"]
+    assert "part" not in kept and "range" not in kept  # one part's serial and the screen's colours are no plan's
     assert production.plans(tmp_path / "plans") == {"bracket line": f}
     mark = st.inspection.points_cad[0]
     assert production.save_plan(tmp_path / "plans", "bracket line", cad, req, callouts=[("callout 1", mark)]) == f

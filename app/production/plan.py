@@ -64,6 +64,8 @@ class Plan(BaseModel):
             unknown = sorted(set(v) - set(InspectOptions.model_fields))
             if unknown:
                 raise ValueError(f"unknown option(s) {', '.join(unknown)} (the options of scanqc inspect)")
+            if v.get("part"):
+                raise ValueError("options.part: a part's serial is not a plan's; give it with each part (--part)")
         return v
 
     def cad_path(self, plan_file: Path | None) -> Path:

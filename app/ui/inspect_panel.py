@@ -137,6 +137,7 @@ class InspectPanel:
         self.datum_nodes: list = []
         self.section_nodes: list = []
         self._verdict_note = None  # the notification of the last run's verdict, while it is still up
+        self.part = ""  # the identity (Part / serial) of the part whose inspection is shown
         self.callouts = Callouts(ws, self.h)
         self._wire()
 
@@ -153,7 +154,7 @@ class InspectPanel:
         h.add_section.on_click(lambda e: g(lambda: ws.run_job("section", self._add_section)))
         h.remove_callout.on_click(lambda e: g(lambda: self.callouts.remove(int(h.callout_number.value))))
         h.details_box.on_update(lambda e: g(lambda: setattr(h.details, "visible", bool(h.details_box.value))))
-        h.scan_sel.on_update(lambda e: g(lambda: self._units_of(h.scan_sel, h.scan_units)))
+        h.scan_sel.on_update(lambda e: g(self._scan_changed))
         h.cad_sel.on_update(lambda e: g(lambda: self._units_of(h.cad_sel, h.cad_units)))
 
     def items_changed(self, state) -> None:
@@ -181,6 +182,11 @@ class InspectPanel:
             **fields,
         )
 
+    def _scan_changed(self) -> None:
+        """Another scan is another part: its units follow it, and the last part's serial does not carry over."""
+        self._units_of(self.h.scan_sel, self.h.scan_units)
+        self.h.report_fields["part"].value = ""
+
     def _units_of(self, selector, units) -> None:
         """The units shown follow the item chosen (the ones last used with it, else auto)."""
         if selector.value in self.ws.state.names():
@@ -207,16 +213,25 @@ class InspectPanel:
         except Exception:
             ws.undo_preview(scan, before)  # an early map must not outlive a run that did not finish
             raise
+        log.info("inspection of %d points: %.2f s", len(scan.points), time.perf_counter() - t0)
+        self.present(r, scan, cad, old, part=req.part or "")
+
+    def present(self, r, scan, cad, old, *, part: str = "", title: str = "Inspection") -> None:
+        """A new inspection (``state.inspection``) on screen: the previous map goes, the scan on the CAD, the
+        panel, the top line naming the part, the view framed and the verdict said once."""
+        ws, st = self.ws, self.ws.state
         with ws.lock:
             if old and old[0] in st.items:
                 ws.redraw(st.items[old[0]])  # the previous heatmap goes
+            self.part = part
             self.callouts.clear_nodes()
             ws.show_pose(scan)
             self.show()
-        log.info("inspection of %d points: %.2f s", len(scan.points), time.perf_counter() - t0)
         ws.frame_view([scan, cad])
         words = plain_words(r.problems) if not r.ok else r.reason
-        self._verdict_note = ws.notify(f"Inspection: {VERDICT_WORDS[r.verdict]}", words, error=not r.ok)
+        if self._verdict_note is not None:
+            self._verdict_note.remove()
+        self._verdict_note = ws.notify(f"{title}: {VERDICT_WORDS[r.verdict]}", words, error=not r.ok)
 
     def _rejudge(self) -> None:
         with self.ws.lock:
@@ -265,7 +280,7 @@ class InspectPanel:
         h.colorbar.visible = h.hist.visible = h.legend.visible = r.ok  # a failed run shows no numbers
         h.verdict.content = scene.verdict_text(r)
         h.details.content = scene.details_text(r)
-        ws.top.status.content = scene.status_line(r, scan.name, cad.name)
+        ws.top.status.content = scene.status_line(r, scan.name, cad.name, self.part)
         h.gdt.content = gdt_view.gdt_html(r, scene.unit_of(r))
         h.features.content = gdt_view.features_markdown(r, scene.unit_of(r))
         self._show_regions(r, cad)

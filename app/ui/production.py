@@ -15,6 +15,10 @@ from scanqc.app.requests import InspectOptions, InspectRequest
 from scanqc.registration import ParameterError
 
 
+# what belongs to one part or one screen, not to what is inspected: never kept in a plan
+NOT_IN_A_PLAN = frozenset({"part", "operator", "range"})
+
+
 def save_plan(folder: Path, name: str, cad, req: InspectRequest, callouts=()) -> Path:
     """The plan ``name`` (version raised when it exists) from the inspection's request, the CAD item's
     file (copied beside it) and the callouts placed ((name, CAD-frame point) pairs); returns the plan file."""
@@ -29,7 +33,7 @@ def save_plan(folder: Path, name: str, cad, req: InspectRequest, callouts=()) ->
     version = read_plan(f).version + 1 if f.is_file() else 1
     cad_file = d / f"cad{Path(cad.path).suffix.lower()}"
     shutil.copyfile(cad.path, cad_file)
-    options = InspectOptions(**req.model_dump(exclude={"init"}))
+    options = InspectOptions(**req.model_dump(exclude={"init", *NOT_IN_A_PLAN}))
     try:
         plan = Plan(
             name=name,
@@ -158,15 +162,40 @@ class ProductionPanel:
         )
 
     def _run_plan(self) -> None:
-        name, ih = self.h.plan_sel.value, self.inspect.h
+        """The plan on the chosen scan: its results kept, and the part shown (map, top line, tables) as its own
+        inspection, under its own identity (typed, else the scan's name)."""
+        name, ih, ws = self.h.plan_sel.value, self.inspect.h, self.ws
         f = plans(self._plans_dir).get(name)
         if f is None:
             raise ParameterError("save a plan first (Production: Save as plan)")
-        scan = self.ws.state.by_name(ih.scan_sel.value)
+        scan = ws.state.by_name(ih.scan_sel.value)
         part = ih.report_fields["part"].value.strip() or None
-        r, summ = run_plan(f, scan, self._db, part=part, on_progress=self.ws.say)
+        r, summ = run_plan(f, scan, self._db, part=part, on_progress=ws.say)
+        cad = self._plan_cad(f)
+        with ws.lock:
+            old = ws.state.inspection_items
+            ws.state.set_inspection(r, scan, cad)
+            if r.ok:
+                ws.state.move(scan, cad.T @ r.T_cad_scan)
+        ih.report_fields["part"].value = summ["plan"]["part"]  # the report from Export is this part's
+        self.inspect.present(
+            r, scan, cad, old, part=summ["plan"]["part"], title=f"Plan {name}, part {summ['plan']['part']}"
+        )
         self._show_trends(name)
-        self.ws.notify(f"Plan {name}: part {summ['plan']['part']}", r.reason, error=not r.ok)
+
+    def _plan_cad(self, plan_file: Path):
+        """The plan's CAD as an item: the loaded one with the same content, else its file loaded."""
+        import hashlib
+
+        from scanqc.app.production.plan import read_plan
+
+        path = read_plan(plan_file).cad_path(plan_file)
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        for it in self.ws.state.items.values():
+            if it.mesh is not None and it.path and Path(it.path).is_file():
+                if hashlib.sha256(Path(it.path).read_bytes()).hexdigest() == digest:
+                    return it
+        return self.ws.files.load_file(str(path), name=f"{plan_file.parent.name}-{path.name}")
 
     def _show_trends(self, name: str) -> None:
         t = plan_trends(self._db, name)

@@ -163,16 +163,17 @@ def unit_of(r) -> str:
     return r.units.get("cad_units") or "CAD units"
 
 
-def status_line(r, scan_name: str, cad_name: str) -> str:
-    """The one current verdict (top of the panel): always what the panel shows now."""
+def status_line(r, scan_name: str, cad_name: str, part: str = "") -> str:
+    """The one current verdict (top of the panel): always what the panel shows now, and of which part."""
     if r is None:
         return "**No inspection yet.** Load a scan and its CAD, then *Run inspection*."
     word = VERDICT_WORDS[r.verdict]
+    who = f"part **{part}** ({scan_name})" if part else scan_name
     if not r.ok:
-        return f"**{word}**: {scan_name} against {cad_name}. {plain_words(r.problems)}"
+        return f"**{word}**: {who} against {cad_name}. {plain_words(r.problems)}"
     t, s = r.tolerance, r.stats
     return (
-        f"**{word}**: {scan_name} against {cad_name}: {s.within_tolerance_pct:.2f}% within [{t.lower:g}, {t.upper:g}] "
+        f"**{word}**: {who} against {cad_name}: {s.within_tolerance_pct:.2f}% within [{t.lower:g}, {t.upper:g}] "
         f"{unit_of(r)} (pass at {r.pass_pct:g}%)"
     )
 
