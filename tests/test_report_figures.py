@@ -26,7 +26,7 @@ def test_the_colours_are_matplotlibs_colormap_without_importing_it(tol, rng):
     d = np.r_[np.linspace(lo - 0.1, hi + 0.1, 20_001), lo, hi, 0.0, tol.lower, tol.upper]
     cmap = colormap(tol, lo, hi)
     ref = cmap(np.clip((d - lo) / (hi - lo), 0, 1))[:, :3]
-    ref[(d < lo) | (d > hi)] = GREY
+    ref[d < lo], ref[d > hi] = GREY[0], GREY[1]
     assert cmap.N == N_COLORS and np.array_equal(deviation_colors(d, tol, rng), ref)
     assert np.array_equal(deviation_colors_u8(d, tol, rng), np.round(ref * 255).astype(np.uint8))
 
@@ -71,3 +71,21 @@ def test_the_histogram_has_its_bars_where_the_deviations_are():
     # middle
     xs = np.nonzero(coloured[200:330].any(axis=0))[0]
     assert xs.min() > 0.5 * 1100 and xs.max() < 0.85 * 1100
+
+
+def test_the_map_steps_at_the_band_limits_and_beyond_its_range_is_no_grey():
+    """Just inside the band is green, just outside is yellow (excess) or light blue (missing): a step, as
+    commercial maps draw it; past the colour range darker red or blue, never the grey of missing data."""
+    tol = Tolerance.symmetric(0.1)
+    inside_hi, outside_hi, inside_lo, outside_lo, nominal, far_hi, far_lo = deviation_colors(
+        np.array([0.099, 0.101, -0.099, -0.101, 0.0, 0.5, -0.5]), tol
+    )
+    for c in (inside_hi, inside_lo, nominal):
+        assert c[1] > c[0] and c[1] > c[2]  # green
+    assert outside_hi[0] > 0.9 and outside_hi[2] < 0.3  # yellow
+    assert outside_lo[2] > 0.9 and outside_lo[0] < 0.5  # light blue
+    assert np.abs(outside_hi - inside_hi).sum() > 0.5 and np.abs(outside_lo - inside_lo).sum() > 0.5
+    assert far_hi[0] > far_hi[1] + 0.2 and far_lo[2] > far_lo[0] + 0.2  # red and blue, darker than the ends
+    assert np.ptp(far_hi) > 0.2 and np.ptp(far_lo) > 0.2  # not a grey
+    edge_lo, edge_hi = deviation_colors(np.array([-0.099, 0.099]), tol)
+    assert np.abs(edge_lo - edge_hi).sum() < 0.05 and np.abs(edge_lo - nominal).sum() > 0.3  # pale at both edges

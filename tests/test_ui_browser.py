@@ -526,6 +526,12 @@ def test_an_inspector_reads_one_current_verdict_regions_and_plain_refusals(brows
         legend.wait_for(timeout=30000)
         box, canvas = legend.bounding_box(), page.locator("canvas").first.bounding_box()
         assert canvas["x"] <= box["x"] and box["x"] + box["width"] <= canvas["x"] + canvas["width"]  # inside the view
+        assert page.get_by_text("Tolerance and colour range in inch (the CAD's unit)").count() == 1
+        _set_number(page, "Colour range +/-", 0.002)  # narrower than the band: the map cannot show the band's limits
+        _wait_text(page, "up to the colour range [-0.005, 0.005] inch", timeout=30)  # 1.25 x the band, said
+        _until(
+            lambda: page.get_by_label("Colour range +/-", exact=True).input_value() == "0.005", 30, "the box's range"
+        )
         before = _view(page)
         page.get_by_role("tab", name="Files").click()
         page.get_by_role("button", name="View: top").click()  # a standard view
@@ -543,6 +549,9 @@ def test_an_inspector_reads_one_current_verdict_regions_and_plain_refusals(brows
         _until(
             lambda: page.get_by_label("Scan units", exact=True).input_value() == "auto", 30, "the units of the new scan"
         )
+        _set_number(page, "Tolerance +/-", 0.01)  # typed for the next part: the shown part is not judged again
+        _wait_text(page, "Not re-judged", timeout=30)
+        assert page.get_by_text("FAIL: featuretype_scan.ply against featuretype.STL").count() == 1
         _select(page, "Scan units", "m")
         page.get_by_role("button", name="Run inspection").click()
         _wait_text(page, "NOT INSPECTED: bun000.ply against featuretype.STL", timeout=120)

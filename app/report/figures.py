@@ -2,7 +2,7 @@
 :mod:`.maps`); the sections' figures and the UI's colour bar rendered with matplotlib (Agg).
 
 One colour map serves the figures, the PLY and the UI: blue (missing material) through green
-(on nominal) to red (excess); points beyond the colour range are grey.
+(on nominal) to red (excess), stepping at the band's limits; beyond the colour range darker blue or red.
 """
 
 from __future__ import annotations
@@ -11,7 +11,9 @@ import io
 
 import numpy as np
 
-GREY = np.array([0.62, 0.62, 0.62])
+# beyond the colour range: darker than its ends, one colour a side (never grey: that reads as no data)
+BEYOND = np.array([[0.02, 0.03, 0.28], [0.4, 0.0, 0.08]])  # below, above
+GREY = BEYOND  # (the old name: the colours beyond the range)
 
 
 def color_range(tol, rng: float | None = None) -> tuple[float, float]:
@@ -24,47 +26,63 @@ def color_range(tol, rng: float | None = None) -> tuple[float, float]:
 
 N_COLORS = 512  # entries of the colour map's table
 
+DEEP_BLUE, LIGHT_BLUE = np.array([0.05, 0.1, 0.55]), np.array([0.35, 0.7, 1.0])
+GREEN, PALE_GREEN = np.array([0.1, 0.62, 0.22]), np.array([0.62, 0.88, 0.52])
+YELLOW, RED = np.array([1.0, 0.82, 0.1]), np.array([0.75, 0.05, 0.05])
+
 
 def color_stops(tol, lo: float, hi: float) -> list[tuple[float, tuple[float, float, float]]]:
-    """The colour map's stops (position in [0, 1], RGB): at lo, the band's lower limit, 0, its upper
-    limit and hi, linear between them; the band green."""
+    """The colour map's anchors (position in [0, 1], RGB), in order: deep blue at lo, light blue at the
+    band's lower limit, then a step into the band (pale green at its edges, green at nominal), a step out of
+    it into yellow at its upper limit, red at hi. Inside the band is green only; just outside is not."""
 
     def pos(v):
         return float(np.clip((v - lo) / (hi - lo), 0.0, 1.0))
 
-    return sorted(
-        {
-            0.0: (0.05, 0.1, 0.55),
-            pos(min(tol.lower, 0)): (0.1, 0.75, 0.95),
-            pos(0.0): (0.15, 0.7, 0.25),
-            pos(max(tol.upper, 0)): (0.98, 0.85, 0.1),
-            1.0: (0.75, 0.05, 0.05),
-        }.items()
-    )
-
-
-def colormap(tol, lo: float, hi: float):
-    """The colour map as a matplotlib colormap (the sections' figures and the UI's colour bar)."""
-    from matplotlib.colors import LinearSegmentedColormap
-
-    return LinearSegmentedColormap.from_list("scanqc", color_stops(tol, lo, hi), N=N_COLORS)
+    ref = float(np.clip(0.0, tol.lower, tol.upper))
+    return [
+        (0.0, tuple(DEEP_BLUE)),
+        (pos(tol.lower), tuple(LIGHT_BLUE)),
+        (pos(tol.lower), tuple(PALE_GREEN)),
+        (pos(ref), tuple(GREEN)),
+        (pos(tol.upper), tuple(PALE_GREEN)),
+        (pos(tol.upper), tuple(YELLOW)),
+        (1.0, tuple(RED)),
+    ]
 
 
 def _table(tol, lo: float, hi: float) -> np.ndarray:
-    """(N_COLORS, 3) RGB in [0, 1]: the entries matplotlib's LinearSegmentedColormap.from_list gives
-    for :func:`color_stops`, computed as it computes them (its interpolation, term for term; tested
-    against it), without importing matplotlib for a report."""
-    stops = color_stops(tol, lo, hi)
-    n = N_COLORS
-    x = np.array([p for p, _ in stops]) * (n - 1)
-    xind = (n - 1) * np.linspace(0, 1, n) ** 1.0
-    ind = np.searchsorted(x, xind)[1:-1]
-    distance = (xind[1:-1] - x[ind - 1]) / (x[ind] - x[ind - 1])
-    out = np.empty((n, 3))
-    for c in range(3):
-        y = np.array([rgb[c] for _, rgb in stops])
-        out[:, c] = np.clip(np.concatenate([[y[0]], distance * (y[ind] - y[ind - 1]) + y[ind - 1], [y[-1]]]), 0.0, 1.0)
-    return out
+    """(N_COLORS, 3) RGB in [0, 1]: the colour of each row's centre value, stepping at the band's limits
+    (commercial maps do: a point just out of tolerance must not look like one just in)."""
+    v = lo + (np.arange(N_COLORS) + 0.5) / N_COLORS * (hi - lo)
+
+    def ramp(a, b, ca, cb, x):
+        span = b - a if abs(b - a) > 1e-300 else 1e-300  # (b may lie below a: the ramp runs down)
+        t = np.clip((x - a) / span, 0.0, 1.0)[:, None]
+        return ca + t * (cb - ca)
+
+    ref = float(np.clip(0.0, tol.lower, tol.upper))
+    out = np.where(
+        (v < tol.lower)[:, None],
+        ramp(lo, tol.lower, DEEP_BLUE, LIGHT_BLUE, v),
+        np.where(
+            (v > tol.upper)[:, None],
+            ramp(tol.upper, hi, YELLOW, RED, v),
+            np.where(
+                (v < ref)[:, None],
+                ramp(ref, tol.lower, GREEN, PALE_GREEN, v),
+                ramp(ref, tol.upper, GREEN, PALE_GREEN, v),
+            ),
+        ),
+    )
+    return np.clip(out, 0.0, 1.0)
+
+
+def colormap(tol, lo: float, hi: float):
+    """The colour map as a matplotlib colormap (the sections' figures and the UI's colour bar): its own table."""
+    from matplotlib.colors import ListedColormap
+
+    return ListedColormap(_table(tol, lo, hi), name="scanqc")
 
 
 def _rows(d: np.ndarray, lo: float, hi: float) -> np.ndarray:
@@ -73,29 +91,30 @@ def _rows(d: np.ndarray, lo: float, hi: float) -> np.ndarray:
 
 
 def deviation_colors(dev, tol, rng: float | None = None) -> np.ndarray:
-    """(N, 3) RGB in [0, 1] for deviations; grey beyond the colour range."""
+    """(N, 3) RGB in [0, 1] for deviations; darker blue or red beyond the colour range."""
     lo, hi = color_range(tol, rng)
     d = np.asarray(dev, dtype=np.float64)
     rgb = _table(tol, lo, hi)[_rows(d, lo, hi)]
-    rgb[(d < lo) | (d > hi)] = GREY
+    rgb[d < lo], rgb[d > hi] = BEYOND[0], BEYOND[1]
     return rgb
 
 
 def color_table(tol, rng: float | None = None):
-    """(lo, hi, table, grey): the colour range, the colour map's table as (N, 3) uint8 (a deviation d
-    takes row clip(clip((d - lo) / (hi - lo), 0, 1) * N, 0, N - 1)) and the uint8 grey beyond the range."""
+    """(lo, hi, table, beyond): the colour range, the colour map's table as (N, 3) uint8 (a deviation d
+    takes row clip(clip((d - lo) / (hi - lo), 0, 1) * N, 0, N - 1)) and the (2, 3) uint8 colours below and
+    above the range."""
     lo, hi = color_range(tol, rng)
     lut = np.round(_table(tol, lo, hi) * 255).astype(np.uint8)
-    return lo, hi, lut, np.round(np.asarray(GREY) * 255).astype(np.uint8)
+    return lo, hi, lut, np.round(BEYOND * 255).astype(np.uint8)
 
 
 def deviation_colors_u8(dev, tol, rng: float | None = None) -> np.ndarray:
     """:func:`deviation_colors` as (N, 3) uint8, through the colour map's own table (the same colours,
     without an (N, 4) float array: ten million points cost ~0.2 s, not ~2 s)."""
-    lo, hi, lut, grey = color_table(tol, rng)
+    lo, hi, lut, beyond = color_table(tol, rng)
     d = np.asarray(dev, dtype=np.float64)
     rgb = lut[_rows(d, lo, hi)]
-    rgb[(d < lo) | (d > hi)] = grey
+    rgb[d < lo], rgb[d > hi] = beyond[0], beyond[1]
     return rgb
 
 
@@ -178,7 +197,7 @@ def splat(layers, size: tuple[int, int]):
 
 def draw_colorbar(ax, tol, rng: float | None = None, *, orientation: str = "horizontal", unit: str = "") -> None:
     """The colour bar of the deviation map, drawn into ``ax``: the colour map over the colour range,
-    the tolerance band's limits as black lines, grey (beyond the range) named. The report's map and
+    the tolerance band's limits as black lines, what lies beyond the range named. The report's map and
     the UI's colour bar both use it."""
     lo, hi = color_range(tol, rng)
     grad = np.linspace(lo, hi, 512)
@@ -197,7 +216,7 @@ def draw_colorbar(ax, tol, rng: float | None = None, *, orientation: str = "hori
     ax.tick_params(labelsize=7)
     u = f" {unit}" if unit else ""
     label = (
-        f"deviation{' (' + unit + ')' if unit else ''}: band [{tol.lower:g}, {tol.upper:g}]{u} marked; grey "
+        f"deviation{' (' + unit + ')' if unit else ''}: band [{tol.lower:g}, {tol.upper:g}]{u} green; darker "
         f"beyond [{lo:g}, {hi:g}]"
     )
     (ax.set_ylabel if vertical else ax.set_xlabel)(label, fontsize=7 if not vertical else 9)

@@ -110,7 +110,7 @@ def colorbar(img, box: tuple[int, int, int, int], tol, rng, unit: str) -> None:
     width = max(int(f.getlength(tick_text(t, ticks))) for t in ticks)
     u = f" {unit}" if unit else ""
     label = (
-        f"deviation{' (' + unit + ')' if unit else ''}: band [{tol.lower:g}, {tol.upper:g}]{u} marked; grey "
+        f"deviation{' (' + unit + ')' if unit else ''}: band [{tol.lower:g}, {tol.upper:g}]{u} green; darker "
         f"beyond [{lo:g}, {hi:g}]"
     )
     _vertical_text(img, R + 12 + width, (T + B) // 2, label, 9)

@@ -7,123 +7,18 @@ from __future__ import annotations
 import io
 import logging
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from scanqc.app.requests import InspectRequest, RequestError, build
 from scanqc.app.ui import actions, gdt_view, scene
 from scanqc.app.ui.callouts import Callouts
-from scanqc.app.ui.handles import UNITS, refresh_dropdown
+from scanqc.app.ui.handles import refresh_dropdown
+from scanqc.app.ui.inspect_controls import build_inspect
 from scanqc.app.words import VERDICT_WORDS, plain_words
-from scanqc.registration.inspection.statistics import Tolerance
 from scanqc.registration.transforms import apply, translation
 
 log = logging.getLogger(__name__)
-
-RULES = ("simple", "iso14253")  # the request model's DecisionRule: the drawing's values with or without U
-REPORT_LABELS = (
-    ("part", "Part / serial"),
-    ("operator", "Operator"),
-    ("instrument", "Instrument"),
-    ("drawing_revision", "Drawing revision"),
-)
-
-
-@dataclass
-class InspectHandles:
-    scan_sel: object
-    cad_sel: object
-    scan_units: object
-    cad_units: object
-    tol: object
-    pass_pct: object
-    excursion: object  # k: no point beyond k x band (0: off)
-    excursion_size: object  # with k: only a region larger than this fails (0: any point)
-    rule: object  # the decision rule of the drawing's characteristics
-    flexible: object
-    run_inspection: object
-    range: object
-    verdict: object
-    details_box: object
-    details: object
-    colorbar: object
-    hist: object
-    gdt: object  # GD&T and sizes of a STEP part (markdown tables)
-    features: object  # the measured features, in a folder closed at first
-    section_text: object
-    add_section: object
-    section_info: object
-    section_image: object
-    regions_folder: object
-    callout_info: object
-    callout_number: object
-    remove_callout: object
-    clear_callouts: object
-    report_fields: dict
-    legend: object  # a floating window over the 3-D view: the colour bar and what the colours mean
-    legend_bar: object
-    legend_text: object
-
-
-def build_legend(gui) -> dict:
-    """The floating legend over the 3-D view (built before the tabs: it is no tab's)."""
-    legend = gui.add_panel(visible=False)
-    with legend.add_tab("Legend"):
-        out = {
-            "legend": legend,
-            "legend_bar": gui.add_image(np.full((24, 256, 3), 255, np.uint8), label="deviation"),
-            "legend_text": gui.add_markdown(""),
-        }
-    legend.float(x=16, y=16, width=360)
-    return out
-
-
-def _blank(label: str, **kw):
-    return {"image": np.full((24, 256, 3), 255, np.uint8), "label": label, **kw}
-
-
-def build_inspect(gui, legend: dict) -> InspectHandles:
-    h = dict(
-        scan_sel=gui.add_dropdown("Scan", options=["-"], initial_value="-"),
-        cad_sel=gui.add_dropdown("CAD", options=["-"], initial_value="-"),
-        scan_units=gui.add_dropdown("Scan units", options=UNITS, initial_value="auto"),
-        cad_units=gui.add_dropdown("CAD units", options=UNITS, initial_value="auto"),
-        tol=gui.add_number("Tolerance +/-", initial_value=0.1, min=1e-9, step=0.001),
-        pass_pct=gui.add_number("Pass at % within", initial_value=99.5, min=0.1, max=100.0, step=0.1),
-        excursion=gui.add_number(
-            "Fail beyond k x band", initial_value=0.0, min=0.0, step=0.5, hint="0: off; 2: no point past twice a limit"
-        ),
-        excursion_size=gui.add_number(
-            "Region allowed", initial_value=0.0, min=0.0, step=0.01, hint="0: any point fails; else a larger region"
-        ),
-        rule=gui.add_dropdown("Decision rule", options=RULES, initial_value=RULES[0]),
-        flexible=gui.add_checkbox("Flexible part (bend taken out)", initial_value=False),
-        run_inspection=gui.add_button("Run inspection"),
-        range=gui.add_number("Colour range +/-", initial_value=0.2, min=1e-9, step=0.001),
-        verdict=gui.add_markdown(""),
-        details_box=gui.add_checkbox("Show details", initial_value=False),
-        details=gui.add_markdown("", visible=False),
-        colorbar=gui.add_image(**_blank("deviation", visible=False)),
-        hist=gui.add_plotly(scene.histogram(np.zeros(1), Tolerance.symmetric(0.1), 0.2), aspect=0.8, visible=False),
-        gdt=gui.add_html(""),
-    )
-    with gui.add_folder("Features", expand_by_default=False):
-        h["features"] = gui.add_markdown("")
-    h.update(
-        section_text=gui.add_text("Section plane", initial_value="z=0", hint="z=12.5 or px,py,pz,nx,ny,nz (CAD frame)"),
-        add_section=gui.add_button("Add section"),
-        section_info=gui.add_markdown(""),
-        section_image=gui.add_image(**_blank("section", visible=False)),
-        regions_folder=gui.add_folder("Worst regions"),
-        callout_info=gui.add_markdown(""),
-        callout_number=gui.add_number("Callout #", initial_value=1, min=1, step=1),
-        remove_callout=gui.add_button("Remove callout"),
-        clear_callouts=gui.add_button("Clear callouts"),
-    )
-    with gui.add_folder("Report details", expand_by_default=False):
-        h["report_fields"] = {k: gui.add_text(label, initial_value="") for k, label in REPORT_LABELS}
-    return InspectHandles(**h, **legend)
 
 
 class InspectPanel:
@@ -155,7 +50,8 @@ class InspectPanel:
         h.remove_callout.on_click(lambda e: g(lambda: self.callouts.remove(int(h.callout_number.value))))
         h.details_box.on_update(lambda e: g(lambda: setattr(h.details, "visible", bool(h.details_box.value))))
         h.scan_sel.on_update(lambda e: g(self._scan_changed))
-        h.cad_sel.on_update(lambda e: g(lambda: self._units_of(h.cad_sel, h.cad_units)))
+        h.cad_sel.on_update(lambda e: g(lambda: (self._units_of(h.cad_sel, h.cad_units), self._say_band_unit())))
+        h.cad_units.on_update(lambda e: g(self._say_band_unit))
 
     def items_changed(self, state) -> None:
         refresh_dropdown(self.h.scan_sel, state.names("cloud"))
@@ -181,6 +77,27 @@ class InspectPanel:
             **units,
             **fields,
         )
+
+    def _say_band_unit(self) -> None:
+        """The tolerance's number is in the CAD's unit: said beside it, so a new part's unit is never missed."""
+        h, st = self.h, self.ws.state
+        unit = h.cad_units.value
+        if unit == "auto" and h.cad_sel.value in st.names():
+            unit = getattr(st.by_name(h.cad_sel.value).mesh, "units", None) or "auto"
+        h.band_unit.content = (
+            f"Tolerance and colour range in **{unit}** (the CAD's unit)"
+            if unit != "auto"
+            else "Tolerance and colour range in the CAD's unit (choose *CAD units* to say which)"
+        )
+
+    def _shown(self) -> bool:
+        """Whether the Scan and CAD chosen are the ones whose inspection is shown (else a value typed is for the
+        next run, and re-judges nothing)."""
+        st, h = self.ws.state, self.h
+        if st.inspection is None:
+            return False
+        scan, cad = st.inspected()
+        return (h.scan_sel.value, h.cad_sel.value) == (scan.name, cad.name)
 
     def _scan_changed(self) -> None:
         """Another scan is another part: its units follow it, and the last part's serial does not carry over."""
@@ -237,6 +154,13 @@ class InspectPanel:
         with self.ws.lock:
             if self.ws.state.inspection is None:
                 return
+            if not self._shown():
+                scan, cad = self.ws.state.inspected()
+                self.ws.top.activity.content = (
+                    f"*Not re-judged*: the values are for the next *Run inspection* (the page shows {scan.name} "
+                    f"against {cad.name})"
+                )
+                return
             try:
                 req = self.request()
             except RequestError:
@@ -271,6 +195,11 @@ class InspectPanel:
         scan, cad = ws.state.inspected()
         rng = float(h.range.value)
         if r.ok:
+            from scanqc.app.report.figures import color_range
+
+            shown = color_range(r.tolerance, rng)[1]
+            if abs(shown - rng) > 1e-9 * max(shown, 1e-300):  # the box says the range drawn, never another
+                rng = h.range.value = shown
             scan.heat = scene.heat_colors(r, scan, rng)
             ws.views[scan.id].geom.colors = scan.heat
             ws.refresh_detail(scan)

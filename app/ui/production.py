@@ -14,7 +14,6 @@ import plotly.graph_objects as go
 from scanqc.app.requests import InspectOptions, InspectRequest
 from scanqc.registration import ParameterError
 
-
 # what belongs to one part or one screen, not to what is inspected: never kept in a plan
 NOT_IN_A_PLAN = frozenset({"part", "operator", "range"})
 

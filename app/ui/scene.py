@@ -263,12 +263,14 @@ def camera_for(points: np.ndarray, view: str = "isometric") -> tuple[np.ndarray,
 
 
 def legend_text(r, scan_name: str, rng: float) -> str:
-    """What the heatmap's colours mean, in the CAD's unit (the legend over the 3-D view)."""
+    """What the heatmap's colours mean, in the CAD's unit (the legend over the 3-D view): the same steps as the
+    colour bar (green only inside the band, yellow and light blue just outside it)."""
     from scanqc.app.report.figures import color_range
 
     u, t = unit_of(r), r.tolerance
     lo, hi = color_range(t, rng)
     return (
-        f"**{scan_name}**, deviation from the CAD in {u}: green within the band [{t.lower:g}, {t.upper:g}] {u}, "
-        f"red excess material (+), blue missing material (-); grey beyond the colour range [{lo:g}, {hi:g}] {u}."
+        f"**{scan_name}**, deviation from the CAD in {u}: green within the band [{t.lower:g}, {t.upper:g}] {u} "
+        f"(paler toward its limits); beyond it yellow to red excess material (+), light to deep blue missing "
+        f"material (-), up to the colour range [{lo:g}, {hi:g}] {u}; darker red or blue past that."
     )

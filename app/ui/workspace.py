@@ -21,7 +21,8 @@ from scanqc.app.ui.align_panel import AlignPanel, StitchPanel
 from scanqc.app.ui.export_panel import ExportPanel
 from scanqc.app.ui.files_panel import FilesPanel
 from scanqc.app.ui.handles import CLICK_ACTIONS, build_top
-from scanqc.app.ui.inspect_panel import InspectPanel, build_legend
+from scanqc.app.ui.inspect_controls import build_legend
+from scanqc.app.ui.inspect_panel import InspectPanel
 from scanqc.app.ui.lod import LevelOfDetail
 from scanqc.app.ui.production import ProductionPanel
 from scanqc.app.ui.state import Item, WorkspaceState, safe_filename

@@ -27,8 +27,10 @@ def pack(P, value, flag, lut, beyond, lo, hi, out):
         r = out[i]
         r.x, r.y, r.z = P[i, 0], P[i, 1], P[i, 2]
         v = value[i]
-        if v < lo or v > hi:
-            r.red, r.green, r.blue = beyond[0], beyond[1], beyond[2]
+        if v < lo:
+            r.red, r.green, r.blue = beyond[0, 0], beyond[0, 1], beyond[0, 2]
+        elif v > hi:
+            r.red, r.green, r.blue = beyond[1, 0], beyond[1, 1], beyond[1, 2]
         else:
             t = min(max((v - lo) / (hi - lo), 0.0), 1.0)
             c = min(max(np.int64(t * nlut), 0), nlut - 1)
@@ -80,7 +82,7 @@ def pack_records(P, value, flag, lut, beyond, lo: float, hi: float, out: np.ndar
         np.ascontiguousarray(value, dtype=np.float64),
         np.ascontiguousarray(flag, dtype=np.bool_),
         np.ascontiguousarray(lut, dtype=np.uint8),
-        np.asarray(beyond, dtype=np.uint8),
+        np.ascontiguousarray(np.broadcast_to(np.asarray(beyond, dtype=np.uint8).reshape(-1, 3), (2, 3))),
         float(lo),
         float(hi),
         view,
