@@ -127,8 +127,8 @@ def test_pdf_has_its_pages_text_and_renders(run, tmp_path):
     _, out = run
     pdf = (out / "report.pdf").read_bytes()
     assert (
-        pdf.startswith(b"%PDF") and len(re.findall(rb"/Type\s*/Page[^s]", pdf)) == 4
-    )  # cover, large map, four views, histogram + regions
+        pdf.startswith(b"%PDF") and len(re.findall(rb"/Type\s*/Page[^s]", pdf)) == 6
+    )  # summary, conditions and alignment, large map, four views, histogram + regions, sign-off
     text = subprocess.run(
         ["pdftotext", "-layout", str(out / "report.pdf"), "-"], capture_output=True, text=True, check=True
     ).stdout
@@ -142,11 +142,17 @@ def test_pdf_has_its_pages_text_and_renders(run, tmp_path):
         "Worst regions",
         "Inspector",
         "within %",
+        "Specification",
+        "Characteristics",
+        "Measurement conditions",
+        "page 1 of 6",
+        "page 6 of 6",
     ):
         assert needle in text, needle
+    assert text.index("Characteristics") < text.index("Deviation map") < text.index("Sign-off")  # summary first
     subprocess.run(["pdftoppm", "-r", "30", "-png", str(out / "report.pdf"), str(tmp_path / "pg")], check=True)
     pages = sorted(tmp_path.glob("pg*.png"))
-    assert len(pages) == 4 and all(pg.stat().st_size > 3000 for pg in pages)
+    assert len(pages) == 6 and all(pg.stat().st_size > 3000 for pg in pages)
 
 
 def test_mismatched_units_exit_2_with_hint(tmp_path):

@@ -70,3 +70,50 @@ def test_the_ui_tables_have_real_cells_and_escape_the_file(ctc01):
     g0 = replace(ctc01.part.gdt[0], name="<script>alert(1)</script>")
     hostile = replace(ctc01, part=replace(ctc01.part, gdt=(g0, *ctc01.part.gdt[1:])))
     assert "<script>" not in gdt_view.gdt_html(hostile, "mm")
+
+
+def test_the_report_opens_with_every_characteristic_and_ends_signed(tmp_path):
+    """The NIST part's report: page 1 states the specification with its unit and one row per characteristic
+    (nominal, actual, deviation, tolerance, share used, verdict), each page has the header and 'page k of n',
+    notes are whole sentences (not cut), the pose is said in words and datum terms, the sign-off is last."""
+    import re
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "scanqc.app.cli",
+            "inspect",
+            SCAN,
+            NIST / "nist_ctc_01_asme1_ap242.stp",
+            "--scan-units",
+            "mm",
+            "--tolerance",
+            "0.1",
+            "--part",
+            "CTC-01 SN 0042",
+            "--out",
+            out,
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 0, p.stderr
+    text = subprocess.run(["pdftotext", "-layout", out / "report.pdf", "-"], capture_output=True, text=True).stdout
+    pages = text.split("\f")[:-1]
+    n = len(pages)
+    assert all(f"page {k} of {n}" in pg and "CTC-01 SN 0042" in pg for k, pg in enumerate(pages, 1))
+    first = pages[0]
+    assert "within [-0.1, +0.1] mm on at least 99.5% of the scan points" in first
+    assert re.search(r"position 1 \| 0\.7500 \| A \| B \| C\s+0\s+0\.0045\s+0\.0045\s+0\.7500\s+1%\s+PASS", first)
+    assert re.search(r"diameter 2\s+35\.0000\s+34\.9999\s+-0\.0001\s+\+0\.2 / -0\s+past limit\s+FAIL", first)
+    assert re.search(r"surface deviation .*100\.00%.*PASS", first)  # the surface's own rule holds
+    assert "free: rotation about the primary datum, a translation, a translation" in text  # not cut
+    assert "in datum terms: the datums A|B|C simulated on the scan lie" in text
+    assert "Sign-off" in pages[-1] and "Sign-off" not in "".join(pages[:-1])
+    html = (out / "report.html").read_text()
+    assert html.index("Characteristics") < html.index("Deviation map") < html.index("Sign-off")

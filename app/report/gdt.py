@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+from scanqc.app.report.pages import VERDICT_FILL
 from scanqc.app.report.table import table
 
 _FORM_KEYS = ("flatness", "cylindricity", "sphericity", "form")
@@ -21,14 +22,20 @@ def _size(d: dict | None) -> float | None:
 
 
 def feature_rows(summ: dict) -> list[list[str]]:
+    """The features the drawing's characteristics are on (all of them, measured or not, are in features.csv)."""
+    from scanqc.app.report.names import ascii_text, feature_names
+
+    named = feature_names(summ)
+    on = {i for g in (*summ.get("gdt", []), *summ.get("dimensions", [])) for i in g["features"]}
     rows = []
     for f in summ.get("features", []):
+        if on and f["id"] not in on:
+            continue
         m, dev, u = f.get("measured") or {}, f.get("deviation") or {}, f.get("uncertainty") or {}
         form = next((m[k] for k in _FORM_KEYS if k in m), None)
         rows.append(
             [
-                f["id"],
-                f["type"],
+                ascii_text(named[f["id"]]),
                 " ".join(map(str, f["faces"])),
                 str(f["n_points"]),
                 _f(_size(f["nominal"])),
@@ -37,7 +44,6 @@ def feature_rows(summ: dict) -> list[list[str]]:
                 _f(dev.get("location"), "%+.4f"),
                 _f(form),
                 _f(2 * u["diameter"] if "diameter" in u else None),
-                f.get("reason", ""),
             ]
         )
     return rows
@@ -45,7 +51,6 @@ def feature_rows(summ: dict) -> list[list[str]]:
 
 FEATURE_HEAD = [
     "feature",
-    "type",
     "B-rep faces",
     "points",
     "nominal size",
@@ -54,26 +59,25 @@ FEATURE_HEAD = [
     "location deviation",
     "form (min. zone)",
     "U size (k=2)",
-    "note",
 ]
-GDT_HEAD = ["item", "tolerance", "datums", "features", "measured", "U (k=2)", "verdict", "note"]
-DIM_HEAD = ["dimension", "nominal", "limits", "features", "measured", "U (k=2)", "verdict", "note"]
+GDT_HEAD = ["item", "frame", "zone applied", "measured", "U (k=2)", "verdict"]
+DIM_HEAD = ["dimension", "nominal", "limits", "measured", "U (k=2)", "verdict"]
 
 
 def gdt_rows(summ: dict) -> list[list[str]]:
+    from scanqc.app.report.names import frame_ascii
+
     rows = []
     for g in summ.get("gdt", []):
         tol = g.get("tolerance_applied", g["tolerance"])
         rows.append(
             [
                 g["name"],
+                frame_ascii(g),
                 _f(tol) + (" (with bonus)" if tol != g["tolerance"] else ""),
-                "|".join(g["datums"]) or "-",
-                " ".join(g["features"]),
                 _f(g["measured"]),
                 _f(2 * g["uncertainty"] if g["uncertainty"] is not None else None),
                 g["verdict"].upper(),
-                g.get("reason", ""),
             ]
         )
     return rows
@@ -88,11 +92,9 @@ def dimension_rows(summ: dict) -> list[list[str]]:
                 d["name"],
                 _f(d["nominal"]),
                 lim,
-                " ".join(d["features"]),
                 _f(d["measured"]),
                 _f(2 * d["uncertainty"] if d["uncertainty"] is not None else None),
                 d["verdict"].upper(),
-                d.get("reason", ""),
             ]
         )
     return rows
@@ -195,7 +197,11 @@ def table_pages(ctx: dict) -> list:
             ctx.get("gdt_rows"),
         ),
         ("Toleranced sizes", ctx.get("dim_head"), ctx.get("dim_rows")),
-        ("Features (least-squares fits, form by minimum zone)", ctx.get("feature_head"), ctx.get("feature_rows")),
+        (
+            "Features of the characteristics (all in features.csv)",
+            ctx.get("feature_head"),
+            ctx.get("feature_rows"),
+        ),
     ]
     pages = []
     for title, head, rows in blocks:
@@ -208,12 +214,9 @@ def table_pages(ctx: dict) -> list:
     return pages
 
 
-VERDICT_FILL = {"FAIL": (0.957, 0.714, 0.714), "PASS": (0.784, 0.925, 0.784), "NOT PROVEN": (0.969, 0.89, 0.631)}
-
-
 def _table_page(page, title: str, head: list, rows: list, unit: str) -> None:
     page.text(0.05, 0.95, f"{title} ({unit})", 12, bold=True)
-    cells = [[(v if len(v) <= 40 else v[:38] + "..") for v in r] for r in rows]
+    cells = [[(v if len(v) <= 60 else v[:58] + "..") for v in r] for r in rows]
     fills = {
         (i + 1, j): VERDICT_FILL.get(v, (0.933, 0.933, 0.933))
         for i, r in enumerate(cells)

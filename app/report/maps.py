@@ -117,17 +117,38 @@ def colorbar(img, box: tuple[int, int, int, int], tol, rng, unit: str) -> None:
 
 
 def _labels(d, labels, project) -> None:
-    """Each (text, point) as a boxed label up and right of the point, with a leader to it."""
+    """Each (text, point) as a boxed label beside the point with a leader to it: up and right first, else the
+    first other place (up left, down right, down left, then further out) where it covers no label already
+    drawn, so a callout never hides a region's or a characteristic's flag."""
     f = font(7, bold=True)
     off = round(6 * DPI / 72)
+    placed: list[tuple[int, int, int, int]] = []
     for text, point in labels:
         x, y = project(np.asarray(point, float))
         if x is None:
             continue
-        l, t, r, b = d.textbbox((x + off, y - off), text, font=f, anchor="lb")
-        d.line([(x, y), (l, b)], fill=(51, 51, 51), width=1)
-        d.rectangle([l - 2, t - 2, r + 2, b + 2], fill="white", outline=(77, 77, 77))
-        d.text((x + off, y - off), text, font=f, fill="black", anchor="lb")
+        box = None
+        for k in range(1, 9):
+            for sx, sy in ((1, -1), (-1, -1), (1, 1), (-1, 1)):
+                anchor = ("l" if sx > 0 else "r") + ("b" if sy < 0 else "t")
+                at = (x + sx * k * off, y + sy * k * off)
+                l, t, r, b = d.textbbox(at, text, font=f, anchor=anchor)
+                cand = (l - 2, t - 2, r + 2, b + 2)
+                if not any(cand[0] < q[2] and q[0] < cand[2] and cand[1] < q[3] and q[1] < cand[3] for q in placed):
+                    box = (cand, at, anchor)
+                    break
+            if box is not None:
+                break
+        if box is None:  # crowded everywhere: the first place
+            at, anchor = (x + off, y - off), "lb"
+            l, t, r, b = d.textbbox(at, text, font=f, anchor=anchor)
+            box = ((l - 2, t - 2, r + 2, b + 2), at, anchor)
+        (l, t, r, b), at, anchor = box
+        corner = (l if anchor[0] == "l" else r, b if anchor[1] == "b" else t)
+        d.line([(x, y), corner], fill=(51, 51, 51), width=1)
+        d.rectangle([l, t, r, b], fill="white", outline=(77, 77, 77))
+        d.text(at, text, font=f, fill="black", anchor=anchor)
+        placed.append((l, t, r, b))
 
 
 def views_png(

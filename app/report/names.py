@@ -42,6 +42,22 @@ def frame_text(g: dict) -> str:
     return " | ".join(frame_cells(g)) + "".join(f" ({m})" for m in mods)
 
 
+def frame_ascii(g: dict, *, kind: bool = True) -> str:
+    """The frame in plain words, for a page set in standard fonts: "position | dia 0.7500 (M) | A | B | C"
+    (without its kind when the name beside it says it)."""
+    zone = ("dia " if g.get("zone_diameter") else "") + f"{g['tolerance']:.4f}"
+    if g.get("material"):
+        zone += f" ({g['material']})"
+    mods = "".join(" (all around)" for m in g.get("modifiers", []) if m == "all_around")
+    head = [g["kind"].replace("_", " ")] if kind else []
+    return " | ".join([*head, zone, *g.get("datums", [])]) + mods
+
+
+def ascii_text(s: str) -> str:
+    """A name for a page set in the standard fonts: the diameter and degree signs spelt out."""
+    return s.replace("⌀", "dia ").replace("°", " deg")
+
+
 def tolerance_used(g: dict) -> float | None:
     """A GD&T value as a percentage of its zone (with any bonus): 100 % is the limit."""
     tol, value = g.get("tolerance_applied", g["tolerance"]), g.get("measured")

@@ -1,16 +1,12 @@
-"""report.pdf: the HTML report's content laid out on A4 pages: the cover (verdict, alignment,
-statistics), the deviation maps, the histogram with the worst regions, callouts and the signature
-block, the GD&T tables, sections. Written directly (:mod:`.pdfdoc`, standard fonts) when every
-text is printable ASCII, else by matplotlib (:mod:`.mpldoc`, embedded fonts): the same layout."""
+"""report.pdf: the HTML report's content laid out on A4 pages: the summary (verdict, specification, every
+characteristic), the measurement conditions and alignment, the deviation maps, the histogram with the worst
+regions and callouts, the GD&T detail, sections, and the sign-off last. Written directly (:mod:`.pdfdoc`,
+standard fonts) when every text is printable ASCII, else by matplotlib (:mod:`.mpldoc`, embedded fonts): the
+same layout."""
 
 from __future__ import annotations
 
 from scanqc.app.report.table import table
-
-
-def _rgb(hex_color: str) -> tuple[float, float, float]:
-    h = hex_color.lstrip("#")
-    return tuple(int(h[i : i + 2], 16) / 255.0 for i in (0, 2, 4))
 
 
 def write_pdf(path, ctx: dict, large_png: bytes, views_png: bytes, hist_png: bytes) -> None:
@@ -27,9 +23,21 @@ def write_pdf(path, ctx: dict, large_png: bytes, views_png: bytes, hist_png: byt
 
 
 def _write(doc, path, ctx: dict, large_png: bytes, views_png: bytes, hist_png: bytes) -> None:
-    pages = [lambda p: _cover(p, ctx)]
+    """Summary first (the characteristics), then the conditions, the maps, the regions, the GD&T detail, the
+    sections, and the sign-off last; every page with the running header and its number."""
+    from scanqc.app.report import pages as P
+
+    rows = ctx.get("char_rows", [])
+    first, rest = rows[: P.CHAR_ROWS], rows[P.CHAR_ROWS :]
+    pages = [lambda p: P.summary_page(p, ctx, first)]
     if ctx["inspected"]:
         pages += [
+            lambda p, chunk=rest[k : k + 60]: P.more_characteristics(p, ctx, chunk) for k in range(0, len(rest), 60)
+        ]
+        if ctx.get("char_notes"):
+            pages.append(lambda p: _notes_page(p, ctx))
+        pages += [
+            lambda p: P.conditions_page(p, ctx),
             lambda p: _image_page(p, "Deviation map (isometric)", large_png, [0.03, 0.12, 0.94, 0.8]),
             lambda p: _image_page(p, "Deviation map (four views)", views_png, [0.05, 0.2, 0.9, 0.72]),
             lambda p: _regions_page(p, ctx, hist_png),
@@ -47,79 +55,19 @@ def _write(doc, path, ctx: dict, large_png: bytes, views_png: bytes, hist_png: b
                     p, _wrap(ctx["bending"]["name"], 90), ctx["bending"]["png_bytes"], [0.05, 0.2, 0.9, 0.68]
                 )
             ]
-    for draw in pages:
-        draw(doc.page())
+        pages.append(lambda p: P.signoff_page(p, ctx))
+    for k, draw in enumerate(pages, start=1):
+        page = doc.page()
+        P.running(page, ctx, k, len(pages))
+        draw(page)
     doc.write(path, title=f"ScanQC inspection report: {ctx['part']}", creator=f"ScanQC {ctx['version']}")
 
 
-def _cover(page, ctx: dict) -> None:
-    y = 0.95
-    page.text(0.07, y, f"Inspection report: {ctx['part']}", 17, bold=True)
-    y -= 0.035
-    rows = [(k.replace("_file", "").capitalize(), ctx[k]) for k in ("scan_file", "cad_file", "date", "units")] + ctx[
-        "meta"
-    ]
-    for k, v in rows:
-        page.text(0.07, y, f"{k}: {v}", 8.5)
-        y -= 0.019
-    page.text(0.07, y, f"Software: ScanQC {ctx['version']}", 8.5)
-    y -= 0.05
-    color = {"pass": "#1a8f3c", "fail": "#c62828"}.get(ctx["verdict_class"], "#6d6d6d")
-    page.label(0.07, y, ctx["verdict_text"], 20, color=(1, 1, 1), fill=_rgb(color), pad=6)
-    y -= 0.035
-    reason = _wrap(ctx["reason"], 105)
-    page.text(0.07, y, reason, 8.5, va="top")
-    y -= 0.05 + 0.0121 * reason.count("\n")
-    if not ctx["inspected"]:
-        page.text(
-            0.07,
-            y,
-            _wrap(
-                "The scan could not be fitted to the CAD with confidence, so there are no deviations, "
-                "statistics or regions to report, and nothing to sign.",
-                105,
-            ),
-            9,
-            va="top",
-        )
-        return
-    for w in ctx["warnings"]:
-        text = _wrap("! " + w, 105)
-        page.text(0.07, y, text, 8, color=_rgb("#b35900"), va="top")
-        y -= 0.03 + 0.0114 * text.count("\n")
-    y = _alignment_block(page, ctx, y - 0.01)
-    page.text(0.07, y, f"Statistics ({ctx['unit']}; percentages of all points)", 12, bold=True)
-    if ctx["stats"]:
-        _stats_table(page, ctx["stats"], y - 0.02)
+def _notes_page(page, ctx: dict) -> None:
+    from scanqc.app.report.pages import notes_block
 
-
-def _alignment_block(page, ctx: dict, y: float) -> float:
-    page.text(0.07, y, "Alignment", 12, bold=True)
-    y -= 0.022
-    page.text(0.07, y, ctx["align"]["method"], 8.5)
-    for k, v in ctx["align"]["rows"]:
-        y -= 0.018
-        page.text(0.07, y, f"{k}: {v}", 8.5)
-    y -= 0.03
-    page.text(0.07, y, "T_cad_scan:", 8.5)
-    for row in ctx["T"]:
-        y -= 0.017
-        page.text(0.1, y, "   ".join(f"{v:+.8f}" for v in row), 8, mono=True)
-    return y - 0.05
-
-
-def _stats_table(page, stats, top: float) -> None:
-    """The statistics as two pairs of rows (names shaded, values below)."""
-    half = (len(stats) + 1) // 2
-    pad = [""] * (2 * half - len(stats))
-    cells = [
-        [k for k, _ in stats[:half]],
-        [v for _, v in stats[:half]],
-        [k for k, _ in stats[half:]] + pad,
-        [v for _, v in stats[half:]] + pad,
-    ]
-    grey = (0.933, 0.933, 0.933)
-    table(page, 0.07, top, 0.86, cells, 8, {(r, c): grey for r in (0, 2) for c in range(half)})
+    page.text(0.07, 0.94, "Notes on the characteristics (by row number)", 11, bold=True)
+    notes_block(page, ctx["char_notes"], 0.92)
 
 
 def _image_page(page, title: str, png: bytes, rect) -> None:
@@ -165,12 +113,6 @@ def _regions_page(page, ctx: dict, hist_png: bytes) -> None:
             y -= 0.018
             pt = ", ".join(f"{v:.5g}" for v in c["point"])
             page.text(0.07, y, f"{i + 1}. ({pt})  {c['deviation']:+.4g}  {c.get('note', '')}", 8)
-    page.text(
-        0.07,
-        0.08,
-        "Inspector: ______________________________      Date: ________________      Signature: ______________________",
-        9,
-    )
 
 
 def _wrap(text: str, width: int) -> str:

@@ -93,11 +93,11 @@ class Page:
         ha="left",
     ) -> None:
         """``s`` (lines split at newlines) at (x, y): ``va`` "baseline" (of the first line) or "top";
-        ``ha`` "left" or "center"."""
+        ``ha`` "left", "center" or "right"."""
         font = FONTS[("mono" if mono else "sans", bold)][0]
         base = y * self.H - (ASCENT * size if va == "top" else 0.0)
         for i, line in enumerate(s.split("\n")):
-            dx = text_width(line, size, bold=bold, mono=mono) / 2 if ha == "center" else 0.0
+            dx = text_width(line, size, bold=bold, mono=mono) * {"center": 0.5, "right": 1.0}.get(ha, 0.0)
             self.ops.append(
                 b"BT /%s %.3f Tf %s rg %.2f %.2f Td (%s) Tj ET"
                 % (font.encode(), size, _rgb(color).encode(), x * self.W - dx, base - i * LINE * size, _escaped(line))

@@ -180,6 +180,7 @@ def _context(result, summ: dict, large_png: bytes, views_png: bytes, hist_png: b
         if fields.get(k)
     ]
     return {
+        **_summary_keys(result, summ, fields),
         "part": fields.get("part") or Path(summ["cad"]).stem,
         "scan_file": summ["scan"],
         "cad_file": summ["cad"],
@@ -229,6 +230,36 @@ def _bending(result, unit: str) -> dict | None:
         f"{f.stiffness_length:.4g}; the deviation maps are after it"
     )
     return {"name": name, "png": base64.b64encode(png).decode("ascii"), "png_bytes": png}
+
+
+def _summary_keys(result, summ: dict, fields: dict) -> dict:
+    """The summary page's parts: the specification, the characteristics table and its notes, the conditions,
+    the pose in words (:mod:`.summary`)."""
+    from scanqc.app.report import summary as S
+
+    unit = _unit(result)
+    rule = result.part.decision_rule if getattr(result, "part", None) is not None else result.config.decision_rule
+    rows, notes = S.characteristic_rows(result, summ) if result.ok else ([], [])
+    instrument = fields.get("instrument") or "the scanner (not stated)"
+    conditions = [
+        ("Instrument", instrument),
+        ("Operator", fields.get("operator") or "not stated"),
+        ("Date", _dt.datetime.now().strftime("%Y-%m-%d %H:%M")),
+        ("Software", f"ScanQC {summ['version']}"),
+        ("Decision rule", S.RULE_WORDS.get(rule, rule)),
+        ("Units", unit),
+        ("Scan points", f"{result.stats.n:,}" if result.stats is not None else "-"),
+    ]
+    return {
+        "spec": S.specification(result, unit) if result.ok else [],
+        "char_head": S.CHAR_HEAD,
+        "char_rows": rows,
+        "char_notes": notes,
+        "conditions": conditions,
+        "pose_words": S.pose_words(result, unit) if result.ok else [],
+        "rule_words": S.RULE_WORDS.get(rule, rule),
+        "instrument": instrument,
+    }
 
 
 def write_html(path: Path, ctx: dict) -> None:
@@ -321,11 +352,13 @@ def _write_reports(result, summ: dict, at: dict, *, cad_mesh, callouts, color_ra
         cad_pts = cad_mesh.sample_points(float(np.sqrt(cad_mesh.area / 30000)), seed=0, max_points=30000).points
     unit = _unit(result)
     from scanqc.app.report.gdt import view_labels
+    from scanqc.app.report.summary import flags
 
     labels = (
-        [(f"R{i + 1}", r.center) for i, r in enumerate(result.regions)]
+        view_labels(result)
+        + flags(result)  # each characteristic's row number on its feature
+        + [(f"R{i + 1}", r.center) for i, r in enumerate(result.regions)]
         + [(f"#{i + 1}", c["point"]) for i, c in enumerate(callouts or [])]
-        + view_labels(result)
     )
     views = views_png(
         result.points_cad,
