@@ -147,3 +147,64 @@ def test_a_plan_never_holds_a_parts_serial(tmp_path):
     f.write_text('{"name": "p", "cad": "cad.stl", "options": {"tolerance": 0.1, "part": "SN-7"}}')
     with pytest.raises(Exception, match="a part's serial is not a plan's"):
         read_plan(f)
+
+
+def test_trends_read_as_an_inspector_reads_them(tmp_path):
+    """The drawing's items first in the drawing's order, features in natural order (F2 before F10), parts by
+    their serials (a serial inspected twice told apart), the unit on the y axis, and a value past its limit
+    marked out of specification and said first, whether or not SPC raises an alarm."""
+    from types import SimpleNamespace
+
+    from scanqc.app.production.characteristics import DRAWING, FEATURES, SURFACE, Characteristic
+    from scanqc.app.production.store import ResultStore
+    from scanqc.app.production.trends import figure, trends
+    from scanqc.app.ui.production import trends_text
+
+    store = ResultStore(tmp_path)
+    plan = SimpleNamespace(name="line", version=1)
+    for serial, d1 in (("SN-1", 35.05), ("SN-2", 35.04), ("SN-1", 34.99)):
+        chars = [
+            Characteristic("F10: diameter", 5.0, None, None, None, 1e-6, "mm", FEATURES),
+            Characteristic("F2: diameter", 5.0, None, None, None, 1e-6, "mm", FEATURES + 10),
+            Characteristic("deviation mean", 0.001, -0.1, 0.1, None, 1e-6, "mm", SURFACE),
+            Characteristic("diameter 1", d1, 34.8, 35.0, "fail", 1e-6, "mm", DRAWING + 100),
+            Characteristic("position 1", 0.01, None, 0.75, "pass", 1e-6, "mm", DRAWING),
+        ]
+        store.add(plan=plan, part=serial, scan="s.ply", status="ok", verdict="fail", reason="", chars=chars)
+    t = trends(store, "line")
+    assert [c["name"] for c in t["characteristics"]] == [
+        "position 1",
+        "diameter 1",
+        "deviation mean",
+        "F2: diameter",
+        "F10: diameter",
+    ]
+    labels = [p["label"] for p in t["parts"]]
+    assert labels == ["SN-1", "SN-2", "SN-1 #2"]
+    d1 = t["characteristics"][1]
+    assert d1["out_of_spec"] == [0, 1] and d1["unit"] == "mm"
+    text = trends_text(t)
+    assert "1 out of specification" in text and "**diameter 1** out of specification on SN-1, SN-2" in text
+    fig = figure(d1, labels)
+    assert fig.layout.yaxis.title.text == "mm" and list(fig.data[0].x) == labels
+    assert fig.data[1].name == "out of specification" and list(fig.data[1].x) == ["SN-1", "SN-2"]
+
+
+def test_a_results_store_from_before_units_gains_them(tmp_path):
+    import sqlite3
+
+    from scanqc.app.production.store import ResultStore
+
+    db = sqlite3.connect(tmp_path / "results.sqlite")
+    db.executescript(
+        "CREATE TABLE parts (id INTEGER PRIMARY KEY AUTOINCREMENT, plan TEXT NOT NULL, plan_version INTEGER NOT NULL,"
+        " part TEXT NOT NULL, scan TEXT NOT NULL, time TEXT NOT NULL, status TEXT NOT NULL, verdict TEXT, reason TEXT,"
+        " summary TEXT); CREATE TABLE chars (part_id INTEGER NOT NULL, name TEXT NOT NULL, value REAL NOT NULL,"
+        " lsl REAL, usl REAL, verdict TEXT, resolution REAL NOT NULL DEFAULT 0, PRIMARY KEY (part_id, name));"
+        "INSERT INTO parts VALUES (1, 'old', 1, 'A', 's', 't', 'ok', 'pass', '', NULL);"
+        "INSERT INTO chars VALUES (1, 'deviation mean', 0.5, -1, 1, NULL, 0);"
+    )
+    db.commit()
+    db.close()
+    parts, series = ResultStore(tmp_path).series("old")
+    assert [p["part"] for p in parts] == ["A"] and series["deviation mean"]["unit"] == ""

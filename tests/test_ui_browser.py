@@ -669,8 +669,13 @@ def test_production_tab_saves_a_plan_runs_it_and_shows_the_trend(browser, tmp_pa
             page.get_by_role("tab", name="Production").click()
             page.get_by_role("button", name="Run plan on the scan").click()
             _wait_text(page, f"{n} parts", timeout=180)
-            _wait_text(page, f"SN-{n}", exact=True)  # the top line names the part it shows
-        assert page.get_by_text("SN-1", exact=True).count() == 0  # nothing on the page is the last part's
+            _wait_text(page, f"part SN-{n} (featuretype_scan.ply)")  # the top line names the part it shows
+        assert page.get_by_text(re.compile(r"part SN-1 \(")).count() == 0  # the top line is not the last part's
+        # trends: out of specification said first, by serial (the share within the band is under its 99.5 %)
+        _wait_text(page, "within tolerance % out of specification on SN-1, SN-2", timeout=30)
+        _wait_text(page, "part (serial)", timeout=30)  # the chart's x axis is the parts' serials
+        page.get_by_text("part (serial)").first.scroll_into_view_if_needed()
+        page.screenshot(path=str(shots / "ui-trends.png"))
         assert (tmp_path / "data" / "ui-production" / "results" / "results.sqlite").is_file()
         page.get_by_role("tab", name="Inspect").click()
         _select(page, "Scan", "bun000.ply")  # another scan is another part

@@ -30,24 +30,47 @@ class Characteristic:
     usl: float | None
     verdict: str | None = None
     resolution: float = 0.0
+    unit: str = ""  # what the value is in: the CAD's length unit, "%", "deg"
+    rank: int = 0  # where it comes in a list: the drawing's items first, in the drawing's order; then the rest
+
+
+DRAWING, SURFACE, NAMED, FEATURES = 0, 10_000, 20_000, 30_000  # rank bands
 
 
 def characteristics(result, summary: dict, cad_vertices) -> list[Characteristic]:
     """The characteristics of one inspection (nothing for an inspection that failed: it measured nothing)."""
     if not result.ok:
         return []
+    from scanqc.app.report.names import feature_names
+
     tol = result.config.tolerance
     dev = np.asarray(result.deviations)
     st = summary["stats"]
+    u = result.units.get("cad_units") or ""
     L = 1e-6 * float(np.linalg.norm(np.ptp(cad_vertices, axis=0)))  # a length's resolution
-    out = [
-        Characteristic("deviation mean", float(st["mean"]), float(tol.lower), float(tol.upper), resolution=L),
+    out = []
+    for k, g in enumerate(summary.get("gdt") or []):  # the drawing's items first, as the drawing lists them
+        if g.get("measured") is not None:
+            limit = float(g.get("tolerance_applied", g["tolerance"]))
+            out.append(Characteristic(g["name"], float(g["measured"]), None, limit, g["verdict"], L, u, DRAWING + k))
+    for k, d in enumerate(summary.get("dimensions") or [], start=len(out)):
+        if d.get("measured") is not None and d.get("lower") is not None:
+            lo, hi = float(d["nominal"] - d["lower"]), float(d["nominal"] + d["upper"])
+            unit = "deg" if d["kind"] in ("angle", "angle_between") else u
+            out.append(
+                Characteristic(d["name"], float(d["measured"]), lo, hi, d["verdict"], L, unit, DRAWING + 100 + k)
+            )
+    out += [
+        Characteristic("deviation mean", float(st["mean"]), float(tol.lower), float(tol.upper), None, L, u, SURFACE),
         Characteristic(
             "deviation p95 |d|",
             float(np.percentile(np.abs(dev), 95)),
             None,
             float(max(tol.upper, -tol.lower)),
-            resolution=L,
+            None,
+            L,
+            u,
+            SURFACE + 1,
         ),
         Characteristic(
             "within tolerance %",
@@ -55,40 +78,28 @@ def characteristics(result, summary: dict, cad_vertices) -> list[Characteristic]
             float(result.config.pass_pct),
             None,
             summary.get("verdict"),
-            resolution=100.0 / max(len(dev), 1),
+            100.0 / max(len(dev), 1),
+            "%",
+            SURFACE + 2,
         ),
     ]
-    for f in summary.get("features") or []:
+    named = feature_names(summary)
+    for k, f in enumerate(summary.get("features") or []):
         m = f.get("measured") or {}
         out += [
-            Characteristic(f"{f['id']} {k}", float(m[k]), None, None, resolution=1e-6 if k == "angle_deg" else L)
-            for k in SIZES + FORMS
-            if m.get(k) is not None
+            Characteristic(
+                f"{named[f['id']]}: {key}",
+                float(m[key]),
+                None,
+                None,
+                None,
+                1e-6 if key == "angle_deg" else L,
+                "deg" if key == "angle_deg" else u,
+                FEATURES + 10 * k + j,
+            )
+            for j, key in enumerate(SIZES + FORMS)
+            if m.get(key) is not None
         ]
-    for g in summary.get("gdt") or []:
-        if g.get("measured") is not None:
-            out.append(
-                Characteristic(
-                    f"{g['name']} {g['kind']}",
-                    float(g["measured"]),
-                    None,
-                    float(g["tolerance"]),
-                    g["verdict"],
-                    resolution=L,
-                )
-            )
-    for d in summary.get("dimensions") or []:
-        if d.get("measured") is not None and d.get("lower") is not None:
-            out.append(
-                Characteristic(
-                    f"{d['name']} {d['kind']}",
-                    float(d["measured"]),
-                    float(d["nominal"] - d["lower"]),
-                    float(d["nominal"] + d["upper"]),
-                    d["verdict"],
-                    resolution=L,
-                )
-            )
     return out
 
 
@@ -102,6 +113,7 @@ def named(plan, result) -> tuple[list[Characteristic], list[dict]]:
         return [], []
     X, d = np.asarray(result.points_cad), np.asarray(result.deviations)
     tol = result.config.tolerance
+    u = result.units.get("cad_units") or ""
     L = 1e-6 * float(np.linalg.norm(np.ptp(X, axis=0)))
     tree = cKDTree(X)
     out, report = [], []
@@ -109,7 +121,9 @@ def named(plan, result) -> tuple[list[Characteristic], list[dict]]:
         dist, i = tree.query(np.asarray(c.point), distance_upper_bound=3 * max(result.scan_spacing, 1e-12))
         if np.isfinite(dist):
             out.append(
-                Characteristic(f"callout {c.name}", float(d[i]), float(tol.lower), float(tol.upper), resolution=L)
+                Characteristic(
+                    f"callout {c.name}", float(d[i]), float(tol.lower), float(tol.upper), None, L, u, NAMED + len(out)
+                )
             )
             report.append({"point": X[i].tolist(), "deviation": float(d[i]), "note": c.name})
     for r in plan.regions:
@@ -118,14 +132,24 @@ def named(plan, result) -> tuple[list[Characteristic], list[dict]]:
             v = d[np.asarray(idx)]
             out += [
                 Characteristic(
-                    f"region {r.name} mean", float(v.mean()), float(tol.lower), float(tol.upper), resolution=L
+                    f"region {r.name} mean",
+                    float(v.mean()),
+                    float(tol.lower),
+                    float(tol.upper),
+                    None,
+                    L,
+                    u,
+                    NAMED + len(out),
                 ),
                 Characteristic(
                     f"region {r.name} max |d|",
                     float(np.abs(v).max()),
                     None,
                     float(max(tol.upper, -tol.lower)),
-                    resolution=L,
+                    None,
+                    L,
+                    u,
+                    NAMED + len(out) + 1,
                 ),
             ]
     return out, report

@@ -53,6 +53,10 @@ class ResultStore:
         try:
             with closing(self._connect()) as db, db:
                 db.executescript(SCHEMA)
+                have = {r[1] for r in db.execute("PRAGMA table_info(chars)")}
+                for col, kind in (("unit", "TEXT NOT NULL DEFAULT ''"), ("rank", "INTEGER NOT NULL DEFAULT 0")):
+                    if col not in have:  # a store from before the column: it gains it, its rows keep theirs
+                        db.execute(f"ALTER TABLE chars ADD COLUMN {col} {kind}")
         except sqlite3.DatabaseError as exc:  # a damaged file behind a valid header
             raise InputError(f"not a usable results database ({exc})", path=str(self.path)) from None
 
@@ -93,8 +97,9 @@ class ResultStore:
             )
             pid = int(cur.lastrowid)
             db.executemany(
-                "INSERT INTO chars (part_id, name, value, lsl, usl, verdict, resolution) VALUES (?, ?, ?, ?, ?, ?, ?)",
-                [(pid, c.name, c.value, c.lsl, c.usl, c.verdict, c.resolution) for c in chars],
+                "INSERT INTO chars (part_id, name, value, lsl, usl, verdict, resolution, unit, rank) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                [(pid, c.name, c.value, c.lsl, c.usl, c.verdict, c.resolution, c.unit, c.rank) for c in chars],
             )
         return pid
 
@@ -120,13 +125,13 @@ class ResultStore:
         at = {p["id"]: k for k, p in enumerate(parts)}
         with closing(self._connect()) as db:
             rows = db.execute(
-                "SELECT c.part_id, c.name, c.value, c.lsl, c.usl, c.resolution FROM chars c JOIN parts p "
-                "ON p.id = c.part_id WHERE p.plan = ? ORDER BY c.part_id",
+                "SELECT c.part_id, c.name, c.value, c.lsl, c.usl, c.resolution, c.unit, c.rank FROM chars c "
+                "JOIN parts p ON p.id = c.part_id WHERE p.plan = ? ORDER BY c.part_id",
                 (plan,),
             ).fetchall()
         out: dict[str, dict] = {}
-        for pid, name, value, lsl, usl, res in rows:
+        for pid, name, value, lsl, usl, res, unit, rank in rows:
             s = out.setdefault(name, {"values": [float("nan")] * len(parts)})
             s["values"][at[pid]] = float(value)
-            s.update(lsl=lsl, usl=usl, resolution=res)
+            s.update(lsl=lsl, usl=usl, resolution=res, unit=unit, rank=rank)
         return parts, out

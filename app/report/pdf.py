@@ -25,7 +25,7 @@ def write_pdf(path, ctx: dict, large_png: bytes, views_png: bytes, hist_png: byt
 def _write(doc, path, ctx: dict, large_png: bytes, views_png: bytes, hist_png: bytes) -> None:
     """Summary first (the characteristics), then the conditions, the maps, the regions, the GD&T detail, the
     sections, and the sign-off last; every page with the running header and its number."""
-    from scanqc.app.report import pages as P
+    import scanqc.app.report.pages as P
 
     rows = ctx.get("char_rows", [])
     first, rest = rows[: P.CHAR_ROWS], rows[P.CHAR_ROWS :]

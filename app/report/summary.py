@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scanqc.app.report import names
+import scanqc.app.report.names as names
 
 RULE_WORDS = {
     "simple": "simple acceptance: a value inside its limits passes",

@@ -235,7 +235,7 @@ def _bending(result, unit: str) -> dict | None:
 def _summary_keys(result, summ: dict, fields: dict) -> dict:
     """The summary page's parts: the specification, the characteristics table and its notes, the conditions,
     the pose in words (:mod:`.summary`)."""
-    from scanqc.app.report import summary as S
+    import scanqc.app.report.summary as S
 
     unit = _unit(result)
     rule = result.part.decision_rule if getattr(result, "part", None) is not None else result.config.decision_rule

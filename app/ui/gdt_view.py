@@ -7,7 +7,7 @@ from html import escape as esc
 
 import numpy as np
 
-from scanqc.app.report import names
+import scanqc.app.report.names as names
 from scanqc.app.words import VERDICT_HTML
 
 

@@ -85,11 +85,17 @@ def plan_trends(db: Path, name: str) -> dict:
 
 
 def trends_text(t: dict) -> str:
+    """The plan's parts and characteristics, what is out of specification (rejected parts: not an SPC alarm,
+    and said first) and what has SPC alarms."""
+    labels = [p["label"] for p in t["parts"]]
+    bad = [c for c in t["characteristics"] if c["out_of_spec"]]
     alarmed = [c for c in t["characteristics"] if c["alarms"]]
     lines = [
         f"**{t['plan']}**: {len(t['parts'])} parts, {len(t['characteristics'])} characteristics, "
-        f"{len(alarmed)} with alarms"
+        f"**{len(bad)} out of specification**, {len(alarmed)} with SPC alarms"
     ]
+    for c in bad[:12]:
+        lines.append(f"- **{c['name']}** out of specification on " + ", ".join(labels[k] for k in c["out_of_spec"]))
     for c in alarmed[:12]:
         rules = ", ".join(sorted({a["rule"] for a in c["alarms"]}))
         lines.append(f"- {c['name']}: {rules}")
@@ -206,12 +212,12 @@ class ProductionPanel:
         self._show_trend_chart()
 
     def _show_trend_chart(self) -> None:
-        from scanqc.app.production.trends import _figure
+        from scanqc.app.production.trends import figure
 
         t = self._trends
         if not t:
             return
         c = next((c for c in t["characteristics"] if c["name"] == self.h.trend_char.value), None)
         if c is not None:
-            self.h.trend_plot.figure = _figure(c, [p["part"] for p in t["parts"]])
+            self.h.trend_plot.figure = figure(c, [p["label"] for p in t["parts"]])
             self.h.trend_plot.visible = True
