@@ -27,6 +27,8 @@ _SYMMETRIC = (
 
 # why an inspection could not be done, in an inspector's words, most telling first (the numbers go under details)
 PROBLEM_WORDS: dict[str, str] = {
+    "size_mismatch": "This scan is not the size of any view of this CAD, in the units chosen or in any other: is "
+    "it a scan of another part?",
     "units_mismatch": (
         "This scan does not match this CAD in size: wrong units, or another part? Choose the "
         "*Scan units* and *CAD units* above."

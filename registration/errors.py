@@ -15,6 +15,7 @@ CODES: dict[str, str] = {
     "bad_input": "the input data cannot be used (unreadable, empty, non-finite, wrong shape, unknown format)",
     "bad_parameter": "an option outside its meaningful range",
     "units_mismatch": "the scan's size does not fit the CAD's in the units given or assumed",
+    "size_mismatch": "the units were stated and no unit makes the scan's size fit the CAD's: another part",
     # a pose that cannot be trusted
     "low_overlap": "too few points lie on the other surface",
     "surfaces_cross": "the surfaces only cross: point-to-plane residuals spread over the inlier band",
@@ -77,6 +78,12 @@ class UnitsMismatch(InputError):
     part. Front ends add how their user states the units."""
 
     code = "units_mismatch"
+
+
+class SizeMismatch(UnitsMismatch):
+    """The units were stated and no unit makes the scan's extent fit the CAD's: most likely another part."""
+
+    code = "size_mismatch"
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.errors import InputError, ParameterError, UnitsMismatch
+from scanqc.registration.errors import InputError, ParameterError, SizeMismatch, UnitsMismatch
 
 TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "inch": 25.4, "in": 25.4, "ft": 304.8, "um": 0.001}
 
@@ -80,7 +80,7 @@ def check_stated(
     info = {"scan_diagonal": ds, "cad_diagonal": dc, "ratio": r}
     if STATED_RATIO[0] <= r <= STATED_RATIO[1]:
         return info
-    hint = "no unit explains it"
+    hint = ""
     for units in (("mm", "inch", "m"), ("cm", "ft", "um")):  # the common ones first, as check_scale
         fits = [
             (u, r * factor(u, scan_unit)) for u in units if u != scan_unit and 0.15 <= r * factor(u, scan_unit) <= 1.5
@@ -89,6 +89,11 @@ def check_stated(
             u, q = min(fits, key=lambda f: abs(np.log(f[1] / 0.6)))
             hint = f"in {u} it would span {q:.2f}x the CAD"
             break
+    if not hint:  # the units were stated and none would fit: not a unit's mistake
+        raise SizeMismatch(
+            f"not this part: {scan_name}, in {scan_unit} as stated, spans {ds:.4g} {cad_unit} but {cad_name} spans "
+            f"{dc:.4g} {cad_unit} ({r:.3g}x), and no other unit would make it fit: is it a scan of another part?"
+        )
     raise UnitsMismatch(
         f"units mismatch: {scan_name}, in {scan_unit} as stated, spans {ds:.4g} {cad_unit} but {cad_name} spans "
         f"{dc:.4g} {cad_unit} ({r:.3g}x): no view of this part is that size; {hint}. Check the stated units."

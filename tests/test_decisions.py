@@ -171,3 +171,19 @@ def test_no_inlier_at_all_is_said_as_low_overlap_not_as_an_infinite_residual():
         max_plane_rmse_ratio=0.4,
     )
     assert trust.codes == ("low_overlap",) and "inf" not in trust.reason and not trust.trusted
+
+
+def test_a_wrong_part_with_its_units_stated_is_said_as_another_part_not_a_unit():
+    """Stated units that no other unit would fix: not a units mistake but another part (its own code and
+    words); a stated unit another unit would fix stays a units mismatch, with that unit named."""
+    from scanqc.app.words import PROBLEM_WORDS
+    from scanqc.registration.errors import SizeMismatch, UnitsMismatch
+    from scanqc.registration.units import check_stated
+
+    cube = np.array([[0, 0, 0], [1, 1, 1.0]]) * np.r_[np.ones(3)]
+    with pytest.raises(SizeMismatch) as e:
+        check_stated(cube * 8.0, cube, "mm", "mm")  # 8x, and no unit brings it into range
+    assert e.value.code == "size_mismatch" and "another part" in PROBLEM_WORDS[e.value.code]
+    with pytest.raises(UnitsMismatch) as e:
+        check_stated(cube * 0.6 / 25.4, cube, "mm", "mm")  # a scan in inch stated in mm
+    assert e.value.code == "units_mismatch" and "in inch it would span" in str(e.value)

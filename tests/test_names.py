@@ -118,21 +118,9 @@ def test_the_report_opens_with_every_characteristic_and_ends_signed(tmp_path):
     assert "Sign-off" in pages[-1] and "Sign-off" not in "".join(pages[:-1])
     html = (out / "report.html").read_text()
     assert html.index("Characteristics") < html.index("Deviation map") < html.index("Sign-off")
-    if os.environ.get("SCANQC_UPDATE_SCREENSHOTS") == "1":  # the README's picture of the report's first page
+    if os.environ.get("SCANQC_UPDATE_SCREENSHOTS") == "1":  # the README's and the guide's pictures of the report
         docs = Path(__file__).resolve().parents[1] / "docs"
-        subprocess.run(
-            [
-                "pdftoppm",
-                "-r",
-                "80",
-                "-png",
-                "-singlefile",
-                "-f",
-                "1",
-                "-l",
-                "1",
-                out / "report.pdf",
-                docs / "report-page-1",
-            ],
-            check=True,
-        )
+        for k, name in ((1, "report-page-1"), (4, "report-page-map")):
+            pdf = out / "report.pdf"
+            cmd = ["pdftoppm", "-r", "80", "-png", "-singlefile", "-f", str(k), "-l", str(k), pdf, docs / name]
+            subprocess.run(cmd, check=True)

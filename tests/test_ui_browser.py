@@ -212,7 +212,9 @@ def test_upload_inspect_tolerance_callout_and_report(browser, plain, shots, tmp_
     page.get_by_role(
         "tab", name="Files"
     ).click()  # the point size is said in the file's own length, not a raw slider value
-    page.get_by_text(re.compile(r"points drawn [0-9.e+-]+ file units across")).first.wait_for(timeout=30000)
+    page.get_by_text(re.compile(r"points drawn [0-9.e+-]+ across \(the file.s own unit: not stated")).first.wait_for(
+        timeout=30000
+    )
     page.get_by_role("tab", name="Inspect").click()
     _select(page, "Scan", "featuretype_scan.ply")
     _select(page, "CAD", "featuretype.STL")
@@ -646,7 +648,7 @@ def test_a_zip_of_rgbd_frames_becomes_a_coloured_mesh(browser, plain, tmp_path):
     page.close()
 
 
-def test_production_tab_saves_a_plan_runs_it_and_shows_the_trend(browser, tmp_path):
+def test_production_tab_saves_a_plan_runs_it_and_shows_the_trend(browser, shots, tmp_path):
     """Each part keeps its own identity: the plan holds no serial or colour range, a run shows its part on the
     top line and the map (not the part before), and choosing another scan clears the last part's serial."""
     s = Served("--demo", "--data-dir", str(tmp_path / "data"))

@@ -137,8 +137,12 @@ def test_one_callout_can_be_removed_and_the_rest_keep_their_order(inspected):
         st.add_callout(k)
     st.remove_callout(2)
     assert [c.index for c in st.callouts] == [10, 30]
+    assert [c.number for c in st.callouts] == [1, 3]  # the others keep their numbers
+    assert st.add_callout(40).number == 4 and st.callouts[-1].note.startswith("callout 4")
     with pytest.raises(ParameterError, match="no callout #5"):
         st.remove_callout(5)
+    with pytest.raises(ParameterError, match="no callout #2"):
+        st.remove_callout(2)
 
 
 def test_a_plain_scan_is_lit_by_its_normals_keeping_its_hue():

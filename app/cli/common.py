@@ -59,7 +59,8 @@ def running(quiet: bool):
             yield bar
     except UnitsMismatch as exc:
         bar.close()
-        fail_input(f"{exc} Say them with --scan-units / --cad-units.")
+        stated = exc.code == "size_mismatch"  # the units were said already: no hint to say them
+        fail_input(str(exc) if stated else f"{exc} Say them with --scan-units / --cad-units.")
     except (InputError, ParameterError, RequestError) as exc:
         bar.close()
         fail_input(str(exc))

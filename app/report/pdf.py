@@ -112,7 +112,7 @@ def _regions_page(page, ctx: dict, hist_png: bytes) -> None:
         for i, c in enumerate(ctx["callouts"][:8]):
             y -= 0.018
             pt = ", ".join(f"{v:.5g}" for v in c["point"])
-            page.text(0.07, y, f"{i + 1}. ({pt})  {c['deviation']:+.4g}  {c.get('note', '')}", 8)
+            page.text(0.07, y, f"#{c.get('number') or i + 1} ({pt})  {c['deviation']:+.4g}  {c.get('note', '')}", 8)
 
 
 def _wrap(text: str, width: int) -> str:

@@ -27,7 +27,9 @@ def section_figure(cut, tol, *, unit: str = "", rng: float | None = None, max_wh
 
     fig, ax = plt.subplots(figsize=(8.0, 6.0), dpi=100)
     if len(cut.nominal_uv):
-        ax.add_collection(LineCollection(cut.nominal_uv, colors="black", linewidths=0.8, label="nominal"))
+        ax.add_collection(  # the nominal outline on top, solid and clear of the points under it
+            LineCollection(cut.nominal_uv, colors="black", linewidths=1.4, label="nominal", zorder=3)
+        )
     if len(cut.deviations):
         k = whisker_gain(cut, tol)
         sel = np.linspace(0, len(cut.deviations) - 1, min(max_whiskers, len(cut.deviations))).astype(int)
@@ -36,7 +38,7 @@ def section_figure(cut, tol, *, unit: str = "", rng: float | None = None, max_wh
         ax.add_collection(
             LineCollection(np.stack([cut.closest_uv[sel], tips], axis=1), colors=colors[sel], linewidths=1.2)
         )
-        ax.scatter(cut.points_uv[:, 0], cut.points_uv[:, 1], c=colors, s=3, label="scan")
+        ax.scatter(cut.points_uv[:, 0], cut.points_uv[:, 1], c=colors, s=1.5, label="scan", zorder=2, linewidths=0)
         d = cut.deviations
         title = (
             f"section {cut.plane.name}: {len(d)} points, deviation {d.min():+.4g} .. {d.max():+.4g} {unit}, "

@@ -358,7 +358,7 @@ def _write_reports(result, summ: dict, at: dict, *, cad_mesh, callouts, color_ra
         view_labels(result)
         + flags(result)  # each characteristic's row number on its feature
         + [(f"R{i + 1}", r.center) for i, r in enumerate(result.regions)]
-        + [(f"#{i + 1}", c["point"]) for i, c in enumerate(callouts or [])]
+        + [(f"#{c.get('number') or i + 1}", c["point"]) for i, c in enumerate(callouts or [])]
     )
     views = views_png(
         result.points_cad,

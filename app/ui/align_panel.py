@@ -89,6 +89,7 @@ class AlignPanel:
         with ws.lock:
             moved = ws.state.undo()
             if not moved:
+                self.h.align_info.content = "Nothing to undo: no alignment step is recorded."
                 ws.notify("Nothing to undo", "no alignment step recorded")
                 return
             for it in moved:

@@ -35,7 +35,7 @@ class Callouts:
             self.draw()
 
     def draw(self) -> None:
-        """Every callout as a label and a dot (numbered in order); labels of close callouts are lifted apart."""
+        """Every callout as a label and a dot (by its own number); labels of close callouts are lifted apart."""
         self.clear_nodes()
         st, sc = self.ws.state, self.ws.client.scene
         if st.inspection is None or not st.callouts:
@@ -48,13 +48,15 @@ class Callouts:
             lift = sum(1 for q in placed if np.linalg.norm(q - world) < 0.04 * diag)  # stack labels that would overlap
             placed.append(world)
             label_at = world + np.array([0.0, 0.0, 0.025 * diag * lift])
-            self.nodes.append(sc.add_label(f"/callouts/l{k}", f"#{k + 1} {c.deviation:+.4g} {unit}", position=label_at))
+            self.nodes.append(
+                sc.add_label(f"/callouts/l{k}", f"#{c.number} {c.deviation:+.4g} {unit}", position=label_at)
+            )
             self.nodes.append(
                 sc.add_icosphere(f"/callouts/d{k}", radius=0.004 * diag, color=(20, 20, 20), position=world)
             )
         self.h.callout_info.content = f"**Callouts** ({unit})  \n" + "  \n".join(
-            f"#{i + 1}: ({', '.join(f'{v:.4g}' for v in x.point)}) {x.deviation:+.4g} {x.on}".rstrip()
-            for i, x in enumerate(st.callouts)
+            f"#{x.number}: ({', '.join(f'{v:.4g}' for v in x.point)}) {x.deviation:+.4g} {x.on}".rstrip()
+            for x in st.callouts
         )
 
     def place(self, event) -> None:
@@ -72,7 +74,8 @@ class Callouts:
             self.select_feature(gdt_view.feature_of(st.inspection, c.index))
 
     def select_feature(self, f) -> None:
-        """The clicked feature's scan points drawn over the heatmap (magenta), replacing the last one."""
+        """The clicked feature's edge drawn over the heatmap (magenta), replacing the last one; inside it the
+        map's colours stay in view."""
         for nd in self.selected_nodes:
             nd.remove()
         self.selected_nodes = []
@@ -80,7 +83,8 @@ class Callouts:
             return
         st, client = self.ws.state, self.ws.client
         scan, _ = st.inspected()
-        idx = f.points[:: max(1, len(f.points) // 30000)]
+        edge = gdt_view.rim(st.inspection.points_cad, f.points)
+        idx = edge[:: max(1, len(edge) // 30000)]
         world = apply(scan.T, scan.points[idx]) - st.world_origin
         toward = np.asarray(client.camera.position) - world  # drawn a little nearer the camera than the heatmap
         world = world + scan.point_size * toward / np.maximum(np.linalg.norm(toward, axis=1, keepdims=True), 1e-300)

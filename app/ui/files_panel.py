@@ -126,9 +126,12 @@ class FilesPanel:
 
     @staticmethod
     def _size_words(item: Item) -> str:
-        """The point size in the file's own length (its unit when chosen, else 'file units')."""
-        unit = item.units if item.units not in ("", "auto") else "file units"
-        return f"points drawn {item.point_size:.3g} {unit} across"
+        """The point size in the file's own length: its unit when chosen or declared, else said to be unstated."""
+        declared = getattr(item.mesh, "units", None) if item.mesh is not None else None
+        unit = item.units if item.units not in ("", "auto") else declared
+        if unit:
+            return f"points drawn {item.point_size:.3g} {unit} across"
+        return f"points drawn {item.point_size:.3g} across (the file's own unit: not stated; choose it in Inspect)"
 
     # ------------------------------------------------------------------ loading
     def load_file(self, path: str, *, name: str | None = None) -> Item:

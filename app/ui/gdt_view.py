@@ -163,3 +163,21 @@ def feature_at(r, index: int) -> str:
     what = f", measured ⌀{size:.4f}" if size is not None and nominal is not None else ""
     name = names.feature_names(r.part.to_dict()).get(f.id, f.id)
     return f"on {name} ({f.id}{what})"
+
+
+def rim(points: np.ndarray, idx: np.ndarray, *, k: int = 8) -> np.ndarray:
+    """The feature's edge: those of its scan points ``idx`` with a scan point of another feature (or none)
+    among their ``k`` nearest. Drawn instead of the whole face, it marks the feature and leaves the map's
+    colours inside it (a defect on the face) in view."""
+    from scipy.spatial import cKDTree
+
+    idx = np.asarray(idx, np.int64)
+    if len(idx) <= k:
+        return idx
+    P = points[idx]
+    lo, hi = P.min(0), P.max(0)
+    pad = 0.05 * float(np.linalg.norm(hi - lo)) + 1e-12
+    near = np.flatnonzero(np.all((points >= lo - pad) & (points <= hi + pad), axis=1))
+    inside = np.isin(near, idx)
+    _, nb = cKDTree(points[near]).query(P, k=k + 1)
+    return idx[~np.all(inside[nb], axis=1)]

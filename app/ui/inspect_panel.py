@@ -263,7 +263,7 @@ class InspectPanel:
             label = scene.region_label(k, g, unit)
             self.region_nodes.append(ws.client.scene.add_label(f"/regions/{k}", label, position=world))
             with self.h.regions_folder:
-                b = ws.client.gui.add_button(f"{label}, size {max(g.size):.3g}, {g.n_points} pts")
+                b = ws.client.gui.add_button(f"{label}, size {max(g.size):.3g} {unit}, {g.n_points} pts")
             size = max(g.size)
             b.on_click(lambda e, w=world, sz=size: ws.guard(lambda: self.fly_to(w, sz)))
             self.region_buttons.append(b)
@@ -306,6 +306,6 @@ class InspectPanel:
                 world = apply(cad.T, seg.reshape(-1, 3)).reshape(-1, 2, 3) - ws.state.world_origin
                 self.section_nodes.append(
                     ws.client.scene.add_line_segments(
-                        f"/sections/{len(r.sections)}", world.astype(np.float32), colors=(20, 20, 20), line_width=2.0
+                        f"/sections/{len(r.sections)}", world.astype(np.float32), colors=(20, 20, 20), line_width=4.0
                     )
                 )

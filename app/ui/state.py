@@ -94,9 +94,10 @@ class Callout:
     note: str
     index: int
     on: str = ""  # the feature the point belongs to, in words (a STEP part)
+    number: int = 0  # its number, kept when another callout is removed
 
     def to_report(self) -> dict:
-        return {"point": list(self.point), "deviation": self.deviation, "note": self.note}
+        return {"point": list(self.point), "deviation": self.deviation, "note": self.note, "number": self.number}
 
 
 class WorkspaceState:
@@ -238,28 +239,29 @@ class WorkspaceState:
         self.callouts = []
 
     def remove_callout(self, number: int) -> Callout:
-        """Remove callout #number (1-based); the others keep their order and are numbered again."""
-        from dataclasses import replace
-
+        """Remove callout #number; the others keep their numbers (a report or a note that names #3 still means
+        the same point)."""
         from scanqc.registration import ParameterError
 
-        if not 1 <= number <= len(self.callouts):
-            raise ParameterError(f"there is no callout #{number} ({len(self.callouts)} placed)")
-        gone = self.callouts.pop(number - 1)
-        self.callouts = [replace(c, note=_note(i + 1, c.on)) for i, c in enumerate(self.callouts)]
-        return gone
+        at = next((i for i, c in enumerate(self.callouts) if c.number == number), None)
+        if at is None:
+            have = ", ".join(f"#{c.number}" for c in self.callouts) or "none"
+            raise ParameterError(f"there is no callout #{number} (placed: {have})")
+        return self.callouts.pop(at)
 
     def add_callout(self, index: int) -> Callout:
         r = self.inspection
         from scanqc.app.ui.gdt_view import feature_at
 
         on = feature_at(r, int(index))
+        number = max((c.number for c in self.callouts), default=0) + 1
         c = Callout(
             point=tuple(float(v) for v in r.points_cad[index]),
             deviation=float(r.deviations[index]),
-            note=_note(len(self.callouts) + 1, on),
+            note=_note(number, on),
             index=int(index),
             on=on,
+            number=number,
         )
         self.callouts.append(c)
         return c

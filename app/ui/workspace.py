@@ -144,12 +144,14 @@ class Workspace:
     def guard(self, fn) -> None:
         """Run a UI action: expected errors become a notification, nothing propagates."""
         from scanqc.app.requests import RequestError
+        from scanqc.app.words import PROBLEM_WORDS
         from scanqc.registration import ScanQCError
 
         try:
             fn()
         except (ScanQCError, RequestError) as exc:
-            self.notify("Cannot do that", str(exc), error=True)
+            words = PROBLEM_WORDS.get(getattr(exc, "code", ""))  # the inspector's words by its code, figures after
+            self.notify("Cannot do that", f"{words} ({exc})" if words else str(exc), error=True)
         except Exception as exc:
             log.exception("UI action failed")
             self.notify("Unexpected error", f"{type(exc).__name__}: {exc}", error=True)
