@@ -207,8 +207,9 @@ class ProductionPanel:
         self._trends = t
         self.h.trends_info.content = trends_text(t)
         names = [c["name"] for c in t["characteristics"]]
+        bad = [c["name"] for c in t["characteristics"] if c["out_of_spec"]]
         self.h.trend_char.options = names
-        self.h.trend_char.value = names[0]
+        self.h.trend_char.value = bad[0] if bad else names[0]  # what is out of specification is shown first
         self._show_trend_chart()
 
     def _show_trend_chart(self) -> None:
