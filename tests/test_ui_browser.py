@@ -511,6 +511,16 @@ def test_an_inspector_reads_one_current_verdict_regions_and_plain_refusals(brows
         page.goto(s.url)
         _wait_text(page, "FAIL: featuretype_scan.ply against featuretype.STL", timeout=120)
         assert page.get_by_text("within [-0.004, 0.004] inch").count() >= 1
+        _set_number(page, "Tolerance +/-", 0.01)
+        _set_number(page, "Pass at % within", 99.0)
+        _wait_text(page, "PASS: featuretype_scan.ply against featuretype.STL", timeout=30)  # the share passes it
+        _set_number(page, "Fail beyond k x band", 2.0)  # ... with a bump past twice the limit: the limit fails it
+        _wait_text(page, "FAIL: featuretype_scan.ply against featuretype.STL", timeout=30)
+        _wait_text(page, "beyond 2 times the band (worst +0.02058, limit +0.02)", timeout=30)
+        _set_number(page, "Region allowed", 0.5)  # a region up to 0.5 inch across is allowed: the bump is smaller
+        _wait_text(page, "PASS: featuretype_scan.ply against featuretype.STL", timeout=30)
+        _set_number(page, "Fail beyond k x band", 0.0)
+        _set_number(page, "Pass at % within", 99.5)
         _set_number(page, "Tolerance +/-", 0.05)
         _wait_text(page, "PASS: featuretype_scan.ply against featuretype.STL", timeout=30)  # the top line follows
         assert page.get_by_text("within [-0.05, 0.05] inch").count() >= 1

@@ -35,14 +35,16 @@ class Callouts:
             self.draw()
 
     def draw(self) -> None:
-        """Every callout as a label and a dot (by its own number); labels of close callouts are lifted apart."""
+        """Every callout as a label and a dot (by its own number); a label near another callout's or a region's is
+        lifted clear of it."""
         self.clear_nodes()
         st, sc = self.ws.state, self.ws.client.scene
         if st.inspection is None or not st.callouts:
             return
         scan, cad = st.inspected()
         diag = float(np.linalg.norm(np.ptp(scan.world_points(), axis=0)))
-        unit, placed = scene.unit_of(st.inspection), []
+        unit = scene.unit_of(st.inspection)
+        placed = [np.asarray(nd.position) for nd in self.ws.inspect.region_nodes]  # never over a region's label
         for k, c in enumerate(st.callouts):
             world = apply(cad.T, np.asarray(c.point)[None])[0] - st.world_origin
             lift = sum(1 for q in placed if np.linalg.norm(q - world) < 0.04 * diag)  # stack labels that would overlap
