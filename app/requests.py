@@ -76,6 +76,10 @@ HELP = {
     "decision_rule": "simple: a value inside its limits passes; iso14253: it passes only when its expanded "
     "uncertainty (k=2) is inside too, fails only when outside by more, else 'not proven'.",
     "unsigned": "Report unsigned distances.",
+    "shape": "The element: line, plane, circle (in its least-squares plane, as NIST fits it), sphere, cylinder, cone.",
+    "fit_method": "least-squares (orthogonal distances, ASME B89.4.10), minimum-zone (Chebyshev: the narrowest "
+    "zone holding the points), max-inscribed or min-circumscribed (a circle's, sphere's or cylinder's mating "
+    "envelope).",
     "scan_units": "Units of the scan: mm, cm, m, inch, ft, um.",
     "cad_units": "Units of the CAD: mm, cm, m, inch, ft, um (STEP declares its own).",
     "range": "Colour range +/- R of the deviation map (default: twice the band).",
@@ -302,6 +306,21 @@ class StitchRequest(_Model):
             )
 
         return _library(build)
+
+
+class FitRequest(_Model):
+    """``scanqc fit POINTS --shape S`` (and the library's :func:`scanqc.registration.fit_shape`)."""
+
+    shape: Literal["line", "plane", "circle", "sphere", "cylinder", "cone"] = Field(..., description=HELP["shape"])
+    method: Literal["least-squares", "minimum-zone", "max-inscribed", "min-circumscribed"] = Field(
+        "least-squares", description=HELP["fit_method"]
+    )
+
+    @model_validator(mode="after")
+    def _check(self):
+        if self.method in ("max-inscribed", "min-circumscribed") and self.shape not in ("circle", "sphere", "cylinder"):
+            raise ValueError(f"{self.method} applies to a circle, sphere or cylinder, not a {self.shape}")
+        return self
 
 
 class RgbdRequest(_Model):

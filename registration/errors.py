@@ -23,6 +23,8 @@ CODES: dict[str, str] = {
     "ambiguous": "a different pose scores nearly as well after full refinement",
     "not_certified": "the certified global stage could not certify the pose",
     "too_few_points": "too few points for the stage to work on",
+    "degenerate": "the points do not determine the shape (collinear for a plane, coplanar for a sphere, an arc's "
+    "inscribed circle, a radius that runs away)",
     "alignment_failed": "the global alignment to the CAD could not be trusted",
     "symmetric_part": "the part is (nearly) symmetric: another pose fits as well as the chosen one",
     "no_good_pose": "no pose fits well and another fits nearly as well",

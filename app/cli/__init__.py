@@ -17,6 +17,7 @@ import typer
 
 from scanqc.app.cli.align import align
 from scanqc.app.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
+from scanqc.app.cli.fit import fit
 from scanqc.app.cli.inspect import inspect, inspect_batch
 from scanqc.app.cli.plan import plan_app, trends
 from scanqc.app.cli.rgbd import rgbd
@@ -36,6 +37,7 @@ app.add_typer(plan_app, name="plan")
 app.command()(trends)
 app.command()(stitch)
 app.command()(rgbd)
+app.command()(fit)
 app.command()(serve)
 app.command()(api)
 

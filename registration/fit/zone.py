@@ -48,8 +48,12 @@ def _highs():
     return h
 
 
-def _lp(r: NDArray, J: NDArray, radius: NDArray):
-    """``min hi - lo`` over ``dx`` (|dx| <= radius), ``lo <= r + J dx <= hi``: the step and the zone."""
+OBJECTIVES = {"zone": (-1.0, 1.0), "inscribed": (-1.0, 0.0), "circumscribed": (0.0, 1.0)}  # costs of lo, hi
+
+
+def _lp(r: NDArray, J: NDArray, radius: NDArray, objective: str = "zone"):
+    """``min hi - lo`` (the zone; or ``-lo``: the largest inscribed; ``hi``: the smallest circumscribed) over
+    ``dx`` (|dx| <= radius), ``lo <= r + J dx <= hi``: the step and the objective's value."""
     from highspy import HighsModelStatus
     from highspy import kHighsInf as inf
 
@@ -57,7 +61,7 @@ def _lp(r: NDArray, J: NDArray, radius: NDArray):
     h = _highs()
     h.clearModel()
     h.addVars(p + 2, np.r_[-radius, -inf, -inf], np.r_[radius, inf, inf])  # dx, lo, hi
-    h.changeColsCost(p + 2, np.arange(p + 2, dtype=np.int32), np.r_[np.zeros(p), -1.0, 1.0])
+    h.changeColsCost(p + 2, np.arange(p + 2, dtype=np.int32), np.r_[np.zeros(p), OBJECTIVES[objective]])
     # rows J dx - hi <= -r and -J dx + lo <= r, each with its p + 1 non-zeros
     vals = np.vstack([np.c_[J, -np.ones(n)], np.c_[-J, np.ones(n)]])
     cols = np.vstack([np.tile(np.r_[np.arange(p), p + 1], (n, 1)), np.tile(np.r_[np.arange(p), p], (n, 1))]).astype(
@@ -71,31 +75,49 @@ def _lp(r: NDArray, J: NDArray, radius: NDArray):
     return np.array(h.getSolution().col_value[:p]), float(h.getInfo().objective_function_value)
 
 
+def _measure(r: NDArray, objective: str) -> float:
+    """What the objective minimises: the zone's width, minus the smallest residual, the largest."""
+    return {"zone": lambda: r.max() - r.min(), "inscribed": lambda: -r.min(), "circumscribed": lambda: r.max()}[
+        objective
+    ]()
+
+
 def minimum_zone(
-    residual, x0: NDArray, scale: NDArray, n: int, *, rounds: int = 30, subset: int = 160
+    residual,
+    x0: NDArray,
+    scale: NDArray,
+    n: int,
+    *,
+    rounds: int = 30,
+    subset: int = 160,
+    objective: str = "zone",
 ) -> tuple[float, NDArray]:
     """Width of the minimum zone of ``residual(x, idx)`` (residuals of the points ``idx``) and
-    the ``x`` that attains it; ``scale`` : the trust region's half-width per parameter."""
+    the ``x`` that attains it; ``scale`` : the trust region's half-width per parameter. With ``objective``
+    "inscribed" the value is minus the largest smallest residual (the largest inscribed radius), with
+    "circumscribed" the smallest largest one."""
     x = np.asarray(x0, dtype=np.float64).copy()
     all_idx = np.arange(n)
     r = residual(x, all_idx)
-    best = float(r.max() - r.min())
+    best = float(_measure(r, objective))
     radius = np.asarray(scale, dtype=np.float64).copy()
     for _ in range(rounds):
         order = np.argsort(r)
         k = min(subset, n)
         idx = np.unique(np.r_[order[: k // 2], order[-(k - k // 2) :]])
-        dx, predicted = _lp(r[idx], _jacobian(residual, x, r, idx), radius)
-        if dx is None or predicted >= best * (1 - 1e-9):  # no better zone within reach: the optimum
+        dx, predicted = _lp(r[idx], _jacobian(residual, x, r, idx), radius, objective)
+        if dx is None or predicted >= best - 1e-9 * max(abs(best), 1e-300):  # nothing better within reach
             break
         x_new = x + dx
         r_new = residual(x_new, all_idx)
-        width = float(r_new.max() - r_new.min())
+        width = float(_measure(r_new, objective))
         if width < best - 1e-15 * max(abs(best), 1.0):
             gain = best - width
             x, r, best = x_new, r_new, width
-            exact = abs(width - predicted) <= 1e-9 * max(width, 1e-300)  # no point outside the subset, no curvature
-            if gain <= 1e-9 * max(best, 1e-300) or (exact and np.all(np.abs(dx) < 0.5 * radius)):
+            exact = abs(width - predicted) <= 1e-9 * max(
+                abs(width), 1e-300
+            )  # no point outside the subset, no curvature
+            if gain <= 1e-9 * max(abs(best), 1e-300) or (exact and np.all(np.abs(dx) < 0.5 * radius)):
                 break  # (an interior step whose prediction held: the linearised optimum is the optimum)
         else:
             radius *= 0.25  # the linearisation overshot: shrink the trust region

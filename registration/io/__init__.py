@@ -37,6 +37,7 @@ POINT_FORMATS = (
     ".csv",
     ".txt",
     ".asc",
+    ".ds",
     ".npy",
     ".las",
     ".laz",
@@ -59,7 +60,7 @@ _POINT_READERS = {
     ".laz": read_las,
     ".e57": read_e57,
     ".ptx": read_ptx,
-    **{ext: read_ascii for ext in (".xyz", ".xyzn", ".xyzrgb", ".pts", ".csv", ".txt", ".asc")},
+    **{ext: read_ascii for ext in (".xyz", ".xyzn", ".xyzrgb", ".pts", ".csv", ".txt", ".asc", ".ds")},
 }
 _MESH_READERS = {ext: read_mesh for ext in MESH_FORMATS}
 

@@ -16,12 +16,14 @@ _NUM = re.compile(r"^[\s,;]*[-+]?((\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|nan|inf)", re
 
 
 def read_ascii(p: Path) -> PointCloud:
-    """XYZ / PTS / CSV-like text: x y z [then colors, normals or intensity], any of ' ,;\\t'."""
+    """XYZ / PTS / CSV-like text: x y z [then colors, normals or intensity], any of ' ,;\\t'; NIST's .ds data
+    sets (a count line, then x y z rows)."""
     longest_line_ok(p)
     with open(p, encoding="utf-8", errors="replace") as fh:
         head = [fh.readline() for _ in range(50)]
     header_names: list[str] | None = None
     skip = 0
+    stated = None  # a count line's number (PTS; NIST's .ds data sets, where it must match)
     for line in head:
         s = line.strip()
         if not s or s.startswith(("#", "//")):
@@ -32,7 +34,8 @@ def read_ascii(p: Path) -> PointCloud:
             skip += 1
             continue
         toks = re.split(r"[\s,;]+", s)
-        if len(toks) == 1 and p.suffix.lower() == ".pts":  # PTS point count line
+        if len(toks) == 1 and p.suffix.lower() in (".pts", ".ds") and stated is None:  # a point count line
+            stated = toks[0]
             skip += 1
             continue
         break
@@ -48,6 +51,8 @@ def read_ascii(p: Path) -> PointCloud:
         raise InputError("no points could be read", path=str(p))
     if data.shape[1] < 3:
         raise InputError(f"need at least 3 columns (x y z), found {data.shape[1]}", path=str(p))
+    if p.suffix.lower() == ".ds" and stated != str(len(data)):  # NIST's count line is part of the format
+        raise InputError(f"the first line says {stated} points, the file holds {len(data)}", path=str(p))
     xyz = data[:, :3]
     colors = normals = None
     names = header_names or []
