@@ -35,6 +35,7 @@ nav:
       - Alignment: guide/align.md
       - Stitching: guide/stitch.md
       - Inspection: guide/inspect.md
+      - Fitting: guide/fit.md
       - RGB-D: guide/rgbd.md
       - Production: guide/production.md
       - Library: guide/library.md

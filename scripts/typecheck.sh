@@ -23,4 +23,5 @@ exec "$PY" -m mypy \
     -m scanqc.registration.inspection.symmetry \
     -m scanqc.registration.multiview.stitch \
     -m scanqc.registration.multiview.results \
+    -m scanqc.registration.fit.shapes \
     "$@"
