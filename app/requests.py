@@ -76,6 +76,11 @@ HELP = {
     "decision_rule": "simple: a value inside its limits passes; iso14253: it passes only when its expanded "
     "uncertainty (k=2) is inside too, fails only when outside by more, else 'not proven'.",
     "unsigned": "Report unsigned distances.",
+    "standard": "How the drawing's sizes are measured: iso (ISO 14405-1 as read here: the least-squares size) or "
+    "asme (ASME Y14.5: the actual mating envelope, the largest cylinder inside a hole, the smallest around a pin).",
+    "size_method": "A size measured by a method of its own (repeatable): NAME=METHOD, e.g. 'diameter 1=two-point'; "
+    "METHOD: least-squares, max-inscribed, min-circumscribed, two-point (ISO 14405-1 LP: the local size nearer a "
+    "limit).",
     "shape": "The element: line, plane, circle (in its least-squares plane, as NIST fits it), sphere, cylinder, cone.",
     "fit_method": "least-squares (orthogonal distances, ASME B89.4.10), minimum-zone (Chebyshev: the narrowest "
     "zone holding the points), max-inscribed or min-circumscribed (a circle's, sphere's or cylinder's mating "
@@ -189,6 +194,8 @@ class InspectOptions(_Model):
     seed: int = _seed()
     features: bool = Field(True, description=HELP["features"])
     decision_rule: DecisionRule = Field("simple", description=HELP["decision_rule"])
+    standard: Literal["iso", "asme"] = Field("iso", description=HELP["standard"])
+    size_method: list[str] | None = Field(None, max_length=200, description=HELP["size_method"])
     section: list[str] | None = Field(None, max_length=20, description=HELP["section"])
     align: Literal["best-fit", "datums", "rps"] = Field("best-fit", description=HELP["align_to"])
     rps: list[str] | None = Field(None, max_length=50, description=HELP["rps"])
@@ -250,6 +257,8 @@ class InspectOptions(_Model):
                 cad_units=self.cad_units,
                 features=self.features,
                 decision_rule=self.decision_rule,
+                standard=self.standard,
+                size_methods=tuple(self.size_method or ()),
                 sections=tuple(self.section or ()),
                 reference=self.align,
                 rps=tuple(self.rps or ()),

@@ -111,7 +111,9 @@ def test_the_report_opens_with_every_characteristic_and_ends_signed(tmp_path):
     first = pages[0]
     assert "within [-0.1, +0.1] mm on at least 99.5% of the scan points" in first
     assert re.search(r"position 1 \| 0\.7500 \| A \| B \| C\s+0\s+0\.0045\s+0\.0045\s+0\.7500\s+1%\s+PASS", first)
-    assert re.search(r"diameter 2\s+35\.0000\s+34\.9999\s+-0\.0001\s+\+0\.2 / -0\s+past limit\s+FAIL", first)
+    assert re.search(
+        r"diameter 2 \(least-squares\)\s+35\.0000\s+34\.9999\s+-0\.0001\s+\+0\.2 / -0\s+past limit\s+FAIL", first
+    )
     assert re.search(r"surface deviation .*100\.00%.*PASS", first)  # the surface's own rule holds
     assert "free: rotation about the primary datum, a translation, a translation" in text  # not cut
     assert "in datum terms: the datums A|B|C simulated on the scan lie" in text

@@ -61,7 +61,7 @@ FEATURE_HEAD = [
     "U size (k=2)",
 ]
 GDT_HEAD = ["item", "frame", "zone applied", "measured", "U (k=2)", "verdict"]
-DIM_HEAD = ["dimension", "nominal", "limits", "measured", "U (k=2)", "verdict"]
+DIM_HEAD = ["dimension", "method", "nominal", "limits", "measured", "two-point min..max", "U (k=2)", "verdict"]
 
 
 def gdt_rows(summ: dict) -> list[list[str]]:
@@ -90,9 +90,11 @@ def dimension_rows(summ: dict) -> list[list[str]]:
         rows.append(
             [
                 d["name"],
+                d.get("method") or "",
                 _f(d["nominal"]),
                 lim,
                 _f(d["measured"]),
+                "" if not d.get("local") else f"{d['local'][0]:.4f} .. {d['local'][1]:.4f}",
                 _f(2 * d["uncertainty"] if d["uncertainty"] is not None else None),
                 d["verdict"].upper(),
             ]

@@ -87,7 +87,7 @@ def characteristic_rows(result, summ: dict) -> tuple[list[list[str]], list[str]]
         rows.append(
             [
                 k,
-                d["name"],
+                d["name"] + (f" ({d['method']})" if d.get("method") else ""),
                 _f(d["nominal"]),
                 _f(d["measured"]),
                 _f(dev, "%+.4f"),

@@ -102,8 +102,9 @@ def _size_row(d: dict, named: dict) -> list[str]:
         if d["measured"] is None
         else f"<br><small>{d['measured'] - d['nominal']:+.4f}, {_pct(names.size_used(d))}</small>"
     )
+    how = f"<br><small>by {esc(d['method'])}</small>" if d.get("method") else ""
     return [
-        esc(d["name"]) + _on(d["features"], named),
+        esc(d["name"]) + how + _on(d["features"], named),
         _v(d["nominal"]),
         limits,
         _v(d["measured"]) + dev,

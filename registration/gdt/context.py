@@ -14,8 +14,23 @@ from scanqc.registration.gdt import features as feats
 class Context:
     """What every PMI item needs: the features by face, the scan, the datum frames (cached)."""
 
-    def __init__(self, X, dev, features, mesh, surface, spacing, pmi, fit_u, form_filter: int = 0):
+    def __init__(
+        self,
+        X,
+        dev,
+        features,
+        mesh,
+        surface,
+        spacing,
+        pmi,
+        fit_u,
+        form_filter: int = 0,
+        standard: str = "iso",
+        size_methods: dict | None = None,
+    ):
         self.X, self.dev, self.features, self.mesh, self.surface, self.pmi = X, dev, features, mesh, surface, pmi
+        self.standard = standard  # "iso" (least-squares sizes) or "asme" (actual mating envelopes)
+        self.size_methods = dict(size_methods or {})  # a size's name -> the method named for it
         self.form_filter = int(form_filter)  # the low-pass before form zones (straightness's line elements too)
         self.fit_u = float(fit_u)  # the best fit's residual RMS: the uncertainty of a best-fit profile
         self.by_face = {fc: f for f in features for fc in f.faces}

@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 
 from scanqc.registration.gdt import evaluate as ev
 from scanqc.registration.gdt import features as feats
-from scanqc.registration.gdt import lines
+from scanqc.registration.gdt import lines, sizes
 from scanqc.registration.gdt.context import Context
 from scanqc.registration.gdt.results import VERDICT_ORDER, Characteristic, DatumFrame, PartInspection, SizeCheck
 
@@ -189,22 +189,45 @@ def judge_dimension(dim, ctx: Context, rule: str) -> SizeCheck:
         return replace(row, reason="no plus/minus tolerance in the file")
     fs = ctx.features_of(dim.faces[0]) if dim.faces else []
     row = replace(row, features=tuple(dict.fromkeys(f.id for faces in dim.faces for f in ctx.features_of(faces))))
+    lo, hi = dim.value - dim.lower, dim.value + dim.upper
+    named = ctx.size_methods.get(dim.name)
     if dim.kind in ("diameter", "radius") and fs and fs[0].fit is not None and "diameter" in fs[0].fit.params:
         f = fs[0]
         k = 1.0 if dim.kind == "diameter" else 0.5
-        value, u = k * float(f.fit.params["diameter"]), k * float(f.fit.u["diameter"])
+        method = named or sizes.default_method(ctx.standard, f.nominal.get("internal"))
+        value, u, why, local = sizes.measure_diameter(f, ctx.X, method, lo / k, hi / k)
+        row = replace(row, method=method, local=None if local is None else (k * local[0], k * local[1]))
+        if value is None:
+            return replace(row, reason=why)
+        value, u = k * value, k * u
     elif dim.kind in ("thickness", "distance", "angle_between") and (len(dim.faces) == 2 or len(fs) >= 2):
+        method = "least-squares" if dim.kind != "angle_between" else "least-squares (the features' directions)"
         value, u, why = (_angle if dim.kind == "angle_between" else _distance)(dim, ctx)
         if value is None:
             return replace(row, reason=why)
+        if dim.kind != "angle_between":
+            local = _two_point_widths(dim, ctx)
+            row = replace(row, local=local)
+            if named == "two-point" and local is not None:
+                method, value = "two-point", sizes.nearer_a_limit(np.asarray(local), lo, hi)
+        row = replace(row, method=method)
     else:
         if dim.kind not in ("diameter", "radius"):
             why = f"{dim.kind} dimensions are not measured yet"
         else:
             why = f"{fs[0].id}: {fs[0].reason}" if fs and fs[0].reason else "its feature has no measured size"
         return replace(row, reason=why)
-    lo, hi = dim.value - dim.lower, dim.value + dim.upper
     return replace(row, measured=value, uncertainty=u, verdict=ev.decide(value, u, hi, lo, rule=rule))
+
+
+def _two_point_widths(dim, ctx: Context) -> tuple[float, float] | None:
+    """The (min, max) two-point widths between a distance's two measured planes, or None."""
+    sets = dim.faces if len(dim.faces) == 2 else (dim.faces[0][:1], dim.faces[0][1:])
+    a, b = ctx.features_of(sets[0]), ctx.features_of(sets[1])
+    if not a or not b or a[0].fit is None or b[0].fit is None or not len(a[0].points) or not len(b[0].points):
+        return None
+    w = sizes.two_point_widths(ctx.X[a[0].points], ctx.X[b[0].points], a[0].fit.params["normal"])
+    return (float(w.min()), float(w.max())) if len(w) else None
 
 
 def _distance(dim, ctx: Context):
@@ -289,6 +312,8 @@ def inspect_part(
     rule: str = "simple",
     n_fit: int = 0,
     form_filter: int = 0,
+    standard: str = "iso",
+    size_methods: dict | None = None,
 ) -> PartInspection:
     """Features, GD&T and sizes of a best-fitted scan ``X`` (CAD frame) of a B-rep part; ``n_fit``:
     the points the best fit used (for its own uncertainty)."""
@@ -305,7 +330,7 @@ def inspect_part(
         )
     if pmi is None or pmi.empty:
         return PartInspection(tuple(features), (), (), rule, tuple(notes), alignment_u=au)
-    ctx = Context(X, dev, features, mesh, surface, spacing, pmi, fit_rms, form_filter)
+    ctx = Context(X, dev, features, mesh, surface, spacing, pmi, fit_rms, form_filter, standard, size_methods)
     gdt = tuple(judge_tolerance(t, ctx, rule) for t in pmi.tolerances)
     dims = tuple(judge_dimension(d, ctx, rule) for d in pmi.dimensions)
     gdt = tuple(sorted(gdt, key=lambda g: VERDICT_ORDER[g.verdict]))

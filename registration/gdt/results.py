@@ -80,6 +80,8 @@ class SizeCheck:
     uncertainty: float | None = None
     verdict: Verdict = "not evaluated"
     reason: str = ""
+    method: str = ""  # what gave ``measured``: least-squares, max-inscribed, min-circumscribed, two-point
+    local: tuple[float, float] | None = None  # the two-point local sizes' (min, max), where they were taken
 
     @property
     def problem(self) -> Problem | None:
@@ -89,6 +91,8 @@ class SizeCheck:
         return {
             "name": self.name,
             "kind": self.kind,
+            "method": self.method,
+            "local": None if self.local is None else list(self.local),
             "nominal": self.nominal,
             "lower": self.lower,
             "upper": self.upper,

@@ -38,6 +38,8 @@ def part_of(X, field_, cad, surface, config, spacing: float, fit):
         rule=config.decision_rule,
         n_fit=fit.n_points if fit is not None else 0,
         form_filter=config.form_filter,
+        standard=config.standard,
+        size_methods=config.size_method_map(),
     )
     if segments:  # a freeform region of a segmented mesh is no feature of its design
         part = replace(part, features=tuple(f for f in part.features if f.kind != "freeform"))

@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass, field
 from scanqc.registration.config import AlignConfig, _positive
 from scanqc.registration.errors import ParameterError
 from scanqc.registration.gdt.rps import rps_point
+from scanqc.registration.gdt.sizes import SIZE_METHODS, STANDARDS
 from scanqc.registration.inspection.excursion import check_limit
 from scanqc.registration.inspection.section import section_plane
 from scanqc.registration.inspection.statistics import Tolerance
@@ -43,6 +44,8 @@ class InspectConfig:
         False  # the nominal deformed toward the scan by a smooth field (scanqc.registration.inspection.flexible)
     )
     stiffness: float | None = None  # the field's stiffness length (CAD units); None: a tenth of the part's diagonal
+    standard: str = "iso"  # sizes: "iso" least squares (ISO 14405-1 GG), "asme" the actual mating envelope
+    size_methods: tuple[str, ...] = ()  # "NAME=METHOD": a size measured by its own method (a plan's choice)
     max_excursion: float | None = None  # k: fail when a point (or a region over excursion_size) lies beyond k x band
     excursion_size: float | None = None  # with max_excursion: only a region larger than this (CAD units) fails
 
@@ -74,8 +77,24 @@ class InspectConfig:
         if self.decision_rule not in ("simple", "iso14253"):
             raise ParameterError(f"decision_rule must be 'simple' or 'iso14253', got {self.decision_rule!r}")
         check_limit(self.max_excursion, self.excursion_size)
+        if self.standard not in STANDARDS:
+            raise ParameterError(f"standard must be one of {', '.join(STANDARDS)}, got {self.standard!r}")
+        object.__setattr__(self, "size_methods", tuple(self.size_methods))
+        self.size_method_map()  # validates them
         if not isinstance(self.fit_points, int) or self.fit_points < 100:
             raise ParameterError("fit_points must be an int >= 100")
+
+    def size_method_map(self) -> dict:
+        """The sizes measured by a method of their own: {name: method}."""
+        out = {}
+        for spec in self.size_methods:
+            name, sep, method = str(spec).rpartition("=")
+            if not sep or not name.strip() or method.strip() not in SIZE_METHODS:
+                raise ParameterError(
+                    f"a size method is NAME=METHOD with METHOD one of {', '.join(SIZE_METHODS)}, got {spec!r}"
+                )
+            out[name.strip()] = method.strip()
+        return out
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -1,0 +1,102 @@
+"""Sizes by the standard the drawing follows, with known answers: a three-lobed hole (radius R + a cos 3t) has
+its largest inscribed diameter 2(R - a), its smallest circumscribed 2(R + a), and every two-point diameter
+exactly 2R (an odd-lobed form's opposite points always sum to 2R: the reason two-point gauges miss it); on the
+shipped NIST CTC-01 scan ASME's mating envelope of each hole lies under its least-squares size, and every size
+names the method that gave it, in the JSON and the report."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scanqc.registration import InspectConfig, ParameterError, inspect, load_mesh, load_points
+from scanqc.registration.fit import lsq
+from scanqc.registration.gdt import sizes
+from scanqc.registration.gdt.features import Feature
+from scanqc.registration.inspection.statistics import Tolerance
+from scanqc.registration.transforms import random_rotation
+
+SAMPLES = Path(__file__).resolve().parents[1] / "samples"
+CAD = SAMPLES / "cad" / "nist_pmi" / "nist_ctc_01_asme1_ap242.stp"
+SCAN = SAMPLES / "scans" / "nist_ctc_01_scan.ply"
+
+
+def _lobed_hole(R=10.0, a=0.02):
+    t = np.linspace(0, 2 * np.pi, 360, endpoint=False)
+    r = R + a * np.cos(3 * t)
+    P = np.vstack([np.c_[r * np.cos(t), r * np.sin(t), np.full(360, z)] for z in np.linspace(0, 15, 11)])
+    rng = np.random.default_rng(2)
+    M = random_rotation(rng)
+    P = P @ M.T + rng.uniform(-100, 100, 3)
+    fit = lsq.fit_cylinder(P, P.mean(0), M @ [0, 0, 1.0], 2 * R)  # started from the nominal, as a feature is
+    return Feature("F1", "cylinder", (1,), {"internal": True}, np.arange(len(P)), fit), P
+
+
+@pytest.mark.parametrize(
+    "method, expect",
+    [("max-inscribed", 19.96), ("min-circumscribed", 20.04), ("least-squares", 20.0), ("two-point", 20.0)],
+)
+def test_a_lobed_hole_measures_its_closed_form_by_each_method(method, expect):
+    f, P = _lobed_hole()
+    value, u, why, local = sizes.measure_diameter(f, P, method, 19.9, 20.1)
+    assert why == "" and value == pytest.approx(expect, abs=1e-6) and u >= 0
+    assert local == pytest.approx((20.0, 20.0), abs=1e-6)  # every two-point size of a 3-lobed form is 2R
+
+
+def test_the_standard_sets_the_default_and_a_size_can_name_its_own():
+    assert sizes.default_method("asme", True) == "max-inscribed"
+    assert sizes.default_method("asme", False) == "min-circumscribed"
+    assert sizes.default_method("iso", True) == "least-squares"
+    with pytest.raises(ParameterError, match="NAME=METHOD"):
+        InspectConfig(Tolerance.symmetric(0.1), size_methods=("diameter 1=calipers",))
+    with pytest.raises(ParameterError, match="standard"):
+        InspectConfig(Tolerance.symmetric(0.1), standard="din")
+
+
+def test_asme_envelopes_on_the_nist_part_and_the_method_said_everywhere(tmp_path):
+    cad, scan = load_mesh(CAD), load_points(SCAN)
+    by = {}
+    for std in ("iso", "asme"):
+        cfg = InspectConfig(
+            Tolerance.symmetric(0.1), scan_units="mm", standard=std, size_methods=("diameter 7=two-point",)
+        )
+        by[std] = {d.name: d for d in inspect(scan, cad, config=cfg, seed=0).part.dimensions}
+    for name in ("diameter 1", "diameter 2", "diameter 3", "diameter 4"):  # holes
+        iso, asme = by["iso"][name], by["asme"][name]
+        assert iso.method == "least-squares" and asme.method == "max-inscribed"
+        assert asme.measured < asme.local[0] <= iso.measured <= asme.local[1]  # inscribed <= every local size
+    assert by["asme"]["diameter 7"].method == "two-point"  # named in the options: the plan's choice
+    assert by["asme"]["diameter 7"].measured in by["asme"]["diameter 7"].local
+    out = tmp_path / "out"
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "scanqc.app.cli",
+            "inspect",
+            SCAN,
+            CAD,
+            "--scan-units",
+            "mm",
+            "--tolerance",
+            "0.1",
+            "--standard",
+            "asme",
+            "--size-method",
+            "diameter 7=two-point",
+            "--out",
+            out,
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert p.returncode == 0, p.stderr
+    dims = {d["name"]: d for d in json.loads((out / "summary.json").read_text())["dimensions"]}
+    assert dims["diameter 1"]["method"] == "max-inscribed" and dims["diameter 7"]["method"] == "two-point"
+    assert "diameter 1 (max-inscribed)" in (out / "report.html").read_text()
