@@ -100,3 +100,11 @@ def test_asme_envelopes_on_the_nist_part_and_the_method_said_everywhere(tmp_path
     dims = {d["name"]: d for d in json.loads((out / "summary.json").read_text())["dimensions"]}
     assert dims["diameter 1"]["method"] == "max-inscribed" and dims["diameter 7"]["method"] == "two-point"
     assert "diameter 1 (max-inscribed)" in (out / "report.html").read_text()
+
+
+def test_every_gdt_value_names_how_it_was_had():
+    cfg = InspectConfig(Tolerance.symmetric(0.1), scan_units="mm")
+    part = inspect(load_points(SCAN), load_mesh(CAD), config=cfg, seed=0).part
+    methods = {g.name: g.method for g in part.gdt}
+    assert methods["flatness 1"] == "minimum-zone after a low-pass over 16 points"
+    assert methods["position 1"] == "zone about the simulated datums" and all(methods.values())

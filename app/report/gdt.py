@@ -60,7 +60,7 @@ FEATURE_HEAD = [
     "form (min. zone)",
     "U size (k=2)",
 ]
-GDT_HEAD = ["item", "frame", "zone applied", "measured", "U (k=2)", "verdict"]
+GDT_HEAD = ["item", "frame", "method", "zone applied", "measured", "U (k=2)", "verdict"]
 DIM_HEAD = ["dimension", "method", "nominal", "limits", "measured", "two-point min..max", "U (k=2)", "verdict"]
 
 
@@ -74,6 +74,7 @@ def gdt_rows(summ: dict) -> list[list[str]]:
             [
                 g["name"],
                 frame_ascii(g),
+                g.get("method") or "",
                 _f(tol) + (" (with bonus)" if tol != g["tolerance"] else ""),
                 _f(g["measured"]),
                 _f(2 * g["uncertainty"] if g["uncertainty"] is not None else None),

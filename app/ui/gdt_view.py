@@ -63,7 +63,9 @@ def gdt_html(r, unit: str) -> str:
     if summ["gdt"]:
         rows = [
             [
-                esc(g["name"]) + _on(g["features"], named),
+                esc(g["name"])
+                + (f"<br><small>by {esc(g['method'])}</small>" if g.get("method") else "")
+                + _on(g["features"], named),
                 _frame(g),
                 f"{_v(g['measured'])}<br><small>U {_v(2 * g['uncertainty'] if g['uncertainty'] else None)}</small>",
                 _pct(names.tolerance_used(g)),

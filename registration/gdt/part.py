@@ -103,7 +103,21 @@ def judge_tolerance(tol, ctx: Context, rule: str) -> Characteristic:
         tolerance_applied=float(limit),
         verdict=ev.decide(value, u, limit, rule=rule),
         reason=note,
+        method=tolerance_method(tol.kind, ctx.form_filter),
     )
+
+
+FORM_KINDS = ("flatness", "straightness", "circularity", "cylindricity")
+
+
+def tolerance_method(kind: str, form_filter: int) -> str:
+    """How a GD&T value is had, in words: a form is a minimum zone (Chebyshev), after the low-pass when one
+    is set; orientation, location, runout and profile are the zone about the datums simulated on the scan."""
+    if kind in FORM_KINDS:
+        return "minimum-zone" + (f" after a low-pass over {form_filter} points" if form_filter > 1 else "")
+    if kind.startswith("profile"):
+        return "twice the largest deviation from the nominal, on the datums"
+    return "zone about the simulated datums"
 
 
 def _evaluate(tol, fs, ctx: Context):

@@ -38,6 +38,7 @@ class Characteristic:
     zone_diameter: bool = False  # the frame's value is a diameter (a cylindrical zone)
     material: str = ""  # "M" (maximum), "L" (least material condition) or "" (regardless of feature size)
     modifiers: tuple[str, ...] = ()  # the frame's other modifiers as read (all_around, ...)
+    method: str = ""  # how ``measured`` was had (a minimum zone, a zone about the simulated datums, ...)
 
     @property
     def problem(self) -> Problem | None:
@@ -55,6 +56,7 @@ class Characteristic:
             "uncertainty": self.uncertainty,
             "verdict": self.verdict,
             "reason": self.reason,
+            "method": self.method,
             "zone_diameter": self.zone_diameter,
             "material": self.material,
             "modifiers": list(self.modifiers),
