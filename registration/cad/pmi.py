@@ -46,6 +46,7 @@ class Datum:
     letter: str
     faces: tuple[int, ...]
     targets: tuple[tuple[float, float, float], ...] = ()
+    areas: tuple = ()  # area and line targets (scanqc.registration.cad.targets.TargetArea)
 
 
 @dataclass(frozen=True)
@@ -101,7 +102,15 @@ def _ref_faces(dt_cls, label, face_index) -> tuple[list[int], list[int]]:
     return face_index(first), face_index(second)
 
 
-def read_pmi(doc, shape_tool, face_index, scale: float, part21_datums: dict, part21_targets: dict) -> Pmi:
+def read_pmi(
+    doc,
+    shape_tool,
+    face_index,
+    scale: float,
+    part21_datums: dict,
+    part21_targets: dict,
+    part21_areas: dict | None = None,
+) -> Pmi:
     """The document's geometric tolerances, dimensions and datums (lengths times ``scale``)."""
     from OCP.OCP.collections import Sequence_TDF_Label as Seq
     from OCP.XCAFDoc import (
@@ -168,13 +177,23 @@ def read_pmi(doc, shape_tool, face_index, scale: float, part21_datums: dict, par
                 faces=tuple(tuple(s) for s in (first, second) if s),
             )
         )
-    letters = sorted({d for t in tols for d in t.datums} | set(part21_datums) | set(part21_targets))
-    datums = {
+    return Pmi(
+        tolerances=tuple(tols),
+        dimensions=tuple(dims),
+        datums=_datums(tols, part21_datums, part21_targets, part21_areas or {}),
+    )
+
+
+def _datums(tols, faces: dict, targets: dict, areas: dict) -> dict:
+    """Letter -> Datum: every letter a tolerance names or the Part 21 text defines, with its faces, point targets
+    and area targets (file units already)."""
+    letters = sorted({d for t in tols for d in t.datums} | set(faces) | set(targets) | set(areas))
+    return {
         a: Datum(
             letter=a,
-            faces=tuple(part21_datums.get(a, ())),
-            targets=tuple(tuple(float(c) for c in p) for p in part21_targets.get(a, ())),
-        )  # file units already
+            faces=tuple(faces.get(a, ())),
+            targets=tuple(tuple(float(c) for c in p) for p in targets.get(a, ())),
+            areas=tuple(areas.get(a, ())),
+        )
         for a in letters
     }
-    return Pmi(tolerances=tuple(tols), dimensions=tuple(dims), datums=datums)

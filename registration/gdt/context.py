@@ -54,6 +54,8 @@ class Context:
         d = self.pmi.datums.get(letter)
         if d is None:
             return _no_datum(f"datum {letter} is not defined in the file", letter)
+        if d.areas:  # area and line targets: the scan's points inside them, not the whole face
+            return self._areas(letter, d.areas, d.faces)
         if not d.faces and d.targets:
             return self._targets(letter, np.array(d.targets, float))
         fs = self.features_of(d.faces)
@@ -89,6 +91,28 @@ class Context:
         nom, meas, u = dat.target_datum(T, N.mean(0), self.X, max(6 * self.spacing, 5e-3 * self._size()), offsets)
         if meas is None:
             return _no_datum(f"datum {letter}: too few scan points at its targets", letter)
+        return Outcome.of((nom, meas, u))
+
+    def _areas(self, letter, areas, faces=()):
+        """A datum set up by area or line targets on one plane: the plane simulated on the scan's points inside
+        the targets: those of the face the targets lie on when the file links it, else those within a few point
+        spacings of the target's plane."""
+        n0 = np.asarray(areas[0].normal, float)
+        if any(abs(float(np.asarray(a.normal) @ n0)) < np.cos(np.radians(10.0)) for a in areas):
+            return _no_datum(f"datum {letter}: its area targets do not lie on one plane", letter)
+        on = self.points(self.features_of(faces)) if faces else np.arange(len(self.X))
+        band = np.inf if faces else 3 * self.spacing  # on the face: its outline decides
+        inside = np.zeros(len(on), bool)
+        for a in areas:
+            inside |= a.contains(self.X[on], band)
+        P = self.X[on[inside]]
+        if len(P) < 10:
+            return _no_datum(f"datum {letter}: {len(P)} scan points inside its {len(areas)} target area(s)", letter)
+        centre = np.mean([a.center for a in areas], axis=0)
+        out = self.surface.outward_normals(centre[None])[0]
+        n = n0 if n0 @ out >= 0 else -n0
+        nom = dat.DatumGeom("plane", centre, n)
+        meas, u = dat.simulate("plane", P, {"point": centre, "normal": n})
         return Outcome.of((nom, meas, u))
 
     def _center_plane(self, letter, fs):
