@@ -50,11 +50,33 @@ def test_flexible_takes_the_bend_out_and_keeps_the_dent(plate, bent_scan):
     dent_f, far_f = _figures(flex)
     print(f"\nplate: rigid dent {dent_r:.4f}, far p95 {far_r:.4f}; flexible dent {dent_f:.4f}, far p95 {far_f:.4f}")
     assert far_r > 0.2  # without it the bend dominates
-    assert abs(dent_f + 0.3) <= 0.15 * 0.3 and far_f <= 0.03, (dent_f, far_f)
+    assert abs(dent_f + 0.3) <= 0.10 * 0.3 and far_f <= 0.03, (dent_f, far_f)
     f = flex.to_dict()["flexible"]
     assert 0.5 < f["max"] < 1.0 and f["stiffness_length"] == pytest.approx(0.1 * np.linalg.norm([200, 100, 3]))
     assert flex.flexible.deformation.shape == (len(bent_scan),) and "flexible: bending up to" in flex.reason
     assert rigid.to_dict()["flexible"] is None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "centre, radius", [((100.0, 50.0), 8.0), ((60.0, 50.0), 10.0), ((3.0, 3.0), 4.0), ((195.0, 50.0), 4.0)]
+)
+def test_a_dent_narrower_than_the_stiffness_keeps_its_depth_wherever_it_sits(plate, centre, radius):
+    """Mid-plate, wide (20 mm across against the 22.4 mm stiffness length), in a corner, at an edge: the dent
+    reads within 10 % of its 0.3 mm (the kernel lets go of it once the bend is out: its floor is the residuals'
+    own spread, not the rigid fit's RMS, which holds the bend)."""
+    rng = np.random.default_rng(5)
+    x, y = rng.uniform(0, 200, 80_000), rng.uniform(0, 100, 80_000)
+    r = np.hypot(x - centre[0], y - centre[1])
+    dent = np.where(r < radius, -0.3 * (1 + np.cos(np.pi * r / radius)) / 2, 0.0)
+    P = np.c_[x, y, 3.0 + 4.0 * (x / 200) * (1 - x / 200) + dent + rng.normal(0, 0.005, len(x))]
+    cfg = InspectConfig(tolerance=Tolerance.symmetric(0.05), scan_units="mm", flexible=True)
+    res = inspect(P, plate, config=cfg, T_init=np.eye(4))
+    X, d = res.points_cad, res.deviations
+    rr = np.hypot(X[:, 0] - centre[0], X[:, 1] - centre[1])
+    deepest = -0.3 * (1 + np.cos(np.pi * rr[rr < 1].min() / radius)) / 2  # the true depth at the nearest point
+    assert abs(d[rr < 1].min() - deepest) <= 0.10 * 0.3, (d[rr < 1].min(), deepest)
+    assert np.percentile(np.abs(d[rr > radius + 10]), 95) <= 0.03
 
 
 def test_cli_flexible_writes_the_deformation_layer(plate, bent_scan, tmp_path):

@@ -11,7 +11,9 @@ Sumner's weights. The node translations minimise, by iteratively reweighted leas
 
 where ``d_i`` is the point's signed deviation along the nominal normal ``n_i`` (the linearised,
 small-deformation form of non-rigid point-to-plane ICP, Amberg et al. 2007), ``rho`` Tukey's kernel
-(a dent's points stop pulling the field once it stands out of the fit's noise) and the second
+(a dent's points stop pulling the field once it stands out of
+the residuals' own noise, the scanner's, measured as the bend comes out: not the rigid fit's RMS, which holds
+the bend) and the second
 term the graph's bending (each node against its neighbours' mean: a tilt costs nothing, a curvature does). The
 stiffness length (default a tenth of the part's
 diagonal) sets how wide a bend the field follows: undulations much narrower than it stay in the map.
@@ -103,7 +105,7 @@ def deform(
     *,
     stiffness: float,
     noise: float,
-    iterations: int = 10,
+    iterations: int = 16,
     bending: float = 0.1,
 ) -> tuple[NDArray, Flexible]:
     """Deviations of the points ``X`` (signed ``dev`` along the nominal ``normals``) from the nominal
@@ -128,8 +130,11 @@ def deform(
     r, rw = dev.copy(), np.ones(n)
     u = np.zeros(6 * len(nodes))
     start = 4.685 * 1.4826 * float(np.median(np.abs(dev))) + 4.685 * noise
-    for it in range(iterations):  # graduated: the kernel narrows from the whole bend to the fit's noise
-        scale = max(4.685 * 1.4826 * float(np.median(np.abs(r))), 4.685 * noise, start * 0.5**it, 1e-12)
+    for it in range(iterations):  # graduated: the kernel narrows from the whole bend to the scanner's noise
+        # the floor is the residuals' own robust spread once the bend is out (the scanner's noise), not the rigid
+        # fit's RMS: that holds the bend, and a kernel that wide never lets go of a dent shallower than the bend
+        spread = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+        scale = max(4.685 * spread, start * 0.5**it, 1e-12)
         rw = np.clip(1 - (r / scale) ** 2, 0, None) ** 2
         Aw = A.multiply(rw[:, None]).tocsr()
         H = (A.T @ Aw + lam * (D.T @ D) + 1e-9 * per_node * sparse.identity(A.shape[1])).tocsc()
