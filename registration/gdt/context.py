@@ -120,6 +120,8 @@ class Context:
         if a.fit is None or b.fit is None:
             return _no_datum(f"datum {letter}: too few scan points on its feature", letter)
         na, nb = a.nominal["normal"], b.nominal["normal"]
+        if na @ nb > 1 - 1e-9:  # one plane cut into two faces (a datum feature of two coplanar faces)
+            return self._coplanar(letter, fs)
         if na @ nb > -1 + 1e-9:
             return _no_datum(f"datum {letter}: two planes that are not opposed cannot be a datum here", letter)
         mid = lambda p, q: (np.asarray(p) + np.asarray(q)) / 2  # noqa: E731
@@ -128,6 +130,20 @@ class Context:
         n = ma["normal"] - mb["normal"]
         meas = dat.DatumGeom("plane", mid(ma["point"], mb["point"]), n / np.linalg.norm(n))
         return Outcome.of((nom, meas, float(np.hypot(a.fit.u["location"], b.fit.u["location"]) / 2)))
+
+    def _coplanar(self, letter, fs):
+        """A datum plane whose feature is two faces of one plane: simulated on both faces' points together."""
+        a, b = fs
+        n = np.asarray(a.nominal["normal"], float)
+        gap = abs(float((np.asarray(b.nominal["point"]) - np.asarray(a.nominal["point"])) @ n))
+        if gap > 1e-6 * self._size():
+            return _no_datum(f"datum {letter}: two parallel planes {gap:.4g} apart cannot be one datum here", letter)
+        P = self.X[self.points(fs)]
+        if len(P) < feats.MIN_POINTS.get("plane", 10):
+            return _no_datum(f"datum {letter}: too few scan points on its feature", letter)
+        centre = (np.asarray(a.nominal["point"], float) + np.asarray(b.nominal["point"], float)) / 2
+        meas, u = dat.simulate("plane", P, {"point": centre, "normal": n})
+        return Outcome.of((dat.DatumGeom("plane", centre, n), meas, u))
 
     def _size(self) -> float:
         return float(np.linalg.norm(np.ptp(self.mesh.vertices, axis=0)))

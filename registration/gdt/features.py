@@ -154,14 +154,33 @@ def assign(
         feature_of_face[list(g)] = g[0]
     fot = feature_of_face[brep.triangle_face]
     inside = np.ones(len(X), dtype=bool)
-    E = edge_points(mesh, fot, max(margin / 2, 1e-12))
+    E = edge_points(mesh, fot, max(margin / 4, 1e-12))
     if len(E) and margin > 0:
         d, _ = cKDTree(E).query(X, k=1, distance_upper_bound=margin)
-        inside = ~np.isfinite(d) | (d >= margin)
+        own = np.minimum(margin, 0.25 * widths(mesh, fot))[fot[triangle]]  # a short hole keeps its middle
+        inside = ~np.isfinite(d) | (d >= own)
     near = np.abs(dev) <= band
     keep, far = np.flatnonzero(inside & near), np.flatnonzero(inside & ~near)
     beyond = {o: len(k) for o, k in _by_owner(fot[triangle[far]], far).items()}
     return _by_owner(fot[triangle[keep]], keep), beyond
+
+
+def widths(mesh, fot: NDArray) -> NDArray:
+    """Per feature owner (indexed like ``fot``'s values), its width: twice its area over its boundary's length
+    (a strip's width, a short hole's length, half a square's side); the edge margin is kept under a quarter of
+    it, so a feature narrower than the margin keeps its middle points."""
+    V, F = mesh.vertices, mesh.faces
+    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    n = int(fot.max()) + 1 if len(fot) else 1
+    A = np.bincount(fot, weights=area, minlength=n)
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    owner = np.tile(fot, 3)
+    key = np.c_[e, owner]
+    uniq, counts = np.unique(key, axis=0, return_counts=True)
+    edge = uniq[counts == 1]  # an edge of one triangle of its owner: the owner's boundary
+    length = np.linalg.norm(V[edge[:, 0]] - V[edge[:, 1]], axis=1)
+    perimeter = np.bincount(edge[:, 2], weights=length, minlength=n)
+    return np.where(perimeter > 0, 2 * A / np.maximum(perimeter, 1e-300), np.inf)
 
 
 def low_pass(P: NDArray, residuals: NDArray, directions: NDArray, k: int) -> NDArray:
