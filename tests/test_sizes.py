@@ -108,3 +108,27 @@ def test_every_gdt_value_names_how_it_was_had():
     methods = {g.name: g.method for g in part.gdt}
     assert methods["flatness 1"] == "minimum-zone after a low-pass over 16 points"
     assert methods["position 1"] == "zone about the simulated datums" and all(methods.values())
+
+
+def test_limit_dimensions_are_read_as_their_limits():
+    """CTC-01's diameters 5 and 6 are written as limits (`REPRESENTATION_ITEM('upper limit')` 35.2, `'lower
+    limit'` 34.8 in the file), not as plus/minus values: read, they are judged like any other size."""
+    dims = {d.name: d for d in load_mesh(CAD).brep.pmi.dimensions}
+    for name in ("diameter 5", "diameter 6"):
+        d = dims[name]
+        assert d.value == 35.0 and d.lower == pytest.approx(0.2) and d.upper == pytest.approx(0.2)
+
+
+@pytest.mark.parametrize("part", ["nist_ctc_01_asme1_ap242.stp", "nist_ctc_03_asme1_ap242.stp"])
+def test_every_item_of_the_nist_parts_is_judged_on_a_dense_scan(part):
+    """No characteristic is 'not evaluated' for a reason of reading the file or of how points are given to
+    features: CTC-03's datum A is two coplanar faces (one plane), its datum holes B and C are 1.9 mm short
+    (their middle points kept); only a dimension with no tolerance in the file stays out."""
+    from .partscan import sample
+
+    cad = load_mesh(SAMPLES / "cad" / "nist_pmi" / part)
+    P, _ = sample(cad, 400_000, noise=0.002, seed=1)
+    r = inspect(P, cad, config=InspectConfig(Tolerance.symmetric(0.1), scan_units="mm"), seed=0)
+    out = [(g.name, g.reason) for g in (*r.part.gdt, *r.part.dimensions) if g.verdict == "not evaluated"]
+    assert all(why == "no plus/minus tolerance in the file" for _, why in out), out
+    assert len(out) <= 1

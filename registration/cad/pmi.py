@@ -102,6 +102,18 @@ def _ref_faces(dt_cls, label, face_index) -> tuple[list[int], list[int]]:
     return face_index(first), face_index(second)
 
 
+def _limits(o, k: float) -> tuple[float | None, float | None]:
+    """A dimension's (minus, plus) tolerance, scaled by ``k``: from its plus/minus values, or from its limits
+    when the drawing writes them as a range (35.000 - 35.200: ``IsDimWithRange``); (None, None) for neither."""
+    if o.IsDimWithPlusMinusTolerance():
+        return float(o.GetLowerTolValue()) * k, float(o.GetUpperTolValue()) * k
+    if o.IsDimWithRange():
+        value, lo, hi = float(o.GetValue()), float(o.GetLowerBound()), float(o.GetUpperBound())
+        if lo <= hi and (lo or hi):
+            return (value - lo) * k if lo else 0.0, (hi - value) * k
+    return None, None
+
+
 def read_pmi(
     doc,
     shape_tool,
@@ -164,16 +176,16 @@ def read_pmi(
             continue  # presentation-only and unlabelled location dimensions carry no value to check
         kind = _DIM_KINDS[raw]
         k = 1.0 if kind in ("angle", "angle_between") else scale
-        pm = o.IsDimWithPlusMinusTolerance()
         first, second = _ref_faces(XCAFDoc_DimTolTool, L, face_index)
         dcount[kind] = dcount.get(kind, 0) + 1
+        lower, upper = _limits(o, k)
         dims.append(
             Dimension(
                 name=f"{kind.replace('_', ' ')} {dcount[kind]}",
                 kind=kind,
                 value=float(o.GetValue()) * k,
-                lower=float(o.GetLowerTolValue()) * k if pm else None,
-                upper=float(o.GetUpperTolValue()) * k if pm else None,
+                lower=lower,
+                upper=upper,
                 faces=tuple(tuple(s) for s in (first, second) if s),
             )
         )
