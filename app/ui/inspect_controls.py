@@ -32,6 +32,7 @@ class InspectHandles:
     excursion: object  # k: no point beyond k x band (0: off)
     excursion_size: object  # with k: only a region larger than this fails (0: any point)
     rule: object  # the decision rule of the drawing's characteristics
+    standard: object  # how sizes are measured (iso: least squares, asme: the actual mating envelope)
     flexible: object
     run_inspection: object
     range: object
@@ -90,6 +91,9 @@ def build_inspect(gui, legend: dict) -> InspectHandles:
             "Region allowed", initial_value=0.0, min=0.0, step=0.01, hint="0: any point fails; else a larger region"
         ),
         rule=gui.add_dropdown("Decision rule", options=RULES, initial_value=RULES[0]),
+        standard=gui.add_dropdown(
+            "Sizes by", options=("iso", "asme"), initial_value="iso", hint="iso: least squares; asme: mating envelope"
+        ),
         flexible=gui.add_checkbox("Flexible part (bend taken out)", initial_value=False),
         run_inspection=gui.add_button("Run inspection"),
         range=gui.add_number("Colour range +/-", initial_value=0.2, min=1e-9, step=0.001),

@@ -44,6 +44,13 @@ class InspectPanel:
         h.excursion.on_update(lambda e: g(self._rejudge))
         h.excursion_size.on_update(lambda e: g(self._rejudge))
         h.rule.on_update(lambda e: g(self._rejudge))
+        h.standard.on_update(
+            lambda e: g(
+                lambda: setattr(
+                    ws.top.activity, "content", f"*Sizes by {h.standard.value}*: measured so at the next Run inspection"
+                )
+            )
+        )
         h.range.on_update(lambda e: g(self._recolor))
         h.clear_callouts.on_click(lambda e: g(self.callouts.clear))
         h.add_section.on_click(lambda e: g(lambda: ws.run_job("section", self._add_section)))
@@ -72,6 +79,7 @@ class InspectPanel:
             max_excursion=float(h.excursion.value) or None,
             excursion_size=(float(h.excursion_size.value) or None) if float(h.excursion.value) else None,
             decision_rule=h.rule.value,
+            standard=h.standard.value,
             range=float(h.range.value),
             flexible=bool(h.flexible.value),
             **units,
