@@ -175,3 +175,18 @@ def test_the_cli_reads_nists_files_and_keeps_the_contract(tmp_path):
     np.savetxt(ring, np.c_[np.cos(t), np.sin(t), np.zeros(9)])
     few = _cli(ring, "--shape", "sphere", "--json")
     assert few.returncode == 1 and json.loads(few.stdout)["problems"][0]["code"] == "degenerate"
+
+
+def test_a_large_scan_is_searched_on_a_subset_and_polished_on_every_point():
+    """300,000 points of a cylinder (R 10, 30 long, 0.005 noise): the direction search scores a regular subset,
+    the winner is polished on every point, so the fit is the whole set's least squares (its radius to the
+    noise's 1e-5) and takes well under the seconds a search over every point took."""
+    rng = np.random.default_rng(0)
+    t, z = rng.uniform(0, 2 * np.pi, 300_000), rng.uniform(0, 30, 300_000)
+    P = np.c_[10 * np.cos(t), 10 * np.sin(t), z] + rng.normal(0, 0.005, (300_000, 3))
+    f = fit_shape(P, "cylinder")
+    assert f.ok and f.n == 300_000 and len(f.residuals) == 300_000
+    assert f.parameters["radius"] == pytest.approx(10.0, abs=1e-4)
+    assert abs(abs(f.parameters["direction"][2]) - 1) < 1e-8
+    flat = fit_shape(P, "plane")  # a cylinder's points are no plane: its orientation about the axis is free
+    assert not flat.ok and "do not lie on one" in flat.reason

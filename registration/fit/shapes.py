@@ -127,7 +127,10 @@ def _runaway(shape: str, params: dict, P: NDArray, res: NDArray) -> str:
     s = start.spread(P)
     sigma = float(np.sqrt(np.mean(res**2)))
     if shape in ("plane", "circle") and s[1] <= 2.0 * s[2]:
-        return f"the points lie along a line within their scatter: the {shape}'s turn about it is not determined"
+        return (
+            f"the points spread as much across the best {shape} as along it: they do not lie on one, and its "
+            "orientation is not determined"
+        )
     if shape in ("sphere", "cylinder") and "radius" in params:
         r = params["radius"]
         half = 0.5 * float(np.linalg.norm(np.ptp(P, axis=0)))

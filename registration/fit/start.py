@@ -75,12 +75,20 @@ def _cylinder_score(Q: NDArray, d: NDArray) -> tuple[float, NDArray, float]:
     return float(np.sqrt(np.mean(res**2))), a * u + b * v, r
 
 
+SEARCH = 3000  # points the direction search scores on (a regular subset of larger sets); the polish uses all
+
+
+def _subset(Q: NDArray) -> NDArray:
+    return Q[:: max(1, len(Q) // SEARCH)]
+
+
 def cylinder(P: NDArray, *, keep: int = 6) -> lsq.Fit:
     """The least-squares cylinder: every searched direction (and the points' three principal axes)
-    scored, the best ``keep`` polished by Gauss-Newton, the lowest sum of squares kept."""
+    scored, the best ``keep`` polished by Gauss-Newton, the lowest sum of squares kept; on a regular subset
+    of a large set, the winner polished on every point."""
     c = P.mean(0)
     s = float(np.sqrt(np.mean(np.sum((P - c) ** 2, axis=1)))) or 1.0
-    Q = (P - c) / s
+    Q = _subset((P - c) / s)
     axes = np.linalg.svd(Q, full_matrices=False)[2]
     cands = np.vstack([axes, directions()])
     scored = sorted(((_cylinder_score(Q, d), d) for d in cands), key=lambda t: t[0][0])
@@ -140,10 +148,11 @@ def _cone_polish(Q: NDArray, p0: NDArray, d0: NDArray, r0: float, alpha0: float)
 
 def cone(P: NDArray, *, keep: int = 6):
     """The least-squares cone (NIST's parameters): (point on the axis nearest the centroid, unit direction
-    toward the larger radius, s, half angle in rad, residuals, J^T J of the scaled problem)."""
+    toward the larger radius, s, half angle in rad, residuals, J^T J); searched on a regular subset of a large
+    set, polished on every point."""
     c = P.mean(0)
     sc = float(np.sqrt(np.mean(np.sum((P - c) ** 2, axis=1)))) or 1.0
-    Q = (P - c) / sc
+    Q = _subset((P - c) / sc)
     axes = np.linalg.svd(Q, full_matrices=False)[2]
     scored = sorted((_cone_algebraic(Q, d) for d in np.vstack([axes, directions()])), key=lambda t: t[0])
     best = None
