@@ -522,8 +522,8 @@ def test_an_inspector_reads_one_current_verdict_regions_and_plain_refusals(brows
         _set_number(page, "Fail beyond k x band", 0.0)
         _set_number(page, "Pass at % within", 99.5)
         _set_number(page, "Tolerance +/-", 0.05)
-        _wait_text(page, "PASS: featuretype_scan.ply against featuretype.STL", timeout=30)  # the top line follows
-        assert page.get_by_text("within [-0.05, 0.05] inch").count() >= 1
+        _wait_text(page, "within [-0.05, 0.05] inch", timeout=30)  # the top line follows the new band
+        _wait_text(page, "PASS: featuretype_scan.ply against featuretype.STL", timeout=30)
         stale = re.compile(r"FAIL: 9\d\.\d+% of \d+ points|\[-0\.004, 0\.004\]")  # the old verdict, the old band
         _until(lambda: page.get_by_text(stale).count() == 0, 30, "no stale verdict or band left on the page")
         _set_number(page, "Tolerance +/-", 0.004)
