@@ -190,3 +190,32 @@ def test_a_large_scan_is_searched_on_a_subset_and_polished_on_every_point():
     assert abs(abs(f.parameters["direction"][2]) - 1) < 1e-8
     flat = fit_shape(P, "plane")  # a cylinder's points are no plane: its orientation about the axis is free
     assert not flat.ok and "do not lie on one" in flat.reason
+
+
+def test_chebyshev_fits_carry_their_support_and_its_certificate():
+    """Each zone or envelope names the points on its bounds, and is certified when the same fit over those
+    points alone reaches the same value (no other point constrains it): a 3-lobed circle's zone touches its six
+    lobe tips and valleys, its envelopes three points each; a least-squares circle passed off as the
+    circumscribed one is not certified (the circle over its outermost points is smaller)."""
+    from scanqc.registration.fit.shapes import _certificate
+
+    P = _lobed()
+    zone, inner, outer = (
+        fit_shape(P, "circle", method=m) for m in ("minimum-zone", "max-inscribed", "min-circumscribed")
+    )
+    assert zone.certified and len(zone.support) == 6
+    assert inner.certified and outer.certified and len(inner.support) == len(outer.support) == 3
+    assert np.allclose(outer.residuals[list(outer.support)], 0.0, atol=1e-9)
+    rng = np.random.default_rng(3)
+    U = rng.normal(size=(3000, 3))
+    S = U / np.linalg.norm(U, axis=1)[:, None] * (5 + 0.01 * rng.uniform(-1, 1, (3000, 1)))
+    for m in ("minimum-zone", "max-inscribed", "min-circumscribed"):
+        f = fit_shape(S, "sphere", method=m)
+        assert f.certified and len(f.support) >= 4, (m, f.support)
+    lsq = fit_shape(P, "circle")
+    fake = dict(lsq.parameters)  # the least-squares circle, claimed as the circumscribed one
+    res = lsq.residuals + lsq.parameters["radius"] - fake["radius"]
+    _, certified = _certificate(P, "circle", "min-circumscribed", lsq.parameters, fake, res, float(np.ptp(res)))
+    assert certified is False
+    d = zone.to_dict()
+    assert d["certified"] is True and len(d["support"]) == 6 and fit_shape(P, "circle").to_dict()["certified"] is None

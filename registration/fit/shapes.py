@@ -39,6 +39,8 @@ class ShapeFit:
     residuals: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     form: float | None = None
     problems: tuple[Problem, ...] = ()
+    support: tuple[int, ...] = ()  # a Chebyshev fit's support: the points on its zone's or envelope's bounds
+    certified: bool | None = None  # the same fit over the support alone gives the same value (None: least squares)
 
     @property
     def ok(self) -> bool:
@@ -56,6 +58,8 @@ class ShapeFit:
             "parameters": {k: (np.asarray(v).tolist() if np.ndim(v) else float(v)) for k, v in self.parameters.items()},
             "residuals": stats,
             "form": self.form,
+            "support": list(self.support),
+            "certified": self.certified,
             "problems": [p.to_dict() for p in self.problems],
         }
 
@@ -115,9 +119,38 @@ def fit_shape(points: ArrayLike, shape: str, *, method: str = "least-squares") -
         if isinstance(out, str):
             return _failed(shape, method, len(P), "degenerate", out)
         params, res, form = out
-    else:
-        form = 2 * float(res.max()) if shape == "line" and res.min() >= 0 else float(res.max() - res.min())
+        support, certified = _certificate(P, shape, method, LEAST_SQUARES[shape](P)[0], params, res, form)
+        return ShapeFit("ok", shape, method, len(P), "", params, res, form, (), support, certified)
+    form = 2 * float(res.max()) if shape == "line" and res.min() >= 0 else float(res.max() - res.min())
     return ShapeFit("ok", shape, method, len(P), parameters=params, residuals=res, form=form)
+
+
+def _certificate(P: NDArray, shape: str, method: str, lsq: dict, params: dict, res: NDArray, form: float):
+    """(the support, whether it certifies the fit): the points on the bounds the optimum touches (both sides of a
+    zone, the inner side of an inscribed element, the outer of a circumscribed one), and whether the same fit over
+    those points alone reaches the same value: then no other point constrains it."""
+    from scanqc.registration.fit.envelope import chebyshev
+
+    span = float(np.ptp(res)) or 1.0
+    eps = 1e-5 * span + 1e-12 * float(np.linalg.norm(np.ptp(P, axis=0)))  # the LP's own convergence, with room
+    hi, lo = res >= res.max() - eps, res <= res.min() + eps
+    radial = shape == "line" and float(res.min()) >= -eps  # a 3-D line's residuals are distances: the far ones bound it
+    side = {"minimum-zone": hi if radial else hi | lo, "max-inscribed": lo, "min-circumscribed": hi}[method]
+    support = np.flatnonzero(side)
+    if len(support) == len(P):  # every point bounds it: the support is the whole set
+        return tuple(int(i) for i in support), True
+    if len(support) < 2:
+        return tuple(int(i) for i in support), False
+    again = chebyshev(P[support], shape, method, lsq)
+    if isinstance(again, str):
+        return tuple(int(i) for i in support), False
+    value = (lambda q: q.get("radius", 0.0)) if method != "minimum-zone" else None
+    same = (
+        abs(again[2] - form) <= 1e-6 * max(form, 1e-300) + 1e-12
+        if value is None
+        else abs(value(again[0]) - value(params)) <= 1e-6 * max(value(params), 1e-300)
+    )
+    return tuple(int(i) for i in support), bool(same)
 
 
 def _runaway(shape: str, params: dict, P: NDArray, res: NDArray) -> str:
