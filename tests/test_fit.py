@@ -6,8 +6,6 @@ Chebyshev fits on lobed shapes whose zones and envelopes are known in closed for
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +14,8 @@ import pytest
 from bench.nist_l2 import KINDS, compare, read_ds, read_fit
 from scanqc.registration import fit_shape
 from scanqc.registration.transforms import random_rotation
+
+from .test_cli import scanqc
 
 NIST = Path(__file__).resolve().parents[1] / "samples" / "nist_l2"
 PAIRS = sorted((k, p) for k in KINDS for p in (NIST / k).glob("*.ds"))
@@ -155,9 +155,7 @@ def test_a_flat_patch_is_no_cylinder_and_an_arc_has_no_inscribed_circle():
 
 
 def _cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "scanqc.app.cli", "fit", *map(str, args)], capture_output=True, text=True
-    )
+    return scanqc("fit", *args)
 
 
 def test_the_cli_reads_nists_files_and_keeps_the_contract(tmp_path):

@@ -15,6 +15,8 @@ from scanqc.app.ui import gdt_view
 from scanqc.registration import InspectConfig, inspect, load_mesh, load_points
 from scanqc.registration.inspection.statistics import Tolerance
 
+from .test_cli import scanqc
+
 NIST = Path(__file__).resolve().parents[1] / "samples" / "cad" / "nist_pmi"
 SCAN = Path(__file__).resolve().parents[1] / "samples" / "scans" / "nist_ctc_01_scan.ply"
 
@@ -79,29 +81,21 @@ def test_the_report_opens_with_every_characteristic_and_ends_signed(tmp_path):
     notes are whole sentences (not cut), the pose is said in words and datum terms, the sign-off is last."""
     import re
     import subprocess
-    import sys
 
     out = tmp_path / "out"
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "scanqc.app.cli",
-            "inspect",
-            SCAN,
-            NIST / "nist_ctc_01_asme1_ap242.stp",
-            "--scan-units",
-            "mm",
-            "--tolerance",
-            "0.1",
-            "--part",
-            "CTC-01 SN 0042",
-            "--out",
-            out,
-            "-q",
-        ],
-        capture_output=True,
-        text=True,
+    p = scanqc(
+        "inspect",
+        SCAN,
+        NIST / "nist_ctc_01_asme1_ap242.stp",
+        "--scan-units",
+        "mm",
+        "--tolerance",
+        "0.1",
+        "--part",
+        "CTC-01 SN 0042",
+        "--out",
+        out,
+        "-q",
     )
     assert p.returncode == 0, p.stderr
     text = subprocess.run(["pdftotext", "-layout", out / "report.pdf", "-"], capture_output=True, text=True).stdout

@@ -6,8 +6,6 @@ limit), so a limit of 2 fails it, a region allowance wider than the bump passes 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +15,8 @@ from scanqc.app.requests import InspectOptions, RequestError, build
 from scanqc.registration import InspectConfig, ParameterError, inspect, load_mesh, load_points
 from scanqc.registration.inspection.pipeline import rejudge
 from scanqc.registration.inspection.statistics import Tolerance
+
+from .test_cli import scanqc
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
 SCAN, CAD = SAMPLES / "scans" / "featuretype_scan.ply", SAMPLES / "cad" / "featuretype.STL"
@@ -65,29 +65,22 @@ def test_the_cli_and_a_plan_carry_the_limit(tmp_path):
     from scanqc.app.production.plan import Plan, read_plan, write_plan
 
     out = tmp_path / "out"
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "scanqc.app.cli",
-            "inspect",
-            SCAN,
-            CAD,
-            "--scan-units",
-            "inch",
-            "--cad-units",
-            "inch",
-            "--tolerance",
-            "0.01",
-            "--pass-pct",
-            "99",
-            "--max-excursion",
-            "2",
-            "--out",
-            out,
-        ],
-        capture_output=True,
-        text=True,
+    p = scanqc(
+        "inspect",
+        SCAN,
+        CAD,
+        "--scan-units",
+        "inch",
+        "--cad-units",
+        "inch",
+        "--tolerance",
+        "0.01",
+        "--pass-pct",
+        "99",
+        "--max-excursion",
+        "2",
+        "--out",
+        out,
     )
     assert p.returncode == 0 and p.stdout.startswith("FAIL:") and "beyond 2 times the band" in p.stdout, p.stderr
     summary = json.loads((out / "summary.json").read_text())

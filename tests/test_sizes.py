@@ -7,8 +7,6 @@ names the method that gave it, in the JSON and the report."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +18,8 @@ from scanqc.registration.gdt import sizes
 from scanqc.registration.gdt.features import Feature
 from scanqc.registration.inspection.statistics import Tolerance
 from scanqc.registration.transforms import random_rotation
+
+from .test_cli import scanqc
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
 CAD = SAMPLES / "cad" / "nist_pmi" / "nist_ctc_01_asme1_ap242.stp"
@@ -73,28 +73,21 @@ def test_asme_envelopes_on_the_nist_part_and_the_method_said_everywhere(tmp_path
     assert by["asme"]["diameter 7"].method == "two-point"  # named in the options: the plan's choice
     assert by["asme"]["diameter 7"].measured in by["asme"]["diameter 7"].local
     out = tmp_path / "out"
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "scanqc.app.cli",
-            "inspect",
-            SCAN,
-            CAD,
-            "--scan-units",
-            "mm",
-            "--tolerance",
-            "0.1",
-            "--standard",
-            "asme",
-            "--size-method",
-            "diameter 7=two-point",
-            "--out",
-            out,
-            "-q",
-        ],
-        capture_output=True,
-        text=True,
+    p = scanqc(
+        "inspect",
+        SCAN,
+        CAD,
+        "--scan-units",
+        "mm",
+        "--tolerance",
+        "0.1",
+        "--standard",
+        "asme",
+        "--size-method",
+        "diameter 7=two-point",
+        "--out",
+        out,
+        "-q",
     )
     assert p.returncode == 0, p.stderr
     dims = {d["name"]: d for d in json.loads((out / "summary.json").read_text())["dimensions"]}
