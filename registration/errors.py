@@ -43,6 +43,7 @@ CODES: dict[str, str] = {
     "on_rps": "the map is on the RPS points",
     "drawing_fails": "a characteristic of the drawing is out of tolerance",
     "excursion_limit": "a point, or a region larger than the size allowed, lies beyond k times the band",
+    "no_overlap": "the two epochs of a comparison do not overlap: there are no distances to report",
     # GD&T items and datums that cannot be judged
     "not_evaluated": "the characteristic cannot be judged (its reason says why)",
     "datum_undefined": "a datum the frame names is not defined or not usable",
