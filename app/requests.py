@@ -85,6 +85,27 @@ HELP = {
     "fit_method": "least-squares (orthogonal distances, ASME B89.4.10), minimum-zone (Chebyshev: the narrowest "
     "zone holding the points), max-inscribed or min-circumscribed (a circle's, sphere's or cylinder's mating "
     "envelope).",
+    "compare_method": "c2c: nearest-neighbour distance of every compared point to the reference cloud; c2m: the "
+    "signed distance to a reference mesh (the inspection's); m3c2: distances along local normals at core points, "
+    "with a level of detection (LoD95) and the significant change.",
+    "normal_scale": "M3C2 normal diameter (repeatable: several scales, the most planar chosen at each core point; "
+    "default: from the point spacing and roughness).",
+    "projection_scale": "M3C2 projection cylinder's diameter (default: one holding about 30 points).",
+    "max_depth": "M3C2 cylinder's half-length along the normal: the largest change it can find (default: from the "
+    "scales).",
+    "core_spacing": "M3C2 core points: the reference thinned to this spacing (default: half the projection scale).",
+    "registration_error": "Registration error added to M3C2's level of detection (default: estimated from the data: "
+    "the distances' robust spread that the noise does not explain).",
+    "statistic": "M3C2 position of each epoch in a cylinder: mean (spread: standard deviation) or median (spread: "
+    "interquartile range).",
+    "orientation": "M3C2 normals' orientation: up (+z, for terrain), outward (away from the reference's centre, "
+    "consistent over the surface: objects), or an axis.",
+    "compare_align": "none: the epochs are in one frame already (surveys); best-fit: ScanQC's registration of the "
+    "compared epoch onto the reference; stable: then ICP again on the areas that did not change only.",
+    "max_distance": "C2C/C2M: distances beyond this are none (not counted).",
+    "local_model": "C2C: distance to a least-squares plane or quadric through the reference's neighbours (less "
+    "sampling noise) instead of to the nearest point.",
+    "threshold": "C2C/C2M: |distance| beyond this is change, grouped into regions.",
     "scan_units": "Units of the scan: mm, cm, m, inch, ft, um.",
     "cad_units": "Units of the CAD: mm, cm, m, inch, ft, um (STEP declares its own).",
     "range": "Colour range +/- R of the deviation map (default: twice the band).",
@@ -344,6 +365,64 @@ class RgbdRequest(_Model):
         _finite("depth_scale", self.depth_scale)
         _finite("voxel", self.voxel)
         return self
+
+
+class CompareRequest(_Model):
+    """``scanqc compare REFERENCE COMPARED`` / ``POST /api/comparisons`` (core points: a file the front end reads)."""
+
+    method: Literal["c2c", "c2m", "m3c2"] = Field("m3c2", description=HELP["compare_method"])
+    normal_scale: list[float] | None = Field(None, max_length=8, description=HELP["normal_scale"])
+    projection_scale: float | None = Field(None, description=HELP["projection_scale"])
+    max_depth: float | None = Field(None, description=HELP["max_depth"])
+    core_spacing: float | None = Field(None, description=HELP["core_spacing"])
+    registration_error: float | None = Field(None, description=HELP["registration_error"])
+    statistic: Literal["mean", "median"] = Field("mean", description=HELP["statistic"])
+    orientation: Literal["up", "outward", "+x", "-x", "+y", "-y", "+z", "-z"] = Field(
+        "up", description=HELP["orientation"]
+    )
+    align: Literal["none", "best-fit", "stable"] = Field("none", description=HELP["compare_align"])
+    max_distance: float | None = Field(None, description=HELP["max_distance"])
+    local_model: Literal["none", "plane", "quadric"] = Field("none", description=HELP["local_model"])
+    threshold: float | None = Field(None, description=HELP["threshold"])
+    seed: int = _seed()
+
+    @model_validator(mode="after")
+    def _check(self):
+        for name in (
+            "projection_scale",
+            "max_depth",
+            "core_spacing",
+            "registration_error",
+            "max_distance",
+            "threshold",
+        ):
+            _finite(name, getattr(self, name))
+        for v in self.normal_scale or ():
+            _finite("normal_scale", v)
+        if self.method != "c2c" and self.local_model != "none":
+            raise ValueError("local_model is C2C's (c2m measures to the mesh itself, m3c2 fits its own planes)")
+        self.to_config()
+        return self
+
+    def to_config(self):
+        from scanqc.registration.inspection.comparison import CompareConfig
+
+        return _library(
+            lambda: CompareConfig(
+                method=self.method,
+                normal_scales=tuple(self.normal_scale or ()),
+                projection_scale=self.projection_scale,
+                max_depth=self.max_depth,
+                core_spacing=self.core_spacing,
+                registration_error=self.registration_error,
+                statistic=self.statistic,
+                orientation=self.orientation,
+                align=self.align,
+                max_distance=self.max_distance,
+                local_model=self.local_model,
+                threshold=self.threshold,
+            )
+        )
 
 
 def problem(errors) -> str:

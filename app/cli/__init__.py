@@ -17,6 +17,7 @@ import typer
 
 from scanqc.app.cli.align import align
 from scanqc.app.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
+from scanqc.app.cli.compare import compare
 from scanqc.app.cli.fit import fit
 from scanqc.app.cli.inspect import inspect, inspect_batch
 from scanqc.app.cli.plan import plan_app, trends
@@ -38,6 +39,7 @@ app.command()(trends)
 app.command()(stitch)
 app.command()(rgbd)
 app.command()(fit)
+app.command()(compare)
 app.command()(serve)
 app.command()(api)
 

@@ -137,13 +137,20 @@ def _pointwise(reference, R: NDArray, C: NDArray, config: CompareConfig, params:
         from scanqc.registration.inspection.c2c import cloud_to_cloud
 
         progress("distances", 0.1, f"C2C: nearest-neighbour distances of {len(C):,} points")
-        d = cloud_to_cloud(R, C, max_distance=config.max_distance, local_model=config.local_model, neighbours=config.neighbours
+        d = cloud_to_cloud(
+            R, C, max_distance=config.max_distance, local_model=config.local_model, neighbours=config.neighbours
         )
     near = float(np.mean(np.abs(np.nan_to_num(d, nan=np.inf)) <= gate))
     params.update({"max_distance": config.max_distance, "overlap_gate": gate, "overlap": near})
     params.update({"local_model": config.local_model, "threshold": config.threshold})
     sig = None if config.threshold is None else np.abs(np.nan_to_num(d)) > config.threshold
-    return {"points": C, "distance": d, "significant": sig, "overlap": near, "unit_area": params["spacing_compared"] ** 2}
+    return {
+        "points": C,
+        "distance": d,
+        "significant": sig,
+        "overlap": near,
+        "unit_area": params["spacing_compared"] ** 2,
+    }
 
 
 def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, params: dict, progress):

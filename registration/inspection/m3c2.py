@@ -39,7 +39,12 @@ def suggest(spacing: float, roughness: float) -> dict:
     d = 2.0 * spacing * np.sqrt(TARGET_IN_CYLINDER / np.pi)
     rough = roughness if np.isfinite(roughness) else 0.0
     D = max(2.0 * d, 20.0 * rough)
-    return {"projection_scale": d, "normal_scales": (D,), "max_depth": max(2.5 * d, 10.0 * rough), "core_spacing": d / 2}
+    return {
+        "projection_scale": d,
+        "normal_scales": (D,),
+        "max_depth": max(2.5 * d, 10.0 * rough),
+        "core_spacing": d / 2,
+    }
 
 
 def _grid(points: NDArray, cell: float, what: str):
