@@ -133,6 +133,38 @@ def test_alignment_job(client):
     )
 
 
+def test_comparison_job(client, tmp_path):
+    """POST /api/comparisons: the job model of the other kinds, the CLI's summary as its result, the files."""
+    from scanqc.registration import PointCloud, load_points, save_points
+    from scanqc.registration.transforms import apply, read_stanford_conf
+
+    conf = read_stanford_conf(str(BUNNY / "bun.conf"))
+    for n in ("bun000", "bun045"):
+        save_points(tmp_path / f"{n}.ply", PointCloud(apply(conf[f"{n}.ply"], load_points(BUNNY / f"{n}.ply").points)))
+    files = {
+        "reference": ("bun000.ply", (tmp_path / "bun000.ply").read_bytes()),
+        "compared": ("bun045.ply", (tmp_path / "bun045.ply").read_bytes()),
+    }
+    r = client.post("/api/comparisons", files=files, data={"method": "m3c2", "normal_scale": ["0.004", "0.008"]})
+    assert r.status_code == 202, r.text
+    job = _wait(client, f"/api/comparisons/{r.json()['id']}")
+    assert job["status"] == "done" and job["kind"] == "comparison" and job["progress"] == 1.0, job
+    res = job["result"]
+    assert res["status"] == "ok" and res["parameters"]["normal_scales"] == [0.004, 0.008]
+    assert res["significant_pct"] < 5
+    csv = client.get(f"/api/comparisons/{job['id']}/compare.csv")
+    assert csv.status_code == 200 and csv.text.startswith("x,y,z,distance,lod,significant,n1,n2,s1,s2\n")
+    assert client.get(f"/api/comparisons/{job['id']}/report.pdf").content.startswith(b"%PDF")
+    for data, word in (({"projection_scale": "-2"}, "projection_scale"), ({"method": "m3c3"}, "method")):
+        bad = client.post("/api/comparisons", files=files, data=data)
+        assert bad.status_code == 422 and word in bad.text
+    assert client.post("/api/comparisons", files=files, data={"core_spacng": "1"}).status_code == 422
+    far = {**files, "compared": ("far.xyz", b"\n".join(b"%d 0 0" % (1000 + k) for k in range(50)))}
+    job = _wait(client, f"/api/comparisons/{client.post('/api/comparisons', files=far).json()['id']}")
+    assert job["status"] == "done" and job["result"]["status"] == "failed" and "do not overlap" in job["error"]
+    assert client.get(f"/api/comparisons/{job['id']}/compare.csv").status_code == 409
+
+
 def test_restart_marks_interrupted_jobs_failed(tmp_path):
     from scanqc.app.api.jobs import JobStore
 

@@ -9,7 +9,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 JobStatus = Literal["queued", "running", "done", "failed"]
-JobKind = Literal["inspection", "alignment", "stitch", "batch", "rgbd"]
+JobKind = Literal["inspection", "alignment", "stitch", "batch", "rgbd", "comparison"]
 Matrix = list[list[float]]
 
 
@@ -154,6 +154,22 @@ class RgbdSummary(_Open):
 
 class RgbdJob(_Job):
     result: RgbdSummary | None = None
+
+
+class ComparisonSummary(_Open):
+    """The ``scanqc compare --json`` object."""
+
+    status: Literal["ok", "failed"]
+    reason: str
+    method: Literal["c2c", "c2m", "m3c2"]
+    parameters: dict
+    stats: dict | None = None
+    significant_pct: float | None = None
+    regions: list[dict]
+
+
+class ComparisonJob(_Job):
+    result: ComparisonSummary | None = None
 
 
 class JobList(BaseModel):

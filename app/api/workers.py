@@ -171,6 +171,32 @@ def run_alignment(db: str, job_id: str, folder: str, paths: list[str], params: d
     _run(db, job_id, work, folder, names)
 
 
+def run_comparison(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:
+    from scanqc.app.compare_out import compare_files
+    from scanqc.app.requests import CompareRequest
+
+    def work(say):
+        req = CompareRequest(**params["request"])
+        out = Path(folder) / "out"
+        out.mkdir(parents=True, exist_ok=True)
+        core = paths[2] if len(paths) > 2 else None
+        r, summ = compare_files(
+            req,
+            paths[0],
+            paths[1],
+            out=out,
+            core_points=core,
+            reference_name=params.get("reference_name"),
+            compared_name=params.get("compared_name"),
+            on_progress=say,
+        )
+        return r, summ, None
+
+    names = {paths[0]: f"reference ({params.get('reference_name', 'reference')})"}
+    names[paths[1]] = f"compared ({params.get('compared_name', 'compared')})"
+    _run(db, job_id, work, folder, names)
+
+
 def run_stitch(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:
     from scanqc.app.requests import StitchRequest
     from scanqc.app.tasks import stitch_paths

@@ -12,6 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+STYLE = (
+    "body{font-family:sans-serif;max-width:1150px;margin:auto}table{border-collapse:collapse}"
+    "td,th{border:1px solid #999;padding:2px 8px}img{max-width:100%}.failed{color:#b00}"
+)
 NONE_RGB = np.array([190, 190, 190], np.uint8)  # a row without a distance
 
 
@@ -61,12 +65,34 @@ def pictures(result) -> dict[str, bytes]:
     unit = result.parameters.get("unit", "")
     has = np.isfinite(result.distance)
     P, d, tol, rng = result.points[has], result.distance[has], band(result), color_range(result)
-    out = {"map": views_png(P, d, tol, rng=rng, unit=unit), "hist": histogram_png(d, tol, rng=rng, unit=unit)}
+    say = legend(result)
+    out = {
+        "map": views_png(P, d, tol, rng=rng, unit=unit, legend=say),
+        "hist": histogram_png(d, tol, rng=rng, unit=unit),
+    }
     sig = _sig(result)
     if sig is not None:
         s = sig & has
-        out["significant"] = views_png(result.points[s], result.distance[s], tol, cad_points=P, rng=rng, unit=unit)
+        out["significant"] = views_png(
+            result.points[s], result.distance[s], tol, cad_points=P, rng=rng, unit=unit, legend=say
+        )
     return out
+
+
+def caption(result) -> str:
+    """The colour map in words: what green is, what the darker ends are."""
+    tol, rng = band(result), color_range(result)
+    what = legend(result).split(", ", 1)
+    green = f"within +/-{tol.upper:.4g}" + (f" (the {what[1]})" if len(what) > 1 else "")
+    return f"Colour: the {what[0]}, green {green}; darker beyond +/-{rng:.4g}; grey: no distance."
+
+
+def legend(result) -> str:
+    """What the colour bar's band is: the median level of detection (M3C2), the threshold, or a range."""
+    name = f"{result.method.upper()} distance"
+    if result.lod is not None:
+        return f"{name}, level of detection (median LoD95)"
+    return f"{name}, threshold" if result.parameters.get("threshold") else name
 
 
 def _num(v) -> str:
@@ -124,13 +150,14 @@ def write_html(path: Path, result, summ: dict, pics: dict) -> None:
     body += ["<h2>Parameters</h2>", _html_table(t["parameters"])]
     if result.ok:
         body += ["<h2>Statistics of the distances</h2>", _html_table(t["stats"])]
-        body += ["<h2>Distances</h2>", _img(pics["map"], "map of distances"), _img(pics["hist"], "histogram")]
+        body += ["<h2>Distances</h2>", f"<p>{html.escape(caption(result))}</p>", _img(pics["map"], "map of distances")]
+        body.append(_img(pics["hist"], "histogram"))
         if "significant" in pics:
             body += ["<h2>Significant change</h2>", _img(pics["significant"], "map of significant change")]
         body += ["<h2>Regions of significant change</h2>"]
         body.append(_html_table(t["regions"], head=True) if result.regions else "<p>None.</p>")
-    style = "body{font-family:sans-serif;max-width:1150px;margin:auto}table{border-collapse:collapse}td,th{border:1px solid #999;padding:2px 8px}img{max-width:100%}.failed{color:#b00}"
-    page = f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title><style>{style}</style></head><body>{''.join(body)}</body></html>"
+    head = f"<meta charset='utf-8'><title>{html.escape(title)}</title><style>{STYLE}</style>"
+    page = f"<!doctype html><html><head>{head}</head><body>{''.join(body)}</body></html>"
     path.write_text(page, encoding="utf-8")
 
 

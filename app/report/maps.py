@@ -86,9 +86,10 @@ def _vertical_text(img, x: int, yc: int, text: str, size: float) -> None:
     img.paste(strip, (x, yc - strip.height // 2))
 
 
-def colorbar(img, box: tuple[int, int, int, int], tol, rng, unit: str) -> None:
+def colorbar(img, box: tuple[int, int, int, int], tol, rng, unit: str, legend: str | None = None) -> None:
     """The vertical colour bar in ``box`` (left, top, right, bottom): the colour map over the colour
-    range, the band's limits as black lines, ticks and the label on its right."""
+    range, the band's limits as black lines, ticks and the label on its right (``legend``: what the
+    values and the band are, instead of "deviation" and "band")."""
     from PIL import Image, ImageDraw
 
     L, T, R, B = box
@@ -109,9 +110,10 @@ def colorbar(img, box: tuple[int, int, int, int], tol, rng, unit: str) -> None:
         d.text((R + 6, at(t)), tick_text(t, ticks), font=f, fill="black", anchor="lm")
     width = max(int(f.getlength(tick_text(t, ticks))) for t in ticks)
     u = f" {unit}" if unit else ""
+    what, bounds = legend or "deviation", "band" if legend is None else ""
     label = (
-        f"deviation{' (' + unit + ')' if unit else ''}: band [{tol.lower:g}, {tol.upper:g}]{u} green; darker "
-        f"beyond [{lo:g}, {hi:g}]"
+        f"{what}{' (' + unit + ')' if unit else ''}: {bounds + ' ' if bounds else ''}[{tol.lower:g}, {tol.upper:g}]{u}"
+        f" green; darker beyond [{lo:g}, {hi:g}]"
     )
     _vertical_text(img, R + 12 + width, (T + B) // 2, label, 9)
 
@@ -164,6 +166,7 @@ def views_png(
     unit: str = "",
     only: str | None = None,
     spacing: float | None = None,
+    legend: str | None = None,
 ) -> bytes:
     """The four fixed orthographic views (or the one ``only`` names, large) of the scan coloured by
     deviation, the CAD in light grey behind (see :func:`.figures.view_points`), the ``labels`` on
@@ -184,7 +187,7 @@ def views_png(
         x0, y0 = left + (k % cols) * (cw + gap), top + (k // cols) * (ch + gap)
         d.text((x0 + cw // 2, y0), title, font=font(10), fill="black", anchor="mt")
         _view(img, d, (x0, y0 + title_h, x0 + cw, y0 + ch), P, rgb, C, view, up, size, labels)
-    colorbar(img, (int(0.9 * W), int(0.15 * H), int(0.92 * W), int(0.85 * H)), tol, rng, unit)
+    colorbar(img, (int(0.9 * W), int(0.15 * H), int(0.92 * W), int(0.85 * H)), tol, rng, unit, legend)
     return png(img)
 
 

@@ -38,7 +38,7 @@ def compare(
     reference,
     compared,
     *,
-    config: CompareConfig = CompareConfig(),
+    config: CompareConfig | None = None,
     core_points: NDArray | None = None,
     seed: int = 0,
     on_progress: Progress | None = None,
@@ -47,6 +47,7 @@ def compare(
     C2C and C2M per compared point, M3C2 per core point. ``failed`` with a reason when the alignment asked
     for cannot be trusted or the epochs do not overlap."""
     progress = on_progress or _quiet
+    config = config or CompareConfig()
     t0 = time.perf_counter()
     R, C = _points(reference, "reference"), _points(compared, "compared")
     if config.method == "c2m" and not isinstance(reference, Mesh):

@@ -1,0 +1,214 @@
+"""Scan-to-scan comparison (issue 34) on real scans with known answers: two Stanford bunny scans placed by
+bun.conf (their overlap is one surface seen twice) show no change beyond the noise; a smooth bump of known
+height put into one is found where it is, with its height, and adds no change elsewhere; C2C equals a
+brute-force nearest neighbour; clouds that do not overlap say so; bad parameters and files are exit 2."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from scanqc.registration import CompareConfig, PointCloud, compare, load_mesh, save_points
+from scanqc.registration.transforms import apply
+
+from .conftest import BUNNY
+from .test_cli import scanqc
+
+BUMP_AT = np.array([-0.0587, 0.1334, 0.0367])  # on bun045's side of the bunny, seen by bun000 too (metres)
+HEIGHT, WIDTH = 0.002, 0.006  # a 2 mm Gaussian bump, sigma 6 mm
+
+
+@pytest.fixture(scope="module")
+def epochs(bunny, bunny_poses):
+    """bun000 and bun045 in the bunny's world frame (bun.conf), as arrays."""
+    return tuple(apply(bunny_poses[f"{n}.ply"], bunny(n).points) for n in ("bun000", "bun045"))
+
+
+def _bumped(P: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """P with the bump added along its outward normal at the point nearest BUMP_AT: (P', centre, normal)."""
+    from scipy.spatial import cKDTree
+
+    c = P[cKDTree(P).query(BUMP_AT)[1]]
+    nb = P[cKDTree(P).query_ball_point(c, WIDTH)]
+    n = np.linalg.eigh(np.cov((nb - nb.mean(0)).T))[1][:, 0]
+    n = n if n @ (c - reference.mean(0)) > 0 else -n
+    w = np.exp(-((P - c) ** 2).sum(1) / (2 * WIDTH**2))
+    return P + HEIGHT * w[:, None] * n, c, n
+
+
+def test_m3c2_two_scans_of_one_surface_show_no_change(epochs):
+    A, B = epochs
+    r = compare(A, B, config=CompareConfig(method="m3c2", orientation="outward"))
+    assert r.ok, r.reason
+    s = r.stats()
+    noise = r.parameters["roughness_reference"]
+    assert abs(s["p50"]) < noise / 2  # no offset between the epochs
+    assert s["p95"] - s["p05"] < 8 * noise  # distances at the noise and registration level (0.4 mm of a 0.15 m part)
+    assert r.significant_pct < 5.0  # LoD95: at most the 5 % a 95 % level lets through
+    assert set(r.parameters["suggested"]) >= {"projection_scale", "normal_scales", "registration_error"}
+    assert all(reg.area < 2e-4 for reg in r.regions)  # scattered along creases, none large
+
+
+def test_m3c2_finds_a_bump_where_it_is_with_its_height(epochs):
+    A, B = epochs
+    B2, c, n = _bumped(B, A)
+    base = compare(A, B, config=CompareConfig(method="m3c2", orientation="outward"))
+    r = compare(A, B2, config=CompareConfig(method="m3c2", orientation="outward"))
+    assert r.ok
+    top = r.regions[0]
+    assert top.area > 3 * max(reg.area for reg in r.regions[1:])
+    assert np.linalg.norm(np.asarray(top.center) - c) < 0.002  # where it is
+    assert abs(top.max - HEIGHT) < 0.05 * HEIGHT  # its height, signed along the outward normal
+    assert top.mean > 0
+    # the area where the bump exceeds the LoD: a disc of radius sigma * sqrt(2 ln(h / LoD))
+    lod = float(np.nanmedian(r.lod))
+    disc = np.pi * 2 * WIDTH**2 * np.log(HEIGHT / lod)
+    assert 0.6 * disc < top.area < 1.6 * disc
+    # nothing else: away from the bump, the same significant core points as without it
+    away = np.linalg.norm(r.points - c, axis=1) > 4 * WIDTH
+    assert abs(r.significant[away].mean() - base.significant[away].mean()) < 0.005
+
+
+def test_m3c2_lod_follows_its_definition(epochs):
+    A, B = epochs
+    r = compare(A, B, config=CompareConfig(method="m3c2", registration_error=1e-4, normal_scales=(0.004, 0.008)))
+    ok = (r.n1 >= 2) & (r.n2 >= 2)
+    expect = 1.96 * (np.sqrt(r.s1[ok] ** 2 / r.n1[ok] + r.s2[ok] ** 2 / r.n2[ok]) + 1e-4)
+    np.testing.assert_allclose(r.lod[ok], expect, rtol=1e-12)
+    assert np.all(np.isnan(r.lod[~ok])) and not r.significant[~ok].any()
+    assert np.array_equal(r.significant[ok], np.abs(r.distance[ok]) > r.lod[ok])
+    assert r.parameters["registration_error"] == 1e-4 and "registration_error" not in r.parameters["suggested"]
+    assert sum(r.parameters["normal_scale_chosen"].values()) == int(np.isfinite(r.normals[:, 0]).sum())
+
+
+def test_cylinder_search_counts_every_point_once():
+    from scanqc.registration.kernels import cylinder
+
+    rng = np.random.default_rng(1)
+    S = rng.random((20000, 3)) * [10, 10, 1.0]
+    C = rng.random((300, 3)) * [10, 10, 1.0]
+    N = rng.normal(size=(300, 3))
+    N /= np.linalg.norm(N, axis=1)[:, None]
+    stats, count = cylinder.cylinders(cylinder.CellGrid(S, 0.4), C, N, 0.4, 1.3, False)
+    for i in range(len(C)):
+        t = (S - C[i]) @ N[i]
+        inside = (np.abs(t) <= 1.3) & (((S - C[i]) ** 2).sum(1) - t * t <= 0.16)
+        assert count[i] == inside.sum()
+        if inside.sum() > 1:
+            assert abs(stats[i, 0] - t[inside].mean()) < 1e-12 and abs(stats[i, 1] - t[inside].std(ddof=1)) < 1e-12
+
+
+def test_c2c_is_the_exact_nearest_neighbour_and_a_local_plane_takes_the_sampling_out(epochs):
+    from scipy.spatial import cKDTree
+
+    A, B = epochs
+    r = compare(A, B, config=CompareConfig(method="c2c"))
+    np.testing.assert_allclose(r.distance, cKDTree(A).query(B)[0], rtol=0, atol=1e-15)
+    # points 0.1 mm above a plane sampled every 1 mm: nearest point ~0.5 mm away, the local plane 0.1 mm
+    g = np.stack(np.meshgrid(np.arange(60.0), np.arange(60.0)), -1).reshape(-1, 2) * 1e-3
+    ref = np.c_[g, np.zeros(len(g))]
+    q = np.c_[np.random.default_rng(0).uniform(0.01, 0.05, (500, 2)), np.full(500, 1e-4)]
+    for model in ("plane", "quadric"):
+        d = compare(ref, q, config=CompareConfig(method="c2c", local_model=model)).distance
+        np.testing.assert_allclose(d, 1e-4, atol=1e-12)
+    assert np.median(compare(ref, q, config=CompareConfig(method="c2c")).distance) > 2e-4
+
+
+def test_c2m_is_the_inspection_distance(epochs):
+    from scanqc.registration.inspection.deviation import Surface
+
+    mesh = load_mesh(BUNNY / "reconstruction" / "bun_zipper_res2.ply")
+    A, _ = epochs
+    r = compare(mesh, A, config=CompareConfig(method="c2m", threshold=0.002))
+    assert r.ok
+    np.testing.assert_array_equal(r.distance, Surface(mesh).signed_distance(A, closest=False).signed)
+    assert abs(r.stats()["p50"]) < 5e-4
+
+
+def test_epochs_that_do_not_overlap_give_no_distances(epochs):
+    A, B = epochs
+    for method in ("m3c2", "c2c"):
+        r = compare(A, B + [1.0, 0, 0], config=CompareConfig(method=method))
+        assert r.status == "failed" and r.problems[0].code == "no_overlap"
+        assert len(r.distance) == 0 and r.stats() is None
+
+
+def test_stable_alignment_recovers_a_moved_epoch_with_a_bump(epochs):
+    from scanqc.registration.transforms import pose_error
+
+    A, B = epochs
+    B2, c, _ = _bumped(B, A)
+    ang = np.deg2rad(3.0)
+    T = np.eye(4)
+    T[:3, :3] = [[np.cos(ang), -np.sin(ang), 0], [np.sin(ang), np.cos(ang), 0], [0, 0, 1]]
+    T[:3, 3] = [0.004, -0.002, 0.001]
+    r = compare(A, apply(T, B2), config=CompareConfig(method="m3c2", align="stable", orientation="outward"))
+    assert r.ok, r.reason
+    rot, trans = pose_error(r.T_reference_compared @ T, np.eye(4))
+    assert rot < 0.1 and trans < 2e-4
+    assert np.linalg.norm(np.asarray(r.regions[0].center) - c) < 0.003
+    assert r.alignment["stable_share"] < 1.0
+
+
+@pytest.fixture(scope="module")
+def world_files(epochs, tmp_path_factory):
+    d = tmp_path_factory.mktemp("epochs")
+    A, B = epochs
+    B2, _, _ = _bumped(B, A)
+    for name, P in (("ref.ply", A), ("cmp.ply", B), ("bump.ply", B2), ("far.ply", B + [1.0, 0, 0])):
+        save_points(d / name, PointCloud(P))
+    return d
+
+
+def test_cli_writes_the_contract(world_files, tmp_path):
+    out = tmp_path / "m3c2"
+    p = scanqc(
+        "compare", world_files / "ref.ply", world_files / "bump.ply", "--out", out, "--json", "--orientation", "outward"
+    )
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    assert {"status", "method", "parameters", "stats", "significant_pct", "regions", "files"} <= set(s)
+    head = (out / "compare.csv").read_text().splitlines()
+    assert head[0] == "x,y,z,distance,lod,significant,n1,n2,s1,s2"
+    assert len(head) - 1 == s["parameters"]["n_core"]
+    assert json.loads((out / "summary.json").read_text())["regions"][0]["max"] == pytest.approx(HEIGHT, rel=0.05)
+    assert (out / "report.pdf").read_bytes().startswith(b"%PDF") and "level of detection" in (
+        out / "report.html"
+    ).read_text()
+    from scanqc.registration import load_points
+
+    assert len(load_points(out / "compare.ply")) == s["parameters"]["n_core"]
+    p = scanqc(
+        "compare",
+        world_files / "ref.ply",
+        world_files / "cmp.ply",
+        "--out",
+        tmp_path / "c2c",
+        "--method",
+        "c2c",
+        "--json",
+    )
+    assert p.returncode == 0 and (tmp_path / "c2c" / "compare.csv").read_text().startswith("x,y,z,distance\n")
+
+
+def test_cli_refusals(world_files, tmp_path):
+    p = scanqc("compare", world_files / "ref.ply", world_files / "far.ply", "--out", tmp_path / "far", "--json")
+    assert p.returncode == 1
+    s = json.loads(p.stdout)
+    assert s["status"] == "failed" and s["problems"][0]["code"] == "no_overlap" and s["stats"] is None
+    assert not (tmp_path / "far" / "compare.csv").exists()
+    bad = [
+        (["--projection-scale", "-1"], "projection_scale"),
+        (["--method", "m3c2", "--max-depth", "nan"], "max_depth"),
+        (["--method", "c2m"], "mesh"),
+        (["--method", "m3c2", "--local-model", "plane"], "local_model"),
+    ]
+    for args, word in bad:
+        p = scanqc("compare", world_files / "ref.ply", world_files / "cmp.ply", "--out", tmp_path / "x", *args)
+        assert p.returncode == 2 and word in p.stderr, (args, p.stderr)
+    junk = tmp_path / "junk.ply"
+    junk.write_bytes(b"ply\nformat ascii 1.0\nelement vertex 5\nproperty float x\nend_header\n1\n")
+    p = scanqc("compare", junk, world_files / "cmp.ply", "--out", tmp_path / "y")
+    assert p.returncode == 2 and "junk.ply" in p.stderr
