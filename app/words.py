@@ -27,6 +27,8 @@ _SYMMETRIC = (
 
 # why an inspection could not be done, in an inspector's words, most telling first (the numbers go under details)
 PROBLEM_WORDS: dict[str, str] = {
+    "no_overlap": "The two epochs do not overlap: there is nothing to compare (another object, or not aligned: try "
+    "Align first).",
     "size_mismatch": "This scan is not the size of any view of this CAD, in the units chosen or in any other: is "
     "it a scan of another part?",
     "units_mismatch": (

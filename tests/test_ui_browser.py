@@ -696,3 +696,44 @@ def test_production_tab_saves_a_plan_runs_it_and_shows_the_trend(browser, shots,
         page.close()
     finally:
         s.stop()
+
+
+def _grey_share(page) -> float:
+    v = _view(page)
+    return float(np.mean((np.abs(v - 170).max(axis=2) < 12)))
+
+
+def test_compare_tab_finds_a_bump_labels_it_and_shows_only_significant_change(browser, plain, shots, tmp_path):
+    """Two epochs of the bunny (bun.conf), a 2 mm bump in one: M3C2 from the Compare tab finds it, labels the
+    region with its height, the legend states the level of detection; far-apart epochs are refused in words."""
+    from scanqc.registration import PointCloud, load_points, save_points
+    from scanqc.registration.transforms import apply, read_stanford_conf
+
+    from .test_compare import _bumped
+
+    conf = read_stanford_conf(str(BUNNY / "bun.conf"))
+    A, B = (apply(conf[f"{n}.ply"], load_points(BUNNY / f"{n}.ply").points) for n in ("bun000", "bun045"))
+    B2, _, _ = _bumped(B, A)
+    for name, P in (("epoch1.ply", A), ("epoch2.ply", B2), ("elsewhere.ply", B + [2.0, 0, 0])):
+        save_points(tmp_path / name, PointCloud(P))
+    page = _open(browser, plain.url)
+    for name in ("epoch1.ply", "epoch2.ply", "elsewhere.ply"):
+        _upload(page, tmp_path / name)
+    page.get_by_role("tab", name="Compare").click()
+    _select(page, "Reference", "epoch1.ply")
+    _select(page, "Compared", "epoch2.ply")
+    page.get_by_role("button", name="Run comparison").click()
+    _wait_text(page, "Significant change:", timeout=120)
+    _wait_text(page, "Level of detection (LoD95): median", timeout=30)
+    _wait_text(page, "(from the data)", timeout=30)
+    page.get_by_role("button", name=re.compile(r"^R1: \+0\.00(19|20)")).wait_for(timeout=30000)  # the bump, 2 mm
+    _until(lambda: _scene_ink(page) > 0.02, 60, "the comparison drawn")
+    page.screenshot(path=str(shots / "ui-compare.png"))
+    before = _grey_share(page)
+    page.get_by_label("Only significant", exact=True).check()
+    _until(lambda: _grey_share(page) > before + 0.01, 60, "the insignificant change greyed")
+    _select(page, "Compared", "elsewhere.ply")
+    page.get_by_role("button", name="Run comparison").click()
+    _wait_text(page, "NOT COMPARED", timeout=120)
+    _wait_text(page, "The two epochs do not overlap", timeout=30)
+    page.close()

@@ -195,7 +195,9 @@ def splat(layers, size: tuple[int, int]):
     return img.reshape(H, W, 3), (lo[0], lo[0] + W / scale, hi[1] - H / scale, hi[1])
 
 
-def draw_colorbar(ax, tol, rng: float | None = None, *, orientation: str = "horizontal", unit: str = "") -> None:
+def draw_colorbar(
+    ax, tol, rng: float | None = None, *, orientation: str = "horizontal", unit: str = "", what: str = "deviation"
+) -> None:
     """The colour bar of the deviation map, drawn into ``ax``: the colour map over the colour range,
     the tolerance band's limits as black lines, what lies beyond the range named. The report's map and
     the UI's colour bar both use it."""
@@ -215,15 +217,17 @@ def draw_colorbar(ax, tol, rng: float | None = None, *, orientation: str = "hori
         ax.yaxis.set_label_position("right")
     ax.tick_params(labelsize=7)
     u = f" {unit}" if unit else ""
+    band = "band " if what == "deviation" else ""
     label = (
-        f"deviation{' (' + unit + ')' if unit else ''}: band [{tol.lower:g}, {tol.upper:g}]{u} green; darker "
+        f"{what}{' (' + unit + ')' if unit else ''}: {band}[{tol.lower:g}, {tol.upper:g}]{u} green; darker "
         f"beyond [{lo:g}, {hi:g}]"
     )
     (ax.set_ylabel if vertical else ax.set_xlabel)(label, fontsize=7 if not vertical else 9)
 
 
-def colorbar_image(tol, rng: float | None = None, *, unit: str = "") -> np.ndarray:
-    """The colour bar alone as an RGB uint8 image (the UI shows it beside the heatmap)."""
+def colorbar_image(tol, rng: float | None = None, *, unit: str = "", what: str = "deviation") -> np.ndarray:
+    """The colour bar alone as an RGB uint8 image (the UI shows it beside the heatmap); ``what``: the
+    quantity and its band (the deviation and the tolerance band by default)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -231,7 +235,7 @@ def colorbar_image(tol, rng: float | None = None, *, unit: str = "") -> np.ndarr
     from PIL import Image
 
     fig, ax = plt.subplots(figsize=(4.0, 0.9), dpi=100)
-    draw_colorbar(ax, tol, rng, unit=unit)
+    draw_colorbar(ax, tol, rng, unit=unit, what=what)
     fig.tight_layout(pad=0.2)
     return np.asarray(Image.open(io.BytesIO(figure_png(fig))).convert("RGB"))
 

@@ -212,6 +212,7 @@ class InspectPanel:
             ws.views[scan.id].geom.colors = scan.heat
             ws.refresh_detail(scan)
             h.colorbar.image = h.legend_bar.image = colorbar_image(r.tolerance, rng, unit=scene.unit_of(r))
+            h.legend_bar.label = "deviation"  # (the Compare tab's map shares the legend)
             h.legend_text.content = scene.legend_text(r, scan.name, rng)
             h.hist.figure = scene.histogram(r.deviations, r.tolerance, rng, unit=scene.unit_of(r))
         h.colorbar.visible = h.hist.visible = h.legend.visible = r.ok  # a failed run shows no numbers

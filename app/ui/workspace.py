@@ -18,6 +18,7 @@ import numpy as np
 
 from scanqc.app.ui import scene
 from scanqc.app.ui.align_panel import AlignPanel, StitchPanel
+from scanqc.app.ui.compare_panel import ComparePanel
 from scanqc.app.ui.export_panel import ExportPanel
 from scanqc.app.ui.files_panel import FilesPanel
 from scanqc.app.ui.handles import CLICK_ACTIONS, build_top
@@ -61,6 +62,8 @@ class Workspace:
             self.align = AlignPanel(self)
         with tabs.add_tab("Stitch"):
             self.stitch = StitchPanel(self)
+        with tabs.add_tab("Compare"):
+            self.compare = ComparePanel(self, legend)
         with tabs.add_tab("Files"):
             self.files = FilesPanel(self)
         with tabs.add_tab("Production"):
@@ -185,6 +188,11 @@ class Workspace:
         "odometry": "following the camera",
         "loops": "closing loops",
         "rgbd": "reconstructing the RGB-D sequence",
+        "compare": "comparing",
+        "normals": "estimating normals",
+        "distances": "measuring the distances",
+        "regions": "grouping the change",
+        "read": "reading",
     }
 
     def say(self, stage: str, fraction: float, message: str) -> None:
@@ -237,7 +245,7 @@ class Workspace:
             self.views[item.id] = scene.draw(self.client.scene, item, self.state.display_T(item))
             self.files.item_gui(item)
             self.refresh_selectors()
-            if item.cloud is not None:  # the scan just loaded is the one to inspect next (the next part of a line)
+            if item.kind == "scan":  # the scan just loaded is the one to inspect next (the next part of a line)
                 self.inspect.h.scan_sel.value = item.name
         return item
 
@@ -280,6 +288,7 @@ class Workspace:
         self.inspect.items_changed(self.state)
         self.align.items_changed(self.state)
         self.stitch.items_changed(self.state)
+        self.compare.items_changed(self.state)
 
     def load_demo(self) -> None:
         """The bundled samples: the featuretype part's scan and CAD (inspected at once), and two bunny
