@@ -44,6 +44,42 @@ def _quadric_distance(Q: NDArray, q: NDArray) -> NDArray:
     return np.abs(pz - (f + coef[:, 5]))
 
 
+CELLS = (8.0, 64.0, 512.0)  # grid cells in reference spacings, finest first: a point far from the reference
+# (a part of the compared epoch the reference never saw) is found by a coarser grid, not a tree of every point
+
+
+def grid_distances(reference: NDArray, compared: NDArray, spacing: float, max_distance: float | None):
+    """Exact nearest-neighbour distances on hashed grids (:func:`..kernels.cells.nearest`: up to three rings of
+    cells about each point, cells farther than the best so far skipped), cells of 8, then 64 and 512 reference
+    spacings for the points not found yet, then a KD-tree for any left; the compared points queried cell by
+    cell for memory locality (docs/benchmarks.md: half CloudCompare's time on 1 M points). None where no grid
+    can be made (a spacing far too small for the extent)."""
+    from scanqc.registration.kernels.cells import CellGrid, nearest
+
+    bound = np.inf if max_distance is None else max_distance
+    d = np.full(len(compared), np.inf)
+    rest = np.arange(len(compared))
+    for k, f in enumerate(CELLS):
+        try:
+            grid = CellGrid(reference, f * spacing)
+            queries = CellGrid(compared[rest], f * spacing)
+        except ValueError:
+            if k == 0:
+                return None
+            break
+        d2, _ = nearest(grid, queries.points, rings=3, bound=bound)
+        d[rest[queries.order]] = np.sqrt(d2)
+        rest = rest[~np.isfinite(d[rest])]
+        if len(rest) == 0 or bound <= 3 * f * spacing:  # every point found, or none left within the bound
+            break
+    if len(rest) and bound > 3 * CELLS[-1] * spacing:
+        from scanqc.registration.cloud.neighbors import Tree
+
+        d[rest] = nearest_distances(Tree(reference), compared[rest], max_distance)[0]
+    d[~np.isfinite(d)] = np.nan
+    return d
+
+
 def cloud_to_cloud(
     reference: NDArray,
     compared: NDArray,
@@ -51,16 +87,23 @@ def cloud_to_cloud(
     max_distance: float | None = None,
     local_model: str = "none",
     neighbours: int = 12,
-    tree=None,
+    spacing: float | None = None,
     on_progress=None,
 ) -> NDArray[np.float64]:
-    """(N,) distance of each compared point to the reference cloud (NaN beyond ``max_distance``)."""
+    """(N,) distance of each compared point to the reference cloud (NaN beyond ``max_distance``); ``spacing``:
+    the reference's point spacing when known (measured otherwise)."""
     from scanqc.registration.cloud.neighbors import Tree
+    from scanqc.registration.cloud.preprocess import measure_spacing
 
-    tree = tree if tree is not None else Tree(reference)
-    d, _ = nearest_distances(tree, compared, max_distance)
+    spacing = spacing if spacing else measure_spacing(reference)
+    d = grid_distances(reference, compared, spacing, max_distance)
+    tree = None
+    if d is None:
+        tree = Tree(reference)
+        d = nearest_distances(tree, compared, max_distance)[0]
     if local_model == "none":
         return d
+    tree = tree or Tree(reference)
     k = min(neighbours, len(reference))
     for s in range(0, len(compared), CHUNK):
         rows = s + np.flatnonzero(np.isfinite(d[s : s + CHUNK]) & (d[s : s + CHUNK] > 0))

@@ -54,7 +54,7 @@ def compare(
         raise ParameterError("method c2m needs a mesh as the reference (C2C or M3C2 compare two clouds)")
     if core_points is not None and config.method != "m3c2":
         raise ParameterError("core points are M3C2's; C2C and C2M measure every compared point")
-    params = _spacings(R, C)
+    params = _spacings(R, C, rough=config.method == "m3c2")
     progress("align", 0.02, f"aligning the epochs ({config.align})")
     T, alignment, failed = _align(reference, C, R, config, seed, params)
     if failed is not None:
@@ -69,15 +69,14 @@ def compare(
     return _finish(out, config, params, T, alignment, timings, progress)
 
 
-def _spacings(R: NDArray, C: NDArray) -> dict:
+def _spacings(R: NDArray, C: NDArray, *, rough: bool) -> dict:
+    """The epochs' point spacings (and, for M3C2's suggestions, the reference's roughness)."""
     from scanqc.registration.cloud.preprocess import measure_spacing, roughness
 
-    return {
-        "spacing_reference": measure_spacing(R),
-        "spacing_compared": measure_spacing(C),
-        "roughness_reference": roughness(R),
-        "suggested": [],
-    }
+    out = {"spacing_reference": measure_spacing(R), "spacing_compared": measure_spacing(C), "suggested": []}
+    if rough:
+        out["roughness_reference"] = roughness(R)
+    return out
 
 
 def _align(reference, C: NDArray, R: NDArray, config: CompareConfig, seed: int, params: dict):
@@ -139,7 +138,12 @@ def _pointwise(reference, R: NDArray, C: NDArray, config: CompareConfig, params:
 
         progress("distances", 0.1, f"C2C: nearest-neighbour distances of {len(C):,} points")
         d = cloud_to_cloud(
-            R, C, max_distance=config.max_distance, local_model=config.local_model, neighbours=config.neighbours
+            R,
+            C,
+            max_distance=config.max_distance,
+            local_model=config.local_model,
+            neighbours=config.neighbours,
+            spacing=params["spacing_reference"],
         )
     near = float(np.mean(np.abs(np.nan_to_num(d, nan=np.inf)) <= gate))
     params.update({"max_distance": config.max_distance, "overlap_gate": gate, "overlap": near})
@@ -171,18 +175,23 @@ def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, p
         core = R[m3c2.thin(R, chosen["core_spacing"])]
     core = _points(core, "core points'")
     progress("normals", 0.15, f"M3C2: normals at {len(core):,} core points")
-    N, scale_used, _ = m3c2.core_normals(R, core, chosen["normal_scales"], config.orientation)
+    order = m3c2.spatial_order(core, 0.5 * max(chosen["normal_scales"]))
+    Cs = np.ascontiguousarray(core[order])
+    N, scale_used, _ = m3c2.core_normals(R, Cs, chosen["normal_scales"], config.orientation)
     progress("distances", 0.45, "M3C2: both epochs' cylinders")
     out = m3c2.distances(
         R,
         C,
-        core,
+        Cs,
         N,
         projection_scale=chosen["projection_scale"],
         max_depth=chosen["max_depth"],
         median=config.statistic == "median",
         registration_error=config.registration_error or 0.0,
+        spacing=max(params["spacing_reference"], params["spacing_compared"]),
     )
+    out = m3c2.unsorted(out | {"normals": N, "scale_used": scale_used}, order)
+    N, scale_used = out.pop("normals"), out.pop("scale_used")
     reg = config.registration_error
     if reg is None:  # from the data: what the noise does not explain, over the whole surface (said)
         reg = m3c2.estimate_registration_error(out)

@@ -21,7 +21,7 @@ AXES = {"+x": (1, 0, 0), "-x": (-1, 0, 0), "+y": (0, 1, 0), "-y": (0, -1, 0), "+
 def thin(points: NDArray, spacing: float) -> NDArray[np.int64]:
     """Indices of a subset with at most one point per cube of side ``spacing`` (each cube's first point, in
     input order): core points at a spacing, as CloudCompare's spatial subsampling."""
-    from scanqc.registration.kernels.cylinder import BITS
+    from scanqc.registration.kernels.cells import BITS
 
     lo = points.min(axis=0)
     c = np.floor((points - lo) / spacing).astype(np.int64)
@@ -88,10 +88,30 @@ def _outward(core: NDArray, N: NDArray, centre: NDArray, k: int = 8) -> None:
     propagate(np.ascontiguousarray(core), N, np.ascontiguousarray(nbr[:, 1:], dtype=np.int64), order)
 
 
-def cylinder_cell(radius: float, half: float) -> float:
-    """The cell of the cylinder search's grid: the cylinder's radius, or wider for a long cylinder (fewer,
-    fuller cells to visit along its axis)."""
-    return radius * min(2.0, max(1.0, half / (4.0 * radius)))
+def cylinder_cell(radius: float, spacing: float) -> float:
+    """The cell of the cylinder search's grid: four cylinder radii, but at most 20 point spacings (some 400
+    points of a surface a cell) and at least one radius. A cell costs a hash lookup (a cache miss) and its
+    points a test each; on a 1 M-point terrain (r = 5 spacings) cells of 1, 2, 3 and 4 radii took 2.7, 1.06,
+    0.76 and 0.71 s an epoch."""
+    return float(max(radius, min(4.0 * radius, 20.0 * spacing))) if spacing > 0 else radius
+
+
+def spatial_order(points: NDArray, cell: float) -> NDArray[np.int64]:
+    """An order of the points cell by cell: core points visited so touch the grids' memory in runs (normals
+    at 1 M core points: 1.26 against 1.64 s in their random order)."""
+    from scanqc.registration.kernels.cells import CellGrid
+
+    return CellGrid(points, cell).order
+
+
+def unsorted(out: dict, order: NDArray) -> dict:
+    """Arrays computed on ``points[order]`` back in the points' own order."""
+    res = {}
+    for k, v in out.items():
+        back = np.empty_like(v)
+        back[order] = v
+        res[k] = back
+    return res
 
 
 def distances(
@@ -104,12 +124,13 @@ def distances(
     max_depth: float,
     median: bool,
     registration_error: float,
+    spacing: float = 0.0,
 ) -> dict:
     """The per-core-point arrays: distance, lod, significant, n1, n2, s1, s2 (NaN / False where none)."""
     from scanqc.registration.kernels.cylinder import cylinders
 
     r = 0.5 * projection_scale
-    cell = cylinder_cell(r, max_depth)
+    cell = cylinder_cell(r, spacing)
     a, n1 = cylinders(_grid(reference, cell, "projection_scale"), core, normals, r, max_depth, median)
     b, n2 = cylinders(_grid(compared, cell, "projection_scale"), core, normals, r, max_depth, median)
     dist = b[:, 0] - a[:, 0]

@@ -2,11 +2,9 @@
 cylinder along a direction (their positions along it: mean and spread, or median and interquartile range),
 and the covariance of the points in balls of several radii about a point (the normal at each scale).
 
-Points are sorted by cell and the occupied cells kept in an open-addressing hash table, so memory follows
-the points, not the box. A cylinder of radius r and half-length L is walked in 2K + 1 steps of s = L / K
-<= r along its axis; step k visits the cells meeting the ball of radius sqrt(r^2 + s^2 / 4) about its
-centre, and takes a point only if k is the step nearest the point's axial position: every point of the
-cylinder is counted exactly once, and a cylinder across a surface costs a few cells, not its whole box.
+Both search a :class:`.cells.CellGrid`. A cylinder visits each cell of its bounding box once, and looks up
+only those that can meet it (their centre within half a cell diagonal of it): every point is tested once, and
+a cylinder across a surface costs the few occupied cells it crosses.
 """
 
 from __future__ import annotations
@@ -14,112 +12,49 @@ from __future__ import annotations
 import numpy as np
 
 from scanqc.registration.kernels.cache import PARALLEL, find_shipped
+from scanqc.registration.kernels.cells import CellGrid, _box_d2, _range, _slot
 from scanqc.registration.kernels.jit import nb
 
 find_shipped(__file__)
 
-BITS = 21  # bits of a cell index per axis in a cell's key
-GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-
-
-@nb.njit(cache=True, inline="always")
-def _slot(key, keys, mask):
-    """Slot of ``key`` in the table, or -1 (linear probing from the key's Fibonacci hash)."""
-    s = np.int64((np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(20)) & mask
-    while True:
-        k = keys[s]
-        if k == key:
-            return s
-        if k == -1:
-            return -1
-        s = (s + 1) & mask
-
-
-@nb.njit(cache=True)
-def _table(ukeys, starts, bits):
-    size = 1 << bits
-    mask = size - 1
-    keys = np.full(size, -1, np.int64)
-    first = np.zeros(size, np.int64)
-    count = np.zeros(size, np.int64)
-    for u in range(ukeys.shape[0]):
-        key = ukeys[u]
-        s = np.int64((np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(20)) & mask
-        while keys[s] != -1:
-            s = (s + 1) & mask
-        keys[s], first[s], count[s] = key, starts[u], starts[u + 1] - starts[u]
-    return keys, first, count
-
-
-class CellGrid:
-    """Points sorted into cubes of side ``h`` and the occupied cubes hashed (see the module's text)."""
-
-    def __init__(self, points: np.ndarray, h: float) -> None:
-        P = np.asarray(points, dtype=np.float64)
-        if len(P) == 0 or not (np.isfinite(h) and h > 0) or not np.all(np.isfinite(P)):
-            raise ValueError("a cell grid takes finite points and a positive cell size")
-        self.lo = P.min(axis=0)
-        self.h = float(h)
-        dims = np.floor((P.max(axis=0) - self.lo) / h).astype(np.int64) + 1
-        if np.any(dims >= 1 << BITS):
-            raise ValueError(f"the cell size {h:g} is too small for the points' extent (over {1 << BITS} cells)")
-        self.dims = dims
-        c = np.minimum(np.floor((P - self.lo) / h).astype(np.int64), dims - 1)
-        key = (c[:, 0] << (2 * BITS)) | (c[:, 1] << BITS) | c[:, 2]
-        order = np.argsort(key, kind="stable")
-        key = key[order]
-        self.points = np.ascontiguousarray(P[order])
-        self.order = order  # row of the input each sorted point came from
-        first = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-        bits = max(4, int(np.ceil(np.log2(2 * len(first) + 1))))
-        self.keys, self.first, self.count = _table(key[first], np.r_[first, len(key)].astype(np.int64), bits)
-        self.mask = (1 << bits) - 1
-
-    def args(self) -> tuple:
-        return self.points, self.lo, self.h, self.dims, self.keys, self.first, self.count, self.mask
-
-
-@nb.njit(cache=True, inline="always")
-def _range(q, R, lo, h, dim):
-    a = int(np.floor((q - R - lo) / h))
-    b = int(np.floor((q + R - lo) / h))
-    return max(a, 0), min(b, dim - 1)
-
 
 @nb.njit(cache=True)
 def _in_cylinder(c, n, r, half, S, lo, h, dims, keys, first, count, mask, buf):
-    """Axial positions of the points of S in the cylinder (centre c, unit axis n) into ``buf`` (grown as
-    needed); returns (buf, how many)."""
-    K = max(1, int(np.ceil(half / r))) if half > 0 else 1
-    s = half / K if half > 0 else 0.0
-    R = np.sqrt(r * r + 0.25 * s * s) * (1.0 + 1e-9) + 1e-300
+    """Axial positions of the points of S in the cylinder (centre c, unit axis n, radius r, half-length
+    ``half``) into ``buf`` (grown as needed); returns (buf, how many). The cells of the cylinder's bounding box
+    are visited once each, and only those whose centre lies within half a cell diagonal of the cylinder."""
+    reach = 0.8660254037844387 * h  # half a cell's diagonal
     r2 = r * r
     m = 0
-    for k in range(2 * K + 1 if half > 0 else 1):
-        t0 = -half + k * s
-        qx, qy, qz = c[0] + t0 * n[0], c[1] + t0 * n[1], c[2] + t0 * n[2]
-        x0, x1 = _range(qx, R, lo[0], h, dims[0])
-        y0, y1 = _range(qy, R, lo[1], h, dims[1])
-        z0, z1 = _range(qz, R, lo[2], h, dims[2])
-        for ix in range(x0, x1 + 1):
-            for iy in range(y0, y1 + 1):
-                for iz in range(z0, z1 + 1):
-                    sl = _slot((ix << 42) | (iy << 21) | iz, keys, mask)
-                    if sl < 0:
+    box = np.empty((3, 2), np.int64)
+    for a in range(3):
+        e = abs(n[a]) * half + r * np.sqrt(max(0.0, 1.0 - n[a] * n[a]))
+        box[a, 0], box[a, 1] = _range(c[a], e, lo[a], h, dims[a])
+    for ix in range(box[0, 0], box[0, 1] + 1):
+        ox = lo[0] + (ix + 0.5) * h - c[0]
+        for iy in range(box[1, 0], box[1, 1] + 1):
+            oy = lo[1] + (iy + 0.5) * h - c[1]
+            for iz in range(box[2, 0], box[2, 1] + 1):
+                oz = lo[2] + (iz + 0.5) * h - c[2]
+                t = ox * n[0] + oy * n[1] + oz * n[2]
+                if t > half + reach or t < -half - reach:
+                    continue
+                if ox * ox + oy * oy + oz * oz - t * t > (r + reach) * (r + reach):
+                    continue
+                sl = _slot((ix << 42) | (iy << 21) | iz, keys, mask)
+                if sl < 0:
+                    continue
+                for j in range(first[sl], first[sl] + count[sl]):
+                    dx, dy, dz = S[j, 0] - c[0], S[j, 1] - c[1], S[j, 2] - c[2]
+                    tj = dx * n[0] + dy * n[1] + dz * n[2]
+                    if tj < -half or tj > half or dx * dx + dy * dy + dz * dz - tj * tj > r2:
                         continue
-                    for j in range(first[sl], first[sl] + count[sl]):
-                        dx, dy, dz = S[j, 0] - c[0], S[j, 1] - c[1], S[j, 2] - c[2]
-                        t = dx * n[0] + dy * n[1] + dz * n[2]
-                        if t < -half or t > half or dx * dx + dy * dy + dz * dz - t * t > r2:
-                            continue
-                        if half > 0 and min(2 * K, max(0, int(np.floor((t + half) / s + 0.5)))) != k:
-                            continue
-                        if m == buf.shape[0]:
-                            grown = np.empty(2 * m, np.float64)
-                            grown[:m] = buf
-                            buf = grown
-                        buf[m] = t
-                        m += 1
+                    if m == buf.shape[0]:
+                        grown = np.empty(2 * m, np.float64)
+                        grown[:m] = buf
+                        buf = grown
+                    buf[m] = tj
+                    m += 1
     return buf, m
 
 
@@ -171,6 +106,8 @@ def _ball_sums(c, radii, S, lo, h, dims, keys, first, count, mask, acc):
     for ix in range(x0, x1 + 1):
         for iy in range(y0, y1 + 1):
             for iz in range(z0, z1 + 1):
+                if _box_d2(c[0], c[1], c[2], ix, iy, iz, lo, h) > R * R:
+                    continue
                 sl = _slot((ix << 42) | (iy << 21) | iz, keys, mask)
                 if sl < 0:
                     continue
