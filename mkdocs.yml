@@ -36,6 +36,7 @@ nav:
       - Stitching: guide/stitch.md
       - Inspection: guide/inspect.md
       - Fitting: guide/fit.md
+      - Comparison: guide/compare.md
       - RGB-D: guide/rgbd.md
       - Production: guide/production.md
       - Library: guide/library.md

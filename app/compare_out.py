@@ -110,15 +110,23 @@ def _columns(result) -> tuple[list[str], list[np.ndarray]]:
 
 
 def write_csv(path: Path, result) -> None:
-    """A header line, then one row per compared point (C2C, C2M) or core point (M3C2); NaN where none."""
+    """A header line, then one row per compared point (C2C, C2M) or core point (M3C2), ``nan`` where none;
+    each column in fixed decimals holding 9 significant digits at its largest value (the inspection's
+    compiled writer: ~10 M rows a second where %-formatting did ~1 M)."""
+    from scanqc.registration.io._fixed import RowText, column_decimals
+
     names, cols = _columns(result)
-    ints = {"significant", "n1", "n2"}
-    fmt = ",".join("%d" if n in ints else "%.9g" for n in names)
-    with open(path, "w") as fh:
-        fh.write(",".join(names) + "\n")
+    X = np.empty((min(len(result.points), CSV_BLOCK), len(cols)))
+    decs = [column_decimals(np.asarray(c, dtype=np.float64)[:, None], nan=True)[0] for c in cols]
+    text = RowText(decs, len(X), nan=True)
+    with open(path, "wb") as fh:
+        fh.write((",".join(names) + "\n").encode())
         for s in range(0, len(result.points), CSV_BLOCK):
-            block = np.column_stack([np.asarray(c[s : s + CSV_BLOCK], dtype=np.float64) for c in cols])
-            np.savetxt(fh, block, fmt=fmt)
+            b = X[: min(CSV_BLOCK, len(result.points) - s)]
+            for k, c in enumerate(cols):
+                b[:, k] = c[s : s + len(b)]
+            for piece in text.pieces(b):
+                fh.write(piece)
 
 
 def write_ply(path: Path, result) -> None:

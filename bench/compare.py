@@ -6,7 +6,9 @@ its own environment: `bash bench/setup_refs.sh` makes .refenv), printing the agr
 
 Cases: the Stanford bunny's bun000 against bun045 (placed by bun.conf: real scans); a synthetic terrain
 (100 x 100 units, noise 0.01) against a second sampling of it with a 0.3-unit bump, every reference point a
-core point (1 M and 10 M points each). Times are of the computation alone (trees, normals, cylinders or
+core point (1 M and 10 M points each; the scales shrink with the spacing, so that a cylinder holds ~20 points
+and a normal's ball ~80 at either size; terrain-10m-dense keeps the 1 M case's scales: ten times the points in
+every neighbourhood). Times are of the computation alone (trees, normals, cylinders or
 nearest neighbours), not of reading files; CloudCompare's from its own log lines. Each case's peak memory is
 that of a child process running our whole `compare()` (core points, normals, both epochs' cylinders)."""
 
@@ -50,12 +52,16 @@ def case(name: str):
         A, B = (apply(conf[f"{n}.ply"], load_points(b / f"{n}.ply").points) for n in ("bun000", "bun045"))
         # 5 slabs of py4dgeo's cylinder (an odd number: see docs/benchmarks.md on its even-slab boundary)
         return A, B, {"projection_scale": 0.0032, "normal_scales": [0.0064], "max_depth": 0.008}
-    n = {"terrain-1m": 1_000_000, "terrain-10m": 10_000_000}[name]
-    return (
-        terrain(n, 1, False),
-        terrain(n, 2, True),
-        {"projection_scale": 0.5, "normal_scales": [1.0], "max_depth": 1.25},
-    )
+    n = {"terrain-1m": 1_000_000, "terrain-10m": 10_000_000, "terrain-10m-dense": 10_000_000}[name]
+    if name.endswith("-dense"):  # the 1 M case's scales at ten times its density: ten times the points each
+        return (
+            terrain(n, 1, False),
+            terrain(n, 2, True),
+            {"projection_scale": 0.5, "normal_scales": [1.0], "max_depth": 1.25},
+        )
+    k = float(np.sqrt(1e6 / n))  # scales shrink with the spacing: every cylinder holds ~20 points, every ball ~80
+    p = {"projection_scale": 0.5 * k, "normal_scales": [1.0 * k], "max_depth": 1.25 * k}
+    return terrain(n, 1, False), terrain(n, 2, True), p
 
 
 def ours_m3c2(A, B, core, p) -> tuple[dict, float]:

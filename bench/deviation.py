@@ -145,7 +145,46 @@ def main() -> int:
         f"(|d| > 0.01 mm: {100 * np.mean((np.sign(ours) == np.sign(cc))[np.abs(cc) > 0.01]):.3f}%)"
     )
     print(f"mean ours {ours.mean():+.5f}  CloudCompare {cc.mean():+.5f}; std {ours.std():.5f} / {cc.std():.5f}")
+    referee(scan, cad, ours, cc, diff)
     return 0
+
+
+def _brute(points: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Exact unsigned distance of each point to the nearest of every triangle (our compiled closest-point on a
+    triangle, Ericson's, over all of them: no grid, no pruning)."""
+    from scanqc.registration.kernels.jit import nb
+    from scanqc.registration.kernels.nearest import closest
+
+    @nb.njit(parallel=True)
+    def run(P, T):
+        out = np.full(P.shape[0], np.inf)
+        for i in nb.prange(P.shape[0]):
+            for f in range(T.shape[0]):
+                a, b, c = T[f, 0], T[f, 1], T[f, 2]
+                qx, qy, qz, _, _, _ = closest(
+                    P[i, 0], P[i, 1], P[i, 2], a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2]
+                )
+                d = (qx - P[i, 0]) ** 2 + (qy - P[i, 1]) ** 2 + (qz - P[i, 2]) ** 2
+                if d < out[i]:
+                    out[i] = d
+        return np.sqrt(out)
+
+    return run(np.ascontiguousarray(points), np.ascontiguousarray(T))
+
+
+def referee(scan: np.ndarray, cad: Mesh, ours: np.ndarray, cc: np.ndarray, diff: np.ndarray) -> None:
+    """Where the two differ by more than 1e-4 mm: the exact unsigned distance by brute force, and whose it is."""
+    far = np.flatnonzero(diff > 1e-4)
+    if not len(far):
+        return
+    pick = far[:2000]
+    exact = _brute(scan[pick], cad.vertices[cad.faces])
+    e_ours, e_cc = np.abs(np.abs(ours[pick]) - exact), np.abs(np.abs(cc[pick]) - exact)
+    print(
+        f"{len(far)} points differ by > 1e-4 mm; on {len(pick)} of them the exact distance (brute force over every "
+        f"triangle) is ours to {e_ours.max():.2e} mm and CloudCompare's to {e_cc.max():.2e} mm "
+        f"(median {np.median(e_cc):.2e})"
+    )
 
 
 if __name__ == "__main__":

@@ -81,7 +81,36 @@ def warm() -> dict[str, int]:
             for k in ("moments", "centred_squares", "select", "kth", "_histogram", "_binned")
         }
     )
+    kernels.update(_warm_compare())
     return {k: int(sum(f.stats.cache_misses.values())) for k, f in kernels.items()}
+
+
+def _warm_compare() -> dict:
+    """The comparison's kernels (hashed grids, grid nearest neighbour, M3C2's cylinders and normals, the
+    normals' propagation, the CSV's NaN-aware pass), each on a few points."""
+    import numpy as np
+
+    from scanqc.registration.io import _fixed
+    from scanqc.registration.kernels import cells as _cells
+    from scanqc.registration.kernels import cylinder as _cyl
+
+    P = np.random.default_rng(0).random((64, 3))
+    grid = _cells.CellGrid(P, 0.3)
+    _cells.nearest(grid, P[:8] + 0.01)
+    N = np.tile([0.0, 0.0, 1.0], (8, 1))
+    _cyl.cylinders(grid, P[:8], N, 0.2, 0.3, False)
+    _cyl.cylinders(grid, P[:8], N, 0.2, 0.3, True)
+    _cyl.normals(grid, P[:8], [0.2, 0.3])
+    _cyl.propagate(P[:8], N.copy(), np.zeros((8, 2), np.int64), np.arange(8))
+    _fixed.column_decimals(P, nan=True)
+    return {
+        "cells._bucket": _cells._bucket,
+        "cells.nearest_rows": _cells.nearest_rows,
+        "cylinder.cylinder_stats": _cyl.cylinder_stats,
+        "cylinder.ball_normals": _cyl.ball_normals,
+        "cylinder.propagate": _cyl.propagate,
+        "fixed._max_abs_finite": _fixed._max_abs_finite,
+    }
 
 
 if __name__ == "__main__":  # python -m scanqc.registration.warm (scripts/setup.sh)

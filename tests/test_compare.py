@@ -204,6 +204,10 @@ def test_cli_refusals(world_files, tmp_path):
         (["--method", "m3c2", "--max-depth", "nan"], "max_depth"),
         (["--method", "c2m"], "mesh"),
         (["--method", "m3c2", "--local-model", "plane"], "local_model"),
+        (["--projection-scale", "1e6"], "projection_scale"),
+        (["--normal-scale", "0.004", "--normal-scale", "50"], "normal_scale"),
+        (["--max-depth", "1e9"], "max_depth"),
+        (["--core-points", "missing.xyz"], "missing.xyz"),
     ]
     for args, word in bad:
         p = scanqc("compare", world_files / "ref.ply", world_files / "cmp.ply", "--out", tmp_path / "x", *args)

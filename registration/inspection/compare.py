@@ -54,7 +54,8 @@ def compare(
         raise ParameterError("method c2m needs a mesh as the reference (C2C or M3C2 compare two clouds)")
     if core_points is not None and config.method != "m3c2":
         raise ParameterError("core points are M3C2's; C2C and C2M measure every compared point")
-    params = _spacings(R, C, rough=config.method == "m3c2")
+    given = config.projection_scale and config.normal_scales and config.max_depth
+    params = _spacings(R, C, rough=config.method == "m3c2" and not given)
     progress("align", 0.02, f"aligning the epochs ({config.align})")
     T, alignment, failed = _align(reference, C, R, config, seed, params)
     if failed is not None:
@@ -160,7 +161,7 @@ def _pointwise(reference, R: NDArray, C: NDArray, config: CompareConfig, params:
 
 def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, params: dict, progress):
     """Core points, normals and the cylinder statistics, with every scale used (given or suggested) in params."""
-    s = m3c2.suggest(params["spacing_reference"], params["roughness_reference"])
+    s = m3c2.suggest(params["spacing_reference"], params.get("roughness_reference", float("nan")))
     chosen = {
         "projection_scale": config.projection_scale,
         "normal_scales": config.normal_scales or None,
@@ -171,6 +172,7 @@ def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, p
         if v is None and not (k == "core_spacing" and core is not None):
             chosen[k] = s[k]
             params["suggested"].append(k)
+    _sane(chosen, params, R)
     if core is None:
         core = R[m3c2.thin(R, chosen["core_spacing"])]
     core = _points(core, "core points'")
@@ -204,9 +206,32 @@ def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, p
     params["overlap"] = float(np.mean(out["n2"][seen] > 0)) if seen.any() else 0.0
     if len(chosen["normal_scales"]) > 1:
         params["normal_scale_chosen"] = {f"{d:g}": int(np.sum(scale_used == d)) for d in chosen["normal_scales"]}
-    spacing = chosen["core_spacing"] if chosen["core_spacing"] else _spacing_of(core)
-    out.update(points=core, normals=N, overlap=params["overlap"], unit_area=spacing**2)
+    spacing = chosen["core_spacing"]
+    area = spacing**2 if spacing else (lambda: _spacing_of(core) ** 2)  # (measured only if there are regions)
+    out.update(points=core, normals=N, overlap=params["overlap"], unit_area=area)
     return out
+
+
+MOST_IN_NEIGHBOURHOOD = 200_000  # points a cylinder or a normal's ball may hold on a surface: beyond, a typo
+
+
+def _sane(chosen: dict, params: dict, R: NDArray) -> None:
+    """Refuse scales no comparison means: a cylinder or ball holding hundreds of thousands of points each
+    (every core point would scan most of the cloud), a depth beyond the reference's extent."""
+    from scanqc.registration.cloud.neighbors import bounds
+
+    lo, hi = bounds(R)
+    diag = float(np.linalg.norm(hi - lo))
+    s = params["spacing_reference"]
+    for name, d in (("projection_scale", chosen["projection_scale"]), ("normal_scale", max(chosen["normal_scales"]))):
+        held = np.pi * (0.5 * d / s) ** 2
+        if held > MOST_IN_NEIGHBOURHOOD:
+            raise ParameterError(
+                f"{name} {d:g} would hold some {held:,.0f} points of the reference (spacing {s:.3g}) in each "
+                f"neighbourhood: at most {MOST_IN_NEIGHBOURHOOD:,}; a scale in the cloud's unit?"
+            )
+    if chosen["max_depth"] > diag:
+        raise ParameterError(f"max_depth {chosen['max_depth']:g} is beyond the reference's extent ({diag:.4g})")
 
 
 def _spacing_of(P: NDArray) -> float:
@@ -244,11 +269,12 @@ def _finish(out: dict, config, params, T, alignment, timings, progress) -> Compa
     )
 
 
-def _regions(P: NDArray, d: NDArray, sig, unit_area: float, config: CompareConfig) -> tuple[ChangeRegion, ...]:
+def _regions(P: NDArray, d: NDArray, sig, unit_area, config: CompareConfig) -> tuple[ChangeRegion, ...]:
     """Significant rows grouped by proximity (two row spacings), at least ``region_min_points`` each, the
     largest area first; their area is their count times the area a row stands for."""
     if sig is None or not sig.any():
         return ()
+    unit_area = unit_area() if callable(unit_area) else unit_area
     from scanqc.registration.kernels.cluster import radius_groups
 
     idx = np.flatnonzero(sig)

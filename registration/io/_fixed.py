@@ -86,6 +86,10 @@ def _row(X, i, scales, decs, buf, o, pairs, p10, sep):
     k = X.shape[1]
     for c in range(k):
         v = X[i, c]
+        if v != v:  # (only where the caller allows NaN: RowText(..., nan=True))
+            buf[o], buf[o + 1], buf[o + 2], buf[o + 3] = 110, 97, 110, sep if c < k - 1 else 10
+            o += 4
+            continue
         u = np.int64(abs(v) * scales[c] + 0.5)
         if v < 0 and u != 0:
             buf[o] = 45  # '-'
@@ -123,11 +127,23 @@ def _max_abs_columns(X):
     return out
 
 
-def column_decimals(X: np.ndarray) -> list[int]:
+@nb.njit(cache=True, nogil=True)
+def _max_abs_finite(X):
+    """Each column's largest |value| over its values that are not NaN (inf stays: refused after)."""
+    out = np.zeros(X.shape[1])
+    for i in range(X.shape[0]):
+        for c in range(X.shape[1]):
+            a = abs(X[i, c])
+            if a > out[c]:
+                out[c] = a
+    return out
+
+
+def column_decimals(X: np.ndarray, *, nan: bool = False) -> list[int]:
     """:func:`decimals` of each column of an (N, k) array, in one compiled pass over its rows (the
-    columns' strided max and min took ~0.1 s each at ten million rows)."""
+    columns' strided max and min took ~0.1 s each at ten million rows); ``nan``: NaN values ignored."""
     X = np.asarray(X, dtype=np.float64)
-    big = _max_abs_columns(X) if len(X) else np.zeros(X.shape[1])
+    big = (_max_abs_finite(X) if nan else _max_abs_columns(X)) if len(X) else np.zeros(X.shape[1])
     return [_decimals_at(float(b)) for b in big]
 
 
@@ -164,11 +180,13 @@ def format_rows(X: np.ndarray, sep: str = ",", decs=None) -> np.ndarray:
 class RowText:
     """Rows of finite (N, k) blocks as text, one compiled pass a block into one reused buffer (no
     lengths pass, no buffer per block): ``pieces(X)`` gives the block's text as consecutive pieces
-    (write them in order): :func:`format_rows`, a block at a time into one buffer."""
+    (write them in order): :func:`format_rows`, a block at a time into one buffer. ``nan``: NaN values
+    are written ``nan`` (the rest must still be finite)."""
 
     RUNS = 64  # runs of rows a block is cut into (the threads share them out)
 
-    def __init__(self, decs, rows: int, sep: str = ",") -> None:
+    def __init__(self, decs, rows: int, sep: str = ",", *, nan: bool = False) -> None:
+        self.nan = nan
         self.decs = np.asarray(decs, dtype=np.int64)
         self.scales = 10.0 ** self.decs.astype(np.float64)
         self.step = max(1, -(-int(rows) // self.RUNS))
@@ -182,7 +200,7 @@ class RowText:
         X = np.ascontiguousarray(X, dtype=np.float64)
         if X.ndim != 2 or X.shape[1] != len(self.decs) or len(X) > self.rows:
             raise ValueError(f"RowText takes blocks of at most {self.rows} rows of {len(self.decs)} values")
-        big = _max_abs_columns(X) if len(X) else np.zeros(len(self.decs))  # (the kernel trusts the buffer's bound)
+        big = (_max_abs_finite(X) if self.nan else _max_abs_columns(X)) if len(X) else np.zeros(len(self.decs))
         if not np.all(np.isfinite(big)) or np.any(big * self.scales >= MAX_SCALED):
             raise ValueError("RowText takes finite values within their columns' decimals")
         self.used[:] = 0
