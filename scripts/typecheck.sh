@@ -24,4 +24,6 @@ exec "$PY" -m mypy \
     -m scanqc.registration.multiview.stitch \
     -m scanqc.registration.multiview.results \
     -m scanqc.registration.fit.shapes \
+    -m scanqc.registration.inspection.comparison \
+    -m scanqc.registration.inspection.compare \
     "$@"

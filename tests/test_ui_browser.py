@@ -700,7 +700,7 @@ def test_production_tab_saves_a_plan_runs_it_and_shows_the_trend(browser, shots,
 
 def _grey_share(page) -> float:
     v = _view(page)
-    return float(np.mean((np.abs(v - 170).max(axis=2) < 12)))
+    return float(np.mean(np.abs(v - 170).max(axis=2) < 12))
 
 
 def test_compare_tab_finds_a_bump_labels_it_and_shows_only_significant_change(browser, plain, shots, tmp_path):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -162,7 +163,7 @@ def _pointwise(reference, R: NDArray, C: NDArray, config: CompareConfig, params:
 def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, params: dict, progress):
     """Core points, normals and the cylinder statistics, with every scale used (given or suggested) in params."""
     s = m3c2.suggest(params["spacing_reference"], params.get("roughness_reference", float("nan")))
-    chosen = {
+    chosen: dict[str, Any] = {
         "projection_scale": config.projection_scale,
         "normal_scales": config.normal_scales or None,
         "max_depth": config.max_depth,
@@ -255,13 +256,13 @@ def _finish(out: dict, config, params, T, alignment, timings, progress) -> Compa
     arrays = {k: out.get(k) for k in ("lod", "significant", "n1", "n2", "s1", "s2", "normals")}
     reason = f"{config.method.upper()} distances of {int(np.isfinite(out['distance']).sum()):,} points"
     return Comparison(
-        "ok",
-        config.method,
-        reason,
-        params,
-        out["points"],
-        out["distance"],
-        **arrays,
+        status="ok",
+        method=config.method,
+        reason=reason,
+        parameters=params,
+        points=out["points"],
+        distance=out["distance"],
+        **arrays,  # type: ignore[arg-type]
         regions=regions,
         T_reference_compared=T,
         alignment=alignment,
