@@ -19,6 +19,7 @@ from scanqc.app.cli.align import align
 from scanqc.app.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 from scanqc.app.cli.compare import compare
 from scanqc.app.cli.fit import fit
+from scanqc.app.cli.sequence import trajectory_error
 from scanqc.app.cli.inspect import inspect, inspect_batch
 from scanqc.app.cli.plan import plan_app, trends
 from scanqc.app.cli.rgbd import rgbd
@@ -40,6 +41,7 @@ app.command()(stitch)
 app.command()(rgbd)
 app.command()(fit)
 app.command()(compare)
+app.command("trajectory-error")(trajectory_error)
 app.command()(serve)
 app.command()(api)
 

@@ -1,0 +1,1 @@
+"""Sequences of frames: LiDAR trajectories and their errors against a ground truth."""
