@@ -19,10 +19,10 @@ from scanqc.app.cli.align import align
 from scanqc.app.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK
 from scanqc.app.cli.compare import compare
 from scanqc.app.cli.fit import fit
-from scanqc.app.cli.sequence import trajectory_error
 from scanqc.app.cli.inspect import inspect, inspect_batch
 from scanqc.app.cli.plan import plan_app, trends
 from scanqc.app.cli.rgbd import rgbd
+from scanqc.app.cli.sequence import trajectory_error
 from scanqc.app.cli.serve import api, serve
 from scanqc.app.cli.stitch import stitch
 
