@@ -22,7 +22,7 @@ from scanqc.app.cli.fit import fit
 from scanqc.app.cli.inspect import inspect, inspect_batch
 from scanqc.app.cli.plan import plan_app, trends
 from scanqc.app.cli.rgbd import rgbd
-from scanqc.app.cli.sequence import trajectory_error
+from scanqc.app.cli.sequence import odometry, trajectory_error
 from scanqc.app.cli.serve import api, serve
 from scanqc.app.cli.stitch import stitch
 
@@ -41,6 +41,7 @@ app.command()(stitch)
 app.command()(rgbd)
 app.command()(fit)
 app.command()(compare)
+app.command()(odometry)
 app.command("trajectory-error")(trajectory_error)
 app.command()(serve)
 app.command()(api)

@@ -1,4 +1,5 @@
-"""`scanqc trajectory-error ESTIMATE GROUND_TRUTH`: a trajectory against its ground truth (KITTI pose files)."""
+"""`scanqc odometry FRAMES_DIR --out DIR`: a LiDAR sequence to a trajectory and a map; `scanqc trajectory-error
+ESTIMATE GROUND_TRUTH`: a trajectory against its ground truth (KITTI pose files)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from scanqc.app.cli.common import EXIT_OK, TERMINAL, arg, emit, running
+from scanqc.app.cli.common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, fail_input, opt, running
 
 
 def trajectory_error(**kw) -> None:
@@ -42,3 +43,48 @@ def _print(d: dict) -> None:
         f"  KITTI translation {k['translation_pct']:.4f} %  rotation {k['rotation_deg_per_m']:.6f} deg/m "
         f"({k['segments']} segments of {lengths})"
     )
+
+
+def odometry(**kw) -> None:
+    """Frame-to-map LiDAR odometry (KISS-ICP's scheme on our ICP core: constant-velocity prediction, robust ICP
+    against a voxel map around the sensor, an adaptive threshold): poses.txt (KITTI), trajectory.tum, map.laz,
+    summary.json. A frame that cannot be registered keeps the prediction and is flagged; one that cannot be
+    read is skipped; both are said. Exit 1 when more than half the frames could not be registered."""
+    from scanqc.app.odometry_out import odometry_folder
+    from scanqc.registration.sequence.odometry import OdometryConfig
+
+    out = kw["out"]
+    if out.exists() and not out.is_dir():
+        fail_input(f"--out {out} exists and is not a folder")
+    with running(kw["quiet"]) as bar:
+        config = OdometryConfig(voxel=kw["voxel"], max_range=kw["max_range"], min_range=kw["min_range"])
+        try:
+            result, summ = odometry_folder(kw["frames"], out, config=config, on_progress=bar)
+        except OSError as exc:
+            fail_input(f"cannot write to {out}: {exc.strerror or exc}")
+    for name, why in summ["skipped"].items():
+        typer.echo(f"skipped: {name}: {why}", err=True)
+    emit(summ, kw["as_json"], _print_odometry)
+    raise typer.Exit(EXIT_OK if summ["status"] == "ok" else EXIT_FAILED)
+
+
+odometry.__signature__ = Signature(  # type: ignore[attr-defined]
+    [
+        arg("frames", Path, "A folder of frames in name order: KITTI .bin (x y z intensity), PCD, PLY, LAS/LAZ."),
+        opt("out", Path, ..., help="Write poses.txt, trajectory.tum, map.laz and summary.json here."),
+        opt("voxel", float | None, None, help="The local map's voxel (default: max range / 100)."),
+        opt("max_range", float, 100.0, help="Points farther from the sensor are dropped (the frames' unit)."),
+        opt("min_range", float, 1.0, help="Points nearer the sensor are dropped (the vehicle itself)."),
+        *TERMINAL,
+    ]
+)
+
+
+def _print_odometry(s: dict) -> None:
+    typer.echo(f"{s['status'].upper()}: {s['reason']}")
+    if s.get("frames_per_second"):
+        typer.echo(f"  {s['frames_per_second']:.1f} frames a second; map {s['map_points']:,} points")
+    for name, why in list(s["flagged"].items())[:20]:
+        typer.echo(f"  flagged {name}: {why}")
+    for k, v in s["files"].items():
+        typer.echo(f"  {k}: {v}")

@@ -1,0 +1,257 @@
+"""LiDAR odometry: each frame registered to a local map of the frames before it, as KISS-ICP does it (Vizzo et
+al. 2023): a constant-velocity prediction, robust point-to-point ICP (our ICP core's step) against a voxel
+map around the sensor (at most ``per_voxel`` points a voxel, voxels beyond ``max_range`` of the sensor
+dropped: memory follows the local map, not the sequence), the correspondence threshold adapted from how far
+the ICP had to correct the prediction. A frame that cannot be trusted (too few points, too few of them on the
+map) keeps the prediction and is flagged, with its reason; the run goes on."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from scanqc.registration.errors import ParameterError
+from scanqc.registration.sequence.frames import Frame
+
+Progress = Callable[[str, float, str], None]
+MIN_POINTS = 100  # a frame with fewer usable points is not registered (flagged, the prediction kept)
+MIN_FITNESS = 0.3  # share of the frame's points with a map point within the threshold
+
+
+@dataclass(frozen=True)
+class OdometryConfig:
+    """``voxel``: the map's voxel (default: max_range / 100, KISS-ICP's); ranges in the frames' unit."""
+
+    voxel: float | None = None
+    max_range: float = 100.0
+    min_range: float = 1.0
+    per_voxel: int = 20
+    initial_threshold: float = 2.0
+    min_motion: float = 0.1
+    max_iterations: int = 50
+
+    def __post_init__(self) -> None:
+        for name in ("max_range", "min_range", "initial_threshold", "min_motion"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+                raise ParameterError(f"{name} must be a finite number >= 0, got {v!r}")
+        if not self.max_range > self.min_range:
+            raise ParameterError("max_range must be above min_range")
+        if self.voxel is not None and not (np.isfinite(self.voxel) and 0 < self.voxel <= self.max_range):
+            raise ParameterError(f"voxel must be positive and at most max_range, got {self.voxel!r}")
+
+    @property
+    def map_voxel(self) -> float:
+        return self.voxel or self.max_range / 100.0
+
+
+def voxel_subset(P: NDArray, voxel: float) -> NDArray[np.int64]:
+    """Indices of the first point in each voxel (in the points' order)."""
+    k = np.floor(P / voxel).astype(np.int64)
+    key = (k[:, 0] << 42) ^ (k[:, 1] << 21) ^ k[:, 2]
+    return np.sort(np.unique(key, return_index=True)[1])
+
+
+class LocalMap:
+    """World points in voxels, at most ``per_voxel`` each (the first kept), near the sensor only."""
+
+    def __init__(self, voxel: float, per_voxel: int) -> None:
+        self.voxel, self.per_voxel = voxel, per_voxel
+        self.points = np.zeros((0, 3))
+
+    def add(self, P: NDArray, origin: NDArray, max_range: float) -> None:
+        Q = np.vstack([self.points, P])
+        Q = Q[np.einsum("ij,ij->i", Q - origin, Q - origin) <= max_range * max_range]
+        k = np.floor(Q / self.voxel).astype(np.int64)
+        key = (k[:, 0] << 42) ^ (k[:, 1] << 21) ^ k[:, 2]
+        order = np.argsort(key, kind="stable")
+        sk = key[order]
+        first = np.r_[0, np.flatnonzero(sk[1:] != sk[:-1]) + 1]
+        rank = np.arange(len(sk)) - np.repeat(first, np.diff(np.r_[first, len(sk)]))
+        self.points = Q[np.sort(order[rank < self.per_voxel])]
+
+    def grid(self, cell: float):
+        from scanqc.registration.kernels.cells import CellGrid
+
+        return CellGrid(self.points, cell)
+
+
+@dataclass(frozen=True, eq=False)
+class OdometryResult:
+    poses: NDArray[np.float64]  # (N, 4, 4) T_world_sensor, the first frame the identity
+    names: tuple[str, ...]
+    flagged: dict = field(default_factory=dict)  # frame name -> why its pose is the prediction
+    skipped: dict = field(default_factory=dict)  # frame name -> why it could not be read
+    seconds: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))  # registration time a frame
+    map_points: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    map_intensity: NDArray[np.float32] | None = None
+    config: OdometryConfig = field(default_factory=OdometryConfig)
+
+    @property
+    def ok(self) -> bool:
+        return len(self.names) >= 2 and len(self.flagged) < 0.5 * len(self.names)
+
+    def to_dict(self) -> dict:
+        s = self.seconds
+        return {
+            "status": "ok" if self.ok else "failed",
+            "frames": len(self.names),
+            "flagged": dict(self.flagged),
+            "skipped": dict(self.skipped),
+            "seconds_per_frame": {"mean": float(s.mean()), "max": float(s.max())} if len(s) else None,
+            "frames_per_second": float(len(s) / s.sum()) if len(s) and s.sum() > 0 else None,
+            "map_points": len(self.map_points),
+            "voxel": self.config.map_voxel,
+            "keyframes": [],
+            "loop_closures": [],
+        }
+
+
+def _gm_weights(r: NDArray, k: float) -> NDArray:
+    """Geman-McClure IRLS weights (KISS-ICP's kernel)."""
+    return (k * k) / (k + r * r) ** 2
+
+
+def register(
+    source: NDArray, normals: NDArray, grid, T0: NDArray, threshold: float, iterations: int
+) -> tuple[NDArray, float]:
+    """Robust ICP of ``source`` (sensor frame, with its own normals) against the map's grid from pose T0, the
+    residual along the source's normal (a plane through each frame point: the ground's scan rings, which move
+    with the sensor, then pull no point toward its own ring on the map): (pose, share of the source with a map
+    point within the threshold at the end)."""
+    from scanqc.registration.icp.core import plane_step
+    from scanqc.registration.kernels.cells import nearest
+
+    T = T0.copy()
+    share = 0.0
+    for _ in range(iterations):
+        P = source @ T[:3, :3].T + T[:3, 3]
+        d2, idx = nearest(grid, P, rings=1, bound=threshold)
+        ok = idx >= 0
+        share = float(ok.mean())
+        if ok.sum() < 6:
+            break
+        Q, n = grid_points(grid, idx[ok]), normals[ok] @ T[:3, :3].T
+        r = np.einsum("ij,ij->i", P[ok] - Q, n)
+        c = P[ok].mean(axis=0)
+        dT = plane_step(P[ok] - c, Q - c, n, _gm_weights(r, threshold / 3.0))
+        dT[:3, 3] += c - dT[:3, :3] @ c
+        T = dT @ T
+        if np.linalg.norm(dT[:3, 3]) < 1e-4 and abs(np.trace(dT[:3, :3]) - 3.0) < 1e-8:
+            break
+    return T, share
+
+
+def grid_points(grid, idx: NDArray) -> NDArray:
+    """The map points at the grid's input rows ``idx``."""
+    return grid._input[idx]
+
+
+class Threshold:
+    """KISS-ICP's adaptive correspondence threshold: three sigmas of the corrections ICP made to the
+    prediction (a correction's size: its translation plus its rotation at max_range), once the sensor moved."""
+
+    def __init__(self, config: OdometryConfig) -> None:
+        self.c = config
+        self.sum2, self.n = 0.0, 0
+
+    def value(self) -> float:
+        return 3.0 * np.sqrt(self.sum2 / self.n) if self.n else self.c.initial_threshold
+
+    def update(self, correction: NDArray, motion: NDArray) -> None:
+        angle = np.arccos(np.clip((np.trace(correction[:3, :3]) - 1) / 2, -1, 1))
+        dev = np.linalg.norm(correction[:3, 3]) + 2.0 * self.c.max_range * np.sin(angle / 2)
+        if np.linalg.norm(motion[:3, 3]) > self.c.min_motion:
+            self.sum2 += dev * dev
+            self.n += 1
+
+
+def odometry(
+    frames: Iterable[Frame],
+    *,
+    config: OdometryConfig | None = None,
+    on_progress: Progress | None = None,
+    total: int = 0,
+) -> OdometryResult:
+    """The poses of a sequence's frames, each registered to the local map of those before it."""
+    c = config or OdometryConfig()
+    v = c.map_voxel
+    local, thr = LocalMap(v, c.per_voxel), Threshold(c)
+    poses: list[NDArray] = []
+    names: list[str] = []
+    flagged: dict[str, str] = {}
+    secs: list[float] = []
+    out_pts, out_int = [], []
+    for k, f in enumerate(frames):
+        t0 = time.perf_counter()
+        r = np.linalg.norm(f.points, axis=1)
+        keep = (r >= c.min_range) & (r <= c.max_range)
+        P = f.points[keep]
+        fine = voxel_subset(P, 0.5 * v) if len(P) else np.zeros(0, np.int64)
+        source = P[fine][voxel_subset(P[fine], 1.5 * v)] if len(fine) else P
+        prev = poses[-1] if poses else np.eye(4)
+        motion = np.linalg.inv(poses[-2]) @ poses[-1] if len(poses) >= 2 else np.eye(4)
+        pred = prev @ motion
+        T, why = pred, None
+        if not poses:
+            T = np.eye(4)
+        elif len(source) < MIN_POINTS:
+            why = f"{len(source)} usable points (at least {MIN_POINTS})"
+        else:
+            tau = thr.value()
+            N = _normals(source, v)
+            T, share = register(source, N, _grid(local, max(v, tau)), pred, tau, c.max_iterations)
+            if share < MIN_FITNESS:  # the prediction was off (a sharp turn): once more with a wider threshold
+                wide = max(c.initial_threshold, 3.0 * tau)
+                T, share = register(source, N, _grid(local, max(v, wide)), pred, wide, c.max_iterations)
+                if share >= MIN_FITNESS:
+                    T, share = register(source, N, _grid(local, max(v, tau)), T, tau, c.max_iterations)
+            if share < MIN_FITNESS:
+                why = f"{100 * share:.0f} % of its points on the map (at least {100 * MIN_FITNESS:.0f} %)"
+                T = pred
+            else:
+                thr.update(np.linalg.inv(pred) @ T, motion)
+        if why:
+            flagged[f.name] = why
+        if len(fine):
+            W = P[fine] @ T[:3, :3].T + T[:3, 3]
+            local.add(W, T[:3, 3], c.max_range)
+            if k % 5 == 0:
+                out_pts.append(W)
+                out_int.append(None if f.intensity is None else f.intensity[keep][fine])
+        poses.append(T)
+        names.append(f.name)
+        secs.append(time.perf_counter() - t0)
+        if on_progress is not None:
+            on_progress("odometry", min(0.95, (k + 1) / max(total, k + 1)), f"frame {k + 1}: {f.name}")
+    M, I = _output_map(out_pts, out_int, v)
+    return OdometryResult(np.asarray(poses).reshape(-1, 4, 4), tuple(names), flagged, {}, np.asarray(secs), M, I, c)
+
+
+def _normals(P: NDArray, voxel: float) -> NDArray:
+    """Each source point's normal from its 12 nearest source points (NaN-free: an isolated point gets +z)."""
+    from scanqc.registration.cloud.normals import estimate_normals
+
+    N = estimate_normals(np.ascontiguousarray(P), None, max_nn=12)
+    return np.nan_to_num(N, nan=0.0)
+
+
+def _grid(local: LocalMap, cell: float):
+    g = local.grid(cell)
+    g._input = local.points  # the rows nearest() returns index these
+    return g
+
+
+def _output_map(pts: list, inten: list, voxel: float) -> tuple[NDArray, NDArray | None]:
+    """The world-frame map for the output: every fifth frame's points, one a voxel."""
+    if not pts:
+        return np.zeros((0, 3)), None
+    P = np.vstack(pts)
+    keep = voxel_subset(P, voxel)
+    if any(i is None for i in inten):
+        return P[keep], None
+    return P[keep], np.concatenate(inten)[keep]

@@ -1,0 +1,70 @@
+"""LiDAR odometry (issue 35) on a simulated sequence with an exact ground truth (bench/simulate_lidar.py: a
+ray-cast town, a 64-beam sensor on a car): the trajectory within centimetres and well under 0.5 % relative
+error, every output written; a corrupt frame in the middle is skipped and said, an empty folder, mixed formats
+and bad options are exit 2, a frame of three points is flagged, not a crash."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from scanqc.registration.sequence.trajectory import read_kitti, trajectory_error
+
+from .test_cli import scanqc
+
+pytest.importorskip("open3d")
+
+
+@pytest.fixture(scope="module")
+def sequence(tmp_path_factory):
+    from bench.simulate_lidar import simulate
+
+    d = tmp_path_factory.mktemp("lidar")
+    simulate(d, frames=500, columns=512, first=60)  # 60 frames of the loop: a straight and a corner
+    return d
+
+
+def test_odometry_follows_the_true_trajectory(sequence, tmp_path):
+    out = tmp_path / "odo"
+    p = scanqc("odometry", sequence / "frames", "--out", out, "--max-range", "80", "--json")
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    assert s["status"] == "ok" and s["frames"] == 60 and not s["flagged"] and not s["skipped"]
+    est, gt = read_kitti(out / "poses.txt"), read_kitti(sequence / "ground_truth.txt")
+    np.testing.assert_allclose(est[0], np.eye(4), atol=1e-12)
+    e = trajectory_error(est, gt)
+    assert e.ate_rmse < 0.05 and e.translation_pct < 0.5, e.to_dict()
+    rows = np.loadtxt(out / "trajectory.tum")
+    assert rows.shape == (60, 8) and np.allclose(rows[:, 1:4], est[:, :3, 3], atol=1e-6)
+    import laspy
+
+    las = laspy.read(out / "map.laz")
+    assert len(las.points) == s["map_points"] > 1000 and las.intensity.max() > 0
+    p = scanqc("trajectory-error", out / "poses.txt", sequence / "ground_truth.txt", "--json")
+    assert json.loads(p.stdout)["ate"]["rmse"] == pytest.approx(e.ate_rmse)
+
+
+def test_bad_frames_are_said_and_the_rest_registered(sequence, tmp_path):
+    frames = tmp_path / "frames"
+    shutil.copytree(sequence / "frames", frames)
+    for f in sorted(frames.iterdir())[30:]:
+        f.unlink()
+    (frames / "000010.bin").write_bytes(b"\x00" * 13)  # corrupt: not whole points
+    np.array([[5.0, 0, 0, 1], [0, 5, 0, 1], [np.nan, 0, 0, 1]], np.float32).tofile(frames / "000011.bin")
+    p = scanqc("odometry", frames, "--out", tmp_path / "o", "--max-range", "80", "--json")
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    assert "000010.bin" in s["skipped"] and "000010.bin" in p.stderr and "16 bytes" in s["skipped"]["000010.bin"]
+    assert "000011.bin" in s["flagged"] and s["frames"] == 29
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    p = scanqc("odometry", empty, "--out", tmp_path / "e")
+    assert p.returncode == 2 and "no frames" in p.stderr and not (tmp_path / "e").exists()
+    (frames / "extra.ply").write_text("ply\n")
+    p = scanqc("odometry", frames, "--out", tmp_path / "m")
+    assert p.returncode == 2 and "mixed formats" in p.stderr
+    p = scanqc("odometry", sequence / "frames", "--out", tmp_path / "r", "--max-range", "-5")
+    assert p.returncode == 2 and "max_range" in p.stderr
