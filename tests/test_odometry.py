@@ -68,3 +68,23 @@ def test_bad_frames_are_said_and_the_rest_registered(sequence, tmp_path):
     assert p.returncode == 2 and "mixed formats" in p.stderr
     p = scanqc("odometry", sequence / "frames", "--out", tmp_path / "r", "--max-range", "-5")
     assert p.returncode == 2 and "max_range" in p.stderr
+
+
+@pytest.mark.slow
+def test_a_closed_loop_ends_where_it_began(tmp_path):
+    """The whole simulated loop (427 m, 500 frames of 512 columns): the last keyframe is recognised as the
+    first place, verified, and the pose graph brings the loop's end back to its start; without loop closure
+    the same frames end farther from it."""
+    from bench.simulate_lidar import simulate
+    from scanqc.registration.sequence.frames import frames, list_frames
+    from scanqc.registration.sequence.odometry import OdometryConfig, odometry
+
+    gt = simulate(tmp_path, frames=500, columns=512)
+    files = list_frames(tmp_path / "frames")
+    closed = odometry(frames(files, {}), config=OdometryConfig(max_range=80.0))
+    open_ = odometry(frames(files, {}), config=OdometryConfig(max_range=80.0, loop_closure=False))
+    assert closed.loop_closures and closed.loop_closures[-1]["with_frame"] <= 5
+    assert all(c["frame"] > 400 for c in closed.loop_closures)  # no false loop along the way
+    end = lambda r: np.linalg.norm(r.poses[-1][:3, 3] - gt[-1][:3, 3])  # noqa: E731
+    assert end(closed) < end(open_)
+    assert trajectory_error(closed.poses, gt).ate_rmse < trajectory_error(open_.poses, gt).ate_rmse

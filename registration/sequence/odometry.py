@@ -33,6 +33,8 @@ class OdometryConfig:
     initial_threshold: float = 2.0
     min_motion: float = 0.1
     max_iterations: int = 50
+    loop_closure: bool = True
+    keyframe_distance: float = 5.0  # a keyframe (a loop-closure candidate) every this far along the path
 
     def __post_init__(self) -> None:
         for name in ("max_range", "min_range", "initial_threshold", "min_motion"):
@@ -90,6 +92,8 @@ class OdometryResult:
     map_points: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
     map_intensity: NDArray[np.float32] | None = None
     config: OdometryConfig = field(default_factory=OdometryConfig)
+    keyframes: list = field(default_factory=list)  # frame index of each keyframe
+    loop_closures: list = field(default_factory=list)  # the verified loops with their figures
 
     @property
     def ok(self) -> bool:
@@ -106,8 +110,8 @@ class OdometryResult:
             "frames_per_second": float(len(s) / s.sum()) if len(s) and s.sum() > 0 else None,
             "map_points": len(self.map_points),
             "voxel": self.config.map_voxel,
-            "keyframes": [],
-            "loop_closures": [],
+            "keyframes": list(self.keyframes),
+            "loop_closures": [{k: v for k, v in c.items() if k != "index"} for c in self.loop_closures],
         }
 
 
@@ -179,8 +183,11 @@ def odometry(
 ) -> OdometryResult:
     """The poses of a sequence's frames, each registered to the local map of those before it."""
     c = config or OdometryConfig()
+    from scanqc.registration.sequence.loops import Loops, optimise
+
     v = c.map_voxel
-    local, thr = LocalMap(v, c.per_voxel), Threshold(c)
+    local, thr, loops = LocalMap(v, c.per_voxel), Threshold(c), Loops(c.max_range)
+    last_key, travelled = None, 0.0
     poses: list[NDArray] = []
     names: list[str] = []
     flagged: dict[str, str] = {}
@@ -220,16 +227,22 @@ def odometry(
         if len(fine):
             W = P[fine] @ T[:3, :3].T + T[:3, 3]
             local.add(W, T[:3, 3], c.max_range)
-            if k % 5 == 0:
-                out_pts.append(W)
+            if k % 5 == 0:  # (kept in the sensor's frame: placed with the final poses)
+                out_pts.append((k, P[fine]))
                 out_int.append(None if f.intensity is None else f.intensity[keep][fine])
+        travelled += float(np.linalg.norm(T[:3, 3] - prev[:3, 3])) if poses else 0.0
+        if c.loop_closure and (last_key is None or np.linalg.norm(T[:3, 3] - last_key) >= c.keyframe_distance):
+            loops.add(k, T, local.points, v, travelled)
+            last_key = T[:3, 3].copy()
         poses.append(T)
         names.append(f.name)
         secs.append(time.perf_counter() - t0)
         if on_progress is not None:
             on_progress("odometry", min(0.95, (k + 1) / max(total, k + 1)), f"frame {k + 1}: {f.name}")
-    M, I = _output_map(out_pts, out_int, v)
-    return OdometryResult(np.asarray(poses).reshape(-1, 4, 4), tuple(names), flagged, {}, np.asarray(secs), M, I, c)
+    final = optimise(np.asarray(poses).reshape(-1, 4, 4), loops)
+    M, I = _output_map([(P @ final[k][:3, :3].T + final[k][:3, 3]) for k, P in out_pts], out_int, v)
+    kf = [kk.frame for kk in loops.keyframes]
+    return OdometryResult(final, tuple(names), flagged, {}, np.asarray(secs), M, I, c, kf, loops.closures)
 
 
 def _normals(P: NDArray, voxel: float) -> NDArray:

@@ -1,0 +1,81 @@
+"""LiDAR odometry beside KISS-ICP, in one run on the same frames: simulated closed loops with an exact ground
+truth (bench/simulate_lidar.py: an uneven road and a perfectly flat one), ATE, KITTI relative errors, the loop's
+end error and frames a second. KISS-ICP runs in its own environment (.refenv: `bash bench/setup_refs.sh`) with
+our max range and its own defaults (voxel max_range / 100, no deskewing: the frames carry no point times).
+
+    .venv/bin/python bench/odometry.py [--frames 500] [--scenes uneven,flat]"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+REFENV = ROOT / ".refenv" / "bin" / "python"
+MAX_RANGE = 80.0
+
+
+def ours(frames_dir: Path) -> tuple[np.ndarray, float, dict]:
+    from scanqc.registration.sequence.frames import frames, list_frames
+    from scanqc.registration.sequence.odometry import OdometryConfig, odometry
+
+    files = list_frames(frames_dir)
+    loaded = list(frames(files, {}))  # read before the clock starts, as KISS-ICP's side does
+    t0 = time.perf_counter()
+    r = odometry(loaded, config=OdometryConfig(max_range=MAX_RANGE))
+    return r.poses, time.perf_counter() - t0, r.flagged
+
+
+def kiss(frames_dir: Path, out: Path) -> tuple[np.ndarray | None, float]:
+    if not REFENV.exists():
+        return None, float("nan")
+    from scanqc.registration.sequence.trajectory import read_kitti
+
+    cmd = [str(REFENV), str(ROOT / "bench" / "_kiss_icp_run.py"), str(frames_dir), str(out)]
+    p = subprocess.run([*cmd, "--max-range", str(MAX_RANGE)], capture_output=True, text=True, check=True)
+    return read_kitti(out), json.loads(p.stdout.splitlines()[-1])["seconds"]
+
+
+def row(name: str, est: np.ndarray, gt: np.ndarray, seconds: float) -> dict:
+    from scanqc.registration.sequence.trajectory import trajectory_error
+
+    e = trajectory_error(est, gt)
+    return {
+        "method": name,
+        "ate_m": round(e.ate_rmse, 4),
+        "translation_pct": round(e.translation_pct, 4),
+        "rotation_deg_per_m": round(e.rotation_deg_per_m, 5),
+        "loop_end_m": round(float(np.linalg.norm(est[-1][:3, 3] - gt[-1][:3, 3])), 4),
+        "fps": round(len(est) / seconds, 2),
+    }
+
+
+def main() -> None:
+    from bench.simulate_lidar import simulate
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=500)
+    ap.add_argument("--scenes", default="uneven,flat")
+    a = ap.parse_args()
+    for scene in a.scenes.split(","):
+        with tempfile.TemporaryDirectory() as d:
+            gt = simulate(Path(d), frames=a.frames, flat=scene == "flat")
+            path = float(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1).sum())
+            est, secs, flagged = ours(Path(d) / "frames")
+            print(json.dumps({"scene": scene, "frames": a.frames, "path_m": round(path, 1)} | row("ScanQC", est, gt, secs)
+                             | {"flagged": len(flagged)}), flush=True)
+            k, ksecs = kiss(Path(d) / "frames", Path(d) / "kiss.txt")
+            if k is not None:
+                print(json.dumps({"scene": scene} | row("KISS-ICP", k, gt, ksecs)), flush=True)
+
+
+if __name__ == "__main__":
+    main()
