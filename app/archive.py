@@ -12,9 +12,10 @@ from scanqc.registration import InputError
 MAX_FILES = 20_000
 
 
-def extract_zip(path: Path, dest: Path, *, max_bytes: int) -> Path:
-    """Unpack ``path`` into ``dest`` and return the sequence's folder: the one holding ``depth/``
-    or ``depth.txt`` (the archive's root or a folder inside it)."""
+def extract_zip(path: Path, dest: Path, *, max_bytes: int, kind: str = "rgbd") -> Path:
+    """Unpack ``path`` into ``dest`` and return the sequence's folder: for an RGB-D sequence the one holding
+    ``depth/`` or ``depth.txt``, for LiDAR frames (``kind="frames"``) the one holding the most frame files (the
+    archive's root or a folder inside it)."""
     try:
         zf = zipfile.ZipFile(path)
     except (zipfile.BadZipFile, OSError) as exc:
@@ -27,7 +28,8 @@ def extract_zip(path: Path, dest: Path, *, max_bytes: int) -> Path:
             p = PurePosixPath(m.filename)
             if p.is_absolute() or ".." in p.parts or (m.external_attr >> 16) & 0o170000 == 0o120000:
                 raise InputError(f"the zip member {m.filename!r} would leave its folder (or is a link)", path=str(path))
-        why = layout_problem([m.filename for m in members])
+        names = [m.filename for m in members]
+        why = layout_problem(names) if kind == "rgbd" else frames_problem(names)
         if why:  # refused from the member list: nothing inflated
             raise InputError(why, path=str(path))
         total = 0
@@ -41,6 +43,8 @@ def extract_zip(path: Path, dest: Path, *, max_bytes: int) -> Path:
                     if total > max_bytes:
                         raise InputError(f"the zip unpacks to more than {max_bytes / 2**20:.0f} MB", path=str(path))
                     out.write(chunk)
+    if kind == "frames":
+        return dest / frames_folder(names)
     for d in [dest, *sorted(p for p in dest.rglob("*") if p.is_dir())]:
         if (d / "depth").is_dir() or (d / "depth.txt").exists():
             return d
@@ -79,3 +83,23 @@ def layout_problem(names: list[str]) -> str:
     if whys:
         return "no usable RGB-D sequence in the zip: " + "; ".join(whys)
     return "no RGB-D sequence in the zip: no depth/ folder of images (Redwood layout) and no rgb.txt + depth.txt (TUM)"
+
+
+def frames_folder(names: list[str]) -> PurePosixPath:
+    """The member folder holding the most LiDAR frame files."""
+    from scanqc.registration.sequence.frames import FORMATS
+
+    counts: dict[PurePosixPath, int] = {}
+    for n in names:
+        p = PurePosixPath(n)
+        if p.suffix.lower() in FORMATS:
+            counts[p.parent] = counts.get(p.parent, 0) + 1
+    return max(counts, key=lambda k: counts[k]) if counts else PurePosixPath(".")
+
+
+def frames_problem(names: list[str]) -> str:
+    """Why the zip holds no LiDAR sequence ("" when a folder holds two frames or more)."""
+    from scanqc.registration.sequence.frames import FORMATS
+
+    n = sum(PurePosixPath(x).suffix.lower() in FORMATS for x in names)
+    return "" if n >= 2 else f"no LiDAR sequence in the zip: {n} frame file(s) ({', '.join(FORMATS)})"

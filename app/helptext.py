@@ -79,6 +79,11 @@ HELP = {
     "local_model": "C2C: distance to a least-squares plane or quadric through the reference's neighbours (less "
     "sampling noise) instead of to the nearest point.",
     "threshold": "C2C/C2M: |distance| beyond this is change, grouped into regions.",
+    "odometry_voxel": "The local map's voxel, the frames' unit (default: max range / 100).",
+    "max_range": "Points farther from the sensor are dropped (the frames' unit).",
+    "min_range": "Points nearer the sensor are dropped (the vehicle itself).",
+    "loop_closure": "Recognise places seen before (Scan Context, verified by registration) and close the loops in a "
+    "pose graph (off: --no-loop-closure).",
     "scan_units": "Units of the scan: mm, cm, m, inch, ft, um.",
     "cad_units": "Units of the CAD: mm, cm, m, inch, ft, um (STEP declares its own).",
     "range": "Colour range +/- R of the deviation map (default: twice the band).",

@@ -336,6 +336,31 @@ class CompareRequest(_Model):
         )
 
 
+class OdometryRequest(_Model):
+    """``scanqc odometry FRAMES --out DIR`` / ``POST /api/odometry``: a LiDAR sequence to a trajectory and a map."""
+
+    voxel: float | None = Field(None, gt=0, le=1e6, description=HELP["odometry_voxel"])
+    max_range: float = Field(100.0, gt=0, le=1e6, description=HELP["max_range"])
+    min_range: float = Field(1.0, ge=0, le=1e6, description=HELP["min_range"])
+    loop_closure: bool = Field(True, description=HELP["loop_closure"])
+
+    @model_validator(mode="after")
+    def _check(self):
+        for name in ("voxel", "max_range", "min_range"):
+            _finite(name, getattr(self, name))
+        self.to_config()
+        return self
+
+    def to_config(self):
+        from scanqc.registration.sequence.odometry import OdometryConfig
+
+        return _library(
+            lambda: OdometryConfig(
+                voxel=self.voxel, max_range=self.max_range, min_range=self.min_range, loop_closure=self.loop_closure
+            )
+        )
+
+
 def problem(errors) -> str:
     """One line naming every invalid field and why (from pydantic's or FastAPI's error list): the
     text the CLI prints and the API answers."""

@@ -70,8 +70,14 @@ def main() -> None:
             gt = simulate(Path(d), frames=a.frames, flat=scene == "flat")
             path = float(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1).sum())
             est, secs, flagged = ours(Path(d) / "frames")
-            print(json.dumps({"scene": scene, "frames": a.frames, "path_m": round(path, 1)} | row("ScanQC", est, gt, secs)
-                             | {"flagged": len(flagged)}), flush=True)
+            print(
+                json.dumps(
+                    {"scene": scene, "frames": a.frames, "path_m": round(path, 1)}
+                    | row("ScanQC", est, gt, secs)
+                    | {"flagged": len(flagged)}
+                ),
+                flush=True,
+            )
             k, ksecs = kiss(Path(d) / "frames", Path(d) / "kiss.txt")
             if k is not None:
                 print(json.dumps({"scene": scene} | row("KISS-ICP", k, gt, ksecs)), flush=True)

@@ -165,6 +165,35 @@ def test_comparison_job(client, tmp_path):
     assert client.get(f"/api/comparisons/{job['id']}/compare.csv").status_code == 409
 
 
+def test_odometry_job(client, tmp_path):
+    """POST /api/odometry: a zip of LiDAR frames to the CLI's outputs, served; a zip without frames refused."""
+    pytest.importorskip("open3d")
+    from bench.simulate_lidar import simulate
+
+    simulate(tmp_path / "seq", frames=500, beams=16, columns=256, first=20)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        for f in sorted((tmp_path / "seq" / "frames").iterdir()):
+            z.write(f, f"drive/{f.name}")
+    r = client.post("/api/odometry", files={"frames": ("drive.zip", buf.getvalue())}, data={"max_range": "80"})
+    assert r.status_code == 202, r.text
+    job = _wait(client, f"/api/odometry/{r.json()['id']}")
+    assert job["status"] == "done" and job["kind"] == "odometry" and job["result"]["frames"] == 20, job
+    poses = client.get(f"/api/odometry/{job['id']}/poses.txt")
+    assert poses.status_code == 200 and len(poses.text.splitlines()) == 20
+    assert client.get(f"/api/odometry/{job['id']}/map.laz").content[:4] == b"LASF"
+    empty = io.BytesIO()
+    with zipfile.ZipFile(empty, "w") as z:
+        z.writestr("readme.txt", "no frames")
+    job = _wait(
+        client,
+        f"/api/odometry/{client.post('/api/odometry', files={'frames': ('x.zip', empty.getvalue())}).json()['id']}",
+    )
+    assert job["status"] == "failed" and "no LiDAR sequence" in job["error"]
+    bad = client.post("/api/odometry", files={"frames": ("drive.zip", buf.getvalue())}, data={"max_range": "-1"})
+    assert bad.status_code == 422 and "max_range" in bad.text
+
+
 def test_restart_marks_interrupted_jobs_failed(tmp_path):
     from scanqc.app.api.jobs import JobStore
 

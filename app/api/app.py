@@ -36,7 +36,7 @@ def build(
     ray_ship: bool = False,
     ui_inbox=None,
 ) -> FastAPI:
-    from scanqc.app.api import alignments, comparisons, inspections, plans, rgbd, stitches, ui_uploads
+    from scanqc.app.api import alignments, comparisons, inspections, odometry, plans, rgbd, stitches, ui_uploads
     from scanqc.app.api.context import Context
     from scanqc.app.api.jobs import JobStore
     from scanqc.app.api.models import Health
@@ -89,7 +89,7 @@ def build(
         pool = store.pool_state()
         return {"status": "ok" if pool["state"] == "ok" else "degraded", "version": __version__, "pool": pool}
 
-    for module in (inspections, alignments, stitches, rgbd, comparisons, plans):
+    for module in (inspections, alignments, stitches, rgbd, comparisons, odometry, plans):
         api.include_router(module.router)
     if ui_inbox is not None:  # scanqc serve: the UI page's chunked uploads (their key is the credential)
         api.include_router(ui_uploads.router_for(ui_inbox))

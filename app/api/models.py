@@ -9,7 +9,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 JobStatus = Literal["queued", "running", "done", "failed"]
-JobKind = Literal["inspection", "alignment", "stitch", "batch", "rgbd", "comparison"]
+JobKind = Literal["inspection", "alignment", "stitch", "batch", "rgbd", "comparison", "odometry"]
 Matrix = list[list[float]]
 
 
@@ -170,6 +170,22 @@ class ComparisonSummary(_Open):
 
 class ComparisonJob(_Job):
     result: ComparisonSummary | None = None
+
+
+class OdometrySummary(_Open):
+    """The ``scanqc odometry --json`` object."""
+
+    status: Literal["ok", "failed"]
+    reason: str
+    frames: int
+    flagged: dict[str, str]
+    skipped: dict[str, str]
+    keyframes: list[int]
+    loop_closures: list[dict]
+
+
+class OdometryJob(_Job):
+    result: OdometrySummary | None = None
 
 
 class JobList(BaseModel):

@@ -223,3 +223,22 @@ def run_rgbd(db: str, job_id: str, folder: str, paths: list[str], params: dict) 
         return r, summ, None
 
     _run(db, job_id, work, folder, {paths[0]: f"sequence ({params.get('sequence_name', 'sequence.zip')})"})
+
+
+def run_odometry(db: str, job_id: str, folder: str, paths: list[str], params: dict) -> None:
+    from scanqc.app.archive import extract_zip
+    from scanqc.app.odometry_out import odometry_folder
+    from scanqc.app.requests import OdometryRequest
+
+    class _Outcome:
+        def __init__(self, summ: dict) -> None:
+            self.ok, self.reason = summ["status"] == "ok", summ["reason"]
+
+    def work(say):
+        req = OdometryRequest(**params["request"])
+        seq = extract_zip(Path(paths[0]), Path(folder) / "frames", max_bytes=int(params["max_bytes"]), kind="frames")
+        _, summ = odometry_folder(seq, Path(folder) / "out", config=req.to_config(), on_progress=say)
+        summ.pop("input", None)  # a server path
+        return _Outcome(summ), summ, None
+
+    _run(db, job_id, work, folder, {paths[0]: f"frames ({params.get('frames_name', 'frames.zip')})"})

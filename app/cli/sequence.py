@@ -8,7 +8,20 @@ from pathlib import Path
 
 import typer
 
-from scanqc.app.cli.common import EXIT_FAILED, EXIT_OK, TERMINAL, arg, emit, fail_input, opt, running
+from scanqc.app.cli.common import (
+    EXIT_FAILED,
+    EXIT_OK,
+    TERMINAL,
+    arg,
+    emit,
+    fail_input,
+    opt,
+    request,
+    running,
+    split,
+    takes,
+)
+from scanqc.app.requests import OdometryRequest
 
 
 def trajectory_error(**kw) -> None:
@@ -45,39 +58,33 @@ def _print(d: dict) -> None:
     )
 
 
+@takes(
+    OdometryRequest,
+    before=(arg("frames", Path, "A folder of frames in name order: KITTI .bin (x y z intensity), PCD, PLY, LAS/LAZ."),),
+    after=(opt("out", Path, ..., help="Write poses.txt, trajectory.tum, map.laz and summary.json here."), *TERMINAL),
+)
 def odometry(**kw) -> None:
     """Frame-to-map LiDAR odometry (KISS-ICP's scheme on our ICP core: constant-velocity prediction, robust ICP
-    against a voxel map around the sensor, an adaptive threshold): poses.txt (KITTI), trajectory.tum, map.laz,
-    summary.json. A frame that cannot be registered keeps the prediction and is flagged; one that cannot be
-    read is skipped; both are said. Exit 1 when more than half the frames could not be registered."""
+    against a voxel map around the sensor, an adaptive threshold) with loop closure (Scan Context, verified by
+    registration, a pose graph): poses.txt (KITTI), trajectory.tum, map.laz, summary.json. A frame that cannot
+    be registered keeps the prediction and is flagged; one that cannot be read is skipped; both are said.
+    Exit 1 when more than half the frames could not be registered."""
     from scanqc.app.odometry_out import odometry_folder
-    from scanqc.registration.sequence.odometry import OdometryConfig
 
-    out = kw["out"]
+    options, rest = split(OdometryRequest, kw)
+    req = request(OdometryRequest, **options)
+    out = rest["out"]
     if out.exists() and not out.is_dir():
         fail_input(f"--out {out} exists and is not a folder")
-    with running(kw["quiet"]) as bar:
-        config = OdometryConfig(voxel=kw["voxel"], max_range=kw["max_range"], min_range=kw["min_range"])
+    with running(rest["quiet"]) as bar:
         try:
-            result, summ = odometry_folder(kw["frames"], out, config=config, on_progress=bar)
+            result, summ = odometry_folder(rest["frames"], out, config=req.to_config(), on_progress=bar)
         except OSError as exc:
             fail_input(f"cannot write to {out}: {exc.strerror or exc}")
     for name, why in summ["skipped"].items():
         typer.echo(f"skipped: {name}: {why}", err=True)
-    emit(summ, kw["as_json"], _print_odometry)
+    emit(summ, rest["as_json"], _print_odometry)
     raise typer.Exit(EXIT_OK if summ["status"] == "ok" else EXIT_FAILED)
-
-
-odometry.__signature__ = Signature(  # type: ignore[attr-defined]
-    [
-        arg("frames", Path, "A folder of frames in name order: KITTI .bin (x y z intensity), PCD, PLY, LAS/LAZ."),
-        opt("out", Path, ..., help="Write poses.txt, trajectory.tum, map.laz and summary.json here."),
-        opt("voxel", float | None, None, help="The local map's voxel (default: max range / 100)."),
-        opt("max_range", float, 100.0, help="Points farther from the sensor are dropped (the frames' unit)."),
-        opt("min_range", float, 1.0, help="Points nearer the sensor are dropped (the vehicle itself)."),
-        *TERMINAL,
-    ]
-)
 
 
 def _print_odometry(s: dict) -> None:
