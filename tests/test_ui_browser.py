@@ -737,3 +737,29 @@ def test_compare_tab_finds_a_bump_labels_it_and_shows_only_significant_change(br
     _wait_text(page, "NOT COMPARED", timeout=120)
     _wait_text(page, "The two epochs do not overlap", timeout=30)
     page.close()
+
+
+def test_a_zip_of_lidar_frames_becomes_a_map_with_its_trajectory(browser, plain, shots, tmp_path):
+    """A zip of LiDAR frames uploaded in Files: the odometry runs, its map becomes an item and its
+    trajectory a line over it."""
+    import zipfile
+
+    pytest.importorskip("open3d")
+    from bench.simulate_lidar import simulate
+
+    simulate(tmp_path / "seq", frames=500, beams=32, columns=512, first=25)
+    with zipfile.ZipFile(tmp_path / "drive.zip", "w") as z:
+        for f in sorted((tmp_path / "seq" / "frames").iterdir()):
+            z.write(f, f"drive/{f.name}")
+    page = _open(browser, plain.url)
+    page.get_by_role("tab", name="Files").click()
+    with page.expect_file_chooser() as fc:
+        page.get_by_role("button", name="Upload scan or CAD").click()
+    fc.value.set_files(str(tmp_path / "drive.zip"))
+    _wait_text(page, "25 frames registered", timeout=180)
+    _wait_text(page, "drive-map [", timeout=60)
+    _until(lambda: _scene_ink(page) > 0.01, 60, "the map and its trajectory in the view")
+    red = lambda: float(np.mean((_view(page)[..., 0] > 180) & (_view(page)[..., 1] < 90)))  # noqa: E731
+    _until(lambda: red() > 0.0005, 60, "the trajectory's red line")
+    page.screenshot(path=str(shots / "ui-odometry.png"))
+    page.close()

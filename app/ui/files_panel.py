@@ -159,7 +159,12 @@ class FilesPanel:
 
     def ingest(self, dest: Path, name: str) -> None:
         """An uploaded file (either way) into the scene; a .zip is an RGB-D sequence to reconstruct."""
-        if name.lower().endswith(".zip"):  # a zip of an RGB-D sequence's folder
+        if name.lower().endswith(".zip"):  # a zip of LiDAR frames, or of an RGB-D sequence's folder
+            from scanqc.app.ui.sequence_view import is_lidar, open_sequence
+
+            if is_lidar(dest):
+                self.ws.run_job("odometry", lambda: open_sequence(self.ws, dest, name), queue=True)
+                return
             self.ws.run_job("rgbd", lambda: self._rgbd(dest, name), queue=True)
             return
         self.ws.run_job("load", lambda: self._loaded(self.load_file(str(dest), name=name)), queue=True)
@@ -171,6 +176,11 @@ class FilesPanel:
             ws.notify("No path", "type a file path on the server first", error=True)
             return
         allowed = ws.app.allowed(path)  # refused the same way whether or not the file exists
+        from scanqc.app.ui.sequence_view import is_lidar, open_sequence
+
+        if (allowed.is_dir() or allowed.suffix.lower() == ".zip") and allowed.exists() and is_lidar(allowed):
+            ws.run_job("odometry", lambda: open_sequence(ws, allowed, allowed.name))
+            return
         if allowed.is_dir() and not is_rgbd_folder(allowed):
             self._list_folder(allowed)
             return

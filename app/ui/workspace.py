@@ -185,7 +185,7 @@ class Workspace:
         "report": "writing the report",
         "gdt": "measuring the features and the GD&T",
         "section": "cutting the section",
-        "odometry": "following the camera",
+        "odometry": "following the sensor",
         "loops": "closing loops",
         "rgbd": "reconstructing the RGB-D sequence",
         "compare": "comparing",

@@ -1,0 +1,78 @@
+"""A LiDAR sequence opened in the UI (a zip of frames uploaded, or a folder or zip on the server): the
+odometry job (``scanqc odometry``'s), its map as an item, the trajectory drawn as a line over it, the loop
+closures marked (a label at each and a line to the place it closed on)."""
+
+from __future__ import annotations
+
+import uuid
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+TRAJECTORY = (230, 30, 30)
+LOOP = (20, 160, 20)
+
+
+def is_lidar(path: Path) -> bool:
+    """A folder of LiDAR frames, or a zip of one (not an RGB-D sequence)."""
+    from scanqc.app.archive import frames_problem, layout_problem
+
+    if path.is_dir():
+        from scanqc.registration.sequence.frames import FORMATS
+
+        return sum(p.suffix.lower() in FORMATS for p in path.iterdir()) >= 2 and not (path / "depth").is_dir()
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = [m.filename for m in z.infolist() if not m.is_dir()]
+    except (zipfile.BadZipFile, OSError):
+        return False
+    return frames_problem(names) == "" and layout_problem(names) != ""
+
+
+def open_sequence(ws, path: Path, name: str) -> None:
+    """Run the odometry on the sequence and show its map, trajectory and loops (any earlier one's go)."""
+    from scanqc.app.archive import extract_zip
+    from scanqc.app.odometry_out import odometry_folder
+    from scanqc.app.requests import OdometryRequest
+    from scanqc.registration import PointCloud
+
+    tag = uuid.uuid4().hex[:8]
+    folder = (
+        path
+        if path.is_dir()
+        else extract_zip(path, ws.dir / f"{tag}-frames", max_bytes=4 * ws.app.max_upload_bytes, kind="frames")
+    )
+    result, summ = odometry_folder(
+        folder, ws.dir / f"{tag}-odometry", config=OdometryRequest().to_config(), on_progress=ws.say
+    )
+    if summ["status"] == "ok" and len(result.map_points):
+        item = ws.add_geometry(PointCloud(result.map_points, name="map"), name=f"{Path(name).stem}-map", kind="map")
+        draw(ws, result, item)
+        ws.frame_view([item])
+    loops = len(summ["loop_closures"])
+    ws.notify(
+        "Odometry " + summ["status"],
+        f"{summ['reason']}; {loops} loop closure(s)"
+        + (f", {summ['frames_per_second']:.1f} frames/s" if summ.get("frames_per_second") else ""),
+        error=summ["status"] != "ok",
+    )
+
+
+def draw(ws, result, item) -> None:
+    """The trajectory as line segments and each loop closure as a line and a label, in the view's frame."""
+    scene, o = ws.client.scene, ws.state.world_origin
+    P = result.poses[:, :3, 3] - o
+    nodes = getattr(ws, "sequence_nodes", [])
+    for nd in nodes:
+        nd.remove()
+    seg = np.stack([P[:-1], P[1:]], axis=1).astype(np.float32)
+    nodes = [scene.add_line_segments("/sequence/trajectory", seg, colors=TRAJECTORY, line_width=3.0)]
+    for k, c in enumerate(result.loop_closures):
+        a, b = P[c["frame"]], P[c["with_frame"]]
+        nodes.append(
+            scene.add_line_segments(f"/sequence/loop{k}", np.array([[a, b]], np.float32), colors=LOOP, line_width=5.0)
+        )
+        nodes.append(scene.add_label(f"/sequence/loop{k}/label", f"loop {c['frame']} -> {c['with_frame']}", position=a))
+    ws.sequence_nodes = nodes
+    item.visible = True
