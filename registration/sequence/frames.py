@@ -63,3 +63,10 @@ def frames(files: list[Path], skipped: dict[str, str]) -> Iterator[Frame]:
             yield read_frame(f)
         except (InputError, OSError, ValueError) as exc:
             skipped[f.name] = getattr(exc, "reason", None) or str(exc)
+
+
+def voxel_subset(P: NDArray, voxel: float) -> NDArray[np.int64]:
+    """Indices of the first point in each voxel (in the points' order)."""
+    k = np.floor(P / voxel).astype(np.int64)
+    key = (k[:, 0] << 42) ^ (k[:, 1] << 21) ^ k[:, 2]
+    return np.sort(np.unique(key, return_index=True)[1])

@@ -67,7 +67,7 @@ class Loops:
     closures: list[dict] = field(default_factory=list)
 
     def add(self, frame: int, pose: NDArray, local_world: NDArray, voxel: float, travelled: float) -> None:
-        from scanqc.registration.sequence.odometry import voxel_subset
+        from scanqc.registration.sequence.frames import voxel_subset
 
         inv = np.linalg.inv(pose)
         L = local_world @ inv[:3, :3].T + inv[:3, 3]

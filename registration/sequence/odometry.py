@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from scanqc.registration.errors import ParameterError
-from scanqc.registration.sequence.frames import Frame
+from scanqc.registration.sequence.frames import Frame, voxel_subset
 
 Progress = Callable[[str, float, str], None]
 MIN_POINTS = 100  # a frame with fewer usable points is not registered (flagged, the prediction kept)
@@ -49,13 +49,6 @@ class OdometryConfig:
     @property
     def map_voxel(self) -> float:
         return self.voxel or self.max_range / 100.0
-
-
-def voxel_subset(P: NDArray, voxel: float) -> NDArray[np.int64]:
-    """Indices of the first point in each voxel (in the points' order)."""
-    k = np.floor(P / voxel).astype(np.int64)
-    key = (k[:, 0] << 42) ^ (k[:, 1] << 21) ^ k[:, 2]
-    return np.sort(np.unique(key, return_index=True)[1])
 
 
 class LocalMap:
