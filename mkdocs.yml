@@ -37,6 +37,7 @@ nav:
       - Inspection: guide/inspect.md
       - Fitting: guide/fit.md
       - Comparison: guide/compare.md
+      - LiDAR odometry: guide/odometry.md
       - RGB-D: guide/rgbd.md
       - Production: guide/production.md
       - Library: guide/library.md

@@ -26,4 +26,6 @@ exec "$PY" -m mypy \
     -m scanqc.registration.fit.shapes \
     -m scanqc.registration.inspection.comparison \
     -m scanqc.registration.inspection.compare \
+    -m scanqc.registration.sequence.trajectory \
+    -m scanqc.registration.sequence.odometry \
     "$@"
