@@ -17,18 +17,27 @@ def _quiet(stage: str, fraction: float, message: str) -> None:
     pass
 
 
-def odometry_folder(folder, out: Path, *, config=None, on_progress: Progress = _quiet) -> tuple[object, dict]:
+def odometry_folder(
+    folder, out: Path, *, config=None, topic: str | None = None, on_progress: Progress = _quiet
+) -> tuple[object, dict]:
+    """A folder of frames, or a ROS bag (its PointCloud2 ``topic``), to the outputs in ``out``: (result, summary)."""
     from scanqc.app.outputs import staged, writable_dir
     from scanqc.registration import __version__
     from scanqc.registration.result import jsonable
+    from scanqc.registration.sequence import bags
     from scanqc.registration.sequence.frames import frames, list_frames
     from scanqc.registration.sequence.odometry import odometry
 
     writable_dir(out, create=False)
-    files = list_frames(folder)
     skipped: dict[str, str] = {}
-    result = odometry(frames(files, skipped), config=config, on_progress=on_progress, total=len(files))
-    summ = result.to_dict() | {"skipped": skipped, "input": str(folder), "version": __version__}
+    if bags.is_bag(folder):
+        topic = bags.choose_topic(folder, topic)
+        source, total = bags.bag_frames(folder, topic, skipped), bags.count(folder, topic)
+    else:
+        files = list_frames(folder)
+        source, total = frames(files, skipped), len(files)
+    result = odometry(source, config=config, on_progress=on_progress, total=total)
+    summ = result.to_dict() | {"skipped": skipped, "input": str(folder), "topic": topic, "version": __version__}
     summ["names"] = list(result.names)
     if len(result.names) < 2:
         summ["status"] = "failed"

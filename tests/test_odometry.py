@@ -88,3 +88,52 @@ def test_a_closed_loop_ends_where_it_began(tmp_path):
     end = lambda r: np.linalg.norm(r.poses[-1][:3, 3] - gt[-1][:3, 3])  # noqa: E731
     assert end(closed) < end(open_)
     assert trajectory_error(closed.poses, gt).ate_rmse < trajectory_error(open_.poses, gt).ate_rmse
+
+
+def _bag(path, frames_dir, *, topic="/points", corrupt_at=None):
+    """A ROS 2 bag (rosbags' writer) of the frames as sensor_msgs/PointCloud2 on ``topic``."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    PC2, PF = ts.types["sensor_msgs/msg/PointCloud2"], ts.types["sensor_msgs/msg/PointField"]
+    Header, Time = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
+    fields = [PF(name=n, offset=4 * i, datatype=7, count=1) for i, n in enumerate(("x", "y", "z", "intensity"))]
+    with Writer(path, version=8) as w:
+        conn = w.add_connection(topic, PC2.__msgtype__, typestore=ts)
+        w.add_connection("/imu_name", "std_msgs/msg/String", typestore=ts)
+        for k, f in enumerate(sorted(frames_dir.iterdir())):
+            P = np.fromfile(f, np.float32)
+            n = len(P) // 4 if k != corrupt_at else len(P) // 4 + 10  # a message claiming more points than it has
+            msg = PC2(
+                header=Header(stamp=Time(sec=k // 10, nanosec=(k % 10) * 10**8), frame_id="lidar"),
+                height=1,
+                width=n,
+                fields=fields,
+                is_bigendian=False,
+                point_step=16,
+                row_step=16 * n,
+                data=P.view(np.uint8),
+                is_dense=True,
+            )
+            w.write(conn, k * 10**8, ts.serialize_cdr(msg, PC2.__msgtype__))
+
+
+def test_a_ros2_bag_is_read_by_its_topic(sequence, tmp_path):
+    frames = tmp_path / "frames"
+    shutil.copytree(sequence / "frames", frames)
+    for f in sorted(frames.iterdir())[30:]:
+        f.unlink()
+    _bag(tmp_path / "drive", frames, corrupt_at=12)
+    p = scanqc("odometry", tmp_path / "drive", "--out", tmp_path / "o", "--max-range", "80", "--json")
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    assert s["topic"] == "/points" and s["frames"] == 29 and len(s["skipped"]) == 1
+    e = trajectory_error(
+        read_kitti(tmp_path / "o" / "poses.txt"), np.delete(read_kitti(sequence / "ground_truth.txt")[:30], 12, 0)
+    )
+    assert e.ate_rmse < 0.05
+    p = scanqc("odometry", tmp_path / "drive", "--out", tmp_path / "t", "--topic", "/lidar")
+    assert p.returncode == 2 and "no topic /lidar" in p.stderr and "/points" in p.stderr
+    p = scanqc("odometry", tmp_path / "drive", "--out", tmp_path / "t", "--topic", "/imu_name")
+    assert p.returncode == 2 and "not sensor_msgs/PointCloud2" in p.stderr

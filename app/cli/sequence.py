@@ -60,8 +60,19 @@ def _print(d: dict) -> None:
 
 @takes(
     OdometryRequest,
-    before=(arg("frames", Path, "A folder of frames in name order: KITTI .bin (x y z intensity), PCD, PLY, LAS/LAZ."),),
-    after=(opt("out", Path, ..., help="Write poses.txt, trajectory.tum, map.laz and summary.json here."), *TERMINAL),
+    before=(
+        arg(
+            "frames",
+            Path,
+            "A folder of frames in name order (KITTI .bin x y z intensity, PCD, PLY, LAS/LAZ), or a ROS 1 bag / "
+            "ROS 2 bag folder (sensor_msgs/PointCloud2).",
+        ),
+    ),
+    after=(
+        opt("out", Path, ..., help="Write poses.txt, trajectory.tum, map.laz and summary.json here."),
+        opt("topic", str | None, None, help="A bag's PointCloud2 topic (default: its only one)."),
+        *TERMINAL,
+    ),
 )
 def odometry(**kw) -> None:
     """Frame-to-map LiDAR odometry (KISS-ICP's scheme on our ICP core: constant-velocity prediction, robust ICP
@@ -78,7 +89,9 @@ def odometry(**kw) -> None:
         fail_input(f"--out {out} exists and is not a folder")
     with running(rest["quiet"]) as bar:
         try:
-            result, summ = odometry_folder(rest["frames"], out, config=req.to_config(), on_progress=bar)
+            result, summ = odometry_folder(
+                rest["frames"], out, config=req.to_config(), topic=rest["topic"], on_progress=bar
+            )
         except OSError as exc:
             fail_input(f"cannot write to {out}: {exc.strerror or exc}")
     for name, why in summ["skipped"].items():

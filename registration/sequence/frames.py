@@ -21,6 +21,7 @@ class Frame:
     name: str
     points: NDArray[np.float64]  # (N, 3), the sensor's frame
     intensity: NDArray[np.float32] | None
+    stamp: float | None = None  # seconds, where the input says (a bag's message time)
 
 
 def list_frames(folder) -> list[Path]:

@@ -185,6 +185,7 @@ def odometry(
     names: list[str] = []
     flagged: dict[str, str] = {}
     secs: list[float] = []
+    stamps: list[float | None] = []
     out_pts, out_int = [], []
     for k, f in enumerate(frames):
         t0 = time.perf_counter()
@@ -195,7 +196,7 @@ def odometry(
         source = P[fine][voxel_subset(P[fine], 1.5 * v)] if len(fine) else P
         prev = poses[-1] if poses else np.eye(4)
         motion = np.linalg.inv(poses[-2]) @ poses[-1] if len(poses) >= 2 else np.eye(4)
-        pred = prev @ motion
+        pred = prev @ _scaled(motion, _ratio(stamps, f.stamp))
         T, why = pred, None
         if not poses:
             T = np.eye(4)
@@ -229,6 +230,7 @@ def odometry(
             last_key = T[:3, 3].copy()
         poses.append(T)
         names.append(f.name)
+        stamps.append(f.stamp)
         secs.append(time.perf_counter() - t0)
         if on_progress is not None:
             on_progress("odometry", min(0.95, (k + 1) / max(total, k + 1)), f"frame {k + 1}: {f.name}")
@@ -236,6 +238,27 @@ def odometry(
     M, I = _output_map([(P @ final[k][:3, :3].T + final[k][:3, 3]) for k, P in out_pts], out_int, v)
     kf = [kk.frame for kk in loops.keyframes]
     return OdometryResult(final, tuple(names), flagged, {}, np.asarray(secs), M, I, c, kf, loops.closures)
+
+
+def _ratio(stamps: list, now: float | None) -> float:
+    """How many of the last motion's time spans this frame is after the last one (1 without time stamps:
+    a frame a step)."""
+    if now is None or len(stamps) < 2 or stamps[-1] is None or stamps[-2] is None:
+        return 1.0
+    last = stamps[-1] - stamps[-2]
+    return float(np.clip((now - stamps[-1]) / last, 0.0, 10.0)) if last > 0 else 1.0
+
+
+def _scaled(motion: NDArray, k: float) -> NDArray:
+    """The motion k times over (its rotation vector and translation scaled): a constant velocity."""
+    if k == 1.0:
+        return motion
+    from scipy.spatial.transform import Rotation
+
+    out = np.eye(4)
+    out[:3, :3] = Rotation.from_rotvec(k * Rotation.from_matrix(motion[:3, :3]).as_rotvec()).as_matrix()
+    out[:3, 3] = k * motion[:3, 3]
+    return out
 
 
 def _normals(P: NDArray, voxel: float) -> NDArray:
