@@ -73,7 +73,7 @@ class Loops:
         L = local_world @ inv[:3, :3].T + inv[:3, 3]
         L = L[voxel_subset(L, voxel)]
         sc = scan_context(L, self.max_range)
-        kf = Keyframe(frame, pose.copy(), sc, sc.mean(axis=1), L, travelled)
+        kf = Keyframe(frame, pose.copy(), sc, sc.mean(axis=1), L.astype(np.float32), travelled)  # ~70 kB
         match = self._candidate(kf)
         if match is not None:
             self._verify(kf, *match)
@@ -103,7 +103,7 @@ class Loops:
         T0[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
         odo = np.linalg.inv(self.keyframes[i].pose) @ kf.pose
         T0[:3, 3] = odo[:3, 3]  # (the translation odometry gives, the yaw Scan Context gives)
-        res = align(kf.cloud, self.keyframes[i].cloud, seed=0, T_init=T0)
+        res = align(kf.cloud.astype(np.float64), self.keyframes[i].cloud.astype(np.float64), seed=0, T_init=T0)
         info = {"keyframe": len(self.keyframes), "frame": kf.frame, "with_frame": self.keyframes[i].frame}
         info |= {"scan_context": round(d, 4), "fitness": float(res.fitness), "rmse": float(res.inlier_rmse)}
         T = np.asarray(res.T_target_source)

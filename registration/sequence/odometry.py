@@ -222,8 +222,9 @@ def odometry(
             W = P[fine] @ T[:3, :3].T + T[:3, 3]
             local.add(W, T[:3, 3], c.max_range)
             if k % 5 == 0:  # (kept in the sensor's frame: placed with the final poses)
-                out_pts.append((k, P[fine]))
-                out_int.append(None if f.intensity is None else f.intensity[keep][fine])
+                coarse = fine[voxel_subset(P[fine], v)]  # one a map voxel, float32: ~50 kB a kept frame
+                out_pts.append((k, P[coarse].astype(np.float32)))
+                out_int.append(None if f.intensity is None else f.intensity[keep][coarse])
         travelled += float(np.linalg.norm(T[:3, 3] - prev[:3, 3])) if poses else 0.0
         if c.loop_closure and (last_key is None or np.linalg.norm(T[:3, 3] - last_key) >= c.keyframe_distance):
             loops.add(k, T, local.points, v, travelled)
@@ -235,7 +236,7 @@ def odometry(
         if on_progress is not None:
             on_progress("odometry", min(0.95, (k + 1) / max(total, k + 1)), f"frame {k + 1}: {f.name}")
     final = optimise(np.asarray(poses).reshape(-1, 4, 4), loops)
-    M, I = _output_map([(P @ final[k][:3, :3].T + final[k][:3, 3]) for k, P in out_pts], out_int, v)
+    M, I = _output_map([(P.astype(np.float64) @ final[k][:3, :3].T + final[k][:3, 3]) for k, P in out_pts], out_int, v)
     kf = [kk.frame for kk in loops.keyframes]
     return OdometryResult(final, tuple(names), flagged, {}, np.asarray(secs), M, I, c, kf, loops.closures)
 
