@@ -58,14 +58,52 @@ def row(name: str, est: np.ndarray, gt: np.ndarray, seconds: float) -> dict:
     }
 
 
+def lidar_pair() -> None:
+    """The real small_gicp LiDAR pair (shared/data/registration_pairs/lidar_small_gicp) as a two-frame sequence
+    (target, then source): frame 1's pose against the repository's T_target_source."""
+    from scanqc.registration import load_points
+    from scanqc.registration.transforms import pose_error
+
+    src = ROOT.parent / "shared" / "data" / "registration_pairs" / "lidar_small_gicp"
+    truth = np.loadtxt(src / "T_target_source.txt")
+    with tempfile.TemporaryDirectory() as d:
+        (Path(d) / "frames").mkdir()
+        for k, name in enumerate(("target.ply", "source.ply")):
+            P = load_points(src / name).points
+            np.c_[P, np.ones(len(P))].astype(np.float32).tofile(Path(d) / "frames" / f"{k:06d}.bin")
+        est, secs, flagged = ours(Path(d) / "frames")
+        rot, trans = pose_error(est[1], truth)
+        print(
+            json.dumps(
+                {"scene": "small_gicp pair", "method": "ScanQC", "rot_deg": round(rot, 3), "trans_m": round(trans, 4)}
+            )
+        )
+        k, _ = kiss(Path(d) / "frames", Path(d) / "kiss.txt")
+        if k is not None:
+            rot, trans = pose_error(k[1], truth)
+            print(
+                json.dumps(
+                    {
+                        "scene": "small_gicp pair",
+                        "method": "KISS-ICP",
+                        "rot_deg": round(rot, 3),
+                        "trans_m": round(trans, 4),
+                    }
+                )
+            )
+
+
 def main() -> None:
     from bench.simulate_lidar import simulate
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=500)
-    ap.add_argument("--scenes", default="uneven,flat")
+    ap.add_argument("--scenes", default="uneven,flat,pair")
     a = ap.parse_args()
     for scene in a.scenes.split(","):
+        if scene == "pair":
+            lidar_pair()
+            continue
         with tempfile.TemporaryDirectory() as d:
             gt = simulate(Path(d), frames=a.frames, flat=scene == "flat")
             path = float(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1).sum())
