@@ -14,20 +14,39 @@ TRAJECTORY = (230, 30, 30)
 LOOP = (20, 160, 20)
 
 
+MIN_FRAMES = 10  # a folder (or zip) of fewer point files, none of them KITTI .bin, is a few scans to list
+
+
+def _sequence(names: list[str]) -> bool:
+    """KITTI .bin frames; or at least MIN_FRAMES files of one point format numbered alike (frame_0001.pcd,
+    1598.1234.pcd: the same name once the digits are taken out), not a folder of scans named by what they are."""
+    import re
+
+    from scanqc.registration.sequence.frames import FORMATS
+
+    frames = [Path(n) for n in names if Path(n).suffix.lower() in FORMATS]
+    kinds = {p.suffix.lower() for p in frames}
+    if len(kinds) != 1 or len(frames) < 2:
+        return False
+    if kinds == {".bin"}:
+        return True
+    patterns = {re.sub(r"\d+", "#", p.stem) for p in frames}
+    return len(frames) >= MIN_FRAMES and len(patterns) == 1 and "#" in next(iter(patterns))
+
+
 def is_lidar(path: Path) -> bool:
-    """A folder of LiDAR frames, or a zip of one (not an RGB-D sequence)."""
-    from scanqc.app.archive import frames_problem, layout_problem
+    """A folder of LiDAR frames, or a zip of one (not an RGB-D sequence, not a folder of a few scans): KITTI
+    .bin frames, or at least MIN_FRAMES files of one point format."""
+    from scanqc.app.archive import layout_problem
 
     if path.is_dir():
-        from scanqc.registration.sequence.frames import FORMATS
-
-        return sum(p.suffix.lower() in FORMATS for p in path.iterdir()) >= 2 and not (path / "depth").is_dir()
+        return not (path / "depth").is_dir() and _sequence([p.name for p in path.iterdir() if p.is_file()])
     try:
         with zipfile.ZipFile(path) as z:
             names = [m.filename for m in z.infolist() if not m.is_dir()]
     except (zipfile.BadZipFile, OSError):
         return False
-    return frames_problem(names) == "" and layout_problem(names) != ""
+    return _sequence(names) and layout_problem(names) != ""
 
 
 def open_sequence(ws, path: Path, name: str) -> None:
