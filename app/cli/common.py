@@ -19,6 +19,13 @@ def fail_input(msg: str) -> None:
     raise typer.Exit(EXIT_BAD_INPUT)
 
 
+def out_folder(out: Path) -> Path:
+    """An ``--out`` that is a folder or not there yet (exit 2 when it is a file)."""
+    if out.exists() and not out.is_dir():
+        fail_input(f"--out {out} exists and is not a folder")
+    return out
+
+
 def request(model, **fields):
     """Build a request model from the command's options; a bad option is exit 2 with its reason."""
     from scanqc.app.requests import RequestError, build

@@ -14,6 +14,7 @@ from scanqc.app.cli.common import (
     emit,
     fail_input,
     opt,
+    out_folder,
     request,
     running,
     split,
@@ -42,8 +43,7 @@ def compare(**kw) -> None:
     options, rest = split(CompareRequest, kw)
     req = request(CompareRequest, **options)
     out = rest["out"]
-    if out.exists() and not out.is_dir():
-        fail_input(f"--out {out} exists and is not a folder")
+    out_folder(out)
     with running(rest["quiet"]) as bar:
         try:
             result, summ = compare_files(

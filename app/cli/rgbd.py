@@ -14,6 +14,7 @@ from scanqc.app.cli.common import (
     emit,
     fail_input,
     opt,
+    out_folder,
     request,
     running,
     split,
@@ -50,8 +51,7 @@ def rgbd(**kw) -> None:
     options, rest = split(RgbdRequest, kw)
     req = request(RgbdRequest, **options)
     out = rest["out"]
-    if out.exists() and not out.is_dir():
-        fail_input(f"--out {out} exists and is not a folder")
+    out_folder(out)
     with running(rest["quiet"]) as bar:
         try:
             result, summ = rgbd_folder(req, rest["folder"], out, intrinsics=rest["intrinsics"], on_progress=bar)

@@ -16,6 +16,7 @@ from scanqc.app.cli.common import (
     emit,
     fail_input,
     opt,
+    out_folder,
     request,
     running,
     split,
@@ -85,8 +86,7 @@ def odometry(**kw) -> None:
     options, rest = split(OdometryRequest, kw)
     req = request(OdometryRequest, **options)
     out = rest["out"]
-    if out.exists() and not out.is_dir():
-        fail_input(f"--out {out} exists and is not a folder")
+    out_folder(out)
     with running(rest["quiet"]) as bar:
         try:
             result, summ = odometry_folder(

@@ -14,6 +14,7 @@ from scanqc.app.cli.common import (
     emit,
     fail_input,
     opt,
+    out_folder,
     request,
     running,
     split,
@@ -51,8 +52,7 @@ def stitch(**kw) -> None:
 
     if len(scans) < 2 and not (scans and scans[0].suffix.lower() in MULTI_SCAN_FORMATS):
         fail_input("give at least two scans to stitch (or one E57 / PTX file of several scans)")
-    if out.exists() and not out.is_dir():
-        fail_input(f"--out {out} exists and is not a folder")
+    out_folder(out)
     with running(rest["quiet"]) as bar:
         try:
             result, summ = stitch_paths(req, scans, out, on_progress=bar)
