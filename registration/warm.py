@@ -96,7 +96,8 @@ def _warm_compare() -> dict:
 
     P = np.random.default_rng(0).random((64, 3))
     grid = _cells.CellGrid(P, 0.3)
-    _cells.nearest(grid, P[:8] + 0.01)
+    _cells.CellGrid(P, 1e-3)  # a box of many cells: the hashed path
+    _cells.nearest(grid, _cells.in_grid_order(grid, P[:8] + 0.01)[1])
     N = np.tile([0.0, 0.0, 1.0], (8, 1))
     _cyl.cylinders(grid, P[:8], N, 0.2, 0.3, False)
     _cyl.cylinders(grid, P[:8], N, 0.2, 0.3, True)
@@ -104,7 +105,15 @@ def _warm_compare() -> dict:
     _cyl.propagate(P[:8], N.copy(), np.zeros((8, 2), np.int64), np.arange(8))
     _fixed.column_decimals(P, nan=True)
     return {
-        "cells._bucket": _cells._bucket,
+        "cells._sort": _cells._sort,
+        "cells._extent": _cells._extent,
+        "cells._by_bucket": _cells._by_bucket,
+        "cells._insert_all": _cells._insert_all,
+        "cells._gather": _cells._gather,
+        "cells._numbering": _cells._numbering,
+        "cells._numbers_of": _cells._numbers_of,
+        "cells._by_slot": _cells._by_slot,
+        "cells._grow": _cells._grow,
         "cells.nearest_rows": _cells.nearest_rows,
         "cylinder.cylinder_stats": _cyl.cylinder_stats,
         "cylinder.ball_normals": _cyl.ball_normals,

@@ -100,6 +100,37 @@ def test_cylinder_search_counts_every_point_once():
             assert abs(stats[i, 0] - t[inside].mean()) < 1e-12 and abs(stats[i, 1] - t[inside].std(ddof=1)) < 1e-12
 
 
+@pytest.mark.parametrize("cell", [0.5, 0.02])  # few cells; as many cells as points (the table grows, remapped)
+def test_cell_grid_holds_every_point_once_in_its_cell_and_cells_in_order(cell):
+    from scanqc.registration.kernels import cells
+
+    rng = np.random.default_rng(3)
+    P = np.r_[rng.random((30000, 3)) * [10, 10, 0.5], np.repeat(rng.random((50, 3)), 40, axis=0)]  # runs of repeats
+    g = cells.CellGrid(P, cell)
+    assert np.array_equal(np.sort(g.order), np.arange(len(P))) and np.array_equal(g.points, P[g.order])
+    occupied = np.flatnonzero(g.keys >= 0)
+    assert g.count[occupied].sum() == len(P) and np.all(g.count[occupied] > 0)
+    by_start = occupied[np.argsort(g.first[occupied])]
+    assert np.all(np.diff(g.keys[by_start]) > 0)  # the cells laid out in (x, y, z) order
+    ijk = np.floor((P - g.lo) / g.h).astype(np.int64)
+    for s in by_start[:: max(1, len(by_start) // 300)]:
+        rows = g.order[g.first[s] : g.first[s] + g.count[s]]
+        assert np.all(np.diff(rows) > 0)  # each cell's rows in their input order
+        assert np.all((ijk[rows, 0] << 42 | ijk[rows, 1] << 21 | ijk[rows, 2]) == g.keys[s])
+    Q = np.r_[rng.random((2000, 3)) * [10, 10, 0.5], [[30.0, 30.0, 0.2]]]  # one query outside every cell
+    order, S = cells.in_grid_order(g, Q)
+    assert np.array_equal(np.sort(order), np.arange(len(Q))) and np.array_equal(S, Q[order]) and order[-1] == len(Q) - 1
+    from scipy.spatial import cKDTree
+
+    d2, idx = cells.nearest(
+        g, S, rings=100
+    )  # the far query is beyond 100 cells of 0.02 (left to the caller), not of 0.5
+    found = np.isfinite(d2)
+    assert found[:-1].all() and found[-1] == (cell == 0.5)
+    np.testing.assert_allclose(np.sqrt(d2[found]), cKDTree(P).query(S[found])[0], rtol=0, atol=1e-15)
+    assert np.all(idx[~found] == -1)
+
+
 def test_c2c_is_the_exact_nearest_neighbour_and_a_local_plane_takes_the_sampling_out(epochs):
     from scipy.spatial import cKDTree
 

@@ -51,10 +51,10 @@ CELLS = (8.0, 64.0, 512.0)  # grid cells in reference spacings, finest first: a 
 def grid_distances(reference: NDArray, compared: NDArray, spacing: float, max_distance: float | None):
     """Exact nearest-neighbour distances on hashed grids (:func:`..kernels.cells.nearest`: up to three rings of
     cells about each point, cells farther than the best so far skipped), cells of 8, then 64 and 512 reference
-    spacings for the points not found yet, then a KD-tree for any left; the compared points queried cell by
-    cell for memory locality (docs/benchmarks.md: half CloudCompare's time on 1 M points). None where no grid
-    can be made (a spacing far too small for the extent)."""
-    from scanqc.registration.kernels.cells import CellGrid, nearest
+    spacings for the points not found yet, then a KD-tree for any left; the compared points queried in the
+    grid's cell order for memory locality (docs/benchmarks.md: 0.4x CloudCompare's time at 1 M and 10 M
+    points). None where no grid can be made (a spacing far too small for the extent)."""
+    from scanqc.registration.kernels.cells import CellGrid, in_grid_order, nearest
 
     bound = np.inf if max_distance is None else max_distance
     d = np.full(len(compared), np.inf)
@@ -62,13 +62,13 @@ def grid_distances(reference: NDArray, compared: NDArray, spacing: float, max_di
     for k, f in enumerate(CELLS):
         try:
             grid = CellGrid(reference, f * spacing)
-            queries = CellGrid(compared[rest], f * spacing)
         except ValueError:
             if k == 0:
                 return None
             break
-        d2, _ = nearest(grid, queries.points, rings=3, bound=bound)
-        d[rest[queries.order]] = np.sqrt(d2)
+        order, Q = in_grid_order(grid, compared[rest])
+        d2, _ = nearest(grid, Q, rings=3, bound=bound)
+        d[rest[order]] = np.sqrt(d2)
         rest = rest[~np.isfinite(d[rest])]
         if len(rest) == 0 or bound <= 3 * f * spacing:  # every point found, or none left within the bound
             break

@@ -1,5 +1,5 @@
 """A uniform grid over points, hashed (compiled, numba): the points sorted by cell and the occupied cells in an
-open-addressing table (Fibonacci hashing, linear probing), so memory follows the points, not their box. M3C2's
+open-addressing table (MurmurHash3's finaliser, linear probing), so memory follows the points, not their box. M3C2's
 neighbourhoods (:mod:`.cylinder`) and the exact nearest neighbour (:func:`nearest`) search it.
 """
 
@@ -14,6 +14,11 @@ nb.config.THREADING_LAYER = "workqueue"  # no TBB probe (and its warning), as th
 find_shipped(__file__)
 
 BITS = 21  # bits of a cell index per axis in a cell's key
+
+
+def _bits(n: int) -> int:
+    """The table's first size (doubled as it fills): room for a cell of every eight points."""
+    return max(4, int(np.log2(n / 8 + 16)))
 
 
 @nb.njit(cache=True, inline="always")
@@ -31,85 +36,271 @@ def _slot(key, keys, mask):
 
 @nb.njit(cache=True, inline="always")
 def _home(key, mask):
-    return np.int64((np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(20)) & mask
+    """A key's home slot: MurmurHash3's 64-bit finaliser, so every bit of the three packed cell indices moves
+    the low bits the mask keeps (a Fibonacci product's middle bits ignored the x index: keys of one (y, z)
+    column shared a home and probed runs as long as the column)."""
+    x = np.uint64(key)
+    x ^= x >> np.uint64(33)
+    x *= np.uint64(0xFF51AFD7ED558CCD)
+    x ^= x >> np.uint64(33)
+    x *= np.uint64(0xC4CEB9FE1A85EC53)
+    x ^= x >> np.uint64(33)
+    return np.int64(x & np.uint64(mask))
+
+
+@nb.njit(parallel=True, cache=True)
+def _extent(P, nchunks):
+    """(lowest, highest corner, every coordinate finite) in one pass over the rows (numpy's min(axis=0) of a
+    narrow array took 0.24 s at 10 M points)."""
+    n = P.shape[0]
+    step = (n + nchunks - 1) // nchunks
+    lo = np.full((nchunks, 3), np.inf)
+    hi = np.full((nchunks, 3), -np.inf)
+    bad = np.zeros(nchunks, np.bool_)
+    for ch in nb.prange(nchunks):
+        for i in range(ch * step, min(n, (ch + 1) * step)):
+            for a in range(3):
+                v = P[i, a]
+                if not np.isfinite(v):
+                    bad[ch] = True
+                lo[ch, a] = min(lo[ch, a], v)
+                hi[ch, a] = max(hi[ch, a], v)
+    out_lo, out_hi = np.empty(3), np.empty(3)
+    for a in range(3):
+        out_lo[a], out_hi[a] = lo[:, a].min(), hi[:, a].max()
+    return out_lo, out_hi, not bad.any()
+
+
+@nb.njit(parallel=True, cache=True)
+def _cell_of(P, lo, h, dims, nchunks):
+    """Each point's cell as its packed key (x, y, z indices in 21 bits each)."""
+    n = P.shape[0]
+    cell = np.empty(n, np.int64)
+    step = (n + nchunks - 1) // nchunks
+    for ch in nb.prange(nchunks):
+        for i in range(ch * step, min(n, (ch + 1) * step)):
+            c0 = min(int(np.floor((P[i, 0] - lo[0]) / h)), dims[0] - 1)
+            c1 = min(int(np.floor((P[i, 1] - lo[1]) / h)), dims[1] - 1)
+            c2 = min(int(np.floor((P[i, 2] - lo[2]) / h)), dims[2] - 1)
+            cell[i] = (c0 << 42) | (c1 << 21) | c2
+    return cell
+
+
+@nb.njit(cache=True)
+def _put(key, keys, mask):
+    s = _home(key, mask)
+    while keys[s] != -1 and keys[s] != key:
+        s = (s + 1) & mask
+    return s
+
+
+@nb.njit(cache=True)
+def _grow(keys, bits):
+    """The table rehashed at ``bits``, and each old slot's new slot."""
+    mask = (1 << bits) - 1
+    new = np.full(1 << bits, -1, np.int64)
+    remap = np.full(keys.shape[0], -1, np.int64)
+    for s in range(keys.shape[0]):
+        if keys[s] != -1:
+            t = _put(keys[s], new, mask)
+            new[t] = keys[s]
+            remap[s] = t
+    return new, remap
 
 
 @nb.njit(cache=True)
 def _insert_all(cell, bits):
-    """The table of the distinct keys of ``cell`` (doubled whenever half full) and each row's slot."""
-    while True:
-        size = 1 << bits
-        mask = size - 1
-        keys = np.full(size, -1, np.int64)
-        slot = np.empty(cell.shape[0], np.int64)
-        used, full = 0, False
-        for i in range(cell.shape[0]):
-            key = cell[i]
-            s = _home(key, mask)
-            while keys[s] != -1 and keys[s] != key:
-                s = (s + 1) & mask
-            if keys[s] == -1:
-                keys[s] = key
-                used += 1
-                if 2 * used > size:
-                    full = True
-                    break
-            slot[i] = s
-        if not full:
-            return keys, slot, bits
-        bits += 1
+    """The table of the distinct keys of ``cell`` (rehashed, the slots given so far remapped, whenever half
+    full) and each row's slot; a row in its predecessor's cell (a scan's order) takes its slot unprobed."""
+    n = cell.shape[0]
+    mask = (1 << bits) - 1
+    keys = np.full(1 << bits, -1, np.int64)
+    slot = np.empty(n, np.int64)
+    used = 0
+    for i in range(n):
+        key = cell[i]
+        if i > 0 and key == cell[i - 1]:
+            slot[i] = slot[i - 1]
+            continue
+        s = _put(key, keys, mask)
+        if keys[s] == -1:
+            if 2 * (used + 1) > keys.shape[0]:
+                bits += 1
+                mask = (1 << bits) - 1
+                keys, remap = _grow(keys, bits)
+                for j in range(i):
+                    slot[j] = remap[slot[j]]
+                s = _put(key, keys, mask)
+            keys[s] = key
+            used += 1
+        slot[i] = s
+    return keys, slot, bits
 
 
-@nb.njit(cache=True)
-def _bucket(P, lo, h, dims, bits):
-    """Counting sort of the points by cell through the hash table: (keys, first, count, order, sorted points)."""
-    n = P.shape[0]
-    cell = np.empty(n, np.int64)
-    for i in range(n):
-        c0 = min(int(np.floor((P[i, 0] - lo[0]) / h)), dims[0] - 1)
-        c1 = min(int(np.floor((P[i, 1] - lo[1]) / h)), dims[1] - 1)
-        c2 = min(int(np.floor((P[i, 2] - lo[2]) / h)), dims[2] - 1)
-        cell[i] = (c0 << 42) | (c1 << 21) | c2
-    keys, slot, bits = _insert_all(cell, bits)
-    count = np.zeros(keys.shape[0], np.int64)
-    for i in range(n):
-        count[slot[i]] += 1
-    first = np.zeros(keys.shape[0], np.int64)
+@nb.njit(parallel=True, cache=True)
+def _numbering(keys, ordered, mask):
+    """Each slot's cell number: the rank of its key among the occupied cells' keys (``ordered``, ascending),
+    -1 where the slot is empty."""
+    number = np.full(keys.shape[0], -1, np.int64)
+    for r in nb.prange(ordered.shape[0]):
+        number[_slot(ordered[r], keys, mask)] = r
+    return number
+
+
+@nb.njit(parallel=True, cache=True)
+def _by_slot(number, first, count):
+    """Cell numbers' (first, count) indexed by slot, as the searches look cells up (0 where empty)."""
+    f, c = np.zeros(number.shape[0], np.int64), np.zeros(number.shape[0], np.int64)
+    for s in nb.prange(number.shape[0]):
+        r = number[s]
+        if r >= 0:
+            f[s], c[s] = first[r], count[r]
+    return f, c
+
+
+@nb.njit(parallel=True, cache=True)
+def _gather(index, values, nchunks):
+    """values[index], split over the threads."""
+    n = index.shape[0]
+    out = np.empty(n, np.int64)
+    step = (n + nchunks - 1) // nchunks
+    for ch in nb.prange(nchunks):
+        for i in range(ch * step, min(n, (ch + 1) * step)):
+            out[i] = values[index[i]]
+    return out
+
+
+@nb.njit(parallel=True, cache=True)
+def _by_bucket(cid, shift, buckets, nchunks):
+    """Pass one of :func:`_sort`: the rows grouped by their cell number's top bits (a few thousand buckets, so
+    each thread's scatter writes to few places), each chunk of rows by its own thread; (start of each bucket,
+    rows, their cell numbers); within a bucket the rows ascend, so pass two reads the points forward.)"""
+    n = cid.shape[0]
+    step = (n + nchunks - 1) // nchunks
+    at = np.zeros((nchunks, buckets), np.int64)
+    for ch in nb.prange(nchunks):
+        for i in range(ch * step, min(n, (ch + 1) * step)):
+            at[ch, cid[i] >> shift] += 1
+    start = np.empty(buckets + 1, np.int64)
     run = 0
-    for s in range(keys.shape[0]):
-        first[s] = run
-        run += count[s]
-    fill = first.copy()
-    order = np.empty(n, np.int64)
-    S = np.empty((n, 3))
-    for i in range(n):
-        j = fill[slot[i]]
-        fill[slot[i]] = j + 1
-        order[j] = i
-        S[j, 0], S[j, 1], S[j, 2] = P[i, 0], P[i, 1], P[i, 2]
-    return keys, first, count, order, S, bits
+    for b in range(buckets):
+        start[b] = run
+        for ch in range(nchunks):
+            c = at[ch, b]
+            at[ch, b] = run
+            run += c
+    start[buckets] = run
+    rows, cids = np.empty(n, np.int64), np.empty(n, np.int64)
+    for ch in nb.prange(nchunks):
+        fill = at[ch]
+        for i in range(ch * step, min(n, (ch + 1) * step)):
+            b = cid[i] >> shift
+            j = fill[b]
+            fill[b] = j + 1
+            rows[j], cids[j] = i, cid[i]
+    return start, rows, cids
+
+
+@nb.njit(parallel=True, cache=True)
+def _sort(P, cid, ncells, nchunks):
+    """Counting sort of the points by cell number (0 .. ncells - 1) in two passes, the first by the number's
+    top bits, the second within each bucket, whose points and output fit in cache: (first, count, order,
+    sorted points), each cell's rows in their input order, as one serial pass would give them, but without a
+    cache miss per point."""
+    shift = 0
+    while (ncells - 1) >> shift >= 4096:
+        shift += 1
+    buckets = ((ncells - 1) >> shift) + 1
+    start, rows, cids = _by_bucket(cid, shift, buckets, nchunks)
+    first = np.empty(ncells, np.int64)
+    count = np.zeros(ncells, np.int64)
+    order = np.empty(P.shape[0], np.int64)
+    S = np.empty((P.shape[0], 3))
+    for b in nb.prange(buckets):
+        c0, c1 = b << shift, min(ncells, (b + 1) << shift)
+        for j in range(start[b], start[b + 1]):
+            count[cids[j]] += 1
+        run = start[b]
+        fill = np.empty(c1 - c0, np.int64)
+        for c in range(c0, c1):
+            first[c] = run
+            fill[c - c0] = run
+            run += count[c]
+        for j in range(start[b], start[b + 1]):
+            k = fill[cids[j] - c0]
+            fill[cids[j] - c0] = k + 1
+            i = rows[j]
+            order[k] = i
+            S[k, 0], S[k, 1], S[k, 2] = P[i, 0], P[i, 1], P[i, 2]
+    return first, count, order, S
 
 
 class CellGrid:
-    """Points sorted into cubes of side ``h`` and the occupied cubes hashed (see the module's text): one
-    counting sort through the table, O(N) (an argsort of the cells' keys took 2.5 times as long at 1 M)."""
+    """Points sorted into cubes of side ``h`` and the occupied cubes hashed (see the module's text). The cells
+    are laid out in their (x, y, z) order, so that neighbouring cells' points and a spatially ordered query's
+    lookups stay in cache; the points are put in them by one counting sort in two cache-friendly passes, split
+    over the threads (O(N); an argsort of the cells' keys took 2.5 times as long at 1 M)."""
 
     def __init__(self, points: np.ndarray, h: float) -> None:
         P = np.ascontiguousarray(points, dtype=np.float64)
-        if len(P) == 0 or not (np.isfinite(h) and h > 0) or not np.all(np.isfinite(P)):
-            raise ValueError("a cell grid takes finite points and a positive cell size")
-        self.lo = P.min(axis=0)
-        self.h = float(h)
-        dims = np.floor((P.max(axis=0) - self.lo) / h).astype(np.int64) + 1
-        if np.any(dims >= 1 << BITS):
+        if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0 or not (np.isfinite(h) and h > 0):
+            raise ValueError("a cell grid takes finite (N, 3) points and a positive cell size")
+        threads = nb.get_num_threads()
+        with PARALLEL:
+            lo, hi, finite = _extent(P, threads)
+        if not finite:
+            raise ValueError("a cell grid takes finite (N, 3) points and a positive cell size")
+        self.lo, self.h = lo, float(h)
+        self.dims = np.floor((hi - lo) / h).astype(np.int64) + 1
+        if np.any(self.dims >= 1 << BITS):
             raise ValueError(f"the cell size {h:g} is too small for the points' extent (over {1 << BITS} cells)")
-        self.dims = dims
-        guess = max(4, int(np.ceil(np.log2(2 * min(len(P), int(np.prod(dims.astype(float)))) // 8 + 16))))
-        self.keys, self.first, self.count, self.order, self.points, bits = _bucket(P, self.lo, self.h, dims, guess)
-        self.mask = (1 << bits) - 1
+        with PARALLEL:
+            keys, slot, bits = _insert_all(_cell_of(P, lo, self.h, self.dims, threads), _bits(len(P)))
+            mask = (1 << bits) - 1
+            ordered = np.sort(keys[keys >= 0])  # the cells in (x, y, z) order
+            number = _numbering(keys, ordered, mask)
+            first, count, self.order, self.points = _sort(P, _gather(slot, number, threads), len(ordered), threads)
+            self.first, self.count = _by_slot(number, first, count)
+        self.keys, self.mask = keys, mask
 
     def args(self) -> tuple:
         return self.points, self.lo, self.h, self.dims, self.keys, self.first, self.count, self.mask
+
+
+@nb.njit(parallel=True, cache=True)
+def _numbers_of(Q, lo, h, dims, keys, mask, number, nchunks):
+    """The grid's cell number of each query's cell; one past the last where the grid has no such cell."""
+    m = Q.shape[0]
+    out = np.empty(m, np.int64)
+    missing = 0
+    for s in range(number.shape[0]):
+        missing = max(missing, number[s] + 1)
+    step = (m + nchunks - 1) // nchunks
+    for ch in nb.prange(nchunks):
+        for i in range(ch * step, min(m, (ch + 1) * step)):
+            c0 = int(np.floor((Q[i, 0] - lo[0]) / h))
+            c1 = int(np.floor((Q[i, 1] - lo[1]) / h))
+            c2 = int(np.floor((Q[i, 2] - lo[2]) / h))
+            out[i] = missing
+            if 0 <= c0 < dims[0] and 0 <= c1 < dims[1] and 0 <= c2 < dims[2]:
+                sl = _slot((c0 << 42) | (c1 << 21) | c2, keys, mask)
+                if sl >= 0:
+                    out[i] = number[sl]
+    return out
+
+
+def in_grid_order(grid: CellGrid, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(order, Q[order]): the queries sorted by the grid's cells they fall in (those in none last), so a search
+    of the grid visits its memory in runs. Read-only lookups in the grid's table, split over the threads: cheaper
+    than a grid of the queries' own (whose table is filled one point at a time)."""
+    Q = np.ascontiguousarray(Q, np.float64)
+    threads = nb.get_num_threads()
+    with PARALLEL:
+        ordered = np.sort(grid.keys[grid.keys >= 0])
+        number = _numbering(grid.keys, ordered, grid.mask)
+        cid = _numbers_of(Q, grid.lo, grid.h, grid.dims, grid.keys, grid.mask, number, threads)
+        _, _, order, S = _sort(Q, cid, len(ordered) + 1, threads)
+    return order, S
 
 
 @nb.njit(cache=True, inline="always")
