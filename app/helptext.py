@@ -82,6 +82,9 @@ HELP = {
     "odometry_voxel": "The local map's voxel, the frames' unit (default: max range / 100).",
     "max_range": "Points farther from the sensor are dropped (the frames' unit).",
     "min_range": "Points nearer the sensor are dropped (the vehicle itself).",
+    "deskew": "Where the frames carry each point's time (a PLY or PCD field t, time, timestamp; LAS GPS time; a "
+    "PointCloud2 field), move every point to where the sensor was at mid-sweep, the sensor keeping the last "
+    "frame's motion (off: --no-deskew).",
     "loop_closure": "Recognise places seen before (Scan Context, verified by registration) and close the loops in a "
     "pose graph (off: --no-loop-closure).",
     "scan_units": "Units of the scan: mm, cm, m, inch, ft, um.",

@@ -343,6 +343,7 @@ class OdometryRequest(_Model):
     max_range: float = Field(100.0, gt=0, le=1e6, description=HELP["max_range"])
     min_range: float = Field(1.0, ge=0, le=1e6, description=HELP["min_range"])
     loop_closure: bool = Field(True, description=HELP["loop_closure"])
+    deskew: bool = Field(True, description=HELP["deskew"])
 
     @model_validator(mode="after")
     def _check(self):
@@ -356,7 +357,11 @@ class OdometryRequest(_Model):
 
         return _library(
             lambda: OdometryConfig(
-                voxel=self.voxel, max_range=self.max_range, min_range=self.min_range, loop_closure=self.loop_closure
+                voxel=self.voxel,
+                max_range=self.max_range,
+                min_range=self.min_range,
+                loop_closure=self.loop_closure,
+                deskew=self.deskew,
             )
         )
 

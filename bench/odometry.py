@@ -1,9 +1,11 @@
 """LiDAR odometry beside KISS-ICP, in one run on the same frames: simulated closed loops with an exact ground
-truth (bench/simulate_lidar.py: an uneven road and a perfectly flat one), ATE, KITTI relative errors, the loop's
-end error and frames a second. KISS-ICP runs in its own environment (.refenv: `bash bench/setup_refs.sh`) with
-our max range and its own defaults (voxel max_range / 100, no deskewing: the frames carry no point times).
+truth (bench/simulate_lidar.py: an uneven road and a perfectly flat one; ``skewed``: the uneven road with the
+sensor moving during each sweep, PLY frames with a time a point, each side run with and without its deskewing),
+ATE, KITTI relative errors, the loop's end error and frames a second. KISS-ICP runs in its own environment
+(.refenv: `bash bench/setup_refs.sh`) with our max range and its own defaults (voxel max_range / 100; deskewing
+only where the frames carry point times).
 
-    .venv/bin/python bench/odometry.py [--frames 500] [--scenes uneven,flat]"""
+    .venv/bin/python bench/odometry.py [--frames 500] [--scenes uneven,flat,skewed,pair]"""
 
 from __future__ import annotations
 
@@ -23,24 +25,25 @@ REFENV = ROOT / ".refenv" / "bin" / "python"
 MAX_RANGE = 80.0
 
 
-def ours(frames_dir: Path) -> tuple[np.ndarray, float, dict]:
+def ours(frames_dir: Path, deskew: bool = True) -> tuple[np.ndarray, float, dict]:
     from scanqc.registration.sequence.frames import frames, list_frames
     from scanqc.registration.sequence.odometry import OdometryConfig, odometry
 
     files = list_frames(frames_dir)
     loaded = list(frames(files, {}))  # read before the clock starts, as KISS-ICP's side does
     t0 = time.perf_counter()
-    r = odometry(loaded, config=OdometryConfig(max_range=MAX_RANGE))
+    r = odometry(loaded, config=OdometryConfig(max_range=MAX_RANGE, deskew=deskew))
     return r.poses, time.perf_counter() - t0, r.flagged
 
 
-def kiss(frames_dir: Path, out: Path) -> tuple[np.ndarray | None, float]:
+def kiss(frames_dir: Path, out: Path, deskew: bool = False) -> tuple[np.ndarray | None, float]:
     if not REFENV.exists():
         return None, float("nan")
     from scanqc.registration.sequence.trajectory import read_kitti
 
     cmd = [str(REFENV), str(ROOT / "bench" / "_kiss_icp_run.py"), str(frames_dir), str(out)]
-    p = subprocess.run([*cmd, "--max-range", str(MAX_RANGE)], capture_output=True, text=True, check=True)
+    cmd += ["--max-range", str(MAX_RANGE)] + (["--deskew"] if deskew else [])
+    p = subprocess.run(cmd, capture_output=True, text=True, check=True)
     return read_kitti(out), json.loads(p.stdout.splitlines()[-1])["seconds"]
 
 
@@ -105,20 +108,19 @@ def main() -> None:
             lidar_pair()
             continue
         with tempfile.TemporaryDirectory() as d:
-            gt = simulate(Path(d), frames=a.frames, flat=scene == "flat")
+            skew = scene == "skewed"
+            gt = simulate(Path(d), frames=a.frames, flat=scene == "flat", skew=skew)
             path = float(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1).sum())
-            est, secs, flagged = ours(Path(d) / "frames")
-            print(
-                json.dumps(
-                    {"scene": scene, "frames": a.frames, "path_m": round(path, 1)}
-                    | row("ScanQC", est, gt, secs)
-                    | {"flagged": len(flagged)}
-                ),
-                flush=True,
-            )
-            k, ksecs = kiss(Path(d) / "frames", Path(d) / "kiss.txt")
-            if k is not None:
-                print(json.dumps({"scene": scene} | row("KISS-ICP", k, gt, ksecs)), flush=True)
+            for deskew in (True, False) if skew else (False,):
+                label = f"deskew {'on' if deskew else 'off'}" if skew else ""
+                est, secs, flagged = ours(Path(d) / "frames", deskew=deskew)
+                head = {"scene": scene, "frames": a.frames, "path_m": round(path, 1)} | (
+                    {"run": label} if label else {}
+                )
+                print(json.dumps(head | row("ScanQC", est, gt, secs) | {"flagged": len(flagged)}), flush=True)
+                k, ksecs = kiss(Path(d) / "frames", Path(d) / "kiss.txt", deskew=deskew)
+                if k is not None:
+                    print(json.dumps(head | row("KISS-ICP", k, gt, ksecs)), flush=True)
 
 
 if __name__ == "__main__":

@@ -2,11 +2,12 @@
 parked cars) seen by a spinning multi-beam sensor on a car that drives a closed loop and slows for the
 corners (Open3D's RaycastingScene on the CPU).
 
-    .venv/bin/python bench/simulate_lidar.py OUT_DIR [--frames 300] [--beams 64] [--flat]
+    .venv/bin/python bench/simulate_lidar.py OUT_DIR [--frames 300] [--beams 64] [--flat] [--skew]
 
 OUT_DIR gets frames/000000.bin ... (KITTI: float32 x y z intensity, in the sensor's frame) and
 ground_truth.txt (KITTI poses T_world_sensor, the first the identity). ``--flat``: a perfectly flat road
-(a flat ground's scan rings bias point-to-point ICP in pitch)."""
+(a flat ground's scan rings bias point-to-point ICP in pitch). ``--skew``: the sensor moves during each sweep,
+as a real one does (each column measured from its own pose), and the frames are PLYs with a time ``t`` a point."""
 
 from __future__ import annotations
 
@@ -102,7 +103,8 @@ def loop_point(t: float) -> tuple[np.ndarray, float]:
 
 def drive(frames: int, flat: bool = False) -> np.ndarray:
     """(frames, 4, 4) T_world_sensor around the loop once, slower in the corners (the speed follows the
-    heading's change), the sensor at the road's height plus SENSOR_HEIGHT."""
+    heading's change), the sensor at the road's height plus SENSOR_HEIGHT (evenly spaced in time: ask for
+    frames * k poses for k a frame)."""
     ts = np.linspace(0, 1, 4000, endpoint=False)
     h = np.unwrap([loop_point(t)[1] for t in ts])
     turn = np.abs(np.gradient(h))
@@ -121,7 +123,10 @@ def drive(frames: int, flat: bool = False) -> np.ndarray:
 
 
 def scan(scene, T: np.ndarray, *, beams: int = 64, columns: int = 1024, max_range: float = 80.0, noise=0.02, rng=None):
-    """One sweep from pose T: (N, 4) float32 x y z intensity in the sensor's frame (no hit: no point)."""
+    """One sweep from pose T: (N, 4) float32 x y z intensity in the sensor's frame (no hit: no point). With T
+    (M, 4, 4), the poses the sensor passes through during the sweep, in time order (a moving sensor): each
+    column is measured from the pose of its time, in that pose's frame, as a real spinning sensor reports it,
+    and a fifth column is each point's time in the sweep (seconds at 10 Hz)."""
     import open3d as o3d
 
     rng = rng or np.random.default_rng(0)
@@ -129,8 +134,11 @@ def scan(scene, T: np.ndarray, *, beams: int = 64, columns: int = 1024, max_rang
     az = np.linspace(-np.pi, np.pi, columns, endpoint=False)
     E, A = np.meshgrid(el, az, indexing="ij")
     d = np.stack([np.cos(E) * np.cos(A), np.cos(E) * np.sin(A), np.sin(E)], -1).reshape(-1, 3)
-    world_d = d @ T[:3, :3].T
-    o = np.broadcast_to(T[:3, 3], world_d.shape)
+    Ts = T.reshape(-1, 4, 4)
+    column = np.tile(np.arange(columns), beams)  # the sweep's order: azimuth, all beams at once
+    at = column * len(Ts) // columns  # the pose each column is measured from
+    world_d = np.einsum("nij,nj->ni", Ts[at, :3, :3], d)
+    o = Ts[at, :3, 3]
     rays = o3d.core.Tensor(np.c_[o, world_d].astype(np.float32))
     hit = scene.cast_rays(rays)
     t = hit["t_hit"].numpy().astype(np.float64)
@@ -138,22 +146,50 @@ def scan(scene, T: np.ndarray, *, beams: int = 64, columns: int = 1024, max_rang
     r = t[ok] + rng.normal(0, noise, ok.sum())
     n = hit["primitive_normals"].numpy()[ok]
     intensity = np.abs(np.einsum("ij,ij->i", n, world_d[ok]))
-    return np.c_[d[ok] * r[:, None], intensity].astype(np.float32)
+    out = np.c_[d[ok] * r[:, None], intensity]
+    if T.ndim == 3:
+        out = np.c_[out, 0.1 * column[ok] / columns]
+    return out.astype(np.float32)
+
+
+SUB = 64  # poses a sweep of a moving sensor (``--skew``): 1.3 cm apart at 0.85 m a frame
+
+
+def write_ply(path: Path, rows: np.ndarray) -> None:
+    """x y z intensity t (float32) as a binary PLY, the layout a LiDAR driver's export has."""
+    head = f"ply\nformat binary_little_endian 1.0\nelement vertex {len(rows)}\n"
+    head += "".join(f"property float {n}\n" for n in ("x", "y", "z", "intensity", "t")) + "end_header\n"
+    path.write_bytes(head.encode("ascii") + np.ascontiguousarray(rows, "<f4").tobytes())
 
 
 def simulate(
-    out: Path, frames: int = 500, beams: int = 64, columns: int = 1024, flat: bool = False, seed: int = 0, first=None
+    out: Path,
+    frames: int = 500,
+    beams: int = 64,
+    columns: int = 1024,
+    flat: bool = False,
+    seed: int = 0,
+    first=None,
+    skew: bool = False,
 ):
-    """Write the sequence (the first ``first`` frames of a ``frames``-frame loop when given); returns the truth."""
+    """Write the sequence (the first ``first`` frames of a ``frames``-frame loop when given); returns the truth.
+    ``skew``: the sensor moves during each sweep (SUB poses a sweep, the frame's own at mid-sweep), and the
+    frames are PLYs with each point's time ``t``."""
     from scanqc.registration.sequence.trajectory import write_kitti
 
     scene = town(seed, flat)
-    poses = drive(frames, flat)[:first]
+    sub = SUB if skew else 1
+    fine = drive(frames * sub, flat)
+    poses = fine[::sub][:first]
     rel = np.einsum("ij,njk->nik", np.linalg.inv(poses[0]), poses)  # the first frame the identity
     (out / "frames").mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     for k, T in enumerate(poses):
-        scan(scene, T, beams=beams, columns=columns, rng=rng).tofile(out / "frames" / f"{k:06d}.bin")
+        if skew:  # the poses of the sweep about the frame's (the loop is closed: wrap at its start)
+            sweep = fine[(k * sub - sub // 2 + np.arange(sub)) % len(fine)]
+            write_ply(out / "frames" / f"{k:06d}.ply", scan(scene, sweep, beams=beams, columns=columns, rng=rng))
+        else:
+            scan(scene, T, beams=beams, columns=columns, rng=rng).tofile(out / "frames" / f"{k:06d}.bin")
     write_kitti(out / "ground_truth.txt", rel)
     return rel
 
@@ -165,8 +201,9 @@ def main() -> None:
     ap.add_argument("--beams", type=int, default=64)
     ap.add_argument("--columns", type=int, default=1024)
     ap.add_argument("--flat", action="store_true")
+    ap.add_argument("--skew", action="store_true", help="the sensor moves during a sweep; PLY frames with times")
     a = ap.parse_args()
-    rel = simulate(a.out, a.frames, a.beams, a.columns, a.flat)
+    rel = simulate(a.out, a.frames, a.beams, a.columns, a.flat, skew=a.skew)
     length = np.linalg.norm(np.diff(rel[:, :3, 3], axis=0), axis=1).sum()
     print(f"{a.frames} frames, {length:.1f} m, written to {a.out}")
 

@@ -137,3 +137,68 @@ def test_a_ros2_bag_is_read_by_its_topic(sequence, tmp_path):
     assert p.returncode == 2 and "no topic /lidar" in p.stderr and "/points" in p.stderr
     p = scanqc("odometry", tmp_path / "drive", "--out", tmp_path / "t", "--topic", "/imu_name")
     assert p.returncode == 2 and "not sensor_msgs/PointCloud2" in p.stderr
+
+
+def test_point_times_are_read_from_ply_pcd_las_and_a_bag(tmp_path):
+    """Each point's time comes with it from every format a LiDAR frame is written in, NaN rows dropped from
+    the times as from the points."""
+    import laspy
+
+    from scanqc.registration.io import load_points
+    from scanqc.registration.sequence.frames import read_frame
+
+    rng = np.random.default_rng(0)
+    P = rng.uniform(-20, 20, (500, 3))
+    t = np.sort(rng.uniform(0, 0.1, 500))
+    P[7] = np.nan  # dropped, and its time with it
+    want = np.delete(t, 7)
+    from bench.simulate_lidar import write_ply
+
+    write_ply(tmp_path / "a.ply", np.c_[P, np.full(500, 3.0), t])
+    f = read_frame(tmp_path / "a.ply")
+    np.testing.assert_allclose(f.times, want.astype(np.float32), rtol=1e-7)
+    assert len(f.points) == 499 and np.all(f.intensity == 3.0)
+    head = "VERSION .7\nFIELDS x y z intensity time\nSIZE 4 4 4 4 8\nTYPE F F F F F\nCOUNT 1 1 1 1 1\n"
+    head += "WIDTH 500\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 500\n"
+    rec = np.zeros(500, [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("i", "<f4"), ("t", "<f8")])
+    rec["x"], rec["y"], rec["z"], rec["t"] = P[:, 0], P[:, 1], P[:, 2], t
+    (tmp_path / "b.pcd").write_bytes((head + "DATA binary\n").encode() + rec.tobytes())
+    np.testing.assert_allclose(read_frame(tmp_path / "b.pcd").times, want, rtol=0, atol=0)
+    rows = "\n".join(f"{x:.6f} {y:.6f} {z:.6f} 1 {s:.9f}" for (x, y, z), s in zip(np.nan_to_num(P, nan=0.0), t))
+    (tmp_path / "c.pcd").write_text(head + "DATA ascii\n" + rows + "\n")
+    got = read_frame(tmp_path / "c.pcd")  # (the all-zero row is dropped as a frame's zero point)
+    np.testing.assert_allclose(got.times, want, atol=1e-9)
+    las = laspy.LasData(laspy.LasHeader(point_format=1, version="1.2"))
+    las.header.scales, las.header.offsets = [1e-3] * 3, [0.0] * 3
+    keep = np.isfinite(P[:, 0])
+    las.x, las.y, las.z = P[keep, 0], P[keep, 1], P[keep, 2]
+    las.gps_time = 1000.0 + t[keep]
+    las.write(tmp_path / "d.las")
+    np.testing.assert_allclose(load_points(tmp_path / "d.las").meta["times"], 1000.0 + want, atol=1e-9)
+    from scanqc.registration import PointCloud, save_points
+
+    save_points(tmp_path / "e.ply", PointCloud(P[keep]))
+    assert read_frame(tmp_path / "e.ply").times is None  # no time field: none, and no deskewing
+
+
+def test_deskewing_puts_a_moving_sensors_sweep_back_at_mid_sweep():
+    """A sweep ray-cast from 64 poses along the drive (the simulator's skew) and deskewed with the true motion
+    lands where the mid-sweep pose sees it, within millimetres; as measured it is off by decimetres."""
+    from bench.simulate_lidar import SUB, drive, scan, town
+    from scanqc.registration.sequence.deskew import deskew, exp, log
+
+    fine = drive(500 * SUB)
+    k = 40
+    sweep = fine[k * SUB - SUB // 2 + np.arange(SUB)]
+    rows = scan(town(0), sweep, beams=16, columns=512, noise=0.0)
+    P, t = rows[:, :3].astype(np.float64), rows[:, 4].astype(np.float64)
+    at = (np.arange(512) * SUB // 512)[np.rint(t / 0.1 * 512).astype(int)]  # each point's pose
+    truth = np.einsum("nij,nj->ni", sweep[at, :3, :3], P) + sweep[at, :3, 3]
+    mid = fine[k * SUB]
+    motion = np.linalg.inv(fine[(k - 1) * SUB]) @ mid
+    err = lambda Q: np.linalg.norm(Q @ mid[:3, :3].T + mid[:3, 3] - truth, axis=1)  # noqa: E731
+    assert np.median(err(P)) > 0.1
+    assert np.median(err(deskew(P, t, motion))) < 0.01 and np.percentile(err(deskew(P, t, motion)), 99) < 0.03
+    np.testing.assert_allclose(exp(log(motion)), motion, atol=1e-12)
+    np.testing.assert_allclose(exp(log(motion), 0.5) @ exp(log(motion), 0.5), motion, atol=1e-12)
+    assert deskew(P, np.zeros(len(P)), motion) is P  # times that span nothing: nothing moved

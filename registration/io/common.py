@@ -19,6 +19,16 @@ log = logging.getLogger("scanqc.registration.io")
 # numbers are garbage, typically a binary file read with the wrong byte order.
 MAX_COORDINATE = 1e15
 
+# Per-point time fields a LiDAR writes (Ouster "t", Velodyne "time", Hesai "timestamp", Livox "offset_time"),
+# the first present taken; a reader puts them in ``meta["times"]`` (the sweep's deskewing reads them).
+TIME_FIELDS = ("t", "time", "timestamp", "time_offset", "offset_time", "time_stamp")
+
+
+def time_field(names) -> str | None:
+    """The name among ``names`` that holds per-point times, or None."""
+    lower = {str(n).lower(): n for n in names}
+    return next((lower[f] for f in TIME_FIELDS if f in lower), None)
+
 
 def check_file(path: str | os.PathLike) -> Path:
     p = Path(path)
@@ -36,8 +46,9 @@ def check_file(path: str | os.PathLike) -> Path:
     return p
 
 
-def finite(cloud_pts, colors, normals, path: str) -> PointCloud:
-    """The finite rows of a read cloud; refuses an empty, all-NaN or implausible one."""
+def finite(cloud_pts, colors, normals, path: str, extra: dict | None = None) -> PointCloud:
+    """The finite rows of a read cloud; refuses an empty, all-NaN or implausible one. ``extra``: per-point
+    columns (times) kept in ``meta`` for the same rows."""
     pts = np.asarray(cloud_pts, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
         raise InputError("no points could be read", path=path)
@@ -61,10 +72,12 @@ def finite(cloud_pts, colors, normals, path: str) -> PointCloud:
     normals = pick(normals)
     if normals is not None and not np.all(np.isfinite(normals)):
         normals = None
-    return PointCloud(kept, pick(colors), normals, path, {"dropped_nonfinite": dropped, "n_read": len(pts)})
+    meta = {"dropped_nonfinite": dropped, "n_read": len(pts)}
+    meta.update({k: v for k, v in ((k, pick(v)) for k, v in (extra or {}).items()) if v is not None})
+    return PointCloud(kept, pick(colors), normals, path, meta)
 
 
-def read_o3d_cloud(p: Path) -> PointCloud:
+def read_o3d_cloud(p: Path, extra: dict | None = None) -> PointCloud:
     from scanqc.registration.kernels.o3d import o3d
 
     pc = o3d().io.read_point_cloud(str(p), remove_nan_points=False, remove_infinite_points=False)
@@ -73,7 +86,7 @@ def read_o3d_cloud(p: Path) -> PointCloud:
         raise InputError("no points could be read (corrupt or truncated file?)", path=str(p))
     colors = np.asarray(pc.colors) if pc.has_colors() else None
     normals = np.asarray(pc.normals) if pc.has_normals() else None
-    return finite(pts, colors, normals, str(p))
+    return finite(pts, colors, normals, str(p), extra)
 
 
 def longest_line_ok(p: Path, data_start: int = 0, *, limit: int = 1 << 20) -> None:

@@ -67,7 +67,8 @@ def read_las(path: Path) -> PointCloud:
         n = _check_count(p, h)
         dims = set(h.point_format.dimension_names)
         has_rgb = {"red", "green", "blue"} <= dims
-        pts, cols, inten, got = [], [], [], 0
+        has_time = "gps_time" in dims
+        pts, cols, inten, times, got = [], [], [], [], 0
         try:
             for chunk in reader.chunk_iterator(CHUNK):
                 if len(chunk) == 0:
@@ -85,6 +86,8 @@ def read_las(path: Path) -> PointCloud:
                 if has_rgb:
                     cols.append(np.column_stack([chunk.red, chunk.green, chunk.blue]).astype(np.float64))
                 inten.append(np.asarray(chunk.intensity, np.float32))
+                if has_time:
+                    times.append(np.asarray(chunk.gps_time, np.float64))
                 if got > n:
                     break
         except Exception as exc:  # lazrs / laspy decoding errors on a damaged body
@@ -98,7 +101,8 @@ def read_las(path: Path) -> PointCloud:
     if has_rgb:
         C = np.vstack(cols)
         C = C / (65535.0 if C.max() > 255 else 255.0) if C.max() > 0 else None
-    cloud = finite(P, C, None, str(p))  # scaled integers are finite unless the header's scale is not
+    extra = {"times": np.concatenate(times)} if has_time else None  # GPS time a point: a LiDAR sweep's deskewing
+    cloud = finite(P, C, None, str(p), extra)  # scaled integers are finite unless the header's scale is not
     I = np.concatenate(inten)
     cloud.meta.update(
         {

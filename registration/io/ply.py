@@ -10,7 +10,7 @@ import numpy as np
 
 from scanqc.registration.errors import InputError
 from scanqc.registration.geometry import PointCloud
-from scanqc.registration.io.common import check_file, finite, longest_line_ok, read_o3d_cloud
+from scanqc.registration.io.common import check_file, finite, longest_line_ok, read_o3d_cloud, time_field
 
 _PLY_TYPES = {
     "char": "i1",
@@ -163,7 +163,15 @@ def read_ply_points(p: Path) -> PointCloud:
             arr = np.fromfile(p, dtype=dt, count=n, offset=h["header_bytes"])
             cols = {pn: arr[pn] for pn, _ in props}
         xyz, normals, colors = _ply_columns([pn for pn, _ in props], cols)
-        return finite(xyz, colors, normals, str(p))
+        tf = time_field(cols)
+        extra = {"times": cols[tf]} if tf is not None else {}
+        ik = next((k for k in ("intensity", "scalar_intensity", "reflectivity") if k in cols), None)
+        if ik is not None:  # a LiDAR's return strength (the odometry's map keeps it)
+            extra["intensity"] = cols[ik]
+        cloud = finite(xyz, colors, normals, str(p), extra)
+        if "intensity" in cloud.meta:
+            cloud.meta["intensity"] = cloud.meta["intensity"].astype(np.float32)
+        return cloud
     cloud = read_o3d_cloud(p)
     if cloud.meta["n_read"] != n:
         raise InputError(f"truncated PLY: header declares {n} vertices, {cloud.meta['n_read']} read", path=str(p))

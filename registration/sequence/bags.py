@@ -57,13 +57,17 @@ def choose_topic(path, topic: str | None) -> str:
     return topic
 
 
-def decode(msg) -> tuple[np.ndarray, np.ndarray | None]:
-    """(points (N, 3) float64, intensity or None) of a PointCloud2 message, NaN and zero points dropped."""
+def decode(msg) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """(points (N, 3) float64, intensity or None, per-point times or None) of a PointCloud2 message, NaN and
+    zero points dropped."""
+    from scanqc.registration.io.common import time_field
+
     fields = {f.name: f for f in msg.fields}
     if not {"x", "y", "z"} <= set(fields):
         raise ValueError(f"fields {sorted(fields)}: no x, y, z")
     order = ">" if msg.is_bigendian else "<"
-    names = [n for n in ("x", "y", "z", "intensity") if n in fields]
+    tf = time_field(fields)
+    names = [n for n in ("x", "y", "z", "intensity", tf) if n is not None and n in fields]
     dt = np.dtype(
         {
             "names": names,
@@ -80,7 +84,8 @@ def decode(msg) -> tuple[np.ndarray, np.ndarray | None]:
     P = np.column_stack([rec["x"], rec["y"], rec["z"]]).astype(np.float64)
     keep = np.all(np.isfinite(P), axis=1) & np.any(P != 0.0, axis=1)
     inten = rec["intensity"].astype(np.float32)[keep] if "intensity" in names else None
-    return P[keep], inten
+    times = rec[tf].astype(np.float64)[keep] if tf is not None else None
+    return P[keep], inten, times
 
 
 def bag_frames(path, topic: str, skipped: dict[str, str]) -> Iterator[Frame]:
@@ -90,11 +95,11 @@ def bag_frames(path, topic: str, skipped: dict[str, str]) -> Iterator[Frame]:
         for conn, t, raw in r.messages(connections=conns):
             name = f"{t:019d}"
             try:
-                P, inten = decode(r.deserialize(raw, conn.msgtype))
+                P, inten, times = decode(r.deserialize(raw, conn.msgtype))
             except Exception as exc:  # a corrupt message: said, the rest read
                 skipped[name] = f"cannot decode the PointCloud2 ({type(exc).__name__}: {exc})"
                 continue
-            yield Frame(name, P, inten, t * 1e-9)
+            yield Frame(name, P, inten, t * 1e-9, times)
 
 
 def count(path, topic: str) -> int:

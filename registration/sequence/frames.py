@@ -1,6 +1,7 @@
 """A LiDAR sequence's frames from a folder, in name order: KITTI ``.bin`` (float32 x y z intensity) or any
-point file ScanQC reads (PCD, PLY, LAS/LAZ), one file a frame, all of one format. NaN and zero points are
-dropped; a frame that cannot be read is reported and skipped, never the end of the run."""
+point file ScanQC reads (PCD, PLY, LAS/LAZ), one file a frame, all of one format, with each point's time where
+the file has one (a PLY or PCD field ``t``, ``time``, ``timestamp``, ...; LAS's GPS time). NaN and zero points
+are dropped; a frame that cannot be read is reported and skipped, never the end of the run."""
 
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ class Frame:
     points: NDArray[np.float64]  # (N, 3), the sensor's frame
     intensity: NDArray[np.float32] | None
     stamp: float | None = None  # seconds, where the input says (a bag's message time)
+    times: NDArray[np.float64] | None = None  # each point's time in the sweep (any unit), where the file has one
 
 
 def list_frames(folder) -> list[Path]:
@@ -47,14 +49,16 @@ def read_frame(path: Path) -> Frame:
                 f"{raw.size * 4} bytes is not a whole number of KITTI points (16 bytes each)", path=str(path)
             )
         raw = raw.reshape(-1, 4)
-        P, inten = raw[:, :3].astype(np.float64), raw[:, 3].copy()
+        P, inten, times = raw[:, :3].astype(np.float64), raw[:, 3].copy(), None
     else:
         from scanqc.registration.io import load_points
 
         cloud = load_points(path)
-        P, inten = cloud.points, None
+        P, inten, times = cloud.points, cloud.meta.get("intensity"), cloud.meta.get("times")
+        inten = inten if inten is not None and len(inten) == len(P) else None
     keep = np.all(np.isfinite(P), axis=1) & np.any(P != 0.0, axis=1)
-    return Frame(path.name, P[keep], None if inten is None else inten[keep])
+    pick = lambda a: None if a is None else a[keep]  # noqa: E731
+    return Frame(path.name, P[keep], pick(inten), times=pick(times))
 
 
 def frames(files: list[Path], skipped: dict[str, str]) -> Iterator[Frame]:

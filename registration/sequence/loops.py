@@ -67,17 +67,25 @@ class Loops:
     closures: list[dict] = field(default_factory=list)
 
     def add(self, frame: int, pose: NDArray, local_world: NDArray, voxel: float, travelled: float) -> None:
+        kf = self._keyframe(frame, pose, local_world, voxel, travelled)
+        match = self._candidate(kf)
+        if match is not None:
+            self._verify(kf, *match)
+        self.keyframes.append(kf)
+
+    def renew_first(self, pose: NDArray, local_world: NDArray, voxel: float) -> None:
+        """The first keyframe's map again (its frame deskewed once the motion was known)."""
+        if self.keyframes and self.keyframes[0].frame == 0:
+            self.keyframes[0] = self._keyframe(0, pose, local_world, voxel, 0.0)
+
+    def _keyframe(self, frame: int, pose: NDArray, local_world: NDArray, voxel: float, travelled: float):
         from scanqc.registration.sequence.frames import voxel_subset
 
         inv = np.linalg.inv(pose)
         L = local_world @ inv[:3, :3].T + inv[:3, 3]
         L = L[voxel_subset(L, voxel)]
         sc = scan_context(L, self.max_range)
-        kf = Keyframe(frame, pose.copy(), sc, sc.mean(axis=1), L.astype(np.float32), travelled)  # ~70 kB
-        match = self._candidate(kf)
-        if match is not None:
-            self._verify(kf, *match)
-        self.keyframes.append(kf)
+        return Keyframe(frame, pose.copy(), sc, sc.mean(axis=1), L.astype(np.float32), travelled)  # ~70 kB
 
     def _candidate(self, kf: Keyframe):
         old = [

@@ -1,9 +1,10 @@
 """LiDAR odometry: each frame registered to a local map of the frames before it, as KISS-ICP does it (Vizzo et
-al. 2023): a constant-velocity prediction, robust point-to-point ICP (our ICP core's step) against a voxel
-map around the sensor (at most ``per_voxel`` points a voxel, voxels beyond ``max_range`` of the sensor
-dropped: memory follows the local map, not the sequence), the correspondence threshold adapted from how far
-the ICP had to correct the prediction. A frame that cannot be trusted (too few points, too few of them on the
-map) keeps the prediction and is flagged, with its reason; the run goes on."""
+al. 2023), with point-to-plane residuals: each sweep deskewed by its per-point times where the frames carry
+them, a constant-velocity prediction, robust ICP (Geman-McClure weights) against a voxel map around the sensor
+(at most ``per_voxel`` points a voxel, voxels beyond ``max_range`` of the sensor dropped: memory follows the
+local map, not the sequence), the correspondence threshold adapted from how far the ICP had to correct the
+prediction. A frame that cannot be trusted (too few points, too few of them on the map) keeps the prediction
+and is flagged, with its reason; the run goes on."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from scanqc.registration.errors import ParameterError
+from scanqc.registration.sequence.deskew import deskew
 from scanqc.registration.sequence.frames import Frame, voxel_subset
 
 Progress = Callable[[str, float, str], None]
@@ -35,6 +37,7 @@ class OdometryConfig:
     max_iterations: int = 50
     loop_closure: bool = True
     keyframe_distance: float = 5.0  # a keyframe (a loop-closure candidate) every this far along the path
+    deskew: bool = True  # frames with per-point times moved to their mid-sweep pose (constant velocity)
 
     def __post_init__(self) -> None:
         for name in ("max_range", "min_range", "initial_threshold", "min_motion"):
@@ -87,6 +90,7 @@ class OdometryResult:
     config: OdometryConfig = field(default_factory=OdometryConfig)
     keyframes: list = field(default_factory=list)  # frame index of each keyframe
     loop_closures: list = field(default_factory=list)  # the verified loops with their figures
+    deskewed: int = 0  # frames whose points were motion-compensated by their per-point times
 
     @property
     def ok(self) -> bool:
@@ -104,6 +108,7 @@ class OdometryResult:
             "map_points": len(self.map_points),
             "voxel": self.config.map_voxel,
             "keyframes": list(self.keyframes),
+            "deskewed_frames": self.deskewed,
             "loop_closures": [{k: v for k, v in c.items() if k != "index"} for c in self.loop_closures],
         }
 
@@ -187,44 +192,35 @@ def odometry(
     secs: list[float] = []
     stamps: list[float | None] = []
     out_pts, out_int = [], []
+    deskewed, first = 0, None
     for k, f in enumerate(frames):
         t0 = time.perf_counter()
-        r = np.linalg.norm(f.points, axis=1)
-        keep = (r >= c.min_range) & (r <= c.max_range)
-        P = f.points[keep]
-        fine = voxel_subset(P, 0.5 * v) if len(P) else np.zeros(0, np.int64)
-        source = P[fine][voxel_subset(P[fine], 1.5 * v)] if len(fine) else P
+        P, times, inten = _usable(f, c)
         prev = poses[-1] if poses else np.eye(4)
         motion = np.linalg.inv(poses[-2]) @ poses[-1] if len(poses) >= 2 else np.eye(4)
+        timed = c.deskew and times is not None
+        seen = deskew(P, times, motion) if timed and len(poses) >= 2 else P  # as registered
+        source = seen[voxel_subset(seen, 1.5 * v)] if len(seen) else seen
         pred = prev @ _scaled(motion, _ratio(stamps, f.stamp))
-        T, why = pred, None
-        if not poses:
-            T = np.eye(4)
-        elif len(source) < MIN_POINTS:
-            why = f"{len(source)} usable points (at least {MIN_POINTS})"
-        else:
-            tau = thr.value()
-            N = _normals(source, v)
-            T, share = register(source, N, _grid(local, max(v, tau)), pred, tau, c.max_iterations)
-            if share < MIN_FITNESS:  # the prediction was off (a sharp turn): once more with a wider threshold
-                wide = max(c.initial_threshold, 3.0 * tau)
-                T, share = register(source, N, _grid(local, max(v, wide)), pred, wide, c.max_iterations)
-                if share >= MIN_FITNESS:
-                    T, share = register(source, N, _grid(local, max(v, tau)), T, tau, c.max_iterations)
-            if share < MIN_FITNESS:
-                why = f"{100 * share:.0f} % of its points on the map (at least {100 * MIN_FITNESS:.0f} %)"
-                T = pred
-            else:
-                thr.update(np.linalg.inv(pred) @ T, motion)
+        T, why = (np.eye(4), None) if not poses else _track(source, local, thr, pred, motion, c)
         if why:
             flagged[f.name] = why
-        if len(fine):
-            W = P[fine] @ T[:3, :3].T + T[:3, 3]
-            local.add(W, T[:3, 3], c.max_range)
+        if timed and poses and not why:  # on the map as it was seen over its own motion, not the last one
+            seen = deskew(P, times, np.linalg.inv(prev) @ T)
+        if timed and len(poses) == 1 and first is not None:  # frame 0's motion known only now: its map again
+            local, P0 = LocalMap(v, c.per_voxel), deskew(first[0], first[1], T)
+            local.add(P0 @ prev[:3, :3].T + prev[:3, 3], prev[:3, 3], c.max_range)
+            out_pts[0] = (0, P0[voxel_subset(first[0], v)].astype(np.float32))  # (the rows of its intensities)
+            loops.renew_first(prev, local.points, v)
+        deskewed += int(timed)
+        if k == 0 and timed and len(P):
+            first = (P, times)
+        if len(seen):
+            local.add(seen @ T[:3, :3].T + T[:3, 3], T[:3, 3], c.max_range)
             if k % 5 == 0:  # (kept in the sensor's frame: placed with the final poses)
-                coarse = fine[voxel_subset(P[fine], v)]  # one a map voxel, float32: ~50 kB a kept frame
-                out_pts.append((k, P[coarse].astype(np.float32)))
-                out_int.append(None if f.intensity is None else f.intensity[keep][coarse])
+                coarse = voxel_subset(seen, v)  # one a map voxel, float32: ~50 kB a kept frame
+                out_pts.append((k, seen[coarse].astype(np.float32)))
+                out_int.append(None if inten is None else inten[coarse])
         travelled += float(np.linalg.norm(T[:3, 3] - prev[:3, 3])) if poses else 0.0
         if c.loop_closure and (last_key is None or np.linalg.norm(T[:3, 3] - last_key) >= c.keyframe_distance):
             loops.add(k, T, local.points, v, travelled)
@@ -238,7 +234,38 @@ def odometry(
     final = optimise(np.asarray(poses).reshape(-1, 4, 4), loops)
     M, I = _output_map([(P.astype(np.float64) @ final[k][:3, :3].T + final[k][:3, 3]) for k, P in out_pts], out_int, v)
     kf = [kk.frame for kk in loops.keyframes]
-    return OdometryResult(final, tuple(names), flagged, {}, np.asarray(secs), M, I, c, kf, loops.closures)
+    return OdometryResult(final, tuple(names), flagged, {}, np.asarray(secs), M, I, c, kf, loops.closures, deskewed)
+
+
+def _usable(f: Frame, c: OdometryConfig) -> tuple[NDArray, NDArray | None, NDArray | None]:
+    """The frame's points within range, thinned to half a map voxel (the first point of each), with their
+    times and intensities (None where the frame has none)."""
+    r = np.linalg.norm(f.points, axis=1)
+    keep = np.flatnonzero((r >= c.min_range) & (r <= c.max_range))
+    if len(keep):
+        keep = keep[voxel_subset(f.points[keep], 0.5 * c.map_voxel)]
+    pick = lambda a: None if a is None else a[keep]  # noqa: E731
+    return f.points[keep], pick(f.times), pick(f.intensity)
+
+
+def _track(source: NDArray, local: LocalMap, thr: Threshold, pred: NDArray, motion: NDArray, c: OdometryConfig):
+    """(pose, why it cannot be trusted or None) of a frame's points registered to the local map from the
+    prediction; a wider threshold once where too few points found the map (a sharp turn), else the prediction
+    kept and the reason said."""
+    if len(source) < MIN_POINTS:
+        return pred, f"{len(source)} usable points (at least {MIN_POINTS})"
+    v, tau = c.map_voxel, thr.value()
+    N = _normals(source, v)
+    T, share = register(source, N, _grid(local, max(v, tau)), pred, tau, c.max_iterations)
+    if share < MIN_FITNESS:  # the prediction was off (a sharp turn): once more with a wider threshold
+        wide = max(c.initial_threshold, 3.0 * tau)
+        T, share = register(source, N, _grid(local, max(v, wide)), pred, wide, c.max_iterations)
+        if share >= MIN_FITNESS:
+            T, share = register(source, N, _grid(local, max(v, tau)), T, tau, c.max_iterations)
+    if share < MIN_FITNESS:
+        return pred, f"{100 * share:.0f} % of its points on the map (at least {100 * MIN_FITNESS:.0f} %)"
+    thr.update(np.linalg.inv(pred) @ T, motion)
+    return T, None
 
 
 def _ratio(stamps: list, now: float | None) -> float:
