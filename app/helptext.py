@@ -85,6 +85,7 @@ HELP = {
     "deskew": "Where the frames carry each point's time (a PLY or PCD field t, time, timestamp; LAS GPS time; a "
     "PointCloud2 field), move every point to where the sensor was at mid-sweep, the sensor keeping the last "
     "frame's motion (off: --no-deskew).",
+    "map_every": "Put every this many frames into map.laz (0: no map; a long run's memory then stays flat).",
     "loop_closure": "Recognise places seen before (Scan Context, verified by registration) and close the loops in a "
     "pose graph (off: --no-loop-closure).",
     "scan_units": "Units of the scan: mm, cm, m, inch, ft, um.",

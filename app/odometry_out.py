@@ -64,7 +64,12 @@ def _write(result, tmp: Path) -> dict:
     from scanqc.registration.sequence.trajectory import write_kitti, write_tum
 
     write_kitti(tmp / "poses.txt", result.poses)
-    write_tum(tmp / "trajectory.tum", result.poses, np.arange(len(result.poses)) * 0.1)
+    stamps = result.stamps  # a bag's message times; else a frame every 0.1 s (10 Hz), from 0
+    if len(stamps) != len(result.poses) or not np.all(np.isfinite(stamps)):
+        stamps = np.arange(len(result.poses)) * 0.1
+    write_tum(tmp / "trajectory.tum", result.poses, stamps)
+    if not result.config.map_every:  # no map asked for (a long run's memory kept flat)
+        return {"poses": "poses.txt", "trajectory": "trajectory.tum"}
     write_map(tmp / "map.laz", result.map_points, result.map_intensity)
     return {"poses": "poses.txt", "trajectory": "trajectory.tum", "map": "map.laz"}
 

@@ -344,6 +344,7 @@ class OdometryRequest(_Model):
     min_range: float = Field(1.0, ge=0, le=1e6, description=HELP["min_range"])
     loop_closure: bool = Field(True, description=HELP["loop_closure"])
     deskew: bool = Field(True, description=HELP["deskew"])
+    map_every: int = Field(5, ge=0, le=1_000_000, description=HELP["map_every"])
 
     @model_validator(mode="after")
     def _check(self):
@@ -362,6 +363,7 @@ class OdometryRequest(_Model):
                 min_range=self.min_range,
                 loop_closure=self.loop_closure,
                 deskew=self.deskew,
+                map_every=self.map_every,
             )
         )
 

@@ -98,22 +98,25 @@ def _bag(path, frames_dir, *, topic="/points", corrupt_at=None):
     ts = get_typestore(Stores.ROS2_HUMBLE)
     PC2, PF = ts.types["sensor_msgs/msg/PointCloud2"], ts.types["sensor_msgs/msg/PointField"]
     Header, Time = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
-    fields = [PF(name=n, offset=4 * i, datatype=7, count=1) for i, n in enumerate(("x", "y", "z", "intensity"))]
+    names = ("x", "y", "z", "intensity") + (("t",) if next(frames_dir.iterdir()).suffix == ".ply" else ())
+    fields = [PF(name=n, offset=4 * i, datatype=7, count=1) for i, n in enumerate(names)]
+    step = 4 * len(names)
     with Writer(path, version=8) as w:
         conn = w.add_connection(topic, PC2.__msgtype__, typestore=ts)
         w.add_connection("/imu_name", "std_msgs/msg/String", typestore=ts)
         for k, f in enumerate(sorted(frames_dir.iterdir())):
-            P = np.fromfile(f, np.float32)
-            n = len(P) // 4 if k != corrupt_at else len(P) // 4 + 10  # a message claiming more points than it has
+            raw = f.read_bytes()
+            P = np.frombuffer(raw[raw.index(b"end_header\n") + 11 :] if f.suffix == ".ply" else raw, np.float32)
+            n = len(P) // len(names) + (10 if k == corrupt_at else 0)  # a message claiming more points than it has
             msg = PC2(
                 header=Header(stamp=Time(sec=k // 10, nanosec=(k % 10) * 10**8), frame_id="lidar"),
                 height=1,
                 width=n,
                 fields=fields,
                 is_bigendian=False,
-                point_step=16,
-                row_step=16 * n,
-                data=P.view(np.uint8),
+                point_step=step,
+                row_step=step * n,
+                data=P.copy().view(np.uint8),
                 is_dense=True,
             )
             w.write(conn, k * 10**8, ts.serialize_cdr(msg, PC2.__msgtype__))
@@ -202,3 +205,41 @@ def test_deskewing_puts_a_moving_sensors_sweep_back_at_mid_sweep():
     np.testing.assert_allclose(exp(log(motion)), motion, atol=1e-12)
     np.testing.assert_allclose(exp(log(motion), 0.5) @ exp(log(motion), 0.5), motion, atol=1e-12)
     assert deskew(P, np.zeros(len(P)), motion) is P  # times that span nothing: nothing moved
+
+
+def test_a_moving_sensors_frames_are_deskewed_from_files_and_a_bag(tmp_path):
+    """Frames of a sensor that moves during its sweeps (PLYs with a time a point): every frame is deskewed, from
+    the files and from a bag's PointCloud2 field t, and the trajectory holds; --no-deskew says none was."""
+    from bench.simulate_lidar import simulate
+
+    gt = simulate(tmp_path / "seq", frames=500, beams=32, columns=512, first=30, skew=True)
+    for src in ("files", "bag"):
+        where = tmp_path / "seq" / "frames" if src == "files" else tmp_path / "drive"
+        if src == "bag":
+            _bag(where, tmp_path / "seq" / "frames")
+        p = scanqc("odometry", where, "--out", tmp_path / src, "--max-range", "80", "--json")
+        assert p.returncode == 0, p.stderr
+        s = json.loads(p.stdout)
+        assert s["deskewed_frames"] == s["frames"] == 30, src
+        assert trajectory_error(read_kitti(tmp_path / src / "poses.txt"), gt).ate_rmse < 0.05, src
+    p = scanqc("odometry", tmp_path / "drive", "--out", tmp_path / "raw", "--max-range", "80", "--no-deskew", "--json")
+    assert p.returncode == 0 and json.loads(p.stdout)["deskewed_frames"] == 0
+
+
+@pytest.mark.slow
+def test_deskewing_keeps_a_moving_sensors_loop_true(tmp_path):
+    """The whole loop with the sensor moving during each sweep (0.85 m a sweep on average, up to a decimetre and
+    more of skew at range in the corners): deskewed, the trajectory stays within centimetres and the loop
+    closes; measured as if each sweep were instantaneous, it is several times worse."""
+    from bench.simulate_lidar import simulate
+    from scanqc.registration.sequence.frames import frames, list_frames
+    from scanqc.registration.sequence.odometry import OdometryConfig, odometry
+
+    gt = simulate(tmp_path, frames=500, beams=32, columns=512, skew=True)
+    files = list_frames(tmp_path / "frames")
+    on = odometry(frames(files, {}), config=OdometryConfig(max_range=80.0))
+    off = odometry(frames(files, {}), config=OdometryConfig(max_range=80.0, deskew=False))
+    e_on, e_off = trajectory_error(on.poses, gt), trajectory_error(off.poses, gt)
+    assert on.deskewed == 500 and off.deskewed == 0
+    assert e_on.ate_rmse < 0.1 and e_on.translation_pct < 0.5 and 3 * e_on.ate_rmse < e_off.ate_rmse
+    assert on.loop_closures and np.linalg.norm(on.poses[-1][:3, 3] - gt[-1][:3, 3]) < 0.15

@@ -12,6 +12,8 @@ import numpy as np
 
 TRAJECTORY = (230, 30, 30)
 LOOP = (20, 160, 20)
+KEYFRAME = (250, 200, 0)
+FLAGGED = (240, 120, 0)
 
 
 MIN_FRAMES = 10  # a folder (or zip) of fewer point files, none of them KITTI .bin, is a few scans to list
@@ -69,17 +71,19 @@ def open_sequence(ws, path: Path, name: str) -> None:
         item = ws.add_geometry(PointCloud(result.map_points, name="map"), name=f"{Path(name).stem}-map", kind="map")
         draw(ws, result, item)
         ws.frame_view([item])
-    loops = len(summ["loop_closures"])
+    loops, flagged = len(summ["loop_closures"]), len(summ["flagged"])
     ws.notify(
         "Odometry " + summ["status"],
-        f"{summ['reason']}; {loops} loop closure(s)"
+        f"{summ['reason']}; {len(summ['keyframes'])} keyframes, {loops} loop closure(s), {flagged} flagged frame(s)"
+        + (f", {summ['deskewed_frames']} deskewed" if summ.get("deskewed_frames") else "")
         + (f", {summ['frames_per_second']:.1f} frames/s" if summ.get("frames_per_second") else ""),
         error=summ["status"] != "ok",
     )
 
 
 def draw(ws, result, item) -> None:
-    """The trajectory as line segments and each loop closure as a line and a label, in the view's frame."""
+    """The trajectory as line segments, the keyframes as yellow points, each loop closure as a line and a label,
+    and each flagged frame (its pose the prediction) labelled with its reason, in the view's frame."""
     scene, o = ws.client.scene, ws.state.world_origin
     P = result.poses[:, :3, 3] - o
     nodes = getattr(ws, "sequence_nodes", [])
@@ -93,5 +97,17 @@ def draw(ws, result, item) -> None:
             scene.add_line_segments(f"/sequence/loop{k}", np.array([[a, b]], np.float32), colors=LOOP, line_width=5.0)
         )
         nodes.append(scene.add_label(f"/sequence/loop{k}/label", f"loop {c['frame']} -> {c['with_frame']}", position=a))
+    if result.keyframes:
+        K = P[np.asarray(result.keyframes)].astype(np.float32)
+        nodes.append(scene.add_point_cloud("/sequence/keyframes", K, colors=KEYFRAME, point_size=0.8))
+    at = {n: i for i, n in enumerate(result.names)}
+    for k, (name, why) in enumerate(list(result.flagged.items())[:50]):  # (a run of hundreds says so in the note)
+        pos = P[at[name]] if name in at else P[-1]
+        nodes.append(scene.add_label(f"/sequence/flagged{k}", f"flagged {name}: {why}", position=pos))
+        nodes.append(
+            scene.add_point_cloud(
+                f"/sequence/flagged{k}/at", pos[None].astype(np.float32), colors=FLAGGED, point_size=1.5
+            )
+        )
     ws.sequence_nodes = nodes
     item.visible = True

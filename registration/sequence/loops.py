@@ -52,10 +52,31 @@ def sc_distance(a: NDArray, b: NDArray) -> tuple[float, int]:
 class Keyframe:
     frame: int
     pose: NDArray[np.float64]
-    context: NDArray[np.float64]
+    context: NDArray[np.float32]
     ring_key: NDArray[np.float64]
-    cloud: NDArray[np.float64]  # its local map, coarse, in its own sensor frame
+    cloud: NDArray[np.float32] | None  # its local map, coarse, in its own sensor frame (None: on disk)
     travelled: float = 0.0  # path length from the first frame
+
+
+class Spill:
+    """Keyframes' maps on disk, in a temporary folder removed with its owner: what a run holds follows the local
+    map, not the sequence (a keyframe's map is ~70 kB; its Scan Context, kept for the search, 5 kB)."""
+
+    def __init__(self) -> None:
+        self._dir: str | None = None
+
+    def put(self, k: int, cloud: NDArray) -> None:
+        if self._dir is None:
+            import shutil
+            import tempfile
+            import weakref
+
+            self._dir = tempfile.mkdtemp(prefix="scanqc-keyframes-")
+            weakref.finalize(self, shutil.rmtree, self._dir, ignore_errors=True)
+        np.save(f"{self._dir}/{k}.npy", cloud)
+
+    def get(self, k: int) -> NDArray:
+        return np.load(f"{self._dir}/{k}.npy")
 
 
 @dataclass
@@ -65,18 +86,30 @@ class Loops:
     max_range: float
     keyframes: list[Keyframe] = field(default_factory=list)
     closures: list[dict] = field(default_factory=list)
+    spill: Spill = field(default_factory=Spill)
 
     def add(self, frame: int, pose: NDArray, local_world: NDArray, voxel: float, travelled: float) -> None:
         kf = self._keyframe(frame, pose, local_world, voxel, travelled)
         match = self._candidate(kf)
         if match is not None:
             self._verify(kf, *match)
+        self._keep(len(self.keyframes), kf)
         self.keyframes.append(kf)
 
     def renew_first(self, pose: NDArray, local_world: NDArray, voxel: float) -> None:
         """The first keyframe's map again (its frame deskewed once the motion was known)."""
         if self.keyframes and self.keyframes[0].frame == 0:
             self.keyframes[0] = self._keyframe(0, pose, local_world, voxel, 0.0)
+            self._keep(0, self.keyframes[0])
+
+    def _keep(self, i: int, kf: Keyframe) -> None:
+        assert kf.cloud is not None
+        self.spill.put(i, kf.cloud)
+        kf.cloud = None
+
+    def cloud(self, i: int) -> NDArray[np.float64]:
+        """Keyframe i's map (sensor frame)."""
+        return self.spill.get(i).astype(np.float64)
 
     def _keyframe(self, frame: int, pose: NDArray, local_world: NDArray, voxel: float, travelled: float):
         from scanqc.registration.sequence.frames import voxel_subset
@@ -85,7 +118,7 @@ class Loops:
         L = local_world @ inv[:3, :3].T + inv[:3, 3]
         L = L[voxel_subset(L, voxel)]
         sc = scan_context(L, self.max_range)
-        return Keyframe(frame, pose.copy(), sc, sc.mean(axis=1), L.astype(np.float32), travelled)  # ~70 kB
+        return Keyframe(frame, pose.copy(), sc.astype(np.float32), sc.mean(axis=1), L.astype(np.float32), travelled)
 
     def _candidate(self, kf: Keyframe):
         old = [
@@ -111,7 +144,8 @@ class Loops:
         T0[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
         odo = np.linalg.inv(self.keyframes[i].pose) @ kf.pose
         T0[:3, 3] = odo[:3, 3]  # (the translation odometry gives, the yaw Scan Context gives)
-        res = align(kf.cloud.astype(np.float64), self.keyframes[i].cloud.astype(np.float64), seed=0, T_init=T0)
+        assert kf.cloud is not None
+        res = align(kf.cloud.astype(np.float64), self.cloud(i), seed=0, T_init=T0)
         info = {"keyframe": len(self.keyframes), "frame": kf.frame, "with_frame": self.keyframes[i].frame}
         info |= {"scan_context": round(d, 4), "fitness": float(res.fitness), "rmse": float(res.inlier_rmse)}
         T = np.asarray(res.T_target_source)

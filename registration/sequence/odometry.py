@@ -38,12 +38,15 @@ class OdometryConfig:
     loop_closure: bool = True
     keyframe_distance: float = 5.0  # a keyframe (a loop-closure candidate) every this far along the path
     deskew: bool = True  # frames with per-point times moved to their mid-sweep pose (constant velocity)
+    map_every: int = 5  # every this many frames go into the output map (0: no map; memory then stays flat)
 
     def __post_init__(self) -> None:
         for name in ("max_range", "min_range", "initial_threshold", "min_motion"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
                 raise ParameterError(f"{name} must be a finite number >= 0, got {v!r}")
+        if not (isinstance(self.map_every, int) and self.map_every >= 0):
+            raise ParameterError(f"map_every must be a whole number >= 0, got {self.map_every!r}")
         if not self.max_range > self.min_range:
             raise ParameterError("max_range must be above min_range")
         if self.voxel is not None and not (np.isfinite(self.voxel) and 0 < self.voxel <= self.max_range):
@@ -91,6 +94,7 @@ class OdometryResult:
     keyframes: list = field(default_factory=list)  # frame index of each keyframe
     loop_closures: list = field(default_factory=list)  # the verified loops with their figures
     deskewed: int = 0  # frames whose points were motion-compensated by their per-point times
+    stamps: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))  # seconds a frame, NaN where none
 
     @property
     def ok(self) -> bool:
@@ -210,14 +214,15 @@ def odometry(
         if timed and len(poses) == 1 and first is not None:  # frame 0's motion known only now: its map again
             local, P0 = LocalMap(v, c.per_voxel), deskew(first[0], first[1], T)
             local.add(P0 @ prev[:3, :3].T + prev[:3, 3], prev[:3, 3], c.max_range)
-            out_pts[0] = (0, P0[voxel_subset(first[0], v)].astype(np.float32))  # (the rows of its intensities)
+            if out_pts:
+                out_pts[0] = (0, P0[voxel_subset(first[0], v)].astype(np.float32))  # (its intensities' rows)
             loops.renew_first(prev, local.points, v)
         deskewed += int(timed)
         if k == 0 and timed and len(P):
             first = (P, times)
         if len(seen):
             local.add(seen @ T[:3, :3].T + T[:3, 3], T[:3, 3], c.max_range)
-            if k % 5 == 0:  # (kept in the sensor's frame: placed with the final poses)
+            if c.map_every and k % c.map_every == 0:  # (kept in the sensor's frame: placed with the final poses)
                 coarse = voxel_subset(seen, v)  # one a map voxel, float32: ~50 kB a kept frame
                 out_pts.append((k, seen[coarse].astype(np.float32)))
                 out_int.append(None if inten is None else inten[coarse])
@@ -234,7 +239,10 @@ def odometry(
     final = optimise(np.asarray(poses).reshape(-1, 4, 4), loops)
     M, I = _output_map([(P.astype(np.float64) @ final[k][:3, :3].T + final[k][:3, 3]) for k, P in out_pts], out_int, v)
     kf = [kk.frame for kk in loops.keyframes]
-    return OdometryResult(final, tuple(names), flagged, {}, np.asarray(secs), M, I, c, kf, loops.closures, deskewed)
+    times = np.array([np.nan if t is None else t for t in stamps], np.float64)
+    return OdometryResult(
+        final, tuple(names), flagged, {}, np.asarray(secs), M, I, c, kf, loops.closures, deskewed, times
+    )
 
 
 def _usable(f: Frame, c: OdometryConfig) -> tuple[NDArray, NDArray | None, NDArray | None]:
