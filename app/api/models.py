@@ -182,6 +182,7 @@ class OdometrySummary(_Open):
     skipped: dict[str, str]
     keyframes: list[int]
     loop_closures: list[dict]
+    deskewed_frames: int
 
 
 class OdometryJob(_Job):

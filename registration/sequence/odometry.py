@@ -22,6 +22,7 @@ from scanqc.registration.sequence.frames import Frame, voxel_subset
 Progress = Callable[[str, float, str], None]
 MIN_POINTS = 100  # a frame with fewer usable points is not registered (flagged, the prediction kept)
 MIN_FITNESS = 0.3  # share of the frame's points with a map point within the threshold
+SHARE_DROP = 0.8  # a share under this part of the recent median: the prediction was off, ICP tries wider
 
 
 @dataclass(frozen=True)
@@ -196,7 +197,7 @@ def odometry(
     secs: list[float] = []
     stamps: list[float | None] = []
     out_pts, out_int = [], []
-    deskewed, first = 0, None
+    deskewed, first, shares = 0, None, []
     for k, f in enumerate(frames):
         t0 = time.perf_counter()
         P, times, inten = _usable(f, c)
@@ -206,7 +207,10 @@ def odometry(
         seen = deskew(P, times, motion) if timed and len(poses) >= 2 else P  # as registered
         source = seen[voxel_subset(seen, 1.5 * v)] if len(seen) else seen
         pred = prev @ _scaled(motion, _ratio(stamps, f.stamp))
-        T, why = (np.eye(4), None) if not poses else _track(source, local, thr, pred, motion, c)
+        usual = float(np.median(shares[-20:])) if shares else 0.0
+        T, why, share = (np.eye(4), None, 0.0) if not poses else _track(source, local, thr, pred, motion, c, usual)
+        if poses and not why:
+            shares.append(share)
         if why:
             flagged[f.name] = why
         if timed and poses and not why:  # on the map as it was seen over its own motion, not the last one
@@ -256,24 +260,27 @@ def _usable(f: Frame, c: OdometryConfig) -> tuple[NDArray, NDArray | None, NDArr
     return f.points[keep], pick(f.times), pick(f.intensity)
 
 
-def _track(source: NDArray, local: LocalMap, thr: Threshold, pred: NDArray, motion: NDArray, c: OdometryConfig):
-    """(pose, why it cannot be trusted or None) of a frame's points registered to the local map from the
-    prediction; a wider threshold once where too few points found the map (a sharp turn), else the prediction
-    kept and the reason said."""
+def _track(source: NDArray, local: LocalMap, thr: Threshold, pred: NDArray, motion: NDArray, c: OdometryConfig, usual):
+    """(pose, why it cannot be trusted or None, share of the points on the map) of a frame registered to the local
+    map from the prediction. Where fewer points than usual found the map (under 80 % of the recent median share:
+    a turn begun or a brake the constant velocity missed, and ICP settled short of it), ICP runs again from a
+    threshold three times wider, then at the usual one, and the better of the two is kept; under 30 % even then,
+    the prediction is kept and the reason said."""
     if len(source) < MIN_POINTS:
-        return pred, f"{len(source)} usable points (at least {MIN_POINTS})"
+        return pred, f"{len(source)} usable points (at least {MIN_POINTS})", 0.0
     v, tau = c.map_voxel, thr.value()
-    N = _normals(source, v)
-    T, share = register(source, N, _grid(local, max(v, tau)), pred, tau, c.max_iterations)
-    if share < MIN_FITNESS:  # the prediction was off (a sharp turn): once more with a wider threshold
+    N, grid = _normals(source, v), _grid(local, max(v, tau))
+    T, share = register(source, N, grid, pred, tau, c.max_iterations)
+    if share < max(MIN_FITNESS, SHARE_DROP * usual):
         wide = max(c.initial_threshold, 3.0 * tau)
-        T, share = register(source, N, _grid(local, max(v, wide)), pred, wide, c.max_iterations)
-        if share >= MIN_FITNESS:
-            T, share = register(source, N, _grid(local, max(v, tau)), T, tau, c.max_iterations)
+        Tw, _ = register(source, N, _grid(local, max(v, wide)), pred, wide, c.max_iterations)
+        Tr, again = register(source, N, grid, Tw, tau, c.max_iterations)
+        if again > share:
+            T, share = Tr, again
     if share < MIN_FITNESS:
-        return pred, f"{100 * share:.0f} % of its points on the map (at least {100 * MIN_FITNESS:.0f} %)"
+        return pred, f"{100 * share:.0f} % of its points on the map (at least {100 * MIN_FITNESS:.0f} %)", share
     thr.update(np.linalg.inv(pred) @ T, motion)
-    return T, None
+    return T, None, share
 
 
 def _ratio(stamps: list, now: float | None) -> float:
