@@ -72,9 +72,10 @@ def test_bad_frames_are_said_and_the_rest_registered(sequence, tmp_path):
 
 @pytest.mark.slow
 def test_a_closed_loop_ends_where_it_began(tmp_path):
-    """The whole simulated loop (427 m, 500 frames of 512 columns): the last keyframe is recognised as the
-    first place, verified, and the pose graph brings the loop's end back to its start; without loop closure
-    the same frames end farther from it."""
+    """The whole simulated loop (427 m, 500 frames of 512 columns, the sensor halving its speed and starting to
+    turn from one frame to the next at each corner): the trajectory within centimetres and well under 0.5 %; the
+    last keyframe is recognised as the first place, verified, and the pose graph brings the loop's end back to
+    its start; without loop closure the same frames end farther from it."""
     from bench.simulate_lidar import simulate
     from scanqc.registration.sequence.frames import frames, list_frames
     from scanqc.registration.sequence.odometry import OdometryConfig, odometry
@@ -86,8 +87,9 @@ def test_a_closed_loop_ends_where_it_began(tmp_path):
     assert closed.loop_closures and closed.loop_closures[-1]["with_frame"] <= 5
     assert all(c["frame"] > 400 for c in closed.loop_closures)  # no false loop along the way
     end = lambda r: np.linalg.norm(r.poses[-1][:3, 3] - gt[-1][:3, 3])  # noqa: E731
-    assert end(closed) < end(open_)
-    assert trajectory_error(closed.poses, gt).ate_rmse < trajectory_error(open_.poses, gt).ate_rmse
+    assert end(closed) < end(open_) and end(closed) < 0.05
+    e_closed, e_open = trajectory_error(closed.poses, gt), trajectory_error(open_.poses, gt)
+    assert e_closed.ate_rmse < e_open.ate_rmse and e_closed.ate_rmse < 0.05 and e_closed.translation_pct < 0.1
 
 
 def _bag(path, frames_dir, *, topic="/points", corrupt_at=None):
