@@ -28,4 +28,6 @@ exec "$PY" -m mypy \
     -m scanqc.registration.inspection.compare \
     -m scanqc.registration.sequence.trajectory \
     -m scanqc.registration.sequence.odometry \
+    -m scanqc.registration.sequence.deskew \
+    -m scanqc.registration.sequence.posegraph \
     "$@"

@@ -72,3 +72,65 @@ def test_cli_and_files(tmp_path):
     with pytest.raises(InputError, match="not a rotation"):
         (tmp_path / "skew.txt").write_text("2 0 0 0 0 1 0 0 0 0 1 0\n")
         read_kitti(tmp_path / "skew.txt")
+
+
+def test_the_sparse_pose_graph_closes_a_loop_as_open3d_does():
+    """A 60-node circle with noisy odometry and one true loop edge: the optimised graph ends where it began, its
+    positions within a few centimetres of Open3D's dense Levenberg-Marquardt, and far nearer the truth than the
+    odometry; a graph of 3,000 nodes is solved (sparse: Open3D's dense one would need gigabytes)."""
+    o3d = pytest.importorskip("open3d")
+    from scanqc.registration.sequence.posegraph import _exps, optimise_graph
+
+    rng, n = np.random.default_rng(0), 60
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    truth = np.tile(np.eye(4), (n, 1, 1))
+    truth[:, :3, :3] = [
+        [
+            [np.cos(t + np.pi / 2), -np.sin(t + np.pi / 2), 0],
+            [np.sin(t + np.pi / 2), np.cos(t + np.pi / 2), 0],
+            [0, 0, 1],
+        ]
+        for t in a
+    ]
+    truth[:, :3, 3] = np.c_[30 * np.cos(a), 30 * np.sin(a), np.zeros(n)]
+    steps = np.einsum("nab,nbc->nac", np.linalg.inv(truth[:-1]), truth[1:])
+    steps = np.einsum(
+        "nab,nbc->nac", steps, _exps(np.c_[rng.normal(0, 0.003, (n - 1, 3)), rng.normal(0, 0.02, (n - 1, 3))])
+    )
+    odo = [truth[0]]
+    for s in steps:
+        odo.append(odo[-1] @ s)
+    odo = np.array(odo)
+    loop = np.linalg.inv(truth[0]) @ truth[-1]
+    edges = np.r_[np.c_[np.arange(n - 1), np.arange(1, n)], [[0, n - 1]]]
+    X = optimise_graph(odo, edges, np.r_[steps, loop[None]], np.r_[np.zeros(n - 1, bool), True])
+    rms = lambda P: np.sqrt(np.mean(np.sum((P[:, :3, 3] - truth[:, :3, 3]) ** 2, 1)))  # noqa: E731
+    assert (
+        np.linalg.norm(X[-1, :3, 3] - truth[-1, :3, 3]) < 1e-3 < 1.0 < np.linalg.norm(odo[-1, :3, 3] - truth[-1, :3, 3])
+    )
+    assert rms(X) < 0.2 * rms(odo)
+    np.testing.assert_allclose(X[0], odo[0], atol=1e-12)  # node 0 held
+    reg = o3d.pipelines.registration
+    g = reg.PoseGraph()
+    for P in odo:
+        g.nodes.append(reg.PoseGraphNode(P))
+    for k in range(1, n):
+        g.edges.append(reg.PoseGraphEdge(k - 1, k, np.linalg.inv(steps[k - 1]), np.eye(6) * 1e4, uncertain=False))
+    g.edges.append(reg.PoseGraphEdge(0, n - 1, np.linalg.inv(loop), np.eye(6) * 1e4, uncertain=True))
+    option = reg.GlobalOptimizationOption(max_correspondence_distance=1.0, edge_prune_threshold=0.25, reference_node=0)
+    reg.global_optimization(
+        g, reg.GlobalOptimizationLevenbergMarquardt(), reg.GlobalOptimizationConvergenceCriteria(), option
+    )
+    O = np.array([np.asarray(nd.pose) for nd in g.nodes])
+    assert np.abs(O[:, :3, 3] - X[:, :3, 3]).max() < 0.05
+    big = 3000
+    chain = np.tile(steps[0], (big - 1, 1, 1))
+    P = [np.eye(4)]
+    for s in chain:
+        P.append(P[-1] @ s)
+    P = np.array(P)
+    le = np.c_[np.arange(0, big - 500, 10), np.arange(500, big, 10)]
+    meas = np.einsum("nab,nbc->nac", np.linalg.inv(P[le[:, 0]]), P[le[:, 1]])
+    edges = np.r_[np.c_[np.arange(big - 1), np.arange(1, big)], le]
+    Y = optimise_graph(P, edges, np.r_[chain, meas], np.r_[np.zeros(big - 1, bool), np.ones(len(le), bool)])
+    np.testing.assert_allclose(Y, P, atol=1e-6)  # a consistent graph stays as it is

@@ -99,7 +99,7 @@ def draw(ws, result, item) -> None:
         nodes.append(scene.add_label(f"/sequence/loop{k}/label", f"loop {c['frame']} -> {c['with_frame']}", position=a))
     if result.keyframes:
         K = P[np.asarray(result.keyframes)].astype(np.float32)
-        nodes.append(scene.add_point_cloud("/sequence/keyframes", K, colors=KEYFRAME, point_size=0.8))
+        nodes.append(scene.add_point_cloud("/sequence/keyframes", K, colors=KEYFRAME, point_size=0.3))
     at = {n: i for i, n in enumerate(result.names)}
     for k, (name, why) in enumerate(list(result.flagged.items())[:50]):  # (a run of hundreds says so in the note)
         pos = P[at[name]] if name in at else P[-1]

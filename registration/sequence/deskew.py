@@ -77,10 +77,10 @@ def sweep_fraction(times: NDArray) -> NDArray | None:
     return (t - lo) / (hi - lo) if hi > lo else None
 
 
-def deskew(P: NDArray, times: NDArray, motion: NDArray) -> NDArray:
+def deskew(P: NDArray, times: NDArray | None, motion: NDArray) -> NDArray:
     """The sweep's points (sensor frame) moved to the sensor's mid-sweep pose, the sensor moving by
     ``motion`` (T_previous_current, one frame's worth) over the sweep; P unchanged where the times say nothing."""
-    s = sweep_fraction(times)
+    s = None if times is None else sweep_fraction(times)
     if s is None:
         return P
     return exp_rotate(log(motion), s - 0.5, P)

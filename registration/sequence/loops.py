@@ -2,7 +2,7 @@
 point in each of 20 rings x 60 sectors about the sensor) and a coarse copy of their local map; a keyframe
 that comes back to an old place is found by its ring key (rotation-invariant) and the Scan Context distance
 at the best column shift, then verified by our global registration and its trust checks; the keyframes'
-pose graph (odometry edges and the verified loops, Open3D's Levenberg-Marquardt) then moves every frame."""
+pose graph (odometry edges and the verified loops, our sparse Gauss-Newton) then moves every frame."""
 
 from __future__ import annotations
 
@@ -163,32 +163,28 @@ class Loops:
 
 
 def optimise(poses: NDArray, loops: Loops) -> NDArray[np.float64]:
-    """Every frame's pose after the keyframes' pose graph (odometry edges and the loops) is optimised: a
-    frame moves with the keyframe before it."""
+    """Every frame's pose after the keyframes' pose graph (odometry edges and the loops,
+    :func:`.posegraph.optimise_graph`: sparse, so a long sequence's graph costs its edges, not their square) is
+    optimised: a frame moves with the keyframe before it."""
     if not loops.closures:
         return poses
-    import open3d as o3d
+    from scanqc.registration.sequence.posegraph import optimise_graph
 
     kfs = loops.keyframes
-    reg = o3d.pipelines.registration
-    graph = reg.PoseGraph()
-    for k in kfs:
-        graph.nodes.append(reg.PoseGraphNode(k.pose))
-    for a in range(1, len(kfs)):  # Open3D's edge (s, t) holds T_t_s: points of s in the frame of t
-        rel = np.linalg.inv(kfs[a].pose) @ kfs[a - 1].pose
-        graph.edges.append(reg.PoseGraphEdge(a - 1, a, rel, np.eye(6) * 1e4, uncertain=False))
-    for c in loops.closures:
-        T_new_old = np.linalg.inv(np.asarray(c["T_old_new"]))
-        graph.edges.append(reg.PoseGraphEdge(c["index"], c["keyframe"], T_new_old, np.eye(6) * 1e4, uncertain=True))
-    option = reg.GlobalOptimizationOption(max_correspondence_distance=1.0, edge_prune_threshold=0.25, reference_node=0)
-    reg.global_optimization(
-        graph, reg.GlobalOptimizationLevenbergMarquardt(), reg.GlobalOptimizationConvergenceCriteria(), option
-    )
+    K = np.array([k.pose for k in kfs])
+    chain = np.c_[np.arange(len(kfs) - 1), np.arange(1, len(kfs))]
+    loop_edges = np.array([[c["index"], c["keyframe"]] for c in loops.closures], np.int64)
+    measured = np.r_[
+        np.einsum("nab,nbc->nac", np.linalg.inv(K[:-1]), K[1:]),
+        np.array([np.asarray(c["T_old_new"]) for c in loops.closures]).reshape(-1, 4, 4),
+    ]
+    is_loop = np.r_[np.zeros(len(chain), bool), np.ones(len(loop_edges), bool)]
+    G = optimise_graph(K, np.r_[chain, loop_edges], measured, is_loop)
     out = poses.copy()
     starts = [k.frame for k in kfs]
     for f in range(len(poses)):
         k = int(np.searchsorted(starts, f, side="right")) - 1
         if k < 0:
             continue
-        out[f] = np.asarray(graph.nodes[k].pose) @ np.linalg.inv(kfs[k].pose) @ poses[f]
+        out[f] = G[k] @ np.linalg.inv(kfs[k].pose) @ poses[f]
     return out

@@ -197,7 +197,8 @@ def odometry(
     secs: list[float] = []
     stamps: list[float | None] = []
     out_pts, out_int = [], []
-    deskewed, first, shares = 0, None, []
+    deskewed, first = 0, None
+    shares: list[float] = []
     for k, f in enumerate(frames):
         t0 = time.perf_counter()
         P, times, inten = _usable(f, c)
