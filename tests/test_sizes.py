@@ -125,3 +125,76 @@ def test_every_item_of_the_nist_parts_is_judged_on_a_dense_scan(part):
     out = [(g.name, g.reason) for g in (*r.part.gdt, *r.part.dimensions) if g.verdict == "not evaluated"]
     assert all(why == "no plus/minus tolerance in the file" for _, why in out), out
     assert len(out) <= 1
+
+
+def test_a_widths_mating_envelopes_are_exact_and_move_with_the_part():
+    """A slot 10 wide whose faces wave by 0.02 and 0.03 over whole periods (no tilt gains anything): its widest
+    gauge between them is 10 - 0.05, its narrowest caliper around them 10 + 0.05, whatever the frame; on random
+    faces the programme's optimum is at least as good as a fine search over the normal's tilt, and the least-squares
+    width lies between the two."""
+    rng = np.random.default_rng(4)
+    x, y = np.meshgrid(np.linspace(-20, 20, 81), np.linspace(-5, 5, 11))
+    x, y = x.ravel(), y.ravel()
+    A = np.c_[x, y, 0.02 * np.cos(2 * np.pi * x / 10)]
+    B = np.c_[x, y, 10 + 0.03 * np.cos(2 * np.pi * x / 8)]
+    M, t = random_rotation(rng), rng.uniform(-100, 100, 3)
+    move = lambda Q: Q @ M.T + t  # noqa: E731
+    for P, Q, n in ((A, B, [0, 0, 1.0]), (move(A), move(B), M @ [0, 0, -1.0])):  # (either sense of the normal)
+        assert sizes.envelope_width(P, Q, n, "max-inscribed")[0] == pytest.approx(9.95, abs=1e-9)
+        assert sizes.envelope_width(P, Q, n, "min-circumscribed")[0] == pytest.approx(10.05, abs=1e-9)
+    A = np.c_[rng.uniform(-20, 20, (300, 2)) * [1, 0.5], rng.normal(0, 0.01, 300)]
+    B = np.c_[rng.uniform(-20, 20, (300, 2)) * [1, 0.5], 10 + rng.normal(0, 0.01, 300)]
+    inner, outer = (
+        sizes.envelope_width(A, B, [0, 0, 1], "max-inscribed")[0],
+        sizes.envelope_width(A, B, [0, 0, 1], "min-circumscribed")[0],
+    )
+    tilts = np.linspace(-0.004, 0.004, 81)
+    N = np.stack(np.meshgrid(tilts, tilts), -1).reshape(-1, 2)
+    N = np.c_[N, np.ones(len(N))] / np.linalg.norm(np.c_[N, np.ones(len(N))], axis=1)[:, None]
+    assert inner >= ((B @ N.T).min(0) - (A @ N.T).max(0)).max() - 1e-12
+    assert outer <= ((B @ N.T).max(0) - (A @ N.T).min(0)).min() + 1e-12
+    assert inner < B[:, 2].mean() - A[:, 2].mean() < outer
+    assert sizes.envelope_width(A[:2], B, [0, 0, 1], "max-inscribed")[0] is None
+
+
+@pytest.mark.parametrize("slot", [True, False])
+def test_an_asme_width_is_its_mating_envelope_and_iso_keeps_least_squares(slot):
+    """A width between two opposite planes in an inspection: ASME's default is the slot's widest gauge or the
+    tab's narrowest caliper (said as the method), ISO's least squares; a plan's named method wins."""
+    from types import SimpleNamespace
+
+    from scanqc.registration.gdt.part import judge_dimension
+
+    x, y = np.meshgrid(np.linspace(-20, 20, 40, endpoint=False), np.linspace(-5, 5, 11))  # whole periods
+    A = np.c_[x.ravel(), y.ravel(), 0.02 * np.cos(2 * np.pi * x.ravel() / 10)]
+    B = A * [1, 1, -1] + [0, 0, 10]  # B's wave the mirror of A's: the gap between them 10 -/+ 0.04
+    X = np.r_[A, B]
+    up = np.array([0, 0, 1.0]) * (1 if slot else -1)  # A's outward normal: into the slot, or out of the tab
+    feats = {
+        1: Feature(
+            "F1",
+            "plane",
+            (1,),
+            {"point": np.zeros(3), "normal": up},
+            np.arange(len(A)),
+            lsq.fit_plane(A, normal_hint=up),
+        ),
+        2: Feature(
+            "F2",
+            "plane",
+            (2,),
+            {"point": [0, 0, 10.0], "normal": -up},
+            len(A) + np.arange(len(B)),
+            lsq.fit_plane(B, normal_hint=-up),
+        ),
+    }
+    dim = SimpleNamespace(name="width 1", kind="distance", value=10.0, lower=0.1, upper=0.1, faces=((1,), (2,)))
+    for std, named in (("asme", None), ("iso", None), ("asme", "least-squares")):
+        ctx = SimpleNamespace(X=X, standard=std, size_methods={"width 1": named} if named else {})
+        ctx.features_of = lambda faces: [feats[f] for f in faces]
+        row = judge_dimension(dim, ctx, "simple")
+        if std == "iso" or named:
+            assert row.method == "least-squares" and row.measured == pytest.approx(10.0, abs=1e-6)
+        else:
+            assert row.method == ("max-inscribed" if slot else "min-circumscribed")
+            assert row.measured == pytest.approx(9.96 if slot else 10.04, abs=1e-9) and row.verdict == "pass"

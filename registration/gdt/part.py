@@ -224,6 +224,10 @@ def judge_dimension(dim, ctx: Context, rule: str) -> SizeCheck:
             row = replace(row, local=local)
             if named == "two-point" and local is not None:
                 method, value = "two-point", sizes.nearer_a_limit(np.asarray(local), lo, hi)
+            elif (env := _envelope_width(dim, ctx, named)) is not None:
+                method, value, u, why = env
+                if value is None:
+                    return replace(row, method=method, reason=why)
         row = replace(row, method=method)
     else:
         if dim.kind not in ("diameter", "radius"):
@@ -232,6 +236,25 @@ def judge_dimension(dim, ctx: Context, rule: str) -> SizeCheck:
             why = f"{fs[0].id}: {fs[0].reason}" if fs and fs[0].reason else "its feature has no measured size"
         return replace(row, reason=why)
     return replace(row, measured=value, uncertainty=u, verdict=ev.decide(value, u, hi, lo, rule=rule))
+
+
+def _envelope_width(dim, ctx: Context, named: str | None):
+    """(method, width, uncertainty, why) of a width between two opposite planes by its mating envelope, where
+    the drawing's standard (ASME: a slot's widest gauge, a tab's narrowest caliper) or the plan asks for one;
+    None where least squares stands (ISO's default, or faces that do not face each other or away)."""
+    sets = dim.faces if len(dim.faces) == 2 else (dim.faces[0][:1], dim.faces[0][1:])
+    a, b = ctx.features_of(sets[0]), ctx.features_of(sets[1])
+    if not a or not b or not ev.opposed([a[0], b[0]]) or not len(a[0].points) or not len(b[0].points):
+        return None
+    n = np.asarray(a[0].nominal["normal"], float)  # outward: a slot's faces look at each other
+    internal = float((np.asarray(b[0].nominal["point"]) - np.asarray(a[0].nominal["point"])) @ n) > 0
+    method = named or sizes.default_method(ctx.standard, internal)
+    if method not in ("max-inscribed", "min-circumscribed"):
+        return None
+    value, why = sizes.envelope_width(ctx.X[a[0].points], ctx.X[b[0].points], a[0].fit.params["normal"], method)
+    fa, fb = a[0].fit, b[0].fit
+    u = float(np.sqrt(fa.u["location"] ** 2 + fb.u["location"] ** 2 + fa.sigma**2 + fb.sigma**2))
+    return method, value, u, why
 
 
 def _two_point_widths(dim, ctx: Context) -> tuple[float, float] | None:

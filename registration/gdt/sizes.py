@@ -2,7 +2,8 @@
 
 - ``least-squares`` (ISO 14405-1's GG; the ISO default here): the diameter of the least-squares cylinder;
 - the actual mating envelope (ASME Y14.5's size; ISO's GX / GN): the largest cylinder inside a hole's points
-  (``max-inscribed``), the smallest around a pin's or a boss's (``min-circumscribed``);
+  (``max-inscribed``), the smallest around a pin's or a boss's (``min-circumscribed``); for a width, the widest
+  pair of parallel planes between a slot's two faces, the narrowest pair around a tab's (orientation free);
 - ``two-point`` (ISO 14405-1's LP): the local sizes across the axis, each point against the point nearest its
   mirror through the axis (or, for a width, each point on one face against the nearest point across on the other); the
   size reported is whichever extreme lies nearer a limit, and its min and max are kept.
@@ -98,3 +99,46 @@ def measure_diameter(f, X: NDArray, method: str, lo: float, hi: float):
     if value is None:
         return None, None, why, span
     return value, float(np.hypot(u_fit, sigma)), "", span
+
+
+def envelope_width(A: NDArray, B: NDArray, normal: NDArray, method: str) -> tuple[float | None, str]:
+    """The mating envelope of a width between two opposite faces' points, its orientation free: with n from A's
+    face toward B's, ``max-inscribed`` is the widest pair of parallel planes with every point of A on or below
+    the first and every point of B on or above the second (a slot's gauge block), ``min-circumscribed`` the
+    narrowest with A on or above and B on or below (a tab's caliper). Exact: a linear programme in the planes'
+    offsets and the normal's tilt, solved again about each optimum's normal until the tilt vanishes."""
+    from scipy.optimize import linprog
+
+    from scanqc.registration.fit.lsq import _basis
+
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    if len(A) < 3 or len(B) < 3:
+        return None, "too few points on a face for a mating envelope"
+    c = 0.5 * (A.mean(axis=0) + B.mean(axis=0))
+    A, B = A - c, B - c
+    n = n if float((B.mean(axis=0) - A.mean(axis=0)) @ n) >= 0 else -n  # from A's face toward B's
+    sign = 1.0 if method == "max-inscribed" else -1.0  # +: A below its plane, B above; -: the other way
+    best: float | None = None
+    for _ in range(30):
+        e1, e2 = _basis(n)
+        rows = np.r_[
+            sign * np.c_[A @ e1, A @ e2, -np.ones(len(A)), np.zeros(len(A))],
+            -sign * np.c_[B @ e1, B @ e2, np.zeros(len(B)), -np.ones(len(B))],
+        ]
+        rhs = np.r_[-sign * (A @ n), sign * (B @ n)]
+        cost = sign * np.array([0.0, 0.0, 1.0, -1.0])  # maximise cB - cA (inscribed), minimise it (circumscribed)
+        lp = linprog(cost, A_ub=rows, b_ub=rhs, bounds=[(-0.05, 0.05)] * 2 + [(None, None)] * 2, method="highs")
+        if lp.status != 0:
+            return None, f"the mating envelope's programme failed ({lp.message})"
+        tilt = lp.x[:2]
+        m = n + tilt[0] * e1 + tilt[1] * e2
+        m /= np.linalg.norm(m)
+        gap = float((B @ m).min() - (A @ m).max()) if sign > 0 else float((B @ m).max() - (A @ m).min())
+        if best is not None and not (gap > best if sign > 0 else gap < best):
+            break  # (the tilt's second-order lengthening undid the step: the optimum is where we are)
+        best, n = gap, m
+        if np.abs(tilt).max() < 1e-12:
+            break
+    if best is None or (sign > 0 and best <= 0):
+        return None, "the faces' points leave no gap between them for an inscribed pair of planes"
+    return best, ""

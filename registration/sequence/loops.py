@@ -103,9 +103,9 @@ class Loops:
             self._keep(0, self.keyframes[0])
 
     def _keep(self, i: int, kf: Keyframe) -> None:
-        assert kf.cloud is not None
-        self.spill.put(i, kf.cloud)
-        kf.cloud = None
+        if kf.cloud is not None:
+            self.spill.put(i, kf.cloud)
+            kf.cloud = None
 
     def cloud(self, i: int) -> NDArray[np.float64]:
         """Keyframe i's map (sensor frame)."""
@@ -144,8 +144,8 @@ class Loops:
         T0[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
         odo = np.linalg.inv(self.keyframes[i].pose) @ kf.pose
         T0[:3, 3] = odo[:3, 3]  # (the translation odometry gives, the yaw Scan Context gives)
-        assert kf.cloud is not None
-        res = align(kf.cloud.astype(np.float64), self.cloud(i), seed=0, T_init=T0)
+        mine = np.zeros((0, 3)) if kf.cloud is None else kf.cloud.astype(np.float64)  # (not spilled yet: its own)
+        res = align(mine, self.cloud(i), seed=0, T_init=T0)
         info = {"keyframe": len(self.keyframes), "frame": kf.frame, "with_frame": self.keyframes[i].frame}
         info |= {"scan_context": round(d, 4), "fitness": float(res.fitness), "rmse": float(res.inlier_rmse)}
         T = np.asarray(res.T_target_source)
