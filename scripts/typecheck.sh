@@ -30,4 +30,5 @@ exec "$PY" -m mypy \
     -m scanqc.registration.sequence.odometry \
     -m scanqc.registration.sequence.deskew \
     -m scanqc.registration.sequence.posegraph \
+    -m scanqc.registration.sequence.spill \
     "$@"

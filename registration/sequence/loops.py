@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from scanqc.registration.sequence.spill import Spill
+
 RINGS, SECTORS = 20, 60
 SC_MATCH = 0.45  # at most this Scan Context distance (0: the same place) to try a verification (the
 # local maps of the two visits differ in what the sensor had seen before: 0.37 at the simulated loop's end)
@@ -56,27 +58,6 @@ class Keyframe:
     ring_key: NDArray[np.float64]
     cloud: NDArray[np.float32] | None  # its local map, coarse, in its own sensor frame (None: on disk)
     travelled: float = 0.0  # path length from the first frame
-
-
-class Spill:
-    """Keyframes' maps on disk, in a temporary folder removed with its owner: what a run holds follows the local
-    map, not the sequence (a keyframe's map is ~70 kB; its Scan Context, kept for the search, 5 kB)."""
-
-    def __init__(self) -> None:
-        self._dir: str | None = None
-
-    def put(self, k: int, cloud: NDArray) -> None:
-        if self._dir is None:
-            import shutil
-            import tempfile
-            import weakref
-
-            self._dir = tempfile.mkdtemp(prefix="scanqc-keyframes-")
-            weakref.finalize(self, shutil.rmtree, self._dir, ignore_errors=True)
-        np.save(f"{self._dir}/{k}.npy", cloud)
-
-    def get(self, k: int) -> NDArray:
-        return np.load(f"{self._dir}/{k}.npy")
 
 
 @dataclass

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from scanqc.registration.errors import ParameterError
 from scanqc.registration.sequence.deskew import deskew
 from scanqc.registration.sequence.frames import Frame, voxel_subset
+from scanqc.registration.sequence.spill import MapFrames
 
 Progress = Callable[[str, float, str], None]
 MIN_POINTS = 100  # a frame with fewer usable points is not registered (flagged, the prediction kept)
@@ -196,7 +197,7 @@ def odometry(
     flagged: dict[str, str] = {}
     secs: list[float] = []
     stamps: list[float | None] = []
-    out_pts, out_int = [], []
+    out = MapFrames()
     deskewed, first = 0, None
     shares: list[float] = []
     for k, f in enumerate(frames):
@@ -219,8 +220,7 @@ def odometry(
         if timed and len(poses) == 1 and first is not None:  # frame 0's motion known only now: its map again
             local, P0 = LocalMap(v, c.per_voxel), deskew(first[0], first[1], T)
             local.add(P0 @ prev[:3, :3].T + prev[:3, 3], prev[:3, 3], c.max_range)
-            if out_pts:
-                out_pts[0] = (0, P0[voxel_subset(first[0], v)].astype(np.float32))  # (its intensities' rows)
+            out.renew(0, P0[voxel_subset(first[0], v)])  # (the rows its intensities were kept for)
             loops.renew_first(prev, local.points, v)
         deskewed += int(timed)
         if k == 0 and timed and len(P):
@@ -228,9 +228,8 @@ def odometry(
         if len(seen):
             local.add(seen @ T[:3, :3].T + T[:3, 3], T[:3, 3], c.max_range)
             if c.map_every and k % c.map_every == 0:  # (kept in the sensor's frame: placed with the final poses)
-                coarse = voxel_subset(seen, v)  # one a map voxel, float32: ~50 kB a kept frame
-                out_pts.append((k, seen[coarse].astype(np.float32)))
-                out_int.append(None if inten is None else inten[coarse])
+                coarse = voxel_subset(seen, v)  # one a map voxel (~30,000 points a frame at 80 m: on disk)
+                out.add(k, seen[coarse], None if inten is None else inten[coarse])
         travelled += float(np.linalg.norm(T[:3, 3] - prev[:3, 3])) if poses else 0.0
         if c.loop_closure and (last_key is None or np.linalg.norm(T[:3, 3] - last_key) >= c.keyframe_distance):
             loops.add(k, T, local.points, v, travelled)
@@ -242,7 +241,7 @@ def odometry(
         if on_progress is not None:
             on_progress("odometry", min(0.95, (k + 1) / max(total, k + 1)), f"frame {k + 1}: {f.name}")
     final = optimise(np.asarray(poses).reshape(-1, 4, 4), loops)
-    M, I = _output_map([(P.astype(np.float64) @ final[k][:3, :3].T + final[k][:3, 3]) for k, P in out_pts], out_int, v)
+    M, I = out.build(final, v)
     kf = [kk.frame for kk in loops.keyframes]
     times = np.array([np.nan if t is None else t for t in stamps], np.float64)
     return OdometryResult(
@@ -317,14 +316,3 @@ def _grid(local: LocalMap, cell: float):
     g = local.grid(cell)
     g._input = local.points  # the rows nearest() returns index these
     return g
-
-
-def _output_map(pts: list, inten: list, voxel: float) -> tuple[NDArray, NDArray | None]:
-    """The world-frame map for the output: every fifth frame's points, one a voxel."""
-    if not pts:
-        return np.zeros((0, 3)), None
-    P = np.vstack(pts)
-    keep = voxel_subset(P, voxel)
-    if any(i is None for i in inten):
-        return P[keep], None
-    return P[keep], np.concatenate(inten)[keep]
