@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from scanqc.registration.errors import ParameterError
-from scanqc.registration.sequence.deskew import deskew
+from scanqc.registration.sequence.deskew import deskew, sweep_fraction
 from scanqc.registration.sequence.frames import Frame, voxel_subset
 from scanqc.registration.sequence.spill import MapFrames
 
@@ -217,7 +217,7 @@ def odometry(
         P, times, inten = _usable(f, c)
         prev = poses[-1] if poses else np.eye(4)
         motion = np.linalg.inv(poses[-2]) @ poses[-1] if len(poses) >= 2 else np.eye(4)
-        timed = c.deskew and times is not None
+        timed = c.deskew and times is not None and sweep_fraction(times) is not None  # (times that span a sweep)
         seen = deskew(P, times, motion) if timed and len(poses) >= 2 else P  # as registered
         source = seen[voxel_subset(seen, 1.5 * v)] if len(seen) else seen
         pred = prev @ _scaled(motion, _ratio(stamps, f.stamp))
