@@ -2,7 +2,8 @@
 moving sensor measures each point from another pose; with each point's time, every point is moved to where
 the sensor saw it from at mid-sweep, assuming the sensor kept the last frame's motion (constant velocity,
 as KISS-ICP does). Poses and motions are 4 x 4; ``exp``/``log`` are SE(3)'s, not a rotation and a translation
-scaled apart (those differ by half the turn times the step: 5 cm in a 0.1 rad turn at 1 m a frame)."""
+scaled apart (those differ by half the turn times the step: 5 cm in a 0.1 rad turn at 1 m a frame). The batch
+``_logs`` / ``_exps`` serve the pose graph too."""
 
 from __future__ import annotations
 
@@ -34,15 +35,32 @@ def _coefficients(theta: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     return a, b, c
 
 
-def log(T: NDArray) -> NDArray:
-    """The twist (w, v) of a rigid motion: T = exp(twist)."""
+def _logs(T: NDArray) -> NDArray:
+    """(M, 6) twists (w, v) of (M, 4, 4) rigid motions."""
     from scipy.spatial.transform import Rotation
 
-    w = Rotation.from_matrix(T[:3, :3]).as_rotvec()
-    _, b, c = _coefficients(np.asarray(np.linalg.norm(w)))
+    w = Rotation.from_matrix(T[:, :3, :3]).as_rotvec()
+    _, b, c = _coefficients(np.linalg.norm(w, axis=1))
     K = _hat(w)
-    V = np.eye(3) + b * K + c * (K @ K)
-    return np.r_[w, np.linalg.solve(V, T[:3, 3])]
+    V = np.eye(3) + b[:, None, None] * K + c[:, None, None] * (K @ K)
+    return np.c_[w, np.linalg.solve(V, T[:, :3, 3:])[..., 0]]
+
+
+def _exps(xi: NDArray) -> NDArray:
+    """(M, 4, 4) motions exp(xi) of (M, 6) twists (w, v)."""
+    w, v = xi[:, :3], xi[:, 3:]
+    a, b, c = _coefficients(np.linalg.norm(w, axis=1))
+    K = _hat(w)
+    KK = K @ K
+    T = np.tile(np.eye(4), (len(xi), 1, 1))
+    T[:, :3, :3] = np.eye(3) + a[:, None, None] * K + b[:, None, None] * KK
+    T[:, :3, 3] = np.einsum("nij,nj->ni", np.eye(3) + b[:, None, None] * K + c[:, None, None] * KK, v)
+    return T
+
+
+def log(T: NDArray) -> NDArray:
+    """The twist (w, v) of a rigid motion: T = exp(twist)."""
+    return _logs(np.asarray(T, np.float64)[None])[0]
 
 
 def exp_rotate(twist: NDArray, s: NDArray, P: NDArray) -> NDArray:
@@ -58,13 +76,7 @@ def exp_rotate(twist: NDArray, s: NDArray, P: NDArray) -> NDArray:
 
 def exp(twist: NDArray, s: float = 1.0) -> NDArray:
     """The 4 x 4 motion exp(s * twist)."""
-    w, v = s * twist[:3], s * twist[3:]
-    a, b, c = _coefficients(np.asarray(np.linalg.norm(w)))
-    K = _hat(w)
-    T = np.eye(4)
-    T[:3, :3] = np.eye(3) + a * K + b * (K @ K)
-    T[:3, 3] = (np.eye(3) + b * K + c * (K @ K)) @ v
-    return T
+    return _exps(s * np.asarray(twist, np.float64)[None])[0]
 
 
 def sweep_fraction(times: NDArray) -> NDArray | None:

@@ -9,30 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from scanqc.registration.sequence.deskew import _coefficients, _hat
-
-
-def _logs(T: NDArray) -> NDArray:
-    """(M, 6) twists (w, v) of (M, 4, 4) rigid motions."""
-    from scipy.spatial.transform import Rotation
-
-    w = Rotation.from_matrix(T[:, :3, :3]).as_rotvec()
-    _, b, c = _coefficients(np.linalg.norm(w, axis=1))
-    K = _hat(w)
-    V = np.eye(3) + b[:, None, None] * K + c[:, None, None] * (K @ K)
-    return np.c_[w, np.linalg.solve(V, T[:, :3, 3:])[..., 0]]
-
-
-def _exps(xi: NDArray) -> NDArray:
-    """(M, 4, 4) motions exp(xi) of (M, 6) twists (w, v)."""
-    w, v = xi[:, :3], xi[:, 3:]
-    a, b, c = _coefficients(np.linalg.norm(w, axis=1))
-    K = _hat(w)
-    KK = K @ K
-    T = np.tile(np.eye(4), (len(xi), 1, 1))
-    T[:, :3, :3] = np.eye(3) + a[:, None, None] * K + b[:, None, None] * KK
-    T[:, :3, 3] = np.einsum("nij,nj->ni", np.eye(3) + b[:, None, None] * K + c[:, None, None] * KK, v)
-    return T
+from scanqc.registration.sequence.deskew import _exps, _hat, _logs
 
 
 def _adjoint(T: NDArray) -> NDArray:
