@@ -74,7 +74,7 @@ def gdt_rows(summ: dict) -> list[list[str]]:
             [
                 g["name"],
                 frame_ascii(g),
-                g.get("method") or "",
+                (g.get("method") or "") + (" on supplemental geometry" if g.get("supplemental") else ""),
                 _f(tol) + (" (with bonus)" if tol != g["tolerance"] else ""),
                 _f(g["measured"]),
                 _f(2 * g["uncertainty"] if g["uncertainty"] is not None else None),

@@ -46,6 +46,10 @@ def _on(ids, named: dict) -> str:
     return "<br><small>on " + "; ".join(esc(named.get(i, i)) for i in ids) + "</small>" if ids else ""
 
 
+def _on_supplemental(kinds) -> str:
+    return f"<br><small>on supplemental geometry ({esc(', '.join(kinds))})</small>" if kinds else ""
+
+
 def _pct(v) -> str:
     return "-" if v is None else ("past its limit" if v == float("inf") else f"{v:.0f}%")
 
@@ -65,7 +69,7 @@ def gdt_html(r, unit: str) -> str:
             [
                 esc(g["name"])
                 + (f"<br><small>by {esc(g['method'])}</small>" if g.get("method") else "")
-                + _on(g["features"], named),
+                + (_on(g["features"], named) or _on_supplemental(g.get("supplemental", ()))),
                 _frame(g),
                 f"{_v(g['measured'])}<br><small>U {_v(2 * g['uncertainty'] if g['uncertainty'] else None)}</small>",
                 _pct(names.tolerance_used(g)),

@@ -25,6 +25,8 @@ class GeomTolerance:
     diameter_zone: bool = False
     material: str = ""
     modifiers: tuple[str, ...] = ()
+    elements: tuple = ()  # supplemental curves it is placed on (scanqc.registration.cad.supplemental.CurveElement)
+    unread: tuple[str, ...] = ()  # supplemental items it names that could not be read (their entity types)
 
 
 @dataclass(frozen=True)
@@ -114,27 +116,13 @@ def _limits(o, k: float) -> tuple[float | None, float | None]:
     return None, None
 
 
-def read_pmi(
-    doc,
-    shape_tool,
-    face_index,
-    scale: float,
-    part21_datums: dict,
-    part21_targets: dict,
-    part21_areas: dict | None = None,
-) -> Pmi:
-    """The document's geometric tolerances, dimensions and datums (lengths times ``scale``)."""
+def _geom_tolerances(dt, face_index, scale: float) -> tuple[list, dict]:
+    """OpenCascade's geometric tolerances (lengths times ``scale``) and their count by kind."""
     from OCP.OCP.collections import Sequence_TDF_Label as Seq
-    from OCP.XCAFDoc import (
-        XCAFDoc_Datum,
-        XCAFDoc_Dimension,
-        XCAFDoc_DimTolTool,
-        XCAFDoc_DocumentTool,
-        XCAFDoc_GeomTolerance,
-    )
+    from OCP.XCAFDoc import XCAFDoc_Datum, XCAFDoc_DimTolTool, XCAFDoc_GeomTolerance
 
-    dt = XCAFDoc_DocumentTool.DimTolTool_s(doc.Main())
-    tols, dims, counts = [], [], {}
+    tols: list = []
+    counts: dict = {}
     labels = Seq()
     dt.GetGeomToleranceLabels(labels)
     for i in range(1, labels.Length() + 1):
@@ -165,6 +153,26 @@ def read_pmi(
                 modifiers=mods,
             )
         )
+    return tols, counts
+
+
+def read_pmi(
+    doc,
+    shape_tool,
+    face_index,
+    scale: float,
+    part21_datums: dict,
+    part21_targets: dict,
+    part21_areas: dict | None = None,
+    supplemental: list | None = None,
+) -> Pmi:
+    """The document's geometric tolerances, dimensions and datums (lengths times ``scale``)."""
+    from OCP.OCP.collections import Sequence_TDF_Label as Seq
+    from OCP.XCAFDoc import XCAFDoc_Dimension, XCAFDoc_DimTolTool, XCAFDoc_DocumentTool
+
+    dt = XCAFDoc_DocumentTool.DimTolTool_s(doc.Main())
+    tols, counts = _geom_tolerances(dt, face_index, scale)
+    dims = []
     labels = Seq()
     dt.GetDimensionLabels(labels)
     dcount: dict = {}
@@ -189,11 +197,49 @@ def read_pmi(
                 faces=tuple(tuple(s) for s in (first, second) if s),
             )
         )
+    tols = with_supplemental(tols, supplemental or [], counts)
     return Pmi(
         tolerances=tuple(tols),
         dimensions=tuple(dims),
         datums=_datums(tols, part21_datums, part21_targets, part21_areas or {}),
     )
+
+
+def with_supplemental(tols: list, found: list, counts: dict) -> list:
+    """The tolerances with those placed on supplemental geometry (:mod:`scanqc.registration.cad.supplemental`):
+    one OpenCascade read without faces (same kind and value) gets its curves; one it dropped is added."""
+    from dataclasses import replace
+
+    out = list(tols)
+    for s in found:
+        i = next(
+            (
+                i
+                for i, t in enumerate(out)
+                if not t.faces
+                and not t.elements
+                and t.kind == s.kind
+                and abs(t.tolerance - s.value) <= 1e-9 * max(1.0, s.value)
+            ),
+            None,
+        )
+        if i is not None:
+            out[i] = replace(out[i], elements=s.elements, unread=s.unread)
+            continue
+        counts[s.kind] = counts.get(s.kind, 0) + 1
+        out.append(
+            GeomTolerance(
+                name=f"{s.kind.replace('_', ' ')} {counts[s.kind]}",
+                kind=s.kind,
+                tolerance=s.value,
+                datums=s.datums,
+                faces=(),
+                material=s.material,
+                elements=s.elements,
+                unread=s.unread,
+            )
+        )
+    return out
 
 
 def _datums(tols, faces: dict, targets: dict, areas: dict) -> dict:

@@ -131,9 +131,19 @@ def _pmi(doc, st, imap, scale, ents, brep) -> tuple[Pmi, tuple[str, ...]]:
             "OpenCascade's): datums are taken from the tolerances' own faces only"
         )
     try:
+        from scanqc.registration.cad.supplemental import on_supplemental
         from scanqc.registration.cad.targets import target_areas
 
-        pmi = read_pmi(doc, st, face_index, scale, datum_faces, part21.datum_targets(ents), target_areas(ents))
+        pmi = read_pmi(
+            doc,
+            st,
+            face_index,
+            scale,
+            datum_faces,
+            part21.datum_targets(ents),
+            target_areas(ents),
+            on_supplemental(ents),
+        )
     except Exception as e:
         return Pmi(notes=(f"the PMI could not be read ({type(e).__name__})",)), tuple(notes)
     if pmi.empty:

@@ -83,6 +83,7 @@ def judge_tolerance(tol, ctx: Context, rule: str) -> Characteristic:
         zone_diameter=tol.diameter_zone,
         material=tol.material,
         modifiers=tuple(tol.modifiers),
+        supplemental=tuple(e.kind for e in tol.elements) + tuple(tol.unread),
     )
     try:
         value, u, note = _evaluate(tol, fs, ctx)
@@ -122,6 +123,10 @@ def tolerance_method(kind: str, form_filter: int) -> str:
 
 def _evaluate(tol, fs, ctx: Context):
     """(value, standard uncertainty, note) of one tolerance over its features, or (None, None, why)."""
+    if not tol.faces and (tol.elements or tol.unread):
+        from scanqc.registration.gdt.elements import judge_on_elements
+
+        return judge_on_elements(tol, ctx)
     if not fs:
         return None, None, "its faces are not in the part"
     missing = [f for f in fs if f.fit is None and f.kind != "freeform"]

@@ -39,6 +39,7 @@ class Characteristic:
     material: str = ""  # "M" (maximum), "L" (least material condition) or "" (regardless of feature size)
     modifiers: tuple[str, ...] = ()  # the frame's other modifiers as read (all_around, ...)
     method: str = ""  # how ``measured`` was had (a minimum zone, a zone about the simulated datums, ...)
+    supplemental: tuple[str, ...] = ()  # placed on supplemental curves, no face: their kinds (line, circle, ...)
 
     @property
     def problem(self) -> Problem | None:
@@ -60,6 +61,7 @@ class Characteristic:
             "zone_diameter": self.zone_diameter,
             "material": self.material,
             "modifiers": list(self.modifiers),
+            "supplemental": list(self.supplemental),
         }
         if self.tolerance_applied is not None:
             out["tolerance_applied"] = self.tolerance_applied
