@@ -116,15 +116,18 @@ def test_limit_dimensions_are_read_as_their_limits():
 def test_every_item_of_the_nist_parts_is_judged_on_a_dense_scan(part):
     """No characteristic is 'not evaluated' for a reason of reading the file or of how points are given to
     features: CTC-03's datum A is two coplanar faces (one plane), its datum holes B and C are 1.9 mm short
-    (their middle points kept); only a dimension with no tolerance in the file stays out."""
+    (their middle points kept); only a dimension with no tolerance in the file stays unjudged, and it is
+    measured all the same (at its nominal on a scan without error)."""
+    from scanqc.registration.gdt.part import UNTOLERANCED
+
     from .partscan import sample
 
     cad = load_mesh(SAMPLES / "cad" / "nist_pmi" / part)
     P, _ = sample(cad, 400_000, noise=0.002, seed=1)
     r = inspect(P, cad, config=InspectConfig(Tolerance.symmetric(0.1), scan_units="mm"), seed=0)
-    out = [(g.name, g.reason) for g in (*r.part.gdt, *r.part.dimensions) if g.verdict == "not evaluated"]
-    assert all(why == "no plus/minus tolerance in the file" for _, why in out), out
-    assert len(out) <= 1
+    out = [g for g in (*r.part.gdt, *r.part.dimensions) if g.verdict == "not evaluated"]
+    assert all(g.reason == UNTOLERANCED for g in out), [(g.name, g.reason) for g in out]
+    assert len(out) <= 1 and all(abs(g.measured - g.nominal) < 0.01 for g in out)
 
 
 def test_a_widths_mating_envelopes_are_exact_and_move_with_the_part():

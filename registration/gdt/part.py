@@ -195,7 +195,16 @@ def _evaluate(tol, fs, ctx: Context):
     return max(vals), float(us[int(np.argmax(vals))]), note
 
 
+UNTOLERANCED = (
+    "no tolerance in the file (a basic or reference dimension, or one a general note covers): measured, not judged"
+)
+
+
 def judge_dimension(dim, ctx: Context, rule: str) -> SizeCheck:
+    if dim.lower is None:  # measured all the same, as a nominal to compare with: nothing to judge it against
+        row = judge_dimension(replace(dim, lower=0.0, upper=0.0), ctx, rule)
+        why = UNTOLERANCED if row.measured is not None else f"{UNTOLERANCED.split(':')[0]}; {row.reason}"
+        return replace(row, lower=None, upper=None, verdict="not evaluated", reason=why)
     row = SizeCheck(
         name=dim.name,
         kind=dim.kind,
@@ -204,8 +213,6 @@ def judge_dimension(dim, ctx: Context, rule: str) -> SizeCheck:
         upper=dim.upper,
         faces=tuple(tuple(s) for s in dim.faces),
     )
-    if dim.lower is None:
-        return replace(row, reason="no plus/minus tolerance in the file")
     fs = ctx.features_of(dim.faces[0]) if dim.faces else []
     row = replace(row, features=tuple(dict.fromkeys(f.id for faces in dim.faces for f in ctx.features_of(faces))))
     lo, hi = dim.value - dim.lower, dim.value + dim.upper
