@@ -82,6 +82,7 @@ def warm() -> dict[str, int]:
         }
     )
     kernels.update(_warm_compare())
+    kernels.update(_warm_odometry())
     return {k: int(sum(f.stats.cache_misses.values())) for k, f in kernels.items()}
 
 
@@ -120,6 +121,21 @@ def _warm_compare() -> dict:
         "cylinder.propagate": _cyl.propagate,
         "fixed._max_abs_finite": _fixed._max_abs_finite,
     }
+
+
+def _warm_odometry() -> dict:
+    """LiDAR odometry's voxel kernels (a frame's thinning, the voxel map's merge and its table) on a few points."""
+    import numpy as np
+
+    from scanqc.registration.kernels import voxels as _vox
+
+    P = np.random.default_rng(0).random((64, 3)) * 10.0
+    _vox.first_in_voxel(P, 0.5)
+    m = _vox.VoxelMap(0.5, 4)
+    m.add(P, np.zeros(3), 100.0)
+    m.add(P + 0.1, np.zeros(3), 100.0)
+    m.grid()
+    return {f"voxels.{k}": getattr(_vox, k) for k in ("_first_in_voxel", "_merge", "_compact", "_table", "_by_slot")}
 
 
 if __name__ == "__main__":  # python -m scanqc.registration.warm (scripts/setup.sh)

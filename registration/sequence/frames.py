@@ -71,7 +71,8 @@ def frames(files: list[Path], skipped: dict[str, str]) -> Iterator[Frame]:
 
 
 def voxel_subset(P: NDArray, voxel: float) -> NDArray[np.int64]:
-    """Indices of the first point in each voxel (in the points' order)."""
-    k = np.floor(P / voxel).astype(np.int64)
-    key = (k[:, 0] << 42) ^ (k[:, 1] << 21) ^ k[:, 2]
-    return np.sort(np.unique(key, return_index=True)[1])
+    """Indices of the first point in each voxel (in the points' order): hashed, O(N) (``np.unique`` of the keys
+    sorted them: 1.4 against 0.25 ms on a 65,000-point frame)."""
+    from scanqc.registration.kernels.voxels import first_in_voxel
+
+    return first_in_voxel(P, voxel)

@@ -93,11 +93,8 @@ class Loops:
         return self.spill.get(i).astype(np.float64)
 
     def _keyframe(self, frame: int, pose: NDArray, local_world: NDArray, voxel: float, travelled: float):
-        from scanqc.registration.sequence.frames import voxel_subset
-
         inv = np.linalg.inv(pose)
-        L = local_world @ inv[:3, :3].T + inv[:3, 3]
-        L = L[voxel_subset(L, voxel)]
+        L = local_world @ inv[:3, :3].T + inv[:3, 3]  # (the map thinned to one point a voxel by the caller)
         sc = scan_context(L, self.max_range)
         return Keyframe(frame, pose.copy(), sc.astype(np.float32), sc.mean(axis=1), L.astype(np.float32), travelled)
 

@@ -60,39 +60,36 @@ class OdometryConfig:
 
 
 class LocalMap:
-    """World points in voxels, at most ``per_voxel`` each (the first kept), near the sensor only. The points are
-    held sorted by voxel key, so a frame's points are merged in by a search into the keys (O(N + M log N)), not a
-    sort of the whole map again (which took 16 of a frame's 38 ms)."""
+    """World points in voxels, at most ``per_voxel`` each (the first kept), near the sensor only: a compiled voxel
+    map (:class:`scanqc.registration.kernels.voxels.VoxelMap`), grouped by voxel, so a frame merges in in one pass
+    and the map is searched with its voxels as the cells, without a grid built again (the sorted map's insert and
+    the grid's build took 15 of a frame's 42 ms)."""
 
     def __init__(self, voxel: float, per_voxel: int) -> None:
-        self.voxel, self.per_voxel = voxel, per_voxel
-        self.points = np.zeros((0, 3))
-        self._keys = np.zeros(0, np.int64)
+        from scanqc.registration.kernels.voxels import VoxelMap
 
-    def _key(self, P: NDArray) -> NDArray:
-        k = np.floor(P / self.voxel).astype(np.int64)
-        return (k[:, 0] << 42) ^ (k[:, 1] << 21) ^ k[:, 2]
+        self.voxel, self.per_voxel = voxel, per_voxel
+        self._map = VoxelMap(voxel, per_voxel)
+
+    @property
+    def points(self) -> NDArray:
+        return self._map.points
+
+    def firsts(self) -> NDArray:
+        """The first point of each voxel (the map thinned to one point a voxel)."""
+        return self._map.points[self._map.first]
 
     def add(self, P: NDArray, origin: NDArray, max_range: float) -> None:
-        d = self.points - origin
-        near = np.einsum("ij,ij->i", d, d) <= max_range * max_range
-        pts, keys = self.points[near], self._keys[near]  # (still sorted)
-        d = P - origin
-        P = P[np.einsum("ij,ij->i", d, d) <= max_range * max_range]
-        kn = self._key(P)
-        order = np.argsort(kn, kind="stable")
-        kn, P = kn[order], P[order]
-        first = np.r_[0, np.flatnonzero(kn[1:] != kn[:-1]) + 1] if len(kn) else np.zeros(0, np.int64)
-        rank = np.arange(len(kn)) - np.repeat(first, np.diff(np.r_[first, len(kn)]))
-        at = np.searchsorted(keys, kn, side="right")  # after the voxel's points already there: the first kept
-        keep = (at - np.searchsorted(keys, kn, side="left")) + rank < self.per_voxel
-        self.points = np.insert(pts, at[keep], P[keep], axis=0)
-        self._keys = np.insert(keys, at[keep], kn[keep])
+        if not self._map.add(P, origin, max_range):
+            raise ParameterError(
+                f"the sequence reaches over {1 << 20} voxels ({(1 << 20) * self.voxel:.0f} units) from its first "
+                "frame: set a larger voxel"
+            )
 
-    def grid(self, cell: float):
-        from scanqc.registration.kernels.cells import CellGrid
-
-        return CellGrid(self.points, cell)
+    def grid(self):
+        """The map searchable by :func:`scanqc.registration.kernels.cells.nearest`, its voxels as the cells
+        (a search out to a distance d takes ceil(d / voxel) rings)."""
+        return self._map.grid()
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,7 +134,7 @@ def _gm_weights(r: NDArray, k: float) -> NDArray:
 
 
 def register(
-    source: NDArray, normals: NDArray, grid, T0: NDArray, threshold: float, iterations: int
+    source: NDArray, normals: NDArray, grid, T0: NDArray, threshold: float, iterations: int, rings: int = 1
 ) -> tuple[NDArray, float]:
     """Robust ICP of ``source`` (sensor frame, with its own normals) against the map's grid from pose T0, the
     residual along the source's normal (a plane through each frame point: the ground's scan rings, which move
@@ -150,7 +147,7 @@ def register(
     share = 0.0
     for _ in range(iterations):
         P = source @ T[:3, :3].T + T[:3, 3]
-        d2, idx = nearest(grid, P, rings=1, bound=threshold)
+        d2, idx = nearest(grid, P, rings=rings, bound=threshold)
         ok = idx >= 0
         share = float(ok.mean())
         if ok.sum() < 6:
@@ -233,7 +230,7 @@ def odometry(
             local, P0 = LocalMap(v, c.per_voxel), deskew(first[0], first[1], T)
             local.add(P0 @ prev[:3, :3].T + prev[:3, 3], prev[:3, 3], c.max_range)
             out.renew(0, P0[voxel_subset(first[0], v)])  # (the rows its intensities were kept for)
-            loops.renew_first(prev, local.points, v)
+            loops.renew_first(prev, local.firsts(), v)
         deskewed += int(timed)
         if k == 0 and timed and len(P):
             first = (P, times)
@@ -244,7 +241,7 @@ def odometry(
                 out.add(k, seen[coarse], None if inten is None else inten[coarse])
         travelled += float(np.linalg.norm(T[:3, 3] - prev[:3, 3])) if poses else 0.0
         if c.loop_closure and (last_key is None or np.linalg.norm(T[:3, 3] - last_key) >= c.keyframe_distance):
-            loops.add(k, T, local.points, v, travelled)
+            loops.add(k, T, local.firsts(), v, travelled)
             last_key = T[:3, 3].copy()
         poses.append(T)
         names.append(f.name)
@@ -281,12 +278,12 @@ def _track(source: NDArray, local: LocalMap, thr: Threshold, pred: NDArray, moti
     if len(source) < MIN_POINTS:
         return pred, f"{len(source)} usable points (at least {MIN_POINTS})", 0.0
     v, tau = c.map_voxel, thr.value()
-    N, grid = _normals(source, v), _grid(local, max(v, tau))
-    T, share = register(source, N, grid, pred, tau, c.max_iterations)
+    N, grid = _normals(source, v), _grid(local)
+    T, share = register(source, N, grid, pred, tau, c.max_iterations, _rings(tau, v))
     if share < max(MIN_FITNESS, SHARE_DROP * usual):
         wide = max(c.initial_threshold, 3.0 * tau)
-        Tw, _ = register(source, N, _grid(local, max(v, wide)), pred, wide, c.max_iterations)
-        Tr, again = register(source, N, grid, Tw, tau, c.max_iterations)
+        Tw, _ = register(source, N, grid, pred, wide, c.max_iterations, _rings(wide, v))
+        Tr, again = register(source, N, grid, Tw, tau, c.max_iterations, _rings(tau, v))
         if again > share:
             T, share = Tr, again
     if share < MIN_FITNESS:
@@ -324,7 +321,12 @@ def _normals(P: NDArray, voxel: float) -> NDArray:
     return np.nan_to_num(N, nan=0.0)
 
 
-def _grid(local: LocalMap, cell: float):
-    g = local.grid(cell)
+def _grid(local: LocalMap):
+    g = local.grid()
     g._input = local.points  # the rows nearest() returns index these
     return g
+
+
+def _rings(distance: float, voxel: float) -> int:
+    """Rings of voxels a search out to ``distance`` needs."""
+    return max(1, int(np.ceil(distance / voxel - 1e-9)))
