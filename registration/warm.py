@@ -135,7 +135,11 @@ def _warm_odometry() -> dict:
     m.add(P, np.zeros(3), 100.0)
     m.add(P + 0.1, np.zeros(3), 100.0)
     m.grid()
-    return {f"voxels.{k}": getattr(_vox, k) for k in ("_first_in_voxel", "_merge", "_compact", "_table", "_by_slot")}
+    m.halves()
+    return {
+        f"voxels.{k}": getattr(_vox, k)
+        for k in ("_first_in_voxel", "_merge", "_compact", "_table", "_by_slot", "_halves")
+    }
 
 
 if __name__ == "__main__":  # python -m scanqc.registration.warm (scripts/setup.sh)

@@ -154,6 +154,26 @@ def _by_slot(vkey, first, count, bits):
     return keys, f, c
 
 
+@nb.njit(cache=True)
+def _halves(points, first, count, inv2):
+    """Rows of the first point in each half-voxel (eight a voxel), voxel by voxel: the map's own grouping makes
+    it one pass in cache, where hashing every point missed it."""
+    out = np.empty(points.shape[0], np.int64)
+    m = 0
+    for v in range(first.shape[0]):
+        seen = 0
+        for r in range(first[v], first[v] + count[v]):
+            i = int(np.floor(points[r, 0] * inv2)) & 1
+            j = int(np.floor(points[r, 1] * inv2)) & 1
+            k = int(np.floor(points[r, 2] * inv2)) & 1
+            b = 1 << (i | (j << 1) | (k << 2))
+            if not seen & b:
+                seen |= b
+                out[m] = r
+                m += 1
+    return out[:m]
+
+
 def table_bits(n: int) -> int:
     """A table at most half full for ``n`` keys."""
     return max(4, int(np.ceil(np.log2(2 * n + 16))))
@@ -186,6 +206,10 @@ class VoxelMap:
             bits,
         )
         return bool(fits)
+
+    def halves(self) -> np.ndarray:
+        """The map thinned to the first point of each half-voxel (row indices)."""
+        return _halves(self.points, self.first, self.count, 2.0 / self.voxel)
 
     def grid(self):
         """The map as a :class:`.cells.CellGrid` of cell = voxel (its rows are ``points``' own): the voxels

@@ -94,7 +94,7 @@ class Loops:
 
     def _keyframe(self, frame: int, pose: NDArray, local_world: NDArray, voxel: float, travelled: float):
         inv = np.linalg.inv(pose)
-        L = local_world @ inv[:3, :3].T + inv[:3, 3]  # (the map thinned to one point a voxel by the caller)
+        L = local_world @ inv[:3, :3].T + inv[:3, 3]  # (thinned by the caller: one point a half voxel)
         sc = scan_context(L, self.max_range)
         return Keyframe(frame, pose.copy(), sc.astype(np.float32), sc.mean(axis=1), L.astype(np.float32), travelled)
 

@@ -75,9 +75,10 @@ class LocalMap:
     def points(self) -> NDArray:
         return self._map.points
 
-    def firsts(self) -> NDArray:
-        """The first point of each voxel (the map thinned to one point a voxel)."""
-        return self._map.points[self._map.first]
+    def thinned(self) -> NDArray:
+        """The map thinned to its first point in each half-voxel (a keyframe's copy for loop closure: one a voxel
+        put the loops' registration 4-6 cm off on the simulated skewed loop, one a half voxel 2-4 cm)."""
+        return self._map.points[self._map.halves()]
 
     def add(self, P: NDArray, origin: NDArray, max_range: float) -> None:
         if not self._map.add(P, origin, max_range):
@@ -230,7 +231,7 @@ def odometry(
             local, P0 = LocalMap(v, c.per_voxel), deskew(first[0], first[1], T)
             local.add(P0 @ prev[:3, :3].T + prev[:3, 3], prev[:3, 3], c.max_range)
             out.renew(0, P0[voxel_subset(first[0], v)])  # (the rows its intensities were kept for)
-            loops.renew_first(prev, local.firsts(), v)
+            loops.renew_first(prev, local.thinned(), v)
         deskewed += int(timed)
         if k == 0 and timed and len(P):
             first = (P, times)
@@ -241,7 +242,7 @@ def odometry(
                 out.add(k, seen[coarse], None if inten is None else inten[coarse])
         travelled += float(np.linalg.norm(T[:3, 3] - prev[:3, 3])) if poses else 0.0
         if c.loop_closure and (last_key is None or np.linalg.norm(T[:3, 3] - last_key) >= c.keyframe_distance):
-            loops.add(k, T, local.firsts(), v, travelled)
+            loops.add(k, T, local.thinned(), v, travelled)
             last_key = T[:3, 3].copy()
         poses.append(T)
         names.append(f.name)
