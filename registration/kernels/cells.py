@@ -48,27 +48,35 @@ def _home(key, mask):
     return np.int64(x & np.uint64(mask))
 
 
+@nb.njit(cache=True)
+def _bounds(P, a, b, out, ch):
+    """Rows a..b's lowest and highest corner and whether all are finite, into out[ch] (lo, hi, bad)."""
+    lx, ly, lz, hx, hy, hz = np.inf, np.inf, np.inf, -np.inf, -np.inf, -np.inf
+    ok = True
+    for i in range(a, b):
+        x, y, z = P[i, 0], P[i, 1], P[i, 2]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+            ok = False
+        lx, ly, lz = min(lx, x), min(ly, y), min(lz, z)
+        hx, hy, hz = max(hx, x), max(hy, y), max(hz, z)
+    out[ch, 0], out[ch, 1], out[ch, 2], out[ch, 3], out[ch, 4], out[ch, 5] = lx, ly, lz, hx, hy, hz
+    out[ch, 6] = 0.0 if ok else 1.0
+
+
 @nb.njit(parallel=True, cache=True)
 def _extent(P, nchunks):
     """(lowest, highest corner, every coordinate finite) in one pass over the rows (numpy's min(axis=0) of a
-    narrow array took 0.24 s at 10 M points)."""
+    narrow array took 0.24 s at 10 M points). Each thread's chunk is a call of its own: written inline in the
+    parallel loop, numba's lowering made it 30 times slower than a serial pass (1.6 against 0.03 ms at 40,000)."""
     n = P.shape[0]
     step = (n + nchunks - 1) // nchunks
-    lo = np.full((nchunks, 3), np.inf)
-    hi = np.full((nchunks, 3), -np.inf)
-    bad = np.zeros(nchunks, np.bool_)
+    out = np.empty((nchunks, 7))
     for ch in nb.prange(nchunks):
-        for i in range(ch * step, min(n, (ch + 1) * step)):
-            for a in range(3):
-                v = P[i, a]
-                if not np.isfinite(v):
-                    bad[ch] = True
-                lo[ch, a] = min(lo[ch, a], v)
-                hi[ch, a] = max(hi[ch, a], v)
+        _bounds(P, ch * step, min(n, (ch + 1) * step), out, ch)
     out_lo, out_hi = np.empty(3), np.empty(3)
-    for a in range(3):
-        out_lo[a], out_hi[a] = lo[:, a].min(), hi[:, a].max()
-    return out_lo, out_hi, not bad.any()
+    for k in range(3):
+        out_lo[k], out_hi[k] = out[:, k].min(), out[:, 3 + k].max()
+    return out_lo, out_hi, not (out[:, 6] > 0).any()
 
 
 @nb.njit(parallel=True, cache=True)

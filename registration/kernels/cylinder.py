@@ -13,6 +13,7 @@ import numpy as np
 
 from scanqc.registration.kernels.cache import PARALLEL, find_shipped
 from scanqc.registration.kernels.cells import CellGrid, _box_d2, _range, _slot
+from scanqc.registration.kernels.eig3 import eigh3
 from scanqc.registration.kernels.jit import nb
 
 find_shipped(__file__)
@@ -141,7 +142,7 @@ def ball_normals(C, radii, S, lo, h, dims, keys, first, count, mask, nchunks):
     step = (M + nchunks - 1) // nchunks
     for ch in nb.prange(nchunks):
         acc = np.zeros((radii.shape[0], 10))
-        cov = np.zeros((3, 3))
+        cov, A, v, w = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3)
         for i in range(ch * step, min(M, (ch + 1) * step)):
             _ball_sums(C[i], radii, S, lo, h, dims, keys, first, count, mask, acc)
             best = np.inf
@@ -154,7 +155,7 @@ def ball_normals(C, radii, S, lo, h, dims, keys, first, count, mask, nchunks):
                 cov[0, 0], cov[0, 1], cov[0, 2] = a[4] / n - mx * mx, a[5] / n - mx * my, a[6] / n - mx * mz
                 cov[1, 1], cov[1, 2], cov[2, 2] = a[7] / n - my * my, a[8] / n - my * mz, a[9] / n - mz * mz
                 cov[1, 0], cov[2, 0], cov[2, 1] = cov[0, 1], cov[0, 2], cov[1, 2]
-                w, v = np.linalg.eigh(cov)
+                eigh3(cov, A, v, w)  # (Jacobi, as exact as LAPACK's eigh; a LAPACK call per point took 5 us)
                 total = w[0] + w[1] + w[2]
                 if not total > 0:
                     continue
