@@ -64,6 +64,13 @@ def test_the_map_searched_by_its_voxels_finds_the_exact_nearest_within_the_bound
         assert np.allclose(np.sqrt(d2[inside]), d_ref[inside], rtol=0, atol=1e-12)
 
 
+def test_points_that_are_not_finite_are_left_out():
+    m = VoxelMap(1.0, 5)
+    P = np.array([[0.5, 0.5, 0.5], [np.nan, 0.0, 0.0], [0.0, np.inf, 0.0], [1.5, 0.5, 0.5]])
+    assert m.add(P, np.zeros(3), 10.0)
+    assert len(m.points) == 2 and np.isfinite(m.points).all()
+
+
 def test_a_sequence_beyond_the_keys_range_is_refused_not_wrapped():
     local = LocalMap(1e-3, 20)  # 2^20 voxels of 1 mm: 1 km either way
     with pytest.raises(ParameterError, match="larger voxel"):

@@ -81,7 +81,7 @@ def _merge(points, vkey, vstart, vcount, P, origin, r2, inv, cap, bits):
     for v in range(nv):
         for r in range(vstart[v], vstart[v] + vcount[v]):
             dx, dy, dz = points[r, 0] - origin[0], points[r, 1] - origin[1], points[r, 2] - origin[2]
-            if dx * dx + dy * dy + dz * dz <= r2:
+            if dx * dx + dy * dy + dz * dz <= r2:  # (False for NaN: such a row is dropped)
                 keep[r] = True
                 have[v] += 1
     newkey = np.empty(P.shape[0], np.int64)
@@ -89,7 +89,7 @@ def _merge(points, vkey, vstart, vcount, P, origin, r2, inv, cap, bits):
     fits, total = True, nv
     for r in range(P.shape[0]):
         dx, dy, dz = P[r, 0] - origin[0], P[r, 1] - origin[1], P[r, 2] - origin[2]
-        if dx * dx + dy * dy + dz * dz > r2:
+        if not dx * dx + dy * dy + dz * dz <= r2:  # beyond the range, or not finite
             continue
         key, ok = _key(P[r, 0], P[r, 1], P[r, 2], inv)
         if not ok:
