@@ -105,24 +105,36 @@ def face_kinds(ents: dict[int, Entity], faces: list[int]) -> list[str]:
     return kinds
 
 
-def _aspect_faces(ents: dict[int, Entity], aspect: int, seen: set[int]) -> list[int]:
-    """Faces of a shape aspect: its own items, and those of the aspects composed into it."""
+def aspect_items(
+    ents: dict[int, Entity], aspect: int, seen: set[int] | None = None, *, targets: bool = False
+) -> list[int]:
+    """The items a shape aspect names (its GEOMETRIC_ITEM_SPECIFIC_USAGEs and ITEM_IDENTIFIED_REPRESENTATION_USAGEs),
+    and those of the aspects composed into it (not a DATUM's); ``targets``: a datum target's, the feature's it
+    lies on too."""
+    seen = set() if seen is None else seen
     if aspect in seen:
         return []
     seen.add(aspect)
-    faces: list[int] = []
+    out: list[int] = []
     for e in ents.values():
         if e.type in ("GEOMETRIC_ITEM_SPECIFIC_USAGE", "ITEM_IDENTIFIED_REPRESENTATION_USAGE") and e.refs[:1] == (
             aspect,
         ):
-            faces += [r for r in e.refs[2:] if ents.get(r) and ents[r].type == "ADVANCED_FACE"]
+            out += list(e.refs[2:])
         elif e.type == "SHAPE_ASPECT_RELATIONSHIP" and len(e.refs) >= 2 and e.refs[0] == aspect:
             other = ents.get(e.refs[1])
             if other and other.type != "DATUM":
-                faces += _aspect_faces(ents, e.refs[1], seen)
-        elif e.type == "FEATURE_FOR_DATUM_TARGET_RELATIONSHIP" and len(e.refs) >= 2 and e.refs[1] == aspect:
-            faces += _aspect_faces(ents, e.refs[0], seen)  # a datum target: the face it lies on
-    return faces
+                out += aspect_items(ents, e.refs[1], seen, targets=targets)
+        elif targets and e.type == "FEATURE_FOR_DATUM_TARGET_RELATIONSHIP" and len(e.refs) >= 2 and e.refs[1] == aspect:
+            out += aspect_items(ents, e.refs[0], seen, targets=True)  # a datum target: the face it lies on
+    return out
+
+
+def _aspect_faces(ents: dict[int, Entity], aspect: int, seen: set[int]) -> list[int]:
+    """Faces of a shape aspect: its own items, and those of the aspects composed into it."""
+    return [
+        r for r in aspect_items(ents, aspect, seen, targets=True) if ents.get(r) and ents[r].type == "ADVANCED_FACE"
+    ]
 
 
 def _target_points(ents: dict[int, Entity], aspect: int) -> list[list[float]]:

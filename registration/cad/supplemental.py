@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scanqc.registration.cad.part21 import Entity
+from scanqc.registration.cad.part21 import Entity, aspect_items
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _HEAD = re.compile(r"([A-Z_]*TOLERANCE)\(\s*(?:''|\$)\s*,\s*(?:''|\$)\s*,\s*#(\d+)\s*,\s*#(\d+)")
@@ -254,22 +254,6 @@ def _letters(ents: dict[int, Entity], r: int, depth: int = 0) -> list[str]:
     return out
 
 
-def _items(ents: dict[int, Entity], aspect: int, seen: set[int]) -> list[int]:
-    """The items a shape aspect names (GEOMETRIC_ITEM_SPECIFIC_USAGE), its composed aspects' included."""
-    if aspect in seen:
-        return []
-    seen.add(aspect)
-    out: list[int] = []
-    for e in ents.values():
-        if e.type in ("GEOMETRIC_ITEM_SPECIFIC_USAGE", "ITEM_IDENTIFIED_REPRESENTATION_USAGE") and e.refs[:1] == (
-            aspect,
-        ):
-            out += list(e.refs[2:])
-        elif e.type == "SHAPE_ASPECT_RELATIONSHIP" and len(e.refs) >= 2 and e.refs[0] == aspect:
-            out += _items(ents, e.refs[1], seen)
-    return out
-
-
 def _curves(ents: dict[int, Entity], items: list[int], angle: float) -> tuple[list[CurveElement], list[str]]:
     got, unread = [], []
     for r in items:
@@ -295,7 +279,7 @@ def on_supplemental(ents: dict[int, Entity]) -> list[OnSupplemental]:
         kind = next((v for k, v in _KINDS.items() if k + "(" in e.body), None)
         if m is None or kind is None:
             continue
-        items = [r for r in _items(ents, int(m.group(3)), set()) if r in ents]
+        items = [r for r in aspect_items(ents, int(m.group(3))) if r in ents]
         if not items or any(ents[r].type in ("ADVANCED_FACE", "FACE_SURFACE") for r in items):
             continue
         value = re.search(
