@@ -88,7 +88,9 @@ def py4dgeo_m3c2(A, B, core, p, threads: int) -> tuple[dict | None, float]:
         for k, v in (("ref", A), ("cmp", B), ("core", core)):
             np.save(Path(d) / f"{k}.npy", v)
         (Path(d) / "params.json").write_text(json.dumps({**p, "registration_error": 0.0, "threads": threads}))
-        subprocess.run([str(REFENV), str(ROOT / "bench" / "_py4dgeo_m3c2.py"), d], check=True, capture_output=True)
+        subprocess.run(
+            [str(REFENV), str(ROOT / "bench" / "_py4dgeo_m3c2.py"), d], check=True, capture_output=True, cwd=d
+        )
         q = dict(np.load(Path(d) / "py4dgeo.npz"))
         return q, json.loads((Path(d) / "py4dgeo.json").read_text())["seconds"]
 
