@@ -51,10 +51,19 @@ def _num(x: float) -> str:
 
 
 def with_line_element(
-    src: Path, dst: Path, a, b, value: float, *, kind: str = "STRAIGHTNESS_TOLERANCE", trims: str = "cartesian"
+    src: Path,
+    dst: Path,
+    a,
+    b,
+    value: float,
+    *,
+    kind: str = "STRAIGHTNESS_TOLERANCE",
+    trims: str = "cartesian",
+    inch: bool = False,
 ) -> Path:
-    """``src`` with one tolerance of ``kind`` and ``value`` (file units) on the line element from ``a`` to
-    ``b`` (file units). ``trims``: "cartesian" (points) or "parameter" (LINE parameters)."""
+    """``src`` with one tolerance of ``kind`` and ``value`` (file units; ``inch``: in inches, its measure's own
+    unit) on the line element from ``a`` to ``b`` (file units). ``trims``: "cartesian" (points) or "parameter"
+    (LINE parameters)."""
     text = Path(src).read_text(errors="replace")
     ids = [int(i) for i in re.findall(r"^#(\d+)\s*=", text, re.M)]
     rep = re.search(r"^#(\d+)=ADVANCED_BREP_SHAPE_REPRESENTATION\('[^']*',\([^)]*\),#(\d+)\);", text, re.M)
@@ -65,7 +74,8 @@ def with_line_element(
     L = float(np.linalg.norm(b - a))
     d = (b - a) / L
     k = max(ids) + 1
-    i = {name: k + j for j, name in enumerate("pa pb dir vec line curve cgr rel aspect gisu measure tol".split())}
+    i = {name: k + j for j, name in enumerate("pa pb dir vec line curve cgr rel aspect gisu measure tol inch".split())}
+    own = f"#{i['inch']}" if inch else f"#{unit.group(1)}"
     t1, t2 = (
         (f"#{i['pa']}", f"#{i['pb']}")
         if trims == "cartesian"
@@ -85,9 +95,11 @@ def with_line_element(
         f"#{i['aspect']}=SHAPE_ASPECT('','',#{pds.group(1)},.F.);",
         f"#{i['gisu']}=GEOMETRIC_ITEM_SPECIFIC_USAGE('','',#{i['aspect']},#{i['cgr']},#{i['curve']});",
         f"#{i['measure']}=(LENGTH_MEASURE_WITH_UNIT()MEASURE_REPRESENTATION_ITEM()"
-        f"MEASURE_WITH_UNIT(LENGTH_MEASURE({_num(value)}),#{unit.group(1)})REPRESENTATION_ITEM(''));",
+        f"MEASURE_WITH_UNIT(LENGTH_MEASURE({_num(value)}),{own})REPRESENTATION_ITEM(''));",
         f"#{i['tol']}={kind}('Supplemental.1','',#{i['measure']},#{i['aspect']});",
     ]
+    if inch:
+        rows.append(f"#{i['inch']}=(CONVERSION_BASED_UNIT('INCH',#{unit.group(1)})LENGTH_UNIT()NAMED_UNIT(*));")
     end = text.rfind("ENDSEC;")
     Path(dst).write_text(text[:end] + "\n".join(rows) + "\n" + text[end:])
     return Path(dst)

@@ -83,6 +83,13 @@ def test_the_tolerance_on_a_line_element_is_read_with_its_curve(part):
         assert on_supplemental(part21.parse((NIST / f"{name}_asme1_ap242.stp").read_text())) == []
 
 
+def test_a_tolerance_written_in_another_unit_is_read_in_the_files(part, tmp_path):
+    mesh, a, b = part
+    path = with_line_element(CTC01, tmp_path / "inch.stp", a, b, 0.002, inch=True)  # 0.002 in on a mm part
+    (got,) = on_supplemental(part21.parse(path.read_text()))
+    assert got.value == pytest.approx(0.0508)
+
+
 def test_an_unbowed_line_element_reads_the_noise(flat):
     rows = [c for c in flat.part.gdt if c.kind == "straightness"]
     assert len(rows) == 2 and all(c.verdict == "pass" for c in rows), [c.reason for c in rows]

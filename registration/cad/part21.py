@@ -51,7 +51,7 @@ def parse(text: str) -> dict[int, Entity]:
     return out
 
 
-def _unit_name(e: Entity) -> str | None:
+def unit_name(e: Entity) -> str | None:
     b = e.body.upper()
     if "CONVERSION_BASED_UNIT" in b:
         name = next((s.lower() for s in e.strings), "")
@@ -68,9 +68,9 @@ def length_unit(ents: dict[int, Entity]) -> str:
         if "GLOBAL_UNIT_ASSIGNED_CONTEXT" in e.body:
             for r in e.refs:
                 u = ents.get(r)
-                if u is not None and "LENGTH_UNIT" in u.body and _unit_name(u):
-                    return _unit_name(u)
-    named = [_unit_name(e) for e in ents.values() if "LENGTH_UNIT" in e.body]
+                if u is not None and "LENGTH_UNIT" in u.body and unit_name(u):
+                    return unit_name(u)
+    named = [unit_name(e) for e in ents.values() if "LENGTH_UNIT" in e.body]
     return next((u for u in named if u), "mm")
 
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scanqc.registration.cad import part21
 from scanqc.registration.cad.part21 import Entity, aspect_items
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
@@ -270,9 +271,24 @@ def _curves(ents: dict[int, Entity], items: list[int], angle: float) -> tuple[li
     return got, unread
 
 
+_MM_PER = {"mm": 1.0, "inch": 25.4, "m": 1000.0}
+
+
+def _magnitude(ents: dict[int, Entity], r: int, unit: str) -> float | None:
+    """A tolerance's value in the file's length unit ``unit``: its LENGTH_MEASURE, converted where its own unit
+    is another (a drawing in inches may say a tolerance in mm)."""
+    e = ents.get(r)
+    got = re.search(r"LENGTH_MEASURE\(\s*(" + _NUM + r")\s*\)", e.body) if e is not None else None
+    if got is None:
+        return None
+    own = next((part21.unit_name(ents[q]) for q in e.refs if q in ents and "LENGTH_UNIT" in ents[q].body), None)
+    k = _MM_PER.get(own or unit, 1.0) / _MM_PER.get(unit, 1.0)
+    return float(got.group(1)) * k
+
+
 def on_supplemental(ents: dict[int, Entity]) -> list[OnSupplemental]:
     """Every geometric tolerance whose toleranced shape aspect names supplemental geometry and no face."""
-    angle = angle_unit(ents)
+    angle, unit = angle_unit(ents), part21.length_unit(ents)
     out = []
     for e in ents.values():
         m = _HEAD.search(e.body)
@@ -282,9 +298,7 @@ def on_supplemental(ents: dict[int, Entity]) -> list[OnSupplemental]:
         items = [r for r in aspect_items(ents, int(m.group(3))) if r in ents]
         if not items or any(ents[r].type in ("ADVANCED_FACE", "FACE_SURFACE") for r in items):
             continue
-        value = re.search(
-            r"LENGTH_MEASURE\(\s*(" + _NUM + r")\s*\)", ents[int(m.group(2))].body if int(m.group(2)) in ents else ""
-        )
+        value = _magnitude(ents, int(m.group(2)), unit)
         if value is None:
             continue
         elements, unread = _curves(ents, items, angle)
@@ -295,8 +309,6 @@ def on_supplemental(ents: dict[int, Entity]) -> list[OnSupplemental]:
             else ("L" if ".LEAST_MATERIAL_REQUIREMENT." in e.body else "")
         )
         out.append(
-            OnSupplemental(
-                kind, float(value.group(1)), tuple(dict.fromkeys(datums)), material, tuple(elements), tuple(unread)
-            )
+            OnSupplemental(kind, float(value), tuple(dict.fromkeys(datums)), material, tuple(elements), tuple(unread))
         )
     return out
