@@ -16,6 +16,8 @@ from dataclasses import dataclass
 _ENTITY = re.compile(r"#(\d+)\s*=\s*((?:[^;']|'(?:[^']|'')*')*);", re.S)
 _STRING = re.compile(r"'(?:[^']|'')*'")
 _TYPE = re.compile(r"\s*\(?\s*([A-Z][A-Z0-9_]*)")
+NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"  # a Part 21 real (or integer)
+MM_PER = {"mm": 1.0, "inch": 25.4, "m": 1000.0}  # millimetres per length unit
 _SURFACE_KIND = {
     "PLANE": "plane",
     "CYLINDRICAL_SURFACE": "cylinder",
@@ -31,6 +33,11 @@ class Entity:
     refs: tuple[int, ...]
     strings: tuple[str, ...]
     body: str
+
+
+def numbers(e: Entity | None) -> list[float]:
+    """The numbers among an entity's arguments (after its name), in order; [] for none."""
+    return [float(v) for v in re.findall(NUM, e.body.split("(", 2)[-1])] if e is not None else []
 
 
 def parse(text: str) -> dict[int, Entity]:
@@ -147,7 +154,7 @@ def _target_points(ents: dict[int, Entity], aspect: int) -> list[list[float]]:
         if e.type == "GEOMETRIC_ITEM_SPECIFIC_USAGE" and e.refs[:1] == (aspect,):
             for r in e.refs[2:]:
                 if ents.get(r) and ents[r].type == "CARTESIAN_POINT":
-                    nums = re.findall(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?", ents[r].body.split("(", 2)[-1])
+                    nums = numbers(ents[r])
                     if len(nums) >= 3:
                         pts.append([float(v) for v in nums[:3]])
     return pts

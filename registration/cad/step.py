@@ -13,8 +13,6 @@ from scanqc.registration.cad.pmi import Pmi, read_pmi
 from scanqc.registration.errors import InputError
 from scanqc.registration.geometry import Mesh
 
-_MM_PER = {"mm": 1.0, "inch": 25.4, "m": 1000.0}
-
 
 def available() -> bool:
     try:
@@ -72,7 +70,7 @@ def read_step(path: Path, *, relative_deflection: float = 2e-5) -> Mesh:
     text = Path(path).read_text(errors="replace")
     ents = part21.parse(text)
     units = part21.length_unit(ents)
-    scale = 1.0 / _MM_PER[units]  # OpenCascade works in mm
+    scale = 1.0 / part21.MM_PER[units]  # OpenCascade works in mm
     with native_quiet(True):
         doc = _document(path)
         st, shape = _shape(doc, path)

@@ -16,9 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from scanqc.registration.cad import part21
-from scanqc.registration.cad.part21 import Entity, aspect_items
+from scanqc.registration.cad.part21 import MM_PER, NUM, Entity, aspect_items, numbers
 
-_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _HEAD = re.compile(r"([A-Z_]*TOLERANCE)\(\s*(?:''|\$)\s*,\s*(?:''|\$)\s*,\s*#(\d+)\s*,\s*#(\d+)")
 _KINDS = {
     "STRAIGHTNESS_TOLERANCE": "straightness",
@@ -65,15 +64,11 @@ class OnSupplemental:
     unread: tuple[str, ...] = ()
 
 
-def _numbers(e: Entity | None) -> list[float]:
-    return [float(v) for v in re.findall(_NUM, e.body.split("(", 2)[-1])] if e is not None else []
-
-
 def _point(ents: dict[int, Entity], r: int) -> np.ndarray | None:
     e = ents.get(r)
     if e is None or e.type != "CARTESIAN_POINT":
         return None
-    v = _numbers(e)
+    v = numbers(e)
     return np.array(v[:3] + [0.0] * (3 - len(v[:3])))
 
 
@@ -81,11 +76,11 @@ def _direction(ents: dict[int, Entity], r: int) -> np.ndarray | None:
     e = ents.get(r)
     if e is not None and e.type == "VECTOR" and e.refs:
         d = _direction(ents, e.refs[0])
-        mag = _numbers(e)
+        mag = numbers(e)
         return None if d is None else d * (mag[-1] if mag else 1.0)
     if e is None or e.type != "DIRECTION":
         return None
-    v = np.array((_numbers(e) + [0.0, 0.0, 0.0])[:3])
+    v = np.array((numbers(e) + [0.0, 0.0, 0.0])[:3])
     n = float(np.linalg.norm(v))
     return v / n if n > 0 else None
 
@@ -108,7 +103,7 @@ def _args(body: str) -> list[str]:
 def _trim(ents, text: str, basis: str) -> tuple[np.ndarray | None, float | None]:
     """A trim select: its point (CARTESIAN) and its parameter value, each None when the file gives none."""
     pts = [_point(ents, int(r)) for r in re.findall(r"#(\d+)", text)]
-    par = re.search(r"PARAMETER_VALUE\(\s*(" + _NUM + r")\s*\)", text)
+    par = re.search(r"PARAMETER_VALUE\(\s*(" + NUM + r")\s*\)", text)
     return next((p for p in pts if p is not None), None), float(par.group(1)) if par else None
 
 
@@ -149,8 +144,8 @@ def _bspline(ents, e: Entity):
     a = _args(e.body)
     degree = int(float(a[1]))
     cps = [_point(ents, int(r)) for r in re.findall(r"#(\d+)", a[2])]
-    mults = [int(float(v)) for v in re.findall(_NUM, a[6])]
-    knots = [float(v) for v in re.findall(_NUM, a[7])]
+    mults = [int(float(v)) for v in re.findall(NUM, a[6])]
+    knots = [float(v) for v in re.findall(NUM, a[7])]
     if any(p is None for p in cps) or len(mults) != len(knots) or not cps:
         return None
     t = np.repeat(knots, mults)
@@ -271,18 +266,15 @@ def _curves(ents: dict[int, Entity], items: list[int], angle: float) -> tuple[li
     return got, unread
 
 
-_MM_PER = {"mm": 1.0, "inch": 25.4, "m": 1000.0}
-
-
 def _magnitude(ents: dict[int, Entity], r: int, unit: str) -> float | None:
     """A tolerance's value in the file's length unit ``unit``: its LENGTH_MEASURE, converted where its own unit
     is another (a drawing in inches may say a tolerance in mm)."""
     e = ents.get(r)
-    got = re.search(r"LENGTH_MEASURE\(\s*(" + _NUM + r")\s*\)", e.body) if e is not None else None
+    got = re.search(r"LENGTH_MEASURE\(\s*(" + NUM + r")\s*\)", e.body) if e is not None else None
     if got is None:
         return None
     own = next((part21.unit_name(ents[q]) for q in e.refs if q in ents and "LENGTH_UNIT" in ents[q].body), None)
-    k = _MM_PER.get(own or unit, 1.0) / _MM_PER.get(unit, 1.0)
+    k = MM_PER.get(own or unit, 1.0) / MM_PER.get(unit, 1.0)
     return float(got.group(1)) * k
 
 

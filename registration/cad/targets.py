@@ -11,9 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scanqc.registration.cad.part21 import Entity
+from scanqc.registration.cad.part21 import NUM, Entity, numbers
 
-_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 AREA_KINDS = ("circle", "rectangle", "line")
 
 
@@ -47,15 +46,11 @@ class TargetArea:
         return near & (np.abs(u) <= 0.5 * (self.length or 0.0)) & (np.abs(v) <= band)
 
 
-def _numbers(e: Entity | None) -> list[float]:
-    return [float(v) for v in re.findall(_NUM, e.body.split("(", 2)[-1])] if e is not None else []
-
-
 def _placement(ents: dict[int, Entity], axis: Entity):
     point, normal, xdir = (ents.get(r) for r in axis.refs[:3])
-    c = np.array(_numbers(point)[:3])
-    n = np.array(_numbers(normal)[:3]) if normal is not None else np.array([0.0, 0.0, 1.0])
-    x = np.array(_numbers(xdir)[:3]) if xdir is not None else np.array([1.0, 0.0, 0.0])
+    c = np.array(numbers(point)[:3])
+    n = np.array(numbers(normal)[:3]) if normal is not None else np.array([0.0, 0.0, 1.0])
+    x = np.array(numbers(xdir)[:3]) if xdir is not None else np.array([1.0, 0.0, 0.0])
     n = n / np.linalg.norm(n)
     x = x - (x @ n) * n
     x = (
@@ -90,7 +85,7 @@ def _area(ents: dict[int, Entity], tid: int, kind: str) -> TargetArea | None:
 
 
 def _numbers_in(body: str) -> float:
-    m = re.search(r"(?:LENGTH_MEASURE|POSITIVE_LENGTH_MEASURE)\((" + _NUM + r")\)", body)
+    m = re.search(r"(?:LENGTH_MEASURE|POSITIVE_LENGTH_MEASURE)\((" + NUM + r")\)", body)
     return float(m.group(1)) if m else 0.0
 
 
