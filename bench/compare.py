@@ -9,7 +9,9 @@ Cases: the Stanford bunny's bun000 against bun045 (placed by bun.conf: real scan
 core point (1 M and 10 M points each; the scales shrink with the spacing, so that a cylinder holds ~20 points
 and a normal's ball ~80 at either size; terrain-10m-dense keeps the 1 M case's scales: ten times the points in
 every neighbourhood). Times are of the computation alone (trees, normals, cylinders or
-nearest neighbours), not of reading files; CloudCompare's from its own log lines. Each case's peak memory is
+nearest neighbours), not of reading files; CloudCompare's from its own log lines. C2C's agreement is given twice:
+on the clouds as they are (CloudCompare rounds its input to float32 coordinates) and on the same clouds rounded
+to float32 first, on both sides (the two computations alone). Each case's peak memory is
 that of a child process running our whole `compare()` (core points, normals, both epochs' cylinders)."""
 
 from __future__ import annotations
@@ -180,6 +182,12 @@ def run(name: str, threads: int) -> dict:
     row.update({"c2c_ours_s": tc_ours, "c2c_cloudcompare_s": tc_ref, "c2c_ratio": tc_ours / tc_ref})
     if c_ref is not None:
         row["c2c_max_rel"] = float(np.max(np.abs(c_ours - c_ref)) / np.max(c_ours))
+        # the same clouds held in float32 on both sides (CloudCompare's own coordinates): what is left is the
+        # two computations, not CloudCompare's rounding of its input
+        A32, B32 = (X.astype(np.float32).astype(np.float64) for X in (A, B))
+        (c_ours32, _), (c_ref32, _) = ours_c2c(A32, B32), cloudcompare_c2c(A32, B32)
+        if c_ref32 is not None:
+            row["c2c_max_rel_float32_inputs"] = float(np.max(np.abs(c_ours32 - c_ref32)) / np.max(c_ours32))
     row["peak_memory_gb"] = peak_memory_gb(name)
     return row
 

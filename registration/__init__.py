@@ -5,6 +5,13 @@ Heavy dependencies (Open3D, small_gicp, trimesh) load on first use.
 """
 
 import logging as _logging
+import os as _os
+
+# Two GNU OpenMP runtimes share the cores (numba's kernels and small_gicp's, which bundles its own): by
+# default each spins ~300,000 turns after a parallel region, taking the cores from the other. A short spin
+# keeps back-to-back launches cheap without that (odometry 41 -> 64-68 frames/s; docs/benchmarks.md). Set
+# before either runtime loads; a value the user set wins.
+_os.environ.setdefault("GOMP_SPINCOUNT", "1000")
 
 _logging.getLogger(__name__).addHandler(_logging.NullHandler())
 

@@ -6,12 +6,14 @@ cd "$(dirname "$0")/.."
 
 # Debian packages: libusb-1.0-0 (open3d cannot be imported without it), poppler-utils (the tests
 # read and render the PDF report), cloudcompare (the deviation cross-check and bench/deviation.py),
-# chromium (the real-browser UI tests drive it through playwright; never `playwright install`), gcc (the C kernels)
+# chromium (the real-browser UI tests drive it through playwright; never `playwright install`), gcc (the C kernels),
+# libgomp1 (the threads of the compiled kernels: GNU OpenMP; without it numba's slower workqueue serves)
 need=()
 ldconfig -p 2>/dev/null | grep -q "libusb-1.0.so.0" || need+=(libusb-1.0-0)
 command -v pdftotext >/dev/null || need+=(poppler-utils)
 command -v CloudCompare >/dev/null || need+=(cloudcompare)
 command -v chromium >/dev/null || need+=(chromium)
+ldconfig -p 2>/dev/null | grep -q "libgomp.so.1" || need+=(libgomp1)
 command -v cc >/dev/null || need+=(gcc)  # the C kernels (registration/kernels/native); without it numpy serves, slower
 if [ ${#need[@]} -gt 0 ]; then
     SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"

@@ -1,12 +1,15 @@
 """Our parallel numba kernels from several threads of one process (two UI tabs inspecting, the UI's
-warm-up beside a tab's job, the CSV written on a thread beside a measurement): numba's workqueue
-layer aborts a process that launches two at once, so the library takes them one at a time. Run in a
-child process: the failure is an abort."""
+warm-up beside a tab's job, the CSV written on a thread beside a measurement), on the threading layer
+the library picks (OpenMP's) and on numba's workqueue (its fallback, which aborts a process that launches
+two at once, so the library takes them one at a time). Run in a child process: the failure is an abort."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+
+import pytest
 
 from .conftest import ROOT, SAMPLES
 
@@ -38,7 +41,13 @@ print("same answers from every thread")
 """
 
 
-def test_threads_measuring_and_writing_at_once_neither_abort_nor_change_the_answers():
-    p = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, cwd=ROOT, timeout=600)
+@pytest.mark.parametrize("layer", [None, "workqueue"])
+def test_threads_measuring_and_writing_at_once_neither_abort_nor_change_the_answers(layer):
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
+    if layer:
+        env["NUMBA_THREADING_LAYER"] = layer
+    code = CODE + "\nimport numba; print('layer', numba.threading_layer())"
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, env=env, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
     assert "same answers from every thread" in p.stdout
+    assert f"layer {layer or 'omp'}" in p.stdout

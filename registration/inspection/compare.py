@@ -281,14 +281,18 @@ def _regions(P: NDArray, d: NDArray, sig, unit_area, config: CompareConfig) -> t
     idx = np.flatnonzero(sig)
     n, lab = radius_groups(P[idx], 2.0 * np.sqrt(unit_area))
     counts = np.bincount(lab, minlength=n)
-    order = np.argsort(lab, kind="stable")
-    ends = np.cumsum(counts)
-    found = []
-    for c in np.flatnonzero(counts >= config.region_min_points):
-        rows = idx[order[ends[c] - counts[c] : ends[c]]]
-        D, Q = d[rows], P[rows]
-        k = int(np.argmax(np.abs(D)))
-        found.append((len(rows), float(D.mean()), float(D[k]), tuple(Q.mean(0).tolist()), tuple(np.ptp(Q, 0).tolist())))
+    rows = idx[np.argsort(lab, kind="stable")]  # each group's rows together, in order
+    starts = np.cumsum(counts) - counts
+    D, Q = d[rows], P[rows]
+    mean, centre = np.add.reduceat(D, starts) / counts, np.add.reduceat(Q, starts, axis=0) / counts[:, None]
+    size = np.maximum.reduceat(Q, starts, axis=0) - np.minimum.reduceat(Q, starts, axis=0)
+    top = np.abs(D) == np.repeat(np.maximum.reduceat(np.abs(D), starts), counts)
+    hit = np.flatnonzero(top)
+    first = hit[np.unique(np.repeat(np.arange(n), counts)[hit], return_index=True)[1]]  # each group's first largest
+    found = [
+        (int(counts[c]), float(mean[c]), float(D[first[c]]), tuple(centre[c].tolist()), tuple(size[c].tolist()))
+        for c in np.flatnonzero(counts >= config.region_min_points)
+    ]
     found.sort(key=lambda f: -f[0])
     return tuple(
         ChangeRegion(f"R{i + 1}", n, n * unit_area, mean, mx, ctr, size)

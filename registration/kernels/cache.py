@@ -15,9 +15,10 @@ import shutil
 import threading
 from pathlib import Path
 
-# One parallel kernel at a time in a process: numba's workqueue threading layer (ours: no TBB probe)
-# aborts the whole process when two Python threads launch parallel kernels at once (two UI tabs
-# inspecting, the UI's warm-up beside a tab's job, a CSV written on a thread beside a measurement).
+# One parallel kernel at a time in a process: numba's workqueue threading layer (the fallback where no
+# OpenMP runtime is found) aborts the whole process when two Python threads launch parallel kernels at
+# once (two UI tabs inspecting, the UI's warm-up beside a tab's job, a CSV written on a thread beside a
+# measurement); with OpenMP's, two launches at once would only put four threads on two cores.
 PARALLEL = threading.RLock()
 
 

@@ -10,7 +10,6 @@ import numpy as np
 from scanqc.registration.kernels.cache import PARALLEL, find_shipped
 from scanqc.registration.kernels.jit import nb
 
-nb.config.THREADING_LAYER = "workqueue"  # no TBB probe (and its warning), as the other parallel kernels
 find_shipped(__file__)
 
 BITS = 21  # bits of a cell index per axis in a cell's key

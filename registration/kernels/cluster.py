@@ -3,7 +3,9 @@
 What the worst regions need of SciPy's ``cKDTree.query_pairs`` and ``connected_components``
 (importing both cost a one-shot inspection ~0.3 s): points are binned in cubes of the radius, each
 point compared with the points of its own and the 26 neighbouring cubes, pairs within the radius
-joined by union-find. Groups are numbered by their first point, as SciPy numbers them.
+joined by union-find. The cubes are sorted, so a cube's neighbours are found by nine pointers that only
+move forward (a binary search per neighbour took 3.6 ms at 5,000 points). Groups are numbered by their
+first point, as SciPy numbers them.
 """
 
 from __future__ import annotations
@@ -25,45 +27,47 @@ def _root(parent, i):
 
 
 @nb.njit(cache=True, inline="always")
-def _find(cells, x, y, z):
-    """Row of cube (x, y, z) in the lexicographically sorted (M, 3) ``cells``, or -1."""
-    lo, hi = 0, cells.shape[0]
-    while lo < hi:
-        m = (lo + hi) // 2
-        a, b, c = cells[m, 0], cells[m, 1], cells[m, 2]
-        if a < x or (a == x and (b < y or (b == y and c < z))):
-            lo = m + 1
-        else:
-            hi = m
-    if lo < cells.shape[0] and cells[lo, 0] == x and cells[lo, 1] == y and cells[lo, 2] == z:
-        return lo
-    return -1
+def _before(cells, p, x, y, z):
+    """Whether cube ``cells[p]`` comes before (x, y, z) in lexicographic order."""
+    a, b, c = cells[p, 0], cells[p, 1], cells[p, 2]
+    return a < x or (a == x and (b < y or (b == y and c < z)))
+
+
+@nb.njit(cache=True, inline="always")
+def _pairs(P, order, starts, c, e, r2, parent):
+    """Union of the points of cubes c and e (e >= c; within c, each pair once) closer than sqrt(r2)."""
+    for a in range(starts[c], starts[c + 1]):
+        i = order[a]
+        for b in range(starts[e], starts[e + 1]):
+            j = order[b]
+            if e == c and j <= i:
+                continue
+            d = (P[i, 0] - P[j, 0]) ** 2 + (P[i, 1] - P[j, 1]) ** 2 + (P[i, 2] - P[j, 2]) ** 2
+            if d <= r2:
+                ri, rj = _root(parent, i), _root(parent, j)
+                if ri != rj:
+                    parent[max(ri, rj)] = min(ri, rj)
 
 
 @nb.njit(cache=True)
 def _join(P, order, cells, starts, r2):
     """Union-find over the points' pairs within sqrt(r2): ``order`` sorts the points by cube,
     ``cells`` are the sorted distinct cubes, ``starts`` their first rows in ``order`` (and a last end)."""
-    n = P.shape[0]
+    n, m = P.shape[0], cells.shape[0]
     parent = np.arange(n)
-    for c in range(cells.shape[0]):  # each cube's points against its own and its 26 neighbours' (each found once)
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                for dz in (-1, 0, 1):
-                    e = _find(cells, cells[c, 0] + dx, cells[c, 1] + dy, cells[c, 2] + dz)
-                    if e < c:  # absent, or that pair of cubes was done from the other one
-                        continue
-                    for a in range(starts[c], starts[c + 1]):
-                        i = order[a]
-                        for b in range(starts[e], starts[e + 1]):
-                            j = order[b]
-                            if e == c and j <= i:
-                                continue
-                            d = (P[i, 0] - P[j, 0]) ** 2 + (P[i, 1] - P[j, 1]) ** 2 + (P[i, 2] - P[j, 2]) ** 2
-                            if d <= r2:
-                                ri, rj = _root(parent, i), _root(parent, j)
-                                if ri != rj:
-                                    parent[max(ri, rj)] = min(ri, rj)
+    at = np.zeros(9, np.int64)  # per (dx, dy): the first cube at or after (x + dx, y + dy, z - 1)
+    for c in range(m):  # each cube's points against its own and its 26 neighbours' (each pair of cubes once)
+        x, y, z = cells[c, 0], cells[c, 1], cells[c, 2]
+        for k in range(9):
+            tx, ty = x + k // 3 - 1, y + k % 3 - 1
+            p = at[k]  # the cubes ascend, and so does each offset target: the pointers only move forward
+            while p < m and _before(cells, p, tx, ty, z - 1):
+                p += 1
+            at[k] = p
+            while p < m and cells[p, 0] == tx and cells[p, 1] == ty and cells[p, 2] <= z + 1:
+                if p >= c:  # a cube before c was paired with c from that cube's side
+                    _pairs(P, order, starts, c, p, r2, parent)
+                p += 1
     labels = np.empty(n, np.int64)
     count = 0
     for i in range(n):  # a group's root is its first point: numbered in order of first points

@@ -1,4 +1,5 @@
-"""numba, imported once for every compiled kernel, without paying for scipy.linalg at start-up.
+"""numba, imported once for every compiled kernel, without paying for scipy.linalg at start-up, and its
+threading layer chosen once.
 
 numba's import checks that BLAS is there by importing ``scipy.linalg.cython_blas``, and importing that
 submodule runs ``scipy/linalg/__init__.py`` first: most of numba's import time, in every command that uses a
@@ -12,6 +13,7 @@ same module object, so everything after sees scipy.linalg exactly as a plain imp
 from __future__ import annotations
 
 import importlib.util
+import os
 import sys
 import threading
 import types
@@ -81,5 +83,12 @@ if "numba" not in sys.modules:
         pass
 
 import numba as nb  # noqa: E402
+
+# The parallel kernels' threads: OpenMP's (a launch costs 2-4 us here; numba's own workqueue 0.1-0.9 ms, the
+# fixed cost of a small comparison or a grid), or the workqueue where no OpenMP runtime is found; never a TBB
+# probe (and its warning on machines with an old TBB). A layer the user names wins.
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    nb.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+    nb.config.THREADING_LAYER = "default"
 
 __all__ = ["nb", "defer_package"]

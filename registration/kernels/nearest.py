@@ -17,7 +17,6 @@ import numpy as np
 from scanqc.registration.kernels.cache import PARALLEL, find_shipped
 from scanqc.registration.kernels.jit import nb
 
-nb.config.THREADING_LAYER = "workqueue"  # no TBB probe (and its warning) on machines with an old TBB
 warnings.filterwarnings("ignore", module="numba")
 find_shipped(__file__)  # a read-only install: its compiled kernels, where numba will look for them
 

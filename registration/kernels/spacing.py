@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scanqc.registration.kernels.cache import find_shipped
+from scanqc.registration.kernels.cache import PARALLEL, find_shipped
 from scanqc.registration.kernels.jit import nb
 
 find_shipped(__file__)
@@ -26,35 +26,44 @@ def _d2(P, i, j):
 
 
 @nb.njit(cache=True)
-def nearest_other(S, at, axis):
-    """Squared distance from each point ``S[at[k]]`` to its nearest other point of ``S``, the points
-    sorted along ``axis`` (and so walked in memory order)."""
+def _walk(S, i, axis):
+    """Squared distance from ``S[i]`` to its nearest other point, walking outward from row i both ways until
+    the gap along ``axis`` alone exceeds the best so far."""
     n = S.shape[0]
-    out = np.empty(at.shape[0])
-    for k in range(at.shape[0]):
-        i = at[k]
-        x = S[i, axis]
-        best = np.inf
-        up, down = i + 1, i - 1
-        go_up, go_down = up < n, down >= 0
-        while go_up or go_down:
-            if go_up:
-                g = S[up, axis] - x
-                if g * g > best:
-                    go_up = False
-                else:
-                    best = min(best, _d2(S, i, up))
-                    up += 1
-                    go_up = up < n
-            if go_down:
-                g = x - S[down, axis]
-                if g * g > best:
-                    go_down = False
-                else:
-                    best = min(best, _d2(S, i, down))
-                    down -= 1
-                    go_down = down >= 0
-        out[k] = best
+    x = S[i, axis]
+    best = np.inf
+    up, down = i + 1, i - 1
+    go_up, go_down = up < n, down >= 0
+    while go_up or go_down:
+        if go_up:
+            g = S[up, axis] - x
+            if g * g > best:
+                go_up = False
+            else:
+                best = min(best, _d2(S, i, up))
+                up += 1
+                go_up = up < n
+        if go_down:
+            g = x - S[down, axis]
+            if g * g > best:
+                go_down = False
+            else:
+                best = min(best, _d2(S, i, down))
+                down -= 1
+                go_down = down >= 0
+    return best
+
+
+@nb.njit(parallel=True, cache=True)
+def nearest_other(S, at, axis, nchunks):
+    """Squared distance from each point ``S[at[k]]`` to its nearest other point of ``S``, the points
+    sorted along ``axis`` (and so walked in memory order); the queries split over the threads."""
+    m = at.shape[0]
+    out = np.empty(m)
+    step = (m + nchunks - 1) // nchunks
+    for ch in nb.prange(nchunks):
+        for k in range(ch * step, min(m, (ch + 1) * step)):
+            out[k] = _walk(S, at[k], axis)
     return out
 
 
@@ -103,7 +112,7 @@ def nearest_k(S, at, axis, k):
 
 def sweep_axis(P: np.ndarray) -> int:
     """The axis of the widest robust spread (a few strays must not pick the thin axis of a flat scan)."""
-    sub = P[:: len(P) // 20_000 + 1]
+    sub = P[:: len(P) // 4_000 + 1]
     return int(np.argmax(np.subtract(*np.quantile(sub, [0.99, 0.01], axis=0)) + 1e-12 * np.ptp(sub, axis=0)))
 
 
@@ -131,4 +140,6 @@ def nearest_other_distances(P: np.ndarray, queries: np.ndarray) -> np.ndarray:
     order = np.argsort(P[:, axis])
     rank = np.empty(len(P), dtype=np.int64)
     rank[order] = np.arange(len(P))
-    return np.sqrt(nearest_other(P[order], rank[np.asarray(queries, dtype=np.int64)], axis))
+    at = rank[np.asarray(queries, dtype=np.int64)]
+    with PARALLEL:
+        return np.sqrt(nearest_other(P[order], at, axis, nb.get_num_threads()))
