@@ -9,7 +9,8 @@ Cases: the Stanford bunny's bun000 against bun045 (placed by bun.conf: real scan
 core point (1 M and 10 M points each; the scales shrink with the spacing, so that a cylinder holds ~20 points
 and a normal's ball ~80 at either size; terrain-10m-dense keeps the 1 M case's scales: ten times the points in
 every neighbourhood). Times are of the computation alone (trees, normals, cylinders or
-nearest neighbours), not of reading files; CloudCompare's from its own log lines. C2C's agreement is given twice:
+nearest neighbours), not of reading files; CloudCompare's from its own log lines; M3C2's on fewer than 100,000
+core points the median of five runs on each side. C2C's agreement is given twice:
 on the clouds as they are (CloudCompare rounds its input to float32 coordinates) and on the same clouds rounded
 to float32 first, on both sides (the two computations alone). Each case's peak memory is
 that of a child process running our whole `compare()` (core points, normals, both epochs' cylinders)."""
@@ -66,8 +67,9 @@ def case(name: str):
     return terrain(n, 1, False), terrain(n, 2, True), p
 
 
-def ours_m3c2(A, B, core, p) -> tuple[dict, float]:
-    """Our whole compare() with py4dgeo's parameters (the spacing and roughness it measures included)."""
+def ours_m3c2(A, B, core, p, repeat: int = 1) -> tuple[dict, float]:
+    """Our whole compare() with py4dgeo's parameters (the spacing and roughness it measures included): the
+    median of ``repeat`` runs."""
     from scanqc.registration.inspection.compare import compare
     from scanqc.registration.inspection.comparison import CompareConfig
 
@@ -77,19 +79,23 @@ def ours_m3c2(A, B, core, p) -> tuple[dict, float]:
         max_depth=p["max_depth"],
         registration_error=0.0,
     )
-    t0 = time.perf_counter()
-    r = compare(A, B, core_points=core, config=cfg)
-    seconds = time.perf_counter() - t0
-    return {k: getattr(r, k) for k in ("distance", "lod", "n1", "n2", "s1", "s2", "normals")}, seconds
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        r = compare(A, B, core_points=core, config=cfg)
+        times.append(time.perf_counter() - t0)
+    return {k: getattr(r, k) for k in ("distance", "lod", "n1", "n2", "s1", "s2", "normals")}, float(np.median(times))
 
 
-def py4dgeo_m3c2(A, B, core, p, threads: int) -> tuple[dict | None, float]:
+def py4dgeo_m3c2(A, B, core, p, threads: int, repeat: int = 1) -> tuple[dict | None, float]:
     if not REFENV.exists():
         return None, float("nan")
     with tempfile.TemporaryDirectory() as d:
         for k, v in (("ref", A), ("cmp", B), ("core", core)):
             np.save(Path(d) / f"{k}.npy", v)
-        (Path(d) / "params.json").write_text(json.dumps({**p, "registration_error": 0.0, "threads": threads}))
+        (Path(d) / "params.json").write_text(
+            json.dumps({**p, "registration_error": 0.0, "threads": threads, "repeat": repeat})
+        )
         subprocess.run(
             [str(REFENV), str(ROOT / "bench" / "_py4dgeo_m3c2.py"), d], check=True, capture_output=True, cwd=d
         )
@@ -172,8 +178,9 @@ def run(name: str, threads: int) -> dict:
     core = A if name != "bunny" else A[::4]
     ours_m3c2(A[:5000], B[:5000], A[:100], p)  # the kernels loaded (compiled once by setup), not timed
     ours_c2c(A[:5000], B[:5000])
-    m_ours, t_ours = ours_m3c2(A, B, core, p)
-    m_ref, t_ref = py4dgeo_m3c2(A, B, core, p, threads)
+    repeat = 5 if len(core) < 100_000 else 1  # small cases: the median of five runs on each side
+    m_ours, t_ours = ours_m3c2(A, B, core, p, repeat)
+    m_ref, t_ref = py4dgeo_m3c2(A, B, core, p, threads, repeat)
     c_ours, tc_ours = ours_c2c(A, B)
     c_ref, tc_ref = cloudcompare_c2c(A, B)
     row = {"case": name, "points": len(A), "core": len(core), "m3c2_ours_s": t_ours, "m3c2_py4dgeo_s": t_ref}

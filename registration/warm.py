@@ -98,11 +98,12 @@ def _warm_compare() -> dict:
     P = np.random.default_rng(0).random((64, 3))
     grid = _cells.CellGrid(P, 0.3)
     _cells.CellGrid(P, 1e-3)  # a box of many cells: the hashed path
+    eighths = _cells.CellGrid(P, 0.3, octants=True)
     _cells.nearest(grid, _cells.in_grid_order(grid, P[:8] + 0.01)[1])
     N = np.tile([0.0, 0.0, 1.0], (8, 1))
-    _cyl.cylinders(grid, P[:8], N, 0.2, 0.3, False)
-    _cyl.cylinders(grid, P[:8], N, 0.2, 0.3, True)
-    _cyl.normals(grid, P[:8], [0.2, 0.3])
+    _cyl.cylinders(eighths, P[:8], N, 0.2, 0.3, False)
+    _cyl.cylinders(eighths, P[:8], N, 0.2, 0.3, True)
+    _cyl.normals(eighths, P[:8], [0.2, 0.3])
     _cyl.propagate(P[:8], N.copy(), np.zeros((8, 2), np.int64), np.arange(8))
     _fixed.column_decimals(P, nan=True)
     return {
@@ -114,6 +115,8 @@ def _warm_compare() -> dict:
         "cells._numbering": _cells._numbering,
         "cells._numbers_of": _cells._numbers_of,
         "cells._by_slot": _cells._by_slot,
+        "cells._octant_of": _cells._octant_of,
+        "cells._by_slot_octants": _cells._by_slot_octants,
         "cells._grow": _cells._grow,
         "cells.nearest_rows": _cells.nearest_rows,
         "cylinder.cylinder_stats": _cyl.cylinder_stats,

@@ -91,13 +91,36 @@ def test_cylinder_search_counts_every_point_once():
     C = rng.random((300, 3)) * [10, 10, 1.0]
     N = rng.normal(size=(300, 3))
     N /= np.linalg.norm(N, axis=1)[:, None]
-    stats, count = cylinder.cylinders(cylinder.CellGrid(S, 0.4), C, N, 0.4, 1.3, False)
+    stats, count = cylinder.cylinders(cylinder.CellGrid(S, 0.4, octants=True), C, N, 0.4, 1.3, False)
     for i in range(len(C)):
         t = (S - C[i]) @ N[i]
         inside = (np.abs(t) <= 1.3) & (((S - C[i]) ** 2).sum(1) - t * t <= 0.16)
         assert count[i] == inside.sum()
         if inside.sum() > 1:
             assert abs(stats[i, 0] - t[inside].mean()) < 1e-12 and abs(stats[i, 1] - t[inside].std(ddof=1)) < 1e-12
+
+
+def test_ball_normals_are_the_brute_force_planes_at_the_most_planar_radius():
+    from scanqc.registration.kernels import cylinder
+
+    rng = np.random.default_rng(2)
+    xy = rng.random((20000, 2)) * 10
+    S = np.c_[xy, 0.2 * np.sin(xy[:, 0]) + rng.normal(0, 0.01, len(xy))]  # a wavy, noisy surface
+    C, radii = S[rng.choice(len(S), 200, replace=False)], [0.15, 0.3, 0.6]
+    with pytest.raises(ValueError):
+        cylinder.normals(cylinder.CellGrid(S, 0.6), C, radii)  # a grid without its eighths
+    N, which, used = cylinder.normals(cylinder.CellGrid(S, 0.45, octants=True), C, radii)
+    for i in range(len(C)):
+        best = (np.inf, None, -1, 0)
+        for k, r in enumerate(radii):
+            Q = S[((S - C[i]) ** 2).sum(1) <= r * r]
+            if len(Q) < 3:
+                continue
+            w, v = np.linalg.eigh(np.cov((Q - C[i]).T, bias=True))
+            if w[0] / w.sum() < best[0]:
+                best = (w[0] / w.sum(), v[:, 0], k, len(Q))
+        assert which[i] == best[2] and used[i] == best[3]
+        assert abs(abs(N[i] @ best[1]) - 1.0) < 1e-12
 
 
 @pytest.mark.parametrize("cell", [0.5, 0.02])  # few cells; as many cells as points (the table grows, remapped)
@@ -129,6 +152,29 @@ def test_cell_grid_holds_every_point_once_in_its_cell_and_cells_in_order(cell):
     assert found[:-1].all() and found[-1] == (cell == 0.5)
     np.testing.assert_allclose(np.sqrt(d2[found]), cKDTree(P).query(S[found])[0], rtol=0, atol=1e-15)
     assert np.all(idx[~found] == -1)
+
+
+def test_a_grid_with_octants_holds_each_cell_s_points_by_its_eighths():
+    from scanqc.registration.kernels import cells
+
+    rng = np.random.default_rng(5)
+    P = np.r_[rng.random((20000, 3)) * [4, 4, 0.5], [[4.0, 4.0, 0.5]]]  # the far corner: on the last cells' faces
+    g = cells.CellGrid(P, 0.5, octants=True)
+    assert np.array_equal(np.sort(g.order), np.arange(len(P))) and np.array_equal(g.points, P[g.order])
+    u = (P - g.lo) / g.h
+    ijk = np.minimum(np.floor(u).astype(np.int64), g.dims - 1)
+    bits = np.clip(np.floor(2 * u).astype(np.int64) - 2 * ijk, 0, 1)
+    occupied = np.flatnonzero(g.keys >= 0)
+    assert g.count[occupied].sum() == len(P)
+    for s in occupied:
+        o = g.octs[s]
+        assert o[0] == g.first[s] and o[8] == g.first[s] + g.count[s] and np.all(np.diff(o) >= 0)
+        for k in range(8):
+            rows = g.order[o[k] : o[k + 1]]
+            assert np.all((ijk[rows, 0] << 42 | ijk[rows, 1] << 21 | ijk[rows, 2]) == g.keys[s])
+            assert np.all(bits[rows] == [(k >> 2) & 1, (k >> 1) & 1, k & 1])
+            lo = g.lo + (2 * ijk[rows] + bits[rows]) * (g.h / 2)  # each point inside its eighth's box
+            assert np.all((P[rows] >= lo - 1e-12) & (P[rows] <= lo + g.h / 2 + 1e-12))
 
 
 def test_c2c_is_the_exact_nearest_neighbour_and_a_local_plane_takes_the_sampling_out(epochs):

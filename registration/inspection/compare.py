@@ -178,9 +178,11 @@ def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, p
         core = R[m3c2.thin(R, chosen["core_spacing"])]
     core = _points(core, "core points'")
     progress("normals", 0.15, f"M3C2: normals at {len(core):,} core points")
-    order = m3c2.spatial_order(core, 0.5 * max(chosen["normal_scales"]))
+    spacing = max(params["spacing_reference"], params["spacing_compared"])
+    grid = m3c2.reference_grid(R, chosen["projection_scale"], spacing)
+    order = m3c2.spatial_order(grid, core)
     Cs = np.ascontiguousarray(core[order])
-    N, scale_used, _ = m3c2.core_normals(R, Cs, chosen["normal_scales"], config.orientation)
+    N, scale_used, _ = m3c2.core_normals(R, Cs, chosen["normal_scales"], config.orientation, grid)
     progress("distances", 0.45, "M3C2: both epochs' cylinders")
     out = m3c2.distances(
         R,
@@ -191,7 +193,8 @@ def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, p
         max_depth=chosen["max_depth"],
         median=config.statistic == "median",
         registration_error=config.registration_error or 0.0,
-        spacing=max(params["spacing_reference"], params["spacing_compared"]),
+        spacing=spacing,
+        grid=grid,
     )
     out = m3c2.unsorted(out | {"normals": N, "scale_used": scale_used}, order)
     N, scale_used = out.pop("normals"), out.pop("scale_used")
@@ -238,7 +241,7 @@ def _sane(chosen: dict, params: dict, R: NDArray) -> None:
 def _spacing_of(P: NDArray) -> float:
     from scanqc.registration.cloud.preprocess import measure_spacing
 
-    return measure_spacing(P) if len(P) > 1 else 1.0
+    return measure_spacing(P, sample=1000) if len(P) > 1 else 1.0  # (an area a region's row stands for)
 
 
 def _finish(out: dict, config, params, T, alignment, timings, progress) -> Comparison:

@@ -51,18 +51,23 @@ def _grid(points: NDArray, cell: float, what: str):
     from scanqc.registration.kernels.cylinder import CellGrid
 
     try:
-        return CellGrid(points, cell)
+        return CellGrid(points, cell, octants=True)
     except ValueError as exc:
         raise ParameterError(f"{what}: {exc}") from None
 
 
-def core_normals(reference: NDArray, core: NDArray, scales, orientation: str) -> tuple[NDArray, NDArray, NDArray]:
+def core_normals(
+    reference: NDArray, core: NDArray, scales, orientation: str, grid=None
+) -> tuple[NDArray, NDArray, NDArray]:
     """(normals, the diameter chosen at each core point, points in its ball), oriented toward ``orientation``
-    (an axis, "up" = +z, or "outward": away from the reference's centroid)."""
+    (an axis, "up" = +z, or "outward": away from the reference's centroid). ``grid``: the reference's grid
+    to search, if its cells are at least the largest radius wide (one of its own otherwise)."""
     from scanqc.registration.kernels.cylinder import normals
 
     radii = sorted(0.5 * float(s) for s in scales)
-    N, which, used = normals(_grid(reference, radii[-1], "normal_scale"), core, radii)
+    if grid is None or grid.h < radii[-1]:
+        grid = _grid(reference, radii[-1], "normal_scale")
+    N, which, used = normals(grid, core, radii)
     if orientation == "outward":
         _outward(core, N, reference.mean(axis=0))
     else:
@@ -96,12 +101,18 @@ def cylinder_cell(radius: float, spacing: float) -> float:
     return float(max(radius, min(4.0 * radius, 20.0 * spacing))) if spacing > 0 else radius
 
 
-def spatial_order(points: NDArray, cell: float) -> NDArray[np.int64]:
-    """An order of the points cell by cell: core points visited so touch the grids' memory in runs (normals
-    at 1 M core points: 1.26 against 1.64 s in their random order)."""
-    from scanqc.registration.kernels.cells import CellGrid
+def reference_grid(reference: NDArray, projection_scale: float, spacing: float):
+    """The reference's grid for its cylinders (cells of :func:`cylinder_cell`), and its normals' balls where
+    those cells are at least a ball's radius wide (one grid built instead of two)."""
+    return _grid(reference, cylinder_cell(0.5 * projection_scale, spacing), "projection_scale")
 
-    return CellGrid(points, cell).order
+
+def spatial_order(grid, points: NDArray) -> NDArray[np.int64]:
+    """An order of the points by the grid's cells: core points visited so touch the grids' memory in runs
+    (normals at 1 M core points: 1.26 against 1.64 s in their random order)."""
+    from scanqc.registration.kernels.cells import in_grid_order
+
+    return in_grid_order(grid, points)[0]
 
 
 def unsorted(out: dict, order: NDArray) -> dict:
@@ -125,13 +136,16 @@ def distances(
     median: bool,
     registration_error: float,
     spacing: float = 0.0,
+    grid=None,
 ) -> dict:
-    """The per-core-point arrays: distance, lod, significant, n1, n2, s1, s2 (NaN / False where none)."""
+    """The per-core-point arrays: distance, lod, significant, n1, n2, s1, s2 (NaN / False where none).
+    ``grid``: the reference's :func:`reference_grid`, if built already."""
     from scanqc.registration.kernels.cylinder import cylinders
 
     r = 0.5 * projection_scale
     cell = cylinder_cell(r, spacing)
-    a, n1 = cylinders(_grid(reference, cell, "projection_scale"), core, normals, r, max_depth, median)
+    grid = grid if grid is not None else _grid(reference, cell, "projection_scale")
+    a, n1 = cylinders(grid, core, normals, r, max_depth, median)
     b, n2 = cylinders(_grid(compared, cell, "projection_scale"), core, normals, r, max_depth, median)
     dist = b[:, 0] - a[:, 0]
     s1, s2 = a[:, 1], b[:, 1]

@@ -166,6 +166,41 @@ def _by_slot(number, first, count):
 
 
 @nb.njit(parallel=True, cache=True)
+def _octant_of(P, cid, lo, h, dims, nchunks):
+    """Each point's cell number times 8 plus its octant of the cell (x, y, z halves as bits 2, 1, 0; the last
+    cell's far face, where :func:`_cell_of` clips, in its upper half)."""
+    n = P.shape[0]
+    out = np.empty(n, np.int64)
+    step = (n + nchunks - 1) // nchunks
+    for ch in nb.prange(nchunks):
+        for i in range(ch * step, min(n, (ch + 1) * step)):
+            o = 0
+            for a in range(3):
+                u = (P[i, a] - lo[a]) / h
+                c = min(int(np.floor(u)), dims[a] - 1)
+                o = 2 * o + min(1, max(0, int(np.floor(2.0 * u)) - 2 * c))
+            out[i] = 8 * cid[i] + o
+    return out
+
+
+@nb.njit(parallel=True, cache=True)
+def _by_slot_octants(number, first8, count8):
+    """As :func:`_by_slot` from the octants' (first, count), and each slot's nine octant bounds (octant k's rows
+    from octs[s, k] to octs[s, k + 1])."""
+    m = number.shape[0]
+    f, c, octs = np.zeros(m, np.int64), np.zeros(m, np.int64), np.zeros((m, 9), np.int64)
+    for s in nb.prange(m):
+        r = number[s]
+        if r >= 0:
+            f[s] = first8[8 * r]
+            for k in range(8):
+                octs[s, k] = first8[8 * r + k]
+            octs[s, 8] = first8[8 * r + 7] + count8[8 * r + 7]
+            c[s] = octs[s, 8] - f[s]
+    return f, c, octs
+
+
+@nb.njit(parallel=True, cache=True)
 def _gather(index, values, nchunks):
     """values[index], split over the threads."""
     n = index.shape[0]
@@ -246,9 +281,13 @@ class CellGrid:
     """Points sorted into cubes of side ``h`` and the occupied cubes hashed (see the module's text). The cells
     are laid out in their (x, y, z) order, so that neighbouring cells' points and a spatially ordered query's
     lookups stay in cache; the points are put in them by one counting sort in two cache-friendly passes, split
-    over the threads (O(N); an argsort of the cells' keys took 2.5 times as long at 1 M)."""
+    over the threads (O(N); an argsort of the cells' keys took 2.5 times as long at 1 M). With ``octants``, each
+    cell's points are also sorted by the cell's eighths and ``octs`` bounds them, so a search can skip the
+    eighths it cannot meet (M3C2's cylinders and balls, whose cells hold a hundred points or more)."""
 
-    def __init__(self, points: np.ndarray, h: float) -> None:
+    octs: np.ndarray | None = None
+
+    def __init__(self, points: np.ndarray, h: float, *, octants: bool = False) -> None:
         P = np.ascontiguousarray(points, dtype=np.float64)
         if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0 or not (np.isfinite(h) and h > 0):
             raise ValueError("a cell grid takes finite (N, 3) points and a positive cell size")
@@ -266,8 +305,14 @@ class CellGrid:
             mask = (1 << bits) - 1
             ordered = np.sort(keys[keys >= 0])  # the cells in (x, y, z) order
             number = _numbering(keys, ordered, mask)
-            first, count, self.order, self.points = _sort(P, _gather(slot, number, threads), len(ordered), threads)
-            self.first, self.count = _by_slot(number, first, count)
+            cid, ncells = _gather(slot, number, threads), len(ordered)
+            if octants:
+                cid, ncells = _octant_of(P, cid, lo, self.h, self.dims, threads), 8 * ncells
+            first, count, self.order, self.points = _sort(P, cid, ncells, threads)
+            if octants:
+                self.first, self.count, self.octs = _by_slot_octants(number, first, count)
+            else:
+                self.first, self.count = _by_slot(number, first, count)
         self.keys, self.mask = keys, mask
 
     def args(self) -> tuple:

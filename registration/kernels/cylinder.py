@@ -13,49 +13,70 @@ import numpy as np
 
 from scanqc.registration.kernels.cache import PARALLEL, find_shipped
 from scanqc.registration.kernels.cells import CellGrid, _box_d2, _range, _slot
-from scanqc.registration.kernels.eig3 import eigh3
+from scanqc.registration.kernels.eig3 import smallest3
 from scanqc.registration.kernels.jit import nb
 
 find_shipped(__file__)
 
 
+@nb.njit(cache=True, inline="always")
+def _meets(ox, oy, oz, n, half, r, reach):
+    """Whether a box whose centre is (ox, oy, oz) from the cylinder's centre, ``reach`` its half diagonal, can
+    hold a point of the cylinder (axis n, half-length ``half``, radius r): conservative, never the other way."""
+    t = ox * n[0] + oy * n[1] + oz * n[2]
+    if t > half + reach or t < -half - reach:
+        return False
+    return ox * ox + oy * oy + oz * oz - t * t <= (r + reach) * (r + reach)
+
+
+@nb.njit(cache=True, inline="always")
+def _extent(na, half, r):
+    """Half the cylinder's extent along an axis whose cosine with its own is ``na``."""
+    return abs(na) * half + r * np.sqrt(max(0.0, 1.0 - na * na))
+
+
 @nb.njit(cache=True)
-def _in_cylinder(c, n, r, half, S, lo, h, dims, keys, first, count, mask, buf):
+def _in_cylinder(c, n, r, half, S, lo, h, dims, keys, first, count, mask, octs, buf):
     """Axial positions of the points of S in the cylinder (centre c, unit axis n, radius r, half-length
     ``half``) into ``buf`` (grown as needed); returns (buf, how many). The cells of the cylinder's bounding box
-    are visited once each, and only those whose centre lies within half a cell diagonal of the cylinder."""
-    reach = 0.8660254037844387 * h  # half a cell's diagonal
+    are visited once each, those whose box can meet the cylinder looked up, and of those only the eighths that
+    can meet it read (bunny: 124 points tested a cylinder for 18 inside, against 309 without the eighths)."""
+    reach = 0.8660254037844387 * h * (1.0 + 1e-9)  # half a cell's diagonal (and a hair, for rounding)
     r2 = r * r
     m = 0
-    box = np.empty((3, 2), np.int64)
-    for a in range(3):
-        e = abs(n[a]) * half + r * np.sqrt(max(0.0, 1.0 - n[a] * n[a]))
-        box[a, 0], box[a, 1] = _range(c[a], e, lo[a], h, dims[a])
-    for ix in range(box[0, 0], box[0, 1] + 1):
+    x0, x1 = _range(c[0], _extent(n[0], half, r), lo[0], h, dims[0])  # the cylinder's box, in cells
+    y0, y1 = _range(c[1], _extent(n[1], half, r), lo[1], h, dims[1])
+    z0, z1 = _range(c[2], _extent(n[2], half, r), lo[2], h, dims[2])
+    for ix in range(x0, x1 + 1):
         ox = lo[0] + (ix + 0.5) * h - c[0]
-        for iy in range(box[1, 0], box[1, 1] + 1):
+        for iy in range(y0, y1 + 1):
             oy = lo[1] + (iy + 0.5) * h - c[1]
-            for iz in range(box[2, 0], box[2, 1] + 1):
+            for iz in range(z0, z1 + 1):
                 oz = lo[2] + (iz + 0.5) * h - c[2]
-                t = ox * n[0] + oy * n[1] + oz * n[2]
-                if t > half + reach or t < -half - reach:
-                    continue
-                if ox * ox + oy * oy + oz * oz - t * t > (r + reach) * (r + reach):
+                if not _meets(ox, oy, oz, n, half, r, reach):
                     continue
                 sl = _slot((ix << 42) | (iy << 21) | iz, keys, mask)
                 if sl < 0:
                     continue
-                for j in range(first[sl], first[sl] + count[sl]):
-                    dx, dy, dz = S[j, 0] - c[0], S[j, 1] - c[1], S[j, 2] - c[2]
-                    tj = dx * n[0] + dy * n[1] + dz * n[2]
-                    if tj < -half or tj > half or dx * dx + dy * dy + dz * dz - tj * tj > r2:
+                for o in range(8):
+                    if octs[sl, o] == octs[sl, o + 1]:
                         continue
-                    if m == buf.shape[0]:
-                        grown = np.empty(2 * m, np.float64)
-                        grown[:m] = buf
+                    qx = ox + (((o >> 2) & 1) - 0.5) * 0.5 * h
+                    qy = oy + (((o >> 1) & 1) - 0.5) * 0.5 * h
+                    qz = oz + ((o & 1) - 0.5) * 0.5 * h
+                    if not _meets(qx, qy, qz, n, half, r, 0.5 * reach):
+                        continue
+                    a0, a1 = octs[sl, o], octs[sl, o + 1]
+                    if m + (a1 - a0) > buf.shape[0]:
+                        grown = np.empty(2 * (m + a1 - a0), np.float64)
+                        grown[:m] = buf[:m]
                         buf = grown
-                    buf[m] = tj
-                    m += 1
+                    for j in range(a0, a1):  # branch-free: a point's position is written, and kept if inside
+                        dx, dy, dz = S[j, 0] - c[0], S[j, 1] - c[1], S[j, 2] - c[2]
+                        tj = dx * n[0] + dy * n[1] + dz * n[2]
+                        buf[m] = tj
+                        inside = (tj >= -half) & (tj <= half) & (dx * dx + dy * dy + dz * dz - tj * tj <= r2)
+                        m += 1 if inside else 0
     return buf, m
 
 
@@ -71,14 +92,20 @@ def _summary(buf, m, median):
         if m < 2:
             return mid, np.nan
         return mid, np.quantile(v, 0.75) - np.quantile(v, 0.25)
-    mean = v.sum() / m
+    total = 0.0
+    for k in range(m):  # (numpy's sum in the same order, without a temporary array a cylinder)
+        total += buf[k]
+    mean = total / m
     if m < 2:
         return mean, np.nan
-    return mean, np.sqrt(((v - mean) ** 2).sum() / (m - 1))
+    sq = 0.0
+    for k in range(m):
+        sq += (buf[k] - mean) ** 2
+    return mean, np.sqrt(sq / (m - 1))
 
 
 @nb.njit(parallel=True, cache=True)
-def cylinder_stats(C, N, r, half, median, S, lo, h, dims, keys, first, count, mask, nchunks):
+def cylinder_stats(C, N, r, half, median, S, lo, h, dims, keys, first, count, mask, octs, nchunks):
     """(M, 2) centre and spread of the axial positions, (M,) count, of the points of S in each core point's
     cylinder (NaN where none, or a spread of fewer than two points; rows of N that are NaN are skipped)."""
     M = C.shape[0]
@@ -90,48 +117,72 @@ def cylinder_stats(C, N, r, half, median, S, lo, h, dims, keys, first, count, ma
         for i in range(ch * step, min(M, (ch + 1) * step)):
             if not (N[i, 0] == N[i, 0]):
                 continue
-            buf, m = _in_cylinder(C[i], N[i], r, half, S, lo, h, dims, keys, first, count, mask, buf)
+            buf, m = _in_cylinder(C[i], N[i], r, half, S, lo, h, dims, keys, first, count, mask, octs, buf)
             cnt[i] = m
             out[i, 0], out[i, 1] = _summary(buf, m, median)
     return out, cnt
 
 
+@nb.njit(cache=True, inline="always")
+def _add(a, dx, dy, dz):
+    a[0] += 1.0
+    a[1] += dx
+    a[2] += dy
+    a[3] += dz
+    a[4] += dx * dx
+    a[5] += dx * dy
+    a[6] += dx * dz
+    a[7] += dy * dy
+    a[8] += dy * dz
+    a[9] += dz * dz
+
+
 @nb.njit(cache=True)
-def _ball_sums(c, radii, S, lo, h, dims, keys, first, count, mask, acc):
-    """acc[s] = (n, sums of x, y, z, xx, xy, xz, yy, yz, zz) of the points within radii[s] of c (offsets from c)."""
+def _ball_sums(c, radii, S, lo, h, dims, keys, first, count, mask, octs, acc):
+    """acc[s] = (n, sums of x, y, z, xx, xy, xz, yy, yz, zz) of the points within radii[s] of c (offsets from c);
+    of each cell the ball's box meets, only the eighths it meets are read."""
     acc[:] = 0.0
+    nr = radii.shape[0]
     R = radii[-1]
+    RR, R2 = R * R, R * R * (1.0 + 1e-9)  # (a hair, for rounding: the points' own test is exact)
+    n = sx = sy = sz = sxx = sxy = sxz = syy = syz = szz = 0.0  # the largest ball's sums, kept in registers
+    q = 0.5 * h
     x0, x1 = _range(c[0], R, lo[0], h, dims[0])
     y0, y1 = _range(c[1], R, lo[1], h, dims[1])
     z0, z1 = _range(c[2], R, lo[2], h, dims[2])
     for ix in range(x0, x1 + 1):
         for iy in range(y0, y1 + 1):
             for iz in range(z0, z1 + 1):
-                if _box_d2(c[0], c[1], c[2], ix, iy, iz, lo, h) > R * R:
+                if _box_d2(c[0], c[1], c[2], ix, iy, iz, lo, h) > R2:
                     continue
                 sl = _slot((ix << 42) | (iy << 21) | iz, keys, mask)
                 if sl < 0:
                     continue
-                for j in range(first[sl], first[sl] + count[sl]):
-                    dx, dy, dz = S[j, 0] - c[0], S[j, 1] - c[1], S[j, 2] - c[2]
-                    d2 = dx * dx + dy * dy + dz * dz
-                    for s in range(radii.shape[0]):
-                        if d2 <= radii[s] * radii[s]:
-                            a = acc[s]
-                            a[0] += 1.0
-                            a[1] += dx
-                            a[2] += dy
-                            a[3] += dz
-                            a[4] += dx * dx
-                            a[5] += dx * dy
-                            a[6] += dx * dz
-                            a[7] += dy * dy
-                            a[8] += dy * dz
-                            a[9] += dz * dz
+                for o in range(8):
+                    if octs[sl, o] == octs[sl, o + 1]:
+                        continue
+                    jx, jy, jz = 2 * ix + ((o >> 2) & 1), 2 * iy + ((o >> 1) & 1), 2 * iz + (o & 1)
+                    if _box_d2(c[0], c[1], c[2], jx, jy, jz, lo, q) > R2:  # the eighth, a cell of side h / 2
+                        continue
+                    for j in range(octs[sl, o], octs[sl, o + 1]):
+                        dx, dy, dz = S[j, 0] - c[0], S[j, 1] - c[1], S[j, 2] - c[2]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        wt = 1.0 if d2 <= RR else 0.0  # branch-free: a point outside adds zeros
+                        ex, ey, ez = wt * dx, wt * dy, wt * dz
+                        n, sx, sy, sz = n + wt, sx + ex, sy + ey, sz + ez
+                        sxx, sxy, sxz = sxx + ex * dx, sxy + ex * dy, sxz + ex * dz
+                        syy, syz, szz = syy + ey * dy, syz + ey * dz, szz + ez * dz
+                        if nr > 1 and wt > 0.0:
+                            for k in range(nr - 1):  # the smaller balls (several normal scales)
+                                if d2 <= radii[k] * radii[k]:
+                                    _add(acc[k], dx, dy, dz)
+    a = acc[nr - 1]
+    a[0], a[1], a[2], a[3], a[4] = n, sx, sy, sz, sxx
+    a[5], a[6], a[7], a[8], a[9] = sxy, sxz, syy, syz, szz
 
 
 @nb.njit(parallel=True, cache=True)
-def ball_normals(C, radii, S, lo, h, dims, keys, first, count, mask, nchunks):
+def ball_normals(C, radii, S, lo, h, dims, keys, first, count, mask, octs, nchunks):
     """Per core point, over radii (ascending): the least-squares plane's normal of the points within the radius
     where they are most planar (least surface variation l3 / (l1 + l2 + l3)), its radius's index and the
     number of points (normal NaN where no radius holds three points)."""
@@ -144,7 +195,7 @@ def ball_normals(C, radii, S, lo, h, dims, keys, first, count, mask, nchunks):
         acc = np.zeros((radii.shape[0], 10))
         cov, A, v, w = np.zeros((3, 3)), np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(3)
         for i in range(ch * step, min(M, (ch + 1) * step)):
-            _ball_sums(C[i], radii, S, lo, h, dims, keys, first, count, mask, acc)
+            _ball_sums(C[i], radii, S, lo, h, dims, keys, first, count, mask, octs, acc)
             best = np.inf
             for s in range(radii.shape[0]):
                 a = acc[s]
@@ -155,16 +206,21 @@ def ball_normals(C, radii, S, lo, h, dims, keys, first, count, mask, nchunks):
                 cov[0, 0], cov[0, 1], cov[0, 2] = a[4] / n - mx * mx, a[5] / n - mx * my, a[6] / n - mx * mz
                 cov[1, 1], cov[1, 2], cov[2, 2] = a[7] / n - my * my, a[8] / n - my * mz, a[9] / n - mz * mz
                 cov[1, 0], cov[2, 0], cov[2, 1] = cov[0, 1], cov[0, 2], cov[1, 2]
-                eigh3(cov, A, v, w)  # (Jacobi, as exact as LAPACK's eigh; a LAPACK call per point took 5 us)
-                total = w[0] + w[1] + w[2]
+                lam, x, y, z, total = smallest3(cov, A, v, w)  # (a LAPACK call per point took 5 us)
                 if not total > 0:
                     continue
-                var = max(w[0], 0.0) / total
+                var = max(lam, 0.0) / total
                 if var < best:
                     best = var
-                    normals[i, 0], normals[i, 1], normals[i, 2] = v[0, 0], v[1, 0], v[2, 0]
+                    normals[i, 0], normals[i, 1], normals[i, 2] = x, y, z
                     which[i], used[i] = s, np.int64(n)
     return normals, which, used
+
+
+def _octants(grid: CellGrid) -> np.ndarray:
+    if grid.octs is None:
+        raise ValueError("M3C2's searches take a grid built with octants=True")
+    return grid.octs
 
 
 def cylinders(grid: CellGrid, C: np.ndarray, N: np.ndarray, radius: float, half: float, median: bool):
@@ -177,6 +233,7 @@ def cylinders(grid: CellGrid, C: np.ndarray, N: np.ndarray, radius: float, half:
             float(half),
             bool(median),
             *grid.args(),
+            _octants(grid),
             64,
         )
 
@@ -185,7 +242,7 @@ def normals(grid: CellGrid, C: np.ndarray, radii) -> tuple[np.ndarray, np.ndarra
     """:func:`ball_normals` over a :class:`CellGrid` (its cells at least the largest radius wide)."""
     with PARALLEL:
         return ball_normals(
-            np.ascontiguousarray(C, np.float64), np.asarray(sorted(radii), np.float64), *grid.args(), 64
+            np.ascontiguousarray(C, np.float64), np.asarray(sorted(radii), np.float64), *grid.args(), _octants(grid), 64
         )
 
 
