@@ -10,7 +10,8 @@ core point (1 M and 10 M points each; the scales shrink with the spacing, so tha
 and a normal's ball ~80 at either size; terrain-10m-dense keeps the 1 M case's scales: ten times the points in
 every neighbourhood). Times are of the computation alone (trees, normals, cylinders or
 nearest neighbours), not of reading files; CloudCompare's from its own log lines; M3C2's on fewer than 100,000
-core points the median of five runs on each side. C2C's agreement is given twice:
+core points the median of three rounds, each of five runs on our side then five on py4dgeo's (the machine's
+load moves both alike). C2C's agreement is given twice:
 on the clouds as they are (CloudCompare rounds its input to float32 coordinates) and on the same clouds rounded
 to float32 first, on both sides (the two computations alone). Each case's peak memory is
 that of a child process running our whole `compare()` (core points, normals, both epochs' cylinders)."""
@@ -137,16 +138,17 @@ def cloudcompare_c2c(A, B) -> tuple[np.ndarray | None, float]:
 
 
 def peak_memory_gb(name: str) -> float:
-    """Peak RSS of a child running our whole compare() on the case (every reference point a core point)."""
+    """Peak RSS of a child running our whole compare() on the case (every reference point a core point): its
+    VmHWM, not getrusage's maxrss, which Linux carries over from the parent's RSS at the fork into the exec."""
     code = (
         (
-            "import resource, sys; sys.path.insert(0, '{root}'); from bench.compare import case; "
+            "import sys; sys.path.insert(0, '{root}'); from bench.compare import case; "
             "from scanqc.registration.inspection.compare import compare; "
             "from scanqc.registration.inspection.comparison import CompareConfig; import numpy as np; "
             "A, B, p = case('{name}'); "
             "r = compare(A, B, core_points=A, config=CompareConfig(projection_scale=p['projection_scale'], "
             "normal_scales=tuple(p['normal_scales']), max_depth=p['max_depth'], registration_error=0.0)); "
-            "print(r.status, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+            "print(r.status, [int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')][0])"
         )
         .replace("{root}", str(ROOT))
         .replace("{name}", name)
@@ -178,9 +180,14 @@ def run(name: str, threads: int) -> dict:
     core = A if name != "bunny" else A[::4]
     ours_m3c2(A[:5000], B[:5000], A[:100], p)  # the kernels loaded (compiled once by setup), not timed
     ours_c2c(A[:5000], B[:5000])
-    repeat = 5 if len(core) < 100_000 else 1  # small cases: the median of five runs on each side
-    m_ours, t_ours = ours_m3c2(A, B, core, p, repeat)
-    m_ref, t_ref = py4dgeo_m3c2(A, B, core, p, threads, repeat)
+    rounds = 3 if len(core) < 100_000 else 1  # small cases: three rounds of five runs a side, in turn
+    times: tuple[list, list] = ([], [])
+    for _ in range(rounds):
+        m_ours, t = ours_m3c2(A, B, core, p, 5 if rounds > 1 else 1)
+        times[0].append(t)
+        m_ref, t = py4dgeo_m3c2(A, B, core, p, threads, 5 if rounds > 1 else 1)
+        times[1].append(t)
+    t_ours, t_ref = float(np.median(times[0])), float(np.median(times[1]))
     c_ours, tc_ours = ours_c2c(A, B)
     c_ref, tc_ref = cloudcompare_c2c(A, B)
     row = {"case": name, "points": len(A), "core": len(core), "m3c2_ours_s": t_ours, "m3c2_py4dgeo_s": t_ref}

@@ -112,8 +112,9 @@ def nearest_k(S, at, axis, k):
 
 def sweep_axis(P: np.ndarray) -> int:
     """The axis of the widest robust spread (a few strays must not pick the thin axis of a flat scan)."""
-    sub = P[:: len(P) // 4_000 + 1]
-    return int(np.argmax(np.subtract(*np.quantile(sub, [0.99, 0.01], axis=0)) + 1e-12 * np.ptp(sub, axis=0)))
+    s = np.sort(P[:: len(P) // 4_000 + 1], axis=0)
+    n = len(s) - 1  # (the 1 % to 99 % spread, and a hair of the whole one to break its ties)
+    return int(np.argmax(s[round(0.99 * n)] - s[round(0.01 * n)] + 1e-12 * (s[-1] - s[0])))
 
 
 def k_nearest(P: np.ndarray, queries: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
