@@ -148,13 +148,13 @@ def peak_memory_gb(name: str) -> float:
             "A, B, p = case('{name}'); "
             "r = compare(A, B, core_points=A, config=CompareConfig(projection_scale=p['projection_scale'], "
             "normal_scales=tuple(p['normal_scales']), max_depth=p['max_depth'], registration_error=0.0)); "
-            "print(r.status, [int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')][0])"
+            "from bench._peak import own_peak_mb; print(r.status, own_peak_mb())"
         )
         .replace("{root}", str(ROOT))
         .replace("{name}", name)
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    return int(out[-1]) / 2**20
+    return float(out[-1]) / 1024
 
 
 def agreement(ours: dict, ref: dict) -> dict:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import tempfile
@@ -29,7 +28,9 @@ def child(frames_dir: Path, laps: int, map_every: int) -> None:
     r = odometry(frames(files, {}), config=OdometryConfig(max_range=80.0, map_every=map_every))
     out = {"frames": len(r.poses), "laps": laps, "map_every": map_every, "seconds": round(time.perf_counter() - t0, 1)}
     out |= {"keyframes": len(r.keyframes), "loops": len(r.loop_closures), "map_points": len(r.map_points)}
-    out["peak_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    from bench._peak import own_peak_mb
+
+    out["peak_mb"] = round(own_peak_mb(), 1)
     print(json.dumps(out), flush=True)
 
 
