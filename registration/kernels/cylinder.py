@@ -2,9 +2,10 @@
 cylinder along a direction (their positions along it: mean and spread, or median and interquartile range),
 and the covariance of the points in balls of several radii about a point (the normal at each scale).
 
-Both search a :class:`.cells.CellGrid`. A cylinder visits each cell of its bounding box once, and looks up
-only those that can meet it (their centre within half a cell diagonal of it): every point is tested once, and
-a cylinder across a surface costs the few occupied cells it crosses.
+Both search a :class:`.cells.CellGrid` built with octants. A cylinder visits each cell of its bounding box
+once, looks up only those that can meet it (their centre within half a cell diagonal of it) and reads only the
+eighths of those that can: every point is tested once, and a cylinder across a surface costs the few occupied
+cells it crosses. The point tests have no branch to mispredict (a point outside adds nothing).
 """
 
 from __future__ import annotations
