@@ -61,11 +61,12 @@ def core_normals(
 ) -> tuple[NDArray, NDArray, NDArray]:
     """(normals, the diameter chosen at each core point, points in its ball), oriented toward ``orientation``
     (an axis, "up" = +z, or "outward": away from the reference's centroid). ``grid``: the reference's grid
-    to search, if its cells are at least the largest radius wide (one of its own otherwise)."""
+    to search, if its cells are one to four times the largest radius (one of its own otherwise: coarser
+    cells would test hundreds of points a small ball)."""
     from scanqc.registration.kernels.cylinder import normals
 
     radii = sorted(0.5 * float(s) for s in scales)
-    if grid is None or grid.h < radii[-1]:
+    if grid is None or not radii[-1] <= grid.h <= 4.0 * radii[-1]:
         grid = _grid(reference, radii[-1], "normal_scale")
     N, which, used = normals(grid, core, radii)
     if orientation == "outward":
