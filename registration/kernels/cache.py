@@ -13,6 +13,8 @@ from __future__ import annotations
 import os
 import shutil
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 # One parallel kernel at a time in a process: numba's workqueue threading layer (the fallback where no
@@ -20,6 +22,27 @@ from pathlib import Path
 # once (two UI tabs inspecting, the UI's warm-up beside a tab's job, a CSV written on a thread beside a
 # measurement); with OpenMP's, two launches at once would only put four threads on two cores.
 PARALLEL = threading.RLock()
+SERIAL_BELOW = 200_000  # rows under which :func:`launch` runs a kernel on the calling thread alone
+
+
+@contextmanager
+def launch(rows: int) -> Iterator[None]:
+    """One parallel launch at a time (:data:`PARALLEL`), on the calling thread alone for fewer than
+    :data:`SERIAL_BELOW` rows: at that size a second thread gains nothing (a 40,000-point grid: 0.85 ms on two,
+    0.92 on one) and the launch waits for a worker the host may have descheduled (its 90th percentile 2.3
+    against 1.0 ms on a busy hour)."""
+    with PARALLEL:
+        if rows >= SERIAL_BELOW:
+            yield
+            return
+        import numba
+
+        before = numba.get_num_threads()
+        numba.set_num_threads(1)
+        try:
+            yield
+        finally:
+            numba.set_num_threads(before)
 
 
 def _numba_folder(py_file: str) -> Path:

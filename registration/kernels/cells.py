@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scanqc.registration.kernels.cache import PARALLEL, find_shipped
+from scanqc.registration.kernels.cache import PARALLEL, find_shipped, launch
 from scanqc.registration.kernels.jit import nb
 
 find_shipped(__file__)
@@ -292,7 +292,7 @@ class CellGrid:
         if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0 or not (np.isfinite(h) and h > 0):
             raise ValueError("a cell grid takes finite (N, 3) points and a positive cell size")
         threads = nb.get_num_threads()
-        with PARALLEL:
+        with launch(len(P)):
             lo, hi, finite = _extent(P, threads)
         if not finite:
             raise ValueError("a cell grid takes finite (N, 3) points and a positive cell size")
@@ -300,7 +300,7 @@ class CellGrid:
         self.dims = np.floor((hi - lo) / h).astype(np.int64) + 1
         if np.any(self.dims >= 1 << BITS):
             raise ValueError(f"the cell size {h:g} is too small for the points' extent (over {1 << BITS} cells)")
-        with PARALLEL:
+        with launch(len(P)):
             keys, slot, bits = _insert_all(_cell_of(P, lo, self.h, self.dims, threads), _bits(len(P)))
             mask = (1 << bits) - 1
             ordered = np.sort(keys[keys >= 0])  # the cells in (x, y, z) order
@@ -347,7 +347,7 @@ def in_grid_order(grid: CellGrid, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray
     than a grid of the queries' own (whose table is filled one point at a time)."""
     Q = np.ascontiguousarray(Q, np.float64)
     threads = nb.get_num_threads()
-    with PARALLEL:
+    with launch(len(Q)):
         ordered = np.sort(grid.keys[grid.keys >= 0])
         number = _numbering(grid.keys, ordered, grid.mask)
         cid = _numbers_of(Q, grid.lo, grid.h, grid.dims, grid.keys, grid.mask, number, threads)

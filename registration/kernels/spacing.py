@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scanqc.registration.kernels.cache import PARALLEL, find_shipped
+from scanqc.registration.kernels.cache import find_shipped, launch
 from scanqc.registration.kernels.jit import nb
 
 find_shipped(__file__)
@@ -142,5 +142,5 @@ def nearest_other_distances(P: np.ndarray, queries: np.ndarray) -> np.ndarray:
     rank = np.empty(len(P), dtype=np.int64)
     rank[order] = np.arange(len(P))
     at = rank[np.asarray(queries, dtype=np.int64)]
-    with PARALLEL:
+    with launch(100 * len(at)):  # (the work: a query walks a hundred points or more)
         return np.sqrt(nearest_other(P[order], at, axis, nb.get_num_threads()))
