@@ -138,10 +138,11 @@ def _add(a, dx, dy, dz):
     a[9] += dz * dz
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, fastmath={"reassoc", "contract", "nsz"})
 def _ball_sums(c, radii, S, lo, h, dims, keys, first, count, mask, octs, acc):
     """acc[s] = (n, sums of x, y, z, xx, xy, xz, yy, yz, zz) of the points within radii[s] of c (offsets from c);
-    of each cell the ball's box meets, only the eighths it meets are read."""
+    of each cell the ball's box meets, only the eighths it meets are read. The sums may be reassociated (so the
+    compiler vectorises them: 11.2 -> 9.0 ms a bunny's 10,000 balls on one thread; the normals move by 8e-15)."""
     acc[:] = 0.0
     nr = radii.shape[0]
     R = radii[-1]
