@@ -103,8 +103,8 @@ def cylinder_cell(radius: float, spacing: float) -> float:
 
 
 def reference_grid(reference: NDArray, projection_scale: float, spacing: float):
-    """The reference's grid for its cylinders (cells of :func:`cylinder_cell`), and its normals' balls where
-    those cells are at least a ball's radius wide (one grid built instead of two)."""
+    """The reference's grid (with octants) for its cylinders, cells of :func:`cylinder_cell`; also for its
+    normals' balls where those cells are one to four ball radii (:func:`core_normals`: one grid, not two)."""
     return _grid(reference, cylinder_cell(0.5 * projection_scale, spacing), "projection_scale")
 
 

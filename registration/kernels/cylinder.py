@@ -241,7 +241,8 @@ def cylinders(grid: CellGrid, C: np.ndarray, N: np.ndarray, radius: float, half:
 
 
 def normals(grid: CellGrid, C: np.ndarray, radii) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`ball_normals` over a :class:`CellGrid` (its cells at least the largest radius wide)."""
+    """:func:`ball_normals` over a :class:`CellGrid` built with octants (any cell size; M3C2 uses one to four
+    times the largest radius)."""
     with PARALLEL:
         return ball_normals(
             np.ascontiguousarray(C, np.float64), np.asarray(sorted(radii), np.float64), *grid.args(), _octants(grid), 64
