@@ -33,6 +33,32 @@ def test_nearest_other_distances_equal_the_kd_tree(bunny, rng):
         assert np.array_equal(got, want), name
 
 
+def test_the_grid_search_gives_the_kd_tree_distances(bunny, rng):
+    """On M3C2's grid (octants or not): value for value, with cells of a few, tens and thousands of points (a
+    stray beyond two rings of cells and cells too full for a search take the sweep)."""
+    from scanqc.registration.kernels.cells import CellGrid
+    from scanqc.registration.kernels.spacing import grid_nearest_other_distances
+
+    for name, P in _clouds(bunny, rng).items():
+        q = rng.choice(len(P), 2000, replace=False)
+        want = cKDTree(P).query(P[q], k=2)[0][:, 1]
+        ext = float(np.ptp(P, axis=0).max())
+        for cell in (ext / 2000, ext / 100, ext / 3):
+            try:
+                grid = CellGrid(P, cell, octants=cell > ext / 200)
+            except ValueError:  # (too many cells for the extent: M3C2 refuses that scale)
+                continue
+            assert np.array_equal(grid_nearest_other_distances(grid, P, q), want), (name, cell)
+
+
+def test_measure_spacing_on_a_grid_is_the_swept_value(bunny):
+    from scanqc.registration.kernels.cells import CellGrid
+
+    P = bunny("bun000").points
+    for sample in (1000, 4000):
+        assert measure_spacing(P, sample=sample, grid=CellGrid(P, 0.0064)) == measure_spacing(P, sample=sample)
+
+
 def test_a_duplicate_is_at_distance_zero_and_strays_far():
     P = np.array([[0.0, 0, 0], [0.0, 0, 0], [1.0, 0, 0], [10.0, 5.0, 0]])
     got = nearest_other_distances(P, np.array([0, 1, 2, 3]))

@@ -51,17 +51,24 @@ def random_subset(n: int, k: int, seed: int = 0) -> NDArray[np.int64]:
     return edges[:-1] + (np.random.default_rng(seed).random(k) * width).astype(np.int64)
 
 
-def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_tree: int = 300_000) -> float:
+def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_tree: int = 300_000, grid=None) -> float:
     """Median nearest-neighbour distance (the scan's point spacing), from a random subset.
 
     Beyond ``max_tree`` points the KD-tree is built on a uniform random subset of m points and the
     result scaled by sqrt(m / N): on a surface the spacing goes as one over the square root of the
-    density, so the full cloud need not be indexed just to measure it."""
+    density, so the full cloud need not be indexed just to measure it. ``grid``: a
+    :class:`..kernels.cells.CellGrid` over exactly these points (M3C2's search grid), which answers the
+    queries exactly over every point (no subset, no sort)."""
     P = np.asarray(points)
     if len(P) < 2:
         raise InputError("need at least 2 points to measure spacing")
     rng = np.random.default_rng(seed)
     scale = 1.0
+    if grid is not None:
+        from scanqc.registration.kernels.spacing import grid_nearest_other_distances
+
+        nn = grid_nearest_other_distances(grid, P, rng.choice(len(P), size=min(sample, len(P)), replace=False))
+        return _median_gap(nn, scale)
     if len(P) > max_tree:  # distinct uniform indices (a draw with repeats, deduplicated: no permutation of all N)
         P = P[sorted_unique(rng.integers(0, len(P), size=max_tree))]
         scale = np.sqrt(len(P) / len(points))
@@ -75,6 +82,10 @@ def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_t
         nn = nearest_other_distances(P, idx)
     else:
         nn = nearest(Tree(P), P[idx], k=2)[0][:, 1]
+    return _median_gap(nn, scale)
+
+
+def _median_gap(nn: NDArray, scale: float) -> float:
     nn = nn[nn > 0]
     if len(nn) == 0:
         raise InputError("all points coincide: the cloud has no extent")

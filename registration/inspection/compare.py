@@ -56,8 +56,8 @@ def compare(
     if core_points is not None and config.method != "m3c2":
         raise ParameterError("core points are M3C2's; C2C and C2M measure every compared point")
     given = config.projection_scale and config.normal_scales and config.max_depth
-    coarse = config.method == "m3c2" and bool(given) and config.align == "none"  # (aligning uses the spacings)
-    params = _spacings(R, C, rough=config.method == "m3c2" and not given, coarse=coarse)
+    on_grids = config.method == "m3c2" and bool(given) and config.align == "none"  # (aligning uses the spacings)
+    params = {"suggested": []} if on_grids else _spacings(R, C, rough=config.method == "m3c2" and not given)
     progress("align", 0.02, f"aligning the epochs ({config.align})")
     T, alignment, failed = _align(reference, C, R, config, seed, params)
     if failed is not None:
@@ -72,16 +72,14 @@ def compare(
     return _finish(out, config, params, T, alignment, timings, progress)
 
 
-def _spacings(R: NDArray, C: NDArray, *, rough: bool, coarse: bool = False) -> dict:
-    """The epochs' point spacings (and, for M3C2's suggestions, the reference's roughness). ``coarse`` (M3C2
-    with every scale given, where the spacings only bound the scales and size the grids' cells): a median of
-    1,000 nearest-neighbour distances, not 4,000 (~1 % apart; 1.1 against 1.9 ms on a 40,000-point scan)."""
+def _spacings(R: NDArray, C: NDArray, *, rough: bool) -> dict:
+    """The epochs' point spacings (and, for M3C2's suggestions, the reference's roughness). M3C2 with every
+    scale given and no alignment measures them later, on its grids (:func:`.m3c2.epoch_grids`)."""
     from scanqc.registration.cloud.preprocess import measure_spacing, roughness
 
-    n = 1000 if coarse else 4000
     out = {
-        "spacing_reference": measure_spacing(R, sample=n),
-        "spacing_compared": measure_spacing(C, sample=n),
+        "spacing_reference": measure_spacing(R),
+        "spacing_compared": measure_spacing(C),
         "suggested": [],
     }
     if rough:
@@ -170,6 +168,10 @@ def _pointwise(reference, R: NDArray, C: NDArray, config: CompareConfig, params:
 
 def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, params: dict, progress):
     """Core points, normals and the cylinder statistics, with every scale used (given or suggested) in params."""
+    grids = None
+    if "spacing_reference" not in params:  # every scale given: the spacings are measured on the search grids
+        grids = m3c2.epoch_grids(R, C, config.projection_scale)
+        params["spacing_reference"], params["spacing_compared"] = grids[2]
     s = m3c2.suggest(params["spacing_reference"], params.get("roughness_reference", float("nan")))
     chosen: dict[str, Any] = {
         "projection_scale": config.projection_scale,
@@ -186,11 +188,11 @@ def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, p
         core = R[m3c2.thin(R, chosen["core_spacing"])]
     core = _points(core, "core points'")
     progress("normals", 0.15, f"M3C2: normals at {len(core):,} core points")
-    spacing = max(params["spacing_reference"], params["spacing_compared"])
-    grid = m3c2.reference_grid(R, chosen["projection_scale"], spacing)
-    order = m3c2.spatial_order(grid, core)
+    spacings = (params["spacing_reference"], params["spacing_compared"])
+    grids = grids or m3c2.epoch_grids(R, C, chosen["projection_scale"], spacings)
+    order = m3c2.spatial_order(grids[0], core)
     Cs = np.ascontiguousarray(core[order])
-    N, scale_used, _ = m3c2.core_normals(R, Cs, chosen["normal_scales"], config.orientation, grid)
+    N, scale_used, _ = m3c2.core_normals(R, Cs, chosen["normal_scales"], config.orientation, grids[0])
     progress("distances", 0.45, "M3C2: both epochs' cylinders")
     out = m3c2.distances(
         R,
@@ -201,8 +203,7 @@ def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, p
         max_depth=chosen["max_depth"],
         median=config.statistic == "median",
         registration_error=config.registration_error or 0.0,
-        spacing=spacing,
-        grid=grid,
+        grids=grids,
     )
     out = m3c2.unsorted(out | {"normals": N, "scale_used": scale_used}, order)
     N, scale_used = out.pop("normals"), out.pop("scale_used")
@@ -219,7 +220,8 @@ def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, p
     if len(chosen["normal_scales"]) > 1:
         params["normal_scale_chosen"] = {f"{d:g}": int(np.sum(scale_used == d)) for d in chosen["normal_scales"]}
     spacing = chosen["core_spacing"]
-    area = spacing**2 if spacing else (lambda: _spacing_of(core) ** 2)  # (measured only if there are regions)
+    cell = grids[0].h
+    area = spacing**2 if spacing else (lambda: _spacing_of(core, cell) ** 2)  # (measured only if there are regions)
     out.update(points=core, normals=N, overlap=params["overlap"], unit_area=area)
     return out
 
@@ -246,10 +248,19 @@ def _sane(chosen: dict, params: dict, R: NDArray) -> None:
         raise ParameterError(f"max_depth {chosen['max_depth']:g} is beyond the reference's extent ({diag:.4g})")
 
 
-def _spacing_of(P: NDArray) -> float:
+def _spacing_of(P: NDArray, cell: float) -> float:
+    """The core points' spacing (the area a region's row stands for), on a grid of ``cell``: M3C2's, whose
+    cells hold a few tens of core points."""
     from scanqc.registration.cloud.preprocess import measure_spacing
+    from scanqc.registration.kernels.cells import CellGrid
 
-    return measure_spacing(P, sample=1000) if len(P) > 1 else 1.0  # (an area a region's row stands for)
+    if len(P) < 2:
+        return 1.0
+    try:
+        grid = CellGrid(P, cell)
+    except ValueError:  # (a cell too small for the core points' extent: the sweep)
+        grid = None
+    return measure_spacing(P, sample=1000, grid=grid)
 
 
 def _finish(out: dict, config, params, T, alignment, timings, progress) -> Comparison:

@@ -102,10 +102,29 @@ def cylinder_cell(radius: float, spacing: float) -> float:
     return float(max(radius, min(4.0 * radius, 20.0 * spacing))) if spacing > 0 else radius
 
 
-def reference_grid(reference: NDArray, projection_scale: float, spacing: float):
-    """The reference's grid (with octants) for its cylinders, cells of :func:`cylinder_cell`; also for its
-    normals' balls where those cells are one to four ball radii (:func:`core_normals`: one grid, not two)."""
-    return _grid(reference, cylinder_cell(0.5 * projection_scale, spacing), "projection_scale")
+def epoch_grids(R: NDArray, C: NDArray, projection_scale: float, spacings=None, sample: int = 1000):
+    """(reference's grid, compared's grid, (their spacings)): both with octants, cells of :func:`cylinder_cell`
+    (the reference's also serves its normals' balls where its cells are one to four ball radii:
+    :func:`core_normals`). Spacings not given (every scale given, so none is suggested from them) are measured
+    on the grids themselves, each first built at four cylinder radii (the cell of all but clouds dense enough
+    to hold ~80 points a cylinder; rebuilt finer there): a median of ``sample`` exact nearest-neighbour
+    distances, without sorting the cloud (bunny: 0.5 against 1.8 ms)."""
+    from scanqc.registration.cloud.preprocess import measure_spacing
+
+    r = 0.5 * projection_scale
+    if spacings is not None:
+        cell = cylinder_cell(r, max(spacings))
+        return _grid(R, cell, "projection_scale"), _grid(C, cell, "projection_scale"), tuple(spacings)
+    gR = _grid(R, cylinder_cell(r, np.inf), "projection_scale")
+    sR = measure_spacing(R, sample=sample, grid=gR)
+    if cylinder_cell(r, sR) != gR.h:
+        gR = _grid(R, cylinder_cell(r, sR), "projection_scale")
+    gC = _grid(C, gR.h, "projection_scale")
+    sC = measure_spacing(C, sample=sample, grid=gC)
+    cell = cylinder_cell(r, max(sR, sC))
+    gR = gR if cell == gR.h else _grid(R, cell, "projection_scale")
+    gC = gC if cell == gC.h else _grid(C, cell, "projection_scale")
+    return gR, gC, (sR, sC)
 
 
 def spatial_order(grid, points: NDArray) -> NDArray[np.int64]:
@@ -137,17 +156,16 @@ def distances(
     median: bool,
     registration_error: float,
     spacing: float = 0.0,
-    grid=None,
+    grids=None,
 ) -> dict:
     """The per-core-point arrays: distance, lod, significant, n1, n2, s1, s2 (NaN / False where none).
-    ``grid``: the reference's :func:`reference_grid`, if built already."""
+    ``grids``: the epochs' :func:`epoch_grids`, if built already (else built at ``spacing``)."""
     from scanqc.registration.kernels.cylinder import cylinders
 
     r = 0.5 * projection_scale
-    cell = cylinder_cell(r, spacing)
-    grid = grid if grid is not None else _grid(reference, cell, "projection_scale")
-    a, n1 = cylinders(grid, core, normals, r, max_depth, median)
-    b, n2 = cylinders(_grid(compared, cell, "projection_scale"), core, normals, r, max_depth, median)
+    gR, gC, _ = grids if grids is not None else epoch_grids(reference, compared, projection_scale, (spacing,))
+    a, n1 = cylinders(gR, core, normals, r, max_depth, median)
+    b, n2 = cylinders(gC, core, normals, r, max_depth, median)
     dist = b[:, 0] - a[:, 0]
     s1, s2 = a[:, 1], b[:, 1]
     out = {"distance": dist, "n1": n1, "n2": n2, "s1": s1, "s2": s2}
