@@ -118,17 +118,19 @@ def _grow(keys, bits):
 @nb.njit(cache=True)
 def _insert_all(cell, bits):
     """The table of the distinct keys of ``cell`` (rehashed, the slots given so far remapped, whenever half
-    full) and each row's slot; a row in its predecessor's cell (a scan's order) takes its slot unprobed."""
+    full), each row's slot written over its key (no second array of N); a row in its predecessor's cell (a
+    scan's order) takes its slot unprobed."""
     n = cell.shape[0]
     mask = (1 << bits) - 1
     keys = np.full(1 << bits, -1, np.int64)
-    slot = np.empty(n, np.int64)
     used = 0
+    prev = -1
     for i in range(n):
         key = cell[i]
-        if i > 0 and key == cell[i - 1]:
-            slot[i] = slot[i - 1]
+        if i > 0 and key == prev:
+            cell[i] = cell[i - 1]
             continue
+        prev = key
         s = _put(key, keys, mask)
         if keys[s] == -1:
             if 2 * (used + 1) > keys.shape[0]:
@@ -136,12 +138,12 @@ def _insert_all(cell, bits):
                 mask = (1 << bits) - 1
                 keys, remap = _grow(keys, bits)
                 for j in range(i):
-                    slot[j] = remap[slot[j]]
+                    cell[j] = remap[cell[j]]
                 s = _put(key, keys, mask)
             keys[s] = key
             used += 1
-        slot[i] = s
-    return keys, slot, bits
+        cell[i] = s
+    return keys, cell, bits
 
 
 @nb.njit(parallel=True, cache=True)
@@ -168,9 +170,8 @@ def _by_slot(number, first, count):
 @nb.njit(parallel=True, cache=True)
 def _octant_of(P, cid, lo, h, dims, nchunks):
     """Each point's cell number times 8 plus its octant of the cell (x, y, z halves as bits 2, 1, 0; the last
-    cell's far face, where :func:`_cell_of` clips, in its upper half)."""
+    cell's far face, where :func:`_cell_of` clips, in its upper half), written over ``cid``."""
     n = P.shape[0]
-    out = np.empty(n, np.int64)
     step = (n + nchunks - 1) // nchunks
     for ch in nb.prange(nchunks):
         for i in range(ch * step, min(n, (ch + 1) * step)):
@@ -179,8 +180,8 @@ def _octant_of(P, cid, lo, h, dims, nchunks):
                 u = (P[i, a] - lo[a]) / h
                 c = min(int(np.floor(u)), dims[a] - 1)
                 o = 2 * o + min(1, max(0, int(np.floor(2.0 * u)) - 2 * c))
-            out[i] = 8 * cid[i] + o
-    return out
+            cid[i] = 8 * cid[i] + o
+    return cid
 
 
 @nb.njit(parallel=True, cache=True)
@@ -202,14 +203,13 @@ def _by_slot_octants(number, first8, count8):
 
 @nb.njit(parallel=True, cache=True)
 def _gather(index, values, nchunks):
-    """values[index], split over the threads."""
+    """values[index], written over ``index``, split over the threads."""
     n = index.shape[0]
-    out = np.empty(n, np.int64)
     step = (n + nchunks - 1) // nchunks
     for ch in nb.prange(nchunks):
         for i in range(ch * step, min(n, (ch + 1) * step)):
-            out[i] = values[index[i]]
-    return out
+            index[i] = values[index[i]]
+    return index
 
 
 @nb.njit(parallel=True, cache=True)
