@@ -93,13 +93,17 @@ def _warm_compare() -> dict:
 
     from scanqc.registration.io import _fixed
     from scanqc.registration.kernels import cells as _cells
+    from scanqc.registration.kernels import cellsort as _cellsort
     from scanqc.registration.kernels import cylinder as _cyl
+    from scanqc.registration.kernels import spacing as _spacing
 
     P = np.random.default_rng(0).random((64, 3))
     grid = _cells.CellGrid(P, 0.3)
     _cells.CellGrid(P, 1e-3)  # a box of many cells: the hashed path
     eighths = _cells.CellGrid(P, 0.3, octants=True)
     _cells.nearest(grid, _cells.in_grid_order(grid, P[:8] + 0.01)[1])
+    _cellsort._sort(np.repeat(P, 1100, axis=0), np.zeros(len(P) * 1100, np.int64), 1, 1)  # (the two-pass sort)
+    _spacing.grid_nearest_other_distances(eighths, P, np.arange(4))
     N = np.tile([0.0, 0.0, 1.0], (8, 1))
     _cyl.cylinders(eighths, P[:8], N, 0.2, 0.3, False)
     _cyl.cylinders(eighths, P[:8], N, 0.2, 0.3, True)
@@ -107,9 +111,11 @@ def _warm_compare() -> dict:
     _cyl.propagate(P[:8], N.copy(), np.zeros((8, 2), np.int64), np.arange(8))
     _fixed.column_decimals(P, nan=True)
     return {
-        "cells._sort": _cells._sort,
+        "cellsort._sort": _cellsort._sort,
+        "cellsort._sort_one_pass": _cellsort._sort_one_pass,
+        "cellsort._by_bucket": _cellsort._by_bucket,
         "cells._extent": _cells._extent,
-        "cells._by_bucket": _cells._by_bucket,
+        "spacing._others_in_grid": _spacing._others_in_grid,
         "cells._insert_all": _cells._insert_all,
         "cells._gather": _cells._gather,
         "cells._numbering": _cells._numbering,

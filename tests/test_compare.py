@@ -154,6 +154,17 @@ def test_cell_grid_holds_every_point_once_in_its_cell_and_cells_in_order(cell):
     assert np.all(idx[~found] == -1)
 
 
+def test_the_grid_s_one_pass_and_two_pass_sorts_lay_the_points_out_alike():
+    from scanqc.registration.kernels import cellsort
+
+    rng = np.random.default_rng(4)
+    n = cellsort.ONE_PASS + 12345
+    P, cid = rng.random((n, 3)), rng.integers(0, 9000, n)
+    cid[:5000] = 17  # (a long run in one cell: its rows stay in input order)
+    two, one = cellsort._sort(P, cid, 9000, 2), cellsort._sort_one_pass(P, cid, 9000)
+    assert all(np.array_equal(a, b) for a, b in zip(two, one, strict=True))
+
+
 def test_a_grid_with_octants_holds_each_cell_s_points_by_its_eighths():
     from scanqc.registration.kernels import cells
 
