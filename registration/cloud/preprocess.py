@@ -58,17 +58,18 @@ def measure_spacing(points: NDArray, *, sample: int = 4000, seed: int = 0, max_t
     result scaled by sqrt(m / N): on a surface the spacing goes as one over the square root of the
     density, so the full cloud need not be indexed just to measure it. ``grid``: a
     :class:`..kernels.cells.CellGrid` over exactly these points (M3C2's search grid), which answers the
-    queries exactly over every point (no subset, no sort)."""
+    queries exactly over every point (no subset, no sort) where its cells hold under a few thousand points."""
     P = np.asarray(points)
     if len(P) < 2:
         raise InputError("need at least 2 points to measure spacing")
     rng = np.random.default_rng(seed)
     scale = 1.0
     if grid is not None:
-        from scanqc.registration.kernels.spacing import grid_nearest_other_distances
+        from scanqc.registration.kernels.spacing import grid_nearest_other_distances, searchable
 
-        nn = grid_nearest_other_distances(grid, P, rng.choice(len(P), size=min(sample, len(P)), replace=False))
-        return _median_gap(nn, scale)
+        if searchable(grid, len(P)):
+            idx = rng.choice(len(P), size=min(sample, len(P)), replace=False)
+            return _median_gap(grid_nearest_other_distances(grid, P, idx), scale)
     if len(P) > max_tree:  # distinct uniform indices (a draw with repeats, deduplicated: no permutation of all N)
         P = P[sorted_unique(rng.integers(0, len(P), size=max_tree))]
         scale = np.sqrt(len(P) / len(points))

@@ -188,13 +188,18 @@ def _others_in_grid(P, at, S, order, lo, h, dims, keys, first, count, mask, ring
     return out
 
 
+def searchable(grid, n: int) -> bool:
+    """Whether a grid of n points has cells fine enough to search for a nearest point (under 4,096 a cell)."""
+    return n <= 4096 * np.count_nonzero(grid.keys >= 0)
+
+
 def grid_nearest_other_distances(grid, P: np.ndarray, queries: np.ndarray, rings: int = 2) -> np.ndarray:
     """As :func:`nearest_other_distances`, searching a :class:`.cells.CellGrid` built over ``P`` (M3C2's, whose
     cells hold tens to hundreds of points): no sort of the cloud. A query with no other point within
     ``rings`` cells falls back to the sweep, as do all where the cells hold thousands of points each."""
     P = np.ascontiguousarray(P, dtype=np.float64)
     at = np.asarray(queries, dtype=np.int64)
-    if len(P) > 4096 * np.count_nonzero(grid.keys >= 0):
+    if not searchable(grid, len(P)):
         return nearest_other_distances(P, at)
     pts, lo, h, dims, keys, first, count, mask = grid.args()
     d2 = _others_in_grid(P, at, pts, grid.order, lo, h, dims, keys, first, count, mask, int(rings))
