@@ -154,6 +154,24 @@ def test_cell_grid_holds_every_point_once_in_its_cell_and_cells_in_order(cell):
     assert np.all(idx[~found] == -1)
 
 
+@pytest.mark.parametrize("scale", [0.0032, 0.02])  # cells of 4 radii; a wide cylinder: cells of 20 spacings
+def test_m3c2_s_grids_measure_the_spacings_and_take_their_cells_from_them(epochs, scale):
+    """With every scale given the spacings come from the search grids (exact nearest neighbours): the values the
+    sweep gives, the cells those spacings ask for (rebuilt finer where a cylinder would hold hundreds of points),
+    said in the result."""
+    from scanqc.registration.cloud.preprocess import measure_spacing
+    from scanqc.registration.inspection import m3c2
+
+    R, C = epochs
+    gR, gC, (sR, sC) = m3c2.epoch_grids(R, C, scale)
+    assert (sR, sC) == (measure_spacing(R, sample=1000), measure_spacing(C, sample=1000))
+    assert gR.h == gC.h == m3c2.cylinder_cell(scale / 2, max(sR, sC))
+    assert (gR.h < 2 * scale) == (scale == 0.02)
+    cfg = CompareConfig(projection_scale=scale, normal_scales=(2 * scale,), max_depth=2 * scale, registration_error=0.0)
+    p = compare(R, C, core_points=R[::40], config=cfg).parameters
+    assert (p["spacing_reference"], p["spacing_compared"]) == (sR, sC)
+
+
 def test_the_grid_s_one_pass_and_two_pass_sorts_lay_the_points_out_alike():
     from scanqc.registration.kernels import cellsort
 

@@ -205,7 +205,10 @@ def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, p
         registration_error=config.registration_error or 0.0,
         grids=grids,
     )
-    out = m3c2.unsorted(out | {"normals": N, "scale_used": scale_used}, order)
+    out.update(normals=N, scale_used=scale_used)
+    cell = grids[0].h
+    del grids, Cs, N, scale_used  # (the grids and sorted copies freed before the arrays are put back in order)
+    out = m3c2.unsorted(out, order)
     N, scale_used = out.pop("normals"), out.pop("scale_used")
     reg = config.registration_error
     if reg is None:  # from the data: what the noise does not explain, over the whole surface (said)
@@ -220,7 +223,6 @@ def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, p
     if len(chosen["normal_scales"]) > 1:
         params["normal_scale_chosen"] = {f"{d:g}": int(np.sum(scale_used == d)) for d in chosen["normal_scales"]}
     spacing = chosen["core_spacing"]
-    cell = grids[0].h
     area = spacing**2 if spacing else (lambda: _spacing_of(core, cell) ** 2)  # (measured only if there are regions)
     out.update(points=core, normals=N, overlap=params["overlap"], unit_area=area)
     return out

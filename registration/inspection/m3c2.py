@@ -136,12 +136,16 @@ def spatial_order(grid, points: NDArray) -> NDArray[np.int64]:
 
 
 def unsorted(out: dict, order: NDArray) -> dict:
-    """Arrays computed on ``points[order]`` back in the points' own order."""
+    """Arrays computed on ``points[order]`` back in the points' own order, ``out`` emptied as they are (each
+    sorted array freed once copied, where the caller holds no other reference: 10 M core points peaked at 3.5 GB
+    with every array copied before any was freed)."""
     res = {}
-    for k, v in out.items():
+    for k in list(out):
+        v = out.pop(k)
         back = np.empty_like(v)
         back[order] = v
         res[k] = back
+        del v
     return res
 
 
