@@ -18,7 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.compare import case, ours_m3c2, py4dgeo_m3c2  # noqa: E402
+from bench.compare import case, ours_m3c2, py4dgeo_m3c2
 
 
 def main() -> None:

@@ -170,7 +170,7 @@ def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, p
     """Core points, normals and the cylinder statistics, with every scale used (given or suggested) in params."""
     grids = None
     if "spacing_reference" not in params:  # every scale given: the spacings are measured on the search grids
-        grids = m3c2.epoch_grids(R, C, config.projection_scale)
+        grids = m3c2.epoch_grids(R, C, float(config.projection_scale or 0.0))
         params["spacing_reference"], params["spacing_compared"] = grids[2]
     s = m3c2.suggest(params["spacing_reference"], params.get("roughness_reference", float("nan")))
     chosen: dict[str, Any] = {
