@@ -172,6 +172,19 @@ def test_m3c2_s_grids_measure_the_spacings_and_take_their_cells_from_them(epochs
     assert (p["spacing_reference"], p["spacing_compared"]) == (sR, sC)
 
 
+def test_absurd_scales_are_refused_when_every_scale_is_given(epochs):
+    """The spacings then come from the grids: a cylinder a metre wide (one cell holds the whole bunny) is still
+    refused by name, as is one so thin that its grid would need more cells than a key holds."""
+    from scanqc.registration.errors import ParameterError
+
+    R, C = epochs
+    for scale, words in ((2.0, "would hold some"), (1e-9, "too small")):
+        cfg = CompareConfig(projection_scale=scale, normal_scales=(0.0064,), max_depth=0.008, registration_error=0.0)
+        with pytest.raises(ParameterError, match="projection_scale") as e:
+            compare(R, C, core_points=R[::40], config=cfg)
+        assert words in str(e.value)
+
+
 def test_the_grid_s_one_pass_and_two_pass_sorts_lay_the_points_out_alike():
     from scanqc.registration.kernels import cellsort
 
