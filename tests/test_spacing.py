@@ -66,6 +66,12 @@ def test_a_duplicate_is_at_distance_zero_and_strays_far():
 
 
 def test_bad_input_is_refused():
+    from scanqc.registration.kernels.cells import CellGrid
+    from scanqc.registration.kernels.spacing import grid_nearest_other_distances
+
+    P = np.random.default_rng(0).random((100, 3))
+    with pytest.raises(ValueError, match="not over these points"):
+        grid_nearest_other_distances(CellGrid(P, 0.2), P[:-1], np.array([0]))
     with pytest.raises(ValueError):
         nearest_other_distances(np.zeros((1, 3)), np.array([0]))
     with pytest.raises(ValueError):

@@ -199,6 +199,8 @@ def grid_nearest_other_distances(grid, P: np.ndarray, queries: np.ndarray, rings
     ``rings`` cells falls back to the sweep, as do all where the cells hold thousands of points each."""
     P = np.ascontiguousarray(P, dtype=np.float64)
     at = np.asarray(queries, dtype=np.int64)
+    if len(grid.order) != len(P):
+        raise ValueError("the grid is not over these points")
     if not searchable(grid, len(P)):
         return nearest_other_distances(P, at)
     pts, lo, h, dims, keys, first, count, mask = grid.args()
