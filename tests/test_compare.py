@@ -154,6 +154,29 @@ def test_cell_grid_holds_every_point_once_in_its_cell_and_cells_in_order(cell):
     assert np.all(idx[~found] == -1)
 
 
+def test_core_points_sorted_into_the_reference_s_grid_are_a_grid_of_their_own(epochs):
+    """The core points' grid on the reference's table (no table of their own) holds each core point in its cell,
+    and its nearest-other distances are the KD-tree's, value for value; a core point in no cell of it: none."""
+    from scipy.spatial import cKDTree
+
+    from scanqc.registration.cloud.preprocess import measure_spacing
+    from scanqc.registration.kernels import cells
+    from scanqc.registration.kernels.spacing import grid_nearest_other_distances
+
+    R = epochs[0]
+    g = cells.CellGrid(R, 0.0064, octants=True)
+    core = R[::4]
+    order, own = cells.sorted_into(g, core)
+    assert own is not None and np.array_equal(order, cells.in_grid_order(g, core)[0])
+    assert np.array_equal(own.points, core[order]) and own.count.sum() == len(core)
+    mine = cells.CellGrid(core, 0.0064)
+    assert measure_spacing(core, sample=1000, grid=own) == measure_spacing(core, sample=1000, grid=mine)
+    q = np.arange(0, len(core), 7)
+    want = cKDTree(core).query(core[q], k=2)[0][:, 1]
+    assert np.array_equal(grid_nearest_other_distances(own, core, q), want)
+    assert cells.sorted_into(g, np.r_[core, [[9.0, 9.0, 9.0]]])[1] is None
+
+
 @pytest.mark.parametrize("scale", [0.0032, 0.02])  # cells of 4 radii; a wide cylinder: cells of 20 spacings
 def test_m3c2_s_grids_measure_the_spacings_and_take_their_cells_from_them(epochs, scale):
     """With every scale given the spacings come from the search grids (exact nearest neighbours): the values the

@@ -190,8 +190,10 @@ def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, p
     progress("normals", 0.15, f"M3C2: normals at {len(core):,} core points")
     spacings = (params["spacing_reference"], params["spacing_compared"])
     grids = grids or m3c2.epoch_grids(R, C, chosen["projection_scale"], spacings)
-    order = m3c2.spatial_order(grids[0], core)
-    Cs = np.ascontiguousarray(core[order])
+    order, own = m3c2.spatial_order(grids[0], core)
+    Cs = own.points if own is not None else np.ascontiguousarray(core[order])
+    spacing = chosen["core_spacing"] or (_spacing_of(core, own) if own is not None else None)
+    del own
     N, scale_used, _ = m3c2.core_normals(R, Cs, chosen["normal_scales"], config.orientation, grids[0])
     progress("distances", 0.45, "M3C2: both epochs' cylinders")
     out = m3c2.distances(
@@ -222,8 +224,9 @@ def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, p
     params["overlap"] = float(np.mean(out["n2"][seen] > 0)) if seen.any() else 0.0
     if len(chosen["normal_scales"]) > 1:
         params["normal_scale_chosen"] = {f"{d:g}": int(np.sum(scale_used == d)) for d in chosen["normal_scales"]}
-    spacing = chosen["core_spacing"]
-    area = spacing**2 if spacing else (lambda: _spacing_of(core, cell) ** 2)  # (measured only if there are regions)
+    # the core points' spacing: measured above on their grid in the reference's table, or (some core points in
+    # no cell of it) on a grid of their own, and then only if there are regions
+    area = spacing**2 if spacing else (lambda: _spacing_of(core, cell) ** 2)
     out.update(points=core, normals=N, overlap=params["overlap"], unit_area=area)
     return out
 
@@ -250,14 +253,16 @@ def _sane(chosen: dict, params: dict, R: NDArray) -> None:
         raise ParameterError(f"max_depth {chosen['max_depth']:g} is beyond the reference's extent ({diag:.4g})")
 
 
-def _spacing_of(P: NDArray, cell: float) -> float:
-    """The core points' spacing (the area a region's row stands for), on a grid of ``cell``: M3C2's, whose
-    cells hold a few tens of core points."""
+def _spacing_of(P: NDArray, cell) -> float:
+    """The core points' spacing (the area a region's row stands for), on their grid or a grid of ``cell``:
+    M3C2's, whose cells hold a few tens of core points."""
     from scanqc.registration.cloud.preprocess import measure_spacing
     from scanqc.registration.kernels.cells import CellGrid
 
     if len(P) < 2:
         return 1.0
+    if isinstance(cell, CellGrid):
+        return measure_spacing(P, sample=1000, grid=cell)
     try:
         grid = CellGrid(P, cell)
     except ValueError:  # (a cell too small for the core points' extent: the sweep)

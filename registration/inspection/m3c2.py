@@ -8,6 +8,8 @@ not significant."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -127,12 +129,14 @@ def epoch_grids(R: NDArray, C: NDArray, projection_scale: float, spacings=None, 
     return gR, gC, (sR, sC)
 
 
-def spatial_order(grid, points: NDArray) -> NDArray[np.int64]:
-    """An order of the points by the grid's cells: core points visited so touch the grids' memory in runs
-    (normals at 1 M core points: 1.26 against 1.64 s in their random order)."""
-    from scanqc.registration.kernels.cells import in_grid_order
+def spatial_order(grid, points: NDArray) -> tuple[NDArray[np.int64], Any]:
+    """(order, a grid of the points or None): an order of the points by the grid's cells, so the core points
+    visited touch the grids' memory in runs (normals at 1 M core points: 1.26 against 1.64 s in their random
+    order), and their own grid on the grid's table where every point is in one of its cells
+    (:func:`..kernels.cells.sorted_into`)."""
+    from scanqc.registration.kernels.cells import sorted_into
 
-    return in_grid_order(grid, points)[0]
+    return sorted_into(grid, points)
 
 
 def unsorted(out: dict, order: NDArray) -> dict:

@@ -281,14 +281,34 @@ def in_grid_order(grid: CellGrid, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray
     """(order, Q[order]): the queries sorted by the grid's cells they fall in (those in none last), so a search
     of the grid visits its memory in runs. Read-only lookups in the grid's table, split over the threads: cheaper
     than a grid of the queries' own (whose table is filled one point at a time)."""
+    order, S, _ = _by_grid_cells(grid, Q)
+    return order, S
+
+
+def sorted_into(grid: CellGrid, Q: np.ndarray) -> tuple[np.ndarray, CellGrid | None]:
+    """(order, a grid of the queries): as :func:`in_grid_order`, and, where every query falls in a cell the
+    grid has, the queries' own :class:`CellGrid` on the grid's table (no table of their own filled; the core
+    points' spacing of an M3C2 comparison: 0.7 ms at the bunny's 10,000); None where some fall in none."""
+    order, S, (first, count, number) = _by_grid_cells(grid, Q)
+    if count[-1] > 0:
+        return order, None
+    own = CellGrid.__new__(CellGrid)
+    own.lo, own.h, own.dims, own.keys, own.mask = grid.lo, grid.h, grid.dims, grid.keys, grid.mask
+    own.first, own.count = _by_slot(number, first, count)
+    own.order, own.points = order, S
+    return order, own
+
+
+def _by_grid_cells(grid: CellGrid, Q: np.ndarray):
+    """(order, Q[order], (first, count of each cell number and one past for none, each slot's number))."""
     Q = np.ascontiguousarray(Q, np.float64)
     threads = nb.get_num_threads()
     with launch(len(Q)):
         ordered = np.sort(grid.keys[grid.keys >= 0])
         number = _numbering(grid.keys, ordered, grid.mask)
         cid = _numbers_of(Q, grid.lo, grid.h, grid.dims, grid.keys, grid.mask, number, threads)
-        _, _, order, S = _sort(Q, cid, len(ordered) + 1, threads)
-    return order, S
+        first, count, order, S = _sort(Q, cid, len(ordered) + 1, threads)
+    return order, S, (first, count, number)
 
 
 @nb.njit(cache=True, inline="always")
