@@ -110,23 +110,36 @@ def epoch_grids(R: NDArray, C: NDArray, projection_scale: float, spacings=None, 
     :func:`core_normals`). Spacings not given (every scale given, so none is suggested from them) are measured
     on the grids themselves, each first built at four cylinder radii (the cell of all but clouds dense enough
     to hold ~80 points a cylinder; rebuilt finer there): a median of ``sample`` exact nearest-neighbour
-    distances, without sorting the cloud (bunny: 0.5 against 1.8 ms)."""
-    from scanqc.registration.cloud.preprocess import measure_spacing
-
+    distances, without sorting the cloud (bunny: 0.5 against 1.8 ms). Epochs under
+    :data:`..kernels.cache.SERIAL_BELOW` points each are gridded side by side, one on each core."""
     r = 0.5 * projection_scale
     if spacings is not None:
         cell = cylinder_cell(r, max(spacings))
-        return _grid(R, cell, "projection_scale"), _grid(C, cell, "projection_scale"), tuple(spacings)
-    gR = _grid(R, cylinder_cell(r, np.inf), "projection_scale")
-    sR = measure_spacing(R, sample=sample, grid=gR)
-    if cylinder_cell(r, sR) != gR.h:
-        gR = _grid(R, cylinder_cell(r, sR), "projection_scale")
-    gC = _grid(C, gR.h, "projection_scale")
-    sC = measure_spacing(C, sample=sample, grid=gC)
+        gR, gC = _both(lambda: _grid(R, cell, "projection_scale"), lambda: _grid(C, cell, "projection_scale"), R, C)
+        return gR, gC, tuple(spacings)
+    first = cylinder_cell(r, np.inf)
+    (gR, sR), (gC, sC) = _both(lambda: _measured(R, first, sample), lambda: _measured(C, first, sample), R, C)
     cell = cylinder_cell(r, max(sR, sC))
-    gR = gR if cell == gR.h else _grid(R, cell, "projection_scale")
-    gC = gC if cell == gC.h else _grid(C, cell, "projection_scale")
+    if cell != first:  # (dense epochs: cells of 20 spacings)
+        gR, gC = _both(lambda: _grid(R, cell, "projection_scale"), lambda: _grid(C, cell, "projection_scale"), R, C)
     return gR, gC, (sR, sC)
+
+
+def _measured(P: NDArray, cell: float, sample: int):
+    """(P's grid of ``cell``, P's spacing measured on it)."""
+    from scanqc.registration.cloud.preprocess import measure_spacing
+
+    g = _grid(P, cell, "projection_scale")
+    return g, measure_spacing(P, sample=sample, grid=g)
+
+
+def _both(first, second, R: NDArray, C: NDArray):
+    """(first(), second()): side by side where both epochs are small enough to grid on one thread each."""
+    from scanqc.registration.kernels.cache import SERIAL_BELOW, side_by_side
+
+    if max(len(R), len(C)) < SERIAL_BELOW:
+        return side_by_side(first, second)
+    return first(), second()
 
 
 def spatial_order(grid, points: NDArray) -> tuple[NDArray[np.int64], Any]:

@@ -13,9 +13,13 @@ from __future__ import annotations
 import os
 import shutil
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TypeVar
+
+A = TypeVar("A")
+B = TypeVar("B")
 
 # One parallel kernel at a time in a process: numba's workqueue threading layer (the fallback where no
 # OpenMP runtime is found) aborts the whole process when two Python threads launch parallel kernels at
@@ -25,12 +29,18 @@ PARALLEL = threading.RLock()
 SERIAL_BELOW = 200_000  # rows under which :func:`launch` runs a kernel on the calling thread alone
 
 
+_SIDE = threading.local()  # .inside: this thread runs the second of :func:`side_by_side`'s two, under its lock
+
+
 @contextmanager
 def launch(rows: int) -> Iterator[None]:
     """One parallel launch at a time (:data:`PARALLEL`), on the calling thread alone for fewer than
     :data:`SERIAL_BELOW` rows: at that size a second thread gains nothing (a 40,000-point grid: 0.85 ms on two,
     0.92 on one) and the launch waits for a worker the host may have descheduled (its 90th percentile 2.3
-    against 1.0 ms on a busy hour)."""
+    against 1.0 ms on a busy hour). The second of :func:`side_by_side`'s two runs under the first's lock."""
+    if getattr(_SIDE, "inside", False):
+        yield
+        return
     with PARALLEL:
         if rows >= SERIAL_BELOW:
             yield
@@ -43,6 +53,57 @@ def launch(rows: int) -> Iterator[None]:
             yield
         finally:
             numba.set_num_threads(before)
+
+
+def side_by_side(first: Callable[[], A], second: Callable[[], B]) -> tuple[A, B]:
+    """(first(), second()), the two at once on two threads, each on one of numba's threads (two small grids: the
+    bunny's epochs' grids and spacings in 3.2 against 5.8 ms one after the other), where the threading layer
+    takes launches from two threads at once (OpenMP's); one after the other elsewhere (the workqueue aborts
+    the process). For work whose kernels release the GIL (``nogil``) and launch through :func:`launch`; the
+    first exception of the two, in their order, is raised."""
+    import numba
+
+    with PARALLEL:
+        if _layer() != "omp" or getattr(_SIDE, "inside", False):
+            return first(), second()
+        box: dict = {}
+
+        def run() -> None:
+            _SIDE.inside = True
+            numba.set_num_threads(1)
+            try:
+                box["value"] = second()
+            except BaseException as exc:  # (raised on the calling thread, after the first)
+                box["error"] = exc
+
+        helper = threading.Thread(target=run, name="scanqc-side-by-side", daemon=True)
+        before = numba.get_num_threads()
+        numba.set_num_threads(1)
+        helper.start()
+        try:
+            a = first()
+        finally:
+            numba.set_num_threads(before)
+            helper.join()
+        if "error" in box:
+            raise box["error"]
+        return a, box["value"]
+
+
+def _layer() -> str | None:
+    """numba's threading layer, started if it is not yet (None where it cannot be told)."""
+    import numba
+
+    try:
+        return numba.threading_layer()
+    except ValueError:  # (no parallel kernel launched yet in this process)
+        try:
+            from numba.np.ufunc.parallel import _launch_threads
+
+            _launch_threads()
+            return numba.threading_layer()
+        except Exception:
+            return None
 
 
 def _numba_folder(py_file: str) -> Path:

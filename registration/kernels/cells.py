@@ -63,7 +63,7 @@ def _bounds(P, a, b, out, ch):
     out[ch, 6] = 0.0 if ok else 1.0
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, nogil=True)
 def _extent(P, nchunks):
     """(lowest, highest corner, every coordinate finite) in one pass over the rows (numpy's min(axis=0) of a
     narrow array took 0.24 s at 10 M points). Each thread's chunk is a call of its own: written inline in the
@@ -79,7 +79,7 @@ def _extent(P, nchunks):
     return out_lo, out_hi, not (out[:, 6] > 0).any()
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, nogil=True)
 def _cell_of(P, lo, h, dims, nchunks):
     """Each point's cell as its packed key (x, y, z indices in 21 bits each)."""
     n = P.shape[0]
@@ -116,7 +116,7 @@ def _grow(keys, bits):
     return new, remap
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _insert_all(cell, bits):
     """The table of the distinct keys of ``cell`` (rehashed, the slots given so far remapped, whenever half
     full), each row's slot written over its key (no second array of N); a row in its predecessor's cell (a
@@ -147,7 +147,7 @@ def _insert_all(cell, bits):
     return keys, cell, bits
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, nogil=True)
 def _numbering(keys, ordered, mask):
     """Each slot's cell number: the rank of its key among the occupied cells' keys (``ordered``, ascending),
     -1 where the slot is empty."""
@@ -157,7 +157,7 @@ def _numbering(keys, ordered, mask):
     return number
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, nogil=True)
 def _by_slot(number, first, count):
     """Cell numbers' (first, count) indexed by slot, as the searches look cells up (0 where empty)."""
     f, c = np.zeros(number.shape[0], np.int64), np.zeros(number.shape[0], np.int64)
@@ -168,7 +168,7 @@ def _by_slot(number, first, count):
     return f, c
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, nogil=True)
 def _octant_of(P, cid, lo, h, dims, nchunks):
     """Each point's cell number times 8 plus its octant of the cell (x, y, z halves as bits 2, 1, 0; the last
     cell's far face, where :func:`_cell_of` clips, in its upper half), written over ``cid``."""
@@ -185,7 +185,7 @@ def _octant_of(P, cid, lo, h, dims, nchunks):
     return cid
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, nogil=True)
 def _by_slot_octants(number, first8, count8):
     """As :func:`_by_slot` from the octants' (first, count), and each slot's nine octant bounds (octant k's rows
     from octs[s, k] to octs[s, k + 1])."""
@@ -202,7 +202,7 @@ def _by_slot_octants(number, first8, count8):
     return f, c, octs
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, nogil=True)
 def _gather(index, values, nchunks):
     """values[index], written over ``index``, split over the threads."""
     n = index.shape[0]

@@ -70,7 +70,7 @@ def _by_bucket(cid, shift, buckets, nchunks):
     return start, rows, cids
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, nogil=True)
 def _sort(P, cid, ncells, nchunks):
     """Counting sort of the points by cell number (0 .. ncells - 1) in two passes, the first by the number's
     top bits, the second within each bucket, whose points and output fit in cache: (first, count, order,

@@ -55,7 +55,7 @@ def _walk(S, i, axis):
     return best
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, nogil=True)
 def nearest_other(S, at, axis, nchunks):
     """Squared distance from each point ``S[at[k]]`` to its nearest other point of ``S``, the points
     sorted along ``axis`` (and so walked in memory order); the queries split over the threads."""
@@ -180,7 +180,7 @@ def _other_in_grid(i, P, S, order, lo, h, dims, keys, first, count, mask, rings)
     return np.inf
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _others_in_grid(P, at, S, order, lo, h, dims, keys, first, count, mask, rings):
     out = np.empty(at.shape[0])
     for k in range(at.shape[0]):
