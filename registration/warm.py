@@ -71,6 +71,7 @@ def warm() -> dict[str, int]:
     kernels["records.pack"] = _records.pack
     kernels["raster.nearest_cover"] = _raster.nearest_cover
     kernels["cluster._join"] = _cluster._join
+    kernels["cluster._cubes"] = _cluster._cubes
     kernels["spacing.nearest_other"] = _spacing.nearest_other
     kernels["spacing.nearest_k"] = _spacing.nearest_k
     kernels["rows.move"] = _rows._move

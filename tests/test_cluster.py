@@ -16,7 +16,10 @@ def scipy_groups(P, r):
     return connected_components(g, directed=False)
 
 
-@pytest.mark.parametrize("case", ["uniform", "clusters", "duplicates", "lattice at the radius", "lattice below it"])
+CASES = ["uniform", "clusters", "duplicates", "lattice at the radius", "lattice below it", "far apart"]
+
+
+@pytest.mark.parametrize("case", CASES)  # (far apart: over 2**21 cubes along x, the cubes sorted as columns)
 def test_the_groups_are_scipys(case):
     rng = np.random.default_rng(4)
     P, r = {
@@ -25,6 +28,7 @@ def test_the_groups_are_scipys(case):
         "duplicates": (np.repeat(rng.uniform(0, 1, (50, 3)), 3, axis=0), 1e-9),
         "lattice at the radius": (np.stack(np.meshgrid(*[np.arange(6.0)] * 3), -1).reshape(-1, 3), 1.0),
         "lattice below it": (np.stack(np.meshgrid(*[np.arange(6.0)] * 3), -1).reshape(-1, 3), 0.999),
+        "far apart": (np.vstack([rng.normal(0, 0.3, (600, 3)), rng.normal(0, 0.3, (600, 3)) + [1e7, 0, 0]]), 0.1),
     }[case]
     P = P[rng.permutation(len(P))]
     n, labels = radius_groups(P, r)

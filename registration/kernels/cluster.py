@@ -88,12 +88,49 @@ def radius_groups(points: np.ndarray, radius: float) -> tuple[int, np.ndarray]:
         return 0, np.zeros(0, np.int64)
     if not (np.isfinite(radius) and radius > 0) or not np.all(np.isfinite(P)):
         raise ValueError("radius_groups takes finite points and a positive radius")
-    cubes = (P - P.min(0)) / radius
-    if float(cubes.max()) >= 1e15:
-        raise ValueError("the radius is too small for the points' extent")
-    q = np.floor(cubes).astype(np.int64)
-    order = np.lexsort(q.T[::-1])
-    s = q[order]
-    first = np.r_[True, np.any(s[1:] != s[:-1], axis=1)]
-    starts = np.r_[np.flatnonzero(first), len(P)].astype(np.int64)
-    return _join(P, order, np.ascontiguousarray(s[first]), starts, float(radius) ** 2)
+    order, cells, starts = _cubes(P, float(radius))
+    if len(starts) == 0:  # (over 2**21 cubes along an axis: the three indices sorted as columns)
+        q = (P - P.min(0)) / radius
+        if float(q.max()) >= 1e15:
+            raise ValueError("the radius is too small for the points' extent")
+        q = np.floor(q).astype(np.int64)
+        order = np.lexsort(q.T[::-1])
+        s = q[order]
+        first = np.r_[True, np.any(s[1:] != s[:-1], axis=1)]
+        cells, starts = np.ascontiguousarray(s[first]), np.r_[np.flatnonzero(first), len(P)].astype(np.int64)
+    return _join(P, order, cells, starts, float(radius) ** 2)
+
+
+@nb.njit(cache=True)
+def _cubes(P, radius):
+    """(the points' order by cube, the distinct cubes in (x, y, z) order, their first rows in that order and a
+    last end): each cube's three indices packed in one key (21 bits each) and the keys sorted once (a lexsort
+    of the three columns and numpy's steps around it took 1.1 ms at 5,333 points); no starts where an axis
+    spans 2**21 cubes or more."""
+    n = P.shape[0]
+    lo = np.empty(3)
+    for a in range(3):
+        lo[a] = P[:, a].min()
+    key = np.empty(n, np.int64)
+    for i in range(n):
+        u = (P[i, 0] - lo[0]) / radius, (P[i, 1] - lo[1]) / radius, (P[i, 2] - lo[2]) / radius
+        if max(u[0], u[1], u[2]) >= 1 << 21:
+            return key, np.empty((0, 3), np.int64), np.empty(0, np.int64)
+        key[i] = (int(np.floor(u[0])) << 42) | (int(np.floor(u[1])) << 21) | int(np.floor(u[2]))
+    order = np.argsort(key, kind="mergesort")
+    m = 0
+    for k in range(n):
+        if k == 0 or key[order[k]] != key[order[k - 1]]:
+            m += 1
+    cells = np.empty((m, 3), np.int64)
+    starts = np.empty(m + 1, np.int64)
+    m = 0
+    mask = (1 << 21) - 1
+    for k in range(n):
+        v = key[order[k]]
+        if k == 0 or v != key[order[k - 1]]:
+            cells[m, 0], cells[m, 1], cells[m, 2] = v >> 42, (v >> 21) & mask, v & mask
+            starts[m] = k
+            m += 1
+    starts[m] = n
+    return order, cells, starts
