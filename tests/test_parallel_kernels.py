@@ -80,6 +80,9 @@ try:
 except ZeroDivisionError:
     pass
 ids = cache.side_by_side(threading.get_ident, threading.get_ident)
+import numba
+numba.set_num_threads(1)  # one thread asked for: one after the other
+assert len(set(cache.side_by_side(threading.get_ident, threading.get_ident))) == 1
 print("same grids side by side", "on two threads" if ids[0] != ids[1] else "on one thread")
 """
 

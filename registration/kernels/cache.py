@@ -58,14 +58,14 @@ def launch(rows: int) -> Iterator[None]:
 def side_by_side(first: Callable[[], A], second: Callable[[], B]) -> tuple[A, B]:
     """(first(), second()), the two at once on two threads, each on one of numba's threads (two small grids: the
     bunny's epochs' grids and spacings in 3.2 against 5.8 ms one after the other), where the threading layer
-    takes launches from two threads at once (OpenMP's); one after the other elsewhere (the workqueue aborts
-    the process). For work whose kernels release the GIL (``nogil``) and launch through :func:`launch`; the
-    first exception of the two, in their order, is raised."""
+    takes launches from two threads at once (OpenMP's) and numba has two threads or more; one after the other
+    elsewhere (the workqueue aborts the process). For work whose kernels release the GIL (``nogil``) and launch
+    through :func:`launch`; the first exception of the two, in their order, is raised."""
     import numba
 
     with PARALLEL:
-        if _layer() != "omp" or getattr(_SIDE, "inside", False):
-            return first(), second()
+        if _layer() != "omp" or numba.get_num_threads() < 2 or getattr(_SIDE, "inside", False):
+            return first(), second()  # (a layer that aborts, one thread asked for, or inside a side by side)
         box: dict = {}
 
         def run() -> None:
