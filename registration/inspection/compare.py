@@ -192,7 +192,7 @@ def _m3c2(R: NDArray, C: NDArray, core: NDArray | None, config: CompareConfig, p
     grids = grids or m3c2.epoch_grids(R, C, chosen["projection_scale"], spacings)
     order, own = m3c2.spatial_order(grids[0], core)
     Cs = own.points if own is not None else np.ascontiguousarray(core[order])
-    spacing = chosen["core_spacing"] or (_spacing_of(core, own) if own is not None else None)
+    spacing = chosen["core_spacing"] or (_spacing_of(core, grid=own) if own is not None else None)
     del own
     N, scale_used, _ = m3c2.core_normals(R, Cs, chosen["normal_scales"], config.orientation, grids[0])
     progress("distances", 0.45, "M3C2: both epochs' cylinders")
@@ -253,20 +253,19 @@ def _sane(chosen: dict, params: dict, R: NDArray) -> None:
         raise ParameterError(f"max_depth {chosen['max_depth']:g} is beyond the reference's extent ({diag:.4g})")
 
 
-def _spacing_of(P: NDArray, cell) -> float:
-    """The core points' spacing (the area a region's row stands for), on their grid or a grid of ``cell``:
-    M3C2's, whose cells hold a few tens of core points."""
+def _spacing_of(P: NDArray, cell: float = 0.0, grid=None) -> float:
+    """The core points' spacing (the area a region's row stands for), on their ``grid`` or on a grid of
+    ``cell``: M3C2's, whose cells hold a few tens of core points."""
     from scanqc.registration.cloud.preprocess import measure_spacing
     from scanqc.registration.kernels.cells import CellGrid
 
     if len(P) < 2:
         return 1.0
-    if isinstance(cell, CellGrid):
-        return measure_spacing(P, sample=1000, grid=cell)
-    try:
-        grid = CellGrid(P, cell)
-    except ValueError:  # (a cell too small for the core points' extent: the sweep)
-        grid = None
+    if grid is None:
+        try:
+            grid = CellGrid(P, cell)
+        except ValueError:  # (a cell too small for the core points' extent: the sweep)
+            grid = None
     return measure_spacing(P, sample=1000, grid=grid)
 
 
