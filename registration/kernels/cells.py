@@ -80,17 +80,26 @@ def _extent(P, nchunks):
 
 
 @nb.njit(parallel=True, cache=True, nogil=True)
-def _cell_of(P, lo, h, dims, nchunks):
-    """Each point's cell as its packed key (x, y, z indices in 21 bits each)."""
+def _cell_of(P, lo, h, dims, nchunks, eighth):
+    """Each point's cell as its packed key (x, y, z indices in 21 bits each) and, where ``eighth`` has a row a
+    point, the point's eighth of its cell into it (x, y, z halves as bits 2, 1, 0; the last cell's far face,
+    where the index is clipped, in its upper half): from the same quotients, in the same pass."""
     n = P.shape[0]
     cell = np.empty(n, np.int64)
     step = (n + nchunks - 1) // nchunks
+    halves = eighth.shape[0] == n
     for ch in nb.prange(nchunks):
         for i in range(ch * step, min(n, (ch + 1) * step)):
-            c0 = min(int(np.floor((P[i, 0] - lo[0]) / h)), dims[0] - 1)
-            c1 = min(int(np.floor((P[i, 1] - lo[1]) / h)), dims[1] - 1)
-            c2 = min(int(np.floor((P[i, 2] - lo[2]) / h)), dims[2] - 1)
+            u0, u1, u2 = (P[i, 0] - lo[0]) / h, (P[i, 1] - lo[1]) / h, (P[i, 2] - lo[2]) / h
+            c0 = min(int(np.floor(u0)), dims[0] - 1)
+            c1 = min(int(np.floor(u1)), dims[1] - 1)
+            c2 = min(int(np.floor(u2)), dims[2] - 1)
             cell[i] = (c0 << 42) | (c1 << 21) | c2
+            if halves:
+                o0 = min(1, max(0, int(np.floor(2.0 * u0)) - 2 * c0))
+                o1 = min(1, max(0, int(np.floor(2.0 * u1)) - 2 * c1))
+                o2 = min(1, max(0, int(np.floor(2.0 * u2)) - 2 * c2))
+                eighth[i] = 4 * o0 + 2 * o1 + o2
     return cell
 
 
@@ -119,32 +128,41 @@ def _grow(keys, bits):
 @nb.njit(cache=True, nogil=True)
 def _insert_all(cell, bits):
     """The table of the distinct keys of ``cell`` (rehashed, the slots given so far remapped, whenever half
-    full), each row's slot written over its key (no second array of N); a row in its predecessor's cell (a
-    scan's order) takes its slot unprobed."""
-    n = cell.shape[0]
+    full), each row's slot written over its key (no second array of N)."""
     mask = (1 << bits) - 1
     keys = np.full(1 << bits, -1, np.int64)
-    used = 0
-    prev = -1
-    for i in range(n):
+    i, used = _fill(cell, 0, keys, mask, 0)
+    while i < cell.shape[0]:
+        bits += 1
+        mask = (1 << bits) - 1
+        keys, remap = _grow(keys, bits)
+        for j in range(i):
+            cell[j] = remap[cell[j]]
+        i, used = _fill(cell, i, keys, mask, used)
+    return keys, cell, bits
+
+
+@nb.njit(cache=True, nogil=True)
+def _fill(cell, start, keys, mask, used):
+    """Rows from ``start`` put in the table, each key written over by its slot, until one more cell would fill
+    it over half: (the row stopped at, cells in the table). A row in its predecessor's cell (a scan's order)
+    takes its slot unprobed. (The table's growth kept out of this loop: with the table reassigned in it, the
+    bunny's 40,000 rows took 0.6 ms, against 0.025 here.)"""
+    prev, at = -1, -1
+    for i in range(start, cell.shape[0]):
         key = cell[i]
-        if i > 0 and key == prev:
-            cell[i] = cell[i - 1]
+        if key == prev:
+            cell[i] = at
             continue
-        prev = key
         s = _put(key, keys, mask)
         if keys[s] == -1:
             if 2 * (used + 1) > keys.shape[0]:
-                bits += 1
-                mask = (1 << bits) - 1
-                keys, remap = _grow(keys, bits)
-                for j in range(i):
-                    cell[j] = remap[cell[j]]
-                s = _put(key, keys, mask)
+                return i, used
             keys[s] = key
             used += 1
+        prev, at = key, s
         cell[i] = s
-    return keys, cell, bits
+    return cell.shape[0], used
 
 
 @nb.njit(parallel=True, cache=True, nogil=True)
@@ -169,23 +187,6 @@ def _by_slot(number, first, count):
 
 
 @nb.njit(parallel=True, cache=True, nogil=True)
-def _octant_of(P, cid, lo, h, dims, nchunks):
-    """Each point's cell number times 8 plus its octant of the cell (x, y, z halves as bits 2, 1, 0; the last
-    cell's far face, where :func:`_cell_of` clips, in its upper half), written over ``cid``."""
-    n = P.shape[0]
-    step = (n + nchunks - 1) // nchunks
-    for ch in nb.prange(nchunks):
-        for i in range(ch * step, min(n, (ch + 1) * step)):
-            o = 0
-            for a in range(3):
-                u = (P[i, a] - lo[a]) / h
-                c = min(int(np.floor(u)), dims[a] - 1)
-                o = 2 * o + min(1, max(0, int(np.floor(2.0 * u)) - 2 * c))
-            cid[i] = 8 * cid[i] + o
-    return cid
-
-
-@nb.njit(parallel=True, cache=True, nogil=True)
 def _by_slot_octants(number, first8, count8):
     """As :func:`_by_slot` from the octants' (first, count), and each slot's nine octant bounds (octant k's rows
     from octs[s, k] to octs[s, k + 1])."""
@@ -203,13 +204,15 @@ def _by_slot_octants(number, first8, count8):
 
 
 @nb.njit(parallel=True, cache=True, nogil=True)
-def _gather(index, values, nchunks):
-    """values[index], written over ``index``, split over the threads."""
+def _gather(index, values, eighth, nchunks):
+    """values[index], written over ``index``, split over the threads; with an ``eighth`` a row, 8 values[index]
+    plus it (the row's octant's number)."""
     n = index.shape[0]
     step = (n + nchunks - 1) // nchunks
+    halves = eighth.shape[0] == n
     for ch in nb.prange(nchunks):
         for i in range(ch * step, min(n, (ch + 1) * step)):
-            index[i] = values[index[i]]
+            index[i] = 8 * values[index[i]] + eighth[i] if halves else values[index[i]]
     return index
 
 
@@ -237,13 +240,13 @@ class CellGrid:
         if np.any(self.dims >= 1 << BITS):
             raise ValueError(f"the cell size {h:g} is too small for the points' extent (over {1 << BITS} cells)")
         with launch(len(P)):
-            keys, slot, bits = _insert_all(_cell_of(P, lo, self.h, self.dims, threads), _bits(len(P)))
+            eighth = np.empty(len(P) if octants else 0, np.uint8)
+            keys, slot, bits = _insert_all(_cell_of(P, lo, self.h, self.dims, threads, eighth), _bits(len(P)))
             mask = (1 << bits) - 1
             ordered = np.sort(keys[keys >= 0])  # the cells in (x, y, z) order
             number = _numbering(keys, ordered, mask)
-            cid, ncells = _gather(slot, number, threads), len(ordered)
-            if octants:
-                cid, ncells = _octant_of(P, cid, lo, self.h, self.dims, threads), 8 * ncells
+            cid, ncells = _gather(slot, number, eighth, threads), len(ordered) * (8 if octants else 1)
+            del eighth
             first, count, self.order, self.points = _sort(P, cid, ncells, threads)
             if octants:
                 self.first, self.count, self.octs = _by_slot_octants(number, first, count)
