@@ -36,12 +36,14 @@ def _extent(na, half, r):
     return abs(na) * half + r * np.sqrt(max(0.0, 1.0 - na * na))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _in_cylinder(c, n, r, half, S, lo, h, dims, keys, first, count, mask, octs, buf):
     """Axial positions of the points of S in the cylinder (centre c, unit axis n, radius r, half-length
-    ``half``) into ``buf`` (grown as needed); returns (buf, how many). The cells of the cylinder's bounding box
-    are visited once each, those whose box can meet the cylinder looked up, and of those only the eighths that
-    can meet it read (bunny: 124 points tested a cylinder for 18 inside, against 309 without the eighths)."""
+    ``half``) into ``buf``; returns how many, or -1 where ``buf`` is too short (:func:`_cylinder` grows it
+    and asks again: growing it here, the reassigned buffer cost the loop 5 %). The cells of the cylinder's
+    bounding box are visited once each, those whose box can meet the cylinder looked up, and of those only the
+    eighths that can meet it read (bunny: 124 points tested a cylinder for 18 inside, against 309 without the
+    eighths)."""
     reach = 0.8660254037844387 * h * (1.0 + 1e-9)  # half a cell's diagonal (and a hair, for rounding)
     r2 = r * r
     m = 0
@@ -69,15 +71,23 @@ def _in_cylinder(c, n, r, half, S, lo, h, dims, keys, first, count, mask, octs, 
                         continue
                     a0, a1 = octs[sl, o], octs[sl, o + 1]
                     if m + (a1 - a0) > buf.shape[0]:
-                        grown = np.empty(2 * (m + a1 - a0), np.float64)
-                        grown[:m] = buf[:m]
-                        buf = grown
+                        return -1
                     for j in range(a0, a1):  # branch-free: a point's position is written, and kept if inside
                         dx, dy, dz = S[j, 0] - c[0], S[j, 1] - c[1], S[j, 2] - c[2]
                         tj = dx * n[0] + dy * n[1] + dz * n[2]
                         buf[m] = tj
                         inside = (tj >= -half) & (tj <= half) & (dx * dx + dy * dy + dz * dz - tj * tj <= r2)
                         m += 1 if inside else 0
+    return m
+
+
+@nb.njit(cache=True, inline="always")
+def _cylinder(c, n, r, half, S, lo, h, dims, keys, first, count, mask, octs, buf):
+    """:func:`_in_cylinder`, ``buf`` doubled until it holds every point tested: (buf, how many)."""
+    m = _in_cylinder(c, n, r, half, S, lo, h, dims, keys, first, count, mask, octs, buf)
+    while m < 0:
+        buf = np.empty(2 * buf.shape[0], np.float64)
+        m = _in_cylinder(c, n, r, half, S, lo, h, dims, keys, first, count, mask, octs, buf)
     return buf, m
 
 
@@ -118,7 +128,7 @@ def cylinder_stats(C, N, r, half, median, S, lo, h, dims, keys, first, count, ma
         for i in range(ch * step, min(M, (ch + 1) * step)):
             if not (N[i, 0] == N[i, 0]):
                 continue
-            buf, m = _in_cylinder(C[i], N[i], r, half, S, lo, h, dims, keys, first, count, mask, octs, buf)
+            buf, m = _cylinder(C[i], N[i], r, half, S, lo, h, dims, keys, first, count, mask, octs, buf)
             cnt[i] = m
             out[i, 0], out[i, 1] = _summary(buf, m, median)
     return out, cnt
