@@ -201,7 +201,7 @@ def test_absurd_scales_are_refused_when_every_scale_is_given(epochs):
     from scanqc.registration.errors import ParameterError
 
     R, C = epochs
-    for scale, words in ((2.0, "would hold some"), (1e-9, "too small")):
+    for scale, words in ((2.0, "would hold some"), (1e-9, "too small"), (1e-300, "too small")):  # (1e-300: past int64)
         cfg = CompareConfig(projection_scale=scale, normal_scales=(0.0064,), max_depth=0.008, registration_error=0.0)
         with pytest.raises(ParameterError, match="projection_scale") as e:
             compare(R, C, core_points=R[::40], config=cfg)

@@ -236,9 +236,10 @@ class CellGrid:
         if not finite:
             raise ValueError("a cell grid takes finite (N, 3) points and a positive cell size")
         self.lo, self.h = lo, float(h)
-        self.dims = np.floor((hi - lo) / h).astype(np.int64) + 1
-        if np.any(self.dims >= 1 << BITS):
+        cells = np.floor((hi - lo) / h) + 1  # (tested as floats: a count past int64 would wrap to negative)
+        if not np.all(cells < 1 << BITS):
             raise ValueError(f"the cell size {h:g} is too small for the points' extent (over {1 << BITS} cells)")
+        self.dims = cells.astype(np.int64)
         with launch(len(P)):
             eighth = np.empty(len(P) if octants else 0, np.uint8)
             keys, slot, bits = _insert_all(_cell_of(P, lo, self.h, self.dims, threads, eighth), _bits(len(P)))
