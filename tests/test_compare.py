@@ -208,6 +208,24 @@ def test_absurd_scales_are_refused_when_every_scale_is_given(epochs):
         assert words in str(e.value)
 
 
+def test_a_core_spacing_too_fine_for_the_extent_is_refused_by_name(epochs):
+    """Core points thinned at 1e-9 (1e8 cubes along an axis: more than a key holds) or 1e-300 (past int64, where a
+    cast would wrap to negative and pass): a ParameterError naming core_spacing, not points from garbage keys."""
+    from scanqc.registration.errors import ParameterError
+
+    R, C = epochs
+    for spacing in (1e-9, 1e-300):
+        cfg = CompareConfig(
+            projection_scale=0.0032,
+            normal_scales=(0.0064,),
+            max_depth=0.008,
+            registration_error=0.0,
+            core_spacing=spacing,
+        )
+        with pytest.raises(ParameterError, match="core_spacing .* too small"):
+            compare(R, C, config=cfg)
+
+
 def test_the_grid_s_one_pass_and_two_pass_sorts_lay_the_points_out_alike():
     from scanqc.registration.kernels import cellsort
 

@@ -26,9 +26,10 @@ def thin(points: NDArray, spacing: float) -> NDArray[np.int64]:
     from scanqc.registration.kernels.cells import BITS
 
     lo = points.min(axis=0)
-    c = np.floor((points - lo) / spacing).astype(np.int64)
-    if c.max(initial=0) >= 1 << BITS:
+    u = np.floor((points - lo) / spacing)  # (tested as floats: past int64 a cast wraps to negative)
+    if not u.max(initial=0.0) < 1 << BITS:
         raise ParameterError(f"core_spacing {spacing:g} is too small for the cloud's extent")
+    c = u.astype(np.int64)
     key = (c[:, 0] << (2 * BITS)) | (c[:, 1] << BITS) | c[:, 2]
     return np.sort(np.unique(key, return_index=True)[1])
 
