@@ -333,10 +333,11 @@ def _box_d2(qx, qy, qz, ix, iy, iz, lo, h):
 
 
 @nb.njit(cache=True)
-def _nearest_one(qx, qy, qz, S, lo, h, dims, keys, first, count, mask, rings, bound2):
+def _nearest_one(qx, qy, qz, S, lo, h, dims, keys, first, count, mask, rings, bound2, order, skip):
     """(squared distance, row) of the nearest point of S to q, searching rings of cells about q's cell outward
     and stopping once no cell left can hold a nearer point; (inf, -1) when none is found within ``rings`` rings
-    (the caller's fallback) or within sqrt(bound2)."""
+    (the caller's fallback) or within sqrt(bound2). ``skip`` >= 0: the rows j with order[j] == skip are passed
+    over (a point's nearest other point, the point being one of the grid's)."""
     fx, fy, fz = (qx - lo[0]) / h, (qy - lo[1]) / h, (qz - lo[2]) / h
     cx, cy, cz = int(np.floor(fx)), int(np.floor(fy)), int(np.floor(fz))
     # how far q is inside its own cell: a ring L away holds nothing nearer than L cells less this
@@ -362,7 +363,7 @@ def _nearest_one(qx, qy, qz, S, lo, h, dims, keys, first, count, mask, rings, bo
                     for j in range(first[sl], first[sl] + count[sl]):
                         dx, dy, dz = S[j, 0] - qx, S[j, 1] - qy, S[j, 2] - qz
                         d2 = dx * dx + dy * dy + dz * dz
-                        if d2 < best:
+                        if d2 < best and (skip < 0 or order[j] != skip):
                             best, arg = d2, j
         reach = L * h + inner  # every point not yet seen is at least this far
         if best <= reach * reach or bound2 < reach * reach:
@@ -378,10 +379,10 @@ def nearest_rows(Q, S, lo, h, dims, keys, first, count, mask, rings, bound2, nch
     d2 = np.full(M, np.inf)
     row = np.full(M, -1, np.int64)
     step = (M + nchunks - 1) // nchunks
-    for ch in nb.prange(nchunks):
+    for ch in nb.prange(nchunks):  # (queries of their own: no row skipped, ``first`` standing in for an order)
         for i in range(ch * step, min(M, (ch + 1) * step)):
             d2[i], row[i] = _nearest_one(
-                Q[i, 0], Q[i, 1], Q[i, 2], S, lo, h, dims, keys, first, count, mask, rings, bound2
+                Q[i, 0], Q[i, 1], Q[i, 2], S, lo, h, dims, keys, first, count, mask, rings, bound2, first, -1
             )
     return d2, row
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from scanqc.registration.kernels.cache import find_shipped, launch
-from scanqc.registration.kernels.cells import _box_d2, _slot
+from scanqc.registration.kernels.cells import _nearest_one
 from scanqc.registration.kernels.jit import nb
 
 find_shipped(__file__)
@@ -147,44 +147,16 @@ def nearest_other_distances(P: np.ndarray, queries: np.ndarray) -> np.ndarray:
         return np.sqrt(nearest_other(P[order], at, axis, nb.get_num_threads()))
 
 
-@nb.njit(cache=True)
-def _other_in_grid(i, P, S, order, lo, h, dims, keys, first, count, mask, rings):
-    """Squared distance from ``P[i]`` to its nearest other point in a grid of P (sorted points S, their rows
-    ``order``), by rings of cells about its own, stopping once no cell left can hold a nearer point; inf
-    when none is within ``rings`` rings."""
-    qx, qy, qz = P[i, 0], P[i, 1], P[i, 2]
-    fx, fy, fz = (qx - lo[0]) / h, (qy - lo[1]) / h, (qz - lo[2]) / h
-    cx = min(int(np.floor(fx)), dims[0] - 1)
-    cy = min(int(np.floor(fy)), dims[1] - 1)
-    cz = min(int(np.floor(fz)), dims[2] - 1)
-    inner = max(0.0, min(fx - cx, cx + 1 - fx, fy - cy, cy + 1 - fy, fz - cz, cz + 1 - fz)) * h
-    best = np.inf
-    for L in range(rings + 1):
-        for ix in range(max(cx - L, 0), min(cx + L, dims[0] - 1) + 1):
-            for iy in range(max(cy - L, 0), min(cy + L, dims[1] - 1) + 1):
-                for iz in range(max(cz - L, 0), min(cz + L, dims[2] - 1) + 1):
-                    if max(abs(ix - cx), abs(iy - cy), abs(iz - cz)) != L:
-                        continue  # (an inner ring's cell: searched already)
-                    if L > 0 and _box_d2(qx, qy, qz, ix, iy, iz, lo, h) >= best:
-                        continue
-                    sl = _slot((ix << 42) | (iy << 21) | iz, keys, mask)
-                    if sl < 0:
-                        continue
-                    for j in range(first[sl], first[sl] + count[sl]):
-                        d2 = (qx - S[j, 0]) ** 2 + (qy - S[j, 1]) ** 2 + (qz - S[j, 2]) ** 2
-                        if d2 < best and order[j] != i:
-                            best = d2
-        reach = L * h + inner  # every point not yet seen is at least this far
-        if best <= reach * reach:
-            return best
-    return np.inf
-
-
 @nb.njit(cache=True, nogil=True)
 def _others_in_grid(P, at, S, order, lo, h, dims, keys, first, count, mask, rings):
+    """Squared distance from each ``P[at[k]]`` to its nearest other point, in a grid of P (sorted points S, their
+    rows ``order``): the grid's ring search (:func:`.cells._nearest_one`) passing over the point's own row; inf
+    when none is within ``rings`` rings."""
     out = np.empty(at.shape[0])
     for k in range(at.shape[0]):
-        out[k] = _other_in_grid(at[k], P, S, order, lo, h, dims, keys, first, count, mask, rings)
+        i = at[k]
+        q = P[i]
+        out[k] = _nearest_one(q[0], q[1], q[2], S, lo, h, dims, keys, first, count, mask, rings, np.inf, order, i)[0]
     return out
 
 
