@@ -146,8 +146,8 @@ def _insert_all(cell, bits):
 def _fill(cell, start, keys, mask, used):
     """Rows from ``start`` put in the table, each key written over by its slot, until one more cell would fill
     it over half: (the row stopped at, cells in the table). A row in its predecessor's cell (a scan's order)
-    takes its slot unprobed. (The table's growth kept out of this loop: with the table reassigned in it, the
-    bunny's 40,000 rows took 0.6 ms, against 0.025 here.)"""
+    takes its slot unprobed. (The table's growth is kept out of this loop: a table reassigned inside it slowed
+    every put some twentyfold.)"""
     prev, at = -1, -1
     for i in range(start, cell.shape[0]):
         key = cell[i]

@@ -40,7 +40,7 @@ def _extent(na, half, r):
 def _in_cylinder(c, n, r, half, S, lo, h, dims, keys, first, count, mask, octs, buf):
     """Axial positions of the points of S in the cylinder (centre c, unit axis n, radius r, half-length
     ``half``) into ``buf``; returns how many, or -1 where ``buf`` is too short (:func:`_cylinder` grows it
-    and asks again: growing it here, the reassigned buffer cost the loop 5 %). The cells of the cylinder's
+    and asks again, so that no array is reassigned in this loop). The cells of the cylinder's
     bounding box are visited once each, those whose box can meet the cylinder looked up, and of those only the
     eighths that can meet it read (bunny: 124 points tested a cylinder for 18 inside, against 309 without the
     eighths)."""
