@@ -120,3 +120,17 @@ def test_cli_flexible_writes_the_deformation_layer(plate, bent_scan, tmp_path):
     assert "Bending taken out" in pdf
     p = scanqc("inspect", scan, cad, "--tolerance", "0.05", "--flexible", "--stiffness", "-1", "--json", "-q")
     assert p.returncode == 2 and "stiffness" in p.stderr
+
+
+@pytest.mark.parametrize("stiffness", [1e-300, 0.05])
+def test_a_stiffness_too_short_for_the_scan_is_refused_by_name(bent_scan, stiffness):
+    """1e-300 mm: the node cells pass int64 (the keys wrapped and every point fell in one node, a rigid field
+    reported as flexible). 0.05 mm on a scan at about 0.5 mm: a node for every point or so, a field that
+    fits the noise (and a system of six unknowns a point). Both refused, naming the stiffness length."""
+    from scanqc.registration.errors import ParameterError
+    from scanqc.registration.inspection.flexible import deform
+
+    X = bent_scan[:20_000]
+    n = np.tile([0.0, 0.0, 1.0], (len(X), 1))
+    with pytest.raises(ParameterError, match="stiffness length"):
+        deform(X, X[:, 2] - 3.0, n, stiffness=stiffness, noise=0.005)

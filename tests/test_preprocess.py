@@ -201,3 +201,19 @@ def test_sorted_unique_is_numpys_unique():
         np.repeat([3.5, -1.0], 4),
     ):
         np.testing.assert_array_equal(sorted_unique(a), np.unique(a))
+
+
+@pytest.mark.parametrize("size", [1e-9, 1e-300])
+def test_grids_far_finer_than_the_extent_neither_wrap_nor_flag(bunny, size):
+    """A cell of 1e-9 m on a 0.15 m bunny is 1.5e8 cells along an axis (more than an int64 key holds for three);
+    of 1e-300 the extent over the cell is not even a float. The strays' search calls no point isolated (it
+    cannot tell), and the voxel count is each distinct point its own voxel, as it is at any cell far finer
+    than the spacing. Before, at 1e-300 the keys wrapped and the strays' search flagged whatever the wrap made of
+    them; at 1e-9 the voxel keys wrapped too (their count came out right only because no two collided)."""
+    from scanqc.registration.cloud.preprocess import isolated_points, occupied_voxels
+
+    P = bunny("bun000").points
+    assert not isolated_points(P, size).any()
+    assert occupied_voxels(P, size) == len(np.unique(P, axis=0))
+    _, counts = np.unique(np.floor((P - P.min(0)) / 0.01), axis=0, return_counts=True)
+    assert occupied_voxels(P, 0.01) == (counts >= 2).sum() < len(counts)  # the usual path: lone points left out

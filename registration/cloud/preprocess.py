@@ -103,10 +103,11 @@ def isolated_points(points: NDArray, radius: float, *, few: int = 4) -> NDArray[
     if len(P) == 0 or not radius > 0:
         return np.zeros(len(P), bool)
     lo, hi = bounds(P)
+    span_f = np.floor((hi - lo) / radius) + 3  # as floats first: a huge extent for the radius wraps an int64
+    if not np.all(np.isfinite(span_f)) or float(np.prod(span_f)) >= 2.0**62:
+        return np.zeros(len(P), bool)  # a grid beyond int64: nothing called isolated
+    span = span_f.astype(np.int64)
     k = np.floor((P - lo) / radius).astype(np.int64) + 1
-    span = np.floor((hi - lo) / radius).astype(np.int64) + 3
-    if float(span[0]) * float(span[1]) * float(span[2]) >= 2.0**62:
-        return np.zeros(len(P), bool)  # a grid beyond int64 (a huge extent for the radius): nothing called isolated
     flat = (k[:, 0] * span[1] + k[:, 1]) * span[2] + k[:, 2]
     cells, inv, counts = np.unique(flat, return_inverse=True, return_counts=True)
     cand = np.flatnonzero(counts <= few)  # cells that may be a stray's
@@ -258,10 +259,15 @@ def occupied_voxels(points: NDArray, voxel: float) -> int:
     point (the point-weighted median occupancy) holds 6 or more points, voxels holding a single
     point are left out."""
     lo, hi = bounds(points)
-    keys = np.floor((points - lo) / voxel).astype(np.int64)
-    span = np.floor((hi - lo) / voxel).astype(np.int64) + 1
-    flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
-    _, counts = np.unique(flat, return_counts=True)
+    span_f = np.floor((hi - lo) / voxel) + 1
+    if np.all(np.isfinite(span_f)) and float(np.prod(span_f)) < 2.0**62:
+        keys = np.floor((points - lo) / voxel).astype(np.int64)
+        span = span_f.astype(np.int64)
+        flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+        _, counts = np.unique(flat, return_counts=True)
+    else:  # a grid past int64 (voxels far finer than the extent): voxel rows, or each distinct point its own
+        rows = np.floor((points - lo) / voxel)
+        _, counts = np.unique(rows if np.all(np.isfinite(rows)) else points, axis=0, return_counts=True)
     c = np.sort(counts)
     typical = c[np.searchsorted(np.cumsum(c), 0.5 * c.sum())]
     if typical >= 6:

@@ -47,9 +47,18 @@ class Flexible:
 
 
 def _nodes(X: NDArray, spacing: float) -> NDArray[np.float64]:
-    key = np.floor((X - X.min(0)) / spacing).astype(np.int64)
-    _, inv = np.unique(key, axis=0, return_inverse=True)
+    """The graph's nodes: the mean of the points in each ``spacing`` cell. A spacing so fine that the cells
+    pass int64, or that a node has fewer than four points to hold it, is no smooth field: refused."""
+    rows = np.floor((X - X.min(0)) / spacing)
+    if not (np.all(np.isfinite(rows)) and float(rows.max(initial=0.0)) < 2.0**62):
+        raise ParameterError(f"the stiffness length {2 * spacing!r} is too short for the part's extent")
+    _, inv = np.unique(rows.astype(np.int64), axis=0, return_inverse=True)
     inv = inv.reshape(-1)
+    if 4 * (int(inv.max(initial=-1)) + 1) > len(X):
+        raise ParameterError(
+            f"the stiffness length {2 * spacing!r} is too short for this scan: "
+            f"{int(inv.max()) + 1} nodes for {len(X)} points (at least 4 points a node)"
+        )
     n = np.bincount(inv).astype(np.float64)
     return np.stack([np.bincount(inv, X[:, k]) for k in range(3)], axis=1) / n[:, None]
 
