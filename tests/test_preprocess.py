@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from scanqc.registration import AlignConfig, InputError, ParameterError, prepare
+from scanqc.registration.config import IcpLevel
 from scanqc.registration.cloud.normals import estimate_normals
 from scanqc.registration.cloud.preprocess import (
     auto_voxel,
@@ -217,3 +218,18 @@ def test_grids_far_finer_than_the_extent_neither_wrap_nor_flag(bunny, size):
     assert occupied_voxels(P, size) == len(np.unique(P, axis=0))
     _, counts = np.unique(np.floor((P - P.min(0)) / 0.01), axis=0, return_counts=True)
     assert occupied_voxels(P, 0.01) == (counts >= 2).sum() < len(counts)  # the usual path: lone points left out
+
+
+@pytest.mark.parametrize("given", [{"voxel_size": 1e-300}, {"voxel_size": 0.0001}, {"levels": (IcpLevel(voxel=1e-9),)}])
+def test_a_voxel_finer_than_the_spacing_is_refused_by_name(bunny, given):
+    """The bunny at 0.5 mm spacing: a voxel of 1e-300 m ran the global search on every point for minutes (no point
+    merged, no neighbour in a normal's or a feature's radius); 0.1 mm, or an ICP level of 1e-9, is the same
+    mistake in kind (a voxel in other units). Refused at once, naming the voxel, by pairs and by stitching."""
+    from scanqc.registration import StitchConfig, align, stitch
+
+    A, B = bunny("bun000").points, bunny("bun045").points
+    with pytest.raises(ParameterError, match="voxel"):
+        align(B, A, config=AlignConfig(**given))
+    with pytest.raises(ParameterError, match="voxel"):
+        stitch([A, B], config=StitchConfig(align=AlignConfig(**given)))
+    assert choose_voxel(prepare(B), prepare(A), AlignConfig(voxel_size=0.0003)) == 0.0003  # over half: taken

@@ -17,7 +17,7 @@ from scanqc.registration.errors import InputError
 from scanqc.registration.geometry import PointCloud
 from scanqc.registration.io import load_scans
 from scanqc.registration.multiview.results import ScanReport
-from scanqc.registration.pairwise.pipeline import PreparedCloud, finest_voxel, prepare
+from scanqc.registration.pairwise.pipeline import PreparedCloud, check_given_voxels, finest_voxel, prepare
 
 
 def unique_names(names: list[str]) -> list[str]:
@@ -146,6 +146,7 @@ def scales(prepared, config: StitchConfig) -> Scales:
     3x the median (another object, other units) does not set it; it is left out later if it cannot
     be used at the common voxel."""
     a = config.align
+    check_given_voxels(a, [p.spacing for p in prepared])
     V = a.voxel_size
     if V is None:
         vs = [auto_voxel(p.points, target_points=a.target_points, spacing=p.spacing) for p in prepared]

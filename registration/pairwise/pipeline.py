@@ -24,7 +24,7 @@ from scanqc.registration.cloud.preprocess import (
     measure_spacing,
 )
 from scanqc.registration.config import AlignConfig, IcpLevel
-from scanqc.registration.errors import InputError, Problem
+from scanqc.registration.errors import InputError, ParameterError, Problem
 from scanqc.registration.geometry import Mesh, PointCloud
 from scanqc.registration.icp import refine_levels
 from scanqc.registration.kernels.blas import single_blas
@@ -141,8 +141,25 @@ def prepare(
     )
 
 
+def check_given_voxels(config: AlignConfig, spacings) -> None:
+    """Refuse a voxel given finer than half the finest cloud's point spacing: no point is merged, normals (two
+    voxels) and features (five) find no neighbours, and the search runs on every point for nothing (the
+    bunny at 1e-300 ran for minutes). Usually a voxel in the wrong units."""
+    finest = min(float(s) for s in spacings)
+    given = [("voxel_size", config.voxel_size)] + [
+        (f"ICP level {i} voxel", lv.voxel) for i, lv in enumerate(config.levels or ())
+    ]
+    for name, v in given:
+        if v is not None and v < 0.5 * finest:
+            raise ParameterError(
+                f"{name} {v:.4g} is finer than half the point spacing ({finest:.4g}): no point would be merged "
+                "and no normal found (a voxel in other units? leave it out to have it chosen)"
+            )
+
+
 def choose_voxel(src: PreparedCloud, tgt: PreparedCloud, config: AlignConfig) -> float:
     """Global-stage voxel: the coarser of the two clouds' automatic voxels (see auto_voxel)."""
+    check_given_voxels(config, (src.spacing, tgt.spacing))
     if config.voxel_size is not None:
         return float(config.voxel_size)
     return max(
