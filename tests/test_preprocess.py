@@ -2,7 +2,6 @@ import numpy as np
 import pytest
 
 from scanqc.registration import AlignConfig, InputError, ParameterError, prepare
-from scanqc.registration.config import IcpLevel
 from scanqc.registration.cloud.normals import estimate_normals
 from scanqc.registration.cloud.preprocess import (
     auto_voxel,
@@ -11,6 +10,7 @@ from scanqc.registration.cloud.preprocess import (
     remove_outliers,
     voxel_downsample,
 )
+from scanqc.registration.config import IcpLevel
 from scanqc.registration.pairwise.pipeline import choose_voxel
 
 
